@@ -1,0 +1,124 @@
+//! `cvol`: the carta-volume command line.
+
+mod bench;
+mod info;
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "cvol",
+    version,
+    about = "carta-volume: serve, convert and inspect spectral-line cubes"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Convert a FITS cube to IDIA HDF5 (what CARTA opens) with the 3-D pyramid.
+    Convert {
+        /// Input FITS file (.fits, .fits.gz; data in the primary HDU or the first image extension).
+        input: PathBuf,
+        /// Output HDF5 file; written under a temporary name and renamed when complete.
+        output: PathBuf,
+        /// Input held in memory per step, in MiB.
+        #[arg(long, default_value_t = 64)]
+        budget_mib: usize,
+        /// Replace the output if it exists.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Print a cube's shape, axes, statistics and levels.
+    Info {
+        /// A FITS or HDF5 file.
+        file: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Benchmarks that print figures and write CSV.
+    Bench {
+        #[command(subcommand)]
+        what: bench::BenchCommand,
+    },
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("CVOL_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("cvol: {error:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Convert { input, output, budget_mib, force } => {
+            convert(input, output, budget_mib, force)
+        }
+        Command::Info { file, json } => info::print(&file, json),
+        Command::Bench { what } => bench::run(what),
+    }
+}
+
+fn convert(input: PathBuf, output: PathBuf, budget_mib: usize, force: bool) -> Result<()> {
+    if output.exists() && !force {
+        anyhow::bail!("{}: already exists (use --force to replace it)", output.display());
+    }
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(1000);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{msg:>9} [{bar:40}] {percent:>3}% {elapsed}")
+                .expect("a valid template")
+                .progress_chars("=> "),
+        );
+        bar
+    });
+    let progress_bar = bar.clone();
+    let options = cube::ConvertOptions {
+        budget_bytes: budget_mib.max(1) << 20,
+        progress: Some(Box::new(move |fraction, phase| {
+            if let Some(bar) = &progress_bar {
+                bar.set_message(phase.to_string());
+                bar.set_position((fraction * 1000.0) as u64);
+            }
+        })),
+    };
+    let report = cube::convert(&input, &output, &options)
+        .with_context(|| format!("converting {}", input.display()))?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    for note in &report.notes {
+        eprintln!("note: {note}");
+    }
+    let seconds = report.elapsed.as_secs_f64();
+    println!(
+        "{} -> {}: {} cube, {} pyramid levels, XY mipmaps {:?}, {:.1} MB in {:.2} s ({:.0} MB/s)",
+        input.display(),
+        output.display(),
+        report.shape,
+        report.levels.len(),
+        report.mipmaps,
+        report.input_bytes as f64 / 1e6,
+        seconds,
+        report.input_bytes as f64 / 1e6 / seconds.max(1e-9),
+    );
+    Ok(())
+}

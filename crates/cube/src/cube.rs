@@ -1,0 +1,396 @@
+//! [`Cube`]: one open file, whatever its format, seen as a pyramid of bricked levels.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, OnceLock};
+
+use ndarray::{s, Array3};
+use serde::Serialize;
+
+use crate::bricks::{Brick, BrickGrid, BrickId, SharedBrick};
+use crate::cache::{BrickCache, BrickKey};
+use crate::error::{CubeError, Result};
+use crate::fits::{is_gzip, FitsCube};
+use crate::geometry::{Region, Shape3};
+use crate::header::{AxesDescription, Header};
+use crate::idia::IdiaCube;
+use crate::level::{Level, LevelLadder, SumCount};
+use crate::stats::{Histogram, Statistics, StatsAccumulator};
+
+/// How much full-resolution data one step of a streaming computation (a level computed from
+/// the full cube, statistics) holds at once.
+pub const STREAMING_SLAB_BYTES: usize = 64 << 20;
+
+static NEXT_CUBE_ID: AtomicU64 = AtomicU64::new(1);
+
+/// The file formats a cube can come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Format {
+    /// FITS.
+    Fits,
+    /// gzip-compressed FITS.
+    FitsGzip,
+    /// IDIA-schema HDF5.
+    Hdf5,
+}
+
+impl Format {
+    /// A short name for listings.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Fits => "fits",
+            Format::FitsGzip => "fits.gz",
+            Format::Hdf5 => "hdf5",
+        }
+    }
+}
+
+enum Source {
+    Fits(FitsCube),
+    Idia(IdiaCube),
+}
+
+/// A level as a client sees it: its factors, its shape and its bricks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct LevelInfo {
+    /// The level.
+    #[serde(flatten)]
+    pub level: Level,
+    /// Its shape in its own voxels `[x, y, z]`.
+    pub dimensions: [usize; 3],
+    /// Bricks along x, y and z.
+    pub bricks: [usize; 3],
+    /// True when the file stores the level (otherwise it is computed on demand and cached).
+    pub stored: bool,
+}
+
+/// An open cube. Cheap to share behind an `Arc`; every method takes `&self` and is safe to call
+/// from several threads (file access is serialised inside the format readers).
+pub struct Cube {
+    id: u64,
+    path: PathBuf,
+    format: Format,
+    source: Source,
+    shape: Shape3,
+    ladder: LevelLadder,
+    statistics: OnceLock<Statistics>,
+}
+
+/// Which format a file is in, by its first bytes (never by its name).
+pub fn detect_format(path: &Path) -> Result<Format> {
+    let io_error = |cause| CubeError::Io { path: path.to_path_buf(), cause };
+    let mut file = std::fs::File::open(path).map_err(io_error)?;
+    let mut start = [0u8; 80];
+    let read = read_up_to(&mut file, &mut start).map_err(io_error)?;
+    const HDF5_SIGNATURE: &[u8; 8] = b"\x89HDF\r\n\x1a\n";
+    if read >= 8 && &start[..8] == HDF5_SIGNATURE {
+        return Ok(Format::Hdf5);
+    }
+    if read >= 2 && start[..2] == [0x1f, 0x8b] {
+        return Ok(Format::FitsGzip);
+    }
+    if read >= 9 && &start[..9] == b"SIMPLE  =" {
+        return Ok(Format::Fits);
+    }
+    // HDF5 allows a user block before the superblock, at a power of two from 512 on.
+    use std::io::{Seek, SeekFrom};
+    let length = file.metadata().map_err(io_error)?.len();
+    let mut offset = 512u64;
+    while offset + 8 <= length {
+        let mut signature = [0u8; 8];
+        file.seek(SeekFrom::Start(offset)).map_err(io_error)?;
+        if file.read_exact(&mut signature).is_ok() && &signature == HDF5_SIGNATURE {
+            return Ok(Format::Hdf5);
+        }
+        offset *= 2;
+    }
+    let reason = if read == 0 {
+        "the file is empty".to_string()
+    } else if start[..read].iter().all(|b| b.is_ascii_graphic() || b.is_ascii_whitespace()) {
+        let text = String::from_utf8_lossy(&start[..read.min(24)]);
+        format!("it starts with the text {:?}, not a FITS header or the HDF5 signature", text)
+    } else {
+        format!("it starts with bytes {:02x?}, neither FITS nor HDF5", &start[..read.min(8)])
+    };
+    Err(CubeError::UnknownFormat { path: path.to_path_buf(), reason })
+}
+
+fn read_up_to(file: &mut std::fs::File, buffer: &mut [u8]) -> std::io::Result<usize> {
+    let mut filled = 0;
+    while filled < buffer.len() {
+        match file.read(&mut buffer[filled..])? {
+            0 => break,
+            n => filled += n,
+        }
+    }
+    Ok(filled)
+}
+
+impl Cube {
+    /// Opens a FITS, gzip-compressed FITS or IDIA HDF5 file. Reads only headers and metadata.
+    pub fn open(path: impl AsRef<Path>) -> Result<Cube> {
+        let path = path.as_ref();
+        let format = detect_format(path)?;
+        let source = match format {
+            Format::Fits | Format::FitsGzip => Source::Fits(FitsCube::open(path)?),
+            Format::Hdf5 => Source::Idia(IdiaCube::open(path)?),
+        };
+        debug_assert_eq!(format == Format::FitsGzip, is_gzip(path));
+        let shape = match &source {
+            Source::Fits(fits) => fits.shape,
+            Source::Idia(idia) => idia.shape,
+        };
+        let statistics = OnceLock::new();
+        if let Source::Idia(IdiaCube { statistics: Some(stored), .. }) = &source {
+            let _ = statistics.set(stored.clone());
+        }
+        Ok(Cube {
+            id: NEXT_CUBE_ID.fetch_add(1, Ordering::Relaxed),
+            path: path.to_path_buf(),
+            format,
+            source,
+            shape,
+            ladder: LevelLadder::for_shape(shape),
+            statistics,
+        })
+    }
+
+    /// Process-unique id of this open cube (the cache key).
+    pub fn id(&self) -> u64 {
+        self.id
+    }
+
+    /// The file it was opened from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Its format.
+    pub fn format(&self) -> Format {
+        self.format
+    }
+
+    /// Full-resolution shape.
+    pub fn shape(&self) -> Shape3 {
+        self.shape
+    }
+
+    /// The levels it has.
+    pub fn ladder(&self) -> &LevelLadder {
+        &self.ladder
+    }
+
+    /// The header cards.
+    pub fn header(&self) -> &Header {
+        match &self.source {
+            Source::Fits(fits) => &fits.header,
+            Source::Idia(idia) => &idia.header,
+        }
+    }
+
+    /// The axis description.
+    pub fn axes(&self) -> &AxesDescription {
+        match &self.source {
+            Source::Fits(fits) => &fits.axes,
+            Source::Idia(idia) => &idia.axes,
+        }
+    }
+
+    /// Things a user should be told about how this file is served.
+    pub fn notes(&self) -> &[String] {
+        match &self.source {
+            Source::Fits(fits) => &fits.notes,
+            Source::Idia(idia) => &idia.notes,
+        }
+    }
+
+    /// The FITS source, when the cube is one (the converter needs its BITPIX and header).
+    pub fn fits(&self) -> Option<&FitsCube> {
+        match &self.source {
+            Source::Fits(fits) => Some(fits),
+            Source::Idia(_) => None,
+        }
+    }
+
+    /// True when the file stores `level` (the full cube always is).
+    pub fn stores(&self, level: Level) -> bool {
+        match &self.source {
+            Source::Fits(_) => level == Level::FULL,
+            Source::Idia(idia) => idia.stores(level),
+        }
+    }
+
+    /// Every level with its shape and brick counts, finest first.
+    pub fn levels(&self) -> Vec<LevelInfo> {
+        self.ladder
+            .levels()
+            .into_iter()
+            .map(|level| {
+                let grid = BrickGrid::new(level.shape(self.shape));
+                LevelInfo {
+                    level,
+                    dimensions: grid.level_shape.to_array(),
+                    bricks: grid.counts,
+                    stored: self.stores(level),
+                }
+            })
+            .collect()
+    }
+
+    /// Fails unless `level` is on this cube's ladder.
+    pub fn check_level(&self, level: Level) -> Result<()> {
+        if self.ladder.contains(level) {
+            Ok(())
+        } else {
+            Err(CubeError::UnknownLevel {
+                path: self.path.clone(),
+                level,
+                xy: self.ladder.xy.clone(),
+                z: self.ladder.z.clone(),
+            })
+        }
+    }
+
+    /// The brick grid of `level`.
+    pub fn grid(&self, level: Level) -> Result<BrickGrid> {
+        self.check_level(level)?;
+        Ok(BrickGrid::new(level.shape(self.shape)))
+    }
+
+    /// Bricks of `level` that a crop box in full-resolution voxels touches, in id order.
+    pub fn bricks_for_crop(&self, level: Level, crop: &Region) -> Result<Vec<BrickId>> {
+        let grid = self.grid(level)?;
+        if !crop.fits_in(self.shape) || crop.is_empty() {
+            return Err(CubeError::RegionOutside {
+                path: self.path.clone(),
+                region: *crop,
+                level: Level::FULL,
+                shape: self.shape,
+            });
+        }
+        Ok(grid.bricks_touching(&level.region_from_full(crop)))
+    }
+
+    /// A box of `level` in that level's voxels, `[z][y][x]`. Read from the file when it stores
+    /// the level; otherwise averaged from the full cube slab by slab, holding at most
+    /// [`STREAMING_SLAB_BYTES`] of full-resolution data at a time.
+    pub fn read_region(&self, level: Level, region: &Region) -> Result<Array3<f32>> {
+        self.check_level(level)?;
+        let level_shape = level.shape(self.shape);
+        if !region.fits_in(level_shape) {
+            return Err(CubeError::RegionOutside {
+                path: self.path.clone(),
+                region: *region,
+                level,
+                shape: level_shape,
+            });
+        }
+        match &self.source {
+            Source::Fits(fits) if level == Level::FULL => fits.read_region(region),
+            Source::Idia(idia) if idia.stores(level) => idia.read_region(level, region),
+            _ => self.compute_region(level, region),
+        }
+    }
+
+    fn read_full(&self, region: &Region) -> Result<Array3<f32>> {
+        match &self.source {
+            Source::Fits(fits) => fits.read_region(region),
+            Source::Idia(idia) => idia.read_region(Level::FULL, region),
+        }
+    }
+
+    fn compute_region(&self, level: Level, region: &Region) -> Result<Array3<f32>> {
+        let full = level.full_region_of(region, self.shape);
+        let plane_bytes = full.shape().x * full.shape().y * std::mem::size_of::<f32>();
+        // Slabs hold whole cells along z, so each slab completes its own output planes.
+        let factor_z = level.z as usize;
+        let planes_per_slab =
+            ((STREAMING_SLAB_BYTES / plane_bytes.max(1)) / factor_z).max(1) * factor_z;
+        let mut out = Array3::<f32>::zeros(region.shape().array_dim());
+        let mut z = full.start[2];
+        while z < full.end[2] {
+            let slab_end = (z + planes_per_slab).min(full.end[2]);
+            let slab = Region {
+                start: [full.start[0], full.start[1], z],
+                end: [full.end[0], full.end[1], slab_end],
+            };
+            let values = self.read_full(&slab)?;
+            let means = SumCount::of_values(values.view(), level.factors()).means();
+            let out_z = (z - full.start[2]) / factor_z;
+            out.slice_mut(s![out_z..out_z + means.dim().0, .., ..]).assign(&means);
+            z = slab_end;
+        }
+        Ok(out)
+    }
+
+    /// Reads (or computes) one brick without the cache.
+    pub fn read_brick(&self, level: Level, id: BrickId) -> Result<Brick> {
+        let grid = self.grid(level)?;
+        let region = grid.region_of(id).ok_or_else(|| CubeError::UnknownBrick {
+            path: self.path.clone(),
+            level,
+            id: id.0,
+            count: grid.brick_count(),
+        })?;
+        let values = self.read_region(level, &region)?;
+        Ok(Brick { level, id, region, values })
+    }
+
+    /// One brick through `cache`.
+    pub fn brick(&self, level: Level, id: BrickId, cache: &BrickCache) -> Result<SharedBrick> {
+        let key = BrickKey { cube: self.id, level, brick: id };
+        cache.get_or_load(key, || self.read_brick(level, id).map(Arc::new))
+    }
+
+    /// Whole-cube statistics with a histogram: read from the file when it has them, otherwise
+    /// computed once (two streaming passes over the full cube) and kept.
+    pub fn statistics(&self) -> Result<&Statistics> {
+        if let Some(stats) = self.statistics.get() {
+            return Ok(stats);
+        }
+        let computed = self.compute_statistics()?;
+        Ok(self.statistics.get_or_init(|| computed))
+    }
+
+    fn channel_slabs(&self) -> impl Iterator<Item = Region> {
+        let shape = self.shape;
+        let plane_bytes = shape.x * shape.y * std::mem::size_of::<f32>();
+        let planes = (STREAMING_SLAB_BYTES / plane_bytes.max(1)).max(1);
+        (0..shape.z).step_by(planes).map(move |z| Region {
+            start: [0, 0, z],
+            end: [shape.x, shape.y, (z + planes).min(shape.z)],
+        })
+    }
+
+    fn compute_statistics(&self) -> Result<Statistics> {
+        let mut totals = StatsAccumulator::default();
+        for slab in self.channel_slabs() {
+            let values = self.read_full(&slab)?;
+            totals.add_slice(values.as_slice().expect("contiguous"));
+        }
+        let histogram = match totals.range() {
+            Some((min, max)) => {
+                let bins = Histogram::bin_count_for_plane(self.shape.x, self.shape.y);
+                let mut histogram = Histogram::new(min as f64, max as f64, bins);
+                for slab in self.channel_slabs() {
+                    histogram.add_all(self.read_full(&slab)?.iter().copied());
+                }
+                Some(histogram)
+            }
+            None => None,
+        };
+        Ok(totals.finish(histogram))
+    }
+}
+
+impl std::fmt::Debug for Cube {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Cube")
+            .field("path", &self.path)
+            .field("format", &self.format)
+            .field("shape", &self.shape)
+            .finish()
+    }
+}

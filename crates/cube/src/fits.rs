@@ -1,0 +1,348 @@
+//! FITS cubes through cfitsio.
+//!
+//! cfitsio does the format work that is easy to get subtly wrong: BITPIX conversion, BSCALE and
+//! BZERO, BLANK (which it honours for integer data only, as the standard says, so a stray
+//! `BLANK` on float data is ignored), gzip-compressed files and image extensions. Every read asks
+//! for float32 with NaN as the substitute for undefined pixels.
+//!
+//! cfitsio may be built without thread safety, and its handles are not safe to share, so every
+//! call here runs under one process-wide lock. Reads are box reads (`fits_read_subset`), so a
+//! brick costs only its own voxels.
+//!
+//! A gzip-compressed file is decompressed into memory by cfitsio when opened: serve or convert
+//! such files only when their uncompressed size fits in memory.
+
+use std::ffi::{CStr, CString};
+use std::os::raw::{c_char, c_int, c_long, c_void};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use fitsio_sys as ffi;
+use ndarray::Array3;
+
+use crate::error::{invalid, CubeError, Result};
+use crate::geometry::{Region, Shape3};
+use crate::header::{AxesDescription, Header, HeaderValue};
+
+static CFITSIO: Mutex<()> = Mutex::new(());
+
+const IMAGE_HDU: c_int = 0;
+const TFLOAT: c_int = 42;
+const READONLY: c_int = 0;
+const MAX_AXES: usize = 9;
+
+struct Handle(*mut ffi::fitsfile);
+
+// SAFETY: the pointer is only dereferenced by cfitsio while `CFITSIO` is held.
+unsafe impl Send for Handle {}
+
+/// An open FITS cube: the first HDU holding an image of rank 2 or more.
+pub struct FitsCube {
+    path: PathBuf,
+    handle: Mutex<Handle>,
+    /// Every axis length, FITS order.
+    naxes: Vec<usize>,
+    /// Which FITS axis (0-based) is the spectral one, if the rank has one.
+    spectral_axis: Option<usize>,
+    /// BITPIX of the image.
+    pub bitpix: i32,
+    /// 1-based HDU number of the image (1 is the primary HDU).
+    pub hdu_number: i32,
+    /// The image HDU's header.
+    pub header: Header,
+    /// The shape served: x, y and the spectral axis.
+    pub shape: Shape3,
+    /// Axis description in FITS order.
+    pub axes: AxesDescription,
+    /// Things a user should know about how the file is served (e.g. only the first Stokes).
+    pub notes: Vec<String>,
+}
+
+fn status_message(status: c_int) -> String {
+    let mut text = [0 as c_char; 31];
+    let mut detail = [0 as c_char; 81];
+    // SAFETY: cfitsio writes at most 30 (+ NUL) and 80 (+ NUL) characters.
+    let mut message = unsafe {
+        ffi::ffgerr(status, text.as_mut_ptr());
+        CStr::from_ptr(text.as_ptr()).to_string_lossy().into_owned()
+    };
+    // The error stack holds the specific reason (e.g. which keyword was illegal).
+    // SAFETY: as above; ffgmsg returns 0 once the stack is empty.
+    while unsafe { ffi::ffgmsg(detail.as_mut_ptr()) } != 0 {
+        let line = unsafe { CStr::from_ptr(detail.as_ptr()) }.to_string_lossy();
+        if !line.trim().is_empty() {
+            message.push_str("; ");
+            message.push_str(line.trim());
+        }
+    }
+    message
+}
+
+fn check(path: &Path, status: c_int) -> Result<()> {
+    if status == 0 {
+        Ok(())
+    } else {
+        Err(CubeError::Fits { path: path.to_path_buf(), message: status_message(status) })
+    }
+}
+
+impl FitsCube {
+    /// Opens `path` and finds its image.
+    pub fn open(path: &Path) -> Result<FitsCube> {
+        let _lock = CFITSIO.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let name = CString::new(path.as_os_str().as_encoded_bytes())
+            .map_err(|_| invalid(path, "file name contains a NUL byte"))?;
+        let mut raw: *mut ffi::fitsfile = std::ptr::null_mut();
+        let mut status: c_int = 0;
+        // SAFETY: `name` is NUL-terminated; cfitsio fills `raw` on success.
+        unsafe { ffi::ffopen(&mut raw, name.as_ptr(), READONLY, &mut status) };
+        check(path, status)?;
+        let handle = Handle(raw);
+        let close_on_error = |error: CubeError| {
+            let mut ignored = 0;
+            // SAFETY: the handle was opened above and is not used again.
+            unsafe { ffi::ffclos(handle.0, &mut ignored) };
+            error
+        };
+        let found = Self::find_image(path, handle.0).map_err(close_on_error)?;
+        let (hdu_number, bitpix, naxes, header) = found;
+        let mut cube = FitsCube {
+            path: path.to_path_buf(),
+            handle: Mutex::new(handle),
+            spectral_axis: None,
+            bitpix,
+            hdu_number,
+            axes: AxesDescription::from_header(&header, naxes.len()),
+            header,
+            naxes,
+            shape: Shape3::new(0, 0, 0),
+            notes: Vec::new(),
+        };
+        cube.choose_axes()?;
+        Ok(cube)
+    }
+
+    /// The first HDU with an image of rank ≥ 2: the primary HDU, or the first image extension
+    /// when the primary holds no data (as in MUSE cubes).
+    fn find_image(path: &Path, raw: *mut ffi::fitsfile) -> Result<(i32, i32, Vec<usize>, Header)> {
+        let mut status: c_int = 0;
+        let mut hdu_count: c_int = 0;
+        // SAFETY: valid handle, out-pointers to locals.
+        unsafe { ffi::ffthdu(raw, &mut hdu_count, &mut status) };
+        check(path, status)?;
+        for hdu in 1..=hdu_count {
+            let mut hdu_type: c_int = 0;
+            unsafe { ffi::ffmahd(raw, hdu, &mut hdu_type, &mut status) };
+            check(path, status)?;
+            if hdu_type != IMAGE_HDU {
+                continue;
+            }
+            let mut bitpix: c_int = 0;
+            let mut naxis: c_int = 0;
+            let mut naxes = [0 as ffi::LONGLONG; MAX_AXES];
+            unsafe {
+                ffi::ffgiprll(
+                    raw,
+                    MAX_AXES as c_int,
+                    &mut bitpix,
+                    &mut naxis,
+                    naxes.as_mut_ptr(),
+                    &mut status,
+                )
+            };
+            check(path, status)?;
+            if naxis < 2 {
+                continue;
+            }
+            if naxis as usize > MAX_AXES {
+                return Err(invalid(path, format!("NAXIS = {naxis} is more than {MAX_AXES}")));
+            }
+            let naxes: Vec<usize> = naxes[..naxis as usize].iter().map(|&n| n as usize).collect();
+            if naxes.contains(&0) {
+                return Err(invalid(path, format!("HDU {hdu} has an empty axis: {naxes:?}")));
+            }
+            Self::check_data_present(path, raw, bitpix, &naxes)?;
+            let header = Self::read_header(path, raw)?;
+            return Ok((hdu, bitpix, naxes, header));
+        }
+        Err(invalid(path, "no HDU holds an image of two or more axes"))
+    }
+
+    /// A truncated file opens fine in cfitsio and fails only when the missing voxels are read;
+    /// refuse it up front instead. (A gzip file's inflated length is not known from its size;
+    /// a truncated gzip stream fails when cfitsio inflates it at open.)
+    fn check_data_present(
+        path: &Path,
+        raw: *mut ffi::fitsfile,
+        bitpix: c_int,
+        naxes: &[usize],
+    ) -> Result<()> {
+        let mut status = 0;
+        let (mut header_start, mut data_start, mut data_end): (
+            ffi::LONGLONG,
+            ffi::LONGLONG,
+            ffi::LONGLONG,
+        ) = (0, 0, 0);
+        unsafe {
+            ffi::ffghadll(raw, &mut header_start, &mut data_start, &mut data_end, &mut status)
+        };
+        check(path, status)?;
+        let data_bytes =
+            naxes.iter().product::<usize>() as u64 * (bitpix.unsigned_abs() / 8) as u64;
+        let needed = data_start as u64 + data_bytes;
+        let on_disk = std::fs::metadata(path)
+            .map_err(|cause| CubeError::Io { path: path.to_path_buf(), cause })?
+            .len();
+        let compressed = is_gzip(path);
+        if !compressed && on_disk < needed {
+            return Err(invalid(
+                path,
+                format!(
+                    "truncated: the header promises {data_bytes} bytes of data from byte \
+                     {data_start}, but the file has only {on_disk} bytes"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn read_header(path: &Path, raw: *mut ffi::fitsfile) -> Result<Header> {
+        let mut status = 0;
+        let (mut key_count, mut more) = (0, 0);
+        unsafe { ffi::ffghsp(raw, &mut key_count, &mut more, &mut status) };
+        check(path, status)?;
+        let mut header = Header::default();
+        for index in 1..=key_count {
+            let mut key = [0 as c_char; 80];
+            let mut value = [0 as c_char; 80];
+            let mut comment = [0 as c_char; 80];
+            unsafe {
+                ffi::ffgkyn(
+                    raw,
+                    index,
+                    key.as_mut_ptr(),
+                    value.as_mut_ptr(),
+                    comment.as_mut_ptr(),
+                    &mut status,
+                )
+            };
+            check(path, status)?;
+            let key = unsafe { CStr::from_ptr(key.as_ptr()) }.to_string_lossy().trim().to_string();
+            if key.is_empty() || matches!(key.as_str(), "COMMENT" | "HISTORY" | "CONTINUE" | "END")
+            {
+                continue;
+            }
+            let value = unsafe { CStr::from_ptr(value.as_ptr()) }.to_string_lossy().into_owned();
+            if let Some(parsed) = HeaderValue::parse(&value) {
+                header.insert(&key, parsed);
+            }
+        }
+        Ok(header)
+    }
+
+    /// Decides which FITS axes are x, y and spectral. x and y are always axes 1 and 2. In a 4-D
+    /// file the spectral axis is axis 3 unless CTYPE3 is STOKES (as some CASA exports write),
+    /// in which case it is axis 4; only the first Stokes plane is served.
+    fn choose_axes(&mut self) -> Result<()> {
+        let rank = self.naxes.len();
+        let ctype = |n: usize| self.header.string(&format!("CTYPE{n}")).unwrap_or("").trim();
+        let spectral = match rank {
+            2 => None,
+            3 => Some(2),
+            _ if ctype(3).eq_ignore_ascii_case("STOKES") => Some(3),
+            _ => Some(2),
+        };
+        for (axis, &length) in self.naxes.iter().enumerate().skip(2) {
+            if Some(axis) == spectral {
+                continue;
+            }
+            if length > 1 {
+                let name = if ctype(axis + 1).is_empty() { "unnamed" } else { ctype(axis + 1) };
+                self.notes.push(format!(
+                    "axis {} ({name}) has {length} planes; only the first is served",
+                    axis + 1
+                ));
+            }
+        }
+        self.spectral_axis = spectral;
+        let depth = spectral.map_or(1, |axis| self.naxes[axis]);
+        self.shape = Shape3::new(self.naxes[0], self.naxes[1], depth);
+        Ok(())
+    }
+
+    /// The file this cube was opened from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Reads a box of full-resolution voxels as float32 `[z][y][x]`, NaN for blanks.
+    pub fn read_region(&self, region: &Region) -> Result<Array3<f32>> {
+        if !region.fits_in(self.shape) {
+            return Err(CubeError::RegionOutside {
+                path: self.path.clone(),
+                region: *region,
+                level: crate::Level::FULL,
+                shape: self.shape,
+            });
+        }
+        let extent = region.shape();
+        let mut out = Array3::<f32>::zeros(extent.array_dim());
+        if region.is_empty() {
+            return Ok(out);
+        }
+        // cfitsio boxes are 1-based and inclusive, over every axis of the file.
+        let rank = self.naxes.len();
+        let mut first = vec![1 as c_long; rank];
+        let mut last = vec![1 as c_long; rank];
+        let mut step = vec![1 as c_long; rank];
+        for axis in 0..2 {
+            first[axis] = region.start[axis] as c_long + 1;
+            last[axis] = region.end[axis] as c_long;
+        }
+        if let Some(axis) = self.spectral_axis {
+            first[axis] = region.start[2] as c_long + 1;
+            last[axis] = region.end[2] as c_long;
+        }
+        let mut null_value = f32::NAN;
+        let mut any_null: c_int = 0;
+        let mut status: c_int = 0;
+        let buffer = out.as_slice_mut().expect("a new array is contiguous");
+        let _lock = CFITSIO.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let handle = self.handle.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        // SAFETY: `buffer` holds exactly the box's voxel count of f32; cfitsio writes that many.
+        unsafe {
+            ffi::ffmahd(handle.0, self.hdu_number, std::ptr::null_mut(), &mut status);
+            ffi::ffgsv(
+                handle.0,
+                TFLOAT,
+                first.as_mut_ptr(),
+                last.as_mut_ptr(),
+                step.as_mut_ptr(),
+                &mut null_value as *mut f32 as *mut c_void,
+                buffer.as_mut_ptr() as *mut c_void,
+                &mut any_null,
+                &mut status,
+            )
+        };
+        check(&self.path, status)?;
+        Ok(out)
+    }
+}
+
+impl Drop for FitsCube {
+    fn drop(&mut self) {
+        let _lock = CFITSIO.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let handle = self.handle.get_mut().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let mut status = 0;
+        // SAFETY: opened in `open`, closed exactly once here.
+        unsafe { ffi::ffclos(handle.0, &mut status) };
+    }
+}
+
+/// True when the file starts with the gzip magic bytes.
+pub(crate) fn is_gzip(path: &Path) -> bool {
+    use std::io::Read;
+    let mut magic = [0u8; 2];
+    std::fs::File::open(path).and_then(|mut file| file.read_exact(&mut magic)).is_ok()
+        && magic == [0x1f, 0x8b]
+}

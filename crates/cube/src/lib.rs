@@ -1,0 +1,50 @@
+//! Cube access for carta-volume: the one crate that knows file formats.
+//!
+//! A [`Cube`] is an open FITS, gzip-compressed FITS or IDIA-schema HDF5 file, seen as a pyramid
+//! of [`Level`]s (power-of-two NaN-ignoring means, with independent XY and Z factors), each cut
+//! into 64³ bricks named by a stable [`BrickId`]. Bricks are read alone through box reads, so a
+//! cube far larger than memory can be served; levels a file does not store are averaged from
+//! the full cube on demand, only for the bricks asked for, and kept in a shared
+//! [`BrickCache`] with a byte budget. [`convert`] writes a FITS cube as an IDIA HDF5 file that
+//! CARTA opens, plus the whole pyramid, in a single bounded-memory stream.
+//!
+//! The crate must not know about sockets, codecs, rendering or any host: it hands out plain
+//! `ndarray` arrays indexed `[z][y][x]` (x fastest) with NaN for blanks.
+//!
+//! ```no_run
+//! use cube::{BrickCache, Cube, Region};
+//! let cube = Cube::open("galaxy.fits")?;
+//! let cache = BrickCache::new(256 << 20);
+//! let level = cube.ladder().coarsest();
+//! for id in cube.bricks_for_crop(level, &cube.shape().full_region())? {
+//!     let brick = cube.brick(level, id, &cache)?;
+//!     println!("brick {} covers {}", id.0, brick.region);
+//! }
+//! # Ok::<(), cube::CubeError>(())
+//! ```
+#![deny(missing_docs)]
+
+mod bricks;
+mod cache;
+pub mod convert;
+mod cube;
+mod error;
+mod fits;
+pub mod fits_writer;
+mod geometry;
+mod header;
+pub mod idia;
+mod level;
+mod stats;
+pub mod synthetic;
+
+pub use bricks::{Brick, BrickGrid, BrickId, SharedBrick, BRICK_SIZE};
+pub use cache::{BrickCache, BrickKey, CacheCounters};
+pub use convert::{convert, ConvertOptions, ConvertReport};
+pub use cube::{detect_format, Cube, Format, LevelInfo, STREAMING_SLAB_BYTES};
+pub use error::{CubeError, Result};
+pub use fits::FitsCube;
+pub use geometry::{Region, Shape3};
+pub use header::{AxesDescription, Axis, Beam, Header, HeaderValue};
+pub use level::{downsample, Level, LevelLadder, SumCount};
+pub use stats::{Histogram, Statistics, StatsAccumulator};
