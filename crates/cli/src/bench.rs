@@ -26,13 +26,17 @@ pub enum BenchCommand {
         /// Append one CSV row per run here.
         #[arg(long)]
         csv: Option<PathBuf>,
+        /// Convert this FITS file instead of a fresh synthetic one; when it does not exist, the
+        /// synthetic cube is written there and kept for later runs.
+        #[arg(long)]
+        input: Option<PathBuf>,
     },
 }
 
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
-        BenchCommand::Convert { shape, repeat, work_dir, csv } => {
-            bench_convert(&shape, repeat, work_dir, csv)
+        BenchCommand::Convert { shape, repeat, work_dir, csv, input } => {
+            bench_convert(&shape, repeat, work_dir, csv, input)
         }
     }
 }
@@ -104,16 +108,20 @@ fn bench_convert(
     repeat: usize,
     work_dir: Option<PathBuf>,
     csv: Option<PathBuf>,
+    input: Option<PathBuf>,
 ) -> Result<()> {
     let shape = parse_shape(shape)?;
     let temporary = tempfile::Builder::new()
         .prefix("cvol-bench-")
         .tempdir_in(work_dir.clone().unwrap_or_else(std::env::temp_dir))?;
     let dir = temporary.path();
-    let input = dir.join("bench.fits");
-    eprintln!("writing a synthetic {shape} radio cube to {}", input.display());
-    cube::synthetic::CubeSpec::radio(shape, 7)
-        .write_fits(&input, cube::fits_writer::FitsSpec::float32(vec![]))?;
+    let input = input.unwrap_or_else(|| dir.join("bench.fits"));
+    if !input.exists() {
+        eprintln!("writing a synthetic {shape} radio cube to {}", input.display());
+        cube::synthetic::CubeSpec::radio(shape, 7)
+            .write_fits(&input, cube::fits_writer::FitsSpec::float32(vec![]))?;
+    }
+    let shape = cube::Cube::open(&input)?.shape();
     let input_bytes = std::fs::metadata(&input)?.len() as f64;
     let exe = std::env::current_exe()?;
 

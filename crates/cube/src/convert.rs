@@ -219,7 +219,12 @@ fn chunked_like_fits2idia(
 
 impl<'a> Writer<'a> {
     fn create(path: &Path, fits: &FitsCube, options: &'a ConvertOptions) -> Result<Self> {
-        let file = hdf5::File::create(path).in_file(path)?;
+        // Swizzled writes are runs of a few KiB; with HDF5's default 64 KiB sieve buffer each run
+        // would first read back the file region it lands in. A small sieve writes them directly.
+        let file = hdf5::File::with_options()
+            .with_fapl(|fapl| fapl.sieve_buf_size(4096))
+            .create(path)
+            .in_file(path)?;
         let root = file.create_group("0").in_file(path)?;
         let shape = fits.shape;
         let four_d = fits.header.number("NAXIS").map_or(false, |n| n >= 4.0);
@@ -344,11 +349,18 @@ impl<'a> Writer<'a> {
         let plane = shape.x * shape.y;
         let planes_per_slab = (self.options.budget_bytes / (plane * 4).max(1)).clamp(1, shape.z);
         let bins = self.channel_histograms.dim().1;
+        let (mut read_time, mut write_time, mut statistics_time, mut mipmap_time) =
+            (Duration::ZERO, Duration::ZERO, Duration::ZERO, Duration::ZERO);
         for z0 in (0..shape.z).step_by(planes_per_slab) {
             let z1 = (z0 + planes_per_slab).min(shape.z);
+            let started = Instant::now();
             let slab =
                 fits.read_region(&Region { start: [0, 0, z0], end: [shape.x, shape.y, z1] })?;
+            read_time += started.elapsed();
+            let started = Instant::now();
             self.write_box(&self.data, slab.view(), [z0, 0, 0])?;
+            write_time += started.elapsed();
+            let started = Instant::now();
 
             // Statistics and histograms, one channel per task.
             let per_channel: Vec<(StatsAccumulator, Vec<i64>)> = slab
@@ -373,6 +385,8 @@ impl<'a> Writer<'a> {
                 self.channel_histograms.row_mut(z0 + offset).assign(&Array1::from(counts));
             }
 
+            statistics_time += started.elapsed();
+            let started = Instant::now();
             let mut sums: Option<SumCount> = None;
             for (factor, dataset) in &self.mipmaps {
                 let next = match &sums {
@@ -384,8 +398,10 @@ impl<'a> Writer<'a> {
                 self.write_box(dataset, next.means().view(), [z0, 0, 0])?;
                 sums = Some(next);
             }
+            mipmap_time += started.elapsed();
             self.progress(0.45 * z1 as f64 / shape.z as f64, "channels");
         }
+        tracing::info!(?read_time, ?write_time, ?statistics_time, ?mipmap_time, "channel pass");
         self.write_plane_statistics()?;
         Ok(())
     }
@@ -441,9 +457,14 @@ impl<'a> Writer<'a> {
         let path = self.path.clone();
         let largest_xy = *self.ladder.xy.last().unwrap() as usize;
         let row_bytes = shape.x * shape.z * 4;
-        let strip_rows = ((self.options.budget_bytes / (largest_xy * row_bytes).max(1)).max(1)
-            * largest_xy)
+        // Strips as thin as the pyramid allows (a multiple of the largest XY factor) while
+        // each read stays a few MiB: the finer levels' f64 sums are 3× the strip's size, and a
+        // taller strip buys nothing once reads are that large.
+        let rows_for_a_few_mib = ((4 << 20) / row_bytes.max(1)).max(1);
+        let strip_rows = rows_for_a_few_mib
+            .next_multiple_of(largest_xy)
             .min(shape.y.next_multiple_of(largest_xy));
+        let mut times = PhaseTimes::default();
 
         let swizzled = if shape.z > 1 {
             let group = self.root.create_group("PermutedData").in_file(&path)?;
@@ -540,8 +561,11 @@ impl<'a> Writer<'a> {
 
         for y0 in (0..shape.y).step_by(strip_rows) {
             let y1 = (y0 + strip_rows).min(shape.y);
+            let started = Instant::now();
             let strip =
                 fits.read_region(&Region { start: [0, y0, 0], end: [shape.x, y1, shape.z] })?;
+            times.read += started.elapsed();
+            let started = Instant::now();
             let rows = y1 - y0;
 
             // Per-spaxel statistics over all channels, one row per task.
@@ -574,6 +598,8 @@ impl<'a> Writer<'a> {
             .expect("sizes agree");
             self.write_rows(&spaxel_nan, nan_counts, y0)?;
 
+            times.spaxel_statistics += started.elapsed();
+            let started = Instant::now();
             if let Some(histogram) = cube_histogram.as_mut() {
                 let partial: Vec<Vec<u64>> = strip
                     .axis_iter(Axis(0))
@@ -592,6 +618,8 @@ impl<'a> Writer<'a> {
                 }
             }
 
+            times.histogram += started.elapsed();
+            let started = Instant::now();
             if let Some(dataset) = &swizzled {
                 let transposed = transpose_zyx_to_xyz(strip.view());
                 let written = if self.four_d {
@@ -602,12 +630,16 @@ impl<'a> Writer<'a> {
                 written.in_file(&path)?;
             }
 
+            times.swizzle += started.elapsed();
+            let started = Instant::now();
             self.pyramid_rows(strip.view(), &mut levels)?;
+            times.pyramid += started.elapsed();
             self.progress(0.45 + 0.55 * y1 as f64 / shape.y as f64, "rows");
         }
         for level in &mut levels {
             level.flush(&path)?;
         }
+        tracing::info!(?times, strip_rows, "row pass");
         self.write_cube_statistics(cube_histogram)?;
         Ok(())
     }
@@ -699,26 +731,37 @@ impl<'a> Writer<'a> {
     }
 }
 
-/// `[z][y][x]` to `[x][y][z]` (z fastest), in cache-sized blocks.
+/// Where the row pass spends its time (logged at info level; `CVOL_LOG=info`).
+#[derive(Debug, Default)]
+struct PhaseTimes {
+    read: Duration,
+    spaxel_statistics: Duration,
+    histogram: Duration,
+    swizzle: Duration,
+    pyramid: Duration,
+}
+
+/// `[z][y][x]` to `[x][y][z]` (z fastest). Columns are taken 16 at a time so that every cache
+/// line read from the input is used whole.
 fn transpose_zyx_to_xyz(values: ArrayView3<f32>) -> Array3<f32> {
+    const COLUMNS: usize = 16;
     let (nz, ny, nx) = values.dim();
-    let mut out = Array3::<f32>::zeros((nx, ny, nz));
-    const BLOCK: usize = 32;
-    let out_slice = out.as_slice_mut().expect("contiguous");
     let input = values.as_standard_layout();
-    let input = input.as_slice().expect("contiguous");
-    out_slice.par_chunks_mut(ny * nz).enumerate().for_each(|(x, column)| {
-        // column is out[x][..][..]: for each y, all z.
+    let input = input.as_slice().expect("standard layout");
+    let mut out = vec![0f32; nx * ny * nz];
+    out.par_chunks_mut(COLUMNS * ny * nz).enumerate().for_each(|(block, columns)| {
+        let x0 = block * COLUMNS;
+        let width = columns.len() / (ny * nz);
         for y in 0..ny {
-            let dst = &mut column[y * nz..(y + 1) * nz];
-            for z0 in (0..nz).step_by(BLOCK) {
-                for z in z0..(z0 + BLOCK).min(nz) {
-                    dst[z] = input[(z * ny + y) * nx + x];
+            for z in 0..nz {
+                let source = &input[(z * ny + y) * nx + x0..][..width];
+                for (offset, &value) in source.iter().enumerate() {
+                    columns[(offset * ny + y) * nz + z] = value;
                 }
             }
         }
     });
-    out
+    Array3::from_shape_vec((nx, ny, nz), out).expect("sizes agree")
 }
 
 fn scalar_attribute<T: hdf5::H5Type>(

@@ -1,9 +1,9 @@
 //! FITS cubes through cfitsio.
 //!
 //! cfitsio does the format work that is easy to get subtly wrong: BITPIX conversion, BSCALE and
-//! BZERO, BLANK (which it honours for integer data only, as the standard says, so a stray
-//! `BLANK` on float data is ignored), gzip-compressed files and image extensions. Every read asks
-//! for float32 with NaN as the substitute for undefined pixels.
+//! BZERO, BLANK (honoured for integer data only, as the standard says, so a stray `BLANK` on
+//! float data is ignored), gzip-compressed files and image extensions. Every read asks for
+//! float32; integer BLANK pixels become NaN, and float data passes NaN and ±Inf through as is.
 //!
 //! cfitsio may be built without thread safety, and its handles are not safe to share, so every
 //! call here runs under one process-wide lock. Reads are box reads (`fits_read_subset`), so a
@@ -303,7 +303,15 @@ impl FitsCube {
             first[axis] = region.start[2] as c_long + 1;
             last[axis] = region.end[2] as c_long;
         }
+        // With a null value cfitsio treats every IEEE special (±Inf too) in float data as
+        // undefined; float data needs no substitution since its blanks are NaN already, so only
+        // integer data (where BLANK marks blanks) gets NaN as the null value.
         let mut null_value = f32::NAN;
+        let null_pointer: *mut c_void = if self.bitpix > 0 {
+            &mut null_value as *mut f32 as *mut c_void
+        } else {
+            std::ptr::null_mut()
+        };
         let mut any_null: c_int = 0;
         let mut status: c_int = 0;
         let buffer = out.as_slice_mut().expect("a new array is contiguous");
@@ -318,7 +326,7 @@ impl FitsCube {
                 first.as_mut_ptr(),
                 last.as_mut_ptr(),
                 step.as_mut_ptr(),
-                &mut null_value as *mut f32 as *mut c_void,
+                null_pointer,
                 buffer.as_mut_ptr() as *mut c_void,
                 &mut any_null,
                 &mut status,

@@ -2,6 +2,7 @@
 //! the NaN-ignoring block mean that defines them.
 
 use ndarray::{Array3, ArrayView3, Zip};
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::bricks::BRICK_SIZE;
@@ -128,55 +129,141 @@ pub struct SumCount {
     pub count: Array3<u32>,
 }
 
+/// Adds the non-NaN values of `row`, `factor` at a time, into `sums` and `counts` (one cell per
+/// `factor` values; the last cell may take fewer). Written branch-free so it vectorises.
+#[inline]
+fn accumulate_row(row: &[f32], factor: usize, sums: &mut [f64], counts: &mut [u32]) {
+    #[inline(always)]
+    fn add(value: f32, sum: &mut f64, count: &mut u32) {
+        let present = !value.is_nan();
+        *sum += if present { value as f64 } else { 0.0 };
+        *count += present as u32;
+    }
+    match factor {
+        1 => {
+            for ((&v, s), c) in row.iter().zip(sums.iter_mut()).zip(counts.iter_mut()) {
+                add(v, s, c);
+            }
+        }
+        2 => {
+            let pairs = row.chunks_exact(2);
+            let rest = pairs.remainder();
+            let full = pairs.len();
+            for ((pair, s), c) in pairs.zip(sums.iter_mut()).zip(counts.iter_mut()) {
+                add(pair[0], s, c);
+                add(pair[1], s, c);
+            }
+            for &v in rest {
+                add(v, &mut sums[full], &mut counts[full]);
+            }
+        }
+        _ => {
+            for ((chunk, s), c) in row.chunks(factor).zip(sums.iter_mut()).zip(counts.iter_mut()) {
+                for &v in chunk {
+                    add(v, s, c);
+                }
+            }
+        }
+    }
+}
+
+fn reduced_dim(dim: (usize, usize, usize), factors: [usize; 3]) -> (usize, usize, usize) {
+    (div_ceil(dim.0, factors[2]), div_ceil(dim.1, factors[1]), div_ceil(dim.2, factors[0]))
+}
+
 impl SumCount {
     /// Sums and counts of `values` over cells of `factors` = `[fx, fy, fz]` voxels. Cells at the
     /// far edge may be partial. NaN is skipped; ±Inf takes part as IEEE arithmetic says.
     pub fn of_values(values: ArrayView3<f32>, factors: [usize; 3]) -> Self {
+        let values = values.as_standard_layout();
+        let input = values.as_slice().expect("standard layout");
+        let [fx, fy, fz] = factors;
         let (nz, ny, nx) = values.dim();
-        let out_dim =
-            (div_ceil(nz, factors[2]), div_ceil(ny, factors[1]), div_ceil(nx, factors[0]));
-        let mut sum = Array3::<f64>::zeros(out_dim);
-        let mut count = Array3::<u32>::zeros(out_dim);
-        for (z, plane) in values.outer_iter().enumerate() {
-            let oz = z / factors[2];
-            for (y, row) in plane.outer_iter().enumerate() {
-                let oy = y / factors[1];
-                let mut out_sum = sum.slice_mut(ndarray::s![oz, oy, ..]);
-                let mut out_count = count.slice_mut(ndarray::s![oz, oy, ..]);
-                for (x, &v) in row.iter().enumerate() {
-                    if !v.is_nan() {
-                        let ox = x / factors[0];
-                        out_sum[ox] += v as f64;
-                        out_count[ox] += 1;
+        let out_dim = reduced_dim((nz, ny, nx), factors);
+        let plane = (out_dim.1 * out_dim.2).max(1);
+        let mut sum = vec![0f64; out_dim.0 * out_dim.1 * out_dim.2];
+        let mut count = vec![0u32; sum.len()];
+        // Output planes are independent: each is built from its own `fz` input planes.
+        sum.par_chunks_mut(plane).zip(count.par_chunks_mut(plane)).enumerate().for_each(
+            |(out_z, (sum_plane, count_plane))| {
+                for z in out_z * fz..((out_z + 1) * fz).min(nz) {
+                    for y in 0..ny {
+                        let row = &input[(z * ny + y) * nx..(z * ny + y + 1) * nx];
+                        let out_row = (y / fy) * out_dim.2..(y / fy + 1) * out_dim.2;
+                        accumulate_row(
+                            row,
+                            fx,
+                            &mut sum_plane[out_row.clone()],
+                            &mut count_plane[out_row],
+                        );
                     }
                 }
-            }
+            },
+        );
+        Self::from_parts(out_dim, sum, count)
+    }
+
+    fn from_parts(dim: (usize, usize, usize), sum: Vec<f64>, count: Vec<u32>) -> Self {
+        Self {
+            sum: Array3::from_shape_vec(dim, sum).expect("sizes agree"),
+            count: Array3::from_shape_vec(dim, count).expect("sizes agree"),
         }
-        Self { sum, count }
     }
 
     /// Sums and counts over cells of `factors` cells of `self`.
     pub fn reduce(&self, factors: [usize; 3]) -> Self {
+        let [fx, fy, fz] = factors;
         let (nz, ny, nx) = self.sum.dim();
-        let out_dim =
-            (div_ceil(nz, factors[2]), div_ceil(ny, factors[1]), div_ceil(nx, factors[0]));
-        let mut sum = Array3::<f64>::zeros(out_dim);
-        let mut count = Array3::<u32>::zeros(out_dim);
-        for ((z, y, x), &s) in self.sum.indexed_iter() {
-            let target = (z / factors[2], y / factors[1], x / factors[0]);
-            sum[target] += s;
-            count[target] += self.count[(z, y, x)];
-        }
-        Self { sum, count }
+        let input_sum = self.sum.as_slice().expect("standard layout");
+        let input_count = self.count.as_slice().expect("standard layout");
+        let out_dim = reduced_dim((nz, ny, nx), factors);
+        let plane = (out_dim.1 * out_dim.2).max(1);
+        let mut sum = vec![0f64; out_dim.0 * out_dim.1 * out_dim.2];
+        let mut count = vec![0u32; sum.len()];
+        sum.par_chunks_mut(plane).zip(count.par_chunks_mut(plane)).enumerate().for_each(
+            |(out_z, (sum_plane, count_plane))| {
+                for z in out_z * fz..((out_z + 1) * fz).min(nz) {
+                    for y in 0..ny {
+                        let start = (z * ny + y) * nx;
+                        let row_sum = &input_sum[start..start + nx];
+                        let row_count = &input_count[start..start + nx];
+                        let out_row = (y / fy) * out_dim.2..(y / fy + 1) * out_dim.2;
+                        let sums = &mut sum_plane[out_row.clone()];
+                        let counts = &mut count_plane[out_row];
+                        if fx == 1 {
+                            for (s, v) in sums.iter_mut().zip(row_sum) {
+                                *s += v;
+                            }
+                            for (c, v) in counts.iter_mut().zip(row_count) {
+                                *c += v;
+                            }
+                            continue;
+                        }
+                        for (cell, (chunk_sum, chunk_count)) in
+                            row_sum.chunks(fx).zip(row_count.chunks(fx)).enumerate()
+                        {
+                            sums[cell] += chunk_sum.iter().sum::<f64>();
+                            counts[cell] += chunk_count.iter().sum::<u32>();
+                        }
+                    }
+                }
+            },
+        );
+        Self::from_parts(out_dim, sum, count)
     }
 
     /// The NaN-ignoring means; a cell with no non-NaN value is NaN.
     pub fn means(&self) -> Array3<f32> {
         let mut out = Array3::<f32>::zeros(self.sum.dim());
-        Zip::from(&mut out).and(&self.sum).and(&self.count).for_each(|o, &s, &c| {
+        self.means_into(out.view_mut());
+        out
+    }
+
+    /// Writes the means into `out`, which must have this shape.
+    pub fn means_into(&self, mut out: ndarray::ArrayViewMut3<f32>) {
+        Zip::from(&mut out).and(&self.sum).and(&self.count).par_for_each(|o, &s, &c| {
             *o = if c == 0 { f32::NAN } else { (s / c as f64) as f32 };
         });
-        out
     }
 }
 

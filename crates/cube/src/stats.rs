@@ -46,10 +46,17 @@ impl Histogram {
         Some((((v - self.min) / width) as usize).min(bins - 1))
     }
 
-    /// Counts every finite value of `values`.
+    /// Counts every finite value of `values` (the same binning as [`Histogram::bin_of`]).
     pub fn add_all(&mut self, values: impl IntoIterator<Item = f32>) {
+        let bins = self.counts.len();
+        let (min, max) = (self.min, self.max);
+        let width = (max - min) / bins as f64;
         for value in values {
-            if let Some(bin) = self.bin_of(value) {
+            let v = value as f64;
+            // Written as a range test so NaN and ±Inf fall out without a separate check.
+            if v >= min && v <= max {
+                let bin =
+                    if width > 0.0 { (((v - min) / width) as usize).min(bins - 1) } else { 0 };
                 self.counts[bin] += 1;
             }
         }

@@ -1,0 +1,235 @@
+//! Reading FITS in every supported flavour and IDIA HDF5, and refusing damaged files.
+
+mod common;
+
+use std::io::Write;
+
+use common::{assert_same, awkward_cube, write_fits};
+use cube::fits_writer::FitsSpec;
+use cube::synthetic::CubeSpec;
+use cube::{Cube, CubeError, HeaderValue, Level, Shape3};
+use ndarray::Array3;
+
+fn read_all(cube: &Cube) -> Array3<f32> {
+    cube.read_region(Level::FULL, &cube.shape().full_region()).expect("read the full cube")
+}
+
+#[test]
+fn float32_fits_reads_back_bit_exact_with_blanks_and_infinities() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = awkward_cube();
+    let path = write_fits(dir.path(), "awkward.fits", &spec);
+    let cube = Cube::open(&path).unwrap();
+    assert_eq!(cube.shape(), Shape3::new(67, 45, 11));
+    let values = read_all(&cube);
+    assert_same("float32 FITS", &values, &spec.to_array(), 0.0);
+    assert!(
+        values.iter().any(|v| *v == f32::INFINITY)
+            && values.iter().any(|v| *v == f32::NEG_INFINITY)
+    );
+    assert!(values.slice(ndarray::s![4, .., ..]).iter().all(|v| v.is_nan()), "all-NaN channel");
+}
+
+#[test]
+fn float64_fits_is_narrowed_to_float32() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = awkward_cube();
+    let path = dir.path().join("double.fits");
+    spec.write_fits(&path, FitsSpec { bitpix: -64, ..FitsSpec::float32(vec![]) }).unwrap();
+    assert_same("float64 FITS", &read_all(&Cube::open(&path).unwrap()), &spec.to_array(), 0.0);
+}
+
+/// Integer data: BSCALE and BZERO applied, BLANK read as NaN.
+#[test]
+fn scaled_integer_fits_applies_bscale_bzero_and_blank() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut spec = awkward_cube();
+    spec.infinite_voxels.clear(); // integers cannot hold infinities
+    for (bitpix, bscale, bzero, blank) in [(16, 1e-3, 3.0, -32768), (32, 1e-5, -1.0, -2147483648)] {
+        let path = dir.path().join(format!("int{bitpix}.fits"));
+        spec.write_fits(
+            &path,
+            FitsSpec { bitpix, bscale, bzero, blank: Some(blank), ..FitsSpec::float32(vec![]) },
+        )
+        .unwrap();
+        let cube = Cube::open(&path).unwrap();
+        assert_eq!(cube.fits().unwrap().bitpix, bitpix);
+        let got = read_all(&cube);
+        let expected = spec.to_array().mapv(|v| {
+            if v.is_nan() {
+                f32::NAN
+            } else {
+                (((v as f64 - bzero) / bscale).round() * bscale + bzero) as f32
+            }
+        });
+        assert_same(&format!("BITPIX {bitpix}"), &got, &expected, 1e-6);
+        let blanks = got.iter().filter(|v| v.is_nan()).count();
+        assert_eq!(
+            blanks,
+            spec.to_array().iter().filter(|v| v.is_nan()).count(),
+            "BITPIX {bitpix}: NaN from BLANK"
+        );
+    }
+}
+
+/// A BLANK card on float data is a common quirk (NGC 4047 has BLANK = -1): it must be ignored.
+#[test]
+fn blank_on_float_data_is_ignored() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut spec = CubeSpec::radio(Shape3::new(9, 8, 5), 3);
+    spec.noise_sigma = 0.0;
+    spec.sources.clear();
+    spec.blank_outside_ellipse = None;
+    spec.offset = -1.0; // every voxel equals the BLANK value
+    let path = dir.path().join("quirk.fits");
+    spec.write_fits(&path, FitsSpec { blank: Some(-1), ..FitsSpec::float32(vec![]) }).unwrap();
+    let values = read_all(&Cube::open(&path).unwrap());
+    assert!(values.iter().all(|&v| v == -1.0));
+}
+
+#[test]
+fn image_extension_gzip_and_size_one_stokes_axis_are_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = awkward_cube();
+    let expected = spec.to_array();
+    let variants = [
+        ("extension.fits", FitsSpec { in_extension: true, ..FitsSpec::float32(vec![]) }),
+        ("compressed.fits.gz", FitsSpec { gzip: true, ..FitsSpec::float32(vec![]) }),
+        ("stokes.fits", FitsSpec::float32(vec![0, 0, 0, 1])),
+        (
+            "all.fits.gz",
+            FitsSpec { in_extension: true, gzip: true, ..FitsSpec::float32(vec![0, 0, 0, 1]) },
+        ),
+    ];
+    for (name, fits) in variants {
+        let path = dir.path().join(name);
+        spec.write_fits(&path, fits).unwrap();
+        let cube = Cube::open(&path).unwrap();
+        assert_eq!(cube.shape(), spec.shape, "{name}");
+        assert!(cube.notes().is_empty(), "{name}: {:?}", cube.notes());
+        assert_same(name, &read_all(&cube), &expected, 0.0);
+        assert_eq!(cube.axes().axes[2].ctype, "FREQ", "{name}");
+        assert_eq!(cube.axes().bunit, "Jy/beam", "{name}");
+        assert!(cube.axes().beam.is_some(), "{name}");
+    }
+}
+
+#[test]
+fn several_stokes_planes_serve_the_first_and_say_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = awkward_cube();
+    let Shape3 { x, y, z } = spec.shape;
+    let path = dir.path().join("iquv.fits");
+    let mut writer = cube::fits_writer::FitsWriter::create(
+        &path,
+        FitsSpec { cards: spec.header_cards(), ..FitsSpec::float32(vec![x, y, z, 2]) },
+    )
+    .unwrap();
+    for channel in 0..z {
+        writer.write_values(&spec.channel(channel)).unwrap();
+    }
+    for _ in 0..z {
+        writer.write_values(&vec![99.0; x * y]).unwrap();
+    }
+    writer.finish().unwrap();
+    let cube = Cube::open(&path).unwrap();
+    assert_eq!(cube.shape(), spec.shape);
+    assert!(cube.notes().iter().any(|note| note.contains("only the first")), "{:?}", cube.notes());
+    assert_same("first Stokes", &read_all(&cube), &spec.to_array(), 0.0);
+}
+
+#[test]
+fn header_cards_keep_their_types() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_fits(dir.path(), "h.fits", &awkward_cube());
+    let cube = Cube::open(&path).unwrap();
+    let header = cube.header();
+    assert_eq!(header.get("NAXIS"), Some(&HeaderValue::Integer(3)));
+    assert_eq!(header.get("SIMPLE"), Some(&HeaderValue::Logical(true)));
+    assert_eq!(header.get("CTYPE1"), Some(&HeaderValue::String("RA---SIN".into())));
+    assert_eq!(header.get("CDELT3"), Some(&HeaderValue::Float(-2.0e4)));
+    let axes = cube.axes();
+    assert_eq!(axes.axes.len(), 3);
+    assert_eq!(axes.axes[0].crpix, 67.0 / 2.0 + 1.0);
+}
+
+fn assert_refused(path: &std::path::Path, expected_reason: &str) {
+    let error = Cube::open(path).expect_err("a damaged file must be refused");
+    let message = error.to_string();
+    let name = path.file_name().unwrap().to_string_lossy();
+    assert!(message.contains(name.as_ref()), "the error names the file: {message}");
+    assert!(
+        message.to_lowercase().contains(&expected_reason.to_lowercase()),
+        "the error says why ({expected_reason}): {message}"
+    );
+}
+
+#[test]
+fn damaged_files_are_refused_with_their_name_and_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = write_fits(dir.path(), "good.fits", &awkward_cube());
+    let bytes = std::fs::read(&good).unwrap();
+
+    let truncated = dir.path().join("truncated.fits");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    assert_refused(&truncated, "truncated");
+
+    let header_only = dir.path().join("header-only.fits");
+    std::fs::write(&header_only, &bytes[..2880]).unwrap();
+    assert_refused(&header_only, "truncated");
+
+    let wrong_bitpix = dir.path().join("bitpix.fits");
+    let mut patched = bytes.clone();
+    let card = patched.chunks(80).position(|c| c.starts_with(b"BITPIX")).unwrap() * 80;
+    patched[card..card + 80]
+        .copy_from_slice(format!("{:<80}", "BITPIX  =                   12").as_bytes());
+    std::fs::write(&wrong_bitpix, &patched).unwrap();
+    assert_refused(&wrong_bitpix, "BITPIX");
+
+    let text = dir.path().join("notes.hdf5");
+    std::fs::File::create(&text).unwrap().write_all(b"this is not a cube\n").unwrap();
+    assert_refused(&text, "not a FITS or HDF5 file");
+
+    let empty = dir.path().join("empty.fits");
+    std::fs::write(&empty, b"").unwrap();
+    assert_refused(&empty, "empty");
+
+    let missing = dir.path().join("missing.fits");
+    assert!(matches!(Cube::open(&missing), Err(CubeError::Io { .. })));
+
+    let no_data = dir.path().join("no-data.hdf5");
+    hdf5::File::create(&no_data).unwrap().create_group("0").unwrap();
+    assert_refused(&no_data, "/0/DATA");
+
+    let primary_only = dir.path().join("primary-only.fits");
+    let mut card_block = String::new();
+    for card in [
+        "SIMPLE  =                    T",
+        "BITPIX  =                    8",
+        "NAXIS   =                    0",
+        "END",
+    ] {
+        card_block.push_str(&format!("{card:<80}"));
+    }
+    std::fs::write(&primary_only, format!("{card_block:<2880}")).unwrap();
+    assert_refused(&primary_only, "no HDU holds an image");
+}
+
+#[test]
+fn reads_outside_the_cube_and_unknown_levels_are_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let cube = Cube::open(write_fits(dir.path(), "c.fits", &awkward_cube())).unwrap();
+    let outside = cube::Region { start: [0, 0, 0], end: [68, 45, 11] };
+    assert!(matches!(
+        cube.read_region(Level::FULL, &outside),
+        Err(CubeError::RegionOutside { .. })
+    ));
+    assert!(matches!(
+        cube.read_region(Level { xy: 8, z: 1 }, &cube::Region { start: [0; 3], end: [1; 3] }),
+        Err(CubeError::UnknownLevel { .. })
+    ));
+    assert!(matches!(
+        cube.read_brick(Level::FULL, cube::BrickId(2)),
+        Err(CubeError::UnknownBrick { .. })
+    ));
+}
