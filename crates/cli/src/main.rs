@@ -43,6 +43,13 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Write the demo cube (a synthetic rotating disk galaxy with noise and NaN blanking) as
+    /// FITS, convert it, and describe the result.
+    Demo {
+        /// Folder to write `demo-galaxy.fits` and `demo-galaxy.hdf5` into.
+        #[arg(long, default_value = "demo")]
+        out: PathBuf,
+    },
     /// Benchmarks that print figures and write CSV.
     Bench {
         #[command(subcommand)]
@@ -73,6 +80,7 @@ fn run(cli: Cli) -> Result<()> {
             convert(input, output, budget_mib, force)
         }
         Command::Info { file, json } => info::print(&file, json),
+        Command::Demo { out } => demo(&out),
         Command::Bench { what } => bench::run(what),
     }
 }
@@ -121,4 +129,19 @@ fn convert(input: PathBuf, output: PathBuf, budget_mib: usize, force: bool) -> R
         report.input_bytes as f64 / 1e6 / seconds.max(1e-9),
     );
     Ok(())
+}
+
+/// The demo cube's shape: not a multiple of 4 or 64 on any axis, as real cubes are not.
+pub const DEMO_SHAPE: cube::Shape3 = cube::Shape3::new(250, 230, 120);
+
+fn demo(out: &std::path::Path) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let fits = out.join("demo-galaxy.fits");
+    let hdf5 = out.join("demo-galaxy.hdf5");
+    cube::synthetic::CubeSpec::disk_galaxy(DEMO_SHAPE, 2021)
+        .write_fits(&fits, cube::fits_writer::FitsSpec::float32(vec![]))
+        .with_context(|| format!("writing {}", fits.display()))?;
+    let _ = std::fs::remove_file(&hdf5);
+    convert(fits, hdf5.clone(), 64, true)?;
+    info::print(&hdf5, false)
 }

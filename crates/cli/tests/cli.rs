@@ -1,0 +1,81 @@
+//! The `cvol` binary end to end: convert, info and their refusals.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use cube::fits_writer::FitsSpec;
+use cube::synthetic::CubeSpec;
+use cube::Shape3;
+
+fn cvol(args: &[&std::ffi::OsStr]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cvol")).args(args).output().expect("run cvol")
+}
+
+fn write_cube(dir: &Path) -> std::path::PathBuf {
+    let path = dir.join("galaxy.fits");
+    let mut spec = CubeSpec::disk_galaxy(Shape3::new(70, 45, 13), 9);
+    spec.nan_channels = vec![3];
+    spec.write_fits(&path, FitsSpec::float32(vec![])).unwrap();
+    path
+}
+
+#[test]
+fn convert_then_info_json_describes_the_cube() {
+    let dir = tempfile::tempdir().unwrap();
+    let fits = write_cube(dir.path());
+    let hdf5 = dir.path().join("galaxy.hdf5");
+    let converted = cvol(&["convert".as_ref(), fits.as_os_str(), hdf5.as_os_str()]);
+    assert!(converted.status.success(), "{}", String::from_utf8_lossy(&converted.stderr));
+    assert!(String::from_utf8_lossy(&converted.stdout).contains("70×45×13"));
+
+    let info = cvol(&["info".as_ref(), hdf5.as_os_str(), "--json".as_ref()]);
+    assert!(info.status.success(), "{}", String::from_utf8_lossy(&info.stderr));
+    let json: serde_json::Value =
+        serde_json::from_slice(&info.stdout).expect("info --json is JSON");
+    assert_eq!(json["dimensions"], serde_json::json!([70, 45, 13]));
+    assert_eq!(json["format"], "hdf5");
+    assert_eq!(json["brick_size"], 64);
+    let levels = json["levels"].as_array().unwrap();
+    assert_eq!(levels.len(), 2, "{levels:?}");
+    assert_eq!(levels[1]["xy"], 2);
+    assert_eq!(levels[1]["dimensions"], serde_json::json!([35, 23, 13]));
+    assert!(levels.iter().all(|level| level["stored"] == true));
+    assert_eq!(json["coarsest"], serde_json::json!({"xy": 2, "z": 1}));
+    assert_eq!(json["axes"]["axes"][2]["ctype"], "FREQ");
+    let stats = &json["statistics"];
+    let counted = stats["nan_count"].as_u64().unwrap() + stats["finite_count"].as_u64().unwrap();
+    assert_eq!(counted, 70 * 45 * 13);
+    assert!(stats["nan_count"].as_u64().unwrap() >= 70 * 45, "the all-NaN channel");
+    assert_eq!(stats["histogram"]["counts"].as_array().unwrap().len(), 56);
+
+    let text = cvol(&["info".as_ref(), fits.as_os_str()]);
+    assert!(text.status.success());
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(text.contains("70×45×13") && text.contains("on demand"), "{text}");
+}
+
+#[test]
+fn bad_input_is_refused_with_the_file_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = dir.path().join("readme.hdf5");
+    std::fs::write(&text, "hello").unwrap();
+    let info = cvol(&["info".as_ref(), text.as_os_str()]);
+    assert!(!info.status.success());
+    let stderr = String::from_utf8_lossy(&info.stderr);
+    assert!(stderr.contains("readme.hdf5") && stderr.contains("not a FITS or HDF5"), "{stderr}");
+
+    let fits = write_cube(dir.path());
+    let existing = dir.path().join("exists.hdf5");
+    std::fs::write(&existing, "keep me").unwrap();
+    let refused = cvol(&["convert".as_ref(), fits.as_os_str(), existing.as_os_str()]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("already exists"));
+    assert_eq!(std::fs::read_to_string(&existing).unwrap(), "keep me");
+
+    let missing = dir.path().join("nowhere.fits");
+    let output = dir.path().join("out.hdf5");
+    let failed = cvol(&["convert".as_ref(), missing.as_os_str(), output.as_os_str()]);
+    assert!(!failed.status.success());
+    assert!(String::from_utf8_lossy(&failed.stderr).contains("nowhere.fits"));
+    assert!(!output.exists());
+}
