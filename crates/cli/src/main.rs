@@ -29,7 +29,7 @@ enum Command {
         /// Output HDF5 file; written under a temporary name and renamed when complete.
         output: PathBuf,
         /// Input held in memory per step, in MiB.
-        #[arg(long, default_value_t = 64)]
+        #[arg(long, default_value_t = 16)]
         budget_mib: usize,
         /// Replace the output if it exists.
         #[arg(long)]
@@ -86,6 +86,7 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn convert(input: PathBuf, output: PathBuf, budget_mib: usize, force: bool) -> Result<()> {
+    keep_freed_memory_for_reuse();
     if output.exists() && !force {
         anyhow::bail!("{}: already exists (use --force to replace it)", output.display());
     }
@@ -142,6 +143,17 @@ fn demo(out: &std::path::Path) -> Result<()> {
         .write_fits(&fits, cube::fits_writer::FitsSpec::float32(vec![]))
         .with_context(|| format!("writing {}", fits.display()))?;
     let _ = std::fs::remove_file(&hdf5);
-    convert(fits, hdf5.clone(), 64, true)?;
+    convert(fits, hdf5.clone(), 16, true)?;
     info::print(&hdf5, false)
+}
+
+/// The converter allocates and frees buffers of tens of MiB per step. glibc hands blocks that
+/// large straight back to the kernel, so every step pays page faults to get them again; keeping
+/// them in the heap instead costs nothing in peak memory (the next step reuses them).
+fn keep_freed_memory_for_reuse() {
+    // SAFETY: mallopt only changes allocator thresholds; called before the converter's threads.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+    }
 }

@@ -160,11 +160,46 @@ impl StatsAccumulator {
         }
     }
 
-    /// Adds every value of a slice.
+    /// Adds every value of a slice. Equivalent to [`StatsAccumulator::add`] on each, written
+    /// without branches over eight lanes so that the compiler can vectorise it.
     pub fn add_slice(&mut self, values: &[f32]) {
-        for &value in values {
-            self.add(value);
+        const LANES: usize = 8;
+        let mut min = [f32::INFINITY; LANES];
+        let mut max = [f32::NEG_INFINITY; LANES];
+        let mut sum = [0f64; LANES];
+        let mut sum_sq = [0f64; LANES];
+        let mut finite = [0u64; LANES];
+        let mut nan = [0u64; LANES];
+        let chunks = values.chunks_exact(LANES);
+        let rest = chunks.remainder();
+        for chunk in chunks {
+            for lane in 0..LANES {
+                let v = chunk[lane];
+                let is_finite = v.is_finite();
+                let kept = if is_finite { v } else { 0.0 };
+                min[lane] = if is_finite { min[lane].min(v) } else { min[lane] };
+                max[lane] = if is_finite { max[lane].max(v) } else { max[lane] };
+                sum[lane] += kept as f64;
+                sum_sq[lane] += (kept as f64) * (kept as f64);
+                finite[lane] += is_finite as u64;
+                nan[lane] += v.is_nan() as u64;
+            }
         }
+        let mut lanes = StatsAccumulator::default();
+        for lane in 0..LANES {
+            lanes.min = lanes.min.min(min[lane]);
+            lanes.max = lanes.max.max(max[lane]);
+            lanes.sum += sum[lane];
+            lanes.sum_sq += sum_sq[lane];
+            lanes.finite_count += finite[lane];
+            lanes.nan_count += nan[lane];
+        }
+        let non_finite = (values.len() - rest.len()) as u64 - lanes.finite_count;
+        lanes.infinite_count = non_finite - lanes.nan_count;
+        for &v in rest {
+            lanes.add(v);
+        }
+        self.merge(&lanes);
     }
 
     /// Combines two accumulators over disjoint sets.

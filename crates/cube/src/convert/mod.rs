@@ -16,7 +16,7 @@
 //! NaN-ignoring mean of the full-resolution voxels it covers, and each level is staged until a
 //! whole slice of 64³ chunks is complete ([`output::StagedLevel`]).
 //!
-//! Peak memory, for a cube of `nx × ny × nz` and the budget `B` (default 64 MiB):
+//! Peak memory, for a cube of `nx × ny × nz` and the budget `B` (default 16 MiB):
 //! - pass 1: two slabs of `≈ B/2` (or of `Zmax` channels if larger), their XY sums (`0.75×`
 //!   a slab), and the staging of the XY levels, `≤ 64 · nx · ny · 4 · Σ_{a≥2} 1/a² · Σ_b 1/b`
 //!   bytes (`≤ 86 · nx · ny` bytes, capped by those levels' total size);
@@ -54,7 +54,7 @@ use output::{
 
 /// Converter settings.
 pub struct ConvertOptions {
-    /// Bytes of input the channel pass holds per step (default 64 MiB); see the module
+    /// Bytes of input the channel pass holds per step (default 16 MiB); see the module
     /// documentation for the whole bound.
     pub budget_bytes: usize,
     /// Called with the fraction done (0 to 1) and the phase's name, from the converting thread.
@@ -63,7 +63,7 @@ pub struct ConvertOptions {
 
 impl Default for ConvertOptions {
     fn default() -> Self {
-        Self { budget_bytes: 64 << 20, progress: None }
+        Self { budget_bytes: 16 << 20, progress: None }
     }
 }
 
@@ -597,6 +597,40 @@ fn row_pass(
     Ok(histogram)
 }
 
+/// Running statistics of a row of spaxels over channels, one entry per spaxel, updated without
+/// branches so that adding a channel's row vectorises.
+struct SpaxelRow {
+    min: Vec<f32>,
+    max: Vec<f32>,
+    sum: Vec<f64>,
+    sum_sq: Vec<f64>,
+    finite: Vec<u32>,
+}
+
+impl SpaxelRow {
+    fn new(width: usize) -> Self {
+        Self {
+            min: vec![f32::INFINITY; width],
+            max: vec![f32::NEG_INFINITY; width],
+            sum: vec![0.0; width],
+            sum_sq: vec![0.0; width],
+            finite: vec![0; width],
+        }
+    }
+
+    fn add(&mut self, values: &[f32]) {
+        for (x, &v) in values.iter().enumerate() {
+            let is_finite = v.is_finite();
+            let kept = if is_finite { v } else { 0.0 };
+            self.min[x] = if is_finite { self.min[x].min(v) } else { self.min[x] };
+            self.max[x] = if is_finite { self.max[x].max(v) } else { self.max[x] };
+            self.sum[x] += kept as f64;
+            self.sum_sq[x] += kept as f64 * kept as f64;
+            self.finite[x] += is_finite as u32;
+        }
+    }
+}
+
 /// Per-spaxel statistics over all channels of a strip, one row per task.
 fn write_spaxel_statistics(
     layout: &Layout,
@@ -604,37 +638,35 @@ fn write_spaxel_statistics(
     y0: usize,
     queue: &mut WriteQueue,
 ) -> Result<()> {
-    let (_, rows, width) = strip.dim();
-    let spaxels: Vec<StatsAccumulator> = (0..rows)
+    let (channels, rows, width) = strip.dim();
+    let per_row: Vec<SpaxelRow> = (0..rows)
         .into_par_iter()
-        .flat_map_iter(|row| {
-            let mut accumulators = vec![StatsAccumulator::default(); width];
+        .map(|row| {
+            let mut accumulated = SpaxelRow::new(width);
             for channel in strip.axis_iter(Axis(0)) {
-                let values = channel.row(row);
-                for (accumulator, &v) in accumulators.iter_mut().zip(values.iter()) {
-                    accumulator.add(v);
-                }
+                accumulated.add(channel.row(row).as_slice().expect("contiguous row"));
             }
-            accumulators
+            accumulated
         })
         .collect();
-    let plane = |pick: &dyn Fn(&StatsAccumulator) -> f32| {
-        Array2::from_shape_vec((rows, width), spaxels.iter().map(pick).collect())
-            .expect("sizes agree")
+    let plane = |pick: &dyn Fn(&SpaxelRow, usize) -> f32| {
+        let values = per_row.iter().flat_map(|row| (0..width).map(move |x| pick(row, x))).collect();
+        Array2::from_shape_vec((rows, width), values).expect("sizes agree")
     };
-    let or_nan = |a: &StatsAccumulator, v: f32| if a.finite_count == 0 { f32::NAN } else { v };
+    let or_nan = |row: &SpaxelRow, x: usize, v: f32| if row.finite[x] == 0 { f32::NAN } else { v };
     let targets = &layout.spaxel_statistics;
     let float_planes = [
-        (targets.min.clone(), plane(&|a| or_nan(a, a.min))),
-        (targets.max.clone(), plane(&|a| or_nan(a, a.max))),
-        (targets.sum.clone(), plane(&|a| a.sum as f32)),
-        (targets.sum_sq.clone(), plane(&|a| a.sum_sq as f32)),
+        (targets.min.clone(), plane(&|row, x| or_nan(row, x, row.min[x]))),
+        (targets.max.clone(), plane(&|row, x| or_nan(row, x, row.max[x]))),
+        (targets.sum.clone(), plane(&|row, x| row.sum[x] as f32)),
+        (targets.sum_sq.clone(), plane(&|row, x| row.sum_sq[x] as f32)),
     ];
-    let counts = Array2::from_shape_vec(
-        (rows, width),
-        spaxels.iter().map(|a| (a.nan_count + a.infinite_count) as i64).collect(),
-    )
-    .expect("sizes agree");
+    // NAN_COUNT counts every non-finite value, as the schema's readers expect.
+    let counts = per_row
+        .iter()
+        .flat_map(|row| row.finite.iter().map(|&f| (channels - f as usize) as i64))
+        .collect();
+    let counts = Array2::from_shape_vec((rows, width), counts).expect("sizes agree");
     let (nan_dataset, path) = (targets.nan_count.clone(), layout.path.clone());
     queue.submit(move || {
         for (dataset, values) in float_planes {
