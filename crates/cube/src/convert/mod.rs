@@ -16,14 +16,17 @@
 //! NaN-ignoring mean of the full-resolution voxels it covers, and each level is staged until a
 //! whole slice of 64³ chunks is complete ([`output::StagedLevel`]).
 //!
-//! Peak memory, for a cube of `nx × ny × nz` and the budget `B` (default 16 MiB):
-//! - pass 1: two slabs of `≈ B/2` (or of `Zmax` channels if larger), their XY sums (`0.75×`
-//!   a slab), and the staging of the XY levels, `≤ 64 · nx · ny · 4 · Σ_{a≥2} 1/a² · Σ_b 1/b`
-//!   bytes (`≤ 86 · nx · ny` bytes, capped by those levels' total size);
+//! Peak memory, for a cube of `nx × ny × nz` with `Lz` Z factors and the budget `B` (default
+//! 16 MiB), is the larger of the two passes plus at most four queued writes:
+//! - pass 1: two slabs of `≈ B/2` each (at least the largest Z factor's worth of channels),
+//!   their XY sums (`0.75×` a slab), and the staging of the XY ≥ 2 levels: 64 level channels
+//!   of each level's plane, `≤ (4/3) · nx · ny · min(64 · Lz, 2 · nz)` bytes;
 //! - pass 2: two strips of 4 MiB (or one row of all channels if larger), the transpose, and the
-//!   staging of the levels `(1, z ≥ 2)`: `≤ 64 · nx · nz · 4` bytes;
-//! - plus at most four queued writes. For 512³ that is about 150 MiB
-//!   (`docs/benchmarks.md` has the measurement).
+//!   staging of the levels `(1, z ≥ 2)`: 64 rows of each, `≤ 256 · nx · nz` bytes.
+//!
+//! For 512³ that is about 250 MiB (`docs/benchmarks.md` has the measurement). The staging grows
+//! with the plane (`nx · ny`) and with `nx · nz`; for planes of several thousand pixels a side
+//! it would need tiling in XY as well, which this converter does not do yet.
 //!
 //! The file is written under a temporary name beside the output and renamed on success; on any
 //! error the temporary file is removed and nothing is left at the output path.
