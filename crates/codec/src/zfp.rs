@@ -1,0 +1,102 @@
+//! The one place that calls libzfp: a reusable stream and field, 3-D float32, x fastest, no ZFP
+//! header in the stream (as CARTA sends its 2-D tiles; the payload header carries the shape and
+//! mode instead).
+
+use std::os::raw::c_void;
+
+use zfp_sys as ffi;
+
+use crate::error::{CodecError, Result};
+use crate::{BrickShape, Mode};
+
+/// A ZFP stream and field, opened once and reused for every brick.
+pub(crate) struct Zfp {
+    stream: *mut ffi::zfp_stream,
+    field: *mut ffi::zfp_field,
+}
+
+// SAFETY: the pointers are owned by this value and only used through `&mut self`.
+unsafe impl Send for Zfp {}
+
+impl Zfp {
+    pub(crate) fn new() -> Self {
+        // SAFETY: plain allocations; checked for null below.
+        let (stream, field) =
+            unsafe { (ffi::zfp_stream_open(std::ptr::null_mut()), ffi::zfp_field_alloc()) };
+        assert!(!stream.is_null() && !field.is_null(), "libzfp could not allocate a stream");
+        unsafe { ffi::zfp_field_set_type(field, ffi::zfp_type_zfp_type_float) };
+        Self { stream, field }
+    }
+
+    /// Sets mode and shape for the next call; returns the largest stream these can produce.
+    pub(crate) fn configure(&mut self, mode: Mode, shape: BrickShape) -> usize {
+        // SAFETY: stream and field are valid; the setters only store parameters.
+        unsafe {
+            match mode {
+                Mode::Precision(bits) => {
+                    ffi::zfp_stream_set_precision(self.stream, bits);
+                }
+                Mode::Accuracy(tolerance) => {
+                    ffi::zfp_stream_set_accuracy(self.stream, tolerance);
+                }
+                Mode::Rate(bits) => {
+                    ffi::zfp_stream_set_rate(self.stream, bits, ffi::zfp_type_zfp_type_float, 3, 0);
+                }
+                Mode::Reversible => ffi::zfp_stream_set_reversible(self.stream),
+            }
+            ffi::zfp_field_set_size_3d(self.field, shape.nx, shape.ny, shape.nz);
+            ffi::zfp_stream_maximum_size(self.stream, self.field)
+        }
+    }
+
+    /// Compresses `values` into `out`, which must hold the size `configure` returned. Returns
+    /// the stream's length in bytes.
+    pub(crate) fn compress(&mut self, values: &[f32], out: &mut [u8]) -> Result<usize> {
+        // SAFETY: `values` holds the configured shape's voxels (checked by the caller) and is
+        // only read; `out` is at least the maximum stream size, so ZFP never writes past it.
+        unsafe {
+            ffi::zfp_field_set_pointer(self.field, values.as_ptr() as *mut c_void);
+            let bits = ffi::stream_open(out.as_mut_ptr().cast(), out.len());
+            ffi::zfp_stream_set_bit_stream(self.stream, bits);
+            ffi::zfp_stream_rewind(self.stream);
+            let written = ffi::zfp_compress(self.stream, self.field);
+            ffi::zfp_stream_set_bit_stream(self.stream, std::ptr::null_mut());
+            ffi::stream_close(bits);
+            if written == 0 {
+                return Err(CodecError::Zfp("compression produced no stream".into()));
+            }
+            Ok(written)
+        }
+    }
+
+    /// Decompresses `stream` (which must be padded with zeros to the size `configure` returned,
+    /// so that even a corrupt stream cannot make ZFP read past it) into `values`. Returns the
+    /// bytes ZFP consumed.
+    pub(crate) fn decompress(&mut self, stream: &mut [u8], values: &mut [f32]) -> Result<usize> {
+        // SAFETY: `values` holds the configured shape's voxels; `stream` is at least the maximum
+        // stream size for the configured mode, which bounds what ZFP reads.
+        unsafe {
+            ffi::zfp_field_set_pointer(self.field, values.as_mut_ptr().cast());
+            let bits = ffi::stream_open(stream.as_mut_ptr().cast(), stream.len());
+            ffi::zfp_stream_set_bit_stream(self.stream, bits);
+            ffi::zfp_stream_rewind(self.stream);
+            let consumed = ffi::zfp_decompress(self.stream, self.field);
+            ffi::zfp_stream_set_bit_stream(self.stream, std::ptr::null_mut());
+            ffi::stream_close(bits);
+            if consumed == 0 {
+                return Err(CodecError::Zfp("could not decode the stream".into()));
+            }
+            Ok(consumed)
+        }
+    }
+}
+
+impl Drop for Zfp {
+    fn drop(&mut self) {
+        // SAFETY: allocated in `new`, freed once.
+        unsafe {
+            ffi::zfp_field_free(self.field);
+            ffi::zfp_stream_close(self.stream);
+        }
+    }
+}
