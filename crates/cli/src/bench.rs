@@ -11,6 +11,21 @@ use clap::Subcommand;
 
 #[derive(Subcommand)]
 pub enum BenchCommand {
+    /// The brick codec: bits per voxel, error and speed of every mode on synthetic bricks and
+    /// on the bricks of any cubes given, against libzfp alone; writes CSV and SVG charts.
+    Codec {
+        /// FITS or HDF5 cubes whose full-resolution bricks to add (up to 64 each).
+        files: Vec<PathBuf>,
+        /// Where the CSV and charts go.
+        #[arg(long, default_value = "docs/bench")]
+        out_dir: PathBuf,
+        /// Runs of each timing; medians are reported.
+        #[arg(long, default_value_t = 5)]
+        repeat: usize,
+        /// Synthetic 64³ bricks per kind.
+        #[arg(long, default_value_t = 8)]
+        bricks: usize,
+    },
     /// FITS → HDF5 conversion: input MB/s and peak RSS of `cvol convert`, against a plain copy
     /// of the same file (read + write, the I/O floor).
     Convert {
@@ -35,6 +50,9 @@ pub enum BenchCommand {
 
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
+        BenchCommand::Codec { files, out_dir, repeat, bricks } => {
+            crate::bench_codec::run(&files, &out_dir, repeat, bricks)
+        }
         BenchCommand::Convert { shape, repeat, work_dir, csv, input } => {
             bench_convert(&shape, repeat, work_dir, csv, input)
         }

@@ -1,6 +1,7 @@
 //! `cvol`: the carta-volume command line.
 
 mod bench;
+mod bench_codec;
 mod info;
 
 use std::io::IsTerminal;

@@ -40,7 +40,7 @@ use serde::Serialize;
 
 pub use error::{CodecError, Result};
 pub use mask::NonFiniteMask;
-pub use payload::{JsonPayload, Payload};
+pub use payload::{JsonPayload, Payload, HEADER_BYTES};
 
 /// Largest brick the decoder accepts, in voxels (256³): a header cannot make it allocate more.
 pub const MAX_VOXELS: usize = 256 * 256 * 256;
@@ -276,11 +276,15 @@ impl Encoder {
         };
         let maximum = self.zfp.configure(mode, shape);
         let start = out.len();
+        out.reserve(HEADER_BYTES + mask.size_bytes() + maximum);
         payload::write_header(out, shape, mode, &mask, 0);
         let stream_start = out.len();
-        out.resize(stream_start + maximum, 0);
-        let written = self.zfp.compress(input, &mut out[stream_start..])?;
-        out.truncate(stream_start + written);
+        // ZFP writes straight into the spare capacity (no zero fill of up to a MiB per brick).
+        let spare = &mut out.spare_capacity_mut()[..maximum];
+        // SAFETY: `spare` is `maximum` bytes of allocated capacity, the most ZFP writes.
+        let written = unsafe { self.zfp.compress_raw(input, spare.as_mut_ptr().cast(), maximum)? };
+        // SAFETY: ZFP initialised the first `written` bytes of the spare capacity.
+        unsafe { out.set_len(stream_start + written) };
         out.extend_from_slice(&mask.infinity_signs);
         // The stream length is known only now: patch it into the header.
         out[start + 40..start + 44].copy_from_slice(&(written as u32).to_le_bytes());
@@ -312,7 +316,10 @@ pub struct DecodedBrick {
 /// Decompresses payloads; keeps its ZFP stream and a padded stream buffer between calls.
 pub struct Decoder {
     zfp: zfp::Zfp,
+    /// The last stream, followed by zeros to the largest size any mode can produce.
     padded: Vec<u8>,
+    /// Bytes at the start of `padded` that may be non-zero.
+    dirty: usize,
 }
 
 impl Default for Decoder {
@@ -324,12 +331,23 @@ impl Default for Decoder {
 impl Decoder {
     /// A new decoder.
     pub fn new() -> Self {
-        Self { zfp: zfp::Zfp::new(), padded: Vec::new() }
+        Self { zfp: zfp::Zfp::new(), padded: Vec::new(), dirty: 0 }
     }
 
     /// Decodes a binary payload.
     pub fn decode(&mut self, bytes: &[u8]) -> Result<DecodedBrick> {
-        self.decode_payload(&Payload::parse(bytes)?)
+        let (header, stream) = payload::parse_borrowed(bytes)?;
+        let mut values = vec![0f32; header.shape.voxel_count()];
+        self.decode_parts(&header, stream, &mut values)?;
+        Ok(DecodedBrick { shape: header.shape, mode: header.mode, values })
+    }
+
+    /// Decodes a binary payload into `values`, which must hold its voxel count; returns the
+    /// payload's shape.
+    pub fn decode_binary_into(&mut self, bytes: &[u8], values: &mut [f32]) -> Result<BrickShape> {
+        let (header, stream) = payload::parse_borrowed(bytes)?;
+        self.decode_parts(&header, stream, values)?;
+        Ok(header.shape)
     }
 
     /// Decodes a parsed payload (from either form).
@@ -339,9 +357,23 @@ impl Decoder {
         Ok(DecodedBrick { shape: payload.shape, mode: payload.mode, values })
     }
 
-    /// Decodes into `values`, which must hold the payload's voxel count.
+    /// Decodes a parsed payload into `values`, which must hold its voxel count.
     pub fn decode_into(&mut self, payload: &Payload, values: &mut [f32]) -> Result<()> {
-        let shape = payload.shape;
+        let header = payload::Header {
+            shape: payload.shape,
+            mode: payload.mode,
+            mask: payload.mask.clone(),
+        };
+        self.decode_parts(&header, &payload.stream, values)
+    }
+
+    fn decode_parts(
+        &mut self,
+        header: &payload::Header,
+        stream: &[u8],
+        values: &mut [f32],
+    ) -> Result<()> {
+        let shape = header.shape;
         if values.len() != shape.voxel_count() {
             return Err(CodecError::WrongLength {
                 shape: shape.to_string(),
@@ -349,30 +381,45 @@ impl Decoder {
                 got: values.len(),
             });
         }
-        let maximum = self.zfp.configure(payload.mode, shape);
-        let stream = &payload.stream;
+        let maximum = self.zfp.configure(header.mode, shape);
         if stream.len() > maximum {
             return Err(CodecError::Malformed(format!(
                 "a {} stream of {} bytes is longer than ZFP can produce for {shape} ({maximum})",
-                payload.mode.name(),
+                header.mode.name(),
                 stream.len()
             )));
         }
         // Zero padding to the maximum size (rounded to whole 64-bit words) bounds what ZFP can
-        // read, whatever the stream's bits say.
-        self.padded.clear();
-        self.padded.extend_from_slice(stream);
-        self.padded.resize(maximum.next_multiple_of(8) + 8, 0);
-        let consumed = self.zfp.decompress(&mut self.padded, values)?;
+        // read, whatever the stream's bits say. ZFP never writes to it, so past the last
+        // stream's end the buffer is still zero: only the part the previous stream occupied
+        // beyond this one needs clearing.
+        let padded_length = maximum.next_multiple_of(8) + 8;
+        if self.padded.len() < padded_length {
+            self.padded.resize(padded_length, 0);
+        }
+        if self.dirty > stream.len() {
+            self.padded[stream.len()..self.dirty].fill(0);
+        }
+        self.padded[..stream.len()].copy_from_slice(stream);
+        self.dirty = stream.len();
+        let consumed = self.zfp.decompress(&mut self.padded[..padded_length], values)?;
         if consumed > stream.len().next_multiple_of(8) {
             return Err(CodecError::Malformed(format!(
                 "the ZFP stream is {} bytes but decoding it needed {consumed}: it is truncated",
                 stream.len()
             )));
         }
-        payload.mask.apply(values);
+        header.mask.apply(values);
         Ok(())
     }
+}
+
+/// The values ZFP is given for a brick: non-finite voxels replaced as the codec does (see the
+/// crate documentation). For baselines and tests that call libzfp themselves.
+pub fn zfp_input(values: &[f32], shape: BrickShape) -> Vec<f32> {
+    let mut out = Vec::new();
+    fill::fill_non_finite(values, shape, &mut out);
+    out
 }
 
 thread_local! {

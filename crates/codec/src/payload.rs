@@ -75,54 +75,13 @@ impl Payload {
 
     /// Parses and checks a binary payload (the ZFP stream itself is checked when decoded).
     pub fn parse(bytes: &[u8]) -> Result<Payload> {
-        if bytes.len() < HEADER_BYTES {
-            return Err(CodecError::Malformed(format!(
-                "{} bytes is shorter than the {HEADER_BYTES}-byte header",
-                bytes.len()
-            )));
-        }
-        if &bytes[0..4] != MAGIC {
-            return Err(CodecError::Malformed(format!("magic {:02x?} is not CVBK", &bytes[0..4])));
-        }
-        if bytes[4] != VERSION {
-            return Err(CodecError::Malformed(format!(
-                "version {} (this reader knows {VERSION})",
-                bytes[4]
-            )));
-        }
-        if bytes[5] != CODEC_ZFP {
-            return Err(CodecError::Malformed(format!("codec {} is not ZFP (1)", bytes[5])));
-        }
-        let parameter = f64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes"));
-        let mode = Mode::from_wire(bytes[6], parameter)?;
-        let shape =
-            BrickShape::checked(read_u32(bytes, 16), read_u32(bytes, 20), read_u32(bytes, 24))?;
-        let nan_count = read_u32(bytes, 28) as u64;
-        let infinity_count = read_u32(bytes, 32) as u64;
-        let sign_bytes = read_u32(bytes, 36) as u64;
-        let stream_bytes = read_u32(bytes, 40) as u64;
-        // Computed in u64 so that lengths chosen to overflow cannot wrap around.
-        let expected =
-            HEADER_BYTES as u64 + 4 * (nan_count + infinity_count) + stream_bytes + sign_bytes;
-        if expected != bytes.len() as u64 {
-            return Err(CodecError::Malformed(format!(
-                "the header's lengths add up to {expected} bytes, the payload has {}",
-                bytes.len()
-            )));
-        }
-        let mut offset = HEADER_BYTES;
-        let mut take = |length: u64| {
-            let slice = &bytes[offset..offset + length as usize];
-            offset += length as usize;
-            slice
-        };
-        let nan_runs = read_i32_list(take(4 * nan_count));
-        let infinity_runs = read_i32_list(take(4 * infinity_count));
-        let stream = take(stream_bytes).to_vec();
-        let infinity_signs = take(sign_bytes).to_vec();
-        let mask = NonFiniteMask { nan_runs, infinity_runs, infinity_signs };
-        mask.validate(shape.voxel_count())?;
-        Ok(Payload { shape, mode, mask, stream })
+        let (header, stream) = parse_borrowed(bytes)?;
+        Ok(Payload {
+            shape: header.shape,
+            mode: header.mode,
+            mask: header.mask,
+            stream: stream.to_vec(),
+        })
     }
 
     /// The same content as JSON fields, binary parts in standard base64.
@@ -182,6 +141,64 @@ impl Payload {
         mask.validate(shape.voxel_count())?;
         Ok(Payload { shape, mode, mask, stream: bytes("data", &json.data)? })
     }
+}
+
+/// A payload's header and mask, with the stream left in place.
+pub(crate) struct Header {
+    pub(crate) shape: BrickShape,
+    pub(crate) mode: Mode,
+    pub(crate) mask: NonFiniteMask,
+}
+
+/// Parses and checks a binary payload without copying its stream.
+pub(crate) fn parse_borrowed(bytes: &[u8]) -> Result<(Header, &[u8])> {
+    if bytes.len() < HEADER_BYTES {
+        return Err(CodecError::Malformed(format!(
+            "{} bytes is shorter than the {HEADER_BYTES}-byte header",
+            bytes.len()
+        )));
+    }
+    if &bytes[0..4] != MAGIC {
+        return Err(CodecError::Malformed(format!("magic {:02x?} is not CVBK", &bytes[0..4])));
+    }
+    if bytes[4] != VERSION {
+        return Err(CodecError::Malformed(format!(
+            "version {} (this reader knows {VERSION})",
+            bytes[4]
+        )));
+    }
+    if bytes[5] != CODEC_ZFP {
+        return Err(CodecError::Malformed(format!("codec {} is not ZFP (1)", bytes[5])));
+    }
+    let parameter = f64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes"));
+    let mode = Mode::from_wire(bytes[6], parameter)?;
+    let shape = BrickShape::checked(read_u32(bytes, 16), read_u32(bytes, 20), read_u32(bytes, 24))?;
+    let nan_count = read_u32(bytes, 28) as u64;
+    let infinity_count = read_u32(bytes, 32) as u64;
+    let sign_bytes = read_u32(bytes, 36) as u64;
+    let stream_bytes = read_u32(bytes, 40) as u64;
+    // Computed in u64 so that lengths chosen to overflow cannot wrap around.
+    let expected =
+        HEADER_BYTES as u64 + 4 * (nan_count + infinity_count) + stream_bytes + sign_bytes;
+    if expected != bytes.len() as u64 {
+        return Err(CodecError::Malformed(format!(
+            "the header's lengths add up to {expected} bytes, the payload has {}",
+            bytes.len()
+        )));
+    }
+    let mut offset = HEADER_BYTES;
+    let mut take = |length: u64| {
+        let slice = &bytes[offset..offset + length as usize];
+        offset += length as usize;
+        slice
+    };
+    let nan_runs = read_i32_list(take(4 * nan_count));
+    let infinity_runs = read_i32_list(take(4 * infinity_count));
+    let stream = take(stream_bytes);
+    let infinity_signs = take(sign_bytes).to_vec();
+    let mask = NonFiniteMask { nan_runs, infinity_runs, infinity_signs };
+    mask.validate(shape.voxel_count())?;
+    Ok((Header { shape, mode, mask }, stream))
 }
 
 /// Writes the 44-byte header and the two run lists; the caller appends the stream and signs.

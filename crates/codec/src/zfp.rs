@@ -49,14 +49,22 @@ impl Zfp {
         }
     }
 
-    /// Compresses `values` into `out`, which must hold the size `configure` returned. Returns
-    /// the stream's length in bytes.
-    pub(crate) fn compress(&mut self, values: &[f32], out: &mut [u8]) -> Result<usize> {
-        // SAFETY: `values` holds the configured shape's voxels (checked by the caller) and is
-        // only read; `out` is at least the maximum stream size, so ZFP never writes past it.
+    /// Compresses `values` into the `capacity` bytes at `out`. Returns the stream's length.
+    ///
+    /// # Safety
+    /// `out` must be valid for writes of `capacity` bytes, and `capacity` at least the size
+    /// `configure` returned; `values` must hold the configured shape's voxels.
+    pub(crate) unsafe fn compress_raw(
+        &mut self,
+        values: &[f32],
+        out: *mut u8,
+        capacity: usize,
+    ) -> Result<usize> {
+        // SAFETY: as the caller promised; ZFP only reads `values` and writes at most the
+        // maximum stream size.
         unsafe {
             ffi::zfp_field_set_pointer(self.field, values.as_ptr() as *mut c_void);
-            let bits = ffi::stream_open(out.as_mut_ptr().cast(), out.len());
+            let bits = ffi::stream_open(out.cast(), capacity);
             ffi::zfp_stream_set_bit_stream(self.stream, bits);
             ffi::zfp_stream_rewind(self.stream);
             let written = ffi::zfp_compress(self.stream, self.field);
