@@ -303,6 +303,11 @@ fn measure(
             });
         }));
     }
+    let fastest = |values: &Vec<f64>| values.iter().copied().fold(f64::INFINITY, f64::min);
+    // Throughput relative to libzfp alone, from the fastest repetition of each: the least
+    // disturbed measurement of the same CPU-bound work (medians are reported too).
+    let encode_vs_libzfp = fastest(&times[1]) / fastest(&times[0]);
+    let decode_vs_libzfp = fastest(&times[3]) / fastest(&times[2]);
     let [encode, baseline_encode, decode, baseline_decode, encode_parallel, decode_parallel] =
         times.map(median);
 
