@@ -283,8 +283,7 @@ fn measure(
         }));
         times[2].push(seconds(|| {
             for (bytes, out) in payloads.iter().zip(decoded.iter_mut()) {
-                let payload = codec::Payload::parse(bytes).expect("parse");
-                decoder.decode_into(&payload, out).expect("decode");
+                decoder.decode_binary_into(bytes, out).expect("decode");
             }
         }));
         times[3].push(seconds(|| {

@@ -12,42 +12,44 @@
 
 use crate::BrickShape;
 
-/// Copies `values` into `out`, replacing the non-finite voxels of every 4³ ZFP block as the
-/// module documentation says.
-pub(crate) fn fill_non_finite(values: &[f32], shape: BrickShape, out: &mut Vec<f32>) {
+/// Copies `values` into `out`, replacing the non-finite voxels of every 4³ ZFP block that
+/// `dirty_blocks` flags (x fastest) as the module documentation says.
+pub(crate) fn fill_non_finite(
+    values: &[f32],
+    shape: BrickShape,
+    dirty_blocks: &[bool],
+    out: &mut Vec<f32>,
+) {
     out.clear();
     out.extend_from_slice(values);
     let BrickShape { nx, ny, nz } = shape;
+    let (blocks_x, blocks_y) = (nx.div_ceil(4), ny.div_ceil(4));
     let index = |x: usize, y: usize, z: usize| (z * ny + y) * nx + x;
-    for z0 in (0..nz).step_by(4) {
-        for y0 in (0..ny).step_by(4) {
-            for x0 in (0..nx).step_by(4) {
-                let (x1, y1, z1) = ((x0 + 4).min(nx), (y0 + 4).min(ny), (z0 + 4).min(nz));
-                let mut sum = 0f64;
-                let mut finite = 0u32;
-                let mut total = 0u32;
-                for z in z0..z1 {
-                    for y in y0..y1 {
-                        for &v in &values[index(x0, y, z)..index(x1, y, z)] {
-                            total += 1;
-                            if v.is_finite() {
-                                sum += v as f64;
-                                finite += 1;
-                            }
-                        }
+    for (block, _) in dirty_blocks.iter().enumerate().filter(|(_, dirty)| **dirty) {
+        let (x0, y0, z0) = (
+            4 * (block % blocks_x),
+            4 * ((block / blocks_x) % blocks_y),
+            4 * (block / (blocks_x * blocks_y)),
+        );
+        let (x1, y1, z1) = ((x0 + 4).min(nx), (y0 + 4).min(ny), (z0 + 4).min(nz));
+        let mut sum = 0f64;
+        let mut finite = 0u32;
+        for z in z0..z1 {
+            for y in y0..y1 {
+                for &v in &values[index(x0, y, z)..index(x1, y, z)] {
+                    if v.is_finite() {
+                        sum += v as f64;
+                        finite += 1;
                     }
                 }
-                if finite == total {
-                    continue;
-                }
-                let replacement = if finite == 0 { 0.0 } else { (sum / finite as f64) as f32 };
-                for z in z0..z1 {
-                    for y in y0..y1 {
-                        for v in &mut out[index(x0, y, z)..index(x1, y, z)] {
-                            if !v.is_finite() {
-                                *v = replacement;
-                            }
-                        }
+            }
+        }
+        let replacement = if finite == 0 { 0.0 } else { (sum / finite as f64) as f32 };
+        for z in z0..z1 {
+            for y in y0..y1 {
+                for v in &mut out[index(x0, y, z)..index(x1, y, z)] {
+                    if !v.is_finite() {
+                        *v = replacement;
                     }
                 }
             }
@@ -64,7 +66,8 @@ mod tests {
         let shape = BrickShape { nx: 5, ny: 1, nz: 1 };
         let values = [1.0, f32::NAN, 3.0, f32::INFINITY, f32::NAN];
         let mut out = Vec::new();
-        fill_non_finite(&values, shape, &mut out);
+        let scan = crate::mask::scan(&values, shape);
+        fill_non_finite(&values, shape, &scan.dirty_blocks, &mut out);
         assert_eq!(out, vec![1.0, 2.0, 3.0, 2.0, 0.0]);
     }
 }

@@ -267,12 +267,12 @@ impl Encoder {
                 got: values.len(),
             });
         }
-        let (mask, any_non_finite) = NonFiniteMask::of(values);
-        let input = if any_non_finite {
-            fill::fill_non_finite(values, shape, &mut self.filled);
-            &self.filled[..]
-        } else {
+        let mask::Scan { mask, dirty_blocks } = mask::scan(values, shape);
+        let input = if dirty_blocks.is_empty() {
             values
+        } else {
+            fill::fill_non_finite(values, shape, &dirty_blocks, &mut self.filled);
+            &self.filled[..]
         };
         let maximum = self.zfp.configure(mode, shape);
         let start = out.len();
@@ -418,7 +418,8 @@ impl Decoder {
 /// crate documentation). For baselines and tests that call libzfp themselves.
 pub fn zfp_input(values: &[f32], shape: BrickShape) -> Vec<f32> {
     let mut out = Vec::new();
-    fill::fill_non_finite(values, shape, &mut out);
+    let scan = mask::scan(values, shape);
+    fill::fill_non_finite(values, shape, &scan.dirty_blocks, &mut out);
     out
 }
 

@@ -36,13 +36,18 @@ impl RunBuilder {
 
     #[inline]
     fn push(&mut self, flag: bool) {
+        self.extend(flag, 1);
+    }
+
+    #[inline]
+    fn extend(&mut self, flag: bool, count: i32) {
         if flag != self.current {
             self.runs.push(self.length);
             self.current = flag;
             self.length = 0;
             self.any = true;
         }
-        self.length += 1;
+        self.length += count;
     }
 
     fn finish(mut self) -> Vec<i32> {
@@ -54,22 +59,55 @@ impl RunBuilder {
     }
 }
 
-impl NonFiniteMask {
-    /// The mask of `values`, and whether any value is non-finite.
-    pub fn of(values: &[f32]) -> (NonFiniteMask, bool) {
-        // Most bricks are entirely finite: one cheap scan decides.
-        if values.iter().all(|v| v.is_finite()) {
-            return (NonFiniteMask::default(), false);
+/// What one pass over a brick finds: its mask, and which 4³ ZFP blocks hold a non-finite voxel
+/// (so that only those need filling).
+pub(crate) struct Scan {
+    pub(crate) mask: NonFiniteMask,
+    /// One flag per 4³ block, x fastest; empty when every voxel is finite.
+    pub(crate) dirty_blocks: Vec<bool>,
+}
+
+/// Scans a brick row by row. A row with only finite values (the common case) costs one
+/// vectorisable check and extends the current runs by its length at once.
+pub(crate) fn scan(values: &[f32], shape: crate::BrickShape) -> Scan {
+    let crate::BrickShape { nx, ny, nz } = shape;
+    let blocks = [nx.div_ceil(4), ny.div_ceil(4), nz.div_ceil(4)];
+    let mut dirty_blocks = vec![false; blocks.iter().product()];
+    let mut nan = RunBuilder::new();
+    let mut infinite = RunBuilder::new();
+    let mut signs = Vec::new();
+    let mut sign_count = 0usize;
+    for (row_index, row) in values.chunks_exact(nx).enumerate() {
+        if row.iter().all(|v| v.is_finite()) {
+            nan.extend(false, nx as i32);
+            infinite.extend(false, nx as i32);
+            continue;
         }
-        let mut nan = RunBuilder::new();
-        let mut infinite = RunBuilder::new();
-        let mut signs = Vec::new();
-        let mut sign_count = 0usize;
-        for &v in values {
-            nan.push(v.is_nan());
+        let (y, z) = (row_index % ny, row_index / ny);
+        let block_row = ((z / 4) * blocks[1] + y / 4) * blocks[0];
+        let mut mark_dirty = |start: usize, length: usize| {
+            dirty_blocks[block_row + start / 4..=block_row + (start + length - 1) / 4].fill(true);
+        };
+        // NaN runs of the row, found segment by segment with tight scans.
+        let mut start = 0;
+        while start < nx {
+            let flag = row[start].is_nan();
+            let length = row[start..].iter().position(|v| v.is_nan() != flag).unwrap_or(nx - start);
+            nan.extend(flag, length as i32);
+            if flag {
+                mark_dirty(start, length);
+            }
+            start += length;
+        }
+        if !row.iter().any(|v| v.is_infinite()) {
+            infinite.extend(false, nx as i32);
+            continue;
+        }
+        for (x, &v) in row.iter().enumerate() {
             let is_infinite = v.is_infinite();
             infinite.push(is_infinite);
             if is_infinite {
+                mark_dirty(x, 1);
                 if sign_count % 8 == 0 {
                     signs.push(0u8);
                 }
@@ -79,12 +117,25 @@ impl NonFiniteMask {
                 sign_count += 1;
             }
         }
-        let mask = NonFiniteMask {
-            nan_runs: nan.finish(),
-            infinity_runs: infinite.finish(),
-            infinity_signs: signs,
-        };
-        (mask, true)
+    }
+    if !nan.any && !infinite.any {
+        return Scan { mask: NonFiniteMask::default(), dirty_blocks: Vec::new() };
+    }
+    let mask = NonFiniteMask {
+        nan_runs: nan.finish(),
+        infinity_runs: infinite.finish(),
+        infinity_signs: signs,
+    };
+    Scan { mask, dirty_blocks }
+}
+
+impl NonFiniteMask {
+    /// The mask of `values` (any shape: positions are in storage order), and whether any
+    /// value is non-finite.
+    pub fn of(values: &[f32]) -> (NonFiniteMask, bool) {
+        let scan = scan(values, crate::BrickShape::new(values.len().max(1), 1, 1));
+        let any = !scan.dirty_blocks.is_empty();
+        (scan.mask, any)
     }
 
     /// True when the brick has neither NaN nor infinity.
