@@ -357,6 +357,14 @@ fn measure(
     })
 }
 
+fn format_parameter(mode: Mode) -> String {
+    match mode {
+        Mode::Accuracy(tolerance) => format!("{tolerance:.3e}"),
+        Mode::Reversible => String::new(),
+        other => format!("{}", other.parameter()),
+    }
+}
+
 fn modes_for(sigma: f64) -> Vec<Mode> {
     let mut modes: Vec<Mode> =
         [6, 8, 9, 10, 11, 12, 14, 16, 20].into_iter().map(Mode::Precision).collect();
@@ -382,10 +390,10 @@ pub fn run(files: &[PathBuf], out_dir: &Path, repeat: usize, bricks: usize) -> R
         for mode in modes_for(dataset.sigma) {
             let row = measure(dataset, mode, repeat, &baseline_inputs)?;
             println!(
-                "| {} | {} {:.3} | {:.2} | {:.3e} | {:.3e} | {:.1} | {:.3} | {:.0} ({:.0}) | {:.0} ({:.0}) | {:.0} / {:.0} |",
+                "| {} | {} {} | {:.2} | {:.3e} | {:.3e} | {:.1} | {:.3} | {:.0} ({:.0}) | {:.0} ({:.0}) | {:.0} / {:.0} |",
                 row.dataset,
                 mode.name(),
-                mode.parameter(),
+                format_parameter(mode),
                 row.bits_per_voxel,
                 row.max_error,
                 row.rms_error,
