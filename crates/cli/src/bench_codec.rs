@@ -270,10 +270,13 @@ fn measure(
     // The codec and libzfp alone are timed alternately within each repetition, so that the
     // machine's slow and fast moments fall on both alike.
     let mut times: [Vec<f64>; 6] = Default::default();
+    let mut output = Vec::new();
     for _ in 0..repeat.max(1) {
+        // Like libzfp below, the codec writes into one reused buffer (`encode_into`).
         times[0].push(seconds(|| {
             for (values, shape) in &refs {
-                encoder.encode(values, *shape, mode).expect("encode");
+                output.clear();
+                encoder.encode_into(values, *shape, mode, &mut output).expect("encode");
             }
         }));
         times[1].push(seconds(|| {
@@ -421,9 +424,12 @@ pub fn run(files: &[PathBuf], out_dir: &Path, repeat: usize, bricks: usize) -> R
         };
         let worst =
             |pick: fn(&Row) -> f64| mine.iter().map(|r| pick(r)).fold(f64::INFINITY, f64::min);
+        let blanks =
+            dataset.bricks.iter().flat_map(|(v, _)| v.iter()).filter(|v| !v.is_finite()).count();
         println!(
-            "  {:<24} encode {:.3}× (worst {:.3}×), decode {:.3}× (worst {:.3}×)",
+            "  {:<24} {:>5.1} % non-finite  encode {:.3}× (worst {:.3}×), decode {:.3}× (worst {:.3}×)",
             dataset.name,
+            100.0 * blanks as f64 / dataset.voxels() as f64,
             geometric_mean(|r| r.encode_vs_libzfp),
             worst(|r| r.encode_vs_libzfp),
             geometric_mean(|r| r.decode_vs_libzfp),

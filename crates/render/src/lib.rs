@@ -1,4 +1,27 @@
-//! The frame renderer (issue #4, not yet built): a headless wgpu ray caster that renders exactly
-//! the client's view at the level of detail the view needs, and a CPU reference in f64.
+//! The frame renderer of carta-volume: renders exactly the client's view of a cube — its
+//! camera, transfer function, crop and frame size — at the level of detail the view needs.
 //!
-//! It knows levels and bricks as arrays; it must not know files or sockets.
+//! A JSON [`ImageRequest`] is validated into a [`Scene`] (a degenerate request is refused with
+//! the field it concerns); [`choose_level`] picks the coarsest level whose voxels are no larger
+//! than a pixel's footprint; a [`LevelVolume`] is that level's voxels over the crop box, placed
+//! in VTK's world space (full-resolution voxel `(i, j, k)` at `(i·sx, j·sy, k·sz)`).
+//! [`reference::render`] is the CPU reference: the semantics written plainly in f64 with a
+//! chosen step, against which faster renderers are judged. The wgpu ray caster (issue #4)
+//! renders the same scenes.
+//!
+//! The renderer knows levels and bricks as arrays; it must not know files or sockets.
+#![deny(missing_docs)]
+
+mod error;
+mod lod;
+pub mod reference;
+pub mod request;
+pub mod transfer;
+pub mod volume;
+
+pub use error::{RenderError, Result};
+pub use lod::choose_level;
+pub use reference::{psnr, Frame};
+pub use request::{Camera, ImageFormat, ImageRequest, RenderMode, Scene};
+pub use transfer::TransferFunction;
+pub use volume::LevelVolume;
