@@ -6,6 +6,12 @@ pub enum RenderError {
     /// The request is malformed or degenerate; the text names the field.
     #[error("invalid Image request: {0}")]
     Request(String),
+    /// No usable GPU device, or the device failed.
+    #[error("GPU: {0}")]
+    Gpu(String),
+    /// The frame could not be encoded or decoded.
+    #[error("image encoding: {0}")]
+    Encode(String),
 }
 
 /// The crate's result type.

@@ -12,7 +12,9 @@
 //! The renderer knows levels and bricks as arrays; it must not know files or sockets.
 #![deny(missing_docs)]
 
+pub mod encode;
 mod error;
+pub mod gpu;
 mod lod;
 pub mod reference;
 pub mod request;
@@ -20,6 +22,7 @@ pub mod transfer;
 pub mod volume;
 
 pub use error::{RenderError, Result};
+pub use gpu::{GpuRenderer, Timings};
 pub use lod::choose_level;
 pub use reference::{psnr, Frame};
 pub use request::{Camera, ImageFormat, ImageRequest, RenderMode, Scene};

@@ -50,14 +50,18 @@ pub fn intersect(origin: DVec3, direction: DVec3, low: DVec3, high: DVec3) -> Op
     (enter <= leave).then_some((enter, leave))
 }
 
+/// PCG's output function (Jarzynski & Olano, 2020): a 32-bit hash the ray caster's shader
+/// computes identically, so both start their rays at the same offsets.
+fn hash(x: u32) -> u32 {
+    let state = x.wrapping_mul(747_796_405).wrapping_add(2_891_336_453);
+    let word = ((state >> ((state >> 28) + 4)) ^ state).wrapping_mul(277_803_737);
+    (word >> 22) ^ word
+}
+
 /// A repeatable offset in [0, 1) for a pixel's first sample.
 pub fn jitter(column: u32, row: u32, seed: u32) -> f64 {
-    let mut h = (column as u64) | ((row as u64) << 32);
-    h ^= (seed as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    h = (h ^ (h >> 33)).wrapping_mul(0xFF51_AFD7_ED55_8CCD);
-    h = (h ^ (h >> 33)).wrapping_mul(0xC4CE_B9FE_1A85_EC53);
-    h ^= h >> 33;
-    (h >> 11) as f64 / (1u64 << 53) as f64
+    let h = hash(hash(column ^ hash(row)) ^ seed);
+    (h >> 8) as f64 / 16_777_216.0
 }
 
 /// The world step for a level: `scene.step` of its smallest voxel side.

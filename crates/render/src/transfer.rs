@@ -107,6 +107,11 @@ impl TransferFunction {
         Some((low, high))
     }
 
+    /// The values of the first and last colour points.
+    pub fn color_range(&self) -> (f64, f64) {
+        (self.colors[0].0, self.colors[self.colors.len() - 1].0)
+    }
+
     /// The opacity points, for building lookup tables.
     pub fn opacity_points(&self) -> &[(f64, f64)] {
         &self.opacity

@@ -1,0 +1,443 @@
+//! The wgpu ray caster: one headless device per process (Vulkan preferred, GL as the fallback;
+//! Mesa's lavapipe where there is no GPU), shared by every caller, and a cache of volume
+//! textures so consecutive frames of the same volume upload nothing.
+//!
+//! The volume is an `R32Float` 3-D texture read with `textureLoad` (no sampler): the NaN rule
+//! needs the eight corners anyway, and unfiltered loads work on every backend (GL cannot filter
+//! `R32Float`). The transfer function travels as a lookup table of colour and opacity sampled at
+//! [`LUT_ENTRIES`] values between its first and last point, interpolated linearly in the shader.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use wgpu::util::DeviceExt;
+
+use crate::error::{RenderError, Result};
+use crate::reference::{world_bounds, world_step, Frame};
+use crate::request::{RenderMode, Scene};
+use crate::volume::LevelVolume;
+
+/// Entries of the transfer-function lookup table.
+pub const LUT_ENTRIES: usize = 1024;
+
+/// Keep in sync with `Params` in raycast.wgsl: 14 rows of 16 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    eye: [f32; 4],
+    forward: [f32; 4],
+    right: [f32; 4],
+    up: [f32; 4],
+    low: [f32; 4],
+    high: [f32; 4],
+    spacing: [f32; 4],
+    factors: [f32; 4],
+    origin: [f32; 4],
+    background: [f32; 4],
+    projection: [f32; 4],
+    lut_range: [f32; 4],
+    size: [u32; 4],
+    dims: [u32; 4],
+}
+
+const _: () = assert!(std::mem::size_of::<Params>() == 14 * 16);
+
+/// Where a frame's time went.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Timings {
+    /// Creating and filling the volume texture (zero when it was cached).
+    pub upload: Duration,
+    /// The ray-casting dispatch, until the GPU finished it.
+    pub render: Duration,
+    /// Copying the pixels back to the CPU.
+    pub readback: Duration,
+}
+
+/// Identifies a volume texture for the cache: the caller's id of the data (cube, level and
+/// box); the same key must always mean the same voxels.
+pub type VolumeKey = (u64, u32, u32, [usize; 3], [usize; 3]);
+
+struct CachedVolume {
+    texture: wgpu::Texture,
+    bytes: u64,
+    last_used: u64,
+}
+
+/// The process's GPU renderer.
+pub struct GpuRenderer {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    pipeline: wgpu::ComputePipeline,
+    layout: wgpu::BindGroupLayout,
+    /// Adapter name and backend, for logs and benchmarks.
+    pub adapter: String,
+    cache: Mutex<TextureCache>,
+    /// One frame at a time: the device is shared, frames are short, and queueing them keeps
+    /// peak GPU memory at one frame's buffers.
+    frame_lock: Mutex<()>,
+}
+
+struct TextureCache {
+    volumes: HashMap<VolumeKey, CachedVolume>,
+    bytes: u64,
+    budget: u64,
+    clock: u64,
+}
+
+static SHARED: OnceLock<std::result::Result<Arc<GpuRenderer>, String>> = OnceLock::new();
+
+impl GpuRenderer {
+    /// The process's renderer, created on first use with a 1 GiB texture budget.
+    pub fn shared() -> Result<Arc<GpuRenderer>> {
+        SHARED
+            .get_or_init(|| GpuRenderer::new(1 << 30).map(Arc::new).map_err(|e| e.to_string()))
+            .clone()
+            .map_err(RenderError::Gpu)
+    }
+
+    /// A renderer on its own device, keeping at most `texture_budget` bytes of volume textures.
+    pub fn new(texture_budget: u64) -> Result<GpuRenderer> {
+        let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle();
+        descriptor.backends = wgpu::Backends::VULKAN | wgpu::Backends::GL;
+        let instance = wgpu::Instance::new(descriptor);
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            force_fallback_adapter: false,
+            compatible_surface: None,
+            apply_limit_buckets: false,
+        }))
+        .map_err(|error| {
+            RenderError::Gpu(format!(
+                "no Vulkan or GL adapter: {error} (install mesa-vulkan-drivers for lavapipe)"
+            ))
+        })?;
+        let info = adapter.get_info();
+        let mut limits = wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits());
+        limits.max_texture_dimension_3d = adapter.limits().max_texture_dimension_3d;
+        limits.max_storage_buffer_binding_size = adapter.limits().max_storage_buffer_binding_size;
+        limits.max_buffer_size = adapter.limits().max_buffer_size;
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("carta-volume"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits,
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|error| {
+            RenderError::Gpu(format!("device request failed on {}: {error}", info.name))
+        })?;
+        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("raycast.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("raycast.wgsl").into()),
+        });
+        let entry = |binding: u32, ty: wgpu::BindingType| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty,
+            count: None,
+        };
+        let storage = |read_only| wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        };
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("raycast"),
+            entries: &[
+                entry(
+                    0,
+                    wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                ),
+                entry(
+                    1,
+                    wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                        view_dimension: wgpu::TextureViewDimension::D3,
+                        multisampled: false,
+                    },
+                ),
+                entry(2, storage(true)),
+                entry(3, storage(false)),
+            ],
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("raycast"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("raycast"),
+            layout: Some(&pipeline_layout),
+            module: &shader,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        Ok(GpuRenderer {
+            device,
+            queue,
+            pipeline,
+            layout,
+            adapter: format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type),
+            cache: Mutex::new(TextureCache {
+                volumes: HashMap::new(),
+                bytes: 0,
+                budget: texture_budget,
+                clock: 0,
+            }),
+            frame_lock: Mutex::new(()),
+        })
+    }
+
+    /// Volume texture bytes held now.
+    pub fn cached_bytes(&self) -> u64 {
+        self.cache.lock().unwrap_or_else(|p| p.into_inner()).bytes
+    }
+
+    fn volume_texture(
+        &self,
+        volume: &LevelVolume,
+        key: Option<VolumeKey>,
+    ) -> Result<(wgpu::Texture, Duration)> {
+        let (nz, ny, nx) = volume.values.dim();
+        let limit = self.device.limits().max_texture_dimension_3d as usize;
+        if nx.max(ny).max(nz) > limit {
+            return Err(RenderError::Gpu(format!(
+                "a {nx}×{ny}×{nz} volume exceeds this device's 3-D texture limit of {limit}; use a coarser level"
+            )));
+        }
+        if let Some(key) = key {
+            let mut cache = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+            cache.clock += 1;
+            let now = cache.clock;
+            if let Some(found) = cache.volumes.get_mut(&key) {
+                found.last_used = now;
+                return Ok((found.texture.clone(), Duration::ZERO));
+            }
+        }
+        let started = Instant::now();
+        let values = volume.values.as_standard_layout();
+        let bytes: &[u8] = bytemuck::cast_slice(values.as_slice().expect("standard layout"));
+        let texture = self.device.create_texture_with_data(
+            &self.queue,
+            &wgpu::TextureDescriptor {
+                label: Some("volume"),
+                size: wgpu::Extent3d {
+                    width: nx as u32,
+                    height: ny as u32,
+                    depth_or_array_layers: nz as u32,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D3,
+                format: wgpu::TextureFormat::R32Float,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                view_formats: &[],
+            },
+            wgpu::util::TextureDataOrder::LayerMajor,
+            bytes,
+        );
+        let upload = started.elapsed();
+        if let Some(key) = key {
+            let mut cache = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+            let size = bytes.len() as u64;
+            cache.clock += 1;
+            let now = cache.clock;
+            cache.volumes.insert(
+                key,
+                CachedVolume { texture: texture.clone(), bytes: size, last_used: now },
+            );
+            cache.bytes += size;
+            // Least recently used first, never the one just added.
+            while cache.bytes > cache.budget && cache.volumes.len() > 1 {
+                let oldest = *cache
+                    .volumes
+                    .iter()
+                    .min_by_key(|(_, v)| v.last_used)
+                    .map(|(k, _)| k)
+                    .expect("not empty");
+                if let Some(evicted) = cache.volumes.remove(&oldest) {
+                    cache.bytes -= evicted.bytes;
+                }
+            }
+        }
+        Ok((texture, upload))
+    }
+
+    /// Renders `scene` from `volume` (cached under `key` when given) with the scene's step.
+    pub fn render(
+        &self,
+        scene: &Scene,
+        volume: &LevelVolume,
+        key: Option<VolumeKey>,
+    ) -> Result<(Frame, Timings)> {
+        let _frame = self.frame_lock.lock().unwrap_or_else(|p| p.into_inner());
+        let (texture, upload) = self.volume_texture(volume, key)?;
+        let started = Instant::now();
+        let params = self.params(scene, volume);
+        let uniform = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("params"),
+            contents: bytemuck::bytes_of(&params),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let lut = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("transfer function"),
+            contents: bytemuck::cast_slice(&lookup_table(scene)),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        let pixel_bytes = scene.width as u64 * scene.height as u64 * 4;
+        let pixels = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("pixels"),
+            size: pixel_bytes,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let readback = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: pixel_bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+        let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("raycast"),
+            layout: &self.layout,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(&view),
+                },
+                wgpu::BindGroupEntry { binding: 2, resource: lut.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 3, resource: pixels.as_entire_binding() },
+            ],
+        });
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("raycast"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, &bind_group, &[]);
+            pass.dispatch_workgroups(scene.width.div_ceil(8), scene.height.div_ceil(8), 1);
+        }
+        let submitted = self.queue.submit([encoder.finish()]);
+        self.wait(submitted)?;
+        let render = started.elapsed();
+
+        let started = Instant::now();
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("readback") });
+        encoder.copy_buffer_to_buffer(&pixels, 0, &readback, 0, pixel_bytes);
+        let submitted = self.queue.submit([encoder.finish()]);
+        let slice = readback.slice(..);
+        let (sender, receiver) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |result| {
+            let _ = sender.send(result);
+        });
+        self.wait(submitted)?;
+        receiver
+            .recv()
+            .map_err(|_| RenderError::Gpu("the readback was dropped".into()))?
+            .map_err(|error| RenderError::Gpu(format!("mapping the frame failed: {error}")))?;
+        let rgba = slice
+            .get_mapped_range()
+            .map_err(|error| RenderError::Gpu(format!("reading the frame failed: {error}")))?
+            .to_vec();
+        readback.unmap();
+        let readback_time = started.elapsed();
+        Ok((
+            Frame { width: scene.width, height: scene.height, rgba },
+            Timings { upload, render, readback: readback_time },
+        ))
+    }
+
+    fn wait(&self, submitted: wgpu::SubmissionIndex) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::Wait {
+                submission_index: Some(submitted),
+                timeout: Some(Duration::from_secs(120)),
+            })
+            .map(|_| ())
+            .map_err(|error| RenderError::Gpu(format!("the GPU did not finish the frame: {error}")))
+    }
+
+    fn params(&self, scene: &Scene, volume: &LevelVolume) -> Params {
+        let (low, high) = world_bounds(scene);
+        let v4 = |v: glam::DVec3, w: f64| [v.x as f32, v.y as f32, v.z as f32, w as f32];
+        let camera = &scene.camera;
+        let (nz, ny, nx) = volume.values.dim();
+        let (lut_low, lut_high) = lut_range(scene);
+        Params {
+            eye: v4(camera.position, 0.0),
+            forward: v4(camera.forward, 0.0),
+            right: v4(camera.right, 0.0),
+            up: v4(camera.up, 0.0),
+            low: v4(low, 0.0),
+            high: v4(high, 0.0),
+            spacing: v4(scene.spacing, 0.0),
+            factors: [
+                volume.factors[0] as f32,
+                volume.factors[1] as f32,
+                volume.factors[2] as f32,
+                0.0,
+            ],
+            origin: [
+                volume.origin[0] as f32,
+                volume.origin[1] as f32,
+                volume.origin[2] as f32,
+                0.0,
+            ],
+            background: v4(scene.background, 1.0),
+            projection: [
+                if camera.parallel {
+                    camera.parallel_scale as f32
+                } else {
+                    (0.5 * camera.view_angle).tan() as f32
+                },
+                (scene.width as f64 / scene.height as f64) as f32,
+                world_step(scene, volume) as f32,
+                scene.transfer.unit_distance as f32,
+            ],
+            lut_range: [
+                lut_low as f32,
+                lut_high as f32,
+                if scene.mode == RenderMode::Mip { 1.0 } else { 0.0 },
+                if camera.parallel { 1.0 } else { 0.0 },
+            ],
+            size: [scene.width, scene.height, scene.jitter_seed, LUT_ENTRIES as u32],
+            dims: [nx as u32, ny as u32, nz as u32, 0],
+        }
+    }
+}
+
+/// The values the lookup table spans: from the first to the last point of either function.
+fn lut_range(scene: &Scene) -> (f64, f64) {
+    let points = scene.transfer.opacity_points();
+    let (mut low, mut high) = (points[0].0, points[points.len() - 1].0);
+    let (color_low, color_high) = scene.transfer.color_range();
+    low = low.min(color_low);
+    high = high.max(color_high);
+    (low, high)
+}
+
+fn lookup_table(scene: &Scene) -> Vec<[f32; 4]> {
+    let (low, high) = lut_range(scene);
+    (0..LUT_ENTRIES)
+        .map(|i| {
+            let value = low + (high - low) * i as f64 / (LUT_ENTRIES - 1) as f64;
+            let c = scene.transfer.color(value);
+            [c.x as f32, c.y as f32, c.z as f32, scene.transfer.opacity(value) as f32]
+        })
+        .collect()
+}

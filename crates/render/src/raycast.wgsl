@@ -1,0 +1,178 @@
+// The ray caster: one invocation per pixel. Keep in sync with `gpu::Params` (gpu.rs) and with
+// the semantics of the CPU reference (reference.rs): the same rays, the same NaN rule, the same
+// opacity correction and the same jitter.
+
+struct Params {
+    eye: vec4<f32>,
+    forward: vec4<f32>,
+    right: vec4<f32>,
+    up: vec4<f32>,
+    // World box drawn: first to last full-resolution voxel centre of the crop.
+    low: vec4<f32>,
+    high: vec4<f32>,
+    spacing: vec4<f32>,
+    // Level factors along x, y, z.
+    factors: vec4<f32>,
+    // Level voxel index of texel (0, 0, 0).
+    origin: vec4<f32>,
+    background: vec4<f32>,
+    // x: tan(view_angle / 2) or parallel_scale, y: aspect, z: world step, w: unit distance.
+    projection: vec4<f32>,
+    // x: value of the first LUT entry, y: of the last, z: mode (0 composite, 1 MIP),
+    // w: 1 for parallel projection.
+    lut_range: vec4<f32>,
+    // width, height, jitter seed, LUT entries.
+    size: vec4<u32>,
+    // Texture extent x, y, z.
+    dims: vec4<u32>,
+};
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var volume: texture_3d<f32>;
+@group(0) @binding(2) var<storage, read> lut: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> pixels: array<u32>;
+
+// NaN by its bits: `v != v` may be folded away by shader compilers.
+fn is_nan(v: f32) -> bool {
+    return (bitcast<u32>(v) & 0x7fffffffu) > 0x7f800000u;
+}
+
+fn texel(x: u32, y: u32, z: u32) -> f32 {
+    return textureLoad(volume, vec3<i32>(i32(x), i32(y), i32(z)), 0).r;
+}
+
+// x: the sample, y: 1 when valid (0 for NaN).
+fn sample_at(world: vec3<f32>) -> vec2<f32> {
+    let f = params.factors.xyz;
+    let u = (world / params.spacing.xyz - (f - vec3<f32>(1.0)) * 0.5) / f - params.origin.xyz;
+    let last = vec3<f32>(params.dims.xyz) - vec3<f32>(1.0);
+    let position = clamp(u, vec3<f32>(0.0), last);
+    let low = vec3<u32>(floor(position));
+    let high = min(low + vec3<u32>(1u), params.dims.xyz - vec3<u32>(1u));
+    let w = position - floor(position);
+    let nearest = select(low, high, w >= vec3<f32>(0.5));
+    if (is_nan(texel(nearest.x, nearest.y, nearest.z))) {
+        return vec2<f32>(0.0, 0.0);
+    }
+    var sum = 0.0;
+    var total = 0.0;
+    for (var corner = 0u; corner < 8u; corner++) {
+        let pick = vec3<bool>((corner & 1u) != 0u, (corner & 2u) != 0u, (corner & 4u) != 0u);
+        let index = select(low, high, pick);
+        let weights = select(vec3<f32>(1.0) - w, w, pick);
+        let weight = weights.x * weights.y * weights.z;
+        let v = texel(index.x, index.y, index.z);
+        if (weight > 0.0 && !is_nan(v)) {
+            sum += weight * v;
+            total += weight;
+        }
+    }
+    if (total > 0.0) {
+        return vec2<f32>(sum / total, 1.0);
+    }
+    return vec2<f32>(0.0, 0.0);
+}
+
+// rgb: colour, a: opacity per unit distance; piecewise linear between LUT entries, clamped.
+fn transfer(value: f32) -> vec4<f32> {
+    let entries = params.size.w;
+    let span = params.lut_range.y - params.lut_range.x;
+    var position = 0.0;
+    if (span > 0.0) {
+        position = clamp((value - params.lut_range.x) / span, 0.0, 1.0) * f32(entries - 1u);
+    } else if (value >= params.lut_range.x) {
+        position = f32(entries - 1u);
+    }
+    let i0 = u32(floor(position));
+    let i1 = min(i0 + 1u, entries - 1u);
+    return mix(lut[i0], lut[i1], position - floor(position));
+}
+
+fn hash(x: u32) -> u32 {
+    // PCG output function (Jarzynski & Olano): the same on the CPU side.
+    let state = x * 747796405u + 2891336453u;
+    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
+}
+
+fn jitter(column: u32, row: u32, seed: u32) -> f32 {
+    let h = hash(hash(column ^ hash(row)) ^ seed);
+    return f32(h >> 8u) / 16777216.0;
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+    let width = params.size.x;
+    let height = params.size.y;
+    if (id.x >= width || id.y >= height) {
+        return;
+    }
+    let ndc_x = 2.0 * (f32(id.x) + 0.5) / f32(width) - 1.0;
+    let ndc_y = 1.0 - 2.0 * (f32(id.y) + 0.5) / f32(height);
+    let across = ndc_y * params.up.xyz + ndc_x * params.projection.y * params.right.xyz;
+    var origin = params.eye.xyz;
+    var direction = params.forward.xyz;
+    if (params.lut_range.w > 0.5) {
+        origin = origin + params.projection.x * across;
+    } else {
+        direction = normalize(direction + params.projection.x * across);
+    }
+
+    // Slab intersection with the drawn box.
+    var enter = 0.0;
+    var leave = 3.0e38;
+    var hit = true;
+    for (var axis = 0u; axis < 3u; axis++) {
+        let d = direction[axis];
+        let o = origin[axis];
+        if (abs(d) < 1e-30) {
+            if (o < params.low[axis] || o > params.high[axis]) {
+                hit = false;
+            }
+        } else {
+            let a = (params.low[axis] - o) / d;
+            let b = (params.high[axis] - o) / d;
+            enter = max(enter, min(a, b));
+            leave = min(leave, max(a, b));
+        }
+    }
+    var color = params.background.rgb;
+    if (hit && enter <= leave) {
+        let step = params.projection.z;
+        var t = enter + jitter(id.x, id.y, params.size.z) * step;
+        if (params.lut_range.z < 0.5) {
+            var accumulated = vec3<f32>(0.0);
+            var alpha = 0.0;
+            let exponent = step / params.projection.w;
+            // Early ray termination: what is left behind 99.5 % opacity cannot change a byte
+            // by more than about one level.
+            while (t <= leave && alpha < 0.995) {
+                let s = sample_at(origin + t * direction);
+                if (s.y > 0.5) {
+                    let mapped = transfer(s.x);
+                    let a = 1.0 - pow(max(1.0 - mapped.a, 0.0), exponent);
+                    accumulated += (1.0 - alpha) * a * mapped.rgb;
+                    alpha += (1.0 - alpha) * a;
+                }
+                t += step;
+            }
+            color = accumulated + (1.0 - alpha) * params.background.rgb;
+        } else {
+            var maximum = -3.0e38;
+            var found = false;
+            while (t <= leave) {
+                let s = sample_at(origin + t * direction);
+                if (s.y > 0.5 && (!found || s.x > maximum)) {
+                    maximum = s.x;
+                    found = true;
+                }
+                t += step;
+            }
+            if (found) {
+                let mapped = transfer(maximum);
+                color = mapped.a * mapped.rgb + (1.0 - mapped.a) * params.background.rgb;
+            }
+        }
+    }
+    pixels[id.y * width + id.x] = pack4x8unorm(vec4<f32>(clamp(color, vec3<f32>(0.0), vec3<f32>(1.0)), 1.0));
+}

@@ -1,0 +1,216 @@
+//! The wgpu ray caster against the CPU reference on synthetic scenes (on Mesa's lavapipe in CI).
+//! `scripts/test` installs lavapipe and sets `CVOL_REQUIRE_GPU=1`, so there a missing adapter is
+//! a failure; elsewhere these tests say they were not run.
+
+use std::sync::Arc;
+
+use ndarray::Array3;
+use render::reference::render as reference;
+use render::{psnr, GpuRenderer, ImageRequest, LevelVolume, Scene};
+
+fn gpu() -> Option<Arc<GpuRenderer>> {
+    match GpuRenderer::shared() {
+        Ok(renderer) => Some(renderer),
+        Err(error) => {
+            assert!(
+                std::env::var_os("CVOL_REQUIRE_GPU").is_none(),
+                "CVOL_REQUIRE_GPU is set but: {error}"
+            );
+            eprintln!("no GPU adapter ({error}): GPU tests not run");
+            None
+        }
+    }
+}
+
+/// Writes the frame, the reference and their amplified difference where a failing comparison
+/// can be looked at.
+fn save_failure(what: &str, got: &render::Frame, expected: &render::Frame) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/test-output");
+    std::fs::create_dir_all(&dir).unwrap();
+    let name: String =
+        what.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
+    for (suffix, frame) in [
+        ("gpu", got.clone()),
+        ("reference", expected.clone()),
+        ("difference", render::encode::difference(got, expected)),
+    ] {
+        let png = render::encode::encode(&frame, render::ImageFormat::Png, 100).unwrap();
+        std::fs::write(dir.join(format!("{name}-{suffix}.png")), png).unwrap();
+    }
+}
+
+fn noise(x: usize, y: usize, z: usize, seed: u64) -> f32 {
+    let mut h = (x as u64) | ((y as u64) << 20) | ((z as u64) << 40) | (seed << 60);
+    h = (h ^ (h >> 33)).wrapping_mul(0xFF51_AFD7_ED55_8CCD);
+    h = (h ^ (h >> 33)).wrapping_mul(0xC4CE_B9FE_1A85_EC53);
+    ((h >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+}
+
+/// The synthetic scenes of the issue, each `[z][y][x]`.
+fn volumes() -> Vec<(&'static str, Array3<f32>)> {
+    let (nz, ny, nx) = (37, 45, 51);
+    let blob = Array3::from_shape_fn((nz, ny, nx), |(z, y, x)| {
+        let r2 = (x as f32 - 25.0).powi(2) + (y as f32 - 22.0).powi(2) + (z as f32 - 18.0).powi(2);
+        10.0 * (-r2 / 60.0).exp()
+    });
+    let disk = Array3::from_shape_fn((nz, ny, nx), |(z, y, x)| {
+        let r2 = (x as f32 - 25.0).powi(2) + (z as f32 - 18.0).powi(2);
+        let thickness = (y as f32 - 22.0).abs();
+        if r2 < 200.0 && thickness < 1.5 {
+            8.0
+        } else {
+            0.0
+        }
+    });
+    let source_in_noise = Array3::from_shape_fn((nz, ny, nx), |(z, y, x)| {
+        let r2 = (x as f32 - 30.0).powi(2) + (y as f32 - 15.0).powi(2) + (z as f32 - 20.0).powi(2);
+        noise(x, y, z, 1) + 9.0 * (-r2 / 12.0).exp()
+    });
+    let mut blanked = source_in_noise.clone();
+    for z in 0..nz {
+        for y in 0..ny {
+            for x in 0..nx {
+                if (x as f32 - 25.0).powi(2) + (y as f32 - 22.0).powi(2) > 400.0 {
+                    blanked[(z, y, x)] = f32::NAN;
+                }
+            }
+        }
+    }
+    vec![
+        ("gaussian blob", blob),
+        ("thin disk", disk),
+        ("noise and a source", source_in_noise),
+        ("NaN spaxels", blanked),
+    ]
+}
+
+fn scene(camera: serde_json::Value, extra: serde_json::Value) -> Scene {
+    let mut request = serde_json::json!({
+        "width": 96, "height": 80,
+        "camera": camera,
+        "transfer_function": {
+            "colors": [[0, 0, 0, 0.5], [4, 0.2, 0.6, 1], [10, 1, 1, 0.8]],
+            "opacity": [[1.5, 0], [10, 0.5]]
+        },
+        "background": [0.05, 0.05, 0.1]
+    });
+    for (key, value) in extra.as_object().unwrap() {
+        request[key] = value.clone();
+    }
+    let request: ImageRequest = serde_json::from_value(request).unwrap();
+    request.to_scene([51, 45, 37]).unwrap()
+}
+
+fn cameras() -> Vec<(&'static str, serde_json::Value)> {
+    vec![
+        (
+            "perspective",
+            serde_json::json!({"position": [70, 60, 95], "focal_point": [25, 22, 18], "view_up": [0, 1, 0], "view_angle": 30}),
+        ),
+        (
+            "edge-on",
+            serde_json::json!({"position": [25, 22, 110], "focal_point": [25, 22, 18], "view_up": [0, 0.2, 1], "view_angle": 25}),
+        ),
+        (
+            "parallel",
+            serde_json::json!({"position": [-40, 22, 18], "focal_point": [25, 22, 18], "view_up": [0, 1, 0], "parallel": true, "parallel_scale": 30}),
+        ),
+    ]
+}
+
+#[test]
+fn gpu_frames_match_the_reference_within_40_db() {
+    let Some(gpu) = gpu() else { return };
+    eprintln!("adapter: {}", gpu.adapter);
+    for (name, values) in volumes() {
+        let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+        for (camera_name, camera) in cameras() {
+            for mode in ["composite", "mip"] {
+                for crop in [None, Some([10u64, 40, 5, 45, 0, 30])] {
+                    let extra = match crop {
+                        None => serde_json::json!({"mode": mode}),
+                        Some(crop) => serde_json::json!({"mode": mode, "crop": crop}),
+                    };
+                    let scene = scene(camera.clone(), extra);
+                    let expected = reference(&scene, &volume, 0.05);
+                    let (frame, _) = gpu.render(&scene, &volume, None).unwrap();
+                    let quality = psnr(&frame, &expected);
+                    let what = format!("{name}, {camera_name}, {mode}, crop {crop:?}");
+                    if quality < 40.0 {
+                        save_failure(&what, &frame, &expected);
+                    }
+                    assert!(
+                        quality >= 40.0,
+                        "{what}: {quality:.1} dB (images in target/test-output)"
+                    );
+                    assert!(
+                        frame.rgba.chunks(4).any(|p| p[..3] != expected.rgba[..3])
+                            || quality.is_infinite()
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn a_cached_volume_is_not_uploaded_again() {
+    let Some(gpu) = gpu() else { return };
+    let (_, values) = volumes().remove(0);
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    let scene = scene(cameras()[0].1.clone(), serde_json::json!({}));
+    let key = (9_999, 1, 1, [0, 0, 0], [51, 45, 37]);
+    let (first, timings) = gpu.render(&scene, &volume, Some(key)).unwrap();
+    // Look at one frame the way a user would: through a real PNG decoder.
+    let png = render::encode::encode(&first, render::ImageFormat::Png, 100).unwrap();
+    std::fs::create_dir_all(concat!(env!("CARGO_MANIFEST_DIR"), "/../../target/test-output"))
+        .unwrap();
+    std::fs::write(concat!(env!("CARGO_MANIFEST_DIR"), "/../../target/test-output/blob.png"), &png)
+        .unwrap();
+    assert_eq!(render::encode::decode(&png).unwrap(), first);
+    let jpeg = render::encode::encode(&first, render::ImageFormat::Jpeg, 95).unwrap();
+    let decoded = render::encode::decode(&jpeg).unwrap();
+    assert_eq!((decoded.width, decoded.height), (96, 80));
+    assert!(psnr(&decoded, &first) > 35.0, "JPEG at quality 95: {:.1} dB", psnr(&decoded, &first));
+    assert!(timings.upload > std::time::Duration::ZERO);
+    let (second, timings) = gpu.render(&scene, &volume, Some(key)).unwrap();
+    assert_eq!(timings.upload, std::time::Duration::ZERO, "the second frame uploads nothing");
+    assert_eq!(first, second, "the same scene gives the same frame");
+    assert!(gpu.cached_bytes() >= (51 * 45 * 37 * 4) as u64);
+}
+
+#[test]
+fn a_coarse_level_is_placed_where_its_voxels_are() {
+    let Some(gpu) = gpu() else { return };
+    let (_, values) = volumes().remove(0);
+    // Level (2, 2) of the blob, by the NaN-ignoring mean.
+    let coarse = Array3::from_shape_fn((19, 23, 26), |(z, y, x)| {
+        let (mut sum, mut n) = (0f32, 0);
+        for dz in 0..2 {
+            for dy in 0..2 {
+                for dx in 0..2 {
+                    if let Some(v) = values.get((2 * z + dz, 2 * y + dy, 2 * x + dx)) {
+                        sum += v;
+                        n += 1;
+                    }
+                }
+            }
+        }
+        sum / n as f32
+    });
+    let level = LevelVolume { values: coarse.view(), factors: [2, 2, 2], origin: [0, 0, 0] };
+    let scene = scene(cameras()[0].1.clone(), serde_json::json!({}));
+    let (frame, _) = gpu.render(&scene, &level, None).unwrap();
+    let expected = reference(&scene, &level, 0.05);
+    assert!(psnr(&frame, &expected) >= 40.0, "{:.1} dB", psnr(&frame, &expected));
+    let full = reference(
+        &scene,
+        &LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] },
+        0.05,
+    );
+    assert!(
+        psnr(&frame, &full) >= 30.0,
+        "coarse against full resolution: {:.1} dB",
+        psnr(&frame, &full)
+    );
+}
