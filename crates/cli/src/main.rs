@@ -3,6 +3,7 @@
 mod bench;
 mod bench_codec;
 mod info;
+mod render_command;
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -51,6 +52,21 @@ enum Command {
         #[arg(long, default_value = "demo")]
         out: PathBuf,
     },
+    /// Render one frame of a cube on the GPU, as an Image request (JSON) describes it.
+    Render {
+        /// A FITS or HDF5 cube.
+        file: PathBuf,
+        /// The Image request (the JSON object the protocol carries); without it, a
+        /// three-quarter view with a transfer function from the cube's statistics.
+        #[arg(long)]
+        request: Option<PathBuf>,
+        /// Output image, `.png` or `.jpg`.
+        #[arg(long)]
+        out: PathBuf,
+        /// Frame size without `--request`, `WIDTHxHEIGHT`.
+        #[arg(long, default_value = "800x600")]
+        size: String,
+    },
     /// Benchmarks that print figures and write CSV.
     Bench {
         #[command(subcommand)]
@@ -82,6 +98,13 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Info { file, json } => info::print(&file, json),
         Command::Demo { out } => demo(&out),
+        Command::Render { file, request, out, size } => {
+            let (width, height) = size
+                .split_once(['x', '×'])
+                .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)))
+                .with_context(|| format!("--size {size:?} is not WIDTHxHEIGHT"))?;
+            render_command::run(&file, request.as_deref(), &out, (width, height))
+        }
         Command::Bench { what } => bench::run(what),
     }
 }

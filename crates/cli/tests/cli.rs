@@ -79,3 +79,60 @@ fn bad_input_is_refused_with_the_file_name() {
     assert!(String::from_utf8_lossy(&failed.stderr).contains("nowhere.fits"));
     assert!(!output.exists());
 }
+
+/// `cvol render` through its real path: a converted cube, a request file, a PNG a real decoder
+/// reads. Needs a GPU adapter (lavapipe in CI, where `CVOL_REQUIRE_GPU` is set).
+#[test]
+fn render_writes_the_requested_frame() {
+    if render::GpuRenderer::shared().is_err() {
+        assert!(
+            std::env::var_os("CVOL_REQUIRE_GPU").is_none(),
+            "CVOL_REQUIRE_GPU is set but there is no GPU adapter"
+        );
+        eprintln!("no GPU adapter: cvol render not checked");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let fits = write_cube(dir.path());
+    let hdf5 = dir.path().join("galaxy.hdf5");
+    assert!(cvol(&["convert".as_ref(), fits.as_os_str(), hdf5.as_os_str()]).status.success());
+    let request = dir.path().join("image.json");
+    std::fs::write(
+        &request,
+        r#"{"type": "Image", "request_id": 7, "width": 120, "height": 90, "format": "png", "mode": "mip",
+            "camera": {"position": [35, -60, 40], "focal_point": [35, 22, 6], "view_up": [0, 0, 1], "view_angle": 30},
+            "spacing": [1, 1, 2], "background": [0, 0, 0],
+            "transfer_function": {"colors": [[0, 0, 0, 1], [12, 1, 1, 1]], "opacity": [[2, 0], [12, 1]], "unit_distance": 1}}"#,
+    )
+    .unwrap();
+    let out = dir.path().join("frame.png");
+    let rendered = cvol(&[
+        "render".as_ref(),
+        hdf5.as_os_str(),
+        "--request".as_ref(),
+        request.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert!(rendered.status.success(), "{}", String::from_utf8_lossy(&rendered.stderr));
+    let stdout = String::from_utf8_lossy(&rendered.stdout);
+    assert!(stdout.contains("120×90") && stdout.contains("level (1, 1)"), "{stdout}");
+    let frame = render::encode::decode(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!((frame.width, frame.height), (120, 90));
+    let lit = frame.rgba.chunks(4).filter(|p| p[0] > 40).count();
+    assert!(lit > 100, "the galaxy shows: {lit} bright pixels");
+    assert!(frame.rgba.chunks(4).take(5).all(|p| p[..3] == [0, 0, 0]), "the corner is background");
+
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, r#"{"width": 0, "height": 9, "camera": {"position": [0, 0, 1], "focal_point": [0, 0, 0], "view_up": [0, 1, 0]}, "transfer_function": {"colors": [[0, 1, 1, 1]], "opacity": [[0, 1]]}}"#).unwrap();
+    let refused = cvol(&[
+        "render".as_ref(),
+        hdf5.as_os_str(),
+        "--request".as_ref(),
+        bad.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("at least 1 pixel"));
+}
