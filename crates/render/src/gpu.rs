@@ -20,6 +20,8 @@ use crate::volume::LevelVolume;
 
 /// Entries of the transfer-function lookup table.
 pub const LUT_ENTRIES: usize = 1024;
+/// Edge of an empty-space-skipping block, in texels. Keep in sync with raycast.wgsl.
+pub const SKIP_BLOCK: usize = 8;
 
 /// Keep in sync with `Params` in raycast.wgsl: 14 rows of 16 bytes.
 #[repr(C)]
@@ -39,9 +41,72 @@ struct Params {
     lut_range: [f32; 4],
     size: [u32; 4],
     dims: [u32; 4],
+    grid: [u32; 4],
 }
 
-const _: () = assert!(std::mem::size_of::<Params>() == 14 * 16);
+const _: () = assert!(std::mem::size_of::<Params>() == 15 * 16);
+
+/// The value range of each [`SKIP_BLOCK`]³ block of a volume, over the block and a one-texel
+/// apron (every texel a sample inside the block can interpolate from), NaN left out.
+pub struct BlockRanges {
+    /// Blocks along x, y, z.
+    pub grid: [usize; 3],
+    /// Smallest finite value per block (+Inf when none), x fastest.
+    pub min: Vec<f32>,
+    /// Largest finite value per block (-Inf when none).
+    pub max: Vec<f32>,
+}
+
+impl BlockRanges {
+    /// The ranges of `values` (`[z][y][x]`).
+    pub fn of(values: ndarray::ArrayView3<f32>) -> Self {
+        use rayon::prelude::*;
+        let (nz, ny, nx) = values.dim();
+        let grid = [nx.div_ceil(SKIP_BLOCK), ny.div_ceil(SKIP_BLOCK), nz.div_ceil(SKIP_BLOCK)];
+        let span = |block: usize, extent: usize| {
+            block * SKIP_BLOCK - (block > 0) as usize..((block + 1) * SKIP_BLOCK + 1).min(extent)
+        };
+        let ranges: Vec<(f32, f32)> = (0..grid[0] * grid[1] * grid[2])
+            .into_par_iter()
+            .map(|index| {
+                let (bx, by, bz) =
+                    (index % grid[0], (index / grid[0]) % grid[1], index / (grid[0] * grid[1]));
+                let (mut low, mut high) = (f32::INFINITY, f32::NEG_INFINITY);
+                for z in span(bz, nz) {
+                    for y in span(by, ny) {
+                        for x in span(bx, nx) {
+                            let v = values[(z, y, x)];
+                            if !v.is_nan() {
+                                low = low.min(v);
+                                high = high.max(v);
+                            }
+                        }
+                    }
+                }
+                (low, high)
+            })
+            .collect();
+        Self {
+            grid,
+            min: ranges.iter().map(|r| r.0).collect(),
+            max: ranges.iter().map(|r| r.1).collect(),
+        }
+    }
+
+    /// 1 for each block where some sample can be visible under a transfer function whose
+    /// opacity is zero outside the open interval `visible` (`None`: zero everywhere).
+    pub fn occupancy(&self, visible: Option<(f64, f64)>) -> Vec<u32> {
+        match visible {
+            None => vec![0; self.min.len()],
+            Some((low, high)) => self
+                .min
+                .iter()
+                .zip(&self.max)
+                .map(|(&min, &max)| u32::from((max as f64) > low && (min as f64) < high))
+                .collect(),
+        }
+    }
+}
 
 /// Where a frame's time went.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -60,6 +125,7 @@ pub type VolumeKey = (u64, u32, u32, [usize; 3], [usize; 3]);
 
 struct CachedVolume {
     texture: wgpu::Texture,
+    ranges: Arc<BlockRanges>,
     bytes: u64,
     last_used: u64,
 }
@@ -164,6 +230,7 @@ impl GpuRenderer {
                 ),
                 entry(2, storage(true)),
                 entry(3, storage(false)),
+                entry(4, storage(true)),
             ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -204,7 +271,7 @@ impl GpuRenderer {
         &self,
         volume: &LevelVolume,
         key: Option<VolumeKey>,
-    ) -> Result<(wgpu::Texture, Duration)> {
+    ) -> Result<(wgpu::Texture, Arc<BlockRanges>, Duration)> {
         let (nz, ny, nx) = volume.values.dim();
         let limit = self.device.limits().max_texture_dimension_3d as usize;
         if nx.max(ny).max(nz) > limit {
@@ -218,7 +285,7 @@ impl GpuRenderer {
             let now = cache.clock;
             if let Some(found) = cache.volumes.get_mut(&key) {
                 found.last_used = now;
-                return Ok((found.texture.clone(), Duration::ZERO));
+                return Ok((found.texture.clone(), Arc::clone(&found.ranges), Duration::ZERO));
             }
         }
         let started = Instant::now();
@@ -243,6 +310,7 @@ impl GpuRenderer {
             wgpu::util::TextureDataOrder::LayerMajor,
             bytes,
         );
+        let ranges = Arc::new(BlockRanges::of(volume.values));
         let upload = started.elapsed();
         if let Some(key) = key {
             let mut cache = self.cache.lock().unwrap_or_else(|p| p.into_inner());
@@ -251,7 +319,12 @@ impl GpuRenderer {
             let now = cache.clock;
             cache.volumes.insert(
                 key,
-                CachedVolume { texture: texture.clone(), bytes: size, last_used: now },
+                CachedVolume {
+                    texture: texture.clone(),
+                    ranges: Arc::clone(&ranges),
+                    bytes: size,
+                    last_used: now,
+                },
             );
             cache.bytes += size;
             // Least recently used first, never the one just added.
@@ -267,7 +340,7 @@ impl GpuRenderer {
                 }
             }
         }
-        Ok((texture, upload))
+        Ok((texture, ranges, upload))
     }
 
     /// Renders `scene` from `volume` (cached under `key` when given) with the scene's step.
@@ -277,10 +350,29 @@ impl GpuRenderer {
         volume: &LevelVolume,
         key: Option<VolumeKey>,
     ) -> Result<(Frame, Timings)> {
+        self.render_with(scene, volume, key, true)
+    }
+
+    /// [`GpuRenderer::render`], choosing whether composite frames skip empty space (the result
+    /// is the same; this exists to measure and test that).
+    pub fn render_with(
+        &self,
+        scene: &Scene,
+        volume: &LevelVolume,
+        key: Option<VolumeKey>,
+        skip_empty: bool,
+    ) -> Result<(Frame, Timings)> {
         let _frame = self.frame_lock.lock().unwrap_or_else(|p| p.into_inner());
-        let (texture, upload) = self.volume_texture(volume, key)?;
+        let (texture, ranges, upload) = self.volume_texture(volume, key)?;
         let started = Instant::now();
-        let params = self.params(scene, volume);
+        let mut params = self.params(scene, volume);
+        params.dims[3] = u32::from(skip_empty && scene.mode == RenderMode::Composite);
+        params.grid = [ranges.grid[0] as u32, ranges.grid[1] as u32, ranges.grid[2] as u32, 0];
+        let occupancy = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("occupancy"),
+            contents: bytemuck::cast_slice(&ranges.occupancy(scene.transfer.visible_range())),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
         let uniform = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("params"),
             contents: bytemuck::bytes_of(&params),
@@ -316,6 +408,7 @@ impl GpuRenderer {
                 },
                 wgpu::BindGroupEntry { binding: 2, resource: lut.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 3, resource: pixels.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 4, resource: occupancy.as_entire_binding() },
             ],
         });
         let mut encoder = self
@@ -417,6 +510,7 @@ impl GpuRenderer {
             ],
             size: [scene.width, scene.height, scene.jitter_seed, LUT_ENTRIES as u32],
             dims: [nx as u32, ny as u32, nz as u32, 0],
+            grid: [0; 4],
         }
     }
 }

@@ -23,14 +23,21 @@ struct Params {
     lut_range: vec4<f32>,
     // width, height, jitter seed, LUT entries.
     size: vec4<u32>,
-    // Texture extent x, y, z.
+    // Texture extent x, y, z; w: 1 when empty-space skipping is on.
     dims: vec4<u32>,
+    // Occupancy grid extent x, y, z (blocks of SKIP_BLOCK voxels).
+    grid: vec4<u32>,
 };
+
+// Keep in sync with `gpu::SKIP_BLOCK`.
+const SKIP_BLOCK: f32 = 8.0;
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var volume: texture_3d<f32>;
 @group(0) @binding(2) var<storage, read> lut: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> pixels: array<u32>;
+// One flag per block: 1 when some sample inside it can have a non-zero opacity.
+@group(0) @binding(4) var<storage, read> occupied: array<u32>;
 
 // NaN by its bits: `v != v` may be folded away by shader compilers.
 fn is_nan(v: f32) -> bool {
@@ -41,10 +48,15 @@ fn texel(x: u32, y: u32, z: u32) -> f32 {
     return textureLoad(volume, vec3<i32>(i32(x), i32(y), i32(z)), 0).r;
 }
 
+// Continuous texel index of a world point (texel centres at integers).
+fn local_index(world: vec3<f32>) -> vec3<f32> {
+    let f = params.factors.xyz;
+    return (world / params.spacing.xyz - (f - vec3<f32>(1.0)) * 0.5) / f - params.origin.xyz;
+}
+
 // x: the sample, y: 1 when valid (0 for NaN).
 fn sample_at(world: vec3<f32>) -> vec2<f32> {
-    let f = params.factors.xyz;
-    let u = (world / params.spacing.xyz - (f - vec3<f32>(1.0)) * 0.5) / f - params.origin.xyz;
+    let u = local_index(world);
     let last = vec3<f32>(params.dims.xyz) - vec3<f32>(1.0);
     let position = clamp(u, vec3<f32>(0.0), last);
     let low = vec3<u32>(floor(position));
@@ -144,9 +156,36 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
             var accumulated = vec3<f32>(0.0);
             var alpha = 0.0;
             let exponent = step / params.projection.w;
+            // The ray in texel-index space, to find the block a sample falls in and where the
+            // ray leaves it.
+            let index_origin = local_index(origin);
+            let index_direction = direction / (params.spacing.xyz * params.factors.xyz);
+            let last = vec3<f32>(params.dims.xyz) - vec3<f32>(1.0);
             // Early ray termination: what is left behind 99.5 % opacity cannot change a byte
             // by more than about one level.
             while (t <= leave && alpha < 0.995) {
+                if (params.dims.w == 1u) {
+                    let u = clamp(index_origin + t * index_direction, vec3<f32>(0.0), last);
+                    let block = vec3<u32>(floor(floor(u) / SKIP_BLOCK));
+                    let flag = occupied[(block.z * params.grid.y + block.y) * params.grid.x + block.x];
+                    if (flag == 0u) {
+                        // Skip to the first sample past this block: every sample inside it is
+                        // transparent (its value range, apron included, is outside the opacity
+                        // ramp). Samples stay on the same grid, so skipping changes nothing.
+                        var exit = 3.0e38;
+                        for (var axis = 0u; axis < 3u; axis++) {
+                            let d = index_direction[axis];
+                            let start = f32(block[axis]) * SKIP_BLOCK;
+                            if (d > 1e-30) {
+                                exit = min(exit, (start + SKIP_BLOCK - index_origin[axis]) / d);
+                            } else if (d < -1e-30) {
+                                exit = min(exit, (start - index_origin[axis]) / d);
+                            }
+                        }
+                        t += max(1.0, ceil((exit - t) / step)) * step;
+                        continue;
+                    }
+                }
                 let s = sample_at(origin + t * direction);
                 if (s.y > 0.5) {
                     let mapped = transfer(s.x);
