@@ -4,6 +4,8 @@
 
 use std::sync::Arc;
 
+mod common;
+
 use ndarray::Array3;
 use render::reference::render as reference;
 use render::{psnr, GpuRenderer, ImageRequest, LevelVolume, Scene};
@@ -184,20 +186,7 @@ fn a_coarse_level_is_placed_where_its_voxels_are() {
     let Some(gpu) = gpu() else { return };
     let (_, values) = volumes().remove(0);
     // Level (2, 2) of the blob, by the NaN-ignoring mean.
-    let coarse = Array3::from_shape_fn((19, 23, 26), |(z, y, x)| {
-        let (mut sum, mut n) = (0f32, 0);
-        for dz in 0..2 {
-            for dy in 0..2 {
-                for dx in 0..2 {
-                    if let Some(v) = values.get((2 * z + dz, 2 * y + dy, 2 * x + dx)) {
-                        sum += v;
-                        n += 1;
-                    }
-                }
-            }
-        }
-        sum / n as f32
-    });
+    let coarse = common::halve(&values);
     let level = LevelVolume { values: coarse.view(), factors: [2, 2, 2], origin: [0, 0, 0] };
     let scene = scene(cameras()[0].1.clone(), serde_json::json!({}));
     let (frame, _) = gpu.render(&scene, &level, None).unwrap();

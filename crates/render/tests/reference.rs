@@ -1,6 +1,8 @@
 //! The CPU reference renderer and the request it renders: geometry, transfer function,
 //! opacity correction, NaN, crop, level choice, and refusals of degenerate requests.
 
+mod common;
+
 use ndarray::Array3;
 use render::reference::{render, world_step};
 use render::{choose_level, psnr, ImageRequest, LevelVolume, RenderMode, Scene};
@@ -142,21 +144,7 @@ fn parallel_projection_is_independent_of_distance() {
 #[test]
 fn a_coarser_level_renders_nearly_the_same_picture_when_the_camera_is_far() {
     let values = blob();
-    let coarse_values = Array3::from_shape_fn((11, 15, 17), |(z, y, x)| {
-        let mut sum = 0f32;
-        let mut n = 0;
-        for dz in 0..2 {
-            for dy in 0..2 {
-                for dx in 0..2 {
-                    if let Some(v) = values.get((2 * z + dz, 2 * y + dy, 2 * x + dx)) {
-                        sum += v;
-                        n += 1;
-                    }
-                }
-            }
-        }
-        sum / n as f32
-    });
+    let coarse_values = common::halve(&values);
     // At 180 world units from the nearest voxels a pixel covers 2.4 voxels.
     let far = scene(
         serde_json::json!({"camera": {"position": [16, 14, 200], "focal_point": [16, 14, 10], "view_up": [0, 1, 0]}}),
