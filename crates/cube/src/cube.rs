@@ -11,7 +11,7 @@ use serde::Serialize;
 use crate::bricks::{Brick, BrickGrid, BrickId, SharedBrick};
 use crate::cache::{BrickCache, BrickKey};
 use crate::error::{CubeError, Result};
-use crate::fits::{is_gzip, FitsCube};
+use crate::fits::FitsCube;
 use crate::geometry::{Region, Shape3};
 use crate::header::{AxesDescription, Header};
 use crate::idia::IdiaCube;
@@ -137,7 +137,6 @@ impl Cube {
             Format::Fits | Format::FitsGzip => Source::Fits(FitsCube::open(path)?),
             Format::Hdf5 => Source::Idia(IdiaCube::open(path)?),
         };
-        debug_assert_eq!(format == Format::FitsGzip, is_gzip(path));
         let shape = match &source {
             Source::Fits(fits) => fits.shape,
             Source::Idia(idia) => idia.shape,

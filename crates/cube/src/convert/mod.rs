@@ -55,13 +55,16 @@ use output::{
     WriteQueue,
 };
 
+/// A progress callback: the fraction done and the phase's name.
+pub type Progress = dyn Fn(f64, &str) + Send + Sync;
+
 /// Converter settings.
 pub struct ConvertOptions {
     /// Bytes of input the channel pass holds per step (default 16 MiB); see the module
     /// documentation for the whole bound.
     pub budget_bytes: usize,
     /// Called with the fraction done (0 to 1) and the phase's name, from the converting thread.
-    pub progress: Option<Box<dyn Fn(f64, &str) + Send + Sync>>,
+    pub progress: Option<Box<Progress>>,
 }
 
 impl Default for ConvertOptions {
