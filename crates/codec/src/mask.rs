@@ -67,6 +67,14 @@ pub(crate) struct Scan {
     pub(crate) dirty_blocks: Vec<bool>,
 }
 
+/// True when every value is finite, tested by exponent bits without branching so that it
+/// vectorises (a short-circuiting `all(is_finite)` does not).
+#[inline]
+fn all_finite(values: &[f32]) -> bool {
+    values.iter().fold(0u32, |any, v| any | u32::from(v.to_bits() & 0x7fff_ffff >= 0x7f80_0000))
+        == 0
+}
+
 /// Scans a brick row by row. A row with only finite values (the common case) costs one
 /// vectorisable check and extends the current runs by its length at once.
 pub(crate) fn scan(values: &[f32], shape: crate::BrickShape) -> Scan {
@@ -78,7 +86,7 @@ pub(crate) fn scan(values: &[f32], shape: crate::BrickShape) -> Scan {
     let mut signs = Vec::new();
     let mut sign_count = 0usize;
     for (row_index, row) in values.chunks_exact(nx).enumerate() {
-        if row.iter().all(|v| v.is_finite()) {
+        if all_finite(row) {
             nan.extend(false, nx as i32);
             infinite.extend(false, nx as i32);
             continue;
