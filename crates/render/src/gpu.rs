@@ -125,6 +125,7 @@ pub type VolumeKey = (u64, u32, u32, [usize; 3], [usize; 3]);
 
 struct CachedVolume {
     texture: wgpu::Texture,
+    mask: wgpu::Texture,
     ranges: Arc<BlockRanges>,
     bytes: u64,
     last_used: u64,
@@ -136,6 +137,9 @@ pub struct GpuRenderer {
     queue: wgpu::Queue,
     pipeline: wgpu::ComputePipeline,
     layout: wgpu::BindGroupLayout,
+    sampler: wgpu::Sampler,
+    /// True when volumes are sampled with hardware filtering (see raycast.wgsl).
+    filtered: bool,
     /// Adapter name and backend, for logs and benchmarks.
     pub adapter: String,
     cache: Mutex<TextureCache>,
@@ -179,13 +183,19 @@ impl GpuRenderer {
             ))
         })?;
         let info = adapter.get_info();
+        // Hardware trilinear filtering of R32Float: one fetch per sample instead of eight.
+        let filtered = adapter.features().contains(wgpu::Features::FLOAT32_FILTERABLE);
         let mut limits = wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits());
         limits.max_texture_dimension_3d = adapter.limits().max_texture_dimension_3d;
         limits.max_storage_buffer_binding_size = adapter.limits().max_storage_buffer_binding_size;
         limits.max_buffer_size = adapter.limits().max_buffer_size;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("carta-volume"),
-            required_features: wgpu::Features::empty(),
+            required_features: if filtered {
+                wgpu::Features::FLOAT32_FILTERABLE
+            } else {
+                wgpu::Features::empty()
+            },
             required_limits: limits,
             experimental_features: wgpu::ExperimentalFeatures::disabled(),
             memory_hints: wgpu::MemoryHints::Performance,
@@ -196,7 +206,13 @@ impl GpuRenderer {
         })?;
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("raycast.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("raycast.wgsl").into()),
+            source: wgpu::ShaderSource::Wgsl(if filtered {
+                include_str!("raycast.wgsl")
+                    .replace("const FILTERED: bool = false;", "const FILTERED: bool = true;")
+                    .into()
+            } else {
+                include_str!("raycast.wgsl").into()
+            }),
         });
         let entry = |binding: u32, ty: wgpu::BindingType| wgpu::BindGroupLayoutEntry {
             binding,
@@ -223,7 +239,7 @@ impl GpuRenderer {
                 entry(
                     1,
                     wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                        sample_type: wgpu::TextureSampleType::Float { filterable: filtered },
                         view_dimension: wgpu::TextureViewDimension::D3,
                         multisampled: false,
                     },
@@ -231,6 +247,22 @@ impl GpuRenderer {
                 entry(2, storage(true)),
                 entry(3, storage(false)),
                 entry(4, storage(true)),
+                entry(
+                    5,
+                    wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: filtered },
+                        view_dimension: wgpu::TextureViewDimension::D3,
+                        multisampled: false,
+                    },
+                ),
+                entry(
+                    6,
+                    wgpu::BindingType::Sampler(if filtered {
+                        wgpu::SamplerBindingType::Filtering
+                    } else {
+                        wgpu::SamplerBindingType::NonFiltering
+                    }),
+                ),
             ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -246,11 +278,23 @@ impl GpuRenderer {
             compilation_options: Default::default(),
             cache: None,
         });
+        let filter = if filtered { wgpu::FilterMode::Linear } else { wgpu::FilterMode::Nearest };
+        let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("trilinear"),
+            address_mode_u: wgpu::AddressMode::ClampToEdge,
+            address_mode_v: wgpu::AddressMode::ClampToEdge,
+            address_mode_w: wgpu::AddressMode::ClampToEdge,
+            mag_filter: filter,
+            min_filter: filter,
+            ..Default::default()
+        });
         Ok(GpuRenderer {
             device,
             queue,
             pipeline,
             layout,
+            sampler,
+            filtered,
             adapter: format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type),
             cache: Mutex::new(TextureCache {
                 volumes: HashMap::new(),
@@ -271,7 +315,7 @@ impl GpuRenderer {
         &self,
         volume: &LevelVolume,
         key: Option<VolumeKey>,
-    ) -> Result<(wgpu::Texture, Arc<BlockRanges>, Duration)> {
+    ) -> Result<(wgpu::Texture, wgpu::Texture, Arc<BlockRanges>, Duration)> {
         let (nz, ny, nx) = volume.values.dim();
         let limit = self.device.limits().max_texture_dimension_3d as usize;
         if nx.max(ny).max(nz) > limit {
@@ -285,42 +329,63 @@ impl GpuRenderer {
             let now = cache.clock;
             if let Some(found) = cache.volumes.get_mut(&key) {
                 found.last_used = now;
-                return Ok((found.texture.clone(), Arc::clone(&found.ranges), Duration::ZERO));
+                return Ok((
+                    found.texture.clone(),
+                    found.mask.clone(),
+                    Arc::clone(&found.ranges),
+                    Duration::ZERO,
+                ));
             }
         }
         let started = Instant::now();
         let values = volume.values.as_standard_layout();
-        let bytes: &[u8] = bytemuck::cast_slice(values.as_slice().expect("standard layout"));
-        let texture = self.device.create_texture_with_data(
-            &self.queue,
-            &wgpu::TextureDescriptor {
-                label: Some("volume"),
-                size: wgpu::Extent3d {
-                    width: nx as u32,
-                    height: ny as u32,
-                    depth_or_array_layers: nz as u32,
-                },
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D3,
-                format: wgpu::TextureFormat::R32Float,
-                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-                view_formats: &[],
-            },
-            wgpu::util::TextureDataOrder::LayerMajor,
-            bytes,
-        );
+        let values = values.as_slice().expect("standard layout");
+        let extent = wgpu::Extent3d {
+            width: nx as u32,
+            height: ny as u32,
+            depth_or_array_layers: nz as u32,
+        };
+        let (texture, mask) = if self.filtered {
+            // Filtering multiplies every corner by its weight: NaN (and 0·Inf) would spread, so
+            // NaN becomes 0 with a mask, ±Inf the largest finite values (the transfer function
+            // clamps either the same way).
+            let filled: Vec<f32> = values
+                .iter()
+                .map(|&v| if v.is_nan() { 0.0 } else { v.clamp(f32::MIN, f32::MAX) })
+                .collect();
+            let flags: Vec<u8> = values.iter().map(|v| if v.is_nan() { 0 } else { 255 }).collect();
+            (
+                self.create_texture(
+                    extent,
+                    wgpu::TextureFormat::R32Float,
+                    bytemuck::cast_slice(&filled),
+                ),
+                self.create_texture(extent, wgpu::TextureFormat::R8Unorm, &flags),
+            )
+        } else {
+            let unit = wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 };
+            (
+                self.create_texture(
+                    extent,
+                    wgpu::TextureFormat::R32Float,
+                    bytemuck::cast_slice(values),
+                ),
+                self.create_texture(unit, wgpu::TextureFormat::R8Unorm, &[255]),
+            )
+        };
+        let bytes_len = (values.len() * if self.filtered { 5 } else { 4 }) as u64;
         let ranges = Arc::new(BlockRanges::of(volume.values));
         let upload = started.elapsed();
         if let Some(key) = key {
             let mut cache = self.cache.lock().unwrap_or_else(|p| p.into_inner());
-            let size = bytes.len() as u64;
+            let size = bytes_len;
             cache.clock += 1;
             let now = cache.clock;
             cache.volumes.insert(
                 key,
                 CachedVolume {
                     texture: texture.clone(),
+                    mask: mask.clone(),
                     ranges: Arc::clone(&ranges),
                     bytes: size,
                     last_used: now,
@@ -340,7 +405,30 @@ impl GpuRenderer {
                 }
             }
         }
-        Ok((texture, ranges, upload))
+        Ok((texture, mask, ranges, upload))
+    }
+
+    fn create_texture(
+        &self,
+        size: wgpu::Extent3d,
+        format: wgpu::TextureFormat,
+        data: &[u8],
+    ) -> wgpu::Texture {
+        self.device.create_texture_with_data(
+            &self.queue,
+            &wgpu::TextureDescriptor {
+                label: Some("volume"),
+                size,
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D3,
+                format,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                view_formats: &[],
+            },
+            wgpu::util::TextureDataOrder::LayerMajor,
+            data,
+        )
     }
 
     /// Renders `scene` from `volume` (cached under `key` when given) with the scene's step.
@@ -363,7 +451,7 @@ impl GpuRenderer {
         skip_empty: bool,
     ) -> Result<(Frame, Timings)> {
         let _frame = self.frame_lock.lock().unwrap_or_else(|p| p.into_inner());
-        let (texture, ranges, upload) = self.volume_texture(volume, key)?;
+        let (texture, mask, ranges, upload) = self.volume_texture(volume, key)?;
         let started = Instant::now();
         let mut params = self.params(scene, volume);
         params.dims[3] = u32::from(skip_empty && scene.mode == RenderMode::Composite);
@@ -397,6 +485,7 @@ impl GpuRenderer {
             mapped_at_creation: false,
         });
         let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+        let mask_view = mask.create_view(&wgpu::TextureViewDescriptor::default());
         let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("raycast"),
             layout: &self.layout,
@@ -409,6 +498,14 @@ impl GpuRenderer {
                 wgpu::BindGroupEntry { binding: 2, resource: lut.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 3, resource: pixels.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 4, resource: occupancy.as_entire_binding() },
+                wgpu::BindGroupEntry {
+                    binding: 5,
+                    resource: wgpu::BindingResource::TextureView(&mask_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 6,
+                    resource: wgpu::BindingResource::Sampler(&self.sampler),
+                },
             ],
         });
         let mut encoder = self

@@ -31,6 +31,11 @@ struct Params {
 
 // Keep in sync with `gpu::SKIP_BLOCK`.
 const SKIP_BLOCK: f32 = 8.0;
+// Set to true by gpu.rs where R32Float textures can be filtered: `volume` then holds the values
+// with NaN replaced by 0 (±Inf by ±FLT_MAX), `mask` 1 where the value is not NaN, and one
+// filtered fetch of each gives the renormalised trilinear mean of the non-NaN corners. Where
+// filtering is not available the eight corners are loaded one by one. Both give the same result.
+const FILTERED: bool = false;
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var volume: texture_3d<f32>;
@@ -38,6 +43,8 @@ const SKIP_BLOCK: f32 = 8.0;
 @group(0) @binding(3) var<storage, read_write> pixels: array<u32>;
 // One flag per block: 1 when some sample inside it can have a non-zero opacity.
 @group(0) @binding(4) var<storage, read> occupied: array<u32>;
+@group(0) @binding(5) var mask: texture_3d<f32>;
+@group(0) @binding(6) var trilinear: sampler;
 
 // NaN by its bits: `v != v` may be folded away by shader compilers.
 fn is_nan(v: f32) -> bool {
@@ -59,6 +66,20 @@ fn sample_at(world: vec3<f32>) -> vec2<f32> {
     let u = local_index(world);
     let last = vec3<f32>(params.dims.xyz) - vec3<f32>(1.0);
     let position = clamp(u, vec3<f32>(0.0), last);
+    if (FILTERED) {
+        // Round half up, as the loop below picks `high` when the weight is 0.5.
+        let nearest = vec3<i32>(floor(position + vec3<f32>(0.5)));
+        if (textureLoad(mask, nearest, 0).r < 0.5) {
+            return vec2<f32>(0.0, 0.0);
+        }
+        let coordinate = (position + vec3<f32>(0.5)) / vec3<f32>(params.dims.xyz);
+        let weight = textureSampleLevel(mask, trilinear, coordinate, 0.0).r;
+        let sum = textureSampleLevel(volume, trilinear, coordinate, 0.0).r;
+        if (weight > 0.0) {
+            return vec2<f32>(sum / weight, 1.0);
+        }
+        return vec2<f32>(0.0, 0.0);
+    }
     let low = vec3<u32>(floor(position));
     let high = min(low + vec3<u32>(1u), params.dims.xyz - vec3<u32>(1u));
     let w = position - floor(position);
