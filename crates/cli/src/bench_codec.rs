@@ -225,11 +225,6 @@ fn filled_for_baseline(values: &[f32], shape: BrickShape) -> Vec<f32> {
     codec::zfp_input(values, shape)
 }
 
-fn median(mut values: Vec<f64>) -> f64 {
-    values.sort_by(f64::total_cmp);
-    values[values.len() / 2]
-}
-
 fn seconds(run: impl FnOnce()) -> f64 {
     let started = Instant::now();
     run();
@@ -311,7 +306,7 @@ fn measure(
     let encode_vs_libzfp = fastest(&times[1]) / fastest(&times[0]);
     let decode_vs_libzfp = fastest(&times[3]) / fastest(&times[2]);
     let [encode, baseline_encode, decode, baseline_decode, encode_parallel, decode_parallel] =
-        times.map(median);
+        times.map(|mut t| crate::bench::median(&mut t));
 
     let (mut max_error, mut squares, mut count) = (0f64, 0f64, 0usize);
     let (mut lowest, mut highest) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -481,7 +476,7 @@ fn special_cases(repeat: usize) -> Result<()> {
             }
         }));
     }
-    let (ours, plain) = (median(ours), median(plain));
+    let (ours, plain) = (crate::bench::median(&mut ours), crate::bench::median(&mut plain));
     println!(
         "25 % NaN brick, precision 12, encode + decode: codec {:.2} ms, libzfp alone on the filled brick {:.2} ms: NaN handling costs {:+.1} %",
         ours / rounds as f64 * 1e3,
@@ -507,7 +502,8 @@ fn special_cases(repeat: usize) -> Result<()> {
             codec::encode_bricks(&refs, mode).expect("encode");
         }));
     }
-    let (single, parallel) = (median(single), median(parallel));
+    let (single, parallel) =
+        (crate::bench::median(&mut single), crate::bench::median(&mut parallel));
     println!(
         "64 radio bricks, precision 12: single thread {:.0} ms, {} threads {:.0} ms: speed-up {:.2}×",
         single * 1e3,

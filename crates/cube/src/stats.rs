@@ -34,32 +34,53 @@ impl Histogram {
     /// The bin `value` falls in, or `None` for a non-finite value or one outside the range.
     #[inline]
     pub fn bin_of(&self, value: f32) -> Option<usize> {
-        let v = value as f64;
-        if !value.is_finite() || v < self.min || v > self.max {
-            return None;
-        }
-        let bins = self.counts.len();
-        let width = (self.max - self.min) / bins as f64;
-        if width <= 0.0 {
-            return Some(0);
-        }
-        Some((((v - self.min) / width) as usize).min(bins - 1))
+        self.binning().bin(value)
     }
 
-    /// Counts every finite value of `values` (the same binning as [`Histogram::bin_of`]).
+    /// Counts every finite value of `values`.
     pub fn add_all(&mut self, values: impl IntoIterator<Item = f32>) {
-        let bins = self.counts.len();
-        let (min, max) = (self.min, self.max);
-        let width = (max - min) / bins as f64;
+        // The width is worked out once, not per value (this runs over every voxel twice in a
+        // conversion).
+        let binning = self.binning();
         for value in values {
-            let v = value as f64;
-            // Written as a range test so NaN and ±Inf fall out without a separate check.
-            if v >= min && v <= max {
-                let bin =
-                    if width > 0.0 { (((v - min) / width) as usize).min(bins - 1) } else { 0 };
+            if let Some(bin) = binning.bin(value) {
                 self.counts[bin] += 1;
             }
         }
+    }
+
+    fn binning(&self) -> Binning {
+        let bins = self.counts.len();
+        Binning {
+            min: self.min,
+            max: self.max,
+            width: (self.max - self.min) / bins as f64,
+            last: bins - 1,
+        }
+    }
+}
+
+/// fits2idia's binning rule: `(v - min) / width`, the maximum in the last bin.
+struct Binning {
+    min: f64,
+    max: f64,
+    width: f64,
+    last: usize,
+}
+
+impl Binning {
+    #[inline]
+    fn bin(&self, value: f32) -> Option<usize> {
+        let v = value as f64;
+        // A range test, so NaN and ±Inf fall out without a separate check.
+        if !(v >= self.min && v <= self.max) {
+            return None;
+        }
+        Some(if self.width > 0.0 {
+            (((v - self.min) / self.width) as usize).min(self.last)
+        } else {
+            0
+        })
     }
 }
 

@@ -567,7 +567,7 @@ impl GpuRenderer {
         let v4 = |v: glam::DVec3, w: f64| [v.x as f32, v.y as f32, v.z as f32, w as f32];
         let camera = &scene.camera;
         let (nz, ny, nx) = volume.values.dim();
-        let (lut_low, lut_high) = lut_range(scene);
+        let (lut_low, lut_high) = scene.transfer.value_range();
         Params {
             eye: v4(camera.position, 0.0),
             forward: v4(camera.forward, 0.0),
@@ -612,18 +612,8 @@ impl GpuRenderer {
     }
 }
 
-/// The values the lookup table spans: from the first to the last point of either function.
-fn lut_range(scene: &Scene) -> (f64, f64) {
-    let points = scene.transfer.opacity_points();
-    let (mut low, mut high) = (points[0].0, points[points.len() - 1].0);
-    let (color_low, color_high) = scene.transfer.color_range();
-    low = low.min(color_low);
-    high = high.max(color_high);
-    (low, high)
-}
-
 fn lookup_table(scene: &Scene) -> Vec<[f32; 4]> {
-    let (low, high) = lut_range(scene);
+    let (low, high) = scene.transfer.value_range();
     (0..LUT_ENTRIES)
         .map(|i| {
             let value = low + (high - low) * i as f64 / (LUT_ENTRIES - 1) as f64;

@@ -107,13 +107,13 @@ impl TransferFunction {
         Some((low, high))
     }
 
-    /// The values of the first and last colour points.
-    pub fn color_range(&self) -> (f64, f64) {
-        (self.colors[0].0, self.colors[self.colors.len() - 1].0)
-    }
-
-    /// The opacity points, for building lookup tables.
-    pub fn opacity_points(&self) -> &[(f64, f64)] {
-        &self.opacity
+    /// From the first to the last point of either function: beyond it nothing changes, so a
+    /// lookup table over it is exact at its ends.
+    pub fn value_range(&self) -> (f64, f64) {
+        let (colors, opacity) = (&self.colors, &self.opacity);
+        (
+            colors[0].0.min(opacity[0].0),
+            colors[colors.len() - 1].0.max(opacity[opacity.len() - 1].0),
+        )
     }
 }

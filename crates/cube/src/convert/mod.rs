@@ -195,12 +195,7 @@ impl Layout {
         let root = file.create_group("0").in_file(path)?;
         let shape = fits.shape;
         let four_d = fits.header.number("NAXIS").is_some_and(|n| n >= 4.0);
-        let stokes = |mut dims: Vec<usize>| {
-            if four_d {
-                dims.insert(0, 1);
-            }
-            dims
-        };
+        let stokes = |dims: Vec<usize>| with_stokes(four_d, dims);
         write_header(&root, fits, four_d, path)?;
         let data = plane_dataset(&root, "DATA", stokes(vec![shape.z, shape.y, shape.x]), path)?;
 
@@ -303,11 +298,8 @@ impl Layout {
             .collect()
     }
 
-    fn stokes_dims(&self, mut dims: Vec<usize>) -> Vec<usize> {
-        if self.four_d {
-            dims.insert(0, 1);
-        }
-        dims
+    fn stokes_dims(&self, dims: Vec<usize>) -> Vec<usize> {
+        with_stokes(self.four_d, dims)
     }
 
     fn write_channel_statistics(&self, channels: &ChannelResults) -> Result<()> {
@@ -377,6 +369,14 @@ impl Layout {
         };
         write_array(&group, "HISTOGRAM", &counts, &self.stokes_dims(vec![counts.len()]), path)
     }
+}
+
+/// Dataset dimensions with the leading Stokes axis of length 1 that 4-D files carry.
+fn with_stokes(four_d: bool, mut dims: Vec<usize>) -> Vec<usize> {
+    if four_d {
+        dims.insert(0, 1);
+    }
+    dims
 }
 
 /// The FITS header as typed scalar attributes on `/0`, as fits2idia writes them.
