@@ -26,6 +26,29 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 8)]
         bricks: usize,
     },
+    /// The GPU ray caster: frame time (upload, render, readback, JPEG) against PSNR to the CPU
+    /// reference over steps, levels and frame sizes, for a synthetic radio cube and any cubes
+    /// given, with VTK's GPU ray-cast mapper on the same scenes as the baseline; writes CSV, an
+    /// SVG chart and one JPEG per data set.
+    Render {
+        /// FITS or HDF5 cubes to add (read whole at full resolution).
+        files: Vec<PathBuf>,
+        /// Where the CSV, chart and frames go.
+        #[arg(long, default_value = "docs/bench")]
+        out_dir: PathBuf,
+        /// Timed frames per point (after one warm-up); medians are reported.
+        #[arg(long, default_value_t = 5)]
+        repeat: usize,
+        /// Shape of the synthetic radio cube, `XxYxZ`.
+        #[arg(long, default_value = "256x256x256")]
+        shape: String,
+        /// The CPU reference's step, in voxels.
+        #[arg(long, default_value_t = 0.25)]
+        reference_step: f64,
+        /// Leave VTK out.
+        #[arg(long)]
+        no_vtk: bool,
+    },
     /// FITS → HDF5 conversion: input MB/s and peak RSS of `cvol convert`, against a plain copy
     /// of the same file (read + write, the I/O floor).
     Convert {
@@ -53,13 +76,23 @@ pub fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Codec { files, out_dir, repeat, bricks } => {
             crate::bench_codec::run(&files, &out_dir, repeat, bricks)
         }
+        BenchCommand::Render { files, out_dir, repeat, shape, reference_step, no_vtk } => {
+            crate::bench_render::run(crate::bench_render::Options {
+                files,
+                out_dir,
+                repeat,
+                shape,
+                reference_step,
+                vtk: !no_vtk,
+            })
+        }
         BenchCommand::Convert { shape, repeat, work_dir, csv, input } => {
             bench_convert(&shape, repeat, work_dir, csv, input)
         }
     }
 }
 
-fn parse_shape(text: &str) -> Result<cube::Shape3> {
+pub(crate) fn parse_shape(text: &str) -> Result<cube::Shape3> {
     let parts: Vec<usize> = text
         .split(['x', '×'])
         .map(|p| p.trim().parse::<usize>())

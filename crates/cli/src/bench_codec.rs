@@ -28,7 +28,7 @@ impl Dataset {
 
 /// Robust noise σ: 1.4826 × the median absolute deviation of the finite values (sources and
 /// blanks do not inflate it, as they would a plain standard deviation).
-fn noise_sigma(values: impl Iterator<Item = f32>) -> f64 {
+pub(crate) fn noise_sigma(values: impl Iterator<Item = f32>) -> f64 {
     let mut finite: Vec<f32> = values.filter(|v| v.is_finite()).collect();
     if finite.is_empty() {
         return 1.0;

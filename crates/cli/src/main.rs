@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_codec;
+mod bench_render;
 mod info;
 mod render_command;
 

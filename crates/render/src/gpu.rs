@@ -106,7 +106,65 @@ impl BlockRanges {
                 .collect(),
         }
     }
+
+    /// For each block, its Chebyshev distance in blocks to the nearest block [`occupancy`]
+    /// flags (0 for a flagged block; [`FAR`] when none is flagged): every block closer than
+    /// that is empty, so a ray can leave the whole cube of them in one jump instead of one
+    /// block at a time. Two raster passes of a chamfer with unit weights over the 26
+    /// neighbours give the exact L∞ distance.
+    ///
+    /// [`occupancy`]: BlockRanges::occupancy
+    pub fn empty_distance(&self, visible: Option<(f64, f64)>) -> Vec<u32> {
+        let [nx, ny, nz] = self.grid.map(|n| n as i64);
+        let mut distance: Vec<u32> = self
+            .occupancy(visible)
+            .into_iter()
+            .map(|occupied| if occupied == 1 { 0 } else { FAR })
+            .collect();
+        let index = |x: i64, y: i64, z: i64| ((z * ny + y) * nx + x) as usize;
+        let mut pass = |order: &mut dyn Iterator<Item = (i64, i64, i64)>, sign: i64| {
+            for (x, y, z) in order {
+                let mut best = distance[index(x, y, z)];
+                // The 13 neighbours already visited in this raster order.
+                for (dx, dy, dz) in CAUSAL {
+                    let (px, py, pz) = (x + sign * dx, y + sign * dy, z + sign * dz);
+                    if (0..nx).contains(&px) && (0..ny).contains(&py) && (0..nz).contains(&pz) {
+                        best = best.min(distance[index(px, py, pz)].saturating_add(1));
+                    }
+                }
+                distance[index(x, y, z)] = best.min(FAR);
+            }
+        };
+        let forward =
+            (0..nz).flat_map(|z| (0..ny).flat_map(move |y| (0..nx).map(move |x| (x, y, z))));
+        pass(&mut forward.collect::<Vec<_>>().into_iter(), 1);
+        let backward = (0..nz)
+            .rev()
+            .flat_map(|z| (0..ny).rev().flat_map(move |y| (0..nx).rev().map(move |x| (x, y, z))));
+        pass(&mut backward.collect::<Vec<_>>().into_iter(), -1);
+        distance
+    }
 }
+
+/// [`BlockRanges::empty_distance`] where no block is flagged; any ray leaves the grid first.
+pub const FAR: u32 = 1 << 16;
+
+/// Neighbour offsets that precede a block in x-fastest raster order (negate for the reverse).
+const CAUSAL: [(i64, i64, i64); 13] = [
+    (-1, 0, 0),
+    (-1, -1, 0),
+    (0, -1, 0),
+    (1, -1, 0),
+    (-1, -1, -1),
+    (0, -1, -1),
+    (1, -1, -1),
+    (-1, 0, -1),
+    (0, 0, -1),
+    (1, 0, -1),
+    (-1, 1, -1),
+    (0, 1, -1),
+    (1, 1, -1),
+];
 
 /// Where a frame's time went.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -454,11 +512,23 @@ impl GpuRenderer {
         let (texture, mask, ranges, upload) = self.volume_texture(volume, key)?;
         let started = Instant::now();
         let mut params = self.params(scene, volume);
-        params.dims[3] = u32::from(skip_empty && scene.mode == RenderMode::Composite);
-        params.grid = [ranges.grid[0] as u32, ranges.grid[1] as u32, ranges.grid[2] as u32, 0];
+        params.dims[3] = u32::from(skip_empty);
+        let visible = scene.transfer.visible_range();
+        // For MIP: values up to the start of the opacity ramp are drawn fully transparent.
+        let transparent_up_to = visible.map_or(f32::INFINITY, |(low, _)| low as f32);
+        params.grid = [
+            ranges.grid[0] as u32,
+            ranges.grid[1] as u32,
+            ranges.grid[2] as u32,
+            transparent_up_to.to_bits(),
+        ];
+        let block_data: Vec<u32> = match scene.mode {
+            RenderMode::Composite => ranges.empty_distance(visible),
+            RenderMode::Mip => ranges.max.iter().map(|m| m.to_bits()).collect(),
+        };
         let occupancy = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("occupancy"),
-            contents: bytemuck::cast_slice(&ranges.occupancy(scene.transfer.visible_range())),
+            label: Some("blocks"),
+            contents: bytemuck::cast_slice(&block_data),
             usage: wgpu::BufferUsages::STORAGE,
         });
         let uniform = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -468,7 +538,7 @@ impl GpuRenderer {
         });
         let lut = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("transfer function"),
-            contents: bytemuck::cast_slice(&lookup_table(scene)),
+            contents: bytemuck::cast_slice(&lookup_table(scene, world_step(scene, volume))),
             usage: wgpu::BufferUsages::STORAGE,
         });
         let pixel_bytes = scene.width as u64 * scene.height as u64 * 4;
@@ -612,13 +682,58 @@ impl GpuRenderer {
     }
 }
 
-fn lookup_table(scene: &Scene) -> Vec<[f32; 4]> {
+/// The transfer function at [`LUT_ENTRIES`] values. For composite frames the opacity is already
+/// corrected for the step (`1 − (1 − a)^(step / unit distance)`, as the reference does per
+/// sample), which saves a `pow` per sample; MIP uses the opacity as given.
+fn lookup_table(scene: &Scene, step: f64) -> Vec<[f32; 4]> {
     let (low, high) = scene.transfer.value_range();
     (0..LUT_ENTRIES)
         .map(|i| {
             let value = low + (high - low) * i as f64 / (LUT_ENTRIES - 1) as f64;
             let c = scene.transfer.color(value);
-            [c.x as f32, c.y as f32, c.z as f32, scene.transfer.opacity(value) as f32]
+            let opacity = match scene.mode {
+                RenderMode::Composite => scene.transfer.opacity_over(value, step),
+                RenderMode::Mip => scene.transfer.opacity(value),
+            };
+            [c.x as f32, c.y as f32, c.z as f32, opacity as f32]
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_distance_is_the_chebyshev_distance_to_the_nearest_visible_block() {
+        // A 5 × 3 × 4 grid of blocks (40 × 24 × 32 texels) with visible values in two blocks.
+        let mut values = ndarray::Array3::<f32>::zeros((32, 24, 40));
+        values[(3, 20, 37)] = 10.0; // block (4, 2, 0)
+        values[(30, 1, 2)] = 10.0; // block (0, 0, 3)
+        let ranges = BlockRanges::of(values.view());
+        assert_eq!(ranges.grid, [5, 3, 4]);
+        let occupancy = ranges.occupancy(Some((5.0, 20.0)));
+        let distance = ranges.empty_distance(Some((5.0, 20.0)));
+        let [nx, ny, nz] = ranges.grid;
+        let flagged: Vec<(i64, i64, i64)> = (0..occupancy.len())
+            .filter(|&i| occupancy[i] == 1)
+            .map(|i| ((i % nx) as i64, ((i / nx) % ny) as i64, (i / (nx * ny)) as i64))
+            .collect();
+        // The apron makes neighbours of the two blocks flagged too.
+        assert!(flagged.len() >= 2);
+        for z in 0..nz as i64 {
+            for y in 0..ny as i64 {
+                for x in 0..nx as i64 {
+                    let expected = flagged
+                        .iter()
+                        .map(|&(a, b, c)| (x - a).abs().max((y - b).abs()).max((z - c).abs()))
+                        .min()
+                        .unwrap() as u32;
+                    let index = (z as usize * ny + y as usize) * nx + x as usize;
+                    assert_eq!(distance[index], expected, "block ({x}, {y}, {z})");
+                }
+            }
+        }
+        assert!(ranges.empty_distance(Some((50.0, 60.0))).iter().all(|&d| d == FAR));
+    }
 }

@@ -25,7 +25,8 @@ struct Params {
     size: vec4<u32>,
     // Texture extent x, y, z; w: 1 when empty-space skipping is on.
     dims: vec4<u32>,
-    // Occupancy grid extent x, y, z (blocks of SKIP_BLOCK voxels).
+    // Block grid extent x, y, z (blocks of SKIP_BLOCK voxels); w: for MIP, the bits of the
+    // largest value the transfer function shows as fully transparent (+inf when it shows none).
     grid: vec4<u32>,
 };
 
@@ -41,8 +42,11 @@ const FILTERED: bool = false;
 @group(0) @binding(1) var volume: texture_3d<f32>;
 @group(0) @binding(2) var<storage, read> lut: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> pixels: array<u32>;
-// One flag per block: 1 when some sample inside it can have a non-zero opacity.
-@group(0) @binding(4) var<storage, read> occupied: array<u32>;
+// Per block, for composite frames: its Chebyshev distance in blocks to the nearest block where
+// some sample can have a non-zero opacity (0: this block may be visible), see
+// `BlockRanges::empty_distance`. For MIP: the bits of the block's largest finite value (apron
+// included; -inf when it has none).
+@group(0) @binding(4) var<storage, read> blocks: array<u32>;
 @group(0) @binding(5) var mask: texture_3d<f32>;
 @group(0) @binding(6) var trilinear: sampler;
 
@@ -106,7 +110,8 @@ fn sample_at(world: vec3<f32>) -> vec2<f32> {
     return vec2<f32>(0.0, 0.0);
 }
 
-// rgb: colour, a: opacity per unit distance; piecewise linear between LUT entries, clamped.
+// rgb: colour, a: opacity (over one step for composite frames, see `gpu::lookup_table`);
+// piecewise linear between LUT entries, clamped.
 fn transfer(value: f32) -> vec4<f32> {
     let entries = params.size.w;
     let span = params.lut_range.y - params.lut_range.x;
@@ -131,6 +136,35 @@ fn hash(x: u32) -> u32 {
 fn jitter(column: u32, row: u32, seed: u32) -> f32 {
     let h = hash(hash(column ^ hash(row)) ^ seed);
     return f32(h >> 8u) / 16777216.0;
+}
+
+fn block_of(index_origin: vec3<f32>, index_direction: vec3<f32>, t: f32) -> vec3<u32> {
+    let last = vec3<f32>(params.dims.xyz) - vec3<f32>(1.0);
+    let u = clamp(index_origin + t * index_direction, vec3<f32>(0.0), last);
+    return vec3<u32>(floor(floor(u) / SKIP_BLOCK));
+}
+
+fn block_index(block: vec3<u32>) -> u32 {
+    return (block.z * params.grid.y + block.y) * params.grid.x + block.x;
+}
+
+// The ray parameter of the first sample (on the grid `t + k · step`) past the cube of blocks
+// `reach` blocks around `block` (1: the block itself). Samples stay on the same grid, so a skip
+// changes nothing but the work.
+fn skip_past(block: vec3<u32>, reach: u32, t: f32, step: f32, index_origin: vec3<f32>,
+             index_direction: vec3<f32>) -> f32 {
+    let extent = f32(reach) * SKIP_BLOCK;
+    var exit = 3.0e38;
+    for (var axis = 0u; axis < 3u; axis++) {
+        let d = index_direction[axis];
+        let start = f32(block[axis]) * SKIP_BLOCK;
+        if (d > 1e-30) {
+            exit = min(exit, (start + extent - index_origin[axis]) / d);
+        } else if (d < -1e-30) {
+            exit = min(exit, (start + SKIP_BLOCK - extent - index_origin[axis]) / d);
+        }
+    }
+    return t + max(1.0, ceil((exit - t) / step)) * step;
 }
 
 @compute @workgroup_size(8, 8, 1)
@@ -173,44 +207,32 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     if (hit && enter <= leave) {
         let step = params.projection.z;
         var t = enter + jitter(id.x, id.y, params.size.z) * step;
+        // The ray in texel-index space, to find the block a sample falls in and where the ray
+        // leaves it.
+        let index_origin = local_index(origin);
+        let index_direction = direction / (params.spacing.xyz * params.factors.xyz);
+        let skipping = params.dims.w == 1u;
         if (params.lut_range.z < 0.5) {
             var accumulated = vec3<f32>(0.0);
             var alpha = 0.0;
-            let exponent = step / params.projection.w;
-            // The ray in texel-index space, to find the block a sample falls in and where the
-            // ray leaves it.
-            let index_origin = local_index(origin);
-            let index_direction = direction / (params.spacing.xyz * params.factors.xyz);
-            let last = vec3<f32>(params.dims.xyz) - vec3<f32>(1.0);
             // Early ray termination: what is left behind 99.5 % opacity cannot change a byte
             // by more than about one level.
             while (t <= leave && alpha < 0.995) {
-                if (params.dims.w == 1u) {
-                    let u = clamp(index_origin + t * index_direction, vec3<f32>(0.0), last);
-                    let block = vec3<u32>(floor(floor(u) / SKIP_BLOCK));
-                    let flag = occupied[(block.z * params.grid.y + block.y) * params.grid.x + block.x];
-                    if (flag == 0u) {
-                        // Skip to the first sample past this block: every sample inside it is
-                        // transparent (its value range, apron included, is outside the opacity
-                        // ramp). Samples stay on the same grid, so skipping changes nothing.
-                        var exit = 3.0e38;
-                        for (var axis = 0u; axis < 3u; axis++) {
-                            let d = index_direction[axis];
-                            let start = f32(block[axis]) * SKIP_BLOCK;
-                            if (d > 1e-30) {
-                                exit = min(exit, (start + SKIP_BLOCK - index_origin[axis]) / d);
-                            } else if (d < -1e-30) {
-                                exit = min(exit, (start - index_origin[axis]) / d);
-                            }
-                        }
-                        t += max(1.0, ceil((exit - t) / step)) * step;
+                if (skipping) {
+                    let block = block_of(index_origin, index_direction, t);
+                    let distance = blocks[block_index(block)];
+                    if (distance > 0u) {
+                        // Every block closer than `distance` is transparent (its value range,
+                        // apron included, is outside the opacity ramp).
+                        t = skip_past(block, distance, t, step, index_origin, index_direction);
                         continue;
                     }
                 }
                 let s = sample_at(origin + t * direction);
                 if (s.y > 0.5) {
+                    // The LUT's opacity is already corrected for the step.
                     let mapped = transfer(s.x);
-                    let a = 1.0 - pow(max(1.0 - mapped.a, 0.0), exponent);
+                    let a = mapped.a;
                     accumulated += (1.0 - alpha) * a * mapped.rgb;
                     alpha += (1.0 - alpha) * a;
                 }
@@ -220,7 +242,19 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
         } else {
             var maximum = -3.0e38;
             var found = false;
+            let transparent_up_to = bitcast<f32>(params.grid.w);
             while (t <= leave) {
+                if (skipping) {
+                    // A block none of whose samples can exceed the maximum so far, or the
+                    // largest value drawn transparent, cannot change the pixel.
+                    let block = block_of(index_origin, index_direction, t);
+                    let largest = bitcast<f32>(blocks[block_index(block)]);
+                    let floor = select(transparent_up_to, max(maximum, transparent_up_to), found);
+                    if (largest <= floor) {
+                        t = skip_past(block, 1u, t, step, index_origin, index_direction);
+                        continue;
+                    }
+                }
                 let s = sample_at(origin + t * direction);
                 if (s.y > 0.5 && (!found || s.x > maximum)) {
                     maximum = s.x;

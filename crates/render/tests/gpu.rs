@@ -205,14 +205,22 @@ fn a_coarse_level_is_placed_where_its_voxels_are() {
 }
 
 /// Empty-space skipping changes nothing: samples stay on the same grid and every sample it
-/// skips is transparent (the block ranges include the interpolation apron).
+/// skips is transparent in composite, or cannot raise the maximum in MIP (the block ranges
+/// include the interpolation apron).
 #[test]
 fn skipping_empty_space_gives_the_same_frame() {
     let Some(gpu) = gpu() else { return };
     let (_, values) = volumes().remove(2);
     let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
-    for threshold in [0.5, 3.0, 6.0] {
-        let mut scene = scene(cameras()[0].1.clone(), serde_json::json!({}));
+    for (mode, threshold) in [
+        ("composite", 0.5),
+        ("composite", 3.0),
+        ("composite", 6.0),
+        ("mip", -1.0),
+        ("mip", 3.0),
+        ("mip", 6.0),
+    ] {
+        let mut scene = scene(cameras()[0].1.clone(), serde_json::json!({"mode": mode}));
         let request: ImageRequest = serde_json::from_value(serde_json::json!({
             "width": 96, "height": 80,
             "camera": cameras()[0].1.clone(),
@@ -223,10 +231,10 @@ fn skipping_empty_space_gives_the_same_frame() {
         let (skipped, _) = gpu.render_with(&scene, &volume, None, true).unwrap();
         let (marched, _) = gpu.render_with(&scene, &volume, None, false).unwrap();
         let differing = skipped.rgba.iter().zip(&marched.rgba).filter(|(a, b)| a != b).count();
-        assert_eq!(differing, 0, "threshold {threshold}: {differing} bytes differ");
+        assert_eq!(differing, 0, "{mode}, threshold {threshold}: {differing} bytes differ");
         assert!(
             skipped.rgba.chunks(4).any(|p| p[0] > 30),
-            "threshold {threshold}: the source shows"
+            "{mode}, threshold {threshold}: the source shows"
         );
     }
 }

@@ -1,0 +1,630 @@
+//! `cvol bench render`: frame time against accuracy for the GPU ray caster, knob by knob (step,
+//! level of detail, frame size), each frame judged by PSNR against the CPU reference at a fine
+//! step; VTK's GPU ray-cast mapper renders the same scenes in the same run as the baseline.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use ndarray::Array3;
+use render::{Frame, GpuRenderer, ImageFormat, ImageRequest, LevelVolume, Scene};
+
+use crate::bench_codec::noise_sigma;
+
+/// The VTK side of the benchmark, run with `python3`.
+const VTK_SCRIPT: &str = include_str!("../bench/vtk_render.py");
+
+const SIZES: [(u32, u32); 3] = [(512, 512), (1024, 1024), (1920, 1080)];
+const STEPS: [f64; 4] = [0.25, 0.5, 1.0, 2.0];
+const LEVELS: [(u32, u32); 3] = [(1, 1), (2, 2), (4, 4)];
+/// The request's default step (half a voxel of the level drawn).
+const DEFAULT_STEP: f64 = 0.5;
+
+struct Dataset {
+    name: String,
+    id: u64,
+    full: Array3<f32>,
+    levels: HashMap<(u32, u32), Array3<f32>>,
+    median: f64,
+    sigma: f64,
+    max: f64,
+}
+
+impl Dataset {
+    fn new(name: String, id: u64, full: Array3<f32>) -> Dataset {
+        let sigma = noise_sigma(full.iter().copied());
+        let mut finite: Vec<f32> = full.iter().copied().filter(|v| v.is_finite()).collect();
+        let middle = finite.len() / 2;
+        let median = if finite.is_empty() {
+            0.0
+        } else {
+            *finite.select_nth_unstable_by(middle, f32::total_cmp).1 as f64
+        };
+        let max = finite.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+        Dataset { name, id, full, levels: HashMap::new(), median, sigma, max }
+    }
+
+    fn dims(&self) -> [usize; 3] {
+        let (nz, ny, nx) = self.full.dim();
+        [nx, ny, nz]
+    }
+
+    fn level(&mut self, level: (u32, u32)) -> &Array3<f32> {
+        if level == (1, 1) {
+            return &self.full;
+        }
+        let full = &self.full;
+        self.levels.entry(level).or_insert_with(|| {
+            cube::downsample(full.view(), cube::Level::new(level.0, level.1).expect("power of two"))
+        })
+    }
+}
+
+/// A scene of the benchmark: the transfer function's threshold in noise σ above the median, and
+/// the mode.
+#[derive(Clone, Copy, PartialEq)]
+struct SceneKind {
+    name: &'static str,
+    threshold_sigmas: f64,
+    mip: bool,
+}
+
+const THRESHOLD: SceneKind = SceneKind { name: "threshold 5σ", threshold_sigmas: 5.0, mip: false };
+const NOISY: SceneKind = SceneKind { name: "threshold 3σ", threshold_sigmas: 3.0, mip: false };
+const MIP: SceneKind = SceneKind { name: "MIP", threshold_sigmas: 3.0, mip: true };
+
+/// The Image request of a scene: a three-quarter view of the whole cube, transparent below the
+/// threshold, an opacity ramp to 0.8 at the cube's maximum.
+fn request_json(data: &Dataset, kind: SceneKind, size: (u32, u32), step: f64) -> serde_json::Value {
+    let [nx, ny, nz] = data.dims().map(|n| n as f64);
+    let centre = [(nx - 1.0) / 2.0, (ny - 1.0) / 2.0, (nz - 1.0) / 2.0];
+    let diagonal = (nx * nx + ny * ny + nz * nz).sqrt();
+    let direction = [0.55, -0.65, 0.52];
+    let position: Vec<f64> = (0..3).map(|i| centre[i] + 1.4 * diagonal * direction[i]).collect();
+    let low = data.median + kind.threshold_sigmas * data.sigma;
+    let high = data.max.max(low + data.sigma);
+    serde_json::json!({
+        "type": "Image", "width": size.0, "height": size.1, "format": "jpeg", "quality": 90,
+        "mode": if kind.mip { "mip" } else { "composite" },
+        "camera": {"position": position, "focal_point": centre, "view_up": [0, 0, 1], "view_angle": 30},
+        "transfer_function": {
+            "colors": [[low, 0.1, 0.2, 0.8], [(low + high) / 2.0, 0.4, 0.8, 1.0], [high, 1.0, 1.0, 1.0]],
+            "opacity": [[low, 0.0], [high, 0.8]],
+            "unit_distance": 1.0
+        },
+        "background": [0.0, 0.0, 0.0],
+        "step": step
+    })
+}
+
+fn request(data: &Dataset, kind: SceneKind, size: (u32, u32), step: f64) -> Result<ImageRequest> {
+    Ok(serde_json::from_value(request_json(data, kind, size, step))?)
+}
+
+struct Row {
+    dataset: String,
+    scene: &'static str,
+    renderer: String,
+    knob: &'static str,
+    width: u32,
+    height: u32,
+    level: (u32, u32),
+    step: f64,
+    upload_ms: f64,
+    render_ms: f64,
+    readback_ms: f64,
+    jpeg_ms: f64,
+    psnr_db: f64,
+}
+
+fn median(mut values: Vec<f64>) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        (values[n / 2 - 1] + values[n / 2]) / 2.0
+    }
+}
+
+fn milliseconds(duration: std::time::Duration) -> f64 {
+    duration.as_secs_f64() * 1e3
+}
+
+/// The CPU reference frames, one per scene and size: full resolution, a quarter-voxel step.
+struct References {
+    step: f64,
+    frames: HashMap<(&'static str, (u32, u32)), Frame>,
+}
+
+impl References {
+    fn get(&mut self, data: &Dataset, kind: SceneKind, size: (u32, u32)) -> Result<&Frame> {
+        if !self.frames.contains_key(&(kind.name, size)) {
+            let scene = scene_of(data, kind, size, self.step)?;
+            let volume =
+                LevelVolume { values: data.full.view(), factors: [1, 1, 1], origin: [0; 3] };
+            let started = Instant::now();
+            let step = render::reference::world_step(&scene, &volume);
+            let frame = render::reference::render(&scene, &volume, step);
+            println!(
+                "  reference {} {}×{}: step {} voxel, {:.1} s on the CPU",
+                kind.name,
+                size.0,
+                size.1,
+                self.step,
+                started.elapsed().as_secs_f64()
+            );
+            self.frames.insert((kind.name, size), frame);
+        }
+        Ok(&self.frames[&(kind.name, size)])
+    }
+}
+
+fn scene_of(data: &Dataset, kind: SceneKind, size: (u32, u32), step: f64) -> Result<Scene> {
+    let [nx, ny, nz] = data.dims();
+    Ok(request(data, kind, size, step)?.to_scene([nx as u64, ny as u64, nz as u64])?)
+}
+
+/// Renders one point `repeat` times after a warm-up and returns the medians.
+#[allow(clippy::too_many_arguments)]
+fn measure_gpu(
+    renderer: &GpuRenderer,
+    data: &mut Dataset,
+    references: &mut References,
+    kind: SceneKind,
+    knob: &'static str,
+    size: (u32, u32),
+    level: Option<(u32, u32)>,
+    step: f64,
+    repeat: usize,
+    save: Option<&Path>,
+) -> Result<Row> {
+    let scene = scene_of(data, kind, size, step)?;
+    let level = level.unwrap_or_else(|| {
+        let [nx, ny, nz] = data.dims();
+        let ladder = cube::LevelLadder::for_shape(cube::Shape3::new(nx, ny, nz));
+        render::choose_level(&scene, &ladder.xy, &ladder.z)
+    });
+    let id = data.id;
+    let values = data.level(level);
+    let (nz, ny, nx) = values.dim();
+    let volume =
+        LevelVolume { values: values.view(), factors: [level.0, level.0, level.1], origin: [0; 3] };
+    let key = Some((id, level.0, level.1, [0; 3], [nx, ny, nz]));
+    let (frame, first) = renderer.render(&scene, &volume, key)?;
+    let (mut renders, mut readbacks, mut jpegs) = (Vec::new(), Vec::new(), Vec::new());
+    let mut jpeg = Vec::new();
+    for _ in 0..repeat {
+        let (frame, timings) = renderer.render(&scene, &volume, key)?;
+        renders.push(milliseconds(timings.render));
+        readbacks.push(milliseconds(timings.readback));
+        let started = Instant::now();
+        jpeg = render::encode::encode(&frame, ImageFormat::Jpeg, scene.quality)?;
+        jpegs.push(milliseconds(started.elapsed()));
+    }
+    if let Some(path) = save {
+        std::fs::write(path, &jpeg).with_context(|| format!("writing {}", path.display()))?;
+    }
+    let psnr_db = render::psnr(&frame, references.get(data, kind, size)?);
+    Ok(Row {
+        dataset: data.name.clone(),
+        scene: kind.name,
+        renderer: format!("wgpu ({})", renderer.adapter),
+        knob,
+        width: size.0,
+        height: size.1,
+        level,
+        step,
+        upload_ms: milliseconds(first.upload),
+        render_ms: median(renders),
+        readback_ms: median(readbacks),
+        jpeg_ms: median(jpegs),
+        psnr_db,
+    })
+}
+
+/// VTK's GPU ray-cast mapper on the same scene (full resolution, its default one-voxel sample
+/// distance); `None` when VTK cannot be imported.
+fn measure_vtk(
+    data: &Dataset,
+    references: &mut References,
+    kind: SceneKind,
+    size: (u32, u32),
+    repeat: usize,
+    work: &Path,
+) -> Result<Option<Row>> {
+    let request = request_json(data, kind, size, 1.0);
+    let volume_path = work.join(format!("{}.f32", data.id));
+    if !volume_path.exists() {
+        // VTK has no NaN rule: blanks become the smallest finite value, which every transfer
+        // function here maps to zero opacity.
+        let floor = data.full.iter().copied().filter(|v| v.is_finite()).fold(f32::MAX, f32::min);
+        let bytes: Vec<u8> = data
+            .full
+            .iter()
+            .flat_map(|&v| (if v.is_finite() { v } else { floor }).to_le_bytes())
+            .collect();
+        std::fs::write(&volume_path, bytes)?;
+    }
+    let scene_json = serde_json::json!({
+        "dimensions": data.dims(), "spacing": [1.0, 1.0, 1.0], "mode": if kind.mip { "mip" } else { "composite" },
+        "sample_distance": 1.0, "width": size.0, "height": size.1, "background": [0.0, 0.0, 0.0],
+        "camera": request["camera"], "repeat": repeat,
+        "transfer_function": request["transfer_function"],
+    });
+    let scene_path = work.join("vtk-scene.json");
+    std::fs::write(&scene_path, serde_json::to_vec(&scene_json)?)?;
+    let script = work.join("vtk_render.py");
+    std::fs::write(&script, VTK_SCRIPT)?;
+    let image = work.join("vtk.png");
+    let output = Command::new("python3")
+        .arg(&script)
+        .arg(&scene_path)
+        .arg(&volume_path)
+        .arg(&image)
+        .output()
+        .context("running python3 for VTK")?;
+    if !output.status.success() {
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        if stderr.contains("No module named 'vtk'") {
+            return Ok(None);
+        }
+        bail!("VTK's render failed: {}", stderr.trim());
+    }
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let line = stdout.lines().rev().find(|l| l.starts_with('{')).context("no JSON from VTK")?;
+    let report: serde_json::Value = serde_json::from_str(line)?;
+    let renders: Vec<f64> = report["render_s"]
+        .as_array()
+        .context("render_s")?
+        .iter()
+        .filter_map(|v| v.as_f64())
+        .map(|s| s * 1e3)
+        .collect();
+    let frame = render::encode::decode(&std::fs::read(&image)?)?;
+    let psnr_db = render::psnr(&frame, references.get(data, kind, size)?);
+    Ok(Some(Row {
+        dataset: data.name.clone(),
+        scene: kind.name,
+        renderer: format!("VTK {} GPU ray cast", report["vtk"].as_str().unwrap_or("?")),
+        knob: "vtk",
+        width: size.0,
+        height: size.1,
+        level: (1, 1),
+        step: 1.0,
+        upload_ms: report["first_s"].as_f64().unwrap_or(f64::NAN) * 1e3,
+        render_ms: median(renders),
+        readback_ms: 0.0,
+        jpeg_ms: 0.0,
+        psnr_db,
+    }))
+}
+
+fn print_row(row: &Row) {
+    println!(
+        "  {:<14} {:<6} {:>4}×{:<4} level ({}, {}) step {:<4} render {:>8.1} ms  readback {:>5.1} ms  JPEG {:>5.1} ms  upload {:>7.1} ms  PSNR {:>5.1} dB  [{}]",
+        row.scene, row.knob, row.width, row.height, row.level.0, row.level.1, row.step,
+        row.render_ms, row.readback_ms, row.jpeg_ms, row.upload_ms, row.psnr_db, row.renderer
+    );
+}
+
+pub struct Options {
+    pub files: Vec<PathBuf>,
+    pub out_dir: PathBuf,
+    pub repeat: usize,
+    pub shape: String,
+    pub reference_step: f64,
+    pub vtk: bool,
+}
+
+pub fn run(options: Options) -> Result<()> {
+    let renderer = GpuRenderer::shared()?;
+    std::fs::create_dir_all(&options.out_dir)?;
+    let work = tempfile::tempdir()?;
+    let shape = crate::bench::parse_shape(&options.shape)?;
+    println!(
+        "renderer: {} · {} timed frames per point after one warm-up, medians · reference: CPU, f64, step {} voxel",
+        renderer.adapter, options.repeat, options.reference_step
+    );
+    let mut datasets = vec![Dataset::new(
+        format!("radio {}×{}×{}", shape.x, shape.y, shape.z),
+        1,
+        cube::synthetic::CubeSpec::radio(shape, 7).to_array(),
+    )];
+    for (index, path) in options.files.iter().enumerate() {
+        let cube = cube::Cube::open(path)?;
+        let level = cube::Level::new(1, 1).expect("level (1, 1)");
+        let values = {
+            let full = cube.shape();
+            cube.read_region(level, &cube::Region { start: [0; 3], end: [full.x, full.y, full.z] })?
+        };
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        datasets.push(Dataset::new(name, 2 + index as u64, values));
+    }
+
+    let mut rows = Vec::new();
+    let mut vtk_missing = false;
+    for data in &mut datasets {
+        let [nx, ny, nz] = data.dims();
+        println!(
+            "\n{} ({nx}×{ny}×{nz}, median {:.3}, noise σ {:.3}, max {:.3})",
+            data.name, data.median, data.sigma, data.max
+        );
+        let mut references = References { step: options.reference_step, frames: HashMap::new() };
+        let r = options.repeat;
+        let mut add = |row: Row| {
+            print_row(&row);
+            rows.push(row);
+        };
+        let stem: String =
+            data.name.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
+        let frame_path = options.out_dir.join(format!("render-{stem}.jpg"));
+        let big = (1024, 1024);
+        for step in STEPS {
+            let save = (step == DEFAULT_STEP).then_some(frame_path.as_path());
+            let row = measure_gpu(
+                &renderer,
+                data,
+                &mut references,
+                THRESHOLD,
+                "step",
+                big,
+                Some((1, 1)),
+                step,
+                r,
+                save,
+            )?;
+            add(row);
+        }
+        for level in LEVELS {
+            let row = measure_gpu(
+                &renderer,
+                data,
+                &mut references,
+                THRESHOLD,
+                "level",
+                big,
+                Some(level),
+                DEFAULT_STEP,
+                r,
+                None,
+            )?;
+            add(row);
+        }
+        for size in SIZES {
+            let row = measure_gpu(
+                &renderer,
+                data,
+                &mut references,
+                THRESHOLD,
+                "size",
+                size,
+                None,
+                DEFAULT_STEP,
+                r,
+                None,
+            )?;
+            add(row);
+        }
+        for kind in [NOISY, MIP] {
+            for step in [DEFAULT_STEP, 1.0] {
+                let row = measure_gpu(
+                    &renderer,
+                    data,
+                    &mut references,
+                    kind,
+                    "scene",
+                    big,
+                    Some((1, 1)),
+                    step,
+                    r,
+                    None,
+                )?;
+                add(row);
+            }
+        }
+        if options.vtk && !vtk_missing {
+            for (kind, size) in [
+                (THRESHOLD, (512, 512)),
+                (THRESHOLD, big),
+                (THRESHOLD, (1920, 1080)),
+                (NOISY, big),
+                (MIP, big),
+            ] {
+                match measure_vtk(data, &mut references, kind, size, r, work.path())? {
+                    Some(row) => add(row),
+                    None => {
+                        println!(
+                            "  VTK is not installed (python3 -m pip install vtk): no baseline"
+                        );
+                        vtk_missing = true;
+                        break;
+                    }
+                }
+            }
+        }
+    }
+
+    println!("\nVTK against this renderer, same scene and size, render time medians (ours: render + readback):");
+    for vtk in rows.iter().filter(|r| r.knob == "vtk") {
+        for ours in rows.iter().filter(|r| {
+            r.knob != "vtk"
+                && r.dataset == vtk.dataset
+                && r.scene == vtk.scene
+                && (r.width, r.height) == (vtk.width, vtk.height)
+                && r.level == (1, 1)
+                && (r.step == DEFAULT_STEP || r.step == 1.0)
+                && (r.knob != "step" || r.step == 1.0)
+        }) {
+            println!(
+                "  {:<14} {:<14} {:>4}×{:<4} step {:<4}: VTK {:>7.0} ms ({:.1} dB), ours {:>6.0} ms ({:.1} dB): {:>5.1}× faster",
+                vtk.dataset,
+                vtk.scene,
+                vtk.width,
+                vtk.height,
+                ours.step,
+                vtk.render_ms,
+                vtk.psnr_db,
+                ours.render_ms + ours.readback_ms,
+                ours.psnr_db,
+                vtk.render_ms / (ours.render_ms + ours.readback_ms)
+            );
+        }
+    }
+    let csv = options.out_dir.join("render.csv");
+    write_csv(&csv, &rows)?;
+    let chart = options.out_dir.join("render.svg");
+    charts::time_against_psnr(&chart, &rows)?;
+    println!("\nwrote {}, {}", csv.display(), chart.display());
+    Ok(())
+}
+
+fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
+    use std::fmt::Write as _;
+    let mut text = String::from(
+        "dataset,scene,renderer,knob,width,height,level_xy,level_z,step_voxels,upload_ms,render_ms,readback_ms,jpeg_ms,psnr_db\n",
+    );
+    for r in rows {
+        writeln!(
+            text,
+            "{},{},{},{},{},{},{},{},{},{:.2},{:.2},{:.2},{:.2},{:.2}",
+            r.dataset,
+            r.scene,
+            r.renderer,
+            r.knob,
+            r.width,
+            r.height,
+            r.level.0,
+            r.level.1,
+            r.step,
+            r.upload_ms,
+            r.render_ms,
+            r.readback_ms,
+            r.jpeg_ms,
+            r.psnr_db
+        )?;
+    }
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+mod charts {
+    use std::path::Path;
+
+    use anyhow::{anyhow, Result};
+    use plotters::prelude::*;
+
+    use super::Row;
+
+    const PALETTE: [RGBColor; 5] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+    ];
+
+    fn label(row: &Row) -> String {
+        match row.knob {
+            "step" => format!("{}", row.step),
+            "level" => format!("({},{})", row.level.0, row.level.1),
+            "size" => format!("{}×{}", row.width, row.height),
+            _ => format!("{} {}×{}", row.scene, row.width, row.height),
+        }
+    }
+
+    /// Frame time (log) against PSNR: one panel per data set, one curve per knob, VTK as
+    /// crosses.
+    pub fn time_against_psnr(path: &Path, rows: &[Row]) -> Result<()> {
+        let mut names: Vec<&str> = Vec::new();
+        for row in rows {
+            if !names.contains(&row.dataset.as_str()) {
+                names.push(&row.dataset);
+            }
+        }
+        let columns = names.len().min(2);
+        let root =
+            SVGBackend::new(path, (620 * columns as u32, 460 * names.len().div_ceil(2) as u32))
+                .into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        let panels = root.split_evenly((names.len().div_ceil(2), columns));
+        for (panel, name) in panels.iter().zip(&names) {
+            let mine: Vec<&Row> =
+                rows.iter().filter(|r| r.dataset == *name && r.psnr_db.is_finite()).collect();
+            let (t_low, t_high) = mine
+                .iter()
+                .map(|r| r.render_ms + r.readback_ms)
+                .fold((f64::INFINITY, 0f64), |(l, h), v| (l.min(v), h.max(v)));
+            let (p_low, p_high) = mine
+                .iter()
+                .map(|r| r.psnr_db)
+                .fold((f64::INFINITY, 0f64), |(l, h), v| (l.min(v), h.max(v)));
+            let mut chart = ChartBuilder::on(panel)
+                .caption(format!("{name}: frame time vs accuracy"), ("sans-serif", 16))
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(50)
+                .build_cartesian_2d(
+                    (t_low.max(0.1) / 1.5..t_high * 1.5).log_scale(),
+                    (p_low - 3.0).floor()..(p_high + 3.0).ceil(),
+                )
+                .map_err(|e| anyhow!("{e}"))?;
+            chart
+                .configure_mesh()
+                .x_desc("render + readback, ms (median)")
+                .y_desc("PSNR vs CPU reference, dB")
+                .draw()
+                .map_err(|e| anyhow!("{e}"))?;
+            let curves: [(&str, &str); 5] = [
+                ("step", "step (voxels), 1024², threshold 5σ"),
+                ("level", "level, 1024², threshold 5σ"),
+                ("size", "frame size, threshold 5σ"),
+                ("scene", "other scenes, 1024², step 0.5 / 1"),
+                ("vtk", "VTK GPU ray cast, 1 voxel"),
+            ];
+            for (index, (knob, caption)) in curves.iter().enumerate() {
+                let points: Vec<&&Row> = mine.iter().filter(|r| r.knob == *knob).collect();
+                if points.is_empty() {
+                    continue;
+                }
+                let colour = PALETTE[index];
+                let xy: Vec<(f64, f64)> =
+                    points.iter().map(|r| (r.render_ms + r.readback_ms, r.psnr_db)).collect();
+                if matches!(*knob, "step" | "level" | "size") {
+                    chart
+                        .draw_series(LineSeries::new(xy.clone(), colour.stroke_width(2)))
+                        .map_err(|e| anyhow!("{e}"))?
+                        .label(*caption)
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
+                        });
+                } else {
+                    chart
+                        .draw_series(xy.iter().map(|&p| Cross::new(p, 5, colour.stroke_width(2))))
+                        .map_err(|e| anyhow!("{e}"))?
+                        .label(*caption)
+                        .legend(move |(x, y)| Cross::new((x + 8, y), 5, colour.stroke_width(2)));
+                }
+                chart
+                    .draw_series(points.iter().zip(&xy).map(|(r, &p)| {
+                        EmptyElement::at(p)
+                            + Circle::new((0, 0), 3, colour.filled())
+                            + Text::new(label(r), (5, -12), ("sans-serif", 11))
+                    }))
+                    .map_err(|e| anyhow!("{e}"))?;
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .border_style(BLACK)
+                .background_style(WHITE.mix(0.8))
+                .draw()
+                .map_err(|e| anyhow!("{e}"))?;
+        }
+        root.present().map_err(|e| anyhow!("{e}"))?;
+        Ok(())
+    }
+}
