@@ -1,4 +1,26 @@
-//! The wire messages and the four shared handlers (issue #5, not yet built): FileList,
-//! BigFileDimensions, Volume and Image, written once for both hosts.
+//! The wire messages and the four shared handlers of carta-volume — FileList,
+//! BigFileDimensions (the reply to FileSelect), Volume and Image — written once for every host.
 //!
-//! It must not know uWebSockets, C++ or any transport: hosts hand it frames and a sink.
+//! A host creates one [`Service`] (served root, worker pool, read-only caches, the GPU
+//! renderer) and one [`Session`] per connection, gives each inbound frame to
+//! [`Session::on_message`] and implements a [`Sink`] through which replies leave, from any
+//! thread. Work never runs on the host's thread; sends are paced by what the host reports
+//! written and buffered ([`Session::on_sent`], [`Session::on_drain`]). `docs/protocol.md` is the
+//! wire specification.
+//!
+//! This crate must not know uWebSockets, C++ or any transport: hosts hand it bytes and take
+//! bytes back.
+
+#![deny(missing_docs)]
+
+mod error;
+mod files;
+mod image;
+pub mod messages;
+mod service;
+mod volume;
+
+pub use error::{ErrorCode, ProtocolError, Result};
+pub use files::ServedRoot;
+pub use messages::{split_binary_frame, Request};
+pub use service::{Config, Limits, Outbound, Service, Session, Sink};

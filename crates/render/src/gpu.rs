@@ -55,6 +55,9 @@ pub struct BlockRanges {
     pub min: Vec<f32>,
     /// Largest finite value per block (-Inf when none).
     pub max: Vec<f32>,
+    /// True for a block whose texels (apron included) hold a NaN: only there does a sample
+    /// need the NaN rule; elsewhere one filtered fetch is the whole sample.
+    pub has_nan: Vec<bool>,
 }
 
 impl BlockRanges {
@@ -66,30 +69,34 @@ impl BlockRanges {
         let span = |block: usize, extent: usize| {
             block * SKIP_BLOCK - (block > 0) as usize..((block + 1) * SKIP_BLOCK + 1).min(extent)
         };
-        let ranges: Vec<(f32, f32)> = (0..grid[0] * grid[1] * grid[2])
+        let ranges: Vec<(f32, f32, bool)> = (0..grid[0] * grid[1] * grid[2])
             .into_par_iter()
             .map(|index| {
                 let (bx, by, bz) =
                     (index % grid[0], (index / grid[0]) % grid[1], index / (grid[0] * grid[1]));
                 let (mut low, mut high) = (f32::INFINITY, f32::NEG_INFINITY);
+                let mut nan = false;
                 for z in span(bz, nz) {
                     for y in span(by, ny) {
                         for x in span(bx, nx) {
                             let v = values[(z, y, x)];
-                            if !v.is_nan() {
+                            if v.is_nan() {
+                                nan = true;
+                            } else {
                                 low = low.min(v);
                                 high = high.max(v);
                             }
                         }
                     }
                 }
-                (low, high)
+                (low, high, nan)
             })
             .collect();
         Self {
             grid,
             min: ranges.iter().map(|r| r.0).collect(),
             max: ranges.iter().map(|r| r.1).collect(),
+            has_nan: ranges.iter().map(|r| r.2).collect(),
         }
     }
 
@@ -182,6 +189,8 @@ pub struct Timings {
 pub type VolumeKey = (u64, u32, u32, [usize; 3], [usize; 3]);
 
 struct CachedVolume {
+    /// Texels along x, y, z.
+    dims: [usize; 3],
     texture: wgpu::Texture,
     mask: wgpu::Texture,
     ranges: Arc<BlockRanges>,
@@ -373,6 +382,7 @@ impl GpuRenderer {
         &self,
         volume: &LevelVolume,
         key: Option<VolumeKey>,
+        must_be_cached: bool,
     ) -> Result<(wgpu::Texture, wgpu::Texture, Arc<BlockRanges>, Duration)> {
         let (nz, ny, nx) = volume.values.dim();
         let limit = self.device.limits().max_texture_dimension_3d as usize;
@@ -394,6 +404,11 @@ impl GpuRenderer {
                     Duration::ZERO,
                 ));
             }
+        }
+        if must_be_cached {
+            return Err(RenderError::Gpu(
+                "the volume texture was evicted while the frame was prepared; send it again".into(),
+            ));
         }
         let started = Instant::now();
         let values = volume.values.as_standard_layout();
@@ -442,6 +457,7 @@ impl GpuRenderer {
             cache.volumes.insert(
                 key,
                 CachedVolume {
+                    dims: [nx, ny, nz],
                     texture: texture.clone(),
                     mask: mask.clone(),
                     ranges: Arc::clone(&ranges),
@@ -489,6 +505,34 @@ impl GpuRenderer {
         )
     }
 
+    /// Renders `scene` from the volume cached under `key` (level `factors`, level voxel
+    /// `origin` at texel 0), or `None` when it is not cached: a caller can then skip reading
+    /// the voxels altogether.
+    pub fn render_cached(
+        &self,
+        scene: &Scene,
+        key: VolumeKey,
+        factors: [u32; 3],
+        origin: [usize; 3],
+    ) -> Result<Option<(Frame, Timings)>> {
+        let dims = {
+            let cache = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+            match cache.volumes.get(&key) {
+                Some(found) => found.dims,
+                None => return Ok(None),
+            }
+        };
+        // The cached path reads only the extent of `values`, never a voxel: a broadcast
+        // zero of that extent stands in for them. Should the entry be evicted in between,
+        // the render fails instead of drawing zeros.
+        let zero = [0f32];
+        let single = ndarray::ArrayView3::from_shape((1, 1, 1), &zero).expect("one element");
+        let placeholder =
+            single.broadcast((dims[2], dims[1], dims[0])).expect("broadcast of a single element");
+        let volume = LevelVolume { values: placeholder, factors, origin };
+        self.render_inner(scene, &volume, Some(key), true, true).map(Some)
+    }
+
     /// Renders `scene` from `volume` (cached under `key` when given) with the scene's step.
     pub fn render(
         &self,
@@ -508,8 +552,19 @@ impl GpuRenderer {
         key: Option<VolumeKey>,
         skip_empty: bool,
     ) -> Result<(Frame, Timings)> {
+        self.render_inner(scene, volume, key, skip_empty, false)
+    }
+
+    fn render_inner(
+        &self,
+        scene: &Scene,
+        volume: &LevelVolume,
+        key: Option<VolumeKey>,
+        skip_empty: bool,
+        must_be_cached: bool,
+    ) -> Result<(Frame, Timings)> {
         let _frame = self.frame_lock.lock().unwrap_or_else(|p| p.into_inner());
-        let (texture, mask, ranges, upload) = self.volume_texture(volume, key)?;
+        let (texture, mask, ranges, upload) = self.volume_texture(volume, key, must_be_cached)?;
         let started = Instant::now();
         let mut params = self.params(scene, volume);
         params.dims[3] = u32::from(skip_empty);
@@ -522,10 +577,17 @@ impl GpuRenderer {
             ranges.grid[2] as u32,
             transparent_up_to.to_bits(),
         ];
-        let block_data: Vec<u32> = match scene.mode {
+        // Two words per block: what skipping needs (see `blocks` in raycast.wgsl), then 1 where
+        // the block holds a NaN.
+        let skip_words: Vec<u32> = match scene.mode {
             RenderMode::Composite => ranges.empty_distance(visible),
             RenderMode::Mip => ranges.max.iter().map(|m| m.to_bits()).collect(),
         };
+        let block_data: Vec<u32> = skip_words
+            .iter()
+            .zip(&ranges.has_nan)
+            .flat_map(|(&word, &nan)| [word, u32::from(nan)])
+            .collect();
         let occupancy = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("blocks"),
             contents: bytemuck::cast_slice(&block_data),

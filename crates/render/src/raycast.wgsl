@@ -42,10 +42,11 @@ const FILTERED: bool = false;
 @group(0) @binding(1) var volume: texture_3d<f32>;
 @group(0) @binding(2) var<storage, read> lut: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> pixels: array<u32>;
-// Per block, for composite frames: its Chebyshev distance in blocks to the nearest block where
-// some sample can have a non-zero opacity (0: this block may be visible), see
-// `BlockRanges::empty_distance`. For MIP: the bits of the block's largest finite value (apron
-// included; -inf when it has none).
+// Two words per block. First, for composite frames: its Chebyshev distance in blocks to the
+// nearest block where some sample can have a non-zero opacity (0: this block may be visible),
+// see `BlockRanges::empty_distance`; for MIP: the bits of the block's largest finite value
+// (apron included; -inf when it has none). Second: 1 when the block (apron included) holds a
+// NaN, so that its samples need the NaN rule.
 @group(0) @binding(4) var<storage, read> blocks: array<u32>;
 @group(0) @binding(5) var mask: texture_3d<f32>;
 @group(0) @binding(6) var trilinear: sampler;
@@ -65,11 +66,16 @@ fn local_index(world: vec3<f32>) -> vec3<f32> {
     return (world / params.spacing.xyz - (f - vec3<f32>(1.0)) * 0.5) / f - params.origin.xyz;
 }
 
-// x: the sample, y: 1 when valid (0 for NaN).
-fn sample_at(world: vec3<f32>) -> vec2<f32> {
+// x: the sample, y: 1 when valid (0 for NaN). `clean`: no texel it can read is NaN.
+fn sample_at(world: vec3<f32>, clean: bool) -> vec2<f32> {
     let u = local_index(world);
     let last = vec3<f32>(params.dims.xyz) - vec3<f32>(1.0);
     let position = clamp(u, vec3<f32>(0.0), last);
+    if (FILTERED && clean) {
+        // The NaN rule changes nothing where there is no NaN: one filtered fetch.
+        let coordinate = (position + vec3<f32>(0.5)) / vec3<f32>(params.dims.xyz);
+        return vec2<f32>(textureSampleLevel(volume, trilinear, coordinate, 0.0).r, 1.0);
+    }
     if (FILTERED) {
         // Round half up, as the loop below picks `high` when the weight is 0.5.
         let nearest = vec3<i32>(floor(position + vec3<f32>(0.5)));
@@ -144,8 +150,9 @@ fn block_of(index_origin: vec3<f32>, index_direction: vec3<f32>, t: f32) -> vec3
     return vec3<u32>(floor(floor(u) / SKIP_BLOCK));
 }
 
+// Index of the block's first word in `blocks`.
 fn block_index(block: vec3<u32>) -> u32 {
-    return (block.z * params.grid.y + block.y) * params.grid.x + block.x;
+    return 2u * ((block.z * params.grid.y + block.y) * params.grid.x + block.x);
 }
 
 // The ray parameter of the first sample (on the grid `t + k · step`) past the cube of blocks
@@ -218,9 +225,12 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
             // Early ray termination: what is left behind 99.5 % opacity cannot change a byte
             // by more than about one level.
             while (t <= leave && alpha < 0.995) {
+                // Looked up with skipping off too, so that skipping changes nothing but the work.
+                let block = block_of(index_origin, index_direction, t);
+                let index = block_index(block);
+                let clean = blocks[index + 1u] == 0u;
                 if (skipping) {
-                    let block = block_of(index_origin, index_direction, t);
-                    let distance = blocks[block_index(block)];
+                    let distance = blocks[index];
                     if (distance > 0u) {
                         // Every block closer than `distance` is transparent (its value range,
                         // apron included, is outside the opacity ramp).
@@ -228,7 +238,7 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
                         continue;
                     }
                 }
-                let s = sample_at(origin + t * direction);
+                let s = sample_at(origin + t * direction, clean);
                 if (s.y > 0.5) {
                     // The LUT's opacity is already corrected for the step.
                     let mapped = transfer(s.x);
@@ -244,18 +254,20 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
             var found = false;
             let transparent_up_to = bitcast<f32>(params.grid.w);
             while (t <= leave) {
+                let block = block_of(index_origin, index_direction, t);
+                let index = block_index(block);
+                let clean = blocks[index + 1u] == 0u;
                 if (skipping) {
                     // A block none of whose samples can exceed the maximum so far, or the
                     // largest value drawn transparent, cannot change the pixel.
-                    let block = block_of(index_origin, index_direction, t);
-                    let largest = bitcast<f32>(blocks[block_index(block)]);
+                    let largest = bitcast<f32>(blocks[index]);
                     let floor = select(transparent_up_to, max(maximum, transparent_up_to), found);
                     if (largest <= floor) {
                         t = skip_past(block, 1u, t, step, index_origin, index_direction);
                         continue;
                     }
                 }
-                let s = sample_at(origin + t * direction);
+                let s = sample_at(origin + t * direction, clean);
                 if (s.y > 0.5 && (!found || s.x > maximum)) {
                     maximum = s.x;
                     found = true;

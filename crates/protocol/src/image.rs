@@ -1,0 +1,72 @@
+//! The Image handler: exactly the client's view, at the level of detail it needs, read only when
+//! the GPU does not already hold that level.
+
+use std::time::Instant;
+
+use base64::Engine;
+use cube::{Cube, Level, Region};
+use render::{GpuRenderer, ImageFormat, ImageRequest, LevelVolume};
+
+use crate::error::Result;
+use crate::messages::{self, ImageTimings, LevelRequest};
+use crate::service::Outbound;
+
+fn milliseconds(duration: std::time::Duration) -> f64 {
+    (duration.as_secs_f64() * 1e6).round() / 1e3
+}
+
+/// Renders `request` from `cube` and builds the reply.
+pub(crate) fn render_reply(
+    renderer: &GpuRenderer,
+    cube: &Cube,
+    request: &ImageRequest,
+    binary: bool,
+) -> Result<Outbound> {
+    let shape = cube.shape();
+    let scene = request.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
+    let (xy, z) = render::choose_level(&scene, &cube.ladder().xy, &cube.ladder().z);
+    let level = Level::new(xy, z).expect("ladder factors are powers of two");
+    let crop = Region::from_crop(scene.crop.map(|v| v as usize));
+    let region = level.region_from_full(&crop);
+    let factors = level.factors().map(|f| f as u32);
+    let key = (cube.id(), xy, z, region.start, region.shape().to_array());
+    let mut read_ms = 0.0;
+    let (frame, timings) = match renderer.render_cached(&scene, key, factors, region.start)? {
+        Some(rendered) => rendered,
+        None => {
+            let started = Instant::now();
+            let values = cube.read_region(level, &region)?;
+            read_ms = milliseconds(started.elapsed());
+            let volume = LevelVolume { values: values.view(), factors, origin: region.start };
+            renderer.render(&scene, &volume, Some(key))?
+        }
+    };
+    let started = Instant::now();
+    let encoded = render::encode::encode(&frame, scene.format, scene.quality)?;
+    let encode_ms = milliseconds(started.elapsed());
+    let header = messages::ImageHeader {
+        message_type: "Image",
+        request_id: request.request_id,
+        width: frame.width,
+        height: frame.height,
+        format: match scene.format {
+            ImageFormat::Jpeg => "jpeg",
+            ImageFormat::Png => "png",
+        },
+        level: LevelRequest { xy, z },
+        timings: ImageTimings {
+            read_ms,
+            upload_ms: milliseconds(timings.upload),
+            render_ms: milliseconds(timings.render),
+            readback_ms: milliseconds(timings.readback),
+            encode_ms,
+        },
+    };
+    Ok(if binary {
+        Outbound { bytes: messages::binary_frame(&header, &encoded), binary: true, compress: false }
+    } else {
+        let mut json = serde_json::to_value(&header).expect("headers serialise");
+        json["data"] = base64::engine::general_purpose::STANDARD.encode(&encoded).into();
+        Outbound { bytes: serde_json::to_vec(&json).expect("serialise"), binary: false, compress: false }
+    })
+}

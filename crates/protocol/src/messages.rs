@@ -1,0 +1,410 @@
+//! The messages on the wire: one JSON object per text frame, `"type"` naming it; the brick and
+//! image replies may instead travel as binary frames (layout in `docs/protocol.md`).
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ErrorCode, ProtocolError, Result};
+
+/// A level of detail on the wire: downsampling factors in XY and Z.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(deny_unknown_fields)]
+pub struct LevelRequest {
+    /// XY factor (a power of two on the cube's ladder).
+    pub xy: u32,
+    /// Z factor.
+    pub z: u32,
+}
+
+/// The codec a Volume request asks for.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CodecRequest {
+    /// `precision`, `accuracy`, `accuracy_sigma`, `rate` or `reversible`.
+    pub mode: String,
+    /// The mode's parameter (bits, tolerance, tolerance in noise σ, bits per voxel; ignored
+    /// for reversible).
+    #[serde(default)]
+    pub value: f64,
+}
+
+/// `FileList`: the cubes and folders in a folder of the served root.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FileListRequest {
+    #[serde(rename = "type")]
+    _type: String,
+    /// Echoed in the reply.
+    #[serde(default)]
+    pub request_id: Option<u64>,
+    /// A folder relative to the root (default: the root).
+    #[serde(default)]
+    pub directory: String,
+}
+
+/// `FileSelect`: open a cube and describe it.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FileSelectRequest {
+    #[serde(rename = "type")]
+    _type: String,
+    /// Echoed in the reply.
+    #[serde(default)]
+    pub request_id: Option<u64>,
+    /// The cube, relative to the served root.
+    pub file: String,
+}
+
+/// `Volume`: the bricks of one level over a crop box.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VolumeRequest {
+    #[serde(rename = "type")]
+    _type: String,
+    /// Echoed in every reply.
+    #[serde(default)]
+    pub request_id: Option<u64>,
+    /// Half-open box in full-resolution voxels `[x0, x1, y0, y1, z0, z1]` (default: the cube).
+    #[serde(default)]
+    pub crop: Option<[u64; 6]>,
+    /// The level; or give a budget.
+    #[serde(default)]
+    pub level: Option<LevelRequest>,
+    /// Pick the finest level whose crop holds at most this many voxels.
+    #[serde(default)]
+    pub budget_voxels: Option<u64>,
+    /// Pick the finest level whose crop holds at most this many bytes of float32.
+    #[serde(default)]
+    pub budget_bytes: Option<u64>,
+    /// Only these bricks of the level (ids), instead of all those the crop touches.
+    #[serde(default)]
+    pub bricks: Option<Vec<u64>>,
+    /// The codec (default precision 12).
+    #[serde(default)]
+    pub codec: Option<CodecRequest>,
+    /// Bricks in binary frames instead of JSON with base64.
+    #[serde(default)]
+    pub binary: bool,
+}
+
+/// A parsed client message.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Request {
+    /// List a folder.
+    FileList(FileListRequest),
+    /// Open a cube.
+    FileSelect(FileSelectRequest),
+    /// Stream bricks.
+    Volume(VolumeRequest),
+    /// Render a frame; `binary` asks for the JPEG/PNG in a binary frame.
+    Image(Box<render::ImageRequest>, bool),
+}
+
+impl Request {
+    /// The request's type name.
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            Request::FileList(_) => "FileList",
+            Request::FileSelect(_) => "FileSelect",
+            Request::Volume(_) => "Volume",
+            Request::Image(..) => "Image",
+        }
+    }
+
+    /// The request id, if the client gave one.
+    pub fn request_id(&self) -> Option<u64> {
+        match self {
+            Request::FileList(r) => r.request_id,
+            Request::FileSelect(r) => r.request_id,
+            Request::Volume(r) => r.request_id,
+            Request::Image(r, _) => r.request_id,
+        }
+    }
+}
+
+/// What can be said about a frame that failed to parse: its type and id when readable.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParseFailure {
+    /// `type`, when it was a string.
+    pub request_type: Option<String>,
+    /// `request_id`, when it was a number.
+    pub request_id: Option<u64>,
+    /// Why it failed.
+    pub error: ProtocolError,
+}
+
+/// Parses one text frame.
+pub fn parse(text: &str) -> std::result::Result<Request, ParseFailure> {
+    let value: serde_json::Value = serde_json::from_str(text).map_err(|error| ParseFailure {
+        request_type: None,
+        request_id: None,
+        error: ProtocolError::new(ErrorCode::BadJson, format!("not JSON: {error}")),
+    })?;
+    let Some(object) = value.as_object() else {
+        return Err(ParseFailure {
+            request_type: None,
+            request_id: None,
+            error: ProtocolError::new(ErrorCode::BadJson, "a request must be a JSON object"),
+        });
+    };
+    let request_type = object.get("type").and_then(|t| t.as_str()).map(str::to_owned);
+    let request_id = object.get("request_id").and_then(|t| t.as_u64());
+    let fail = |code: ErrorCode, message: String| ParseFailure {
+        request_type: request_type.clone(),
+        request_id,
+        error: ProtocolError::new(code, message),
+    };
+    if let Some(id) = object.get("request_id") {
+        if !id.is_null() && id.as_u64().is_none() {
+            return Err(fail(
+                ErrorCode::BadField,
+                format!("request_id must be a non-negative integer, not {id}"),
+            ));
+        }
+    }
+    let field_error = |error: serde_json::Error| {
+        fail(ErrorCode::BadField, format!("{}: {error}", request_type.as_deref().unwrap_or("?")))
+    };
+    match request_type.as_deref() {
+        Some("FileList") => {
+            serde_json::from_value(value.clone()).map(Request::FileList).map_err(field_error)
+        }
+        Some("FileSelect") => {
+            serde_json::from_value(value.clone()).map(Request::FileSelect).map_err(field_error)
+        }
+        Some("Volume") => {
+            serde_json::from_value(value.clone()).map(Request::Volume).map_err(field_error)
+        }
+        Some("Image") => {
+            // `binary` belongs to the transport, not to the renderer's request.
+            let mut value = value.clone();
+            let binary = match value.as_object_mut().and_then(|o| o.remove("binary")) {
+                None => false,
+                Some(serde_json::Value::Bool(b)) => b,
+                Some(other) => {
+                    return Err(fail(
+                        ErrorCode::BadField,
+                        format!("Image: binary must be true or false, not {other}"),
+                    ))
+                }
+            };
+            serde_json::from_value::<render::ImageRequest>(value)
+                .map(|r| Request::Image(Box::new(r), binary))
+                .map_err(field_error)
+        }
+        Some(other) => Err(fail(
+            ErrorCode::UnknownType,
+            format!("unknown request type {other:?} (FileList, FileSelect, Volume or Image)"),
+        )),
+        None => Err(fail(ErrorCode::UnknownType, "the request has no string \"type\"".into())),
+    }
+}
+
+/// An entry of a `FileList` reply.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct FileEntry {
+    /// Name inside the listed folder.
+    pub name: String,
+    /// `"file"` or `"directory"`.
+    pub kind: &'static str,
+    /// `"fits"` or `"hdf5"` for files.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub format: Option<&'static str>,
+    /// Size in bytes for files.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub size: Option<u64>,
+}
+
+/// The `FileList` reply.
+#[derive(Clone, Debug, Serialize)]
+pub struct FileListReply {
+    #[serde(rename = "type")]
+    pub(crate) message_type: &'static str,
+    /// The request's id.
+    pub request_id: Option<u64>,
+    /// The folder listed, relative to the root (`""` for the root).
+    pub directory: String,
+    /// Its folders then its cubes, each sorted by name.
+    pub entries: Vec<FileEntry>,
+}
+
+/// A level in `BigFileDimensions`.
+#[derive(Clone, Debug, Serialize)]
+pub struct LevelDescription {
+    /// XY factor.
+    pub xy: u32,
+    /// Z factor.
+    pub z: u32,
+    /// Shape in the level's voxels `[x, y, z]`.
+    pub dimensions: [usize; 3],
+    /// Bricks along x, y, z.
+    pub bricks: [usize; 3],
+    /// True when the file stores the level (otherwise it is computed on first use).
+    pub stored: bool,
+}
+
+/// Statistics in `BigFileDimensions`.
+#[derive(Clone, Debug, Serialize)]
+pub struct StatisticsDescription {
+    /// Smallest finite value.
+    pub min: Option<f64>,
+    /// Largest finite value.
+    pub max: Option<f64>,
+    /// Mean of the finite values.
+    pub mean: Option<f64>,
+    /// Their standard deviation.
+    pub std_dev: Option<f64>,
+    /// A robust noise σ estimate from the histogram (1.4826 × MAD), for transfer-function
+    /// defaults and `accuracy_sigma`.
+    pub noise_sigma: Option<f64>,
+    /// Finite voxels.
+    pub finite_count: u64,
+    /// NaN voxels.
+    pub nan_count: u64,
+    /// ±Inf voxels.
+    pub infinite_count: u64,
+    /// The histogram of finite values, when there is one.
+    pub histogram: Option<cube::Histogram>,
+}
+
+/// The `BigFileDimensions` reply.
+#[derive(Clone, Debug, Serialize)]
+pub struct BigFileDimensions {
+    #[serde(rename = "type")]
+    pub(crate) message_type: &'static str,
+    /// The request's id.
+    pub request_id: Option<u64>,
+    /// The file, relative to the root.
+    pub file: String,
+    /// `"fits"` or `"hdf5"`.
+    pub format: &'static str,
+    /// Full-resolution shape `[x, y, z]`.
+    pub dimensions: [usize; 3],
+    /// Brick edge, in level voxels.
+    pub brick_size: usize,
+    /// Every level, finest first.
+    pub levels: Vec<LevelDescription>,
+    /// The coarsest level.
+    pub coarsest: LevelRequest,
+    /// Whole-cube statistics.
+    pub statistics: StatisticsDescription,
+    /// Axis description from the header.
+    pub axes: cube::AxesDescription,
+    /// What the reader noticed (e.g. a Stokes axis reduced to its first plane).
+    pub notes: Vec<String>,
+}
+
+/// The header of a `Volume` reply (one brick); the payload follows as `payload` (JSON) or as
+/// the bytes after the header (binary frame).
+#[derive(Clone, Debug, Serialize)]
+pub struct BrickHeader {
+    #[serde(rename = "type")]
+    pub(crate) message_type: &'static str,
+    /// The request's id.
+    pub request_id: Option<u64>,
+    /// The level.
+    pub level: LevelRequest,
+    /// The brick's id in its level.
+    pub brick: u32,
+    /// First voxel `[x, y, z]`, in the level's voxels.
+    pub origin: [usize; 3],
+    /// Extent `[x, y, z]`, in the level's voxels.
+    pub dimensions: [usize; 3],
+    /// The brick's 1-based position in this request's stream, and the stream's length.
+    pub index: usize,
+    /// Bricks the request produces.
+    pub count: usize,
+}
+
+/// The closing message of a Volume request.
+#[derive(Clone, Debug, Serialize)]
+pub struct VolumeDone {
+    #[serde(rename = "type")]
+    pub(crate) message_type: &'static str,
+    /// The request's id.
+    pub request_id: Option<u64>,
+    /// The level streamed.
+    pub level: LevelRequest,
+    /// Bricks sent.
+    pub bricks: usize,
+    /// Their payload bytes in total.
+    pub payload_bytes: usize,
+    /// The codec mode and the parameter used (after converting `accuracy_sigma`).
+    pub codec: codec::Mode,
+}
+
+/// Milliseconds per stage of an Image reply.
+#[derive(Clone, Debug, Serialize)]
+pub struct ImageTimings {
+    /// Reading the level's voxels (0 when the texture was cached).
+    pub read_ms: f64,
+    /// Uploading the texture (0 when cached).
+    pub upload_ms: f64,
+    /// The ray-casting dispatch.
+    pub render_ms: f64,
+    /// Copying the frame back.
+    pub readback_ms: f64,
+    /// JPEG or PNG encoding.
+    pub encode_ms: f64,
+}
+
+/// The header of an `Image` reply; the encoded frame follows as `data` (base64, JSON) or as the
+/// bytes after the header (binary frame).
+#[derive(Clone, Debug, Serialize)]
+pub struct ImageHeader {
+    #[serde(rename = "type")]
+    pub(crate) message_type: &'static str,
+    /// The request's id.
+    pub request_id: Option<u64>,
+    /// Frame width.
+    pub width: u32,
+    /// Frame height.
+    pub height: u32,
+    /// `"jpeg"` or `"png"`.
+    pub format: &'static str,
+    /// The level rendered.
+    pub level: LevelRequest,
+    /// Where the time went.
+    pub timings: ImageTimings,
+}
+
+/// The `Error` reply.
+#[derive(Clone, Debug, Serialize)]
+pub struct ErrorReply {
+    #[serde(rename = "type")]
+    pub(crate) message_type: &'static str,
+    /// The failed request's id, when it had a readable one.
+    pub request_id: Option<u64>,
+    /// The failed request's type, when readable.
+    pub request_type: Option<String>,
+    /// The code.
+    pub code: ErrorCode,
+    /// What went wrong.
+    pub message: String,
+}
+
+/// Bytes of the binary frame layout: `"CVOL"`, a u32 LE length of the JSON header, the header,
+/// then the payload.
+pub const BINARY_MAGIC: &[u8; 4] = b"CVOL";
+
+/// A binary frame: magic, header length, JSON header, payload.
+pub fn binary_frame(header: &impl Serialize, payload: &[u8]) -> Vec<u8> {
+    let json = serde_json::to_vec(header).expect("headers serialise");
+    let mut frame = Vec::with_capacity(8 + json.len() + payload.len());
+    frame.extend_from_slice(BINARY_MAGIC);
+    frame.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    frame.extend_from_slice(&json);
+    frame.extend_from_slice(payload);
+    frame
+}
+
+/// Splits a binary frame into its JSON header and payload (for clients and tests).
+pub fn split_binary_frame(frame: &[u8]) -> Result<(serde_json::Value, &[u8])> {
+    let bad = |why: &str| ProtocolError::new(ErrorCode::BadJson, format!("binary frame: {why}"));
+    if frame.len() < 8 || &frame[..4] != BINARY_MAGIC {
+        return Err(bad("no CVOL magic"));
+    }
+    let length = u32::from_le_bytes(frame[4..8].try_into().expect("4 bytes")) as usize;
+    let end = 8usize.checked_add(length).filter(|&e| e <= frame.len()).ok_or_else(|| bad("header length past the end"))?;
+    let header = serde_json::from_slice(&frame[8..end]).map_err(|e| bad(&e.to_string()))?;
+    Ok((header, &frame[end..]))
+}

@@ -1,0 +1,277 @@
+//! The Volume handler: which level and bricks a request means, and the stream that reads,
+//! encodes and sends them in order, a batch at a time, so the first bricks leave while the
+//! rest are still being read.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use cube::{BrickCache, BrickId, Level, Region};
+use rayon::prelude::*;
+
+use crate::error::{ErrorCode, ProtocolError, Result};
+use crate::messages::{self, LevelRequest, VolumeRequest};
+use crate::service::{Outbound, Selected};
+
+/// A Volume request under way.
+pub(crate) struct VolumeStream {
+    pub(crate) request_id: Option<u64>,
+    selected: Arc<Selected>,
+    level: Level,
+    bricks: Vec<BrickId>,
+    next: usize,
+    mode: codec::Mode,
+    binary: bool,
+    pub(crate) ready: VecDeque<Outbound>,
+    payload_bytes: usize,
+}
+
+/// Robust noise σ from a histogram: 1.4826 × the median absolute deviation, both medians
+/// taken at bin centres (so within a bin width of the exact one).
+pub(crate) fn histogram_noise_sigma(histogram: &cube::Histogram) -> Option<f64> {
+    let total: u64 = histogram.counts.iter().sum();
+    if total == 0 {
+        return None;
+    }
+    let bins = histogram.counts.len();
+    let width = (histogram.max - histogram.min) / bins as f64;
+    let centre = |i: usize| histogram.min + (i as f64 + 0.5) * width;
+    let weighted_median = |mut pairs: Vec<(f64, u64)>| {
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut seen = 0;
+        for (value, count) in &pairs {
+            seen += count;
+            if 2 * seen >= total {
+                return *value;
+            }
+        }
+        pairs.last().map_or(0.0, |p| p.0)
+    };
+    let median = weighted_median((0..bins).map(|i| (centre(i), histogram.counts[i])).collect());
+    let mad = weighted_median(
+        (0..bins).map(|i| ((centre(i) - median).abs(), histogram.counts[i])).collect(),
+    );
+    let sigma = 1.4826 * mad.max(width / 2.0);
+    (sigma.is_finite() && sigma > 0.0).then_some(sigma)
+}
+
+fn codec_mode(request: &VolumeRequest, selected: &Selected) -> Result<codec::Mode> {
+    let Some(codec) = &request.codec else { return Ok(codec::Mode::default()) };
+    if codec.mode == "accuracy_sigma" {
+        let sigma = selected.noise_sigma.ok_or_else(|| {
+            ProtocolError::new(
+                ErrorCode::BadField,
+                format!("codec: {} has no noise estimate for accuracy_sigma", selected.name),
+            )
+        })?;
+        if !(codec.value.is_finite() && codec.value > 0.0) {
+            return Err(ProtocolError::new(
+                ErrorCode::BadField,
+                format!("codec: accuracy_sigma must be positive, not {}", codec.value),
+            ));
+        }
+        return Ok(codec::Mode::Accuracy(codec.value * sigma));
+    }
+    Ok(codec::Mode::from_name(&codec.mode, codec.value)?)
+}
+
+/// The finest level whose part of `crop` holds at most `budget` voxels (most voxels; among
+/// equals the smaller XY factor).
+fn level_for_budget(cube: &cube::Cube, crop: &Region, budget: u64) -> Result<Level> {
+    let count = |level: Level| level.region_from_full(crop).shape().voxel_count() as u64;
+    let levels = cube.ladder().levels();
+    levels
+        .iter()
+        .copied()
+        .filter(|&level| count(level) <= budget)
+        .max_by(|a, b| count(*a).cmp(&count(*b)).then(b.xy.cmp(&a.xy)))
+        .ok_or_else(|| {
+            let coarsest = cube.ladder().coarsest();
+            ProtocolError::new(
+                ErrorCode::LimitExceeded,
+                format!(
+                    "no level fits a budget of {budget} voxels: the coarsest, ({}, {}), holds {} for this crop",
+                    coarsest.xy,
+                    coarsest.z,
+                    count(coarsest)
+                ),
+            )
+        })
+}
+
+/// What a Volume request asks for, checked.
+pub(crate) fn plan(
+    request: &VolumeRequest,
+    selected: Arc<Selected>,
+    max_bricks: usize,
+) -> Result<VolumeStream> {
+    let cube = &selected.cube;
+    let shape = cube.shape();
+    let crop = match request.crop {
+        None => Region { start: [0; 3], end: shape.to_array() },
+        Some(c) => {
+            let region = Region::from_crop(c.map(|v| v.min(usize::MAX as u64) as usize));
+            if region.is_empty() || !region.fits_in(shape) {
+                return Err(ProtocolError::new(
+                    ErrorCode::BadCrop,
+                    format!(
+                        "crop {c:?} must be a non-empty half-open box inside the cube's {shape} voxels"
+                    ),
+                ));
+            }
+            region
+        }
+    };
+    let choices = [
+        request.level.is_some(),
+        request.budget_voxels.is_some(),
+        request.budget_bytes.is_some(),
+    ];
+    if choices.iter().filter(|&&c| c).count() != 1 {
+        return Err(ProtocolError::new(
+            ErrorCode::BadField,
+            "Volume: give exactly one of level, budget_voxels or budget_bytes",
+        ));
+    }
+    let level = if let Some(LevelRequest { xy, z }) = request.level {
+        let level = Level::new(xy, z).ok_or_else(|| {
+            ProtocolError::new(
+                ErrorCode::UnknownLevel,
+                format!("level ({xy}, {z}): factors must be powers of two"),
+            )
+        })?;
+        cube.check_level(level)?;
+        level
+    } else if let Some(budget) = request.budget_voxels {
+        level_for_budget(cube, &crop, budget)?
+    } else {
+        level_for_budget(cube, &crop, request.budget_bytes.unwrap_or(0) / 4)?
+    };
+    let bricks = match &request.bricks {
+        None => cube.bricks_for_crop(level, &crop)?,
+        Some(ids) => {
+            let grid = cube.grid(level)?;
+            let count = grid.brick_count() as u64;
+            if let Some(bad) = ids.iter().find(|&&id| id >= count) {
+                return Err(ProtocolError::new(
+                    ErrorCode::UnknownBrick,
+                    format!(
+                        "level ({}, {}) has {count} bricks (ids 0–{}); there is no brick {bad}",
+                        level.xy,
+                        level.z,
+                        count.saturating_sub(1)
+                    ),
+                ));
+            }
+            ids.iter().map(|&id| BrickId(id as u32)).collect()
+        }
+    };
+    if bricks.len() > max_bricks {
+        return Err(ProtocolError::new(
+            ErrorCode::LimitExceeded,
+            format!(
+                "the request makes {} bricks, more than the limit of {max_bricks}: crop, or ask for a coarser level",
+                bricks.len()
+            ),
+        ));
+    }
+    let mode = codec_mode(request, &selected)?;
+    Ok(VolumeStream {
+        request_id: request.request_id,
+        selected,
+        level,
+        bricks,
+        next: 0,
+        mode,
+        binary: request.binary,
+        ready: VecDeque::new(),
+        payload_bytes: 0,
+    })
+}
+
+thread_local! {
+    static ENCODER: std::cell::RefCell<codec::Encoder> = std::cell::RefCell::new(codec::Encoder::new());
+}
+
+impl VolumeStream {
+    pub(crate) fn finished(&self) -> bool {
+        self.next >= self.bricks.len() && self.ready.is_empty()
+    }
+
+    pub(crate) fn next_message_bytes(&self) -> usize {
+        self.ready.front().map_or(0, |m| m.bytes.len())
+    }
+
+    fn level_request(&self) -> LevelRequest {
+        LevelRequest { xy: self.level.xy, z: self.level.z }
+    }
+
+    pub(crate) fn done(&self) -> messages::VolumeDone {
+        messages::VolumeDone {
+            message_type: "VolumeDone",
+            request_id: self.request_id,
+            level: self.level_request(),
+            bricks: self.bricks.len(),
+            payload_bytes: self.payload_bytes,
+            codec: self.mode,
+        }
+    }
+
+    /// Reads and encodes the next `batch` bricks in parallel (on the calling pool), queueing
+    /// their messages in order.
+    pub(crate) fn encode_next(&mut self, batch: usize, cache: &BrickCache) -> Result<()> {
+        let end = (self.next + batch).min(self.bricks.len());
+        let ids = &self.bricks[self.next..end];
+        let cube = &self.selected.cube;
+        let (level, mode) = (self.level, self.mode);
+        let encoded: Vec<Result<(cube::SharedBrick, Vec<u8>)>> = ids
+            .par_iter()
+            .map(|&id| {
+                let brick = cube.brick(level, id, cache)?;
+                let values = brick.values.as_slice().expect("bricks are contiguous");
+                let shape = brick.region.shape();
+                let payload = ENCODER.with(|encoder| {
+                    encoder.borrow_mut().encode(
+                        values,
+                        codec::BrickShape::new(shape.x, shape.y, shape.z),
+                        mode,
+                    )
+                })?;
+                Ok((brick, payload))
+            })
+            .collect();
+        let count = self.bricks.len();
+        for (offset, result) in encoded.into_iter().enumerate() {
+            let (brick, payload) = result?;
+            self.payload_bytes += payload.len();
+            let header = messages::BrickHeader {
+                message_type: "Volume",
+                request_id: self.request_id,
+                level: self.level_request(),
+                brick: brick.id.0,
+                origin: brick.region.start,
+                dimensions: brick.region.shape().to_array(),
+                index: self.next + offset + 1,
+                count,
+            };
+            let message = if self.binary {
+                Outbound {
+                    bytes: messages::binary_frame(&header, &payload),
+                    binary: true,
+                    compress: false,
+                }
+            } else {
+                let mut json = serde_json::to_value(&header).expect("headers serialise");
+                let parsed = codec::Payload::parse(&payload)?;
+                json["payload"] = serde_json::to_value(parsed.to_json()).expect("payload JSON");
+                Outbound {
+                    bytes: serde_json::to_vec(&json).expect("serialise"),
+                    binary: false,
+                    compress: false,
+                }
+            };
+            self.ready.push_back(message);
+        }
+        self.next = end;
+        Ok(())
+    }
+}
