@@ -68,6 +68,21 @@ enum Command {
         #[arg(long, default_value = "800x600")]
         size: String,
     },
+    /// Serve a folder of cubes over WebSocket (the standalone host); with no folder, a demo
+    /// cube (a rotating disk galaxy with noise and NaN blanking) generated at start-up.
+    Serve {
+        /// Folder to serve (its subfolders are browsable; nothing outside it is reachable).
+        dir: Option<PathBuf>,
+        /// Address to bind.
+        #[arg(long, default_value = "127.0.0.1")]
+        host: std::net::IpAddr,
+        /// Port (0: any free port).
+        #[arg(long, default_value_t = 9000)]
+        port: u16,
+        /// Worker threads (0: one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
     /// Benchmarks that print figures and write CSV.
     Bench {
         #[command(subcommand)]
@@ -106,6 +121,7 @@ fn run(cli: Cli) -> Result<()> {
                 .with_context(|| format!("--size {size:?} is not WIDTHxHEIGHT"))?;
             render_command::run(&file, request.as_deref(), &out, (width, height))
         }
+        Command::Serve { dir, host, port, threads } => serve(dir, host, port, threads),
         Command::Bench { what } => bench::run(what),
     }
 }
@@ -170,6 +186,38 @@ fn demo(out: &std::path::Path) -> Result<()> {
     let _ = std::fs::remove_file(&hdf5);
     convert(fits, hdf5.clone(), 16, true)?;
     info::print(&hdf5, false)
+}
+
+fn serve(dir: Option<PathBuf>, host: std::net::IpAddr, port: u16, threads: usize) -> Result<()> {
+    // Before any thread exists, so that every thread leaves SIGINT/SIGTERM to the server's.
+    server::block_stop_signals();
+    let demo_dir;
+    let root = match dir {
+        Some(dir) => server::served_folder(&dir)?,
+        None => {
+            demo_dir = tempfile::Builder::new().prefix("cvol-demo-").tempdir()?;
+            let fits = demo_dir.path().join("demo-galaxy.fits");
+            eprintln!("no folder given: generating the demo cube ({DEMO_SHAPE}) …");
+            cube::synthetic::CubeSpec::disk_galaxy(DEMO_SHAPE, 2021)
+                .write_fits(&fits, cube::fits_writer::FitsSpec::float32(vec![]))
+                .with_context(|| format!("writing {}", fits.display()))?;
+            convert(fits, demo_dir.path().join("demo-galaxy.hdf5"), 16, true)?;
+            demo_dir.path().to_path_buf()
+        }
+    };
+    let mut config = protocol::Config::new(&root);
+    config.worker_threads = threads;
+    let options = server::ServeOptions { config, host, port };
+    server::serve(options, |bound| {
+        use std::io::Write;
+        let address = match host {
+            std::net::IpAddr::V6(v6) => format!("[{v6}]"),
+            v4 => v4.to_string(),
+        };
+        println!("serving {} on ws://{address}:{bound}", root.display());
+        let _ = std::io::stdout().flush();
+    })?;
+    Ok(())
 }
 
 /// The converter allocates and frees buffers of tens of MiB per step. glibc hands blocks that

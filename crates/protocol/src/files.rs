@@ -36,9 +36,8 @@ impl ServedRoot {
 
     /// The path a client's `name` means, checked to lie inside the root. `""` is the root.
     pub fn resolve(&self, name: &str) -> Result<PathBuf> {
-        let refuse = |why: &str| {
-            ProtocolError::new(ErrorCode::UnknownFile, format!("{name:?}: {why}"))
-        };
+        let refuse =
+            |why: &str| ProtocolError::new(ErrorCode::UnknownFile, format!("{name:?}: {why}"));
         if name.contains('\0') || name.contains('\\') {
             return Err(refuse("names may not contain NUL or backslashes"));
         }
@@ -138,8 +137,11 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         std::fs::create_dir(dir.path().join("sub")).unwrap();
         std::fs::write(dir.path().join("sub/a.fits"), b"x").unwrap();
-        std::os::unix::fs::symlink(outside.path().join("secret.fits"), dir.path().join("link.fits"))
-            .unwrap();
+        std::os::unix::fs::symlink(
+            outside.path().join("secret.fits"),
+            dir.path().join("link.fits"),
+        )
+        .unwrap();
         std::os::unix::fs::symlink(dir.path().join("sub/a.fits"), dir.path().join("inside.fits"))
             .unwrap();
         let root = ServedRoot::new(dir.path()).unwrap();

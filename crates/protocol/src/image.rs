@@ -67,6 +67,10 @@ pub(crate) fn render_reply(
     } else {
         let mut json = serde_json::to_value(&header).expect("headers serialise");
         json["data"] = base64::engine::general_purpose::STANDARD.encode(&encoded).into();
-        Outbound { bytes: serde_json::to_vec(&json).expect("serialise"), binary: false, compress: false }
+        Outbound {
+            bytes: serde_json::to_vec(&json).expect("serialise"),
+            binary: false,
+            compress: false,
+        }
     })
 }

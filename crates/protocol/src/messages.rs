@@ -404,7 +404,10 @@ pub fn split_binary_frame(frame: &[u8]) -> Result<(serde_json::Value, &[u8])> {
         return Err(bad("no CVOL magic"));
     }
     let length = u32::from_le_bytes(frame[4..8].try_into().expect("4 bytes")) as usize;
-    let end = 8usize.checked_add(length).filter(|&e| e <= frame.len()).ok_or_else(|| bad("header length past the end"))?;
+    let end = 8usize
+        .checked_add(length)
+        .filter(|&e| e <= frame.len())
+        .ok_or_else(|| bad("header length past the end"))?;
     let header = serde_json::from_slice(&frame[8..end]).map_err(|e| bad(&e.to_string()))?;
     Ok((header, &frame[end..]))
 }

@@ -13,12 +13,12 @@
 //! thread, and resume when the host reports a drain ([`Session::on_drain`]). Per-connection
 //! memory stays near the window and nothing is dropped, whatever the client's link.
 
+use cube::{BrickCache, Cube};
+use render::GpuRenderer;
 use std::collections::{HashMap, VecDeque};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
-use cube::{BrickCache, Cube};
-use render::GpuRenderer;
 
 use crate::error::{ErrorCode, ProtocolError, Result};
 use crate::files::ServedRoot;
@@ -303,14 +303,20 @@ impl Session {
         };
         if text == "PING" {
             // CARTA's application keep-alive.
-            return self.send_now(Outbound { bytes: b"PONG".to_vec(), binary: false, compress: false });
+            return self.send_now(Outbound {
+                bytes: b"PONG".to_vec(),
+                binary: false,
+                compress: false,
+            });
         }
         match messages::parse(text) {
             Ok(request) => {
                 tracing::debug!(session = self.id, request = request.type_name(), id = ?request.request_id(), "request");
                 self.enqueue(request)
             }
-            Err(failure) => self.send_error(failure.request_type, failure.request_id, failure.error),
+            Err(failure) => {
+                self.send_error(failure.request_type, failure.request_id, failure.error)
+            }
         }
     }
 
@@ -383,7 +389,12 @@ impl Session {
         self.send_now(Outbound { bytes, binary: false, compress: true });
     }
 
-    fn send_error(&self, request_type: Option<String>, request_id: Option<u64>, error: ProtocolError) {
+    fn send_error(
+        &self,
+        request_type: Option<String>,
+        request_id: Option<u64>,
+        error: ProtocolError,
+    ) {
         let message = self.service.root.redact(&error.message);
         tracing::info!(session = self.id, request = ?request_type, id = ?request_id, code = ?error.code, %message, "request refused");
         self.send_json(&messages::ErrorReply {
@@ -561,21 +572,14 @@ impl Session {
             axes: cube.axes().clone(),
             notes: cube.notes().to_vec(),
         };
-        let selected = Arc::new(Selected {
-            name: reply.file.clone(),
-            cube: Arc::clone(&cube),
-            noise_sigma,
-        });
+        let selected =
+            Arc::new(Selected { name: reply.file.clone(), cube: Arc::clone(&cube), noise_sigma });
         Ok((selected, reply))
     }
 
     fn volume_stream(&self, request: &messages::VolumeRequest) -> Result<VolumeStream> {
         let selected = self.selected(lock(&self.state).selected.clone())?;
-        crate::volume::plan(
-            request,
-            selected,
-            self.service.limits.max_bricks_per_request,
-        )
+        crate::volume::plan(request, selected, self.service.limits.max_bricks_per_request)
     }
 
     /// Streams bricks until done, or parks the stream when the window is full.

@@ -121,11 +121,8 @@ pub(crate) fn plan(
             region
         }
     };
-    let choices = [
-        request.level.is_some(),
-        request.budget_voxels.is_some(),
-        request.budget_bytes.is_some(),
-    ];
+    let choices =
+        [request.level.is_some(), request.budget_voxels.is_some(), request.budget_bytes.is_some()];
     if choices.iter().filter(|&&c| c).count() != 1 {
         return Err(ProtocolError::new(
             ErrorCode::BadField,

@@ -1,0 +1,139 @@
+//! The session without a transport: replies paced by what the host reports written, and work
+//! that stops when the session closes.
+
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use protocol::{Config, Outbound, Service, Session, Sink};
+
+#[derive(Default)]
+struct Recorder {
+    messages: Mutex<Vec<Outbound>>,
+}
+
+impl Sink for Recorder {
+    fn send(&self, message: Outbound) {
+        self.messages.lock().unwrap().push(message);
+    }
+}
+
+impl Recorder {
+    fn count(&self) -> usize {
+        self.messages.lock().unwrap().len()
+    }
+
+    fn kinds(&self) -> Vec<String> {
+        self.messages
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|m| {
+                if m.binary {
+                    protocol::split_binary_frame(&m.bytes).unwrap().0["type"]
+                        .as_str()
+                        .unwrap()
+                        .into()
+                } else {
+                    let json: serde_json::Value = serde_json::from_slice(&m.bytes).unwrap();
+                    json["type"].as_str().unwrap().into()
+                }
+            })
+            .collect()
+    }
+
+    fn wait_for(&self, count: usize) {
+        let started = Instant::now();
+        while self.count() < count {
+            assert!(started.elapsed() < Duration::from_secs(60), "only {} messages", self.count());
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Waits until no message has arrived for a while.
+    fn settle(&self) -> usize {
+        let mut last = self.count();
+        loop {
+            std::thread::sleep(Duration::from_millis(300));
+            let now = self.count();
+            if now == last {
+                return now;
+            }
+            last = now;
+        }
+    }
+}
+
+fn service(window: usize) -> (tempfile::TempDir, Arc<Service>) {
+    let dir = tempfile::tempdir().unwrap();
+    cube::synthetic::CubeSpec::radio(cube::Shape3::new(150, 140, 70), 1)
+        .write_fits(&dir.path().join("cube.fits"), cube::fits_writer::FitsSpec::float32(vec![]))
+        .unwrap();
+    let mut config = Config::new(dir.path());
+    config.worker_threads = 2;
+    config.limits.send_window_bytes = window;
+    (dir, Service::new(config).unwrap())
+}
+
+fn request(session: &Arc<Session>, json: serde_json::Value) {
+    session.on_message(json.to_string().as_bytes(), false);
+}
+
+#[test]
+fn brick_streams_wait_for_the_host_and_lose_nothing() {
+    let window = 1 << 20;
+    let (_dir, service) = service(window);
+    let sink = Arc::new(Recorder::default());
+    let session = service.open_session(sink.clone());
+    request(&session, serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
+    sink.wait_for(2);
+    // Level (1, 1): 3 × 3 × 2 = 18 bricks of up to 1 MiB each, losslessly coded.
+    request(
+        &session,
+        serde_json::json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}, "binary": true}),
+    );
+    // Nothing reported written: the stream stops once the window is full.
+    let held = sink.settle();
+    let in_flight: usize = sink.messages.lock().unwrap()[2..].iter().map(|m| m.bytes.len()).sum();
+    assert!(held > 2 && held < 2 + 18, "{held} messages before any was written");
+    assert!(
+        in_flight <= window + (1 << 20),
+        "{in_flight} bytes handed over for a {window}-byte window"
+    );
+    // The host writes everything it was given; the stream resumes until done.
+    let mut reported = 0;
+    let started = Instant::now();
+    loop {
+        let lengths: Vec<usize> =
+            sink.messages.lock().unwrap()[reported..].iter().map(|m| m.bytes.len()).collect();
+        for length in &lengths {
+            session.on_sent(*length, 0);
+        }
+        reported += lengths.len();
+        if sink.kinds().last().map(String::as_str) == Some("VolumeDone") {
+            break;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "the stream did not finish");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let kinds = sink.kinds();
+    assert_eq!(kinds.iter().filter(|k| *k == "Volume").count(), 18, "{kinds:?}");
+}
+
+#[test]
+fn a_closed_session_sends_nothing_more() {
+    let (_dir, service) = service(64 << 10);
+    let sink = Arc::new(Recorder::default());
+    let session = service.open_session(sink.clone());
+    request(&session, serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
+    sink.wait_for(2);
+    let written: usize = sink.messages.lock().unwrap().iter().map(|m| m.bytes.len()).sum();
+    session.on_sent(written, 0);
+    request(&session, serde_json::json!({"type": "Volume", "level": {"xy": 1, "z": 1}}));
+    sink.wait_for(3);
+    session.close();
+    let at_close = sink.settle();
+    session.on_drain(0);
+    request(&session, serde_json::json!({"type": "FileList"}));
+    assert_eq!(sink.settle(), at_close, "messages after close");
+    assert!(!sink.kinds().contains(&"VolumeDone".to_string()));
+}

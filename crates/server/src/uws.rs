@@ -1,0 +1,351 @@
+//! A small safe layer over uWebSockets' C API: an app with one WebSocket route, a handler
+//! trait called on the loop thread, and a waker that other threads use to run code there.
+//!
+//! Every callback runs on the loop thread. A callback that uWebSockets makes while another is
+//! still running (a send that closes its socket, say) is queued and delivered right after, so
+//! the handler never sees two calls at once and no event is lost.
+
+use std::cell::{Cell, RefCell};
+use std::collections::VecDeque;
+use std::ffi::{c_char, c_int, c_void, CString};
+use std::panic::AssertUnwindSafe;
+
+use uwebsockets_sys as ffi;
+
+/// What the host does with socket events; all on the loop thread.
+pub trait Handler {
+    /// A WebSocket connected.
+    fn open(&mut self, socket: Socket);
+    /// A frame arrived.
+    fn message(&mut self, socket: Socket, data: &[u8], binary: bool);
+    /// The socket's send buffer drained.
+    fn drain(&mut self, socket: Socket);
+    /// The socket closed; it must not be used after this returns.
+    fn close(&mut self, socket: Socket, code: i32);
+    /// Another thread asked the loop to run (see [`Waker`]).
+    fn deferred(&mut self);
+    /// Stop was requested: close every socket.
+    fn stop(&mut self);
+}
+
+/// A WebSocket, valid on the loop thread from its `open` to its `close`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Socket(*mut ffi::uws_websocket_t);
+
+impl Socket {
+    /// Sends one frame (never dropped: the route has no backpressure limit).
+    pub fn send(&self, bytes: &[u8], binary: bool, compress: bool) {
+        let opcode = if binary { ffi::uws_opcode_t_BINARY } else { ffi::uws_opcode_t_TEXT };
+        // SAFETY: the socket is open (the host only keeps sockets between open and close) and
+        // the bytes outlive the call, which copies them.
+        unsafe {
+            ffi::uws_ws_send_with_options(
+                0,
+                self.0,
+                bytes.as_ptr().cast::<c_char>(),
+                bytes.len(),
+                opcode,
+                compress,
+                true,
+            );
+        }
+    }
+
+    /// Bytes written to the socket but not yet to the network.
+    pub fn buffered_amount(&self) -> usize {
+        // SAFETY: as for `send`.
+        unsafe { ffi::uws_ws_get_buffered_amount(0, self.0) as usize }
+    }
+
+    /// Closes with a status code and reason.
+    pub fn end(&self, code: i32, reason: &str) {
+        // SAFETY: as for `send`.
+        unsafe { ffi::uws_ws_end(0, self.0, code, reason.as_ptr().cast::<c_char>(), reason.len()) }
+    }
+}
+
+enum Event {
+    Open(Socket),
+    Message(Socket, Vec<u8>, bool),
+    Drain(Socket),
+    Close(Socket, i32),
+    Deferred,
+    Stop,
+}
+
+struct State<H> {
+    handler: RefCell<H>,
+    queued: RefCell<VecDeque<Event>>,
+    listen_socket: Cell<*mut ffi::us_listen_socket_t>,
+    app: *mut ffi::uws_app_t,
+}
+
+impl<H: Handler> State<H> {
+    /// Delivers `event` now, or after the callback under way when there is one.
+    fn deliver(&self, event: Event) {
+        let Ok(mut handler) = self.handler.try_borrow_mut() else {
+            self.queued.borrow_mut().push_back(event);
+            return;
+        };
+        let mut next = Some(event);
+        while let Some(event) = next {
+            self.handle(&mut handler, event);
+            next = self.queued.borrow_mut().pop_front();
+        }
+    }
+
+    fn handle(&self, handler: &mut H, event: Event) {
+        // A panic must not unwind into C++; log it and carry on with the next event.
+        let result = std::panic::catch_unwind(AssertUnwindSafe(|| match event {
+            Event::Open(socket) => handler.open(socket),
+            Event::Message(socket, data, binary) => handler.message(socket, &data, binary),
+            Event::Drain(socket) => handler.drain(socket),
+            Event::Close(socket, code) => handler.close(socket, code),
+            Event::Deferred => handler.deferred(),
+            Event::Stop => {
+                let listen = self.listen_socket.replace(std::ptr::null_mut());
+                if !listen.is_null() {
+                    // SAFETY: the listen socket is open until closed here, once.
+                    unsafe { ffi::us_listen_socket_close(0, listen) };
+                }
+                handler.stop();
+            }
+        }));
+        if result.is_err() {
+            tracing::error!("a socket handler panicked; the event was dropped");
+        }
+    }
+}
+
+unsafe fn state<'a, H>(user: *mut c_void) -> &'a State<H> {
+    // SAFETY (callers): `user` is the `State<H>` that `App::websocket` leaked for the
+    // lifetime of the loop.
+    unsafe { &*(user as *const State<H>) }
+}
+
+unsafe extern "C" fn on_open<H: Handler>(ws: *mut ffi::uws_websocket_t, user: *mut c_void) {
+    unsafe { state::<H>(user) }.deliver(Event::Open(Socket(ws)));
+}
+
+unsafe extern "C" fn on_message<H: Handler>(
+    ws: *mut ffi::uws_websocket_t,
+    message: *const c_char,
+    length: usize,
+    opcode: ffi::uws_opcode_t,
+    user: *mut c_void,
+) {
+    let state = unsafe { state::<H>(user) };
+    let data = if length == 0 {
+        &[][..]
+    } else {
+        // SAFETY: uWebSockets passes a valid buffer of `length` bytes for this call.
+        unsafe { std::slice::from_raw_parts(message.cast::<u8>(), length) }
+    };
+    let binary = opcode == ffi::uws_opcode_t_BINARY;
+    let socket = Socket(ws);
+    // The common case lends the frame to the handler; only a reentrant delivery copies it.
+    match state.handler.try_borrow_mut() {
+        Ok(mut handler) => {
+            let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                handler.message(socket, data, binary)
+            }));
+            if result.is_err() {
+                tracing::error!("the message handler panicked; the frame was dropped");
+            }
+            loop {
+                let next = state.queued.borrow_mut().pop_front();
+                match next {
+                    Some(event) => state.handle(&mut handler, event),
+                    None => break,
+                }
+            }
+        }
+        Err(_) => {
+            state.queued.borrow_mut().push_back(Event::Message(socket, data.to_vec(), binary))
+        }
+    }
+}
+
+unsafe extern "C" fn on_drain<H: Handler>(ws: *mut ffi::uws_websocket_t, user: *mut c_void) {
+    unsafe { state::<H>(user) }.deliver(Event::Drain(Socket(ws)));
+}
+
+unsafe extern "C" fn on_close<H: Handler>(
+    ws: *mut ffi::uws_websocket_t,
+    code: c_int,
+    _message: *const c_char,
+    _length: usize,
+    user: *mut c_void,
+) {
+    unsafe { state::<H>(user) }.deliver(Event::Close(Socket(ws), code));
+}
+
+unsafe extern "C" fn on_deferred<H: Handler>(user: *mut c_void) {
+    unsafe { state::<H>(user) }.deliver(Event::Deferred);
+}
+
+unsafe extern "C" fn on_stop<H: Handler>(user: *mut c_void) {
+    unsafe { state::<H>(user) }.deliver(Event::Stop);
+}
+
+unsafe extern "C" fn on_listen<H: Handler>(
+    listen_socket: *mut ffi::us_listen_socket_t,
+    _config: ffi::uws_app_listen_config_t,
+    user: *mut c_void,
+) {
+    unsafe { state::<H>(user) }.listen_socket.set(listen_socket);
+}
+
+/// A uWebSockets app (plain TCP) on this thread's loop.
+pub struct App {
+    app: *mut ffi::uws_app_t,
+}
+
+impl App {
+    /// A new app.
+    pub fn new() -> App {
+        // SAFETY: plain TCP needs no options; a zeroed struct is "none".
+        let app = unsafe { ffi::uws_create_app(0, std::mem::zeroed()) };
+        assert!(!app.is_null(), "uWebSockets could not create its app");
+        App { app }
+    }
+
+    /// One WebSocket route handled by `handler`, with CARTA's settings.
+    pub fn websocket<H: Handler>(self, pattern: &str, max_payload: u32, handler: H) -> Running<H> {
+        let state = Box::into_raw(Box::new(State {
+            handler: RefCell::new(handler),
+            queued: RefCell::new(VecDeque::new()),
+            listen_socket: Cell::new(std::ptr::null_mut()),
+            app: self.app,
+        }));
+        // SAFETY: zeroed is the C API's "no handler / default" for every field set below.
+        let mut behavior: ffi::uws_socket_behavior_t = unsafe { std::mem::zeroed() };
+        behavior.compression = ffi::uws_compress_options_t_DEDICATED_COMPRESSOR_256KB;
+        behavior.maxPayloadLength = max_payload;
+        behavior.idleTimeout = 120;
+        behavior.maxBackpressure = 0;
+        behavior.closeOnBackpressureLimit = false;
+        behavior.resetIdleTimeoutOnSend = false;
+        behavior.sendPingsAutomatically = true;
+        behavior.open = Some(on_open::<H>);
+        behavior.message = Some(on_message::<H>);
+        behavior.drain = Some(on_drain::<H>);
+        behavior.close = Some(on_close::<H>);
+        let pattern = CString::new(pattern).expect("no NUL in the route");
+        // SAFETY: the app is live; the state outlives the loop (freed in `Running::drop`).
+        unsafe { ffi::uws_ws(0, self.app, pattern.as_ptr(), behavior, state.cast()) };
+        Running { app: self.app, state }
+    }
+}
+
+/// An app with its route, ready to listen and run.
+pub struct Running<H: Handler> {
+    app: *mut ffi::uws_app_t,
+    state: *mut State<H>,
+}
+
+/// Runs code on the loop thread from any thread.
+#[derive(Clone, Copy)]
+pub struct Waker {
+    loop_: *mut ffi::us_loop_t,
+    target: *mut c_void,
+    callback: unsafe extern "C" fn(*mut c_void),
+}
+
+// SAFETY: `uws_loop_defer` is uWebSockets' thread-safe call; the pointers are only passed to it,
+// and the owner stops every use before the loop ends (see `Mailbox::alive` in lib.rs).
+unsafe impl Send for Waker {}
+unsafe impl Sync for Waker {}
+
+impl Waker {
+    /// Asks the loop to make its callback soon.
+    pub fn wake(&self) {
+        // SAFETY: see the `Send` implementation.
+        unsafe { ffi::uws_loop_defer(self.loop_, Some(self.callback), self.target) }
+    }
+}
+
+impl<H: Handler> Running<H> {
+    /// Listens on `host:port`; the port bound (useful with port 0), or `None` when it failed.
+    pub fn listen(&mut self, host: &str, port: u16) -> Option<u16> {
+        let host = CString::new(host).ok()?;
+        let config =
+            ffi::uws_app_listen_config_t { port: port as c_int, host: host.as_ptr(), options: 0 };
+        // SAFETY: the app and state are live; uWebSockets calls back before returning.
+        unsafe {
+            ffi::uws_app_listen_with_config(
+                0,
+                self.app,
+                config,
+                Some(on_listen::<H>),
+                self.state.cast(),
+            )
+        };
+        let listen = unsafe { &*self.state }.listen_socket.get();
+        if listen.is_null() {
+            return None;
+        }
+        // SAFETY: a listen socket is a socket for this query.
+        let bound = unsafe { ffi::us_socket_local_port(0, listen.cast()) };
+        u16::try_from(bound).ok()
+    }
+
+    fn waker_with(&self, callback: unsafe extern "C" fn(*mut c_void)) -> Waker {
+        // SAFETY: called on the loop thread, which owns this loop.
+        let loop_ = unsafe { ffi::uws_get_loop() };
+        Waker { loop_, target: self.state.cast(), callback }
+    }
+
+    /// A waker that makes the loop call [`Handler::deferred`].
+    pub fn waker(&self) -> Waker {
+        self.waker_with(on_deferred::<H>)
+    }
+
+    /// A waker that stops listening and makes the loop call [`Handler::stop`]; the loop then
+    /// ends once every socket has closed.
+    pub fn stop_handle(&self) -> Waker {
+        self.waker_with(on_stop::<H>)
+    }
+
+    /// Runs the loop until nothing is left to wait for.
+    pub fn run(&mut self) {
+        // SAFETY: the app is live and this is its thread.
+        unsafe { ffi::uws_app_run(0, self.app) }
+    }
+
+    /// The handler, once the loop has ended.
+    pub fn handler(&mut self) -> std::cell::RefMut<'_, H> {
+        unsafe { &*self.state }.handler.borrow_mut()
+    }
+}
+
+impl<H: Handler> Drop for Running<H> {
+    fn drop(&mut self) {
+        // SAFETY: the loop has ended (or never ran); nothing refers to the state any more.
+        unsafe {
+            let state = Box::from_raw(self.state);
+            ffi::uws_app_destroy(0, state.app);
+        }
+    }
+}
+
+/// Blocks SIGINT and SIGTERM on this thread (and the threads it starts).
+pub fn block_stop_signals() -> libc::sigset_t {
+    // SAFETY: plain libc signal-mask calls on a local set.
+    unsafe {
+        let mut set: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut set);
+        libc::sigaddset(&mut set, libc::SIGINT);
+        libc::sigaddset(&mut set, libc::SIGTERM);
+        libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
+        set
+    }
+}
+
+/// Waits for one of the blocked signals; returns its number.
+pub fn wait_for(set: &libc::sigset_t) -> i32 {
+    let mut signal = 0;
+    // SAFETY: `set` holds blocked signals; sigwait writes the one received.
+    unsafe { libc::sigwait(set, &mut signal) };
+    signal
+}

@@ -1,0 +1,677 @@
+//! The conformance suite: what any carta-volume host (the Rust `cvol serve`, the C++ host) must
+//! do, checked over a real WebSocket against the cube, codec and renderer crates as oracles.
+//!
+//! [`prepare`] writes the fixture folder (synthetic cubes with noise, sources, NaN spaxels,
+//! sizes that are not multiples of 4 or 64, a subfolder, a damaged file); the host under test
+//! serves that folder; [`run`] drives it by URL and reports each check.
+
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, ensure, Context, Result};
+use serde_json::{json, Value};
+use tungstenite::{stream::MaybeTlsStream, Message, WebSocket};
+
+/// The cubes of the fixture folder, relative to it.
+pub const RADIO: &str = "radio.fits";
+/// A converted cube (pyramid stored) in a subfolder.
+pub const GALAXY: &str = "sub/galaxy.hdf5";
+/// A small cube.
+pub const SMALL: &str = "small.fits";
+/// A truncated FITS file.
+pub const DAMAGED: &str = "damaged.fits";
+
+/// Writes the fixture folder.
+pub fn prepare(dir: &Path) -> Result<()> {
+    use cube::fits_writer::FitsSpec;
+    use cube::synthetic::CubeSpec;
+    use cube::Shape3;
+    std::fs::create_dir_all(dir.join("sub"))?;
+    CubeSpec::radio(Shape3::new(130, 97, 70), 3)
+        .write_fits(&dir.join(RADIO), FitsSpec::float32(vec![]))?;
+    CubeSpec::radio(Shape3::new(67, 45, 11), 5)
+        .write_fits(&dir.join(SMALL), FitsSpec::float32(vec![]))?;
+    let galaxy_fits = dir.join("galaxy-source.fits.tmp");
+    CubeSpec::disk_galaxy(Shape3::new(150, 141, 75), 9)
+        .write_fits(&galaxy_fits, FitsSpec::float32(vec![]))?;
+    cube::convert(&galaxy_fits, &dir.join(GALAXY), &cube::ConvertOptions::default())?;
+    std::fs::remove_file(&galaxy_fits)?;
+    let whole = std::fs::read(dir.join(SMALL))?;
+    std::fs::write(dir.join(DAMAGED), &whole[..whole.len() / 2])?;
+    std::fs::write(dir.join("notes.txt"), "not a cube\n")?;
+    Ok(())
+}
+
+/// One check's outcome.
+pub struct Outcome {
+    /// The check.
+    pub name: &'static str,
+    /// `None` when it passed.
+    pub failure: Option<String>,
+    /// How long it took.
+    pub seconds: f64,
+}
+
+type Socket = WebSocket<MaybeTlsStream<TcpStream>>;
+
+/// A client connection with a receive timeout.
+pub struct Client {
+    socket: Socket,
+}
+
+/// A received frame: JSON (text, or the header of a binary frame) and the binary payload.
+pub struct Frame {
+    /// The JSON object.
+    pub json: Value,
+    /// The bytes after a binary frame's header (empty for text frames).
+    pub payload: Vec<u8>,
+    /// True for a binary frame.
+    pub binary: bool,
+}
+
+impl Client {
+    /// Connects to `url`.
+    pub fn connect(url: &str) -> Result<Client> {
+        let (socket, _) =
+            tungstenite::connect(url).with_context(|| format!("connecting to {url}"))?;
+        if let MaybeTlsStream::Plain(stream) = socket.get_ref() {
+            stream.set_read_timeout(Some(Duration::from_secs(60)))?;
+        }
+        Ok(Client { socket })
+    }
+
+    /// Sends a JSON request.
+    pub fn send(&mut self, request: &Value) -> Result<()> {
+        self.send_text(&request.to_string())
+    }
+
+    /// Sends a text frame as is.
+    pub fn send_text(&mut self, text: &str) -> Result<()> {
+        self.socket.send(Message::text(text)).context("sending")
+    }
+
+    /// Sends a binary frame.
+    pub fn send_binary(&mut self, bytes: Vec<u8>) -> Result<()> {
+        self.socket.send(Message::binary(bytes)).context("sending")
+    }
+
+    /// The next frame.
+    pub fn receive(&mut self) -> Result<Frame> {
+        loop {
+            match self.socket.read().context("receiving")? {
+                Message::Text(text) => {
+                    let json = serde_json::from_str(text.as_str())
+                        .with_context(|| format!("a text frame that is not JSON: {text:.200}"))?;
+                    return Ok(Frame { json, payload: Vec::new(), binary: false });
+                }
+                Message::Binary(bytes) => {
+                    let (json, payload) = protocol::split_binary_frame(&bytes)?;
+                    return Ok(Frame { json, payload: payload.to_vec(), binary: true });
+                }
+                Message::Close(_) => bail!("the server closed the connection"),
+                _ => continue,
+            }
+        }
+    }
+
+    /// The next frame of `kind` (skipping others, up to 10 000), failing on an Error.
+    pub fn expect(&mut self, kind: &str) -> Result<Frame> {
+        for _ in 0..10_000 {
+            let frame = self.receive()?;
+            let got = frame.json["type"].as_str().unwrap_or("");
+            if got == kind {
+                return Ok(frame);
+            }
+            if got == "Error" {
+                bail!("expected {kind}, got an Error: {}", frame.json);
+            }
+        }
+        bail!("no {kind} in 10 000 frames")
+    }
+
+    /// Reads the Error that must answer a bad request.
+    pub fn expect_error(&mut self, code: &str) -> Result<Value> {
+        let frame = self.receive()?;
+        ensure!(frame.json["type"] == "Error", "expected an Error ({code}), got {}", frame.json);
+        ensure!(frame.json["code"] == code, "expected code {code}, got {}", frame.json);
+        ensure!(
+            frame.json["message"].as_str().is_some_and(|m| !m.is_empty()),
+            "the Error has no message"
+        );
+        Ok(frame.json)
+    }
+
+    /// Closes the connection.
+    pub fn close(mut self) {
+        let _ = self.socket.close(None);
+        let _ = self.socket.flush();
+    }
+}
+
+/// The level's voxels of a brick, read through the cube crate.
+fn brick_values(cube: &cube::Cube, level: cube::Level, header: &Value) -> Result<Vec<f32>> {
+    let origin: Vec<usize> = serde_json::from_value(header["origin"].clone())?;
+    let dims: Vec<usize> = serde_json::from_value(header["dimensions"].clone())?;
+    let region = cube::Region {
+        start: [origin[0], origin[1], origin[2]],
+        end: [origin[0] + dims[0], origin[1] + dims[1], origin[2] + dims[2]],
+    };
+    Ok(cube.read_region(level, &region)?.iter().copied().collect())
+}
+
+/// Receives a Volume stream and checks every brick against the file: the ids, shape and
+/// origin of each, NaN positions exact, finite values within `tolerance`.
+fn check_stream(
+    client: &mut Client,
+    cube: &cube::Cube,
+    level: cube::Level,
+    expected: &[u32],
+    tolerance: f32,
+    binary: bool,
+) -> Result<()> {
+    let grid = cube.grid(level)?;
+    let mut seen = Vec::new();
+    let mut decoder = codec::Decoder::new();
+    loop {
+        let frame = client.receive()?;
+        match frame.json["type"].as_str() {
+            Some("Volume") => {
+                ensure!(
+                    frame.binary == binary,
+                    "brick frame binary = {}, asked {binary}",
+                    frame.binary
+                );
+                let id = frame.json["brick"].as_u64().context("brick id")? as u32;
+                let region = grid.region_of(cube::BrickId(id)).context("a brick past the end")?;
+                let origin: Vec<usize> = serde_json::from_value(frame.json["origin"].clone())?;
+                ensure!(
+                    origin == region.start.to_vec(),
+                    "brick {id}: origin {origin:?}, expected {:?}",
+                    region.start
+                );
+                let decoded = if binary {
+                    decoder.decode(&frame.payload)?
+                } else {
+                    let payload: codec::JsonPayload =
+                        serde_json::from_value(frame.json["payload"].clone())?;
+                    decoder.decode_payload(&codec::Payload::from_json(&payload)?)?
+                };
+                let expected_values = brick_values(cube, level, &frame.json)?;
+                ensure!(
+                    decoded.values.len() == expected_values.len(),
+                    "brick {id}: {} voxels, expected {}",
+                    decoded.values.len(),
+                    expected_values.len()
+                );
+                for (index, (&got, &want)) in
+                    decoded.values.iter().zip(&expected_values).enumerate()
+                {
+                    if want.is_nan() || got.is_nan() {
+                        ensure!(
+                            want.is_nan() && got.is_nan(),
+                            "brick {id} voxel {index}: {got} vs {want} (NaN must be exact)"
+                        );
+                    } else {
+                        ensure!(
+                            (got - want).abs() <= tolerance,
+                            "brick {id} voxel {index}: {got} vs {want}, beyond {tolerance}"
+                        );
+                    }
+                }
+                seen.push(id);
+            }
+            Some("VolumeDone") => {
+                ensure!(
+                    frame.json["bricks"].as_u64() == Some(expected.len() as u64),
+                    "VolumeDone says {}, expected {}",
+                    frame.json["bricks"],
+                    expected.len()
+                );
+                break;
+            }
+            _ => bail!("unexpected frame in a Volume stream: {}", frame.json),
+        }
+    }
+    let mut sorted = seen.clone();
+    sorted.sort_unstable();
+    let mut wanted = expected.to_vec();
+    wanted.sort_unstable();
+    ensure!(sorted == wanted, "bricks {seen:?}, expected {wanted:?}");
+    Ok(())
+}
+
+fn select(client: &mut Client, file: &str) -> Result<Value> {
+    client.send(&json!({"type": "FileSelect", "file": file, "request_id": 1}))?;
+    Ok(client.expect("BigFileDimensions")?.json)
+}
+
+fn image_request(width: u32, height: u32, format: &str, id: u64) -> Value {
+    json!({
+        "type": "Image", "request_id": id, "width": width, "height": height, "format": format,
+        "quality": 92,
+        "camera": {"position": [420.0, -260.0, 300.0], "focal_point": [64.5, 48.0, 34.5], "view_up": [0, 0, 1], "view_angle": 30},
+        "transfer_function": {"colors": [[2, 0.1, 0.2, 0.8], [15, 0.4, 0.8, 1], [30, 1, 1, 1]], "opacity": [[2.5, 0], [30, 0.8]]},
+        "background": [0.02, 0.02, 0.05]
+    })
+}
+
+/// What the renderer crate draws for `request` on `cube` (the oracle of the Image checks).
+fn local_render(cube: &cube::Cube, request: &Value) -> Result<render::Frame> {
+    let request: render::ImageRequest = serde_json::from_value(request.clone())?;
+    let shape = cube.shape();
+    let scene = request.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
+    let (xy, z) = render::choose_level(&scene, &cube.ladder().xy, &cube.ladder().z);
+    let level = cube::Level::new(xy, z).context("level")?;
+    let region = level.region_from_full(&cube::Region::from_crop(scene.crop.map(|v| v as usize)));
+    let values = cube.read_region(level, &region)?;
+    let volume = render::LevelVolume {
+        values: values.view(),
+        factors: level.factors().map(|f| f as u32),
+        origin: region.start,
+    };
+    Ok(render::GpuRenderer::shared()?.render(&scene, &volume, None)?.0)
+}
+
+/// Runs every check against the host at `url`, which serves the folder `data` wrote by
+/// [`prepare`].
+pub fn run(url: &str, data: &Path) -> Vec<Outcome> {
+    let data = data.to_path_buf();
+    let checks: Vec<(&'static str, Box<dyn Fn(&str, &Path) -> Result<()>>)> = vec![
+        ("connect lists the served folder", Box::new(check_file_list)),
+        ("FileSelect describes the cube", Box::new(check_file_select)),
+        ("full-cube Volume at the coarsest level", Box::new(check_coarsest_volume)),
+        ("cropped Volume at a finer level, binary frames", Box::new(check_cropped_volume)),
+        ("Volume by voxel budget and explicit brick ids", Box::new(check_budget_and_ids)),
+        ("Image matches the renderer (PNG and JPEG)", Box::new(check_image)),
+        ("a burst of Image requests: the last is answered", Box::new(check_burst)),
+        ("bad input gets an Error and the session keeps working", Box::new(check_bad_input)),
+        ("20 concurrent sessions stay independent", Box::new(check_concurrent)),
+        ("a client leaving mid-stream leaves the host healthy", Box::new(check_disconnect)),
+    ];
+    checks
+        .into_iter()
+        .map(|(name, check)| {
+            let started = Instant::now();
+            let failure = check(url, &data).err().map(|e| format!("{e:#}"));
+            Outcome { name, failure, seconds: started.elapsed().as_secs_f64() }
+        })
+        .collect()
+}
+
+fn check_file_list(url: &str, data: &Path) -> Result<()> {
+    let mut client = Client::connect(url)?;
+    let first = client.receive()?.json;
+    ensure!(first["type"] == "FileList", "the first message is not FileList: {first}");
+    let names: Vec<&str> = first["entries"]
+        .as_array()
+        .context("entries")?
+        .iter()
+        .filter_map(|e| e["name"].as_str())
+        .collect();
+    ensure!(names == ["sub", DAMAGED, RADIO, SMALL], "root entries {names:?}");
+    let radio = first["entries"].as_array().unwrap().iter().find(|e| e["name"] == RADIO).unwrap();
+    ensure!(radio["format"] == "fits" && radio["kind"] == "file", "{radio}");
+    ensure!(
+        radio["size"].as_u64() == Some(std::fs::metadata(data.join(RADIO))?.len()),
+        "size {radio}"
+    );
+    client.send(&json!({"type": "FileList", "directory": "sub", "request_id": 5}))?;
+    let sub = client.expect("FileList")?.json;
+    ensure!(sub["request_id"] == 5 && sub["directory"] == "sub", "{sub}");
+    ensure!(
+        sub["entries"][0]["name"] == "galaxy.hdf5" && sub["entries"][0]["format"] == "hdf5",
+        "{sub}"
+    );
+    client.close();
+    Ok(())
+}
+
+fn check_file_select(url: &str, data: &Path) -> Result<()> {
+    let mut client = Client::connect(url)?;
+    client.expect("FileList")?;
+    for file in [RADIO, GALAXY] {
+        let reply = select(&mut client, file)?;
+        let cube = cube::Cube::open(data.join(file))?;
+        ensure!(reply["request_id"] == 1 && reply["file"] == file, "{reply:.300}");
+        ensure!(
+            reply["dimensions"] == json!(cube.shape().to_array()),
+            "dimensions {}",
+            reply["dimensions"]
+        );
+        ensure!(reply["brick_size"] == 64, "brick_size");
+        let levels = reply["levels"].as_array().context("levels")?;
+        let expected = cube.levels();
+        ensure!(
+            levels.len() == expected.len(),
+            "{} levels, expected {}",
+            levels.len(),
+            expected.len()
+        );
+        for (got, want) in levels.iter().zip(&expected) {
+            ensure!(got["xy"] == want.level.xy && got["z"] == want.level.z, "level {got}");
+            ensure!(
+                got["dimensions"] == json!(want.dimensions) && got["bricks"] == json!(want.bricks),
+                "level {got}"
+            );
+        }
+        let coarsest = cube.ladder().coarsest();
+        ensure!(
+            reply["coarsest"] == json!({"xy": coarsest.xy, "z": coarsest.z}),
+            "coarsest {}",
+            reply["coarsest"]
+        );
+        let stats = cube.statistics()?;
+        ensure!(
+            reply["statistics"]["nan_count"] == stats.nan_count
+                && reply["statistics"]["finite_count"] == stats.finite_count,
+            "statistics {}",
+            reply["statistics"]
+        );
+        ensure!(
+            reply["statistics"]["histogram"]["counts"].as_array().is_some_and(|c| !c.is_empty()),
+            "no histogram"
+        );
+        ensure!(reply["axes"].is_object(), "no axes");
+    }
+    client.close();
+    Ok(())
+}
+
+fn check_coarsest_volume(url: &str, data: &Path) -> Result<()> {
+    let mut client = Client::connect(url)?;
+    client.expect("FileList")?;
+    for file in [RADIO, GALAXY] {
+        let reply = select(&mut client, file)?;
+        let cube = cube::Cube::open(data.join(file))?;
+        let coarsest = cube.ladder().coarsest();
+        client.send(&json!({"type": "Volume", "request_id": 3, "level": reply["coarsest"], "codec": {"mode": "accuracy", "value": 0.01}}))?;
+        let all: Vec<u32> = (0..cube.grid(coarsest)?.brick_count() as u32).collect();
+        check_stream(&mut client, &cube, coarsest, &all, 0.01, false)
+            .with_context(|| file.to_string())?;
+    }
+    client.close();
+    Ok(())
+}
+
+fn check_cropped_volume(url: &str, data: &Path) -> Result<()> {
+    let mut client = Client::connect(url)?;
+    client.expect("FileList")?;
+    select(&mut client, RADIO)?;
+    let cube = cube::Cube::open(data.join(RADIO))?;
+    let crop = [70usize, 129, 0, 60, 3, 50];
+    for (xy, z) in [(1, 1), (2, 1)] {
+        let level = cube::Level::new(xy, z).unwrap();
+        client.send(&json!({"type": "Volume", "request_id": 4, "crop": crop, "level": {"xy": xy, "z": z}, "binary": true, "codec": {"mode": "reversible"}}))?;
+        let expected: Vec<u32> = cube
+            .bricks_for_crop(level, &cube::Region::from_crop(crop))?
+            .iter()
+            .map(|b| b.0)
+            .collect();
+        ensure!(
+            expected.len() > 1 && expected.len() < cube.grid(level)?.brick_count(),
+            "the crop should select some bricks only"
+        );
+        check_stream(&mut client, &cube, level, &expected, 0.0, true)?;
+    }
+    client.close();
+    Ok(())
+}
+
+fn check_budget_and_ids(url: &str, data: &Path) -> Result<()> {
+    let mut client = Client::connect(url)?;
+    client.expect("FileList")?;
+    select(&mut client, GALAXY)?;
+    let cube = cube::Cube::open(data.join(GALAXY))?;
+    let budget = 200_000u64;
+    client.send(&json!({"type": "Volume", "request_id": 6, "budget_voxels": budget, "codec": {"mode": "accuracy_sigma", "value": 0.5}}))?;
+    let first = client.expect("Volume")?.json;
+    let (xy, z) = (
+        first["level"]["xy"].as_u64().unwrap() as u32,
+        first["level"]["z"].as_u64().unwrap() as u32,
+    );
+    let shape = cube::Level::new(xy, z).unwrap().shape(cube.shape());
+    ensure!(
+        shape.voxel_count() as u64 <= budget,
+        "level ({xy}, {z}) has {} voxels > {budget}",
+        shape.voxel_count()
+    );
+    let finer = cube
+        .ladder()
+        .levels()
+        .into_iter()
+        .filter(|l| l.shape(cube.shape()).voxel_count() as u64 <= budget)
+        .map(|l| l.shape(cube.shape()).voxel_count())
+        .max()
+        .unwrap();
+    ensure!(shape.voxel_count() == finer, "level ({xy}, {z}) is not the finest within the budget");
+    client.expect("VolumeDone")?;
+    let level = cube::Level::new(1, 1).unwrap();
+    let last = cube.grid(level)?.brick_count() as u32 - 1;
+    client.send(&json!({"type": "Volume", "request_id": 7, "level": {"xy": 1, "z": 1}, "bricks": [last, 0], "codec": {"mode": "reversible"}}))?;
+    check_stream(&mut client, &cube, level, &[0, last], 0.0, false)?;
+    client.close();
+    Ok(())
+}
+
+fn check_image(url: &str, data: &Path) -> Result<()> {
+    let mut client = Client::connect(url)?;
+    client.expect("FileList")?;
+    select(&mut client, RADIO)?;
+    let cube = cube::Cube::open(data.join(RADIO))?;
+    let png = image_request(160, 120, "png", 8);
+    client.send(&png)?;
+    let reply = client.expect("Image")?;
+    ensure!(reply.json["request_id"] == 8 && reply.json["format"] == "png", "{}", reply.json);
+    let data_b64 = reply.json["data"].as_str().context("data")?;
+    use base64::Engine;
+    let bytes = base64::engine::general_purpose::STANDARD.decode(data_b64)?;
+    let got = render::encode::decode(&bytes)?;
+    let expected = local_render(&cube, &png)?;
+    ensure!((got.width, got.height) == (160, 120), "size {}×{}", got.width, got.height);
+    let psnr = render::psnr(&got, &expected);
+    ensure!(psnr >= 60.0, "PNG against the renderer: {psnr:.1} dB");
+    ensure!(got.rgba.chunks(4).any(|p| p[0] > 60), "the frame shows nothing");
+    let mut jpeg = image_request(203, 97, "jpeg", 9);
+    jpeg["binary"] = json!(true);
+    client.send(&jpeg)?;
+    let reply = client.expect("Image")?;
+    ensure!(
+        reply.binary && reply.json["format"] == "jpeg" && reply.json["width"] == 203,
+        "{}",
+        reply.json
+    );
+    ensure!(reply.payload.starts_with(&[0xFF, 0xD8]), "not a JPEG");
+    let got = render::encode::decode(&reply.payload)?;
+    jpeg.as_object_mut().unwrap().remove("binary");
+    let expected = local_render(&cube, &jpeg)?;
+    ensure!((got.width, got.height) == (203, 97), "JPEG size {}×{}", got.width, got.height);
+    let psnr = render::psnr(&got, &expected);
+    ensure!(psnr >= 32.0, "JPEG against the renderer: {psnr:.1} dB");
+    for key in ["upload_ms", "render_ms", "readback_ms", "encode_ms"] {
+        ensure!(reply.json["timings"][key].is_number(), "timings lack {key}");
+    }
+    client.close();
+    Ok(())
+}
+
+fn check_burst(url: &str, _data: &Path) -> Result<()> {
+    let mut client = Client::connect(url)?;
+    client.expect("FileList")?;
+    select(&mut client, RADIO)?;
+    for id in 20..30 {
+        client.send(&image_request(320, 240, "jpeg", id))?;
+    }
+    let mut answered = Vec::new();
+    while answered.last() != Some(&29) {
+        let frame = client.expect("Image")?;
+        answered.push(frame.json["request_id"].as_u64().context("id")?);
+    }
+    ensure!(answered.windows(2).all(|w| w[0] < w[1]), "frames out of order: {answered:?}");
+    ensure!(answered.len() < 10, "every frame of the burst was rendered: {answered:?}");
+    // Nothing after the last one.
+    client.send(&json!({"type": "FileList", "request_id": 31}))?;
+    let next = client.receive()?.json;
+    ensure!(next["type"] == "FileList", "a stale frame arrived after the last: {next:.200}");
+    client.close();
+    Ok(())
+}
+
+fn check_bad_input(url: &str, data: &Path) -> Result<()> {
+    let mut client = Client::connect(url)?;
+    client.expect("FileList")?;
+    let volume_before = json!({"type": "Volume", "request_id": 40, "level": {"xy": 1, "z": 1}});
+    client.send(&volume_before)?;
+    let error = client.expect_error("no_file_selected")?;
+    ensure!(error["request_id"] == 40 && error["request_type"] == "Volume", "{error}");
+    client.send_text("{not json")?;
+    client.expect_error("bad_json")?;
+    client.send_text("[1, 2]")?;
+    client.expect_error("bad_json")?;
+    client.send(&json!({"type": "Teleport", "request_id": 41}))?;
+    ensure!(client.expect_error("unknown_type")?["request_id"] == 41, "id not echoed");
+    client.send(&json!({"type": "FileSelect", "request_id": 42}))?;
+    client.expect_error("bad_field")?;
+    client.send(&json!({"type": "FileSelect", "file": 5}))?;
+    client.expect_error("bad_field")?;
+    for name in
+        ["missing.fits", "../radio.fits", "/etc/passwd", "sub/../../etc/passwd", "notes.txt"]
+    {
+        client.send(&json!({"type": "FileSelect", "file": name}))?;
+        let code = if name == "notes.txt" { "bad_file" } else { "unknown_file" };
+        let error = client.expect_error(code).with_context(|| name.to_string())?;
+        ensure!(
+            !error["message"].as_str().unwrap().contains(data.to_str().unwrap()),
+            "the message reveals the root: {error}"
+        );
+    }
+    client.send(&json!({"type": "FileSelect", "file": DAMAGED}))?;
+    let error = client.expect_error("bad_file")?;
+    ensure!(
+        error["message"].as_str().unwrap().contains(DAMAGED),
+        "the message does not name the file: {error}"
+    );
+    client.send(&json!({"type": "FileList", "directory": ".."}))?;
+    client.expect_error("unknown_file")?;
+    select(&mut client, RADIO)?;
+    let bad_volumes = [
+        (json!({"type": "Volume", "level": {"xy": 3, "z": 1}}), "unknown_level"),
+        (json!({"type": "Volume", "level": {"xy": 1024, "z": 1}}), "unknown_level"),
+        (
+            json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "crop": [0, 131, 0, 97, 0, 70]}),
+            "bad_crop",
+        ),
+        (
+            json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "crop": [5, 5, 0, 97, 0, 70]}),
+            "bad_crop",
+        ),
+        (
+            json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "bricks": [0, 9999]}),
+            "unknown_brick",
+        ),
+        (json!({"type": "Volume"}), "bad_field"),
+        (
+            json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "precision", "value": 99}}),
+            "bad_field",
+        ),
+        (json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "colour": "red"}), "bad_field"),
+        (json!({"type": "Volume", "budget_voxels": 3}), "limit_exceeded"),
+    ];
+    for (request, code) in &bad_volumes {
+        client.send(request)?;
+        client.expect_error(code).with_context(|| request.to_string())?;
+    }
+    let mut zero = image_request(0, 10, "jpeg", 50);
+    client.send(&zero)?;
+    client.expect_error("bad_field")?;
+    zero = image_request(100, 100, "jpeg", 51);
+    zero["camera"]["view_up"] = json!([0.0, 0.0, 0.0]);
+    client.send(&zero)?;
+    client.expect_error("bad_field")?;
+    let mut parallel_up = image_request(100, 100, "jpeg", 52);
+    parallel_up["camera"]["view_up"] = json!([420.0 - 64.5, -260.0 - 48.0, 300.0 - 34.5]);
+    client.send(&parallel_up)?;
+    client.expect_error("bad_field")?;
+    let mut unsorted = image_request(100, 100, "jpeg", 53);
+    unsorted["transfer_function"]["opacity"] = json!([[30, 0.8], [2.5, 0]]);
+    client.send(&unsorted)?;
+    client.expect_error("bad_field")?;
+    client.send(&image_request(100_000, 100_000, "jpeg", 54))?;
+    client.expect_error("bad_field")?;
+    client.send_binary(vec![1, 2, 3])?;
+    client.expect_error("bad_json")?;
+    client
+        .send_text(&format!("{{\"type\": \"FileList\", \"pad\": \"{}\"}}", "x".repeat(2 << 20)))?;
+    client.expect_error("too_large")?;
+    // Still working.
+    client.send(&json!({"type": "Volume", "request_id": 60, "budget_voxels": 50_000}))?;
+    let done = client.expect("VolumeDone")?.json;
+    ensure!(done["request_id"] == 60, "{done}");
+    client.send(&image_request(64, 48, "png", 61))?;
+    ensure!(client.expect("Image")?.json["request_id"] == 61, "no image after the errors");
+    client.close();
+    Ok(())
+}
+
+fn check_concurrent(url: &str, data: &Path) -> Result<()> {
+    let files = [RADIO, GALAXY, SMALL];
+    let handles: Vec<_> = (0..20)
+        .map(|index| {
+            let url = url.to_string();
+            let data = data.to_path_buf();
+            std::thread::spawn(move || -> Result<()> {
+                let file = files[index % files.len()];
+                let mut client = Client::connect(&url)?;
+                client.expect("FileList")?;
+                let reply = select(&mut client, file)?;
+                let cube = cube::Cube::open(data.join(file))?;
+                ensure!(reply["dimensions"] == json!(cube.shape().to_array()), "session {index}: dimensions of another file");
+                let coarsest = cube.ladder().coarsest();
+                client.send(&json!({"type": "Volume", "request_id": index, "level": reply["coarsest"], "codec": {"mode": "reversible"}, "binary": index % 2 == 0}))?;
+                let all: Vec<u32> = (0..cube.grid(coarsest)?.brick_count() as u32).collect();
+                check_stream(&mut client, &cube, coarsest, &all, 0.0, index % 2 == 0).with_context(|| format!("session {index} ({file})"))?;
+                client.close();
+                Ok(())
+            })
+        })
+        .collect();
+    for handle in handles {
+        handle.join().map_err(|_| anyhow!("a session thread panicked"))??;
+    }
+    Ok(())
+}
+
+fn check_disconnect(url: &str, data: &Path) -> Result<()> {
+    for _ in 0..3 {
+        let mut client = Client::connect(url)?;
+        client.expect("FileList")?;
+        select(&mut client, RADIO)?;
+        client.send(
+            &json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}}),
+        )?;
+        client.send(&image_request(640, 480, "jpeg", 70))?;
+        client.expect("Volume")?;
+        drop(client);
+    }
+    check_coarsest_volume(url, data)
+}
+
+/// Prints the outcomes; true when all passed.
+pub fn report(outcomes: &[Outcome]) -> bool {
+    for outcome in outcomes {
+        match &outcome.failure {
+            None => println!("PASS  {:<55} {:>6.2} s", outcome.name, outcome.seconds),
+            Some(why) => {
+                println!("FAIL  {:<55} {:>6.2} s\n      {why}", outcome.name, outcome.seconds)
+            }
+        }
+    }
+    let failed = outcomes.iter().filter(|o| o.failure.is_some()).count();
+    println!("{} checks, {failed} failed", outcomes.len());
+    failed == 0
+}
+
+/// Where a test binary may write the fixture folder.
+pub fn fixture_dir(base: &Path) -> PathBuf {
+    base.join("conformance-data")
+}
