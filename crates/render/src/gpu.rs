@@ -2,9 +2,12 @@
 //! Mesa's lavapipe where there is no GPU), shared by every caller, and a cache of volume
 //! textures so consecutive frames of the same volume upload nothing.
 //!
-//! The volume is an `R32Float` 3-D texture read with `textureLoad` (no sampler): the NaN rule
-//! needs the eight corners anyway, and unfiltered loads work on every backend (GL cannot filter
-//! `R32Float`). The transfer function travels as a lookup table of colour and opacity sampled at
+//! The volume is an `R32Float` 3-D texture. Where the device can filter it (lavapipe can), it
+//! holds the values with NaN zeroed beside an `R8` NaN mask, and a sample is one filtered fetch
+//! (two more in blocks that hold a NaN); elsewhere (GL) the eight corners are loaded one by one.
+//! Per 8³ block the shader gets what lets it skip: for composite frames the Chebyshev distance
+//! to the nearest block the transfer function can show, for MIP the block's maximum. The
+//! transfer function travels as a lookup table of colour and (step-corrected) opacity sampled at
 //! [`LUT_ENTRIES`] values between its first and last point, interpolated linearly in the shader.
 
 use std::collections::HashMap;
