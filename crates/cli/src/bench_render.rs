@@ -518,14 +518,7 @@ mod charts {
     use plotters::prelude::*;
 
     use super::Row;
-
-    const PALETTE: [RGBColor; 5] = [
-        RGBColor(31, 119, 180),
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
-        RGBColor(148, 103, 189),
-    ];
+    use crate::bench_codec::PALETTE;
 
     fn label(row: &Row) -> String {
         match row.knob {
