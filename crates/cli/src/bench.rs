@@ -49,6 +49,35 @@ pub enum BenchCommand {
         #[arg(long)]
         no_vtk: bool,
     },
+    /// A host over loopback, as a client sees it: Volume latency to the last brick decoded
+    /// (host caches cold and warm), Image reply against the frame's own time, small-message
+    /// round trips, and a soak of concurrent sessions with the host's memory sampled; writes
+    /// CSV, a run log and a memory chart.
+    Serve {
+        /// Host command to measure (program and leading arguments; the folder and `--port 0`
+        /// are appended, and it must print its ws:// URL). Repeat to compare hosts in one run;
+        /// the default is this program's `serve`.
+        #[arg(long = "host-command")]
+        hosts: Vec<String>,
+        /// Where the benchmark cube is made once and kept.
+        #[arg(long, default_value = "target/bench-serve")]
+        work_dir: PathBuf,
+        /// Where the CSV, run log and chart go.
+        #[arg(long, default_value = "docs/bench")]
+        out_dir: PathBuf,
+        /// Shape of the synthetic radio cube, `XxYxZ`, converted with its pyramid stored.
+        #[arg(long, default_value = "512x512x512")]
+        shape: String,
+        /// Runs of each measurement (cold runs start a fresh host each); medians are reported.
+        #[arg(long, default_value_t = 5)]
+        repeat: usize,
+        /// Concurrent sessions in the soak (0: no soak).
+        #[arg(long, default_value_t = 50)]
+        sessions: usize,
+        /// Length of the soak.
+        #[arg(long, default_value_t = 60.0)]
+        soak_seconds: f64,
+    },
     /// FITS → HDF5 conversion: input MB/s and peak RSS of `cvol convert`, against a plain copy
     /// of the same file (read + write, the I/O floor).
     Convert {
@@ -84,6 +113,17 @@ pub fn run(command: BenchCommand) -> Result<()> {
                 shape,
                 reference_step,
                 vtk: !no_vtk,
+            })
+        }
+        BenchCommand::Serve { hosts, work_dir, out_dir, shape, repeat, sessions, soak_seconds } => {
+            crate::bench_serve::run(crate::bench_serve::Options {
+                hosts,
+                work_dir,
+                out_dir,
+                shape,
+                repeat,
+                sessions,
+                soak_seconds,
             })
         }
         BenchCommand::Convert { shape, repeat, work_dir, csv, input } => {

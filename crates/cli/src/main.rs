@@ -3,6 +3,7 @@
 mod bench;
 mod bench_codec;
 mod bench_render;
+mod bench_serve;
 mod info;
 mod render_command;
 

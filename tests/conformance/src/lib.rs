@@ -115,6 +115,18 @@ impl Client {
         }
     }
 
+    /// The next text frame as is (for replies that are not JSON, such as `PONG`).
+    pub fn receive_text(&mut self) -> Result<String> {
+        loop {
+            match self.socket.read().context("receiving")? {
+                Message::Text(text) => return Ok(text.as_str().to_string()),
+                Message::Binary(_) => bail!("expected a text frame, got a binary one"),
+                Message::Close(_) => bail!("the server closed the connection"),
+                _ => continue,
+            }
+        }
+    }
+
     /// The next frame of `kind` (skipping others, up to 10 000), failing on an Error.
     pub fn expect(&mut self, kind: &str) -> Result<Frame> {
         for _ in 0..10_000 {
