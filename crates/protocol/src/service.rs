@@ -79,6 +79,8 @@ pub struct Config {
     pub worker_threads: usize,
     /// Bytes of decoded bricks kept for all sessions.
     pub brick_cache_bytes: usize,
+    /// Bytes of volume textures the renderer keeps on the GPU.
+    pub gpu_texture_bytes: u64,
     /// Most cubes kept open for all sessions.
     pub open_cubes: usize,
     /// The limits.
@@ -92,6 +94,7 @@ impl Config {
             root: root.into(),
             worker_threads: 0,
             brick_cache_bytes: 512 << 20,
+            gpu_texture_bytes: 1 << 30,
             open_cubes: 32,
             limits: Limits::default(),
         }
@@ -108,6 +111,7 @@ pub struct Service {
     renderer: OnceLock<std::result::Result<Arc<GpuRenderer>, String>>,
     next_session: AtomicU64,
     open_cubes: usize,
+    gpu_texture_bytes: u64,
 }
 
 struct OpenCubes {
@@ -148,6 +152,7 @@ impl Service {
             renderer: OnceLock::new(),
             next_session: AtomicU64::new(1),
             open_cubes: config.open_cubes.max(1),
+            gpu_texture_bytes: config.gpu_texture_bytes,
         }))
     }
 
@@ -186,7 +191,11 @@ impl Service {
 
     fn renderer(&self) -> Result<Arc<GpuRenderer>> {
         self.renderer
-            .get_or_init(|| GpuRenderer::shared().map_err(|e| e.to_string()))
+            .get_or_init(|| {
+                let renderer = GpuRenderer::shared().map_err(|e| e.to_string())?;
+                renderer.set_texture_budget(self.gpu_texture_bytes);
+                Ok(renderer)
+            })
             .clone()
             .map_err(|error| ProtocolError::new(ErrorCode::RenderFailed, error))
     }

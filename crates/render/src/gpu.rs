@@ -1,5 +1,6 @@
-//! The wgpu ray caster: one headless device per process (Vulkan preferred, GL as the fallback;
-//! Mesa's lavapipe where there is no GPU), shared by every caller, and a cache of volume
+//! The wgpu ray caster: one headless device per process (a hardware GPU on Vulkan or GL where
+//! there is one, else Mesa's llvmpipe through GL, else its lavapipe through Vulkan: see
+//! [`pick_adapter`]), shared by every caller, and a cache of volume
 //! textures so consecutive frames of the same volume upload nothing.
 //!
 //! The volume is an `R32Float` 3-D texture. Where the device can filter it (lavapipe can), it
@@ -227,6 +228,52 @@ struct TextureCache {
 
 static SHARED: OnceLock<std::result::Result<Arc<GpuRenderer>, String>> = OnceLock::new();
 
+/// The adapter to render with. `CVOL_GPU_BACKEND` (`vulkan` or `gl`) restricts the choice;
+/// otherwise a hardware GPU on either backend comes first, then Mesa's software renderers with
+/// llvmpipe through GL before lavapipe through Vulkan: Mesa 22.3's lavapipe (Debian 12's) loses
+/// about 0.4 MiB to malloc in every dispatch of this shader and never frees it (measured with
+/// heaptrack: the allocations come from its JIT code), which a long-running server cannot
+/// afford; llvmpipe runs the same shader at the same speed without the loss.
+fn pick_adapter() -> Result<wgpu::Adapter> {
+    let requested = std::env::var("CVOL_GPU_BACKEND").ok();
+    let backends = match requested.as_deref().map(str::to_ascii_lowercase).as_deref() {
+        None | Some("") => wgpu::Backends::VULKAN | wgpu::Backends::GL,
+        Some("vulkan") => wgpu::Backends::VULKAN,
+        Some("gl") => wgpu::Backends::GL,
+        Some(other) => {
+            return Err(RenderError::Gpu(format!(
+                "CVOL_GPU_BACKEND={other:?}: expected \"vulkan\" or \"gl\""
+            )))
+        }
+    };
+    let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle();
+    descriptor.backends = backends;
+    let instance = wgpu::Instance::new(descriptor);
+    let adapters = pollster::block_on(instance.enumerate_adapters(backends));
+    let rank = |adapter: &wgpu::Adapter| {
+        let info = adapter.get_info();
+        let kind = match info.device_type {
+            wgpu::DeviceType::DiscreteGpu => 0,
+            wgpu::DeviceType::IntegratedGpu => 1,
+            wgpu::DeviceType::VirtualGpu | wgpu::DeviceType::Other => 2,
+            wgpu::DeviceType::Cpu => 3,
+        };
+        let backend = match (info.device_type, info.backend) {
+            (wgpu::DeviceType::Cpu, wgpu::Backend::Gl) => 0,
+            (wgpu::DeviceType::Cpu, _) => 1,
+            (_, wgpu::Backend::Vulkan) => 0,
+            _ => 1,
+        };
+        (kind, backend)
+    };
+    adapters.into_iter().min_by_key(rank).ok_or_else(|| {
+        RenderError::Gpu(format!(
+            "no {} adapter (install mesa-vulkan-drivers and libegl-mesa0 for Mesa's software renderers)",
+            requested.as_deref().unwrap_or("Vulkan or GL")
+        ))
+    })
+}
+
 impl GpuRenderer {
     /// The process's renderer, created on first use with a 1 GiB texture budget.
     pub fn shared() -> Result<Arc<GpuRenderer>> {
@@ -236,22 +283,14 @@ impl GpuRenderer {
             .map_err(RenderError::Gpu)
     }
 
+    /// Keeps at most `bytes` of volume textures from now on (the one being drawn always stays).
+    pub fn set_texture_budget(&self, bytes: u64) {
+        self.cache.lock().unwrap_or_else(|p| p.into_inner()).budget = bytes;
+    }
+
     /// A renderer on its own device, keeping at most `texture_budget` bytes of volume textures.
     pub fn new(texture_budget: u64) -> Result<GpuRenderer> {
-        let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle();
-        descriptor.backends = wgpu::Backends::VULKAN | wgpu::Backends::GL;
-        let instance = wgpu::Instance::new(descriptor);
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::HighPerformance,
-            force_fallback_adapter: false,
-            compatible_surface: None,
-            apply_limit_buckets: false,
-        }))
-        .map_err(|error| {
-            RenderError::Gpu(format!(
-                "no Vulkan or GL adapter: {error} (install mesa-vulkan-drivers for lavapipe)"
-            ))
-        })?;
+        let adapter = pick_adapter()?;
         let info = adapter.get_info();
         // Hardware trilinear filtering of R32Float: one fetch per sample instead of eight.
         let filtered = adapter.features().contains(wgpu::Features::FLOAT32_FILTERABLE);

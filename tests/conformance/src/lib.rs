@@ -5,6 +5,11 @@
 //! sizes that are not multiples of 4 or 64, a subfolder, a damaged file); the host under test
 //! serves that folder; [`run`] drives it by URL and reports each check.
 
+mod deflate;
+mod host;
+
+pub use host::check_host;
+
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -300,6 +305,7 @@ pub fn run(url: &str, data: &Path) -> Vec<Outcome> {
         ("bad input gets an Error and the session keeps working", Box::new(check_bad_input)),
         ("20 concurrent sessions stay independent", Box::new(check_concurrent)),
         ("a client leaving mid-stream leaves the host healthy", Box::new(check_disconnect)),
+        ("permessage-deflate: JSON compressed, payloads not", Box::new(deflate::check)),
     ];
     checks
         .into_iter()

@@ -1,0 +1,12 @@
+//! Generates the C++ side of the bridge (`carta-volume-bridge/src/lib.rs.h` and its glue) and
+//! compiles the glue into this crate, so the static library is all a host links. cxx-build also
+//! links the generated headers under `$CARGO_TARGET_DIR/cxxbridge/`, where CMake finds them.
+
+fn main() {
+    cxx_build::bridge("src/lib.rs")
+        .include("../cpp/include")
+        .std("c++17")
+        .compile("carta_volume_bridge_cxx");
+    println!("cargo:rerun-if-changed=src/lib.rs");
+    println!("cargo:rerun-if-changed=../cpp/include/carta_volume/sink.h");
+}

@@ -1,0 +1,253 @@
+//! The boundary between C++ hosts and carta-volume's shared handlers: a `cxx::bridge` that
+//! exposes [`protocol::Service`] as `carta_volume::Plugin` and [`protocol::Session`] as
+//! `carta_volume::Session`, with replies leaving through a C++ `carta_volume::Sink` the host
+//! implements. Built as a static library; `cpp/include/carta_volume/plugin.h` is what a host
+//! includes.
+//!
+//! This crate knows no sockets and no uWebSockets: a host hands it frames and takes frames back.
+//! It is the only place where Rust meets C++, so it is where errors become C++ exceptions and
+//! where no panic may cross (each call catches unwinding and reports it as an exception).
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::Arc;
+
+#[cxx::bridge(namespace = "carta_volume")]
+mod ffi {
+    /// How the plugin is set up; `DefaultPluginConfig` fills in the defaults.
+    struct PluginConfig {
+        /// The folder served; nothing outside it is reachable.
+        root: String,
+        /// Worker threads (0: one per core).
+        worker_threads: usize,
+        /// Bytes of decoded bricks cached for all sessions.
+        brick_cache_bytes: usize,
+        /// Bytes of volume textures the renderer keeps on the GPU.
+        gpu_texture_bytes: u64,
+        /// Most cubes kept open for all sessions.
+        open_cubes: usize,
+        /// Largest inbound frame, bytes.
+        max_inbound_bytes: usize,
+        /// Most bricks one Volume request may produce.
+        max_bricks_per_request: usize,
+        /// Most FileList, FileSelect and Volume requests queued or running per session.
+        max_requests_in_flight: usize,
+        /// Bytes written but not yet drained above which a session's brick stream waits.
+        send_window_bytes: usize,
+    }
+
+    unsafe extern "C++" {
+        include!("carta_volume/sink.h");
+
+        /// Implemented by the host: where a session's replies go.
+        type Sink;
+
+        #[cxx_name = "Send"]
+        fn send(self: &Sink, bytes: &[u8], binary: bool, compress: bool) -> Result<()>;
+    }
+
+    extern "Rust" {
+        /// One per process: the served root, the worker pool, the caches and the renderer.
+        type Plugin;
+        /// One per connection.
+        type Session;
+
+        /// The defaults for serving `root`.
+        #[cxx_name = "DefaultPluginConfig"]
+        fn default_plugin_config(root: &str) -> PluginConfig;
+
+        /// Starts the plugin; throws when the root is not a readable folder or a setting is
+        /// out of range.
+        #[cxx_name = "NewPlugin"]
+        fn new_plugin(config: &PluginConfig) -> Result<Box<Plugin>>;
+
+        /// A session for a new connection. It sends the root's FileList through `sink` at once.
+        #[cxx_name = "OpenSession"]
+        fn open_session(self: &Plugin, sink: SharedPtr<Sink>) -> Result<Box<Session>>;
+
+        /// An inbound frame. Bad input is answered with an Error message, never an exception.
+        #[cxx_name = "OnMessage"]
+        fn on_message(self: &Session, data: &[u8], binary: bool) -> Result<()>;
+
+        /// After the host wrote a frame the sink gave it: its size and the socket's buffered
+        /// amount afterwards (uWS: `getBufferedAmount()`).
+        #[cxx_name = "OnSent"]
+        fn on_sent(self: &Session, bytes: usize, buffered_amount: usize) -> Result<()>;
+
+        /// When the socket drained (uWS: the `drain` handler), with its buffered amount.
+        #[cxx_name = "OnDrain"]
+        fn on_drain(self: &Session, buffered_amount: usize) -> Result<()>;
+
+        /// The connection closed: work in flight stops and nothing more reaches the sink.
+        #[cxx_name = "Close"]
+        fn close(self: &Session);
+
+        #[cxx_name = "IsClosed"]
+        fn is_closed(self: &Session) -> bool;
+
+        /// The session's number, for logs.
+        #[cxx_name = "Id"]
+        fn id(self: &Session) -> u64;
+
+        /// Sends the plugin's log (tracing) to stderr, filtered as `RUST_LOG` would be (for
+        /// example "info" or "protocol=debug"); throws if the filter does not parse.
+        #[cxx_name = "InitLogging"]
+        fn init_logging(filter: &str) -> Result<()>;
+
+        /// The plugin's version.
+        #[cxx_name = "Version"]
+        fn version() -> &'static str;
+    }
+}
+
+// SAFETY: `carta_volume::Sink` documents that `Send` may be called from any thread, at once
+// from several; the host's implementation promises it.
+unsafe impl Send for ffi::Sink {}
+unsafe impl Sync for ffi::Sink {}
+
+pub use ffi::PluginConfig;
+
+/// Runs `work`, turning a panic into an error message, so that no unwinding reaches C++.
+fn guarded<T>(what: &str, work: impl FnOnce() -> T) -> Result<T, String> {
+    catch_unwind(AssertUnwindSafe(work)).map_err(|payload| {
+        let reason = payload
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown panic".into());
+        format!("carta-volume: {what} failed inside the plugin: {reason}")
+    })
+}
+
+pub fn default_plugin_config(root: &str) -> PluginConfig {
+    let defaults = protocol::Config::new(root);
+    PluginConfig {
+        root: root.to_string(),
+        worker_threads: defaults.worker_threads,
+        brick_cache_bytes: defaults.brick_cache_bytes,
+        gpu_texture_bytes: defaults.gpu_texture_bytes,
+        open_cubes: defaults.open_cubes,
+        max_inbound_bytes: defaults.limits.max_inbound_bytes,
+        max_bricks_per_request: defaults.limits.max_bricks_per_request,
+        max_requests_in_flight: defaults.limits.max_requests_in_flight,
+        send_window_bytes: defaults.limits.send_window_bytes,
+    }
+}
+
+/// The protocol crate's configuration from the C++ one, every setting checked.
+fn service_config(config: &PluginConfig) -> Result<protocol::Config, String> {
+    let positive = [
+        ("brick_cache_bytes", config.brick_cache_bytes),
+        ("gpu_texture_bytes", config.gpu_texture_bytes as usize),
+        ("open_cubes", config.open_cubes),
+        ("max_inbound_bytes", config.max_inbound_bytes),
+        ("max_bricks_per_request", config.max_bricks_per_request),
+        ("max_requests_in_flight", config.max_requests_in_flight),
+        ("send_window_bytes", config.send_window_bytes),
+    ];
+    for (field, value) in positive {
+        if value == 0 {
+            return Err(format!("carta-volume: PluginConfig.{field} must be positive"));
+        }
+    }
+    let mut service = protocol::Config::new(&config.root);
+    service.worker_threads = config.worker_threads;
+    service.brick_cache_bytes = config.brick_cache_bytes;
+    service.gpu_texture_bytes = config.gpu_texture_bytes;
+    service.open_cubes = config.open_cubes;
+    service.limits.max_inbound_bytes = config.max_inbound_bytes;
+    service.limits.max_bricks_per_request = config.max_bricks_per_request;
+    service.limits.max_requests_in_flight = config.max_requests_in_flight;
+    service.limits.send_window_bytes = config.send_window_bytes;
+    Ok(service)
+}
+
+pub struct Plugin {
+    service: Arc<protocol::Service>,
+}
+
+pub fn new_plugin(config: &PluginConfig) -> Result<Box<Plugin>, String> {
+    guarded("NewPlugin", || {
+        let config = service_config(config)?;
+        let service = protocol::Service::new(config)
+            .map_err(|error| format!("carta-volume: cannot start the plugin: {error}"))?;
+        Ok(Box::new(Plugin { service }))
+    })?
+}
+
+/// The host's sink, as the protocol crate sees it.
+struct CppSink {
+    sink: cxx::SharedPtr<ffi::Sink>,
+}
+
+impl protocol::Sink for CppSink {
+    fn send(&self, message: protocol::Outbound) {
+        let Some(sink) = self.sink.as_ref() else { return };
+        if let Err(error) = sink.send(&message.bytes, message.binary, message.compress) {
+            tracing::error!(%error, "the host's Sink::Send threw; a message was lost");
+        }
+    }
+}
+
+impl Plugin {
+    fn open_session(&self, sink: cxx::SharedPtr<ffi::Sink>) -> Result<Box<Session>, String> {
+        if sink.is_null() {
+            return Err("carta-volume: OpenSession was given a null sink".into());
+        }
+        guarded("OpenSession", || {
+            let sink = Arc::new(CppSink { sink });
+            let session = self.service.open_session(sink);
+            Box::new(Session { session })
+        })
+    }
+}
+
+pub struct Session {
+    session: Arc<protocol::Session>,
+}
+
+impl Session {
+    fn on_message(&self, data: &[u8], binary: bool) -> Result<(), String> {
+        guarded("OnMessage", || self.session.on_message(data, binary))
+    }
+
+    fn on_sent(&self, bytes: usize, buffered_amount: usize) -> Result<(), String> {
+        guarded("OnSent", || self.session.on_sent(bytes, buffered_amount))
+    }
+
+    fn on_drain(&self, buffered_amount: usize) -> Result<(), String> {
+        guarded("OnDrain", || self.session.on_drain(buffered_amount))
+    }
+
+    fn close(&self) {
+        let _ = guarded("Close", || self.session.close());
+    }
+
+    fn is_closed(&self) -> bool {
+        self.session.is_closed()
+    }
+
+    fn id(&self) -> u64 {
+        self.session.id()
+    }
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        // A host that destroys the session without Close must not get sends afterwards.
+        let _ = guarded("Session destructor", || self.session.close());
+    }
+}
+
+pub fn init_logging(filter: &str) -> Result<(), String> {
+    let filter = tracing_subscriber::EnvFilter::try_new(filter)
+        .map_err(|error| format!("carta-volume: log filter {filter:?}: {error}"))?;
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init()
+        .map_err(|error| format!("carta-volume: logging is already set up: {error}"))
+}
+
+pub fn version() -> &'static str {
+    env!("CARGO_PKG_VERSION")
+}

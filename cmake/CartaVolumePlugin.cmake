@@ -1,0 +1,88 @@
+# Builds the bridge crate through cargo and defines carta_volume::plugin: the static library
+# (its internals hidden, see HidePluginSymbols.cmake), the headers a host includes and the
+# system libraries it needs. Cargo shares one target directory with plain `cargo` builds, so a
+# build after `cargo test` compiles only what is new.
+#
+# Settings: CARTA_VOLUME_CARGO_PROFILE (dev or release; by default release for Release-type
+# builds, else dev), CARTA_VOLUME_CARGO_TARGET_DIR (default $CARGO_TARGET_DIR or target/ in the
+# source tree), CARTA_VOLUME_CARGO_PACKAGES (more packages to build in the same cargo call).
+
+include_guard(GLOBAL)
+
+set(CARTA_VOLUME_SOURCE_DIR "${CMAKE_CURRENT_LIST_DIR}/.." CACHE INTERNAL "")
+get_filename_component(CARTA_VOLUME_SOURCE_DIR "${CARTA_VOLUME_SOURCE_DIR}" ABSOLUTE)
+
+find_program(CARGO_EXECUTABLE cargo HINTS "$ENV{CARGO_HOME}/bin" "$ENV{HOME}/.cargo/bin" REQUIRED)
+
+if(NOT CARTA_VOLUME_CARGO_PROFILE)
+  if(CMAKE_BUILD_TYPE MATCHES "^(Release|RelWithDebInfo|MinSizeRel)$")
+    set(CARTA_VOLUME_CARGO_PROFILE release)
+  else()
+    set(CARTA_VOLUME_CARGO_PROFILE dev)
+  endif()
+endif()
+if(CARTA_VOLUME_CARGO_PROFILE STREQUAL "dev")
+  set(profile_dir debug)
+else()
+  set(profile_dir ${CARTA_VOLUME_CARGO_PROFILE})
+endif()
+if(NOT CARTA_VOLUME_CARGO_TARGET_DIR)
+  if(DEFINED ENV{CARGO_TARGET_DIR})
+    set(CARTA_VOLUME_CARGO_TARGET_DIR "$ENV{CARGO_TARGET_DIR}")
+  else()
+    set(CARTA_VOLUME_CARGO_TARGET_DIR "${CARTA_VOLUME_SOURCE_DIR}/target")
+  endif()
+endif()
+set(CARTA_VOLUME_CARGO_OUTPUT_DIR "${CARTA_VOLUME_CARGO_TARGET_DIR}/${profile_dir}" CACHE INTERNAL "")
+
+set(bridge_archive "${CARTA_VOLUME_CARGO_OUTPUT_DIR}/libcarta_volume_bridge.a")
+set(generated_include "${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge")
+set(plugin_archive "${CMAKE_CURRENT_BINARY_DIR}/carta_volume/libcarta_volume_plugin.a")
+file(MAKE_DIRECTORY "${CMAKE_CURRENT_BINARY_DIR}/carta_volume")
+
+set(cargo_packages -p carta-volume-bridge)
+foreach(package IN LISTS CARTA_VOLUME_CARGO_PACKAGES)
+  list(APPEND cargo_packages -p ${package})
+endforeach()
+
+# Always run: cargo decides what is out of date, and leaves its outputs untouched when nothing is.
+add_custom_target(carta_volume_cargo ALL
+  COMMAND ${CMAKE_COMMAND} -E env CARGO_TARGET_DIR=${CARTA_VOLUME_CARGO_TARGET_DIR}
+          ${CARGO_EXECUTABLE} build --locked --profile ${CARTA_VOLUME_CARGO_PROFILE} ${cargo_packages}
+  WORKING_DIRECTORY "${CARTA_VOLUME_SOURCE_DIR}"
+  BYPRODUCTS "${bridge_archive}"
+  COMMENT "cargo build (${CARTA_VOLUME_CARGO_PROFILE}): ${cargo_packages}"
+  USES_TERMINAL)
+
+find_program(CARTA_VOLUME_OBJCOPY NAMES objcopy REQUIRED)
+find_program(CARTA_VOLUME_NM NAMES nm REQUIRED)
+add_custom_command(
+  OUTPUT "${plugin_archive}"
+  COMMAND ${CMAKE_COMMAND} -DINPUT=${bridge_archive} -DOUTPUT=${plugin_archive}
+          -DLINKER=${CMAKE_LINKER} -DOBJCOPY=${CARTA_VOLUME_OBJCOPY} -DNM=${CARTA_VOLUME_NM}
+          -DAR=${CMAKE_AR} -P "${CARTA_VOLUME_SOURCE_DIR}/cmake/HidePluginSymbols.cmake"
+  DEPENDS "${bridge_archive}" carta_volume_cargo "${CARTA_VOLUME_SOURCE_DIR}/cmake/HidePluginSymbols.cmake"
+  COMMENT "hiding the plugin's internal symbols")
+add_custom_target(carta_volume_plugin_archive ALL DEPENDS "${plugin_archive}")
+set(CARTA_VOLUME_PLUGIN_ARCHIVE "${plugin_archive}" CACHE INTERNAL "")
+
+# What the plugin's Rust code links dynamically: the system HDF5 (shared with the host, one
+# copy, thread-safe build), CFITSIO, and the C runtime pieces the Rust standard library uses.
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(CARTA_VOLUME_CFITSIO REQUIRED cfitsio)
+find_package(Threads REQUIRED)
+
+add_library(carta_volume_plugin INTERFACE)
+target_include_directories(carta_volume_plugin INTERFACE
+  "$<BUILD_INTERFACE:${CARTA_VOLUME_SOURCE_DIR}/cpp/include>"
+  "$<BUILD_INTERFACE:${generated_include}>"
+  "$<INSTALL_INTERFACE:include>")
+target_link_libraries(carta_volume_plugin INTERFACE
+  "$<BUILD_INTERFACE:${plugin_archive}>"
+  "$<INSTALL_INTERFACE:\${_IMPORT_PREFIX}/lib/libcarta_volume_plugin.a>"
+  ${HDF5_C_LIBRARIES} ${CARTA_VOLUME_CFITSIO_LINK_LIBRARIES} Threads::Threads ${CMAKE_DL_LIBS} m)
+target_compile_features(carta_volume_plugin INTERFACE cxx_std_17)
+add_dependencies(carta_volume_plugin carta_volume_plugin_archive)
+set_target_properties(carta_volume_plugin PROPERTIES EXPORT_NAME plugin)
+add_library(carta_volume::plugin ALIAS carta_volume_plugin)

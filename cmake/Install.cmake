@@ -1,0 +1,25 @@
+# `cmake --install build --prefix P` puts the plugin where find_package(carta_volume) finds it:
+# P/lib/libcarta_volume_plugin.a, P/include/{carta_volume,carta-volume-bridge,rust}/ and
+# P/lib/cmake/carta_volume/, which defines carta_volume::plugin.
+
+include_guard(GLOBAL)
+include(CMakePackageConfigHelpers)
+
+install(FILES "${CMAKE_CURRENT_BINARY_DIR}/carta_volume/libcarta_volume_plugin.a" DESTINATION lib)
+install(DIRECTORY "${CARTA_VOLUME_SOURCE_DIR}/cpp/include/carta_volume" DESTINATION include)
+# cxx-build links these; install copies what the links point to.
+install(FILES "${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge/carta-volume-bridge/src/lib.rs.h"
+        DESTINATION include/carta-volume-bridge/src)
+install(FILES "${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge/rust/cxx.h" DESTINATION include/rust)
+
+install(TARGETS carta_volume_plugin EXPORT carta_volume_targets)
+install(EXPORT carta_volume_targets NAMESPACE carta_volume:: DESTINATION lib/cmake/carta_volume)
+file(WRITE "${CMAKE_CURRENT_BINARY_DIR}/carta_volumeConfig.cmake"
+  "include(CMakeFindDependencyMacro)\n"
+  "find_dependency(Threads)\n"
+  "include(\"\${CMAKE_CURRENT_LIST_DIR}/carta_volume_targets.cmake\")\n")
+write_basic_package_version_file("${CMAKE_CURRENT_BINARY_DIR}/carta_volumeConfigVersion.cmake"
+  VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion)
+install(FILES "${CMAKE_CURRENT_BINARY_DIR}/carta_volumeConfig.cmake"
+              "${CMAKE_CURRENT_BINARY_DIR}/carta_volumeConfigVersion.cmake"
+        DESTINATION lib/cmake/carta_volume)

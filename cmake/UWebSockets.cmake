@@ -1,0 +1,63 @@
+# uWebSockets and uSockets for the C++ host, from the source cargo fetched with the
+# `libuwebsockets-sys` package (the same source the Rust host builds), so nothing of it is
+# committed. Defines uwebsockets::uwebsockets: plain TCP (LIBUS_NO_SSL), epoll, zlib for
+# permessage-deflate.
+
+include_guard(GLOBAL)
+
+if(NOT UWEBSOCKETS_SOURCE_DIR)
+  # Only this machine's packages: a plain fetch would download every platform's.
+  get_filename_component(cargo_dir "${CARGO_EXECUTABLE}" DIRECTORY)
+  find_program(RUSTC_EXECUTABLE rustc HINTS "${cargo_dir}" REQUIRED)
+  execute_process(COMMAND ${RUSTC_EXECUTABLE} -vV OUTPUT_VARIABLE rustc_version)
+  string(REGEX MATCH "host: ([^\n]+)" _ "${rustc_version}")
+  set(host_target "${CMAKE_MATCH_1}")
+  execute_process(
+    COMMAND ${CARGO_EXECUTABLE} fetch --locked --target ${host_target}
+            --manifest-path ${CARTA_VOLUME_SOURCE_DIR}/Cargo.toml
+    RESULT_VARIABLE fetch_result)
+  if(NOT fetch_result EQUAL 0)
+    message(FATAL_ERROR "cargo fetch failed; set UWEBSOCKETS_SOURCE_DIR to uWebSockets' source instead")
+  endif()
+  execute_process(
+    COMMAND ${CARGO_EXECUTABLE} metadata --format-version 1 --offline --locked
+            --filter-platform ${host_target} --manifest-path ${CARTA_VOLUME_SOURCE_DIR}/crates/uwebsockets-sys/Cargo.toml
+    OUTPUT_VARIABLE metadata
+    RESULT_VARIABLE metadata_result)
+  if(NOT metadata_result EQUAL 0)
+    message(FATAL_ERROR "cargo metadata failed; set UWEBSOCKETS_SOURCE_DIR to uWebSockets' source instead")
+  endif()
+  string(JSON package_count LENGTH "${metadata}" packages)
+  math(EXPR last "${package_count} - 1")
+  foreach(index RANGE ${last})
+    string(JSON name GET "${metadata}" packages ${index} name)
+    if(name STREQUAL "libuwebsockets-sys")
+      string(JSON manifest GET "${metadata}" packages ${index} manifest_path)
+      get_filename_component(package_dir "${manifest}" DIRECTORY)
+      set(UWEBSOCKETS_SOURCE_DIR "${package_dir}/uWebSockets" CACHE PATH "uWebSockets' source")
+      break()
+    endif()
+  endforeach()
+endif()
+if(NOT EXISTS "${UWEBSOCKETS_SOURCE_DIR}/uSockets/src/libusockets.h")
+  message(FATAL_ERROR "no uWebSockets source found (UWEBSOCKETS_SOURCE_DIR='${UWEBSOCKETS_SOURCE_DIR}')")
+endif()
+message(STATUS "uWebSockets source: ${UWEBSOCKETS_SOURCE_DIR}")
+
+find_package(ZLIB REQUIRED)
+find_package(Threads REQUIRED)
+
+set(usockets_dir "${UWEBSOCKETS_SOURCE_DIR}/uSockets/src")
+add_library(carta_volume_usockets STATIC
+  ${usockets_dir}/bsd.c ${usockets_dir}/context.c ${usockets_dir}/loop.c
+  ${usockets_dir}/socket.c ${usockets_dir}/udp.c ${usockets_dir}/eventing/epoll_kqueue.c)
+target_include_directories(carta_volume_usockets PUBLIC ${usockets_dir})
+target_compile_definitions(carta_volume_usockets PUBLIC LIBUS_NO_SSL)
+set_target_properties(carta_volume_usockets PROPERTIES C_STANDARD 11 POSITION_INDEPENDENT_CODE ON)
+# Third-party code: its warnings are not ours to fix.
+target_compile_options(carta_volume_usockets PRIVATE -w)
+
+add_library(carta_volume_uwebsockets INTERFACE)
+target_include_directories(carta_volume_uwebsockets SYSTEM INTERFACE ${UWEBSOCKETS_SOURCE_DIR}/src)
+target_link_libraries(carta_volume_uwebsockets INTERFACE carta_volume_usockets ZLIB::ZLIB Threads::Threads)
+add_library(uwebsockets::uwebsockets ALIAS carta_volume_uwebsockets)

@@ -1,0 +1,111 @@
+// The seam a CARTA-like SessionManager adds to serve carta-volume beside its own protocol: the
+// lines below are what changes in SessionManager's OnConnect, OnMessage, OnDrain and
+// OnDisconnect. CARTA's messages are binary protobuf frames; the plugin's requests are JSON text
+// frames, so a text frame other than CARTA's "PING" belongs to the plugin. The plugin's replies
+// are JSON text frames and binary frames that start with "CVOL" (docs/protocol.md), which a
+// frontend tells apart from CARTA's by those four bytes.
+//
+// Compiled with the project so that it stays true; docs/integrating-with-carta.md walks through it.
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <unordered_map>
+
+#include <App.h>
+
+#include "carta_volume/plugin.h"
+
+namespace example {
+
+struct PerSocketData {
+    uint32_t session_id;
+};
+using WSType = uWS::WebSocket<false, true, PerSocketData>;
+
+class VolumeSeam {
+public:
+    VolumeSeam(uWS::Loop* loop, const std::string& root)
+        : _loop(loop), _plugin(carta_volume::NewPlugin(carta_volume::DefaultPluginConfig(root))) {}
+
+    // SessionManager::OnConnect, after the CARTA session exists.
+    void OnConnect(WSType* ws) {
+        uint32_t session_id = ws->getUserData()->session_id;
+        _sockets[session_id] = ws;
+        _sessions.emplace(session_id, _plugin->OpenSession(std::make_shared<Sink>(this, session_id)));
+    }
+
+    // At the top of SessionManager::OnMessage: true when the frame was the plugin's.
+    bool Claim(WSType* ws, std::string_view message, uWS::OpCode op_code) {
+        if (op_code != uWS::OpCode::TEXT || message == "PING") {
+            return false;
+        }
+        auto session = _sessions.find(ws->getUserData()->session_id);
+        if (session == _sessions.end()) {
+            return false;
+        }
+        session->second->OnMessage(
+            rust::Slice<const uint8_t>(reinterpret_cast<const uint8_t*>(message.data()), message.size()), false);
+        return true;
+    }
+
+    // SessionManager's drain handler.
+    void OnDrain(WSType* ws) {
+        auto session = _sessions.find(ws->getUserData()->session_id);
+        if (session != _sessions.end()) {
+            session->second->OnDrain(ws->getBufferedAmount());
+        }
+    }
+
+    // SessionManager::OnDisconnect.
+    void OnDisconnect(WSType* ws) {
+        uint32_t session_id = ws->getUserData()->session_id;
+        _sockets.erase(session_id);
+        auto session = _sessions.find(session_id);
+        if (session != _sessions.end()) {
+            session->second->Close();
+            _sessions.erase(session);
+        }
+    }
+
+private:
+    // Replies arrive on the plugin's threads and are written on the loop, as CARTA's own
+    // worker threads do. The seam outlives the loop in this sketch; a real host shuts the
+    // plugin down before its loop ends.
+    class Sink : public carta_volume::Sink {
+    public:
+        Sink(VolumeSeam* seam, uint32_t session_id) : _seam(seam), _session_id(session_id) {}
+
+        void Send(rust::Slice<const uint8_t> bytes, bool binary, bool compress) const override {
+            std::string message(reinterpret_cast<const char*>(bytes.data()), bytes.size());
+            VolumeSeam* seam = _seam;
+            uint32_t session_id = _session_id;
+            seam->_loop->defer([seam, session_id, message = std::move(message), binary, compress]() {
+                auto socket = seam->_sockets.find(session_id);
+                auto session = seam->_sessions.find(session_id);
+                if (socket == seam->_sockets.end() || session == seam->_sessions.end()) {
+                    return;
+                }
+                socket->second->send(message, binary ? uWS::OpCode::BINARY : uWS::OpCode::TEXT, compress);
+                session->second->OnSent(message.size(), socket->second->getBufferedAmount());
+            });
+        }
+
+    private:
+        VolumeSeam* _seam;
+        uint32_t _session_id;
+    };
+
+    uWS::Loop* _loop;
+    rust::Box<carta_volume::Plugin> _plugin;
+    std::unordered_map<uint32_t, WSType*> _sockets;
+    std::unordered_map<uint32_t, rust::Box<carta_volume::Session>> _sessions;
+};
+
+} // namespace example
+
+// Keeps the class compiled and linked in this object.
+void* CartaVolumeSeamExample(uWS::Loop* loop, const std::string& root) {
+    return new example::VolumeSeam(loop, root);
+}

@@ -1,0 +1,262 @@
+// carta-volume-host: the reference C++ host. A uWebSockets server whose settings mirror CARTA's
+// backend; every frame goes to the carta-volume plugin and every reply comes back through
+// uWS::Loop::defer. It holds no application logic.
+//
+//   carta-volume-host DIR [--host 127.0.0.1] [--port 9000] [--threads 0]
+//
+// Prints "serving DIR on ws://HOST:PORT" once listening; stops cleanly on SIGINT or SIGTERM.
+
+#include <pthread.h>
+#include <signal.h>
+#include <climits>
+#include <cstdio>
+#include <cstdlib>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <unordered_set>
+
+#include <App.h>
+
+#include "carta_volume/plugin.h"
+
+namespace {
+
+constexpr unsigned int kMaxPayloadLength = 256 * 1024 * 1024;
+
+struct Options {
+    std::string root;
+    std::string host = "127.0.0.1";
+    int port = 9000;
+    size_t threads = 0;
+};
+
+bool ParseOptions(int argc, char** argv, Options& options) {
+    for (int i = 1; i < argc; ++i) {
+        std::string argument = argv[i];
+        bool has_value = i + 1 < argc;
+        if (argument == "--host" && has_value) {
+            options.host = argv[++i];
+        } else if (argument == "--port" && has_value) {
+            options.port = std::atoi(argv[++i]);
+        } else if (argument == "--threads" && has_value) {
+            options.threads = std::strtoul(argv[++i], nullptr, 10);
+        } else if (!argument.empty() && argument[0] != '-' && options.root.empty()) {
+            options.root = argument;
+        } else {
+            return false;
+        }
+    }
+    return !options.root.empty() && options.port >= 0 && options.port <= 65535;
+}
+
+// The event loop as worker threads see it: after the loop has ended nothing may defer onto it.
+class LoopGate {
+public:
+    explicit LoopGate(uWS::Loop* loop) : _loop(loop) {}
+
+    bool Defer(uWS::MoveOnlyFunction<void()>&& work) {
+        std::lock_guard<std::mutex> guard(_mutex);
+        if (!_loop) {
+            return false;
+        }
+        _loop->defer(std::move(work));
+        return true;
+    }
+
+    void Shut() {
+        std::lock_guard<std::mutex> guard(_mutex);
+        _loop = nullptr;
+    }
+
+private:
+    std::mutex _mutex;
+    uWS::Loop* _loop;
+};
+
+struct Connection;
+struct PerSocketData {
+    std::shared_ptr<Connection> connection;
+};
+using WebSocket = uWS::WebSocket<false, true, PerSocketData>;
+
+// One connection. Only the loop thread touches it.
+struct Connection {
+    WebSocket* socket = nullptr; // null once the socket has closed
+    std::optional<rust::Box<carta_volume::Session>> session;
+};
+
+// The plugin's replies for one connection: copied, deferred onto the loop, written there.
+class LoopSink : public carta_volume::Sink {
+public:
+    LoopSink(std::shared_ptr<LoopGate> gate, std::weak_ptr<Connection> connection)
+        : _gate(std::move(gate)), _connection(std::move(connection)) {}
+
+    void Send(rust::Slice<const uint8_t> bytes, bool binary, bool compress) const override {
+        std::string message(reinterpret_cast<const char*>(bytes.data()), bytes.size());
+        _gate->Defer([connection = _connection, message = std::move(message), binary, compress]() {
+            auto live = connection.lock();
+            if (!live || !live->socket || !live->session) {
+                return; // the connection closed meanwhile
+            }
+            live->socket->send(message, binary ? uWS::OpCode::BINARY : uWS::OpCode::TEXT, compress);
+            try {
+                (*live->session)->OnSent(message.size(), live->socket->getBufferedAmount());
+            } catch (const std::exception& error) {
+                std::fprintf(stderr, "carta-volume-host: %s\n", error.what());
+            }
+        });
+    }
+
+private:
+    std::shared_ptr<LoopGate> _gate;
+    std::weak_ptr<Connection> _connection;
+};
+
+// SIGINT and SIGTERM go to one thread of ours, which asks the loop to stop.
+sigset_t BlockStopSignals() {
+    sigset_t signals;
+    sigemptyset(&signals);
+    sigaddset(&signals, SIGINT);
+    sigaddset(&signals, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+    return signals;
+}
+
+void Report(const std::exception& error) {
+    std::fprintf(stderr, "carta-volume-host: %s\n", error.what());
+}
+
+} // namespace
+
+int main(int argc, char** argv) {
+    Options options;
+    if (!ParseOptions(argc, argv, options)) {
+        std::fprintf(stderr, "usage: %s DIR [--host 127.0.0.1] [--port 9000] [--threads 0]\n", argv[0]);
+        return 2;
+    }
+    // Before the plugin starts its threads, so that they inherit the mask.
+    sigset_t stop_signals = BlockStopSignals();
+
+    char resolved[PATH_MAX];
+    if (!realpath(options.root.c_str(), resolved)) {
+        std::fprintf(stderr, "carta-volume-host: %s: no such folder\n", options.root.c_str());
+        return 1;
+    }
+    const char* log_filter = std::getenv("CVOL_LOG");
+    try {
+        carta_volume::InitLogging(log_filter ? log_filter : "warn");
+    } catch (const std::exception& error) {
+        Report(error);
+    }
+
+    std::optional<rust::Box<carta_volume::Plugin>> plugin;
+    try {
+        auto config = carta_volume::DefaultPluginConfig(resolved);
+        config.worker_threads = options.threads;
+        plugin.emplace(carta_volume::NewPlugin(config));
+    } catch (const std::exception& error) {
+        Report(error);
+        return 1;
+    }
+
+    auto gate = std::make_shared<LoopGate>(uWS::Loop::get());
+    std::unordered_set<WebSocket*> open_sockets;
+    us_listen_socket_t* listen_socket = nullptr;
+    bool stopping = false;
+
+    uWS::App app;
+    uWS::App::WebSocketBehavior<PerSocketData> behavior;
+    // As CARTA: a dedicated compressor per socket, large inbound messages, and no backpressure
+    // limit, because the plugin paces its own sends by the buffered amount.
+    behavior.compression = uWS::CompressOptions(uWS::DEDICATED_COMPRESSOR_256KB | uWS::SHARED_DECOMPRESSOR);
+    behavior.maxPayloadLength = kMaxPayloadLength;
+    behavior.idleTimeout = 120;
+    behavior.maxBackpressure = 0;
+    behavior.closeOnBackpressureLimit = false;
+    behavior.resetIdleTimeoutOnSend = false;
+    behavior.sendPingsAutomatically = true;
+    behavior.open = [&](WebSocket* ws) {
+        if (stopping) {
+            ws->end(1001, "the server is shutting down");
+            return;
+        }
+        auto connection = std::make_shared<Connection>();
+        connection->socket = ws;
+        ws->getUserData()->connection = connection;
+        open_sockets.insert(ws);
+        try {
+            connection->session.emplace((*plugin)->OpenSession(std::make_shared<LoopSink>(gate, connection)));
+        } catch (const std::exception& error) {
+            Report(error);
+            ws->end(1011, "the plugin could not open a session");
+        }
+    };
+    behavior.message = [](WebSocket* ws, std::string_view message, uWS::OpCode op_code) {
+        auto& connection = ws->getUserData()->connection;
+        if (!connection || !connection->session) {
+            return;
+        }
+        try {
+            auto data = rust::Slice<const uint8_t>(reinterpret_cast<const uint8_t*>(message.data()), message.size());
+            (*connection->session)->OnMessage(data, op_code == uWS::OpCode::BINARY);
+        } catch (const std::exception& error) {
+            Report(error);
+        }
+    };
+    behavior.drain = [](WebSocket* ws) {
+        auto& connection = ws->getUserData()->connection;
+        if (!connection || !connection->session) {
+            return;
+        }
+        try {
+            (*connection->session)->OnDrain(ws->getBufferedAmount());
+        } catch (const std::exception& error) {
+            Report(error);
+        }
+    };
+    behavior.close = [&](WebSocket* ws, int /*code*/, std::string_view /*message*/) {
+        open_sockets.erase(ws);
+        auto connection = std::move(ws->getUserData()->connection);
+        if (connection) {
+            connection->socket = nullptr;
+            if (connection->session) {
+                (*connection->session)->Close();
+            }
+        }
+    };
+    app.ws<PerSocketData>("/*", std::move(behavior));
+    app.listen(options.host, options.port, [&](us_listen_socket_t* socket) { listen_socket = socket; });
+    if (!listen_socket) {
+        std::fprintf(stderr, "carta-volume-host: cannot listen on %s:%d\n", options.host.c_str(), options.port);
+        return 1;
+    }
+    int port = us_socket_local_port(0, reinterpret_cast<us_socket_t*>(listen_socket));
+    std::printf("serving %s on ws://%s:%d\n", resolved, options.host.c_str(), port);
+    std::fflush(stdout);
+
+    std::thread([stop_signals, gate, &listen_socket, &open_sockets, &stopping]() {
+        int signal = 0;
+        sigwait(&stop_signals, &signal);
+        gate->Defer([&]() {
+            stopping = true;
+            if (listen_socket) {
+                us_listen_socket_close(0, listen_socket);
+                listen_socket = nullptr;
+            }
+            // Ending a socket removes it from the set in the close handler.
+            auto sockets = open_sockets;
+            for (auto* ws : sockets) {
+                ws->end(1001, "the server is shutting down");
+            }
+        });
+    }).detach();
+
+    app.run();
+    // No worker may defer onto the loop from here on; the plugin stops its sessions' work.
+    gate->Shut();
+    plugin.reset();
+    return 0;
+}

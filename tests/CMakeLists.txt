@@ -1,0 +1,41 @@
+# CTest: the bridge's C++ unit tests, the proof that the plugin coexists with a host's own
+# libzfp and libhdf5, and the conformance suite against both hosts.
+
+find_package(GTest REQUIRED)
+find_library(CARTA_VOLUME_SYSTEM_ZFP zfp REQUIRED)
+find_path(CARTA_VOLUME_SYSTEM_ZFP_INCLUDE zfp.h REQUIRED)
+
+set(conformance "${CARTA_VOLUME_CARGO_OUTPUT_DIR}/cvol-conformance")
+set(cvol "${CARTA_VOLUME_CARGO_OUTPUT_DIR}/cvol")
+set(test_data "${CMAKE_CURRENT_BINARY_DIR}/data")
+
+# The cubes the C++ tests serve: the conformance suite's fixture folder.
+add_test(NAME prepare_test_data COMMAND ${conformance} prepare ${test_data})
+set_tests_properties(prepare_test_data PROPERTIES FIXTURES_SETUP test_data)
+
+add_executable(bridge_test cpp/bridge_test.cc)
+target_link_libraries(bridge_test PRIVATE carta_volume::plugin GTest::gtest GTest::gtest_main)
+target_compile_options(bridge_test PRIVATE -Wall -Wextra)
+add_test(NAME bridge_test COMMAND bridge_test)
+set_tests_properties(bridge_test PROPERTIES
+  FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
+
+# A host that links the system libzfp and libhdf5 itself, and the plugin.
+add_executable(coexistence_test cpp/coexistence_test.cc)
+target_include_directories(coexistence_test PRIVATE ${CARTA_VOLUME_SYSTEM_ZFP_INCLUDE} ${HDF5_C_INCLUDE_DIRS})
+target_link_libraries(coexistence_test PRIVATE
+  ${CARTA_VOLUME_SYSTEM_ZFP} ${HDF5_C_LIBRARIES} carta_volume::plugin GTest::gtest GTest::gtest_main ${CMAKE_DL_LIBS})
+target_compile_options(coexistence_test PRIVATE -Wall -Wextra)
+add_test(NAME coexistence_test COMMAND coexistence_test)
+set_tests_properties(coexistence_test PROPERTIES
+  FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
+
+# The archive exports the plugin's API and nothing of ZFP, HDF5 or Rust's internals.
+add_test(NAME plugin_exports_only_its_api
+  COMMAND ${CMAKE_COMMAND} -DARCHIVE=${CARTA_VOLUME_PLUGIN_ARCHIVE}
+          -DNM=${CARTA_VOLUME_NM} -P ${CMAKE_CURRENT_SOURCE_DIR}/cpp/CheckExports.cmake)
+
+# The same conformance suite against both hosts.
+add_test(NAME conformance_cpp_host COMMAND ${conformance} host $<TARGET_FILE:carta-volume-host> --threads 2)
+add_test(NAME conformance_rust_host COMMAND ${conformance} host ${cvol} serve --threads 2)
+set_tests_properties(conformance_cpp_host conformance_rust_host PROPERTIES TIMEOUT 600)

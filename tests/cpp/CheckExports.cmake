@@ -1,0 +1,28 @@
+# Fails when the plugin archive defines a global symbol outside its API: a ZFP, HDF5 or Rust
+# symbol there could clash with, or silently replace, the host's own.
+execute_process(COMMAND ${NM} --defined-only --extern-only --format=posix "${ARCHIVE}"
+  OUTPUT_VARIABLE listing RESULT_VARIABLE result)
+if(NOT result EQUAL 0)
+  message(FATAL_ERROR "nm failed on ${ARCHIVE}")
+endif()
+string(REPLACE "\n" ";" lines "${listing}")
+set(api 0)
+set(foreign "")
+foreach(line IN LISTS lines)
+  if(line MATCHES "^([^ ]+) ([TDBRGS]) ")
+    set(name "${CMAKE_MATCH_1}")
+    if(name MATCHES "^_ZN?K?(4rust|12carta_volume)" OR name MATCHES "^_ZT[IVST]N?K?(4rust|12carta_volume)"
+       OR name MATCHES "cxxbridge1\\$")
+      math(EXPR api "${api} + 1")
+    else()
+      string(APPEND foreign "  ${name}\n")
+    endif()
+  endif()
+endforeach()
+if(api EQUAL 0)
+  message(FATAL_ERROR "${ARCHIVE} exports none of the plugin's API")
+endif()
+if(foreign)
+  message(FATAL_ERROR "${ARCHIVE} exports symbols outside the plugin's API:\n${foreign}")
+endif()
+message(STATUS "${api} API symbols, nothing else")

@@ -1,0 +1,285 @@
+// The bridge's boundary as a C++ host meets it: errors arrive as exceptions, replies arrive on
+// the plugin's threads, bad input is answered and changes nothing else, and a session closed
+// while work is in flight stops calling its sink and lets it go.
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstdlib>
+#include <memory>
+#include <mutex>
+#include <set>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "carta_volume/plugin.h"
+
+namespace {
+
+using namespace std::chrono_literals;
+
+std::string TestData() {
+    const char* dir = std::getenv("CARTA_VOLUME_TEST_DATA");
+    return dir ? dir : "";
+}
+
+struct Message {
+    std::string bytes;
+    bool binary;
+    bool compress;
+};
+
+// Records what the plugin sends and on which threads; reports each message written at once, as
+// a host with an empty socket buffer would, when it is given the session to report to.
+class RecordingSink : public carta_volume::Sink {
+public:
+    void Send(rust::Slice<const uint8_t> bytes, bool binary, bool compress) const override {
+        {
+            std::lock_guard<std::mutex> guard(_mutex);
+            _messages.push_back({std::string(reinterpret_cast<const char*>(bytes.data()), bytes.size()), binary, compress});
+            _threads.insert(std::this_thread::get_id());
+            _changed.notify_all();
+        }
+        // Reporting may make the plugin send the next message from this very call, hence the
+        // recursive lock; ReportTo waits for a report under way, so the session outlives it.
+        std::lock_guard<std::recursive_mutex> guard(_report_mutex);
+        if (_session) {
+            _session->OnSent(bytes.size(), 0);
+        }
+    }
+
+    void ReportTo(const carta_volume::Session* session) {
+        std::lock_guard<std::recursive_mutex> guard(_report_mutex);
+        _session = session;
+    }
+
+    // Waits until a message containing `text` arrives; returns it.
+    Message WaitFor(const std::string& text, std::chrono::seconds timeout = 60s) {
+        std::unique_lock<std::mutex> lock(_mutex);
+        Message found;
+        bool arrived = _changed.wait_for(lock, timeout, [&] {
+            for (; _read < _messages.size(); ++_read) {
+                if (_messages[_read].bytes.find(text) != std::string::npos) {
+                    found = _messages[_read++];
+                    return true;
+                }
+            }
+            return false;
+        });
+        if (!arrived) {
+            throw std::runtime_error("no message containing " + text);
+        }
+        return found;
+    }
+
+    size_t Count() const {
+        std::lock_guard<std::mutex> guard(_mutex);
+        return _messages.size();
+    }
+
+    size_t CountContaining(const std::string& text) const {
+        std::lock_guard<std::mutex> guard(_mutex);
+        size_t count = 0;
+        for (const auto& message : _messages) {
+            count += message.bytes.find(text) != std::string::npos;
+        }
+        return count;
+    }
+
+    std::set<std::thread::id> Threads() const {
+        std::lock_guard<std::mutex> guard(_mutex);
+        return _threads;
+    }
+
+private:
+    mutable std::mutex _mutex;
+    mutable std::condition_variable _changed;
+    mutable std::vector<Message> _messages;
+    mutable std::set<std::thread::id> _threads;
+    mutable std::recursive_mutex _report_mutex;
+    const carta_volume::Session* _session = nullptr;
+    size_t _read = 0;
+};
+
+// A session with its recording sink, which stops reporting to it before it is destroyed.
+struct Recorded {
+    explicit Recorded(const carta_volume::Plugin& plugin)
+        : sink(std::make_shared<RecordingSink>()), session(plugin.OpenSession(sink)) {
+        sink->ReportTo(&*session);
+    }
+    ~Recorded() {
+        sink->ReportTo(nullptr);
+    }
+    std::shared_ptr<RecordingSink> sink;
+    rust::Box<carta_volume::Session> session;
+};
+
+rust::Slice<const uint8_t> Bytes(const std::string& text) {
+    return rust::Slice<const uint8_t>(reinterpret_cast<const uint8_t*>(text.data()), text.size());
+}
+
+rust::Box<carta_volume::Plugin> NewTestPlugin() {
+    auto config = carta_volume::DefaultPluginConfig(TestData());
+    config.worker_threads = 2;
+    return carta_volume::NewPlugin(config);
+}
+
+TEST(Bridge, MissingRootIsAnExceptionNamingIt) {
+    try {
+        carta_volume::NewPlugin(carta_volume::DefaultPluginConfig("/no/such/carta-volume-root"));
+        FAIL() << "NewPlugin accepted a missing folder";
+    } catch (const rust::Error& error) {
+        EXPECT_NE(std::string(error.what()).find("/no/such/carta-volume-root"), std::string::npos) << error.what();
+    }
+}
+
+TEST(Bridge, ZeroSettingIsAnExceptionNamingTheField) {
+    auto config = carta_volume::DefaultPluginConfig(TestData());
+    config.send_window_bytes = 0;
+    try {
+        carta_volume::NewPlugin(config);
+        FAIL() << "NewPlugin accepted a zero send window";
+    } catch (const rust::Error& error) {
+        EXPECT_NE(std::string(error.what()).find("send_window_bytes"), std::string::npos) << error.what();
+    }
+}
+
+TEST(Bridge, NullSinkIsAnException) {
+    auto plugin = NewTestPlugin();
+    EXPECT_THROW(plugin->OpenSession(nullptr), rust::Error);
+}
+
+TEST(Bridge, RepliesArriveOnThePluginsThreads) {
+    auto plugin = NewTestPlugin();
+    Recorded recorded(*plugin);
+    auto& sink = recorded.sink;
+    auto& session = recorded.session;
+    auto list = sink->WaitFor("\"type\":\"FileList\"");
+    EXPECT_FALSE(list.binary);
+    EXPECT_TRUE(list.compress) << "JSON replies are worth deflating";
+    EXPECT_NE(list.bytes.find("radio.fits"), std::string::npos);
+
+    session->OnMessage(Bytes(R"({"type": "FileSelect", "file": "radio.fits", "request_id": 2})"), false);
+    auto description = sink->WaitFor("\"type\":\"BigFileDimensions\"");
+    EXPECT_NE(description.bytes.find("\"dimensions\":[130,97,70]"), std::string::npos) << description.bytes;
+
+    session->OnMessage(Bytes(R"({"type": "Volume", "request_id": 3, "level": {"xy": 2, "z": 2}, "binary": true})"), false);
+    auto done = sink->WaitFor("\"type\":\"VolumeDone\"");
+    // Level (2, 2) of 130×97×70 is 65×49×35: 2×1×1 bricks of 64³.
+    EXPECT_NE(done.bytes.find("\"bricks\":2"), std::string::npos) << done.bytes;
+    EXPECT_EQ(sink->CountContaining("CVOL"), 2u) << "one binary frame per brick";
+
+    auto threads = sink->Threads();
+    threads.erase(std::this_thread::get_id());
+    EXPECT_FALSE(threads.empty()) << "replies came only from the host's own thread";
+    session->Close();
+}
+
+TEST(Bridge, BadInputIsAnsweredAndTheSessionGoesOn) {
+    auto plugin = NewTestPlugin();
+    Recorded recorded(*plugin);
+    auto& sink = recorded.sink;
+    auto& session = recorded.session;
+    sink->WaitFor("\"type\":\"FileList\"");
+    EXPECT_NO_THROW(session->OnMessage(Bytes("{not json"), false));
+    sink->WaitFor("\"code\":\"bad_json\"");
+    EXPECT_NO_THROW(session->OnMessage(Bytes(R"({"type": "FileSelect", "file": "../../etc/passwd"})"), false));
+    auto refused = sink->WaitFor("\"code\":\"unknown_file\"");
+    EXPECT_EQ(refused.bytes.find(TestData()), std::string::npos) << "the error reveals the root";
+    std::string binary_garbage("\x01\x02\x03", 3);
+    EXPECT_NO_THROW(session->OnMessage(Bytes(binary_garbage), true));
+    sink->WaitFor("\"type\":\"Error\"");
+    session->OnMessage(Bytes(R"({"type": "FileList", "request_id": 9})"), false);
+    sink->WaitFor("\"request_id\":9");
+}
+
+TEST(Bridge, ClosingWithWorkInFlightStopsTheSinkAndReleasesIt) {
+    auto plugin = NewTestPlugin();
+    auto sink = std::make_shared<RecordingSink>();
+    std::weak_ptr<RecordingSink> watched = sink;
+    auto session = plugin->OpenSession(sink);
+    sink->ReportTo(&*session);
+    sink->WaitFor("\"type\":\"FileList\"");
+    session->OnMessage(Bytes(R"({"type": "FileSelect", "file": "radio.fits"})"), false);
+    sink->WaitFor("\"type\":\"BigFileDimensions\"");
+    // Every full-resolution brick, losslessly, and a large frame: work that takes a while.
+    session->OnMessage(Bytes(R"({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}, "binary": true})"), false);
+    session->OnMessage(Bytes(R"({"type": "Image", "request_id": 5, "width": 800, "height": 600,
+        "camera": {"position": [420, -260, 300], "focal_point": [64.5, 48, 34.5], "view_up": [0, 0, 1], "view_angle": 30},
+        "transfer_function": {"colors": [[2, 0.1, 0.2, 0.8], [30, 1, 1, 1]], "opacity": [[2.5, 0], [30, 0.8]]}})"), false);
+    sink->ReportTo(nullptr);
+    session->Close();
+    EXPECT_TRUE(session->IsClosed());
+    auto closed_at = sink->Count();
+    // A send already under way when Close returned may still land; nothing after it.
+    std::this_thread::sleep_for(500ms);
+    auto settled = sink->Count();
+    EXPECT_LE(settled, closed_at + 1);
+    std::this_thread::sleep_for(500ms);
+    EXPECT_EQ(sink->Count(), settled) << "the sink is still called after Close";
+    {
+        // The host drops its session object; the plugin's workers let the sink go when they end.
+        auto dropped = std::move(session);
+    }
+    sink.reset();
+    auto deadline = std::chrono::steady_clock::now() + 30s;
+    while (!watched.expired() && std::chrono::steady_clock::now() < deadline) {
+        std::this_thread::sleep_for(20ms);
+    }
+    EXPECT_TRUE(watched.expired()) << "the plugin still holds the sink 30 s after the session ended";
+}
+
+class ThrowingSink : public carta_volume::Sink {
+public:
+    void Send(rust::Slice<const uint8_t>, bool, bool) const override {
+        ++calls;
+        throw std::runtime_error("the host's socket is gone");
+    }
+    mutable std::atomic<int> calls{0};
+};
+
+TEST(Bridge, ASinkThatThrowsDoesNotBringThePluginDown) {
+    auto plugin = NewTestPlugin();
+    auto sink = std::make_shared<ThrowingSink>();
+    auto session = plugin->OpenSession(sink);
+    EXPECT_NO_THROW(session->OnMessage(Bytes(R"({"type": "FileList"})"), false));
+    auto deadline = std::chrono::steady_clock::now() + 30s;
+    while (sink->calls < 2 && std::chrono::steady_clock::now() < deadline) {
+        std::this_thread::sleep_for(10ms);
+    }
+    EXPECT_GE(sink->calls.load(), 2) << "the FileList on open and the reply to FileList";
+    // The plugin still serves other sessions.
+    auto recording = std::make_shared<RecordingSink>();
+    auto other = plugin->OpenSession(recording);
+    recording->WaitFor("\"type\":\"FileList\"");
+}
+
+TEST(Bridge, ManySessionsAtOnce) {
+    auto plugin = NewTestPlugin();
+    std::vector<std::thread> clients;
+    std::atomic<int> completed{0};
+    for (int index = 0; index < 8; ++index) {
+        clients.emplace_back([&, index] {
+            Recorded recorded(*plugin);
+            auto& sink = recorded.sink;
+            auto& session = recorded.session;
+            sink->WaitFor("\"type\":\"FileList\"");
+            const char* file = index % 2 ? "small.fits" : "sub/galaxy.hdf5";
+            session->OnMessage(Bytes(std::string(R"({"type": "FileSelect", "file": ")") + file + "\"}"), false);
+            sink->WaitFor("\"type\":\"BigFileDimensions\"");
+            session->OnMessage(Bytes(R"({"type": "Volume", "budget_voxels": 100000, "binary": true})"), false);
+            sink->WaitFor("\"type\":\"VolumeDone\"");
+            session->Close();
+            ++completed;
+        });
+    }
+    for (auto& client : clients) {
+        client.join();
+    }
+    EXPECT_EQ(completed.load(), 8);
+}
+
+} // namespace

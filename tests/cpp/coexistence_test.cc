@@ -1,0 +1,167 @@
+// A host that links the system libzfp and libhdf5 itself, as CARTA's backend does, and the
+// plugin. The plugin carries its own ZFP with every internal symbol local, so the host's ZFP
+// calls reach the system library; it uses the system libhdf5 (a thread-safe build) for its HDF5,
+// so both share one copy, and both can read HDF5 at the same time.
+
+#include <dlfcn.h>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstdlib>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <hdf5.h>
+#include <zfp.h>
+
+#include "carta_volume/plugin.h"
+
+namespace {
+
+using namespace std::chrono_literals;
+
+std::string TestData() {
+    const char* dir = std::getenv("CARTA_VOLUME_TEST_DATA");
+    return dir ? dir : "";
+}
+
+// The shared object a function's code lives in.
+std::string LibraryOf(void* function) {
+    Dl_info info{};
+    if (!dladdr(function, &info) || !info.dli_fname) {
+        return "";
+    }
+    return info.dli_fname;
+}
+
+TEST(Coexistence, TheHostsZfpIsTheSystemLibrary) {
+    EXPECT_EQ(zfp_library_version, static_cast<unsigned>(ZFP_VERSION)) << "the header and the library linked differ";
+    std::string library = LibraryOf(reinterpret_cast<void*>(&zfp_stream_open));
+    EXPECT_NE(library.find("libzfp"), std::string::npos) << "zfp_stream_open resolved to " << library;
+
+    // A round trip through the system library, fixed accuracy.
+    std::vector<float> values(16 * 16 * 16);
+    for (size_t i = 0; i < values.size(); ++i) {
+        values[i] = std::sin(0.01f * static_cast<float>(i));
+    }
+    zfp_field* field = zfp_field_3d(values.data(), zfp_type_float, 16, 16, 16);
+    zfp_stream* stream = zfp_stream_open(nullptr);
+    zfp_stream_set_accuracy(stream, 1e-3);
+    std::vector<unsigned char> buffer(zfp_stream_maximum_size(stream, field));
+    bitstream* bits = stream_open(buffer.data(), buffer.size());
+    zfp_stream_set_bit_stream(stream, bits);
+    size_t compressed = zfp_compress(stream, field);
+    ASSERT_GT(compressed, 0u);
+    std::vector<float> decoded(values.size());
+    zfp_field* out = zfp_field_3d(decoded.data(), zfp_type_float, 16, 16, 16);
+    zfp_stream_rewind(stream);
+    ASSERT_GT(zfp_decompress(stream, out), 0u);
+    for (size_t i = 0; i < values.size(); ++i) {
+        ASSERT_NEAR(decoded[i], values[i], 1e-3);
+    }
+    zfp_field_free(field);
+    zfp_field_free(out);
+    zfp_stream_close(stream);
+    stream_close(bits);
+}
+
+class Collecting : public carta_volume::Sink {
+public:
+    void Send(rust::Slice<const uint8_t> bytes, bool, bool) const override {
+        std::lock_guard<std::mutex> guard(_mutex);
+        _received.emplace_back(reinterpret_cast<const char*>(bytes.data()), bytes.size());
+        _changed.notify_all();
+    }
+
+    std::string WaitFor(const std::string& text) {
+        std::unique_lock<std::mutex> lock(_mutex);
+        std::string found;
+        bool arrived = _changed.wait_for(lock, 60s, [&] {
+            for (const auto& message : _received) {
+                if (message.find(text) != std::string::npos) {
+                    found = message;
+                    return true;
+                }
+            }
+            return false;
+        });
+        if (!arrived) {
+            throw std::runtime_error("no message containing " + text);
+        }
+        return found;
+    }
+
+    size_t Count(const std::string& text) const {
+        std::lock_guard<std::mutex> guard(_mutex);
+        size_t count = 0;
+        for (const auto& message : _received) {
+            count += message.find(text) != std::string::npos;
+        }
+        return count;
+    }
+
+private:
+    mutable std::mutex _mutex;
+    mutable std::condition_variable _changed;
+    mutable std::vector<std::string> _received;
+};
+
+TEST(Coexistence, HostAndPluginReadHdf5AtOnce) {
+    unsigned major = 0, minor = 0, release = 0;
+    ASSERT_GE(H5get_libversion(&major, &minor, &release), 0);
+    EXPECT_EQ(major, static_cast<unsigned>(H5_VERS_MAJOR));
+    EXPECT_EQ(minor, static_cast<unsigned>(H5_VERS_MINOR));
+    hbool_t thread_safe = 0;
+    H5is_library_threadsafe(&thread_safe);
+    EXPECT_TRUE(thread_safe) << "two users of one libhdf5 in one process need its thread-safe build";
+
+    std::string cube = TestData() + "/sub/galaxy.hdf5";
+    // The host keeps reading the file through the system library while the plugin streams it.
+    std::atomic<bool> plugin_done{false};
+    std::atomic<int> host_reads{0};
+    std::thread host([&] {
+        while (!plugin_done) {
+            hid_t file = H5Fopen(cube.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+            ASSERT_GE(file, 0) << "the host could not open " << cube;
+            hid_t dataset = H5Dopen2(file, "/0/DATA", H5P_DEFAULT);
+            ASSERT_GE(dataset, 0);
+            hid_t space = H5Dget_space(dataset);
+            hsize_t dims[3];
+            ASSERT_EQ(H5Sget_simple_extent_ndims(space), 3);
+            H5Sget_simple_extent_dims(space, dims, nullptr);
+            EXPECT_EQ(dims[0], 75u);
+            EXPECT_EQ(dims[1], 141u);
+            EXPECT_EQ(dims[2], 150u);
+            H5Sclose(space);
+            H5Dclose(dataset);
+            H5Fclose(file);
+            ++host_reads;
+        }
+    });
+
+    auto config = carta_volume::DefaultPluginConfig(TestData());
+    config.worker_threads = 2;
+    auto plugin = carta_volume::NewPlugin(config);
+    auto sink = std::make_shared<Collecting>();
+    auto session = plugin->OpenSession(sink);
+    sink->WaitFor("\"type\":\"FileList\"");
+    std::string select = R"({"type": "FileSelect", "file": "sub/galaxy.hdf5"})";
+    session->OnMessage(rust::Slice<const uint8_t>(reinterpret_cast<const uint8_t*>(select.data()), select.size()), false);
+    auto description = sink->WaitFor("\"type\":\"BigFileDimensions\"");
+    EXPECT_NE(description.find("\"dimensions\":[150,141,75]"), std::string::npos) << description;
+    std::string volume = R"({"type": "Volume", "level": {"xy": 1, "z": 1}, "binary": true})";
+    session->OnMessage(rust::Slice<const uint8_t>(reinterpret_cast<const uint8_t*>(volume.data()), volume.size()), false);
+    auto done = sink->WaitFor("\"type\":\"VolumeDone\"");
+    plugin_done = true;
+    host.join();
+    // 150×141×75 in 64³ bricks: 3×3×2.
+    EXPECT_NE(done.find("\"bricks\":18"), std::string::npos) << done;
+    EXPECT_EQ(sink->Count("CVOL"), 18u);
+    EXPECT_GT(host_reads.load(), 0);
+    session->Close();
+}
+
+} // namespace
