@@ -39,3 +39,10 @@ add_test(NAME plugin_exports_only_its_api
 add_test(NAME conformance_cpp_host COMMAND ${conformance} host $<TARGET_FILE:carta-volume-host> --threads 2)
 add_test(NAME conformance_rust_host COMMAND ${conformance} host ${cvol} serve --threads 2)
 set_tests_properties(conformance_cpp_host conformance_rust_host PROPERTIES TIMEOUT 600)
+
+# cmake --install, then find_package(carta_volume) from another project.
+add_test(NAME install_and_find_package
+  COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DWORK=${CMAKE_CURRENT_BINARY_DIR}/install-test
+          -DSOURCE=${CMAKE_CURRENT_SOURCE_DIR}/cpp/consumer -DDATA=${test_data}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cpp/InstallAndConsume.cmake)
+set_tests_properties(install_and_find_package PROPERTIES FIXTURES_REQUIRED test_data TIMEOUT 600)

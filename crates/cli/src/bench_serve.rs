@@ -318,9 +318,8 @@ fn cold_volumes(
         .collect())
 }
 
-/// Volume latency with the host's brick cache warm, binary and base64 frames; the round trip
-/// of a small message (PING, answered on the host's loop; FileList, answered by a worker); the
-/// Image reply against the frame's own time.
+/// Volume latency with the host's brick cache warm, binary and base64 frames, and the Image
+/// reply against the frame's own time.
 fn warm_figures(host: &str, url: &str, file: &str, repeat: usize) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     let mut client = Client::connect(url)?;
@@ -353,23 +352,6 @@ fn warm_figures(host: &str, url: &str, file: &str, repeat: usize) -> Result<Vec<
             ));
         }
     }
-
-    let mut pings = Vec::new();
-    let mut lists = Vec::new();
-    for _ in 0..repeat * 20 {
-        let started = Instant::now();
-        client.send_text("PING")?;
-        let reply = client.receive_text()?;
-        ensure!(reply == "PONG", "PING answered with {reply:.100}");
-        pings.push(started.elapsed().as_secs_f64() * 1e3);
-        id += 1;
-        let started = Instant::now();
-        client.send(&json!({"type": "FileList", "request_id": id}))?;
-        client.expect("FileList")?;
-        lists.push(started.elapsed().as_secs_f64() * 1e3);
-    }
-    rows.push(Row::new(host, "PING → PONG".into(), pings, String::new()));
-    rows.push(Row::new(host, "FileList round trip".into(), lists, String::new()));
 
     id += 1;
     let (first, first_ms) = image(&mut client, &image_request(id, IMAGE_SIZE, &description, 0.0))?;
@@ -409,6 +391,57 @@ fn warm_figures(host: &str, url: &str, file: &str, repeat: usize) -> Result<Vec<
     overhead.target_ms = Some(IMAGE_OVERHEAD_TARGET_MS);
     rows.push(overhead);
     client.close();
+    Ok(rows)
+}
+
+/// The round trip of a small message on every host: PING (answered without a worker) and
+/// FileList (answered by a worker). The hosts run at once and take turns in blocks of 20, so
+/// that drifts of this machine's speed fall on all of them alike.
+fn round_trips(hosts: &[(String, String)], file: &str, repeat: usize) -> Result<Vec<Row>> {
+    let mut clients = Vec::new();
+    for (_, url) in hosts {
+        let mut client = Client::connect(url)?;
+        select(&mut client, file)?;
+        clients.push(client);
+    }
+    let mut pings = vec![Vec::new(); hosts.len()];
+    let mut lists = vec![Vec::new(); hosts.len()];
+    let mut id = 1000;
+    for _ in 0..repeat * 10 {
+        for (index, client) in clients.iter_mut().enumerate() {
+            for _ in 0..20 {
+                let started = Instant::now();
+                client.send_text("PING")?;
+                let reply = client.receive_text()?;
+                ensure!(reply == "PONG", "PING answered with {reply:.100}");
+                pings[index].push(started.elapsed().as_secs_f64() * 1e3);
+                id += 1;
+                let started = Instant::now();
+                client.send(&json!({"type": "FileList", "request_id": id}))?;
+                client.expect("FileList")?;
+                lists[index].push(started.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+    }
+    for client in clients {
+        client.close();
+    }
+    let mut rows = Vec::new();
+    for (index, (host, _)) in hosts.iter().enumerate() {
+        let count = pings[index].len();
+        rows.push(Row::new(
+            host,
+            "PING → PONG".into(),
+            std::mem::take(&mut pings[index]),
+            format!("{count} interleaved"),
+        ));
+        rows.push(Row::new(
+            host,
+            "FileList round trip".into(),
+            std::mem::take(&mut lists[index]),
+            format!("{count} interleaved"),
+        ));
+    }
     Ok(rows)
 }
 
@@ -556,6 +589,20 @@ pub fn run(options: Options) -> Result<()> {
             soaks.push(soak(&host, &process, &file, options.sessions, options.soak_seconds));
         }
         process.stop().with_context(|| format!("stopping {host}"))?;
+    }
+    let processes = hosts
+        .iter()
+        .map(|command| HostProcess::start(command, &dir))
+        .collect::<Result<Vec<_>>>()?;
+    let urls: Vec<(String, String)> = hosts
+        .iter()
+        .zip(&processes)
+        .map(|(command, process)| (host_name(command), process.url.clone()))
+        .collect();
+    println!("round trips, {} hosts interleaved …", urls.len());
+    rows.extend(round_trips(&urls, &file, options.repeat)?);
+    for process in processes {
+        process.stop()?;
     }
 
     let mut report = String::new();

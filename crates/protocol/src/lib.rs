@@ -19,6 +19,7 @@ mod image;
 pub mod messages;
 mod service;
 mod volume;
+mod workers;
 
 pub use error::{ErrorCode, ProtocolError, Result};
 pub use files::ServedRoot;

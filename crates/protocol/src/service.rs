@@ -23,6 +23,7 @@ use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 use crate::error::{ErrorCode, ProtocolError, Result};
 use crate::files::ServedRoot;
 use crate::messages::{self, Request};
+use crate::workers::Workers;
 
 /// A message for the host to send.
 #[derive(Clone, Debug, PartialEq)]
@@ -105,7 +106,7 @@ impl Config {
 pub struct Service {
     root: ServedRoot,
     limits: Limits,
-    pool: rayon::ThreadPool,
+    pool: Workers,
     bricks: BrickCache,
     cubes: Mutex<OpenCubes>,
     renderer: OnceLock<std::result::Result<Arc<GpuRenderer>, String>>,
@@ -137,10 +138,7 @@ impl Service {
         } else {
             config.worker_threads
         };
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .thread_name(|i| format!("cvol-worker-{i}"))
-            .build()
+        let pool = Workers::new(threads)
             .map_err(|error| ProtocolError::new(ErrorCode::Internal, error.to_string()))?;
         tracing::info!(root = %root.path().display(), threads, "service ready");
         Ok(Arc::new(Service {
@@ -613,7 +611,8 @@ impl Session {
                 self.send_json(&stream.done());
                 return Pumped::Done;
             }
-            let batch = self.service.pool.current_num_threads().max(1);
+            // One brick per thread of the pool the encode runs on (rayon's global pool).
+            let batch = rayon::current_num_threads().max(1);
             if let Err(error) = stream.encode_next(batch, &self.service.bricks) {
                 self.send_error(Some("Volume".into()), stream.request_id, error);
                 return Pumped::Done;

@@ -137,3 +137,79 @@ fn a_closed_session_sends_nothing_more() {
     assert_eq!(sink.settle(), at_close, "messages after close");
     assert!(!sink.kinds().contains(&"VolumeDone".to_string()));
 }
+
+/// Many sessions whose frames need different levels of the cube (so textures are uploaded while
+/// other frames wait) and brick streams at once: every request is answered. A rayon task pool
+/// once let a worker waiting inside the upload's parallel iterator start a queued frame that
+/// wanted the frame lock the same worker held, and the whole service hung.
+#[test]
+fn concurrent_uploads_frames_and_streams_all_finish() {
+    let dir = tempfile::tempdir().unwrap();
+    cube::synthetic::CubeSpec::radio(cube::Shape3::new(150, 140, 70), 1)
+        .write_fits(&dir.path().join("cube.fits"), cube::fits_writer::FitsSpec::float32(vec![]))
+        .unwrap();
+    let mut config = Config::new(dir.path());
+    config.worker_threads = 4;
+    config.limits.send_window_bytes = 64 << 20;
+    // Room for one volume texture only: nearly every frame uploads (under the frame lock).
+    config.gpu_texture_bytes = 1;
+    let service = Service::new(config).unwrap();
+    let sessions: Vec<(Arc<Recorder>, Arc<Session>)> = (0..12)
+        .map(|_| {
+            let recorder = Arc::new(Recorder::default());
+            let session = service.open_session(recorder.clone());
+            (recorder, session)
+        })
+        .collect();
+    for (index, (_, session)) in sessions.iter().enumerate() {
+        request(session, serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
+        request(
+            session,
+            serde_json::json!({"type": "Volume", "level": {"xy": 2, "z": 2}, "binary": true}),
+        );
+    }
+    // Rounds of frames at alternating levels; each waits for the last (latest-wins would
+    // otherwise drop most of them unrendered).
+    for round in 0..4 {
+        for (index, (_, session)) in sessions.iter().enumerate() {
+            let lod = [1.0, 2.0, 4.0, 8.0][(index + round) % 4];
+            request(
+                session,
+                serde_json::json!({
+                    "type": "Image", "request_id": 100 + round, "width": 96, "height": 72,
+                    "lod_factor": lod, "binary": true,
+                    "camera": {"position": [420, -260, 300], "focal_point": [75, 70, 35], "view_up": [0, 0, 1], "view_angle": 30},
+                    "transfer_function": {"colors": [[2, 0, 0, 1], [20, 1, 1, 1]], "opacity": [[2.5, 0], [20, 0.8]]}
+                }),
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let started = Instant::now();
+    for (index, (recorder, session)) in sessions.iter().enumerate() {
+        loop {
+            let kinds = recorder.kinds();
+            let last_image = recorder.messages.lock().unwrap().iter().any(|m| {
+                m.binary && protocol::split_binary_frame(&m.bytes).unwrap().0["request_id"] == 103
+            });
+            if last_image && kinds.iter().any(|k| k == "VolumeDone") {
+                break;
+            }
+            let errors: Vec<String> = recorder
+                .messages
+                .lock()
+                .unwrap()
+                .iter()
+                .filter(|m| !m.binary && m.bytes.starts_with(b"{\"type\":\"Error\""))
+                .map(|m| String::from_utf8_lossy(&m.bytes).into_owned())
+                .collect();
+            assert!(errors.is_empty(), "session {index}: {errors:?}");
+            assert!(
+                started.elapsed() < Duration::from_secs(120),
+                "session {index} is still waiting after 120 s: {kinds:?}"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        session.close();
+    }
+}

@@ -9,6 +9,11 @@ pub enum RenderError {
     /// No usable GPU device, or the device failed.
     #[error("GPU: {0}")]
     Gpu(String),
+    /// A volume texture that a cached render relied on was evicted before the frame started
+    /// (another frame needed the room); [`crate::GpuRenderer::render_cached`] turns this into
+    /// "not cached", so callers see it only from lower-level calls.
+    #[error("GPU: the volume texture was evicted while the frame was prepared")]
+    Evicted,
     /// The frame could not be encoded or decoded.
     #[error("image encoding: {0}")]
     Encode(String),

@@ -448,9 +448,7 @@ impl GpuRenderer {
             }
         }
         if must_be_cached {
-            return Err(RenderError::Gpu(
-                "the volume texture was evicted while the frame was prepared; send it again".into(),
-            ));
+            return Err(RenderError::Evicted);
         }
         let started = Instant::now();
         let values = volume.values.as_standard_layout();
@@ -565,14 +563,18 @@ impl GpuRenderer {
             }
         };
         // The cached path reads only the extent of `values`, never a voxel: a broadcast
-        // zero of that extent stands in for them. Should the entry be evicted in between,
-        // the render fails instead of drawing zeros.
+        // zero of that extent stands in for them. Should another frame evict the entry in
+        // between, the volume is not cached after all (never drawn as zeros): the caller reads
+        // it and renders again.
         let zero = [0f32];
         let single = ndarray::ArrayView3::from_shape((1, 1, 1), &zero).expect("one element");
         let placeholder =
             single.broadcast((dims[2], dims[1], dims[0])).expect("broadcast of a single element");
         let volume = LevelVolume { values: placeholder, factors, origin };
-        self.render_inner(scene, &volume, Some(key), true, true).map(Some)
+        match self.render_inner(scene, &volume, Some(key), true, true) {
+            Err(RenderError::Evicted) => Ok(None),
+            rendered => rendered.map(Some),
+        }
     }
 
     /// Renders `scene` from `volume` (cached under `key` when given) with the scene's step.
