@@ -7,10 +7,15 @@ include(CMakePackageConfigHelpers)
 
 install(FILES "${CMAKE_CURRENT_BINARY_DIR}/carta_volume/libcarta_volume_plugin.a" DESTINATION lib)
 install(DIRECTORY "${CARTA_VOLUME_SOURCE_DIR}/cpp/include/carta_volume" DESTINATION include)
-# cxx-build links these; install copies what the links point to.
-install(FILES "${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge/carta-volume-bridge/src/lib.rs.h"
-        DESTINATION include/carta-volume-bridge/src)
-install(FILES "${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge/rust/cxx.h" DESTINATION include/rust)
+# cxx-build leaves symbolic links to these in the cargo target directory; install copies the
+# files they point to (a copied link would dangle).
+foreach(header "carta-volume-bridge/src/lib.rs.h" "rust/cxx.h")
+  get_filename_component(header_dir "${header}" DIRECTORY)
+  install(CODE "
+    file(REAL_PATH \"${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge/${header}\" resolved)
+    file(INSTALL DESTINATION \"\${CMAKE_INSTALL_PREFIX}/include/${header_dir}\" TYPE FILE FILES \"\${resolved}\")
+  ")
+endforeach()
 
 install(TARGETS carta_volume_plugin EXPORT carta_volume_targets)
 install(EXPORT carta_volume_targets NAMESPACE carta_volume:: DESTINATION lib/cmake/carta_volume)

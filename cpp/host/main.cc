@@ -171,7 +171,7 @@ int main(int argc, char** argv) {
     uWS::App::WebSocketBehavior<PerSocketData> behavior;
     // As CARTA: a dedicated compressor per socket, large inbound messages, and no backpressure
     // limit, because the plugin paces its own sends by the buffered amount.
-    behavior.compression = uWS::CompressOptions(uWS::DEDICATED_COMPRESSOR_256KB | uWS::SHARED_DECOMPRESSOR);
+    behavior.compression = uWS::DEDICATED_COMPRESSOR_256KB;
     behavior.maxPayloadLength = kMaxPayloadLength;
     behavior.idleTimeout = 120;
     behavior.maxBackpressure = 0;

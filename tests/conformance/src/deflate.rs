@@ -70,8 +70,22 @@ impl DeflateClient {
 
     /// Sends a masked text frame, uncompressed (the extension lets each message choose).
     fn send_text(&mut self, text: &str) -> Result<()> {
-        let payload = text.as_bytes();
-        let mut frame = vec![0x81];
+        self.send_frame(text.as_bytes(), false)
+    }
+
+    /// Sends a masked text frame compressed, as browsers send theirs once deflate is agreed.
+    fn send_compressed(&mut self, request: &Value) -> Result<()> {
+        let mut deflater = flate2::Compress::new(flate2::Compression::default(), false);
+        let input = request.to_string().into_bytes();
+        let mut output = Vec::with_capacity(input.len() + 64);
+        deflater.compress_vec(&input, &mut output, flate2::FlushCompress::Sync)?;
+        ensure!(output.ends_with(&[0x00, 0x00, 0xff, 0xff]), "no sync-flush tail");
+        output.truncate(output.len() - 4);
+        self.send_frame(&output, true)
+    }
+
+    fn send_frame(&mut self, payload: &[u8], compressed: bool) -> Result<()> {
+        let mut frame = vec![if compressed { 0xC1 } else { 0x81 }];
         match payload.len() {
             length @ 0..=125 => frame.push(0x80 | length as u8),
             length @ 126..=65535 => {
@@ -205,8 +219,9 @@ pub fn check(url: &str, _data: &Path) -> Result<()> {
     ensure!(message.opcode == 0x2 && !message.compressed, "the JPEG frame was compressed");
     let (header, jpeg) = protocol::split_binary_frame(&message.bytes)?;
     ensure!(header["type"] == "Image" && jpeg.starts_with(&[0xFF, 0xD8]), "{header:.200}");
-    // A second JSON reply inflates with the context the first ones left.
-    client.send(&json!({"type": "FileList", "request_id": 5}))?;
+    // A compressed request is understood, and a second JSON reply inflates with the context
+    // the first ones left.
+    client.send_compressed(&json!({"type": "FileList", "request_id": 5}))?;
     let (message, again) = client.receive_json()?;
     ensure!(again["type"] == "FileList" && again["request_id"] == 5, "{again:.200}");
     ensure!(message.compressed, "the second FileList arrived uncompressed");
