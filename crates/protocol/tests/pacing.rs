@@ -64,13 +64,18 @@ impl Recorder {
 }
 
 fn service(window: usize) -> (tempfile::TempDir, Arc<Service>) {
+    service_with(|config| config.limits.send_window_bytes = window)
+}
+
+/// A service on a folder with one cube, two workers, and `tweak` applied to its configuration.
+fn service_with(tweak: impl FnOnce(&mut Config)) -> (tempfile::TempDir, Arc<Service>) {
     let dir = tempfile::tempdir().unwrap();
     cube::synthetic::CubeSpec::radio(cube::Shape3::new(150, 140, 70), 1)
         .write_fits(&dir.path().join("cube.fits"), cube::fits_writer::FitsSpec::float32(vec![]))
         .unwrap();
     let mut config = Config::new(dir.path());
     config.worker_threads = 2;
-    config.limits.send_window_bytes = window;
+    tweak(&mut config);
     (dir, Service::new(config).unwrap())
 }
 
@@ -144,16 +149,12 @@ fn a_closed_session_sends_nothing_more() {
 /// wanted the frame lock the same worker held, and the whole service hung.
 #[test]
 fn concurrent_uploads_frames_and_streams_all_finish() {
-    let dir = tempfile::tempdir().unwrap();
-    cube::synthetic::CubeSpec::radio(cube::Shape3::new(150, 140, 70), 1)
-        .write_fits(&dir.path().join("cube.fits"), cube::fits_writer::FitsSpec::float32(vec![]))
-        .unwrap();
-    let mut config = Config::new(dir.path());
-    config.worker_threads = 4;
-    config.limits.send_window_bytes = 64 << 20;
-    // Room for one volume texture only: nearly every frame uploads (under the frame lock).
-    config.gpu_texture_bytes = 1;
-    let service = Service::new(config).unwrap();
+    let (_dir, service) = service_with(|config| {
+        config.worker_threads = 4;
+        config.limits.send_window_bytes = 64 << 20;
+        // Room for one volume texture only: nearly every frame uploads (under the frame lock).
+        config.gpu_texture_bytes = 1;
+    });
     let sessions: Vec<(Arc<Recorder>, Arc<Session>)> = (0..12)
         .map(|_| {
             let recorder = Arc::new(Recorder::default());
@@ -161,7 +162,7 @@ fn concurrent_uploads_frames_and_streams_all_finish() {
             (recorder, session)
         })
         .collect();
-    for (index, (_, session)) in sessions.iter().enumerate() {
+    for (_, session) in &sessions {
         request(session, serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
         request(
             session,
