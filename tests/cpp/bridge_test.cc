@@ -214,10 +214,11 @@ TEST(Bridge, ClosingWithWorkInFlightStopsTheSinkAndReleasesIt) {
     session->Close();
     EXPECT_TRUE(session->IsClosed());
     auto closed_at = sink->Count();
-    // A send already under way when Close returned may still land; nothing after it.
+    // A send already under way when Close returned may still land, one per lane (the brick
+    // stream and the frame); nothing after those.
     std::this_thread::sleep_for(500ms);
     auto settled = sink->Count();
-    EXPECT_LE(settled, closed_at + 1);
+    EXPECT_LE(settled, closed_at + 2);
     std::this_thread::sleep_for(500ms);
     EXPECT_EQ(sink->Count(), settled) << "the sink is still called after Close";
     {
