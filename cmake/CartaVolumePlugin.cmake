@@ -62,6 +62,7 @@ add_custom_command(
           -DLINKER=${CMAKE_LINKER} -DOBJCOPY=${CARTA_VOLUME_OBJCOPY} -DNM=${CARTA_VOLUME_NM}
           -DAR=${CMAKE_AR} -P "${CARTA_VOLUME_SOURCE_DIR}/cmake/HidePluginSymbols.cmake"
   DEPENDS "${bridge_archive}" carta_volume_cargo "${CARTA_VOLUME_SOURCE_DIR}/cmake/HidePluginSymbols.cmake"
+          "${CARTA_VOLUME_SOURCE_DIR}/cmake/PluginApi.cmake"
   COMMENT "hiding the plugin's internal symbols")
 add_custom_target(carta_volume_plugin_archive ALL DEPENDS "${plugin_archive}")
 set(CARTA_VOLUME_PLUGIN_ARCHIVE "${plugin_archive}" CACHE INTERNAL "")

@@ -12,6 +12,8 @@ foreach(variable INPUT OUTPUT LINKER OBJCOPY NM AR)
   endif()
 endforeach()
 
+include("${CMAKE_CURRENT_LIST_DIR}/PluginApi.cmake")
+
 get_filename_component(work "${OUTPUT}" DIRECTORY)
 set(combined "${work}/carta_volume_plugin.combined.o")
 set(hidden "${work}/carta_volume_plugin.o")
@@ -43,9 +45,8 @@ foreach(line IN LISTS lines)
   if(line MATCHES "^([^ ]+) ([A-Za-z]) ")
     set(name "${CMAKE_MATCH_1}")
     set(type "${CMAKE_MATCH_2}")
-    if(type MATCHES "^[TDBRGS]$" AND NOT name MATCHES "^_ZN?K?(4rust|12carta_volume)"
-       AND NOT name MATCHES "^_ZT[IVST]N?K?(4rust|12carta_volume)"
-       AND NOT name MATCHES "cxxbridge1\\$")
+    carta_volume_is_api_symbol("${name}" api)
+    if(type MATCHES "^[TDBRGS]$" AND NOT api)
       string(APPEND names "${name}\n")
     endif()
   endif()

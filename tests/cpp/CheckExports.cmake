@@ -1,5 +1,7 @@
 # Fails when the plugin archive defines a global symbol outside its API: a ZFP, HDF5 or Rust
 # symbol there could clash with, or silently replace, the host's own.
+include("${CMAKE_CURRENT_LIST_DIR}/../../cmake/PluginApi.cmake")
+
 execute_process(COMMAND ${NM} --defined-only --extern-only --format=posix "${ARCHIVE}"
   OUTPUT_VARIABLE listing RESULT_VARIABLE result)
 if(NOT result EQUAL 0)
@@ -11,8 +13,8 @@ set(foreign "")
 foreach(line IN LISTS lines)
   if(line MATCHES "^([^ ]+) ([TDBRGS]) ")
     set(name "${CMAKE_MATCH_1}")
-    if(name MATCHES "^_ZN?K?(4rust|12carta_volume)" OR name MATCHES "^_ZT[IVST]N?K?(4rust|12carta_volume)"
-       OR name MATCHES "cxxbridge1\\$")
+    carta_volume_is_api_symbol("${name}" is_api)
+    if(is_api)
       math(EXPR api "${api} + 1")
     else()
       string(APPEND foreign "  ${name}\n")

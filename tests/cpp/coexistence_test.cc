@@ -4,11 +4,9 @@
 // so both share one copy, and both can read HDF5 at the same time.
 
 #include <dlfcn.h>
-#include <chrono>
+#include <atomic>
 #include <cmath>
-#include <condition_variable>
-#include <cstdlib>
-#include <mutex>
+#include <memory>
 #include <string>
 #include <thread>
 #include <vector>
@@ -18,15 +16,13 @@
 #include <zfp.h>
 
 #include "carta_volume/plugin.h"
+#include "recording_sink.h"
 
 namespace {
 
-using namespace std::chrono_literals;
-
-std::string TestData() {
-    const char* dir = std::getenv("CARTA_VOLUME_TEST_DATA");
-    return dir ? dir : "";
-}
+using carta_volume_test::Bytes;
+using carta_volume_test::RecordingSink;
+using carta_volume_test::TestData;
 
 // The shared object a function's code lives in.
 std::string LibraryOf(void* function) {
@@ -68,47 +64,6 @@ TEST(Coexistence, TheHostsZfpIsTheSystemLibrary) {
     stream_close(bits);
 }
 
-class Collecting : public carta_volume::Sink {
-public:
-    void Send(rust::Slice<const uint8_t> bytes, bool, bool) const override {
-        std::lock_guard<std::mutex> guard(_mutex);
-        _received.emplace_back(reinterpret_cast<const char*>(bytes.data()), bytes.size());
-        _changed.notify_all();
-    }
-
-    std::string WaitFor(const std::string& text) {
-        std::unique_lock<std::mutex> lock(_mutex);
-        std::string found;
-        bool arrived = _changed.wait_for(lock, 60s, [&] {
-            for (const auto& message : _received) {
-                if (message.find(text) != std::string::npos) {
-                    found = message;
-                    return true;
-                }
-            }
-            return false;
-        });
-        if (!arrived) {
-            throw std::runtime_error("no message containing " + text);
-        }
-        return found;
-    }
-
-    size_t Count(const std::string& text) const {
-        std::lock_guard<std::mutex> guard(_mutex);
-        size_t count = 0;
-        for (const auto& message : _received) {
-            count += message.find(text) != std::string::npos;
-        }
-        return count;
-    }
-
-private:
-    mutable std::mutex _mutex;
-    mutable std::condition_variable _changed;
-    mutable std::vector<std::string> _received;
-};
-
 TEST(Coexistence, HostAndPluginReadHdf5AtOnce) {
     unsigned major = 0, minor = 0, release = 0;
     ASSERT_GE(H5get_libversion(&major, &minor, &release), 0);
@@ -145,21 +100,21 @@ TEST(Coexistence, HostAndPluginReadHdf5AtOnce) {
     auto config = carta_volume::DefaultPluginConfig(TestData());
     config.worker_threads = 2;
     auto plugin = carta_volume::NewPlugin(config);
-    auto sink = std::make_shared<Collecting>();
+    auto sink = std::make_shared<RecordingSink>();
     auto session = plugin->OpenSession(sink);
     sink->WaitFor("\"type\":\"FileList\"");
     std::string select = R"({"type": "FileSelect", "file": "sub/galaxy.hdf5"})";
-    session->OnMessage(rust::Slice<const uint8_t>(reinterpret_cast<const uint8_t*>(select.data()), select.size()), false);
-    auto description = sink->WaitFor("\"type\":\"BigFileDimensions\"");
+    session->OnMessage(Bytes(select), false);
+    auto description = sink->WaitFor("\"type\":\"BigFileDimensions\"").bytes;
     EXPECT_NE(description.find("\"dimensions\":[150,141,75]"), std::string::npos) << description;
     std::string volume = R"({"type": "Volume", "level": {"xy": 1, "z": 1}, "binary": true})";
-    session->OnMessage(rust::Slice<const uint8_t>(reinterpret_cast<const uint8_t*>(volume.data()), volume.size()), false);
-    auto done = sink->WaitFor("\"type\":\"VolumeDone\"");
+    session->OnMessage(Bytes(volume), false);
+    auto done = sink->WaitFor("\"type\":\"VolumeDone\"").bytes;
     plugin_done = true;
     host.join();
     // 150×141×75 in 64³ bricks: 3×3×2.
     EXPECT_NE(done.find("\"bricks\":18"), std::string::npos) << done;
-    EXPECT_EQ(sink->Count("CVOL"), 18u);
+    EXPECT_EQ(sink->CountContaining("CVOL"), 18u);
     EXPECT_GT(host_reads.load(), 0);
     session->Close();
 }

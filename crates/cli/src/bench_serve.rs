@@ -7,15 +7,14 @@
 //! served folder and `--port 0` and prints its `ws://` URL on stdout (the C++ host does), so the
 //! same run measures every host given and compares them.
 
-use std::io::{BufRead, BufReader, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{mpsc, Arc};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, ensure, Context, Result};
-use conformance::Client;
+use conformance::{Client, HostProcess};
 use serde_json::{json, Value};
 
 use crate::bench::median;
@@ -67,68 +66,6 @@ impl Row {
             target_ms: None,
             detail,
         }
-    }
-}
-
-/// A host process serving a folder, stopped with SIGTERM when done (killed if dropped).
-struct HostProcess {
-    child: Child,
-    url: String,
-}
-
-impl HostProcess {
-    fn start(command: &str, dir: &Path) -> Result<HostProcess> {
-        let mut words = command.split_whitespace();
-        let program = words.next().context("an empty host command")?;
-        let mut child = Command::new(program)
-            .args(words)
-            .arg(dir)
-            .args(["--port", "0"])
-            .stdout(Stdio::piped())
-            .stdin(Stdio::null())
-            .spawn()
-            .with_context(|| format!("starting {command}"))?;
-        let stdout = child.stdout.take().context("the host's stdout")?;
-        let (sender, receiver) = mpsc::channel();
-        // Keeps reading after the URL so that the host never blocks on a full pipe.
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(|line| line.ok()) {
-                if let Some(url) = line.split_whitespace().find(|w| w.starts_with("ws://")) {
-                    let _ = sender.send(url.to_string());
-                }
-            }
-        });
-        let mut host = HostProcess { child, url: String::new() };
-        host.url = receiver
-            .recv_timeout(Duration::from_secs(60))
-            .with_context(|| format!("{command} printed no ws:// URL within a minute"))?;
-        Ok(host)
-    }
-
-    fn pid(&self) -> u32 {
-        self.child.id()
-    }
-
-    /// Stops the host with SIGTERM; fails unless it exits cleanly within ten seconds.
-    fn stop(mut self) -> Result<()> {
-        // SAFETY: a signal to our own child process.
-        unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
-        let deadline = Instant::now() + Duration::from_secs(10);
-        loop {
-            if let Some(status) = self.child.try_wait()? {
-                ensure!(status.success(), "the host exited with {status} on SIGTERM");
-                return Ok(());
-            }
-            ensure!(Instant::now() < deadline, "the host did not stop within 10 s of SIGTERM");
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
-
-impl Drop for HostProcess {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
     }
 }
 
@@ -273,7 +210,7 @@ fn frame_milliseconds(header: &Value) -> f64 {
 /// page cache stays warm, as it would on a server in use).
 fn cold_volumes(
     host: &str,
-    command: &str,
+    command: &[String],
     dir: &Path,
     file: &str,
     repeat: usize,
@@ -554,11 +491,10 @@ fn soak(host: &str, process: &HostProcess, file: &str, sessions: usize, seconds:
     Soak { host: host.to_string(), sessions, seconds, count, failures, memory }
 }
 
-fn host_name(command: &str) -> String {
-    let mut words = command.split_whitespace();
-    let program = words.next().unwrap_or("host");
+fn host_name(command: &[String]) -> String {
+    let program = command.first().map_or("host", String::as_str);
     let base = Path::new(program).file_name().and_then(|n| n.to_str()).unwrap_or(program);
-    match words.next() {
+    match command.get(1) {
         Some(first) if !first.starts_with('-') => format!("{base} {first}"),
         _ => base.to_string(),
     }
@@ -568,16 +504,16 @@ pub fn run(options: Options) -> Result<()> {
     let shape = crate::bench::parse_shape(&options.shape)?;
     let file = prepare_cube(&options.work_dir, shape)?;
     let dir = std::fs::canonicalize(&options.work_dir)?;
-    let hosts = if options.hosts.is_empty() {
-        vec![format!("{} serve", std::env::current_exe()?.display())]
+    let hosts: Vec<Vec<String>> = if options.hosts.is_empty() {
+        vec![vec![std::env::current_exe()?.display().to_string(), "serve".into()]]
     } else {
-        options.hosts.clone()
+        options.hosts.iter().map(|c| c.split_whitespace().map(String::from).collect()).collect()
     };
     let mut rows = Vec::new();
     let mut soaks = Vec::new();
     for command in &hosts {
         let host = host_name(command);
-        println!("{host}: {command}");
+        println!("{host}: {}", command.join(" "));
         rows.extend(cold_volumes(&host, command, &dir, &file, options.repeat)?);
         let process = HostProcess::start(command, &dir)?;
         rows.extend(warm_figures(&host, &process.url, &file, options.repeat)?);

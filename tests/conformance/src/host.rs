@@ -1,75 +1,97 @@
-//! Runs the suite against a host program: writes the fixture folder, starts the host on it on a
-//! free loopback port, runs every check, then stops the host with SIGTERM, which must end it
-//! with exit status 0. Whatever happens, the host does not outlive the run.
+//! A host under test as a process: started on a folder on a free loopback port, stopped with
+//! SIGTERM, which must end it with exit status 0. Whatever happens, it does not outlive its
+//! owner. [`check_host`] runs the suite against one; `cvol bench serve` measures them.
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, ensure, Context, Result};
 
-/// Kills the host if the run ends early.
-struct Running(Child);
-
-impl Drop for Running {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
+/// A running host (killed if dropped without [`HostProcess::stop`]).
+pub struct HostProcess {
+    child: Child,
+    /// Its `ws://` URL, as it printed it.
+    pub url: String,
 }
 
-/// `command` is the program and its leading arguments; the folder and `--port 0` are appended,
-/// and the host must print a line with its `ws://` URL. True when every check passed and the
-/// host stopped cleanly.
-pub fn check_host(command: &[String], work: &Path) -> Result<bool> {
-    let (program, arguments) = command.split_first().context("no host command given")?;
-    let data = crate::fixture_dir(work);
-    crate::prepare(&data)?;
-    let mut host = Running(
-        Command::new(program)
+impl HostProcess {
+    /// Starts `command` (the program and its leading arguments) with the folder and `--port 0`
+    /// appended; waits up to a minute for a line with its `ws://` URL.
+    pub fn start(command: &[String], dir: &Path) -> Result<HostProcess> {
+        let (program, arguments) = command.split_first().context("no host command given")?;
+        let mut child = Command::new(program)
             .args(arguments)
-            .arg(&data)
+            .arg(dir)
             .args(["--port", "0"])
             .stdout(Stdio::piped())
             .stdin(Stdio::null())
             .spawn()
-            .with_context(|| format!("starting {program}"))?,
-    );
-    let stdout = host.0.stdout.take().context("the host's stdout")?;
-    let mut lines = BufReader::new(stdout).lines();
-    let url = loop {
-        let line = lines
-            .next()
-            .context("the host ended before printing its URL")?
-            .context("reading the host's output")?;
-        if let Some(url) = line.split_whitespace().find(|word| word.starts_with("ws://")) {
-            break url.to_string();
-        }
-    };
-    // Keep reading so that the host never blocks on a full pipe.
-    std::thread::spawn(move || for _ in lines {});
-    println!("host {program} on {url}");
-
-    let outcomes = crate::run(&url, &data);
-    let passed = crate::report(&outcomes);
-
-    // SAFETY: a signal to our own child process.
-    unsafe { libc::kill(host.0.id() as libc::pid_t, libc::SIGTERM) };
-    let deadline = Instant::now() + Duration::from_secs(15);
-    let status = loop {
-        if let Some(status) = host.0.try_wait()? {
-            break status;
-        }
-        if Instant::now() > deadline {
-            bail!("{program} did not stop within 15 s of SIGTERM");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    if !status.success() {
-        println!("FAIL  {program} did not stop cleanly on SIGTERM: {status}");
-        return Ok(false);
+            .with_context(|| format!("starting {program}"))?;
+        let stdout = child.stdout.take().context("the host's stdout")?;
+        let (sender, receiver) = mpsc::channel();
+        // Keeps reading after the URL so that the host never blocks on a full pipe.
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(|line| line.ok()) {
+                if let Some(url) = line.split_whitespace().find(|w| w.starts_with("ws://")) {
+                    let _ = sender.send(url.to_string());
+                }
+            }
+        });
+        let mut host = HostProcess { child, url: String::new() };
+        host.url = receiver
+            .recv_timeout(Duration::from_secs(60))
+            .with_context(|| format!("{program} printed no ws:// URL within a minute"))?;
+        Ok(host)
     }
-    println!("PASS  {program} stopped cleanly on SIGTERM");
+
+    /// The process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Stops the host with SIGTERM; fails unless it exits with status 0 within 15 s.
+    pub fn stop(mut self) -> Result<()> {
+        // SAFETY: a signal to our own child process.
+        unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(15);
+        loop {
+            if let Some(status) = self.child.try_wait()? {
+                ensure!(status.success(), "the host exited with {status} on SIGTERM");
+                return Ok(());
+            }
+            if Instant::now() > deadline {
+                bail!("the host did not stop within 15 s of SIGTERM");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for HostProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Writes the fixture folder under `work`, starts the host on it, runs every check and stops
+/// it. True when every check passed and the host stopped cleanly.
+pub fn check_host(command: &[String], work: &Path) -> Result<bool> {
+    let data = crate::fixture_dir(work);
+    crate::prepare(&data)?;
+    let host = HostProcess::start(command, &data)?;
+    println!("host {} on {}", command[0], host.url);
+    let outcomes = crate::run(&host.url, &data);
+    let passed = crate::report(&outcomes);
+    match host.stop() {
+        Ok(()) => println!("PASS  {} stopped cleanly on SIGTERM", command[0]),
+        Err(error) => {
+            println!("FAIL  {}: {error:#}", command[0]);
+            return Ok(false);
+        }
+    }
     Ok(passed)
 }

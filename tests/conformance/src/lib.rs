@@ -8,7 +8,7 @@
 mod deflate;
 mod host;
 
-pub use host::check_host;
+pub use host::{check_host, HostProcess};
 
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};

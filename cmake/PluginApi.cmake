@@ -1,0 +1,13 @@
+# What the plugin archive exports: the one definition HidePluginSymbols.cmake keeps global and
+# tests/cpp/CheckExports.cmake checks against. carta_volume::… (the API, mangled _ZN12carta_volume,
+# const members _ZNK…, typeinfo and vtables _ZT…), cxx's rust::… runtime, and the bridge's
+# cxxbridge1$ shims.
+
+function(carta_volume_is_api_symbol name result)
+  if(name MATCHES "^_ZN?K?(4rust|12carta_volume)" OR name MATCHES "^_ZT[IVST]N?K?(4rust|12carta_volume)"
+     OR name MATCHES "cxxbridge1\\$")
+    set(${result} TRUE PARENT_SCOPE)
+  else()
+    set(${result} FALSE PARENT_SCOPE)
+  endif()
+endfunction()
