@@ -47,6 +47,8 @@ mod ffi {
 
     extern "Rust" {
         /// One per process: the served root, the worker pool, the caches and the renderer.
+        /// Destroying it (before the process exits) waits up to 10 s for the work under way;
+        /// close the sessions first so that their work stops at once.
         type Plugin;
         /// One per connection.
         type Session;
@@ -163,6 +165,13 @@ fn service_config(config: &PluginConfig) -> Result<protocol::Config, String> {
 
 pub struct Plugin {
     service: Arc<protocol::Service>,
+}
+
+impl Drop for Plugin {
+    fn drop(&mut self) {
+        // The host is about to exit or unload us: no job may still be inside the renderer.
+        let _ = guarded("Plugin destructor", || self.service.shutdown(protocol::SHUTDOWN_WAIT));
+    }
 }
 
 pub fn new_plugin(config: &PluginConfig) -> Result<Box<Plugin>, String> {

@@ -24,4 +24,4 @@ mod workers;
 pub use error::{ErrorCode, ProtocolError, Result};
 pub use files::ServedRoot;
 pub use messages::{split_binary_frame, Request};
-pub use service::{Config, Limits, Outbound, Service, Session, Sink};
+pub use service::{Config, Limits, Outbound, Service, Session, Sink, SHUTDOWN_WAIT};

@@ -102,6 +102,11 @@ impl Config {
     }
 }
 
+/// How long a host waits at exit for the jobs under way (see [`Service::shutdown`]): longer
+/// than the slowest frame a software renderer draws within the limits, shorter than the 15 s
+/// a supervisor (and the conformance suite) gives a host to exit after SIGTERM.
+pub const SHUTDOWN_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
+
 /// What every session shares: the root, the pool, read-only caches and the renderer.
 pub struct Service {
     root: ServedRoot,
@@ -167,6 +172,18 @@ impl Service {
     /// The brick cache shared by all sessions.
     pub fn brick_cache(&self) -> &BrickCache {
         &self.bricks
+    }
+
+    /// Stops taking work and waits up to `wait` for the jobs under way to end; true when they
+    /// all did. Close the sessions first, so that their jobs return at once. A host calls this
+    /// before it exits: the process's exit handlers (Mesa's and LLVM's among them) must not
+    /// run while a worker is still inside the renderer.
+    pub fn shutdown(&self, wait: std::time::Duration) -> bool {
+        let ended = self.pool.shutdown(wait);
+        if !ended {
+            tracing::warn!(?wait, "worker jobs still running at shutdown");
+        }
+        ended
     }
 
     /// A session for a new connection; its first message (the root's FileList) is queued.

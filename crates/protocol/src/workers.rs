@@ -8,12 +8,26 @@
 //! iterators go to rayon's global pool and the job's thread only waits.
 
 use std::sync::mpsc;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
 
 type Job = Box<dyn FnOnce() + Send + 'static>;
 
 pub(crate) struct Workers {
     sender: Mutex<Option<mpsc::Sender<Job>>>,
+    /// Workers still running, and a signal for each one that ends.
+    running: Arc<(Mutex<usize>, Condvar)>,
+}
+
+/// Counts its worker out when the thread ends, however it ends.
+struct Running(Arc<(Mutex<usize>, Condvar)>);
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        let (count, ended) = &*self.0;
+        *count.lock().unwrap_or_else(|p| p.into_inner()) -= 1;
+        ended.notify_all();
+    }
 }
 
 impl Workers {
@@ -21,24 +35,52 @@ impl Workers {
     pub(crate) fn new(count: usize) -> std::io::Result<Workers> {
         let (sender, receiver) = mpsc::channel::<Job>();
         let receiver = Arc::new(Mutex::new(receiver));
+        let running = Arc::new((Mutex::new(0usize), Condvar::new()));
         for index in 0..count.max(1) {
             let receiver = Arc::clone(&receiver);
-            std::thread::Builder::new().name(format!("cvol-worker-{index}")).spawn(move || {
-                loop {
-                    let job = {
-                        let receiver = receiver.lock().unwrap_or_else(|p| p.into_inner());
-                        receiver.recv()
-                    };
-                    let Ok(job) = job else { return };
-                    // A panicking job must not take the worker with it; the session it served has
-                    // reported nothing, but every other session goes on.
-                    if std::panic::catch_unwind(std::panic::AssertUnwindSafe(job)).is_err() {
-                        tracing::error!("a worker job panicked");
+            *running.0.lock().unwrap_or_else(|p| p.into_inner()) += 1;
+            let counted = Running(Arc::clone(&running));
+            let started =
+                std::thread::Builder::new().name(format!("cvol-worker-{index}")).spawn(move || {
+                    let _counted = counted;
+                    loop {
+                        let job = {
+                            let receiver = receiver.lock().unwrap_or_else(|p| p.into_inner());
+                            receiver.recv()
+                        };
+                        let Ok(job) = job else { return };
+                        // A panicking job must not take the worker with it; the session it served has
+                        // reported nothing, but every other session goes on.
+                        if std::panic::catch_unwind(std::panic::AssertUnwindSafe(job)).is_err() {
+                            tracing::error!("a worker job panicked");
+                        }
                     }
-                }
-            })?;
+                });
+            // A thread that did not start dropped its closure, and with it its count.
+            started?;
         }
-        Ok(Workers { sender: Mutex::new(Some(sender)) })
+        Ok(Workers { sender: Mutex::new(Some(sender)), running })
+    }
+
+    /// Closes the queue and waits up to `wait` for every worker to end; jobs already queued
+    /// still run (a closed session's jobs return at once). True when all ended in time.
+    ///
+    /// A host calls this before its process exits: exiting runs the C and C++ libraries'
+    /// exit handlers (Mesa's and LLVM's among them) while a worker may still be inside the
+    /// renderer, which can corrupt the heap.
+    pub(crate) fn shutdown(&self, wait: Duration) -> bool {
+        self.sender.lock().unwrap_or_else(|p| p.into_inner()).take();
+        let deadline = Instant::now() + wait;
+        let (count, ended) = &*self.running;
+        let mut left = count.lock().unwrap_or_else(|p| p.into_inner());
+        while *left > 0 {
+            let now = Instant::now();
+            if now >= deadline {
+                return false;
+            }
+            left = ended.wait_timeout(left, deadline - now).unwrap_or_else(|p| p.into_inner()).0;
+        }
+        true
     }
 
     pub(crate) fn spawn(&self, job: impl FnOnce() + Send + 'static) {
@@ -53,5 +95,46 @@ impl Drop for Workers {
     fn drop(&mut self) {
         // Closing the queue ends every worker once it finishes its job.
         self.sender.lock().unwrap_or_else(|p| p.into_inner()).take();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    #[test]
+    fn shutdown_waits_for_queued_jobs_and_refuses_new_ones() {
+        let workers = Workers::new(2).unwrap();
+        let done = Arc::new(AtomicUsize::new(0));
+        for _ in 0..6 {
+            let done = Arc::clone(&done);
+            workers.spawn(move || {
+                std::thread::sleep(Duration::from_millis(50));
+                done.fetch_add(1, Ordering::SeqCst);
+            });
+        }
+        assert!(workers.shutdown(Duration::from_secs(10)));
+        assert_eq!(done.load(Ordering::SeqCst), 6, "every queued job ran before the end");
+        let late = Arc::clone(&done);
+        workers.spawn(move || {
+            late.fetch_add(1, Ordering::SeqCst);
+        });
+        std::thread::sleep(Duration::from_millis(50));
+        assert_eq!(done.load(Ordering::SeqCst), 6, "nothing runs after shutdown");
+    }
+
+    #[test]
+    fn shutdown_gives_up_after_its_wait() {
+        let workers = Workers::new(1).unwrap();
+        let (release, blocked) = mpsc::channel::<()>();
+        workers.spawn(move || {
+            let _ = blocked.recv();
+        });
+        let started = Instant::now();
+        assert!(!workers.shutdown(Duration::from_millis(100)));
+        assert!(started.elapsed() >= Duration::from_millis(100));
+        release.send(()).unwrap();
+        assert!(workers.shutdown(Duration::from_secs(10)), "the worker ends once its job does");
     }
 }

@@ -4,9 +4,10 @@
 //! textures so consecutive frames of the same volume upload nothing.
 //!
 //! The volume is an `R32Float` 3-D texture. Where the device can filter it (lavapipe can), it
-//! holds the values with NaN zeroed beside an `R8` NaN mask, and a sample is one filtered fetch
-//! (two more in blocks that hold a NaN); elsewhere (GL) the eight corners are loaded one by one.
-//! Per 8³ block the shader gets what lets it skip: for composite frames the Chebyshev distance
+//! holds the values with NaN zeroed beside an `R8` NaN mask, and a sample is three fetches (the
+//! nearest mask texel, the filtered mask and the filtered value); elsewhere (GL) the eight
+//! corners are loaded one by one. Composite and MIP frames have a pipeline each. Per 4³ block
+//! the shader gets what lets it skip: for composite frames the Chebyshev distance
 //! to the nearest block the transfer function can show, for MIP the block's maximum. The
 //! transfer function travels as a lookup table of colour and (step-corrected) opacity sampled at
 //! [`LUT_ENTRIES`] values between its first and last point, interpolated linearly in the shader.
@@ -24,8 +25,11 @@ use crate::volume::LevelVolume;
 
 /// Entries of the transfer-function lookup table.
 pub const LUT_ENTRIES: usize = 1024;
-/// Edge of an empty-space-skipping block, in texels. Keep in sync with raycast.wgsl.
-pub const SKIP_BLOCK: usize = 8;
+/// Edge of an empty-space-skipping block, in texels (the shader's `SKIP_BLOCK`). 4 makes the
+/// benchmark's threshold frame 15–20 % faster than 8 and 16 a third slower; smaller blocks
+/// cost memory (two floats per block) and time when the transfer function changes (the
+/// distance field is recomputed).
+pub const SKIP_BLOCK: usize = 4;
 
 /// Keep in sync with `Params` in raycast.wgsl: 14 rows of 16 bytes.
 #[repr(C)]
@@ -59,9 +63,6 @@ pub struct BlockRanges {
     pub min: Vec<f32>,
     /// Largest finite value per block (-Inf when none).
     pub max: Vec<f32>,
-    /// True for a block whose texels (apron included) hold a NaN: only there does a sample
-    /// need the NaN rule; elsewhere one filtered fetch is the whole sample.
-    pub has_nan: Vec<bool>,
 }
 
 impl BlockRanges {
@@ -70,37 +71,48 @@ impl BlockRanges {
         use rayon::prelude::*;
         let (nz, ny, nx) = values.dim();
         let grid = [nx.div_ceil(SKIP_BLOCK), ny.div_ceil(SKIP_BLOCK), nz.div_ceil(SKIP_BLOCK)];
+        let standard = values.as_standard_layout();
+        let data = standard.as_slice().expect("standard layout");
+        // The texels a block's samples can read: the block and one texel either side.
         let span = |block: usize, extent: usize| {
             block * SKIP_BLOCK - (block > 0) as usize..((block + 1) * SKIP_BLOCK + 1).min(extent)
         };
-        let ranges: Vec<(f32, f32, bool)> = (0..grid[0] * grid[1] * grid[2])
+        // `f32::min` and `max` return the other operand for NaN, so NaN is left out.
+        let widen = |(low, high): (f32, f32), (a, b): (f32, f32)| (low.min(a), high.max(b));
+        const EMPTY: (f32, f32) = (f32::INFINITY, f32::NEG_INFINITY);
+        // One layer of blocks per task. Each plane it spans is reduced along x (contiguous
+        // rows) into per-row block windows, those along y into the layer: every voxel is read
+        // about (6/4)² times, row by row, instead of (6/4)³ times in small scattered runs.
+        let layers: Vec<Vec<(f32, f32)>> = (0..grid[2])
             .into_par_iter()
-            .map(|index| {
-                let (bx, by, bz) =
-                    (index % grid[0], (index / grid[0]) % grid[1], index / (grid[0] * grid[1]));
-                let (mut low, mut high) = (f32::INFINITY, f32::NEG_INFINITY);
-                let mut nan = false;
+            .map(|bz| {
+                let mut layer = vec![EMPTY; grid[0] * grid[1]];
+                let mut rows = vec![EMPTY; ny * grid[0]];
                 for z in span(bz, nz) {
-                    for y in span(by, ny) {
-                        for x in span(bx, nx) {
-                            let v = values[(z, y, x)];
-                            if v.is_nan() {
-                                nan = true;
-                            } else {
-                                low = low.min(v);
-                                high = high.max(v);
+                    for y in 0..ny {
+                        let row = &data[(z * ny + y) * nx..][..nx];
+                        for bx in 0..grid[0] {
+                            rows[y * grid[0] + bx] =
+                                row[span(bx, nx)].iter().fold(EMPTY, |r, &v| widen(r, (v, v)));
+                        }
+                    }
+                    for by in 0..grid[1] {
+                        let cells = &mut layer[by * grid[0]..][..grid[0]];
+                        for y in span(by, ny) {
+                            for (cell, &row) in cells.iter_mut().zip(&rows[y * grid[0]..]) {
+                                *cell = widen(*cell, row);
                             }
                         }
                     }
                 }
-                (low, high, nan)
+                layer
             })
             .collect();
+        let ranges = layers.concat();
         Self {
             grid,
             min: ranges.iter().map(|r| r.0).collect(),
             max: ranges.iter().map(|r| r.1).collect(),
-            has_nan: ranges.iter().map(|r| r.2).collect(),
         }
     }
 
@@ -126,34 +138,52 @@ impl BlockRanges {
     ///
     /// [`occupancy`]: BlockRanges::occupancy
     pub fn empty_distance(&self, visible: Option<(f64, f64)>) -> Vec<u32> {
-        let [nx, ny, nz] = self.grid.map(|n| n as i64);
-        let mut distance: Vec<u32> = self
-            .occupancy(visible)
-            .into_iter()
-            .map(|occupied| if occupied == 1 { 0 } else { FAR })
-            .collect();
-        let index = |x: i64, y: i64, z: i64| ((z * ny + y) * nx + x) as usize;
-        let mut pass = |order: &mut dyn Iterator<Item = (i64, i64, i64)>, sign: i64| {
-            for (x, y, z) in order {
-                let mut best = distance[index(x, y, z)];
-                // The 13 neighbours already visited in this raster order.
-                for (dx, dy, dz) in CAUSAL {
-                    let (px, py, pz) = (x + sign * dx, y + sign * dy, z + sign * dz);
-                    if (0..nx).contains(&px) && (0..ny).contains(&py) && (0..nz).contains(&pz) {
-                        best = best.min(distance[index(px, py, pz)].saturating_add(1));
-                    }
-                }
-                distance[index(x, y, z)] = best.min(FAR);
+        let [nx, ny, nz] = self.grid;
+        // The grid with a border of FAR on every side, so that no neighbour needs a bounds
+        // check: with the 128³ blocks of a 512³ volume this runs on every new transfer function.
+        let (px, py) = (nx + 2, ny + 2);
+        let padded = |x: usize, y: usize, z: usize| ((z + 1) * py + y + 1) * px + x + 1;
+        let mut distance = vec![FAR; px * py * (nz + 2)];
+        for (index, &occupied) in self.occupancy(visible).iter().enumerate() {
+            if occupied == 1 {
+                let (x, y, z) = (index % nx, (index / nx) % ny, index / (nx * ny));
+                distance[padded(x, y, z)] = 0;
             }
+        }
+        // Every causal neighbour precedes a cell in raster order: a negative offset.
+        let offsets: Vec<usize> = CAUSAL
+            .iter()
+            .map(|&(dx, dy, dz)| (-((dz * py as i64 + dy) * px as i64 + dx)) as usize)
+            .collect();
+        let relax = |distance: &mut Vec<u32>, cell: usize, forward: bool| {
+            let mut best = distance[cell];
+            for &offset in &offsets {
+                let neighbour = if forward { cell - offset } else { cell + offset };
+                best = best.min(distance[neighbour] + 1);
+            }
+            distance[cell] = best.min(FAR);
         };
-        let forward =
-            (0..nz).flat_map(|z| (0..ny).flat_map(move |y| (0..nx).map(move |x| (x, y, z))));
-        pass(&mut forward.collect::<Vec<_>>().into_iter(), 1);
-        let backward = (0..nz)
-            .rev()
-            .flat_map(|z| (0..ny).rev().flat_map(move |y| (0..nx).rev().map(move |x| (x, y, z))));
-        pass(&mut backward.collect::<Vec<_>>().into_iter(), -1);
-        distance
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    relax(&mut distance, padded(x, y, z), true);
+                }
+            }
+        }
+        for z in (0..nz).rev() {
+            for y in (0..ny).rev() {
+                for x in (0..nx).rev() {
+                    relax(&mut distance, padded(x, y, z), false);
+                }
+            }
+        }
+        let mut unpadded = Vec::with_capacity(nx * ny * nz);
+        for z in 0..nz {
+            for y in 0..ny {
+                unpadded.extend_from_slice(&distance[padded(0, y, z)..][..nx]);
+            }
+        }
+        unpadded
     }
 }
 
@@ -206,7 +236,8 @@ struct CachedVolume {
 pub struct GpuRenderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
-    pipeline: wgpu::ComputePipeline,
+    composite: wgpu::ComputePipeline,
+    mip: wgpu::ComputePipeline,
     layout: wgpu::BindGroupLayout,
     sampler: wgpu::Sampler,
     /// True when volumes are sampled with hardware filtering (see raycast.wgsl).
@@ -215,9 +246,23 @@ pub struct GpuRenderer {
     pub adapter: String,
     cache: Mutex<TextureCache>,
     /// One frame at a time: the device is shared, frames are short, and queueing them keeps
-    /// peak GPU memory at one frame's buffers.
-    frame_lock: Mutex<()>,
+    /// peak GPU memory at one frame's buffers. The lock holds what the next frame may reuse.
+    frame_lock: Mutex<FrameBuffers>,
 }
+
+/// Buffers of the last frame that the next one can reuse: on software renderers creating
+/// them costs several milliseconds a frame.
+#[derive(Default)]
+struct FrameBuffers {
+    /// The pixel storage and readback buffers, for frames of this many bytes.
+    pixels: Option<(u64, wgpu::Buffer, wgpu::Buffer)>,
+    /// The per-block skip words of a cached volume, for this mode and transfer function.
+    blocks: Option<(BlocksKey, wgpu::Buffer)>,
+}
+
+/// What the skip words depend on: the volume, the mode and (by its bits) the value range the
+/// transfer function shows (composite) or the largest value it draws transparent (MIP).
+type BlocksKey = (VolumeKey, RenderMode, [u64; 2]);
 
 struct TextureCache {
     volumes: HashMap<VolumeKey, CachedVolume>,
@@ -315,13 +360,7 @@ impl GpuRenderer {
         })?;
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("raycast.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(if filtered {
-                include_str!("raycast.wgsl")
-                    .replace("const FILTERED: bool = false;", "const FILTERED: bool = true;")
-                    .into()
-            } else {
-                include_str!("raycast.wgsl").into()
-            }),
+            source: wgpu::ShaderSource::Wgsl(include_str!("raycast.wgsl").into()),
         });
         let entry = |binding: u32, ty: wgpu::BindingType| wgpu::BindGroupLayoutEntry {
             binding,
@@ -379,14 +418,24 @@ impl GpuRenderer {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("raycast"),
-            layout: Some(&pipeline_layout),
-            module: &shader,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        let pipeline = |mip: bool| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(if mip { "raycast MIP" } else { "raycast composite" }),
+                layout: Some(&pipeline_layout),
+                module: &shader,
+                entry_point: Some("main"),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &[
+                        ("FILTERED", f64::from(u8::from(filtered))),
+                        ("MIP", f64::from(u8::from(mip))),
+                        ("SKIP_BLOCK", SKIP_BLOCK as f64),
+                    ],
+                    ..Default::default()
+                },
+                cache: None,
+            })
+        };
+        let (composite, mip) = (pipeline(false), pipeline(true));
         let filter = if filtered { wgpu::FilterMode::Linear } else { wgpu::FilterMode::Nearest };
         let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
             label: Some("trilinear"),
@@ -400,7 +449,8 @@ impl GpuRenderer {
         Ok(GpuRenderer {
             device,
             queue,
-            pipeline,
+            composite,
+            mip,
             layout,
             sampler,
             filtered,
@@ -411,7 +461,7 @@ impl GpuRenderer {
                 budget: texture_budget,
                 clock: 0,
             }),
-            frame_lock: Mutex::new(()),
+            frame_lock: Mutex::new(FrameBuffers::default()),
         })
     }
 
@@ -607,7 +657,7 @@ impl GpuRenderer {
         skip_empty: bool,
         must_be_cached: bool,
     ) -> Result<(Frame, Timings)> {
-        let _frame = self.frame_lock.lock().unwrap_or_else(|p| p.into_inner());
+        let mut reusable = self.frame_lock.lock().unwrap_or_else(|p| p.into_inner());
         let (texture, mask, ranges, upload) = self.volume_texture(volume, key, must_be_cached)?;
         let started = Instant::now();
         let mut params = self.params(scene, volume);
@@ -621,22 +671,30 @@ impl GpuRenderer {
             ranges.grid[2] as u32,
             transparent_up_to.to_bits(),
         ];
-        // Two words per block: what skipping needs (see `blocks` in raycast.wgsl), then 1 where
-        // the block holds a NaN.
-        let skip_words: Vec<u32> = match scene.mode {
-            RenderMode::Composite => ranges.empty_distance(visible),
-            RenderMode::Mip => ranges.max.iter().map(|m| m.to_bits()).collect(),
+        // What skipping needs per block (see `blocks` in raycast.wgsl), kept for the next frame
+        // of the same cached volume and transfer function.
+        let threshold_bits = match (scene.mode, visible) {
+            (RenderMode::Composite, Some((low, high))) => [low.to_bits(), high.to_bits()],
+            (RenderMode::Composite, None) => [u64::MAX; 2],
+            (RenderMode::Mip, _) => [u64::from(transparent_up_to.to_bits()), 0],
         };
-        let block_data: Vec<u32> = skip_words
-            .iter()
-            .zip(&ranges.has_nan)
-            .flat_map(|(&word, &nan)| [word, u32::from(nan)])
-            .collect();
-        let occupancy = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("blocks"),
-            contents: bytemuck::cast_slice(&block_data),
-            usage: wgpu::BufferUsages::STORAGE,
-        });
+        let blocks_key = key.map(|key| (key, scene.mode, threshold_bits));
+        let blocks = match &reusable.blocks {
+            Some((kept, buffer)) if Some(*kept) == blocks_key => buffer.clone(),
+            _ => {
+                let words: Vec<u32> = match scene.mode {
+                    RenderMode::Composite => ranges.empty_distance(visible),
+                    RenderMode::Mip => ranges.max.iter().map(|m| m.to_bits()).collect(),
+                };
+                let buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("blocks"),
+                    contents: bytemuck::cast_slice(&words),
+                    usage: wgpu::BufferUsages::STORAGE,
+                });
+                reusable.blocks = blocks_key.map(|key| (key, buffer.clone()));
+                buffer
+            }
+        };
         let uniform = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("params"),
             contents: bytemuck::bytes_of(&params),
@@ -648,18 +706,28 @@ impl GpuRenderer {
             usage: wgpu::BufferUsages::STORAGE,
         });
         let pixel_bytes = scene.width as u64 * scene.height as u64 * 4;
-        let pixels = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("pixels"),
-            size: pixel_bytes,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-            mapped_at_creation: false,
-        });
-        let readback = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback"),
-            size: pixel_bytes,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let (pixels, readback) = match &reusable.pixels {
+            // Every pixel is written by the dispatch, so nothing of the last frame shows.
+            Some((bytes, pixels, readback)) if *bytes == pixel_bytes => {
+                (pixels.clone(), readback.clone())
+            }
+            _ => {
+                let pixels = self.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("pixels"),
+                    size: pixel_bytes,
+                    usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+                    mapped_at_creation: false,
+                });
+                let readback = self.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("readback"),
+                    size: pixel_bytes,
+                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                });
+                reusable.pixels = Some((pixel_bytes, pixels.clone(), readback.clone()));
+                (pixels, readback)
+            }
+        };
         let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
         let mask_view = mask.create_view(&wgpu::TextureViewDescriptor::default());
         let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -673,7 +741,7 @@ impl GpuRenderer {
                 },
                 wgpu::BindGroupEntry { binding: 2, resource: lut.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 3, resource: pixels.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 4, resource: occupancy.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 4, resource: blocks.as_entire_binding() },
                 wgpu::BindGroupEntry {
                     binding: 5,
                     resource: wgpu::BindingResource::TextureView(&mask_view),
@@ -692,7 +760,10 @@ impl GpuRenderer {
                 label: Some("raycast"),
                 timestamp_writes: None,
             });
-            pass.set_pipeline(&self.pipeline);
+            pass.set_pipeline(match scene.mode {
+                RenderMode::Composite => &self.composite,
+                RenderMode::Mip => &self.mip,
+            });
             pass.set_bind_group(0, &bind_group, &[]);
             pass.dispatch_workgroups(scene.width.div_ceil(8), scene.height.div_ceil(8), 1);
         }
@@ -811,13 +882,66 @@ mod tests {
     use super::*;
 
     #[test]
-    fn empty_distance_is_the_chebyshev_distance_to_the_nearest_visible_block() {
-        // A 5 × 3 × 4 grid of blocks (40 × 24 × 32 texels) with visible values in two blocks.
-        let mut values = ndarray::Array3::<f32>::zeros((32, 24, 40));
-        values[(3, 20, 37)] = 10.0; // block (4, 2, 0)
-        values[(30, 1, 2)] = 10.0; // block (0, 0, 3)
+    fn block_ranges_cover_each_block_and_its_apron_without_nan() {
+        // Edges that are not multiples of the block, a NaN run, an all-NaN corner and ±Inf.
+        let (nz, ny, nx) = (10, 13, 19);
+        let mut values = ndarray::Array3::from_shape_fn((nz, ny, nx), |(z, y, x)| {
+            ((x * 7 + y * 13 + z * 29) % 17) as f32 - 8.0
+        });
+        for x in 3..9 {
+            values[(4, 5, x)] = f32::NAN;
+        }
+        for z in 8..10 {
+            for y in 0..ny {
+                for x in 16..19 {
+                    values[(z, y, x)] = f32::NAN;
+                }
+            }
+        }
+        values[(0, 0, 0)] = f32::INFINITY;
+        values[(9, 12, 0)] = f32::NEG_INFINITY;
         let ranges = BlockRanges::of(values.view());
-        assert_eq!(ranges.grid, [5, 3, 4]);
+        let grid = [nx.div_ceil(SKIP_BLOCK), ny.div_ceil(SKIP_BLOCK), nz.div_ceil(SKIP_BLOCK)];
+        assert_eq!(ranges.grid, grid);
+        let span = |block: usize, extent: usize| {
+            (block * SKIP_BLOCK).saturating_sub(1)..((block + 1) * SKIP_BLOCK + 1).min(extent)
+        };
+        for bz in 0..grid[2] {
+            for by in 0..grid[1] {
+                for bx in 0..grid[0] {
+                    let (mut low, mut high) = (f32::INFINITY, f32::NEG_INFINITY);
+                    for z in span(bz, nz) {
+                        for y in span(by, ny) {
+                            for x in span(bx, nx) {
+                                let v = values[(z, y, x)];
+                                if !v.is_nan() {
+                                    low = low.min(v);
+                                    high = high.max(v);
+                                }
+                            }
+                        }
+                    }
+                    let index = (bz * grid[1] + by) * grid[0] + bx;
+                    assert_eq!(
+                        (ranges.min[index], ranges.max[index]),
+                        (low, high),
+                        "block ({bx}, {by}, {bz})"
+                    );
+                }
+            }
+        }
+        assert_eq!(ranges.max[0], f32::INFINITY);
+    }
+
+    #[test]
+    fn empty_distance_is_the_chebyshev_distance_to_the_nearest_visible_block() {
+        // A 9 × 7 × 6 grid of blocks with visible values inside two blocks.
+        let b = SKIP_BLOCK;
+        let mut values = ndarray::Array3::<f32>::zeros((6 * b, 7 * b, 9 * b));
+        values[(b / 2, 2 * b + b / 2, 8 * b + b / 2)] = 10.0; // block (8, 2, 0)
+        values[(5 * b + b / 2, b / 2, b / 2)] = 10.0; // block (0, 0, 5)
+        let ranges = BlockRanges::of(values.view());
+        assert_eq!(ranges.grid, [9, 7, 6]);
         let occupancy = ranges.occupancy(Some((5.0, 20.0)));
         let distance = ranges.empty_distance(Some((5.0, 20.0)));
         let [nx, ny, nz] = ranges.grid;

@@ -1,6 +1,13 @@
 // The ray caster: one invocation per pixel. Keep in sync with `gpu::Params` (gpu.rs) and with
 // the semantics of the CPU reference (reference.rs): the same rays, the same NaN rule, the same
 // opacity correction and the same jitter.
+//
+// Written for Mesa's software renderers as much as for GPUs. llvmpipe and lavapipe run eight
+// invocations in the lanes of one vector and execute both sides of every branch under a lane
+// mask, and the body of every loop at least once even when no lane enters it. So the cost of
+// a code path is paid whether or not a lane takes it: composite and MIP are separate pipelines
+// (the `MIP` override), a sample takes one path with no branch around its fetches, and empty
+// space is skipped in a loop of its own, so that a skip costs no sample.
 
 struct Params {
     eye: vec4<f32>,
@@ -18,8 +25,7 @@ struct Params {
     background: vec4<f32>,
     // x: tan(view_angle / 2) or parallel_scale, y: aspect, z: world step, w: unit distance.
     projection: vec4<f32>,
-    // x: value of the first LUT entry, y: of the last, z: mode (0 composite, 1 MIP),
-    // w: 1 for parallel projection.
+    // x: value of the first LUT entry, y: of the last, z: unused, w: 1 for parallel projection.
     lut_range: vec4<f32>,
     // width, height, jitter seed, LUT entries.
     size: vec4<u32>,
@@ -30,23 +36,24 @@ struct Params {
     grid: vec4<u32>,
 };
 
-// Keep in sync with `gpu::SKIP_BLOCK`.
-const SKIP_BLOCK: f32 = 8.0;
-// Set to true by gpu.rs where R32Float textures can be filtered: `volume` then holds the values
-// with NaN replaced by 0 (±Inf by ±FLT_MAX), `mask` 1 where the value is not NaN, and one
-// filtered fetch of each gives the renormalised trilinear mean of the non-NaN corners. Where
-// filtering is not available the eight corners are loaded one by one. Both give the same result.
-const FILTERED: bool = false;
+// Edge of an empty-space-skipping block in texels, set from `gpu::SKIP_BLOCK`.
+override SKIP_BLOCK: f32 = 4.0;
+// Set by gpu.rs where R32Float textures can be filtered: `volume` then holds the values with NaN
+// replaced by 0 (±Inf by ±FLT_MAX), `mask` 1 where the value is not NaN, and one filtered fetch
+// of each gives the renormalised trilinear mean of the non-NaN corners. Where filtering is not
+// available the eight corners are loaded one by one. Both give the same result.
+override FILTERED: bool = false;
+// Set by gpu.rs for maximum-intensity frames; composite (front to back) otherwise.
+override MIP: bool = false;
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var volume: texture_3d<f32>;
 @group(0) @binding(2) var<storage, read> lut: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> pixels: array<u32>;
-// Two words per block. First, for composite frames: its Chebyshev distance in blocks to the
-// nearest block where some sample can have a non-zero opacity (0: this block may be visible),
-// see `BlockRanges::empty_distance`; for MIP: the bits of the block's largest finite value
-// (apron included; -inf when it has none). Second: 1 when the block (apron included) holds a
-// NaN, so that its samples need the NaN rule.
+// One word per block. For composite frames: its Chebyshev distance in blocks to the nearest
+// block where some sample can have a non-zero opacity (0: this block may be visible), see
+// `BlockRanges::empty_distance`; for MIP: the bits of the block's largest finite value (apron
+// included; -inf when it has none).
 @group(0) @binding(4) var<storage, read> blocks: array<u32>;
 @group(0) @binding(5) var mask: texture_3d<f32>;
 @group(0) @binding(6) var trilinear: sampler;
@@ -56,64 +63,63 @@ fn is_nan(v: f32) -> bool {
     return (bitcast<u32>(v) & 0x7fffffffu) > 0x7f800000u;
 }
 
-fn texel(x: u32, y: u32, z: u32) -> f32 {
-    return textureLoad(volume, vec3<i32>(i32(x), i32(y), i32(z)), 0).r;
-}
-
 // Continuous texel index of a world point (texel centres at integers).
 fn local_index(world: vec3<f32>) -> vec3<f32> {
     let f = params.factors.xyz;
     return (world / params.spacing.xyz - (f - vec3<f32>(1.0)) * 0.5) / f - params.origin.xyz;
 }
 
-// x: the sample, y: 1 when valid (0 for NaN). `clean`: no texel it can read is NaN.
-fn sample_at(world: vec3<f32>, clean: bool) -> vec2<f32> {
+// x: the sample, y: 1 when valid (0 for NaN): the trilinear mean of the non-NaN corners with a
+// non-zero weight, or invalid when the nearest corner is NaN.
+fn sample_at(world: vec3<f32>) -> vec2<f32> {
     let u = local_index(world);
     let last = vec3<f32>(params.dims.xyz) - vec3<f32>(1.0);
     let position = clamp(u, vec3<f32>(0.0), last);
-    if (FILTERED && clean) {
-        // The NaN rule changes nothing where there is no NaN: one filtered fetch.
-        let coordinate = (position + vec3<f32>(0.5)) / vec3<f32>(params.dims.xyz);
-        return vec2<f32>(textureSampleLevel(volume, trilinear, coordinate, 0.0).r, 1.0);
-    }
     if (FILTERED) {
-        // Round half up, as the loop below picks `high` when the weight is 0.5.
+        // Round half up, as the corner selection below picks the upper corner at weight 0.5.
         let nearest = vec3<i32>(floor(position + vec3<f32>(0.5)));
-        if (textureLoad(mask, nearest, 0).r < 0.5) {
-            return vec2<f32>(0.0, 0.0);
-        }
         let coordinate = (position + vec3<f32>(0.5)) / vec3<f32>(params.dims.xyz);
+        let valid = textureLoad(mask, nearest, 0).r;
         let weight = textureSampleLevel(mask, trilinear, coordinate, 0.0).r;
         let sum = textureSampleLevel(volume, trilinear, coordinate, 0.0).r;
-        if (weight > 0.0) {
-            return vec2<f32>(sum / weight, 1.0);
+        if (valid < 0.5 || weight <= 0.0) {
+            return vec2<f32>(0.0, 0.0);
         }
-        return vec2<f32>(0.0, 0.0);
+        return vec2<f32>(sum / weight, 1.0);
     }
-    let low = vec3<u32>(floor(position));
-    let high = min(low + vec3<u32>(1u), params.dims.xyz - vec3<u32>(1u));
+    let low = vec3<i32>(floor(position));
+    let high = min(low + vec3<i32>(1), vec3<i32>(params.dims.xyz) - vec3<i32>(1));
     let w = position - floor(position);
-    let nearest = select(low, high, w >= vec3<f32>(0.5));
-    if (is_nan(texel(nearest.x, nearest.y, nearest.z))) {
-        return vec2<f32>(0.0, 0.0);
-    }
+    let values = array<f32, 8>(
+        textureLoad(volume, vec3<i32>(low.x, low.y, low.z), 0).r,
+        textureLoad(volume, vec3<i32>(high.x, low.y, low.z), 0).r,
+        textureLoad(volume, vec3<i32>(low.x, high.y, low.z), 0).r,
+        textureLoad(volume, vec3<i32>(high.x, high.y, low.z), 0).r,
+        textureLoad(volume, vec3<i32>(low.x, low.y, high.z), 0).r,
+        textureLoad(volume, vec3<i32>(high.x, low.y, high.z), 0).r,
+        textureLoad(volume, vec3<i32>(low.x, high.y, high.z), 0).r,
+        textureLoad(volume, vec3<i32>(high.x, high.y, high.z), 0).r,
+    );
+    let v = vec3<f32>(1.0) - w;
+    let weights = array<f32, 8>(
+        v.x * v.y * v.z, w.x * v.y * v.z, v.x * w.y * v.z, w.x * w.y * v.z,
+        v.x * v.y * w.z, w.x * v.y * w.z, v.x * w.y * w.z, w.x * w.y * w.z,
+    );
+    // Corner index bits: x 1, y 2, z 4; the nearest picks the upper corner at weight 0.5.
+    let upper = w >= vec3<f32>(0.5);
+    let nearest = u32(upper.x) | (u32(upper.y) << 1u) | (u32(upper.z) << 2u);
     var sum = 0.0;
     var total = 0.0;
     for (var corner = 0u; corner < 8u; corner++) {
-        let pick = vec3<bool>((corner & 1u) != 0u, (corner & 2u) != 0u, (corner & 4u) != 0u);
-        let index = select(low, high, pick);
-        let weights = select(vec3<f32>(1.0) - w, w, pick);
-        let weight = weights.x * weights.y * weights.z;
-        let v = texel(index.x, index.y, index.z);
-        if (weight > 0.0 && !is_nan(v)) {
-            sum += weight * v;
-            total += weight;
-        }
+        // A corner of weight 0 is left out even when NaN (0 · NaN would spread).
+        let counted = weights[corner] > 0.0 && !is_nan(values[corner]);
+        sum += select(0.0, weights[corner] * values[corner], counted);
+        total += select(0.0, weights[corner], counted);
     }
-    if (total > 0.0) {
-        return vec2<f32>(sum / total, 1.0);
+    if (is_nan(values[nearest]) || total <= 0.0) {
+        return vec2<f32>(0.0, 0.0);
     }
-    return vec2<f32>(0.0, 0.0);
+    return vec2<f32>(sum / total, 1.0);
 }
 
 // rgb: colour, a: opacity (over one step for composite frames, see `gpu::lookup_table`);
@@ -150,9 +156,9 @@ fn block_of(index_origin: vec3<f32>, index_direction: vec3<f32>, t: f32) -> vec3
     return vec3<u32>(floor(floor(u) / SKIP_BLOCK));
 }
 
-// Index of the block's first word in `blocks`.
+// Index of the block's word in `blocks`.
 fn block_index(block: vec3<u32>) -> u32 {
-    return 2u * ((block.z * params.grid.y + block.y) * params.grid.x + block.x);
+    return (block.z * params.grid.y + block.y) * params.grid.x + block.x;
 }
 
 // The ray parameter of the first sample (on the grid `t + k · step`) past the cube of blocks
@@ -219,26 +225,30 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
         let index_origin = local_index(origin);
         let index_direction = direction / (params.spacing.xyz * params.factors.xyz);
         let skipping = params.dims.w == 1u;
-        if (params.lut_range.z < 0.5) {
+        if (!MIP) {
             var accumulated = vec3<f32>(0.0);
             var alpha = 0.0;
-            // Early ray termination: what is left behind 99.5 % opacity cannot change a byte
-            // by more than about one level.
-            while (t <= leave && alpha < 0.995) {
+            loop {
                 // Looked up with skipping off too, so that skipping changes nothing but the work.
-                let block = block_of(index_origin, index_direction, t);
-                let index = block_index(block);
-                let clean = blocks[index + 1u] == 0u;
+                var block = block_of(index_origin, index_direction, t);
                 if (skipping) {
-                    let distance = blocks[index];
-                    if (distance > 0u) {
+                    loop {
                         // Every block closer than `distance` is transparent (its value range,
                         // apron included, is outside the opacity ramp).
+                        let distance = blocks[block_index(block)];
+                        if (distance == 0u || t > leave) {
+                            break;
+                        }
                         t = skip_past(block, distance, t, step, index_origin, index_direction);
-                        continue;
+                        block = block_of(index_origin, index_direction, t);
                     }
                 }
-                let s = sample_at(origin + t * direction, clean);
+                // Early ray termination: what is left behind 99.5 % opacity cannot change a
+                // byte by more than about one level.
+                if (t > leave || alpha >= 0.995) {
+                    break;
+                }
+                let s = sample_at(origin + t * direction);
                 if (s.y > 0.5) {
                     // The LUT's opacity is already corrected for the step.
                     let mapped = transfer(s.x);
@@ -253,21 +263,25 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
             var maximum = -3.0e38;
             var found = false;
             let transparent_up_to = bitcast<f32>(params.grid.w);
-            while (t <= leave) {
-                let block = block_of(index_origin, index_direction, t);
-                let index = block_index(block);
-                let clean = blocks[index + 1u] == 0u;
+            loop {
+                var block = block_of(index_origin, index_direction, t);
                 if (skipping) {
-                    // A block none of whose samples can exceed the maximum so far, or the
-                    // largest value drawn transparent, cannot change the pixel.
-                    let largest = bitcast<f32>(blocks[index]);
-                    let floor = select(transparent_up_to, max(maximum, transparent_up_to), found);
-                    if (largest <= floor) {
+                    loop {
+                        // A block none of whose samples can exceed the maximum so far, or the
+                        // largest value drawn transparent, cannot change the pixel.
+                        let largest = bitcast<f32>(blocks[block_index(block)]);
+                        let needed = select(transparent_up_to, max(maximum, transparent_up_to), found);
+                        if (largest > needed || t > leave) {
+                            break;
+                        }
                         t = skip_past(block, 1u, t, step, index_origin, index_direction);
-                        continue;
+                        block = block_of(index_origin, index_direction, t);
                     }
                 }
-                let s = sample_at(origin + t * direction, clean);
+                if (t > leave) {
+                    break;
+                }
+                let s = sample_at(origin + t * direction);
                 if (s.y > 0.5 && (!found || s.x > maximum)) {
                     maximum = s.x;
                     found = true;

@@ -238,3 +238,38 @@ fn skipping_empty_space_gives_the_same_frame() {
         );
     }
 }
+
+/// The renderer keeps the last frame's pixel buffers and skip words for the next frame: a frame
+/// with another transfer function, mode or size must be exactly what a renderer starting afresh
+/// draws (frames without a key reuse nothing of the skip words).
+#[test]
+fn reused_frame_buffers_never_show_the_last_frame() {
+    let Some(gpu) = gpu() else { return };
+    let (_, values) = volumes().remove(2);
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    let key = (9_998, 1, 1, [0, 0, 0], [51, 45, 37]);
+    let camera = cameras()[0].1.clone();
+    // Each threshold below the one before: skip words kept from a higher threshold would skip
+    // what the lower one shows.
+    let threshold = |mode: &str, low: f64| serde_json::json!({"mode": mode, "transfer_function": {"colors": [[0, 1, 1, 1]], "opacity": [[low, 0], [low + 5.0, 0.9]]}});
+    let frames = [
+        threshold("composite", 20.0),
+        threshold("composite", 6.0),
+        threshold("composite", 1.5),
+        threshold("mip", 6.0),
+        threshold("mip", 1.5),
+        threshold("composite", 6.0),
+        serde_json::json!({"mode": "composite", "width": 64, "height": 48}),
+        serde_json::json!({"mode": "composite"}),
+    ];
+    // All keyed frames in a row first: a frame without a key clears the kept skip words.
+    let scenes: Vec<Scene> =
+        frames.iter().map(|extra| scene(camera.clone(), extra.clone())).collect();
+    let reused: Vec<render::Frame> =
+        scenes.iter().map(|scene| gpu.render(scene, &volume, Some(key)).unwrap().0).collect();
+    for ((scene, reused), extra) in scenes.iter().zip(reused).zip(&frames) {
+        let (fresh, _) = gpu.render(scene, &volume, None).unwrap();
+        assert_eq!((reused.width, reused.height), (scene.width, scene.height));
+        assert!(reused == fresh, "{extra}: the frame differs from one drawn afresh");
+    }
+}

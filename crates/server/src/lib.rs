@@ -227,6 +227,7 @@ pub fn serve(options: ServeOptions, ready: impl FnOnce(u16)) -> Result<(), Serve
     for (_, session) in running.handler().connections.drain().map(|(_, c)| c) {
         session.close();
     }
+    service.shutdown(protocol::SHUTDOWN_WAIT);
     tracing::info!("stopped");
     Ok(())
 }
