@@ -214,3 +214,32 @@ fn concurrent_uploads_frames_and_streams_all_finish() {
         session.close();
     }
 }
+
+/// A host exits after `shutdown`: the work already queued finishes first (here a frame and a
+/// stream), nothing runs after it returns, and nothing new starts.
+#[test]
+fn shutdown_returns_once_the_work_under_way_has_ended() {
+    let (_dir, service) = service_with(|config| config.limits.send_window_bytes = 64 << 20);
+    let recorder = Arc::new(Recorder::default());
+    let session = service.open_session(recorder.clone());
+    recorder.wait_for(1);
+    request(&session, serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
+    recorder.wait_for(2);
+    request(&session, serde_json::json!({"type": "Volume", "level": {"xy": 2, "z": 2}, "binary": true}));
+    request(
+        &session,
+        serde_json::json!({
+            "type": "Image", "request_id": 5, "width": 320, "height": 240, "binary": true,
+            "camera": {"position": [420, -260, 300], "focal_point": [75, 70, 35], "view_up": [0, 0, 1], "view_angle": 30},
+            "transfer_function": {"colors": [[2, 0, 0, 1], [20, 1, 1, 1]], "opacity": [[2.5, 0], [20, 0.8]]}
+        }),
+    );
+    assert!(service.shutdown(protocol::SHUTDOWN_WAIT), "the workers ended in time");
+    let at_shutdown = recorder.count();
+    assert_eq!(recorder.settle(), at_shutdown, "nothing was sent after shutdown returned");
+    let kinds = recorder.kinds();
+    assert!(kinds.iter().any(|k| k == "Image"), "the queued frame was drawn: {kinds:?}");
+    assert!(kinds.iter().any(|k| k == "VolumeDone"), "the queued stream ended: {kinds:?}");
+    request(&session, serde_json::json!({"type": "FileList"}));
+    assert_eq!(recorder.settle(), at_shutdown, "a request after shutdown starts nothing");
+}
