@@ -31,7 +31,7 @@ pub const LUT_ENTRIES: usize = 1024;
 /// distance field is recomputed).
 pub const SKIP_BLOCK: usize = 4;
 
-/// Keep in sync with `Params` in raycast.wgsl: 14 rows of 16 bytes.
+/// Keep in sync with `Params` in raycast.wgsl: 15 rows of 16 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 struct Params {
@@ -81,8 +81,8 @@ impl BlockRanges {
         let widen = |(low, high): (f32, f32), (a, b): (f32, f32)| (low.min(a), high.max(b));
         const EMPTY: (f32, f32) = (f32::INFINITY, f32::NEG_INFINITY);
         // One layer of blocks per task. Each plane it spans is reduced along x (contiguous
-        // rows) into per-row block windows, those along y into the layer: every voxel is read
-        // about (6/4)² times, row by row, instead of (6/4)³ times in small scattered runs.
+        // rows) into per-row block windows, those along y into the layer: with 4³ blocks every
+        // voxel is read about (6/4)² times, row by row, instead of (6/4)³ times in short runs.
         let layers: Vec<Vec<(f32, f32)>> = (0..grid[2])
             .into_par_iter()
             .map(|bz| {
