@@ -225,7 +225,10 @@ fn shutdown_returns_once_the_work_under_way_has_ended() {
     recorder.wait_for(1);
     request(&session, serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
     recorder.wait_for(2);
-    request(&session, serde_json::json!({"type": "Volume", "level": {"xy": 2, "z": 2}, "binary": true}));
+    request(
+        &session,
+        serde_json::json!({"type": "Volume", "level": {"xy": 2, "z": 2}, "binary": true}),
+    );
     request(
         &session,
         serde_json::json!({
