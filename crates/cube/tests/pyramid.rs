@@ -292,10 +292,11 @@ fn the_cache_stays_within_budget_and_serves_a_cube_larger_than_it() {
     let counters = cache.counters();
     assert!(counters.evictions > 0, "{counters:?}");
     assert!(cache.held_bytes() <= budget);
-    // Recently used bricks are hits.
-    let before = cache.counters().hits;
+    // A brick just read is a hit. (Whether the first read hits depends on which bricks the
+    // threads left in the cache, so only the second is counted.)
     let id = cube::BrickId(0);
     cube.brick(Level::FULL, id, &cache).unwrap();
+    let before = cache.counters().hits;
     cube.brick(Level::FULL, id, &cache).unwrap();
     assert_eq!(cache.counters().hits, before + 1);
 }
