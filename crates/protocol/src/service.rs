@@ -260,6 +260,26 @@ struct LaneState {
     selects_pending: usize,
 }
 
+impl LaneState {
+    /// Removes and returns, in order, the Image requests queued before the next FileSelect.
+    fn take_frames_before_next_select(&mut self) -> Vec<(Box<render::ImageRequest>, bool)> {
+        let mut frames = Vec::new();
+        let mut kept = VecDeque::with_capacity(self.queue.len());
+        let mut past_select = false;
+        for request in self.queue.drain(..) {
+            match request {
+                Request::Image(image, binary) if !past_select => frames.push((image, binary)),
+                other => {
+                    past_select |= matches!(other, Request::FileSelect(_));
+                    kept.push_back(other);
+                }
+            }
+        }
+        self.queue = kept;
+        frames
+    }
+}
+
 #[derive(Default)]
 struct Flow {
     in_transit: usize,
@@ -497,19 +517,25 @@ impl Session {
                     Err(error) => self.send_error(Some(kind.into()), id, error),
                 },
                 Request::FileSelect(select) => {
-                    let result = self.file_select(&select);
-                    let mut state = lock(&self.state);
-                    state.selects_pending -= 1;
-                    match result {
+                    match self.file_select(&select) {
                         Ok((selected, reply)) => {
-                            state.selected = Some(selected);
-                            drop(state);
+                            lock(&self.state).selected = Some(selected);
                             self.send_json(&reply);
                         }
-                        Err(error) => {
-                            drop(state);
-                            self.send_error(Some(kind.into()), id, error);
-                        }
+                        Err(error) => self.send_error(Some(kind.into()), id, error),
+                    }
+                    // Frames asked for behind this FileSelect need nothing more than the
+                    // selection: they go to the frame lane now, in the order they came, instead
+                    // of waiting behind a brick stream queued between them. Under the lock that
+                    // counts the select done, so that no frame asked for later (which goes to
+                    // the frame lane directly once no select is pending) can overtake them:
+                    // the frame lane draws the latest request, and an older one reaching it
+                    // last would replace the newer.
+                    let mut state = lock(&self.state);
+                    state.selects_pending -= 1;
+                    let selected = state.selected.clone();
+                    for (image, binary) in state.take_frames_before_next_select() {
+                        self.queue_image(image, binary, selected.clone());
                     }
                 }
                 Request::Volume(volume) => match self.volume_stream(&volume) {

@@ -246,3 +246,68 @@ fn shutdown_returns_once_the_work_under_way_has_ended() {
     request(&session, serde_json::json!({"type": "FileList"}));
     assert_eq!(recorder.settle(), at_shutdown, "a request after shutdown starts nothing");
 }
+
+/// A frame asked for right behind a FileSelect waits for the select, not for a brick stream
+/// queued between them; and a frame asked for later is the one drawn last. (The frame lane
+/// draws the latest request; before, the early frame reached it only after the stream ended,
+/// replaced the later one and was drawn last: the client was left showing a stale view.)
+#[test]
+fn frames_behind_a_select_are_not_overtaken_by_later_ones() {
+    // A window the first bricks fill: with nothing reported written the stream parks.
+    let (_dir, service) = service(1 << 20);
+    let recorder = Arc::new(Recorder::default());
+    let session = service.open_session(recorder.clone());
+    recorder.wait_for(1);
+    let image = |id: u64| {
+        serde_json::json!({
+            "type": "Image", "request_id": id, "width": 64, "height": 48, "binary": true,
+            "camera": {"position": [420, -260, 300], "focal_point": [75, 70, 35], "view_up": [0, 0, 1], "view_angle": 30},
+            "transfer_function": {"colors": [[2, 0, 0, 1], [20, 1, 1, 1]], "opacity": [[2.5, 0], [20, 0.8]]}
+        })
+    };
+    // All three before the select can finish: the frame queues behind it.
+    request(&session, serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
+    request(
+        &session,
+        serde_json::json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}, "binary": true}),
+    );
+    request(&session, image(1));
+    let image_ids = || -> Vec<u64> {
+        recorder
+            .messages
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|m| m.binary)
+            .filter_map(|m| {
+                let header = protocol::split_binary_frame(&m.bytes).unwrap().0;
+                (header["type"] == "Image").then(|| header["request_id"].as_u64().unwrap())
+            })
+            .collect()
+    };
+    let started = Instant::now();
+    while image_ids().is_empty() {
+        assert!(started.elapsed() < Duration::from_secs(60), "frame 1 waits behind the stream");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(!recorder.kinds().iter().any(|k| k == "VolumeDone"), "the stream is still parked");
+    request(&session, image(2));
+    while image_ids() != [1, 2] {
+        assert!(started.elapsed() < Duration::from_secs(60), "frames so far: {:?}", image_ids());
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // Let the stream finish: nothing it held back may draw an old frame after the new one.
+    let mut reported = 0;
+    while !recorder.kinds().iter().any(|k| k == "VolumeDone") {
+        let lengths: Vec<usize> =
+            recorder.messages.lock().unwrap()[reported..].iter().map(|m| m.bytes.len()).collect();
+        for length in &lengths {
+            session.on_sent(*length, 0);
+        }
+        reported += lengths.len();
+        assert!(started.elapsed() < Duration::from_secs(60), "the stream did not finish");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    recorder.settle();
+    assert_eq!(image_ids(), [1, 2]);
+}
