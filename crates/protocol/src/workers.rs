@@ -67,7 +67,7 @@ impl Workers {
     ///
     /// A host calls this before its process exits: exiting runs the C and C++ libraries'
     /// exit handlers (Mesa's and LLVM's among them) while a worker may still be inside the
-    /// renderer, which can corrupt the heap.
+    /// renderer, which can corrupt the heap. Not from a job: it would wait for itself.
     pub(crate) fn shutdown(&self, wait: Duration) -> bool {
         self.sender.lock().unwrap_or_else(|p| p.into_inner()).take();
         let deadline = Instant::now() + wait;
