@@ -548,6 +548,8 @@ impl Session {
                     Err(error) => self.send_error(Some(kind.into()), id, error),
                 },
                 Request::Image(image, binary) => {
+                    // Only as a fallback: frames queued behind a FileSelect leave the queue
+                    // when it ends (above), so none is normally left here.
                     let selected = lock(&self.state).selected.clone();
                     self.queue_image(image, binary, selected);
                 }

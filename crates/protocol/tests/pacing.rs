@@ -49,6 +49,40 @@ impl Recorder {
         }
     }
 
+    /// The request ids of the Image replies so far, in order.
+    fn image_ids(&self) -> Vec<u64> {
+        self.messages
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|m| m.binary)
+            .filter_map(|m| {
+                let header = protocol::split_binary_frame(&m.bytes).unwrap().0;
+                (header["type"] == "Image").then(|| header["request_id"].as_u64().unwrap())
+            })
+            .collect()
+    }
+
+    /// Plays a host that writes everything it is given, reporting each message written, until
+    /// a VolumeDone has arrived.
+    fn write_until_volume_done(&self, session: &Arc<Session>) {
+        let mut reported = 0;
+        let started = Instant::now();
+        loop {
+            let lengths: Vec<usize> =
+                self.messages.lock().unwrap()[reported..].iter().map(|m| m.bytes.len()).collect();
+            for length in &lengths {
+                session.on_sent(*length, 0);
+            }
+            reported += lengths.len();
+            if self.kinds().iter().any(|k| k == "VolumeDone") {
+                return;
+            }
+            assert!(started.elapsed() < Duration::from_secs(60), "the stream did not finish");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
     /// Waits until no message has arrived for a while.
     fn settle(&self) -> usize {
         let mut last = self.count();
@@ -79,6 +113,15 @@ fn service_with(tweak: impl FnOnce(&mut Config)) -> (tempfile::TempDir, Arc<Serv
     (dir, Service::new(config).unwrap())
 }
 
+/// A binary Image request of the test cube from one three-quarter view.
+fn image_request(id: u64, width: u32, height: u32) -> serde_json::Value {
+    serde_json::json!({
+        "type": "Image", "request_id": id, "width": width, "height": height, "binary": true,
+        "camera": {"position": [420, -260, 300], "focal_point": [75, 70, 35], "view_up": [0, 0, 1], "view_angle": 30},
+        "transfer_function": {"colors": [[2, 0, 0, 1], [20, 1, 1, 1]], "opacity": [[2.5, 0], [20, 0.8]]}
+    })
+}
+
 fn request(session: &Arc<Session>, json: serde_json::Value) {
     session.on_message(json.to_string().as_bytes(), false);
 }
@@ -105,21 +148,7 @@ fn brick_streams_wait_for_the_host_and_lose_nothing() {
         "{in_flight} bytes handed over for a {window}-byte window"
     );
     // The host writes everything it was given; the stream resumes until done.
-    let mut reported = 0;
-    let started = Instant::now();
-    loop {
-        let lengths: Vec<usize> =
-            sink.messages.lock().unwrap()[reported..].iter().map(|m| m.bytes.len()).collect();
-        for length in &lengths {
-            session.on_sent(*length, 0);
-        }
-        reported += lengths.len();
-        if sink.kinds().last().map(String::as_str) == Some("VolumeDone") {
-            break;
-        }
-        assert!(started.elapsed() < Duration::from_secs(60), "the stream did not finish");
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    sink.write_until_volume_done(&session);
     let kinds = sink.kinds();
     assert_eq!(kinds.iter().filter(|k| *k == "Volume").count(), 18, "{kinds:?}");
 }
@@ -174,15 +203,9 @@ fn concurrent_uploads_frames_and_streams_all_finish() {
     for round in 0..4 {
         for (index, (_, session)) in sessions.iter().enumerate() {
             let lod = [1.0, 2.0, 4.0, 8.0][(index + round) % 4];
-            request(
-                session,
-                serde_json::json!({
-                    "type": "Image", "request_id": 100 + round, "width": 96, "height": 72,
-                    "lod_factor": lod, "binary": true,
-                    "camera": {"position": [420, -260, 300], "focal_point": [75, 70, 35], "view_up": [0, 0, 1], "view_angle": 30},
-                    "transfer_function": {"colors": [[2, 0, 0, 1], [20, 1, 1, 1]], "opacity": [[2.5, 0], [20, 0.8]]}
-                }),
-            );
+            let mut image = image_request(100 + round as u64, 96, 72);
+            image["lod_factor"] = lod.into();
+            request(session, image);
         }
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -190,9 +213,7 @@ fn concurrent_uploads_frames_and_streams_all_finish() {
     for (index, (recorder, session)) in sessions.iter().enumerate() {
         loop {
             let kinds = recorder.kinds();
-            let last_image = recorder.messages.lock().unwrap().iter().any(|m| {
-                m.binary && protocol::split_binary_frame(&m.bytes).unwrap().0["request_id"] == 103
-            });
+            let last_image = recorder.image_ids().contains(&103);
             if last_image && kinds.iter().any(|k| k == "VolumeDone") {
                 break;
             }
@@ -229,14 +250,7 @@ fn shutdown_returns_once_the_work_under_way_has_ended() {
         &session,
         serde_json::json!({"type": "Volume", "level": {"xy": 2, "z": 2}, "binary": true}),
     );
-    request(
-        &session,
-        serde_json::json!({
-            "type": "Image", "request_id": 5, "width": 320, "height": 240, "binary": true,
-            "camera": {"position": [420, -260, 300], "focal_point": [75, 70, 35], "view_up": [0, 0, 1], "view_angle": 30},
-            "transfer_function": {"colors": [[2, 0, 0, 1], [20, 1, 1, 1]], "opacity": [[2.5, 0], [20, 0.8]]}
-        }),
-    );
+    request(&session, image_request(5, 320, 240));
     assert!(service.shutdown(protocol::SHUTDOWN_WAIT), "the workers ended in time");
     let at_shutdown = recorder.count();
     assert_eq!(recorder.settle(), at_shutdown, "nothing was sent after shutdown returned");
@@ -258,13 +272,7 @@ fn frames_behind_a_select_are_not_overtaken_by_later_ones() {
     let recorder = Arc::new(Recorder::default());
     let session = service.open_session(recorder.clone());
     recorder.wait_for(1);
-    let image = |id: u64| {
-        serde_json::json!({
-            "type": "Image", "request_id": id, "width": 64, "height": 48, "binary": true,
-            "camera": {"position": [420, -260, 300], "focal_point": [75, 70, 35], "view_up": [0, 0, 1], "view_angle": 30},
-            "transfer_function": {"colors": [[2, 0, 0, 1], [20, 1, 1, 1]], "opacity": [[2.5, 0], [20, 0.8]]}
-        })
-    };
+    let image = |id: u64| image_request(id, 64, 48);
     // All three before the select can finish: the frame queues behind it.
     request(&session, serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
     request(
@@ -272,19 +280,7 @@ fn frames_behind_a_select_are_not_overtaken_by_later_ones() {
         serde_json::json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}, "binary": true}),
     );
     request(&session, image(1));
-    let image_ids = || -> Vec<u64> {
-        recorder
-            .messages
-            .lock()
-            .unwrap()
-            .iter()
-            .filter(|m| m.binary)
-            .filter_map(|m| {
-                let header = protocol::split_binary_frame(&m.bytes).unwrap().0;
-                (header["type"] == "Image").then(|| header["request_id"].as_u64().unwrap())
-            })
-            .collect()
-    };
+    let image_ids = || recorder.image_ids();
     let started = Instant::now();
     while image_ids().is_empty() {
         assert!(started.elapsed() < Duration::from_secs(60), "frame 1 waits behind the stream");
@@ -297,17 +293,7 @@ fn frames_behind_a_select_are_not_overtaken_by_later_ones() {
         std::thread::sleep(Duration::from_millis(5));
     }
     // Let the stream finish: nothing it held back may draw an old frame after the new one.
-    let mut reported = 0;
-    while !recorder.kinds().iter().any(|k| k == "VolumeDone") {
-        let lengths: Vec<usize> =
-            recorder.messages.lock().unwrap()[reported..].iter().map(|m| m.bytes.len()).collect();
-        for length in &lengths {
-            session.on_sent(*length, 0);
-        }
-        reported += lengths.len();
-        assert!(started.elapsed() < Duration::from_secs(60), "the stream did not finish");
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    recorder.write_until_volume_done(&session);
     recorder.settle();
     assert_eq!(image_ids(), [1, 2]);
 }
