@@ -83,6 +83,10 @@ enum Command {
         /// Worker threads (0: one per core).
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// Memory the host may use, MiB; the brick cache and the renderer's textures are sized
+        /// from it. Default: the memory limit of the host's cgroup, if it has one.
+        #[arg(long)]
+        memory_mb: Option<u64>,
     },
     /// Benchmarks that print figures and write CSV.
     Bench {
@@ -122,7 +126,13 @@ fn run(cli: Cli) -> Result<()> {
                 .with_context(|| format!("--size {size:?} is not WIDTHxHEIGHT"))?;
             render_command::run(&file, request.as_deref(), &out, (width, height))
         }
-        Command::Serve { dir, host, port, threads } => serve(dir, host, port, threads),
+        Command::Serve { dir, host, port, threads, memory_mb } => serve(
+            dir,
+            host,
+            port,
+            threads,
+            memory_mb.map(|mib| mib << 20).or_else(cgroup_memory_limit),
+        ),
         Command::Bench { what } => bench::run(what),
     }
 }
@@ -189,7 +199,36 @@ fn demo(out: &std::path::Path) -> Result<()> {
     info::print(&hdf5, false)
 }
 
-fn serve(dir: Option<PathBuf>, host: std::net::IpAddr, port: u16, threads: usize) -> Result<()> {
+/// The memory limit of this process's cgroup (v2 `memory.max`, or v1 `memory.limit_in_bytes`),
+/// when one is set.
+fn cgroup_memory_limit() -> Option<u64> {
+    let membership = std::fs::read_to_string("/proc/self/cgroup").ok()?;
+    for line in membership.lines() {
+        let mut fields = line.splitn(3, ':');
+        let (_, controllers, path) = (fields.next()?, fields.next()?, fields.next()?);
+        let file = match controllers {
+            "" => format!("/sys/fs/cgroup{path}/memory.max"),
+            list if list.split(',').any(|c| c == "memory") => {
+                format!("/sys/fs/cgroup/memory{path}/memory.limit_in_bytes")
+            }
+            _ => continue,
+        };
+        // "max", or v1's "no limit" (a page-rounded i64::MAX), mean none.
+        match std::fs::read_to_string(file).ok()?.trim().parse::<u64>() {
+            Ok(bytes) if bytes < 1 << 60 => return Some(bytes),
+            _ => continue,
+        }
+    }
+    None
+}
+
+fn serve(
+    dir: Option<PathBuf>,
+    host: std::net::IpAddr,
+    port: u16,
+    threads: usize,
+    memory_bytes: Option<u64>,
+) -> Result<()> {
     // Before any thread exists, so that every thread leaves SIGINT/SIGTERM to the server's.
     server::block_stop_signals();
     let demo_dir;
@@ -208,6 +247,15 @@ fn serve(dir: Option<PathBuf>, host: std::net::IpAddr, port: u16, threads: usize
     };
     let mut config = protocol::Config::new(&root);
     config.worker_threads = threads;
+    if let Some(bytes) = memory_bytes {
+        config.fit_memory(bytes);
+        eprintln!(
+            "memory: {} MiB; brick cache {} MiB, volume textures {} MiB",
+            bytes >> 20,
+            config.brick_cache_bytes >> 20,
+            config.gpu_texture_bytes >> 20
+        );
+    }
     let options = server::ServeOptions { config, host, port };
     server::serve(options, |bound| {
         use std::io::Write;

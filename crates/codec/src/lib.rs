@@ -69,8 +69,10 @@ impl BrickShape {
 
     /// A shape read from the wire: every extent at least 1, at most [`MAX_VOXELS`] in all.
     pub fn checked(nx: u32, ny: u32, nz: u32) -> Result<Self> {
-        let voxels = nx as u64 * ny as u64 * nz as u64;
-        if nx == 0 || ny == 0 || nz == 0 || voxels > MAX_VOXELS as u64 {
+        // Checked: three u32 extents can overflow even u64, and a wrapped product that passed
+        // this test would let ZFP write a huge brick into a small buffer.
+        let voxels = (nx as u64).checked_mul(ny as u64).and_then(|xy| xy.checked_mul(nz as u64));
+        if nx == 0 || ny == 0 || nz == 0 || voxels.is_none_or(|v| v > MAX_VOXELS as u64) {
             return Err(CodecError::Malformed(format!(
                 "dimensions {nx}×{ny}×{nz} are empty or larger than {MAX_VOXELS} voxels"
             )));

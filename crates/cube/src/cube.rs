@@ -135,7 +135,14 @@ impl Cube {
         let format = detect_format(path)?;
         let source = match format {
             Format::Fits | Format::FitsGzip => Source::Fits(FitsCube::open(path)?),
-            Format::Hdf5 => Source::Idia(IdiaCube::open(path)?),
+            Format::Hdf5 => {
+                crate::probe::survives(path, || {
+                    if let Ok(idia) = IdiaCube::open(path) {
+                        idia.probe_reads();
+                    }
+                })?;
+                Source::Idia(IdiaCube::open(path)?)
+            }
         };
         let shape = match &source {
             Source::Fits(fits) => fits.shape,

@@ -157,7 +157,10 @@ impl FitsCube {
             if naxis as usize > MAX_AXES {
                 return Err(invalid(path, format!("NAXIS = {naxis} is more than {MAX_AXES}")));
             }
-            let naxes: Vec<usize> = naxes[..naxis as usize].iter().map(|&n| n as usize).collect();
+            let naxes: Vec<usize> = naxes[..naxis as usize]
+                .iter()
+                .map(|&n| usize::try_from(n).unwrap_or(usize::MAX))
+                .collect();
             if naxes.contains(&0) {
                 return Err(invalid(path, format!("HDU {hdu} has an empty axis: {naxes:?}")));
             }
@@ -187,9 +190,17 @@ impl FitsCube {
             ffi::ffghadll(raw, &mut header_start, &mut data_start, &mut data_end, &mut status)
         };
         check(path, status)?;
-        let data_bytes =
-            naxes.iter().product::<usize>() as u64 * (bitpix.unsigned_abs() / 8) as u64;
-        let needed = data_start as u64 + data_bytes;
+        // The header's sizes are outside input: a product that does not fit in 64 bits is a
+        // lie about a file that cannot exist, not something to wrap around.
+        let data_bytes = naxes
+            .iter()
+            .try_fold(u64::from(bitpix.unsigned_abs() / 8), |bytes, &n| {
+                bytes.checked_mul(u64::try_from(n).ok()?)
+            })
+            .ok_or_else(|| {
+                invalid(path, format!("the header's axes {naxes:?} hold more bytes than 2^64"))
+            })?;
+        let needed = u64::try_from(data_start).unwrap_or(0).saturating_add(data_bytes);
         let on_disk = std::fs::metadata(path)
             .map_err(|cause| CubeError::Io { path: path.to_path_buf(), cause })?
             .len();
@@ -266,7 +277,8 @@ impl FitsCube {
         }
         self.spectral_axis = spectral;
         let depth = spectral.map_or(1, |axis| self.naxes[axis]);
-        self.shape = Shape3::new(self.naxes[0], self.naxes[1], depth);
+        self.shape = Shape3::checked(self.naxes[0], self.naxes[1], depth)
+            .map_err(|reason| invalid(&self.path, format!("the header describes {reason}")))?;
         Ok(())
     }
 

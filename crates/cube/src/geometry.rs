@@ -27,9 +27,43 @@ impl Shape3 {
         [self.x, self.y, self.z]
     }
 
-    /// Total number of voxels.
+    /// Total number of voxels. Every shape this crate hands out passed [`Shape3::checked`], so
+    /// the product fits.
     pub const fn voxel_count(self) -> usize {
         self.x * self.y * self.z
+    }
+
+    /// A shape read from outside bytes (a header, a dataset's dimensions), refused unless it is
+    /// one this crate can plan with: no empty axis, no axis longer than [`MAX_AXIS_LENGTH`], at
+    /// most [`MAX_VOXELS`] voxels. Level shapes, brick counts and ids, byte counts and cfitsio's
+    /// `long` coordinates are then all computed without overflow.
+    pub fn checked(x: usize, y: usize, z: usize) -> Result<Shape3, String> {
+        let shape = Shape3::new(x, y, z);
+        if [x, y, z].contains(&0) {
+            return Err(format!("{shape} voxels has an empty axis"));
+        }
+        if let Some(long) = [x, y, z].into_iter().find(|&n| n > MAX_AXIS_LENGTH) {
+            return Err(format!(
+                "{shape} voxels: an axis of {long} is longer than the {MAX_AXIS_LENGTH} served"
+            ));
+        }
+        match x.checked_mul(y).and_then(|xy| xy.checked_mul(z)) {
+            Some(count) if count <= MAX_VOXELS => {}
+            _ => {
+                return Err(format!(
+                    "{shape} voxels is more than the {MAX_VOXELS} a cube may have ({} TiB as \
+                     float32)",
+                    (MAX_VOXELS as u64 * 4) >> 40
+                ))
+            }
+        }
+        // Thin cubes cut into many partial bricks: their ids must still fit a u32.
+        let size = crate::bricks::BRICK_SIZE;
+        let bricks = [x, y, z].iter().map(|&n| n.div_ceil(size) as u128).product::<u128>();
+        if bricks > u32::MAX as u128 {
+            return Err(format!("{shape} voxels makes {bricks} bricks, more than 2^32"));
+        }
+        Ok(shape)
     }
 
     /// The box covering the whole shape.
@@ -48,6 +82,14 @@ impl std::fmt::Display for Shape3 {
         write!(f, "{}×{}×{}", self.x, self.y, self.z)
     }
 }
+
+/// The longest axis a cube may have: 2³¹ − 1 fits cfitsio's and HDF5's signed coordinates and
+/// keeps every power-of-two level factor in a `u32`.
+pub const MAX_AXIS_LENGTH: usize = (1 << 31) - 1;
+
+/// The most voxels a cube may have: 2⁴⁶ (256 TiB of float32), far past any survey cube, small
+/// enough that its byte count fits in 64 bits and its 64³ bricks are numbered by a `u32`.
+pub const MAX_VOXELS: usize = 1 << 46;
 
 /// A half-open box of voxels: `start[i] <= v < end[i]` on each axis, axes in (x, y, z) order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]

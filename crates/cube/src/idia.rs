@@ -70,15 +70,24 @@ impl IdiaCube {
         }
         let mut notes = Vec::new();
         let shape = match rank {
-            2 => Shape3::new(dims[1], dims[0], 1),
-            3 => Shape3::new(dims[2], dims[1], dims[0]),
+            2 => Shape3::checked(dims[1], dims[0], 1),
+            3 => Shape3::checked(dims[2], dims[1], dims[0]),
             _ => {
                 if dims[0] > 1 {
                     notes.push(format!("{} Stokes planes; only the first is served", dims[0]));
                 }
-                Shape3::new(dims[3], dims[2], dims[1])
+                Shape3::checked(dims[3], dims[2], dims[1])
             }
-        };
+        }
+        .map_err(|reason| invalid(path, format!("/0/DATA holds {reason}")))?;
+        // A dataset never written reads as its fill value; a damaged file can declare a huge
+        // one in a few bytes, whose statistics would take hours to compute from nothing.
+        if data.storage_size() == 0 {
+            return Err(invalid(
+                path,
+                format!("/0/DATA declares {shape} voxels but stores none (never written)"),
+            ));
+        }
         let header = read_header(path, &root)?;
         let axes = AxesDescription::from_header(&header, rank.max(3));
         let stored_levels = find_stored_levels(&root, shape);
@@ -94,6 +103,19 @@ impl IdiaCube {
             statistics,
             notes,
         })
+    }
+
+    /// The reads a session makes first — the corner brick of the full cube and of every stored
+    /// level — for the crash probe (`probe.rs`); their results do not matter.
+    pub(crate) fn probe_reads(&self) {
+        let corner = |shape: Shape3| Region {
+            start: [0; 3],
+            end: [shape.x.min(64), shape.y.min(64), shape.z.min(64)],
+        };
+        let _ = self.read_region(Level::FULL, &corner(self.shape));
+        for level in self.stored_levels.keys() {
+            let _ = self.read_region(*level, &corner(level.shape(self.shape)));
+        }
     }
 
     /// The levels this file stores besides the full cube.
@@ -171,9 +193,21 @@ fn find_stored_levels(root: &hdf5::Group, shape: Shape3) -> HashMap<Level, hdf5:
     levels
 }
 
+/// Most elements a statistics dataset may declare: a histogram per Stokes plane is far below
+/// it. A damaged file may declare billions of unwritten elements in a few bytes; those are
+/// ignored instead of read into memory.
+const MAX_STATISTICS_ELEMENTS: usize = 1 << 22;
+
+/// A statistics dataset, when it is small enough to read.
+fn statistics_dataset(group: &hdf5::Group, name: &str) -> Option<hdf5::Dataset> {
+    let dataset = group.dataset(name).ok()?;
+    let elements = dataset.shape().iter().try_fold(1usize, |count, &n| count.checked_mul(n))?;
+    (elements <= MAX_STATISTICS_ELEMENTS).then_some(dataset)
+}
+
 /// The first element of a statistics dataset (the first Stokes plane in 4-D files).
 fn first_value<T: hdf5::H5Type + Copy>(group: &hdf5::Group, name: &str) -> Option<T> {
-    group.dataset(name).ok()?.read_dyn::<T>().ok()?.iter().next().copied()
+    statistics_dataset(group, name)?.read_dyn::<T>().ok()?.iter().next().copied()
 }
 
 fn read_statistics(root: &hdf5::Group) -> Option<Statistics> {
@@ -182,11 +216,17 @@ fn read_statistics(root: &hdf5::Group) -> Option<Statistics> {
     let max = first_value::<f64>(&group, "MAX")?;
     let sum = first_value::<f64>(&group, "SUM")?;
     let sum_sq = first_value::<f64>(&group, "SUM_SQ")?;
-    let non_finite = first_value::<i64>(&group, "NAN_COUNT")?.max(0) as u64;
     let data = root.dataset("DATA").ok()?;
     let dims = data.shape();
-    let per_stokes: usize = if dims.len() == 4 { dims[1..].iter().product() } else { data.size() };
-    let histogram = group.dataset("HISTOGRAM").ok().and_then(|dataset| {
+    // The served shape passed `Shape3::checked`, so these products fit.
+    let per_stokes: usize = match dims.len() {
+        4 => dims[1..].iter().product(),
+        _ => dims.iter().product(),
+    };
+    // A damaged count cannot claim more blanks than there are voxels.
+    let non_finite =
+        (first_value::<i64>(&group, "NAN_COUNT")?.max(0) as u64).min(per_stokes as u64);
+    let histogram = statistics_dataset(&group, "HISTOGRAM").and_then(|dataset| {
         let counts = dataset.read_dyn::<i64>().ok()?;
         let bins = *counts.shape().last()?;
         let counts: Vec<u64> = counts.iter().take(bins).map(|&c| c.max(0) as u64).collect();
@@ -250,6 +290,10 @@ fn read_fixed_string(attribute: &hdf5::Attribute) -> Option<String> {
     use hdf5_sys::h5a::H5Aread;
     let dtype = attribute.dtype().ok()?;
     let size = dtype.size();
+    // FITS strings are at most 68 characters; a damaged file may declare any size.
+    if size > 1 << 16 {
+        return None;
+    }
     let mut buffer = vec![0u8; size];
     // SAFETY: the buffer is exactly the attribute's stored size, read with its own file type.
     let status = hdf5::sync::sync(|| unsafe {

@@ -35,6 +35,7 @@ mod geometry;
 mod header;
 pub mod idia;
 mod level;
+mod probe;
 mod stats;
 pub mod synthetic;
 
@@ -44,7 +45,8 @@ pub use convert::{convert, ConvertOptions, ConvertReport};
 pub use cube::{detect_format, Cube, Format, LevelInfo, STREAMING_SLAB_BYTES};
 pub use error::{CubeError, Result};
 pub use fits::FitsCube;
-pub use geometry::{Region, Shape3};
+pub use geometry::{Region, Shape3, MAX_AXIS_LENGTH, MAX_VOXELS};
 pub use header::{AxesDescription, Axis, Beam, Header, HeaderValue};
 pub use level::{downsample, Level, LevelLadder, SumCount};
+pub use probe::PROBE_WAIT;
 pub use stats::{Histogram, Statistics, StatsAccumulator};

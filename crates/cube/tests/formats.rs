@@ -233,3 +233,132 @@ fn reads_outside_the_cube_and_unknown_levels_are_errors() {
         Err(CubeError::UnknownBrick { .. })
     ));
 }
+
+/// A FITS header (and one block of data) with the given cards after SIMPLE.
+fn header_only_fits(path: &std::path::Path, cards: &[&str]) {
+    let mut block = format!("{:<80}", "SIMPLE  =                    T");
+    for card in cards.iter().chain(&["END"]) {
+        block.push_str(&format!("{card:<80}"));
+    }
+    let mut bytes = format!("{block:<2880}").into_bytes();
+    bytes.resize(5760, 0);
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn headers_claiming_impossible_sizes_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: &[(&str, &[&str], &str)] = &[
+        // The file of the issue: 2^120 voxels of 8 bytes, whose size product used to wrap.
+        (
+            "huge.fits",
+            &[
+                "BITPIX  =                  -64",
+                "NAXIS   =                    3",
+                "NAXIS1  =        1099511627776",
+                "NAXIS2  =        1099511627776",
+                "NAXIS3  =        1099511627776",
+            ],
+            "2^64",
+        ),
+        // Fits in 64 bits of bytes but not in an axis the pyramid can plan.
+        (
+            "long-axis.fits",
+            &[
+                "BITPIX  =                    8",
+                "NAXIS   =                    3",
+                "NAXIS1  =          68719476736",
+                "NAXIS2  =                    1",
+                "NAXIS3  =                    1",
+            ],
+            "truncated",
+        ),
+        // A Stokes axis that is never served still counts towards the bytes.
+        (
+            "stokes.fits",
+            &[
+                "BITPIX  =                  -32",
+                "NAXIS   =                    4",
+                "NAXIS1  =                    8",
+                "NAXIS2  =                    8",
+                "NAXIS3  =                    8",
+                "NAXIS4  =  9223372036854775807",
+            ],
+            "2^64",
+        ),
+    ];
+    for (name, cards, reason) in cases {
+        let path = dir.path().join(name);
+        header_only_fits(&path, cards);
+        assert_refused(&path, reason);
+    }
+}
+
+#[test]
+fn shapes_past_the_limits_are_refused_before_any_plan_is_made() {
+    use cube::{Shape3, MAX_AXIS_LENGTH, MAX_VOXELS};
+    assert!(Shape3::checked(MAX_AXIS_LENGTH + 1, 1, 1).unwrap_err().contains("longer"));
+    assert!(Shape3::checked(1 << 20, 1 << 20, 1 << 20).unwrap_err().contains("more than"));
+    assert!(Shape3::checked(usize::MAX, usize::MAX, 2).is_err());
+    assert!(Shape3::checked(0, 5, 5).unwrap_err().contains("empty"));
+    assert!(Shape3::checked(MAX_AXIS_LENGTH, 1 << 15, 1).unwrap_err().contains("bricks"));
+    let largest = Shape3::checked(MAX_AXIS_LENGTH, 1 << 12, 1).unwrap();
+    assert!(largest.voxel_count() <= MAX_VOXELS);
+    // The largest shape still gets a ladder, levels and brick counts without overflow.
+    let ladder = cube::LevelLadder::for_shape(largest);
+    for level in ladder.levels() {
+        let grid = cube::BrickGrid::new(level.shape(largest));
+        assert!(grid.brick_count() <= u32::MAX as usize);
+    }
+    assert!(cube::BrickGrid::new(ladder.coarsest().shape(largest)).brick_count() == 1);
+}
+
+#[test]
+fn hdf5_datasets_declaring_impossible_sizes_are_refused_or_ignored() {
+    let dir = tempfile::tempdir().unwrap();
+    // Chunked and never written: a few kilobytes on disk that declare 2^60 voxels.
+    let huge = dir.path().join("huge.hdf5");
+    let file = hdf5::File::create(&huge).unwrap();
+    file.create_group("0")
+        .unwrap()
+        .new_dataset::<f32>()
+        .chunk([1, 64, 64])
+        .shape([1usize << 20, 1 << 20, 1 << 20])
+        .create("DATA")
+        .unwrap();
+    drop(file);
+    assert_refused(&huge, "more than");
+
+    let unwritten = dir.path().join("unwritten.hdf5");
+    let file = hdf5::File::create(&unwritten).unwrap();
+    file.create_group("0")
+        .unwrap()
+        .new_dataset::<f32>()
+        .chunk([1, 64, 64])
+        .shape([1usize << 12, 1 << 12, 1 << 12])
+        .create("DATA")
+        .unwrap();
+    drop(file);
+    assert_refused(&unwritten, "stores none");
+
+    // Statistics datasets that declare more elements than any real one are not read.
+    let lying = dir.path().join("lying-statistics.hdf5");
+    let file = hdf5::File::create(&lying).unwrap();
+    let root = file.create_group("0").unwrap();
+    let values = ndarray::Array3::<f32>::from_shape_fn((4, 5, 6), |(z, y, x)| (x + y + z) as f32);
+    root.new_dataset_builder().with_data(&values).create("DATA").unwrap();
+    let statistics = root.create_group("Statistics").unwrap().create_group("XYZ").unwrap();
+    for name in ["MIN", "MAX", "SUM", "SUM_SQ"] {
+        statistics.new_dataset::<f64>().chunk([1024]).shape([1usize << 40]).create(name).unwrap();
+    }
+    statistics
+        .new_dataset::<i64>()
+        .chunk([1024])
+        .shape([1usize << 40])
+        .create("NAN_COUNT")
+        .unwrap();
+    drop(file);
+    let cube = Cube::open(&lying).expect("the cube itself is fine");
+    let stats = cube.statistics().expect("computed from the data instead");
+    assert_eq!(stats.finite_count + stats.nan_count + stats.infinite_count, 120);
+}

@@ -15,6 +15,43 @@ fn milliseconds(duration: std::time::Duration) -> f64 {
     (duration.as_secs_f64() * 1e6).round() / 1e3
 }
 
+/// The level the view needs (`render::choose_level`), or the finest coarser one whose crop the
+/// renderer can hold (texture limits and budget): what is read and uploaded is then bounded
+/// however far the camera zooms into however large a cube. The reply names the level drawn.
+fn level_to_draw(
+    renderer: &GpuRenderer,
+    cube: &Cube,
+    scene: &render::Scene,
+    crop: &Region,
+) -> Result<(Level, Region)> {
+    let ladder = cube.ladder();
+    let (xy, z) = render::choose_level(scene, &ladder.xy, &ladder.z);
+    let wanted = Level::new(xy, z).expect("ladder factors are powers of two");
+    let mut candidates: Vec<Level> = ladder
+        .levels()
+        .into_iter()
+        .filter(|level| level.xy >= wanted.xy && level.z >= wanted.z)
+        .collect();
+    // Finest first: the most voxels, then the smaller XY factor.
+    candidates.sort_by_key(|level| {
+        let voxels = level.region_from_full(crop).shape().voxel_count();
+        (std::cmp::Reverse(voxels), level.xy)
+    });
+    candidates
+        .into_iter()
+        .map(|level| (level, level.region_from_full(crop)))
+        .find(|(_, region)| renderer.can_hold(region.shape().to_array()))
+        .ok_or_else(|| {
+            crate::error::ProtocolError::new(
+                crate::error::ErrorCode::LimitExceeded,
+                format!(
+                    "no level of {} fits the renderer's texture limits for this crop",
+                    cube.path().file_name().unwrap_or_default().to_string_lossy()
+                ),
+            )
+        })
+}
+
 /// Renders `request` from `cube` and builds the reply.
 pub(crate) fn render_reply(
     renderer: &GpuRenderer,
@@ -24,10 +61,9 @@ pub(crate) fn render_reply(
 ) -> Result<Outbound> {
     let shape = cube.shape();
     let scene = request.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
-    let (xy, z) = render::choose_level(&scene, &cube.ladder().xy, &cube.ladder().z);
-    let level = Level::new(xy, z).expect("ladder factors are powers of two");
     let crop = Region::from_crop(scene.crop.map(|v| v as usize));
-    let region = level.region_from_full(&crop);
+    let (level, region) = level_to_draw(renderer, cube, &scene, &crop)?;
+    let (xy, z) = (level.xy, level.z);
     let factors = level.factors().map(|f| f as u32);
     let key = (cube.id(), xy, z, region.start, region.shape().to_array());
     let mut read_ms = 0.0;

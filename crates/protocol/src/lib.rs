@@ -14,7 +14,12 @@
 #![deny(missing_docs)]
 
 mod error;
+#[cfg(test)]
+mod fault_tests;
 mod files;
+#[doc(hidden)]
+pub mod fuzzing;
+mod guard;
 mod image;
 pub mod messages;
 mod service;

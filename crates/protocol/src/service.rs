@@ -22,6 +22,7 @@ use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 
 use crate::error::{ErrorCode, ProtocolError, Result};
 use crate::files::ServedRoot;
+use crate::guard::guarded;
 use crate::messages::{self, Request};
 use crate::workers::Workers;
 
@@ -100,6 +101,16 @@ impl Config {
             limits: Limits::default(),
         }
     }
+
+    /// Sizes the caches for a host that may use `bytes` of memory in all: an eighth for the
+    /// brick cache, an eighth for volume textures (on a software renderer they are host
+    /// memory, and a frame holds the level it reads and its upload copy beside the texture),
+    /// never more than the defaults. The rest is for frames, streams and the renderer itself.
+    pub fn fit_memory(&mut self, bytes: u64) {
+        let share = usize::try_from(bytes / 8).unwrap_or(usize::MAX);
+        self.brick_cache_bytes = self.brick_cache_bytes.min(share);
+        self.gpu_texture_bytes = self.gpu_texture_bytes.min(bytes / 8);
+    }
 }
 
 /// How long a host waits at exit for the jobs under way (see [`Service::shutdown`]): longer
@@ -118,11 +129,43 @@ pub struct Service {
     next_session: AtomicU64,
     open_cubes: usize,
     gpu_texture_bytes: u64,
+    /// Test-only fault injection: the request type whose handler panics.
+    #[cfg(test)]
+    pub(crate) panic_in: Mutex<Option<&'static str>>,
 }
 
 struct OpenCubes {
-    by_path: HashMap<PathBuf, (Arc<Cube>, u64)>,
+    by_path: HashMap<PathBuf, OpenCube>,
     clock: u64,
+}
+
+struct OpenCube {
+    cube: Arc<Cube>,
+    last_used: u64,
+    identity: Option<FileIdentity>,
+}
+
+/// What tells one file from another under the same name: a file replaced (renamed over),
+/// rewritten or truncated since it was opened is opened again, not served from the old handle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct FileIdentity {
+    device: u64,
+    inode: u64,
+    length: u64,
+    modified: Option<std::time::SystemTime>,
+}
+
+impl FileIdentity {
+    fn of(path: &std::path::Path) -> Option<FileIdentity> {
+        use std::os::unix::fs::MetadataExt;
+        let metadata = std::fs::metadata(path).ok()?;
+        Some(FileIdentity {
+            device: metadata.dev(),
+            inode: metadata.ino(),
+            length: metadata.len(),
+            modified: metadata.modified().ok(),
+        })
+    }
 }
 
 fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -143,6 +186,7 @@ impl Service {
         } else {
             config.worker_threads
         };
+        crate::guard::install_panic_log();
         let pool = Workers::new(threads)
             .map_err(|error| ProtocolError::new(ErrorCode::Internal, error.to_string()))?;
         tracing::info!(root = %root.path().display(), threads, "service ready");
@@ -156,6 +200,8 @@ impl Service {
             next_session: AtomicU64::new(1),
             open_cubes: config.open_cubes.max(1),
             gpu_texture_bytes: config.gpu_texture_bytes,
+            #[cfg(test)]
+            panic_in: Mutex::new(None),
         }))
     }
 
@@ -216,25 +262,38 @@ impl Service {
     }
 
     fn open_cube(&self, path: &std::path::Path) -> Result<Arc<Cube>> {
+        let identity = FileIdentity::of(path);
         {
             let mut cubes = lock(&self.cubes);
             cubes.clock += 1;
             let now = cubes.clock;
-            if let Some(entry) = cubes.by_path.get_mut(path) {
-                entry.1 = now;
-                return Ok(Arc::clone(&entry.0));
+            match cubes.by_path.get_mut(path) {
+                Some(entry) if entry.identity == identity => {
+                    entry.last_used = now;
+                    return Ok(Arc::clone(&entry.cube));
+                }
+                Some(_) => {
+                    tracing::info!(file = %path.display(), "the file changed since it was opened; opening it again");
+                    cubes.by_path.remove(path);
+                }
+                None => {}
             }
         }
         // Opened outside the lock: a slow open must not hold up other sessions.
         let cube = Arc::new(Cube::open(path)?);
         let mut cubes = lock(&self.cubes);
-        let now = cubes.clock;
-        let cube = Arc::clone(&cubes.by_path.entry(path.to_path_buf()).or_insert((cube, now)).0);
+        let last_used = cubes.clock;
+        let entry = cubes.by_path.entry(path.to_path_buf()).or_insert(OpenCube {
+            cube,
+            last_used,
+            identity,
+        });
+        let cube = Arc::clone(&entry.cube);
         while cubes.by_path.len() > self.open_cubes {
             let oldest = cubes
                 .by_path
                 .iter()
-                .min_by_key(|(_, (_, used))| *used)
+                .min_by_key(|(_, entry)| entry.last_used)
                 .map(|(path, _)| path.clone())
                 .expect("not empty");
             cubes.by_path.remove(&oldest);
@@ -353,13 +412,18 @@ impl Session {
                 compress: false,
             });
         }
-        match messages::parse(text) {
+        let parsed = guarded("request", || {
+            Ok(messages::parse(text)
+                .map_err(|failure| (failure.request_type, failure.request_id, failure.error)))
+        })
+        .unwrap_or_else(|error| Err((None, None, error)));
+        match parsed {
             Ok(request) => {
                 tracing::debug!(session = self.id, request = request.type_name(), id = ?request.request_id(), "request");
                 self.enqueue(request)
             }
-            Err(failure) => {
-                self.send_error(failure.request_type, failure.request_id, failure.error)
+            Err((request_type, request_id, error)) => {
+                self.send_error(request_type, request_id, error)
             }
         }
     }
@@ -512,12 +576,12 @@ impl Session {
             };
             let (kind, id) = (request.type_name(), request.request_id());
             match request {
-                Request::FileList(list) => match self.file_list(&list) {
+                Request::FileList(list) => match self.handle(kind, || self.file_list(&list)) {
                     Ok(reply) => self.send_json(&reply),
                     Err(error) => self.send_error(Some(kind.into()), id, error),
                 },
                 Request::FileSelect(select) => {
-                    match self.file_select(&select) {
+                    match self.handle(kind, || self.file_select(&select)) {
                         Ok((selected, reply)) => {
                             lock(&self.state).selected = Some(selected);
                             self.send_json(&reply);
@@ -538,15 +602,17 @@ impl Session {
                         self.queue_image(image, binary, selected.clone());
                     }
                 }
-                Request::Volume(volume) => match self.volume_stream(&volume) {
-                    Ok(stream) => {
-                        if let Pumped::Parked = self.pump(stream) {
-                            // The lane stays marked running; `resume_if_room` continues it.
-                            return;
+                Request::Volume(volume) => {
+                    match self.handle(kind, || self.volume_stream(&volume)) {
+                        Ok(stream) => {
+                            if let Pumped::Parked = self.pump(stream) {
+                                // The lane stays marked running; `resume_if_room` continues it.
+                                return;
+                            }
                         }
+                        Err(error) => self.send_error(Some(kind.into()), id, error),
                     }
-                    Err(error) => self.send_error(Some(kind.into()), id, error),
-                },
+                }
                 Request::Image(image, binary) => {
                     // Only as a fallback: frames queued behind a FileSelect leave the queue
                     // when it ends (above), so none is normally left here.
@@ -555,6 +621,18 @@ impl Session {
                 }
             }
         }
+    }
+
+    /// Runs one request's handler (or one step of it) so that a panic inside becomes an
+    /// `internal` Error for that request and the lane goes on (see `guard.rs`).
+    fn handle<T>(&self, request: &str, work: impl FnOnce() -> Result<T>) -> Result<T> {
+        guarded(request, || {
+            #[cfg(test)]
+            if lock(&self.service.panic_in).is_some_and(|target| target == request) {
+                panic!("injected into the {request} handler");
+            }
+            work()
+        })
     }
 
     fn selected(&self, from: Option<Arc<Selected>>) -> Result<Arc<Selected>> {
@@ -658,7 +736,8 @@ impl Session {
             }
             // One brick per thread of the pool the encode runs on (rayon's global pool).
             let batch = rayon::current_num_threads().max(1);
-            if let Err(error) = stream.encode_next(batch, &self.service.bricks) {
+            let encoded = self.handle("Volume", || stream.encode_next(batch, &self.service.bricks));
+            if let Err(error) = encoded {
                 self.send_error(Some("Volume".into()), stream.request_id, error);
                 return Pumped::Done;
             }
@@ -696,7 +775,8 @@ impl Session {
                     }
                 }
             };
-            let result = self.selected(selected).and_then(|selected| {
+            let result = self.handle("Image", || {
+                let selected = self.selected(selected)?;
                 let renderer = self.service.renderer()?;
                 crate::image::render_reply(&renderer, &selected.cube, &request, binary)
             });

@@ -190,6 +190,10 @@ thread_local! {
 }
 
 impl VolumeStream {
+    pub(crate) fn brick_count(&self) -> usize {
+        self.bricks.len()
+    }
+
     pub(crate) fn finished(&self) -> bool {
         self.next >= self.bricks.len() && self.ready.is_empty()
     }

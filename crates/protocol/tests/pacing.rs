@@ -181,8 +181,9 @@ fn concurrent_uploads_frames_and_streams_all_finish() {
     let (_dir, service) = service_with(|config| {
         config.worker_threads = 4;
         config.limits.send_window_bytes = 64 << 20;
-        // Room for one volume texture only: nearly every frame uploads (under the frame lock).
-        config.gpu_texture_bytes = 1;
+        // Room for about one volume texture (the full level is 7.4 MB): nearly every frame
+        // uploads (under the frame lock).
+        config.gpu_texture_bytes = 8 << 20;
     });
     let sessions: Vec<(Arc<Recorder>, Arc<Session>)> = (0..12)
         .map(|_| {

@@ -333,6 +333,18 @@ impl GpuRenderer {
         self.cache.lock().unwrap_or_else(|p| p.into_inner()).budget = bytes;
     }
 
+    /// True when a volume of `dims` voxels (`[x, y, z]`) can be drawn: no axis past the
+    /// device's 3-D texture limit, and its textures within the texture budget (a volume past the
+    /// budget would be uploaded, drawn, and its memory held until the next frame: on a software
+    /// renderer that memory is the host's). Callers pick a coarser level until this holds.
+    pub fn can_hold(&self, dims: [usize; 3]) -> bool {
+        let limit = self.device.limits().max_texture_dimension_3d as usize;
+        let per_voxel = if self.filtered { 5 } else { 4 };
+        let budget = self.cache.lock().unwrap_or_else(|p| p.into_inner()).budget;
+        let bytes = dims.iter().try_fold(per_voxel as u64, |bytes, &n| bytes.checked_mul(n as u64));
+        dims.iter().all(|&n| n <= limit) && bytes.is_some_and(|bytes| bytes <= budget)
+    }
+
     /// A renderer on its own device, keeping at most `texture_budget` bytes of volume textures.
     pub fn new(texture_budget: u64) -> Result<GpuRenderer> {
         let adapter = pick_adapter()?;

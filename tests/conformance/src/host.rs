@@ -84,7 +84,8 @@ pub fn check_host(command: &[String], work: &Path) -> Result<bool> {
     crate::prepare(&data)?;
     let host = HostProcess::start(command, &data)?;
     println!("host {} on {}", command[0], host.url);
-    let outcomes = crate::run(&host.url, &data);
+    let mut outcomes = crate::run(&host.url, &data);
+    outcomes.extend(crate::faults::run(&host.url, &data, Some(host.pid())));
     let passed = crate::report(&outcomes);
     match host.stop() {
         Ok(()) => println!("PASS  {} stopped cleanly on SIGTERM", command[0]),

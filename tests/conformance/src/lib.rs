@@ -6,6 +6,7 @@
 //! serves that folder; [`run`] drives it by URL and reports each check.
 
 mod deflate;
+pub mod faults;
 mod host;
 
 pub use host::{check_host, HostProcess};
@@ -45,6 +46,7 @@ pub fn prepare(dir: &Path) -> Result<()> {
     let whole = std::fs::read(dir.join(SMALL))?;
     std::fs::write(dir.join(DAMAGED), &whole[..whole.len() / 2])?;
     std::fs::write(dir.join("notes.txt"), "not a cube\n")?;
+    faults::prepare(dir)?;
     Ok(())
 }
 
@@ -327,7 +329,7 @@ fn check_file_list(url: &str, data: &Path) -> Result<()> {
         .iter()
         .filter_map(|e| e["name"].as_str())
         .collect();
-    ensure!(names == ["sub", DAMAGED, RADIO, SMALL], "root entries {names:?}");
+    ensure!(names == ["faults", "sub", DAMAGED, RADIO, SMALL], "root entries {names:?}");
     let radio = first["entries"].as_array().unwrap().iter().find(|e| e["name"] == RADIO).unwrap();
     ensure!(radio["format"] == "fits" && radio["kind"] == "file", "{radio}");
     ensure!(

@@ -20,7 +20,8 @@ fn main() -> Result<()> {
             true
         }
         ["run", url, dir] => {
-            let outcomes = conformance::run(url, std::path::Path::new(dir));
+            let mut outcomes = conformance::run(url, std::path::Path::new(dir));
+            outcomes.extend(conformance::faults::run(url, std::path::Path::new(dir), None));
             conformance::report(&outcomes)
         }
         _ => bail!("usage: cvol-conformance host PROGRAM [ARGS…] | prepare DIR | run URL DIR"),

@@ -1,0 +1,67 @@
+//! Entry points for the fuzz harnesses (`tests/fuzz`): the path a text frame takes through the
+//! session, up to the point where work would start, without threads, sockets or a renderer.
+//! Not part of the protocol's API; kept here so that the harnesses reach the real code.
+
+use std::sync::Arc;
+
+use cube::{Cube, Region};
+
+use crate::error::Result;
+use crate::files::ServedRoot;
+use crate::messages::{self, Request};
+use crate::service::Selected;
+
+/// What a request would do once planned: the bricks a Volume streams, the pixels and level an
+/// Image draws, the entries a FileList lists.
+#[derive(Debug)]
+pub enum Planned {
+    /// Entries listed.
+    Listed(usize),
+    /// The file a FileSelect opens, inside the root.
+    Selected(std::path::PathBuf),
+    /// Bricks a Volume streams.
+    Bricks(usize),
+    /// An Image's pixels and the voxels of its level's crop.
+    Frame {
+        /// width × height.
+        pixels: u64,
+        /// Voxels of the crop at the level the view needs.
+        voxels: usize,
+    },
+}
+
+/// Parses `text` and plans it against `root` and the selected `cube` as a session would.
+/// Errors are the Error replies the client would get; a panic is a bug.
+pub fn plan(text: &str, root: &ServedRoot, cube: &Arc<Cube>) -> Result<Planned> {
+    let request = messages::parse(text).map_err(|failure| failure.error)?;
+    match request {
+        Request::FileList(list) => Ok(Planned::Listed(root.list(&list.directory, 100)?.1.len())),
+        Request::FileSelect(select) => {
+            let path = root.resolve(&select.file)?;
+            assert!(path.starts_with(root.path()), "{path:?} is outside the served root");
+            Ok(Planned::Selected(path))
+        }
+        Request::Volume(volume) => {
+            let noise_sigma = cube
+                .statistics()?
+                .histogram
+                .as_ref()
+                .and_then(crate::volume::histogram_noise_sigma);
+            let selected =
+                Arc::new(Selected { name: "fuzz".into(), cube: Arc::clone(cube), noise_sigma });
+            let stream = crate::volume::plan(&volume, selected, 4096)?;
+            Ok(Planned::Bricks(stream.brick_count()))
+        }
+        Request::Image(image, _) => {
+            let shape = cube.shape();
+            let scene = image.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
+            let (xy, z) = render::choose_level(&scene, &cube.ladder().xy, &cube.ladder().z);
+            let level = cube::Level::new(xy, z).expect("ladder factors are powers of two");
+            cube.check_level(level)?;
+            let crop = Region::from_crop(scene.crop.map(|v| v as usize));
+            assert!(crop.fits_in(shape) && !crop.is_empty(), "a checked crop leaves the cube");
+            let voxels = level.region_from_full(&crop).shape().voxel_count();
+            Ok(Planned::Frame { pixels: scene.width as u64 * scene.height as u64, voxels })
+        }
+    }
+}
