@@ -77,6 +77,27 @@ pub enum BenchCommand {
         /// Length of the soak.
         #[arg(long, default_value_t = 60.0)]
         soak_seconds: f64,
+        /// Fraction of the soak's requests that are malformed or out of range (each must be
+        /// answered by its Error, and the session must go on).
+        #[arg(long, default_value_t = 0.1)]
+        bad_fraction: f64,
+    },
+    /// A host inside a memory cgroup whose limit is below the cube it serves: a synthetic FITS
+    /// cube of `--shape`, every level streamed, stills at several levels; the host's peak
+    /// memory, the cgroup's OOM kills and whether every request was answered. Needs root.
+    Memory {
+        /// Host command (as for `serve`); default this program's `serve`.
+        #[arg(long = "host-command")]
+        host: Option<String>,
+        /// Where the cube is written once and kept.
+        #[arg(long, default_value = "target/bench-memory")]
+        work_dir: PathBuf,
+        /// Shape of the synthetic radio cube, `XxYxZ` (the default is 6.4 GB of float32).
+        #[arg(long, default_value = "1200x1200x1100")]
+        shape: String,
+        /// The cgroup's memory limit, MiB.
+        #[arg(long, default_value_t = 1024)]
+        limit_mib: u64,
     },
     /// FITS → HDF5 conversion: input MB/s and peak RSS of `cvol convert`, against a plain copy
     /// of the same file (read + write, the I/O floor).
@@ -115,21 +136,72 @@ pub fn run(command: BenchCommand) -> Result<()> {
                 vtk: !no_vtk,
             })
         }
-        BenchCommand::Serve { hosts, work_dir, out_dir, shape, repeat, sessions, soak_seconds } => {
-            crate::bench_serve::run(crate::bench_serve::Options {
-                hosts,
-                work_dir,
-                out_dir,
-                shape,
-                repeat,
-                sessions,
-                soak_seconds,
-            })
+        BenchCommand::Serve {
+            hosts,
+            work_dir,
+            out_dir,
+            shape,
+            repeat,
+            sessions,
+            soak_seconds,
+            bad_fraction,
+        } => crate::bench_serve::run(crate::bench_serve::Options {
+            hosts,
+            work_dir,
+            out_dir,
+            shape,
+            repeat,
+            sessions,
+            soak_seconds,
+            bad_fraction,
+        }),
+        BenchCommand::Memory { host, work_dir, shape, limit_mib } => {
+            bench_memory(host, &work_dir, &shape, limit_mib)
         }
         BenchCommand::Convert { shape, repeat, work_dir, csv, input } => {
             bench_convert(&shape, repeat, work_dir, csv, input)
         }
     }
+}
+
+fn bench_memory(host: Option<String>, work_dir: &Path, shape: &str, limit_mib: u64) -> Result<()> {
+    let shape = parse_shape(shape)?;
+    std::fs::create_dir_all(work_dir)?;
+    let name = format!("radio-{}x{}x{}.fits", shape.x, shape.y, shape.z);
+    let path = work_dir.join(&name);
+    if !path.exists() {
+        println!("writing {} ({} MB) …", path.display(), shape.voxel_count() * 4 / 1_000_000);
+        let partial = work_dir.join(format!("{name}.partial"));
+        cube::synthetic::CubeSpec::radio(shape, 61)
+            .write_fits(&partial, cube::fits_writer::FitsSpec::float32(vec![]))?;
+        std::fs::rename(&partial, &path)?;
+    }
+    let size = std::fs::metadata(&path)?.len();
+    let command: Vec<String> = match host {
+        Some(command) => command.split_whitespace().map(String::from).collect(),
+        None => vec![std::env::current_exe()?.to_string_lossy().into_owned(), "serve".into()],
+    };
+    println!(
+        "serving {name} ({:.2} GiB) under a {limit_mib} MiB cgroup limit: every level, stills …",
+        size as f64 / (1u64 << 30) as f64
+    );
+    let report =
+        conformance::memory::serve_within(&command, work_dir, &name, limit_mib << 20, true)?;
+    println!(
+        "{} requests answered, {} bricks, stills drawn at levels {:?}
+         host peak RSS {} MiB (limit {limit_mib} MiB), cgroup peak charge {} MiB (page cache          included), OOM kills {}, {:.0} s",
+        report.requests,
+        report.bricks,
+        report.stills,
+        report.peak_rss >> 20,
+        report.cgroup_peak.map_or("?".into(), |b| (b >> 20).to_string()),
+        report.oom_kills,
+        report.seconds
+    );
+    if report.oom_kills > 0 || report.peak_rss >= limit_mib << 20 {
+        bail!("the host did not stay within the limit");
+    }
+    Ok(())
 }
 
 pub(crate) fn parse_shape(text: &str) -> Result<cube::Shape3> {

@@ -28,6 +28,8 @@ pub struct Options {
     pub repeat: usize,
     pub sessions: usize,
     pub soak_seconds: f64,
+    /// Fraction of the soak's requests that are malformed or out of range.
+    pub bad_fraction: f64,
 }
 
 /// The proxies a client asks for first: level and the bricks it has (issue #5's targets).
@@ -388,11 +390,19 @@ struct SessionCount {
     volumes: u64,
     bricks: u64,
     images: u64,
+    /// Malformed or out-of-range requests, each answered by its Error.
+    bad: u64,
 }
 
 /// One soak session: Volume (the (4, 4) proxy, then an octant at (2, 2)) and Image requests in
 /// turn until `stop`, each reply checked.
-fn soak_session(url: &str, file: &str, index: usize, stop: &AtomicBool) -> Result<SessionCount> {
+fn soak_session(
+    url: &str,
+    file: &str,
+    index: usize,
+    stop: &AtomicBool,
+    bad_fraction: f64,
+) -> Result<SessionCount> {
     let mut client = Client::connect(url)?;
     let description = select(&mut client, file)?;
     let dims: Vec<u64> =
@@ -428,6 +438,23 @@ fn soak_session(url: &str, file: &str, index: usize, stop: &AtomicBool) -> Resul
             image_request(id, SOAK_IMAGE_SIZE, &description, (index * 7 + id as usize) as f64);
         image(&mut client, &request).with_context(|| format!("session {index}, Image {id}"))?;
         count.images += 1;
+        // Malformed and out-of-range requests mixed in until they are `bad_fraction` of all.
+        while (count.bad as f64) < bad_fraction * (count.volumes + count.images + count.bad) as f64
+        {
+            id += 1;
+            let (request, code) = conformance::faults::bad_request(count.bad, id);
+            client.send(&request)?;
+            let reply =
+                client.receive().with_context(|| format!("session {index}, bad request {id}"))?;
+            anyhow::ensure!(
+                reply.json["type"] == "Error"
+                    && reply.json["code"] == code
+                    && reply.json["request_id"] == id,
+                "session {index}: {request} got {}",
+                reply.json
+            );
+            count.bad += 1;
+        }
     }
     client.close();
     Ok(count)
@@ -457,13 +484,20 @@ impl Soak {
     }
 }
 
-fn soak(host: &str, process: &HostProcess, file: &str, sessions: usize, seconds: f64) -> Soak {
+fn soak(
+    host: &str,
+    process: &HostProcess,
+    file: &str,
+    sessions: usize,
+    seconds: f64,
+    bad_fraction: f64,
+) -> Soak {
     let stop = Arc::new(AtomicBool::new(false));
     let started = Instant::now();
     let workers: Vec<_> = (0..sessions)
         .map(|index| {
             let (url, file, stop) = (process.url.clone(), file.to_string(), stop.clone());
-            std::thread::spawn(move || soak_session(&url, &file, index, &stop))
+            std::thread::spawn(move || soak_session(&url, &file, index, &stop, bad_fraction))
         })
         .collect();
     let mut memory = Vec::new();
@@ -482,6 +516,7 @@ fn soak(host: &str, process: &HostProcess, file: &str, sessions: usize, seconds:
                 count.volumes += one.volumes;
                 count.bricks += one.bricks;
                 count.images += one.images;
+                count.bad += one.bad;
             }
             Ok(Err(error)) => failures.push(format!("{error:#}")),
             Err(_) => failures.push("a session thread panicked".into()),
@@ -522,7 +557,14 @@ pub fn run(options: Options) -> Result<()> {
                 "  {host}: soak, {} sessions for {:.0} s …",
                 options.sessions, options.soak_seconds
             );
-            soaks.push(soak(&host, &process, &file, options.sessions, options.soak_seconds));
+            soaks.push(soak(
+                &host,
+                &process,
+                &file,
+                options.sessions,
+                options.soak_seconds,
+                options.bad_fraction,
+            ));
         }
         process.stop().with_context(|| format!("stopping {host}"))?;
     }
@@ -572,7 +614,7 @@ pub fn run(options: Options) -> Result<()> {
         let peak = soak.memory.iter().map(|(_, m)| *m).fold(0.0, f64::max);
         report.push_str(&format!(
             "\nsoak, {}: {} sessions × {:.0} s: {} Volume requests ({} bricks), {} Images, {} \
-             failures; resident memory {:.0} MiB mean over the second quarter, {:.0} MiB over the \
+             malformed or out-of-range requests (each answered by its Error), {} failures; resident memory {:.0} MiB mean over the second quarter, {:.0} MiB over the \
              last, peak {:.0} MiB ({:+.1} % after warm-up)\n",
             soak.host,
             soak.sessions,
@@ -580,6 +622,7 @@ pub fn run(options: Options) -> Result<()> {
             soak.count.volumes,
             soak.count.bricks,
             soak.count.images,
+            soak.count.bad,
             soak.failures.len(),
             warm,
             late,

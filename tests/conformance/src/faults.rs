@@ -31,7 +31,7 @@ pub fn prepare(dir: &Path) -> Result<()> {
 }
 
 /// The host's resident memory, bytes.
-fn resident_bytes(pid: u32) -> Result<u64> {
+pub(crate) fn resident_bytes(pid: u32) -> Result<u64> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
     let line = status.lines().find(|l| l.starts_with("VmRSS:")).context("no VmRSS")?;
     let kib: u64 = line.split_whitespace().nth(1).context("VmRSS value")?.parse()?;
@@ -241,15 +241,16 @@ fn changing_file(url: &str, data: &Path) -> Result<()> {
     Ok(())
 }
 
-/// The requests of the soak: valid ones and, one in ten, malformed or out of range.
-fn soak_request(index: u64) -> (Value, Option<&'static str>) {
+/// A malformed or out-of-range request with id `index` (one of six kinds, by `kind`) and the
+/// Error code that must answer it, for any served cube.
+pub fn bad_request(kind: u64, index: u64) -> (Value, &'static str) {
     let bad = [
         (
             json!({"type": "Volume", "request_id": index, "level": {"xy": 3, "z": 1}}),
             "unknown_level",
         ),
         (
-            json!({"type": "Volume", "request_id": index, "level": {"xy": 1, "z": 1}, "crop": [0, 500, 0, 5, 0, 5]}),
+            json!({"type": "Volume", "request_id": index, "level": {"xy": 1, "z": 1}, "crop": [0, 1000000, 0, 5, 0, 5]}),
             "bad_crop",
         ),
         (json!({"type": "Image", "request_id": index, "width": 0, "height": 10}), "bad_field"),
@@ -263,9 +264,14 @@ fn soak_request(index: u64) -> (Value, Option<&'static str>) {
         ),
         (json!({"type": "Warp", "request_id": index}), "unknown_type"),
     ];
+    bad[kind as usize % bad.len()].clone()
+}
+
+/// The requests of the soak: valid ones and, one in ten, malformed or out of range.
+fn soak_request(index: u64) -> (Value, Option<&'static str>) {
     if index % 10 == 9 {
-        let (request, code) = &bad[(index / 10) as usize % bad.len()];
-        return (request.clone(), Some(code));
+        let (request, code) = bad_request(index / 10, index);
+        return (request, Some(code));
     }
     let request = match index % 3 {
         0 => {

@@ -8,6 +8,7 @@
 mod deflate;
 pub mod faults;
 mod host;
+pub mod memory;
 
 pub use host::{check_host, HostProcess};
 
@@ -78,12 +79,17 @@ pub struct Frame {
 }
 
 impl Client {
-    /// Connects to `url`.
+    /// Connects to `url`; a reply may take up to a minute.
     pub fn connect(url: &str) -> Result<Client> {
+        Client::connect_waiting(url, Duration::from_secs(60))
+    }
+
+    /// Connects to `url`; a reply may take up to `wait`.
+    pub fn connect_waiting(url: &str, wait: Duration) -> Result<Client> {
         let (socket, _) =
             tungstenite::connect(url).with_context(|| format!("connecting to {url}"))?;
         if let MaybeTlsStream::Plain(stream) = socket.get_ref() {
-            stream.set_read_timeout(Some(Duration::from_secs(60)))?;
+            stream.set_read_timeout(Some(wait))?;
         }
         Ok(Client { socket })
     }

@@ -1,0 +1,222 @@
+//! A host serving a cube larger than the memory it may use: started inside a cgroup (v1
+//! memory controller, the mechanism this machine has; v2 where the hierarchy is unified) with
+//! a hard limit below the cube's size, asked to stream levels and draw stills at several
+//! levels. Passes when every request is answered, the kernel killed nothing for memory, and
+//! the host's resident memory stayed under the limit. Needs root (to make the cgroup).
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, ensure, Context, Result};
+use serde_json::json;
+
+use crate::{select, Client, HostProcess};
+
+/// A memory cgroup of our own, removed when dropped.
+pub struct MemoryCgroup {
+    path: PathBuf,
+    v2: bool,
+}
+
+impl MemoryCgroup {
+    /// A new cgroup limited to `limit_bytes`.
+    pub fn new(name: &str, limit_bytes: u64) -> Result<MemoryCgroup> {
+        let v1 = Path::new("/sys/fs/cgroup/memory");
+        let (path, v2) = if v1.join("memory.limit_in_bytes").exists() {
+            (v1.join(name), false)
+        } else if Path::new("/sys/fs/cgroup/cgroup.controllers").exists() {
+            (Path::new("/sys/fs/cgroup").join(name), true)
+        } else {
+            bail!("no cgroup memory controller on this machine (/sys/fs/cgroup/memory or v2)");
+        };
+        std::fs::create_dir_all(&path)
+            .with_context(|| format!("creating {} (needs root)", path.display()))?;
+        let group = MemoryCgroup { path, v2 };
+        let limit_file = if v2 { "memory.max" } else { "memory.limit_in_bytes" };
+        std::fs::write(group.path.join(limit_file), limit_bytes.to_string())?;
+        if v2 {
+            let _ = std::fs::write(group.path.join("memory.swap.max"), "0");
+        }
+        Ok(group)
+    }
+
+    /// A shell prefix that moves itself into the cgroup and then runs the command after it.
+    pub fn wrap(&self, command: &[String]) -> Vec<String> {
+        let procs = self.path.join("cgroup.procs");
+        let script = format!("echo $$ > {} && exec \"$@\"", procs.display());
+        let mut wrapped = vec!["sh".to_string(), "-c".into(), script, "sh".into()];
+        wrapped.extend(command.iter().cloned());
+        wrapped
+    }
+
+    /// Times the kernel's OOM killer acted in this cgroup.
+    pub fn oom_kills(&self) -> Result<u64> {
+        let (file, key) = if self.v2 {
+            ("memory.events", "oom_kill")
+        } else {
+            ("memory.oom_control", "oom_kill")
+        };
+        let text = std::fs::read_to_string(self.path.join(file))?;
+        let line = text.lines().find(|l| l.starts_with(key)).context("no oom_kill count")?;
+        Ok(line.split_whitespace().nth(1).context("count")?.parse()?)
+    }
+
+    /// The cgroup's peak charge (page cache included), when the kernel reports it.
+    pub fn peak_bytes(&self) -> Option<u64> {
+        let file = if self.v2 { "memory.peak" } else { "memory.max_usage_in_bytes" };
+        std::fs::read_to_string(self.path.join(file)).ok()?.trim().parse().ok()
+    }
+}
+
+impl Drop for MemoryCgroup {
+    fn drop(&mut self) {
+        // Removable once its processes are gone.
+        for _ in 0..50 {
+            if std::fs::remove_dir(&self.path).is_ok() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+/// What the run measured.
+pub struct MemoryReport {
+    /// Requests sent and answered.
+    pub requests: usize,
+    /// Bricks received.
+    pub bricks: u64,
+    /// Stills received, with the level each was drawn at.
+    pub stills: Vec<(u64, u64)>,
+    /// Largest resident memory of the host seen, bytes.
+    pub peak_rss: u64,
+    /// The cgroup's peak charge (page cache included).
+    pub cgroup_peak: Option<u64>,
+    /// OOM kills in the cgroup.
+    pub oom_kills: u64,
+    /// Seconds the whole run took.
+    pub seconds: f64,
+}
+
+/// Serves `cube` (a file in `dir`) with `host` inside a cgroup of `limit_bytes`; streams the
+/// coarsest level, a mid level in full, a full-resolution crop (or, with `every_level`, every
+/// level of the ladder in full) and draws stills at several levels of detail.
+pub fn serve_within(
+    host: &[String],
+    dir: &Path,
+    cube_name: &str,
+    limit_bytes: u64,
+    every_level: bool,
+) -> Result<MemoryReport> {
+    let started = Instant::now();
+    let group = MemoryCgroup::new(&format!("cvol-memory-{}", std::process::id()), limit_bytes)?;
+    let process = HostProcess::start(&group.wrap(host), dir)?;
+    let pid = process.pid();
+    let peak = Arc::new(AtomicU64::new(0));
+    let sampling = Arc::new(AtomicBool::new(true));
+    let sampler = std::thread::spawn({
+        let (peak, sampling) = (Arc::clone(&peak), Arc::clone(&sampling));
+        move || {
+            while sampling.load(Ordering::Relaxed) {
+                if let Ok(rss) = crate::faults::resident_bytes(pid) {
+                    peak.fetch_max(rss, Ordering::Relaxed);
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
+    });
+    let outcome = drive(&process.url, cube_name, every_level);
+    sampling.store(false, Ordering::Relaxed);
+    let _ = sampler.join();
+    let oom_kills = group.oom_kills()?;
+    let cgroup_peak = group.peak_bytes();
+    process.stop().context("the host after the run")?;
+    let (requests, bricks, stills) = outcome?;
+    Ok(MemoryReport {
+        requests,
+        bricks,
+        stills,
+        peak_rss: peak.load(Ordering::Relaxed),
+        cgroup_peak,
+        oom_kills,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+type Driven = (usize, u64, Vec<(u64, u64)>);
+
+fn drive(url: &str, cube_name: &str, every_level: bool) -> Result<Driven> {
+    // A FileSelect of a FITS cube of several GiB computes its statistics in two passes first.
+    let mut client = Client::connect_waiting(url, Duration::from_secs(1200))?;
+    client.expect("FileList")?;
+    let description = select(&mut client, cube_name)?;
+    let mut requests = 1;
+    let mut bricks = 0;
+    let levels: Vec<serde_json::Value> =
+        description["levels"].as_array().context("levels")?.clone();
+    let dims: Vec<u64> = serde_json::from_value(description["dimensions"].clone())?;
+    let mut streams: Vec<serde_json::Value> = Vec::new();
+    if every_level {
+        // Every brick of every level, in requests within the per-request brick limit.
+        for level in &levels {
+            let counts: Vec<u64> = serde_json::from_value(level["bricks"].clone())?;
+            let total: u64 = counts.iter().product();
+            let ids: Vec<u64> = (0..total).collect();
+            for chunk in ids.chunks(2048) {
+                streams.push(json!({"type": "Volume", "level": {"xy": level["xy"], "z": level["z"]}, "bricks": chunk, "binary": true}));
+            }
+        }
+    } else {
+        streams.push(json!({"type": "Volume", "level": description["coarsest"], "binary": true}));
+        let middle = &levels[levels.len() / 2];
+        streams.push(json!({"type": "Volume", "level": {"xy": middle["xy"], "z": middle["z"]}, "binary": true}));
+        streams.push(json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "crop": [0, 128, 0, 128, 0, 128], "binary": true}));
+    }
+    for (index, stream) in streams.iter_mut().enumerate() {
+        stream["request_id"] = (index as u64 + 10).into();
+        client.send(stream)?;
+        loop {
+            let frame = client.receive()?;
+            match frame.json["type"].as_str() {
+                Some("Volume") => bricks += 1,
+                Some("VolumeDone") => break,
+                _ => bail!("{stream} got {}", frame.json),
+            }
+        }
+        requests += 1;
+    }
+    let centre = [dims[0] as f64 / 2.0, dims[1] as f64 / 2.0, dims[2] as f64 / 2.0];
+    let far = dims.iter().copied().max().unwrap_or(1) as f64 * 2.5;
+    let mut stills = Vec::new();
+    // From the whole cube at full detail (more than the renderer may hold: it coarsens) to a
+    // zoomed crop at full resolution.
+    let views = [
+        (json!(null), 1.0),
+        (json!(null), 4.0),
+        (json!(null), 16.0),
+        (json!([0, 128.min(dims[0]), 0, 128.min(dims[1]), 0, 128.min(dims[2])]), 1.0),
+    ];
+    for (index, (crop, lod)) in views.iter().enumerate() {
+        let id = 100 + index as u64;
+        let (centre, far) = if crop.is_null() { (centre, far) } else { ([64.0; 3], 320.0) };
+        let mut request = json!({
+            "type": "Image", "request_id": id, "width": 512, "height": 512, "binary": true,
+            "lod_factor": lod,
+            "camera": {"position": [centre[0] + far, centre[1] - far, centre[2] + far], "focal_point": centre, "view_up": [0, 0, 1], "view_angle": 30},
+            "transfer_function": {"colors": [[0, 0, 0, 1], [20, 1, 1, 1]], "opacity": [[1, 0], [20, 0.8]]}
+        });
+        if !crop.is_null() {
+            request["crop"] = crop.clone();
+        }
+        client.send(&request)?;
+        let frame = client.expect("Image")?;
+        ensure!(frame.json["request_id"] == id, "{}", frame.json);
+        let level = &frame.json["level"];
+        stills.push((level["xy"].as_u64().unwrap_or(0), level["z"].as_u64().unwrap_or(0)));
+        requests += 1;
+    }
+    client.close();
+    Ok((requests, bricks, stills))
+}
