@@ -160,6 +160,9 @@ fn find_stored_levels(root: &hdf5::Group, shape: Shape3) -> HashMap<Level, hdf5:
     let mut levels = HashMap::new();
     let mut consider = |level: Option<Level>, dataset: hdf5::Dataset| {
         let Some(level) = level else { return };
+        if !holds_plain_numbers(&dataset) {
+            return;
+        }
         let expected = level.shape(shape);
         let dims = dataset.shape();
         let served = match dims.len() {
@@ -198,11 +201,23 @@ fn find_stored_levels(root: &hdf5::Group, shape: Shape3) -> HashMap<Level, hdf5:
 /// ignored instead of read into memory.
 const MAX_STATISTICS_ELEMENTS: usize = 1 << 22;
 
-/// A statistics dataset, when it is small enough to read.
+/// A statistics dataset, when it is small enough to read and holds plain numbers.
 fn statistics_dataset(group: &hdf5::Group, name: &str) -> Option<hdf5::Dataset> {
     let dataset = group.dataset(name).ok()?;
     let elements = dataset.shape().iter().try_fold(1usize, |count, &n| count.checked_mul(n))?;
-    (elements <= MAX_STATISTICS_ELEMENTS).then_some(dataset)
+    (elements <= MAX_STATISTICS_ELEMENTS && holds_plain_numbers(&dataset)).then_some(dataset)
+}
+
+/// True for integer and float datasets of at most 8 bytes per element. libhdf5 sizes its
+/// conversion buffers from the stored type: a damaged type made it clear gigabytes for a
+/// four-element read (found by the `idia` fuzz harness).
+fn holds_plain_numbers(dataset: &hdf5::Dataset) -> bool {
+    let Ok(dtype) = dataset.dtype() else { return false };
+    dtype.size() <= 8
+        && matches!(
+            dtype.to_descriptor(),
+            Ok(TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) | TypeDescriptor::Float(_))
+        )
 }
 
 /// The first element of a statistics dataset (the first Stokes plane in 4-D files).
