@@ -35,9 +35,13 @@ run(${LINKER} -r --whole-archive "${INPUT}" -o "${combined}.tmp")
 run(${OBJCOPY} --remove-section=.llvmbc --remove-section=.llvmcmd "${combined}.tmp" "${combined}")
 file(REMOVE "${combined}.tmp")
 
-# Strong global definitions outside the API become local. Weak ones (C++ inline functions and
-# template instances in COMDAT groups) stay as they are: the linker merges those by name, and a
-# local copy of a group's signature would make it discard the wrong one.
+# Every global definition outside the API becomes local, weak ones included: Rust's
+# compiler-builtins defines sqrt, fmod, round, floor, fma … and __divti3-style helpers as weak
+# symbols, and left global they would bind the host's own calls (CARTA's sqrt in 14 objects)
+# to the plugin's copies instead of libm. Only C++'s weak definitions stay as they are: inline
+# functions, template instances and the EH personality references (DW.ref.*) live in COMDAT
+# groups that the linker merges by name, and a local copy of one would make it discard the
+# wrong group. They are C++-mangled (_Z…) or DW.ref.*; a weak C name is never one of them.
 run(${NM} --defined-only --extern-only --format=posix "${combined}")
 string(REPLACE "\n" ";" lines "${run_output}")
 set(names "")
@@ -46,7 +50,8 @@ foreach(line IN LISTS lines)
     set(name "${CMAKE_MATCH_1}")
     set(type "${CMAKE_MATCH_2}")
     carta_volume_is_api_symbol("${name}" api)
-    if(type MATCHES "^[TDBRGS]$" AND NOT api)
+    carta_volume_is_cxx_comdat_symbol("${name}" "${type}" comdat)
+    if(type MATCHES "^[TDBRGSWVui]$" AND NOT api AND NOT comdat)
       string(APPEND names "${name}\n")
     endif()
   endif()

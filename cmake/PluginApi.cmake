@@ -11,3 +11,14 @@ function(carta_volume_is_api_symbol name result)
     set(${result} FALSE PARENT_SCOPE)
   endif()
 endfunction()
+
+# C++'s weak definitions that must stay weak (COMDAT group members the linker merges by name):
+# mangled names (_Z…) and the EH personality references DW.ref.*. Everything else weak is a C
+# symbol (Rust's compiler-builtins: sqrt, fmod, __divti3 …) and is hidden like any other.
+function(carta_volume_is_cxx_comdat_symbol name type result)
+  if(type MATCHES "^[WV]$" AND (name MATCHES "^_Z" OR name MATCHES "^DW\\.ref\\."))
+    set(${result} TRUE PARENT_SCOPE)
+  else()
+    set(${result} FALSE PARENT_SCOPE)
+  endif()
+endfunction()

@@ -30,6 +30,13 @@ add_test(NAME coexistence_test COMMAND coexistence_test)
 set_tests_properties(coexistence_test PROPERTIES
   FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
 
+# A host's own libm calls stay with libm (the archive's compiler-builtins copies are hidden).
+add_executable(libm_test cpp/libm_test.cc)
+set_target_properties(libm_test PROPERTIES POSITION_INDEPENDENT_CODE ON)
+target_link_libraries(libm_test PRIVATE carta_volume::plugin GTest::gtest GTest::gtest_main m ${CMAKE_DL_LIBS})
+target_compile_options(libm_test PRIVATE -Wall -Wextra -fno-builtin)
+add_test(NAME libm_calls_stay_with_libm COMMAND libm_test)
+
 # The archive exports the plugin's API and nothing of ZFP, HDF5 or Rust's internals.
 add_test(NAME plugin_exports_only_its_api
   COMMAND ${CMAKE_COMMAND} -DARCHIVE=${CARTA_VOLUME_PLUGIN_ARCHIVE}

@@ -1,5 +1,6 @@
-# Fails when the plugin archive defines a global symbol outside its API: a ZFP, HDF5 or Rust
-# symbol there could clash with, or silently replace, the host's own.
+# Fails when the plugin archive defines a global or weak symbol outside its API (C++ COMDAT
+# definitions aside): a ZFP, HDF5, Rust or compiler-builtins symbol there (sqrt, fmod …) could
+# clash with, or silently replace, the host's own.
 include("${CMAKE_CURRENT_LIST_DIR}/../../cmake/PluginApi.cmake")
 
 execute_process(COMMAND ${NM} --defined-only --extern-only --format=posix "${ARCHIVE}"
@@ -10,14 +11,20 @@ endif()
 string(REPLACE "\n" ";" lines "${listing}")
 set(api 0)
 set(foreign "")
+set(comdat 0)
 foreach(line IN LISTS lines)
-  if(line MATCHES "^([^ ]+) ([TDBRGS]) ")
+  if(line MATCHES "^([^ ]+) ([A-Za-z]) ")
     set(name "${CMAKE_MATCH_1}")
+    set(type "${CMAKE_MATCH_2}")
     carta_volume_is_api_symbol("${name}" is_api)
+    carta_volume_is_cxx_comdat_symbol("${name}" "${type}" is_comdat)
     if(is_api)
       math(EXPR api "${api} + 1")
+    elseif(is_comdat)
+      math(EXPR comdat "${comdat} + 1")
     else()
-      string(APPEND foreign "  ${name}\n")
+      # Strong or weak: a C symbol here (sqrt, a ZFP or Rust function) would bind the host's.
+      string(APPEND foreign "  ${type} ${name}\n")
     endif()
   endif()
 endforeach()
@@ -27,4 +34,4 @@ endif()
 if(foreign)
   message(FATAL_ERROR "${ARCHIVE} exports symbols outside the plugin's API:\n${foreign}")
 endif()
-message(STATUS "${api} API symbols, nothing else")
+message(STATUS "${api} API symbols and ${comdat} C++ COMDAT definitions, nothing else")
