@@ -33,6 +33,12 @@ mod ffi {
         max_requests_in_flight: usize,
         /// Bytes written but not yet drained above which a session's brick stream waits.
         send_window_bytes: usize,
+        /// Most entries a FileList reply lists.
+        max_list_entries: usize,
+        /// Whether a new session sends the root's FileList unasked. Off by default: CARTA's
+        /// stock frontend logs an ICD warning for every frame it did not ask for, and arrives
+        /// before REGISTER_VIEWER_ACK would; a plugin client asks with a FileList request.
+        list_on_connect: bool,
     }
 
     unsafe extern "C++" {
@@ -62,7 +68,8 @@ mod ffi {
         #[cxx_name = "NewPlugin"]
         fn new_plugin(config: &PluginConfig) -> Result<Box<Plugin>>;
 
-        /// A session for a new connection. It sends the root's FileList through `sink` at once.
+        /// A session for a new connection; with `list_on_connect` it sends the root's FileList
+        /// through `sink` at once.
         #[cxx_name = "OpenSession"]
         fn open_session(self: &Plugin, sink: SharedPtr<Sink>) -> Result<Box<Session>>;
 
@@ -132,6 +139,8 @@ pub fn default_plugin_config(root: &str) -> PluginConfig {
         max_bricks_per_request: defaults.limits.max_bricks_per_request,
         max_requests_in_flight: defaults.limits.max_requests_in_flight,
         send_window_bytes: defaults.limits.send_window_bytes,
+        max_list_entries: defaults.limits.max_list_entries,
+        list_on_connect: false,
     }
 }
 
@@ -145,6 +154,7 @@ fn service_config(config: &PluginConfig) -> Result<protocol::Config, String> {
         ("max_bricks_per_request", config.max_bricks_per_request),
         ("max_requests_in_flight", config.max_requests_in_flight),
         ("send_window_bytes", config.send_window_bytes),
+        ("max_list_entries", config.max_list_entries),
     ];
     for (field, value) in positive {
         if value == 0 {
@@ -160,6 +170,8 @@ fn service_config(config: &PluginConfig) -> Result<protocol::Config, String> {
     service.limits.max_bricks_per_request = config.max_bricks_per_request;
     service.limits.max_requests_in_flight = config.max_requests_in_flight;
     service.limits.send_window_bytes = config.send_window_bytes;
+    service.limits.max_list_entries = config.max_list_entries;
+    service.list_on_connect = config.list_on_connect;
     Ok(service)
 }
 

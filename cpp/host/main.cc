@@ -156,6 +156,8 @@ int main(int argc, char** argv) {
     try {
         auto config = carta_volume::DefaultPluginConfig(resolved);
         config.worker_threads = options.threads;
+        // A dev server, like cvol serve: clients get the root's listing on connect.
+        config.list_on_connect = true;
         plugin.emplace(carta_volume::NewPlugin(config));
     } catch (const std::exception& error) {
         Report(error);

@@ -25,7 +25,29 @@ using carta_volume_test::TestData;
 rust::Box<carta_volume::Plugin> NewTestPlugin() {
     auto config = carta_volume::DefaultPluginConfig(TestData());
     config.worker_threads = 2;
+    config.list_on_connect = true;
     return carta_volume::NewPlugin(config);
+}
+
+TEST(Bridge, ByDefaultNothingIsSentUnasked) {
+    auto config = carta_volume::DefaultPluginConfig(TestData());
+    EXPECT_FALSE(config.list_on_connect) << "CARTA's default: no frame its frontend did not ask for";
+    config.worker_threads = 2;
+    auto plugin = carta_volume::NewPlugin(config);
+    auto sink = std::make_shared<RecordingSink>();
+    auto session = plugin->OpenSession(sink);
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    EXPECT_EQ(sink->Count(), 0u) << "a session sent a frame nobody asked for";
+    session->OnMessage(Bytes(R"({"type": "FileList", "request_id": 3})"), false);
+    auto list = sink->WaitFor("\"type\":\"FileList\"").bytes;
+    EXPECT_NE(list.find("\"request_id\":3"), std::string::npos) << list;
+    session->Close();
+}
+
+TEST(Bridge, ZeroListLimitIsAnExceptionNamingTheField) {
+    auto config = carta_volume::DefaultPluginConfig(TestData());
+    config.max_list_entries = 0;
+    EXPECT_THROW(carta_volume::NewPlugin(config), rust::Error);
 }
 
 TEST(Bridge, MissingRootIsAnExceptionNamingIt) {

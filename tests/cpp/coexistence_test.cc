@@ -99,6 +99,7 @@ TEST(Coexistence, HostAndPluginReadHdf5AtOnce) {
 
     auto config = carta_volume::DefaultPluginConfig(TestData());
     config.worker_threads = 2;
+    config.list_on_connect = true;
     auto plugin = carta_volume::NewPlugin(config);
     auto sink = std::make_shared<RecordingSink>();
     auto session = plugin->OpenSession(sink);

@@ -85,6 +85,9 @@ pub struct Config {
     pub gpu_texture_bytes: u64,
     /// Most cubes kept open for all sessions.
     pub open_cubes: usize,
+    /// Whether a new session sends the root's FileList unasked (a dev server's clients rely on
+    /// it; inside CARTA the stock frontend would log every frame it did not ask for).
+    pub list_on_connect: bool,
     /// The limits.
     pub limits: Limits,
 }
@@ -98,6 +101,7 @@ impl Config {
             brick_cache_bytes: 512 << 20,
             gpu_texture_bytes: 1 << 30,
             open_cubes: 32,
+            list_on_connect: true,
             limits: Limits::default(),
         }
     }
@@ -129,6 +133,7 @@ pub struct Service {
     next_session: AtomicU64,
     open_cubes: usize,
     gpu_texture_bytes: u64,
+    list_on_connect: bool,
     /// Test-only fault injection: the request type whose handler panics.
     #[cfg(test)]
     pub(crate) panic_in: Mutex<Option<&'static str>>,
@@ -200,6 +205,7 @@ impl Service {
             next_session: AtomicU64::new(1),
             open_cubes: config.open_cubes.max(1),
             gpu_texture_bytes: config.gpu_texture_bytes,
+            list_on_connect: config.list_on_connect,
             #[cfg(test)]
             panic_in: Mutex::new(None),
         }))
@@ -232,7 +238,8 @@ impl Service {
         ended
     }
 
-    /// A session for a new connection; its first message (the root's FileList) is queued.
+    /// A session for a new connection; with `list_on_connect`, the root's FileList is queued as
+    /// its first message.
     pub fn open_session(self: &Arc<Self>, sink: Arc<dyn Sink>) -> Arc<Session> {
         let id = self.next_session.fetch_add(1, Ordering::Relaxed);
         let session = Arc::new(Session {
@@ -245,8 +252,10 @@ impl Service {
             image: Mutex::new(ImageSlot::default()),
         });
         tracing::info!(session = id, "session opened");
-        let listing = messages::parse(r#"{"type": "FileList"}"#).expect("a valid request");
-        session.enqueue(listing);
+        if self.list_on_connect {
+            let listing = messages::parse(r#"{"type": "FileList"}"#).expect("a valid request");
+            session.enqueue(listing);
+        }
         session
     }
 

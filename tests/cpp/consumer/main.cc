@@ -43,6 +43,9 @@ int main(int argc, char** argv) {
     auto plugin = carta_volume::NewPlugin(carta_volume::DefaultPluginConfig(argv[1]));
     auto sink = std::make_shared<FirstMessage>();
     auto session = plugin->OpenSession(sink);
+    // As inside CARTA: nothing is sent unasked, the client asks for the listing.
+    std::string request = R"({"type": "FileList"})";
+    session->OnMessage(rust::Slice<const uint8_t>(reinterpret_cast<const uint8_t*>(request.data()), request.size()), false);
     std::string message = sink->Wait();
     std::printf("carta-volume %s: %.80s\n", std::string(carta_volume::Version()).c_str(), message.c_str());
     session->Close();
