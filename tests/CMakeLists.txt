@@ -30,6 +30,14 @@ add_test(NAME coexistence_test COMMAND coexistence_test)
 set_tests_properties(coexistence_test PROPERTIES
   FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
 
+# A host's logger gets the plugin's log (its own process: logging is set up once per process).
+add_executable(log_sink_test cpp/log_sink_test.cc)
+target_link_libraries(log_sink_test PRIVATE carta_volume::plugin GTest::gtest GTest::gtest_main)
+target_compile_options(log_sink_test PRIVATE -Wall -Wextra)
+add_test(NAME log_sink_test COMMAND log_sink_test)
+set_tests_properties(log_sink_test PROPERTIES
+  FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
+
 # A host's own libm calls stay with libm (the archive's compiler-builtins copies are hidden).
 add_executable(libm_test cpp/libm_test.cc)
 set_target_properties(libm_test PROPERTIES POSITION_INDEPENDENT_CODE ON)

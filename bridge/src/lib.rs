@@ -49,6 +49,12 @@ mod ffi {
 
         #[cxx_name = "Send"]
         fn send(self: &Sink, bytes: &[u8], binary: bool, compress: bool) -> Result<()>;
+
+        /// Implemented by a host that routes the plugin's log into its own logger.
+        type LogSink;
+
+        #[cxx_name = "Log"]
+        fn log(self: &LogSink, level: u8, target: &str, message: &str) -> Result<()>;
     }
 
     extern "Rust" {
@@ -102,6 +108,12 @@ mod ffi {
         #[cxx_name = "InitLogging"]
         fn init_logging(filter: &str) -> Result<()>;
 
+        /// Sends the plugin's log, filtered as `RUST_LOG` would be, to `sink` (level, target,
+        /// message) instead of stderr: one event per call, fields appended as `key=value`, no
+        /// colours. Throws if the filter does not parse or logging is already set up.
+        #[cxx_name = "SetLogSink"]
+        fn set_log_sink(sink: SharedPtr<LogSink>, filter: &str) -> Result<()>;
+
         /// The plugin's version.
         #[cxx_name = "Version"]
         fn version() -> &'static str;
@@ -112,6 +124,9 @@ mod ffi {
 // from several; the host's implementation promises it.
 unsafe impl Send for ffi::Sink {}
 unsafe impl Sync for ffi::Sink {}
+// SAFETY: `carta_volume::LogSink` documents that `Log` may be called from any thread.
+unsafe impl Send for ffi::LogSink {}
+unsafe impl Sync for ffi::LogSink {}
 
 pub use ffi::PluginConfig;
 
@@ -259,14 +274,83 @@ impl Drop for Session {
     }
 }
 
+fn log_filter(filter: &str) -> Result<tracing_subscriber::EnvFilter, String> {
+    tracing_subscriber::EnvFilter::try_new(filter)
+        .map_err(|error| format!("carta-volume: log filter {filter:?}: {error}"))
+}
+
 pub fn init_logging(filter: &str) -> Result<(), String> {
-    let filter = tracing_subscriber::EnvFilter::try_new(filter)
-        .map_err(|error| format!("carta-volume: log filter {filter:?}: {error}"))?;
+    use std::io::IsTerminal;
     tracing_subscriber::fmt()
-        .with_env_filter(filter)
+        .with_env_filter(log_filter(filter)?)
         .with_writer(std::io::stderr)
+        // Colour codes only for a person at a terminal, never into a log file.
+        .with_ansi(std::io::stderr().is_terminal())
         .try_init()
         .map_err(|error| format!("carta-volume: logging is already set up: {error}"))
+}
+
+pub fn set_log_sink(sink: cxx::SharedPtr<ffi::LogSink>, filter: &str) -> Result<(), String> {
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    if sink.is_null() {
+        return Err("carta-volume: SetLogSink was given a null sink".into());
+    }
+    tracing_subscriber::registry()
+        .with(log_filter(filter)?)
+        .with(HostLog { sink })
+        .try_init()
+        .map_err(|error| format!("carta-volume: logging is already set up: {error}"))
+}
+
+/// A `tracing` layer that hands each event to the host's `LogSink`.
+struct HostLog {
+    sink: cxx::SharedPtr<ffi::LogSink>,
+}
+
+/// The event's message, then its other fields as `key=value`.
+#[derive(Default)]
+struct EventText {
+    message: String,
+    fields: String,
+}
+
+impl tracing::field::Visit for EventText {
+    fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+        use std::fmt::Write;
+        if field.name() == "message" {
+            let _ = write!(self.message, "{value:?}");
+        } else {
+            let _ = write!(self.fields, " {}={value:?}", field.name());
+        }
+    }
+
+    fn record_str(&mut self, field: &tracing::field::Field, value: &str) {
+        if field.name() == "message" {
+            self.message.push_str(value);
+        } else {
+            self.fields.push_str(&format!(" {}={value}", field.name()));
+        }
+    }
+}
+
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for HostLog {
+    fn on_event(&self, event: &tracing::Event<'_>, _: tracing_subscriber::layer::Context<'_, S>) {
+        let Some(sink) = self.sink.as_ref() else { return };
+        let metadata = event.metadata();
+        let level = match *metadata.level() {
+            tracing::Level::ERROR => 0,
+            tracing::Level::WARN => 1,
+            tracing::Level::INFO => 2,
+            tracing::Level::DEBUG => 3,
+            tracing::Level::TRACE => 4,
+        };
+        let mut text = EventText::default();
+        event.record(&mut text);
+        text.message.push_str(&text.fields);
+        // A throwing host logger must not take the plugin down; there is nowhere left to say so.
+        let _ = sink.log(level, metadata.target(), &text.message);
+    }
 }
 
 pub fn version() -> &'static str {

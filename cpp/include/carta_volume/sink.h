@@ -21,6 +21,16 @@ public:
     virtual void Send(rust::Slice<const uint8_t> bytes, bool binary, bool compress) const = 0;
 };
 
+// Where the plugin's log goes when a host routes it into its own logger (CARTA: spdlog), set
+// with SetLogSink. Level: 0 error, 1 warn, 2 info, 3 debug, 4 trace. Target: the plugin's module
+// (e.g. "protocol::service"). Called from any of the plugin's threads, several at once; must
+// not block for long. An exception thrown here is swallowed.
+class LogSink {
+public:
+    virtual ~LogSink() = default;
+    virtual void Log(uint8_t level, rust::Str target, rust::Str message) const = 0;
+};
+
 } // namespace carta_volume
 
 #endif // CARTA_VOLUME_SINK_H_
