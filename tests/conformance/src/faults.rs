@@ -118,8 +118,29 @@ fn vanishing_clients(url: &str, pid: Option<u32>) -> Result<()> {
     Ok(())
 }
 
+/// The median time of ten small Volume requests on a new session.
+fn another_session_volume_median(url: &str) -> Result<Duration> {
+    let mut times = Vec::new();
+    let mut client = Client::connect(url)?;
+    client.expect("FileList")?;
+    select(&mut client, crate::SMALL)?;
+    for id in 0..10u64 {
+        let started = Instant::now();
+        client.send(
+            &json!({"type": "Volume", "request_id": id, "budget_voxels": 40000, "binary": true}),
+        )?;
+        client.expect("VolumeDone")?;
+        times.push(started.elapsed());
+    }
+    times.sort();
+    Ok(times[times.len() / 2])
+}
+
 fn slow_reader(url: &str, pid: Option<u32>) -> Result<()> {
     whole_stream(url)?;
+    // Beside nothing, then beside the slow reader: printed, not asserted (timing is a
+    // benchmark's business on a noisy machine).
+    let alone = another_session_volume_median(url)?;
     let before = pid.map(resident_bytes).transpose()?;
     let mut client = Client::connect(url)?;
     client.expect("FileList")?;
@@ -130,20 +151,7 @@ fn slow_reader(url: &str, pid: Option<u32>) -> Result<()> {
     let mut socket = client.tcp()?;
     let other = std::thread::spawn({
         let url = url.to_string();
-        move || -> Result<Duration> {
-            let mut times = Vec::new();
-            let mut client = Client::connect(&url)?;
-            client.expect("FileList")?;
-            select(&mut client, crate::SMALL)?;
-            for id in 0..10u64 {
-                let started = Instant::now();
-                client.send(&json!({"type": "Volume", "request_id": id, "budget_voxels": 40000, "binary": true}))?;
-                client.expect("VolumeDone")?;
-                times.push(started.elapsed());
-            }
-            times.sort();
-            Ok(times[times.len() / 2])
-        }
+        move || another_session_volume_median(&url)
     });
     let started = Instant::now();
     let mut peak = 0u64;
@@ -158,9 +166,11 @@ fn slow_reader(url: &str, pid: Option<u32>) -> Result<()> {
     }
     let median = other.join().map_err(|_| anyhow::anyhow!("the other session panicked"))??;
     println!(
-        "      slow reader: {} KB in 6 s; another session's Volume median {:.1} ms meanwhile",
+        "      slow reader: {} KB in 6 s; another session's Volume median {:.1} ms meanwhile, \
+         {:.1} ms before it",
         received / 1000,
-        median.as_secs_f64() * 1e3
+        median.as_secs_f64() * 1e3,
+        alone.as_secs_f64() * 1e3
     );
     drop(socket);
     drop(client);
