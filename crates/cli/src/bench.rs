@@ -188,8 +188,9 @@ fn bench_memory(host: Option<String>, work_dir: &Path, shape: &str, limit_mib: u
     let report =
         conformance::memory::serve_within(&command, work_dir, &name, limit_mib << 20, true)?;
     println!(
-        "{} requests answered, {} bricks, stills drawn at levels {:?}
-         host peak RSS {} MiB (limit {limit_mib} MiB), cgroup peak charge {} MiB (page cache          included), OOM kills {}, {:.0} s",
+        "{} requests answered, {} bricks, stills drawn at levels {:?}\nhost peak RSS {} MiB \
+         (limit {limit_mib} MiB), cgroup peak charge {} MiB (page cache included), OOM kills {}, \
+         {:.0} s",
         report.requests,
         report.bricks,
         report.stills,
