@@ -6,6 +6,17 @@ include_guard(GLOBAL)
 include(CMakePackageConfigHelpers)
 
 install(FILES "${CMAKE_CURRENT_BINARY_DIR}/carta_volume/libcarta_volume_plugin.a" DESTINATION lib)
+# The archive carries DWARF for all of Rust's standard library and every crate: 511 MB in the
+# dev profile (58 MB without), about 200 MB in release with its line tables. Distribution
+# packages want it without; a developer who debugs into the plugin installs with it.
+option(CARTA_VOLUME_INSTALL_DEBUG_INFO "Install the plugin archive with its debug sections" OFF)
+if(NOT CARTA_VOLUME_INSTALL_DEBUG_INFO)
+  install(CODE "
+    execute_process(COMMAND \"${CARTA_VOLUME_OBJCOPY}\" --strip-debug
+                            \"\$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/lib/libcarta_volume_plugin.a\"
+                    COMMAND_ERROR_IS_FATAL ANY)
+  ")
+endif()
 install(DIRECTORY "${CARTA_VOLUME_SOURCE_DIR}/cpp/include/carta_volume" DESTINATION include)
 # cxx-build leaves symbolic links to these in the cargo target directory; install copies the
 # files they point to (a copied link would dangle).
