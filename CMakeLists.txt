@@ -3,15 +3,22 @@
 #
 #   cmake -S . -B build && cmake --build build && ctest --test-dir build
 
-cmake_minimum_required(VERSION 3.21)
+# 3.16: Ubuntu 20.04's, the oldest system CARTA's packages are built on (nothing newer is used:
+# no PROJECT_IS_TOP_LEVEL, string(JSON), file(REAL_PATH) or find_* REQUIRED).
+cmake_minimum_required(VERSION 3.16)
 project(carta_volume VERSION 0.1.0 LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 
-option(CARTA_VOLUME_BUILD_HOST "Build the reference C++ host (carta-volume-host)" ${PROJECT_IS_TOP_LEVEL})
-option(CARTA_VOLUME_BUILD_TESTS "Build the C++ tests and register them with CTest" ${PROJECT_IS_TOP_LEVEL})
+# The host and the tests are built when this is the top-level project, not inside CARTA's.
+set(carta_volume_top_level OFF)
+if(CMAKE_SOURCE_DIR STREQUAL PROJECT_SOURCE_DIR)
+  set(carta_volume_top_level ON)
+endif()
+option(CARTA_VOLUME_BUILD_HOST "Build the reference C++ host (carta-volume-host)" ${carta_volume_top_level})
+option(CARTA_VOLUME_BUILD_TESTS "Build the C++ tests and register them with CTest" ${carta_volume_top_level})
 
 if(CARTA_VOLUME_BUILD_TESTS)
   # The conformance suite runs against both hosts: cargo builds the Rust host and the suite in

@@ -12,7 +12,7 @@ include_guard(GLOBAL)
 set(CARTA_VOLUME_SOURCE_DIR "${CMAKE_CURRENT_LIST_DIR}/.." CACHE INTERNAL "")
 get_filename_component(CARTA_VOLUME_SOURCE_DIR "${CARTA_VOLUME_SOURCE_DIR}" ABSOLUTE)
 
-find_program(CARGO_EXECUTABLE cargo HINTS "$ENV{CARGO_HOME}/bin" "$ENV{HOME}/.cargo/bin" REQUIRED)
+find_program(CARGO_EXECUTABLE cargo HINTS "$ENV{CARGO_HOME}/bin" "$ENV{HOME}/.cargo/bin")
 
 if(NOT CARTA_VOLUME_CARGO_PROFILE)
   if(CMAKE_BUILD_TYPE MATCHES "^(Release|RelWithDebInfo|MinSizeRel)$")
@@ -54,8 +54,13 @@ add_custom_target(carta_volume_cargo ALL
   COMMENT "cargo build (${CARTA_VOLUME_CARGO_PROFILE}): ${cargo_packages}"
   USES_TERMINAL)
 
-find_program(CARTA_VOLUME_OBJCOPY NAMES objcopy REQUIRED)
-find_program(CARTA_VOLUME_NM NAMES nm REQUIRED)
+find_program(CARTA_VOLUME_OBJCOPY NAMES objcopy)
+find_program(CARTA_VOLUME_NM NAMES nm)
+foreach(tool CARGO_EXECUTABLE CARTA_VOLUME_OBJCOPY CARTA_VOLUME_NM)
+  if(NOT ${tool})
+    message(FATAL_ERROR "${tool}: not found (cargo, objcopy and nm are needed to build the plugin)")
+  endif()
+endforeach()
 add_custom_command(
   OUTPUT "${plugin_archive}"
   COMMAND ${CMAKE_COMMAND} -DINPUT=${bridge_archive} -DOUTPUT=${plugin_archive}

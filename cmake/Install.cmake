@@ -14,7 +14,10 @@ if(NOT CARTA_VOLUME_INSTALL_DEBUG_INFO)
   install(CODE "
     execute_process(COMMAND \"${CARTA_VOLUME_OBJCOPY}\" --strip-debug
                             \"\$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/lib/libcarta_volume_plugin.a\"
-                    COMMAND_ERROR_IS_FATAL ANY)
+                    RESULT_VARIABLE stripped)
+    if(NOT stripped EQUAL 0)
+      message(FATAL_ERROR \"objcopy --strip-debug failed on the installed plugin archive\")
+    endif()
   ")
 endif()
 install(DIRECTORY "${CARTA_VOLUME_SOURCE_DIR}/cpp/include/carta_volume" DESTINATION include)
@@ -23,7 +26,7 @@ install(DIRECTORY "${CARTA_VOLUME_SOURCE_DIR}/cpp/include/carta_volume" DESTINAT
 foreach(header "carta-volume-bridge/src/lib.rs.h" "rust/cxx.h")
   get_filename_component(header_dir "${header}" DIRECTORY)
   install(CODE "
-    file(REAL_PATH \"${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge/${header}\" resolved)
+    get_filename_component(resolved \"${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge/${header}\" REALPATH)
     file(INSTALL DESTINATION \"\${CMAKE_INSTALL_PREFIX}/include/${header_dir}\" TYPE FILE FILES \"\${resolved}\")
   ")
 endforeach()

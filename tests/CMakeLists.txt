@@ -1,9 +1,13 @@
 # CTest: the bridge's C++ unit tests, the proof that the plugin coexists with a host's own
 # libzfp and libhdf5, and the conformance suite against both hosts.
 
-find_package(GTest REQUIRED)
-find_library(CARTA_VOLUME_SYSTEM_ZFP zfp REQUIRED)
-find_path(CARTA_VOLUME_SYSTEM_ZFP_INCLUDE zfp.h REQUIRED)
+# Config mode: GoogleTest's own package defines GTest::gtest on every CMake (FindGTest only from 3.20).
+find_package(GTest CONFIG REQUIRED)
+find_library(CARTA_VOLUME_SYSTEM_ZFP zfp)
+find_path(CARTA_VOLUME_SYSTEM_ZFP_INCLUDE zfp.h)
+if(NOT CARTA_VOLUME_SYSTEM_ZFP OR NOT CARTA_VOLUME_SYSTEM_ZFP_INCLUDE)
+  message(FATAL_ERROR "the coexistence test needs the system libzfp (Debian: libzfp-dev)")
+endif()
 
 set(conformance "${CARTA_VOLUME_CARGO_OUTPUT_DIR}/cvol-conformance")
 set(cvol "${CARTA_VOLUME_CARGO_OUTPUT_DIR}/cvol")

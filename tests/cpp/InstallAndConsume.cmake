@@ -10,7 +10,7 @@ function(run)
 endfunction()
 run(${CMAKE_COMMAND} --install "${BUILD}" --prefix "${WORK}/prefix")
 # Installed without debug sections by default (CARTA_VOLUME_INSTALL_DEBUG_INFO).
-find_program(READELF readelf REQUIRED)
+find_program(READELF readelf)
 execute_process(COMMAND ${READELF} -S -W "${WORK}/prefix/lib/libcarta_volume_plugin.a"
   OUTPUT_VARIABLE sections RESULT_VARIABLE result)
 if(NOT result EQUAL 0 OR sections MATCHES "\\.debug_info")

@@ -1,5 +1,5 @@
 # A host project that finds the installed plugin with find_package, as a CARTA build would.
-cmake_minimum_required(VERSION 3.21)
+cmake_minimum_required(VERSION 3.16)
 project(carta_volume_consumer LANGUAGES CXX)
 set(CMAKE_CXX_STANDARD 17)
 find_package(carta_volume REQUIRED)
