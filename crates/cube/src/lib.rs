@@ -48,5 +48,5 @@ pub use fits::FitsCube;
 pub use geometry::{Region, Shape3, MAX_AXIS_LENGTH, MAX_VOXELS};
 pub use header::{AxesDescription, Axis, Beam, Header, HeaderValue};
 pub use level::{downsample, Level, LevelLadder, SumCount};
-pub use probe::PROBE_WAIT;
+pub use probe::{set_probe_wait, PROBE_WAIT};
 pub use stats::{Histogram, Statistics, StatsAccumulator};

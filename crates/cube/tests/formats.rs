@@ -362,3 +362,13 @@ fn hdf5_datasets_declaring_impossible_sizes_are_refused_or_ignored() {
     let stats = cube.statistics().expect("computed from the data instead");
     assert_eq!(stats.finite_count + stats.nan_count + stats.infinite_count, 120);
 }
+
+#[test]
+fn an_hdf5_file_the_library_loops_on_is_refused_in_bounded_time() {
+    // Found by the idia fuzz harness: a damaged local heap keeps libhdf5's H5Gopen2 busy for
+    // good. The probe child is killed after its wait and the file refused with its name.
+    let damaged = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fuzz/regressions/idia/local-heap-loop.hdf5");
+    cube::set_probe_wait(std::time::Duration::from_secs(2));
+    assert_refused(&damaged, "did not finish reading its structure within 2 s");
+}

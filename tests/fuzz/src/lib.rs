@@ -113,8 +113,12 @@ pub fn fits(data: &[u8]) {
     open_and_read(&scratch_file("input.fits", data));
 }
 
-/// An IDIA HDF5 file: opened, described, bricks and statistics read.
+/// An IDIA HDF5 file: opened, described, bricks and statistics read. The crash probe gives up
+/// on a file after 2 s here (20 s in a server), within the fuzzer's 5 s limit: a file libhdf5
+/// loops on is refused, which is the answer a harness run must reach.
 pub fn idia(data: &[u8]) {
+    static SHORT_PROBE: std::sync::Once = std::sync::Once::new();
+    SHORT_PROBE.call_once(|| cube::set_probe_wait(std::time::Duration::from_secs(2)));
     open_and_read(&scratch_file("input.hdf5", data));
 }
 

@@ -13,9 +13,13 @@ const HARNESSES: [(&str, fn(&[u8])); 4] = [
 ];
 
 fn inputs(harness: &str) -> Vec<PathBuf> {
+    files_in(harness, &["corpus", "regressions"])
+}
+
+fn files_in(harness: &str, folders: &[&str]) -> Vec<PathBuf> {
     let base = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut files = Vec::new();
-    for folder in ["corpus", "regressions"] {
+    for folder in folders {
         if let Ok(entries) = std::fs::read_dir(base.join(folder).join(harness)) {
             files.extend(entries.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.is_file()));
         }
@@ -95,8 +99,12 @@ fn a_mutation_smoke_of_each_harness_runs_clean() {
     // the coverage-guided campaigns of docs/fuzzing.md are the real search.
     let budget = [("request", 20_000), ("brick", 20_000), ("fits", 2_000), ("idia", 1_000)];
     for ((harness, target), (_, executions)) in HARNESSES.into_iter().zip(budget) {
-        let seeds: Vec<Vec<u8>> =
-            inputs(harness).iter().map(|file| std::fs::read(file).unwrap()).collect();
+        // The corpus only: a reproducer's mutations would mostly repeat its slow path (the
+        // HDF5 loop takes the probe's whole wait each time).
+        let seeds: Vec<Vec<u8>> = files_in(harness, &["corpus"])
+            .iter()
+            .map(|file| std::fs::read(file).unwrap())
+            .collect();
         let mut mutator = Mutator(0x9e37_79b9_7f4a_7c15 ^ harness.len() as u64);
         for execution in 0..executions {
             let seed = &seeds[execution % seeds.len()];
