@@ -360,13 +360,31 @@ impl Cube {
         Ok(self.statistics.get_or_init(|| computed))
     }
 
+    /// Boxes covering the cube, each at most [`STREAMING_SLAB_BYTES`] of float32: whole planes
+    /// when a plane fits, else rows of one plane, else pieces of one row (a plane larger than
+    /// the budget must not be read whole: 2-D images of 32k² exist, and a damaged header may
+    /// declare far more).
     fn channel_slabs(&self) -> impl Iterator<Item = Region> {
         let shape = self.shape;
-        let plane_bytes = shape.x * shape.y * std::mem::size_of::<f32>();
-        let planes = (STREAMING_SLAB_BYTES / plane_bytes.max(1)).max(1);
-        (0..shape.z).step_by(planes).map(move |z| Region {
-            start: [0, 0, z],
-            end: [shape.x, shape.y, (z + planes).min(shape.z)],
+        let budget = (STREAMING_SLAB_BYTES / std::mem::size_of::<f32>()).max(1);
+        let (x_step, y_step, z_step) = if shape.x * shape.y <= budget {
+            (shape.x, shape.y, (budget / (shape.x * shape.y).max(1)).max(1))
+        } else if shape.x <= budget {
+            (shape.x, (budget / shape.x).max(1), 1)
+        } else {
+            (budget, 1, 1)
+        };
+        (0..shape.z).step_by(z_step).flat_map(move |z| {
+            (0..shape.y).step_by(y_step).flat_map(move |y| {
+                (0..shape.x).step_by(x_step).map(move |x| Region {
+                    start: [x, y, z],
+                    end: [
+                        (x + x_step).min(shape.x),
+                        (y + y_step).min(shape.y),
+                        (z + z_step).min(shape.z),
+                    ],
+                })
+            })
         })
     }
 

@@ -81,11 +81,30 @@ impl IdiaCube {
         }
         .map_err(|reason| invalid(path, format!("/0/DATA holds {reason}")))?;
         // A dataset never written reads as its fill value; a damaged file can declare a huge
-        // one in a few bytes, whose statistics would take hours to compute from nothing.
-        if data.storage_size() == 0 {
+        // one in a few bytes, whose statistics would take hours to compute from nothing. Real
+        // data compresses at most ~1000:1 (deflate's limit), so a dataset declaring more than
+        // 4096 times the bytes it stores is refused too (the fuzzer's 27 KB file declaring
+        // 45 TB aborted an allocation on FileSelect).
+        let stored = data.storage_size();
+        let declared = dims
+            .iter()
+            .try_fold(data.dtype().in_file(path)?.size() as u64, |bytes, &n| {
+                bytes.checked_mul(n as u64)
+            })
+            .unwrap_or(u64::MAX);
+        if stored == 0 {
             return Err(invalid(
                 path,
                 format!("/0/DATA declares {shape} voxels but stores none (never written)"),
+            ));
+        }
+        if declared / stored > 4096 {
+            return Err(invalid(
+                path,
+                format!(
+                    "/0/DATA declares {shape} voxels ({declared} bytes) but stores only {stored} \
+                     bytes: damaged"
+                ),
             ));
         }
         let header = read_header(path, &root)?;

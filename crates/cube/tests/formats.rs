@@ -372,3 +372,26 @@ fn an_hdf5_file_the_library_loops_on_is_refused_in_bounded_time() {
     cube::set_probe_wait(std::time::Duration::from_secs(2));
     assert_refused(&damaged, "did not finish reading its structure within 2 s");
 }
+
+#[test]
+fn statistics_of_a_plane_larger_than_the_slab_budget_count_every_voxel() {
+    // 4100 × 4100 float32 = 67 MB, more than STREAMING_SLAB_BYTES: read in rows, not whole.
+    let dir = tempfile::tempdir().unwrap();
+    let shape = cube::Shape3::new(4100, 4100, 1);
+    assert!(shape.voxel_count() * 4 > cube::STREAMING_SLAB_BYTES);
+    let mut spec = cube::synthetic::CubeSpec::radio(shape, 3);
+    spec.blank_outside_ellipse = None;
+    let path = dir.path().join("wide.fits");
+    spec.write_fits(&path, cube::fits_writer::FitsSpec::float32(vec![])).unwrap();
+    let cube = Cube::open(&path).unwrap();
+    let stats = cube.statistics().unwrap();
+    assert_eq!(
+        stats.finite_count + stats.nan_count + stats.infinite_count,
+        shape.voxel_count() as u64
+    );
+    let whole = cube.read_region(cube::Level::FULL, &shape.full_region()).unwrap();
+    let sum: f64 = whole.iter().filter(|v| v.is_finite()).map(|&v| v as f64).sum();
+    assert!((stats.sum - sum).abs() <= 1e-9 * sum.abs().max(1.0), "{} vs {sum}", stats.sum);
+    let histogram = stats.histogram.as_ref().unwrap();
+    assert_eq!(histogram.counts.iter().sum::<u64>(), stats.finite_count);
+}
