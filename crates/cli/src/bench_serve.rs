@@ -71,16 +71,6 @@ impl Row {
     }
 }
 
-/// Resident memory of a process, in KiB.
-fn resident_kib(pid: u32) -> Result<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
-    status
-        .lines()
-        .find_map(|line| line.strip_prefix("VmRSS:"))
-        .and_then(|rest| rest.split_whitespace().next()?.parse().ok())
-        .context("no VmRSS in /proc/PID/status")
-}
-
 /// The benchmark cube, converted with its pyramid stored; made once and kept in `work_dir`.
 fn prepare_cube(work_dir: &Path, shape: cube::Shape3) -> Result<String> {
     let name = format!("radio-{}x{}x{}.hdf5", shape.x, shape.y, shape.z);
@@ -502,7 +492,7 @@ fn soak(
         .collect();
     let mut memory = Vec::new();
     while started.elapsed().as_secs_f64() < seconds {
-        if let Ok(kib) = resident_kib(process.pid()) {
+        if let Ok(kib) = conformance::faults::resident_bytes(process.pid()).map(|b| b >> 10) {
             memory.push((started.elapsed().as_secs_f64(), kib as f64 / 1024.0));
         }
         std::thread::sleep(Duration::from_millis(250));

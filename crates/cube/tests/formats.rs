@@ -316,30 +316,16 @@ fn shapes_past_the_limits_are_refused_before_any_plan_is_made() {
 #[test]
 fn hdf5_datasets_declaring_impossible_sizes_are_refused_or_ignored() {
     let dir = tempfile::tempdir().unwrap();
-    // Chunked and never written: a few kilobytes on disk that declare 2^60 voxels.
-    let huge = dir.path().join("huge.hdf5");
-    let file = hdf5::File::create(&huge).unwrap();
-    file.create_group("0")
-        .unwrap()
-        .new_dataset::<f32>()
-        .chunk([1, 64, 64])
-        .shape([1usize << 20, 1 << 20, 1 << 20])
-        .create("DATA")
-        .unwrap();
-    drop(file);
-    assert_refused(&huge, "more than");
-
-    let unwritten = dir.path().join("unwritten.hdf5");
-    let file = hdf5::File::create(&unwritten).unwrap();
-    file.create_group("0")
-        .unwrap()
-        .new_dataset::<f32>()
-        .chunk([1, 64, 64])
-        .shape([1usize << 12, 1 << 12, 1 << 12])
-        .create("DATA")
-        .unwrap();
-    drop(file);
-    assert_refused(&unwritten, "stores none");
+    // Chunked and never written: a few kilobytes on disk that declare many voxels.
+    let unwritten_cube = |name: &str, shape: [usize; 3]| {
+        let path = dir.path().join(name);
+        let file = hdf5::File::create(&path).unwrap();
+        let root = file.create_group("0").unwrap();
+        root.new_dataset::<f32>().chunk([1, 64, 64]).shape(shape).create("DATA").unwrap();
+        path
+    };
+    assert_refused(&unwritten_cube("huge.hdf5", [1 << 20, 1 << 20, 1 << 20]), "more than");
+    assert_refused(&unwritten_cube("unwritten.hdf5", [1 << 12, 1 << 12, 1 << 12]), "stores none");
 
     // Statistics datasets that declare more elements than any real one are not read.
     let lying = dir.path().join("lying-statistics.hdf5");

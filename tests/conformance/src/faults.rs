@@ -30,8 +30,8 @@ pub fn prepare(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// The host's resident memory, bytes.
-pub(crate) fn resident_bytes(pid: u32) -> Result<u64> {
+/// A process's resident memory, bytes (`/proc/PID/status`).
+pub fn resident_bytes(pid: u32) -> Result<u64> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
     let line = status.lines().find(|l| l.starts_with("VmRSS:")).context("no VmRSS")?;
     let kib: u64 = line.split_whitespace().nth(1).context("VmRSS value")?.parse()?;
