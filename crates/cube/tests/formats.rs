@@ -381,3 +381,63 @@ fn statistics_of_a_plane_larger_than_the_slab_budget_count_every_voxel() {
     let histogram = stats.histogram.as_ref().unwrap();
     assert_eq!(histogram.counts.iter().sum::<u64>(), stats.finite_count);
 }
+
+/// Every brick of every level: how many read, and the first error's message.
+fn read_every_brick(cube: &Cube) -> (usize, Option<String>) {
+    let (mut read, mut first_error) = (0, None);
+    for info in cube.levels() {
+        for id in 0..cube.grid(info.level).unwrap().brick_count() {
+            match cube.read_brick(info.level, cube::BrickId(id as u32)) {
+                Ok(_) => read += 1,
+                Err(error) => first_error = first_error.or(Some(error.to_string())),
+            }
+        }
+    }
+    (read, first_error)
+}
+
+#[test]
+fn an_hdf5_file_changed_in_place_under_an_open_cube_gives_errors_naming_it() {
+    // The service reopens a file whose identity changed, but a stream already under way keeps
+    // its open handle: libhdf5 then reads new bytes through metadata it cached from the old
+    // ones. Truncated, rewritten with another cube, or overwritten with noise, each read is
+    // answered (its data or an error naming the file), never a crash.
+    let dir = tempfile::tempdir().unwrap();
+    let idia = |name: &str, shape: Shape3, seed: u64| {
+        let fits = write_fits(dir.path(), &format!("{name}.fits"), &CubeSpec::radio(shape, seed));
+        let path = dir.path().join(format!("{name}.hdf5"));
+        cube::convert(&fits, &path, &cube::ConvertOptions::default()).unwrap();
+        path
+    };
+    let other = std::fs::read(idia("other", Shape3::new(170, 133, 70), 2)).unwrap();
+    let changes: [(&str, Box<dyn Fn(&std::path::Path)>); 3] = [
+        ("truncated", Box::new(|path| {
+            let length = std::fs::metadata(path).unwrap().len();
+            std::fs::OpenOptions::new().write(true).open(path).unwrap().set_len(length / 3).unwrap();
+        })),
+        ("rewritten", Box::new(|path| std::fs::write(path, &other).unwrap())),
+        ("overwritten with noise", Box::new(|path| {
+            let mut bytes = std::fs::read(path).unwrap();
+            let mut state = 0x2545_f491_4f6c_dd1d_u64;
+            for byte in bytes.iter_mut().skip(2048) {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                *byte = state as u8;
+            }
+            std::fs::write(path, bytes).unwrap();
+        })),
+    ];
+    for (index, (change, apply)) in changes.iter().enumerate() {
+        let path = idia(&format!("changing-{index}"), Shape3::new(200, 150, 70), 1);
+        let cube = Cube::open(&path).unwrap();
+        // One brick before (the rest would come from the cube's cache after the change).
+        cube.read_brick(cube.ladder().coarsest(), cube::BrickId(0)).unwrap();
+        apply(&path);
+        let (bricks, first_error) = read_every_brick(&cube);
+        assert!(bricks > 0, "{change}: the cached brick and those still readable are served");
+        let error = first_error.unwrap_or_else(|| panic!("{change}: no read failed"));
+        assert!(error.contains(&format!("changing-{index}.hdf5")), "{change}: {error}");
+        let _ = cube.statistics();
+    }
+}

@@ -10,6 +10,7 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 
 /// The most one allocation may ask for inside a harness: far more than any input up to AFL's
@@ -130,7 +131,12 @@ fn scratch_file(name: &str, data: &[u8]) -> PathBuf {
         let builder = tempfile::Builder::new().prefix("cvol-fuzz-").tempdir_in(shm);
         builder.or_else(|_| tempfile::tempdir()).expect("a scratch folder")
     });
-    let path = dir.path().join(name);
+    // One file per thread: libhdf5 keeps a file's metadata cached while it is open, and a
+    // file rewritten under it by another test thread's input crashed it (a harness fault, not
+    // a finding; the server's answer to a rewritten file is `Cube`'s identity check).
+    static THREADS: AtomicUsize = AtomicUsize::new(0);
+    thread_local!(static THREAD: usize = THREADS.fetch_add(1, Ordering::Relaxed));
+    let path = dir.path().join(format!("{}-{name}", THREAD.with(|thread| *thread)));
     std::fs::write(&path, data).expect("the scratch file");
     path
 }
