@@ -54,10 +54,16 @@ add_test(NAME plugin_exports_only_its_api
   COMMAND ${CMAKE_COMMAND} -DARCHIVE=${CARTA_VOLUME_PLUGIN_ARCHIVE}
           -DNM=${CARTA_VOLUME_NM} -P ${CMAKE_CURRENT_SOURCE_DIR}/cpp/CheckExports.cmake)
 
-# The same conformance suite against both hosts.
+# The same conformance suite against both hosts, and against the seam of
+# cpp/examples/volume_seam.h inside a host shaped like CARTA's backend: silent until asked,
+# binary frames its own, an auth token in the URL, exit(0) from its signal handler.
 add_test(NAME conformance_cpp_host COMMAND ${conformance} host $<TARGET_FILE:carta-volume-host> --threads 2)
 add_test(NAME conformance_rust_host COMMAND ${conformance} host ${cvol} serve --threads 2)
-set_tests_properties(conformance_cpp_host conformance_rust_host PROPERTIES TIMEOUT 600)
+add_test(NAME conformance_carta_shaped_host
+  COMMAND ${conformance} --silent-on-connect --host-owns-binary --token conformance-token
+          host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token)
+set_tests_properties(conformance_cpp_host conformance_rust_host conformance_carta_shaped_host
+  PROPERTIES TIMEOUT 600)
 
 # cmake --install, then find_package(carta_volume) from another project.
 add_test(NAME install_and_find_package

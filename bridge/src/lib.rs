@@ -114,6 +114,16 @@ mod ffi {
         #[cxx_name = "SetLogSink"]
         fn set_log_sink(sink: SharedPtr<LogSink>, filter: &str) -> Result<()>;
 
+        /// Readies the process for an `exit()` that does not destroy the plugin first, such as
+        /// CARTA's `exit(0)` from its SIGINT handler: no plugin thread starts work afterwards,
+        /// sessions send nothing, work under way stops at its next step, and it waits up to
+        /// `wait_ms` for that work to end. True when none was left. Async-signal-safe (a flag
+        /// and a polled counter, no lock, no allocation); the plugin's threads block SIGINT,
+        /// SIGTERM, SIGHUP and SIGQUIT, so a handler never runs on one of them. For good: call
+        /// it only on the way out.
+        #[cxx_name = "PrepareForExit"]
+        fn prepare_for_exit(wait_ms: u32) -> bool;
+
         /// The plugin's version.
         #[cxx_name = "Version"]
         fn version() -> &'static str;
@@ -351,6 +361,10 @@ impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for HostLog {
         // A throwing host logger must not take the plugin down; there is nowhere left to say so.
         let _ = sink.log(level, metadata.target(), &text.message);
     }
+}
+
+pub fn prepare_for_exit(wait_ms: u32) -> bool {
+    protocol::prepare_for_exit(std::time::Duration::from_millis(wait_ms.into()))
 }
 
 pub fn version() -> &'static str {

@@ -7,6 +7,6 @@ fn cvol_serve_passes_the_conformance_suite() {
     let work = tempfile::tempdir().unwrap();
     let command: Vec<String> =
         [env!("CARGO_BIN_EXE_cvol"), "serve", "--threads", "2"].map(String::from).to_vec();
-    let passed = conformance::check_host(&command, work.path()).unwrap();
+    let passed = conformance::check_host(&command, work.path(), &Default::default()).unwrap();
     assert!(passed, "conformance checks failed (see above)");
 }

@@ -411,22 +411,33 @@ fn an_hdf5_file_changed_in_place_under_an_open_cube_gives_errors_naming_it() {
     };
     let other = std::fs::read(idia("other", Shape3::new(170, 133, 70), 2)).unwrap();
     let changes: [(&str, Box<dyn Fn(&std::path::Path)>); 3] = [
-        ("truncated", Box::new(|path| {
-            let length = std::fs::metadata(path).unwrap().len();
-            std::fs::OpenOptions::new().write(true).open(path).unwrap().set_len(length / 3).unwrap();
-        })),
+        (
+            "truncated",
+            Box::new(|path| {
+                let length = std::fs::metadata(path).unwrap().len();
+                std::fs::OpenOptions::new()
+                    .write(true)
+                    .open(path)
+                    .unwrap()
+                    .set_len(length / 3)
+                    .unwrap();
+            }),
+        ),
         ("rewritten", Box::new(|path| std::fs::write(path, &other).unwrap())),
-        ("overwritten with noise", Box::new(|path| {
-            let mut bytes = std::fs::read(path).unwrap();
-            let mut state = 0x2545_f491_4f6c_dd1d_u64;
-            for byte in bytes.iter_mut().skip(2048) {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                *byte = state as u8;
-            }
-            std::fs::write(path, bytes).unwrap();
-        })),
+        (
+            "overwritten with noise",
+            Box::new(|path| {
+                let mut bytes = std::fs::read(path).unwrap();
+                let mut state = 0x2545_f491_4f6c_dd1d_u64;
+                for byte in bytes.iter_mut().skip(2048) {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    *byte = state as u8;
+                }
+                std::fs::write(path, bytes).unwrap();
+            }),
+        ),
     ];
     for (index, (change, apply)) in changes.iter().enumerate() {
         let path = idia(&format!("changing-{index}"), Shape3::new(200, 150, 70), 1);

@@ -30,3 +30,4 @@ pub use error::{ErrorCode, ProtocolError, Result};
 pub use files::ServedRoot;
 pub use messages::{split_binary_frame, Request};
 pub use service::{Config, Limits, Outbound, Service, Session, Sink, SHUTDOWN_WAIT};
+pub use workers::prepare_for_exit;

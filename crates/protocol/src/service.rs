@@ -192,6 +192,11 @@ impl Service {
             config.worker_threads
         };
         crate::guard::install_panic_log();
+        // Rayon's global pool runs the jobs' parallel loops; its threads block the stop
+        // signals like the workers (fails harmlessly when something built it already).
+        let _ = rayon::ThreadPoolBuilder::new()
+            .start_handler(|_| crate::workers::block_stop_signals())
+            .build_global();
         let pool = Workers::new(threads)
             .map_err(|error| ProtocolError::new(ErrorCode::Internal, error.to_string()))?;
         tracing::info!(root = %root.path().display(), threads, "service ready");
@@ -385,7 +390,7 @@ impl Session {
 
     /// One inbound frame. Returns at once: work is queued on the pool.
     pub fn on_message(self: &Arc<Self>, data: &[u8], binary: bool) {
-        if self.closed.load(Ordering::Acquire) {
+        if self.is_closed() {
             return;
         }
         let limit = self.service.limits.max_inbound_bytes;
@@ -465,9 +470,10 @@ impl Session {
         tracing::info!(session = self.id, "session closed");
     }
 
-    /// True once [`Session::close`] ran.
+    /// True once [`Session::close`] ran, or the process prepares to exit
+    /// ([`crate::prepare_for_exit`]).
     pub fn is_closed(&self) -> bool {
-        self.closed.load(Ordering::Acquire)
+        self.closed.load(Ordering::Acquire) || crate::workers::exiting()
     }
 
     fn has_room(&self, flow: &Flow, bytes: usize) -> bool {
@@ -494,7 +500,7 @@ impl Session {
 
     /// Hands a message to the sink at once, counting it as in transit.
     fn send_now(&self, message: Outbound) {
-        if self.closed.load(Ordering::Acquire) {
+        if self.is_closed() {
             return;
         }
         lock(&self.flow).in_transit += message.bytes.len();

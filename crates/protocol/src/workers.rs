@@ -7,9 +7,75 @@
 //! 50-session soak hung this way). Jobs here run on threads rayon does not own: their parallel
 //! iterators go to rayon's global pool and the job's thread only waits.
 
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
+
+/// Set by [`prepare_for_exit`]: no worker starts a job from then on, in any service.
+static EXITING: AtomicBool = AtomicBool::new(false);
+/// Jobs running now, in every service of the process.
+static BUSY: AtomicUsize = AtomicUsize::new(0);
+
+/// Readies the process for an `exit()` that does not destroy the services first — CARTA's,
+/// which calls `exit(0)` from its SIGINT handler while the plugin lives on in its session
+/// manager. From this call on no worker starts a job, sessions send nothing and jobs under way
+/// stop at their next step; it then waits up to `wait` for those jobs to end, so that the
+/// exit handlers of Mesa, LLVM and libhdf5 do not run under a worker inside them. True when no
+/// job was left. There is no way back: the process is expected to exit.
+///
+/// Async-signal-safe: it stores a flag and polls a counter with `clock_gettime` and
+/// `nanosleep`; it takes no lock and allocates nothing. The workers block the termination
+/// signals, so the handler never runs on one of them.
+pub fn prepare_for_exit(wait: Duration) -> bool {
+    EXITING.store(true, Ordering::SeqCst);
+    let deadline = Instant::now() + wait;
+    while BUSY.load(Ordering::SeqCst) > 0 {
+        if Instant::now() >= deadline {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    true
+}
+
+/// True once [`prepare_for_exit`] was called.
+pub(crate) fn exiting() -> bool {
+    EXITING.load(Ordering::SeqCst)
+}
+
+/// Blocks the signals a host stops on in the calling thread, so that the kernel delivers them
+/// to one of the host's threads: a handler that waits for the workers must not run on one.
+pub(crate) fn block_stop_signals() {
+    // SAFETY: plain signal-mask calls on a local set.
+    unsafe {
+        let mut signals: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut signals);
+        for signal in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP, libc::SIGQUIT] {
+            libc::sigaddset(&mut signals, signal);
+        }
+        libc::pthread_sigmask(libc::SIG_BLOCK, &signals, std::ptr::null_mut());
+    }
+}
+
+/// Runs `job` counted as busy, unless the process is exiting: then the thread stops here for
+/// good, holding nothing, without touching the job.
+fn run_counted(job: Job) {
+    BUSY.fetch_add(1, Ordering::SeqCst);
+    if EXITING.load(Ordering::SeqCst) {
+        BUSY.fetch_sub(1, Ordering::SeqCst);
+        std::mem::forget(job);
+        loop {
+            std::thread::park();
+        }
+    }
+    // A panicking job must not take the worker with it; the session it served has reported
+    // nothing, but every other session goes on.
+    if std::panic::catch_unwind(std::panic::AssertUnwindSafe(job)).is_err() {
+        tracing::error!("a worker job panicked");
+    }
+    BUSY.fetch_sub(1, Ordering::SeqCst);
+}
 
 type Job = Box<dyn FnOnce() + Send + 'static>;
 
@@ -43,17 +109,14 @@ impl Workers {
             let started =
                 std::thread::Builder::new().name(format!("cvol-worker-{index}")).spawn(move || {
                     let _counted = counted;
+                    block_stop_signals();
                     loop {
                         let job = {
                             let receiver = receiver.lock().unwrap_or_else(|p| p.into_inner());
                             receiver.recv()
                         };
                         let Ok(job) = job else { return };
-                        // A panicking job must not take the worker with it; the session it served has
-                        // reported nothing, but every other session goes on.
-                        if std::panic::catch_unwind(std::panic::AssertUnwindSafe(job)).is_err() {
-                            tracing::error!("a worker job panicked");
-                        }
+                        run_counted(job);
                     }
                 });
             // A thread that did not start dropped its closure, and with it its count.

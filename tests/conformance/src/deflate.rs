@@ -12,6 +12,8 @@ use std::time::Duration;
 use anyhow::{bail, ensure, Context, Result};
 use serde_json::{json, Value};
 
+use crate::Target;
+
 /// One reassembled message: whether the host compressed it, its opcode, its (inflated) bytes.
 struct Received {
     compressed: bool,
@@ -26,20 +28,25 @@ struct DeflateClient {
 }
 
 impl DeflateClient {
-    fn connect(url: &str) -> Result<DeflateClient> {
-        let address = url
-            .strip_prefix("ws://")
-            .with_context(|| format!("{url} is not a ws:// URL"))?
-            .trim_end_matches('/');
+    fn connect(host: &Target) -> Result<DeflateClient> {
+        let url = host.session_url();
+        let rest =
+            url.strip_prefix("ws://").with_context(|| format!("{url} is not a ws:// URL"))?;
+        let (address, path) = match rest.find('/') {
+            Some(slash) => (&rest[..slash], &rest[slash..]),
+            None => (rest, "/"),
+        };
         let stream = TcpStream::connect(address).with_context(|| format!("connecting to {url}"))?;
         stream.set_read_timeout(Some(Duration::from_secs(60)))?;
         let mut writer = stream.try_clone()?;
-        write!(
-            writer,
-            "GET / HTTP/1.1\r\nHost: {address}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+        // In one write, as browsers send it: uWebSockets closes a connection whose first
+        // segment does not hold the whole request line (`write!` would send "GET " alone).
+        let request = format!(
+            "GET {path} HTTP/1.1\r\nHost: {address}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
              Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\
              Sec-WebSocket-Extensions: permessage-deflate; client_max_window_bits\r\n\r\n"
-        )?;
+        );
+        writer.write_all(request.as_bytes()).context("sending the upgrade request")?;
         let mut reader = BufReader::new(stream);
         let mut status = String::new();
         reader.read_line(&mut status)?;
@@ -186,8 +193,11 @@ impl DeflateClient {
 
 /// Deflate is negotiated; JSON replies arrive compressed and inflate to the right message;
 /// brick and image frames arrive uncompressed.
-pub fn check(url: &str, _data: &Path) -> Result<()> {
-    let mut client = DeflateClient::connect(url)?;
+pub fn check(host: &Target, _data: &Path) -> Result<()> {
+    let mut client = DeflateClient::connect(host)?;
+    if host.traits.silent_on_connect {
+        client.send(&json!({"type": "FileList"}))?;
+    }
     let (message, list) = client.receive_json()?;
     ensure!(list["type"] == "FileList", "the first message is {list:.200}");
     ensure!(message.compressed, "the FileList (JSON) arrived uncompressed");

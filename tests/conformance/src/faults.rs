@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, ensure, Context, Result};
 use serde_json::{json, Value};
 
-use crate::{select, Client, Outcome};
+use crate::{select, Client, Outcome, Target};
 
 /// 200³ voxels: 4 × 4 × 4 = 64 bricks at full resolution, 32 MB of float32.
 pub const STREAMED: &str = "faults/stream.fits";
@@ -51,8 +51,8 @@ fn frame_request(id: u64) -> Value {
 }
 
 /// Reads one whole stream of [`STREAMED`] at full speed, on a new connection.
-fn whole_stream(url: &str) -> Result<()> {
-    let mut client = Client::connect(url)?;
+fn whole_stream(host: &Target) -> Result<()> {
+    let mut client = host.connect()?;
     client.expect("FileList")?;
     select(&mut client, STREAMED)?;
     client.send(&full_stream_request(2))?;
@@ -81,13 +81,13 @@ fn reset(client: Client) -> Result<()> {
     Ok(())
 }
 
-fn vanishing_clients(url: &str, pid: Option<u32>) -> Result<()> {
+fn vanishing_clients(host: &Target, pid: Option<u32>) -> Result<()> {
     // Warm: the brick cache and the renderer hold what the rounds will ask for.
-    whole_stream(url)?;
+    whole_stream(host)?;
     let mut after_warm_up = None;
     let rounds = 6;
     for round in 0..rounds {
-        let mut client = Client::connect(url)?;
+        let mut client = host.connect()?;
         client.expect("FileList")?;
         select(&mut client, STREAMED)?;
         client.send(&full_stream_request(2))?;
@@ -100,7 +100,7 @@ fn vanishing_clients(url: &str, pid: Option<u32>) -> Result<()> {
         }
     }
     // The host is healthy: a new session is answered in full.
-    whole_stream(url)?;
+    whole_stream(host)?;
     if let (Some(pid), Some(before)) = (pid, after_warm_up) {
         std::thread::sleep(Duration::from_millis(500));
         let after = resident_bytes(pid)?;
@@ -119,9 +119,9 @@ fn vanishing_clients(url: &str, pid: Option<u32>) -> Result<()> {
 }
 
 /// The median time of ten small Volume requests on a new session.
-fn another_session_volume_median(url: &str) -> Result<Duration> {
+fn another_session_volume_median(host: &Target) -> Result<Duration> {
     let mut times = Vec::new();
-    let mut client = Client::connect(url)?;
+    let mut client = host.connect()?;
     client.expect("FileList")?;
     select(&mut client, crate::SMALL)?;
     for id in 0..10u64 {
@@ -136,13 +136,13 @@ fn another_session_volume_median(url: &str) -> Result<Duration> {
     Ok(times[times.len() / 2])
 }
 
-fn slow_reader(url: &str, pid: Option<u32>) -> Result<()> {
-    whole_stream(url)?;
+fn slow_reader(host: &Target, pid: Option<u32>) -> Result<()> {
+    whole_stream(host)?;
     // Beside nothing, then beside the slow reader: printed, not asserted (timing is a
     // benchmark's business on a noisy machine).
-    let alone = another_session_volume_median(url)?;
+    let alone = another_session_volume_median(host)?;
     let before = pid.map(resident_bytes).transpose()?;
-    let mut client = Client::connect(url)?;
+    let mut client = host.connect()?;
     client.expect("FileList")?;
     select(&mut client, STREAMED)?;
     client.send(&full_stream_request(2))?;
@@ -150,8 +150,8 @@ fn slow_reader(url: &str, pid: Option<u32>) -> Result<()> {
     // meanwhile another session must be answered as usual.
     let mut socket = client.tcp()?;
     let other = std::thread::spawn({
-        let url = url.to_string();
-        move || another_session_volume_median(&url)
+        let host = host.clone();
+        move || another_session_volume_median(&host)
     });
     let started = Instant::now();
     let mut peak = 0u64;
@@ -184,17 +184,17 @@ fn slow_reader(url: &str, pid: Option<u32>) -> Result<()> {
         // The send window is 8 MiB; the stream's 32 MB must not pile up in the host.
         ensure!(grown < 24.0, "the host grew by {grown:.1} MiB for one slow reader");
     }
-    whole_stream(url)
+    whole_stream(host)
 }
 
-fn changing_file(url: &str, data: &Path) -> Result<()> {
+fn changing_file(host: &Target, data: &Path) -> Result<()> {
     let changing = data.join(CHANGING);
     std::fs::copy(data.join(STREAMED), &changing)?;
-    let mut reader = Client::connect(url)?;
+    let mut reader = host.connect()?;
     reader.expect("FileList")?;
     select(&mut reader, CHANGING)?;
     // An unrelated session on another file, before and after.
-    let mut bystander = Client::connect(url)?;
+    let mut bystander = host.connect()?;
     bystander.expect("FileList")?;
     select(&mut bystander, crate::RADIO)?;
 
@@ -299,8 +299,8 @@ fn soak_request(index: u64) -> (Value, Option<&'static str>) {
 
 /// One soak session: `requests` requests one after another, each answered by exactly one
 /// final reply (its result or the Error its fault calls for). Returns how many were bad.
-pub fn soak_session(url: &str, requests: u64, seed: u64) -> Result<u64> {
-    let mut client = Client::connect(url)?;
+pub fn soak_session(host: &Target, requests: u64, seed: u64) -> Result<u64> {
+    let mut client = host.connect()?;
     client.expect("FileList")?;
     select(&mut client, crate::RADIO)?;
     let mut bad = 0;
@@ -338,11 +338,11 @@ pub fn soak_session(url: &str, requests: u64, seed: u64) -> Result<u64> {
     Ok(bad)
 }
 
-fn short_soak(url: &str) -> Result<()> {
+fn short_soak(host: &Target) -> Result<()> {
     let handles: Vec<_> = (0..8u64)
         .map(|seed| {
-            let url = url.to_string();
-            std::thread::spawn(move || soak_session(&url, 40, seed + 1))
+            let host = host.clone();
+            std::thread::spawn(move || soak_session(&host, 40, seed + 1))
         })
         .collect();
     let mut bad = 0;
@@ -353,17 +353,17 @@ fn short_soak(url: &str) -> Result<()> {
     Ok(())
 }
 
-/// Runs the fault checks against the host at `url` serving `data`; `pid` adds the memory
+/// Runs the fault checks against `host`, which serves `data`; `pid` adds the memory
 /// measurements.
-pub fn run(url: &str, data: &Path, pid: Option<u32>) -> Vec<Outcome> {
+pub fn run(host: &Target, data: &Path, pid: Option<u32>) -> Vec<Outcome> {
     let checks: Vec<(&'static str, Box<dyn Fn() -> Result<()> + '_>)> = vec![
         (
             "clients reset mid-stream: host healthy, memory released",
-            Box::new(|| vanishing_clients(url, pid)),
+            Box::new(|| vanishing_clients(host, pid)),
         ),
-        ("a 100 KB/s reader: host memory within the window", Box::new(|| slow_reader(url, pid))),
-        ("a file truncated, then replaced, while streamed", Box::new(|| changing_file(url, data))),
-        ("8 sessions × 40 requests, a tenth of them bad", Box::new(|| short_soak(url))),
+        ("a 100 KB/s reader: host memory within the window", Box::new(|| slow_reader(host, pid))),
+        ("a file truncated, then replaced, while streamed", Box::new(|| changing_file(host, data))),
+        ("8 sessions × 40 requests, a tenth of them bad", Box::new(|| short_soak(host))),
     ];
     checks
         .into_iter()

@@ -78,21 +78,38 @@ impl Drop for HostProcess {
 }
 
 /// Writes the fixture folder under `work`, starts the host on it, runs every check and stops
-/// it. True when every check passed and the host stopped cleanly.
-pub fn check_host(command: &[String], work: &Path) -> Result<bool> {
+/// it while it streams and renders. True when every check passed and the host stopped cleanly.
+pub fn check_host(command: &[String], work: &Path, traits: &crate::HostTraits) -> Result<bool> {
     let data = crate::fixture_dir(work);
     crate::prepare(&data)?;
-    let host = HostProcess::start(command, &data)?;
+    let process = HostProcess::start(command, &data)?;
+    let host = crate::Target { url: process.url.clone(), traits: traits.clone() };
     println!("host {} on {}", command[0], host.url);
-    let mut outcomes = crate::run(&host.url, &data);
-    outcomes.extend(crate::faults::run(&host.url, &data, Some(host.pid())));
+    let mut outcomes = crate::run(&host, &data);
+    outcomes.extend(crate::faults::run(&host, &data, Some(process.pid())));
     let passed = crate::report(&outcomes);
-    match host.stop() {
-        Ok(()) => println!("PASS  {} stopped cleanly on SIGTERM", command[0]),
+    match stop_while_busy(process, &host) {
+        Ok(()) => println!(
+            "PASS  {} stopped cleanly on SIGTERM with a stream and a frame under way",
+            command[0]
+        ),
         Err(error) => {
             println!("FAIL  {}: {error:#}", command[0]);
             return Ok(false);
         }
     }
     Ok(passed)
+}
+
+/// Stops the host while a full-resolution stream and a 2048² frame are under way: the exit
+/// path must wait for (or stop) the plugin's work, not run the libraries' exit handlers under
+/// it (CARTA exits from its signal handler).
+fn stop_while_busy(process: HostProcess, host: &crate::Target) -> Result<()> {
+    let mut client = host.connect()?;
+    client.expect("FileList")?;
+    crate::select(&mut client, crate::RADIO)?;
+    client.send(&serde_json::json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}, "binary": true}))?;
+    client.send(&crate::image_request(2048, 2048, "png", 90))?;
+    client.expect("Volume")?;
+    process.stop()
 }

@@ -51,6 +51,70 @@ pub fn prepare(dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// What a host does beyond the protocol, which the suite must know to check it.
+#[derive(Clone, Debug, Default)]
+pub struct HostTraits {
+    /// Sends nothing until asked: no FileList when a session opens (`list_on_connect` off, as
+    /// inside CARTA). The suite then asks for the listing first on each connection.
+    pub silent_on_connect: bool,
+    /// Binary frames from clients are the host's own (CARTA's protobuf messages) and never
+    /// reach the plugin: the bad-binary-frame check becomes "a binary frame gets no plugin
+    /// reply".
+    pub owns_binary_frames: bool,
+    /// A token the host requires as `token=` in the URL, as CARTA does; the suite also checks
+    /// that connections without it, or with another, are refused.
+    pub token: Option<String>,
+    /// More URL query for every connection, as is (`key=value&…`).
+    pub query: Option<String>,
+}
+
+/// A host under test: its URL (as it printed it) and its traits.
+#[derive(Clone, Debug)]
+pub struct Target {
+    /// The `ws://` URL, without the query the traits add.
+    pub url: String,
+    /// What the host does beyond the protocol.
+    pub traits: HostTraits,
+}
+
+impl Target {
+    /// A host with the default traits (a plugin host that lists on connect, like `cvol serve`).
+    pub fn plain(url: &str) -> Target {
+        Target { url: url.to_string(), traits: HostTraits::default() }
+    }
+
+    /// The URL a client connects to: with the traits' query and token.
+    pub fn session_url(&self) -> String {
+        let mut query: Vec<String> = self.traits.query.iter().cloned().collect();
+        query.extend(self.traits.token.iter().map(|token| format!("token={token}")));
+        with_query(&self.url, &query.join("&"))
+    }
+
+    /// A session whose next frame is the root's FileList: the host's own on connect, or the
+    /// reply to the suite's request when the host is silent until asked.
+    pub fn connect(&self) -> Result<Client> {
+        self.connect_waiting(Duration::from_secs(60))
+    }
+
+    /// As [`Target::connect`], with replies that may take up to `wait`.
+    pub fn connect_waiting(&self, wait: Duration) -> Result<Client> {
+        let mut client = Client::connect_waiting(&self.session_url(), wait)?;
+        if self.traits.silent_on_connect {
+            client.send(&json!({"type": "FileList"}))?;
+        }
+        Ok(client)
+    }
+}
+
+/// `url` with `query` appended (nothing when it is empty).
+fn with_query(url: &str, query: &str) -> String {
+    match (query.is_empty(), url.contains('?')) {
+        (true, _) => url.to_string(),
+        (false, true) => format!("{url}&{query}"),
+        (false, false) => format!("{}/?{query}", url.trim_end_matches('/')),
+    }
+}
+
 /// One check's outcome.
 pub struct Outcome {
     /// The check.
@@ -266,12 +330,12 @@ fn check_stream(
     Ok(())
 }
 
-fn select(client: &mut Client, file: &str) -> Result<Value> {
+pub(crate) fn select(client: &mut Client, file: &str) -> Result<Value> {
     client.send(&json!({"type": "FileSelect", "file": file, "request_id": 1}))?;
     Ok(client.expect("BigFileDimensions")?.json)
 }
 
-fn image_request(width: u32, height: u32, format: &str, id: u64) -> Value {
+pub(crate) fn image_request(width: u32, height: u32, format: &str, id: u64) -> Value {
     json!({
         "type": "Image", "request_id": id, "width": width, "height": height, "format": format,
         "quality": 92,
@@ -298,11 +362,15 @@ fn local_render(cube: &cube::Cube, request: &Value) -> Result<render::Frame> {
     Ok(render::GpuRenderer::shared()?.render(&scene, &volume, None)?.0)
 }
 
-/// Runs every check against the host at `url`, which serves the folder `data` wrote by
-/// [`prepare`].
-pub fn run(url: &str, data: &Path) -> Vec<Outcome> {
+/// Runs every check against `host`, which serves the folder `data` wrote by [`prepare`].
+pub fn run(host: &Target, data: &Path) -> Vec<Outcome> {
     let data = data.to_path_buf();
-    let checks: Vec<(&'static str, Box<dyn Fn(&str, &Path) -> Result<()>>)> = vec![
+    type Check = Box<dyn Fn(&Target, &Path) -> Result<()>>;
+    let mut checks: Vec<(&'static str, Check)> = Vec::new();
+    if host.traits.token.is_some() {
+        checks.push(("connections without the token are refused", Box::new(check_token)));
+    }
+    checks.extend::<Vec<(&'static str, Check)>>(vec![
         ("connect lists the served folder", Box::new(check_file_list)),
         ("FileSelect describes the cube", Box::new(check_file_select)),
         ("full-cube Volume at the coarsest level", Box::new(check_coarsest_volume)),
@@ -314,19 +382,39 @@ pub fn run(url: &str, data: &Path) -> Vec<Outcome> {
         ("20 concurrent sessions stay independent", Box::new(check_concurrent)),
         ("a client leaving mid-stream leaves the host healthy", Box::new(check_disconnect)),
         ("permessage-deflate: JSON compressed, payloads not", Box::new(deflate::check)),
-    ];
+    ]);
     checks
         .into_iter()
         .map(|(name, check)| {
             let started = Instant::now();
-            let failure = check(url, &data).err().map(|e| format!("{e:#}"));
+            let failure = check(host, &data).err().map(|e| format!("{e:#}"));
             Outcome { name, failure, seconds: started.elapsed().as_secs_f64() }
         })
         .collect()
 }
 
-fn check_file_list(url: &str, data: &Path) -> Result<()> {
-    let mut client = Client::connect(url)?;
+fn check_token(host: &Target, _data: &Path) -> Result<()> {
+    let token = host.traits.token.as_deref().context("no token")?;
+    let query: Vec<String> = host.traits.query.iter().cloned().collect();
+    let without = with_query(&host.url, &query.join("&"));
+    let mut wrong = query.clone();
+    wrong.push(format!("token={token}x"));
+    for url in [without, with_query(&host.url, &wrong.join("&"))] {
+        ensure!(tungstenite::connect(&url).is_err(), "{url} was let in");
+    }
+    host.connect()?.expect("FileList")?;
+    Ok(())
+}
+
+fn check_file_list(host: &Target, data: &Path) -> Result<()> {
+    if host.traits.silent_on_connect {
+        // Nothing unasked: the first frame is the reply to the first request.
+        let mut client = Client::connect(&host.session_url())?;
+        client.send(&json!({"type": "FileList", "request_id": 1}))?;
+        let first = client.receive()?.json;
+        ensure!(first["request_id"] == 1, "a frame before the first reply: {first:.300}");
+    }
+    let mut client = host.connect()?;
     let first = client.receive()?.json;
     ensure!(first["type"] == "FileList", "the first message is not FileList: {first}");
     let names: Vec<&str> = first["entries"]
@@ -353,8 +441,8 @@ fn check_file_list(url: &str, data: &Path) -> Result<()> {
     Ok(())
 }
 
-fn check_file_select(url: &str, data: &Path) -> Result<()> {
-    let mut client = Client::connect(url)?;
+fn check_file_select(host: &Target, data: &Path) -> Result<()> {
+    let mut client = host.connect()?;
     client.expect("FileList")?;
     for file in [RADIO, GALAXY] {
         let reply = select(&mut client, file)?;
@@ -404,8 +492,8 @@ fn check_file_select(url: &str, data: &Path) -> Result<()> {
     Ok(())
 }
 
-fn check_coarsest_volume(url: &str, data: &Path) -> Result<()> {
-    let mut client = Client::connect(url)?;
+fn check_coarsest_volume(host: &Target, data: &Path) -> Result<()> {
+    let mut client = host.connect()?;
     client.expect("FileList")?;
     for file in [RADIO, GALAXY] {
         let reply = select(&mut client, file)?;
@@ -420,8 +508,8 @@ fn check_coarsest_volume(url: &str, data: &Path) -> Result<()> {
     Ok(())
 }
 
-fn check_cropped_volume(url: &str, data: &Path) -> Result<()> {
-    let mut client = Client::connect(url)?;
+fn check_cropped_volume(host: &Target, data: &Path) -> Result<()> {
+    let mut client = host.connect()?;
     client.expect("FileList")?;
     select(&mut client, RADIO)?;
     let cube = cube::Cube::open(data.join(RADIO))?;
@@ -444,8 +532,8 @@ fn check_cropped_volume(url: &str, data: &Path) -> Result<()> {
     Ok(())
 }
 
-fn check_budget_and_ids(url: &str, data: &Path) -> Result<()> {
-    let mut client = Client::connect(url)?;
+fn check_budget_and_ids(host: &Target, data: &Path) -> Result<()> {
+    let mut client = host.connect()?;
     client.expect("FileList")?;
     select(&mut client, GALAXY)?;
     let cube = cube::Cube::open(data.join(GALAXY))?;
@@ -480,8 +568,8 @@ fn check_budget_and_ids(url: &str, data: &Path) -> Result<()> {
     Ok(())
 }
 
-fn check_image(url: &str, data: &Path) -> Result<()> {
-    let mut client = Client::connect(url)?;
+fn check_image(host: &Target, data: &Path) -> Result<()> {
+    let mut client = host.connect()?;
     client.expect("FileList")?;
     select(&mut client, RADIO)?;
     let cube = cube::Cube::open(data.join(RADIO))?;
@@ -521,8 +609,8 @@ fn check_image(url: &str, data: &Path) -> Result<()> {
     Ok(())
 }
 
-fn check_burst(url: &str, _data: &Path) -> Result<()> {
-    let mut client = Client::connect(url)?;
+fn check_burst(host: &Target, _data: &Path) -> Result<()> {
+    let mut client = host.connect()?;
     client.expect("FileList")?;
     select(&mut client, RADIO)?;
     for id in 20..30 {
@@ -543,8 +631,8 @@ fn check_burst(url: &str, _data: &Path) -> Result<()> {
     Ok(())
 }
 
-fn check_bad_input(url: &str, data: &Path) -> Result<()> {
-    let mut client = Client::connect(url)?;
+fn check_bad_input(host: &Target, data: &Path) -> Result<()> {
+    let mut client = host.connect()?;
     client.expect("FileList")?;
     let volume_before = json!({"type": "Volume", "request_id": 40, "level": {"xy": 1, "z": 1}});
     client.send(&volume_before)?;
@@ -625,7 +713,14 @@ fn check_bad_input(url: &str, data: &Path) -> Result<()> {
     client.send(&image_request(100_000, 100_000, "jpeg", 54))?;
     client.expect_error("bad_field")?;
     client.send_binary(vec![1, 2, 3])?;
-    client.expect_error("bad_json")?;
+    if host.traits.owns_binary_frames {
+        // The host's, not the plugin's (CARTA drops one shorter than its 8-byte header).
+        client.send(&json!({"type": "FileList", "request_id": 43}))?;
+        let next = client.receive()?.json;
+        ensure!(next["request_id"] == 43, "the plugin answered a binary frame: {next:.300}");
+    } else {
+        client.expect_error("bad_json")?;
+    }
     client
         .send_text(&format!("{{\"type\": \"FileList\", \"pad\": \"{}\"}}", "x".repeat(2 << 20)))?;
     client.expect_error("too_large")?;
@@ -639,15 +734,15 @@ fn check_bad_input(url: &str, data: &Path) -> Result<()> {
     Ok(())
 }
 
-fn check_concurrent(url: &str, data: &Path) -> Result<()> {
+fn check_concurrent(host: &Target, data: &Path) -> Result<()> {
     let files = [RADIO, GALAXY, SMALL];
     let handles: Vec<_> = (0..20)
         .map(|index| {
-            let url = url.to_string();
+            let host = host.clone();
             let data = data.to_path_buf();
             std::thread::spawn(move || -> Result<()> {
                 let file = files[index % files.len()];
-                let mut client = Client::connect(&url)?;
+                let mut client = host.connect()?;
                 client.expect("FileList")?;
                 let reply = select(&mut client, file)?;
                 let cube = cube::Cube::open(data.join(file))?;
@@ -667,9 +762,9 @@ fn check_concurrent(url: &str, data: &Path) -> Result<()> {
     Ok(())
 }
 
-fn check_disconnect(url: &str, data: &Path) -> Result<()> {
+fn check_disconnect(host: &Target, data: &Path) -> Result<()> {
     for _ in 0..3 {
-        let mut client = Client::connect(url)?;
+        let mut client = host.connect()?;
         client.expect("FileList")?;
         select(&mut client, RADIO)?;
         client.send(
@@ -679,7 +774,7 @@ fn check_disconnect(url: &str, data: &Path) -> Result<()> {
         client.expect("Volume")?;
         drop(client);
     }
-    check_coarsest_volume(url, data)
+    check_coarsest_volume(host, data)
 }
 
 /// Prints the outcomes; true when all passed.

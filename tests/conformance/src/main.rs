@@ -1,30 +1,58 @@
-//! `cvol-conformance`:
+//! `cvol-conformance [TRAITS…] COMMAND`:
 //! - `host PROGRAM [ARGS…]`: writes the fixture folder, starts `PROGRAM ARGS… DIR --port 0`,
-//!   checks it, stops it with SIGTERM (CTest runs this against both hosts);
+//!   checks it, stops it with SIGTERM while it works (CTest runs this against every host);
 //! - `prepare DIR`: writes the fixture folder;
-//! - `run URL DIR`: checks the host at URL, which serves DIR.
+//! - `--url URL DIR` (or `run URL DIR`): checks the host already running at URL, which serves
+//!   the folder `prepare DIR` wrote.
+//!
+//! TRAITS describe a host embedded as CARTA embeds the plugin:
+//! - `--silent-on-connect`: the host sends nothing until asked (`list_on_connect` off);
+//! - `--host-owns-binary`: binary frames are the host's own and never reach the plugin;
+//! - `--token TOKEN`: the host requires `token=TOKEN` in the URL (and must refuse without);
+//! - `--query QUERY`: more URL query for every connection.
 //!
 //! Exit status 0 when every check passed.
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
+
+const USAGE: &str = "usage: cvol-conformance [--silent-on-connect] [--host-owns-binary] \
+    [--token TOKEN] [--query QUERY] (host PROGRAM [ARGS…] | --url URL DIR | run URL DIR | prepare DIR)";
 
 fn main() -> Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let mut traits = conformance::HostTraits::default();
+    loop {
+        match args.first().map(String::as_str) {
+            Some("--silent-on-connect") => traits.silent_on_connect = true,
+            Some("--host-owns-binary") => traits.owns_binary_frames = true,
+            Some("--token") => {
+                traits.token = Some(args.get(1).context(USAGE)?.clone());
+                args.remove(0);
+            }
+            Some("--query") => {
+                traits.query = Some(args.get(1).context(USAGE)?.clone());
+                args.remove(0);
+            }
+            _ => break,
+        }
+        args.remove(0);
+    }
     let passed = match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
         ["host", _, ..] => {
             let work = tempfile::Builder::new().prefix("cvol-conformance-").tempdir()?;
-            conformance::check_host(&args[1..], work.path())?
+            conformance::check_host(&args[1..], work.path(), &traits)?
         }
         ["prepare", dir] => {
             conformance::prepare(std::path::Path::new(dir))?;
             true
         }
-        ["run", url, dir] => {
-            let mut outcomes = conformance::run(url, std::path::Path::new(dir));
-            outcomes.extend(conformance::faults::run(url, std::path::Path::new(dir), None));
+        ["run" | "--url", url, dir] => {
+            let host = conformance::Target { url: url.to_string(), traits };
+            let mut outcomes = conformance::run(&host, std::path::Path::new(dir));
+            outcomes.extend(conformance::faults::run(&host, std::path::Path::new(dir), None));
             conformance::report(&outcomes)
         }
-        _ => bail!("usage: cvol-conformance host PROGRAM [ARGS…] | prepare DIR | run URL DIR"),
+        _ => bail!(USAGE),
     };
     if !passed {
         std::process::exit(1);

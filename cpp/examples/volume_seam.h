@@ -1,11 +1,16 @@
 // The seam a CARTA-like SessionManager adds to serve carta-volume beside its own protocol: the
 // lines below are what changes in SessionManager's OnConnect, OnMessage, OnDrain and
 // OnDisconnect. CARTA's messages are binary protobuf frames; the plugin's requests are JSON text
-// frames, so a text frame other than CARTA's "PING" belongs to the plugin. The plugin's replies
-// are JSON text frames and binary frames that start with "CVOL" (docs/protocol.md), which a
-// frontend tells apart from CARTA's by those four bytes.
+// frames, so a text frame other than CARTA's "PING" belongs to the plugin and every binary frame
+// stays CARTA's. The plugin's replies are JSON text frames and binary frames that start with
+// "CVOL" (docs/protocol.md), which a frontend tells apart from CARTA's by those four bytes.
 //
-// Compiled with the project so that it stays true; docs/integrating-with-carta.md walks through it.
+// carta-shaped-host (cpp/examples/carta_shaped_host.cc) runs this seam inside a host that
+// behaves like CARTA's backend, and CTest certifies it with the conformance suite;
+// docs/integrating-with-carta.md walks through it.
+
+#ifndef CARTA_VOLUME_EXAMPLES_VOLUME_SEAM_H_
+#define CARTA_VOLUME_EXAMPLES_VOLUME_SEAM_H_
 
 #include <cstdint>
 #include <memory>
@@ -19,15 +24,17 @@
 
 namespace example {
 
+// CARTA's per-socket data.
 struct PerSocketData {
     uint32_t session_id;
+    std::string address;
 };
 using WSType = uWS::WebSocket<false, true, PerSocketData>;
 
 class VolumeSeam {
 public:
-    VolumeSeam(uWS::Loop* loop, const std::string& root)
-        : _loop(loop), _plugin(carta_volume::NewPlugin(carta_volume::DefaultPluginConfig(root))) {}
+    // At SessionManager's construction, on the loop thread.
+    VolumeSeam(uWS::Loop* loop, const carta_volume::PluginConfig& config) : _loop(loop), _plugin(carta_volume::NewPlugin(config)) {}
 
     // SessionManager::OnConnect, after the CARTA session exists.
     void OnConnect(WSType* ws) {
@@ -50,7 +57,7 @@ public:
         return true;
     }
 
-    // SessionManager's drain handler.
+    // SessionManager::OnDrain.
     void OnDrain(WSType* ws) {
         auto session = _sessions.find(ws->getUserData()->session_id);
         if (session != _sessions.end()) {
@@ -71,8 +78,9 @@ public:
 
 private:
     // Replies arrive on the plugin's threads and are written on the loop, as CARTA's own
-    // worker threads do. The seam outlives the loop in this sketch; a real host shuts the
-    // plugin down before its loop ends.
+    // worker threads do. The seam lives as long as the process (CARTA exits from its signal
+    // handler without destroying its SessionManager; carta_volume::PrepareForExit there stops
+    // the plugin's sends and work first).
     class Sink : public carta_volume::Sink {
     public:
         Sink(VolumeSeam* seam, uint32_t session_id) : _seam(seam), _session_id(session_id) {}
@@ -105,7 +113,4 @@ private:
 
 } // namespace example
 
-// Keeps the class compiled and linked in this object.
-void* CartaVolumeSeamExample(uWS::Loop* loop, const std::string& root) {
-    return new example::VolumeSeam(loop, root);
-}
+#endif // CARTA_VOLUME_EXAMPLES_VOLUME_SEAM_H_

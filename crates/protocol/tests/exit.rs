@@ -1,0 +1,113 @@
+//! `prepare_for_exit` as CARTA's exit path uses it: from a signal handler, with a brick stream
+//! and a frame under way. A test binary of its own, because the call is for good: no worker of
+//! this process runs a job afterwards.
+
+use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use protocol::{Config, Outbound, Service, Sink};
+
+#[derive(Default)]
+struct Recorder {
+    messages: Mutex<Vec<Outbound>>,
+}
+
+impl Sink for Recorder {
+    fn send(&self, message: Outbound) {
+        self.messages.lock().unwrap().push(message);
+    }
+}
+
+impl Recorder {
+    fn count(&self) -> usize {
+        self.messages.lock().unwrap().len()
+    }
+
+    fn has(&self, kind: &str) -> bool {
+        self.messages.lock().unwrap().iter().any(|message| {
+            let header = if message.binary {
+                protocol::split_binary_frame(&message.bytes).unwrap().0
+            } else {
+                serde_json::from_slice(&message.bytes).unwrap()
+            };
+            header["type"] == kind
+        })
+    }
+}
+
+/// 0: not yet called, 1: returned true, 2: returned false.
+static HANDLER_OUTCOME: AtomicU8 = AtomicU8::new(0);
+
+extern "C" fn exit_backend(_signal: libc::c_int) {
+    // What a host's handler does before `exit(0)`.
+    let quiet = protocol::prepare_for_exit(Duration::from_secs(10));
+    HANDLER_OUTCOME.store(if quiet { 1 } else { 2 }, Ordering::SeqCst);
+}
+
+#[test]
+fn from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent() {
+    let dir = tempfile::tempdir().unwrap();
+    cube::synthetic::CubeSpec::radio(cube::Shape3::new(300, 260, 120), 4)
+        .write_fits(&dir.path().join("cube.fits"), cube::fits_writer::FitsSpec::float32(vec![]))
+        .unwrap();
+    let mut config = Config::new(dir.path());
+    config.worker_threads = 2;
+    let service = Service::new(config).unwrap();
+    let sink = Arc::new(Recorder::default());
+    let session = service.open_session(sink.clone());
+    let send = |json: serde_json::Value| session.on_message(json.to_string().as_bytes(), false);
+    send(serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
+    send(
+        serde_json::json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}, "binary": true}),
+    );
+    send(serde_json::json!({
+        "type": "Image", "request_id": 9, "width": 1024, "height": 1024, "binary": true,
+        "camera": {"position": [800, -500, 600], "focal_point": [150, 130, 60], "view_up": [0, 0, 1], "view_angle": 30},
+        "transfer_function": {"colors": [[2, 0, 0, 1], [20, 1, 1, 1]], "opacity": [[2.5, 0], [20, 0.8]]}
+    }));
+    // A host writing everything at once, so that the stream never waits for the window.
+    let host = {
+        let (sink, session) = (Arc::clone(&sink), Arc::clone(&session));
+        std::thread::spawn(move || {
+            let mut reported = 0;
+            while HANDLER_OUTCOME.load(Ordering::SeqCst) == 0 {
+                let lengths: Vec<usize> = sink.messages.lock().unwrap()[reported..]
+                    .iter()
+                    .map(|m| m.bytes.len())
+                    .collect();
+                reported += lengths.len();
+                for length in lengths {
+                    session.on_sent(length, 0);
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        })
+    };
+    let started = Instant::now();
+    while !sink.has("Volume") {
+        assert!(started.elapsed() < Duration::from_secs(60), "no brick arrived");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    assert!(!sink.has("VolumeDone"), "the stream ended before the signal; make the cube larger");
+
+    // SAFETY: installing a handler for a signal this test owns, then raising it on this thread.
+    unsafe {
+        let mut action: libc::sigaction = std::mem::zeroed();
+        action.sa_sigaction = exit_backend as *const () as usize;
+        libc::sigemptyset(&mut action.sa_mask);
+        assert_eq!(libc::sigaction(libc::SIGUSR1, &action, std::ptr::null_mut()), 0);
+        libc::raise(libc::SIGUSR1);
+    }
+    assert_eq!(HANDLER_OUTCOME.load(Ordering::SeqCst), 1, "work was still under way after 10 s");
+    host.join().unwrap();
+    let sent = sink.count();
+    assert!(!sink.has("VolumeDone"), "the stream stopped instead of finishing");
+
+    // Nothing more leaves, whatever arrives.
+    send(serde_json::json!({"type": "FileList", "request_id": 2}));
+    session.on_sent(1 << 20, 0);
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(sink.count(), sent, "a message was sent after prepare_for_exit");
+    assert!(service.root().path().exists());
+}
