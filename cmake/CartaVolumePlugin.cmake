@@ -5,7 +5,9 @@
 #
 # Settings: CARTA_VOLUME_CARGO_PROFILE (dev or release; by default release for Release-type
 # builds, else dev), CARTA_VOLUME_CARGO_TARGET_DIR (default $CARGO_TARGET_DIR or target/ in the
-# source tree), CARTA_VOLUME_CARGO_PACKAGES (more packages to build in the same cargo call).
+# source tree), CARTA_VOLUME_CARGO_PACKAGES (more packages to build in the same cargo call),
+# CARTA_VOLUME_VENDOR_DIR (build offline from the crates `scripts/vendor DIR` wrote there, as
+# distribution builders without network must).
 
 include_guard(GLOBAL)
 
@@ -35,6 +37,24 @@ if(NOT CARTA_VOLUME_CARGO_TARGET_DIR)
 endif()
 set(CARTA_VOLUME_CARGO_OUTPUT_DIR "${CARTA_VOLUME_CARGO_TARGET_DIR}/${profile_dir}" CACHE INTERNAL "")
 
+# Every cargo call takes these: nothing by default; with a vendored tree, no network and the
+# crates.io registry replaced by that folder.
+set(CARTA_VOLUME_VENDOR_DIR "" CACHE PATH "Build offline from the crates scripts/vendor wrote to this folder")
+set(CARTA_VOLUME_CARGO_OFFLINE "")
+set(CARTA_VOLUME_CARGO_SOURCES "")
+if(CARTA_VOLUME_VENDOR_DIR)
+  get_filename_component(vendor_dir "${CARTA_VOLUME_VENDOR_DIR}" ABSOLUTE)
+  file(GLOB vendored_cxx "${vendor_dir}/cxx-[0-9]*")
+  if(NOT vendored_cxx)
+    message(FATAL_ERROR "CARTA_VOLUME_VENDOR_DIR=${vendor_dir} holds no vendored crates (run scripts/vendor ${vendor_dir})")
+  endif()
+  set(CARTA_VOLUME_CARGO_OFFLINE --offline)
+  set(CARTA_VOLUME_CARGO_SOURCES
+      --config "source.crates-io.replace-with=\"carta-volume-vendored\""
+      --config "source.carta-volume-vendored.directory=\"${vendor_dir}\"")
+  message(STATUS "carta-volume: offline build from the crates in ${vendor_dir}")
+endif()
+
 set(bridge_archive "${CARTA_VOLUME_CARGO_OUTPUT_DIR}/libcarta_volume_bridge.a")
 set(generated_include "${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge")
 set(plugin_archive "${CMAKE_CURRENT_BINARY_DIR}/carta_volume/libcarta_volume_plugin.a")
@@ -48,11 +68,13 @@ endforeach()
 # Always run: cargo decides what is out of date, and leaves its outputs untouched when nothing is.
 add_custom_target(carta_volume_cargo ALL
   COMMAND ${CMAKE_COMMAND} -E env CARGO_TARGET_DIR=${CARTA_VOLUME_CARGO_TARGET_DIR}
-          ${CARGO_EXECUTABLE} build --locked --profile ${CARTA_VOLUME_CARGO_PROFILE} ${cargo_packages}
+          ${CARGO_EXECUTABLE} build --locked ${CARTA_VOLUME_CARGO_OFFLINE} ${CARTA_VOLUME_CARGO_SOURCES}
+          --profile ${CARTA_VOLUME_CARGO_PROFILE} ${cargo_packages}
   WORKING_DIRECTORY "${CARTA_VOLUME_SOURCE_DIR}"
   BYPRODUCTS "${bridge_archive}"
   COMMENT "cargo build (${CARTA_VOLUME_CARGO_PROFILE}): ${cargo_packages}"
-  USES_TERMINAL)
+  USES_TERMINAL
+  VERBATIM)
 
 find_program(CARTA_VOLUME_OBJCOPY NAMES objcopy)
 find_program(CARTA_VOLUME_NM NAMES nm)

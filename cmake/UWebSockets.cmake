@@ -16,14 +16,15 @@ if(NOT UWEBSOCKETS_SOURCE_DIR)
   string(REGEX MATCH "host: ([^\n]+)" _ "${rustc_version}")
   set(host_target "${CMAKE_MATCH_1}")
   execute_process(
-    COMMAND ${CARGO_EXECUTABLE} fetch --locked --target ${host_target}
+    COMMAND ${CARGO_EXECUTABLE} fetch --locked ${CARTA_VOLUME_CARGO_OFFLINE} ${CARTA_VOLUME_CARGO_SOURCES}
+            --target ${host_target}
             --manifest-path ${CARTA_VOLUME_SOURCE_DIR}/Cargo.toml
     RESULT_VARIABLE fetch_result)
   if(NOT fetch_result EQUAL 0)
     message(FATAL_ERROR "cargo fetch failed; set UWEBSOCKETS_SOURCE_DIR to uWebSockets' source instead")
   endif()
   execute_process(
-    COMMAND ${CARGO_EXECUTABLE} metadata --format-version 1 --offline --locked
+    COMMAND ${CARGO_EXECUTABLE} metadata --format-version 1 --offline --locked ${CARTA_VOLUME_CARGO_SOURCES}
             --filter-platform ${host_target} --manifest-path ${CARTA_VOLUME_SOURCE_DIR}/crates/uwebsockets-sys/Cargo.toml
     OUTPUT_VARIABLE metadata
     RESULT_VARIABLE metadata_result)
