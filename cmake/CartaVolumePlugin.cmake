@@ -103,15 +103,20 @@ pkg_check_modules(CARTA_VOLUME_CFITSIO REQUIRED cfitsio)
 pkg_check_modules(CARTA_VOLUME_TURBOJPEG REQUIRED libturbojpeg)
 find_package(Threads REQUIRED)
 
+include(GNUInstallDirs)
 add_library(carta_volume_plugin INTERFACE)
 target_include_directories(carta_volume_plugin INTERFACE
   "$<BUILD_INTERFACE:${CARTA_VOLUME_SOURCE_DIR}/cpp/include>"
   "$<BUILD_INTERFACE:${generated_include}>"
-  "$<INSTALL_INTERFACE:include>")
+  "$<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>")
+# Installed, the system libraries are named by targets that the package's config file defines
+# on the consumer's machine (cmake/carta_volumeConfig.cmake.in), never by this machine's paths:
+# a prefix built here must work where HDF5 lives elsewhere.
 target_link_libraries(carta_volume_plugin INTERFACE
   "$<BUILD_INTERFACE:${plugin_archive}>"
-  "$<INSTALL_INTERFACE:\${_IMPORT_PREFIX}/lib/libcarta_volume_plugin.a>"
-  ${HDF5_C_LIBRARIES} ${CARTA_VOLUME_CFITSIO_LINK_LIBRARIES} ${CARTA_VOLUME_TURBOJPEG_LINK_LIBRARIES}
+  "$<INSTALL_INTERFACE:\${_IMPORT_PREFIX}/${CMAKE_INSTALL_LIBDIR}/libcarta_volume_plugin.a>"
+  "$<BUILD_INTERFACE:${HDF5_C_LIBRARIES};${CARTA_VOLUME_CFITSIO_LINK_LIBRARIES};${CARTA_VOLUME_TURBOJPEG_LINK_LIBRARIES}>"
+  "$<INSTALL_INTERFACE:carta_volume::system_libraries>"
   Threads::Threads ${CMAKE_DL_LIBS} m)
 target_compile_features(carta_volume_plugin INTERFACE cxx_std_17)
 add_dependencies(carta_volume_plugin carta_volume_plugin_archive)

@@ -2,6 +2,12 @@
 cmake_minimum_required(VERSION 3.16)
 project(carta_volume_consumer LANGUAGES CXX)
 set(CMAKE_CXX_STANDARD 17)
+# CARTA's project enables C too (the package then finds HDF5 with FindHDF5; without C, through
+# pkg-config): the install test builds both ways.
+option(CONSUMER_ENABLES_C "Enable C as well, as CARTA's project does" OFF)
+if(CONSUMER_ENABLES_C)
+  enable_language(C)
+endif()
 find_package(carta_volume REQUIRED)
 add_executable(consumer main.cc)
 # The plain signature, after an earlier plain call, as CARTA links carta_backend: the guide's
