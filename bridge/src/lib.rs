@@ -14,6 +14,7 @@ use std::sync::Arc;
 #[cxx::bridge(namespace = "carta_volume")]
 mod ffi {
     /// How the plugin is set up; `DefaultPluginConfig` fills in the defaults.
+    #[derive(Clone, Debug)]
     struct PluginConfig {
         /// The folder served; nothing outside it is reachable.
         root: String,
@@ -169,23 +170,9 @@ pub fn default_plugin_config(root: &str) -> PluginConfig {
     }
 }
 
-/// The protocol crate's configuration from the C++ one, every setting checked.
-fn service_config(config: &PluginConfig) -> Result<protocol::Config, String> {
-    let positive = [
-        ("brick_cache_bytes", config.brick_cache_bytes),
-        ("gpu_texture_bytes", config.gpu_texture_bytes as usize),
-        ("open_cubes", config.open_cubes),
-        ("max_inbound_bytes", config.max_inbound_bytes),
-        ("max_bricks_per_request", config.max_bricks_per_request),
-        ("max_requests_in_flight", config.max_requests_in_flight),
-        ("send_window_bytes", config.send_window_bytes),
-        ("max_list_entries", config.max_list_entries),
-    ];
-    for (field, value) in positive {
-        if value == 0 {
-            return Err(format!("carta-volume: PluginConfig.{field} must be positive"));
-        }
-    }
+/// The protocol crate's configuration from the C++ one, field for field. Checked by
+/// `protocol::Config::validate` (in `Service::new`), the rule every host shares.
+pub fn service_config(config: &PluginConfig) -> protocol::Config {
     let mut service = protocol::Config::new(&config.root);
     service.worker_threads = config.worker_threads;
     service.brick_cache_bytes = config.brick_cache_bytes;
@@ -197,7 +184,7 @@ fn service_config(config: &PluginConfig) -> Result<protocol::Config, String> {
     service.limits.send_window_bytes = config.send_window_bytes;
     service.limits.max_list_entries = config.max_list_entries;
     service.list_on_connect = config.list_on_connect;
-    Ok(service)
+    service
 }
 
 pub struct Plugin {
@@ -213,8 +200,7 @@ impl Drop for Plugin {
 
 pub fn new_plugin(config: &PluginConfig) -> Result<Box<Plugin>, String> {
     guarded("NewPlugin", || {
-        let config = service_config(config)?;
-        let service = protocol::Service::new(config)
+        let service = protocol::Service::new(service_config(config))
             .map_err(|error| format!("carta-volume: cannot start the plugin: {error}"))?;
         Ok(Box::new(Plugin { service }))
     })?

@@ -13,6 +13,7 @@
 
 #![deny(missing_docs)]
 
+mod config;
 mod error;
 #[cfg(test)]
 mod fault_tests;
@@ -26,8 +27,9 @@ mod service;
 mod volume;
 mod workers;
 
+pub use config::{Config, Limits, MAX_WORKER_THREADS};
 pub use error::{ErrorCode, ProtocolError, Result};
 pub use files::ServedRoot;
 pub use messages::{split_binary_frame, Request};
-pub use service::{Config, Limits, Outbound, Service, Session, Sink, SHUTDOWN_WAIT};
+pub use service::{Outbound, Service, Session, Sink, SHUTDOWN_WAIT};
 pub use workers::prepare_for_exit;

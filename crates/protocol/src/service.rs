@@ -20,6 +20,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 
+use crate::config::{Config, Limits};
 use crate::error::{ErrorCode, ProtocolError, Result};
 use crate::files::ServedRoot;
 use crate::guard::guarded;
@@ -43,78 +44,6 @@ pub struct Outbound {
 pub trait Sink: Send + Sync {
     /// Sends one message on the session's connection (or drops it if the connection is gone).
     fn send(&self, message: Outbound);
-}
-
-/// Documented limits (see `docs/protocol.md`).
-#[derive(Clone, Debug)]
-pub struct Limits {
-    /// Largest inbound frame, bytes.
-    pub max_inbound_bytes: usize,
-    /// Most bricks one Volume request may produce.
-    pub max_bricks_per_request: usize,
-    /// Most FileList, FileSelect and Volume requests queued or running per session.
-    pub max_requests_in_flight: usize,
-    /// Bytes in transit or buffered by the host above which brick streams wait.
-    pub send_window_bytes: usize,
-    /// Most entries a FileList reply lists.
-    pub max_list_entries: usize,
-}
-
-impl Default for Limits {
-    fn default() -> Self {
-        Self {
-            max_inbound_bytes: 1 << 20,
-            max_bricks_per_request: 4096,
-            max_requests_in_flight: 16,
-            send_window_bytes: 8 << 20,
-            max_list_entries: 10_000,
-        }
-    }
-}
-
-/// How a service is set up.
-#[derive(Clone, Debug)]
-pub struct Config {
-    /// The folder served.
-    pub root: PathBuf,
-    /// Worker threads (0: one per core).
-    pub worker_threads: usize,
-    /// Bytes of decoded bricks kept for all sessions.
-    pub brick_cache_bytes: usize,
-    /// Bytes of volume textures the renderer keeps on the GPU.
-    pub gpu_texture_bytes: u64,
-    /// Most cubes kept open for all sessions.
-    pub open_cubes: usize,
-    /// Whether a new session sends the root's FileList unasked (a dev server's clients rely on
-    /// it; inside CARTA the stock frontend would log every frame it did not ask for).
-    pub list_on_connect: bool,
-    /// The limits.
-    pub limits: Limits,
-}
-
-impl Config {
-    /// Defaults for serving `root`.
-    pub fn new(root: impl Into<PathBuf>) -> Self {
-        Self {
-            root: root.into(),
-            worker_threads: 0,
-            brick_cache_bytes: 512 << 20,
-            gpu_texture_bytes: 1 << 30,
-            open_cubes: 32,
-            list_on_connect: true,
-            limits: Limits::default(),
-        }
-    }
-
-    /// Sizes the caches for a host that may use `bytes` of memory in all: an eighth for the
-    /// brick cache, an eighth for volume textures (on a software renderer they are host
-    /// memory, and a frame holds the level it reads and its upload copy beside the texture),
-    /// never more than the defaults. The rest is for frames, streams and the renderer itself.
-    pub fn fit_memory(&mut self, bytes: u64) {
-        let share = usize::try_from(bytes / 8).unwrap_or(usize::MAX);
-        self.brick_cache_bytes = self.brick_cache_bytes.min(share);
-        self.gpu_texture_bytes = self.gpu_texture_bytes.min(bytes / 8);
-    }
 }
 
 /// How long a host waits at exit for the jobs under way (see [`Service::shutdown`]): longer
@@ -180,6 +109,7 @@ fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
 impl Service {
     /// A service for `config`.
     pub fn new(config: Config) -> Result<Arc<Service>> {
+        config.validate()?;
         let root = ServedRoot::new(&config.root).map_err(|error| {
             ProtocolError::new(
                 ErrorCode::UnknownFile,

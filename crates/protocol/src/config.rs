@@ -1,0 +1,141 @@
+//! How a service is set up: the settings every host exposes, and the one rule that checks
+//! them. `Service::new` applies [`Config::validate`], so `cvol serve`, the C++ hosts (through
+//! the bridge's `PluginConfig`) and any other host accept and refuse exactly the same settings.
+
+use std::path::PathBuf;
+
+use crate::error::{ErrorCode, ProtocolError, Result};
+
+/// Documented limits (see `docs/protocol.md`).
+#[derive(Clone, Debug)]
+pub struct Limits {
+    /// Largest inbound frame, bytes.
+    pub max_inbound_bytes: usize,
+    /// Most bricks one Volume request may produce.
+    pub max_bricks_per_request: usize,
+    /// Most FileList, FileSelect and Volume requests queued or running per session.
+    pub max_requests_in_flight: usize,
+    /// Bytes in transit or buffered by the host above which brick streams wait.
+    pub send_window_bytes: usize,
+    /// Most entries a FileList reply lists.
+    pub max_list_entries: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_inbound_bytes: 1 << 20,
+            max_bricks_per_request: 4096,
+            max_requests_in_flight: 16,
+            send_window_bytes: 8 << 20,
+            max_list_entries: 10_000,
+        }
+    }
+}
+
+/// How a service is set up.
+#[derive(Clone, Debug)]
+pub struct Config {
+    /// The folder served.
+    pub root: PathBuf,
+    /// Worker threads (0: one per core).
+    pub worker_threads: usize,
+    /// Bytes of decoded bricks kept for all sessions.
+    pub brick_cache_bytes: usize,
+    /// Bytes of volume textures the renderer keeps on the GPU.
+    pub gpu_texture_bytes: u64,
+    /// Most cubes kept open for all sessions.
+    pub open_cubes: usize,
+    /// Whether a new session sends the root's FileList unasked (a dev server's clients rely on
+    /// it; inside CARTA the stock frontend would log every frame it did not ask for).
+    pub list_on_connect: bool,
+    /// The limits.
+    pub limits: Limits,
+}
+
+impl Config {
+    /// Defaults for serving `root`.
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self {
+            root: root.into(),
+            worker_threads: 0,
+            brick_cache_bytes: 512 << 20,
+            gpu_texture_bytes: 1 << 30,
+            open_cubes: 32,
+            list_on_connect: true,
+            limits: Limits::default(),
+        }
+    }
+
+    /// Sizes the caches for a host that may use `bytes` of memory in all: an eighth for the
+    /// brick cache, an eighth for volume textures (on a software renderer they are host
+    /// memory, and a frame holds the level it reads and its upload copy beside the texture),
+    /// never more than the defaults. The rest is for frames, streams and the renderer itself.
+    pub fn fit_memory(&mut self, bytes: u64) {
+        let share = usize::try_from(bytes / 8).unwrap_or(usize::MAX);
+        self.brick_cache_bytes = self.brick_cache_bytes.min(share);
+        self.gpu_texture_bytes = self.gpu_texture_bytes.min(bytes / 8);
+    }
+}
+
+/// Most worker threads a service starts: far beyond any machine's useful count, low enough that
+/// a mistyped setting does not exhaust the process's threads.
+pub const MAX_WORKER_THREADS: usize = 1024;
+
+impl Config {
+    /// Checks every setting: sizes and counts positive (a zero would stall every stream or
+    /// refuse every request), worker threads at most [`MAX_WORKER_THREADS`] (0: one per core).
+    /// The error names the setting.
+    pub fn validate(&self) -> Result<()> {
+        let positive = [
+            ("brick_cache_bytes", self.brick_cache_bytes as u64),
+            ("gpu_texture_bytes", self.gpu_texture_bytes),
+            ("open_cubes", self.open_cubes as u64),
+            ("max_inbound_bytes", self.limits.max_inbound_bytes as u64),
+            ("max_bricks_per_request", self.limits.max_bricks_per_request as u64),
+            ("max_requests_in_flight", self.limits.max_requests_in_flight as u64),
+            ("send_window_bytes", self.limits.send_window_bytes as u64),
+            ("max_list_entries", self.limits.max_list_entries as u64),
+        ];
+        if let Some((name, _)) = positive.iter().find(|(_, value)| *value == 0) {
+            return Err(setting(name, "must be positive"));
+        }
+        if self.worker_threads > MAX_WORKER_THREADS {
+            return Err(setting(
+                "worker_threads",
+                &format!(
+                    "is {}; at most {MAX_WORKER_THREADS} (0: one per core)",
+                    self.worker_threads
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn setting(name: &str, problem: &str) -> ProtocolError {
+    ProtocolError::new(ErrorCode::BadField, format!("setting {name} {problem}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_pass_and_each_zero_is_named() {
+        let defaults = Config::new("/srv");
+        defaults.validate().unwrap();
+        let mut config = defaults.clone();
+        config.limits.send_window_bytes = 0;
+        assert_eq!(
+            config.validate().unwrap_err().message,
+            "setting send_window_bytes must be positive"
+        );
+        let mut config = defaults.clone();
+        config.open_cubes = 0;
+        assert!(config.validate().unwrap_err().message.contains("open_cubes"));
+        let mut config = defaults;
+        config.worker_threads = MAX_WORKER_THREADS + 1;
+        assert!(config.validate().unwrap_err().message.contains("worker_threads is 1025"));
+    }
+}
