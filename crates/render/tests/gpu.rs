@@ -145,10 +145,14 @@ fn gpu_frames_match_the_reference_within_40_db() {
                         quality >= 40.0,
                         "{what}: {quality:.1} dB (images in target/test-output)"
                     );
-                    assert!(
-                        frame.rgba.chunks(4).any(|p| p[..3] != expected.rgba[..3])
-                            || quality.is_infinite()
-                    );
+                    // Two blank frames would match perfectly: each must show the source on
+                    // at least 1 % of its pixels (pixels unlike the corner, the background).
+                    let shown = |f: &render::Frame| {
+                        f.rgba.chunks(4).filter(|p| p[..3] != f.rgba[..3]).count() * 100
+                            >= f.rgba.len() / 4
+                    };
+                    assert!(shown(&expected), "{what}: the reference frame is blank");
+                    assert!(shown(&frame), "{what}: the frame is blank");
                 }
             }
         }
