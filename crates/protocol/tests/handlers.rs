@@ -1,0 +1,183 @@
+//! The handlers' semantics in process, without a transport: what a crop selects and refuses,
+//! which level a budget picks (and how ties break), and what `accuracy_sigma` promises. The
+//! conformance suite checks the same over a WebSocket against every host.
+
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use protocol::{Config, Outbound, Service, Session, Sink};
+use serde_json::{json, Value};
+
+#[derive(Default)]
+struct Recorder {
+    messages: Mutex<Vec<Outbound>>,
+}
+
+impl Sink for Recorder {
+    fn send(&self, message: Outbound) {
+        self.messages.lock().unwrap().push(message);
+    }
+}
+
+/// A session over a folder with `cube.fits` (`shape`, noise σ = 1), as a host that writes
+/// everything at once.
+struct Harness {
+    _dir: tempfile::TempDir,
+    _service: Arc<Service>,
+    session: Arc<Session>,
+    sink: Arc<Recorder>,
+    path: std::path::PathBuf,
+    seen: usize,
+}
+
+impl Harness {
+    fn new(shape: cube::Shape3) -> Harness {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cube.fits");
+        cube::synthetic::CubeSpec::radio(shape, 11)
+            .write_fits(&path, cube::fits_writer::FitsSpec::float32(vec![]))
+            .unwrap();
+        let mut config = Config::new(dir.path());
+        config.worker_threads = 2;
+        config.list_on_connect = false;
+        let service = Service::new(config).unwrap();
+        let sink = Arc::new(Recorder::default());
+        let session = service.open_session(sink.clone());
+        Harness { _dir: dir, _service: service, session, sink, path, seen: 0 }
+    }
+
+    /// Sends `request` and collects frames up to its final reply (header JSON, payload).
+    fn reply(&mut self, request: Value) -> Vec<(Value, Vec<u8>)> {
+        self.session.on_message(request.to_string().as_bytes(), false);
+        let started = Instant::now();
+        let mut frames = Vec::new();
+        loop {
+            let fresh: Vec<Outbound> = self.sink.messages.lock().unwrap()[self.seen..].to_vec();
+            self.seen += fresh.len();
+            for message in fresh {
+                self.session.on_sent(message.bytes.len(), 0);
+                let (header, payload) = if message.binary {
+                    let (header, payload) = protocol::split_binary_frame(&message.bytes).unwrap();
+                    (header, payload.to_vec())
+                } else {
+                    (serde_json::from_slice(&message.bytes).unwrap(), Vec::new())
+                };
+                let last = header["type"] != "Volume";
+                frames.push((header, payload));
+                if last {
+                    return frames;
+                }
+            }
+            assert!(started.elapsed() < Duration::from_secs(60), "no final reply to {request}");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    fn error_code(&mut self, request: Value) -> String {
+        let frames = self.reply(request.clone());
+        let (last, _) = frames.last().unwrap();
+        assert_eq!(last["type"], "Error", "{request} was accepted: {last}");
+        last["code"].as_str().unwrap().to_string()
+    }
+}
+
+#[test]
+fn a_crop_selects_the_bricks_it_touches_and_refuses_what_leaves_the_cube() {
+    let mut harness = Harness::new(cube::Shape3::new(150, 100, 70));
+    harness.reply(json!({"type": "FileSelect", "file": "cube.fits"}));
+    let cube = cube::Cube::open(&harness.path).unwrap();
+    let level = cube::Level::FULL;
+    // Touching the last voxel of x only, and the whole cube exactly: both fine.
+    for crop in [[149u64, 150, 0, 100, 0, 70], [0, 150, 0, 100, 0, 70], [63, 65, 63, 65, 63, 65]] {
+        let frames = harness.reply(
+            json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "crop": crop, "binary": true}),
+        );
+        let mut got: Vec<u64> = frames
+            .iter()
+            .filter(|(h, _)| h["type"] == "Volume")
+            .map(|(h, _)| h["brick"].as_u64().unwrap())
+            .collect();
+        got.sort_unstable();
+        let region = cube::Region::from_crop(crop.map(|v| v as usize));
+        let expected: Vec<u64> =
+            cube.bricks_for_crop(level, &region).unwrap().iter().map(|b| b.0 as u64).collect();
+        assert_eq!(got, expected, "crop {crop:?}");
+    }
+    for crop in [
+        json!([0, 151, 0, 100, 0, 70]),
+        json!([10, 10, 0, 100, 0, 70]),
+        json!([20, 10, 0, 100, 0, 70]),
+        json!([0, 150, 0, 100, 70, 71]),
+        json!([0, 18446744073709551615u64, 0, 100, 0, 70]),
+    ] {
+        let request = json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "crop": crop});
+        assert_eq!(harness.error_code(request), "bad_crop", "crop {crop}");
+    }
+    // Malformed crops are field errors.
+    let short = json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "crop": [0, 1, 0, 1]});
+    assert_eq!(harness.error_code(short), "bad_field");
+}
+
+#[test]
+fn a_budget_picks_the_finest_level_that_fits_and_ties_keep_the_finer_xy() {
+    // 128 × 128 × 256: levels (2, 1) and (1, 4) both hold 1 048 576 voxels.
+    let mut harness = Harness::new(cube::Shape3::new(128, 128, 256));
+    harness.reply(json!({"type": "FileSelect", "file": "cube.fits"}));
+    let level_of = |frames: &[(Value, Vec<u8>)]| {
+        let (header, _) = frames.iter().find(|(h, _)| h["type"] == "Volume").expect("a brick");
+        (header["level"]["xy"].as_u64().unwrap(), header["level"]["z"].as_u64().unwrap())
+    };
+    let frames = harness.reply(json!({"type": "Volume", "budget_voxels": 1 << 20, "binary": true}));
+    assert_eq!(level_of(&frames), (1, 4), "the tie goes to the smaller XY factor");
+    // One voxel less: the next level down, (2, 2) with 524 288.
+    let frames =
+        harness.reply(json!({"type": "Volume", "budget_voxels": (1 << 20) - 1, "binary": true}));
+    assert_eq!(level_of(&frames), (2, 2));
+    // The whole cube fits a budget of its own size: full resolution.
+    let frames =
+        harness.reply(json!({"type": "Volume", "budget_voxels": 128 * 128 * 256, "binary": true}));
+    assert_eq!(level_of(&frames), (1, 1));
+    // Budgets apply to the crop, not the cube.
+    let crop = [0, 64, 0, 64, 0, 64];
+    let frames = harness
+        .reply(json!({"type": "Volume", "budget_voxels": 1 << 20, "crop": crop, "binary": true}));
+    assert_eq!(level_of(&frames), (1, 1));
+    let tiny = json!({"type": "Volume", "budget_voxels": 10});
+    assert_eq!(harness.error_code(tiny), "limit_exceeded");
+}
+
+#[test]
+fn accuracy_sigma_bounds_every_error_by_that_many_noise_sigmas() {
+    let mut harness = Harness::new(cube::Shape3::new(90, 70, 40));
+    let frames = harness.reply(json!({"type": "FileSelect", "file": "cube.fits"}));
+    let sigma = frames[0].0["statistics"]["noise_sigma"].as_f64().expect("a noise estimate");
+    assert!((0.9..1.1).contains(&sigma), "the synthetic noise is σ = 1; estimated {sigma}");
+    let cube = cube::Cube::open(&harness.path).unwrap();
+    for tolerance in [0.1, 0.5, 2.0] {
+        let frames = harness.reply(json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "binary": true, "codec": {"mode": "accuracy_sigma", "value": tolerance}}));
+        let mut decoder = codec::Decoder::new();
+        let mut worst = 0f64;
+        for (header, payload) in frames.iter().filter(|(h, _)| h["type"] == "Volume") {
+            let id = cube::BrickId(header["brick"].as_u64().unwrap() as u32);
+            let region = cube.grid(cube::Level::FULL).unwrap().region_of(id).unwrap();
+            let original = cube.read_region(cube::Level::FULL, &region).unwrap();
+            let decoded = decoder.decode(payload).unwrap();
+            for (&got, &want) in decoded.values.iter().zip(original.iter()) {
+                assert_eq!(got.is_nan(), want.is_nan(), "NaN positions are exact");
+                if want.is_finite() {
+                    worst = worst.max((got as f64 - want as f64).abs());
+                }
+            }
+        }
+        assert!(
+            worst <= tolerance * sigma,
+            "{tolerance} σ: an error of {worst} > {}",
+            tolerance * sigma
+        );
+        assert!(worst > 0.0, "{tolerance} σ: lossless; the test would not see a loose bound");
+    }
+    for value in [0.0, -1.0] {
+        let request = json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "accuracy_sigma", "value": value}});
+        assert_eq!(harness.error_code(request), "bad_field");
+    }
+}
