@@ -54,16 +54,34 @@ add_test(NAME plugin_exports_only_its_api
   COMMAND ${CMAKE_COMMAND} -DARCHIVE=${CARTA_VOLUME_PLUGIN_ARCHIVE}
           -DNM=${CARTA_VOLUME_NM} -P ${CMAKE_CURRENT_SOURCE_DIR}/cpp/CheckExports.cmake)
 
-# The same conformance suite against both hosts, and against the seam of
-# cpp/examples/volume_seam.h inside a host shaped like CARTA's backend: silent until asked,
-# binary frames its own, an auth token in the URL, exit(0) from its signal handler.
-add_test(NAME conformance_cpp_host COMMAND ${conformance} host $<TARGET_FILE:carta-volume-host> --threads 2)
-add_test(NAME conformance_rust_host COMMAND ${conformance} host ${cvol} serve --threads 2)
-add_test(NAME conformance_carta_shaped_host
-  COMMAND ${conformance} --silent-on-connect --host-owns-binary --token conformance-token
-          host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token)
-set_tests_properties(conformance_cpp_host conformance_rust_host conformance_carta_shaped_host
-  PROPERTIES TIMEOUT 600)
+# The conformance suite, one CTest per check (`ctest -R conformance_cpp_host.image`), against
+# the reference C++ host, `cvol serve`, and the seam of cpp/examples/volume_seam.h inside a
+# host shaped like CARTA's backend: silent until asked, binary frames its own, an auth token in
+# the URL, exit(0) from its signal handler. Each test starts its host, runs its check and stops
+# the host (with work under way for stop-while-busy).
+set(conformance_checks
+  file-list file-select coarsest-volume cropped-volume budget-and-ids image burst bad-input
+  concurrent disconnect deflate vanishing-clients slow-reader changing-file short-soak
+  stop-while-busy)
+set(carta_shaped_traits --silent-on-connect --host-owns-binary --token conformance-token)
+foreach(check IN LISTS conformance_checks ITEMS token)
+  if(NOT check STREQUAL "token")
+    add_test(NAME conformance_cpp_host.${check}
+      COMMAND ${conformance} --only ${check} host $<TARGET_FILE:carta-volume-host> --threads 2)
+    add_test(NAME conformance_rust_host.${check}
+      COMMAND ${conformance} --only ${check} host ${cvol} serve --threads 2)
+    set_tests_properties(conformance_cpp_host.${check} conformance_rust_host.${check}
+      PROPERTIES TIMEOUT 300)
+  endif()
+  add_test(NAME conformance_carta_shaped_host.${check}
+    COMMAND ${conformance} ${carta_shaped_traits} --only ${check}
+            host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token)
+  set_tests_properties(conformance_carta_shaped_host.${check} PROPERTIES TIMEOUT 300)
+endforeach()
+# Every check the suite has is registered above.
+add_test(NAME conformance_checks_are_all_registered
+  COMMAND ${CMAKE_COMMAND} "-DCONFORMANCE=${conformance}" "-DEXPECTED=${conformance_checks}"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cpp/CheckConformanceList.cmake)
 
 # cmake --install, then find_package(carta_volume) from another project.
 add_test(NAME install_and_find_package

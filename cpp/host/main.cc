@@ -8,6 +8,7 @@
 
 #include <pthread.h>
 #include <signal.h>
+#include <chrono>
 #include <climits>
 #include <cstdio>
 #include <cstdlib>
@@ -25,6 +26,7 @@
 namespace {
 
 constexpr unsigned int kMaxPayloadLength = 256 * 1024 * 1024;
+constexpr std::chrono::seconds kCloseGrace{2};
 
 struct Options {
     std::string root;
@@ -239,7 +241,7 @@ int main(int argc, char** argv) {
     std::printf("serving %s on ws://%s:%d\n", resolved, options.host.c_str(), port);
     std::fflush(stdout);
 
-    std::thread([stop_signals, gate, &listen_socket, &open_sockets, &stopping]() {
+    std::thread([stop_signals, gate, &app, &listen_socket, &open_sockets, &stopping]() {
         int signal = 0;
         sigwait(&stop_signals, &signal);
         gate->Defer([&]() {
@@ -254,6 +256,11 @@ int main(int argc, char** argv) {
                 ws->end(1001, "the server is shutting down");
             }
         });
+        // A client that never answers the close frame (or reads nothing while its socket
+        // holds unsent bytes) would keep the loop alive until its idle timeout: after a grace
+        // period every socket still open is closed at once.
+        std::this_thread::sleep_for(kCloseGrace);
+        gate->Defer([&app]() { app.close(); });
     }).detach();
 
     app.run();

@@ -54,6 +54,12 @@ pub struct ServeOptions {
 /// paces itself instead).
 pub const MAX_PAYLOAD_LENGTH: u32 = 256 << 20;
 
+/// How long a stopping server waits for its clients to answer the close frame before it
+/// closes their connections itself: a client that reads nothing (its socket still holding
+/// unsent bytes) or vanished without a FIN would otherwise keep the loop, and the process,
+/// alive until its idle timeout.
+pub const CLOSE_GRACE: std::time::Duration = std::time::Duration::from_secs(2);
+
 /// One message on its way to the loop.
 struct Pending {
     connection: u64,
@@ -212,12 +218,21 @@ pub fn serve(options: ServeOptions, ready: impl FnOnce(u16)) -> Result<(), Serve
     })?;
     tracing::info!(host = %options.host, port, root = %service.root().path().display(), "listening");
     let stopper = running.stop_handle();
+    let forcer = running.force_stop_handle();
+    let loop_alive = Arc::clone(&mailbox);
     std::thread::Builder::new()
         .name("cvol-signals".into())
         .spawn(move || {
             let signal = uws::wait_for(&signals);
             tracing::info!(signal, "stopping");
             stopper.wake();
+            // Clients get a close frame and this long to answer it; then the rest is cut.
+            std::thread::sleep(CLOSE_GRACE);
+            let alive = loop_alive.alive.read().unwrap_or_else(|p| p.into_inner());
+            if *alive {
+                tracing::info!("closing the connections that did not close");
+                forcer.wake();
+            }
         })
         .map_err(|error| ServerError::Options(error.to_string()))?;
     ready(port);

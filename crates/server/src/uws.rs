@@ -71,6 +71,7 @@ enum Event {
     Close(Socket, i32),
     Deferred,
     Stop,
+    ForceStop,
 }
 
 struct State<H> {
@@ -110,6 +111,10 @@ impl<H: Handler> State<H> {
                 }
                 handler.stop();
             }
+            // Whatever is still open (a peer that never answers the close frame, or reads
+            // nothing while its socket holds unsent bytes): closed at once, so the loop ends.
+            // SAFETY: the app is live until the loop ends, and this runs on the loop.
+            Event::ForceStop => unsafe { ffi::uws_app_close(0, self.app) },
         }));
         if result.is_err() {
             tracing::error!("a socket handler panicked; the event was dropped");
@@ -186,6 +191,10 @@ unsafe extern "C" fn on_deferred<H: Handler>(user: *mut c_void) {
 
 unsafe extern "C" fn on_stop<H: Handler>(user: *mut c_void) {
     unsafe { state::<H>(user) }.deliver(Event::Stop);
+}
+
+unsafe extern "C" fn on_force_stop<H: Handler>(user: *mut c_void) {
+    unsafe { state::<H>(user) }.deliver(Event::ForceStop);
 }
 
 unsafe extern "C" fn on_listen<H: Handler>(
@@ -305,6 +314,12 @@ impl<H: Handler> Running<H> {
     /// ends once every socket has closed.
     pub fn stop_handle(&self) -> Waker {
         self.waker_with(on_stop::<H>)
+    }
+
+    /// A waker that closes every socket at once (after [`Running::stop_handle`]'s graceful
+    /// close has had its time).
+    pub fn force_stop_handle(&self) -> Waker {
+        self.waker_with(on_force_stop::<H>)
     }
 
     /// Runs the loop until nothing is left to wait for.

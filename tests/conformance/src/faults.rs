@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, ensure, Context, Result};
 use serde_json::{json, Value};
 
-use crate::{select, Client, Outcome, Target};
+use crate::{select, Client, Target};
 
 /// 200³ voxels: 4 × 4 × 4 = 64 bricks at full resolution, 32 MB of float32.
 pub const STREAMED: &str = "faults/stream.fits";
@@ -353,26 +353,30 @@ fn short_soak(host: &Target) -> Result<()> {
     Ok(())
 }
 
-/// Runs the fault checks against `host`, which serves `data`; `pid` adds the memory
-/// measurements.
-pub fn run(host: &Target, data: &Path, pid: Option<u32>) -> Vec<Outcome> {
-    let checks: Vec<(&'static str, Box<dyn Fn() -> Result<()> + '_>)> = vec![
-        (
-            "clients reset mid-stream: host healthy, memory released",
-            Box::new(|| vanishing_clients(host, pid)),
-        ),
-        ("a 100 KB/s reader: host memory within the window", Box::new(|| slow_reader(host, pid))),
-        ("a file truncated, then replaced, while streamed", Box::new(|| changing_file(host, data))),
-        ("8 sessions × 40 requests, a tenth of them bad", Box::new(|| short_soak(host))),
-    ];
-    checks
-        .into_iter()
-        .map(|(name, check)| {
-            let started = Instant::now();
-            let failure = check().err().map(|e| format!("{e:#}"));
-            Outcome { name, failure, seconds: started.elapsed().as_secs_f64() }
-        })
-        .collect()
+/// The fault checks, for [`crate::checks`].
+pub(crate) fn checks() -> Vec<crate::Check> {
+    vec![
+        crate::Check {
+            slug: "vanishing-clients",
+            name: "clients reset mid-stream: host healthy, memory released",
+            run: |c| vanishing_clients(c.host, c.pid),
+        },
+        crate::Check {
+            slug: "slow-reader",
+            name: "a 100 KB/s reader: host memory within the window",
+            run: |c| slow_reader(c.host, c.pid),
+        },
+        crate::Check {
+            slug: "changing-file",
+            name: "a file truncated, then replaced, while streamed",
+            run: |c| changing_file(c.host, c.data),
+        },
+        crate::Check {
+            slug: "short-soak",
+            name: "8 sessions × 40 requests, a tenth of them bad",
+            run: |c| short_soak(c.host),
+        },
+    ]
 }
 
 impl Client {

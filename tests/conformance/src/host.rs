@@ -77,22 +77,31 @@ impl Drop for HostProcess {
     }
 }
 
-/// Writes the fixture folder under `work`, starts the host on it, runs every check and stops
-/// it while it streams and renders. True when every check passed and the host stopped cleanly.
-pub fn check_host(command: &[String], work: &Path, traits: &crate::HostTraits) -> Result<bool> {
+/// The check that stops the host with work under way (it ends the host, so it runs last).
+pub(crate) const STOP_WHILE_BUSY: &str = "stop-while-busy";
+
+/// Writes the fixture folder under `work`, starts the host on it, runs the checks named in
+/// `only` (every check when empty) and stops it: with a stream and a frame under way when that
+/// check is among them, plainly otherwise (SIGTERM must end it with status 0 either way). True
+/// when every check passed and the host stopped cleanly.
+pub fn check_host(
+    command: &[String],
+    work: &Path,
+    traits: &crate::HostTraits,
+    only: &[String],
+) -> Result<bool> {
     let data = crate::fixture_dir(work);
     crate::prepare(&data)?;
     let process = HostProcess::start(command, &data)?;
     let host = crate::Target { url: process.url.clone(), traits: traits.clone() };
     println!("host {} on {}", command[0], host.url);
-    let mut outcomes = crate::run(&host, &data);
-    outcomes.extend(crate::faults::run(&host, &data, Some(process.pid())));
+    let outcomes = crate::run(&host, &data, Some(process.pid()), only)?;
     let passed = crate::report(&outcomes);
-    match stop_while_busy(process, &host) {
-        Ok(()) => println!(
-            "PASS  {} stopped cleanly on SIGTERM with a stream and a frame under way",
-            command[0]
-        ),
+    let busy = only.is_empty() || only.iter().any(|slug| slug == STOP_WHILE_BUSY);
+    let stopped = if busy { stop_while_busy(process, &host) } else { process.stop() };
+    let how = if busy { " with a stream and a frame under way" } else { "" };
+    match stopped {
+        Ok(()) => println!("PASS  {} stopped cleanly on SIGTERM{how}", command[0]),
         Err(error) => {
             println!("FAIL  {}: {error:#}", command[0]);
             return Ok(false);

@@ -362,35 +362,121 @@ fn local_render(cube: &cube::Cube, request: &Value) -> Result<render::Frame> {
     Ok(render::GpuRenderer::shared()?.render(&scene, &volume, None)?.0)
 }
 
-/// Runs every check against `host`, which serves the folder `data` wrote by [`prepare`].
-pub fn run(host: &Target, data: &Path) -> Vec<Outcome> {
-    let data = data.to_path_buf();
-    type Check = Box<dyn Fn(&Target, &Path) -> Result<()>>;
-    let mut checks: Vec<(&'static str, Check)> = Vec::new();
-    if host.traits.token.is_some() {
-        checks.push(("connections without the token are refused", Box::new(check_token)));
+/// What a check is given: the host, the folder it serves, and its process id when the suite
+/// started it (the memory checks read its resident size).
+pub struct CheckContext<'a> {
+    /// The host under test.
+    pub host: &'a Target,
+    /// The folder [`prepare`] wrote, which the host serves.
+    pub data: &'a Path,
+    /// The host's process, when known.
+    pub pid: Option<u32>,
+}
+
+/// One check of the suite.
+pub struct Check {
+    /// Its name on the command line and in CTest (`cvol-conformance --only SLUG`).
+    pub slug: &'static str,
+    /// What it checks, as the report says it.
+    pub name: &'static str,
+    run: fn(&CheckContext) -> Result<()>,
+}
+
+/// Every check that applies to a host with `traits`, in the order the suite runs them (the
+/// last, `stop-while-busy`, stops the host and runs only where the suite started it).
+pub fn checks(traits: &HostTraits) -> Vec<Check> {
+    let mut checks = Vec::new();
+    if traits.token.is_some() {
+        checks.push(Check {
+            slug: "token",
+            name: "connections without the token are refused",
+            run: |c| check_token(c.host, c.data),
+        });
     }
-    checks.extend::<Vec<(&'static str, Check)>>(vec![
-        ("connect lists the served folder", Box::new(check_file_list)),
-        ("FileSelect describes the cube", Box::new(check_file_select)),
-        ("full-cube Volume at the coarsest level", Box::new(check_coarsest_volume)),
-        ("cropped Volume at a finer level, binary frames", Box::new(check_cropped_volume)),
-        ("Volume by voxel budget and explicit brick ids", Box::new(check_budget_and_ids)),
-        ("Image matches the renderer (PNG and JPEG)", Box::new(check_image)),
-        ("a burst of Image requests: the last is answered", Box::new(check_burst)),
-        ("bad input gets an Error and the session keeps working", Box::new(check_bad_input)),
-        ("20 concurrent sessions stay independent", Box::new(check_concurrent)),
-        ("a client leaving mid-stream leaves the host healthy", Box::new(check_disconnect)),
-        ("permessage-deflate: JSON compressed, payloads not", Box::new(deflate::check)),
+    checks.extend([
+        Check {
+            slug: "file-list",
+            name: "connect lists the served folder",
+            run: |c| check_file_list(c.host, c.data),
+        },
+        Check {
+            slug: "file-select",
+            name: "FileSelect describes the cube",
+            run: |c| check_file_select(c.host, c.data),
+        },
+        Check {
+            slug: "coarsest-volume",
+            name: "full-cube Volume at the coarsest level",
+            run: |c| check_coarsest_volume(c.host, c.data),
+        },
+        Check {
+            slug: "cropped-volume",
+            name: "cropped Volume at a finer level, binary frames",
+            run: |c| check_cropped_volume(c.host, c.data),
+        },
+        Check {
+            slug: "budget-and-ids",
+            name: "Volume by voxel budget and explicit brick ids",
+            run: |c| check_budget_and_ids(c.host, c.data),
+        },
+        Check {
+            slug: "image",
+            name: "Image matches the renderer (PNG and JPEG)",
+            run: |c| check_image(c.host, c.data),
+        },
+        Check {
+            slug: "burst",
+            name: "a burst of Image requests: the last is answered",
+            run: |c| check_burst(c.host, c.data),
+        },
+        Check {
+            slug: "bad-input",
+            name: "bad input gets an Error and the session keeps working",
+            run: |c| check_bad_input(c.host, c.data),
+        },
+        Check {
+            slug: "concurrent",
+            name: "20 concurrent sessions stay independent",
+            run: |c| check_concurrent(c.host, c.data),
+        },
+        Check {
+            slug: "disconnect",
+            name: "a client leaving mid-stream leaves the host healthy",
+            run: |c| check_disconnect(c.host, c.data),
+        },
+        Check {
+            slug: "deflate",
+            name: "permessage-deflate: JSON compressed, payloads not",
+            run: |c| deflate::check(c.host, c.data),
+        },
     ]);
+    checks.extend(faults::checks());
+    checks.push(Check {
+        slug: host::STOP_WHILE_BUSY,
+        name: "stops cleanly on SIGTERM with a stream and a frame under way",
+        run: |_| unreachable!("run by check_host, which owns the host process"),
+    });
     checks
+}
+
+/// Runs the checks named in `only` (all when empty) except the stop, against `host` serving
+/// `data`; fails on a name no check has.
+pub fn run(host: &Target, data: &Path, pid: Option<u32>, only: &[String]) -> Result<Vec<Outcome>> {
+    let all = checks(&host.traits);
+    for slug in only {
+        ensure!(all.iter().any(|c| c.slug == slug), "no check is called {slug:?}");
+    }
+    let context = CheckContext { host, data, pid };
+    Ok(all
         .into_iter()
-        .map(|(name, check)| {
+        .filter(|check| check.slug != host::STOP_WHILE_BUSY)
+        .filter(|check| only.is_empty() || only.iter().any(|slug| slug == check.slug))
+        .map(|check| {
             let started = Instant::now();
-            let failure = check(host, &data).err().map(|e| format!("{e:#}"));
-            Outcome { name, failure, seconds: started.elapsed().as_secs_f64() }
+            let failure = (check.run)(&context).err().map(|e| format!("{e:#}"));
+            Outcome { name: check.name, failure, seconds: started.elapsed().as_secs_f64() }
         })
-        .collect()
+        .collect())
 }
 
 fn check_token(host: &Target, _data: &Path) -> Result<()> {

@@ -1,9 +1,11 @@
-//! `cvol-conformance [TRAITS…] COMMAND`:
+//! `cvol-conformance [TRAITS…] [--only SLUG,…] COMMAND`:
 //! - `host PROGRAM [ARGS…]`: writes the fixture folder, starts `PROGRAM ARGS… DIR --port 0`,
-//!   checks it, stops it with SIGTERM while it works (CTest runs this against every host);
+//!   checks it, stops it with SIGTERM while it works (CTest runs each check this way against
+//!   every host);
 //! - `prepare DIR`: writes the fixture folder;
 //! - `--url URL DIR` (or `run URL DIR`): checks the host already running at URL, which serves
-//!   the folder `prepare DIR` wrote.
+//!   the folder `prepare DIR` wrote (every check but the stop);
+//! - `list`: the checks' names, one per line, for `--only`.
 //!
 //! TRAITS describe a host embedded as CARTA embeds the plugin:
 //! - `--silent-on-connect`: the host sends nothing until asked (`list_on_connect` off);
@@ -16,21 +18,28 @@
 use anyhow::{bail, Context, Result};
 
 const USAGE: &str = "usage: cvol-conformance [--silent-on-connect] [--host-owns-binary] \
-    [--token TOKEN] [--query QUERY] (host PROGRAM [ARGS…] | --url URL DIR | run URL DIR | prepare DIR)";
+    [--token TOKEN] [--query QUERY] [--only SLUG,…] \
+    (host PROGRAM [ARGS…] | --url URL DIR | run URL DIR | prepare DIR | list)";
 
 fn main() -> Result<()> {
     let mut args: Vec<String> = std::env::args().skip(1).collect();
     let mut traits = conformance::HostTraits::default();
+    let mut only: Vec<String> = Vec::new();
     loop {
+        let value = || args.get(1).cloned().context(USAGE);
         match args.first().map(String::as_str) {
             Some("--silent-on-connect") => traits.silent_on_connect = true,
             Some("--host-owns-binary") => traits.owns_binary_frames = true,
             Some("--token") => {
-                traits.token = Some(args.get(1).context(USAGE)?.clone());
+                traits.token = Some(value()?);
                 args.remove(0);
             }
             Some("--query") => {
-                traits.query = Some(args.get(1).context(USAGE)?.clone());
+                traits.query = Some(value()?);
+                args.remove(0);
+            }
+            Some("--only") => {
+                only.extend(value()?.split(',').map(String::from));
                 args.remove(0);
             }
             _ => break,
@@ -40,7 +49,7 @@ fn main() -> Result<()> {
     let passed = match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
         ["host", _, ..] => {
             let work = tempfile::Builder::new().prefix("cvol-conformance-").tempdir()?;
-            conformance::check_host(&args[1..], work.path(), &traits)?
+            conformance::check_host(&args[1..], work.path(), &traits, &only)?
         }
         ["prepare", dir] => {
             conformance::prepare(std::path::Path::new(dir))?;
@@ -48,9 +57,14 @@ fn main() -> Result<()> {
         }
         ["run" | "--url", url, dir] => {
             let host = conformance::Target { url: url.to_string(), traits };
-            let mut outcomes = conformance::run(&host, std::path::Path::new(dir));
-            outcomes.extend(conformance::faults::run(&host, std::path::Path::new(dir), None));
+            let outcomes = conformance::run(&host, std::path::Path::new(dir), None, &only)?;
             conformance::report(&outcomes)
+        }
+        ["list"] => {
+            for check in conformance::checks(&traits) {
+                println!("{}", check.slug);
+            }
+            true
         }
         _ => bail!(USAGE),
     };
