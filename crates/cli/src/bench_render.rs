@@ -119,17 +119,6 @@ struct Row {
     psnr_db: f64,
 }
 
-fn median(mut values: Vec<f64>) -> f64 {
-    values.sort_by(f64::total_cmp);
-    let n = values.len();
-    if n == 0 {
-        f64::NAN
-    } else if n % 2 == 1 {
-        values[n / 2]
-    } else {
-        (values[n / 2 - 1] + values[n / 2]) / 2.0
-    }
-}
 
 fn milliseconds(duration: std::time::Duration) -> f64 {
     duration.as_secs_f64() * 1e3
@@ -220,9 +209,9 @@ fn measure_gpu(
         level,
         step,
         upload_ms: milliseconds(first.upload),
-        render_ms: median(renders),
-        readback_ms: median(readbacks),
-        jpeg_ms: median(jpegs),
+        render_ms: crate::bench::median(&mut renders),
+        readback_ms: crate::bench::median(&mut readbacks),
+        jpeg_ms: crate::bench::median(&mut jpegs),
         psnr_db,
     })
 }
@@ -278,7 +267,7 @@ fn measure_vtk(
     let stdout = String::from_utf8_lossy(&output.stdout);
     let line = stdout.lines().rev().find(|l| l.starts_with('{')).context("no JSON from VTK")?;
     let report: serde_json::Value = serde_json::from_str(line)?;
-    let renders: Vec<f64> = report["render_s"]
+    let mut renders: Vec<f64> = report["render_s"]
         .as_array()
         .context("render_s")?
         .iter()
@@ -297,7 +286,7 @@ fn measure_vtk(
         level: (1, 1),
         step: 1.0,
         upload_ms: report["first_s"].as_f64().unwrap_or(f64::NAN) * 1e3,
-        render_ms: median(renders),
+        render_ms: crate::bench::median(&mut renders),
         readback_ms: 0.0,
         jpeg_ms: 0.0,
         psnr_db,
