@@ -87,8 +87,16 @@ pub fn assert_same(what: &str, got: &Array3<f32>, expected: &Array3<f32>, relati
     }
 }
 
-/// The shared real-data folder, when this checkout has one beside it.
+/// The shared real-data folder, when this checkout has one beside it. With
+/// `CVOL_REQUIRE_DATA` set (`scripts/test` sets it where the checkout sits beside the team's
+/// `shared/` folder) a missing one fails the test instead of skipping it.
 pub fn shared_data() -> Option<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
-    dir.is_dir().then(|| dir.canonicalize().expect("canonical path"))
+    let found = dir.is_dir().then(|| dir.canonicalize().expect("canonical path"));
+    assert!(
+        found.is_some() || std::env::var_os("CVOL_REQUIRE_DATA").is_none(),
+        "CVOL_REQUIRE_DATA is set but {} is not a folder",
+        dir.display()
+    );
+    found
 }
