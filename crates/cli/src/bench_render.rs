@@ -119,7 +119,6 @@ struct Row {
     psnr_db: f64,
 }
 
-
 fn milliseconds(duration: std::time::Duration) -> f64 {
     duration.as_secs_f64() * 1e3
 }
@@ -183,7 +182,13 @@ fn measure_gpu(
     let (nz, ny, nx) = values.dim();
     let volume =
         LevelVolume { values: values.view(), factors: [level.0, level.0, level.1], origin: [0; 3] };
-    let key = Some((id, level.0, level.1, [0; 3], [nx, ny, nz]));
+    let key = Some(render::gpu::VolumeKey {
+        data: id,
+        xy: level.0,
+        z: level.1,
+        start: [0; 3],
+        extent: [nx, ny, nz],
+    });
     let (frame, first) = renderer.render(&scene, &volume, key)?;
     let (mut renders, mut readbacks, mut jpegs) = (Vec::new(), Vec::new(), Vec::new());
     let mut jpeg = Vec::new();

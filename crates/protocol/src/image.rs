@@ -65,7 +65,13 @@ pub(crate) fn render_reply(
     let (level, region) = level_to_draw(renderer, cube, &scene, &crop)?;
     let (xy, z) = (level.xy, level.z);
     let factors = level.factors().map(|f| f as u32);
-    let key = (cube.id(), xy, z, region.start, region.shape().to_array());
+    let key = render::gpu::VolumeKey {
+        data: cube.id(),
+        xy,
+        z,
+        start: region.start,
+        extent: region.shape().to_array(),
+    };
     let mut read_ms = 0.0;
     let (frame, timings) = match renderer.render_cached(&scene, key, factors, region.start)? {
         Some(rendered) => rendered,
