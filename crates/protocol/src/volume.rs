@@ -25,6 +25,13 @@ pub(crate) struct VolumeStream {
     payload_bytes: usize,
 }
 
+impl crate::session::Session {
+    pub(crate) fn volume_stream(&self, request: &messages::VolumeRequest) -> Result<VolumeStream> {
+        let selected = self.selected(crate::service::lock(&self.state).selected.clone())?;
+        crate::volume::plan(request, selected, self.service.limits.max_bricks_per_request)
+    }
+}
+
 /// Robust noise σ from a histogram: 1.4826 × the median absolute deviation, with the counts
 /// of each bin taken as spread evenly across it (a piecewise-linear distribution). Taken at bin
 /// centres instead, both medians snap to the bin grid, and with CARTA's √(w·h) bins over a

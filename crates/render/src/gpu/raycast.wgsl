@@ -1,4 +1,4 @@
-// The ray caster: one invocation per pixel. Keep in sync with `gpu::Params` (gpu.rs) and with
+// The ray caster: one invocation per pixel. Keep in sync with `Uniforms` (gpu/layout.rs) and with
 // the semantics of the CPU reference (reference.rs): the same rays, the same NaN rule, the same
 // opacity correction and the same jitter.
 //
@@ -38,12 +38,12 @@ struct Params {
 
 // Edge of an empty-space-skipping block in texels, set from `gpu::SKIP_BLOCK`.
 override SKIP_BLOCK: f32 = 4.0;
-// Set by gpu.rs where R32Float textures can be filtered: `volume` then holds the values with NaN
+// Set by gpu/mod.rs where R32Float textures can be filtered: `volume` then holds the values with NaN
 // replaced by 0 (±Inf by ±FLT_MAX), `mask` 1 where the value is not NaN, and one filtered fetch
 // of each gives the renormalised trilinear mean of the non-NaN corners. Where filtering is not
 // available the eight corners are loaded one by one. Both give the same result.
 override FILTERED: bool = false;
-// Set by gpu.rs for maximum-intensity frames; composite (front to back) otherwise.
+// Set by gpu/mod.rs for maximum-intensity frames; composite (front to back) otherwise.
 override MIP: bool = false;
 
 @group(0) @binding(0) var<uniform> params: Params;

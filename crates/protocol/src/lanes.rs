@@ -1,0 +1,209 @@
+//! A session's two lanes. The serial lane runs FileList, FileSelect and Volume in order (a
+//! Volume sees the FileSelect before it); the frame lane runs Image, where a new request
+//! replaces a queued one: a burst of camera moves renders only the newest, and the one already
+//! rendering finishes but is dropped if a newer one is waiting, so the latest always arrives.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use crate::error::{ErrorCode, ProtocolError};
+use crate::messages::Request;
+use crate::pacing::Pumped;
+use crate::service::{lock, Selected};
+use crate::session::Session;
+
+#[derive(Default)]
+pub(crate) struct LaneState {
+    pub(crate) selected: Option<Arc<Selected>>,
+    pub(crate) queue: VecDeque<Request>,
+    pub(crate) running: bool,
+    /// FileSelect requests queued or running: an Image must wait for them.
+    pub(crate) selects_pending: usize,
+}
+
+impl LaneState {
+    /// Removes and returns, in order, the Image requests queued before the next FileSelect.
+    pub(crate) fn take_frames_before_next_select(
+        &mut self,
+    ) -> Vec<(Box<render::ImageRequest>, bool)> {
+        let mut frames = Vec::new();
+        let mut kept = VecDeque::with_capacity(self.queue.len());
+        let mut past_select = false;
+        for request in self.queue.drain(..) {
+            match request {
+                Request::Image(image, binary) if !past_select => frames.push((image, binary)),
+                other => {
+                    past_select |= matches!(other, Request::FileSelect(_));
+                    kept.push_back(other);
+                }
+            }
+        }
+        self.queue = kept;
+        frames
+    }
+}
+
+#[derive(Default)]
+pub(crate) struct ImageSlot {
+    pub(crate) pending: Option<(Box<render::ImageRequest>, bool, Option<Arc<Selected>>)>,
+    pub(crate) running: bool,
+}
+
+impl Session {
+    pub(crate) fn enqueue(self: &Arc<Self>, request: Request) {
+        if let Request::Image(image, binary) = request {
+            let mut state = lock(&self.state);
+            if state.selects_pending > 0 {
+                // Behind the FileSelect it follows.
+                state.queue.push_back(Request::Image(image, binary));
+                drop(state);
+                return self.kick_lane();
+            }
+            let selected = state.selected.clone();
+            drop(state);
+            return self.queue_image(image, binary, selected);
+        }
+        let mut state = lock(&self.state);
+        let queued = state.queue.iter().filter(|r| !matches!(r, Request::Image(..))).count()
+            + usize::from(state.running);
+        if queued >= self.service.limits.max_requests_in_flight {
+            drop(state);
+            let limit = self.service.limits.max_requests_in_flight;
+            return self.send_error(
+                Some(request.type_name().into()),
+                request.request_id(),
+                ProtocolError::new(
+                    ErrorCode::LimitExceeded,
+                    format!("more than {limit} requests in flight on this connection"),
+                ),
+            );
+        }
+        if matches!(request, Request::FileSelect(_)) {
+            state.selects_pending += 1;
+        }
+        state.queue.push_back(request);
+        drop(state);
+        self.kick_lane();
+    }
+
+    pub(crate) fn kick_lane(self: &Arc<Self>) {
+        let mut state = lock(&self.state);
+        if state.running {
+            return;
+        }
+        state.running = true;
+        drop(state);
+        let session = Arc::clone(self);
+        self.service.pool.spawn(move || session.run_lane());
+    }
+
+    /// Runs the lane's requests in order until it is empty or a brick stream parks.
+    pub(crate) fn run_lane(self: &Arc<Self>) {
+        loop {
+            let request = {
+                let mut state = lock(&self.state);
+                match state.queue.pop_front() {
+                    Some(request) if !self.is_closed() => request,
+                    _ => {
+                        state.running = false;
+                        return;
+                    }
+                }
+            };
+            let (kind, id) = (request.type_name(), request.request_id());
+            match request {
+                Request::FileList(list) => match self.handle(kind, || self.file_list(&list)) {
+                    Ok(reply) => self.send_json(&reply),
+                    Err(error) => self.send_error(Some(kind.into()), id, error),
+                },
+                Request::FileSelect(select) => {
+                    match self.handle(kind, || self.file_select(&select)) {
+                        Ok((selected, reply)) => {
+                            lock(&self.state).selected = Some(selected);
+                            self.send_json(&reply);
+                        }
+                        Err(error) => self.send_error(Some(kind.into()), id, error),
+                    }
+                    // Frames asked for behind this FileSelect need nothing more than the
+                    // selection: they go to the frame lane now, in the order they came, instead
+                    // of waiting behind a brick stream queued between them. Under the lock that
+                    // counts the select done, so that no frame asked for later (which goes to
+                    // the frame lane directly once no select is pending) can overtake them:
+                    // the frame lane draws the latest request, and an older one reaching it
+                    // last would replace the newer.
+                    let mut state = lock(&self.state);
+                    state.selects_pending -= 1;
+                    let selected = state.selected.clone();
+                    for (image, binary) in state.take_frames_before_next_select() {
+                        self.queue_image(image, binary, selected.clone());
+                    }
+                }
+                Request::Volume(volume) => {
+                    match self.handle(kind, || self.volume_stream(&volume)) {
+                        Ok(stream) => {
+                            if let Pumped::Parked = self.pump(stream) {
+                                // The lane stays marked running; `resume_if_room` continues it.
+                                return;
+                            }
+                        }
+                        Err(error) => self.send_error(Some(kind.into()), id, error),
+                    }
+                }
+                Request::Image(image, binary) => {
+                    // Only as a fallback: frames queued behind a FileSelect leave the queue
+                    // when it ends (above), so none is normally left here.
+                    let selected = lock(&self.state).selected.clone();
+                    self.queue_image(image, binary, selected);
+                }
+            }
+        }
+    }
+
+    pub(crate) fn queue_image(
+        self: &Arc<Self>,
+        image: Box<render::ImageRequest>,
+        binary: bool,
+        selected: Option<Arc<Selected>>,
+    ) {
+        let mut slot = lock(&self.image);
+        if let Some((superseded, ..)) = slot.pending.replace((image, binary, selected)) {
+            tracing::debug!(session = self.id, id = ?superseded.request_id, "image request superseded");
+        }
+        if slot.running {
+            return;
+        }
+        slot.running = true;
+        drop(slot);
+        let session = Arc::clone(self);
+        self.service.pool.spawn(move || session.run_images());
+    }
+
+    pub(crate) fn run_images(self: &Arc<Self>) {
+        loop {
+            let (request, binary, selected) = {
+                let mut slot = lock(&self.image);
+                match slot.pending.take() {
+                    Some(next) if !self.is_closed() => next,
+                    _ => {
+                        slot.running = false;
+                        return;
+                    }
+                }
+            };
+            let result = self.handle("Image", || {
+                let selected = self.selected(selected)?;
+                let renderer = self.service.renderer()?;
+                crate::image::render_reply(&renderer, &selected.cube, &request, binary)
+            });
+            if lock(&self.image).pending.is_some() {
+                // A newer request is waiting: this frame is stale.
+                tracing::debug!(session = self.id, id = ?request.request_id, "stale frame dropped");
+                continue;
+            }
+            match result {
+                Ok(message) => self.send_now(message),
+                Err(error) => self.send_error(Some("Image".into()), request.request_id, error),
+            }
+        }
+    }
+}

@@ -1,0 +1,79 @@
+//! Pacing: every message handed to the sink counts as in transit until the host reports it
+//! written ([`Session::on_sent`]) together with its socket's buffered amount; a brick stream
+//! stops while in-transit plus buffered bytes exceed the send window, parked without holding a
+//! thread, and resumes when the host reports a drain ([`Session::on_drain`]). Per-connection
+//! memory stays near the window and nothing is dropped, whatever the client's link.
+
+use std::sync::{Arc, MutexGuard};
+
+use crate::service::lock;
+use crate::session::Session;
+use crate::volume::VolumeStream;
+
+#[derive(Default)]
+pub(crate) struct Flow {
+    pub(crate) in_transit: usize,
+    pub(crate) buffered: usize,
+    pub(crate) parked: Option<VolumeStream>,
+}
+
+pub(crate) enum Pumped {
+    Done,
+    Parked,
+}
+
+impl Session {
+    pub(crate) fn has_room(&self, flow: &Flow, bytes: usize) -> bool {
+        let held = flow.in_transit + flow.buffered;
+        held == 0 || held + bytes <= self.service.limits.send_window_bytes
+    }
+
+    pub(crate) fn resume_if_room(self: &Arc<Self>, mut flow: MutexGuard<'_, Flow>) {
+        let ready = match &flow.parked {
+            Some(stream) => self.has_room(&flow, stream.next_message_bytes()),
+            None => false,
+        };
+        if ready {
+            let stream = flow.parked.take().expect("checked");
+            drop(flow);
+            let session = Arc::clone(self);
+            self.service.pool.spawn(move || {
+                if let Pumped::Done = session.pump(stream) {
+                    session.run_lane();
+                }
+            });
+        }
+    }
+
+    /// Streams bricks until done, or parks the stream when the window is full.
+    pub(crate) fn pump(self: &Arc<Self>, mut stream: VolumeStream) -> Pumped {
+        loop {
+            if self.is_closed() {
+                return Pumped::Done;
+            }
+            if let Some(message) = stream.ready.pop_front() {
+                let mut flow = lock(&self.flow);
+                if !self.has_room(&flow, message.bytes.len()) {
+                    stream.ready.push_front(message);
+                    flow.parked = Some(stream);
+                    return Pumped::Parked;
+                }
+                flow.in_transit += message.bytes.len();
+                drop(flow);
+                self.sink.send(message);
+                continue;
+            }
+            if stream.finished() {
+                self.send_json(&stream.done());
+                return Pumped::Done;
+            }
+            // One brick per thread of the pool the encode runs on (rayon's global pool).
+            let batch = rayon::current_num_threads().max(1);
+            let encoded = self.handle("Volume", || stream.encode_next(batch, &self.service.bricks));
+            if let Err(error) = encoded {
+                self.send_error(Some("Volume".into()), stream.request_id, error);
+                return Pumped::Done;
+            }
+        }
+    }
+}
