@@ -257,6 +257,16 @@ fn copy_file(from: &Path, to: &Path) -> Result<()> {
     Ok(())
 }
 
+/// A CSV field as RFC 4180 writes it: quoted when it holds a comma, a quote or a line break
+/// (renderer names such as "llvmpipe (LLVM 15.0.6, 256 bits) (Gl, Cpu)" do).
+pub(crate) fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
+    }
+}
+
 /// The median (the mean of the middle two for an even count; NaN for none), the one every
 /// benchmark quotes.
 pub(crate) fn median(values: &mut [f64]) -> f64 {
@@ -375,5 +385,12 @@ mod tests {
         assert_eq!(super::median(&mut [3.0, 1.0, 2.0]), 2.0);
         assert_eq!(super::median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
         assert!(super::median(&mut []).is_nan());
+    }
+
+    #[test]
+    fn csv_fields_with_commas_or_quotes_are_quoted() {
+        assert_eq!(super::csv_field("plain"), "plain");
+        assert_eq!(super::csv_field("llvmpipe (Gl, Cpu)"), "\"llvmpipe (Gl, Cpu)\"");
+        assert_eq!(super::csv_field("a \"b\""), "\"a \"\"b\"\"\"");
     }
 }

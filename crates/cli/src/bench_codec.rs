@@ -522,7 +522,7 @@ fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
         writeln!(
             file,
             "{},{},{},{:.4},{:.6e},{:.6e},{:.3},{:.5},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.3},{:.3}",
-            row.dataset,
+            crate::bench::csv_field(&row.dataset),
             row.mode.name(),
             row.mode.parameter(),
             row.bits_per_voxel,

@@ -650,14 +650,14 @@ fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
         writeln!(
             file,
             "{},{},{},{:.3},{:.3},{:.3},{},{}",
-            row.host,
-            row.measurement,
+            crate::bench::csv_field(&row.host),
+            crate::bench::csv_field(&row.measurement),
             row.runs,
             row.median_ms,
             row.min_ms,
             row.max_ms,
             row.target_ms.map(|t| t.to_string()).unwrap_or_default(),
-            row.detail.replace(',', ";")
+            crate::bench::csv_field(&row.detail)
         )?;
     }
     Ok(())
