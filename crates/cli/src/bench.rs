@@ -98,6 +98,10 @@ pub enum BenchCommand {
         /// The cgroup's memory limit, MiB.
         #[arg(long, default_value_t = 1024)]
         limit_mib: u64,
+        /// Stream the coarsest level, a middle one and a full-resolution crop instead of every
+        /// level (the test suite's size).
+        #[arg(long)]
+        quick: bool,
     },
     /// FITS → HDF5 conversion: input MB/s and peak RSS of `cvol convert`, against a plain copy
     /// of the same file (read + write, the I/O floor).
@@ -155,8 +159,8 @@ pub fn run(command: BenchCommand) -> Result<()> {
             soak_seconds,
             bad_fraction,
         }),
-        BenchCommand::Memory { host, work_dir, shape, limit_mib } => {
-            bench_memory(host, &work_dir, &shape, limit_mib)
+        BenchCommand::Memory { host, work_dir, shape, limit_mib, quick } => {
+            bench_memory(host, &work_dir, &shape, limit_mib, !quick)
         }
         BenchCommand::Convert { shape, repeat, work_dir, csv, input } => {
             bench_convert(&shape, repeat, work_dir, csv, input)
@@ -164,7 +168,13 @@ pub fn run(command: BenchCommand) -> Result<()> {
     }
 }
 
-fn bench_memory(host: Option<String>, work_dir: &Path, shape: &str, limit_mib: u64) -> Result<()> {
+fn bench_memory(
+    host: Option<String>,
+    work_dir: &Path,
+    shape: &str,
+    limit_mib: u64,
+    every_level: bool,
+) -> Result<()> {
     let shape = parse_shape(shape)?;
     std::fs::create_dir_all(work_dir)?;
     let name = format!("radio-{}x{}x{}.fits", shape.x, shape.y, shape.z);
@@ -182,11 +192,12 @@ fn bench_memory(host: Option<String>, work_dir: &Path, shape: &str, limit_mib: u
         None => vec![std::env::current_exe()?.to_string_lossy().into_owned(), "serve".into()],
     };
     println!(
-        "serving {name} ({:.2} GiB) under a {limit_mib} MiB cgroup limit: every level, stills …",
-        size as f64 / (1u64 << 30) as f64
+        "serving {name} ({:.2} GiB) under a {limit_mib} MiB cgroup limit: {}, stills …",
+        size as f64 / (1u64 << 30) as f64,
+        if every_level { "every level" } else { "the coarsest, a middle level, a crop" }
     );
     let report =
-        conformance::memory::serve_within(&command, work_dir, &name, limit_mib << 20, true)?;
+        crate::bench_memory::serve_within(&command, work_dir, &name, limit_mib << 20, every_level)?;
     println!(
         "{} requests answered, {} bricks, stills drawn at levels {:?}\nhost peak RSS {} MiB \
          (limit {limit_mib} MiB), cgroup peak charge {} MiB (page cache included), OOM kills {}, \

@@ -14,7 +14,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, ensure, Context, Result};
-use conformance::{Client, HostProcess};
+use client::{Client, HostProcess};
 use serde_json::{json, Value};
 
 use crate::bench::median;
@@ -432,7 +432,7 @@ fn soak_session(
         while (count.bad as f64) < bad_fraction * (count.volumes + count.images + count.bad) as f64
         {
             id += 1;
-            let (request, code) = conformance::faults::bad_request(count.bad, id);
+            let (request, code) = client::malformed_request(count.bad, id);
             client.send(&request)?;
             let reply =
                 client.receive().with_context(|| format!("session {index}, bad request {id}"))?;
@@ -492,7 +492,7 @@ fn soak(
         .collect();
     let mut memory = Vec::new();
     while started.elapsed().as_secs_f64() < seconds {
-        if let Ok(kib) = conformance::faults::resident_bytes(process.pid()).map(|b| b >> 10) {
+        if let Ok(kib) = client::resident_bytes(process.pid()).map(|b| b >> 10) {
             memory.push((started.elapsed().as_secs_f64(), kib as f64 / 1024.0));
         }
         std::thread::sleep(Duration::from_millis(250));
@@ -561,7 +561,7 @@ pub fn run(options: Options) -> Result<()> {
     let processes = hosts
         .iter()
         .map(|command| HostProcess::start(command, &dir))
-        .collect::<Result<Vec<_>>>()?;
+        .collect::<Result<Vec<_>, _>>()?;
     let urls: Vec<(String, String)> = hosts
         .iter()
         .zip(&processes)

@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_codec;
+mod bench_memory;
 mod bench_render;
 mod bench_serve;
 mod info;

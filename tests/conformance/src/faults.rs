@@ -7,7 +7,6 @@
 //! they do to a file touches the other checks.
 
 use std::io::Read;
-use std::net::TcpStream;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -30,13 +29,7 @@ pub fn prepare(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// A process's resident memory, bytes (`/proc/PID/status`).
-pub fn resident_bytes(pid: u32) -> Result<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:")).context("no VmRSS")?;
-    let kib: u64 = line.split_whitespace().nth(1).context("VmRSS value")?.parse()?;
-    Ok(kib << 10)
-}
+pub use client::resident_bytes;
 
 fn full_stream_request(id: u64) -> Value {
     json!({"type": "Volume", "request_id": id, "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}, "binary": true})
@@ -251,36 +244,10 @@ fn changing_file(host: &Target, data: &Path) -> Result<()> {
     Ok(())
 }
 
-/// A malformed or out-of-range request with id `index` (one of six kinds, by `kind`) and the
-/// Error code that must answer it, for any served cube.
-pub fn bad_request(kind: u64, index: u64) -> (Value, &'static str) {
-    let bad = [
-        (
-            json!({"type": "Volume", "request_id": index, "level": {"xy": 3, "z": 1}}),
-            "unknown_level",
-        ),
-        (
-            json!({"type": "Volume", "request_id": index, "level": {"xy": 1, "z": 1}, "crop": [0, 1000000, 0, 5, 0, 5]}),
-            "bad_crop",
-        ),
-        (json!({"type": "Image", "request_id": index, "width": 0, "height": 10}), "bad_field"),
-        (
-            json!({"type": "Volume", "request_id": index, "level": {"xy": 1, "z": 1}, "bricks": [99999]}),
-            "unknown_brick",
-        ),
-        (
-            json!({"type": "FileSelect", "request_id": index, "file": "../../etc/passwd"}),
-            "unknown_file",
-        ),
-        (json!({"type": "Warp", "request_id": index}), "unknown_type"),
-    ];
-    bad[kind as usize % bad.len()].clone()
-}
-
 /// The requests of the soak: valid ones and, one in ten, malformed or out of range.
 fn soak_request(index: u64) -> (Value, Option<&'static str>) {
     if index % 10 == 9 {
-        let (request, code) = bad_request(index / 10, index);
+        let (request, code) = client::malformed_request(index / 10, index);
         return (request, Some(code));
     }
     let request = match index % 3 {
@@ -377,15 +344,4 @@ pub(crate) fn checks() -> Vec<crate::Check> {
             run: |c| short_soak(c.host),
         },
     ]
-}
-
-impl Client {
-    /// The TCP stream under the WebSocket (the same socket), for checks that misbehave below
-    /// the protocol.
-    pub fn tcp(&self) -> Result<TcpStream> {
-        match self.socket.get_ref() {
-            tungstenite::stream::MaybeTlsStream::Plain(stream) => Ok(stream.try_clone()?),
-            _ => bail!("the suite connects over plain TCP"),
-        }
-    }
 }

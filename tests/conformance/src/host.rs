@@ -1,81 +1,11 @@
-//! A host under test as a process: started on a folder on a free loopback port, stopped with
-//! SIGTERM, which must end it with exit status 0. Whatever happens, it does not outlive its
-//! owner. [`check_host`] runs the suite against one; `cvol bench serve` measures them.
+//! The suite against a host it starts ([`client::HostProcess`]): [`check_host`] runs the
+//! checks, then stops it, with work under way when asked.
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
-use std::time::{Duration, Instant};
 
-use anyhow::{bail, ensure, Context, Result};
+use anyhow::Result;
 
-/// A running host (killed if dropped without [`HostProcess::stop`]).
-pub struct HostProcess {
-    child: Child,
-    /// Its `ws://` URL, as it printed it.
-    pub url: String,
-}
-
-impl HostProcess {
-    /// Starts `command` (the program and its leading arguments) with the folder and `--port 0`
-    /// appended; waits up to a minute for a line with its `ws://` URL.
-    pub fn start(command: &[String], dir: &Path) -> Result<HostProcess> {
-        let (program, arguments) = command.split_first().context("no host command given")?;
-        let mut child = Command::new(program)
-            .args(arguments)
-            .arg(dir)
-            .args(["--port", "0"])
-            .stdout(Stdio::piped())
-            .stdin(Stdio::null())
-            .spawn()
-            .with_context(|| format!("starting {program}"))?;
-        let stdout = child.stdout.take().context("the host's stdout")?;
-        let (sender, receiver) = mpsc::channel();
-        // Keeps reading after the URL so that the host never blocks on a full pipe.
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(|line| line.ok()) {
-                if let Some(url) = line.split_whitespace().find(|w| w.starts_with("ws://")) {
-                    let _ = sender.send(url.to_string());
-                }
-            }
-        });
-        let mut host = HostProcess { child, url: String::new() };
-        host.url = receiver
-            .recv_timeout(Duration::from_secs(60))
-            .with_context(|| format!("{program} printed no ws:// URL within a minute"))?;
-        Ok(host)
-    }
-
-    /// The process id.
-    pub fn pid(&self) -> u32 {
-        self.child.id()
-    }
-
-    /// Stops the host with SIGTERM; fails unless it exits with status 0 within 15 s.
-    pub fn stop(mut self) -> Result<()> {
-        // SAFETY: a signal to our own child process.
-        unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
-        let deadline = Instant::now() + Duration::from_secs(15);
-        loop {
-            if let Some(status) = self.child.try_wait()? {
-                ensure!(status.success(), "the host exited with {status} on SIGTERM");
-                return Ok(());
-            }
-            if Instant::now() > deadline {
-                bail!("the host did not stop within 15 s of SIGTERM");
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
-
-impl Drop for HostProcess {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
+use client::HostProcess;
 
 /// The check that stops the host with work under way (it ends the host, so it runs last).
 pub(crate) const STOP_WHILE_BUSY: &str = "stop-while-busy";
@@ -98,7 +28,7 @@ pub fn check_host(
     let outcomes = crate::run(&host, &data, Some(process.pid()), only)?;
     let passed = crate::report(&outcomes);
     let busy = only.is_empty() || only.iter().any(|slug| slug == STOP_WHILE_BUSY);
-    let stopped = if busy { stop_while_busy(process, &host) } else { process.stop() };
+    let stopped = if busy { stop_while_busy(process, &host) } else { Ok(process.stop()?) };
     let how = if busy { " with a stream and a frame under way" } else { "" };
     match stopped {
         Ok(()) => println!("PASS  {} stopped cleanly on SIGTERM{how}", command[0]),
@@ -120,5 +50,5 @@ fn stop_while_busy(process: HostProcess, host: &crate::Target) -> Result<()> {
     client.send(&serde_json::json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}, "binary": true}))?;
     client.send(&crate::image_request(2048, 2048, "png", 90))?;
     client.expect("Volume")?;
-    process.stop()
+    Ok(process.stop()?)
 }

@@ -3,22 +3,22 @@
 //!
 //! [`prepare`] writes the fixture folder (synthetic cubes with noise, sources, NaN spaxels,
 //! sizes that are not multiples of 4 or 64, a subfolder, a damaged file); the host under test
-//! serves that folder; [`run`] drives it by URL and reports each check.
+//! serves that folder; [`run`] drives it by URL and reports each check. It talks to hosts
+//! through the reference client (`crates/client`), which `cvol bench` shares; nothing outside
+//! the tests links this crate.
 
 mod deflate;
 pub mod faults;
 mod host;
-pub mod memory;
 
-pub use host::{check_host, HostProcess};
+pub use client::{resident_bytes, Client, Frame, HostProcess};
+pub use host::check_host;
 
-use std::net::TcpStream;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, ensure, Context, Result};
 use serde_json::{json, Value};
-use tungstenite::{stream::MaybeTlsStream, Message, WebSocket};
 
 /// The cubes of the fixture folder, relative to it.
 pub const RADIO: &str = "radio.fits";
@@ -123,119 +123,6 @@ pub struct Outcome {
     pub failure: Option<String>,
     /// How long it took.
     pub seconds: f64,
-}
-
-type Socket = WebSocket<MaybeTlsStream<TcpStream>>;
-
-/// A client connection with a receive timeout.
-pub struct Client {
-    socket: Socket,
-}
-
-/// A received frame: JSON (text, or the header of a binary frame) and the binary payload.
-pub struct Frame {
-    /// The JSON object.
-    pub json: Value,
-    /// The bytes after a binary frame's header (empty for text frames).
-    pub payload: Vec<u8>,
-    /// True for a binary frame.
-    pub binary: bool,
-}
-
-impl Client {
-    /// Connects to `url`; a reply may take up to a minute.
-    pub fn connect(url: &str) -> Result<Client> {
-        Client::connect_waiting(url, Duration::from_secs(60))
-    }
-
-    /// Connects to `url`; a reply may take up to `wait`.
-    pub fn connect_waiting(url: &str, wait: Duration) -> Result<Client> {
-        let (socket, _) =
-            tungstenite::connect(url).with_context(|| format!("connecting to {url}"))?;
-        if let MaybeTlsStream::Plain(stream) = socket.get_ref() {
-            stream.set_read_timeout(Some(wait))?;
-        }
-        Ok(Client { socket })
-    }
-
-    /// Sends a JSON request.
-    pub fn send(&mut self, request: &Value) -> Result<()> {
-        self.send_text(&request.to_string())
-    }
-
-    /// Sends a text frame as is.
-    pub fn send_text(&mut self, text: &str) -> Result<()> {
-        self.socket.send(Message::text(text)).context("sending")
-    }
-
-    /// Sends a binary frame.
-    pub fn send_binary(&mut self, bytes: Vec<u8>) -> Result<()> {
-        self.socket.send(Message::binary(bytes)).context("sending")
-    }
-
-    /// The next frame.
-    pub fn receive(&mut self) -> Result<Frame> {
-        loop {
-            match self.socket.read().context("receiving")? {
-                Message::Text(text) => {
-                    let json = serde_json::from_str(text.as_str())
-                        .with_context(|| format!("a text frame that is not JSON: {text:.200}"))?;
-                    return Ok(Frame { json, payload: Vec::new(), binary: false });
-                }
-                Message::Binary(bytes) => {
-                    let (json, payload) = protocol::split_binary_frame(&bytes)?;
-                    return Ok(Frame { json, payload: payload.to_vec(), binary: true });
-                }
-                Message::Close(_) => bail!("the server closed the connection"),
-                _ => continue,
-            }
-        }
-    }
-
-    /// The next text frame as is (for replies that are not JSON, such as `PONG`).
-    pub fn receive_text(&mut self) -> Result<String> {
-        loop {
-            match self.socket.read().context("receiving")? {
-                Message::Text(text) => return Ok(text.as_str().to_string()),
-                Message::Binary(_) => bail!("expected a text frame, got a binary one"),
-                Message::Close(_) => bail!("the server closed the connection"),
-                _ => continue,
-            }
-        }
-    }
-
-    /// The next frame of `kind` (skipping others, up to 10 000), failing on an Error.
-    pub fn expect(&mut self, kind: &str) -> Result<Frame> {
-        for _ in 0..10_000 {
-            let frame = self.receive()?;
-            let got = frame.json["type"].as_str().unwrap_or("");
-            if got == kind {
-                return Ok(frame);
-            }
-            if got == "Error" {
-                bail!("expected {kind}, got an Error: {}", frame.json);
-            }
-        }
-        bail!("no {kind} in 10 000 frames")
-    }
-
-    /// Reads the Error that must answer a bad request.
-    pub fn expect_error(&mut self, code: &str) -> Result<Value> {
-        let frame = self.receive()?;
-        ensure!(frame.json["type"] == "Error", "expected an Error ({code}), got {}", frame.json);
-        ensure!(frame.json["code"] == code, "expected code {code}, got {}", frame.json);
-        ensure!(
-            frame.json["message"].as_str().is_some_and(|m| !m.is_empty()),
-            "the Error has no message"
-        );
-        Ok(frame.json)
-    }
-
-    /// Closes the connection.
-    pub fn close(mut self) {
-        let _ = self.socket.close(None);
-        let _ = self.socket.flush();
-    }
 }
 
 /// The level's voxels of a brick, read through the cube crate.

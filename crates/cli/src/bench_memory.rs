@@ -1,109 +1,40 @@
-//! A host serving a cube larger than the memory it may use: started inside a cgroup (v1
-//! memory controller, the mechanism this machine has; v2 where the hierarchy is unified) with
-//! a hard limit below the cube's size, asked to stream levels and draw stills at several
-//! levels. Passes when every request is answered, the kernel killed nothing for memory, and
-//! the host's resident memory stayed under the limit. Needs root (to make the cgroup).
+//! `cvol bench memory`: a host serving a cube larger than the memory it may use, started
+//! inside a memory cgroup (the v1 controller on this machine; v2 where the hierarchy is
+//! unified) with a hard limit below the cube's size, asked to stream levels and draw stills at
+//! several levels. Passes when every request is answered, the kernel killed nothing for memory,
+//! and the host's resident memory stayed under the limit. Needs root (to make the cgroup).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, ensure, Context, Result};
+use client::{Client, HostProcess, MemoryCgroup};
 use serde_json::json;
 
-use crate::{select, Client, HostProcess};
-
-/// A memory cgroup of our own, removed when dropped.
-pub struct MemoryCgroup {
-    path: PathBuf,
-    v2: bool,
-}
-
-impl MemoryCgroup {
-    /// A new cgroup limited to `limit_bytes`.
-    pub fn new(name: &str, limit_bytes: u64) -> Result<MemoryCgroup> {
-        let v1 = Path::new("/sys/fs/cgroup/memory");
-        let (path, v2) = if v1.join("memory.limit_in_bytes").exists() {
-            (v1.join(name), false)
-        } else if Path::new("/sys/fs/cgroup/cgroup.controllers").exists() {
-            (Path::new("/sys/fs/cgroup").join(name), true)
-        } else {
-            bail!("no cgroup memory controller on this machine (/sys/fs/cgroup/memory or v2)");
-        };
-        std::fs::create_dir_all(&path)
-            .with_context(|| format!("creating {} (needs root)", path.display()))?;
-        let group = MemoryCgroup { path, v2 };
-        let limit_file = if v2 { "memory.max" } else { "memory.limit_in_bytes" };
-        std::fs::write(group.path.join(limit_file), limit_bytes.to_string())?;
-        if v2 {
-            let _ = std::fs::write(group.path.join("memory.swap.max"), "0");
-        }
-        Ok(group)
-    }
-
-    /// A shell prefix that moves itself into the cgroup and then runs the command after it.
-    pub fn wrap(&self, command: &[String]) -> Vec<String> {
-        let procs = self.path.join("cgroup.procs");
-        let script = format!("echo $$ > {} && exec \"$@\"", procs.display());
-        let mut wrapped = vec!["sh".to_string(), "-c".into(), script, "sh".into()];
-        wrapped.extend(command.iter().cloned());
-        wrapped
-    }
-
-    /// Times the kernel's OOM killer acted in this cgroup.
-    pub fn oom_kills(&self) -> Result<u64> {
-        let (file, key) = if self.v2 {
-            ("memory.events", "oom_kill")
-        } else {
-            ("memory.oom_control", "oom_kill")
-        };
-        let text = std::fs::read_to_string(self.path.join(file))?;
-        let line = text.lines().find(|l| l.starts_with(key)).context("no oom_kill count")?;
-        Ok(line.split_whitespace().nth(1).context("count")?.parse()?)
-    }
-
-    /// The cgroup's peak charge (page cache included), when the kernel reports it.
-    pub fn peak_bytes(&self) -> Option<u64> {
-        let file = if self.v2 { "memory.peak" } else { "memory.max_usage_in_bytes" };
-        std::fs::read_to_string(self.path.join(file)).ok()?.trim().parse().ok()
-    }
-}
-
-impl Drop for MemoryCgroup {
-    fn drop(&mut self) {
-        // Removable once its processes are gone.
-        for _ in 0..50 {
-            if std::fs::remove_dir(&self.path).is_ok() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-}
-
 /// What the run measured.
-pub struct MemoryReport {
+pub(crate) struct MemoryReport {
     /// Requests sent and answered.
-    pub requests: usize,
+    pub(crate) requests: usize,
     /// Bricks received.
-    pub bricks: u64,
+    pub(crate) bricks: u64,
     /// Stills received, with the level each was drawn at.
-    pub stills: Vec<(u64, u64)>,
+    pub(crate) stills: Vec<(u64, u64)>,
     /// Largest resident memory of the host seen, bytes.
-    pub peak_rss: u64,
+    pub(crate) peak_rss: u64,
     /// The cgroup's peak charge (page cache included).
-    pub cgroup_peak: Option<u64>,
+    pub(crate) cgroup_peak: Option<u64>,
     /// OOM kills in the cgroup.
-    pub oom_kills: u64,
+    pub(crate) oom_kills: u64,
     /// Seconds the whole run took.
-    pub seconds: f64,
+    pub(crate) seconds: f64,
 }
 
 /// Serves `cube` (a file in `dir`) with `host` inside a cgroup of `limit_bytes`; streams the
 /// coarsest level, a mid level in full, a full-resolution crop (or, with `every_level`, every
 /// level of the ladder in full) and draws stills at several levels of detail.
-pub fn serve_within(
+pub(crate) fn serve_within(
     host: &[String],
     dir: &Path,
     cube_name: &str,
@@ -120,7 +51,7 @@ pub fn serve_within(
         let (peak, sampling) = (Arc::clone(&peak), Arc::clone(&sampling));
         move || {
             while sampling.load(Ordering::Relaxed) {
-                if let Ok(rss) = crate::faults::resident_bytes(pid) {
+                if let Ok(rss) = client::resident_bytes(pid) {
                     peak.fetch_max(rss, Ordering::Relaxed);
                 }
                 std::thread::sleep(Duration::from_millis(50));
@@ -151,7 +82,8 @@ fn drive(url: &str, cube_name: &str, every_level: bool) -> Result<Driven> {
     // A FileSelect of a FITS cube of several GiB computes its statistics in two passes first.
     let mut client = Client::connect_waiting(url, Duration::from_secs(1200))?;
     client.expect("FileList")?;
-    let description = select(&mut client, cube_name)?;
+    client.send(&json!({"type": "FileSelect", "file": cube_name, "request_id": 1}))?;
+    let description = client.expect("BigFileDimensions")?.json;
     let mut requests = 1;
     let mut bricks = 0;
     let levels: Vec<serde_json::Value> =
