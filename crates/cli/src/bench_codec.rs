@@ -94,113 +94,6 @@ fn file_dataset(path: &Path, limit: usize) -> Result<Dataset> {
     Ok(Dataset { name, bricks, sigma })
 }
 
-/// libzfp called directly: one stream and field reused, no masks, no payload. The baseline the
-/// codec is held to.
-mod baseline {
-    use codec::{BrickShape, Mode};
-    use zfp_sys as ffi;
-
-    pub struct Zfp {
-        stream: *mut ffi::zfp_stream,
-        field: *mut ffi::zfp_field,
-        buffer: Vec<u8>,
-    }
-
-    impl Zfp {
-        pub fn new() -> Self {
-            // SAFETY: plain allocations, freed in Drop.
-            unsafe {
-                let field = ffi::zfp_field_alloc();
-                ffi::zfp_field_set_type(field, ffi::zfp_type_zfp_type_float);
-                Self {
-                    stream: ffi::zfp_stream_open(std::ptr::null_mut()),
-                    field,
-                    buffer: Vec::new(),
-                }
-            }
-        }
-
-        fn configure(&mut self, mode: Mode, shape: BrickShape) {
-            // SAFETY: valid stream and field; setters only store parameters.
-            unsafe {
-                match mode {
-                    Mode::Precision(bits) => {
-                        ffi::zfp_stream_set_precision(self.stream, bits);
-                    }
-                    Mode::Accuracy(tolerance) => {
-                        ffi::zfp_stream_set_accuracy(self.stream, tolerance);
-                    }
-                    Mode::Rate(bits) => {
-                        ffi::zfp_stream_set_rate(
-                            self.stream,
-                            bits,
-                            ffi::zfp_type_zfp_type_float,
-                            3,
-                            0,
-                        );
-                    }
-                    Mode::Reversible => ffi::zfp_stream_set_reversible(self.stream),
-                }
-                ffi::zfp_field_set_size_3d(self.field, shape.nx, shape.ny, shape.nz);
-                let maximum = ffi::zfp_stream_maximum_size(self.stream, self.field);
-                if self.buffer.len() < maximum {
-                    self.buffer.resize(maximum, 0);
-                }
-            }
-        }
-
-        /// Compresses (finite) `values`; returns the stream length.
-        pub fn compress(&mut self, values: &[f32], shape: BrickShape, mode: Mode) -> usize {
-            self.configure(mode, shape);
-            // SAFETY: the buffer holds the maximum stream size; values match the shape.
-            unsafe {
-                ffi::zfp_field_set_pointer(self.field, values.as_ptr() as *mut _);
-                let bits = ffi::stream_open(self.buffer.as_mut_ptr().cast(), self.buffer.len());
-                ffi::zfp_stream_set_bit_stream(self.stream, bits);
-                ffi::zfp_stream_rewind(self.stream);
-                let written = ffi::zfp_compress(self.stream, self.field);
-                ffi::stream_close(bits);
-                written
-            }
-        }
-
-        /// The stream the last `compress` wrote.
-        pub fn stream(&self, length: usize) -> Vec<u8> {
-            self.buffer[..length].to_vec()
-        }
-
-        /// Decompresses `stream` (a trusted one this type wrote) into `values`.
-        pub fn decompress(
-            &mut self,
-            stream: &mut [u8],
-            values: &mut [f32],
-            shape: BrickShape,
-            mode: Mode,
-        ) {
-            self.configure(mode, shape);
-            // SAFETY: the stream is one ZFP wrote for this shape and mode; values match it.
-            unsafe {
-                ffi::zfp_field_set_pointer(self.field, values.as_mut_ptr().cast());
-                let bits = ffi::stream_open(stream.as_mut_ptr().cast(), stream.len());
-                ffi::zfp_stream_set_bit_stream(self.stream, bits);
-                ffi::zfp_stream_rewind(self.stream);
-                ffi::zfp_decompress(self.stream, self.field);
-                ffi::stream_close(bits);
-            }
-        }
-    }
-
-    impl Drop for Zfp {
-        fn drop(&mut self) {
-            // SAFETY: allocated in `new`.
-            unsafe {
-                ffi::zfp_field_free(self.field);
-                ffi::zfp_stream_close(self.stream);
-            }
-        }
-    }
-}
-
 /// One row of results.
 struct Row {
     dataset: String,
@@ -239,7 +132,8 @@ fn measure(
 ) -> Result<Row> {
     let mut encoder = Encoder::new();
     let mut decoder = Decoder::new();
-    let mut zfp = baseline::Zfp::new();
+    // libzfp alone, through the codec crate's own wrapper: the baseline.
+    let mut zfp = codec::baseline::PlainZfp::new();
     let megabytes = dataset.megabytes();
     let refs: Vec<(&[f32], BrickShape)> =
         dataset.bricks.iter().map(|(v, s)| (v.as_slice(), *s)).collect();
@@ -256,10 +150,13 @@ fn measure(
         .iter()
         .zip(&dataset.bricks)
         .map(|(values, (_, shape))| {
-            let length = zfp.compress(values, *shape, mode);
-            zfp.stream(length)
+            let length = zfp.compress(values, *shape, mode)?;
+            // Padded once here, outside the timing, as the wrapper requires.
+            let mut stream = zfp.stream(length).to_vec();
+            stream.resize(zfp.padded_size(*shape, mode), 0);
+            Ok(stream)
         })
-        .collect();
+        .collect::<Result<_, codec::CodecError>>()?;
     let mut outputs: Vec<Vec<f32>> = baseline_inputs.iter().map(|v| vec![0f32; v.len()]).collect();
 
     // The codec and libzfp alone are timed alternately within each repetition, so that the
@@ -276,7 +173,7 @@ fn measure(
         }));
         times[1].push(seconds(|| {
             for (values, shape) in baseline_inputs.iter().zip(refs.iter().map(|r| r.1)) {
-                zfp.compress(values, shape, mode);
+                zfp.compress(values, shape, mode).expect("libzfp");
             }
         }));
         times[2].push(seconds(|| {
@@ -288,7 +185,7 @@ fn measure(
             for ((stream, out), shape) in
                 streams.iter_mut().zip(outputs.iter_mut()).zip(refs.iter().map(|r| r.1))
             {
-                zfp.decompress(stream, out, shape, mode);
+                zfp.decompress(stream, out, shape, mode).expect("libzfp");
             }
         }));
         times[4].push(seconds(|| {
@@ -457,7 +354,7 @@ fn special_cases(repeat: usize) -> Result<()> {
     let mode = Mode::default();
     let mut encoder = Encoder::new();
     let mut decoder = Decoder::new();
-    let mut zfp = baseline::Zfp::new();
+    let mut zfp = codec::baseline::PlainZfp::new();
     let rounds = 20;
     let mut out = vec![0f32; filled.len()];
     let (mut ours, mut plain) = (Vec::new(), Vec::new());
@@ -470,9 +367,7 @@ fn special_cases(repeat: usize) -> Result<()> {
         }));
         plain.push(seconds(|| {
             for _ in 0..rounds {
-                let length = zfp.compress(&filled, shape, mode);
-                let mut stream = zfp.stream(length);
-                zfp.decompress(&mut stream, &mut out, shape, mode);
+                zfp.round_trip(&filled, &mut out, shape, mode).expect("libzfp");
             }
         }));
     }

@@ -29,6 +29,8 @@
 //! ```
 #![deny(missing_docs)]
 
+#[doc(hidden)]
+pub mod baseline;
 mod error;
 mod fill;
 mod mask;
