@@ -1,10 +1,6 @@
 //! `cvol`: the carta-volume command line.
 
 mod bench;
-mod bench_codec;
-mod bench_memory;
-mod bench_render;
-mod bench_serve;
 mod info;
 mod render_command;
 

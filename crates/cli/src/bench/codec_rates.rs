@@ -438,16 +438,6 @@ fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
     Ok(())
 }
 
-/// The charts' colours (the render benchmark's chart uses them too).
-pub(crate) const PALETTE: [plotters::style::RGBColor; 6] = [
-    plotters::style::RGBColor(31, 119, 180),
-    plotters::style::RGBColor(255, 127, 14),
-    plotters::style::RGBColor(44, 160, 44),
-    plotters::style::RGBColor(214, 39, 40),
-    plotters::style::RGBColor(148, 103, 189),
-    plotters::style::RGBColor(140, 86, 75),
-];
-
 mod charts {
     use std::path::Path;
 
@@ -456,7 +446,7 @@ mod charts {
 
     use super::Row;
 
-    use super::PALETTE;
+    use crate::bench::PALETTE;
 
     fn datasets(rows: &[Row]) -> Vec<String> {
         let mut names: Vec<String> = Vec::new();

@@ -11,10 +11,10 @@ use anyhow::{bail, Context, Result};
 use ndarray::Array3;
 use render::{Frame, GpuRenderer, ImageFormat, ImageRequest, LevelVolume, Scene};
 
-use crate::bench_codec::noise_sigma;
+use crate::bench::codec_rates::noise_sigma;
 
 /// The VTK side of the benchmark, run with `python3`.
-const VTK_SCRIPT: &str = include_str!("../bench/vtk_render.py");
+const VTK_SCRIPT: &str = include_str!("vtk_render.py");
 
 const SIZES: [(u32, u32); 3] = [(512, 512), (1024, 1024), (1920, 1080)];
 const STEPS: [f64; 4] = [0.25, 0.5, 1.0, 2.0];
@@ -512,7 +512,7 @@ mod charts {
     use plotters::prelude::*;
 
     use super::Row;
-    use crate::bench_codec::PALETTE;
+    use crate::bench::PALETTE;
 
     fn label(row: &Row) -> String {
         match row.knob {

@@ -1,5 +1,12 @@
-//! `cvol bench …`: benchmarks that print figures and write CSV. Each figure is a median of
-//! repeated runs, next to a baseline measured in the same run.
+//! `cvol bench …`: benchmarks that print figures and write CSV and charts. Each figure is a
+//! median of repeated runs, next to a baseline measured in the same run. One module per
+//! benchmark (`codec_rates`, `frames`, `hosts`, `memory`; conversion is here); what they share
+//! — the median, CSV quoting, the charts' palette — is here once.
+
+pub(crate) mod codec_rates;
+pub(crate) mod frames;
+pub(crate) mod hosts;
+mod memory;
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -128,10 +135,10 @@ pub enum BenchCommand {
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Codec { files, out_dir, repeat, bricks } => {
-            crate::bench_codec::run(&files, &out_dir, repeat, bricks)
+            crate::bench::codec_rates::run(&files, &out_dir, repeat, bricks)
         }
         BenchCommand::Render { files, out_dir, repeat, shape, reference_step, no_vtk } => {
-            crate::bench_render::run(crate::bench_render::Options {
+            crate::bench::frames::run(crate::bench::frames::Options {
                 files,
                 out_dir,
                 repeat,
@@ -149,7 +156,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
             sessions,
             soak_seconds,
             bad_fraction,
-        } => crate::bench_serve::run(crate::bench_serve::Options {
+        } => crate::bench::hosts::run(crate::bench::hosts::Options {
             hosts,
             work_dir,
             out_dir,
@@ -196,8 +203,13 @@ fn bench_memory(
         size as f64 / (1u64 << 30) as f64,
         if every_level { "every level" } else { "the coarsest, a middle level, a crop" }
     );
-    let report =
-        crate::bench_memory::serve_within(&command, work_dir, &name, limit_mib << 20, every_level)?;
+    let report = crate::bench::memory::serve_within(
+        &command,
+        work_dir,
+        &name,
+        limit_mib << 20,
+        every_level,
+    )?;
     println!(
         "{} requests answered, {} bricks, stills drawn at levels {:?}\nhost peak RSS {} MiB \
          (limit {limit_mib} MiB), cgroup peak charge {} MiB (page cache included), OOM kills {}, \
@@ -267,6 +279,16 @@ fn copy_file(from: &Path, to: &Path) -> Result<()> {
     output.sync_data().ok();
     Ok(())
 }
+
+/// The charts' colours, for every benchmark's chart.
+pub(crate) const PALETTE: [plotters::style::RGBColor; 6] = [
+    plotters::style::RGBColor(31, 119, 180),
+    plotters::style::RGBColor(255, 127, 14),
+    plotters::style::RGBColor(44, 160, 44),
+    plotters::style::RGBColor(214, 39, 40),
+    plotters::style::RGBColor(148, 103, 189),
+    plotters::style::RGBColor(140, 86, 75),
+];
 
 /// A CSV field as RFC 4180 writes it: quoted when it holds a comma, a quote or a line break
 /// (renderer names such as "llvmpipe (LLVM 15.0.6, 256 bits) (Gl, Cpu)" do).

@@ -667,7 +667,7 @@ fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
 fn memory_chart(path: &Path, soaks: &[Soak]) -> Result<()> {
     use plotters::prelude::*;
 
-    use crate::bench_codec::PALETTE;
+    use crate::bench::PALETTE;
     let root = SVGBackend::new(path, (720, 420)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let seconds = soaks.iter().map(|s| s.seconds).fold(1.0, f64::max);
