@@ -1,4 +1,6 @@
-//! `cvol`: the carta-volume command line.
+//! `cvol`: the carta-volume command line — convert, info, demo, render, serve (the standalone
+//! host, `crates/server`) and bench (`bench/`). It talks to hosts through the reference client
+//! (`crates/client`) and links no test code.
 
 mod bench;
 mod info;

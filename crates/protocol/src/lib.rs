@@ -8,6 +8,12 @@
 //! written and buffered ([`Session::on_sent`], [`Session::on_drain`]). `docs/protocol.md` is the
 //! wire specification.
 //!
+//! Where things are: `service.rs` (what sessions share), `session.rs` (what a host calls),
+//! `lanes.rs` (the serial lane and the frame lane), `pacing.rs` (the send window), `config.rs`
+//! (settings and their one rule), `workers.rs` (the pool and the exit path), `guard.rs`
+//! (panics to Errors), and one module per handler: `list.rs`, `select.rs`, `volume.rs`,
+//! `image.rs`.
+//!
 //! This crate must not know uWebSockets, C++ or any transport: hosts hand it bytes and take
 //! bytes back.
 

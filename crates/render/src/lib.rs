@@ -6,8 +6,10 @@
 //! than a pixel's footprint; a [`LevelVolume`] is that level's voxels over the crop box, placed
 //! in VTK's world space (full-resolution voxel `(i, j, k)` at `(i·sx, j·sy, k·sz)`).
 //! [`reference::render`] is the CPU reference: the semantics written plainly in f64 with a
-//! chosen step, against which faster renderers are judged. The wgpu ray caster (issue #4)
-//! renders the same scenes.
+//! chosen step, against which faster renderers are judged. The wgpu ray caster ([`gpu`])
+//! renders the same scenes: `gpu/adapter.rs` picks the device, `gpu/cache.rs` keeps volume
+//! textures, `gpu/skip.rs` builds what empty-space skipping reads, `gpu/layout.rs` packs the
+//! uniforms `gpu/raycast.wgsl` reads, `gpu/mod.rs` draws and reads back.
 //!
 //! The renderer knows levels and bricks as arrays; it must not know files or sockets.
 #![deny(missing_docs)]
