@@ -12,9 +12,10 @@
 //! default) is killed and the file refused too; opened here instead, it would have held a
 //! worker and HDF5's global lock, which every other HDF5 read in the process waits for.
 //!
-//! The child is a plain `fork()` of a threaded process, so it runs only this crate's HDF5
-//! code, under HDF5's global lock taken before the fork (no other thread can hold it then),
-//! and leaves with `_exit`.
+//! The child is a `fork()` of a threaded process, made from inside an HDF5 call so that
+//! libhdf5's own global lock is held by the forking thread (a host's threads may use libhdf5
+//! directly: CARTA's do), under hdf5-metno's lock too; it runs only this crate's HDF5 code and
+//! leaves with `_exit`.
 
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -34,17 +35,63 @@ pub fn set_probe_wait(wait: Duration) {
     WAIT_MS.store(wait.as_millis().max(1) as u64, Ordering::Relaxed);
 }
 
+/// What the fork callback takes from, and gives back to, [`survives`].
+struct Fork<'a> {
+    probe: Option<Box<dyn FnOnce() + 'a>>,
+    pid: libc::pid_t,
+}
+
+/// Forks from inside an HDF5 API call: libhdf5 holds its own global lock while it runs a
+/// property class's create callback, so no other thread of the process — a host's own HDF5
+/// reads included, which take that lock and not hdf5-metno's — is inside the library at the
+/// fork, and the child, the lock's owner, may call the library again. A plain `fork()` while a
+/// host thread held the lock gave the child a lock no thread would ever release: it hung until
+/// the probe's wait refused a healthy file (the coexistence test, reading the same file from
+/// the host at the same time, failed 5 times in 6).
+unsafe extern "C" fn fork_inside_the_library(
+    _list: hdf5_sys::h5i::hid_t,
+    data: *mut std::ffi::c_void,
+) -> hdf5_sys::h5::herr_t {
+    // SAFETY: `data` is the `Fork` that `survives` passed, alive for this call.
+    let fork = unsafe { &mut *(data as *mut Fork) };
+    // SAFETY: see `survives`; the child runs only the probe, then `_exit`s.
+    let pid = unsafe { libc::fork() };
+    if pid == 0 {
+        let probe = fork.probe.take().expect("the probe");
+        let ok = std::panic::catch_unwind(std::panic::AssertUnwindSafe(probe)).is_ok();
+        // SAFETY: leaving the child without unwinding or running exit handlers.
+        unsafe { libc::_exit(if ok { 0 } else { 1 }) };
+    }
+    fork.pid = pid;
+    0
+}
+
 /// Runs `probe` in a forked child; fails, naming `path`, when the child dies of a signal.
 pub(crate) fn survives(path: &Path, probe: impl FnOnce()) -> Result<()> {
-    // SAFETY: fork in a threaded process; the child calls only code that the held HDF5 lock
-    // serialises with every other thread's HDF5 use, then `_exit`s without unwinding.
+    use hdf5_sys::h5p::{H5Pclose, H5Pclose_class, H5Pcreate, H5Pcreate_class};
+    // SAFETY: fork in a threaded process, from inside libhdf5 (see `fork_inside_the_library`)
+    // and under hdf5-metno's lock: the child calls only this crate's HDF5 code, then `_exit`s.
     let child = hdf5::sync::sync(|| unsafe {
-        let pid = libc::fork();
-        if pid == 0 {
-            let ok = std::panic::catch_unwind(std::panic::AssertUnwindSafe(probe)).is_ok();
-            libc::_exit(if ok { 0 } else { 1 });
+        let mut fork = Fork { probe: Some(Box::new(probe)), pid: -1 };
+        hdf5_sys::h5::H5open();
+        let class = H5Pcreate_class(
+            *hdf5_sys::h5p::H5P_CLS_ROOT,
+            c"carta-volume probe".as_ptr(),
+            Some(fork_inside_the_library),
+            (&mut fork as *mut Fork).cast(),
+            None,
+            std::ptr::null_mut(),
+            None,
+            std::ptr::null_mut(),
+        );
+        if class >= 0 {
+            let list = H5Pcreate(class);
+            if list >= 0 {
+                H5Pclose(list);
+            }
+            H5Pclose_class(class);
         }
-        pid
+        fork.pid
     });
     if child < 0 {
         tracing::warn!(file = %path.display(), "could not fork the HDF5 probe; opening without it");
