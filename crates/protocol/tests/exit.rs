@@ -3,37 +3,17 @@
 //! this process runs a job afterwards.
 
 use std::sync::atomic::{AtomicU8, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use protocol::{Config, Outbound, Service, Sink};
+use protocol::{Config, Service};
 
-#[derive(Default)]
-struct Recorder {
-    messages: Mutex<Vec<Outbound>>,
-}
+mod common;
 
-impl Sink for Recorder {
-    fn send(&self, message: Outbound) {
-        self.messages.lock().unwrap().push(message);
-    }
-}
+use common::{parts, Recorder};
 
-impl Recorder {
-    fn count(&self) -> usize {
-        self.messages.lock().unwrap().len()
-    }
-
-    fn has(&self, kind: &str) -> bool {
-        self.messages.lock().unwrap().iter().any(|message| {
-            let header = if message.binary {
-                protocol::split_binary_frame(&message.bytes).unwrap().0
-            } else {
-                serde_json::from_slice(&message.bytes).unwrap()
-            };
-            header["type"] == kind
-        })
-    }
+fn has(recorder: &Recorder, kind: &str) -> bool {
+    recorder.messages.lock().unwrap().iter().any(|message| parts(message).0["type"] == kind)
 }
 
 /// 0: not yet called, 1: returned true, 2: returned false.
@@ -85,11 +65,11 @@ fn from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent() {
         })
     };
     let started = Instant::now();
-    while !sink.has("Volume") {
+    while !has(&sink, "Volume") {
         assert!(started.elapsed() < Duration::from_secs(60), "no brick arrived");
         std::thread::sleep(Duration::from_millis(2));
     }
-    assert!(!sink.has("VolumeDone"), "the stream ended before the signal; make the cube larger");
+    assert!(!has(&sink, "VolumeDone"), "the stream ended before the signal; make the cube larger");
 
     // SAFETY: installing a handler for a signal this test owns, then raising it on this thread.
     unsafe {
@@ -102,7 +82,7 @@ fn from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent() {
     assert_eq!(HANDLER_OUTCOME.load(Ordering::SeqCst), 1, "work was still under way after 10 s");
     host.join().unwrap();
     let sent = sink.count();
-    assert!(!sink.has("VolumeDone"), "the stream stopped instead of finishing");
+    assert!(!has(&sink, "VolumeDone"), "the stream stopped instead of finishing");
 
     // Nothing more leaves, whatever arrives.
     send(serde_json::json!({"type": "FileList", "request_id": 2}));

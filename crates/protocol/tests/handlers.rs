@@ -2,22 +2,15 @@
 //! which level a budget picks (and how ties break), and what `accuracy_sigma` promises. The
 //! conformance suite checks the same over a WebSocket against every host.
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use protocol::{Config, Outbound, Service, Session, Sink};
+use protocol::{Config, Outbound, Service, Session};
 use serde_json::{json, Value};
 
-#[derive(Default)]
-struct Recorder {
-    messages: Mutex<Vec<Outbound>>,
-}
+mod common;
 
-impl Sink for Recorder {
-    fn send(&self, message: Outbound) {
-        self.messages.lock().unwrap().push(message);
-    }
-}
+use common::{parts, Recorder};
 
 /// A session over a folder with `cube.fits` (`shape`, noise σ = 1), as a host that writes
 /// everything at once.
@@ -56,12 +49,8 @@ impl Harness {
             self.seen += fresh.len();
             for message in fresh {
                 self.session.on_sent(message.bytes.len(), 0);
-                let (header, payload) = if message.binary {
-                    let (header, payload) = protocol::split_binary_frame(&message.bytes).unwrap();
-                    (header, payload.to_vec())
-                } else {
-                    (serde_json::from_slice(&message.bytes).unwrap(), Vec::new())
-                };
+                let (header, payload) = parts(&message);
+                let payload = payload.to_vec();
                 let last = header["type"] != "Volume";
                 frames.push((header, payload));
                 if last {

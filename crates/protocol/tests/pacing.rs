@@ -1,46 +1,16 @@
 //! The session without a transport: replies paced by what the host reports written, and work
 //! that stops when the session closes.
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use protocol::{Config, Outbound, Service, Session, Sink};
+use protocol::{Config, Service, Session};
 
-#[derive(Default)]
-struct Recorder {
-    messages: Mutex<Vec<Outbound>>,
-}
+mod common;
 
-impl Sink for Recorder {
-    fn send(&self, message: Outbound) {
-        self.messages.lock().unwrap().push(message);
-    }
-}
+use common::Recorder;
 
 impl Recorder {
-    fn count(&self) -> usize {
-        self.messages.lock().unwrap().len()
-    }
-
-    fn kinds(&self) -> Vec<String> {
-        self.messages
-            .lock()
-            .unwrap()
-            .iter()
-            .map(|m| {
-                if m.binary {
-                    protocol::split_binary_frame(&m.bytes).unwrap().0["type"]
-                        .as_str()
-                        .unwrap()
-                        .into()
-                } else {
-                    let json: serde_json::Value = serde_json::from_slice(&m.bytes).unwrap();
-                    json["type"].as_str().unwrap().into()
-                }
-            })
-            .collect()
-    }
-
     fn wait_for(&self, count: usize) {
         let started = Instant::now();
         while self.count() < count {
