@@ -19,16 +19,35 @@ use serde_json::{json, Value};
 
 use crate::bench::median;
 
+/// What `cvol bench serve` measures, and where it writes.
+#[derive(clap::Args)]
 pub struct Options {
-    /// Host commands (program and leading arguments); the folder and `--port 0` are appended.
+    /// Host command to measure (program and leading arguments; the folder and `--port 0`
+    /// are appended, and it must print its ws:// URL). Repeat to compare hosts in one run;
+    /// the default is this program's `serve`.
+    #[arg(long = "host-command")]
     pub hosts: Vec<String>,
+    /// Where the benchmark cube is made once and kept.
+    #[arg(long, default_value = "target/bench-serve")]
     pub work_dir: PathBuf,
+    /// Where the CSV, run log and chart go.
+    #[arg(long, default_value = "docs/bench")]
     pub out_dir: PathBuf,
+    /// Shape of the synthetic radio cube, `XxYxZ`, converted with its pyramid stored.
+    #[arg(long, default_value = "512x512x512")]
     pub shape: String,
+    /// Runs of each measurement (cold runs start a fresh host each); medians are reported.
+    #[arg(long, default_value_t = 5)]
     pub repeat: usize,
+    /// Concurrent sessions in the soak (0: no soak).
+    #[arg(long, default_value_t = 50)]
     pub sessions: usize,
+    /// Length of the soak.
+    #[arg(long, default_value_t = 60.0)]
     pub soak_seconds: f64,
-    /// Fraction of the soak's requests that are malformed or out of range.
+    /// Fraction of the soak's requests that are malformed or out of range (each must be
+    /// answered by its Error, and the session must go on).
+    #[arg(long, default_value_t = 0.1)]
     pub bad_fraction: f64,
 }
 

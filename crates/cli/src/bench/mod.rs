@@ -60,35 +60,7 @@ pub enum BenchCommand {
     /// (host caches cold and warm), Image reply against the frame's own time, small-message
     /// round trips, and a soak of concurrent sessions with the host's memory sampled; writes
     /// CSV, a run log and a memory chart.
-    Serve {
-        /// Host command to measure (program and leading arguments; the folder and `--port 0`
-        /// are appended, and it must print its ws:// URL). Repeat to compare hosts in one run;
-        /// the default is this program's `serve`.
-        #[arg(long = "host-command")]
-        hosts: Vec<String>,
-        /// Where the benchmark cube is made once and kept.
-        #[arg(long, default_value = "target/bench-serve")]
-        work_dir: PathBuf,
-        /// Where the CSV, run log and chart go.
-        #[arg(long, default_value = "docs/bench")]
-        out_dir: PathBuf,
-        /// Shape of the synthetic radio cube, `XxYxZ`, converted with its pyramid stored.
-        #[arg(long, default_value = "512x512x512")]
-        shape: String,
-        /// Runs of each measurement (cold runs start a fresh host each); medians are reported.
-        #[arg(long, default_value_t = 5)]
-        repeat: usize,
-        /// Concurrent sessions in the soak (0: no soak).
-        #[arg(long, default_value_t = 50)]
-        sessions: usize,
-        /// Length of the soak.
-        #[arg(long, default_value_t = 60.0)]
-        soak_seconds: f64,
-        /// Fraction of the soak's requests that are malformed or out of range (each must be
-        /// answered by its Error, and the session must go on).
-        #[arg(long, default_value_t = 0.1)]
-        bad_fraction: f64,
-    },
+    Serve(crate::bench::hosts::Options),
     /// A host inside a memory cgroup whose limit is below the cube it serves: a synthetic FITS
     /// cube of `--shape`, every level streamed, stills at several levels; the host's peak
     /// memory, the cgroup's OOM kills and whether every request was answered. Needs root.
@@ -147,25 +119,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
                 vtk: !no_vtk,
             })
         }
-        BenchCommand::Serve {
-            hosts,
-            work_dir,
-            out_dir,
-            shape,
-            repeat,
-            sessions,
-            soak_seconds,
-            bad_fraction,
-        } => crate::bench::hosts::run(crate::bench::hosts::Options {
-            hosts,
-            work_dir,
-            out_dir,
-            shape,
-            repeat,
-            sessions,
-            soak_seconds,
-            bad_fraction,
-        }),
+        BenchCommand::Serve(options) => crate::bench::hosts::run(options),
         BenchCommand::Memory { host, work_dir, shape, limit_mib, quick } => {
             bench_memory(host, &work_dir, &shape, limit_mib, !quick)
         }
