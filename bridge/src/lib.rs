@@ -144,11 +144,8 @@ pub use ffi::PluginConfig;
 /// Runs `work`, turning a panic into an error message, so that no unwinding reaches C++.
 fn guarded<T>(what: &str, work: impl FnOnce() -> T) -> Result<T, String> {
     catch_unwind(AssertUnwindSafe(work)).map_err(|payload| {
-        let reason = payload
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| payload.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "unknown panic".into());
+        let reason =
+            protocol::panic_message(payload.as_ref()).unwrap_or_else(|| "unknown panic".into());
         format!("carta-volume: {what} failed inside the plugin: {reason}")
     })
 }

@@ -26,7 +26,7 @@ pub(crate) fn install_panic_log() {
             }
             let location = info.location().map(|l| format!("{}:{}", l.file(), l.line()));
             tracing::error!(
-                panic = %panic_message(info.payload()),
+                panic = %panic_text(info.payload()),
                 location = location.as_deref().unwrap_or("?"),
                 "a request handler panicked; the request is answered with an internal Error"
             );
@@ -34,12 +34,16 @@ pub(crate) fn install_panic_log() {
     });
 }
 
-fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+/// A panic's message, when it carried one (`panic!` with a literal or a format string).
+pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> Option<String> {
     payload
         .downcast_ref::<&str>()
         .map(|s| s.to_string())
         .or_else(|| payload.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "a panic without a message".into())
+}
+
+fn panic_text(payload: &(dyn std::any::Any + Send)) -> String {
+    panic_message(payload).unwrap_or_else(|| "a panic without a message".into())
 }
 
 /// Runs `work` for a request of type `request`; a panic inside it becomes an `internal` Error.
@@ -53,7 +57,7 @@ pub(crate) fn guarded<T>(request: &str, work: impl FnOnce() -> Result<T>) -> Res
             format!(
                 "{request}: the server failed while handling this request ({}); the connection \
                  goes on",
-                panic_message(payload.as_ref())
+                panic_text(payload.as_ref())
             ),
         ))
     })

@@ -41,6 +41,7 @@ mod workers;
 pub use config::{Config, Limits, MAX_WORKER_THREADS};
 pub use error::{ErrorCode, ProtocolError, Result};
 pub use files::ServedRoot;
+pub use guard::panic_message;
 pub use messages::{split_binary_frame, Request};
 pub use service::{Outbound, Service, Sink, SHUTDOWN_WAIT};
 pub use session::Session;
