@@ -180,7 +180,7 @@ impl Client {
         if frame.json["code"] != code {
             return unexpected(format!("expected code {code}, got {}", frame.json));
         }
-        if !frame.json["message"].as_str().is_some_and(|m| !m.is_empty()) {
+        if frame.json["message"].as_str().is_none_or(|m| m.is_empty()) {
             return unexpected("the Error has no message".into());
         }
         Ok(frame.json)

@@ -487,7 +487,7 @@ fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
             text,
             "{},{},{},{},{},{},{},{},{},{:.2},{:.2},{:.2},{:.2},{:.2}",
             crate::bench::csv_field(&r.dataset),
-            crate::bench::csv_field(&r.scene),
+            crate::bench::csv_field(r.scene),
             crate::bench::csv_field(&r.renderer),
             crate::bench::csv_field(&r.knob),
             r.width,
