@@ -489,7 +489,7 @@ fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
             crate::bench::csv_field(&r.dataset),
             crate::bench::csv_field(r.scene),
             crate::bench::csv_field(&r.renderer),
-            crate::bench::csv_field(&r.knob),
+            crate::bench::csv_field(r.knob),
             r.width,
             r.height,
             r.level.0,
