@@ -40,6 +40,11 @@ mod ffi {
         /// stock frontend logs an ICD warning for every frame it did not ask for, and arrives
         /// before REGISTER_VIEWER_ACK would; a plugin client asks with a FileList request.
         list_on_connect: bool,
+        /// What draws stills: "auto" (wgpu on a hardware GPU, else the CPU ray caster), "cpu"
+        /// or "gpu".
+        renderer: String,
+        /// Most samples one Image may take (pixels × samples along the longest ray).
+        max_frame_samples: u64,
     }
 
     unsafe extern "C++" {
@@ -164,12 +169,14 @@ pub fn default_plugin_config(root: &str) -> PluginConfig {
         send_window_bytes: defaults.limits.send_window_bytes,
         max_list_entries: defaults.limits.max_list_entries,
         list_on_connect: false,
+        renderer: "auto".into(),
+        max_frame_samples: defaults.limits.max_frame_samples,
     }
 }
 
 /// The protocol crate's configuration from the C++ one, field for field. Checked by
 /// `protocol::Config::validate` (in `Service::new`), the rule every host shares.
-pub fn service_config(config: &PluginConfig) -> protocol::Config {
+pub fn service_config(config: &PluginConfig) -> Result<protocol::Config, String> {
     let mut service = protocol::Config::new(&config.root);
     service.worker_threads = config.worker_threads;
     service.brick_cache_bytes = config.brick_cache_bytes;
@@ -181,7 +188,9 @@ pub fn service_config(config: &PluginConfig) -> protocol::Config {
     service.limits.send_window_bytes = config.send_window_bytes;
     service.limits.max_list_entries = config.max_list_entries;
     service.list_on_connect = config.list_on_connect;
-    service
+    service.limits.max_frame_samples = config.max_frame_samples;
+    service.renderer = config.renderer.parse().map_err(|e| format!("setting {e}"))?;
+    Ok(service)
 }
 
 pub struct Plugin {
@@ -197,7 +206,9 @@ impl Drop for Plugin {
 
 pub fn new_plugin(config: &PluginConfig) -> Result<Box<Plugin>, String> {
     guarded("NewPlugin", || {
-        let service = protocol::Service::new(service_config(config))
+        let settings = service_config(config)
+            .map_err(|error| format!("carta-volume: cannot start the plugin: {error}"))?;
+        let service = protocol::Service::new(settings)
             .map_err(|error| format!("carta-volume: cannot start the plugin: {error}"))?;
         Ok(Box::new(Plugin { service }))
     })?

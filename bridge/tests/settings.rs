@@ -25,6 +25,8 @@ fn cases(root: &str) -> Vec<(&'static str, PluginConfig)> {
         ("worker_threads = 3", with(|c| c.worker_threads = 3)),
         ("send_window_bytes = 1", with(|c| c.send_window_bytes = 1)),
         ("list_on_connect", with(|c| c.list_on_connect = true)),
+        ("max_frame_samples = 0", with(|c| c.max_frame_samples = 0)),
+        ("renderer = cpu", with(|c| c.renderer = "cpu".into())),
     ]
 }
 
@@ -35,7 +37,7 @@ fn both_hosts_accept_and_refuse_the_same_settings() {
     let mut refused = 0;
     for (name, plugin_config) in cases(root) {
         let bridge = new_plugin(&plugin_config).map(drop);
-        let config = service_config(&plugin_config);
+        let config = service_config(&plugin_config).expect("a known renderer");
         match (&bridge, config.validate()) {
             (Ok(()), Ok(())) => {}
             (Err(bridge_error), Err(rule)) => {

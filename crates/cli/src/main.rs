@@ -86,6 +86,14 @@ enum Command {
         /// from it. Default: the memory limit of the host's cgroup, if it has one.
         #[arg(long)]
         memory_mb: Option<u64>,
+        /// What draws stills: `auto` (wgpu on a hardware GPU, else the CPU ray caster), `cpu`
+        /// or `gpu` (wgpu on any adapter, Mesa's software ones included).
+        #[arg(long, default_value = "auto")]
+        renderer: render::RendererChoice,
+        /// Most samples one Image may take (pixels × samples along the longest ray); a frame
+        /// estimated above it is refused with limit_exceeded.
+        #[arg(long, default_value_t = protocol::Limits::default().max_frame_samples)]
+        max_frame_samples: u64,
     },
     /// Benchmarks that print figures and write CSV.
     Bench {
@@ -126,13 +134,13 @@ fn run(cli: Cli) -> Result<()> {
                 .with_context(|| format!("--size {size:?} is not WIDTHxHEIGHT"))?;
             render_command::run(&file, request.as_deref(), &out, (width, height))
         }
-        Command::Serve { dir, host, port, threads, memory_mb } => serve(
-            dir,
-            host,
-            port,
-            threads,
-            memory_mb.map(|mib| mib << 20).or_else(cgroup_memory_limit),
-        ),
+        Command::Serve { dir, host, port, threads, memory_mb, renderer, max_frame_samples } => {
+            let mut config = protocol::Config::new("");
+            config.worker_threads = threads;
+            config.renderer = renderer;
+            config.limits.max_frame_samples = max_frame_samples;
+            serve(dir, host, port, config, memory_mb.map(|mib| mib << 20).or_else(cgroup_memory_limit))
+        }
         Command::Bench { what } => bench::run(what),
     }
 }
@@ -226,7 +234,7 @@ fn serve(
     dir: Option<PathBuf>,
     host: std::net::IpAddr,
     port: u16,
-    threads: usize,
+    mut config: protocol::Config,
     memory_bytes: Option<u64>,
 ) -> Result<()> {
     // Before any thread exists, so that every thread leaves SIGINT/SIGTERM to the server's.
@@ -245,8 +253,7 @@ fn serve(
             demo_dir.path().to_path_buf()
         }
     };
-    let mut config = protocol::Config::new(&root);
-    config.worker_threads = threads;
+    config.root = root.clone();
     if let Some(bytes) = memory_bytes {
         config.fit_memory(bytes);
         eprintln!(

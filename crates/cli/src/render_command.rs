@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use render::{choose_level, GpuRenderer, ImageFormat, ImageRequest, LevelVolume};
+use render::{choose_level, Cancel, ImageFormat, ImageRequest, LevelVolume, Renderer, RendererChoice};
 
 /// A request that shows the whole cube from a three-quarter view, with a transfer function
 /// from its statistics: transparent up to mean + 1.5 σ, then blue to white, opaque towards the
@@ -44,7 +44,7 @@ pub fn run(file: &Path, request: Option<&Path>, out: &Path, size: (u32, u32)) ->
     };
     let shape = cube.shape();
     let scene = request.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
-    let renderer = GpuRenderer::shared()?;
+    let renderer = Renderer::shared(RendererChoice::Auto, 1 << 30)?;
     let (xy, z) = choose_level(&scene, &cube.ladder().xy, &cube.ladder().z);
     let level = cube::Level::new(xy, z).expect("ladder factors are powers of two");
     let crop = cube::Region::from_crop(scene.crop.map(|v| v as usize));
@@ -57,7 +57,7 @@ pub fn run(file: &Path, request: Option<&Path>, out: &Path, size: (u32, u32)) ->
         factors: level.factors().map(|f| f as u32),
         origin: region.start,
     };
-    let (frame, timings) = renderer.render(&scene, &volume, None)?;
+    let (frame, timings) = renderer.render(&scene, &volume, None, &Cancel::new())?;
     let format =
         match out.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
             Some("png") => ImageFormat::Png,
@@ -76,7 +76,7 @@ pub fn run(file: &Path, request: Option<&Path>, out: &Path, size: (u32, u32)) ->
         scene.mode,
         file.display(),
         region.shape(),
-        renderer.adapter,
+        renderer.name(),
         read.as_secs_f64() * 1e3,
         timings.upload.as_secs_f64() * 1e3,
         timings.render.as_secs_f64() * 1e3,

@@ -19,6 +19,9 @@ pub struct Limits {
     pub send_window_bytes: usize,
     /// Most entries a FileList reply lists.
     pub max_list_entries: usize,
+    /// Most samples one Image may take (pixels × samples along the longest ray, at the level
+    /// drawn): a frame estimated above it is refused with `limit_exceeded`.
+    pub max_frame_samples: u64,
 }
 
 impl Default for Limits {
@@ -29,6 +32,9 @@ impl Default for Limits {
             max_requests_in_flight: 16,
             send_window_bytes: 8 << 20,
             max_list_entries: 10_000,
+            // A 1920×1080 still of a 1024³ cube at the default step takes 7·10⁹; a 4096² one
+            // of a 256³ cube at step 0.05 (minutes on a CPU), 1.5·10¹¹.
+            max_frame_samples: 20_000_000_000,
         }
     }
 }
@@ -49,6 +55,8 @@ pub struct Config {
     /// Whether a new session sends the root's FileList unasked (a dev server's clients rely on
     /// it; inside CARTA the stock frontend would log every frame it did not ask for).
     pub list_on_connect: bool,
+    /// Which ray caster draws stills.
+    pub renderer: render::RendererChoice,
     /// The limits.
     pub limits: Limits,
 }
@@ -63,6 +71,7 @@ impl Config {
             gpu_texture_bytes: 1 << 30,
             open_cubes: 32,
             list_on_connect: true,
+            renderer: render::RendererChoice::Auto,
             limits: Limits::default(),
         }
     }
@@ -96,6 +105,7 @@ impl Config {
             ("max_requests_in_flight", self.limits.max_requests_in_flight as u64),
             ("send_window_bytes", self.limits.send_window_bytes as u64),
             ("max_list_entries", self.limits.max_list_entries as u64),
+            ("max_frame_samples", self.limits.max_frame_samples),
         ];
         if let Some((name, _)) = positive.iter().find(|(_, value)| *value == 0) {
             return Err(setting(name, "must be positive"));

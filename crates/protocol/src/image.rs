@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use base64::Engine;
 use cube::{Cube, Level, Region};
-use render::{GpuRenderer, ImageFormat, ImageRequest, LevelVolume};
+use render::{Cancel, CpuRenderer, ImageFormat, ImageRequest, LevelVolume, Renderer};
 
 use crate::error::Result;
 use crate::messages::{self, ImageTimings, LevelRequest};
@@ -19,7 +19,7 @@ fn milliseconds(duration: std::time::Duration) -> f64 {
 /// renderer can hold (texture limits and budget): what is read and uploaded is then bounded
 /// however far the camera zooms into however large a cube. The reply names the level drawn.
 fn level_to_draw(
-    renderer: &GpuRenderer,
+    renderer: &Renderer,
     cube: &Cube,
     scene: &render::Scene,
     crop: &Region,
@@ -45,26 +45,61 @@ fn level_to_draw(
             crate::error::ProtocolError::new(
                 crate::error::ErrorCode::LimitExceeded,
                 format!(
-                    "no level of {} fits the renderer's texture limits for this crop",
+                    "no level of {} fits the renderer's memory budget for this crop",
                     cube.path().file_name().unwrap_or_default().to_string_lossy()
                 ),
             )
         })
 }
 
-/// Renders `request` from `cube` and builds the reply.
+/// The samples a frame takes at most: every pixel's ray through the whole crop box's diagonal
+/// at the level's step (what `limits.max_frame_samples` bounds).
+pub(crate) fn frame_cost(scene: &render::Scene, factors: [u32; 3]) -> u64 {
+    let (low, high) = render::reference::world_bounds(scene);
+    let side = |axis: usize| factors[axis] as f64 * scene.spacing[axis];
+    let step = scene.step * side(0).min(side(1)).min(side(2));
+    let along = ((high - low).length() / step).floor() + 1.0;
+    (scene.width as f64 * scene.height as f64 * along).min(u64::MAX as f64) as u64
+}
+
+/// Renders `request` from `cube` and builds the reply; `cancel` stops the frame in progress
+/// (then the result is `RenderError::Cancelled`, never sent).
 pub(crate) fn render_reply(
-    renderer: &GpuRenderer,
+    renderer: &Renderer,
     cube: &Cube,
     request: &ImageRequest,
     binary: bool,
+    max_frame_samples: u64,
+    cancel: &Cancel,
 ) -> Result<Outbound> {
     let shape = cube.shape();
     let scene = request.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
     let crop = Region::from_crop(scene.crop.map(|v| v as usize));
-    let (level, region) = level_to_draw(renderer, cube, &scene, &crop)?;
+    // A level past a GPU's 3-D texture limit (2048 per axis on llvmpipe, as in WebGL2) is
+    // drawn by the CPU ray caster, which has none: the picture shows the whole crop at the
+    // level it needs, however many channels the cube has.
+    let cpu_fallback;
+    let (renderer, (level, region)) = match level_to_draw(renderer, cube, &scene, &crop) {
+        Err(_) if matches!(renderer, Renderer::Gpu(_)) => {
+            cpu_fallback = Renderer::Cpu(CpuRenderer::shared());
+            (&cpu_fallback, level_to_draw(&cpu_fallback, cube, &scene, &crop)?)
+        }
+        chosen => (renderer, chosen?),
+    };
     let (xy, z) = (level.xy, level.z);
     let factors = level.factors().map(|f| f as u32);
+    let cost = frame_cost(&scene, factors);
+    if cost > max_frame_samples {
+        return Err(crate::error::ProtocolError::new(
+            crate::error::ErrorCode::LimitExceeded,
+            format!(
+                "the frame would take up to {cost} samples ({}×{} pixels at level ({xy}, {z}), \
+                 step {}), past the budget max_frame_samples = {max_frame_samples}: ask for \
+                 fewer pixels or a larger step",
+                scene.width, scene.height, scene.step
+            ),
+        ));
+    }
     let key = render::gpu::VolumeKey {
         data: cube.id(),
         xy,
@@ -73,14 +108,14 @@ pub(crate) fn render_reply(
         extent: region.shape().to_array(),
     };
     let mut read_ms = 0.0;
-    let (frame, timings) = match renderer.render_cached(&scene, key, factors, region.start)? {
+    let (frame, timings) = match renderer.render_cached(&scene, key, cancel)? {
         Some(rendered) => rendered,
         None => {
             let started = Instant::now();
             let values = cube.read_region(level, &region)?;
             read_ms = milliseconds(started.elapsed());
             let volume = LevelVolume { values: values.view(), factors, origin: region.start };
-            renderer.render(&scene, &volume, Some(key))?
+            renderer.render(&scene, &volume, Some(key), cancel)?
         }
     };
     let started = Instant::now();

@@ -1,7 +1,8 @@
 //! A session's two lanes. The serial lane runs FileList, FileSelect and Volume in order (a
 //! Volume sees the FileSelect before it); the frame lane runs Image, where a new request
-//! replaces a queued one: a burst of camera moves renders only the newest, and the one already
-//! rendering finishes but is dropped if a newer one is waiting, so the latest always arrives.
+//! replaces a queued one and cancels the one being drawn: a burst of camera moves renders only
+//! the newest, and a frame in progress stops within one tile of the renderer when the user
+//! moves on, so the latest always arrives and never waits behind a stale one.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -47,6 +48,8 @@ impl LaneState {
 pub(crate) struct ImageSlot {
     pub(crate) pending: Option<(Box<render::ImageRequest>, bool, Option<Arc<Selected>>)>,
     pub(crate) running: bool,
+    /// Stops the frame being drawn: a newer request or the session's close sets it.
+    pub(crate) drawing: Option<render::Cancel>,
 }
 
 impl Session {
@@ -169,6 +172,9 @@ impl Session {
         if let Some((superseded, ..)) = slot.pending.replace((image, binary, selected)) {
             tracing::debug!(session = self.id, id = ?superseded.request_id, "image request superseded");
         }
+        if let Some(drawing) = &slot.drawing {
+            drawing.cancel();
+        }
         if slot.running {
             return;
         }
@@ -180,12 +186,17 @@ impl Session {
 
     pub(crate) fn run_images(self: &Arc<Self>) {
         loop {
+            let cancel = render::Cancel::new();
             let (request, binary, selected) = {
                 let mut slot = lock(&self.image);
                 match slot.pending.take() {
-                    Some(next) if !self.is_closed() => next,
+                    Some(next) if !self.is_closed() => {
+                        slot.drawing = Some(cancel.clone());
+                        next
+                    }
                     _ => {
                         slot.running = false;
+                        slot.drawing = None;
                         return;
                     }
                 }
@@ -193,10 +204,17 @@ impl Session {
             let result = self.handle("Image", || {
                 let selected = self.selected(selected)?;
                 let renderer = self.service.renderer()?;
-                crate::image::render_reply(&renderer, &selected.cube, &request, binary)
+                let budget = self.service.limits.max_frame_samples;
+                crate::image::render_reply(&renderer, &selected.cube, &request, binary, budget, &cancel)
             });
-            if lock(&self.image).pending.is_some() {
-                // A newer request is waiting: this frame is stale.
+            let stale = {
+                let mut slot = lock(&self.image);
+                slot.drawing = None;
+                slot.pending.is_some() || cancel.is_cancelled()
+            };
+            if stale {
+                // A newer request is waiting (or the session closed): this frame is stale,
+                // and was most likely stopped before its end.
                 tracing::debug!(session = self.id, id = ?request.request_id, "stale frame dropped");
                 continue;
             }

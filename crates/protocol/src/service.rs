@@ -4,7 +4,7 @@
 //! two lanes in `lanes.rs`, pacing in `pacing.rs`, each handler in a module of its own.
 
 use cube::{BrickCache, Cube};
-use render::GpuRenderer;
+use render::{Renderer, RendererChoice};
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -50,7 +50,8 @@ pub struct Service {
     pub(crate) pool: Workers,
     pub(crate) bricks: BrickCache,
     cubes: Mutex<OpenCubes>,
-    pub(crate) renderer: OnceLock<std::result::Result<Arc<GpuRenderer>, String>>,
+    pub(crate) renderer: OnceLock<std::result::Result<Renderer, String>>,
+    pub(crate) renderer_choice: RendererChoice,
     pub(crate) next_session: AtomicU64,
     pub(crate) open_cubes: usize,
     pub(crate) gpu_texture_bytes: u64,
@@ -109,7 +110,10 @@ impl Service {
             )
         })?;
         let threads = if config.worker_threads == 0 {
-            std::thread::available_parallelism().map_or(2, |n| n.get())
+            // At least eight: a session's frame holds a worker while it waits for the
+            // renderer's threads, and sessions' frames must be able to draw side by side
+            // (the renderer interleaves them).
+            std::thread::available_parallelism().map_or(2, |n| n.get()).max(8)
         } else {
             config.worker_threads
         };
@@ -129,6 +133,7 @@ impl Service {
             bricks: BrickCache::new(config.brick_cache_bytes),
             cubes: Mutex::new(OpenCubes { by_path: HashMap::new(), clock: 0 }),
             renderer: OnceLock::new(),
+            renderer_choice: config.renderer,
             next_session: AtomicU64::new(1),
             open_cubes: config.open_cubes.max(1),
             gpu_texture_bytes: config.gpu_texture_bytes,
@@ -186,11 +191,12 @@ impl Service {
         session
     }
 
-    pub(crate) fn renderer(&self) -> Result<Arc<GpuRenderer>> {
+    pub(crate) fn renderer(&self) -> Result<Renderer> {
         self.renderer
             .get_or_init(|| {
-                let renderer = GpuRenderer::shared().map_err(|e| e.to_string())?;
-                renderer.set_texture_budget(self.gpu_texture_bytes);
+                let renderer = Renderer::shared(self.renderer_choice, self.gpu_texture_bytes)
+                    .map_err(|e| e.to_string())?;
+                tracing::info!(renderer = %renderer.name(), "renderer ready");
                 Ok(renderer)
             })
             .clone()

@@ -108,7 +108,12 @@ impl Session {
         }
         lock(&self.state).queue.clear();
         lock(&self.flow).parked = None;
-        lock(&self.image).pending = None;
+        let mut image = lock(&self.image);
+        image.pending = None;
+        if let Some(drawing) = image.drawing.take() {
+            drawing.cancel();
+        }
+        drop(image);
         tracing::info!(session = self.id, "session closed");
     }
 

@@ -14,6 +14,12 @@ pub enum RenderError {
     /// "not cached", so callers see it only from lower-level calls.
     #[error("GPU: the volume texture was evicted while the frame was prepared")]
     Evicted,
+    /// The CPU ray caster failed (a bug: the text says where).
+    #[error("CPU renderer: {0}")]
+    Cpu(String),
+    /// The frame was cancelled by its caller before it was finished.
+    #[error("the frame was cancelled")]
+    Cancelled,
     /// The frame could not be encoded or decoded.
     #[error("image encoding: {0}")]
     Encode(String),

@@ -9,21 +9,28 @@
 //! chosen step, against which faster renderers are judged. The wgpu ray caster ([`gpu`])
 //! renders the same scenes: `gpu/adapter.rs` picks the device, `gpu/cache.rs` keeps volume
 //! textures, `gpu/skip.rs` builds what empty-space skipping reads, `gpu/layout.rs` packs the
-//! uniforms `gpu/raycast.wgsl` reads, `gpu/mod.rs` draws and reads back.
+//! uniforms `gpu/raycast.wgsl` reads, `gpu/mod.rs` draws and reads back. Where there is no
+//! hardware GPU the native CPU ray caster ([`cpu`]) draws the same frames, in tiles that
+//! sessions' frames share in turn and that a cancelled frame stops between; [`Renderer`] is
+//! the one a process uses.
 //!
 //! The renderer knows levels and bricks as arrays; it must not know files or sockets.
 #![deny(missing_docs)]
 
+pub mod cpu;
 pub mod encode;
 mod error;
 pub mod gpu;
 mod lod;
 pub mod reference;
+mod renderer;
 pub mod request;
 pub mod transfer;
 pub mod volume;
 
 pub use error::{RenderError, Result};
+pub use cpu::{Cancel, CpuRenderer};
+pub use renderer::{Renderer, RendererChoice};
 pub use gpu::{GpuRenderer, Timings};
 pub use lod::choose_level;
 pub use reference::{psnr, Frame};

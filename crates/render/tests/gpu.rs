@@ -6,7 +6,8 @@ use std::sync::Arc;
 
 mod common;
 
-use ndarray::Array3;
+use common::{cameras, save_failure, scene, volumes};
+
 use render::reference::render as reference;
 use render::{psnr, GpuRenderer, ImageRequest, LevelVolume, Scene};
 
@@ -22,102 +23,6 @@ fn gpu() -> Option<Arc<GpuRenderer>> {
             None
         }
     }
-}
-
-/// Writes the frame, the reference and their amplified difference where a failing comparison
-/// can be looked at.
-fn save_failure(what: &str, got: &render::Frame, expected: &render::Frame) {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/test-output");
-    std::fs::create_dir_all(&dir).unwrap();
-    let name: String =
-        what.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
-    for (suffix, frame) in [
-        ("gpu", got.clone()),
-        ("reference", expected.clone()),
-        ("difference", render::encode::difference(got, expected)),
-    ] {
-        let png = render::encode::encode(&frame, render::ImageFormat::Png, 100).unwrap();
-        std::fs::write(dir.join(format!("{name}-{suffix}.png")), png).unwrap();
-    }
-}
-
-fn noise(x: usize, y: usize, z: usize, seed: u64) -> f32 {
-    let mut h = (x as u64) | ((y as u64) << 20) | ((z as u64) << 40) | (seed << 60);
-    h = (h ^ (h >> 33)).wrapping_mul(0xFF51_AFD7_ED55_8CCD);
-    h = (h ^ (h >> 33)).wrapping_mul(0xC4CE_B9FE_1A85_EC53);
-    ((h >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-}
-
-/// The synthetic scenes of the issue, each `[z][y][x]`.
-fn volumes() -> Vec<(&'static str, Array3<f32>)> {
-    let (nz, ny, nx) = (37, 45, 51);
-    let blob = Array3::from_shape_fn((nz, ny, nx), |(z, y, x)| {
-        let r2 = (x as f32 - 25.0).powi(2) + (y as f32 - 22.0).powi(2) + (z as f32 - 18.0).powi(2);
-        10.0 * (-r2 / 60.0).exp()
-    });
-    let disk = Array3::from_shape_fn((nz, ny, nx), |(z, y, x)| {
-        let r2 = (x as f32 - 25.0).powi(2) + (z as f32 - 18.0).powi(2);
-        let thickness = (y as f32 - 22.0).abs();
-        if r2 < 200.0 && thickness < 1.5 {
-            8.0
-        } else {
-            0.0
-        }
-    });
-    let source_in_noise = Array3::from_shape_fn((nz, ny, nx), |(z, y, x)| {
-        let r2 = (x as f32 - 30.0).powi(2) + (y as f32 - 15.0).powi(2) + (z as f32 - 20.0).powi(2);
-        noise(x, y, z, 1) + 9.0 * (-r2 / 12.0).exp()
-    });
-    let mut blanked = source_in_noise.clone();
-    for z in 0..nz {
-        for y in 0..ny {
-            for x in 0..nx {
-                if (x as f32 - 25.0).powi(2) + (y as f32 - 22.0).powi(2) > 400.0 {
-                    blanked[(z, y, x)] = f32::NAN;
-                }
-            }
-        }
-    }
-    vec![
-        ("gaussian blob", blob),
-        ("thin disk", disk),
-        ("noise and a source", source_in_noise),
-        ("NaN spaxels", blanked),
-    ]
-}
-
-fn scene(camera: serde_json::Value, extra: serde_json::Value) -> Scene {
-    let mut request = serde_json::json!({
-        "width": 96, "height": 80,
-        "camera": camera,
-        "transfer_function": {
-            "colors": [[0, 0, 0, 0.5], [4, 0.2, 0.6, 1], [10, 1, 1, 0.8]],
-            "opacity": [[1.5, 0], [10, 0.5]]
-        },
-        "background": [0.05, 0.05, 0.1]
-    });
-    for (key, value) in extra.as_object().unwrap() {
-        request[key] = value.clone();
-    }
-    let request: ImageRequest = serde_json::from_value(request).unwrap();
-    request.to_scene([51, 45, 37]).unwrap()
-}
-
-fn cameras() -> Vec<(&'static str, serde_json::Value)> {
-    vec![
-        (
-            "perspective",
-            serde_json::json!({"position": [70, 60, 95], "focal_point": [25, 22, 18], "view_up": [0, 1, 0], "view_angle": 30}),
-        ),
-        (
-            "edge-on",
-            serde_json::json!({"position": [25, 22, 110], "focal_point": [25, 22, 18], "view_up": [0, 0.2, 1], "view_angle": 25}),
-        ),
-        (
-            "parallel",
-            serde_json::json!({"position": [-40, 22, 18], "focal_point": [25, 22, 18], "view_up": [0, 1, 0], "parallel": true, "parallel_scale": 30}),
-        ),
-    ]
 }
 
 #[test]

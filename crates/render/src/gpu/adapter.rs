@@ -47,3 +47,11 @@ pub(super) fn pick_adapter() -> Result<wgpu::Adapter> {
         ))
     })
 }
+
+/// The adapter's name when it is a hardware GPU (`None` for Mesa's software renderers or no
+/// adapter at all), without creating a device.
+pub fn hardware_adapter() -> Option<String> {
+    let adapter = pick_adapter().ok()?;
+    let info = adapter.get_info();
+    (info.device_type != wgpu::DeviceType::Cpu).then(|| format!("{} ({:?})", info.name, info.backend))
+}

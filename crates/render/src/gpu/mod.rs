@@ -27,6 +27,7 @@ use crate::reference::{world_step, Frame};
 use crate::request::{RenderMode, Scene};
 use crate::volume::LevelVolume;
 
+pub use adapter::hardware_adapter;
 use adapter::pick_adapter;
 pub use cache::VolumeKey;
 use cache::{CachedVolume, TextureCache};
@@ -551,7 +552,7 @@ impl GpuRenderer {
 /// The transfer function at [`LUT_ENTRIES`] values. For composite frames the opacity is already
 /// corrected for the step (`1 − (1 − a)^(step / unit distance)`, as the reference does per
 /// sample), which saves a `pow` per sample; MIP uses the opacity as given.
-fn lookup_table(scene: &Scene, step: f64) -> Vec<[f32; 4]> {
+pub(crate) fn lookup_table(scene: &Scene, step: f64) -> Vec<[f32; 4]> {
     let (low, high) = scene.transfer.value_range();
     (0..LUT_ENTRIES)
         .map(|i| {

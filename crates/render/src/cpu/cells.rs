@@ -1,0 +1,259 @@
+//! What lets the CPU ray caster pass over single samples that cannot show. A *cell* is the box
+//! between neighbouring voxel centres: cell `(x, y, z)` has the corners `x..=x+1`, `y..=y+1`,
+//! `z..=z+1` (clamped at the far faces, so there are as many cells as voxels), and every sample
+//! whose position floors to `(x, y, z)` interpolates from those eight corners only. A trilinear
+//! sample — also one renormalised over the non-NaN corners — lies between the smallest and
+//! largest non-NaN corner, so a cell whose corners cannot reach the opacity ramp holds no
+//! visible sample, and a cell whose largest corner is below a ray's maximum cannot raise it.
+//! Both tests are exact: skipping by them changes no pixel.
+//!
+//! Empty-space skipping by 4³ blocks (`gpu::skip`) finds nothing once the threshold is near the
+//! noise: every block then holds a noise peak above it. Cells still do: at a 3σ threshold about
+//! one cell in a hundred has a corner above it.
+
+use rayon::prelude::*;
+
+/// One bit per cell (1: a sample there can show), in bricks of 8³ cells: a brick is one cache
+/// line (eight words, one per z layer of 8 × 8), so a ray's consecutive samples mostly read the
+/// line the sample before read. Linear bytes, one cell per byte, made the 3σ frame wait on
+/// memory: a ray along z touches a new line at every sample.
+pub(super) struct CellBits {
+    words: Vec<u64>,
+    /// Bricks along x, y, z.
+    grid: [usize; 3],
+}
+
+impl CellBits {
+    /// The bits of `flags` (one byte per cell, x fastest, non-zero for set).
+    fn pack(flags: &[u8], dims: [usize; 3]) -> CellBits {
+        let [nx, ny, nz] = dims;
+        let grid = [nx.div_ceil(8), ny.div_ceil(8), nz.div_ceil(8)];
+        let mut words = vec![0u64; grid[0] * grid[1] * grid[2] * 8];
+        words.par_chunks_mut(8).enumerate().for_each(|(brick, layers)| {
+            let (bx, by, bz) = (brick % grid[0], brick / grid[0] % grid[1], brick / (grid[0] * grid[1]));
+            for (dz, word) in layers.iter_mut().enumerate() {
+                let z = bz * 8 + dz;
+                if z >= nz {
+                    break;
+                }
+                for y in by * 8..(by * 8 + 8).min(ny) {
+                    for x in bx * 8..(bx * 8 + 8).min(nx) {
+                        if flags[(z * ny + y) * nx + x] != 0 {
+                            *word |= 1 << ((y & 7) << 3 | (x & 7));
+                        }
+                    }
+                }
+            }
+        });
+        CellBits { words, grid }
+    }
+
+    /// The bit of the cell whose first corner is `voxel` (`[x, y, z]`).
+    #[inline(always)]
+    pub(super) fn get(&self, voxel: [usize; 3]) -> bool {
+        let [x, y, z] = voxel;
+        let brick = ((z >> 3) * self.grid[1] + (y >> 3)) * self.grid[0] + (x >> 3);
+        self.words[brick * 8 + (z & 7)] >> ((y & 7) << 3 | (x & 7)) & 1 == 1
+    }
+
+    /// The words and the brick grid, for the vector lookup in `march.rs`. Word indices of
+    /// cells inside the volume are below `words.len()`; as 32-bit halves, below 2³¹ for any
+    /// volume of fewer than 2³⁶ cells.
+    pub(super) fn raw(&self) -> (&[u64], [usize; 3]) {
+        (&self.words, self.grid)
+    }
+}
+
+/// A 16-bit key per cell in bricks of 4³ (two cache lines), for the same reason as [`CellBits`].
+pub(super) struct CellKeys {
+    keys: Vec<u16>,
+    grid: [usize; 3],
+}
+
+impl CellKeys {
+    fn pack(linear: &[u16], dims: [usize; 3]) -> CellKeys {
+        let [nx, ny, nz] = dims;
+        let grid = [nx.div_ceil(4), ny.div_ceil(4), nz.div_ceil(4)];
+        // One key of padding: the vector lookup reads 32 bits at a key.
+        let mut keys = vec![0u16; grid[0] * grid[1] * grid[2] * 64 + 1];
+        keys.par_chunks_mut(64).enumerate().for_each(|(brick, out)| {
+            let (bx, by, bz) = (brick % grid[0], brick / grid[0] % grid[1], brick / (grid[0] * grid[1]));
+            for z in bz * 4..(bz * 4 + 4).min(nz) {
+                for y in by * 4..(by * 4 + 4).min(ny) {
+                    for x in bx * 4..(bx * 4 + 4).min(nx) {
+                        out[(z & 3) << 4 | (y & 3) << 2 | (x & 3)] = linear[(z * ny + y) * nx + x];
+                    }
+                }
+            }
+        });
+        CellKeys { keys, grid }
+    }
+
+    /// The keys (with one of padding) and the brick grid, for the vector lookup in `march.rs`.
+    pub(super) fn raw(&self) -> (&[u16], [usize; 3]) {
+        (&self.keys, self.grid)
+    }
+
+    /// The key of the cell whose first corner is `voxel` (`[x, y, z]`).
+    #[inline(always)]
+    pub(super) fn get(&self, voxel: [usize; 3]) -> u16 {
+        let [x, y, z] = voxel;
+        let brick = ((z >> 2) * self.grid[1] + (y >> 2)) * self.grid[0] + (x >> 2);
+        self.keys[brick * 64 + ((z & 3) << 4 | (y & 3) << 2 | (x & 3))]
+    }
+}
+
+/// The eight corners of every cell combined with `join` (bitwise or, or max), from a value per
+/// voxel; separable, one plane per task.
+fn combine_corners<T, F>(per_voxel: &[T], dims: [usize; 3], join: F) -> Vec<T>
+where
+    T: Copy + Send + Sync,
+    F: Fn(T, T) -> T + Sync,
+{
+    let [nx, ny, nz] = dims;
+    let plane = nx * ny;
+    // Along x and y within each plane.
+    let mut planes: Vec<T> = per_voxel.to_vec();
+    planes.par_chunks_mut(plane).enumerate().for_each(|(z, out)| {
+        let source = &per_voxel[z * plane..][..plane];
+        for y in 0..ny {
+            let row = &source[y * nx..][..nx];
+            let next_row = &source[(y + 1).min(ny - 1) * nx..][..nx];
+            for x in 0..nx {
+                let x1 = (x + 1).min(nx - 1);
+                out[y * nx + x] = join(join(row[x], row[x1]), join(next_row[x], next_row[x1]));
+            }
+        }
+    });
+    // Along z.
+    let mut cells: Vec<T> = planes.clone();
+    cells.par_chunks_mut(plane).enumerate().for_each(|(z, out)| {
+        let next = &planes[(z + 1).min(nz - 1) * plane..][..plane];
+        for (cell, &above) in out.iter_mut().zip(next) {
+            *cell = join(*cell, above);
+        }
+    });
+    cells
+}
+
+/// The cells where a sample can have a non-zero opacity under a transfer function whose
+/// opacity is zero outside the open interval `visible` (`None`: nothing is visible).
+pub(super) fn visible_cells(values: &[f32], dims: [usize; 3], visible: Option<(f64, f64)>) -> CellBits {
+    CellBits::pack(&visible_flags(values, dims, visible), dims)
+}
+
+/// [`visible_cells`] as one byte per cell, x fastest.
+fn visible_flags(values: &[f32], dims: [usize; 3], visible: Option<(f64, f64)>) -> Vec<u8> {
+    let Some((low, high)) = visible else {
+        return vec![0; values.len()];
+    };
+    // A voxel's bit: 1 at or below the ramp's start, 2 inside the ramp, 4 at or past its end,
+    // none for NaN. An infinite bound is never reached: ±Inf then takes the end opacity.
+    const BELOW: u8 = 1;
+    const INSIDE: u8 = 2;
+    const ABOVE: u8 = 4;
+    let class: Vec<u8> = values
+        .par_iter()
+        .map(|&v| {
+            let v = v as f64;
+            if v.is_nan() {
+                0
+            } else if low.is_finite() && v <= low {
+                BELOW
+            } else if high.is_finite() && v >= high {
+                ABOVE
+            } else {
+                INSIDE
+            }
+        })
+        .collect();
+    let mut cells = combine_corners(&class, dims, |a, b| a | b);
+    cells.par_iter_mut().for_each(|bits| {
+        // Corners on both sides of the ramp interpolate through it.
+        *bits = u8::from(*bits & INSIDE != 0 || *bits & (BELOW | ABOVE) == BELOW | ABOVE);
+    });
+    cells
+}
+
+/// An order-preserving 32-bit key of a float (NaN below everything).
+fn key(value: f32) -> u32 {
+    if value.is_nan() {
+        return 0;
+    }
+    let bits = value.to_bits();
+    if bits >> 31 == 1 {
+        !bits
+    } else {
+        bits | 0x8000_0000
+    }
+}
+
+/// The largest non-NaN corner of each cell as a 16-bit upper bound of its [`key`] (0 for a cell
+/// of NaN corners only): a sample in a cell whose bound is at most [`floor_key`]`(m)` is at most
+/// `m`. Half the memory of a float per cell, at a relative precision of 2⁻⁷.
+pub(super) fn cell_maxima(values: &[f32], dims: [usize; 3]) -> CellKeys {
+    let keys: Vec<u32> = values.par_iter().map(|&v| key(v)).collect();
+    let bounds: Vec<u16> = combine_corners(&keys, dims, u32::max)
+        .into_par_iter()
+        .map(|k| if k == 0 { 0 } else { ((k as u64 + 0xffff) >> 16).min(0xffff) as u16 })
+        .collect();
+    CellKeys::pack(&bounds, dims)
+}
+
+/// The 16-bit lower bound of `value`'s [`key`], to compare with [`cell_maxima`].
+pub(super) fn floor_key(value: f32) -> u16 {
+    (key(value) >> 16) as u16
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_keep_the_order_of_floats() {
+        let values = [f32::NEG_INFINITY, -3.5, -1e-30, -0.0, 0.0, 1e-30, 2.0, 7.5e12, f32::INFINITY];
+        for pair in values.windows(2) {
+            assert!(key(pair[0]) <= key(pair[1]), "{pair:?}");
+        }
+        assert!(key(f32::NAN) < key(f32::NEG_INFINITY));
+    }
+
+    #[test]
+    fn a_cell_bound_is_never_below_its_largest_corner() {
+        let dims = [5, 4, 3];
+        let values: Vec<f32> =
+            (0..60).map(|i| if i % 11 == 3 { f32::NAN } else { (i as f32 * 0.37).sin() * 9.0 }).collect();
+        let bounds = cell_maxima(&values, dims);
+        for z in 0..3 {
+            for y in 0..4 {
+                for x in 0..5 {
+                    let mut largest = f32::NEG_INFINITY;
+                    for (dx, dy, dz) in (0..8).map(|c| (c & 1, c >> 1 & 1, c >> 2 & 1)) {
+                        let index = ((z + dz).min(2) * 4 + (y + dy).min(3)) * 5 + (x + dx).min(4);
+                        if !values[index].is_nan() {
+                            largest = largest.max(values[index]);
+                        }
+                    }
+                    let bound = bounds.get([x, y, z]);
+                    // The bound admits the corner and is no looser than one 16-bit step.
+                    assert!(bound >= floor_key(largest), "cell {x} {y} {z}");
+                    assert!(bound <= floor_key(largest) + 1, "cell {x} {y} {z}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn cells_straddling_the_ramp_or_inside_it_are_visible() {
+        // One row of voxels: a cell is visible when its corners reach into (1, 3).
+        let values = [0.0f32, 0.5, 2.0, 0.0, 5.0, 6.0, f32::NAN, 0.0];
+        let cells = visible_flags(&values, [8, 1, 1], Some((1.0, 3.0)));
+        assert_eq!(cells, [0, 1, 1, 1, 0, 0, 0, 0]);
+        let bits = visible_cells(&values, [8, 1, 1], Some((1.0, 3.0)));
+        assert_eq!((0..8).map(|x| u8::from(bits.get([x, 0, 0]))).collect::<Vec<_>>(), cells);
+        // An open-ended ramp shows +Inf.
+        let cells = visible_flags(&[0.0, f32::INFINITY], [2, 1, 1], Some((1.0, f64::INFINITY)));
+        assert_eq!(cells, [1, 1]);
+        assert_eq!(visible_flags(&values, [8, 1, 1], None), [0; 8]);
+    }
+}

@@ -1,0 +1,452 @@
+//! One ray per pixel, marched in f32 through a prepared volume: the semantics of the CPU
+//! reference (`reference.rs`) and of the shader (`gpu/raycast.wgsl`) — the same rays, jitter,
+//! NaN rule, step-corrected lookup table and early termination at 99.5 % opacity as the shader —
+//! with two exact ways to pass over samples: 4³ blocks (a jump over whole empty regions, as
+//! the shader does) and single cells (`cells.rs`).
+
+use glam::DVec3;
+
+use crate::reference::{intersect, jitter, world_bounds};
+use crate::request::{RenderMode, Scene};
+
+use super::cells::{floor_key, CellBits, CellKeys};
+use super::Prepared;
+use crate::gpu::SKIP_BLOCK;
+
+/// True where groups of samples are tested with AVX2 (`CVOL_CPU_SIMD=off` turns it off, to
+/// measure it and to test that both give the same frame).
+pub(super) fn simd_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::env::var("CVOL_CPU_SIMD").map_or(true, |v| v != "off")
+            && std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// What a ray reads to pass over samples, by mode.
+pub(super) enum Skipping<'a> {
+    /// Per block the Chebyshev distance to the nearest block that can show; per cell 1 when
+    /// it can show.
+    Composite { distance: &'a [u32], cells: &'a CellBits },
+    /// Per cell the 16-bit bound of its largest corner; the largest value the transfer
+    /// function draws fully transparent.
+    Mip { cells: &'a CellKeys, transparent_up_to: f32 },
+}
+
+/// A frame's rays over one prepared volume.
+pub(super) struct RayCaster<'a> {
+    scene: &'a Scene,
+    volume: &'a Prepared,
+    skipping: Skipping<'a>,
+    lut: &'a [[f32; 4]],
+    lut_low: f32,
+    /// LUT entries per unit of value (0 when the function's points share one value).
+    lut_scale: f32,
+    low: DVec3,
+    high: DVec3,
+    /// Index space (texel centres at integers) is `world · scale + offset`.
+    scale: DVec3,
+    offset: DVec3,
+    step: f64,
+    background: [f32; 3],
+    /// The CPU has AVX2: groups are tested in one vector.
+    avx2: bool,
+}
+
+impl<'a> RayCaster<'a> {
+    pub(super) fn new(
+        scene: &'a Scene,
+        volume: &'a Prepared,
+        skipping: Skipping<'a>,
+        lut: &'a [[f32; 4]],
+        step: f64,
+    ) -> Self {
+        let (lut_low, lut_high) = scene.transfer.value_range();
+        let span = lut_high - lut_low;
+        let lut_scale = if span > 0.0 { (lut.len() - 1) as f64 / span } else { 0.0 };
+        let (low, high) = world_bounds(scene);
+        let factors = DVec3::from_array(volume.factors.map(f64::from));
+        let origin = DVec3::from_array(volume.origin.map(|o| o as f64));
+        let scale = 1.0 / (scene.spacing * factors);
+        let offset = -(factors - 1.0) * 0.5 / factors - origin;
+        let bg = scene.background;
+        RayCaster {
+            scene,
+            volume,
+            skipping,
+            lut,
+            lut_low: lut_low as f32,
+            lut_scale: lut_scale as f32,
+            low,
+            high,
+            scale,
+            offset,
+            step,
+            background: [bg.x as f32, bg.y as f32, bg.z as f32],
+            avx2: simd_available(),
+        }
+    }
+
+    /// The colour of pixel `(column, row)`, packed as the frame's RGBA bytes.
+    pub(super) fn pixel(&self, column: u32, row: u32) -> [u8; 4] {
+        let scene = self.scene;
+        let (origin, direction) =
+            scene.camera.ray(column as f64, row as f64, scene.width, scene.height);
+        let color = match intersect(origin, direction, self.low, self.high) {
+            None => self.background,
+            Some((enter, leave)) => {
+                let start = enter + jitter(column, row, scene.jitter_seed) * self.step;
+                let ray = Ray {
+                    origin: (origin * self.scale + self.offset).as_vec3().to_array(),
+                    direction: (direction * self.scale).as_vec3().to_array(),
+                    start: start as f32,
+                    leave: leave as f32,
+                    step: self.step as f32,
+                };
+                match (&self.skipping, scene.mode) {
+                    (Skipping::Composite { distance, cells }, RenderMode::Composite) => {
+                        self.composite(&ray, distance, cells)
+                    }
+                    (Skipping::Mip { cells, transparent_up_to }, RenderMode::Mip) => {
+                        self.mip(&ray, cells, *transparent_up_to)
+                    }
+                    _ => unreachable!("the skipping data is built for the scene's mode"),
+                }
+            }
+        };
+        let byte = |c: f32| (c.clamp(0.0, 1.0) * 255.0).round() as u8;
+        [byte(color[0]), byte(color[1]), byte(color[2]), 255]
+    }
+
+    fn composite(&self, ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3] {
+        let v = self.volume;
+        let mut color = [0f32; 3];
+        let mut alpha = 0f32;
+        let mut t = ray.start;
+        'march: while t <= ray.leave {
+            let (_, first) = v.locate(ray.at(t));
+            let reach = distance[v.block_index(first.voxel)];
+            // A group's test passes over eight samples (about two blocks) for less than a jump
+            // costs: jump only where the empty region reaches further.
+            if reach >= MIN_JUMP {
+                t = v.skip_past(first.voxel, reach, t, ray);
+                continue;
+            }
+            let mut visible = self.group_mask(ray, t, Group::Visible(cells));
+            while visible != 0 {
+                let index = visible.trailing_zeros();
+                visible &= visible - 1;
+                let (position, cell) = v.locate(ray.at(t + index as f32 * ray.step));
+                let value = v.sample(position, &cell);
+                if value.is_nan() {
+                    continue;
+                }
+                // The table's opacity is already corrected for the step.
+                let [r, g, b, a] = self.transfer(value);
+                let weight = (1.0 - alpha) * a;
+                color[0] += weight * r;
+                color[1] += weight * g;
+                color[2] += weight * b;
+                alpha += weight;
+                // What is left behind 99.5 % opacity cannot change a byte by more than about
+                // one level (as in the shader).
+                if alpha >= 0.995 {
+                    break 'march;
+                }
+            }
+            t += GROUP as f32 * ray.step;
+        }
+        let bg = self.background;
+        [
+            color[0] + (1.0 - alpha) * bg[0],
+            color[1] + (1.0 - alpha) * bg[1],
+            color[2] + (1.0 - alpha) * bg[2],
+        ]
+    }
+
+    // MIP frames need no block jumps: a jump past one block (all a block's maximum allows)
+    // costs more than the group test that passes over two.
+    fn mip(&self, ray: &Ray, cells: &CellKeys, transparent_up_to: f32) -> [f32; 3] {
+        let v = self.volume;
+        let mut maximum = f32::NEG_INFINITY;
+        let mut found = false;
+        // A sample at most `needed` cannot change the pixel: it does not raise the maximum, or
+        // the maximum stays drawn fully transparent.
+        let mut needed = transparent_up_to;
+        let mut t = ray.start;
+        while t <= ray.leave {
+            let mut candidates = self.group_mask(ray, t, Group::Above(cells, floor_key(needed)));
+            while candidates != 0 {
+                let index = candidates.trailing_zeros();
+                candidates &= candidates - 1;
+                let (position, cell) = v.locate(ray.at(t + index as f32 * ray.step));
+                let value = v.sample(position, &cell);
+                if !value.is_nan() && (!found || value > maximum) {
+                    maximum = value;
+                    found = true;
+                    needed = maximum.max(transparent_up_to);
+                }
+            }
+            t += GROUP as f32 * ray.step;
+        }
+        if !found {
+            return self.background;
+        }
+        let [r, g, b, a] = self.transfer(maximum);
+        let bg = self.background;
+        [a * r + (1.0 - a) * bg[0], a * g + (1.0 - a) * bg[1], a * b + (1.0 - a) * bg[2]]
+    }
+
+    /// Which of the [`GROUP`] samples from `t` on (bit `i`: the sample at `t + i · step`) are
+    /// on the ray and pass `group`'s test: eight cell lookups in one AVX2 gather where the CPU
+    /// has it, else one by one, with the same arithmetic (so the same bits) either way.
+    fn group_mask(&self, ray: &Ray, t: f32, group: Group) -> u32 {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU reports AVX2.
+            return unsafe { avx2::group_mask(self.volume, ray, t, &group) };
+        }
+        let mut mask = 0;
+        for index in 0..GROUP {
+            let t_i = t + index as f32 * ray.step;
+            let (_, cell) = self.volume.locate(ray.at(t_i));
+            let passes = match group {
+                Group::Visible(cells) => cells.get(cell.voxel),
+                Group::Above(cells, key) => cells.get(cell.voxel) > key,
+            };
+            mask |= u32::from(t_i <= ray.leave && passes) << index;
+        }
+        mask
+    }
+
+    /// The lookup table at `value`, piecewise linear between entries, clamped (as the shader).
+    #[inline(always)]
+    fn transfer(&self, value: f32) -> [f32; 4] {
+        let last = (self.lut.len() - 1) as f32;
+        let position = if self.lut_scale > 0.0 {
+            ((value - self.lut_low) * self.lut_scale).clamp(0.0, last)
+        } else if value >= self.lut_low {
+            last
+        } else {
+            0.0
+        };
+        let i0 = position as usize;
+        let i1 = (i0 + 1).min(self.lut.len() - 1);
+        let w = position - i0 as f32;
+        let (a, b) = (self.lut[i0], self.lut[i1]);
+        [
+            a[0] + w * (b[0] - a[0]),
+            a[1] + w * (b[1] - a[1]),
+            a[2] + w * (b[2] - a[2]),
+            a[3] + w * (b[3] - a[3]),
+        ]
+    }
+}
+
+/// The least block distance worth a jump (see `composite`).
+const MIN_JUMP: u32 = 3;
+
+/// Samples tested at once: a ray passes over its samples in groups of eight, one vector.
+const GROUP: usize = 8;
+
+/// The test a group's samples are put to.
+pub(super) enum Group<'a> {
+    /// The cell can show.
+    Visible(&'a CellBits),
+    /// The cell's bound is above this key (it can raise the maximum).
+    Above(&'a CellKeys, u16),
+}
+
+/// A ray in index space: samples at `start + k · step` up to `leave`.
+pub(super) struct Ray {
+    origin: [f32; 3],
+    direction: [f32; 3],
+    start: f32,
+    leave: f32,
+    step: f32,
+}
+
+impl Ray {
+    fn at(&self, t: f32) -> [f32; 3] {
+        [
+            self.origin[0] + t * self.direction[0],
+            self.origin[1] + t * self.direction[1],
+            self.origin[2] + t * self.direction[2],
+        ]
+    }
+}
+
+/// The cell a sample falls in.
+pub(super) struct Cell {
+    /// Its first corner, `[x, y, z]`.
+    voxel: [usize; 3],
+    /// Index of that corner (and of the cell) in the volume's arrays.
+    index: usize,
+}
+
+impl Prepared {
+    /// The clamped position of an index-space point and its cell.
+    #[inline(always)]
+    fn locate(&self, point: [f32; 3]) -> ([f32; 3], Cell) {
+        let [nx, ny, _] = self.dims;
+        // `max` before `min`: a NaN coordinate becomes 0, so every position is in range.
+        let position = [
+            point[0].max(0.0).min(self.last[0]),
+            point[1].max(0.0).min(self.last[1]),
+            point[2].max(0.0).min(self.last[2]),
+        ];
+        // SAFETY: each coordinate is finite and in [0, last], last < 2³²: the truncation
+        // (which is the floor here) is representable. The checked `as` conversion costs a
+        // sixth of the invisible sample's time.
+        let voxel = position.map(|p| unsafe { p.to_int_unchecked::<u32>() } as usize);
+        let index = (voxel[2] * ny + voxel[1]) * nx + voxel[0];
+        (position, Cell { voxel, index })
+    }
+
+    fn block_index(&self, voxel: [usize; 3]) -> usize {
+        let [gx, gy, _] = self.ranges.grid;
+        ((voxel[2] / SKIP_BLOCK) * gy + voxel[1] / SKIP_BLOCK) * gx + voxel[0] / SKIP_BLOCK
+    }
+
+    /// The ray parameter of the first sample (on the ray's grid) past the cube of blocks
+    /// `reach` blocks around the block of `voxel` (as `skip_past` in the shader).
+    fn skip_past(&self, voxel: [usize; 3], reach: u32, t: f32, ray: &Ray) -> f32 {
+        let block = SKIP_BLOCK as f32;
+        let extent = reach as f32 * block;
+        let mut exit = f32::MAX;
+        for axis in 0..3 {
+            let d = ray.direction[axis];
+            let start = (voxel[axis] / SKIP_BLOCK) as f32 * block;
+            if d > 1e-30 {
+                exit = exit.min((start + extent - ray.origin[axis]) / d);
+            } else if d < -1e-30 {
+                exit = exit.min((start + block - extent - ray.origin[axis]) / d);
+            }
+        }
+        // `ceil` without SSE4.1 is a libm call, which the jump would spend most of its time in.
+        let steps = (exit - t) / ray.step;
+        let whole = steps as i32 as f32;
+        let ceiling = if whole < steps { whole + 1.0 } else { whole };
+        t + ceiling.max(1.0) * ray.step
+    }
+
+    /// The trilinear sample at a clamped `position` of `cell`, with the NaN rule of
+    /// `LevelVolume::sample`. Where all eight corners are finite that is one interpolation;
+    /// any other corner makes it NaN (0 · ∞ included) and the rule is applied corner by corner.
+    #[inline(always)]
+    fn sample(&self, position: [f32; 3], cell: &Cell) -> f32 {
+        let [nx, ny, _] = self.dims;
+        let [x, y, z] = cell.voxel;
+        let dx = usize::from(x + 1 < self.dims[0]);
+        let dy = usize::from(y + 1 < self.dims[1]) * nx;
+        let dz = usize::from(z + 1 < self.dims[2]) * nx * ny;
+        let w = [position[0] - x as f32, position[1] - y as f32, position[2] - z as f32];
+        let at = |offset: usize| self.values[cell.index + offset];
+        let lerp = |a: f32, b: f32, t: f32| a + t * (b - a);
+        let c00 = lerp(at(0), at(dx), w[0]);
+        let c10 = lerp(at(dy), at(dy + dx), w[0]);
+        let c01 = lerp(at(dz), at(dz + dx), w[0]);
+        let c11 = lerp(at(dz + dy), at(dz + dy + dx), w[0]);
+        let value = lerp(lerp(c00, c10, w[1]), lerp(c01, c11, w[1]), w[2]);
+        if !value.is_nan() {
+            return value;
+        }
+        let offsets = [0, dx, dy, dy + dx, dz, dz + dx, dz + dy, dz + dy + dx];
+        // The corner picked at weight 0.5 is the upper one, as in the reference.
+        let nearest = usize::from(w[0] >= 0.5) | usize::from(w[1] >= 0.5) << 1 | usize::from(w[2] >= 0.5) << 2;
+        if at(offsets[nearest]).is_nan() {
+            return f32::NAN;
+        }
+        let (mut sum, mut total) = (0f32, 0f32);
+        for (corner, &offset) in offsets.iter().enumerate() {
+            let pick = |axis: usize| if corner >> axis & 1 == 1 { w[axis] } else { 1.0 - w[axis] };
+            let weight = pick(0) * pick(1) * pick(2);
+            let value = at(offset);
+            if weight > 0.0 && !value.is_nan() {
+                sum += weight * value;
+                total += weight;
+            }
+        }
+        if total > 0.0 {
+            sum / total
+        } else {
+            f32::NAN
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::{Group, Prepared, Ray, GROUP};
+
+    /// [`super::RayCaster::group_mask`] in AVX2: the same products and sums in the same order
+    /// (no fused multiply-add), the same clamp and truncation.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn group_mask(volume: &Prepared, ray: &Ray, t: f32, group: &Group) -> u32 {
+        let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        let t_i = _mm256_add_ps(_mm256_set1_ps(t), _mm256_mul_ps(lanes, _mm256_set1_ps(ray.step)));
+        let on_ray = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(t_i, _mm256_set1_ps(ray.leave))) as u32;
+        let (x, y, z) = (
+            voxel_axis(ray.origin[0], ray.direction[0], volume.last[0], t_i),
+            voxel_axis(ray.origin[1], ray.direction[1], volume.last[1], t_i),
+            voxel_axis(ray.origin[2], ray.direction[2], volume.last[2], t_i),
+        );
+        let passes = match group {
+            Group::Visible(cells) => {
+                let (words, [gx, gy, _]) = cells.raw();
+                let brick = brick_index(x, y, z, 3, gx, gy);
+                let word64 = _mm256_add_epi32(_mm256_slli_epi32::<3>(brick), _mm256_and_si256(z, _mm256_set1_epi32(7)));
+                let bit64 = _mm256_or_si256(
+                    _mm256_slli_epi32::<3>(_mm256_and_si256(y, _mm256_set1_epi32(7))),
+                    _mm256_and_si256(x, _mm256_set1_epi32(7)),
+                );
+                let word32 = _mm256_add_epi32(_mm256_slli_epi32::<1>(word64), _mm256_srli_epi32::<5>(bit64));
+                // SAFETY: clamped voxels give word indices inside `words` (see `CellBits::raw`).
+                let gathered = _mm256_i32gather_epi32::<4>(words.as_ptr() as *const i32, word32);
+                let bit = _mm256_srlv_epi32(gathered, _mm256_and_si256(bit64, _mm256_set1_epi32(31)));
+                _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_slli_epi32::<31>(bit))) as u32
+            }
+            Group::Above(cells, key) => {
+                let (keys, [gx, gy, _]) = cells.raw();
+                let brick = brick_index(x, y, z, 2, gx, gy);
+                let within = _mm256_or_si256(
+                    _mm256_or_si256(
+                        _mm256_slli_epi32::<4>(_mm256_and_si256(z, _mm256_set1_epi32(3))),
+                        _mm256_slli_epi32::<2>(_mm256_and_si256(y, _mm256_set1_epi32(3))),
+                    ),
+                    _mm256_and_si256(x, _mm256_set1_epi32(3)),
+                );
+                let index = _mm256_add_epi32(_mm256_slli_epi32::<6>(brick), within);
+                // SAFETY: as above; `keys` has one element of padding, so the 32 bits read at
+                // the last key stay inside it.
+                let gathered = _mm256_i32gather_epi32::<2>(keys.as_ptr() as *const i32, index);
+                let bound = _mm256_and_si256(gathered, _mm256_set1_epi32(0xffff));
+                let above = _mm256_cmpgt_epi32(bound, _mm256_set1_epi32(i32::from(*key)));
+                _mm256_movemask_ps(_mm256_castsi256_ps(above)) as u32
+            }
+        };
+        passes & on_ray & ((1 << GROUP) - 1)
+    }
+
+    /// The voxel coordinate along one axis of the samples at `t_i`.
+    #[target_feature(enable = "avx2")]
+    unsafe fn voxel_axis(origin: f32, direction: f32, last: f32, t_i: __m256) -> __m256i {
+        let p = _mm256_add_ps(_mm256_set1_ps(origin), _mm256_mul_ps(t_i, _mm256_set1_ps(direction)));
+        // `max_ps` returns its second operand for NaN, as `f32::max` returns the number.
+        let p = _mm256_min_ps(_mm256_max_ps(p, _mm256_setzero_ps()), _mm256_set1_ps(last));
+        _mm256_cvttps_epi32(p)
+    }
+
+    /// `((z >> shift) · gy + (y >> shift)) · gx + (x >> shift)` per lane.
+    #[target_feature(enable = "avx2")]
+    unsafe fn brick_index(x: __m256i, y: __m256i, z: __m256i, shift: i32, gx: usize, gy: usize) -> __m256i {
+        let count = _mm_cvtsi32_si128(shift);
+        let (bx, by, bz) = (_mm256_srl_epi32(x, count), _mm256_srl_epi32(y, count), _mm256_srl_epi32(z, count));
+        let row = _mm256_add_epi32(_mm256_mullo_epi32(bz, _mm256_set1_epi32(gy as i32)), by);
+        _mm256_add_epi32(_mm256_mullo_epi32(row, _mm256_set1_epi32(gx as i32)), bx)
+    }
+}

@@ -1,0 +1,297 @@
+//! The native CPU ray caster: what renders stills where there is no hardware GPU, which is where
+//! most CARTA backends run. Mesa's software rasterisers run the wgpu shader eight lanes at a
+//! time under a mask, paying for every sample a lane takes; here each ray pays only for its own
+//! samples, and passes over those that cannot show one cell at a time (`cells.rs`), so a
+//! threshold near the noise — where 4³ blocks find nothing to skip — costs a cell lookup per
+//! invisible sample instead of a trilinear fetch. `march.rs` marches the rays, `schedule.rs`
+//! shares the threads between frames in tiles and stops cancelled ones.
+//!
+//! The semantics are the shader's (and so the reference's): the same rays, jitter, NaN rule,
+//! step-corrected lookup table and early termination. Volumes are kept between frames, least
+//! recently used evicted first, within a byte budget; there is no texture limit.
+
+mod cells;
+mod march;
+mod schedule;
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
+use std::time::Instant;
+
+use crate::error::{RenderError, Result};
+use crate::gpu::{lookup_table, BlockRanges, Timings, VolumeKey};
+use crate::reference::{world_step, Frame};
+use crate::request::{RenderMode, Scene};
+use crate::volume::LevelVolume;
+
+use cells::{CellBits, CellKeys};
+use march::{RayCaster, Skipping};
+pub use schedule::Cancel;
+use schedule::{Scheduler, Stopped};
+
+/// Edge of a tile in pixels: the piece of a frame between two looks at its cancel flag and the
+/// unit in which frames take turns. 32² tiles cost nothing measurable against a whole-frame
+/// piece (see docs/benchmarks.md) and keep a cancelled frame's last piece under a millisecond.
+pub const TILE: u32 = 32;
+
+/// One level's voxels over a box, with what skipping reads.
+pub(crate) struct Prepared {
+    /// Values `[z][y][x]`, x fastest; NaN for blanks.
+    values: Vec<f32>,
+    /// Voxels along x, y, z.
+    dims: [usize; 3],
+    /// The largest index along each axis, as f32 (where positions are clamped).
+    last: [f32; 3],
+    factors: [u32; 3],
+    origin: [usize; 3],
+    ranges: BlockRanges,
+    /// For composite frames: the visible cells and the block distance field, for the last
+    /// visible range asked (by its bits).
+    composite: Mutex<Option<(CompositeKey, Arc<(CellBits, Vec<u32>)>)>>,
+    /// For MIP frames: the cells' maxima (made on the first MIP frame).
+    mip: OnceLock<CellKeys>,
+}
+
+type CompositeKey = Option<(u64, u64)>;
+
+impl Prepared {
+    fn new(volume: &LevelVolume) -> Prepared {
+        let (nz, ny, nx) = volume.values.dim();
+        let standard = volume.values.as_standard_layout();
+        let values = standard.as_slice().expect("standard layout").to_vec();
+        Prepared {
+            ranges: BlockRanges::of(volume.values),
+            values,
+            dims: [nx, ny, nz],
+            last: [(nx - 1) as f32, (ny - 1) as f32, (nz - 1) as f32],
+            factors: volume.factors,
+            origin: volume.origin,
+            composite: Mutex::new(None),
+            mip: OnceLock::new(),
+        }
+    }
+
+    /// Bytes held: values, block ranges and the cells of both modes (counted before they are
+    /// made, so that the cache never outgrows its budget when they are).
+    fn bytes(&self) -> u64 {
+        CpuRenderer::bytes_for(self.dims).unwrap_or(u64::MAX)
+    }
+
+    fn composite_cells(&self, visible: Option<(f64, f64)>) -> Arc<(CellBits, Vec<u32>)> {
+        let key = visible.map(|(low, high)| (low.to_bits(), high.to_bits()));
+        let mut kept = self.composite.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some((kept_key, cells)) = kept.as_ref() {
+            if *kept_key == key {
+                return Arc::clone(cells);
+            }
+        }
+        let cells = Arc::new((
+            cells::visible_cells(&self.values, self.dims, visible),
+            self.ranges.empty_distance(visible),
+        ));
+        *kept = Some((key, Arc::clone(&cells)));
+        cells
+    }
+
+    fn mip_cells(&self) -> &CellKeys {
+        self.mip.get_or_init(|| cells::cell_maxima(&self.values, self.dims))
+    }
+}
+
+struct Cache {
+    volumes: HashMap<VolumeKey, (Arc<Prepared>, u64)>,
+    budget: u64,
+    clock: u64,
+}
+
+impl Cache {
+    fn get(&mut self, key: &VolumeKey) -> Option<Arc<Prepared>> {
+        self.clock += 1;
+        let now = self.clock;
+        let (prepared, used) = self.volumes.get_mut(key)?;
+        *used = now;
+        Some(Arc::clone(prepared))
+    }
+
+    /// Adds `prepared`, then evicts the least recently used others until within the budget.
+    fn insert(&mut self, key: VolumeKey, prepared: Arc<Prepared>) {
+        self.clock += 1;
+        self.volumes.insert(key, (prepared, self.clock));
+        let held = |volumes: &HashMap<VolumeKey, (Arc<Prepared>, u64)>| {
+            volumes.values().map(|(p, _)| p.bytes()).sum::<u64>()
+        };
+        while held(&self.volumes) > self.budget && self.volumes.len() > 1 {
+            let oldest = *self
+                .volumes
+                .iter()
+                .filter(|(k, _)| **k != key)
+                .min_by_key(|(_, (_, used))| *used)
+                .map(|(k, _)| k)
+                .expect("more than one entry");
+            self.volumes.remove(&oldest);
+        }
+    }
+}
+
+/// The process's CPU renderer.
+pub struct CpuRenderer {
+    cache: Mutex<Cache>,
+    scheduler: Arc<Scheduler>,
+}
+
+static SHARED: OnceLock<Arc<CpuRenderer>> = OnceLock::new();
+
+impl CpuRenderer {
+    /// The process's CPU renderer: one drawing thread per core, a 1 GiB volume budget.
+    pub fn shared() -> Arc<CpuRenderer> {
+        SHARED
+            .get_or_init(|| {
+                let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+                Arc::new(CpuRenderer::new(1 << 30, threads))
+            })
+            .clone()
+    }
+
+    /// A renderer with its own `threads` drawing threads, keeping at most `budget` bytes of
+    /// prepared volumes (the one being drawn always stays).
+    pub fn new(budget: u64, threads: usize) -> CpuRenderer {
+        CpuRenderer {
+            cache: Mutex::new(Cache { volumes: HashMap::new(), budget, clock: 0 }),
+            scheduler: Scheduler::start(threads),
+        }
+    }
+
+    fn cache(&self) -> MutexGuard<'_, Cache> {
+        self.cache.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Keeps at most `bytes` of prepared volumes from now on.
+    pub fn set_budget(&self, bytes: u64) {
+        self.cache().budget = bytes;
+    }
+
+    /// Bytes a volume of `dims` voxels holds once prepared: per voxel its value (4), a
+    /// composite cell bit and a MIP cell key (2), and per 4³ block its range and distance (12).
+    pub fn bytes_for(dims: [usize; 3]) -> Option<u64> {
+        let voxels = dims.iter().try_fold(1u64, |n, &d| n.checked_mul(d as u64))?;
+        voxels.checked_mul(6)?.checked_add(voxels / 8 + voxels / 64 * 12 + 4096)
+    }
+
+    /// True when a volume of `dims` voxels fits the budget: there is no texture limit.
+    pub fn can_hold(&self, dims: [usize; 3]) -> bool {
+        let budget = self.cache().budget;
+        Self::bytes_for(dims).is_some_and(|bytes| bytes <= budget)
+    }
+
+    /// Renders `scene` from the volume cached under `key`, or `None` when it is not cached.
+    pub fn render_cached(
+        &self,
+        scene: &Scene,
+        key: VolumeKey,
+        cancel: &Cancel,
+    ) -> Result<Option<(Frame, Timings)>> {
+        let Some(prepared) = self.cache().get(&key) else {
+            return Ok(None);
+        };
+        self.draw(scene, &prepared, Timings::default(), cancel).map(Some)
+    }
+
+    /// Renders `scene` from `volume`, kept under `key` when given.
+    pub fn render(
+        &self,
+        scene: &Scene,
+        volume: &LevelVolume,
+        key: Option<VolumeKey>,
+        cancel: &Cancel,
+    ) -> Result<(Frame, Timings)> {
+        let cached = key.and_then(|key| self.cache().get(&key));
+        let mut timings = Timings::default();
+        let prepared = match cached {
+            Some(prepared) => prepared,
+            None => {
+                let started = Instant::now();
+                let prepared = Arc::new(Prepared::new(volume));
+                timings.upload = started.elapsed();
+                if let Some(key) = key {
+                    self.cache().insert(key, Arc::clone(&prepared));
+                }
+                prepared
+            }
+        };
+        self.draw(scene, &prepared, timings, cancel)
+    }
+
+    fn draw(
+        &self,
+        scene: &Scene,
+        prepared: &Arc<Prepared>,
+        mut timings: Timings,
+        cancel: &Cancel,
+    ) -> Result<(Frame, Timings)> {
+        let started = Instant::now();
+        let volume = LevelVolume {
+            values: ndarray::ArrayView3::from_shape(
+                (prepared.dims[2], prepared.dims[1], prepared.dims[0]),
+                &prepared.values,
+            )
+            .expect("the prepared values have their dims"),
+            factors: prepared.factors,
+            origin: prepared.origin,
+        };
+        let step = world_step(scene, &volume);
+        let lut = Arc::new(lookup_table(scene, step));
+        // What skipping reads, made (or found) before the tiles start.
+        let composite = match scene.mode {
+            RenderMode::Composite => Some(prepared.composite_cells(scene.transfer.visible_range())),
+            RenderMode::Mip => {
+                prepared.mip_cells();
+                None
+            }
+        };
+        let transparent_up_to =
+            scene.transfer.visible_range().map_or(f32::INFINITY, |(low, _)| low as f32);
+        let (columns, rows) = (scene.width.div_ceil(TILE), scene.height.div_ceil(TILE));
+        let tiles = (columns * rows) as usize;
+        let shared = (Arc::new(scene.clone()), Arc::clone(prepared), lut, composite);
+        let work = Box::new(move |tile: usize| {
+            let (scene, prepared, lut, composite) = &shared;
+            let skipping = match composite {
+                Some(cells) => Skipping::Composite { distance: &cells.1, cells: &cells.0 },
+                None => Skipping::Mip {
+                    cells: prepared.mip_cells(),
+                    transparent_up_to,
+                },
+            };
+            let caster = RayCaster::new(scene, prepared, skipping, lut, step);
+            let (x0, y0) = ((tile as u32 % columns) * TILE, (tile as u32 / columns) * TILE);
+            let (x1, y1) = ((x0 + TILE).min(scene.width), (y0 + TILE).min(scene.height));
+            let mut bytes = Vec::with_capacity(((x1 - x0) * (y1 - y0) * 4) as usize);
+            for row in y0..y1 {
+                for column in x0..x1 {
+                    bytes.extend_from_slice(&caster.pixel(column, row));
+                }
+            }
+            bytes
+        });
+        let pieces = self.scheduler.run(tiles, work, cancel).map_err(|stopped| match stopped {
+            Stopped::Cancelled => RenderError::Cancelled,
+            Stopped::Panicked(text) => RenderError::Cpu(format!("a tile panicked: {text}")),
+        })?;
+        let width = scene.width as usize;
+        let mut rgba = vec![0u8; width * scene.height as usize * 4];
+        for (tile, piece) in pieces.iter().enumerate() {
+            let (x0, y0) = ((tile as u32 % columns) * TILE, (tile as u32 / columns) * TILE);
+            let tile_width = ((x0 + TILE).min(scene.width) - x0) as usize * 4;
+            for (line, row) in piece.chunks_exact(tile_width).zip(y0 as usize..) {
+                rgba[(row * width + x0 as usize) * 4..][..tile_width].copy_from_slice(line);
+            }
+        }
+        timings.render = started.elapsed();
+        Ok((Frame { width: scene.width, height: scene.height, rgba }, timings))
+    }
+
+    /// Drawing threads.
+    pub fn threads(&self) -> usize {
+        self.scheduler.threads
+    }
+}

@@ -1,0 +1,215 @@
+//! The native CPU ray caster against the CPU reference on the scenes the wgpu one is judged on,
+//! plus what only it does: exact skipping by cells, the AVX2 and scalar group tests giving the
+//! same frame, volumes past any texture limit, cancellation and frames sharing its threads.
+
+mod common;
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use common::{cameras, save_failure, scene, volumes};
+use ndarray::Array3;
+use render::reference::render as reference;
+use render::{psnr, Cancel, CpuRenderer, ImageRequest, LevelVolume, RenderError, Scene};
+
+fn cpu() -> Arc<CpuRenderer> {
+    CpuRenderer::shared()
+}
+
+#[test]
+fn cpu_frames_match_the_reference_within_40_db() {
+    let cpu = cpu();
+    for (name, values) in volumes() {
+        let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+        for (camera_name, camera) in cameras() {
+            for mode in ["composite", "mip"] {
+                for crop in [None, Some([10u64, 40, 5, 45, 0, 30])] {
+                    let extra = match crop {
+                        None => serde_json::json!({"mode": mode}),
+                        Some(crop) => serde_json::json!({"mode": mode, "crop": crop}),
+                    };
+                    let scene = scene(camera.clone(), extra);
+                    let expected = reference(&scene, &volume, 0.05);
+                    let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
+                    let quality = psnr(&frame, &expected);
+                    let what = format!("cpu {name}, {camera_name}, {mode}, crop {crop:?}");
+                    if quality < 40.0 {
+                        save_failure(&what, &frame, &expected);
+                    }
+                    assert!(quality >= 40.0, "{what}: {quality:.1} dB (images in target/test-output)");
+                    let shown = |f: &render::Frame| {
+                        f.rgba.chunks(4).filter(|p| p[..3] != f.rgba[..3]).count() * 100
+                            >= f.rgba.len() / 4
+                    };
+                    assert!(shown(&frame), "{what}: the frame is blank");
+                }
+            }
+        }
+    }
+}
+
+/// Noise around a bright source, thresholds from below the noise to above the source, both
+/// modes: skipping by blocks and cells is exact, so the frame matches the reference as closely
+/// at a threshold in the noise (where nearly every sample is tested) as far above it.
+#[test]
+fn thresholds_in_the_noise_match_the_reference() {
+    let cpu = cpu();
+    let (_, values) = volumes().remove(2);
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    for (mode, threshold) in
+        [("composite", -0.5), ("composite", 0.3), ("composite", 0.8), ("composite", 6.0), ("mip", 0.3), ("mip", 6.0)]
+    {
+        let scene = with_threshold(mode, threshold, 160, 128);
+        let expected = reference(&scene, &volume, 0.05);
+        let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
+        let quality = psnr(&frame, &expected);
+        let what = format!("cpu {mode} threshold {threshold}");
+        if quality < 40.0 {
+            save_failure(&what, &frame, &expected);
+        }
+        assert!(quality >= 40.0, "{what}: {quality:.1} dB");
+    }
+}
+
+fn with_threshold(mode: &str, threshold: f64, width: u32, height: u32) -> Scene {
+    let request: ImageRequest = serde_json::from_value(serde_json::json!({
+        "width": width, "height": height, "mode": mode, "step": 1.0,
+        "camera": cameras()[0].1.clone(),
+        "transfer_function": {"colors": [[0, 0, 0, 1], [10, 1, 1, 1]], "opacity": [[threshold, 0], [10, 0.6]]}
+    }))
+    .unwrap();
+    request.to_scene([51, 45, 37]).unwrap()
+}
+
+/// NaN blanks, ±Inf and values at the ramp's ends, where the fast interpolation hands over to
+/// the corner-by-corner rule: the same frame as the reference at the same step (an infinite
+/// voxel shows wherever a sample touches it, so a finer step shows more of it).
+#[test]
+fn blanks_and_infinities_follow_the_reference_rule() {
+    let cpu = cpu();
+    let (_, mut values) = volumes().remove(3);
+    for (index, value) in values.iter_mut().enumerate() {
+        match index % 97 {
+            5 => *value = f32::INFINITY,
+            11 => *value = f32::NEG_INFINITY,
+            _ => {}
+        }
+    }
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    for mode in ["composite", "mip"] {
+        let scene = with_threshold(mode, 0.8, 120, 100);
+        let expected = reference(&scene, &volume, render::reference::world_step(&scene, &volume));
+        let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
+        let quality = psnr(&frame, &expected);
+        if quality < 40.0 {
+            save_failure(&format!("cpu infinities {mode}"), &frame, &expected);
+        }
+        assert!(quality >= 40.0, "{mode}: {quality:.1} dB");
+    }
+}
+
+/// The vector group test and the scalar one give the same bits, so the same frame, byte for byte
+/// (`CVOL_CPU_SIMD=off` is read when a frame starts).
+#[test]
+fn the_vector_and_scalar_group_tests_give_the_same_frame() {
+    let (_, values) = volumes().remove(3);
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    // A renderer of its own, so that other tests' frames do not run while the variable is set.
+    let cpu = CpuRenderer::new(1 << 28, 2);
+    for mode in ["composite", "mip"] {
+        let scene = with_threshold(mode, 0.5, 128, 96);
+        std::env::remove_var("CVOL_CPU_SIMD");
+        let (vector, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
+        std::env::set_var("CVOL_CPU_SIMD", "off");
+        let (scalar, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
+        std::env::remove_var("CVOL_CPU_SIMD");
+        let differing = vector.rgba.iter().zip(&scalar.rgba).filter(|(a, b)| a != b).count();
+        assert_eq!(differing, 0, "{mode}: {differing} bytes differ");
+    }
+}
+
+/// A volume of 20 000 channels, ten times the 3-D texture limit of llvmpipe and of WebGL2:
+/// drawn, the whole crop, as the reference draws it.
+#[test]
+fn a_volume_past_any_texture_limit_renders() {
+    let values = Array3::from_shape_fn((20_000, 3, 4), |(z, y, x)| {
+        (z as f32 * 0.01).sin() * 5.0 + 5.0 - (x + y) as f32 * 0.3
+    });
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    let request: ImageRequest = serde_json::from_value(serde_json::json!({
+        "width": 64, "height": 64, "spacing": [1000, 1000, 1],
+        "camera": {"position": [30000, 0, 10000], "focal_point": [0, 0, 10000], "view_up": [0, 0, 1], "parallel": true, "parallel_scale": 11000},
+        "transfer_function": {"colors": [[0, 0, 0, 1], [10, 1, 1, 0]], "opacity": [[0, 0.2], [10, 0.9]]}
+    }))
+    .unwrap();
+    let scene = request.to_scene([4, 3, 20_000]).unwrap();
+    let expected = reference(&scene, &volume, 0.25);
+    let (frame, _) = cpu().render(&scene, &volume, None, &Cancel::new()).unwrap();
+    assert!(psnr(&frame, &expected) >= 40.0, "{:.1} dB", psnr(&frame, &expected));
+    assert!(frame.rgba.chunks(4).any(|p| p[0] > 40), "the column shows");
+}
+
+/// A large test frame: noise at a low threshold, fine step.
+fn big_scene(values: &Array3<f32>, size: u32, step: f64) -> (Scene, LevelVolume<'_>) {
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    let mut scene = with_threshold("composite", -0.9, size, size);
+    scene.step = step;
+    (scene, volume)
+}
+
+/// Cancelled mid-frame, a frame ends within a tile's time, with `Cancelled`.
+#[test]
+fn a_cancelled_frame_stops_at_once() {
+    let cpu = CpuRenderer::new(1 << 28, 2);
+    let (_, values) = volumes().remove(2);
+    let (scene, volume) = big_scene(&values, 1024, 0.05);
+    let cancel = Cancel::new();
+    let stopper = {
+        let cancel = cancel.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(300));
+            cancel.cancel();
+            Instant::now()
+        })
+    };
+    let result = cpu.render(&scene, &volume, None, &cancel);
+    let returned = Instant::now();
+    let cancelled_at = stopper.join().unwrap();
+    assert!(matches!(result, Err(RenderError::Cancelled)), "the frame was not cancelled");
+    let late = returned.saturating_duration_since(cancelled_at);
+    assert!(late < Duration::from_millis(100), "the frame ended {late:?} after its cancel");
+}
+
+/// Frames share the threads tile by tile: a small frame drawn while a large one is under way
+/// takes a few times its own time, not the large one's.
+#[test]
+fn a_small_frame_does_not_wait_for_a_large_one() {
+    let cpu = Arc::new(CpuRenderer::new(1 << 28, 2));
+    let (_, values) = volumes().remove(2);
+    let values = Arc::new(values);
+    let (small, volume) = big_scene(&values, 96, 0.5);
+    let started = Instant::now();
+    cpu.render(&small, &volume, None, &Cancel::new()).unwrap();
+    let alone = started.elapsed();
+    let cancel = Cancel::new();
+    let large = {
+        let (cpu, values, cancel) = (Arc::clone(&cpu), Arc::clone(&values), cancel.clone());
+        std::thread::spawn(move || {
+            let (scene, volume) = big_scene(&values, 1024, 0.05);
+            cpu.render(&scene, &volume, None, &cancel).map(|_| ())
+        })
+    };
+    std::thread::sleep(Duration::from_millis(200));
+    let started = Instant::now();
+    cpu.render(&small, &volume, None, &Cancel::new()).unwrap();
+    let beside = started.elapsed();
+    cancel.cancel();
+    assert!(
+        matches!(large.join().unwrap(), Err(RenderError::Cancelled)),
+        "the large frame ended before the small one was drawn: the test proves nothing"
+    );
+    assert!(
+        beside < alone * 6 + Duration::from_millis(50),
+        "alone {alone:?}, beside a large frame {beside:?}"
+    );
+}
