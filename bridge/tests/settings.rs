@@ -56,5 +56,16 @@ fn both_hosts_accept_and_refuse_the_same_settings() {
             (bridge, rule) => panic!("{name}: the bridge says {bridge:?}, the rule {rule:?}"),
         }
     }
-    assert_eq!(refused, 9, "every zero and the thread count are refused");
+    assert_eq!(refused, 10, "every zero and the thread count are refused");
+}
+
+/// A renderer the plugin does not know is refused with the setting named, before anything
+/// starts.
+#[test]
+fn an_unknown_renderer_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = default_plugin_config(dir.path().to_str().unwrap());
+    config.renderer = "vulkan".into();
+    let error = new_plugin(&config).map(drop).unwrap_err();
+    assert!(error.contains("setting renderer \"vulkan\""), "{error}");
 }

@@ -71,6 +71,7 @@ pub(crate) fn render_reply(
     binary: bool,
     max_frame_samples: u64,
     cancel: &Cancel,
+    stage: Option<&'static str>,
 ) -> Result<Outbound> {
     let shape = cube.shape();
     let scene = request.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
@@ -138,6 +139,7 @@ pub(crate) fn render_reply(
             readback_ms: milliseconds(timings.readback),
             encode_ms,
         },
+        stage,
     };
     Ok(if binary {
         Outbound { bytes: messages::binary_frame(&header, &encoded), binary: true, compress: false }

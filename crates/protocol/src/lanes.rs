@@ -201,27 +201,46 @@ impl Session {
                     }
                 }
             };
-            let result = self.handle("Image", || {
-                let selected = self.selected(selected)?;
-                let renderer = self.service.renderer()?;
-                let budget = self.service.limits.max_frame_samples;
-                crate::image::render_reply(&renderer, &selected.cube, &request, binary, budget, &cancel)
-            });
-            let stale = {
-                let mut slot = lock(&self.image);
-                slot.drawing = None;
-                slot.pending.is_some() || cancel.is_cancelled()
+            // A progressive request is drawn twice: its preview, then itself.
+            let stages = if request.progressive {
+                vec![(Box::new(request.preview()), Some("preview")), (request, Some("final"))]
+            } else {
+                vec![(request, None)]
             };
-            if stale {
-                // A newer request is waiting (or the session closed): this frame is stale,
-                // and was most likely stopped before its end.
-                tracing::debug!(session = self.id, id = ?request.request_id, "stale frame dropped");
-                continue;
+            for (request, stage) in stages {
+                let result = self.handle("Image", || {
+                    let selected = self.selected(selected.clone())?;
+                    let renderer = self.service.renderer()?;
+                    let budget = self.service.limits.max_frame_samples;
+                    crate::image::render_reply(
+                        &renderer,
+                        &selected.cube,
+                        &request,
+                        binary,
+                        budget,
+                        &cancel,
+                        stage,
+                    )
+                });
+                let stale = {
+                    let slot = lock(&self.image);
+                    slot.pending.is_some() || cancel.is_cancelled()
+                };
+                if stale {
+                    // A newer request is waiting (or the session closed): this frame is
+                    // stale, and was most likely stopped before its end.
+                    tracing::debug!(session = self.id, id = ?request.request_id, "stale frame dropped");
+                    break;
+                }
+                match result {
+                    Ok(message) => self.send_now(message),
+                    Err(error) => {
+                        self.send_error(Some("Image".into()), request.request_id, error);
+                        break;
+                    }
+                }
             }
-            match result {
-                Ok(message) => self.send_now(message),
-                Err(error) => self.send_error(Some("Image".into()), request.request_id, error),
-            }
+            lock(&self.image).drawing = None;
         }
     }
 }

@@ -365,6 +365,9 @@ pub struct ImageHeader {
     pub level: LevelRequest,
     /// Where the time went.
     pub timings: ImageTimings,
+    /// For a progressive request: `"preview"`, then `"final"` (absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stage: Option<&'static str>,
 }
 
 /// The `Error` reply.

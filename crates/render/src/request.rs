@@ -130,6 +130,11 @@ pub struct ImageRequest {
     /// Seed of the per-pixel jitter of ray starts (default 0), so frames are repeatable.
     #[serde(default)]
     pub jitter_seed: u32,
+    /// Two replies instead of one (default false): first a preview of the same view on a pixel
+    /// grid half as fine each way (a quarter of the rays, and the level that grid needs), then
+    /// the frame asked for, unless a newer request arrives first. The renderer ignores it.
+    #[serde(default)]
+    pub progressive: bool,
 }
 
 fn default_quality() -> u8 {
@@ -236,6 +241,17 @@ fn finite3(field: &str, value: [f64; 3]) -> Result<DVec3> {
 }
 
 impl ImageRequest {
+    /// The preview of a progressive request: the same view on a grid half as fine each way
+    /// (sides rounded up).
+    pub fn preview(&self) -> ImageRequest {
+        ImageRequest {
+            width: self.width.div_ceil(2),
+            height: self.height.div_ceil(2),
+            progressive: false,
+            ..self.clone()
+        }
+    }
+
     /// Parses a JSON request.
     pub fn from_json(text: &str) -> Result<ImageRequest> {
         serde_json::from_str(text)

@@ -8,6 +8,7 @@
 //! the tests links this crate.
 
 mod deflate;
+mod frames;
 pub mod faults;
 mod host;
 
@@ -246,7 +247,9 @@ fn local_render(cube: &cube::Cube, request: &Value) -> Result<render::Frame> {
         factors: level.factors().map(|f| f as u32),
         origin: region.start,
     };
-    Ok(render::GpuRenderer::shared()?.render(&scene, &volume, None)?.0)
+    // The renderer the hosts choose on this machine (the CPU ray caster without a hardware GPU).
+    let renderer = render::Renderer::shared(render::RendererChoice::Auto, 1 << 30)?;
+    Ok(renderer.render(&scene, &volume, None, &render::Cancel::new())?.0)
 }
 
 /// What a check is given: the host, the folder it serves, and its process id when the suite
@@ -315,6 +318,26 @@ pub fn checks(traits: &HostTraits) -> Vec<Check> {
             slug: "burst",
             name: "a burst of Image requests: the last is answered",
             run: |c| check_burst(c.host, c.data),
+        },
+        Check {
+            slug: "fair-frames",
+            name: "a small frame beside another session's large one; the large one cancelled",
+            run: |c| frames::check_fair_and_cancelled(c.host),
+        },
+        Check {
+            slug: "closed-frame",
+            name: "a closed session's frame in progress stops",
+            run: |c| frames::check_closed_session_stops(c.host),
+        },
+        Check {
+            slug: "progressive",
+            name: "a progressive Image: preview, then the frame, unless superseded",
+            run: |c| frames::check_progressive(c.host),
+        },
+        Check {
+            slug: "frame-budget",
+            name: "an Image past the cost budget is refused with limit_exceeded",
+            run: |c| frames::check_cost_budget(c.host),
         },
         Check {
             slug: "bad-input",

@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use ndarray::Array3;
-use render::{Frame, GpuRenderer, ImageFormat, ImageRequest, LevelVolume, Scene};
+use render::{Cancel, Frame, ImageFormat, ImageRequest, LevelVolume, Renderer, RendererChoice, Scene};
 
 use crate::bench::codec_rates::noise_sigma;
 
@@ -73,6 +73,7 @@ struct SceneKind {
 
 const THRESHOLD: SceneKind = SceneKind { name: "threshold 5σ", threshold_sigmas: 5.0, mip: false };
 const NOISY: SceneKind = SceneKind { name: "threshold 3σ", threshold_sigmas: 3.0, mip: false };
+const NOISIER: SceneKind = SceneKind { name: "threshold 2σ", threshold_sigmas: 2.0, mip: false };
 const MIP: SceneKind = SceneKind { name: "MIP", threshold_sigmas: 3.0, mip: true };
 
 /// The Image request of a scene: a three-quarter view of the whole cube, transparent below the
@@ -159,8 +160,8 @@ fn scene_of(data: &Dataset, kind: SceneKind, size: (u32, u32), step: f64) -> Res
 
 /// Renders one point `repeat` times after a warm-up and returns the medians.
 #[allow(clippy::too_many_arguments)]
-fn measure_gpu(
-    renderer: &GpuRenderer,
+fn measure(
+    renderer: &Renderer,
     data: &mut Dataset,
     references: &mut References,
     kind: SceneKind,
@@ -189,11 +190,11 @@ fn measure_gpu(
         start: [0; 3],
         extent: [nx, ny, nz],
     });
-    let (frame, first) = renderer.render(&scene, &volume, key)?;
+    let (frame, first) = renderer.render(&scene, &volume, key, &Cancel::new())?;
     let (mut renders, mut readbacks, mut jpegs) = (Vec::new(), Vec::new(), Vec::new());
     let mut jpeg = Vec::new();
     for _ in 0..repeat {
-        let (frame, timings) = renderer.render(&scene, &volume, key)?;
+        let (frame, timings) = renderer.render(&scene, &volume, key, &Cancel::new())?;
         renders.push(milliseconds(timings.render));
         readbacks.push(milliseconds(timings.readback));
         let started = Instant::now();
@@ -207,7 +208,7 @@ fn measure_gpu(
     Ok(Row {
         dataset: data.name.clone(),
         scene: kind.name,
-        renderer: format!("wgpu ({})", renderer.adapter),
+        renderer: renderer.name(),
         knob,
         width: size.0,
         height: size.1,
@@ -313,16 +314,24 @@ pub struct Options {
     pub shape: String,
     pub reference_step: f64,
     pub vtk: bool,
+    /// The ray casters measured.
+    pub renderers: Vec<RendererChoice>,
 }
 
 pub fn run(options: Options) -> Result<()> {
-    let renderer = GpuRenderer::shared()?;
+    let renderers: Vec<Renderer> = options
+        .renderers
+        .iter()
+        .map(|&choice| Renderer::shared(choice, 1 << 30))
+        .collect::<Result<_, _>>()?;
     std::fs::create_dir_all(&options.out_dir)?;
     let work = tempfile::tempdir()?;
     let shape = crate::bench::parse_shape(&options.shape)?;
     println!(
-        "renderer: {} · {} timed frames per point after one warm-up, medians · reference: CPU, f64, step {} voxel",
-        renderer.adapter, options.repeat, options.reference_step
+        "renderers: {} · {} timed frames per point after one warm-up, medians · reference: CPU, f64, step {} voxel",
+        renderers.iter().map(Renderer::name).collect::<Vec<_>>().join(", "),
+        options.repeat,
+        options.reference_step
     );
     let mut datasets = vec![Dataset::new(
         format!("radio {}×{}×{}", shape.x, shape.y, shape.z),
@@ -358,67 +367,70 @@ pub fn run(options: Options) -> Result<()> {
             data.name.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
         let frame_path = options.out_dir.join(format!("render-{stem}.jpg"));
         let big = (1024, 1024);
-        for step in STEPS {
-            let save = (step == DEFAULT_STEP).then_some(frame_path.as_path());
-            let row = measure_gpu(
-                &renderer,
-                data,
-                &mut references,
-                THRESHOLD,
-                "step",
-                big,
-                Some((1, 1)),
-                step,
-                r,
-                save,
-            )?;
-            add(row);
-        }
-        for level in LEVELS {
-            let row = measure_gpu(
-                &renderer,
-                data,
-                &mut references,
-                THRESHOLD,
-                "level",
-                big,
-                Some(level),
-                DEFAULT_STEP,
-                r,
-                None,
-            )?;
-            add(row);
-        }
-        for size in SIZES {
-            let row = measure_gpu(
-                &renderer,
-                data,
-                &mut references,
-                THRESHOLD,
-                "size",
-                size,
-                None,
-                DEFAULT_STEP,
-                r,
-                None,
-            )?;
-            add(row);
-        }
-        for kind in [NOISY, MIP] {
-            for step in [DEFAULT_STEP, 1.0] {
-                let row = measure_gpu(
-                    &renderer,
+        for (index, renderer) in renderers.iter().enumerate() {
+            let first_renderer = index == 0;
+            for step in STEPS {
+                let save = (step == DEFAULT_STEP && first_renderer).then_some(frame_path.as_path());
+                let row = measure(
+                    renderer,
                     data,
                     &mut references,
-                    kind,
-                    "scene",
+                    THRESHOLD,
+                    "step",
                     big,
                     Some((1, 1)),
                     step,
                     r,
+                    save,
+                )?;
+                add(row);
+            }
+            for level in LEVELS {
+                let row = measure(
+                    renderer,
+                    data,
+                    &mut references,
+                    THRESHOLD,
+                    "level",
+                    big,
+                    Some(level),
+                    DEFAULT_STEP,
+                    r,
                     None,
                 )?;
                 add(row);
+            }
+            for size in SIZES {
+                let row = measure(
+                    renderer,
+                    data,
+                    &mut references,
+                    THRESHOLD,
+                    "size",
+                    size,
+                    None,
+                    DEFAULT_STEP,
+                    r,
+                    None,
+                )?;
+                add(row);
+            }
+            for kind in [NOISY, NOISIER, MIP] {
+                for step in [DEFAULT_STEP, 1.0] {
+                    let row = measure(
+                        renderer,
+                        data,
+                        &mut references,
+                        kind,
+                        "scene",
+                        big,
+                        Some((1, 1)),
+                        step,
+                        r,
+                        None,
+                    )?;
+                    add(row);
+                }
             }
         }
         if options.vtk && !vtk_missing {
@@ -427,6 +439,7 @@ pub fn run(options: Options) -> Result<()> {
                 (THRESHOLD, big),
                 (THRESHOLD, (1920, 1080)),
                 (NOISY, big),
+                (NOISIER, big),
                 (MIP, big),
             ] {
                 match measure_vtk(data, &mut references, kind, size, r, work.path())? {
@@ -565,26 +578,44 @@ mod charts {
                 .y_desc("PSNR vs CPU reference, dB")
                 .draw()
                 .map_err(|e| anyhow!("{e}"))?;
-            let curves: [(&str, &str); 5] = [
-                ("step", "step (voxels), 1024², threshold 5σ"),
-                ("level", "level, 1024², threshold 5σ"),
-                ("size", "frame size, threshold 5σ"),
-                ("scene", "other scenes, 1024², step 0.5 / 1"),
-                ("vtk", "VTK GPU ray cast, 1 voxel"),
+            let mut drawers: Vec<&str> = Vec::new();
+            for row in &mine {
+                if row.knob != "vtk" && !drawers.contains(&row.renderer.as_str()) {
+                    drawers.push(&row.renderer);
+                }
+            }
+            let knobs: [(&str, &str); 4] = [
+                ("step", "step (voxels), 1024², 5σ"),
+                ("level", "level, 1024², 5σ"),
+                ("size", "frame size, 5σ"),
+                ("scene", "2σ, 3σ, MIP, 1024², step 0.5 / 1"),
             ];
-            for (index, (knob, caption)) in curves.iter().enumerate() {
-                let points: Vec<&&Row> = mine.iter().filter(|r| r.knob == *knob).collect();
+            // One curve per ray caster and knob, then VTK.
+            let mut curves: Vec<(&str, Option<&str>, String)> = Vec::new();
+            for drawer in &drawers {
+                let short = drawer.split(" (").next().unwrap_or(drawer);
+                for (knob, caption) in knobs {
+                    curves.push((knob, Some(drawer), format!("{short}: {caption}")));
+                }
+            }
+            curves.push(("vtk", None, "VTK GPU ray cast, 1 voxel".into()));
+            for (index, (knob, drawer, caption)) in curves.iter().enumerate() {
+                let points: Vec<&&Row> = mine
+                    .iter()
+                    .filter(|r| r.knob == *knob && drawer.is_none_or(|d| r.renderer == d))
+                    .collect();
                 if points.is_empty() {
                     continue;
                 }
-                let colour = PALETTE[index];
+                let colour = PALETTE[index % PALETTE.len()];
+                let caption = caption.clone();
                 let xy: Vec<(f64, f64)> =
                     points.iter().map(|r| (r.render_ms + r.readback_ms, r.psnr_db)).collect();
                 if matches!(*knob, "step" | "level" | "size") {
                     chart
                         .draw_series(LineSeries::new(xy.clone(), colour.stroke_width(2)))
                         .map_err(|e| anyhow!("{e}"))?
-                        .label(*caption)
+                        .label(caption)
                         .legend(move |(x, y)| {
                             PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
                         });
@@ -592,7 +623,7 @@ mod charts {
                     chart
                         .draw_series(xy.iter().map(|&p| Cross::new(p, 5, colour.stroke_width(2))))
                         .map_err(|e| anyhow!("{e}"))?
-                        .label(*caption)
+                        .label(caption)
                         .legend(move |(x, y)| Cross::new((x + 8, y), 5, colour.stroke_width(2)));
                 }
                 chart

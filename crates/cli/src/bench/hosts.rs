@@ -91,7 +91,7 @@ impl Row {
 }
 
 /// The benchmark cube, converted with its pyramid stored; made once and kept in `work_dir`.
-fn prepare_cube(work_dir: &Path, shape: cube::Shape3) -> Result<String> {
+pub(crate) fn prepare_cube(work_dir: &Path, shape: cube::Shape3) -> Result<String> {
     let name = format!("radio-{}x{}x{}.hdf5", shape.x, shape.y, shape.z);
     let path = work_dir.join(&name);
     if path.exists() {

@@ -1,12 +1,13 @@
 //! `cvol bench …`: benchmarks that print figures and write CSV and charts. Each figure is a
 //! median of repeated runs, next to a baseline measured in the same run. One module per
-//! benchmark (`codec_rates`, `frames`, `hosts`, `memory`; conversion is here); what they share
+//! benchmark (`codec_rates`, `frames`, `hosts`, `memory`, `sharing`; conversion is here); what they share
 //! — the median, CSV quoting, the charts' palette — is here once.
 
 pub(crate) mod codec_rates;
 pub(crate) mod frames;
 pub(crate) mod hosts;
 mod memory;
+pub(crate) mod sharing;
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -55,12 +56,20 @@ pub enum BenchCommand {
         /// Leave VTK out.
         #[arg(long)]
         no_vtk: bool,
+        /// The ray casters to measure: `cpu` (the native one), `gpu` (wgpu on whatever
+        /// adapter there is), comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "cpu,gpu")]
+        renderers: Vec<render::RendererChoice>,
     },
     /// A host over loopback, as a client sees it: Volume latency to the last brick decoded
     /// (host caches cold and warm), Image reply against the frame's own time, small-message
     /// round trips, and a soak of concurrent sessions with the host's memory sampled; writes
     /// CSV, a run log and a memory chart.
     Serve(crate::bench::hosts::Options),
+    /// Whether a small still waits for other sessions' large ones: its reply time with 0, 1
+    /// and 4 large stills drawing in other sessions, and a large frame cancelled by the next
+    /// request; writes CSV and a chart.
+    Sharing(crate::bench::sharing::Options),
     /// A host inside a memory cgroup whose limit is below the cube it serves: a synthetic FITS
     /// cube of `--shape`, every level streamed, stills at several levels; the host's peak
     /// memory, the cgroup's OOM kills and whether every request was answered. Needs root.
@@ -109,7 +118,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Codec { files, out_dir, repeat, bricks } => {
             crate::bench::codec_rates::run(&files, &out_dir, repeat, bricks)
         }
-        BenchCommand::Render { files, out_dir, repeat, shape, reference_step, no_vtk } => {
+        BenchCommand::Render { files, out_dir, repeat, shape, reference_step, no_vtk, renderers } => {
             crate::bench::frames::run(crate::bench::frames::Options {
                 files,
                 out_dir,
@@ -117,9 +126,11 @@ pub fn run(command: BenchCommand) -> Result<()> {
                 shape,
                 reference_step,
                 vtk: !no_vtk,
+                renderers,
             })
         }
         BenchCommand::Serve(options) => crate::bench::hosts::run(options),
+        BenchCommand::Sharing(options) => crate::bench::sharing::run(options),
         BenchCommand::Memory { host, work_dir, shape, limit_mib, quick } => {
             bench_memory(host, &work_dir, &shape, limit_mib, !quick)
         }
