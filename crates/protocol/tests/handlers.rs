@@ -25,6 +25,10 @@ struct Harness {
 
 impl Harness {
     fn new(shape: cube::Shape3) -> Harness {
+        Harness::with_renderer(shape, render::RendererChoice::Auto)
+    }
+
+    fn with_renderer(shape: cube::Shape3, renderer: render::RendererChoice) -> Harness {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("cube.fits");
         cube::synthetic::CubeSpec::radio(shape, 11)
@@ -33,6 +37,7 @@ impl Harness {
         let mut config = Config::new(dir.path());
         config.worker_threads = 2;
         config.list_on_connect = false;
+        config.renderer = renderer;
         let service = Service::new(config).unwrap();
         let sink = Arc::new(Recorder::default());
         let session = service.open_session(sink.clone());
@@ -168,5 +173,37 @@ fn accuracy_sigma_bounds_every_error_by_that_many_noise_sigmas() {
     for value in [0.0, -1.0] {
         let request = json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "accuracy_sigma", "value": value}});
         assert_eq!(harness.error_code(request), "bad_field");
+    }
+}
+
+/// Cubes with more channels than a 3-D texture holds (2048 on llvmpipe, as in WebGL2): MUSE
+/// writes 3681, radio cubes often more than 10 000. Each still shows the whole crop (the
+/// renderer without a hardware GPU has no texture limit; with one, such a level falls back to
+/// it: asked for wgpu on llvmpipe, the service draws these with the CPU ray caster).
+#[test]
+fn cubes_with_more_channels_than_a_texture_holds_render() {
+    let gpu = render::GpuRenderer::shared().is_ok();
+    let renderers = if gpu {
+        vec![render::RendererChoice::Auto, render::RendererChoice::Gpu]
+    } else {
+        vec![render::RendererChoice::Auto]
+    };
+    for (shape, renderer) in [cube::Shape3::new(1, 1, 20_000), cube::Shape3::new(9, 7, 3_000)]
+        .into_iter()
+        .flat_map(|shape| renderers.iter().map(move |&r| (shape, r)))
+    {
+        let mut harness = Harness::with_renderer(shape, renderer);
+        let frames = harness.reply(json!({"type": "FileSelect", "file": "cube.fits", "request_id": 1}));
+        assert_eq!(frames[0].0["type"], "BigFileDimensions", "{shape}: {}", frames[0].0);
+        let centre = [(shape.x as f64 - 1.0) / 2.0, (shape.y as f64 - 1.0) / 2.0, (shape.z as f64 - 1.0) / 2.0];
+        let frames = harness.reply(json!({
+            "type": "Image", "request_id": 2, "width": 64, "height": 96, "format": "png",
+            "camera": {"position": [centre[0] + 3.0 * shape.z as f64, centre[1], centre[2]],
+                       "focal_point": centre, "view_up": [0, 0, 1], "view_angle": 30},
+            "transfer_function": {"colors": [[0, 1, 1, 1]], "opacity": [[-5, 0.5], [5, 0.9]]}
+        }));
+        let (header, _) = frames.last().unwrap();
+        assert_eq!(header["type"], "Image", "{shape}: {header}");
+        assert_eq!((header["width"].as_u64(), header["height"].as_u64()), (Some(64), Some(96)));
     }
 }

@@ -53,6 +53,9 @@ pub(super) struct RayCaster<'a> {
     background: [f32; 3],
     /// The CPU has AVX2: groups are tested in one vector.
     avx2: bool,
+    /// Where the opacity ramp starts (−∞ when the first point is visible): a sample at or below
+    /// it is transparent.
+    ramp_low: f32,
 }
 
 impl<'a> RayCaster<'a> {
@@ -86,6 +89,7 @@ impl<'a> RayCaster<'a> {
             step,
             background: [bg.x as f32, bg.y as f32, bg.z as f32],
             avx2: simd_available(),
+            ramp_low: scene.transfer.visible_range().map_or(f32::INFINITY, |(low, _)| low as f32),
         }
     }
 
@@ -121,6 +125,23 @@ impl<'a> RayCaster<'a> {
     }
 
     fn composite(&self, ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3] {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU reports AVX2.
+            return unsafe { self.composite_avx2(ray, distance, cells) };
+        }
+        self.composite_with::<false>(ray, distance, cells)
+    }
+
+    /// The whole march compiled for AVX2, so that the vector group tests inline into it.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn composite_avx2(&self, ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3] {
+        self.composite_with::<true>(ray, distance, cells)
+    }
+
+    #[inline(always)]
+    fn composite_with<const SIMD: bool>(&self, ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3] {
         let v = self.volume;
         let mut color = [0f32; 3];
         let mut alpha = 0f32;
@@ -134,19 +155,19 @@ impl<'a> RayCaster<'a> {
                 t = v.skip_past(first.voxel, reach, t, ray);
                 continue;
             }
-            // First the group's visible samples and their colours, which depend on nothing but
-            // their positions (so their memory and arithmetic latencies overlap), then the
-            // compositing, which depends on every sample before: one loop of each halved the
-            // time of a 2σ frame against one loop doing both.
-            let mut visible = self.group_mask(ray, t, Group::Visible(cells));
+            // First the group's visible samples (eight in one vector where two or more are
+            // visible) and their colours, then the compositing, in order.
+            let visible = self.group_mask::<SIMD>(ray, t, Group::Visible(cells));
+            let values = self.group_values::<SIMD>(ray, t, visible);
             let mut mapped = [[0f32; 4]; GROUP];
             let mut count = 0;
-            while visible != 0 {
-                let index = visible.trailing_zeros();
-                visible &= visible - 1;
-                let (position, cell) = v.locate(ray.at(t + index as f32 * ray.step));
-                let value = v.sample(position, &cell);
-                if !value.is_nan() {
+            let mut remaining = visible;
+            while remaining != 0 {
+                let index = remaining.trailing_zeros() as usize;
+                remaining &= remaining - 1;
+                let value = values[index];
+                // At or below the ramp's start the opacity is zero (NaN: a blank).
+                if value > self.ramp_low {
                     // The table's opacity is already corrected for the step.
                     mapped[count] = self.transfer(value);
                     count += 1;
@@ -177,6 +198,22 @@ impl<'a> RayCaster<'a> {
     // MIP frames need no block jumps: a jump past one block (all a block's maximum allows)
     // costs more than the group test that passes over two.
     fn mip(&self, ray: &Ray, cells: &CellKeys, transparent_up_to: f32) -> [f32; 3] {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU reports AVX2.
+            return unsafe { self.mip_avx2(ray, cells, transparent_up_to) };
+        }
+        self.mip_with::<false>(ray, cells, transparent_up_to)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn mip_avx2(&self, ray: &Ray, cells: &CellKeys, transparent_up_to: f32) -> [f32; 3] {
+        self.mip_with::<true>(ray, cells, transparent_up_to)
+    }
+
+    #[inline(always)]
+    fn mip_with<const SIMD: bool>(&self, ray: &Ray, cells: &CellKeys, transparent_up_to: f32) -> [f32; 3] {
         let v = self.volume;
         let mut maximum = f32::NEG_INFINITY;
         let mut found = false;
@@ -185,7 +222,7 @@ impl<'a> RayCaster<'a> {
         let mut needed = transparent_up_to;
         let mut t = ray.start;
         while t <= ray.leave {
-            let mut candidates = self.group_mask(ray, t, Group::Above(cells, floor_key(needed)));
+            let mut candidates = self.group_mask::<SIMD>(ray, t, Group::Above(cells, floor_key(needed)));
             while candidates != 0 {
                 let index = candidates.trailing_zeros();
                 candidates &= candidates - 1;
@@ -207,13 +244,47 @@ impl<'a> RayCaster<'a> {
         [a * r + (1.0 - a) * bg[0], a * g + (1.0 - a) * bg[1], a * b + (1.0 - a) * bg[2]]
     }
 
+    /// The samples of a group at the bits of `mask` (others unspecified), with the NaN rule:
+    /// in AVX2 gathers where two or more are wanted, else one by one; the same arithmetic in
+    /// the same order either way, so the same values.
+    #[inline(always)]
+    fn group_values<const SIMD: bool>(&self, ray: &Ray, t: f32, mask: u32) -> [f32; GROUP] {
+        let v = self.volume;
+        let mut values = [f32::NAN; GROUP];
+        #[cfg(target_arch = "x86_64")]
+        if SIMD && v.values.len() < i32::MAX as usize && mask.count_ones() >= 2 {
+            // SAFETY: SIMD is true only under `composite_avx2`; indices fit in i32.
+            values = unsafe { avx2::group_values(v, ray, t, mask) };
+            let mut blanks = mask;
+            while blanks != 0 {
+                let index = blanks.trailing_zeros() as usize;
+                blanks &= blanks - 1;
+                if values[index].is_nan() {
+                    // A NaN or infinite corner: the rule corner by corner.
+                    let (position, cell) = v.locate(ray.at(t + index as f32 * ray.step));
+                    values[index] = v.sample(position, &cell);
+                }
+            }
+            return values;
+        }
+        let mut remaining = mask;
+        while remaining != 0 {
+            let index = remaining.trailing_zeros() as usize;
+            remaining &= remaining - 1;
+            let (position, cell) = v.locate(ray.at(t + index as f32 * ray.step));
+            values[index] = v.sample(position, &cell);
+        }
+        values
+    }
+
     /// Which of the [`GROUP`] samples from `t` on (bit `i`: the sample at `t + i · step`) are
     /// on the ray and pass `group`'s test: eight cell lookups in one AVX2 gather where the CPU
     /// has it, else one by one, with the same arithmetic (so the same bits) either way.
-    fn group_mask(&self, ray: &Ray, t: f32, group: Group) -> u32 {
+    #[inline(always)]
+    fn group_mask<const SIMD: bool>(&self, ray: &Ray, t: f32, group: Group) -> u32 {
         #[cfg(target_arch = "x86_64")]
-        if self.avx2 {
-            // SAFETY: `avx2` is set only where the CPU reports AVX2.
+        if SIMD {
+            // SAFETY: SIMD is true only under `composite_avx2` and `mip_avx2`.
             return unsafe { avx2::group_mask(self.volume, ray, t, &group) };
         }
         let mut mask = 0;
@@ -393,6 +464,7 @@ mod avx2 {
 
     /// [`super::RayCaster::group_mask`] in AVX2: the same products and sums in the same order
     /// (no fused multiply-add), the same clamp and truncation.
+    #[inline]
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn group_mask(volume: &Prepared, ray: &Ray, t: f32, group: &Group) -> u32 {
         let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
@@ -440,7 +512,87 @@ mod avx2 {
         passes & on_ray & ((1 << GROUP) - 1)
     }
 
+    /// [`super::RayCaster::group_values`]: the fast interpolation of `Prepared::sample` in
+    /// eight lanes, gathering only the lanes of `mask`; a lane with a NaN or infinite corner
+    /// comes out NaN or infinite, as there, for the caller's corner-by-corner rule.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn group_values(volume: &Prepared, ray: &Ray, t: f32, mask: u32) -> [f32; GROUP] {
+        let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        let t_i = _mm256_add_ps(_mm256_set1_ps(t), _mm256_mul_ps(lanes, _mm256_set1_ps(ray.step)));
+        let [nx, ny, nz] = volume.dims.map(|n| n as i32);
+        let mut position = [_mm256_setzero_ps(); 3];
+        let mut voxel = [_mm256_setzero_si256(); 3];
+        let mut weight = [_mm256_setzero_ps(); 3];
+        for axis in 0..3 {
+            let p = _mm256_add_ps(
+                _mm256_set1_ps(ray.origin[axis]),
+                _mm256_mul_ps(t_i, _mm256_set1_ps(ray.direction[axis])),
+            );
+            position[axis] =
+                _mm256_min_ps(_mm256_max_ps(p, _mm256_setzero_ps()), _mm256_set1_ps(volume.last[axis]));
+            voxel[axis] = _mm256_cvttps_epi32(position[axis]);
+            weight[axis] = _mm256_sub_ps(position[axis], _mm256_cvtepi32_ps(voxel[axis]));
+        }
+        let [x, y, z] = voxel;
+        let base = _mm256_add_epi32(
+            _mm256_mullo_epi32(
+                _mm256_add_epi32(_mm256_mullo_epi32(z, _mm256_set1_epi32(ny)), y),
+                _mm256_set1_epi32(nx),
+            ),
+            x,
+        );
+        // Macros, not closures: a closure would not inherit this function's target feature,
+        // and its intrinsics would become calls.
+        // The next corner along an axis, or the same one at the far face.
+        macro_rules! step_to {
+            ($coordinate:expr, $extent:expr, $stride:expr) => {
+                _mm256_and_si256(
+                    _mm256_cmpgt_epi32(_mm256_set1_epi32($extent - 1), $coordinate),
+                    _mm256_set1_epi32($stride),
+                )
+            };
+        }
+        let dx = step_to!(x, nx, 1);
+        let dy = step_to!(y, ny, nx);
+        let dz = step_to!(z, nz, nx * ny);
+        let bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+        let wanted = _mm256_cmpgt_epi32(
+            _mm256_and_si256(_mm256_set1_epi32(mask as i32), bits),
+            _mm256_setzero_si256(),
+        );
+        let source = volume.values.as_ptr();
+        // SAFETY (each gather): every lane's index is a corner of a clamped cell, inside
+        // `values`; lanes outside `mask` are not read.
+        macro_rules! at {
+            ($offset:expr) => {
+                _mm256_mask_i32gather_ps::<4>(
+                    _mm256_setzero_ps(),
+                    source,
+                    _mm256_add_epi32(base, $offset),
+                    _mm256_castsi256_ps(wanted),
+                )
+            };
+        }
+        macro_rules! lerp {
+            ($a:expr, $b:expr, $w:expr) => {{
+                let (a, b) = ($a, $b);
+                _mm256_add_ps(a, _mm256_mul_ps($w, _mm256_sub_ps(b, a)))
+            }};
+        }
+        let dxy = _mm256_add_epi32(dx, dy);
+        let c00 = lerp!(at!(_mm256_setzero_si256()), at!(dx), weight[0]);
+        let c10 = lerp!(at!(dy), at!(dxy), weight[0]);
+        let c01 = lerp!(at!(dz), at!(_mm256_add_epi32(dz, dx)), weight[0]);
+        let c11 = lerp!(at!(_mm256_add_epi32(dz, dy)), at!(_mm256_add_epi32(dz, dxy)), weight[0]);
+        let value = lerp!(lerp!(c00, c10, weight[1]), lerp!(c01, c11, weight[1]), weight[2]);
+        let mut out = [0f32; GROUP];
+        _mm256_storeu_ps(out.as_mut_ptr(), value);
+        out
+    }
+
     /// The voxel coordinate along one axis of the samples at `t_i`.
+    #[inline]
     #[target_feature(enable = "avx2")]
     unsafe fn voxel_axis(origin: f32, direction: f32, last: f32, t_i: __m256) -> __m256i {
         let p = _mm256_add_ps(_mm256_set1_ps(origin), _mm256_mul_ps(t_i, _mm256_set1_ps(direction)));
@@ -450,6 +602,7 @@ mod avx2 {
     }
 
     /// `((z >> shift) · gy + (y >> shift)) · gx + (x >> shift)` per lane.
+    #[inline]
     #[target_feature(enable = "avx2")]
     unsafe fn brick_index(x: __m256i, y: __m256i, z: __m256i, shift: i32, gx: usize, gy: usize) -> __m256i {
         let count = _mm_cvtsi32_si128(shift);
