@@ -178,6 +178,17 @@ impl Camera {
     /// The ray through the centre of pixel `(column, row)` of a `width × height` frame (row 0 at
     /// the top): origin and unit direction, in world coordinates.
     pub fn ray(&self, column: f64, row: f64, width: u32, height: u32) -> (DVec3, DVec3) {
+        self.ray_with(column, row, width, height, self.half_tan())
+    }
+
+    /// `tan(view_angle / 2)`, which [`Camera::ray_with`] takes so that a frame's millions of
+    /// rays compute it once.
+    pub fn half_tan(&self) -> f64 {
+        (0.5 * self.view_angle).tan()
+    }
+
+    /// [`Camera::ray`] with [`Camera::half_tan`] given.
+    pub fn ray_with(&self, column: f64, row: f64, width: u32, height: u32, half: f64) -> (DVec3, DVec3) {
         let aspect = width as f64 / height as f64;
         let ndc_x = 2.0 * (column + 0.5) / width as f64 - 1.0;
         let ndc_y = 1.0 - 2.0 * (row + 0.5) / height as f64;
@@ -185,7 +196,6 @@ impl Camera {
             let offset = self.parallel_scale * (ndc_y * self.up + ndc_x * aspect * self.right);
             (self.position + offset, self.forward)
         } else {
-            let half = (0.5 * self.view_angle).tan();
             let direction = self.forward + half * (ndc_y * self.up + ndc_x * aspect * self.right);
             (self.position, direction.normalize())
         }

@@ -468,7 +468,7 @@ pub fn run(options: Options) -> Result<()> {
                 && (r.knob != "step" || r.step == 1.0)
         }) {
             println!(
-                "  {:<14} {:<14} {:>4}×{:<4} step {:<4}: VTK {:>7.0} ms ({:.1} dB), ours {:>6.0} ms ({:.1} dB): {:>5.1}× faster",
+                "  {:<14} {:<14} {:>4}×{:<4} step {:<4}: VTK {:>7.0} ms ({:.1} dB), {:<5} {:>6.0} ms ({:.1} dB): {:>5.1}× faster",
                 vtk.dataset,
                 vtk.scene,
                 vtk.width,
@@ -476,6 +476,7 @@ pub fn run(options: Options) -> Result<()> {
                 ours.step,
                 vtk.render_ms,
                 vtk.psnr_db,
+                ours.renderer.split(' ').next().unwrap_or(""),
                 ours.render_ms + ours.readback_ms,
                 ours.psnr_db,
                 vtk.render_ms / (ours.render_ms + ours.readback_ms)

@@ -1,7 +1,8 @@
 //! `cvol bench sharing`: whether a small still waits for other sessions' large ones. One host
 //! (`cvol serve` by default) serves a synthetic cube; while 0, 1 and 4 other sessions each
 //! keep a large still being drawn, one session asks for small stills and times each reply; then
-//! the same session's large frame is replaced by a small request, which times the cancellation.
+//! the same session's large frame is replaced by a small request, which times the cancellation;
+//! last, progressive stills of new views: when the preview and the final frame arrive.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -40,6 +41,8 @@ const SMALL: (u32, u32) = (256, 256);
 const LARGE: (u32, u32) = (2048, 2048);
 const LARGE_STEP: f64 = 0.1;
 const OTHERS: [usize; 3] = [0, 1, 4];
+/// The progressive still: the issue's scene (1024², 3σ, step 1).
+const PROGRESSIVE: (u32, u32) = (1024, 1024);
 
 /// A three-quarter view, opacity ramp from 3σ (a noise-threshold scene).
 fn request(id: u64, size: (u32, u32), step: f64, description: &Value) -> Value {
@@ -70,11 +73,17 @@ fn session(url: &str, file: &str) -> Result<(Client, Value)> {
 
 /// Milliseconds from sending `request` to its Image.
 fn timed(client: &mut Client, request: &Value) -> Result<f64> {
+    Ok(timed_with_render(client, request)?.0)
+}
+
+/// [`timed`], and the reply's own render time.
+fn timed_with_render(client: &mut Client, request: &Value) -> Result<(f64, f64)> {
     let started = Instant::now();
     client.send(request)?;
     let frame = client.expect("Image")?;
     ensure!(frame.json["request_id"] == request["request_id"], "an Image of another request");
-    Ok(started.elapsed().as_secs_f64() * 1e3)
+    let render = frame.json["timings"]["render_ms"].as_f64().unwrap_or(f64::NAN);
+    Ok((started.elapsed().as_secs_f64() * 1e3, render))
 }
 
 /// A session that keeps a large still being drawn until `stop`; returns its frame times.
@@ -124,17 +133,23 @@ pub fn run(options: Options) -> Result<()> {
             .collect();
         // The other sessions' frames under way before the first small still.
         std::thread::sleep(Duration::from_millis(if others > 0 { 800 } else { 0 }));
-        let mut times = Vec::new();
+        let (mut times, mut renders) = (Vec::new(), Vec::new());
         for _ in 0..options.repeat {
             id += 1;
-            times.push(timed(&mut probe, &request(id, SMALL, 0.5, &description))?);
+            let (reply, render) = timed_with_render(&mut probe, &request(id, SMALL, 0.5, &description))?;
+            times.push(reply);
+            renders.push(render);
         }
         stop.store(true, Ordering::SeqCst);
         for thread in busy {
             thread.join().map_err(|_| anyhow!("a busy session panicked"))??;
         }
         let small_ms = median(&mut times);
-        println!("  {others} large stills drawing in other sessions: small still {small_ms:.0} ms (median of {})", options.repeat);
+        println!(
+            "  {others} large stills drawing in other sessions: small still {small_ms:.0} ms (median of {}; its render {:.0} ms)",
+            options.repeat,
+            median(&mut renders)
+        );
         rows.push((others, small_ms));
     }
     // Cancellation: a large frame of this session replaced by a small request mid-frame.
@@ -147,6 +162,34 @@ pub fn run(options: Options) -> Result<()> {
         replaced.push(timed(&mut probe, &request(id, SMALL, 0.5, &description))?);
     }
     let replaced_ms = median(&mut replaced);
+    // Progressive stills of new views: the preview's and the final frame's reply times.
+    let (mut previews, mut finals, mut plain) = (Vec::new(), Vec::new(), Vec::new());
+    for turn in 0..options.repeat.min(5) {
+        id += 1;
+        let mut still = request(id, PROGRESSIVE, 1.0, &description);
+        // A new view each time: the camera moved a little (the level stays prepared).
+        still["camera"]["view_angle"] = json!(30.0 + turn as f64 * 0.1);
+        plain.push(timed(&mut probe, &still)?);
+        id += 1;
+        still["request_id"] = json!(id);
+        still["progressive"] = json!(true);
+        let started = Instant::now();
+        probe.send(&still)?;
+        let preview = probe.expect("Image")?;
+        ensure!(preview.json["stage"] == "preview", "no preview first: {}", preview.json);
+        previews.push(started.elapsed().as_secs_f64() * 1e3);
+        let full = probe.expect("Image")?;
+        ensure!(full.json["stage"] == "final", "no final frame: {}", full.json);
+        finals.push(started.elapsed().as_secs_f64() * 1e3);
+    }
+    let (preview_ms, final_ms, plain_ms) = (median(&mut previews), median(&mut finals), median(&mut plain));
+    println!(
+        "  progressive {}×{} still, 3σ ramp, step 1: preview ({}×{}) after {preview_ms:.0} ms, final after {final_ms:.0} ms (the same still not progressive: {plain_ms:.0} ms)",
+        PROGRESSIVE.0,
+        PROGRESSIVE.1,
+        PROGRESSIVE.0.div_ceil(2),
+        PROGRESSIVE.1.div_ceil(2)
+    );
     let alone_ms = rows[0].1;
     println!(
         "  a large frame replaced mid-frame by a small request: reply in {replaced_ms:.0} ms, \
@@ -162,6 +205,9 @@ pub fn run(options: Options) -> Result<()> {
         csv.push_str(&format!("{others},{ms:.1},{:.2}\n", ms / alone_ms));
     }
     csv.push_str(&format!("replaced_mid_frame,{replaced_ms:.1},{:.2}\n", replaced_ms / alone_ms));
+    csv.push_str(&format!("progressive_preview_1024,{preview_ms:.1},\n"));
+    csv.push_str(&format!("progressive_final_1024,{final_ms:.1},\n"));
+    csv.push_str(&format!("plain_1024,{plain_ms:.1},\n"));
     let path = options.out_dir.join("sharing.csv");
     std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
     chart(&options.out_dir.join("sharing.svg"), &rows, large_alone)?;

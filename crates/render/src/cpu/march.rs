@@ -56,6 +56,7 @@ pub(super) struct RayCaster<'a> {
     /// Where the opacity ramp starts (−∞ when the first point is visible): a sample at or below
     /// it is transparent.
     ramp_low: f32,
+    half_tan: f64,
 }
 
 impl<'a> RayCaster<'a> {
@@ -90,6 +91,7 @@ impl<'a> RayCaster<'a> {
             background: [bg.x as f32, bg.y as f32, bg.z as f32],
             avx2: simd_available(),
             ramp_low: scene.transfer.visible_range().map_or(f32::INFINITY, |(low, _)| low as f32),
+            half_tan: scene.camera.half_tan(),
         }
     }
 
@@ -97,7 +99,7 @@ impl<'a> RayCaster<'a> {
     pub(super) fn pixel(&self, column: u32, row: u32) -> [u8; 4] {
         let scene = self.scene;
         let (origin, direction) =
-            scene.camera.ray(column as f64, row as f64, scene.width, scene.height);
+            scene.camera.ray_with(column as f64, row as f64, scene.width, scene.height, self.half_tan);
         let color = match intersect(origin, direction, self.low, self.high) {
             None => self.background,
             Some((enter, leave)) => {

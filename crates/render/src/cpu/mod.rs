@@ -30,9 +30,14 @@ pub use schedule::Cancel;
 use schedule::{Scheduler, Stopped};
 
 /// Edge of a tile in pixels: the piece of a frame between two looks at its cancel flag and the
-/// unit in which frames take turns. 32² tiles cost nothing measurable against a whole-frame
-/// piece (see docs/benchmarks.md) and keep a cancelled frame's last piece under a millisecond.
+/// unit in which frames take turns. 32² tiles cost nothing measurable against 256² ones (see
+/// docs/benchmarks.md) and keep a cancelled frame's last piece under a millisecond.
+/// `CVOL_CPU_TILE` overrides it, to measure that.
 pub const TILE: u32 = 32;
+
+fn tile_edge() -> u32 {
+    std::env::var("CVOL_CPU_TILE").ok().and_then(|v| v.parse().ok()).filter(|&t| t > 0).unwrap_or(TILE)
+}
 
 /// One level's voxels over a box, with what skipping reads.
 pub(crate) struct Prepared {
@@ -250,7 +255,8 @@ impl CpuRenderer {
         };
         let transparent_up_to =
             scene.transfer.visible_range().map_or(f32::INFINITY, |(low, _)| low as f32);
-        let (columns, rows) = (scene.width.div_ceil(TILE), scene.height.div_ceil(TILE));
+        let tile_edge = tile_edge();
+        let (columns, rows) = (scene.width.div_ceil(tile_edge), scene.height.div_ceil(tile_edge));
         let tiles = (columns * rows) as usize;
         let shared = (Arc::new(scene.clone()), Arc::clone(prepared), lut, composite);
         let work = Box::new(move |tile: usize| {
@@ -263,8 +269,8 @@ impl CpuRenderer {
                 },
             };
             let caster = RayCaster::new(scene, prepared, skipping, lut, step);
-            let (x0, y0) = ((tile as u32 % columns) * TILE, (tile as u32 / columns) * TILE);
-            let (x1, y1) = ((x0 + TILE).min(scene.width), (y0 + TILE).min(scene.height));
+            let (x0, y0) = ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
+            let (x1, y1) = ((x0 + tile_edge).min(scene.width), (y0 + tile_edge).min(scene.height));
             let mut bytes = Vec::with_capacity(((x1 - x0) * (y1 - y0) * 4) as usize);
             for row in y0..y1 {
                 for column in x0..x1 {
@@ -280,8 +286,8 @@ impl CpuRenderer {
         let width = scene.width as usize;
         let mut rgba = vec![0u8; width * scene.height as usize * 4];
         for (tile, piece) in pieces.iter().enumerate() {
-            let (x0, y0) = ((tile as u32 % columns) * TILE, (tile as u32 / columns) * TILE);
-            let tile_width = ((x0 + TILE).min(scene.width) - x0) as usize * 4;
+            let (x0, y0) = ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
+            let tile_width = ((x0 + tile_edge).min(scene.width) - x0) as usize * 4;
             for (line, row) in piece.chunks_exact(tile_width).zip(y0 as usize..) {
                 rgba[(row * width + x0 as usize) * 4..][..tile_width].copy_from_slice(line);
             }

@@ -1,14 +1,17 @@
 //! The CPU renderer's threads and how frames share them. A frame is split into tiles; the
-//! threads take one tile at a time from the frames waiting, in turn (round-robin), so a small
-//! frame is never queued behind a large one — with `n` frames drawing, each gets about `1/n` of
-//! the machine whatever their sizes — and a cancelled frame stops within one tile (well under a
-//! millisecond at 32² pixels on this machine's scenes).
+//! threads take one tile at a time, always from the frame that has had the least drawing time
+//! (a frame arriving starts level with the least served one, as in a fair-share scheduler), so
+//! a small frame is never queued behind a large one — with `n` frames drawing, each gets about
+//! `1/n` of the machine whatever their sizes or their tiles' costs — and a cancelled frame
+//! stops within one tile (well under a millisecond at 32² pixels on this machine's scenes).
+//! Taking tiles in plain turn was not fair: a large frame's tiles at a fine step cost several
+//! times a small frame's, and a small still beside one took 5× its own time instead of 2×.
 
 use std::collections::VecDeque;
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// A flag a caller sets to stop a frame in progress; the frame then ends with
 /// [`crate::RenderError::Cancelled`] and none of its pixels are used.
@@ -42,6 +45,8 @@ type Work = dyn Fn(usize) -> Vec<u8> + Send + Sync;
 
 struct Job {
     tiles: usize,
+    /// Drawing time this frame has had, in nanoseconds (from the level it started at).
+    spent: AtomicU64,
     work: Box<Work>,
     cancel: Cancel,
     progress: Mutex<Progress>,
@@ -100,7 +105,9 @@ impl Scheduler {
     fn serve(&self) {
         loop {
             let (job, tile) = self.next_tile();
+            let started = Instant::now();
             let drawn = catch_unwind(AssertUnwindSafe(|| (job.work)(tile)));
+            job.spent.fetch_add(started.elapsed().as_nanos() as u64, Ordering::Relaxed);
             let mut progress = lock(&job.progress);
             match drawn {
                 Ok(bytes) => progress.results[tile] = Some(bytes),
@@ -121,27 +128,30 @@ impl Scheduler {
         }
     }
 
-    /// The next tile of the frame whose turn it is; a frame with tiles left goes to the back.
+    /// The next tile of the frame that has had the least drawing time; frames done or
+    /// cancelled leave the queue.
     fn next_tile(&self) -> (Arc<Job>, usize) {
         let mut queue = lock(&self.queue);
         loop {
-            let Some(job) = queue.pop_front() else {
+            queue.retain(|job| {
+                let mut progress = lock(&job.progress);
+                if job.cancel.is_cancelled() || progress.taken == job.tiles {
+                    job.abandon(&mut progress);
+                    false
+                } else {
+                    true
+                }
+            });
+            let Some(index) = (0..queue.len()).min_by_key(|&i| queue[i].spent.load(Ordering::Relaxed))
+            else {
                 queue = self.work_ready.wait(queue).unwrap_or_else(|p| p.into_inner());
                 continue;
             };
+            let job = Arc::clone(&queue[index]);
             let mut progress = lock(&job.progress);
-            if job.cancel.is_cancelled() || progress.taken == job.tiles {
-                job.abandon(&mut progress);
-                continue;
-            }
             let tile = progress.taken;
             progress.taken += 1;
-            let more = progress.taken < job.tiles;
-            drop(progress);
-            if more {
-                queue.push_back(Arc::clone(&job));
-            }
-            return (job, tile);
+            return (Arc::clone(&job), tile);
         }
     }
 
@@ -154,6 +164,7 @@ impl Scheduler {
     ) -> Result<Vec<Vec<u8>>, Stopped> {
         let job = Arc::new(Job {
             tiles,
+            spent: AtomicU64::new(0),
             work,
             cancel: cancel.clone(),
             progress: Mutex::new(Progress {
@@ -165,7 +176,13 @@ impl Scheduler {
             finished: Condvar::new(),
         });
         if tiles > 0 {
-            lock(&self.queue).push_back(Arc::clone(&job));
+            let mut queue = lock(&self.queue);
+            // Level with the least served frame: neither ahead of those drawing nor owed the
+            // time they had before it came.
+            let level = queue.iter().map(|j| j.spent.load(Ordering::Relaxed)).min().unwrap_or(0);
+            job.spent.store(level, Ordering::Relaxed);
+            queue.push_back(Arc::clone(&job));
+            drop(queue);
             self.work_ready.notify_all();
         }
         let mut progress = lock(&job.progress);
