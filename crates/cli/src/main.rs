@@ -139,7 +139,13 @@ fn run(cli: Cli) -> Result<()> {
             config.worker_threads = threads;
             config.renderer = renderer;
             config.limits.max_frame_samples = max_frame_samples;
-            serve(dir, host, port, config, memory_mb.map(|mib| mib << 20).or_else(cgroup_memory_limit))
+            serve(
+                dir,
+                host,
+                port,
+                config,
+                memory_mb.map(|mib| mib << 20).or_else(cgroup_memory_limit),
+            )
         }
         Command::Bench { what } => bench::run(what),
     }

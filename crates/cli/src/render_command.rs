@@ -3,7 +3,9 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use render::{choose_level, Cancel, ImageFormat, ImageRequest, LevelVolume, Renderer, RendererChoice};
+use render::{
+    choose_level, Cancel, ImageFormat, ImageRequest, LevelVolume, Renderer, RendererChoice,
+};
 
 /// A request that shows the whole cube from a three-quarter view, with a transfer function
 /// from its statistics: transparent up to mean + 1.5 σ, then blue to white, opaque towards the

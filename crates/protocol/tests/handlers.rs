@@ -193,9 +193,14 @@ fn cubes_with_more_channels_than_a_texture_holds_render() {
         .flat_map(|shape| renderers.iter().map(move |&r| (shape, r)))
     {
         let mut harness = Harness::with_renderer(shape, renderer);
-        let frames = harness.reply(json!({"type": "FileSelect", "file": "cube.fits", "request_id": 1}));
+        let frames =
+            harness.reply(json!({"type": "FileSelect", "file": "cube.fits", "request_id": 1}));
         assert_eq!(frames[0].0["type"], "BigFileDimensions", "{shape}: {}", frames[0].0);
-        let centre = [(shape.x as f64 - 1.0) / 2.0, (shape.y as f64 - 1.0) / 2.0, (shape.z as f64 - 1.0) / 2.0];
+        let centre = [
+            (shape.x as f64 - 1.0) / 2.0,
+            (shape.y as f64 - 1.0) / 2.0,
+            (shape.z as f64 - 1.0) / 2.0,
+        ];
         let frames = harness.reply(json!({
             "type": "Image", "request_id": 2, "width": 64, "height": 96, "format": "png",
             "camera": {"position": [centre[0] + 3.0 * shape.z as f64, centre[1], centre[2]],

@@ -28,12 +28,12 @@ pub mod request;
 pub mod transfer;
 pub mod volume;
 
-pub use error::{RenderError, Result};
 pub use cpu::{Cancel, CpuRenderer};
-pub use renderer::{Renderer, RendererChoice};
+pub use error::{RenderError, Result};
 pub use gpu::{GpuRenderer, Timings};
 pub use lod::choose_level;
 pub use reference::{psnr, Frame};
+pub use renderer::{Renderer, RendererChoice};
 pub use request::{Camera, ImageFormat, ImageRequest, RenderMode, Scene};
 pub use transfer::TransferFunction;
 pub use volume::LevelVolume;

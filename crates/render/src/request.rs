@@ -188,7 +188,14 @@ impl Camera {
     }
 
     /// [`Camera::ray`] with [`Camera::half_tan`] given.
-    pub fn ray_with(&self, column: f64, row: f64, width: u32, height: u32, half: f64) -> (DVec3, DVec3) {
+    pub fn ray_with(
+        &self,
+        column: f64,
+        row: f64,
+        width: u32,
+        height: u32,
+        half: f64,
+    ) -> (DVec3, DVec3) {
         let aspect = width as f64 / height as f64;
         let ndc_x = 2.0 * (column + 0.5) / width as f64 - 1.0;
         let ndc_y = 1.0 - 2.0 * (row + 0.5) / height as f64;

@@ -36,7 +36,10 @@ fn cpu_frames_match_the_reference_within_40_db() {
                     if quality < 40.0 {
                         save_failure(&what, &frame, &expected);
                     }
-                    assert!(quality >= 40.0, "{what}: {quality:.1} dB (images in target/test-output)");
+                    assert!(
+                        quality >= 40.0,
+                        "{what}: {quality:.1} dB (images in target/test-output)"
+                    );
                     let shown = |f: &render::Frame| {
                         f.rgba.chunks(4).filter(|p| p[..3] != f.rgba[..3]).count() * 100
                             >= f.rgba.len() / 4
@@ -56,9 +59,14 @@ fn thresholds_in_the_noise_match_the_reference() {
     let cpu = cpu();
     let (_, values) = volumes().remove(2);
     let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
-    for (mode, threshold) in
-        [("composite", -0.5), ("composite", 0.3), ("composite", 0.8), ("composite", 6.0), ("mip", 0.3), ("mip", 6.0)]
-    {
+    for (mode, threshold) in [
+        ("composite", -0.5),
+        ("composite", 0.3),
+        ("composite", 0.8),
+        ("composite", 6.0),
+        ("mip", 0.3),
+        ("mip", 6.0),
+    ] {
         let scene = with_threshold(mode, threshold, 160, 128);
         let expected = reference(&scene, &volume, 0.05);
         let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();

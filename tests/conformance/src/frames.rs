@@ -73,7 +73,10 @@ pub(crate) fn check_fair_and_cancelled(host: &Target) -> Result<()> {
         reply.json["request_id"]
     );
     let bound = alone * 2 + Duration::from_millis(100) + Duration::from_millis(400);
-    ensure!(replaced <= bound, "A's next frame took {replaced:?} (alone {alone:?}, bound {bound:?})");
+    ensure!(
+        replaced <= bound,
+        "A's next frame took {replaced:?} (alone {alone:?}, bound {bound:?})"
+    );
     // Nothing of the large frame follows.
     a.send(&json!({"type": "FileList", "request_id": 102}))?;
     let next = a.receive()?.json;

@@ -8,8 +8,8 @@
 //! the tests links this crate.
 
 mod deflate;
-mod frames;
 pub mod faults;
+mod frames;
 mod host;
 
 pub use client::{resident_bytes, Client, Frame, HostProcess};

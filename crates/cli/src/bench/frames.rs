@@ -9,7 +9,9 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use ndarray::Array3;
-use render::{Cancel, Frame, ImageFormat, ImageRequest, LevelVolume, Renderer, RendererChoice, Scene};
+use render::{
+    Cancel, Frame, ImageFormat, ImageRequest, LevelVolume, Renderer, RendererChoice, Scene,
+};
 
 use crate::bench::codec_rates::noise_sigma;
 

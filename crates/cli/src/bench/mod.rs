@@ -118,17 +118,23 @@ pub fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Codec { files, out_dir, repeat, bricks } => {
             crate::bench::codec_rates::run(&files, &out_dir, repeat, bricks)
         }
-        BenchCommand::Render { files, out_dir, repeat, shape, reference_step, no_vtk, renderers } => {
-            crate::bench::frames::run(crate::bench::frames::Options {
-                files,
-                out_dir,
-                repeat,
-                shape,
-                reference_step,
-                vtk: !no_vtk,
-                renderers,
-            })
-        }
+        BenchCommand::Render {
+            files,
+            out_dir,
+            repeat,
+            shape,
+            reference_step,
+            no_vtk,
+            renderers,
+        } => crate::bench::frames::run(crate::bench::frames::Options {
+            files,
+            out_dir,
+            repeat,
+            shape,
+            reference_step,
+            vtk: !no_vtk,
+            renderers,
+        }),
         BenchCommand::Serve(options) => crate::bench::hosts::run(options),
         BenchCommand::Sharing(options) => crate::bench::sharing::run(options),
         BenchCommand::Memory { host, work_dir, shape, limit_mib, quick } => {

@@ -136,7 +136,8 @@ pub fn run(options: Options) -> Result<()> {
         let (mut times, mut renders) = (Vec::new(), Vec::new());
         for _ in 0..options.repeat {
             id += 1;
-            let (reply, render) = timed_with_render(&mut probe, &request(id, SMALL, 0.5, &description))?;
+            let (reply, render) =
+                timed_with_render(&mut probe, &request(id, SMALL, 0.5, &description))?;
             times.push(reply);
             renders.push(render);
         }
@@ -182,7 +183,8 @@ pub fn run(options: Options) -> Result<()> {
         ensure!(full.json["stage"] == "final", "no final frame: {}", full.json);
         finals.push(started.elapsed().as_secs_f64() * 1e3);
     }
-    let (preview_ms, final_ms, plain_ms) = (median(&mut previews), median(&mut finals), median(&mut plain));
+    let (preview_ms, final_ms, plain_ms) =
+        (median(&mut previews), median(&mut finals), median(&mut plain));
     println!(
         "  progressive {}×{} still, 3σ ramp, step 1: preview ({}×{}) after {preview_ms:.0} ms, final after {final_ms:.0} ms (the same still not progressive: {plain_ms:.0} ms)",
         PROGRESSIVE.0,
@@ -238,7 +240,10 @@ fn chart(path: &std::path::Path, rows: &[(usize, f64)], large_alone: f64) -> Res
         .map_err(|e| anyhow!("{e}"))?;
     let colour = crate::bench::PALETTE[0];
     chart
-        .draw_series(LineSeries::new(rows.iter().map(|r| (r.0 as f64, r.1)), colour.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            rows.iter().map(|r| (r.0 as f64, r.1)),
+            colour.stroke_width(2),
+        ))
         .map_err(|e| anyhow!("{e}"))?;
     chart
         .draw_series(rows.iter().map(|r| Circle::new((r.0 as f64, r.1), 4, colour.filled())))

@@ -30,7 +30,8 @@ impl CellBits {
         let grid = [nx.div_ceil(8), ny.div_ceil(8), nz.div_ceil(8)];
         let mut words = vec![0u64; grid[0] * grid[1] * grid[2] * 8];
         words.par_chunks_mut(8).enumerate().for_each(|(brick, layers)| {
-            let (bx, by, bz) = (brick % grid[0], brick / grid[0] % grid[1], brick / (grid[0] * grid[1]));
+            let (bx, by, bz) =
+                (brick % grid[0], brick / grid[0] % grid[1], brick / (grid[0] * grid[1]));
             for (dz, word) in layers.iter_mut().enumerate() {
                 let z = bz * 8 + dz;
                 if z >= nz {
@@ -77,7 +78,8 @@ impl CellKeys {
         // One key of padding: the vector lookup reads 32 bits at a key.
         let mut keys = vec![0u16; grid[0] * grid[1] * grid[2] * 64 + 1];
         keys.par_chunks_mut(64).enumerate().for_each(|(brick, out)| {
-            let (bx, by, bz) = (brick % grid[0], brick / grid[0] % grid[1], brick / (grid[0] * grid[1]));
+            let (bx, by, bz) =
+                (brick % grid[0], brick / grid[0] % grid[1], brick / (grid[0] * grid[1]));
             for z in bz * 4..(bz * 4 + 4).min(nz) {
                 for y in by * 4..(by * 4 + 4).min(ny) {
                     for x in bx * 4..(bx * 4 + 4).min(nx) {
@@ -138,7 +140,11 @@ where
 
 /// The cells where a sample can have a non-zero opacity under a transfer function whose
 /// opacity is zero outside the open interval `visible` (`None`: nothing is visible).
-pub(super) fn visible_cells(values: &[f32], dims: [usize; 3], visible: Option<(f64, f64)>) -> CellBits {
+pub(super) fn visible_cells(
+    values: &[f32],
+    dims: [usize; 3],
+    visible: Option<(f64, f64)>,
+) -> CellBits {
     CellBits::pack(&visible_flags(values, dims, visible), dims)
 }
 
@@ -211,7 +217,8 @@ mod tests {
 
     #[test]
     fn keys_keep_the_order_of_floats() {
-        let values = [f32::NEG_INFINITY, -3.5, -1e-30, -0.0, 0.0, 1e-30, 2.0, 7.5e12, f32::INFINITY];
+        let values =
+            [f32::NEG_INFINITY, -3.5, -1e-30, -0.0, 0.0, 1e-30, 2.0, 7.5e12, f32::INFINITY];
         for pair in values.windows(2) {
             assert!(key(pair[0]) <= key(pair[1]), "{pair:?}");
         }
@@ -221,8 +228,9 @@ mod tests {
     #[test]
     fn a_cell_bound_is_never_below_its_largest_corner() {
         let dims = [5, 4, 3];
-        let values: Vec<f32> =
-            (0..60).map(|i| if i % 11 == 3 { f32::NAN } else { (i as f32 * 0.37).sin() * 9.0 }).collect();
+        let values: Vec<f32> = (0..60)
+            .map(|i| if i % 11 == 3 { f32::NAN } else { (i as f32 * 0.37).sin() * 9.0 })
+            .collect();
         let bounds = cell_maxima(&values, dims);
         for z in 0..3 {
             for y in 0..4 {

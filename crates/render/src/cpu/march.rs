@@ -98,8 +98,13 @@ impl<'a> RayCaster<'a> {
     /// The colour of pixel `(column, row)`, packed as the frame's RGBA bytes.
     pub(super) fn pixel(&self, column: u32, row: u32) -> [u8; 4] {
         let scene = self.scene;
-        let (origin, direction) =
-            scene.camera.ray_with(column as f64, row as f64, scene.width, scene.height, self.half_tan);
+        let (origin, direction) = scene.camera.ray_with(
+            column as f64,
+            row as f64,
+            scene.width,
+            scene.height,
+            self.half_tan,
+        );
         let color = match intersect(origin, direction, self.low, self.high) {
             None => self.background,
             Some((enter, leave)) => {
@@ -143,7 +148,12 @@ impl<'a> RayCaster<'a> {
     }
 
     #[inline(always)]
-    fn composite_with<const SIMD: bool>(&self, ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3] {
+    fn composite_with<const SIMD: bool>(
+        &self,
+        ray: &Ray,
+        distance: &[u32],
+        cells: &CellBits,
+    ) -> [f32; 3] {
         let v = self.volume;
         let mut color = [0f32; 3];
         let mut alpha = 0f32;
@@ -215,7 +225,12 @@ impl<'a> RayCaster<'a> {
     }
 
     #[inline(always)]
-    fn mip_with<const SIMD: bool>(&self, ray: &Ray, cells: &CellKeys, transparent_up_to: f32) -> [f32; 3] {
+    fn mip_with<const SIMD: bool>(
+        &self,
+        ray: &Ray,
+        cells: &CellKeys,
+        transparent_up_to: f32,
+    ) -> [f32; 3] {
         let v = self.volume;
         let mut maximum = f32::NEG_INFINITY;
         let mut found = false;
@@ -224,7 +239,8 @@ impl<'a> RayCaster<'a> {
         let mut needed = transparent_up_to;
         let mut t = ray.start;
         while t <= ray.leave {
-            let mut candidates = self.group_mask::<SIMD>(ray, t, Group::Above(cells, floor_key(needed)));
+            let mut candidates =
+                self.group_mask::<SIMD>(ray, t, Group::Above(cells, floor_key(needed)));
             while candidates != 0 {
                 let index = candidates.trailing_zeros();
                 candidates &= candidates - 1;
@@ -436,7 +452,9 @@ impl Prepared {
         }
         let offsets = [0, dx, dy, dy + dx, dz, dz + dx, dz + dy, dz + dy + dx];
         // The corner picked at weight 0.5 is the upper one, as in the reference.
-        let nearest = usize::from(w[0] >= 0.5) | usize::from(w[1] >= 0.5) << 1 | usize::from(w[2] >= 0.5) << 2;
+        let nearest = usize::from(w[0] >= 0.5)
+            | usize::from(w[1] >= 0.5) << 1
+            | usize::from(w[2] >= 0.5) << 2;
         if at(offsets[nearest]).is_nan() {
             return f32::NAN;
         }
@@ -471,7 +489,8 @@ mod avx2 {
     pub(super) unsafe fn group_mask(volume: &Prepared, ray: &Ray, t: f32, group: &Group) -> u32 {
         let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
         let t_i = _mm256_add_ps(_mm256_set1_ps(t), _mm256_mul_ps(lanes, _mm256_set1_ps(ray.step)));
-        let on_ray = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(t_i, _mm256_set1_ps(ray.leave))) as u32;
+        let on_ray =
+            _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(t_i, _mm256_set1_ps(ray.leave))) as u32;
         let (x, y, z) = (
             voxel_axis(ray.origin[0], ray.direction[0], volume.last[0], t_i),
             voxel_axis(ray.origin[1], ray.direction[1], volume.last[1], t_i),
@@ -481,15 +500,20 @@ mod avx2 {
             Group::Visible(cells) => {
                 let (words, [gx, gy, _]) = cells.raw();
                 let brick = brick_index(x, y, z, 3, gx, gy);
-                let word64 = _mm256_add_epi32(_mm256_slli_epi32::<3>(brick), _mm256_and_si256(z, _mm256_set1_epi32(7)));
+                let word64 = _mm256_add_epi32(
+                    _mm256_slli_epi32::<3>(brick),
+                    _mm256_and_si256(z, _mm256_set1_epi32(7)),
+                );
                 let bit64 = _mm256_or_si256(
                     _mm256_slli_epi32::<3>(_mm256_and_si256(y, _mm256_set1_epi32(7))),
                     _mm256_and_si256(x, _mm256_set1_epi32(7)),
                 );
-                let word32 = _mm256_add_epi32(_mm256_slli_epi32::<1>(word64), _mm256_srli_epi32::<5>(bit64));
+                let word32 =
+                    _mm256_add_epi32(_mm256_slli_epi32::<1>(word64), _mm256_srli_epi32::<5>(bit64));
                 // SAFETY: clamped voxels give word indices inside `words` (see `CellBits::raw`).
                 let gathered = _mm256_i32gather_epi32::<4>(words.as_ptr() as *const i32, word32);
-                let bit = _mm256_srlv_epi32(gathered, _mm256_and_si256(bit64, _mm256_set1_epi32(31)));
+                let bit =
+                    _mm256_srlv_epi32(gathered, _mm256_and_si256(bit64, _mm256_set1_epi32(31)));
                 _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_slli_epi32::<31>(bit))) as u32
             }
             Group::Above(cells, key) => {
@@ -519,7 +543,12 @@ mod avx2 {
     /// comes out NaN or infinite, as there, for the caller's corner-by-corner rule.
     #[inline]
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn group_values(volume: &Prepared, ray: &Ray, t: f32, mask: u32) -> [f32; GROUP] {
+    pub(super) unsafe fn group_values(
+        volume: &Prepared,
+        ray: &Ray,
+        t: f32,
+        mask: u32,
+    ) -> [f32; GROUP] {
         let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
         let t_i = _mm256_add_ps(_mm256_set1_ps(t), _mm256_mul_ps(lanes, _mm256_set1_ps(ray.step)));
         let [nx, ny, nz] = volume.dims.map(|n| n as i32);
@@ -531,8 +560,10 @@ mod avx2 {
                 _mm256_set1_ps(ray.origin[axis]),
                 _mm256_mul_ps(t_i, _mm256_set1_ps(ray.direction[axis])),
             );
-            position[axis] =
-                _mm256_min_ps(_mm256_max_ps(p, _mm256_setzero_ps()), _mm256_set1_ps(volume.last[axis]));
+            position[axis] = _mm256_min_ps(
+                _mm256_max_ps(p, _mm256_setzero_ps()),
+                _mm256_set1_ps(volume.last[axis]),
+            );
             voxel[axis] = _mm256_cvttps_epi32(position[axis]);
             weight[axis] = _mm256_sub_ps(position[axis], _mm256_cvtepi32_ps(voxel[axis]));
         }
@@ -597,7 +628,8 @@ mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2")]
     unsafe fn voxel_axis(origin: f32, direction: f32, last: f32, t_i: __m256) -> __m256i {
-        let p = _mm256_add_ps(_mm256_set1_ps(origin), _mm256_mul_ps(t_i, _mm256_set1_ps(direction)));
+        let p =
+            _mm256_add_ps(_mm256_set1_ps(origin), _mm256_mul_ps(t_i, _mm256_set1_ps(direction)));
         // `max_ps` returns its second operand for NaN, as `f32::max` returns the number.
         let p = _mm256_min_ps(_mm256_max_ps(p, _mm256_setzero_ps()), _mm256_set1_ps(last));
         _mm256_cvttps_epi32(p)
@@ -606,9 +638,17 @@ mod avx2 {
     /// `((z >> shift) · gy + (y >> shift)) · gx + (x >> shift)` per lane.
     #[inline]
     #[target_feature(enable = "avx2")]
-    unsafe fn brick_index(x: __m256i, y: __m256i, z: __m256i, shift: i32, gx: usize, gy: usize) -> __m256i {
+    unsafe fn brick_index(
+        x: __m256i,
+        y: __m256i,
+        z: __m256i,
+        shift: i32,
+        gx: usize,
+        gy: usize,
+    ) -> __m256i {
         let count = _mm_cvtsi32_si128(shift);
-        let (bx, by, bz) = (_mm256_srl_epi32(x, count), _mm256_srl_epi32(y, count), _mm256_srl_epi32(z, count));
+        let (bx, by, bz) =
+            (_mm256_srl_epi32(x, count), _mm256_srl_epi32(y, count), _mm256_srl_epi32(z, count));
         let row = _mm256_add_epi32(_mm256_mullo_epi32(bz, _mm256_set1_epi32(gy as i32)), by);
         _mm256_add_epi32(_mm256_mullo_epi32(row, _mm256_set1_epi32(gx as i32)), bx)
     }

@@ -36,7 +36,11 @@ use schedule::{Scheduler, Stopped};
 pub const TILE: u32 = 32;
 
 fn tile_edge() -> u32 {
-    std::env::var("CVOL_CPU_TILE").ok().and_then(|v| v.parse().ok()).filter(|&t| t > 0).unwrap_or(TILE)
+    std::env::var("CVOL_CPU_TILE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|&t| t > 0)
+        .unwrap_or(TILE)
 }
 
 /// One level's voxels over a box, with what skipping reads.
@@ -263,13 +267,11 @@ impl CpuRenderer {
             let (scene, prepared, lut, composite) = &shared;
             let skipping = match composite {
                 Some(cells) => Skipping::Composite { distance: &cells.1, cells: &cells.0 },
-                None => Skipping::Mip {
-                    cells: prepared.mip_cells(),
-                    transparent_up_to,
-                },
+                None => Skipping::Mip { cells: prepared.mip_cells(), transparent_up_to },
             };
             let caster = RayCaster::new(scene, prepared, skipping, lut, step);
-            let (x0, y0) = ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
+            let (x0, y0) =
+                ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
             let (x1, y1) = ((x0 + tile_edge).min(scene.width), (y0 + tile_edge).min(scene.height));
             let mut bytes = Vec::with_capacity(((x1 - x0) * (y1 - y0) * 4) as usize);
             for row in y0..y1 {
@@ -286,7 +288,8 @@ impl CpuRenderer {
         let width = scene.width as usize;
         let mut rgba = vec![0u8; width * scene.height as usize * 4];
         for (tile, piece) in pieces.iter().enumerate() {
-            let (x0, y0) = ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
+            let (x0, y0) =
+                ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
             let tile_width = ((x0 + tile_edge).min(scene.width) - x0) as usize * 4;
             for (line, row) in piece.chunks_exact(tile_width).zip(y0 as usize..) {
                 rgba[(row * width + x0 as usize) * 4..][..tile_width].copy_from_slice(line);

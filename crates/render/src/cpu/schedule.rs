@@ -90,8 +90,11 @@ impl Scheduler {
     /// Starts `threads` drawing threads (at least one); they live as long as the process.
     pub(super) fn start(threads: usize) -> Arc<Scheduler> {
         let threads = threads.max(1);
-        let scheduler =
-            Arc::new(Scheduler { queue: Mutex::new(VecDeque::new()), work_ready: Condvar::new(), threads });
+        let scheduler = Arc::new(Scheduler {
+            queue: Mutex::new(VecDeque::new()),
+            work_ready: Condvar::new(),
+            threads,
+        });
         for index in 0..threads {
             let scheduler = Arc::clone(&scheduler);
             std::thread::Builder::new()
@@ -142,7 +145,8 @@ impl Scheduler {
                     true
                 }
             });
-            let Some(index) = (0..queue.len()).min_by_key(|&i| queue[i].spent.load(Ordering::Relaxed))
+            let Some(index) =
+                (0..queue.len()).min_by_key(|&i| queue[i].spent.load(Ordering::Relaxed))
             else {
                 queue = self.work_ready.wait(queue).unwrap_or_else(|p| p.into_inner());
                 continue;

@@ -53,5 +53,6 @@ pub(super) fn pick_adapter() -> Result<wgpu::Adapter> {
 pub fn hardware_adapter() -> Option<String> {
     let adapter = pick_adapter().ok()?;
     let info = adapter.get_info();
-    (info.device_type != wgpu::DeviceType::Cpu).then(|| format!("{} ({:?})", info.name, info.backend))
+    (info.device_type != wgpu::DeviceType::Cpu)
+        .then(|| format!("{} ({:?})", info.name, info.backend))
 }

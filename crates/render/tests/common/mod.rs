@@ -119,4 +119,3 @@ pub fn cameras() -> Vec<(&'static str, serde_json::Value)> {
         ),
     ]
 }
-
