@@ -8,15 +8,20 @@
 //! Both tests are exact: skipping by them changes no pixel.
 //!
 //! Empty-space skipping by 4³ blocks (`gpu::skip`) finds nothing once the threshold is near the
-//! noise: every block then holds a noise peak above it. Cells still do: at a 3σ threshold about
-//! one cell in a hundred has a corner above it.
+//! noise: every block then holds a noise peak above it. Cells still do: at a 3σ threshold 2.7 %
+//! of the cells of the benchmark cube can show, at 2σ 16 %; and of those, half-cells (octants,
+//! see [`CellBits`]) a quarter or less.
 
 use rayon::prelude::*;
 
-/// One bit per cell (1: a sample there can show), in bricks of 8³ cells: a brick is one cache
-/// line (eight words, one per z layer of 8 × 8), so a ray's consecutive samples mostly read the
-/// line the sample before read. Linear bytes, one cell per byte, made the 3σ frame wait on
-/// memory: a ray along z touches a new line at every sample.
+/// One bit per half-cell (1: a sample there can show), in bricks of 8³ half-cells: a brick is
+/// one cache line (eight words, one per z layer of 8 × 8), so a ray's consecutive samples mostly
+/// read the line the sample before read (linear bytes, one cell per byte, made the 3σ frame wait
+/// on memory: a ray along z touches a new line at every sample). A half-cell is an octant of a
+/// cell: a trilinear function on it is trilinear again, with the cell's interpolant at the
+/// octant's corners (corners, edge midpoints, face centres, centre) as its corner values, so it
+/// too lies between them; in a cell with one noise peak above a 2σ ramp usually one or two
+/// octants of eight can show (measured: 4.5× fewer samples to interpolate than by whole cells).
 pub(super) struct CellBits {
     words: Vec<u64>,
     /// Bricks along x, y, z.
@@ -24,22 +29,26 @@ pub(super) struct CellBits {
 }
 
 impl CellBits {
-    /// The bits of `flags` (one byte per cell, x fastest, non-zero for set).
-    fn pack(flags: &[u8], dims: [usize; 3]) -> CellBits {
+    /// One bit per half-cell of a volume of `dims` cells, from each cell's octant byte (x
+    /// fastest; bit `x | y << 1 | z << 2` for the upper half along each axis).
+    fn pack_halves(octants: &[u8], dims: [usize; 3]) -> CellBits {
         let [nx, ny, nz] = dims;
-        let grid = [nx.div_ceil(8), ny.div_ceil(8), nz.div_ceil(8)];
+        let halves = [2 * nx, 2 * ny, 2 * nz];
+        let grid = halves.map(|n| n.div_ceil(8));
         let mut words = vec![0u64; grid[0] * grid[1] * grid[2] * 8];
         words.par_chunks_mut(8).enumerate().for_each(|(brick, layers)| {
             let (bx, by, bz) =
                 (brick % grid[0], brick / grid[0] % grid[1], brick / (grid[0] * grid[1]));
             for (dz, word) in layers.iter_mut().enumerate() {
                 let z = bz * 8 + dz;
-                if z >= nz {
+                if z >= halves[2] {
                     break;
                 }
-                for y in by * 8..(by * 8 + 8).min(ny) {
-                    for x in bx * 8..(bx * 8 + 8).min(nx) {
-                        if flags[(z * ny + y) * nx + x] != 0 {
+                for y in by * 8..(by * 8 + 8).min(halves[1]) {
+                    for x in bx * 8..(bx * 8 + 8).min(halves[0]) {
+                        let cell = ((z >> 1) * ny + (y >> 1)) * nx + (x >> 1);
+                        let octant = (x & 1) | (y & 1) << 1 | (z & 1) << 2;
+                        if octants[cell] >> octant & 1 == 1 {
                             *word |= 1 << ((y & 7) << 3 | (x & 7));
                         }
                     }
@@ -49,10 +58,10 @@ impl CellBits {
         CellBits { words, grid }
     }
 
-    /// The bit of the cell whose first corner is `voxel` (`[x, y, z]`).
+    /// The bit of the half-cell `half` (`[x, y, z]`, twice the position's integer part).
     #[inline(always)]
-    pub(super) fn get(&self, voxel: [usize; 3]) -> bool {
-        let [x, y, z] = voxel;
+    pub(super) fn get(&self, half: [usize; 3]) -> bool {
+        let [x, y, z] = half;
         let brick = ((z >> 3) * self.grid[1] + (y >> 3)) * self.grid[0] + (x >> 3);
         self.words[brick * 8 + (z & 7)] >> ((y & 7) << 3 | (x & 7)) & 1 == 1
     }
@@ -145,7 +154,97 @@ pub(super) fn visible_cells(
     dims: [usize; 3],
     visible: Option<(f64, f64)>,
 ) -> CellBits {
-    CellBits::pack(&visible_flags(values, dims, visible), dims)
+    let flags = visible_flags(values, dims, visible);
+    let octants = match visible {
+        Some(range) => visible_octants(values, dims, &flags, range),
+        None => vec![0; flags.len()],
+    };
+    CellBits::pack_halves(&octants, dims)
+}
+
+/// The octant bits (see [`CellBits`]) of every cell `flags` marks, one z plane per task.
+fn visible_octants(
+    values: &[f32],
+    dims: [usize; 3],
+    flags: &[u8],
+    (low, high): (f64, f64),
+) -> Vec<u8> {
+    let [nx, ny, nz] = dims;
+    let plane = nx * ny;
+    let mut octants = vec![0u8; values.len()];
+    octants.par_chunks_mut(plane).enumerate().for_each(|(z, out)| {
+        let z1 = (z + 1).min(nz - 1);
+        for y in 0..ny {
+            let y1 = (y + 1).min(ny - 1);
+            for x in 0..nx {
+                if flags[z * plane + y * nx + x] == 0 {
+                    continue;
+                }
+                let x1 = (x + 1).min(nx - 1);
+                let corner = |xx: usize, yy: usize, zz: usize| values[zz * plane + yy * nx + xx];
+                let corners = [
+                    [[corner(x, y, z), corner(x1, y, z)], [corner(x, y1, z), corner(x1, y1, z)]],
+                    [
+                        [corner(x, y, z1), corner(x1, y, z1)],
+                        [corner(x, y1, z1), corner(x1, y1, z1)],
+                    ],
+                ];
+                out[y * nx + x] = cell_octants(&corners, low, high);
+            }
+        }
+    });
+    octants
+}
+
+/// The octant bits of one cell from its corners `[z][y][x]`; all set where a corner is not
+/// finite (the bound then does not hold as simply, and the cell's own bit decides).
+fn cell_octants(corners: &[[[f32; 2]; 2]; 2], low: f64, high: f64) -> u8 {
+    if corners.iter().flatten().flatten().any(|v| !v.is_finite()) {
+        return 0xff;
+    }
+    // The interpolant at the 3³ half-voxel points of the cell, f64 (no rounding across the
+    // ramp's ends).
+    let mut points = [[[0f64; 3]; 3]; 3];
+    let along = |a: f64, b: f64| [a, 0.5 * (a + b), b];
+    let mut edges = [[[0f64; 3]; 2]; 2];
+    for (z, row) in corners.iter().enumerate() {
+        for (y, pair) in row.iter().enumerate() {
+            edges[z][y] = along(pair[0] as f64, pair[1] as f64);
+        }
+    }
+    for x in 0..3 {
+        for z in 0..2 {
+            let [a, m, b] = along(edges[z][0][x], edges[z][1][x]);
+            points[2 * z][0][x] = a;
+            points[2 * z][1][x] = m;
+            points[2 * z][2][x] = b;
+        }
+        for y in 0..3 {
+            points[1][y][x] = 0.5 * (points[0][y][x] + points[2][y][x]);
+        }
+    }
+    let class = |v: f64| -> u8 {
+        if low.is_finite() && v <= low {
+            1
+        } else if high.is_finite() && v >= high {
+            4
+        } else {
+            2
+        }
+    };
+    let mut octants = 0u8;
+    for octant in 0..8 {
+        let (ox, oy, oz) = (octant & 1, octant >> 1 & 1, octant >> 2 & 1);
+        let mut bits = 0u8;
+        for corner in 0..8 {
+            let (cx, cy, cz) = (corner & 1, corner >> 1 & 1, corner >> 2 & 1);
+            bits |= class(points[oz + cz][oy + cy][ox + cx]);
+        }
+        if bits & 2 != 0 || bits & 5 == 5 {
+            octants |= 1 << octant;
+        }
+    }
+    octants
 }
 
 /// [`visible_cells`] as one byte per cell, x fastest.
@@ -257,8 +356,10 @@ mod tests {
         let values = [0.0f32, 0.5, 2.0, 0.0, 5.0, 6.0, f32::NAN, 0.0];
         let cells = visible_flags(&values, [8, 1, 1], Some((1.0, 3.0)));
         assert_eq!(cells, [0, 1, 1, 1, 0, 0, 0, 0]);
+        // Half-cells: of cell 2 (2 → 0) only the half nearer the 2 reaches the ramp.
         let bits = visible_cells(&values, [8, 1, 1], Some((1.0, 3.0)));
-        assert_eq!((0..8).map(|x| u8::from(bits.get([x, 0, 0]))).collect::<Vec<_>>(), cells);
+        let halves: Vec<u8> = (0..16).map(|x| u8::from(bits.get([x, 0, 0]))).collect();
+        assert_eq!(halves, [0, 0, 1, 1, 1, 0, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0]);
         // An open-ended ramp shows +Inf.
         let cells = visible_flags(&[0.0, f32::INFINITY], [2, 1, 1], Some((1.0, f64::INFINITY)));
         assert_eq!(cells, [1, 1]);

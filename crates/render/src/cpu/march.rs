@@ -27,8 +27,8 @@ pub(super) fn simd_available() -> bool {
 
 /// What a ray reads to pass over samples, by mode.
 pub(super) enum Skipping<'a> {
-    /// Per block the Chebyshev distance to the nearest block that can show; per cell 1 when
-    /// it can show.
+    /// Per block the Chebyshev distance to the nearest block that can show; per half-cell 1
+    /// when it can show.
     Composite { distance: &'a [u32], cells: &'a CellBits },
     /// Per cell the 16-bit bound of its largest corner; the largest value the transfer
     /// function draws fully transparent.
@@ -308,9 +308,9 @@ impl<'a> RayCaster<'a> {
         let mut mask = 0;
         for index in 0..GROUP {
             let t_i = t + index as f32 * ray.step;
-            let (_, cell) = self.volume.locate(ray.at(t_i));
+            let (position, cell) = self.volume.locate(ray.at(t_i));
             let passes = match group {
-                Group::Visible(cells) => cells.get(cell.voxel),
+                Group::Visible(cells) => cells.get(half_cell(position)),
                 Group::Above(cells, key) => cells.get(cell.voxel) > key,
             };
             mask |= u32::from(t_i <= ray.leave && passes) << index;
@@ -342,6 +342,13 @@ impl<'a> RayCaster<'a> {
     }
 }
 
+/// The half-cell of a clamped position: the doubled position's integer part per axis.
+#[inline(always)]
+fn half_cell(position: [f32; 3]) -> [usize; 3] {
+    // SAFETY: as in `locate`, the doubled clamped coordinate is finite, non-negative and small.
+    position.map(|p| unsafe { (p + p).to_int_unchecked::<u32>() } as usize)
+}
+
 /// The least block distance worth a jump (see `composite`).
 const MIN_JUMP: u32 = 3;
 
@@ -350,7 +357,7 @@ const GROUP: usize = 8;
 
 /// The test a group's samples are put to.
 pub(super) enum Group<'a> {
-    /// The cell can show.
+    /// The half-cell can show.
     Visible(&'a CellBits),
     /// The cell's bound is above this key (it can raise the maximum).
     Above(&'a CellKeys, u16),
@@ -491,13 +498,19 @@ mod avx2 {
         let t_i = _mm256_add_ps(_mm256_set1_ps(t), _mm256_mul_ps(lanes, _mm256_set1_ps(ray.step)));
         let on_ray =
             _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(t_i, _mm256_set1_ps(ray.leave))) as u32;
-        let (x, y, z) = (
-            voxel_axis(ray.origin[0], ray.direction[0], volume.last[0], t_i),
-            voxel_axis(ray.origin[1], ray.direction[1], volume.last[1], t_i),
-            voxel_axis(ray.origin[2], ray.direction[2], volume.last[2], t_i),
-        );
+        let position = [
+            clamped_axis(ray.origin[0], ray.direction[0], volume.last[0], t_i),
+            clamped_axis(ray.origin[1], ray.direction[1], volume.last[1], t_i),
+            clamped_axis(ray.origin[2], ray.direction[2], volume.last[2], t_i),
+        ];
         let passes = match group {
             Group::Visible(cells) => {
+                // Half-cells: the doubled position's integer part.
+                let (x, y, z) = (
+                    _mm256_cvttps_epi32(_mm256_add_ps(position[0], position[0])),
+                    _mm256_cvttps_epi32(_mm256_add_ps(position[1], position[1])),
+                    _mm256_cvttps_epi32(_mm256_add_ps(position[2], position[2])),
+                );
                 let (words, [gx, gy, _]) = cells.raw();
                 let brick = brick_index(x, y, z, 3, gx, gy);
                 let word64 = _mm256_add_epi32(
@@ -517,6 +530,11 @@ mod avx2 {
                 _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_slli_epi32::<31>(bit))) as u32
             }
             Group::Above(cells, key) => {
+                let (x, y, z) = (
+                    _mm256_cvttps_epi32(position[0]),
+                    _mm256_cvttps_epi32(position[1]),
+                    _mm256_cvttps_epi32(position[2]),
+                );
                 let (keys, [gx, gy, _]) = cells.raw();
                 let brick = brick_index(x, y, z, 2, gx, gy);
                 let within = _mm256_or_si256(
@@ -624,15 +642,14 @@ mod avx2 {
         out
     }
 
-    /// The voxel coordinate along one axis of the samples at `t_i`.
+    /// The clamped coordinate along one axis of the samples at `t_i`.
     #[inline]
     #[target_feature(enable = "avx2")]
-    unsafe fn voxel_axis(origin: f32, direction: f32, last: f32, t_i: __m256) -> __m256i {
+    unsafe fn clamped_axis(origin: f32, direction: f32, last: f32, t_i: __m256) -> __m256 {
         let p =
             _mm256_add_ps(_mm256_set1_ps(origin), _mm256_mul_ps(t_i, _mm256_set1_ps(direction)));
         // `max_ps` returns its second operand for NaN, as `f32::max` returns the number.
-        let p = _mm256_min_ps(_mm256_max_ps(p, _mm256_setzero_ps()), _mm256_set1_ps(last));
-        _mm256_cvttps_epi32(p)
+        _mm256_min_ps(_mm256_max_ps(p, _mm256_setzero_ps()), _mm256_set1_ps(last))
     }
 
     /// `((z >> shift) · gy + (y >> shift)) · gx + (x >> shift)` per lane.

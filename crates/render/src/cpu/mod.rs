@@ -1,9 +1,9 @@
 //! The native CPU ray caster: what renders stills where there is no hardware GPU, which is where
 //! most CARTA backends run. Mesa's software rasterisers run the wgpu shader eight lanes at a
 //! time under a mask, paying for every sample a lane takes; here each ray pays only for its own
-//! samples, and passes over those that cannot show one cell at a time (`cells.rs`), so a
-//! threshold near the noise — where 4³ blocks find nothing to skip — costs a cell lookup per
-//! invisible sample instead of a trilinear fetch. `march.rs` marches the rays, `schedule.rs`
+//! samples, and passes over those that cannot show one half-cell at a time (`cells.rs`), so a
+//! threshold near the noise — where 4³ blocks find nothing to skip — costs a bit test per
+//! invisible sample (eight in one gather) instead of a trilinear fetch. `march.rs` marches the rays, `schedule.rs`
 //! shares the threads between frames in tiles and stops cancelled ones.
 //!
 //! The semantics are the shader's (and so the reference's): the same rays, jitter, NaN rule,
@@ -179,11 +179,12 @@ impl CpuRenderer {
         self.cache().budget = bytes;
     }
 
-    /// Bytes a volume of `dims` voxels holds once prepared: per voxel its value (4), a
-    /// composite cell bit and a MIP cell key (2), and per 4³ block its range and distance (12).
+    /// Bytes a volume of `dims` voxels holds once prepared: per voxel its value (4), the
+    /// composite half-cell bits (8 bits per cell: 1) and a MIP cell key (2), and per 4³ block
+    /// its range and distance (12).
     pub fn bytes_for(dims: [usize; 3]) -> Option<u64> {
         let voxels = dims.iter().try_fold(1u64, |n, &d| n.checked_mul(d as u64))?;
-        voxels.checked_mul(6)?.checked_add(voxels / 8 + voxels / 64 * 12 + 4096)
+        voxels.checked_mul(7)?.checked_add(voxels / 64 * 12 + 4096)
     }
 
     /// True when a volume of `dims` voxels fits the budget: there is no texture limit.
