@@ -219,10 +219,9 @@ fn cell_octants(corners: &[[[f32; 2]; 2]; 2], low: f64, high: f64) -> u8 {
             points[2 * z][1][x] = m;
             points[2 * z][2][x] = b;
         }
-        for y in 0..3 {
-            points[1][y][x] = 0.5 * (points[0][y][x] + points[2][y][x]);
-        }
     }
+    points[1] =
+        std::array::from_fn(|y| std::array::from_fn(|x| 0.5 * (points[0][y][x] + points[2][y][x])));
     let class = |v: f64| -> u8 {
         if low.is_finite() && v <= low {
             1

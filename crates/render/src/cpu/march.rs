@@ -420,13 +420,12 @@ impl Prepared {
         let block = SKIP_BLOCK as f32;
         let extent = reach as f32 * block;
         let mut exit = f32::MAX;
-        for axis in 0..3 {
-            let d = ray.direction[axis];
-            let start = (voxel[axis] / SKIP_BLOCK) as f32 * block;
+        for ((&d, &origin), &voxel) in ray.direction.iter().zip(&ray.origin).zip(&voxel) {
+            let start = (voxel / SKIP_BLOCK) as f32 * block;
             if d > 1e-30 {
-                exit = exit.min((start + extent - ray.origin[axis]) / d);
+                exit = exit.min((start + extent - origin) / d);
             } else if d < -1e-30 {
-                exit = exit.min((start + block - extent - ray.origin[axis]) / d);
+                exit = exit.min((start + block - extent - origin) / d);
             }
         }
         // `ceil` without SSE4.1 is a libm call, which the jump would spend most of its time in.

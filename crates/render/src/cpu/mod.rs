@@ -56,12 +56,14 @@ pub(crate) struct Prepared {
     ranges: BlockRanges,
     /// For composite frames: the visible cells and the block distance field, for the last
     /// visible range asked (by its bits).
-    composite: Mutex<Option<(CompositeKey, Arc<(CellBits, Vec<u32>)>)>>,
+    composite: Mutex<Option<(CompositeKey, CompositeCells)>>,
     /// For MIP frames: the cells' maxima (made on the first MIP frame).
     mip: OnceLock<CellKeys>,
 }
 
 type CompositeKey = Option<(u64, u64)>;
+/// The half-cell bits and the block distance field of one visible range.
+type CompositeCells = Arc<(CellBits, Vec<u32>)>;
 
 impl Prepared {
     fn new(volume: &LevelVolume) -> Prepared {
@@ -86,7 +88,7 @@ impl Prepared {
         CpuRenderer::bytes_for(self.dims).unwrap_or(u64::MAX)
     }
 
-    fn composite_cells(&self, visible: Option<(f64, f64)>) -> Arc<(CellBits, Vec<u32>)> {
+    fn composite_cells(&self, visible: Option<(f64, f64)>) -> CompositeCells {
         let key = visible.map(|(low, high)| (low.to_bits(), high.to_bits()));
         let mut kept = self.composite.lock().unwrap_or_else(|p| p.into_inner());
         if let Some((kept_key, cells)) = kept.as_ref() {
