@@ -29,6 +29,9 @@ static BUSY: AtomicUsize = AtomicUsize::new(0);
 /// signals, so the handler never runs on one of them.
 pub fn prepare_for_exit(wait: Duration) -> bool {
     EXITING.store(true, Ordering::SeqCst);
+    // A still being drawn on the CPU would hold the exit up for as long as it takes (seconds
+    // for a large one): its next tile ends it.
+    render::cpu::stop_all();
     let deadline = Instant::now() + wait;
     while BUSY.load(Ordering::SeqCst) > 0 {
         if Instant::now() >= deadline {

@@ -41,8 +41,9 @@ fn from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent() {
     send(
         serde_json::json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}, "binary": true}),
     );
+    // A still of seconds (2048² at a fine step): at exit it is stopped, not waited for.
     send(serde_json::json!({
-        "type": "Image", "request_id": 9, "width": 1024, "height": 1024, "binary": true,
+        "type": "Image", "request_id": 9, "width": 2048, "height": 2048, "binary": true, "step": 0.1,
         "camera": {"position": [800, -500, 600], "focal_point": [150, 130, 60], "view_up": [0, 0, 1], "view_angle": 30},
         "transfer_function": {"colors": [[2, 0, 0, 1], [20, 1, 1, 1]], "opacity": [[2.5, 0], [20, 0.8]]}
     }));
@@ -70,6 +71,9 @@ fn from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent() {
         std::thread::sleep(Duration::from_millis(2));
     }
     assert!(!has(&sink, "VolumeDone"), "the stream ended before the signal; make the cube larger");
+    // The frame under way too.
+    std::thread::sleep(Duration::from_millis(300));
+    let signalled = Instant::now();
 
     // SAFETY: installing a handler for a signal this test owns, then raising it on this thread.
     unsafe {
@@ -80,6 +84,12 @@ fn from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent() {
         libc::raise(libc::SIGUSR1);
     }
     assert_eq!(HANDLER_OUTCOME.load(Ordering::SeqCst), 1, "work was still under way after 10 s");
+    let waited = signalled.elapsed();
+    assert!(
+        waited < Duration::from_secs(2),
+        "the exit waited {waited:?}: the frame was not stopped"
+    );
+    assert!(!has(&sink, "Image"), "the frame was finished and sent");
     host.join().unwrap();
     let sent = sink.count();
     assert!(!has(&sink, "VolumeDone"), "the stream stopped instead of finishing");

@@ -26,7 +26,7 @@ use crate::volume::LevelVolume;
 
 use cells::{CellBits, CellKeys};
 use march::{RayCaster, Skipping};
-pub use schedule::Cancel;
+pub use schedule::{stop_all, Cancel};
 use schedule::{Scheduler, Stopped};
 
 /// Edge of a tile in pixels: the piece of a frame between two looks at its cancel flag and the

@@ -35,6 +35,20 @@ impl Cancel {
     }
 }
 
+/// Set for good by [`stop_all`]: every frame counts as cancelled.
+static STOPPING: AtomicBool = AtomicBool::new(false);
+
+/// Cancels every frame drawn now or later: for a process about to exit, whose frames would
+/// otherwise hold up its exit for as long as they take. Async-signal-safe (one atomic store),
+/// so a host's signal handler may call it; there is no way back.
+pub fn stop_all() {
+    STOPPING.store(true, Ordering::SeqCst);
+}
+
+fn stopped(cancel: &Cancel) -> bool {
+    cancel.is_cancelled() || STOPPING.load(Ordering::SeqCst)
+}
+
 /// Why a frame's tiles did not all arrive.
 pub(super) enum Stopped {
     Cancelled,
@@ -138,7 +152,7 @@ impl Scheduler {
         loop {
             queue.retain(|job| {
                 let mut progress = lock(&job.progress);
-                if job.cancel.is_cancelled() || progress.taken == job.tiles {
+                if stopped(&job.cancel) || progress.taken == job.tiles {
                     job.abandon(&mut progress);
                     false
                 } else {
@@ -196,7 +210,7 @@ impl Scheduler {
                 .wait_timeout(progress, Duration::from_millis(5))
                 .unwrap_or_else(|p| p.into_inner());
             progress = next;
-            if cancel.is_cancelled() && progress.taken < tiles {
+            if stopped(cancel) && progress.taken < tiles {
                 // The threads may all be busy with other frames: give the tiles up here rather
                 // than when a thread next reaches this frame.
                 job.abandon(&mut progress);
@@ -205,7 +219,7 @@ impl Scheduler {
         if let Some(text) = progress.panic.take() {
             return Err(Stopped::Panicked(text));
         }
-        if cancel.is_cancelled() {
+        if stopped(cancel) {
             return Err(Stopped::Cancelled);
         }
         Ok(progress.results.iter_mut().map(|r| r.take().expect("every tile drawn")).collect())
