@@ -127,7 +127,9 @@ impl<'a> RayCaster<'a> {
                 }
             }
         };
-        let byte = |c: f32| (c.clamp(0.0, 1.0) * 255.0).round() as u8;
+        // floor(x + 0.5), as the shader's pack4x8unorm: `round` is a libm call here (no SSE4.1
+        // at the default target), 2 % of a small cube's frame.
+        let byte = |c: f32| (c.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
         [byte(color[0]), byte(color[1]), byte(color[2]), 255]
     }
 
@@ -231,25 +233,27 @@ impl<'a> RayCaster<'a> {
         cells: &CellKeys,
         transparent_up_to: f32,
     ) -> [f32; 3] {
-        let v = self.volume;
         let mut maximum = f32::NEG_INFINITY;
         let mut found = false;
         // A sample at most `needed` cannot change the pixel: it does not raise the maximum, or
-        // the maximum stays drawn fully transparent.
-        let mut needed = transparent_up_to;
+        // the maximum stays drawn fully transparent. Its key changes only with the maximum.
+        let mut needed_key = floor_key(transparent_up_to);
         let mut t = ray.start;
         while t <= ray.leave {
-            let mut candidates =
-                self.group_mask::<SIMD>(ray, t, Group::Above(cells, floor_key(needed)));
-            while candidates != 0 {
-                let index = candidates.trailing_zeros();
-                candidates &= candidates - 1;
-                let (position, cell) = v.locate(ray.at(t + index as f32 * ray.step));
-                let value = v.sample(position, &cell);
-                if !value.is_nan() && (!found || value > maximum) {
-                    maximum = value;
-                    found = true;
-                    needed = maximum.max(transparent_up_to);
+            let candidates = self.group_mask::<SIMD>(ray, t, Group::Above(cells, needed_key));
+            if candidates != 0 {
+                // The candidates' samples (in one vector where two or more are), then in order.
+                let values = self.group_values::<SIMD>(ray, t, candidates);
+                let mut remaining = candidates;
+                while remaining != 0 {
+                    let index = remaining.trailing_zeros() as usize;
+                    remaining &= remaining - 1;
+                    let value = values[index];
+                    if !value.is_nan() && (!found || value > maximum) {
+                        maximum = value;
+                        found = true;
+                        needed_key = floor_key(maximum.max(transparent_up_to));
+                    }
                 }
             }
             t += GROUP as f32 * ray.step;
