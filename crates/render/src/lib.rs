@@ -11,7 +11,7 @@
 //! textures, `gpu/skip.rs` builds what empty-space skipping reads, `gpu/layout.rs` packs the
 //! uniforms `gpu/raycast.wgsl` reads, `gpu/mod.rs` draws and reads back. Where there is no
 //! hardware GPU the native CPU ray caster ([`cpu`]) draws the same frames, in tiles that
-//! sessions' frames share in turn and that a cancelled frame stops between; [`Renderer`] is
+//! sessions' frames share by drawing time and that a cancelled frame stops between; [`Renderer`] is
 //! the one a process uses.
 //!
 //! The renderer knows levels and bricks as arrays; it must not know files or sockets.

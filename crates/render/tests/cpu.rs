@@ -7,7 +7,7 @@ mod common;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use common::{cameras, save_failure, scene, volumes};
+use common::{cameras, save_failure, volumes};
 use ndarray::Array3;
 use render::reference::render as reference;
 use render::{psnr, Cancel, CpuRenderer, ImageRequest, LevelVolume, RenderError, Scene};
@@ -19,36 +19,9 @@ fn cpu() -> Arc<CpuRenderer> {
 #[test]
 fn cpu_frames_match_the_reference_within_40_db() {
     let cpu = cpu();
-    for (name, values) in volumes() {
-        let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
-        for (camera_name, camera) in cameras() {
-            for mode in ["composite", "mip"] {
-                for crop in [None, Some([10u64, 40, 5, 45, 0, 30])] {
-                    let extra = match crop {
-                        None => serde_json::json!({"mode": mode}),
-                        Some(crop) => serde_json::json!({"mode": mode, "crop": crop}),
-                    };
-                    let scene = scene(camera.clone(), extra);
-                    let expected = reference(&scene, &volume, 0.05);
-                    let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
-                    let quality = psnr(&frame, &expected);
-                    let what = format!("cpu {name}, {camera_name}, {mode}, crop {crop:?}");
-                    if quality < 40.0 {
-                        save_failure(&what, &frame, &expected);
-                    }
-                    assert!(
-                        quality >= 40.0,
-                        "{what}: {quality:.1} dB (images in target/test-output)"
-                    );
-                    let shown = |f: &render::Frame| {
-                        f.rgba.chunks(4).filter(|p| p[..3] != f.rgba[..3]).count() * 100
-                            >= f.rgba.len() / 4
-                    };
-                    assert!(shown(&frame), "{what}: the frame is blank");
-                }
-            }
-        }
-    }
+    common::frames_match_the_reference_within_40_db("cpu", |scene, volume| {
+        cpu.render(scene, volume, None, &Cancel::new()).unwrap().0
+    });
 }
 
 /// Noise around a bright source, thresholds from below the noise to above the source, both

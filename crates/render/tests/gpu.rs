@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 mod common;
 
-use common::{cameras, save_failure, scene, volumes};
+use common::{cameras, scene, volumes};
 
 use render::reference::render as reference;
 use render::{psnr, GpuRenderer, ImageRequest, LevelVolume, Scene};
@@ -29,39 +29,9 @@ fn gpu() -> Option<Arc<GpuRenderer>> {
 fn gpu_frames_match_the_reference_within_40_db() {
     let Some(gpu) = gpu() else { return };
     eprintln!("adapter: {}", gpu.adapter);
-    for (name, values) in volumes() {
-        let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
-        for (camera_name, camera) in cameras() {
-            for mode in ["composite", "mip"] {
-                for crop in [None, Some([10u64, 40, 5, 45, 0, 30])] {
-                    let extra = match crop {
-                        None => serde_json::json!({"mode": mode}),
-                        Some(crop) => serde_json::json!({"mode": mode, "crop": crop}),
-                    };
-                    let scene = scene(camera.clone(), extra);
-                    let expected = reference(&scene, &volume, 0.05);
-                    let (frame, _) = gpu.render(&scene, &volume, None).unwrap();
-                    let quality = psnr(&frame, &expected);
-                    let what = format!("{name}, {camera_name}, {mode}, crop {crop:?}");
-                    if quality < 40.0 {
-                        save_failure(&what, &frame, &expected);
-                    }
-                    assert!(
-                        quality >= 40.0,
-                        "{what}: {quality:.1} dB (images in target/test-output)"
-                    );
-                    // Two blank frames would match perfectly: each must show the source on
-                    // at least 1 % of its pixels (pixels unlike the corner, the background).
-                    let shown = |f: &render::Frame| {
-                        f.rgba.chunks(4).filter(|p| p[..3] != f.rgba[..3]).count() * 100
-                            >= f.rgba.len() / 4
-                    };
-                    assert!(shown(&expected), "{what}: the reference frame is blank");
-                    assert!(shown(&frame), "{what}: the frame is blank");
-                }
-            }
-        }
-    }
+    common::frames_match_the_reference_within_40_db("gpu", |scene, volume| {
+        gpu.render(scene, volume, None).unwrap().0
+    });
 }
 
 #[test]

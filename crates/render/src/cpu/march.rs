@@ -14,7 +14,7 @@ use super::Prepared;
 use crate::gpu::SKIP_BLOCK;
 
 /// True where groups of samples are tested with AVX2 (`CVOL_CPU_SIMD=off` turns it off, to
-/// measure it and to test that both give the same frame).
+/// measure it and to test that both give the same frame). Asked once per frame.
 pub(super) fn simd_available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
@@ -66,6 +66,7 @@ impl<'a> RayCaster<'a> {
         skipping: Skipping<'a>,
         lut: &'a [[f32; 4]],
         step: f64,
+        avx2: bool,
     ) -> Self {
         let (lut_low, lut_high) = scene.transfer.value_range();
         let span = lut_high - lut_low;
@@ -89,7 +90,7 @@ impl<'a> RayCaster<'a> {
             offset,
             step,
             background: [bg.x as f32, bg.y as f32, bg.z as f32],
-            avx2: simd_available(),
+            avx2,
             ramp_low: scene.transfer.visible_range().map_or(f32::INFINITY, |(low, _)| low as f32),
             half_tan: scene.camera.half_tan(),
         }

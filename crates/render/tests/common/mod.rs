@@ -119,3 +119,45 @@ pub fn cameras() -> Vec<(&'static str, serde_json::Value)> {
         ),
     ]
 }
+
+/// Every synthetic volume, camera, mode and crop drawn by `draw` (labelled `renderer` in
+/// failures) must match the CPU reference at a fine step within 40 dB and show the source.
+pub fn frames_match_the_reference_within_40_db(
+    renderer: &str,
+    draw: impl Fn(&Scene, &render::LevelVolume) -> render::Frame,
+) {
+    for (name, values) in volumes() {
+        let volume =
+            render::LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+        for (camera_name, camera) in cameras() {
+            for mode in ["composite", "mip"] {
+                for crop in [None, Some([10u64, 40, 5, 45, 0, 30])] {
+                    let extra = match crop {
+                        None => serde_json::json!({"mode": mode}),
+                        Some(crop) => serde_json::json!({"mode": mode, "crop": crop}),
+                    };
+                    let scene = scene(camera.clone(), extra);
+                    let expected = render::reference::render(&scene, &volume, 0.05);
+                    let frame = draw(&scene, &volume);
+                    let quality = render::psnr(&frame, &expected);
+                    let what = format!("{renderer} {name}, {camera_name}, {mode}, crop {crop:?}");
+                    if quality < 40.0 {
+                        save_failure(&what, &frame, &expected);
+                    }
+                    assert!(
+                        quality >= 40.0,
+                        "{what}: {quality:.1} dB (images in target/test-output)"
+                    );
+                    // Two blank frames would match perfectly: each must show the source on
+                    // at least 1 % of its pixels (pixels unlike the corner, the background).
+                    let shown = |f: &render::Frame| {
+                        f.rgba.chunks(4).filter(|p| p[..3] != f.rgba[..3]).count() * 100
+                            >= f.rgba.len() / 4
+                    };
+                    assert!(shown(&expected), "{what}: the reference frame is blank");
+                    assert!(shown(&frame), "{what}: the frame is blank");
+                }
+            }
+        }
+    }
+}
