@@ -3,11 +3,13 @@
 //! folder and a free loopback port ([`HostProcess`]), what a process holds in memory
 //! ([`resident_bytes`]) and a memory cgroup to hold it in ([`MemoryCgroup`]), and the catalogue
 //! of malformed requests with the Error code each must get ([`malformed_request`]). The
-//! conformance suite, `cvol bench` and other tools share it.
+//! conformance suite, `cvol bench` and other tools share it; [`browser`] drives a headless
+//! Chromium for the browser client's tests.
 //!
 //! It knows the protocol's framing and request shapes, not how a host is built: no
 //! uWebSockets, no C++, nothing of the handlers.
 
+pub mod browser;
 mod host;
 
 pub use host::{resident_bytes, HostProcess, MemoryCgroup};

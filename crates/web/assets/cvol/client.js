@@ -1,0 +1,517 @@
+// @ts-check
+/**
+ * A carta-volume session in the browser: the requests of `docs/protocol.md` as promises, a
+ * Volume request as an async iterator of decoded bricks, typed Error replies, client-side
+ * cancellation, and CARTA's `PING` keep-alive.
+ * @module
+ */
+import { parseBinaryFrame, parseTextFrame, FrameError } from "./frames.js";
+import { BrickDecoder, payloadFromJson } from "./decoder.js";
+
+/**
+ * @typedef {object} FileEntry
+ * @property {string} name
+ * @property {"directory" | "file"} kind
+ * @property {"fits" | "hdf5"} [format]
+ * @property {number} [size] bytes
+ */
+/**
+ * @typedef {object} FileList
+ * @property {string} directory relative to the served root, "" for the root
+ * @property {FileEntry[]} entries folders first, then cubes, each sorted by name
+ */
+/** @typedef {{xy: number, z: number}} LevelId */
+/**
+ * @typedef {object} Level
+ * @property {number} xy
+ * @property {number} z
+ * @property {[number, number, number]} dimensions in the level's voxels
+ * @property {[number, number, number]} bricks bricks per axis
+ * @property {boolean} stored
+ */
+/**
+ * @typedef {object} Statistics
+ * @property {number | null} min
+ * @property {number | null} max
+ * @property {number | null} mean
+ * @property {number | null} std_dev
+ * @property {number | null} noise_sigma robust σ (1.4826 × MAD)
+ * @property {number} finite_count
+ * @property {number} nan_count
+ * @property {number} infinite_count
+ * @property {{min: number, max: number, counts: number[]}} histogram
+ */
+/**
+ * @typedef {object} BigFileDimensions
+ * @property {string} file
+ * @property {"fits" | "hdf5"} format
+ * @property {[number, number, number]} dimensions full resolution
+ * @property {number} brick_size
+ * @property {Level[]} levels finest first
+ * @property {LevelId} coarsest
+ * @property {Statistics} statistics
+ * @property {Record<string, any>} axes
+ * @property {string[]} notes
+ */
+/**
+ * @typedef {object} VolumeRequest
+ * @property {[number, number, number, number, number, number]} [crop] half-open, full-resolution voxels
+ * @property {LevelId} [level]
+ * @property {number} [budget_voxels]
+ * @property {number} [budget_bytes]
+ * @property {number[]} [bricks]
+ * @property {{mode: string, value?: number}} [codec]
+ * @property {boolean} [binary] bricks in binary frames (default true here)
+ */
+/**
+ * One decoded brick of a Volume stream.
+ * @typedef {object} VolumeBrick
+ * @property {LevelId} level
+ * @property {number} brick id within the level
+ * @property {[number, number, number]} origin in the level's voxels
+ * @property {[number, number, number]} dimensions
+ * @property {number} index 1-based position in the stream
+ * @property {number} count bricks in the stream
+ * @property {Float32Array} values x fastest, NaN and ±Inf exact
+ * @property {number} bytes payload bytes on the wire
+ * @property {number} decodeMs
+ */
+/**
+ * @typedef {object} VolumeDone
+ * @property {LevelId} level
+ * @property {number} bricks
+ * @property {number} payload_bytes
+ * @property {{mode: string, value: number}} codec
+ */
+/**
+ * @typedef {object} ImageReply
+ * @property {number} width
+ * @property {number} height
+ * @property {"jpeg" | "png"} format
+ * @property {"preview" | "final" | undefined} stage
+ * @property {LevelId} level
+ * @property {Record<string, number>} timings
+ * @property {Uint8Array} data the JPEG or PNG file
+ */
+/**
+ * @typedef {import("./decoder.js").DecodedBrick & {decodeMs?: number}} DecoderResult
+ */
+/**
+ * @typedef {object} Decoder what decodes payloads: a DecoderPool, or one BrickDecoder
+ * @property {(payload: Uint8Array, options?: {signal?: AbortSignal}) => Promise<DecoderResult> | DecoderResult} decode
+ */
+
+/** An Error reply: `code` is the protocol's (`bad_field`, `unknown_file`, …). */
+export class CvolError extends Error {
+  /**
+   * @param {string} code
+   * @param {string} message
+   * @param {string | null} requestType
+   * @param {number | null} requestId
+   */
+  constructor(code, message, requestType, requestId) {
+    super(message);
+    this.name = "CvolError";
+    this.code = code;
+    this.requestType = requestType;
+    this.requestId = requestId;
+  }
+}
+
+/** A request the client gave up on: a newer Image answered instead, a cancelled stream, a close. */
+export class Superseded extends Error {
+  /** @param {string} message */
+  constructor(message) {
+    super(message);
+    this.name = "Superseded";
+  }
+}
+
+/**
+ * @typedef {object} Pending
+ * @property {string} type
+ * @property {(frame: import("./frames.js").Frame) => void} reply
+ * @property {(error: Error) => void} fail
+ */
+
+/**
+ * An async queue: the socket pushes, the iterator pulls.
+ * @template T
+ */
+class Channel {
+  constructor() {
+    /** @type {Promise<IteratorResult<T>>[]} */ this.items = [];
+    /** @type {((value: Promise<IteratorResult<T>>) => void)[]} */ this.waiting = [];
+    this.ended = false;
+  }
+  /** @param {Promise<IteratorResult<T>>} item */
+  push(item) {
+    const waiter = this.waiting.shift();
+    if (waiter) waiter(item);
+    else this.items.push(item);
+  }
+  /** @returns {Promise<IteratorResult<T>>} */
+  pull() {
+    const item = this.items.shift();
+    if (item) return item;
+    if (this.ended) return Promise.resolve({ done: true, value: undefined });
+    return new Promise((resolve) => this.waiting.push(resolve)).then((p) => /** @type {Promise<IteratorResult<T>>} */ (p));
+  }
+}
+
+/**
+ * A Volume request in flight: iterate it for bricks (in stream order, decoded in parallel),
+ * await `done` for the VolumeDone reply. `cancel()` stops it on this side: bricks still on
+ * their way are dropped unread, queued decodes are dropped, the iterator ends and `done`
+ * rejects with Superseded. (The protocol has no cancel message; the server finishes sending.)
+ * @implements {AsyncIterable<VolumeBrick>}
+ */
+export class VolumeStream {
+  /**
+   * @param {number} requestId
+   * @param {() => void} detach
+   */
+  constructor(requestId, detach) {
+    this.requestId = requestId;
+    /** @private */ this.detach = detach;
+    /** @private @type {Channel<VolumeBrick>} */ this.channel = new Channel();
+    /** @private */ this.abort = new AbortController();
+    /** @private @type {Promise<unknown>} */ this.settled = Promise.resolve();
+    /** @type {(value: VolumeDone) => void} */ let resolve = () => {};
+    /** @type {(error: Error) => void} */ let reject = () => {};
+    /** @type {Promise<VolumeDone>} */
+    this.done = new Promise((res, rej) => { resolve = res; reject = rej; });
+    this.done.catch(() => {}); // a caller that only iterates is told through the iterator
+    /** @private */ this.resolveDone = resolve;
+    /** @private */ this.rejectDone = reject;
+    this.cancelled = false;
+  }
+
+  /** Stops the stream on the client side. */
+  cancel() {
+    if (this.cancelled) return;
+    this.cancelled = true;
+    this.abort.abort();
+    this.detach();
+    this.channel.ended = true;
+    for (const waiter of this.channel.waiting.splice(0)) waiter(Promise.resolve({ done: true, value: undefined }));
+    this.channel.items.length = 0;
+    this.rejectDone(new Superseded(`Volume request ${this.requestId} was cancelled`));
+  }
+
+  /** @returns {AsyncIterator<VolumeBrick>} */
+  [Symbol.asyncIterator]() {
+    return {
+      next: () => this.channel.pull(),
+      return: async () => {
+        this.cancel();
+        return { done: true, value: undefined };
+      },
+    };
+  }
+
+  /**
+   * @internal
+   * @param {Promise<VolumeBrick>} brick
+   */
+  brick(brick) {
+    if (this.cancelled) return;
+    const next = brick.then((value) => /** @type {IteratorResult<VolumeBrick>} */ ({ done: false, value }));
+    next.catch(() => {});
+    this.settled = Promise.allSettled([this.settled, next]);
+    this.channel.push(next);
+  }
+
+  /**
+   * @internal
+   * @param {VolumeDone | null} done
+   * @param {Error | null} error
+   */
+  finish(done, error) {
+    if (this.cancelled) return;
+    // After every brick's decode, so `done` never overtakes the last brick.
+    this.settled.then(() => {
+      if (error) this.rejectDone(error);
+      else this.resolveDone(/** @type {VolumeDone} */ (done));
+    });
+    if (error) this.channel.push(Promise.reject(error));
+    this.channel.push(Promise.resolve({ done: true, value: undefined }));
+    this.channel.ended = true;
+  }
+
+  /** @internal */
+  get signal() {
+    return this.abort.signal;
+  }
+}
+
+/**
+ * @param {Record<string, any>} header
+ * @returns {CvolError}
+ */
+function errorOf(header) {
+  return new CvolError(header.code, header.message, header.request_type ?? null, header.request_id ?? null);
+}
+
+/**
+ * One connection to a carta-volume host.
+ * Events: `filelist` (a FileList nobody asked for: the one sent on connect; `detail` is it),
+ * `error` (an Error reply to no request, e.g. an unreadable frame; `detail` is a CvolError),
+ * `close` (`detail`: {code, reason}).
+ */
+export class CvolClient extends EventTarget {
+  /**
+   * Opens a connection.
+   * @param {string} url `ws://host:port/` (add `?token=…` where the host requires one)
+   * @param {object} [options]
+   * @param {Decoder} [options.decoder] decodes bricks (a DecoderPool; default one BrickDecoder
+   *   on this thread)
+   * @param {number} [options.pingIntervalMs] keep-alive period (default 20 s; 0: none)
+   * @returns {Promise<CvolClient>}
+   */
+  static async connect(url, options = {}) {
+    const socket = new WebSocket(url);
+    socket.binaryType = "arraybuffer";
+    await new Promise((resolve, reject) => {
+      socket.addEventListener("open", resolve, { once: true });
+      socket.addEventListener("error", () => reject(new Error(`cannot connect to ${url}`)), { once: true });
+    });
+    const decoder = options.decoder ?? (await BrickDecoder.create());
+    return new CvolClient(socket, decoder, options.pingIntervalMs ?? 20000);
+  }
+
+  /**
+   * @param {WebSocket} socket open, binaryType "arraybuffer"
+   * @param {Decoder} decoder
+   * @param {number} pingIntervalMs
+   */
+  constructor(socket, decoder, pingIntervalMs) {
+    super();
+    /** @private */ this.socket = socket;
+    /** @private */ this.decoder = decoder;
+    /** @private */ this.nextRequestId = 1;
+    /** @private @type {Map<number, Pending>} */ this.pending = new Map();
+    /** The FileList the host sent on connect, once it has (null inside CARTA: ask for it). */
+    /** @type {FileList | null} */ this.initialFileList = null;
+    /** When the last PONG arrived (performance.now()), null before any. */
+    /** @type {number | null} */ this.lastPong = null;
+    socket.addEventListener("message", (event) => this.received(event.data));
+    socket.addEventListener("close", (event) => {
+      clearInterval(this.pinger);
+      const error = new Superseded(`the connection closed (${event.code}${event.reason ? ": " + event.reason : ""})`);
+      for (const pending of this.pending.values()) pending.fail(error);
+      this.pending.clear();
+      this.dispatchEvent(new CustomEvent("close", { detail: { code: event.code, reason: event.reason } }));
+    });
+    /** @private */
+    this.pinger = pingIntervalMs > 0 ? setInterval(() => this.ping(), pingIntervalMs) : undefined;
+  }
+
+  /** Sends CARTA's keep-alive `PING` (answered with `PONG`). */
+  ping() {
+    if (this.socket.readyState === WebSocket.OPEN) this.socket.send("PING");
+  }
+
+  /** Closes the connection; requests in flight reject with Superseded. */
+  close() {
+    this.socket.close(1000, "done");
+  }
+
+  /**
+   * @private
+   * @param {string | ArrayBuffer} data
+   */
+  received(data) {
+    let frame;
+    try {
+      frame = typeof data === "string" ? parseTextFrame(data) : parseBinaryFrame(data);
+    } catch (error) {
+      this.dispatchEvent(new CustomEvent("error", { detail: error }));
+      return;
+    }
+    if (frame === null) {
+      this.lastPong = performance.now();
+      return;
+    }
+    const id = frame.header.request_id;
+    const pending = typeof id === "number" ? this.pending.get(id) : undefined;
+    if (pending) {
+      pending.reply(frame);
+    } else if (frame.header.type === "FileList" && id == null) {
+      this.initialFileList = /** @type {FileList} */ (frame.header);
+      this.dispatchEvent(new CustomEvent("filelist", { detail: frame.header }));
+    } else if (frame.header.type === "Error" && id == null) {
+      this.dispatchEvent(new CustomEvent("error", { detail: errorOf(frame.header) }));
+    }
+    // Anything else belongs to a request given up on (a cancelled stream): dropped.
+  }
+
+  /**
+   * @private
+   * @param {Record<string, any>} request
+   * @param {Pending} pending
+   * @returns {number} the request's id
+   */
+  send(request, pending) {
+    if (this.socket.readyState !== WebSocket.OPEN) {
+      pending.fail(new Superseded("the connection is closed"));
+      return -1;
+    }
+    const id = this.nextRequestId++;
+    this.pending.set(id, pending);
+    this.socket.send(JSON.stringify({ ...request, request_id: id }));
+    return id;
+  }
+
+  /**
+   * @private
+   * @param {Record<string, any>} request
+   * @param {string} replyType
+   * @returns {Promise<Record<string, any>>}
+   */
+  call(request, replyType) {
+    return new Promise((resolve, reject) => {
+      /** @type {number} */
+      let id = 0;
+      id = this.send(request, {
+        type: request.type,
+        reply: (frame) => {
+          this.pending.delete(id);
+          if (frame.header.type === replyType) resolve(frame.header);
+          else if (frame.header.type === "Error") reject(errorOf(frame.header));
+          else reject(new FrameError(`a ${frame.header.type} reply to ${request.type}`));
+        },
+        fail: reject,
+      });
+    });
+  }
+
+  /**
+   * Lists a folder of the served root.
+   * @param {string} [directory] relative to the root ("" is the root)
+   * @returns {Promise<FileList>}
+   */
+  async listFiles(directory = "") {
+    return /** @type {FileList} */ (await this.call({ type: "FileList", directory }, "FileList"));
+  }
+
+  /**
+   * Selects a cube; Volume and Image requests then concern it.
+   * @param {string} file relative to the root
+   * @returns {Promise<BigFileDimensions>}
+   */
+  async selectFile(file) {
+    return /** @type {BigFileDimensions} */ (await this.call({ type: "FileSelect", file }, "BigFileDimensions"));
+  }
+
+  /**
+   * Streams bricks of the selected cube.
+   * @param {VolumeRequest} request
+   * @param {{signal?: AbortSignal}} [options] aborting it cancels the stream (see VolumeStream)
+   * @returns {VolumeStream}
+   */
+  streamVolume(request, options = {}) {
+    const binary = request.binary ?? true;
+    /** @type {VolumeStream} */
+    let stream;
+    /** @type {number} */
+    let id = 0;
+    const detach = () => this.pending.delete(id);
+    id = this.send({ ...request, type: "Volume", binary }, {
+      type: "Volume",
+      reply: (frame) => {
+        const header = frame.header;
+        if (header.type === "Volume") {
+          stream.brick(this.decodeBrick(header, frame.payload, stream.signal));
+        } else if (header.type === "VolumeDone") {
+          detach();
+          stream.finish(/** @type {VolumeDone} */ (header), null);
+        } else {
+          detach();
+          stream.finish(null, header.type === "Error" ? errorOf(header) : new FrameError(`a ${header.type} reply to Volume`));
+        }
+      },
+      fail: (error) => stream.finish(null, error),
+    });
+    stream = new VolumeStream(id, detach);
+    options.signal?.addEventListener("abort", () => stream.cancel(), { once: true });
+    return stream;
+  }
+
+  /**
+   * @private
+   * @param {Record<string, any>} header
+   * @param {Uint8Array | null} payload
+   * @param {AbortSignal} signal
+   * @returns {Promise<VolumeBrick>}
+   */
+  async decodeBrick(header, payload, signal) {
+    const bytes = payload ?? payloadFromJson(header.payload);
+    const length = bytes.length;
+    const started = performance.now();
+    const brick = await this.decoder.decode(bytes, { signal });
+    return {
+      level: header.level,
+      brick: header.brick,
+      origin: header.origin,
+      dimensions: header.dimensions,
+      index: header.index,
+      count: header.count,
+      values: brick.values,
+      bytes: length,
+      decodeMs: brick.decodeMs ?? performance.now() - started,
+    };
+  }
+
+  /**
+   * Asks for a still. Resolves with the final frame; a progressive request's preview goes to
+   * `onPreview` first. When a newer Image request is answered first (the server renders the
+   * newest), this one rejects with Superseded.
+   * @param {Record<string, any>} request the Image request of `docs/protocol.md`
+   * @param {{onPreview?: (image: ImageReply) => void}} [options]
+   * @returns {Promise<ImageReply>}
+   */
+  requestImage(request, options = {}) {
+    const binary = request.binary ?? true;
+    return new Promise((resolve, reject) => {
+      /** @type {number} */
+      let id = 0;
+      id = this.send({ ...request, type: "Image", binary }, {
+        type: "Image",
+        reply: (frame) => {
+          const header = frame.header;
+          if (header.type === "Error") {
+            this.pending.delete(id);
+            reject(errorOf(header));
+            return;
+          }
+          if (header.type !== "Image") return;
+          this.supersedeImagesBefore(id);
+          const data = frame.payload ?? Uint8Array.from(atob(header.data), (c) => c.charCodeAt(0));
+          const image = /** @type {ImageReply} */ ({ ...header, data });
+          if (header.stage === "preview") {
+            options.onPreview?.(image);
+          } else {
+            this.pending.delete(id);
+            resolve(image);
+          }
+        },
+        fail: reject,
+      });
+    });
+  }
+
+  /**
+   * The server answers only the newest Image request: older ones still pending never will be.
+   * @private
+   * @param {number} id
+   */
+  supersedeImagesBefore(id) {
+    for (const [other, pending] of this.pending) {
+      if (other < id && pending.type === "Image") {
+        this.pending.delete(other);
+        pending.fail(new Superseded(`Image request ${other} was superseded by ${id}`));
+      }
+    }
+  }
+}

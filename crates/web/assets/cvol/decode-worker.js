@@ -1,0 +1,63 @@
+// @ts-check
+/**
+ * A decoding worker of pool.js: receives the compiled decoder once, then payloads (their
+ * buffers transferred in), and answers each with the voxels (their buffer transferred back).
+ * Runs as a browser module worker, or under Node's worker_threads for the tests.
+ * @module
+ */
+import { BrickDecoder } from "./decoder.js";
+
+/**
+ * @typedef {{postMessage(message: any, transfer?: Transferable[]): void}} Port
+ */
+
+/** @type {Port} */
+let port;
+/** @type {(handler: (data: any) => void) => void} */
+let listen;
+if (typeof (/** @type {any} */ (globalThis).WorkerGlobalScope) !== "undefined") {
+  const scope = /** @type {any} */ (globalThis);
+  port = scope;
+  listen = (handler) => scope.addEventListener("message", (/** @type {MessageEvent} */ event) => handler(event.data));
+} else {
+  // Node's worker_threads: the same messages through parentPort.
+  // Not a literal, so that type checkers for the browser do not look for Node's types.
+  const nodeModule = "node:worker_threads";
+  const { parentPort } = await import(nodeModule);
+  if (!parentPort) throw new Error("decode-worker.js runs as a worker");
+  port = parentPort;
+  listen = (handler) => parentPort.on("message", handler);
+}
+
+/** @type {BrickDecoder | null} */
+let decoder = null;
+/** @type {any[]} */
+const early = [];
+
+/** @param {any} job */
+function decode(job) {
+  const payload = new Uint8Array(job.buffer, job.offset, job.length);
+  const started = performance.now();
+  try {
+    const brick = /** @type {BrickDecoder} */ (decoder).decode(payload);
+    const decodeMs = performance.now() - started;
+    port.postMessage(
+      { id: job.id, ok: true, shape: brick.shape, values: brick.values, mode: brick.mode, parameter: brick.parameter, decodeMs },
+      [brick.values.buffer],
+    );
+  } catch (error) {
+    port.postMessage({ id: job.id, ok: false, message: /** @type {Error} */ (error).message });
+  }
+}
+
+listen(async (data) => {
+  if (data.type === "init") {
+    decoder = await BrickDecoder.create(data.module);
+    port.postMessage({ type: "ready" });
+    early.splice(0).forEach(decode);
+  } else if (decoder) {
+    decode(data);
+  } else {
+    early.push(data);
+  }
+});

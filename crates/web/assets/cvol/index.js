@@ -1,0 +1,11 @@
+// @ts-check
+/**
+ * The carta-volume browser client: `CvolClient` speaks the protocol (`docs/protocol.md`),
+ * `DecoderPool` decodes bricks in Web Workers, `BrickDecoder` decodes on the calling thread.
+ * `docs/client.md` is the guide.
+ * @module
+ */
+export { CvolClient, CvolError, Superseded, VolumeStream } from "./client.js";
+export { BrickDecoder, PayloadError, compileDecoder, payloadFromJson, DECODER_URL } from "./decoder.js";
+export { DecoderPool, browserWorker } from "./pool.js";
+export { parseBinaryFrame, parseTextFrame, FrameError } from "./frames.js";

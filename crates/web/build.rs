@@ -1,0 +1,95 @@
+//! Compiles the brick decoder to WebAssembly: `wasm/decode.c` and libzfp from the very source
+//! the server's codec encodes with (the zfp-sys package's bundled copy, found through `cargo
+//! metadata` as uwebsockets-sys finds uWebSockets), with clang, wasi-libc and lld from Debian.
+//! Nothing is downloaded and no binary is committed. libzfp is compiled as zfp-sys's CMake
+//! build compiles it (64-bit stream words, rounding never, no OpenMP), so the decoder's output
+//! equals the Rust decoder's bit for bit (the tests check it).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const PACKAGE: &str = "zfp-sys";
+const EXPORTS: &[&str] =
+    &["cvol_decode", "cvol_payload_voxels", "cvol_error_message", "malloc", "free"];
+
+fn zfp_source() -> PathBuf {
+    if let Some(dir) = std::env::var_os("CVOL_ZFP_SOURCE_DIR") {
+        return PathBuf::from(dir);
+    }
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let manifest = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap()).join("Cargo.toml");
+    let target = std::env::var("TARGET").expect("cargo sets TARGET");
+    let output = Command::new(cargo)
+        .args(["metadata", "--format-version", "1", "--offline", "--filter-platform", &target])
+        .arg("--manifest-path")
+        .arg(&manifest)
+        .output()
+        .expect("running cargo metadata");
+    assert!(
+        output.status.success(),
+        "cargo metadata failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let metadata: serde_json::Value =
+        serde_json::from_slice(&output.stdout).expect("cargo metadata prints JSON");
+    let packages: Vec<&serde_json::Value> = metadata["packages"]
+        .as_array()
+        .expect("a package list")
+        .iter()
+        .filter(|p| p["name"] == PACKAGE)
+        .collect();
+    // One copy, the codec's: two versions would leave it open which one the server encodes with.
+    assert_eq!(packages.len(), 1, "expected exactly one {PACKAGE} in the workspace");
+    let manifest_path = packages[0]["manifest_path"].as_str().expect("manifest_path");
+    Path::new(manifest_path).parent().expect("a folder").join("zfp")
+}
+
+fn compiler() -> String {
+    if let Ok(cc) = std::env::var("CVOL_WASM_CC") {
+        return cc;
+    }
+    for candidate in ["clang", "clang-14", "clang-15", "clang-16"] {
+        if Command::new(candidate).arg("--version").output().is_ok_and(|o| o.status.success()) {
+            return candidate.into();
+        }
+    }
+    panic!("no clang found to compile the WebAssembly decoder (Debian: clang, lld, wasi-libc)");
+}
+
+fn main() {
+    let zfp = zfp_source();
+    let manifest_dir = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap());
+    let wrapper = manifest_dir.join("wasm/decode.c");
+    let mut sources: Vec<PathBuf> = std::fs::read_dir(zfp.join("src"))
+        .unwrap_or_else(|error| panic!("{}: {error}", zfp.join("src").display()))
+        .map(|entry| entry.expect("a directory entry").path())
+        .filter(|path| path.extension().is_some_and(|e| e == "c"))
+        .collect();
+    sources.sort();
+    assert!(!sources.is_empty(), "no libzfp sources under {}", zfp.display());
+    let out = PathBuf::from(std::env::var("OUT_DIR").unwrap()).join("cvol-decode.wasm");
+    let mut command = Command::new(compiler());
+    command
+        .args(["--target=wasm32-wasi", "-O3", "-std=c99", "-DNDEBUG", "-Wall"])
+        .arg(format!("-I{}", zfp.join("include").display()))
+        .args(&sources)
+        .arg(&wrapper)
+        // A library, not a program: no _start; the exports are the decoder's whole interface.
+        .args(["-nostartfiles", "-Wl,--no-entry", "-Wl,--strip-debug"])
+        .args(EXPORTS.iter().map(|name| format!("-Wl,--export={name}")))
+        .arg("-o")
+        .arg(&out);
+    let output = command.output().expect("running clang for the WebAssembly decoder");
+    assert!(
+        output.status.success(),
+        "compiling the WebAssembly decoder failed (Debian packages clang, lld and wasi-libc \
+         provide the toolchain):\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    // For the tests that build the same decoder natively under AddressSanitizer.
+    println!("cargo:rustc-env=CVOL_ZFP_SOURCE={}", zfp.display());
+    println!("cargo:rerun-if-changed={}", wrapper.display());
+    println!("cargo:rerun-if-changed={}", zfp.join("src").display());
+    println!("cargo:rerun-if-env-changed=CVOL_WASM_CC");
+    println!("cargo:rerun-if-env-changed=CVOL_ZFP_SOURCE_DIR");
+}

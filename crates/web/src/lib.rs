@@ -1,0 +1,106 @@
+//! The browser side of carta-volume, embedded for `cvol serve`: the client library (ES modules
+//! under `assets/cvol/`, JavaScript with JSDoc types that `tsc --checkJs` checks), the brick
+//! decoder compiled to WebAssembly from libzfp's own source (`build.rs`, `wasm/decode.c`), and
+//! the first page (`assets/index.html`, `app.js`) that shows a cube arriving.
+//!
+//! This crate only holds files and their types: it knows nothing of sockets, HTTP or the
+//! handlers. `cvol serve` answers GET requests from [`asset`]; the plugin inside CARTA does not
+//! link it (CARTA serves its own frontend), so the CMake build never needs the browser toolchain.
+
+/// One file the page needs.
+#[derive(Clone, Copy, Debug)]
+pub struct Asset {
+    /// Its bytes.
+    pub bytes: &'static [u8],
+    /// Its MIME type (`application/wasm`, so that browsers compile it while it streams).
+    pub mime: &'static str,
+}
+
+/// The WebAssembly brick decoder.
+pub const DECODER_WASM: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/cvol-decode.wasm"));
+
+/// The libzfp source the decoder was compiled from (the zfp-sys package's copy).
+pub const ZFP_SOURCE: &str = env!("CVOL_ZFP_SOURCE");
+
+/// The decoder's C source, for builds of the same decoder outside WebAssembly (the tests build
+/// it natively under AddressSanitizer).
+pub const DECODER_C_SOURCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/wasm/decode.c");
+
+macro_rules! assets {
+    ($($path:literal),* $(,)?) => {
+        &[$(($path, include_bytes!(concat!("../assets/", $path)) as &[u8])),*]
+    };
+}
+
+/// Every file under `assets/`, by the path it is served at (without the leading `/`).
+const FILES: &[(&str, &[u8])] = assets![
+    "index.html",
+    "app.js",
+    "app.css",
+    "bench.html",
+    "bench.js",
+    "cvol/index.js",
+    "cvol/client.js",
+    "cvol/frames.js",
+    "cvol/decoder.js",
+    "cvol/pool.js",
+    "cvol/decode-worker.js",
+    "package.json",
+];
+
+fn mime_of(path: &str) -> &'static str {
+    match path.rsplit('.').next() {
+        Some("html") => "text/html; charset=utf-8",
+        Some("js") => "text/javascript; charset=utf-8",
+        Some("css") => "text/css; charset=utf-8",
+        Some("json") => "application/json",
+        Some("wasm") => "application/wasm",
+        _ => "application/octet-stream",
+    }
+}
+
+/// The file served at `path` (the URL's path, query stripped), or `None`. `/` is the page.
+pub fn asset(path: &str) -> Option<Asset> {
+    let path = path.strip_prefix('/').unwrap_or(path);
+    let path = if path.is_empty() { "index.html" } else { path };
+    if path == "cvol/cvol-decode.wasm" {
+        return Some(Asset { bytes: DECODER_WASM, mime: mime_of(path) });
+    }
+    FILES
+        .iter()
+        .find(|(name, _)| *name == path)
+        .map(|(name, bytes)| Asset { bytes, mime: mime_of(name) })
+}
+
+/// Every served path, for tests and for writing the files out.
+pub fn paths() -> impl Iterator<Item = &'static str> {
+    FILES.iter().map(|(name, _)| *name).chain(std::iter::once("cvol/cvol-decode.wasm"))
+}
+
+/// Writes every asset under `dir` (for Node, which reads files, not URLs).
+pub fn write_to(dir: &std::path::Path) -> std::io::Result<()> {
+    for path in paths() {
+        let target = dir.join(path);
+        if let Some(parent) = target.parent() {
+            std::fs::create_dir_all(parent)?;
+        }
+        std::fs::write(target, asset(path).expect("listed").bytes)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_page_and_the_decoder_are_served_with_their_types() {
+        assert_eq!(asset("/").unwrap().mime, "text/html; charset=utf-8");
+        let wasm = asset("/cvol/cvol-decode.wasm").unwrap();
+        assert_eq!(wasm.mime, "application/wasm");
+        assert_eq!(&wasm.bytes[..4], b"\0asm");
+        assert_eq!(asset("/cvol/client.js").unwrap().mime, "text/javascript; charset=utf-8");
+        assert!(asset("/nothing.js").is_none());
+        assert!(asset("/../Cargo.toml").is_none());
+    }
+}

@@ -1,0 +1,80 @@
+//! The WebAssembly decoder and the client library's parts that run outside a page, under
+//! Node's test runner: bit-identical decoding of payloads the Rust encoder writes now, every
+//! refusal, frame parsing, the worker pool. Plus the type check of the whole library.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+fn run(command: &mut Command, what: &str) {
+    let output = command.output().unwrap_or_else(|error| {
+        panic!(
+            "{what}: cannot start {:?} ({error}); scripts/install-deps installs it",
+            command.get_program()
+        )
+    });
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    println!("{text}");
+    assert!(output.status.success(), "{what} failed:\n{text}");
+}
+
+#[test]
+fn node_tests_of_the_decoder_frames_and_pool_pass() {
+    let dir = tempfile::tempdir().unwrap();
+    let assets = dir.path().join("assets");
+    web::write_to(&assets).unwrap();
+    let mut cases = common::valid_cases();
+    cases.extend(common::malformed_cases());
+    cases.extend(common::mutated_cases(300));
+    common::write_cases(&dir.path().join("cases"), &cases);
+    let tests = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/js");
+    let files: Vec<_> = ["decoder.test.mjs", "frames.test.mjs", "pool.test.mjs"]
+        .iter()
+        .map(|name| tests.join(name))
+        .collect();
+    run(
+        Command::new("node")
+            .arg("--test")
+            .args(&files)
+            .env("CVOL_WEB_ASSETS", &assets)
+            .env("CVOL_WEB_CASES", dir.path().join("cases")),
+        "node --test",
+    );
+}
+
+#[test]
+fn mutated_payloads_get_the_rust_decoders_verdict_in_node() {
+    // The mutated cases are in the Node run above; this checks that they are a real mix, so that
+    // the agreement there means something.
+    let cases = common::mutated_cases(300);
+    let accepted = cases.iter().filter(|c| c.decoded.is_some()).count();
+    assert!(accepted > 30 && accepted < 270, "{accepted} of 300 mutated payloads decode");
+}
+
+#[test]
+fn the_library_type_checks_and_yields_declarations() {
+    let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets");
+    run(Command::new("tsc").arg("-p").arg(assets.join("tsconfig.json")), "tsc --checkJs");
+    // What a TypeScript frontend would generate to import the library with types.
+    let out = tempfile::tempdir().unwrap();
+    run(
+        Command::new("tsc")
+            .args(["--allowJs", "--declaration", "--emitDeclarationOnly", "--strict"])
+            .args(["--target", "es2022", "--module", "es2022", "--moduleResolution", "node"])
+            .args(["--lib", "es2022,dom,dom.iterable", "--outDir"])
+            .arg(out.path())
+            .arg(assets.join("cvol/index.js")),
+        "tsc --declaration",
+    );
+    let declarations = std::fs::read_to_string(out.path().join("client.d.ts")).unwrap();
+    assert!(declarations.contains("export class CvolClient"), "{declarations}");
+    assert!(
+        declarations.contains("selectFile(file: string): Promise<BigFileDimensions>"),
+        "{declarations}"
+    );
+}
