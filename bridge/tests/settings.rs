@@ -48,6 +48,7 @@ fn both_hosts_accept_and_refuse_the_same_settings() {
                     config,
                     host: std::net::Ipv4Addr::LOCALHOST.into(),
                     port: 0,
+                    pages: None,
                 };
                 let served = server::serve(options, |_| panic!("{name}: the Rust host started"));
                 let error = served.expect_err(name).to_string();

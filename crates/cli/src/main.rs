@@ -246,6 +246,7 @@ fn serve(
     // Before any thread exists, so that every thread leaves SIGINT/SIGTERM to the server's.
     server::block_stop_signals();
     let demo_dir;
+    let demo = dir.is_none();
     let root = match dir {
         Some(dir) => server::served_folder(&dir)?,
         None => {
@@ -269,7 +270,7 @@ fn serve(
             config.gpu_texture_bytes >> 20
         );
     }
-    let options = server::ServeOptions { config, host, port };
+    let options = server::ServeOptions { config, host, port, pages: Some(page) };
     server::serve(options, |bound| {
         use std::io::Write;
         let address = match host {
@@ -277,9 +278,17 @@ fn serve(
             v4 => v4.to_string(),
         };
         println!("serving {} on ws://{address}:{bound}", root.display());
+        // The demo folder holds the cube twice (FITS and its HDF5 conversion): the page opens one.
+        let query = if demo { "?file=demo-galaxy.hdf5" } else { "" };
+        println!("the browser client: http://{address}:{bound}/{query}");
         let _ = std::io::stdout().flush();
     })?;
     Ok(())
+}
+
+/// The browser client's files (crates/web), served by `cvol serve` beside the WebSocket.
+fn page(path: &str) -> Option<server::Page> {
+    web::asset(path).map(|asset| server::Page { bytes: asset.bytes, mime: asset.mime })
 }
 
 /// The converter allocates and frees buffers of tens of MiB per step. glibc hands blocks that

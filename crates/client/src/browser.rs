@@ -42,12 +42,32 @@ fn failed(what: impl Into<String>) -> ClientError {
 fn http_get(port: u16, path: &str) -> Result<String> {
     let mut stream =
         TcpStream::connect(("127.0.0.1", port)).map_err(io("connecting to DevTools"))?;
+    stream.set_read_timeout(Some(Duration::from_secs(10))).map_err(io("a timeout"))?;
     write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\n\r\n")
         .map_err(io("asking DevTools"))?;
-    let mut response = String::new();
-    stream.read_to_string(&mut response).map_err(io("reading DevTools' answer"))?;
-    response
-        .split_once("\r\n\r\n")
+    // DevTools keeps the connection open whatever the request says: read up to the length.
+    let mut response = Vec::new();
+    let mut chunk = [0u8; 4096];
+    loop {
+        let read = stream.read(&mut chunk).map_err(io("reading DevTools' answer"))?;
+        if read == 0 {
+            break;
+        }
+        response.extend_from_slice(&chunk[..read]);
+        let text = String::from_utf8_lossy(&response);
+        if let Some((head, body)) = text.split_once("\r\n\r\n") {
+            let length = head.lines().find_map(|line| {
+                let (key, value) = line.split_once(':')?;
+                key.eq_ignore_ascii_case("content-length")
+                    .then(|| value.trim().parse::<usize>().ok())?
+            });
+            if length.is_some_and(|length| body.len() >= length) {
+                return Ok(body.to_string());
+            }
+        }
+    }
+    let text = String::from_utf8_lossy(&response);
+    text.split_once("\r\n\r\n")
         .map(|(_, body)| body.to_string())
         .ok_or_else(|| failed("DevTools answered without a body"))
 }

@@ -7,9 +7,11 @@
 //! uWebSockets; the loop writes them and reports what it wrote and what the socket still
 //! buffers, which is how the protocol paces itself. This crate holds no application logic.
 //!
-//! It must not know the messages: it moves frames.
+//! It must not know the messages: it moves frames (and hands out the files it is given).
 
 mod uws;
+
+pub use uws::{Page, Pages};
 
 use std::collections::HashMap;
 use std::net::IpAddr;
@@ -46,6 +48,8 @@ pub struct ServeOptions {
     pub host: IpAddr,
     /// Port (0: any free port; the one chosen is reported).
     pub port: u16,
+    /// Files answered to plain GET requests on the same port (the browser client); None: 404.
+    pub pages: Option<Pages>,
 }
 
 /// Settings that mirror CARTA's backend (REFERENCE.md §2): a dedicated 256 KiB compressor per
@@ -212,6 +216,9 @@ pub fn serve(options: ServeOptions, ready: impl FnOnce(u16)) -> Result<(), Serve
         stopping: false,
     };
     let mut running = app.websocket("/*", MAX_PAYLOAD_LENGTH, host);
+    if let Some(pages) = options.pages {
+        running.serve_pages(pages);
+    }
     let _ = mailbox.waker.set(running.waker());
     let port = running.listen(&options.host.to_string(), options.port).ok_or_else(|| {
         ServerError::Listen { host: options.host.to_string(), port: options.port }

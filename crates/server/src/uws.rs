@@ -1,5 +1,6 @@
-//! A small safe layer over uWebSockets' C API: an app with one WebSocket route, a handler
-//! trait called on the loop thread, and a waker that other threads use to run code there.
+//! A small safe layer over uWebSockets' C API: an app with one WebSocket route (and plain GET
+//! requests answered from a table of files), a handler trait called on the loop thread, and a
+//! waker that other threads use to run code there.
 //!
 //! Every callback runs on the loop thread. A callback that uWebSockets makes while another is
 //! still running (a send that closes its socket, say) is queued and delivered right after, so
@@ -341,6 +342,72 @@ impl<H: Handler> Drop for Running<H> {
             let state = Box::from_raw(self.state);
             ffi::uws_app_destroy(0, state.app);
         }
+    }
+}
+
+/// A file served over HTTP on the WebSocket's port.
+#[derive(Clone, Copy, Debug)]
+pub struct Page {
+    /// Its bytes.
+    pub bytes: &'static [u8],
+    /// Its `Content-Type`.
+    pub mime: &'static str,
+}
+
+/// The file for a URL's path (query removed), if any.
+pub type Pages = fn(&str) -> Option<Page>;
+
+impl<H: Handler> Running<H> {
+    /// Answers GET requests that are not WebSocket upgrades (uWebSockets' WebSocket route
+    /// yields those to the next route) from `pages`; anything else is 404.
+    pub fn serve_pages(&mut self, pages: Pages) {
+        // SAFETY: the app is live; the user pointer is a plain fn pointer, valid forever.
+        unsafe { ffi::uws_app_get(0, self.app, c"/*".as_ptr(), Some(on_get), pages as *mut c_void) }
+    }
+}
+
+fn respond(res: *mut ffi::uws_res_t, status: &str, mime: &str, body: &[u8]) {
+    let header = |key: &str, value: &str| {
+        // SAFETY: `res` is the live response of this callback; the strings outlive the call.
+        unsafe {
+            ffi::uws_res_write_header(
+                0,
+                res,
+                key.as_ptr().cast(),
+                key.len(),
+                value.as_ptr().cast(),
+                value.len(),
+            )
+        }
+    };
+    // SAFETY: as above; uWebSockets copies what it is given before returning.
+    unsafe { ffi::uws_res_write_status(0, res, status.as_ptr().cast(), status.len()) };
+    header("Content-Type", mime);
+    // The page is the dev server's own and changes with the binary: never cached stale.
+    header("Cache-Control", "no-cache");
+    header("X-Content-Type-Options", "nosniff");
+    // SAFETY: as above.
+    unsafe { ffi::uws_res_end(0, res, body.as_ptr().cast(), body.len(), false) };
+}
+
+unsafe extern "C" fn on_get(res: *mut ffi::uws_res_t, req: *mut ffi::uws_req_t, user: *mut c_void) {
+    // SAFETY: `user` is the `Pages` fn pointer `serve_pages` registered.
+    let pages: Pages = unsafe { std::mem::transmute::<*mut c_void, Pages>(user) };
+    let mut url: *const c_char = std::ptr::null();
+    // SAFETY: `req` is valid during this callback; the URL it points to too.
+    let length = unsafe { ffi::uws_req_get_url(req, &mut url) };
+    let path = if url.is_null() || length == 0 {
+        &[][..]
+    } else {
+        // SAFETY: uWebSockets gives `length` valid bytes.
+        unsafe { std::slice::from_raw_parts(url.cast::<u8>(), length) }
+    };
+    let page = std::str::from_utf8(path)
+        .ok()
+        .and_then(|path| std::panic::catch_unwind(|| pages(path)).ok().flatten());
+    match page {
+        Some(page) => respond(res, "200 OK", page.mime, page.bytes),
+        None => respond(res, "404 Not Found", "text/plain; charset=utf-8", b"not found\n"),
     }
 }
 
