@@ -201,7 +201,7 @@ fn convert(input: PathBuf, output: PathBuf, budget_mib: usize, force: bool) -> R
 /// The demo cube's shape: not a multiple of 4 or 64 on any axis, as real cubes are not.
 pub const DEMO_SHAPE: cube::Shape3 = cube::Shape3::new(250, 230, 120);
 
-fn demo(out: &std::path::Path) -> Result<()> {
+pub(crate) fn demo(out: &std::path::Path) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let fits = out.join("demo-galaxy.fits");
     let hdf5 = out.join("demo-galaxy.hdf5");

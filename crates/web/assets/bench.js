@@ -6,6 +6,9 @@ import { BrickDecoder, CvolClient, DecoderPool } from "./cvol/index.js";
 
 const params = new URLSearchParams(location.search);
 const rounds = Number(params.get("rounds") ?? 5);
+// Each timed round decodes the set this many times, so that rounds of a few bricks are long
+// enough to time and to share between workers.
+const passes = Number(params.get("passes") ?? 1);
 /** @type {Record<string, any>} */
 const report = { done: false, error: null };
 Object.assign(window, { benchReport: report });
@@ -30,19 +33,20 @@ try {
   await client.selectFile(params.get("file") ?? "");
   const level = { xy: Number(params.get("xy")), z: Number(params.get("z")) };
   const codec = params.has("precision") ? { mode: "precision", value: Number(params.get("precision")) } : undefined;
-  for await (const _brick of client.streamVolume({ level, codec })) { /* collected by capture */ }
+  const bricks = params.has("bricks") ? (params.get("bricks") ?? "").split(",").map(Number) : undefined;
+  for await (const _brick of client.streamVolume({ level, codec, bricks })) { /* collected by capture */ }
   client.close();
   const voxels = payloads.reduce((sum, p) => {
     const view = new DataView(p.buffer, p.byteOffset, 44);
     return sum + view.getUint32(16, true) * view.getUint32(20, true) * view.getUint32(24, true);
   }, 0);
-  const megabytes = (voxels * 4) / 1e6;
+  const megabytes = (passes * voxels * 4) / 1e6;
   // Warm-up: the engine's optimising tier needs ~100 calls.
   for (let done = 0; done < 100;) for (const p of payloads) { single.decode(p); done++; }
   const singleRates = [];
   for (let round = 0; round < rounds; round++) {
     const started = performance.now();
-    for (const p of payloads) single.decode(p);
+    for (let pass = 0; pass < passes; pass++) for (const p of payloads) single.decode(p);
     singleRates.push(megabytes / ((performance.now() - started) / 1000));
   }
   report.bricks = payloads.length;
@@ -53,11 +57,11 @@ try {
   for (const size of [1, 2]) {
     const pool = await DecoderPool.create({ size });
     const rates = [];
-    for (let round = 0; round < rounds + 1; round++) {
-      const copies = payloads.map((p) => p.slice()); // transferred away by decode
+    for (let round = 0; round < rounds + 3; round++) {
+      const copies = Array.from({ length: passes }, () => payloads.map((p) => p.slice())).flat(); // transferred away by decode
       const started = performance.now();
       await Promise.all(copies.map((p) => pool.decode(p)));
-      if (round > 0) rates.push(megabytes / ((performance.now() - started) / 1000));
+      if (round >= 3) rates.push(megabytes / ((performance.now() - started) / 1000));
     }
     pool.close();
     report.pool[size] = median(rates);

@@ -1,9 +1,10 @@
 //! `cvol bench …`: benchmarks that print figures and write CSV and charts. Each figure is a
 //! median of repeated runs, next to a baseline measured in the same run. One module per
-//! benchmark (`codec_rates`, `frames`, `hosts`, `memory`, `sharing`; conversion is here); what they share
+//! benchmark (`codec_rates`, `decoding`, `frames`, `hosts`, `memory`, `sharing`; conversion is here); what they share
 //! — the median, CSV quoting, the charts' palette — is here once.
 
 pub(crate) mod codec_rates;
+pub(crate) mod decoding;
 pub(crate) mod frames;
 pub(crate) mod hosts;
 mod memory;
@@ -70,6 +71,11 @@ pub enum BenchCommand {
     /// and 4 large stills drawing in other sessions, and a large frame cancelled by the next
     /// request; writes CSV and a chart.
     Sharing(crate::bench::sharing::Options),
+    /// The browser client's brick decoding: the WebAssembly decoder in Node and in headless
+    /// Chromium (main thread, and pools of 1 and 2 workers) against native libzfp on one
+    /// thread, on the payloads `cvol serve` sends for the demo cube and the cubes given; writes
+    /// CSV and a chart.
+    Client(crate::bench::decoding::Options),
     /// A host inside a memory cgroup whose limit is below the cube it serves: a synthetic FITS
     /// cube of `--shape`, every level streamed, stills at several levels; the host's peak
     /// memory, the cgroup's OOM kills and whether every request was answered. Needs root.
@@ -137,6 +143,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
         }),
         BenchCommand::Serve(options) => crate::bench::hosts::run(options),
         BenchCommand::Sharing(options) => crate::bench::sharing::run(options),
+        BenchCommand::Client(options) => crate::bench::decoding::run(options),
         BenchCommand::Memory { host, work_dir, shape, limit_mib, quick } => {
             bench_memory(host, &work_dir, &shape, limit_mib, !quick)
         }
