@@ -220,3 +220,43 @@ fn the_client_library_works_in_chromium() {
     drop(browser);
     host.stop().unwrap();
 }
+
+/// One plain HTTP GET on loopback: the status line and the Content-Type.
+fn get(url: &str, path: &str) -> (String, String, usize) {
+    use std::io::{Read, Write};
+    let address = url.trim_start_matches("ws://").trim_end_matches('/');
+    let mut stream = std::net::TcpStream::connect(address).unwrap();
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n").unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut response = Vec::new();
+    let _ = stream.read_to_end(&mut response);
+    let text = String::from_utf8_lossy(&response);
+    let (head, body) = text.split_once("\r\n\r\n").unwrap();
+    let status = head.lines().next().unwrap().to_string();
+    let mime = head
+        .lines()
+        .find_map(|l| l.strip_prefix("Content-Type: ").map(str::to_string))
+        .unwrap_or_default();
+    (status, mime, body.len())
+}
+
+#[test]
+fn cvol_serve_answers_page_requests_with_their_types() {
+    let dir = tempfile::tempdir().unwrap();
+    let host = serve(dir.path());
+    let (status, mime, _) = get(&host.url, "/");
+    assert_eq!((status.as_str(), mime.as_str()), ("HTTP/1.1 200 OK", "text/html; charset=utf-8"));
+    let (status, mime, _) = get(&host.url, "/cvol/cvol-decode.wasm");
+    assert_eq!((status.as_str(), mime.as_str()), ("HTTP/1.1 200 OK", "application/wasm"));
+    let (_, mime, _) = get(&host.url, "/cvol/client.js?v=1");
+    assert_eq!(mime, "text/javascript; charset=utf-8", "the query is not part of the path");
+    for path in ["/nothing.html", "/../Cargo.toml", "/cvol/../../etc/passwd", "/%2e%2e/"] {
+        let (status, _, _) = get(&host.url, path);
+        assert_eq!(status, "HTTP/1.1 404 Not Found", "{path}");
+    }
+    // The WebSocket on the same port is unaffected.
+    let mut client = Client::connect(&host.url).unwrap();
+    client.expect("FileList").unwrap();
+    client.close();
+    host.stop().unwrap();
+}
