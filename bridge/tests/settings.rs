@@ -49,6 +49,7 @@ fn both_hosts_accept_and_refuse_the_same_settings() {
                     host: std::net::Ipv4Addr::LOCALHOST.into(),
                     port: 0,
                     pages: None,
+                    access: server::Access::new(std::net::Ipv4Addr::LOCALHOST.into(), None, &[]),
                 };
                 let served = server::serve(options, |_| panic!("{name}: the Rust host started"));
                 let error = served.expect_err(name).to_string();

@@ -94,6 +94,17 @@ enum Command {
         /// estimated above it is refused with limit_exceeded.
         #[arg(long, default_value_t = protocol::Limits::default().max_frame_samples)]
         max_frame_samples: u64,
+        /// Browser pages of this origin may connect too (e.g. `http://localhost:3000`, a
+        /// frontend's dev server); repeatable. The host's own page always may.
+        #[arg(long = "allow-origin", value_name = "ORIGIN")]
+        allow_origins: Vec<String>,
+        /// The token clients must present (`?token=` or `Authorization: Bearer`); implies
+        /// --require-token. Default: a random one when a token is required.
+        #[arg(long)]
+        token: Option<String>,
+        /// Require a token on loopback too (beyond loopback it always is).
+        #[arg(long)]
+        require_token: bool,
     },
     /// Benchmarks that print figures and write CSV.
     Bench {
@@ -134,17 +145,38 @@ fn run(cli: Cli) -> Result<()> {
                 .with_context(|| format!("--size {size:?} is not WIDTHxHEIGHT"))?;
             render_command::run(&file, request.as_deref(), &out, (width, height))
         }
-        Command::Serve { dir, host, port, threads, memory_mb, renderer, max_frame_samples } => {
+        Command::Serve {
+            dir,
+            host,
+            port,
+            threads,
+            memory_mb,
+            renderer,
+            max_frame_samples,
+            allow_origins,
+            token,
+            require_token,
+        } => {
             let mut config = protocol::Config::new("");
             config.worker_threads = threads;
             config.renderer = renderer;
             config.limits.max_frame_samples = max_frame_samples;
+            let token = match token {
+                Some(token) if token.trim().is_empty() => anyhow::bail!("--token is empty"),
+                Some(token) => Some(token),
+                None if server::access::token_required(host, require_token) => {
+                    Some(server::access::random_token().context("generating a token")?)
+                }
+                None => None,
+            };
+            let access = server::Access::new(host, token, &allow_origins);
             serve(
                 dir,
                 host,
                 port,
                 config,
                 memory_mb.map(|mib| mib << 20).or_else(cgroup_memory_limit),
+                access,
             )
         }
         Command::Bench { what } => bench::run(what),
@@ -242,6 +274,7 @@ fn serve(
     port: u16,
     mut config: protocol::Config,
     memory_bytes: Option<u64>,
+    access: server::Access,
 ) -> Result<()> {
     // Before any thread exists, so that every thread leaves SIGINT/SIGTERM to the server's.
     server::block_stop_signals();
@@ -270,20 +303,41 @@ fn serve(
             config.gpu_texture_bytes >> 20
         );
     }
-    let options = server::ServeOptions { config, host, port, pages: Some(page) };
+    let token = access.token().map(str::to_string);
+    let options = server::ServeOptions { config, host, port, pages: Some(page), access };
     server::serve(options, |bound| {
         use std::io::Write;
         let address = match host {
             std::net::IpAddr::V6(v6) => format!("[{v6}]"),
             v4 => v4.to_string(),
         };
-        println!("serving {} on ws://{address}:{bound}", root.display());
+        // Where a token is required, the URLs printed carry it (so that they work as they are).
+        let token_query = token.as_ref().map(|t| format!("/?token={t}")).unwrap_or_default();
+        println!("serving {} on ws://{address}:{bound}{token_query}", root.display());
         // The demo folder holds the cube twice (FITS and its HDF5 conversion): the page opens one.
-        let query = if demo { "?file=demo-galaxy.hdf5" } else { "" };
-        println!("the browser client: http://{address}:{bound}/{query}");
+        let mut query: Vec<String> = token.iter().map(|t| format!("token={t}")).collect();
+        if demo {
+            query.push("file=demo-galaxy.hdf5".into());
+        }
+        let query = if query.is_empty() { String::new() } else { format!("?{}", query.join("&")) };
+        // 0.0.0.0 is no address to type into a browser: the machine's name is.
+        let page_host =
+            if host.is_unspecified() { machine_name().unwrap_or(address) } else { address };
+        println!("the browser client: http://{page_host}:{bound}/{query}");
+        if !host.is_loopback() {
+            println!("listening beyond loopback: only clients with the token above get in");
+        }
         let _ = std::io::stdout().flush();
     })?;
     Ok(())
+}
+
+fn machine_name() -> Option<String> {
+    let mut buffer = [0u8; 256];
+    // SAFETY: the buffer is writable for its length; gethostname NUL-terminates within it.
+    let status = unsafe { libc::gethostname(buffer.as_mut_ptr().cast(), buffer.len()) };
+    let name = std::ffi::CStr::from_bytes_until_nul(&buffer).ok()?.to_str().ok()?;
+    (status == 0 && !name.is_empty()).then(|| name.to_string())
 }
 
 /// The browser client's files (crates/web), served by `cvol serve` beside the WebSocket.

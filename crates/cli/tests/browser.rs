@@ -36,7 +36,13 @@ fn demo_folder() -> tempfile::TempDir {
 }
 
 fn serve(dir: &Path) -> HostProcess {
-    let command = [env!("CARGO_BIN_EXE_cvol"), "serve", "--threads", "2"].map(String::from);
+    serve_with(dir, &[])
+}
+
+fn serve_with(dir: &Path, extra: &[&str]) -> HostProcess {
+    let mut command: Vec<String> =
+        [env!("CARGO_BIN_EXE_cvol"), "serve", "--threads", "2"].map(String::from).to_vec();
+    command.extend(extra.iter().map(|a| a.to_string()));
     HostProcess::start(&command, dir).unwrap()
 }
 
@@ -130,6 +136,38 @@ fn the_first_page_streams_the_demo_cube_bit_for_bit() {
     let png = std::fs::read(artifact("first-page.png")).unwrap();
     assert!(png.len() > 10_000, "a {}-byte screenshot", png.len());
     drop(browser);
+    host.stop().unwrap();
+}
+
+#[test]
+fn the_page_works_when_a_token_is_required() {
+    let dir = demo_folder();
+    let host = serve_with(dir.path(), &["--require-token"]);
+    let (url, token) = host.url.split_once("/?token=").unwrap();
+    let http = url.replace("ws://", "http://");
+    let mut browser = Browser::launch().unwrap();
+    // The token in the page's URL: its scripts, decoder and workers then come with the cookie
+    // the host sets, its WebSocket with the token in its URL.
+    browser.navigate(&format!("{http}/?token={token}&file=demo-galaxy.hdf5")).unwrap();
+    browser
+        .wait_for(
+            "window.cvolReport && (window.cvolReport.ready || window.cvolReport.errors.length > 0)",
+            Duration::from_secs(120),
+        )
+        .unwrap();
+    let report: Value = serde_json::from_str(
+        browser.evaluate("JSON.stringify(window.cvolReport)").unwrap().as_str().unwrap(),
+    )
+    .unwrap();
+    assert_eq!(report["errors"], json!([]), "{report}");
+    assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
+    assert!(report["streams"].as_array().unwrap().iter().all(|s| s["done"] == true), "{report}");
+    // Without the token the same page is refused.
+    let mut stranger = Browser::launch().unwrap();
+    stranger.navigate(&format!("{http}/?file=demo-galaxy.hdf5")).unwrap();
+    let body = stranger.evaluate("document.body.innerText").unwrap();
+    assert!(body.as_str().unwrap().contains("requires a token"), "{body}");
+    drop((browser, stranger));
     host.stop().unwrap();
 }
 

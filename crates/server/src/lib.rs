@@ -9,8 +9,10 @@
 //!
 //! It must not know the messages: it moves frames (and hands out the files it is given).
 
+pub mod access;
 mod uws;
 
+pub use access::Access;
 pub use uws::{Page, Pages};
 
 use std::collections::HashMap;
@@ -50,6 +52,8 @@ pub struct ServeOptions {
     pub port: u16,
     /// Files answered to plain GET requests on the same port (the browser client); None: 404.
     pub pages: Option<Pages>,
+    /// Who may connect: the Origin rule and the token (`access.rs`).
+    pub access: Access,
 }
 
 /// Settings that mirror CARTA's backend (REFERENCE.md §2): a dedicated 256 KiB compressor per
@@ -215,9 +219,9 @@ pub fn serve(options: ServeOptions, ready: impl FnOnce(u16)) -> Result<(), Serve
         next_connection: 0,
         stopping: false,
     };
-    let mut running = app.websocket("/*", MAX_PAYLOAD_LENGTH, host);
+    let mut running = app.websocket("/*", MAX_PAYLOAD_LENGTH, host, options.access.clone());
     if let Some(pages) = options.pages {
-        running.serve_pages(pages);
+        running.serve_pages(pages, options.access.clone());
     }
     let _ = mailbox.waker.set(running.waker());
     let port = running.listen(&options.host.to_string(), options.port).ok_or_else(|| {

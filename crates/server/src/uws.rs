@@ -13,6 +13,8 @@ use std::panic::AssertUnwindSafe;
 
 use uwebsockets_sys as ffi;
 
+use crate::access::{Access, RequestHead, Verdict};
+
 /// What the host does with socket events; all on the loop thread.
 pub trait Handler {
     /// A WebSocket connected.
@@ -77,6 +79,7 @@ enum Event {
 
 struct State<H> {
     handler: RefCell<H>,
+    access: Access,
     queued: RefCell<VecDeque<Event>>,
     listen_socket: Cell<*mut ffi::us_listen_socket_t>,
     app: *mut ffi::uws_app_t,
@@ -220,10 +223,18 @@ impl App {
         App { app }
     }
 
-    /// One WebSocket route handled by `handler`, with CARTA's settings.
-    pub fn websocket<H: Handler>(self, pattern: &str, max_payload: u32, handler: H) -> Running<H> {
+    /// One WebSocket route handled by `handler`, with CARTA's settings; upgrades that `access`
+    /// refuses get 403.
+    pub fn websocket<H: Handler>(
+        self,
+        pattern: &str,
+        max_payload: u32,
+        handler: H,
+        access: Access,
+    ) -> Running<H> {
         let state = Box::into_raw(Box::new(State {
             handler: RefCell::new(handler),
+            access,
             queued: RefCell::new(VecDeque::new()),
             listen_socket: Cell::new(std::ptr::null_mut()),
             app: self.app,
@@ -237,6 +248,7 @@ impl App {
         behavior.closeOnBackpressureLimit = false;
         behavior.resetIdleTimeoutOnSend = false;
         behavior.sendPingsAutomatically = true;
+        behavior.upgrade = Some(on_upgrade::<H>);
         behavior.open = Some(on_open::<H>);
         behavior.message = Some(on_message::<H>);
         behavior.drain = Some(on_drain::<H>);
@@ -244,7 +256,7 @@ impl App {
         let pattern = CString::new(pattern).expect("no NUL in the route");
         // SAFETY: the app is live; the state outlives the loop (freed in `Running::drop`).
         unsafe { ffi::uws_ws(0, self.app, pattern.as_ptr(), behavior, state.cast()) };
-        Running { app: self.app, state }
+        Running { app: self.app, state, pages: std::ptr::null_mut() }
     }
 }
 
@@ -252,6 +264,7 @@ impl App {
 pub struct Running<H: Handler> {
     app: *mut ffi::uws_app_t,
     state: *mut State<H>,
+    pages: *mut PageRoute,
 }
 
 /// Runs code on the loop thread from any thread.
@@ -341,6 +354,9 @@ impl<H: Handler> Drop for Running<H> {
         unsafe {
             let state = Box::from_raw(self.state);
             ffi::uws_app_destroy(0, state.app);
+            if !self.pages.is_null() {
+                drop(Box::from_raw(self.pages));
+            }
         }
     }
 }
@@ -357,16 +373,70 @@ pub struct Page {
 /// The file for a URL's path (query removed), if any.
 pub type Pages = fn(&str) -> Option<Page>;
 
+struct PageRoute {
+    pages: Pages,
+    access: Access,
+}
+
 impl<H: Handler> Running<H> {
     /// Answers GET requests that are not WebSocket upgrades (uWebSockets' WebSocket route
-    /// yields those to the next route) from `pages`; anything else is 404.
-    pub fn serve_pages(&mut self, pages: Pages) {
-        // SAFETY: the app is live; the user pointer is a plain fn pointer, valid forever.
-        unsafe { ffi::uws_app_get(0, self.app, c"/*".as_ptr(), Some(on_get), pages as *mut c_void) }
+    /// yields those to the next route) from `pages`, as `access` allows; anything else is 404.
+    pub fn serve_pages(&mut self, pages: Pages, access: Access) {
+        assert!(self.pages.is_null(), "one page route");
+        self.pages = Box::into_raw(Box::new(PageRoute { pages, access }));
+        // SAFETY: the app is live; the route outlives the loop (freed in `Drop`).
+        unsafe { ffi::uws_app_get(0, self.app, c"/*".as_ptr(), Some(on_get), self.pages.cast()) }
     }
 }
 
-fn respond(res: *mut ffi::uws_res_t, status: &str, mime: &str, body: &[u8]) {
+/// A header's bytes as uWebSockets holds them (valid during the callback), or an empty slice.
+unsafe fn raw_header<'a>(req: *mut ffi::uws_req_t, lower_case_name: &str) -> &'a [u8] {
+    let mut value: *const c_char = std::ptr::null();
+    // SAFETY: `req` is valid during the callback; the name is lower case as uWS requires.
+    let length = unsafe {
+        ffi::uws_req_get_header(
+            req,
+            lower_case_name.as_ptr().cast(),
+            lower_case_name.len(),
+            &mut value,
+        )
+    };
+    if value.is_null() || length == 0 {
+        &[]
+    } else {
+        // SAFETY: uWebSockets gives `length` valid bytes.
+        unsafe { std::slice::from_raw_parts(value.cast::<u8>(), length) }
+    }
+}
+
+fn text(bytes: &[u8]) -> Option<String> {
+    (!bytes.is_empty()).then(|| String::from_utf8_lossy(bytes).into_owned())
+}
+
+/// What the access rules look at.
+unsafe fn request_head(req: *mut ffi::uws_req_t) -> RequestHead {
+    let mut value: *const c_char = std::ptr::null();
+    // SAFETY: as for `raw_header`.
+    let length = unsafe { ffi::uws_req_get_query(req, c"token".as_ptr(), 5, &mut value) };
+    let query_token = if value.is_null() || length == 0 {
+        None
+    } else {
+        // SAFETY: uWebSockets gives `length` valid bytes.
+        text(unsafe { std::slice::from_raw_parts(value.cast::<u8>(), length) })
+    };
+    // SAFETY: `req` is valid during the callback that called this.
+    unsafe {
+        RequestHead {
+            origin: text(raw_header(req, "origin")),
+            host: text(raw_header(req, "host")),
+            query_token,
+            authorization: text(raw_header(req, "authorization")),
+            cookie: text(raw_header(req, "cookie")),
+        }
+    }
+}
+
+fn respond(res: *mut ffi::uws_res_t, status: &str, mime: &str, body: &[u8], cookie: Option<&str>) {
     let header = |key: &str, value: &str| {
         // SAFETY: `res` is the live response of this callback; the strings outlive the call.
         unsafe {
@@ -386,28 +456,94 @@ fn respond(res: *mut ffi::uws_res_t, status: &str, mime: &str, body: &[u8]) {
     // The page is the dev server's own and changes with the binary: never cached stale.
     header("Cache-Control", "no-cache");
     header("X-Content-Type-Options", "nosniff");
+    if let Some(cookie) = cookie {
+        header("Set-Cookie", cookie);
+    }
     // SAFETY: as above.
     unsafe { ffi::uws_res_end(0, res, body.as_ptr().cast(), body.len(), false) };
 }
 
+fn forbidden(res: *mut ffi::uws_res_t, reason: &str) {
+    respond(
+        res,
+        "403 Forbidden",
+        "text/plain; charset=utf-8",
+        format!("{reason}\n").as_bytes(),
+        None,
+    );
+}
+
 unsafe extern "C" fn on_get(res: *mut ffi::uws_res_t, req: *mut ffi::uws_req_t, user: *mut c_void) {
-    // SAFETY: `user` is the `Pages` fn pointer `serve_pages` registered.
-    let pages: Pages = unsafe { std::mem::transmute::<*mut c_void, Pages>(user) };
+    // SAFETY: `user` is the `PageRoute` `serve_pages` registered, alive until the app goes.
+    let route = unsafe { &*(user as *const PageRoute) };
+    // SAFETY: `req` is valid during this callback.
+    let head = unsafe { request_head(req) };
+    let url = unsafe { request_path(req) };
+    let cookie = match route.access.check_page(&head) {
+        Verdict::Refuse(reason) => {
+            tracing::warn!(path = %String::from_utf8_lossy(url), "refused a page request: {reason}");
+            return forbidden(res, &reason);
+        }
+        Verdict::AllowSettingCookie(cookie) => Some(cookie),
+        Verdict::Allow => None,
+    };
+    let page = std::str::from_utf8(url)
+        .ok()
+        .and_then(|path| std::panic::catch_unwind(|| (route.pages)(path)).ok().flatten());
+    match page {
+        Some(page) => respond(res, "200 OK", page.mime, page.bytes, cookie.as_deref()),
+        None => respond(res, "404 Not Found", "text/plain; charset=utf-8", b"not found\n", None),
+    }
+}
+
+/// The request's path, without its query.
+unsafe fn request_path<'a>(req: *mut ffi::uws_req_t) -> &'a [u8] {
     let mut url: *const c_char = std::ptr::null();
-    // SAFETY: `req` is valid during this callback; the URL it points to too.
+    // SAFETY: `req` is valid during the callback; the URL it points to too.
     let length = unsafe { ffi::uws_req_get_url(req, &mut url) };
-    let path = if url.is_null() || length == 0 {
-        &[][..]
+    if url.is_null() || length == 0 {
+        &[]
     } else {
         // SAFETY: uWebSockets gives `length` valid bytes.
         unsafe { std::slice::from_raw_parts(url.cast::<u8>(), length) }
-    };
-    let page = std::str::from_utf8(path)
-        .ok()
-        .and_then(|path| std::panic::catch_unwind(|| pages(path)).ok().flatten());
-    match page {
-        Some(page) => respond(res, "200 OK", page.mime, page.bytes),
-        None => respond(res, "404 Not Found", "text/plain; charset=utf-8", b"not found\n"),
+    }
+}
+
+unsafe extern "C" fn on_upgrade<H: Handler>(
+    res: *mut ffi::uws_res_t,
+    req: *mut ffi::uws_req_t,
+    context: *mut ffi::uws_socket_context_t,
+    user: *mut c_void,
+) {
+    let state = unsafe { state::<H>(user) };
+    // SAFETY: `req` is valid during this callback, and so are the header bytes below, which
+    // uws_res_upgrade copies.
+    let head = unsafe { request_head(req) };
+    match state.access.check_upgrade(&head) {
+        Verdict::Allow | Verdict::AllowSettingCookie(_) => unsafe {
+            let key = raw_header(req, "sec-websocket-key");
+            let protocol = raw_header(req, "sec-websocket-protocol");
+            let extensions = raw_header(req, "sec-websocket-extensions");
+            ffi::uws_res_upgrade(
+                0,
+                res,
+                std::ptr::null_mut(),
+                key.as_ptr().cast(),
+                key.len(),
+                protocol.as_ptr().cast(),
+                protocol.len(),
+                extensions.as_ptr().cast(),
+                extensions.len(),
+                context,
+            )
+        },
+        Verdict::Refuse(reason) => {
+            tracing::warn!(
+                origin = head.origin.as_deref().unwrap_or("(none)"),
+                "refused a WebSocket upgrade: {reason}"
+            );
+            forbidden(res, &reason);
+        }
     }
 }
 
