@@ -95,11 +95,12 @@ add_custom_target(carta_volume_plugin_archive ALL DEPENDS "${plugin_archive}")
 set(CARTA_VOLUME_PLUGIN_ARCHIVE "${plugin_archive}" CACHE INTERNAL "")
 
 # What the plugin's Rust code links dynamically: the system HDF5 (shared with the host, one
-# copy, thread-safe build), CFITSIO, libjpeg-turbo's TurboJPEG API, and the C runtime pieces
-# the Rust standard library uses.
+# copy, thread-safe build), CFITSIO, wcslib (the one casacore, and so CARTA, links too),
+# libjpeg-turbo's TurboJPEG API, and the C runtime pieces the Rust standard library uses.
 find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CARTA_VOLUME_CFITSIO REQUIRED cfitsio)
+pkg_check_modules(CARTA_VOLUME_WCSLIB REQUIRED wcslib)
 pkg_check_modules(CARTA_VOLUME_TURBOJPEG REQUIRED libturbojpeg)
 find_package(Threads REQUIRED)
 
@@ -115,7 +116,7 @@ target_include_directories(carta_volume_plugin INTERFACE
 target_link_libraries(carta_volume_plugin INTERFACE
   "$<BUILD_INTERFACE:${plugin_archive}>"
   "$<INSTALL_INTERFACE:\${_IMPORT_PREFIX}/${CMAKE_INSTALL_LIBDIR}/libcarta_volume_plugin.a>"
-  "$<BUILD_INTERFACE:${HDF5_C_LIBRARIES};${CARTA_VOLUME_CFITSIO_LINK_LIBRARIES};${CARTA_VOLUME_TURBOJPEG_LINK_LIBRARIES}>"
+  "$<BUILD_INTERFACE:${HDF5_C_LIBRARIES};${CARTA_VOLUME_CFITSIO_LINK_LIBRARIES};${CARTA_VOLUME_WCSLIB_LINK_LIBRARIES};${CARTA_VOLUME_TURBOJPEG_LINK_LIBRARIES}>"
   "$<INSTALL_INTERFACE:carta_volume::system_libraries>"
   Threads::Threads ${CMAKE_DL_LIBS} m)
 target_compile_features(carta_volume_plugin INTERFACE cxx_std_17)

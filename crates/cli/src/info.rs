@@ -70,18 +70,61 @@ pub fn print(path: &Path, json: bool) -> Result<()> {
             axis.crpix
         );
     }
-    println!(
-        "  unit        {}",
-        if report.axes.bunit.is_empty() { "(none)" } else { &report.axes.bunit }
-    );
-    match &report.axes.beam {
-        Some(beam) => println!(
-            "  beam        {:.3}\" × {:.3}\" at {:.1}°",
+    let axes = &report.axes;
+    let identity =
+        axes.pc.iter().enumerate().all(|(i, row)| {
+            row.iter().enumerate().all(|(j, v)| *v == if i == j { 1.0 } else { 0.0 })
+        });
+    if identity {
+        println!("  pc          identity (header: {})", axes.wcs_form);
+    } else {
+        println!("  pc          (header: {}, row i = PCi_j)", axes.wcs_form);
+        for row in &axes.pc {
+            let cells: Vec<String> = row.iter().map(|v| format!("{v:>12.8}")).collect();
+            println!("              {}", cells.join(" "));
+        }
+    }
+    if let Some(error) = &axes.wcs_error {
+        println!("  wcs         not read by wcslib ({error}); CDELTn as written");
+    }
+    if let Some(celestial) = &axes.celestial {
+        println!(
+            "  celestial   pixel {:.4}\" × {:.4}\", rotated {:.3}° (axes {} and {})",
+            celestial.pixel_scale[0] * 3600.0,
+            celestial.pixel_scale[1] * 3600.0,
+            celestial.rotation_deg,
+            celestial.axes[0] + 1,
+            celestial.axes[1] + 1
+        );
+    }
+    if let Some(spectral) = &axes.spectral {
+        let rest = match (spectral.rest_frequency_hz, spectral.rest_wavelength_m) {
+            (Some(hz), _) => format!(", rest frequency {hz:.9e} Hz"),
+            (None, Some(m)) => format!(", rest wavelength {m:.9e} m"),
+            _ => String::new(),
+        };
+        let frame = spectral.specsys.as_deref().map(|f| format!(", {f}")).unwrap_or_default();
+        println!("  spectral    axis {}: {}{rest}{frame}", spectral.axis + 1, spectral.kind);
+    }
+    println!("  unit        {}", if axes.bunit.is_empty() { "(none)" } else { &axes.bunit });
+    let beam_text = |beam: &cube::Beam| {
+        format!(
+            "{:.3}\" × {:.3}\" at {:.1}°",
             beam.major_deg * 3600.0,
             beam.minor_deg * 3600.0,
             beam.position_angle_deg
+        )
+    };
+    match (&axes.beam, &axes.channel_beams) {
+        (Some(beam), Some(channels)) => println!(
+            "  beam        {} (the median-area one of {} per-channel beams, {} … {})",
+            beam_text(beam),
+            channels.channels.len(),
+            beam_text(&channels.channels[0]),
+            beam_text(&channels.channels[channels.channels.len() - 1])
         ),
-        None => println!("  beam        (none)"),
+        (Some(beam), None) => println!("  beam        {}", beam_text(beam)),
+        _ => println!("  beam        (none)"),
     }
     let s = &report.statistics;
     println!(

@@ -137,7 +137,7 @@ impl Cube {
             Format::Fits | Format::FitsGzip => Source::Fits(FitsCube::open(path)?),
             Format::Hdf5 => {
                 crate::probe::survives(path, || {
-                    if let Ok(idia) = IdiaCube::open(path) {
+                    if let Ok(idia) = IdiaCube::open_for_probe(path) {
                         idia.probe_reads();
                     }
                 })?;

@@ -106,13 +106,14 @@ impl FitsCube {
         };
         let found = Self::find_image(path, handle.0).map_err(close_on_error)?;
         let (hdu_number, bitpix, naxes, header) = found;
+        let beams = Self::read_beams(path, handle.0, hdu_number).map_err(close_on_error)?;
         let mut cube = FitsCube {
             path: path.to_path_buf(),
             handle: Mutex::new(handle),
             spectral_axis: None,
             bitpix,
             hdu_number,
-            axes: AxesDescription::from_header(&header, naxes.len()),
+            axes: AxesDescription::from_header(&header, naxes.len()).with_channel_beams(beams),
             header,
             naxes,
             shape: Shape3::new(0, 0, 0),
@@ -215,6 +216,117 @@ impl FitsCube {
             ));
         }
         Ok(())
+    }
+
+    /// Per-channel beams from a `BEAMS` binary table (as CASA writes it: BMAJ, BMIN, BPA with
+    /// their units in TUNITn, CHAN, POL), those of the first polarisation plane in channel
+    /// order; empty without one. Leaves the file positioned at the image HDU again.
+    fn read_beams(
+        path: &Path,
+        raw: *mut ffi::fitsfile,
+        image_hdu: i32,
+    ) -> Result<Vec<crate::header::Beam>> {
+        const BINARY_TBL: c_int = 2;
+        const NOT_FOUND: c_int = 301; // BAD_HDU_NUM: no HDU of that name
+        let mut status: c_int = 0;
+        let name = CString::new("BEAMS").expect("no NUL");
+        // SAFETY: valid handle, NUL-terminated name.
+        unsafe { ffi::ffmnhd(raw, BINARY_TBL, name.as_ptr() as *mut c_char, 0, &mut status) };
+        if status == NOT_FOUND {
+            // SAFETY: clears cfitsio's message stack of the expected miss.
+            unsafe { ffi::ffcmsg() };
+            return Ok(Vec::new());
+        }
+        check(path, status)?;
+        let mut rows: c_long = 0;
+        unsafe { ffi::ffgnrw(raw, &mut rows, &mut status) };
+        check(path, status)?;
+        let column = |name: &str, status: &mut c_int| -> (c_int, f64) {
+            let mut number: c_int = 0;
+            let template = CString::new(name).expect("no NUL");
+            // SAFETY: valid handle, NUL-terminated template, out-pointer to a local.
+            unsafe { ffi::ffgcno(raw, 0, template.as_ptr() as *mut c_char, &mut number, status) };
+            let mut unit = [0 as c_char; 81];
+            let mut ignored = 0;
+            let key = CString::new(format!("TUNIT{number}")).expect("no NUL");
+            // SAFETY: as above; a missing TUNIT leaves `ignored` non-zero and the unit empty.
+            unsafe {
+                ffi::ffgkys(
+                    raw,
+                    key.as_ptr() as *mut c_char,
+                    unit.as_mut_ptr(),
+                    std::ptr::null_mut(),
+                    &mut ignored,
+                )
+            };
+            let unit = unsafe { CStr::from_ptr(unit.as_ptr()) }
+                .to_string_lossy()
+                .trim()
+                .to_ascii_lowercase();
+            let to_degrees = match unit.as_str() {
+                "arcsec" | "arcsecond" | "arcseconds" | "\"" => 1.0 / 3600.0,
+                "arcmin" | "arcminute" | "'" => 1.0 / 60.0,
+                "rad" | "radian" | "radians" => 180.0 / std::f64::consts::PI,
+                _ => 1.0, // deg, or no unit: degrees as FITS keywords are
+            };
+            (number, to_degrees)
+        };
+        let read = |(number, scale): (c_int, f64), status: &mut c_int| -> Vec<f64> {
+            let mut values = vec![0f64; rows.max(0) as usize];
+            let mut any_null = 0;
+            // SAFETY: `values` holds `rows` doubles; cfitsio converts the column's type.
+            unsafe {
+                ffi::ffgcvd(
+                    raw,
+                    number,
+                    1,
+                    1,
+                    rows as ffi::LONGLONG,
+                    0.0,
+                    values.as_mut_ptr(),
+                    &mut any_null,
+                    status,
+                )
+            };
+            values.iter().map(|v| v * scale).collect()
+        };
+        let major = column("BMAJ", &mut status);
+        let minor = column("BMIN", &mut status);
+        let angle = column("BPA", &mut status);
+        check(path, status)?;
+        let (major, minor, angle) =
+            (read(major, &mut status), read(minor, &mut status), read(angle, &mut status));
+        let plain = |name: &str, status: &mut c_int| -> Option<Vec<f64>> {
+            let mut probe = 0;
+            let (number, _) = column(name, &mut probe);
+            (probe == 0).then(|| read((number, 1.0), status))
+        };
+        let channel =
+            plain("CHAN", &mut status).unwrap_or_else(|| (0..rows).map(|r| r as f64).collect());
+        let polarisation =
+            plain("POL", &mut status).unwrap_or_else(|| vec![0.0; rows.max(0) as usize]);
+        // SAFETY: clears messages of optional columns that were absent.
+        unsafe { ffi::ffcmsg() };
+        check(path, status)?;
+        let first_pol = polarisation.iter().copied().fold(f64::INFINITY, f64::min);
+        let mut beams: Vec<(i64, crate::header::Beam)> = (0..rows.max(0) as usize)
+            .filter(|&row| polarisation[row] == first_pol)
+            .map(|row| {
+                (
+                    channel[row] as i64,
+                    crate::header::Beam {
+                        major_deg: major[row],
+                        minor_deg: minor[row],
+                        position_angle_deg: angle[row],
+                    },
+                )
+            })
+            .collect();
+        beams.sort_by_key(|(channel, _)| *channel);
+        // SAFETY: back to the image HDU, which exists (found above).
+        unsafe { ffi::ffmahd(raw, image_hdu, std::ptr::null_mut(), &mut status) };
+        check(path, status)?;
+        Ok(beams.into_iter().map(|(_, beam)| beam).collect())
     }
 
     fn read_header(path: &Path, raw: *mut ffi::fitsfile) -> Result<Header> {

@@ -118,22 +118,102 @@ pub struct Beam {
     pub position_angle_deg: f64,
 }
 
+/// The celestial axes' scale and orientation.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Celestial {
+    /// 0-based indices of the longitude and latitude axes in `axes`.
+    pub axes: [usize; 2],
+    /// Pixel size along each celestial pixel axis (astropy's `proj_plane_pixel_scales`), in
+    /// the axes' unit (degrees unless CUNIT says otherwise).
+    pub pixel_scale: [f64; 2],
+    /// Rotation of the latitude axis from north towards east, degrees (CROTA2's convention).
+    pub rotation_deg: f64,
+}
+
+/// The spectral axis.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Spectral {
+    /// 0-based index in `axes`.
+    pub axis: usize,
+    /// The quantity, CTYPE's first four letters: `FREQ`, `VRAD`, `VOPT`, `WAVE`, `AWAV`, `ZOPT`,
+    /// `VELO`, `FELO`, …
+    pub kind: String,
+    /// RESTFRQ (or RESTFREQ), Hz, when present.
+    pub rest_frequency_hz: Option<f64>,
+    /// RESTWAV, m, when present.
+    pub rest_wavelength_m: Option<f64>,
+    /// SPECSYS (the reference frame, e.g. `LSRK`), when present.
+    pub specsys: Option<String>,
+}
+
+/// One beam per channel (CASA's `BEAMS` table), and the one that stands for them.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ChannelBeams {
+    /// The beam of each channel, channel 0 first (of the first Stokes plane).
+    pub channels: Vec<Beam>,
+    /// The median-area beam (CASA's representative choice).
+    pub representative: Beam,
+}
+
 /// What a client needs to place and label a cube: one [`Axis`] per FITS axis (x, y, spectral
-/// and, for 4-D files, Stokes), the brightness unit and the beam.
+/// and, for 4-D files, Stokes), the linear transform between them (`pc`), the celestial scale
+/// and rotation, the spectral axis, the brightness unit and the beams.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct AxesDescription {
     /// Axes in FITS order (NAXIS1 first).
     pub axes: Vec<Axis>,
+    /// PCi_j, row i, column j, one row per axis: `axes[i].cdelt · pc[i][j]` is the pixel scale
+    /// matrix (astropy's `wcs.pixel_scale_matrix`). Identity when the header has none.
+    pub pc: Vec<Vec<f64>>,
+    /// How the header wrote the linear part: `pc` (CDELTi + PCi_j), `cd` (CDi_j, split into
+    /// `cdelt` and `pc`), `crota` (legacy CROTAn) or `none` (the standard's defaults).
+    pub wcs_form: String,
+    /// The celestial axes, when the header has a longitude/latitude pair.
+    pub celestial: Option<Celestial>,
+    /// The spectral axis, when one is recognised.
+    pub spectral: Option<Spectral>,
     /// BUNIT, empty when absent.
     pub bunit: String,
-    /// The beam, when BMAJ and BMIN are present and positive (a beam of -1 means none).
+    /// The beam: BMAJ/BMIN when present and positive (a beam of -1 means none), else the
+    /// representative of the per-channel beams.
     pub beam: Option<Beam>,
+    /// Per-channel beams, when the file has them.
+    pub channel_beams: Option<ChannelBeams>,
+    /// Why the WCS could not be read, when wcslib refused it (then `cdelt` is CDELTn or 1 and
+    /// `pc` the identity).
+    pub wcs_error: Option<String>,
+}
+
+impl Beam {
+    fn area(&self) -> f64 {
+        self.major_deg * self.minor_deg
+    }
+}
+
+impl ChannelBeams {
+    /// The beams of `channels`; None when empty.
+    pub fn new(channels: Vec<Beam>) -> Option<ChannelBeams> {
+        let mut by_area: Vec<&Beam> = channels.iter().collect();
+        by_area.sort_by(|a, b| a.area().total_cmp(&b.area()));
+        let representative = **by_area.get(by_area.len().checked_sub(1)? / 2)?;
+        Some(ChannelBeams { channels, representative })
+    }
 }
 
 impl AxesDescription {
-    /// Reads the description out of a header for `rank` axes.
+    /// Reads the description out of a header for `rank` axes, the WCS through wcslib.
     pub fn from_header(header: &Header, rank: usize) -> Self {
-        let axes = (1..=rank)
+        Self::describe(header, rank, true)
+    }
+
+    /// The same from the header's own keywords only (CDELTn, no matrix): for a forked child
+    /// process, where wcslib must not run (`idia.rs`).
+    pub(crate) fn from_header_without_wcs(header: &Header, rank: usize) -> Self {
+        Self::describe(header, rank, false)
+    }
+
+    fn describe(header: &Header, rank: usize, with_wcs: bool) -> Self {
+        let mut axes: Vec<Axis> = (1..=rank)
             .map(|n| Axis {
                 ctype: header.string(&format!("CTYPE{n}")).unwrap_or_default().to_string(),
                 cunit: header.string(&format!("CUNIT{n}")).unwrap_or_default().to_string(),
@@ -142,6 +222,51 @@ impl AxesDescription {
                 crpix: header.number(&format!("CRPIX{n}")).unwrap_or(0.0),
             })
             .collect();
+        let identity =
+            (0..rank).map(|i| (0..rank).map(|j| f64::from(u8::from(i == j))).collect()).collect();
+        let mut pc: Vec<Vec<f64>> = identity;
+        let (mut wcs_form, mut celestial, mut spectral, mut wcs_error) =
+            ("none".to_string(), None, None, None);
+        let wcs = if with_wcs { crate::wcs::LinearWcs::read(header) } else { Ok(None) };
+        match wcs {
+            Ok(Some(wcs)) => {
+                let shared = wcs.naxis.min(rank);
+                for (i, axis) in axes.iter_mut().enumerate().take(shared) {
+                    // wcslib's: units translated to the standard's (`DEGREE` → `deg`) and
+                    // spectral axes in SI (`Angstrom` → `m`, the increment scaled with it), as
+                    // astropy reports them.
+                    axis.ctype = wcs.ctype[i].clone();
+                    axis.cunit = wcs.cunit[i].clone();
+                    axis.cdelt = wcs.cdelt[i];
+                    axis.crpix = wcs.crpix[i];
+                    axis.crval = wcs.crval[i];
+                    pc[i][..shared].copy_from_slice(&wcs.pc[i][..shared]);
+                }
+                wcs_form = wcs.form.to_string();
+                celestial = wcs.celestial_scale_and_rotation().and_then(|(scale, rotation)| {
+                    let (lng, lat) = wcs.celestial?;
+                    (lng < rank && lat < rank).then_some(Celestial {
+                        axes: [lng, lat],
+                        pixel_scale: scale,
+                        rotation_deg: rotation,
+                    })
+                });
+                spectral = wcs.spectral.filter(|&axis| axis < rank).map(|axis| Spectral {
+                    axis,
+                    kind: wcs.ctype[axis]
+                        .chars()
+                        .take(4)
+                        .collect::<String>()
+                        .trim_end_matches('-')
+                        .to_string(),
+                    rest_frequency_hz: (wcs.rest_frequency > 0.0).then_some(wcs.rest_frequency),
+                    rest_wavelength_m: (wcs.rest_wavelength > 0.0).then_some(wcs.rest_wavelength),
+                    specsys: (!wcs.specsys.is_empty()).then(|| wcs.specsys.clone()),
+                });
+            }
+            Ok(None) => {}
+            Err(message) => wcs_error = Some(message),
+        }
         let beam = match (header.number("BMAJ"), header.number("BMIN")) {
             (Some(major), Some(minor)) if major > 0.0 && minor > 0.0 => Some(Beam {
                 major_deg: major,
@@ -150,7 +275,26 @@ impl AxesDescription {
             }),
             _ => None,
         };
-        Self { axes, bunit: header.string("BUNIT").unwrap_or_default().to_string(), beam }
+        Self {
+            axes,
+            pc,
+            wcs_form,
+            celestial,
+            spectral,
+            bunit: header.string("BUNIT").unwrap_or_default().to_string(),
+            beam,
+            channel_beams: None,
+            wcs_error,
+        }
+    }
+
+    /// Adds per-channel beams; the representative one stands in when the header has no beam.
+    pub fn with_channel_beams(mut self, channels: Vec<Beam>) -> Self {
+        self.channel_beams = ChannelBeams::new(channels);
+        if self.beam.is_none() {
+            self.beam = self.channel_beams.as_ref().map(|beams| beams.representative);
+        }
+        self
     }
 }
 

@@ -49,6 +49,18 @@ pub struct IdiaCube {
 impl IdiaCube {
     /// Opens `path`, which must already be known to carry the HDF5 signature.
     pub fn open(path: &Path) -> Result<IdiaCube> {
+        Self::open_reading(path, true)
+    }
+
+    /// What the crash probe opens (`probe.rs`): every HDF5 read of [`IdiaCube::open`], but not
+    /// the WCS, which wcslib parses — the probe is a `fork()` of a threaded process, where only
+    /// the code it was made for may run (wcslib's parser allocates, and an allocator lock held
+    /// by another thread at the fork would hang the child).
+    pub(crate) fn open_for_probe(path: &Path) -> Result<IdiaCube> {
+        Self::open_reading(path, false)
+    }
+
+    fn open_reading(path: &Path, with_wcs: bool) -> Result<IdiaCube> {
         let file = hdf5::File::open(path).in_file(path)?;
         let root = file
             .group("0")
@@ -108,7 +120,13 @@ impl IdiaCube {
             ));
         }
         let header = read_header(path, &root)?;
-        let axes = AxesDescription::from_header(&header, rank.max(3));
+        let beams = read_channel_beams(&root);
+        let axes = if with_wcs {
+            AxesDescription::from_header(&header, rank.max(3))
+        } else {
+            AxesDescription::from_header_without_wcs(&header, rank.max(3))
+        }
+        .with_channel_beams(beams);
         let stored_levels = find_stored_levels(&root, shape);
         let statistics = read_statistics(&root);
         Ok(IdiaCube {
@@ -242,6 +260,24 @@ fn holds_plain_numbers(dataset: &hdf5::Dataset) -> bool {
 /// The first element of a statistics dataset (the first Stokes plane in 4-D files).
 fn first_value<T: hdf5::H5Type + Copy>(group: &hdf5::Group, name: &str) -> Option<T> {
     statistics_dataset(group, name)?.read_dyn::<T>().ok()?.iter().next().copied()
+}
+
+/// Where `cvol convert` keeps per-channel beams: channels × (BMAJ, BMIN, BPA), degrees.
+pub const CHANNEL_BEAMS: &str = "PerChannelBeams";
+
+/// Per-channel beams, when the file has a well-formed table of them (anything else: none).
+fn read_channel_beams(root: &hdf5::Group) -> Vec<crate::header::Beam> {
+    let Ok(dataset) = root.dataset(CHANNEL_BEAMS) else { return Vec::new() };
+    let shape = dataset.shape();
+    // Bounded like the statistics datasets: a damaged file cannot make us read gigabytes.
+    if shape.len() != 2 || shape[1] != 3 || shape[0] > 1 << 22 {
+        return Vec::new();
+    }
+    let Ok(values) = dataset.read_raw::<f64>() else { return Vec::new() };
+    values
+        .chunks_exact(3)
+        .map(|b| crate::header::Beam { major_deg: b[0], minor_deg: b[1], position_angle_deg: b[2] })
+        .collect()
 }
 
 fn read_statistics(root: &hdf5::Group) -> Option<Statistics> {

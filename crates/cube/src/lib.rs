@@ -38,6 +38,7 @@ mod level;
 mod probe;
 mod stats;
 pub mod synthetic;
+pub mod wcs;
 
 pub use bricks::{Brick, BrickGrid, BrickId, SharedBrick, BRICK_SIZE};
 pub use cache::{BrickCache, BrickKey, CacheCounters};
@@ -46,7 +47,9 @@ pub use cube::{detect_format, Cube, Format, LevelInfo, STREAMING_SLAB_BYTES};
 pub use error::{CubeError, Result};
 pub use fits::FitsCube;
 pub use geometry::{Region, Shape3, MAX_AXIS_LENGTH, MAX_VOXELS};
-pub use header::{AxesDescription, Axis, Beam, Header, HeaderValue};
+pub use header::{
+    AxesDescription, Axis, Beam, Celestial, ChannelBeams, Header, HeaderValue, Spectral,
+};
 pub use level::{downsample, Level, LevelLadder, SumCount};
 pub use probe::{set_probe_wait, PROBE_WAIT};
 pub use stats::{Histogram, Statistics, StatsAccumulator};

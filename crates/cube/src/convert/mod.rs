@@ -405,6 +405,16 @@ fn write_header(root: &hdf5::Group, fits: &FitsCube, four_d: bool, path: &Path) 
             HeaderValue::Float(number) => scalar_attribute(root, key, *number, path)?,
         }
     }
+    // Per-channel beams (FITS: a BEAMS table) have no place in fits2idia's schema; they go to
+    // `/0/PerChannelBeams`, channels × (BMAJ, BMIN, BPA) in degrees, where `cvol` reads them.
+    if let Some(beams) = &fits.axes.channel_beams {
+        let values: Vec<f64> = beams
+            .channels
+            .iter()
+            .flat_map(|b| [b.major_deg, b.minor_deg, b.position_angle_deg])
+            .collect();
+        write_array(root, crate::idia::CHANNEL_BEAMS, &values, &[beams.channels.len(), 3], path)?;
+    }
     Ok(())
 }
 

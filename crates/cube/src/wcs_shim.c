@@ -1,0 +1,81 @@
+/* The one place that calls wcslib (Debian's wcslib-dev, the library casacore and so CARTA use):
+ * parses a header with wcspih, takes the primary WCS (alternates are ignored), lets wcsset
+ * turn CDi_j or CROTAn into PCi_j as the FITS standard defines, and copies out the linear part
+ * and the axis facts the cube crate reports. A flat struct of plain numbers crosses to Rust, so
+ * no wcslib struct layout has to be mirrored there. */
+#include <stdio.h>
+#include <string.h>
+
+#include <wcslib/wcs.h>
+#include <wcslib/wcserr.h>
+#include <wcslib/wcsfix.h>
+#include <wcslib/wcshdr.h>
+
+#define CVOL_WCS_AXES 4
+
+struct cvol_linear_wcs {
+  int naxis;
+  double crpix[CVOL_WCS_AXES], crval[CVOL_WCS_AXES], cdelt[CVOL_WCS_AXES];
+  double pc[CVOL_WCS_AXES * CVOL_WCS_AXES]; /* row-major: pc[i * naxis + j] = PCi_j */
+  char ctype[CVOL_WCS_AXES][72], cunit[CVOL_WCS_AXES][72];
+  int from_cd;    /* the header gave CDi_j (and no PCi_j) */
+  int from_crota; /* the header gave CROTAn (and neither PCi_j nor CDi_j) */
+  int lng, lat, spec; /* 0-based axis indices, -1 when absent */
+  double restfrq, restwav;
+  char specsys[72];
+  char message[256];
+};
+
+/* 0: `out` filled; 1: the header has no primary WCS; -1: wcslib refused it (`out->message`). */
+int cvol_wcs_read(char *header, int ncards, struct cvol_linear_wcs *out) {
+  int nreject = 0, nwcs = 0;
+  struct wcsprm *wcs = NULL;
+  memset(out, 0, sizeof *out);
+  int status = wcspih(header, ncards, WCSHDR_all, 0, &nreject, &nwcs, &wcs);
+  if (status) {
+    snprintf(out->message, sizeof out->message, "wcspih: %s", wcshdr_errmsg[status]);
+    return -1;
+  }
+  struct wcsprm *primary = NULL;
+  for (int i = 0; i < nwcs; i++) {
+    if (wcs[i].alt[0] == ' ' || wcs[i].alt[0] == '\0') primary = &wcs[i];
+  }
+  if (!primary) {
+    wcsvfree(&nwcs, &wcs);
+    return 1;
+  }
+  int altlin = primary->altlin;
+  /* The fixes astropy applies too (WCS(header) calls wcsfix): non-standard units such as
+   * 'DEGREE' or 'HZ', old date and spectral keywords, degenerate CD rows. Each fix that does
+   * not apply reports so in `fixes` and changes nothing; only safe unit translations (ctrl
+   * 0), as astropy by default. */
+  int fixes[NWCSFIX];
+  wcsfix(0, NULL, primary, fixes);
+  status = wcsset(primary);
+  if (status) {
+    snprintf(out->message, sizeof out->message, "wcsset: %s",
+             primary->err ? primary->err->msg : wcs_errmsg[status]);
+    wcsvfree(&nwcs, &wcs);
+    return -1;
+  }
+  int naxis = primary->naxis < CVOL_WCS_AXES ? primary->naxis : CVOL_WCS_AXES;
+  out->naxis = naxis;
+  for (int i = 0; i < naxis; i++) {
+    out->crpix[i] = primary->crpix[i];
+    out->crval[i] = primary->crval[i];
+    out->cdelt[i] = primary->cdelt[i];
+    for (int j = 0; j < naxis; j++) out->pc[i * naxis + j] = primary->pc[i * primary->naxis + j];
+    snprintf(out->ctype[i], sizeof out->ctype[i], "%s", primary->ctype[i]);
+    snprintf(out->cunit[i], sizeof out->cunit[i], "%s", primary->cunit[i]);
+  }
+  out->from_cd = (altlin & 2) && !(altlin & 1);
+  out->from_crota = (altlin & 4) && !(altlin & 3);
+  out->lng = primary->lng;
+  out->lat = primary->lat;
+  out->spec = primary->spec;
+  out->restfrq = primary->restfrq;
+  out->restwav = primary->restwav;
+  snprintf(out->specsys, sizeof out->specsys, "%s", primary->specsys);
+  wcsvfree(&nwcs, &wcs);
+  return 0;
+}
