@@ -300,7 +300,7 @@ fn the_real_cubes_read_as_astropy_reads_them() {
     }
     let beams = Cube::open(data.join("small_perplanebeam.fits")).unwrap();
     let channel_beams = beams.axes().channel_beams.as_ref().expect("per-channel beams");
-    assert_eq!(channel_beams.channels.len() as usize, beams.shape().z);
+    assert_eq!(channel_beams.channels.len(), beams.shape().z);
 }
 
 #[test]
