@@ -271,6 +271,17 @@ impl Browser {
         }
     }
 
+    /// A mouse event at page coordinates (`mousePressed`, `mouseMoved`, `mouseReleased`), as a
+    /// user's would arrive (pointer events included).
+    pub fn mouse(&mut self, kind: &str, x: f64, y: f64) -> Result<()> {
+        let buttons = if kind == "mouseReleased" { 0 } else { 1 };
+        self.call(
+            "Input.dispatchMouseEvent",
+            json!({"type": kind, "x": x, "y": y, "button": "left", "buttons": buttons, "clickCount": 1}),
+        )
+        .map(|_| ())
+    }
+
     /// A PNG of the page as it shows now, written to `path`.
     pub fn screenshot(&mut self, path: &Path) -> Result<Vec<u8>> {
         let result = self.call("Page.captureScreenshot", json!({"format": "png"}))?;

@@ -227,7 +227,7 @@ impl AxesDescription {
         let mut pc: Vec<Vec<f64>> = identity;
         let (mut wcs_form, mut celestial, mut spectral, mut wcs_error) =
             ("none".to_string(), None, None, None);
-        let wcs = if with_wcs { crate::wcs::LinearWcs::read(header) } else { Ok(None) };
+        let wcs = if with_wcs { crate::wcs::LinearWcs::read(header, rank) } else { Ok(None) };
         match wcs {
             Ok(Some(wcs)) => {
                 let shared = wcs.naxis.min(rank);

@@ -92,16 +92,58 @@ fn card(key: &str, value: &HeaderValue) -> Option<String> {
     (card.len() <= 80).then(|| format!("{card:<80}"))
 }
 
+/// Keywords of the primary WCS that wcslib is given, besides the per-axis ones.
+const GLOBAL_KEYS: &[&str] = &[
+    "RESTFRQ", "RESTFREQ", "RESTWAV", "SPECSYS", "SSYSOBS", "SSYSSRC", "VELREF", "VELOSYS",
+    "ZSOURCE", "EQUINOX", "EPOCH", "RADESYS", "RADECSYS", "LONPOLE", "LATPOLE", "MJD-OBS",
+    "DATE-OBS",
+];
+
+/// Whether `key` belongs to the primary WCS of a `rank`-axis image: wcslib sees only these,
+/// with NAXIS the image's real rank. A damaged header (a fuzzed one crashed wcspih with a huge
+/// axis count) can then neither size wcslib's arrays nor reach an alternate WCS.
+fn primary_wcs_key(key: &str, rank: usize) -> bool {
+    let axis = |digits: &str| {
+        !digits.is_empty()
+            && digits.len() <= 2
+            && digits.bytes().all(|b| b.is_ascii_digit())
+            && digits.parse::<usize>().is_ok_and(|n| (1..=rank).contains(&n))
+    };
+    if GLOBAL_KEYS.contains(&key) {
+        return true;
+    }
+    for prefix in ["CTYPE", "CUNIT", "CRVAL", "CDELT", "CRPIX", "CROTA"] {
+        if let Some(rest) = key.strip_prefix(prefix) {
+            return axis(rest);
+        }
+    }
+    for prefix in ["PC", "CD", "PV", "PS"] {
+        if let Some((i, j)) = key.strip_prefix(prefix).and_then(|rest| rest.split_once('_')) {
+            let parameter = j.len() <= 2 && !j.is_empty() && j.bytes().all(|b| b.is_ascii_digit());
+            return axis(i) && if prefix == "PC" || prefix == "CD" { axis(j) } else { parameter };
+        }
+    }
+    false
+}
+
 fn text(field: &[c_char]) -> String {
     // SAFETY: the shim NUL-terminates every string within its field.
     unsafe { CStr::from_ptr(field.as_ptr()) }.to_string_lossy().trim().to_string()
 }
 
 impl LinearWcs {
-    /// Reads `header` (cards as the file had them). `Ok(None)`: no WCS keywords at all.
-    pub fn read(header: &Header) -> Result<Option<LinearWcs>, String> {
-        let mut records: String =
-            header.cards.iter().filter_map(|(key, value)| card(key, value)).collect();
+    /// Reads the primary WCS of a `rank`-axis image out of `header` (cards as the file had
+    /// them). `Ok(None)`: no WCS keywords at all.
+    pub fn read(header: &Header, rank: usize) -> Result<Option<LinearWcs>, String> {
+        let rank = rank.clamp(1, AXES);
+        let mut records = card("NAXIS", &HeaderValue::Integer(rank as i64)).unwrap_or_default();
+        records.extend(
+            header
+                .cards
+                .iter()
+                .filter(|(key, _)| primary_wcs_key(key, rank))
+                .filter_map(|(key, value)| card(key, value)),
+        );
         let ncards = records.len() / 80;
         records.push('\0');
         let mut bytes = records.into_bytes();
@@ -213,7 +255,7 @@ mod tests {
             ("CD2_2", f(scale * angle.cos())),
             ("CD3_3", f(1.25e-10)),
         ]);
-        let wcs = LinearWcs::read(&h).unwrap().unwrap();
+        let wcs = LinearWcs::read(&h, 3).unwrap().unwrap();
         assert_eq!(wcs.form, "cd");
         assert!((wcs.cdelt[0] + scale).abs() < 1e-18, "{:?}", wcs.cdelt);
         assert!((wcs.cdelt[1] - scale).abs() < 1e-18);
@@ -225,8 +267,25 @@ mod tests {
     }
 
     #[test]
+    fn only_the_primary_wcs_of_the_images_axes_reaches_wcslib() {
+        assert!(primary_wcs_key("CDELT3", 3) && primary_wcs_key("PC1_2", 3));
+        assert!(primary_wcs_key("PV2_1", 3) && primary_wcs_key("RESTFRQ", 3));
+        assert!(!primary_wcs_key("CDELT4", 3), "beyond the image's rank");
+        assert!(!primary_wcs_key("CDELT1A", 3), "an alternate");
+        assert!(!primary_wcs_key("CTYPE999999", 3) && !primary_wcs_key("PC1_9", 3));
+        assert!(!primary_wcs_key("NAXIS", 3) && !primary_wcs_key("WCSAXES", 3));
+        // A damaged header claiming thousands of axes gives the image's own rank.
+        let mut h = header(&[("CTYPE1", s("FREQ")), ("CDELT1", f(2.0))]);
+        h.insert("NAXIS", HeaderValue::Integer(2_000_000_000));
+        h.insert("WCSAXES", HeaderValue::Integer(2_000_000_000));
+        h.insert("CTYPE1999", s("RA---TAN"));
+        let wcs = LinearWcs::read(&h, 3).unwrap().unwrap();
+        assert_eq!((wcs.naxis, wcs.cdelt[0]), (3, 2.0));
+    }
+
+    #[test]
     fn no_wcs_keywords_give_the_standards_defaults() {
-        let wcs = LinearWcs::read(&header(&[])).unwrap();
+        let wcs = LinearWcs::read(&header(&[]), 3).unwrap();
         if let Some(wcs) = wcs {
             assert_eq!(wcs.cdelt, vec![1.0; wcs.naxis]);
             assert_eq!(wcs.form, "none");

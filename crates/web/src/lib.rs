@@ -39,12 +39,15 @@ const FILES: &[(&str, &[u8])] = assets![
     "app.css",
     "bench.html",
     "bench.js",
+    "viewer.html",
+    "viewer.js",
     "cvol/index.js",
     "cvol/client.js",
     "cvol/frames.js",
     "cvol/decoder.js",
     "cvol/pool.js",
     "cvol/decode-worker.js",
+    "cvol/proxy.js",
     "package.json",
 ];
 

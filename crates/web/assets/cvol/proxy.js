@@ -1,0 +1,308 @@
+// @ts-check
+/**
+ * The local proxy renderer: the decoded bricks of one level in a WebGL2 3-D texture, ray
+ * marched with exactly the conventions of the Image request (`docs/protocol.md`, "Image request
+ * (renderer semantics)"): world space with full-resolution voxel (i, j, k) at (i·sx, j·sy,
+ * k·sz), VTK's camera, the crop's first to last voxel centres, the transfer function with
+ * clamping and the opacity unit distance, NaN transparent (nearest voxel NaN → no sample;
+ * otherwise the trilinear weights of the non-NaN corners renormalised), composite and MIP, the
+ * same per-pixel jitter hash. So the proxy and the server's still of the same level line up.
+ *
+ * Filtering is done in the shader from 8 `texelFetch`es of an R32F texture, so it needs no
+ * OES_texture_float_linear (absent on many mobile GPUs: the black canvases of vtk.js #3117).
+ * @module
+ */
+
+const MAX_POINTS = 16;
+
+const VERTEX = `#version 300 es
+in vec2 corner;
+void main() { gl_Position = vec4(corner, 0.0, 1.0); }`;
+
+const FRAGMENT = `#version 300 es
+precision highp float;
+precision highp int;
+precision highp sampler3D;
+uniform sampler3D volume;
+uniform ivec3 extent;          // the level's voxels
+uniform vec3 factors;          // its xy, xy, z factors
+uniform vec3 spacing;
+uniform vec3 boxLow, boxHigh;  // world bounds of the crop
+uniform vec3 eye, forward, up, right;
+uniform float halfTan, parallelScale;
+uniform bool parallel;
+uniform vec2 size;             // frame width, height
+uniform float worldStep;
+uniform uint seed;
+uniform bool mip;
+uniform vec3 background;
+uniform int colorCount, opacityCount;
+uniform vec4 colors[${MAX_POINTS}];   // value, r, g, b
+uniform vec2 opacities[${MAX_POINTS}]; // value, a
+uniform float unitDistance;
+out vec4 outColor;
+
+uint pcg(uint x) {
+  uint state = x * 747796405u + 2891336453u;
+  uint word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+  return (word >> 22u) ^ word;
+}
+
+vec3 colorOf(float v) {
+  if (v <= colors[0].x) return colors[0].yzw;
+  for (int i = 1; i < ${MAX_POINTS}; i++) {
+    if (i >= colorCount) break;
+    if (v < colors[i].x) {
+      float span = colors[i].x - colors[i - 1].x;
+      float t = span > 0.0 ? (v - colors[i - 1].x) / span : 1.0;
+      return mix(colors[i - 1].yzw, colors[i].yzw, t);
+    }
+  }
+  return colors[colorCount - 1].yzw;
+}
+
+float opacityOf(float v) {
+  if (v <= opacities[0].x) return opacities[0].y;
+  for (int i = 1; i < ${MAX_POINTS}; i++) {
+    if (i >= opacityCount) break;
+    if (v < opacities[i].x) {
+      float span = opacities[i].x - opacities[i - 1].x;
+      float t = span > 0.0 ? (v - opacities[i - 1].x) / span : 1.0;
+      return mix(opacities[i - 1].y, opacities[i].y, t);
+    }
+  }
+  return opacities[opacityCount - 1].y;
+}
+
+// The sample at world point p, or NaN (returned as a flag) by the protocol's rule.
+bool sampleAt(vec3 p, out float value) {
+  vec3 u = (p / spacing - (factors - 1.0) * 0.5) / factors;
+  vec3 last = vec3(extent - 1);
+  vec3 position = clamp(u, vec3(0.0), last);
+  vec3 low = floor(position);
+  vec3 w = position - low;
+  ivec3 l = ivec3(low);
+  ivec3 h = min(l + 1, extent - 1);
+  ivec3 nearest = ivec3(w.x < 0.5 ? l.x : h.x, w.y < 0.5 ? l.y : h.y, w.z < 0.5 ? l.z : h.z);
+  float centre = texelFetch(volume, nearest, 0).r;
+  if (isnan(centre)) return false;
+  float sum = 0.0, total = 0.0;
+  for (int corner = 0; corner < 8; corner++) {
+    ivec3 pick = ivec3(corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
+    ivec3 at = ivec3(pick.x == 1 ? h.x : l.x, pick.y == 1 ? h.y : l.y, pick.z == 1 ? h.z : l.z);
+    vec3 f = mix(1.0 - w, w, vec3(pick));
+    float weight = f.x * f.y * f.z;
+    float v = texelFetch(volume, at, 0).r;
+    if (weight > 0.0 && !isnan(v)) { sum += weight * v; total += weight; }
+  }
+  if (total <= 0.0) return false;
+  value = sum / total;
+  return true;
+}
+
+void main() {
+  float column = gl_FragCoord.x - 0.5;
+  float row = size.y - gl_FragCoord.y - 0.5;   // row 0 at the top, as the server's frames
+  float aspect = size.x / size.y;
+  float ndcX = 2.0 * (column + 0.5) / size.x - 1.0;
+  float ndcY = 1.0 - 2.0 * (row + 0.5) / size.y;
+  vec3 origin, direction;
+  if (parallel) {
+    origin = eye + parallelScale * (ndcY * up + ndcX * aspect * right);
+    direction = forward;
+  } else {
+    origin = eye;
+    direction = normalize(forward + halfTan * (ndcY * up + ndcX * aspect * right));
+  }
+  vec3 inverse = 1.0 / direction;
+  vec3 a = (boxLow - origin) * inverse, b = (boxHigh - origin) * inverse;
+  vec3 near = min(a, b), far = max(a, b);
+  float enter = max(max(max(near.x, near.y), near.z), 0.0);
+  float leave = min(min(far.x, far.y), far.z);
+  if (enter > leave) { outColor = vec4(background, 1.0); return; }
+  uint h = pcg(pcg(uint(column) ^ pcg(uint(row))) ^ seed);
+  float t = enter + float(h >> 8u) / 16777216.0 * worldStep;
+  if (mip) {
+    float maximum = -3.4e38;
+    bool any = false;
+    for (int i = 0; i < 16384; i++) {
+      if (t > leave) break;
+      float v;
+      if (sampleAt(origin + t * direction, v) && v > maximum) { maximum = v; any = true; }
+      t += worldStep;
+    }
+    if (!any) { outColor = vec4(background, 1.0); return; }
+    float alpha = opacityOf(maximum);
+    outColor = vec4(alpha * colorOf(maximum) + (1.0 - alpha) * background, 1.0);
+    return;
+  }
+  vec3 color = vec3(0.0);
+  float alpha = 0.0;
+  float exponent = worldStep / unitDistance;
+  for (int i = 0; i < 16384; i++) {
+    if (t > leave || alpha >= 0.995) break;
+    float v;
+    if (sampleAt(origin + t * direction, v)) {
+      float a = 1.0 - pow(1.0 - opacityOf(v), exponent);
+      color += (1.0 - alpha) * a * colorOf(v);
+      alpha += (1.0 - alpha) * a;
+    }
+    t += worldStep;
+  }
+  outColor = vec4(color + (1.0 - alpha) * background, 1.0);
+}`;
+
+/**
+ * A level of the cube, assembled from its bricks.
+ * @typedef {object} ProxyLevel
+ * @property {number} xy
+ * @property {number} z
+ * @property {[number, number, number]} dimensions
+ * @property {Float32Array} values x fastest
+ */
+
+/**
+ * @param {number[]} a
+ * @param {number[]} b
+ */
+const cross = (a, b) => [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+/** @param {number[]} a @param {number[]} b */
+const dot = (a, b) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+/** @param {number[]} a */
+const normalise = (a) => {
+  const length = Math.hypot(a[0], a[1], a[2]);
+  return a.map((v) => v / length);
+};
+
+/** Copies a decoded brick into its level. */
+export function placeBrick(/** @type {ProxyLevel} */ level, /** @type {import("./client.js").VolumeBrick} */ brick) {
+  const [X, Y] = level.dimensions;
+  const [nx, ny, nz] = brick.dimensions;
+  const [ox, oy, oz] = brick.origin;
+  for (let z = 0; z < nz; z++) {
+    for (let y = 0; y < ny; y++) {
+      const from = nx * (y + ny * z);
+      level.values.set(brick.values.subarray(from, from + nx), ox + X * (oy + y + Y * (oz + z)));
+    }
+  }
+}
+
+export class ProxyRenderer {
+  /** @param {HTMLCanvasElement} canvas */
+  constructor(canvas) {
+    const gl = canvas.getContext("webgl2", { antialias: false, preserveDrawingBuffer: true });
+    if (!gl) throw new Error("this browser has no WebGL2");
+    this.gl = gl;
+    this.canvas = canvas;
+    /** The largest 3-D texture side this device takes. */
+    this.maxTextureSize = /** @type {number} */ (gl.getParameter(gl.MAX_3D_TEXTURE_SIZE));
+    const compile = (/** @type {number} */ type, /** @type {string} */ source) => {
+      const shader = /** @type {WebGLShader} */ (gl.createShader(type));
+      gl.shaderSource(shader, source);
+      gl.compileShader(shader);
+      if (!gl.getShaderParameter(shader, gl.COMPILE_STATUS)) throw new Error(`shader: ${gl.getShaderInfoLog(shader)}`);
+      return shader;
+    };
+    const program = /** @type {WebGLProgram} */ (gl.createProgram());
+    gl.attachShader(program, compile(gl.VERTEX_SHADER, VERTEX));
+    gl.attachShader(program, compile(gl.FRAGMENT_SHADER, FRAGMENT));
+    gl.linkProgram(program);
+    if (!gl.getProgramParameter(program, gl.LINK_STATUS)) throw new Error(`program: ${gl.getProgramInfoLog(program)}`);
+    this.program = program;
+    const buffer = gl.createBuffer();
+    gl.bindBuffer(gl.ARRAY_BUFFER, buffer);
+    gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-1, -1, 3, -1, -1, 3]), gl.STATIC_DRAW);
+    const corner = gl.getAttribLocation(program, "corner");
+    gl.enableVertexAttribArray(corner);
+    gl.vertexAttribPointer(corner, 2, gl.FLOAT, false, 0, 0);
+    this.texture = gl.createTexture();
+    /** @type {ProxyLevel | null} */
+    this.level = null;
+  }
+
+  /** Whether a level fits this device's 3-D texture limit. */
+  fits(/** @type {[number, number, number]} */ dimensions) {
+    return dimensions.every((d) => d <= this.maxTextureSize);
+  }
+
+  /** Uploads a level (replacing the one shown). */
+  setLevel(/** @type {ProxyLevel} */ level) {
+    if (!this.fits(level.dimensions)) throw new Error(`a ${level.dimensions.join("×")} level exceeds this device's 3-D texture limit (${this.maxTextureSize})`);
+    const gl = this.gl;
+    gl.bindTexture(gl.TEXTURE_3D, this.texture);
+    gl.texParameteri(gl.TEXTURE_3D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
+    gl.texParameteri(gl.TEXTURE_3D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
+    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
+    const [x, y, z] = level.dimensions;
+    gl.texImage3D(gl.TEXTURE_3D, 0, gl.R32F, x, y, z, 0, gl.RED, gl.FLOAT, level.values);
+    this.level = level;
+  }
+
+  /**
+   * Draws `view` (an Image request: width/height, camera, transfer_function, mode, crop,
+   * spacing, background, step, jitter_seed) of the level uploaded, at the canvas's size.
+   * @param {Record<string, any>} view
+   * @param {[number, number, number]} cube full-resolution dimensions (for the default crop)
+   */
+  render(view, cube) {
+    const level = this.level;
+    if (!level) return;
+    const gl = this.gl;
+    const { width, height } = this.canvas;
+    gl.viewport(0, 0, width, height);
+    gl.useProgram(this.program);
+    const u = (/** @type {string} */ name) => gl.getUniformLocation(this.program, name);
+    const spacing = view.spacing ?? [1, 1, 1];
+    const crop = view.crop ?? [0, cube[0], 0, cube[1], 0, cube[2]];
+    const factors = [level.xy, level.xy, level.z];
+    const camera = view.camera;
+    const forward = normalise(camera.focal_point.map((/** @type {number} */ v, /** @type {number} */ i) => v - camera.position[i]));
+    const along = dot(camera.view_up, forward);
+    const up = normalise(camera.view_up.map((/** @type {number} */ v, /** @type {number} */ i) => v - along * forward[i]));
+    const right = cross(forward, up);
+    const transfer = view.transfer_function;
+    const colors = transfer.colors.slice(0, MAX_POINTS);
+    const opacities = transfer.opacity.slice(0, MAX_POINTS);
+    gl.uniform1i(u("volume"), 0);
+    gl.activeTexture(gl.TEXTURE0);
+    gl.bindTexture(gl.TEXTURE_3D, this.texture);
+    gl.uniform3i(u("extent"), ...level.dimensions);
+    gl.uniform3f(u("factors"), factors[0], factors[1], factors[2]);
+    gl.uniform3f(u("spacing"), spacing[0], spacing[1], spacing[2]);
+    gl.uniform3f(u("boxLow"), crop[0] * spacing[0], crop[2] * spacing[1], crop[4] * spacing[2]);
+    gl.uniform3f(u("boxHigh"), (crop[1] - 1) * spacing[0], (crop[3] - 1) * spacing[1], (crop[5] - 1) * spacing[2]);
+    gl.uniform3f(u("eye"), camera.position[0], camera.position[1], camera.position[2]);
+    gl.uniform3f(u("forward"), forward[0], forward[1], forward[2]);
+    gl.uniform3f(u("up"), up[0], up[1], up[2]);
+    gl.uniform3f(u("right"), right[0], right[1], right[2]);
+    gl.uniform1f(u("halfTan"), Math.tan(((camera.view_angle ?? 30) * Math.PI) / 360));
+    gl.uniform1i(u("parallel"), camera.parallel ? 1 : 0);
+    gl.uniform1f(u("parallelScale"), camera.parallel_scale ?? 1);
+    gl.uniform2f(u("size"), width, height);
+    const side = Math.min(factors[0] * spacing[0], factors[1] * spacing[1], factors[2] * spacing[2]);
+    gl.uniform1f(u("worldStep"), (view.step ?? 0.5) * side);
+    gl.uniform1ui(u("seed"), view.jitter_seed ?? 0);
+    gl.uniform1i(u("mip"), view.mode === "mip" ? 1 : 0);
+    const background = view.background ?? [0, 0, 0];
+    gl.uniform3f(u("background"), background[0], background[1], background[2]);
+    gl.uniform1i(u("colorCount"), colors.length);
+    gl.uniform1i(u("opacityCount"), opacities.length);
+    gl.uniform4fv(u("colors"), new Float32Array(colors.flat().concat(Array(4 * (MAX_POINTS - colors.length)).fill(0))));
+    gl.uniform2fv(u("opacities"), new Float32Array(opacities.flat().concat(Array(2 * (MAX_POINTS - opacities.length)).fill(0))));
+    gl.uniform1f(u("unitDistance"), transfer.unit_distance ?? 1);
+    gl.drawArrays(gl.TRIANGLES, 0, 3);
+  }
+
+  /** The frame drawn, RGBA rows top to bottom (as the server's). */
+  pixels() {
+    const gl = this.gl;
+    const { width, height } = this.canvas;
+    const data = new Uint8Array(width * height * 4);
+    gl.readPixels(0, 0, width, height, gl.RGBA, gl.UNSIGNED_BYTE, data);
+    const flipped = new Uint8Array(data.length);
+    for (let row = 0; row < height; row++) {
+      flipped.set(data.subarray((height - 1 - row) * width * 4, (height - row) * width * 4), row * width * 4);
+    }
+    return flipped;
+  }
+}

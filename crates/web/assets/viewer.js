@@ -1,0 +1,237 @@
+// @ts-check
+// The hybrid viewer: the proxy drawn locally (cvol/proxy.js) while the user drags, zooms or
+// changes the transfer function; 200 ms after the last input, one Image request for exactly
+// the view on screen at the canvas's device-pixel size, shown with a short crossfade when it
+// arrives, unless the view changed meanwhile. `?file=NAME` opens a cube at load.
+import { CvolClient, DecoderPool, Superseded } from "./cvol/index.js";
+import { ProxyRenderer, placeBrick } from "./cvol/proxy.js";
+
+const IDLE_MS = 200;
+/** The finer level's budget: what the streams so far move in about this long. */
+const FINER_LEVEL_SECONDS = 2;
+const MAX_FINER_VOXELS = 1 << 24;
+
+const params = new URLSearchParams(location.search);
+/** @param {string} id */
+const element = (id) => /** @type {HTMLElement} */ (document.getElementById(id));
+const canvas = /** @type {HTMLCanvasElement} */ (element("proxy"));
+const still = /** @type {HTMLImageElement} */ (element("still"));
+const status = element("status");
+const progress = /** @type {HTMLProgressElement} */ (element("progress"));
+
+/** For tests and the curious: what the viewer did. */
+const state = {
+  ready: false,
+  errors: /** @type {string[]} */ ([]),
+  imageRequests: 0,
+  stillsShown: 0,
+  stillsDropped: 0,
+  level: /** @type {string | null} */ (null),
+  /** @type {any} */ renderer: null,
+  /** @type {any} */ view: null,
+  /** @type {(() => void) | null} */ redraw: null,
+  /** @type {any} */ lastRequest: null,
+  /** @type {[number, number, number] | null} */ cubeDimensions: null,
+};
+Object.assign(window, { cvolViewer: state });
+window.addEventListener("error", (event) => state.errors.push(String(event.message)));
+window.addEventListener("unhandledrejection", (event) => state.errors.push(String(event.reason)));
+
+const renderer = new ProxyRenderer(canvas);
+state.renderer = renderer;
+const token = params.has("token") ? `?token=${encodeURIComponent(params.get("token") ?? "")}` : "";
+const pool = await DecoderPool.create();
+const client = await CvolClient.connect(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/${token}`, { decoder: pool });
+element("connection").textContent = `connected to ${location.host}`;
+
+/** @type {import("./cvol/client.js").BigFileDimensions | null} */
+let cube = null;
+/** Orbit state: angles in radians around the crop's centre, distance in world units. */
+const orbit = { azimuth: -0.6, elevation: 0.45, distance: 0, centre: [0, 0, 0] };
+let viewVersion = 0;
+/** @type {ReturnType<typeof setTimeout> | undefined} */
+let idleTimer;
+
+function currentView() {
+  if (!cube) return null;
+  const [x, y, z] = cube.dimensions;
+  const { azimuth, elevation, distance, centre } = orbit;
+  const position = [
+    centre[0] + distance * Math.cos(elevation) * Math.cos(azimuth),
+    centre[1] + distance * Math.cos(elevation) * Math.sin(azimuth),
+    centre[2] + distance * Math.sin(elevation),
+  ];
+  const sigma = cube.statistics.noise_sigma ?? 1;
+  const max = cube.statistics.max ?? 1;
+  const threshold = Number(/** @type {HTMLInputElement} */ (element("threshold")).value) * sigma;
+  const top = Math.max(max, threshold * 1.01);
+  const knee = threshold + 0.25 * (top - threshold);
+  const scale = window.devicePixelRatio || 1;
+  return {
+    width: Math.round(canvas.clientWidth * scale),
+    height: Math.round(canvas.clientHeight * scale),
+    mode: /** @type {HTMLSelectElement} */ (element("mode")).value,
+    camera: { position, focal_point: centre, view_up: [0, 0, 1], view_angle: 30 },
+    crop: [0, x, 0, y, 0, z],
+    transfer_function: {
+      colors: [[threshold, 0.15, 0.3, 0.9], [knee, 0.95, 0.6, 0.2], [top, 1, 1, 1]],
+      opacity: [[threshold, 0], [knee, 0.5], [top, 0.9]],
+      unit_distance: Math.max(x, y, z) / 100,
+    },
+  };
+}
+
+function drawProxy() {
+  const view = currentView();
+  if (!view || !cube) return;
+  state.view = view;
+  canvas.width = view.width;
+  canvas.height = view.height;
+  renderer.render(view, cube.dimensions);
+}
+state.redraw = drawProxy;
+
+let drawPending = false;
+/** Where the pointer was while a button is held, else null. */
+/** @type {{x: number, y: number} | null} */
+let drag = null;
+
+/** Any input: the proxy at once, the still hidden, a new still asked for after the pause. */
+function changed() {
+  viewVersion++;
+  still.classList.remove("shown");
+  // One proxy frame per display frame, however many events arrive meanwhile.
+  if (!drawPending) {
+    drawPending = true;
+    requestAnimationFrame(() => {
+      drawPending = false;
+      drawProxy();
+    });
+  }
+  clearTimeout(idleTimer);
+  // A button held down is a drag in progress, however slowly the pointer moves (a slow GPU's
+  // frames can space its events more than the pause apart): the still waits for its release.
+  if (!drag) idleTimer = setTimeout(askForStill, IDLE_MS);
+}
+
+async function askForStill() {
+  const view = currentView();
+  if (!view) return;
+  const version = viewVersion;
+  state.imageRequests++;
+  state.lastRequest = view;
+  const asked = performance.now();
+  try {
+    const image = await client.requestImage({ ...view, format: "jpeg", quality: 92 });
+    if (version !== viewVersion) {
+      state.stillsDropped++; // the user moved on: never show a still of a view left behind
+      return;
+    }
+    const url = URL.createObjectURL(new Blob([image.data], { type: "image/jpeg" }));
+    still.onload = () => {
+      URL.revokeObjectURL(url);
+      if (version !== viewVersion) return;
+      still.classList.add("shown");
+      state.stillsShown++;
+      const t = image.timings;
+      status.textContent = `still: level ${image.level.xy}×${image.level.xy}×${image.level.z}, ${image.width}×${image.height}, ` +
+        `render ${t.render_ms?.toFixed(0)} ms, on screen ${(performance.now() - asked).toFixed(0)} ms after the request`;
+    };
+    still.src = url;
+  } catch (error) {
+    // Superseded: the server drew the newer request instead; never shown either way.
+    if (error instanceof Superseded) state.stillsDropped++;
+    else showError(error);
+  }
+}
+
+Object.assign(state, { askForStill, changed });
+
+/** @param {unknown} error */
+function showError(error) {
+  const message = error instanceof Error ? `${error.name}: ${error.message}` : String(error);
+  state.errors.push(message);
+  status.textContent = message;
+}
+
+/** @param {string} file */
+async function open(file) {
+  cube = await client.selectFile(file);
+  state.cubeDimensions = cube.dimensions;
+  const [x, y, z] = cube.dimensions;
+  orbit.centre = [(x - 1) / 2, (y - 1) / 2, (z - 1) / 2];
+  orbit.distance = 1.5 * Math.max(x, y, z);
+  const voxels = (/** @type {import("./cvol/client.js").Level} */ l) => l.dimensions[0] * l.dimensions[1] * l.dimensions[2];
+  const coarsest = cube.levels[cube.levels.length - 1];
+  const started = performance.now();
+  const bytes = await stream(coarsest);
+  const seconds = (performance.now() - started) / 1000;
+  // Budget from what the first stream achieved (payload bytes per voxel and bytes per second).
+  const bytesPerVoxel = bytes / voxels(coarsest);
+  const budget = Math.min(MAX_FINER_VOXELS, (FINER_LEVEL_SECONDS * bytes) / Math.max(seconds, 1e-3) / bytesPerVoxel);
+  const finer = cube.levels.find((l) => l !== coarsest && voxels(l) <= budget && renderer.fits(l.dimensions));
+  if (finer && voxels(finer) > voxels(coarsest)) await stream(finer);
+  state.ready = true;
+}
+
+/**
+ * Streams one level into the proxy; returns the payload bytes.
+ * @param {import("./cvol/client.js").Level} level
+ */
+async function stream(level) {
+  const values = new Float32Array(level.dimensions[0] * level.dimensions[1] * level.dimensions[2]);
+  const proxy = { xy: level.xy, z: level.z, dimensions: level.dimensions, values };
+  let bytes = 0;
+  progress.value = 0;
+  for await (const brick of client.streamVolume({ level: { xy: level.xy, z: level.z } })) {
+    placeBrick(proxy, brick);
+    bytes += brick.bytes;
+    progress.max = brick.count;
+    progress.value = brick.index;
+  }
+  renderer.setLevel(proxy);
+  state.level = `${level.xy}×${level.xy}×${level.z}`;
+  status.textContent = `proxy: level ${state.level} (${level.dimensions.join("×")}), ${(bytes / 1024).toFixed(0)} KiB`;
+  changed();
+  return bytes;
+}
+
+// Orbit with the pointer (mouse, pen, touch), zoom with the wheel.
+canvas.addEventListener("pointerdown", (event) => {
+  drag = { x: event.clientX, y: event.clientY };
+  canvas.setPointerCapture(event.pointerId);
+});
+canvas.addEventListener("pointermove", (event) => {
+  if (!drag) return;
+  orbit.azimuth -= (event.clientX - drag.x) * 0.01;
+  orbit.elevation = Math.max(-1.5, Math.min(1.5, orbit.elevation + (event.clientY - drag.y) * 0.01));
+  drag = { x: event.clientX, y: event.clientY };
+  changed();
+});
+canvas.addEventListener("pointerup", () => {
+  drag = null;
+  changed();
+});
+canvas.addEventListener("wheel", (event) => {
+  event.preventDefault();
+  orbit.distance *= Math.exp(event.deltaY * 0.001);
+  changed();
+}, { passive: false });
+element("mode").addEventListener("change", changed);
+element("threshold").addEventListener("input", () => {
+  element("threshold-value").textContent = `${/** @type {HTMLInputElement} */ (element("threshold")).value}σ`;
+  changed();
+});
+
+const list = await client.listFiles("");
+for (const entry of list.entries.filter((e) => e.kind === "file")) {
+  const item = document.createElement("li");
+  const button = document.createElement("button");
+  button.textContent = entry.name;
+  button.addEventListener("click", () => open(entry.name).catch(showError));
+  item.append(button);
+  element("entries").append(item);
+}
+const wanted = params.get("file");
+if (wanted) await open(wanted).catch(showError);
+else state.ready = true;
