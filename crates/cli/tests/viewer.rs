@@ -214,6 +214,24 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
     browser
         .wait_for(&format!("window.cvolViewer.stillsShown > {shown}"), Duration::from_secs(60))
         .unwrap();
+
+    // The transfer function's threshold changes the local frame and the next still.
+    let frame = "(() => { const p = window.cvolViewer.renderer.pixels(); let h = 0; for (let i = 0; i < p.length; i++) h = (h * 31 + p[i]) >>> 0; return h; })()";
+    let shown = browser.evaluate("window.cvolViewer.stillsShown").unwrap().as_u64().unwrap();
+    let before = browser.evaluate(frame).unwrap();
+    browser
+        .evaluate("(() => { const t = document.getElementById('threshold'); t.value = '6'; t.dispatchEvent(new Event('input')); return 0; })()")
+        .unwrap();
+    browser
+        .wait_for(&format!("window.cvolViewer.stillsShown > {shown}"), Duration::from_secs(60))
+        .unwrap();
+    let after = browser.evaluate(frame).unwrap();
+    assert_ne!(before, after, "the proxy frame changed with the threshold");
+    let sigma = browser
+        .evaluate("window.cvolViewer.lastRequest.transfer_function.opacity[0][0] / 6")
+        .unwrap();
+    let noise = browser.evaluate("window.cvolViewer.noiseSigma").unwrap();
+    assert!((sigma.as_f64().unwrap() - noise.as_f64().unwrap()).abs() < 1e-9, "{sigma} vs {noise}");
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     drop(browser);
     host.stop().unwrap();

@@ -118,6 +118,11 @@ function showError(error) {
 
 /** @param {string} file */
 async function select(file) {
+  const link = /** @type {HTMLAnchorElement} */ (element("viewer-link"));
+  const query = new URLSearchParams(params);
+  query.set("file", file);
+  query.delete("verify");
+  link.href = `viewer.html?${query}`;
   current.abort();
   current = new AbortController();
   const signal = current.signal;

@@ -7,6 +7,14 @@ import { CvolClient, DecoderPool, Superseded } from "./cvol/index.js";
 import { ProxyRenderer, placeBrick } from "./cvol/proxy.js";
 
 const IDLE_MS = 200;
+
+/** Colour maps: colours at the threshold, the knee and the top of the ramp. */
+const COLOUR_MAPS = {
+  fire: [[0.15, 0.3, 0.9], [0.95, 0.6, 0.2], [1, 1, 1]],
+  ice: [[0.05, 0.1, 0.35], [0.3, 0.7, 0.95], [0.9, 1, 1]],
+  grey: [[0.25, 0.25, 0.25], [0.7, 0.7, 0.7], [1, 1, 1]],
+  viridis: [[0.27, 0.0, 0.33], [0.13, 0.57, 0.55], [0.99, 0.91, 0.14]],
+};
 /** The finer level's budget: what the streams so far move in about this long. */
 const FINER_LEVEL_SECONDS = 2;
 const MAX_FINER_VOXELS = 1 << 24;
@@ -32,6 +40,7 @@ const state = {
   /** @type {(() => void) | null} */ redraw: null,
   /** @type {any} */ lastRequest: null,
   /** @type {[number, number, number] | null} */ cubeDimensions: null,
+  noiseSigma: 1,
 };
 Object.assign(window, { cvolViewer: state });
 window.addEventListener("error", (event) => state.errors.push(String(event.message)));
@@ -66,6 +75,7 @@ function currentView() {
   const threshold = Number(/** @type {HTMLInputElement} */ (element("threshold")).value) * sigma;
   const top = Math.max(max, threshold * 1.01);
   const knee = threshold + 0.25 * (top - threshold);
+  const map = COLOUR_MAPS[/** @type {keyof typeof COLOUR_MAPS} */ (/** @type {HTMLSelectElement} */ (element("colours")).value)] ?? COLOUR_MAPS.fire;
   const scale = window.devicePixelRatio || 1;
   return {
     width: Math.round(canvas.clientWidth * scale),
@@ -74,7 +84,7 @@ function currentView() {
     camera: { position, focal_point: centre, view_up: [0, 0, 1], view_angle: 30 },
     crop: [0, x, 0, y, 0, z],
     transfer_function: {
-      colors: [[threshold, 0.15, 0.3, 0.9], [knee, 0.95, 0.6, 0.2], [top, 1, 1, 1]],
+      colors: [[threshold, ...map[0]], [knee, ...map[1]], [top, ...map[2]]],
       opacity: [[threshold, 0], [knee, 0.5], [top, 0.9]],
       unit_distance: Math.max(x, y, z) / 100,
     },
@@ -122,22 +132,32 @@ async function askForStill() {
   state.lastRequest = view;
   const asked = performance.now();
   try {
-    const image = await client.requestImage({ ...view, format: "jpeg", quality: 92 });
+    // Progressive: a preview on a grid half as fine first, shown as soon as it comes, then the
+    // full still (the server cancels the latter when a newer request comes first).
+    const show = (/** @type {import("./cvol/client.js").ImageReply} */ image, /** @type {boolean} */ final) => {
+      const url = URL.createObjectURL(new Blob([image.data], { type: "image/jpeg" }));
+      still.onload = () => {
+        URL.revokeObjectURL(url);
+        if (version !== viewVersion) return;
+        still.classList.add("shown");
+        if (!final) return;
+        state.stillsShown++;
+        const t = image.timings;
+        status.textContent = `still: level ${image.level.xy}×${image.level.xy}×${image.level.z}, ${image.width}×${image.height}, ` +
+          `render ${t.render_ms?.toFixed(0)} ms, on screen ${(performance.now() - asked).toFixed(0)} ms after the request`;
+      };
+      still.src = url;
+    };
+    const image = await client.requestImage({ ...view, format: "jpeg", quality: 92, progressive: true }, {
+      onPreview: (preview) => {
+        if (version === viewVersion) show(preview, false);
+      },
+    });
     if (version !== viewVersion) {
       state.stillsDropped++; // the user moved on: never show a still of a view left behind
       return;
     }
-    const url = URL.createObjectURL(new Blob([image.data], { type: "image/jpeg" }));
-    still.onload = () => {
-      URL.revokeObjectURL(url);
-      if (version !== viewVersion) return;
-      still.classList.add("shown");
-      state.stillsShown++;
-      const t = image.timings;
-      status.textContent = `still: level ${image.level.xy}×${image.level.xy}×${image.level.z}, ${image.width}×${image.height}, ` +
-        `render ${t.render_ms?.toFixed(0)} ms, on screen ${(performance.now() - asked).toFixed(0)} ms after the request`;
-    };
-    still.src = url;
+    show(image, true);
   } catch (error) {
     // Superseded: the server drew the newer request instead; never shown either way.
     if (error instanceof Superseded) state.stillsDropped++;
@@ -158,6 +178,7 @@ function showError(error) {
 async function open(file) {
   cube = await client.selectFile(file);
   state.cubeDimensions = cube.dimensions;
+  state.noiseSigma = cube.statistics.noise_sigma ?? 1;
   const [x, y, z] = cube.dimensions;
   orbit.centre = [(x - 1) / 2, (y - 1) / 2, (z - 1) / 2];
   orbit.distance = 1.5 * Math.max(x, y, z);
@@ -218,6 +239,7 @@ canvas.addEventListener("wheel", (event) => {
   changed();
 }, { passive: false });
 element("mode").addEventListener("change", changed);
+element("colours").addEventListener("change", changed);
 element("threshold").addEventListener("input", () => {
   element("threshold-value").textContent = `${/** @type {HTMLInputElement} */ (element("threshold")).value}σ`;
   changed();
