@@ -74,6 +74,18 @@ fn rust_checksums(url: &str, file: &str, level: &Value) -> HashMap<String, Strin
     sums
 }
 
+/// The first page's `window.cvolReport` once it has finished (or failed).
+fn finished_report(browser: &mut Browser) -> Value {
+    browser
+        .wait_for(
+            "window.cvolReport && (window.cvolReport.ready || window.cvolReport.errors.length > 0)",
+            Duration::from_secs(120),
+        )
+        .unwrap();
+    let text = browser.evaluate("JSON.stringify(window.cvolReport)").unwrap();
+    serde_json::from_str(text.as_str().unwrap()).unwrap()
+}
+
 #[test]
 fn the_first_page_streams_the_demo_cube_bit_for_bit() {
     let dir = demo_folder();
@@ -81,16 +93,7 @@ fn the_first_page_streams_the_demo_cube_bit_for_bit() {
     let http = host.url.replace("ws://", "http://");
     let mut browser = Browser::launch().unwrap();
     browser.navigate(&format!("{http}/?file=demo-galaxy.hdf5&verify")).unwrap();
-    browser
-        .wait_for(
-            "window.cvolReport && (window.cvolReport.ready || window.cvolReport.errors.length > 0)",
-            Duration::from_secs(120),
-        )
-        .unwrap();
-    let report: Value = serde_json::from_str(
-        browser.evaluate("JSON.stringify(window.cvolReport)").unwrap().as_str().unwrap(),
-    )
-    .unwrap();
+    let report = finished_report(&mut browser);
     browser.screenshot(&artifact("first-page.png")).unwrap();
     assert_eq!(report["errors"], json!([]), "{report}");
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
@@ -149,16 +152,7 @@ fn the_page_works_when_a_token_is_required() {
     // The token in the page's URL: its scripts, decoder and workers then come with the cookie
     // the host sets, its WebSocket with the token in its URL.
     browser.navigate(&format!("{http}/?token={token}&file=demo-galaxy.hdf5")).unwrap();
-    browser
-        .wait_for(
-            "window.cvolReport && (window.cvolReport.ready || window.cvolReport.errors.length > 0)",
-            Duration::from_secs(120),
-        )
-        .unwrap();
-    let report: Value = serde_json::from_str(
-        browser.evaluate("JSON.stringify(window.cvolReport)").unwrap().as_str().unwrap(),
-    )
-    .unwrap();
+    let report = finished_report(&mut browser);
     assert_eq!(report["errors"], json!([]), "{report}");
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     assert!(report["streams"].as_array().unwrap().iter().all(|s| s["done"] == true), "{report}");
