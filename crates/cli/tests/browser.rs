@@ -258,7 +258,9 @@ fn get(url: &str, path: &str) -> (String, String, usize) {
     use std::io::{Read, Write};
     let address = url.trim_start_matches("ws://").trim_end_matches('/');
     let mut stream = std::net::TcpStream::connect(address).unwrap();
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n").unwrap();
+    // One write: uWebSockets answers 505 to a request line that arrives in pieces.
+    let request = format!("GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n");
+    stream.write_all(request.as_bytes()).unwrap();
     stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
     let mut response = Vec::new();
     let _ = stream.read_to_end(&mut response);

@@ -43,8 +43,9 @@ fn http_get(port: u16, path: &str) -> Result<String> {
     let mut stream =
         TcpStream::connect(("127.0.0.1", port)).map_err(io("connecting to DevTools"))?;
     stream.set_read_timeout(Some(Duration::from_secs(10))).map_err(io("a timeout"))?;
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\n\r\n")
-        .map_err(io("asking DevTools"))?;
+    let request =
+        format!("GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\n\r\n");
+    stream.write_all(request.as_bytes()).map_err(io("asking DevTools"))?;
     // DevTools keeps the connection open whatever the request says: read up to the length.
     let mut response = Vec::new();
     let mut chunk = [0u8; 4096];
