@@ -56,7 +56,7 @@ fn save_rgba(path: &Path, rgba: &[u8], width: u32, height: u32) {
     image::save_buffer(path, rgba, width, height, image::ExtendedColorType::Rgba8).unwrap();
 }
 
-const COMPARE: &str = r#"(async (mode, finest) => {
+const COMPARE: &str = r#"(async (mode, finest, stretch, crop) => {
   const v = window.cvolViewer;
   const cvol = await import("/cvol/index.js");
   const { placeBrick } = await import("/cvol/proxy.js");
@@ -72,10 +72,13 @@ const COMPARE: &str = r#"(async (mode, finest) => {
   // NaN blanks around it, all in view.
   const [X, Y, Z] = cube.dimensions;
   const sigma = cube.statistics.noise_sigma, top = cube.statistics.max;
-  const camera = { position: [X * 0.5 + 160, Y * 0.5 - 190, Z * 0.5 + 170], focal_point: [(X - 1) / 2, (Y - 1) / 2, (Z - 1) / 2], view_up: [0, 0, 1], view_angle: 30 };
+  crop = crop ?? [0, X, 0, Y, 0, Z];
+  const zc = ((crop[4] + crop[5] - 1) / 2) * stretch;
+  const camera = { position: [X * 0.5 + 160, Y * 0.5 - 190, zc + 170], focal_point: [(X - 1) / 2, (Y - 1) / 2, zc], view_up: [0, 0, 1], view_angle: 30 };
   const transfer_function = { colors: [[1.5 * sigma, 0.15, 0.3, 0.9], [0.3 * top, 0.95, 0.6, 0.2], [top, 1, 1, 1]],
                               opacity: [[1.5 * sigma, 0], [0.3 * top, 0.6], [top, 0.9]], unit_distance: 5 };
-  const view = { width: 256, height: 192, mode, camera, transfer_function, step: 0.5, jitter_seed: 0, lod_factor: finest ? 1e-9 : 1e9 };
+  const view = { width: 256, height: 192, mode, camera, transfer_function, step: 0.5, jitter_seed: 0,
+                 lod_factor: finest ? 1e-9 : 1e9, spacing: [1, 1, stretch], crop };
   const canvas = document.getElementById("proxy");
   canvas.width = view.width; canvas.height = view.height;
   const started = performance.now();
@@ -119,8 +122,16 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
     // Proxy against still, same level, view and size.
     // The finest level first, so that the coarsest is the proxy left for the drags below
     // (SwiftShader draws a full-resolution proxy at seconds per frame).
-    for (mode, finest) in [("composite", true), ("composite", false), ("mip", false)] {
-        let text = browser.evaluate(&format!("{COMPARE}({mode:?}, {finest})")).unwrap();
+    // Last: the spectral axis stretched 2× and cropped to channels 30–90 (a box edge through
+    // the disk).
+    let cases = [
+        ("composite", true, "1, null"),
+        ("composite", false, "1, null"),
+        ("mip", false, "1, null"),
+        ("composite", false, "2, [0, 250, 0, 230, 30, 90]"),
+    ];
+    for (index, (mode, finest, geometry)) in cases.into_iter().enumerate() {
+        let text = browser.evaluate(&format!("{COMPARE}({mode:?}, {finest}, {geometry})")).unwrap();
         let out: Value = serde_json::from_str(text.as_str().unwrap()).unwrap();
         let engine = base64::engine::general_purpose::STANDARD;
         let proxy = engine.decode(out["proxy"].as_str().unwrap()).unwrap();
@@ -143,7 +154,7 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
             "{mode}: level {name}, SSIM {score:.4}, proxy frame {:.0} ms",
             out["proxyMs"].as_f64().unwrap()
         );
-        let mode = format!("{mode}-{}", if finest { "finest" } else { "coarsest" });
+        let mode = format!("{index}-{mode}-{}", if finest { "finest" } else { "coarsest" });
         save_rgba(&artifact(&format!("{mode}-proxy.png")), &proxy, width as u32, height as u32);
         save_rgba(
             &artifact(&format!("{mode}-still.png")),

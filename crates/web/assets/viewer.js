@@ -56,15 +56,24 @@ element("connection").textContent = `connected to ${location.host}`;
 /** @type {import("./cvol/client.js").BigFileDimensions | null} */
 let cube = null;
 /** Orbit state: angles in radians around the crop's centre, distance in world units. */
-const orbit = { azimuth: -0.6, elevation: 0.45, distance: 0, centre: [0, 0, 0] };
+const orbit = { azimuth: -0.6, elevation: 0.45, distance: 0 };
 let viewVersion = 0;
 /** @type {ReturnType<typeof setTimeout> | undefined} */
 let idleTimer;
 
+/** @param {string} id */
+const number = (id) => Number(/** @type {HTMLInputElement} */ (element(id)).value);
+
 function currentView() {
   if (!cube) return null;
   const [x, y, z] = cube.dimensions;
-  const { azimuth, elevation, distance, centre } = orbit;
+  // The spectral axis stretched by 2^stretch (world z = channel · sz), and cropped to the
+  // channels chosen: the proxy and the still both take `spacing` and `crop` as they are.
+  const sz = 2 ** number("stretch");
+  const z0 = Math.max(0, Math.min(z - 1, Math.floor(number("z0"))));
+  const z1 = Math.max(z0 + 1, Math.min(z, Math.floor(number("z1"))));
+  const centre = [(x - 1) / 2, (y - 1) / 2, ((z0 + z1 - 1) / 2) * sz];
+  const { azimuth, elevation, distance } = orbit;
   const position = [
     centre[0] + distance * Math.cos(elevation) * Math.cos(azimuth),
     centre[1] + distance * Math.cos(elevation) * Math.sin(azimuth),
@@ -82,7 +91,8 @@ function currentView() {
     height: Math.round(canvas.clientHeight * scale),
     mode: /** @type {HTMLSelectElement} */ (element("mode")).value,
     camera: { position, focal_point: centre, view_up: [0, 0, 1], view_angle: 30 },
-    crop: [0, x, 0, y, 0, z],
+    spacing: [1, 1, sz],
+    crop: [0, x, 0, y, z0, z1],
     transfer_function: {
       colors: [[threshold, ...map[0]], [knee, ...map[1]], [top, ...map[2]]],
       opacity: [[threshold, 0], [knee, 0.5], [top, 0.9]],
@@ -165,7 +175,7 @@ async function askForStill() {
   }
 }
 
-Object.assign(state, { askForStill, changed });
+Object.assign(state, { askForStill, changed, currentView });
 
 /** @param {unknown} error */
 function showError(error) {
@@ -180,8 +190,11 @@ async function open(file) {
   state.cubeDimensions = cube.dimensions;
   state.noiseSigma = cube.statistics.noise_sigma ?? 1;
   const [x, y, z] = cube.dimensions;
-  orbit.centre = [(x - 1) / 2, (y - 1) / 2, (z - 1) / 2];
   orbit.distance = 1.5 * Math.max(x, y, z);
+  const [first, last] = [/** @type {HTMLInputElement} */ (element("z0")), /** @type {HTMLInputElement} */ (element("z1"))];
+  first.max = last.max = String(z);
+  first.value = "0";
+  last.value = String(z);
   const voxels = (/** @type {import("./cvol/client.js").Level} */ l) => l.dimensions[0] * l.dimensions[1] * l.dimensions[2];
   const coarsest = cube.levels[cube.levels.length - 1];
   const started = performance.now();
@@ -240,6 +253,7 @@ canvas.addEventListener("wheel", (event) => {
 }, { passive: false });
 element("mode").addEventListener("change", changed);
 element("colours").addEventListener("change", changed);
+for (const id of ["stretch", "z0", "z1"]) element(id).addEventListener("input", changed);
 element("threshold").addEventListener("input", () => {
   element("threshold-value").textContent = `${/** @type {HTMLInputElement} */ (element("threshold")).value}σ`;
   changed();
