@@ -226,6 +226,35 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
         .wait_for(&format!("window.cvolViewer.stillsShown > {shown}"), Duration::from_secs(60))
         .unwrap();
 
+    // Two fingers moving apart zoom in, and lifting them sends one Image request.
+    browser
+        .call(
+            "Emulation.setTouchEmulationEnabled",
+            serde_json::json!({"enabled": true, "maxTouchPoints": 2}),
+        )
+        .unwrap();
+    let distance = browser.evaluate("window.cvolViewer.orbit.distance").unwrap().as_f64().unwrap();
+    let requests = browser.evaluate("window.cvolViewer.imageRequests").unwrap().as_u64().unwrap();
+    browser.touch("touchStart", &[(x - 30.0, y), (x + 30.0, y)]).unwrap();
+    for step in 1..=5 {
+        let d = 30.0 + 10.0 * step as f64;
+        browser.touch("touchMove", &[(x - d, y), (x + d, y)]).unwrap();
+    }
+    browser.touch("touchEnd", &[]).unwrap();
+    let zoomed = browser.evaluate("window.cvolViewer.orbit.distance").unwrap().as_f64().unwrap();
+    assert!(
+        (zoomed - distance * 60.0 / 160.0).abs() < 1e-6 * distance,
+        "pinch: {distance} → {zoomed}"
+    );
+    browser
+        .wait_for(&format!("window.cvolViewer.imageRequests > {requests}"), Duration::from_secs(10))
+        .unwrap();
+    browser
+        .wait_for("new Promise((r) => setTimeout(() => r(true), 500))", Duration::from_secs(5))
+        .unwrap();
+    let after = browser.evaluate("window.cvolViewer.imageRequests").unwrap().as_u64().unwrap();
+    assert_eq!(after, requests + 1, "one Image request per gesture");
+
     // The transfer function's threshold changes the local frame and the next still.
     let frame = "(() => { const p = window.cvolViewer.renderer.pixels(); let h = 0; for (let i = 0; i < p.length; i++) h = (h * 31 + p[i]) >>> 0; return h; })()";
     let shown = browser.evaluate("window.cvolViewer.stillsShown").unwrap().as_u64().unwrap();

@@ -283,6 +283,18 @@ impl Browser {
         .map(|_| ())
     }
 
+    /// A touch event (`touchStart`, `touchMove`, `touchEnd`) with these fingers at page
+    /// coordinates (none for `touchEnd`).
+    pub fn touch(&mut self, kind: &str, fingers: &[(f64, f64)]) -> Result<()> {
+        let points: Vec<Value> = fingers
+            .iter()
+            .enumerate()
+            .map(|(id, (x, y))| json!({"x": x, "y": y, "id": id}))
+            .collect();
+        self.call("Input.dispatchTouchEvent", json!({"type": kind, "touchPoints": points}))
+            .map(|_| ())
+    }
+
     /// A PNG of the page as it shows now, written to `path`.
     pub fn screenshot(&mut self, path: &Path) -> Result<Vec<u8>> {
         let result = self.call("Page.captureScreenshot", json!({"format": "png"}))?;

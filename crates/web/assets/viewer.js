@@ -175,7 +175,7 @@ async function askForStill() {
   }
 }
 
-Object.assign(state, { askForStill, changed, currentView });
+Object.assign(state, { askForStill, changed, currentView, orbit });
 
 /** @param {unknown} error */
 function showError(error) {
@@ -230,22 +230,45 @@ async function stream(level) {
   return bytes;
 }
 
-// Orbit with the pointer (mouse, pen, touch), zoom with the wheel.
+// Orbit with one pointer (mouse, pen, a finger), pinch with two fingers, zoom with the wheel.
+/** The pointers down, by id: where each was last. */
+const pointers = new Map();
+const spread = () => {
+  const [a, b] = [...pointers.values()];
+  return Math.hypot(a.x - b.x, a.y - b.y);
+};
+let pinch = 0;
 canvas.addEventListener("pointerdown", (event) => {
-  drag = { x: event.clientX, y: event.clientY };
+  pointers.set(event.pointerId, { x: event.clientX, y: event.clientY });
   canvas.setPointerCapture(event.pointerId);
+  drag = { x: event.clientX, y: event.clientY };
+  pinch = pointers.size === 2 ? spread() : 0;
 });
 canvas.addEventListener("pointermove", (event) => {
-  if (!drag) return;
-  orbit.azimuth -= (event.clientX - drag.x) * 0.01;
-  orbit.elevation = Math.max(-1.5, Math.min(1.5, orbit.elevation + (event.clientY - drag.y) * 0.01));
-  drag = { x: event.clientX, y: event.clientY };
+  const last = pointers.get(event.pointerId);
+  if (!last) return;
+  const [dx, dy] = [event.clientX - last.x, event.clientY - last.y];
+  pointers.set(event.pointerId, { x: event.clientX, y: event.clientY });
+  if (pointers.size === 1) {
+    orbit.azimuth -= dx * 0.01;
+    orbit.elevation = Math.max(-1.5, Math.min(1.5, orbit.elevation + dy * 0.01));
+  } else if (pointers.size === 2 && pinch > 0) {
+    const now = spread();
+    if (now > 0) orbit.distance *= pinch / now; // fingers apart: closer
+    pinch = now;
+  }
   changed();
 });
-canvas.addEventListener("pointerup", () => {
-  drag = null;
-  changed();
-});
+const lifted = (/** @type {PointerEvent} */ event) => {
+  if (!pointers.delete(event.pointerId)) return;
+  pinch = 0;
+  if (pointers.size === 0) {
+    drag = null;
+    changed();
+  }
+};
+canvas.addEventListener("pointerup", lifted);
+canvas.addEventListener("pointercancel", lifted);
 canvas.addEventListener("wheel", (event) => {
   event.preventDefault();
   orbit.distance *= Math.exp(event.deltaY * 0.001);
