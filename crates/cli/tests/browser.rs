@@ -211,7 +211,10 @@ const LIBRARY_CHECKS: &str = r#"(async () => {
   const second = client.requestImage({ ...view, jitter_seed: 2 });
   out.superseded = await Promise.allSettled([first, second]).then((r) => r.map((x) => x.status === "fulfilled" ? "image" : x.reason.name));
   try { await client.requestImage({ ...view, width: 0 }); out.badImage = "accepted"; } catch (e) { out.badImage = e.code; }
+  const closed = new Promise((r) => client.addEventListener("close", r, { once: true }));
   client.close();
+  await closed;
+  out.afterClose = await client.streamVolume({ level: dims.coarsest }).done.then(() => "resolved", (e) => e.name);
   pool.close();
   return JSON.stringify(out);
 })()"#;
@@ -248,6 +251,7 @@ fn the_client_library_works_in_chromium() {
     assert_eq!(superseded[1], "image", "the newest Image is always answered");
     assert!(superseded[0] == "image" || superseded[0] == "Superseded");
     assert_eq!(out["badImage"], "bad_field");
+    assert_eq!(out["afterClose"], "Superseded", "a stream on a closed connection fails at once");
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     drop(browser);
     host.stop().unwrap();

@@ -184,9 +184,17 @@ function showError(error) {
   status.textContent = message;
 }
 
+/** Cancels the streams of the cube opened before. */
+let opening = new AbortController();
+
 /** @param {string} file */
 async function open(file) {
-  cube = await client.selectFile(file);
+  opening.abort();
+  opening = new AbortController();
+  const signal = opening.signal;
+  const selected = await client.selectFile(file);
+  if (signal.aborted) return;
+  cube = selected;
   state.cubeDimensions = cube.dimensions;
   state.noiseSigma = cube.statistics.noise_sigma ?? 1;
   const [x, y, z] = cube.dimensions;
@@ -198,31 +206,34 @@ async function open(file) {
   const voxels = (/** @type {import("./cvol/client.js").Level} */ l) => l.dimensions[0] * l.dimensions[1] * l.dimensions[2];
   const coarsest = cube.levels[cube.levels.length - 1];
   const started = performance.now();
-  const bytes = await stream(coarsest);
+  const bytes = await stream(coarsest, signal);
+  if (signal.aborted) return;
   const seconds = (performance.now() - started) / 1000;
   // Budget from what the first stream achieved (payload bytes per voxel and bytes per second).
   const bytesPerVoxel = bytes / voxels(coarsest);
   const budget = Math.min(MAX_FINER_VOXELS, (FINER_LEVEL_SECONDS * bytes) / Math.max(seconds, 1e-3) / bytesPerVoxel);
   const finer = cube.levels.find((l) => l !== coarsest && voxels(l) <= budget && renderer.fits(l.dimensions));
-  if (finer && voxels(finer) > voxels(coarsest)) await stream(finer);
-  state.ready = true;
+  if (finer && voxels(finer) > voxels(coarsest)) await stream(finer, signal);
+  if (!signal.aborted) state.ready = true;
 }
 
 /**
  * Streams one level into the proxy; returns the payload bytes.
  * @param {import("./cvol/client.js").Level} level
+ * @param {AbortSignal} signal
  */
-async function stream(level) {
+async function stream(level, signal) {
   const values = new Float32Array(level.dimensions[0] * level.dimensions[1] * level.dimensions[2]);
   const proxy = { xy: level.xy, z: level.z, dimensions: level.dimensions, values };
   let bytes = 0;
   progress.value = 0;
-  for await (const brick of client.streamVolume({ level: { xy: level.xy, z: level.z } })) {
+  for await (const brick of client.streamVolume({ level: { xy: level.xy, z: level.z } }, { signal })) {
     placeBrick(proxy, brick);
     bytes += brick.bytes;
     progress.max = brick.count;
     progress.value = brick.index;
   }
+  if (signal.aborted) return bytes;
   renderer.setLevel(proxy);
   state.level = `${level.xy}×${level.xy}×${level.z}`;
   status.textContent = `proxy: level ${state.level} (${level.dimensions.join("×")}), ${(bytes / 1024).toFixed(0)} KiB`;

@@ -412,28 +412,25 @@ export class CvolClient extends EventTarget {
    */
   streamVolume(request, options = {}) {
     const binary = request.binary ?? true;
+    // Made before the request is sent: a closed socket fails the request at once.
     /** @type {VolumeStream} */
-    let stream;
-    /** @type {number} */
-    let id = 0;
-    const detach = () => this.pending.delete(id);
-    id = this.send({ ...request, type: "Volume", binary }, {
+    const stream = new VolumeStream(0, () => this.pending.delete(stream.requestId));
+    stream.requestId = this.send({ ...request, type: "Volume", binary }, {
       type: "Volume",
       reply: (frame) => {
         const header = frame.header;
         if (header.type === "Volume") {
           stream.brick(this.decodeBrick(header, frame.payload, stream.signal));
         } else if (header.type === "VolumeDone") {
-          detach();
+          this.pending.delete(stream.requestId);
           stream.finish(/** @type {VolumeDone} */ (header), null);
         } else {
-          detach();
+          this.pending.delete(stream.requestId);
           stream.finish(null, header.type === "Error" ? errorOf(header) : new FrameError(`a ${header.type} reply to Volume`));
         }
       },
       fail: (error) => stream.finish(null, error),
     });
-    stream = new VolumeStream(id, detach);
     options.signal?.addEventListener("abort", () => stream.cancel(), { once: true });
     return stream;
   }
