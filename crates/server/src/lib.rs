@@ -7,7 +7,8 @@
 //! uWebSockets; the loop writes them and reports what it wrote and what the socket still
 //! buffers, which is how the protocol paces itself. This crate holds no application logic.
 //!
-//! It must not know the messages: it moves frames (and hands out the files it is given).
+//! It must not know the messages: it moves frames, hands out the files it is given, and lets
+//! in only whom the access rules admit (`access.rs`).
 
 pub mod access;
 mod uws;

@@ -1,7 +1,8 @@
 //! The browser side of carta-volume, embedded for `cvol serve`: the client library (ES modules
 //! under `assets/cvol/`, JavaScript with JSDoc types that `tsc --checkJs` checks), the brick
 //! decoder compiled to WebAssembly from libzfp's own source (`build.rs`, `wasm/decode.c`), and
-//! the first page (`assets/index.html`, `app.js`) that shows a cube arriving.
+//! the first page (`assets/index.html`, `app.js`) that shows a cube arriving, and the hybrid
+//! viewer (`viewer.html`, `viewer.js`, `cvol/proxy.js`).
 //!
 //! This crate only holds files and their types: it knows nothing of sockets, HTTP or the
 //! handlers. `cvol serve` answers GET requests from [`asset`]; the plugin inside CARTA does not
