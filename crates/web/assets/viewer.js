@@ -40,6 +40,11 @@ const state = {
   /** @type {(() => void) | null} */ redraw: null,
   /** @type {any} */ lastRequest: null,
   /** @type {[number, number, number] | null} */ cubeDimensions: null,
+  /** Timings (ms): selection to the first proxy frame drawn; each proxy frame (to a pixel read
+   * back, since `finish` returns early on some drivers); the last input to each final still on
+   * screen, beside the server's time for that still (render, readback, encode). */
+  timings: { firstProxy: /** @type {number | null} */ (null), frames: /** @type {number[]} */ ([]),
+    inputToStill: /** @type {number[]} */ ([]), stillServer: /** @type {number[]} */ ([]) },
   noiseSigma: 1,
 };
 Object.assign(window, { cvolViewer: state });
@@ -101,13 +106,24 @@ function currentView() {
   };
 }
 
+/** When the current cube was selected, until its first proxy frame. */
+let selectedAt = 0;
+/** When the last input came. */
+let lastInputAt = 0;
+
 function drawProxy() {
   const view = currentView();
-  if (!view || !cube) return;
+  if (!view || !cube || !renderer.level) return;
   state.view = view;
   canvas.width = view.width;
   canvas.height = view.height;
+  const started = performance.now();
   renderer.render(view, cube.dimensions);
+  const gl = renderer.gl;
+  gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
+  const now = performance.now();
+  state.timings.frames.push(now - started);
+  if (state.timings.firstProxy === null && selectedAt > 0) state.timings.firstProxy = now - selectedAt;
 }
 state.redraw = drawProxy;
 
@@ -119,6 +135,7 @@ let drag = null;
 /** Any input: the proxy at once, the still hidden, a new still asked for after the pause. */
 function changed() {
   viewVersion++;
+  lastInputAt = performance.now();
   still.classList.remove("shown");
   // One proxy frame per display frame, however many events arrive meanwhile.
   if (!drawPending) {
@@ -153,6 +170,8 @@ async function askForStill() {
         if (!final) return;
         state.stillsShown++;
         const t = image.timings;
+        state.timings.inputToStill.push(performance.now() - lastInputAt);
+        state.timings.stillServer.push((t.render_ms ?? 0) + (t.readback_ms ?? 0) + (t.encode_ms ?? 0));
         status.textContent = `still: level ${image.level.xy}×${image.level.xy}×${image.level.z}, ${image.width}×${image.height}, ` +
           `render ${t.render_ms?.toFixed(0)} ms, on screen ${(performance.now() - asked).toFixed(0)} ms after the request`;
       };
@@ -192,6 +211,8 @@ async function open(file) {
   opening.abort();
   opening = new AbortController();
   const signal = opening.signal;
+  selectedAt = performance.now();
+  state.timings.firstProxy = null;
   const selected = await client.selectFile(file);
   if (signal.aborted) return;
   cube = selected;
