@@ -6,10 +6,18 @@
 //! through it too (casacore), so both agree.
 
 use std::ffi::{c_char, c_int, CStr};
+use std::sync::Mutex;
 
 use crate::header::{Header, HeaderValue};
 
 const AXES: usize = 4;
+
+/// wcslib promises no thread safety (`wcs.h` marks several of its functions "not
+/// thread-safe"), and the server opens cubes on several worker threads at once; a conformance
+/// soak once ended in heap corruption (`malloc_consolidate` abort at exit) after concurrent
+/// FileSelects, not reproduced since. Calls are serialised: cubes are opened rarely, and one
+/// header at a time through wcslib costs microseconds.
+static WCSLIB: Mutex<()> = Mutex::new(());
 
 #[repr(C)]
 struct LinearWcsFfi {
@@ -149,8 +157,12 @@ impl LinearWcs {
         let mut bytes = records.into_bytes();
         // SAFETY: a zeroed struct of numbers and byte arrays is valid; the shim fills it.
         let mut out: LinearWcsFfi = unsafe { std::mem::zeroed() };
-        // SAFETY: `bytes` holds `ncards` 80-byte cards and a NUL; the shim writes only `out`.
-        let status = unsafe { cvol_wcs_read(bytes.as_mut_ptr().cast(), ncards as c_int, &mut out) };
+        let status = {
+            let _only_caller = WCSLIB.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+            // SAFETY: `bytes` holds `ncards` 80-byte cards and a NUL; the shim writes only
+            // `out`.
+            unsafe { cvol_wcs_read(bytes.as_mut_ptr().cast(), ncards as c_int, &mut out) }
+        };
         match status {
             0 => {}
             1 => return Ok(None),
