@@ -16,6 +16,12 @@
 //! libhdf5's own global lock is held by the forking thread (a host's threads may use libhdf5
 //! directly: CARTA's do), under hdf5-metno's lock too; it runs only this crate's HDF5 code and
 //! leaves with `_exit`.
+//!
+//! The child closes every descriptor it inherited except those on the probed file itself: an
+//! inherited descriptor keeps its file's `flock` (HDF5 locks every file it opens) for as long
+//! as the child lives, so a file the process had just written and closed stayed locked
+//! exclusively, and reopening it failed with "unable to lock file, errno = 11" (a conversion
+//! beside a concurrent open failed one run in four).
 
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -38,7 +44,58 @@ pub fn set_probe_wait(wait: Duration) {
 /// What the fork callback takes from, and gives back to, [`survives`].
 struct Fork<'a> {
     probe: Option<Box<dyn FnOnce() + 'a>>,
+    path: &'a Path,
+    /// Descriptors the child keeps: those on the probed file (libhdf5 reuses a file the process
+    /// already has open, descriptor included), ascending.
+    keep: Vec<libc::c_int>,
     pid: libc::pid_t,
+}
+
+/// The process's descriptors (from 3 up) open on the file at `path`, ascending. Read in the
+/// parent inside libhdf5's lock, so no HDF5 file opens or closes between this and the fork.
+fn descriptors_on(path: &Path) -> Vec<libc::c_int> {
+    use std::os::unix::fs::MetadataExt;
+    let Ok(target) = std::fs::metadata(path) else { return Vec::new() };
+    let Ok(entries) = std::fs::read_dir("/proc/self/fd") else { return Vec::new() };
+    let mut keep: Vec<libc::c_int> = entries
+        .filter_map(|entry| entry.ok()?.file_name().to_str()?.parse().ok())
+        .filter(|&fd: &libc::c_int| fd > 2)
+        .filter(|&fd| {
+            // SAFETY: fstat on a descriptor number; a closed one fails harmlessly.
+            let mut stat: libc::stat = unsafe { std::mem::zeroed() };
+            let open = unsafe { libc::fstat(fd, &mut stat) } == 0;
+            open && stat.st_dev == target.dev() && stat.st_ino == target.ino()
+        })
+        .collect();
+    keep.sort_unstable();
+    keep
+}
+
+/// In the child: closes every descriptor from 3 up except `keep` (ascending).
+fn close_inherited(keep: &[libc::c_int]) {
+    let mut first: libc::c_uint = 3;
+    for &fd in keep {
+        let fd = fd as libc::c_uint;
+        if fd > first {
+            // SAFETY: closing the child's own copies; the parent's stay open.
+            unsafe { libc::close_range(first, fd - 1, 0) };
+        }
+        first = fd + 1;
+    }
+    // SAFETY: as above.
+    if unsafe { libc::close_range(first, libc::c_uint::MAX, 0) } != 0 {
+        // Kernels before 5.9: one close per possible descriptor.
+        // SAFETY: getrlimit and close on the child's own table.
+        let mut limit: libc::rlimit = unsafe { std::mem::zeroed() };
+        let top = if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut limit) } == 0 {
+            limit.rlim_cur.min(1 << 20) as libc::c_int
+        } else {
+            1024
+        };
+        for fd in first as libc::c_int..top {
+            unsafe { libc::close(fd) };
+        }
+    }
 }
 
 /// Forks from inside an HDF5 API call: libhdf5 holds its own global lock while it runs a
@@ -54,13 +111,34 @@ unsafe extern "C" fn fork_inside_the_library(
 ) -> hdf5_sys::h5::herr_t {
     // SAFETY: `data` is the `Fork` that `survives` passed, alive for this call.
     let fork = unsafe { &mut *(data as *mut Fork) };
+    fork.keep = descriptors_on(fork.path);
+    // The child's copy of this pipe's write end closes with every other inherited descriptor,
+    // and the parent holds libhdf5's lock until it sees that: until then the child shares the
+    // locks of files other threads are waiting to close and reopen.
+    let mut closed = [-1 as libc::c_int; 2];
+    // SAFETY: a new pipe; both ends are closed below in each process.
+    let have_pipe = unsafe { libc::pipe2(closed.as_mut_ptr(), libc::O_CLOEXEC) } == 0;
     // SAFETY: see `survives`; the child runs only the probe, then `_exit`s.
     let pid = unsafe { libc::fork() };
     if pid == 0 {
+        close_inherited(&fork.keep);
         let probe = fork.probe.take().expect("the probe");
         let ok = std::panic::catch_unwind(std::panic::AssertUnwindSafe(probe)).is_ok();
         // SAFETY: leaving the child without unwinding or running exit handlers.
         unsafe { libc::_exit(if ok { 0 } else { 1 }) };
+    }
+    if have_pipe {
+        // SAFETY: the parent's own ends of the pipe; read returns 0 once no writer is left.
+        unsafe {
+            libc::close(closed[1]);
+            let mut byte = 0u8;
+            while pid > 0
+                && libc::read(closed[0], (&mut byte as *mut u8).cast(), 1) < 0
+                && std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted
+            {
+            }
+            libc::close(closed[0]);
+        }
     }
     fork.pid = pid;
     0
@@ -72,8 +150,8 @@ pub(crate) fn survives(path: &Path, probe: impl FnOnce()) -> Result<()> {
     // SAFETY: fork in a threaded process, from inside libhdf5 (see `fork_inside_the_library`)
     // and under hdf5-metno's lock: the child calls only this crate's HDF5 code, then `_exit`s.
     let child = hdf5::sync::sync(|| unsafe {
-        let mut fork = Fork { probe: Some(Box::new(probe)), pid: -1 };
         hdf5_sys::h5::H5open();
+        let mut fork = Fork { probe: Some(Box::new(probe)), path, keep: Vec::new(), pid: -1 };
         let class = H5Pcreate_class(
             *hdf5_sys::h5p::H5P_CLS_ROOT,
             c"carta-volume probe".as_ptr(),

@@ -452,3 +452,34 @@ fn an_hdf5_file_changed_in_place_under_an_open_cube_gives_errors_naming_it() {
         let _ = cube.statistics();
     }
 }
+
+#[test]
+fn an_hdf5_file_written_beside_concurrent_opens_can_be_reopened_at_once() {
+    // The probe child inherits the process's descriptors: before it closed them, a file just
+    // written (HDF5 holds an exclusive flock while writing) stayed locked for the child's life,
+    // and reopening it failed with "unable to lock file" about one time in four.
+    let dir = tempfile::tempdir().unwrap();
+    let served = dir.path().join("served.hdf5");
+    let source = common::write_fits(dir.path(), "served.fits", &common::awkward_cube());
+    cube::convert(&source, &served, &cube::ConvertOptions::default()).unwrap();
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        scope.spawn(|| {
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                Cube::open(&served).unwrap();
+            }
+        });
+        for round in 0..200 {
+            let written = dir.path().join(format!("written-{round}.hdf5"));
+            let file = hdf5::File::create(&written).unwrap();
+            file.new_dataset::<f32>().shape([64]).create("values").unwrap();
+            drop(file);
+            let reopened = hdf5::File::open(&written);
+            if reopened.is_err() {
+                stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+            reopened.unwrap_or_else(|error| panic!("round {round}: {error}"));
+        }
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    });
+}
