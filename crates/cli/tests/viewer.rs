@@ -256,7 +256,8 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
     assert_eq!(after, requests + 1, "one Image request per gesture");
 
     // The transfer function's threshold changes the local frame and the next still.
-    let frame = "(() => { const p = window.cvolViewer.renderer.pixels(); let h = 0; for (let i = 0; i < p.length; i++) h = (h * 31 + p[i]) >>> 0; return h; })()";
+    // Both frames on the same pixel grid (the viewer's own follows its frame times).
+    let frame = "(() => { window.cvolViewer.redraw(16); const p = window.cvolViewer.renderer.pixels(); let h = 0; for (let i = 0; i < p.length; i++) h = (h * 31 + p[i]) >>> 0; return h; })()";
     let shown = browser.evaluate("window.cvolViewer.stillsShown").unwrap().as_u64().unwrap();
     let before = browser.evaluate(frame).unwrap();
     browser
@@ -273,10 +274,327 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
     let noise = browser.evaluate("window.cvolViewer.noiseSigma").unwrap();
     assert!((sigma.as_f64().unwrap() - noise.as_f64().unwrap()).abs() < 1e-9, "{sigma} vs {noise}");
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
-    // Figures of this run, for the record (SwiftShader here: correctness, not frame rates).
+    // Figures of this run, for the record (SwiftShader here: correctness, not frame rates;
+    // `cvol bench viewer` measures them).
     let timings = browser.evaluate("window.cvolViewer.timings").unwrap();
     assert!(timings["firstProxy"].as_f64().is_some(), "{timings}");
     println!("viewer timings (ms): {timings}");
+    drop(browser);
+    host.stop().unwrap();
+}
+
+/// `cvol demo` into a fresh folder, with a copy of the cube in a subfolder.
+fn demo_folder() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    assert!(Command::new(env!("CARGO_BIN_EXE_cvol"))
+        .args(["demo", "--out"])
+        .arg(dir.path())
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap()
+        .success());
+    std::fs::create_dir(dir.path().join("sub")).unwrap();
+    std::fs::copy(dir.path().join("demo-galaxy.hdf5"), dir.path().join("sub/copy.hdf5")).unwrap();
+    dir
+}
+
+fn serve_command() -> Vec<String> {
+    [env!("CARGO_BIN_EXE_cvol"), "serve", "--threads", "2"].map(String::from).to_vec()
+}
+
+fn wait_ms(browser: &mut Browser, ms: u64) {
+    browser
+        .wait_for(
+            &format!("new Promise((r) => setTimeout(() => r(true), {ms}))"),
+            Duration::from_secs(ms / 1000 + 5),
+        )
+        .unwrap();
+}
+
+fn number(browser: &mut Browser, expression: &str) -> f64 {
+    let value = browser.evaluate(expression).unwrap();
+    value.as_f64().unwrap_or_else(|| panic!("{expression}: {value}"))
+}
+
+/// Sets a control's value and sends the event the viewer listens for.
+fn set_control(browser: &mut Browser, id: &str, value: &str, event: &str) {
+    browser
+        .evaluate(&format!(
+            "(() => {{ const e = document.getElementById({id:?}); e.value = {value:?}; \
+             e.dispatchEvent(new Event({event:?})); return 0; }})()"
+        ))
+        .unwrap();
+}
+
+/// Waits for the still of the view now on screen; returns the request it answered.
+fn next_still(browser: &mut Browser, shown_before: f64) -> Value {
+    browser
+        .wait_for(
+            &format!("window.cvolViewer.stillsShown > {shown_before}"),
+            Duration::from_secs(60),
+        )
+        .unwrap();
+    browser.evaluate("window.cvolViewer.lastRequest").unwrap()
+}
+
+fn open_viewer(browser: &mut Browser, url: &str) {
+    browser.navigate(url).unwrap();
+    browser
+        .wait_for(
+            "window.cvolViewer && (window.cvolViewer.ready || window.cvolViewer.errors.length > 0)",
+            Duration::from_secs(120),
+        )
+        .unwrap();
+    let errors = browser.evaluate("window.cvolViewer.errors").unwrap();
+    assert_eq!(errors, serde_json::json!([]), "{errors}");
+}
+
+#[test]
+fn the_viewers_controls_reach_the_proxy_and_the_still() {
+    let dir = demo_folder();
+    let host = HostProcess::start(&serve_command(), dir.path()).unwrap();
+    let http = host.url.replace("ws://", "http://");
+    let mut browser = Browser::launch().unwrap();
+    // At most 2·10⁶ voxels per texture: the demo's finest level (6.9·10⁶) is not streamed whole,
+    // so that a crop's part of it can be.
+    open_viewer(&mut browser, &format!("{http}/viewer.html?maxVoxels=2000000"));
+
+    // Folders: the subfolder listed, entered, its cube opened from there.
+    let click = |browser: &mut Browser, label: &str| {
+        let clicked = browser
+            .evaluate(&format!(
+                "(() => {{ const b = [...document.querySelectorAll('#entries button')].find((b) => b.textContent === {label:?}); \
+                 if (!b) return false; b.click(); return true; }})()"
+            ))
+            .unwrap();
+        assert_eq!(clicked, Value::Bool(true), "no entry {label}");
+    };
+    click(&mut browser, "sub/");
+    browser
+        .wait_for("document.getElementById('path').textContent === '/sub'", Duration::from_secs(10))
+        .unwrap();
+    click(&mut browser, "copy.hdf5");
+    browser
+        .wait_for(
+            "window.cvolViewer.ready && window.cvolViewer.stillsShown >= 1",
+            Duration::from_secs(120),
+        )
+        .unwrap();
+    let file = browser.evaluate("window.cvolViewer.lastRequest && document.querySelector('#entries button.selected').dataset.file").unwrap();
+    assert_eq!(file, "sub/copy.hdf5");
+    let sigma = number(&mut browser, "window.cvolViewer.noiseSigma");
+
+    // A preset sets both ends of the ramp, in σ; the still asked for next carries them.
+    let shown = number(&mut browser, "window.cvolViewer.stillsShown");
+    set_control(&mut browser, "preset", "2,20", "change");
+    let request = next_still(&mut browser, shown);
+    let opacity = &request["transfer_function"]["opacity"];
+    assert!((opacity[0][0].as_f64().unwrap() - 2.0 * sigma).abs() < 1e-9 * sigma, "{opacity}");
+    assert!((opacity[2][0].as_f64().unwrap() - 20.0 * sigma).abs() < 1e-9 * sigma, "{opacity}");
+
+    // Dragging the histogram's left marker moves the threshold: the local frame and the still.
+    let frame = "(() => { window.cvolViewer.redraw(16); const p = window.cvolViewer.renderer.pixels(); let h = 0; for (let i = 0; i < p.length; i++) h = (h * 31 + p[i]) >>> 0; return h; })()";
+    let before = browser.evaluate(frame).unwrap();
+    let marker = browser
+        .evaluate("(() => { const c = document.getElementById('histogram'); const r = c.getBoundingClientRect(); return [r.x, r.y + r.height / 2, r.width]; })()")
+        .unwrap();
+    let (x0, y0) = (marker[0].as_f64().unwrap(), marker[1].as_f64().unwrap());
+    // Where 2σ is on the histogram, then a press there and a drag to the right.
+    let threshold_x = number(&mut browser, "window.cvolViewer.histogramX(2)");
+    let shown = number(&mut browser, "window.cvolViewer.stillsShown");
+    browser.mouse("mousePressed", x0 + threshold_x, y0).unwrap();
+    for step in 1..=5 {
+        browser.mouse("mouseMoved", x0 + threshold_x + 12.0 * step as f64, y0).unwrap();
+    }
+    browser.mouse("mouseReleased", x0 + threshold_x + 60.0, y0).unwrap();
+    let request = next_still(&mut browser, shown);
+    let threshold = number(&mut browser, "Number(document.getElementById('threshold').value)");
+    assert!(threshold > 2.0, "the marker moved the threshold: {threshold}σ");
+    let low = request["transfer_function"]["opacity"][0][0].as_f64().unwrap();
+    assert!((low - threshold * sigma).abs() < 1e-9 * sigma, "the still's ramp starts at {low}");
+    let after = browser.evaluate(frame).unwrap();
+    assert_ne!(before, after, "the local frame changed with the marker");
+
+    // Shift-drag pans: the focal point moves with the screen, the orbit stays.
+    let centre = browser
+        .evaluate("(() => { const r = document.getElementById('proxy').getBoundingClientRect(); return [r.x + r.width / 2, r.y + r.height / 2]; })()")
+        .unwrap();
+    let (x, y) = (centre[0].as_f64().unwrap(), centre[1].as_f64().unwrap());
+    let azimuth = number(&mut browser, "window.cvolViewer.orbit.azimuth");
+    let requests = number(&mut browser, "window.cvolViewer.imageRequests");
+    let shift = |browser: &mut Browser, kind: &str, x: f64, y: f64| {
+        let buttons = if kind == "mouseReleased" { 0 } else { 1 };
+        browser
+            .call(
+                "Input.dispatchMouseEvent",
+                serde_json::json!({"type": kind, "x": x, "y": y, "button": "left",
+                                   "buttons": buttons, "clickCount": 1, "modifiers": 8}),
+            )
+            .unwrap();
+    };
+    shift(&mut browser, "mousePressed", x, y);
+    for step in 1..=4 {
+        shift(&mut browser, "mouseMoved", x + 10.0 * step as f64, y);
+    }
+    shift(&mut browser, "mouseReleased", x + 40.0, y);
+    let pan = browser.evaluate("window.cvolViewer.orbit.pan").unwrap();
+    assert!(pan[0].as_f64().unwrap() < 0.0, "dragged right, the focal point moved left: {pan}");
+    assert_eq!(number(&mut browser, "window.cvolViewer.orbit.azimuth"), azimuth);
+    wait_ms(&mut browser, 600);
+    assert_eq!(number(&mut browser, "window.cvolViewer.imageRequests"), requests + 1.0);
+
+    // A small crop box: after the pause the viewer streams a finer level of just the crop, and
+    // that partial texture draws what the server draws at that level.
+    let streams = number(&mut browser, "window.cvolViewer.streams.length");
+    for (id, value) in
+        [("x0", "90"), ("x1", "170"), ("y0", "80"), ("y1", "150"), ("z0", "40"), ("z1", "80")]
+    {
+        set_control(&mut browser, id, value, "input");
+    }
+    browser
+        .wait_for(
+            &format!("window.cvolViewer.streams.length > {streams} && window.cvolViewer.streams.at(-1).crop !== null"),
+            Duration::from_secs(60),
+        )
+        .unwrap();
+    let stream = browser.evaluate("window.cvolViewer.streams.at(-1)").unwrap();
+    assert_eq!(stream["level"], "1×1×1", "the finest level fits for this crop: {stream}");
+    let compare = browser
+        .evaluate(
+            r#"(async () => {
+  const v = window.cvolViewer;
+  const level = v.renderer.level;
+  const view = { ...v.currentView(), width: 256, height: 192, step: 0.5, jitter_seed: 0, lod_factor: 1e-9 };
+  const canvas = document.getElementById("proxy");
+  canvas.width = view.width; canvas.height = view.height;
+  v.renderer.render(view, v.cubeDimensions);
+  const pixels = v.renderer.pixels();
+  const cvol = await import("/cvol/index.js");
+  const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
+  await client.selectFile("sub/copy.hdf5");
+  const image = await client.requestImage({ ...view, format: "png" });
+  client.close();
+  const b64 = (bytes) => { let s = ""; for (let i = 0; i < bytes.length; i += 32768) s += String.fromCharCode(...bytes.subarray(i, i + 32768)); return btoa(s); };
+  return JSON.stringify({ proxy: b64(pixels), still: b64(image.data), origin: level.origin, level: image.level });
+})()"#,
+        )
+        .unwrap();
+    let out: Value = serde_json::from_str(compare.as_str().unwrap()).unwrap();
+    assert!(out["origin"].is_array(), "a part of the level: {}", out["origin"]);
+    assert_eq!(out["level"]["xy"], 1);
+    let engine = base64::engine::general_purpose::STANDARD;
+    let proxy = engine.decode(out["proxy"].as_str().unwrap()).unwrap();
+    let still = image::load_from_memory(&engine.decode(out["still"].as_str().unwrap()).unwrap())
+        .unwrap()
+        .to_rgba8();
+    save_rgba(&artifact("crop-proxy.png"), &proxy, 256, 192);
+    save_rgba(&artifact("crop-still.png"), still.as_raw(), 256, 192);
+    let score = ssim(&proxy, still.as_raw(), 256, 192);
+    println!("cropped, finest level of the crop: SSIM {score:.4}");
+    assert!(score >= 0.95, "crop: SSIM {score:.4} < 0.95 (frames in target/tmp/viewer/)");
+    // Back to the whole cube: the whole level is drawn again.
+    browser.evaluate("document.getElementById('reset-crop').click(); 0").unwrap();
+    browser
+        .wait_for("window.cvolViewer.renderer.level.origin === undefined", Duration::from_secs(30))
+        .unwrap();
+    assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
+    browser.screenshot(&artifact("controls.png")).unwrap();
+
+    // A device whose 3-D textures are smaller than the finer levels: a coarser level, said so.
+    open_viewer(&mut browser, &format!("{http}/viewer.html?file=demo-galaxy.hdf5&maxTexture=100"));
+    let messages = browser.evaluate("window.cvolViewer.messages").unwrap();
+    assert!(
+        messages
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|m| m.as_str().unwrap().contains("exceeds this device's 3-D texture limit (100)")),
+        "{messages}"
+    );
+    let shown = browser.evaluate("window.cvolViewer.renderer.level.dimensions").unwrap();
+    assert!(shown.as_array().unwrap().iter().all(|d| d.as_u64().unwrap() <= 100), "{shown}");
+    assert!(
+        browser
+            .evaluate("document.getElementById('message').textContent")
+            .unwrap()
+            .as_str()
+            .unwrap()
+            .contains("texture limit"),
+        "said on screen"
+    );
+    drop(browser);
+    host.stop().unwrap();
+}
+
+#[test]
+fn the_viewer_reconnects_when_the_host_restarts() {
+    let dir = demo_folder();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let host = HostProcess::start_on_port(&serve_command(), dir.path(), port).unwrap();
+    let http = host.url.replace("ws://", "http://");
+    let mut browser = Browser::launch().unwrap();
+    open_viewer(&mut browser, &format!("{http}/viewer.html?file=demo-galaxy.hdf5"));
+    browser.wait_for("window.cvolViewer.stillsShown >= 1", Duration::from_secs(60)).unwrap();
+    set_control(&mut browser, "threshold", "4", "input");
+    host.stop().unwrap();
+    browser.wait_for("!window.cvolViewer.connected", Duration::from_secs(10)).unwrap();
+    let said = browser.evaluate("document.getElementById('connection').textContent").unwrap();
+    assert!(said.as_str().unwrap().contains("reconnecting"), "{said}");
+    let host = HostProcess::start_on_port(&serve_command(), dir.path(), port).unwrap();
+    browser
+        .wait_for(
+            "window.cvolViewer.reconnects >= 1 && window.cvolViewer.ready",
+            Duration::from_secs(60),
+        )
+        .unwrap();
+    // The cube reopened with the view kept: the next still still has the 4σ threshold.
+    let shown = number(&mut browser, "window.cvolViewer.stillsShown");
+    browser.evaluate("window.cvolViewer.changed(); 0").unwrap();
+    let request = next_still(&mut browser, shown);
+    let sigma = number(&mut browser, "window.cvolViewer.noiseSigma");
+    let low = request["transfer_function"]["opacity"][0][0].as_f64().unwrap();
+    assert!((low - 4.0 * sigma).abs() < 1e-9 * sigma, "{low}");
+    let errors = browser.evaluate("window.cvolViewer.errors").unwrap();
+    assert_eq!(errors, serde_json::json!([]), "{errors}");
+    drop(browser);
+    host.stop().unwrap();
+}
+
+/// A real cube from `../shared/data` (required where the test command says so).
+#[test]
+fn the_viewer_shows_a_real_cube() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
+    if !data.join("l1448_13co.fits").exists() {
+        assert!(
+            std::env::var_os("CVOL_REQUIRE_DATA").is_none(),
+            "CVOL_REQUIRE_DATA is set but {} has no l1448_13co.fits",
+            data.display()
+        );
+        eprintln!("no shared/data beside this checkout; the real cube is not viewed");
+        return;
+    }
+    let host = HostProcess::start(&serve_command(), &data).unwrap();
+    let http = host.url.replace("ws://", "http://");
+    let mut browser = Browser::launch().unwrap();
+    open_viewer(&mut browser, &format!("{http}/viewer.html?file=l1448_13co.fits"));
+    browser.wait_for("window.cvolViewer.stillsShown >= 1", Duration::from_secs(60)).unwrap();
+    let png = browser.screenshot(&artifact("l1448.png")).unwrap();
+    let shot = image::load_from_memory(&png).unwrap().to_rgba8();
+    // The stage's pixels: something drawn there, not a blank canvas.
+    let stage = browser
+        .evaluate("(() => { const r = document.getElementById('stage').getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })()")
+        .unwrap();
+    let [sx, sy, sw, sh] = [0, 1, 2, 3].map(|i| stage[i].as_f64().unwrap() as u32);
+    let lit = (sy..sy + sh)
+        .flat_map(|y| (sx..sx + sw).map(move |x| (x, y)))
+        .filter(|&(x, y)| x < shot.width() && y < shot.height())
+        .filter(|&(x, y)| {
+            let p = shot.get_pixel(x, y);
+            p[0] as u32 + p[1] as u32 + p[2] as u32 > 60
+        })
+        .count();
+    assert!(lit * 50 > (sw * sh) as usize, "only {lit} pixels lit on the stage");
+    assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     drop(browser);
     host.stop().unwrap();
 }

@@ -21,13 +21,19 @@ impl HostProcess {
     /// Starts `command` (the program and its leading arguments) with the folder and `--port 0`
     /// appended; waits up to a minute for a line with its `ws://` URL.
     pub fn start(command: &[String], dir: &Path) -> Result<HostProcess> {
+        Self::start_on_port(command, dir, 0)
+    }
+
+    /// As [`HostProcess::start`], on the given port (a host restarted where its clients knew
+    /// it; 0 for a free one).
+    pub fn start_on_port(command: &[String], dir: &Path, port: u16) -> Result<HostProcess> {
         let (program, arguments) = command
             .split_first()
             .ok_or_else(|| ClientError::Host("no host command given".into()))?;
         let mut child = Command::new(program)
             .args(arguments)
             .arg(dir)
-            .args(["--port", "0"])
+            .args(["--port", &port.to_string()])
             .stdout(Stdio::piped())
             .stdin(Stdio::null())
             .spawn()

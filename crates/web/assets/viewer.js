@@ -2,12 +2,16 @@
 // The hybrid viewer: the proxy drawn locally (cvol/proxy.js) while the user drags, zooms or
 // changes the transfer function; 200 ms after the last input, one Image request for exactly
 // the view on screen at the canvas's device-pixel size, shown with a short crossfade when it
-// arrives, unless the view changed meanwhile. `?file=NAME` opens a cube at load.
+// arrives, unless the view changed meanwhile. `?file=NAME` opens a cube at load;
+// `?maxTexture=N` lowers the 3-D texture limit and `?maxVoxels=N` the voxels of one texture
+// (to see how a small device copes).
 import { CvolClient, DecoderPool, Superseded } from "./cvol/index.js";
 import { ProxyRenderer, placeBrick } from "./cvol/proxy.js";
 
 const IDLE_MS = 200;
-
+/** While the user moves, the proxy's pixel grid is coarsened until a frame takes about this. */
+const FRAME_TARGET_MS = 40;
+const MAX_COST = 64;
 /** Colour maps: colours at the threshold, the knee and the top of the ramp. */
 const COLOUR_MAPS = {
   fire: [[0.15, 0.3, 0.9], [0.95, 0.6, 0.2], [1, 1, 1]],
@@ -15,92 +19,175 @@ const COLOUR_MAPS = {
   grey: [[0.25, 0.25, 0.25], [0.7, 0.7, 0.7], [1, 1, 1]],
   viridis: [[0.27, 0.0, 0.33], [0.13, 0.57, 0.55], [0.99, 0.91, 0.14]],
 };
-/** The finer level's budget: what the streams so far move in about this long. */
+/** A finer level is streamed when the streams so far say it arrives in about this long. */
 const FINER_LEVEL_SECONDS = 2;
-const MAX_FINER_VOXELS = 1 << 24;
+/** At most this many voxels in one texture (`?maxVoxels=N` lowers it, as a small device would). */
+const MAX_FINER_VOXELS = Math.min(1 << 24, Number(new URLSearchParams(location.search).get("maxVoxels") ?? Infinity) || Infinity);
+/** The codec's tolerance for the first level, in units of the cube's noise σ: a quarter of the
+ * noise, invisible under any transfer function that starts at or above 1σ. Finer levels may
+ * take up to 1σ when that is what lets them arrive within the budget. */
+const ACCURACY_SIGMAS = [0.25, 0.5, 1];
 
 const params = new URLSearchParams(location.search);
 /** @param {string} id */
 const element = (id) => /** @type {HTMLElement} */ (document.getElementById(id));
+/** @param {string} id */
+const input = (id) => /** @type {HTMLInputElement} */ (document.getElementById(id));
 const canvas = /** @type {HTMLCanvasElement} */ (element("proxy"));
 const still = /** @type {HTMLImageElement} */ (element("still"));
 const status = element("status");
+const message = element("message");
 const progress = /** @type {HTMLProgressElement} */ (element("progress"));
+const histogramCanvas = /** @type {HTMLCanvasElement} */ (element("histogram"));
+
+/** @typedef {import("./cvol/client.js").Level} Level */
+/** @typedef {import("./cvol/proxy.js").ProxyLevel} ProxyLevel */
 
 /** For tests and the curious: what the viewer did. */
 const state = {
   ready: false,
+  connected: false,
+  reconnects: 0,
   errors: /** @type {string[]} */ ([]),
+  /** Messages shown to the user (server errors, limits), newest last. */
+  messages: /** @type {string[]} */ ([]),
   imageRequests: 0,
   stillsShown: 0,
   stillsDropped: 0,
   level: /** @type {string | null} */ (null),
+  /** The levels streamed, in order: `{level, crop, accuracySigma, bytes, seconds}`. */
+  streams: /** @type {any[]} */ ([]),
+  /** Payload bytes of bricks and stills received. */
+  bytesReceived: 0,
+  /** What the proxy's frames cost below a full frame while moving (see `drawProxy`). */
+  cost: 16,
   /** @type {any} */ renderer: null,
   /** @type {any} */ view: null,
-  /** @type {(() => void) | null} */ redraw: null,
+  /** @type {((cost?: number) => void) | null} */ redraw: null,
   /** @type {any} */ lastRequest: null,
   /** @type {[number, number, number] | null} */ cubeDimensions: null,
   /** Timings (ms): selection to the first proxy frame drawn; each proxy frame (to a pixel read
-   * back, since `finish` returns early on some drivers); the last input to each final still on
-   * screen, beside the server's time for that still (render, readback, encode). */
+   * back, since `finish` returns early on some drivers); each final still's request to its
+   * being on screen, beside the server's time for that request (render, readback and encode of
+   * its preview and its final still). */
   timings: { firstProxy: /** @type {number | null} */ (null), frames: /** @type {number[]} */ ([]),
-    inputToStill: /** @type {number[]} */ ([]), stillServer: /** @type {number[]} */ ([]) },
+    requestToStill: /** @type {number[]} */ ([]), stillServer: /** @type {number[]} */ ([]) },
   noiseSigma: 1,
 };
 Object.assign(window, { cvolViewer: state });
 window.addEventListener("error", (event) => state.errors.push(String(event.message)));
 window.addEventListener("unhandledrejection", (event) => state.errors.push(String(event.reason)));
 
-const renderer = new ProxyRenderer(canvas);
+const renderer = new ProxyRenderer(canvas, { maxTextureSize: params.has("maxTexture") ? Number(params.get("maxTexture")) : undefined });
 state.renderer = renderer;
 const token = params.has("token") ? `?token=${encodeURIComponent(params.get("token") ?? "")}` : "";
+const address = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/${token}`;
 const pool = await DecoderPool.create();
-const client = await CvolClient.connect(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/${token}`, { decoder: pool });
-element("connection").textContent = `connected to ${location.host}`;
+/** @type {CvolClient} */
+let client = await connect();
+
+/** @returns {Promise<CvolClient>} */
+async function connect() {
+  const connected = await CvolClient.connect(address, { decoder: pool });
+  connected.addEventListener("close", () => lostConnection(connected));
+  state.connected = true;
+  element("connection").textContent = `connected to ${location.host}`;
+  element("connection").classList.remove("error");
+  return connected;
+}
+
+/** The host went away: say so, try again with growing pauses, then reopen what was open. */
+async function lostConnection(/** @type {CvolClient} */ lost) {
+  if (lost !== client) return;
+  state.connected = false;
+  opening.abort();
+  element("connection").textContent = `connection to ${location.host} lost; reconnecting…`;
+  element("connection").classList.add("error");
+  for (let wait = 250; ; wait = Math.min(4000, wait * 2)) {
+    await new Promise((resolve) => setTimeout(resolve, wait));
+    try {
+      client = await connect();
+      break;
+    } catch {
+      // not back yet
+    }
+  }
+  state.reconnects++;
+  await showFolder(folder).catch(showError);
+  if (cube) await open(cube.file, { keepView: true }).catch(showError);
+}
 
 /** @type {import("./cvol/client.js").BigFileDimensions | null} */
 let cube = null;
-/** Orbit state: angles in radians around the crop's centre, distance in world units. */
-const orbit = { azimuth: -0.6, elevation: 0.45, distance: 0 };
+/** Orbit state: angles in radians around the crop's centre (moved by `pan`, world units along
+ * the screen's right and up), distance in world units. */
+const orbit = { azimuth: -0.6, elevation: 0.45, distance: 0, pan: [0, 0] };
 let viewVersion = 0;
 /** @type {ReturnType<typeof setTimeout> | undefined} */
 let idleTimer;
 
 /** @param {string} id */
-const number = (id) => Number(/** @type {HTMLInputElement} */ (element(id)).value);
+const number = (id) => Number(input(id).value);
+
+/** The crop box from the inputs, clamped to the cube: [x0, x1, y0, y1, z0, z1], half-open. */
+function cropBox() {
+  const dimensions = cube?.dimensions ?? [1, 1, 1];
+  /** @type {number[]} */
+  const box = [];
+  ["x", "y", "z"].forEach((axis, i) => {
+    const n = dimensions[i];
+    const low = Math.max(0, Math.min(n - 1, Math.floor(number(`${axis}0`)) || 0));
+    const high = Math.max(low + 1, Math.min(n, Math.floor(number(`${axis}1`)) || n));
+    box.push(low, high);
+  });
+  return /** @type {[number, number, number, number, number, number]} */ (box);
+}
+
+/** The camera's direction from the focal point, and the screen's right and up, in world space. */
+function cameraBasis() {
+  const { azimuth, elevation } = orbit;
+  const back = [Math.cos(elevation) * Math.cos(azimuth), Math.cos(elevation) * Math.sin(azimuth), Math.sin(elevation)];
+  // right = forward × z and up = right × forward, with forward = −back.
+  const norm = Math.hypot(back[0], back[1]) || 1;
+  const right = [-back[1] / norm, back[0] / norm, 0];
+  const up = [-right[1] * back[2], right[0] * back[2], right[1] * back[0] - right[0] * back[1]];
+  return { back, right, up };
+}
+
+/** The transfer function's ramp, in units of σ: from `threshold` to `top`. */
+function ramp() {
+  const sigma = cube?.statistics.noise_sigma || 1;
+  const threshold = Math.max(0, number("threshold"));
+  const top = Math.max(threshold + 0.01, number("top") || (cube?.statistics.max ?? 1) / sigma);
+  return { sigma, threshold, top };
+}
 
 function currentView() {
   if (!cube) return null;
-  const [x, y, z] = cube.dimensions;
-  // The spectral axis stretched by 2^stretch (world z = channel · sz), and cropped to the
-  // channels chosen: the proxy and the still both take `spacing` and `crop` as they are.
+  // The spectral axis stretched by 2^stretch (world z = channel · sz), and the crop box: the
+  // proxy and the still both take `spacing` and `crop` as they are.
   const sz = 2 ** number("stretch");
-  const z0 = Math.max(0, Math.min(z - 1, Math.floor(number("z0"))));
-  const z1 = Math.max(z0 + 1, Math.min(z, Math.floor(number("z1"))));
-  const centre = [(x - 1) / 2, (y - 1) / 2, ((z0 + z1 - 1) / 2) * sz];
-  const { azimuth, elevation, distance } = orbit;
-  const position = [
-    centre[0] + distance * Math.cos(elevation) * Math.cos(azimuth),
-    centre[1] + distance * Math.cos(elevation) * Math.sin(azimuth),
-    centre[2] + distance * Math.sin(elevation),
-  ];
-  const sigma = cube.statistics.noise_sigma ?? 1;
-  const max = cube.statistics.max ?? 1;
-  const threshold = Number(/** @type {HTMLInputElement} */ (element("threshold")).value) * sigma;
-  const top = Math.max(max, threshold * 1.01);
-  const knee = threshold + 0.25 * (top - threshold);
+  const crop = cropBox();
+  const { back, right, up } = cameraBasis();
+  const centre = [(crop[0] + crop[1] - 1) / 2, (crop[2] + crop[3] - 1) / 2, ((crop[4] + crop[5] - 1) / 2) * sz];
+  const focal = centre.map((c, i) => c + orbit.pan[0] * right[i] + orbit.pan[1] * up[i]);
+  const position = focal.map((c, i) => c + orbit.distance * back[i]);
+  const { sigma, threshold, top } = ramp();
+  const [low, high] = [threshold * sigma, top * sigma];
+  const knee = low + 0.25 * (high - low);
   const map = COLOUR_MAPS[/** @type {keyof typeof COLOUR_MAPS} */ (/** @type {HTMLSelectElement} */ (element("colours")).value)] ?? COLOUR_MAPS.fire;
   const scale = window.devicePixelRatio || 1;
+  const [x, y, z] = cube.dimensions;
   return {
     width: Math.round(canvas.clientWidth * scale),
     height: Math.round(canvas.clientHeight * scale),
     mode: /** @type {HTMLSelectElement} */ (element("mode")).value,
-    camera: { position, focal_point: centre, view_up: [0, 0, 1], view_angle: 30 },
+    camera: { position, focal_point: focal, view_up: [0, 0, 1], view_angle: 30 },
     spacing: [1, 1, sz],
-    crop: [0, x, 0, y, z0, z1],
+    crop,
     transfer_function: {
-      colors: [[threshold, ...map[0]], [knee, ...map[1]], [top, ...map[2]]],
-      opacity: [[threshold, 0], [knee, 0.5], [top, 0.9]],
+      colors: [[low, ...map[0]], [knee, ...map[1]], [high, ...map[2]]],
+      opacity: [[low, 0], [knee, 0.5], [high, 0.9]],
       unit_distance: Math.max(x, y, z) / 100,
     },
   };
@@ -108,60 +195,97 @@ function currentView() {
 
 /** When the current cube was selected, until its first proxy frame. */
 let selectedAt = 0;
-/** When the last input came. */
-let lastInputAt = 0;
+let lastFrameMs = 0;
+/** The view a still was last asked for. */
+let stillVersion = -1;
 
-function drawProxy() {
+/**
+ * Draws the proxy of the current view, at a cost factor `cost` (≥ 1) below a full frame's: first
+ * a pixel grid up to 4× coarser per axis than the canvas's (the page scales it up, smoothed),
+ * then rays sampled up to 4× more sparsely (the opacity correction keeps the brightness). By
+ * default the factor that kept the last frames near FRAME_TARGET_MS, so that motion stays fluid
+ * on a slow device (SwiftShader: seconds per full frame) and the still, when it comes, never
+ * waits long for the GPU.
+ * @param {number} [cost]
+ */
+function drawProxy(cost) {
   const view = currentView();
   if (!view || !cube || !renderer.level) return;
   state.view = view;
-  canvas.width = view.width;
-  canvas.height = view.height;
+  const c = Math.max(1, cost ?? state.cost);
+  const k = Math.min(4, Math.sqrt(c));
+  const stepScale = Math.min(4, c / (k * k));
+  canvas.width = Math.max(1, Math.round(view.width / k));
+  canvas.height = Math.max(1, Math.round(view.height / k));
   const started = performance.now();
-  renderer.render(view, cube.dimensions);
+  renderer.render({ ...view, step: 0.5 * stepScale }, cube.dimensions);
   const gl = renderer.gl;
   gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
   const now = performance.now();
-  state.timings.frames.push(now - started);
+  lastFrameMs = now - started;
+  state.timings.frames.push(lastFrameMs);
+  if (cost === undefined) {
+    // Half-way (in log) to the factor that would have hit the target.
+    state.cost = Math.max(1, Math.min(MAX_COST, c * Math.sqrt(lastFrameMs / FRAME_TARGET_MS)));
+  }
   if (state.timings.firstProxy === null && selectedAt > 0) state.timings.firstProxy = now - selectedAt;
+  const level = renderer.level;
+  const part = level.origin ? ` of the crop (${level.dimensions.join("×")})` : "";
+  status.textContent = `proxy: level ${state.level}${part}, ${canvas.width}×${canvas.height} px` +
+    `${stepScale > 1.01 ? `, ${stepScale.toFixed(1)}× the still's step` : ""}, ${lastFrameMs.toFixed(0)} ms per frame, ` +
+    `${(state.bytesReceived / 1024).toFixed(0)} KiB received`;
 }
 state.redraw = drawProxy;
 
 let drawPending = false;
-/** Where the pointer was while a button is held, else null. */
-/** @type {{x: number, y: number} | null} */
-let drag = null;
+/** Whether a pointer is down: a drag in progress. */
+let dragging = false;
+
+/** One proxy frame per display frame, however many events arrive meanwhile. */
+function scheduleDraw() {
+  if (drawPending) return;
+  drawPending = true;
+  requestAnimationFrame(() => {
+    drawPending = false;
+    drawProxy();
+  });
+}
 
 /** Any input: the proxy at once, the still hidden, a new still asked for after the pause. */
 function changed() {
   viewVersion++;
-  lastInputAt = performance.now();
   still.classList.remove("shown");
-  // One proxy frame per display frame, however many events arrive meanwhile.
-  if (!drawPending) {
-    drawPending = true;
-    requestAnimationFrame(() => {
-      drawPending = false;
-      drawProxy();
-    });
-  }
+  scheduleDraw();
+  drawHistogram();
   clearTimeout(idleTimer);
   // A button held down is a drag in progress, however slowly the pointer moves (a slow GPU's
   // frames can space its events more than the pause apart): the still waits for its release.
-  if (!drag) idleTimer = setTimeout(askForStill, IDLE_MS);
+  if (!dragging) idleTimer = setTimeout(settled, IDLE_MS);
+}
+
+/** The user stopped: the still, and a finer level of the crop when it now fits the budget. */
+function settled() {
+  askForStill();
+  refineForCrop().catch(showError);
 }
 
 async function askForStill() {
   const view = currentView();
   if (!view) return;
   const version = viewVersion;
+  stillVersion = version;
   state.imageRequests++;
   state.lastRequest = view;
   const asked = performance.now();
+  /** The server's time for this request: the preview's and the final still's. */
+  let serverMs = 0;
   try {
     // Progressive: a preview on a grid half as fine first, shown as soon as it comes, then the
     // full still (the server cancels the latter when a newer request comes first).
     const show = (/** @type {import("./cvol/client.js").ImageReply} */ image, /** @type {boolean} */ final) => {
+      state.bytesReceived += image.data.length;
+      const t = image.timings;
+      serverMs += (t.render_ms ?? 0) + (t.readback_ms ?? 0) + (t.encode_ms ?? 0);
       const url = URL.createObjectURL(new Blob([image.data], { type: "image/jpeg" }));
       still.onload = () => {
         URL.revokeObjectURL(url);
@@ -169,11 +293,11 @@ async function askForStill() {
         still.classList.add("shown");
         if (!final) return;
         state.stillsShown++;
-        const t = image.timings;
-        state.timings.inputToStill.push(performance.now() - lastInputAt);
-        state.timings.stillServer.push((t.render_ms ?? 0) + (t.readback_ms ?? 0) + (t.encode_ms ?? 0));
-        status.textContent = `still: level ${image.level.xy}×${image.level.xy}×${image.level.z}, ${image.width}×${image.height}, ` +
-          `render ${t.render_ms?.toFixed(0)} ms, on screen ${(performance.now() - asked).toFixed(0)} ms after the request`;
+        const onScreen = performance.now() - asked;
+        state.timings.requestToStill.push(onScreen);
+        state.timings.stillServer.push(serverMs);
+        status.textContent = `still: level ${image.level.xy}×${image.level.xy}×${image.level.z}, ${image.width}×${image.height} px, ` +
+          `render ${t.render_ms?.toFixed(0)} ms, on screen ${onScreen.toFixed(0)} ms after the request`;
       };
       still.src = url;
     };
@@ -198,104 +322,378 @@ Object.assign(state, { askForStill, changed, currentView, orbit });
 
 /** @param {unknown} error */
 function showError(error) {
-  const message = error instanceof Error ? `${error.name}: ${error.message}` : String(error);
-  state.errors.push(message);
-  status.textContent = message;
+  const text = error instanceof Error ? `${error.name}: ${error.message}` : String(error);
+  if (!(error instanceof Superseded)) state.errors.push(text);
+  say(text);
+}
+
+/** A message on screen (server errors, limits met), kept for the tests. */
+function say(/** @type {string} */ text) {
+  state.messages.push(text);
+  message.textContent = text;
 }
 
 /** Cancels the streams of the cube opened before. */
 let opening = new AbortController();
+/** The finest whole level streamed (what a crop falls back to), and the budget's measurements. */
+/** @type {ProxyLevel | null} */
+let wholeLevel = null;
+const measured = { bytes: 0, seconds: 0, voxels: 0 };
 
-/** @param {string} file */
-async function open(file) {
+const voxels = (/** @type {number[]} */ d) => d[0] * d[1] * d[2];
+
+/**
+ * The budget: payload bytes the streams so far say arrive in FINER_LEVEL_SECONDS, and the bytes
+ * per voxel they took at the first accuracy; each doubling of the codec's tolerance saves about
+ * one bit per voxel (ZFP's fixed-accuracy mode drops one bit plane per doubling).
+ * Returns the finest of `levels` whose `region` fits it and the device's texture limit, with the
+ * finest accuracy that makes it fit, or null.
+ * @param {Level[]} levels finest first
+ * @param {(level: Level) => [number, number, number]} region the voxels a level would send
+ */
+function withinBudget(levels, region) {
+  if (measured.seconds <= 0 || measured.voxels <= 0) return null;
+  const budgetBytes = (FINER_LEVEL_SECONDS * measured.bytes) / measured.seconds;
+  const bytesPerVoxel = measured.bytes / measured.voxels;
+  for (const level of levels) {
+    const dims = region(level);
+    if (voxels(dims) > MAX_FINER_VOXELS) continue;
+    if (!renderer.fits(dims)) {
+      say(`level ${level.xy}×${level.xy}×${level.z} (${dims.join("×")}) exceeds this device's 3-D texture limit (${renderer.maxTextureSize}); showing a coarser one`);
+      continue;
+    }
+    for (const sigmas of ACCURACY_SIGMAS) {
+      const perVoxel = Math.max(bytesPerVoxel / 8, bytesPerVoxel - Math.log2(sigmas / ACCURACY_SIGMAS[0]) / 8);
+      if (voxels(dims) * perVoxel <= budgetBytes) return { level, accuracySigma: sigmas };
+    }
+  }
+  return null;
+}
+
+/**
+ * @param {string} file
+ * @param {{keepView?: boolean}} [options] a reopen after a reconnect keeps the view and crop
+ */
+async function open(file, options = {}) {
   opening.abort();
   opening = new AbortController();
   const signal = opening.signal;
   selectedAt = performance.now();
   state.timings.firstProxy = null;
+  state.ready = false;
   const selected = await client.selectFile(file);
   if (signal.aborted) return;
   cube = selected;
   state.cubeDimensions = cube.dimensions;
   state.noiseSigma = cube.statistics.noise_sigma ?? 1;
-  const [x, y, z] = cube.dimensions;
-  orbit.distance = 1.5 * Math.max(x, y, z);
-  const [first, last] = [/** @type {HTMLInputElement} */ (element("z0")), /** @type {HTMLInputElement} */ (element("z1"))];
-  first.max = last.max = String(z);
-  first.value = "0";
-  last.value = String(z);
-  const voxels = (/** @type {import("./cvol/client.js").Level} */ l) => l.dimensions[0] * l.dimensions[1] * l.dimensions[2];
+  wholeLevel = null;
+  Object.assign(measured, { bytes: 0, seconds: 0, voxels: 0 });
+  for (const button of element("entries").querySelectorAll("button")) button.classList.toggle("selected", button.dataset.file === file);
+  if (!options.keepView) resetView();
+  describeUnits();
+  drawHistogram();
   const coarsest = cube.levels[cube.levels.length - 1];
-  const started = performance.now();
-  const bytes = await stream(coarsest, signal);
+  if (!renderer.fits(coarsest.dimensions)) {
+    say(`even the coarsest level (${coarsest.dimensions.join("×")}) exceeds this device's 3-D texture limit (${renderer.maxTextureSize}); nothing to draw locally, stills only`);
+    state.ready = true;
+    changed();
+    return;
+  }
+  await stream(coarsest, null, ACCURACY_SIGMAS[0], signal);
   if (signal.aborted) return;
-  const seconds = (performance.now() - started) / 1000;
-  // Budget from what the first stream achieved (payload bytes per voxel and bytes per second).
-  const bytesPerVoxel = bytes / voxels(coarsest);
-  const budget = Math.min(MAX_FINER_VOXELS, (FINER_LEVEL_SECONDS * bytes) / Math.max(seconds, 1e-3) / bytesPerVoxel);
-  const finer = cube.levels.find((l) => l !== coarsest && voxels(l) <= budget && renderer.fits(l.dimensions));
-  if (finer && voxels(finer) > voxels(coarsest)) await stream(finer, signal);
-  if (!signal.aborted) state.ready = true;
+  changed(); // the first frame, and the first still after the pause
+  const finer = withinBudget(cube.levels.filter((l) => voxels(l.dimensions) > voxels(coarsest.dimensions)), (l) => l.dimensions);
+  if (finer) await stream(finer.level, null, finer.accuracySigma, signal);
+  if (signal.aborted) return;
+  state.ready = true;
+  refineForCrop().catch(showError);
+}
+
+function resetView() {
+  if (!cube) return;
+  const [x, y, z] = cube.dimensions;
+  Object.assign(orbit, { azimuth: -0.6, elevation: 0.45, distance: 1.5 * Math.max(x, y, z), pan: [0, 0] });
+  ["x", "y", "z"].forEach((axis, i) => {
+    input(`${axis}0`).max = input(`${axis}1`).max = String(cube?.dimensions[i]);
+    input(`${axis}0`).value = "0";
+    input(`${axis}1`).value = String(cube?.dimensions[i]);
+  });
+  const sigma = cube.statistics.noise_sigma || 1;
+  input("top").value = String(Math.round((10 * (cube.statistics.max ?? 10 * sigma)) / sigma) / 10);
+  updateThresholdLabel();
 }
 
 /**
- * Streams one level into the proxy; returns the payload bytes.
- * @param {import("./cvol/client.js").Level} level
+ * Streams one level (or the part of it a crop touches) into the proxy and shows it.
+ * @param {Level} level
+ * @param {[number, number, number, number, number, number] | null} crop full-resolution voxels
+ * @param {number} accuracySigma
  * @param {AbortSignal} signal
  */
-async function stream(level, signal) {
-  const values = new Float32Array(level.dimensions[0] * level.dimensions[1] * level.dimensions[2]);
-  const proxy = { xy: level.xy, z: level.z, dimensions: level.dimensions, values };
+async function stream(level, crop, accuracySigma, signal) {
+  if (!cube) return;
+  const started = performance.now();
+  /** @type {import("./cvol/client.js").VolumeBrick[]} */
+  const bricks = [];
   let bytes = 0;
   progress.value = 0;
-  for await (const brick of client.streamVolume({ level: { xy: level.xy, z: level.z } }, { signal })) {
-    placeBrick(proxy, brick);
+  const codec = (cube.statistics.noise_sigma ?? 0) > 0 ? { mode: "accuracy_sigma", value: accuracySigma } : undefined;
+  for await (const brick of client.streamVolume({ level: { xy: level.xy, z: level.z }, ...(crop ? { crop } : {}), ...(codec ? { codec } : {}) }, { signal })) {
+    bricks.push(brick);
     bytes += brick.bytes;
+    state.bytesReceived += brick.bytes;
     progress.max = brick.count;
     progress.value = brick.index;
   }
-  if (signal.aborted) return bytes;
+  if (signal.aborted || bricks.length === 0) return;
+  const seconds = (performance.now() - started) / 1000;
+  // The part of the level the bricks cover (all of it without a crop).
+  const low = [0, 1, 2].map((i) => Math.min(...bricks.map((b) => b.origin[i])));
+  const high = [0, 1, 2].map((i) => Math.max(...bricks.map((b) => b.origin[i] + b.dimensions[i])));
+  const dimensions = /** @type {[number, number, number]} */ (high.map((h, i) => h - low[i]));
+  const values = new Float32Array(voxels(dimensions)).fill(NaN);
+  const whole = dimensions.every((d, i) => d === level.dimensions[i]);
+  /** @type {ProxyLevel} */
+  const proxy = whole
+    ? { xy: level.xy, z: level.z, dimensions, values }
+    : { xy: level.xy, z: level.z, dimensions, values, origin: /** @type {[number, number, number]} */ (low), levelDimensions: level.dimensions };
+  for (const brick of bricks) placeBrick(proxy, brick);
+  measured.bytes += bytes;
+  measured.seconds += seconds;
+  measured.voxels += voxels(dimensions);
+  state.streams.push({ level: `${level.xy}×${level.xy}×${level.z}`, crop, accuracySigma: codec ? accuracySigma : null, bytes, seconds });
   renderer.setLevel(proxy);
+  if (whole) wholeLevel = proxy;
   state.level = `${level.xy}×${level.xy}×${level.z}`;
-  status.textContent = `proxy: level ${state.level} (${level.dimensions.join("×")}), ${(bytes / 1024).toFixed(0)} KiB`;
-  changed();
-  return bytes;
+  // A finer proxy changes nothing the still shows: no new request, and no frame drawn beneath a
+  // still that is coming or shown (the next input draws it).
+  if (stillVersion !== viewVersion) scheduleDraw();
 }
 
-// Orbit with one pointer (mouse, pen, a finger), pinch with two fingers, zoom with the wheel.
+/** Whether a part of a level holds every voxel the crop's samples read (one voxel of margin). */
+function covers(/** @type {ProxyLevel} */ proxy, /** @type {number[]} */ crop) {
+  if (!proxy.origin || !proxy.levelDimensions) return true;
+  const factors = [proxy.xy, proxy.xy, proxy.z];
+  return [0, 1, 2].every((i) => {
+    const low = Math.max(0, Math.floor(crop[2 * i] / factors[i]) - 1);
+    const high = Math.min(/** @type {number[]} */ (proxy.levelDimensions)[i], Math.ceil(crop[2 * i + 1] / factors[i]) + 1);
+    const origin = /** @type {number[]} */ (proxy.origin)[i];
+    return low >= origin && high <= origin + proxy.dimensions[i];
+  });
+}
+
+/** After the crop changed: a finer level of just the crop if it fits the budget now; back to
+ * the whole level when the crop outgrew the part shown. */
+async function refineForCrop() {
+  if (!cube || !state.ready || !wholeLevel) return;
+  const crop = cropBox();
+  const shown = renderer.level;
+  if (shown && !covers(shown, crop)) {
+    renderer.setLevel(wholeLevel);
+    state.level = `${wholeLevel.xy}×${wholeLevel.xy}×${wholeLevel.z}`;
+    if (stillVersion !== viewVersion) scheduleDraw();
+  }
+  const current = /** @type {ProxyLevel} */ (renderer.level);
+  const dims = cube.dimensions;
+  /** The level voxels, brick-aligned, that the crop (with a voxel of margin) touches. */
+  const region = (/** @type {Level} */ level) => {
+    const factors = [level.xy, level.xy, level.z];
+    return /** @type {[number, number, number]} */ ([0, 1, 2].map((i) => {
+      const low = Math.max(0, Math.floor(crop[2 * i] / factors[i]) - 1);
+      const high = Math.min(level.dimensions[i], Math.ceil(crop[2 * i + 1] / factors[i]) + 1);
+      return Math.min(level.dimensions[i], Math.ceil(high / 64) * 64) - Math.floor(low / 64) * 64;
+    }));
+  };
+  const finer = cube.levels.filter((l) => l.xy * l.xy * l.z < current.xy * current.xy * current.z);
+  if (finer.length === 0) return;
+  const messagesBefore = state.messages.length;
+  const choice = withinBudget(finer, region);
+  if (!choice) return;
+  if (state.messages.length > messagesBefore) message.textContent = state.messages[state.messages.length - 1];
+  const level = choice.level;
+  const factors = [level.xy, level.xy, level.z];
+  const margin = /** @type {[number, number, number, number, number, number]} */ ([0, 1, 2].flatMap((i) => [
+    Math.max(0, crop[2 * i] - factors[i]), Math.min(dims[i], crop[2 * i + 1] + factors[i]),
+  ]));
+  const version = viewVersion;
+  await stream(level, margin, choice.accuracySigma, opening.signal);
+  if (version !== viewVersion) return;
+}
+
+/** The units beside the controls: σ in the cube's unit, a channel's width, a pixel's size. */
+function describeUnits() {
+  if (!cube) return;
+  const axes = cube.axes ?? {};
+  const spectral = axes.axes?.[2];
+  const pixel = axes.celestial?.pixel_scale?.[0];
+  const stretch = 2 ** number("stretch");
+  /** @param {number} v @param {string} unit */
+  const physical = (v, unit) => {
+    const a = Math.abs(v);
+    if (unit === "Hz") return a >= 1e6 ? `${(a / 1e6).toPrecision(3)} MHz` : `${(a / 1e3).toPrecision(3)} kHz`;
+    if (unit === "m/s") return `${(a / 1e3).toPrecision(3)} km/s`;
+    if (unit === "m") return `${(a * 1e10).toPrecision(3)} Å`;
+    return `${a.toPrecision(3)} ${unit ?? ""}`;
+  };
+  const channel = spectral && Number.isFinite(spectral.cdelt) ? `1 channel = ${physical(spectral.cdelt, spectral.cunit)}` : "";
+  const size = Number.isFinite(pixel) ? `, 1 pixel = ${(pixel * 3600).toPrecision(3)}″` : "";
+  element("stretch-value").textContent = `${channel}${size}; shown ${stretch.toPrecision(3)}× as deep as a pixel is wide`;
+  updateThresholdLabel();
+}
+
+function updateThresholdLabel() {
+  if (!cube) return;
+  const { sigma, threshold, top } = ramp();
+  element("threshold-value").textContent = `${threshold}σ`;
+  const unit = cube.axes?.bunit ?? "";
+  element("tf-units").textContent = `σ = ${sigma.toPrecision(3)} ${unit}: opacity from ${(threshold * sigma).toPrecision(3)} to ${(top * sigma).toPrecision(3)} ${unit}`;
+}
+
+// The transfer function editor: the histogram (log counts) on an axis in σ, compressed beyond a
+// few σ (asinh), with the ramp's two ends as markers to drag.
+const axisOf = (/** @type {number} */ s) => Math.asinh(s / 2);
+function histogramAxis() {
+  const stats = cube?.statistics;
+  const sigma = stats?.noise_sigma || 1;
+  const low = axisOf(Math.max((stats?.min ?? -5) / sigma, -10));
+  const high = axisOf(Math.max((stats?.max ?? 10) / sigma, 1));
+  const width = histogramCanvas.width;
+  return {
+    toX: (/** @type {number} */ s) => ((axisOf(s) - low) / (high - low)) * width,
+    toSigma: (/** @type {number} */ x) => 2 * Math.sinh(low + (x / width) * (high - low)),
+  };
+}
+
+/** Where `s` σ is on the histogram, in CSS pixels from its left edge. */
+const histogramX = (/** @type {number} */ s) => (histogramAxis().toX(s) / histogramCanvas.width) * histogramCanvas.clientWidth;
+Object.assign(state, { histogramX });
+
+function drawHistogram() {
+  const context = histogramCanvas.getContext("2d");
+  if (!context || !cube) return;
+  const { width, height } = histogramCanvas;
+  context.fillStyle = "#10131a";
+  context.fillRect(0, 0, width, height);
+  const histogram = cube.statistics.histogram;
+  const sigma = cube.statistics.noise_sigma || 1;
+  const { toX } = histogramAxis();
+  if (histogram && histogram.counts.length > 0) {
+    const most = Math.log10(1 + Math.max(...histogram.counts));
+    const bin = (histogram.max - histogram.min) / histogram.counts.length;
+    context.fillStyle = "#5d6b86";
+    histogram.counts.forEach((count, i) => {
+      const x0 = toX((histogram.min + i * bin) / sigma);
+      const x1 = toX((histogram.min + (i + 1) * bin) / sigma);
+      const h = (Math.log10(1 + count) / most) * (height - 14);
+      context.fillRect(x0, height - h, Math.max(1, x1 - x0), h);
+    });
+  }
+  const { threshold, top } = ramp();
+  const knee = threshold + 0.25 * (top - threshold);
+  context.strokeStyle = "#ffb347";
+  context.lineWidth = 2;
+  context.beginPath();
+  context.moveTo(toX(threshold), height - 2);
+  context.lineTo(toX(knee), height - 2 - 0.5 * (height - 16));
+  context.lineTo(toX(top), height - 2 - 0.9 * (height - 16));
+  context.stroke();
+  context.fillStyle = "#fff";
+  context.font = "11px system-ui, sans-serif";
+  for (const [s, label] of [[threshold, `${threshold}σ`], [top, `${top}σ`]]) {
+    const x = toX(/** @type {number} */ (s));
+    context.fillRect(x - 1, 0, 2, height);
+    context.fillText(String(label), Math.min(width - 40, x + 3), 11);
+  }
+}
+
+/** Which marker a drag on the histogram moves. */
+/** @type {"threshold" | "top" | null} */
+let marker = null;
+histogramCanvas.addEventListener("pointerdown", (event) => {
+  if (!cube) return;
+  const { toX } = histogramAxis();
+  const x = (event.offsetX / histogramCanvas.clientWidth) * histogramCanvas.width;
+  const { threshold, top } = ramp();
+  marker = Math.abs(x - toX(threshold)) <= Math.abs(x - toX(top)) ? "threshold" : "top";
+  histogramCanvas.setPointerCapture(event.pointerId);
+  dragging = true;
+  moveMarker(event);
+});
+histogramCanvas.addEventListener("pointermove", (event) => { if (marker) moveMarker(event); });
+const releaseMarker = () => {
+  if (!marker) return;
+  marker = null;
+  dragging = false;
+  changed();
+};
+histogramCanvas.addEventListener("pointerup", releaseMarker);
+histogramCanvas.addEventListener("pointercancel", releaseMarker);
+function moveMarker(/** @type {PointerEvent} */ event) {
+  const x = (event.offsetX / histogramCanvas.clientWidth) * histogramCanvas.width;
+  const s = Math.round(histogramAxis().toSigma(x) * 10) / 10;
+  const { threshold, top } = ramp();
+  if (marker === "threshold") input("threshold").value = String(Math.max(0, Math.min(s, top - 0.1)));
+  else input("top").value = String(Math.max(s, threshold + 0.1));
+  (/** @type {HTMLSelectElement} */ (element("preset"))).value = "";
+  updateThresholdLabel();
+  changed();
+}
+
+// Orbit with one pointer (mouse, pen, a finger), pan with shift or two fingers moving together,
+// pinch with two fingers, zoom with the wheel.
 /** The pointers down, by id: where each was last. */
 const pointers = new Map();
 const spread = () => {
   const [a, b] = [...pointers.values()];
   return Math.hypot(a.x - b.x, a.y - b.y);
 };
+const middle = () => {
+  const [a, b] = [...pointers.values()];
+  return { x: (a.x + b.x) / 2, y: (a.y + b.y) / 2 };
+};
 let pinch = 0;
+/** @type {{x: number, y: number} | null} */
+let lastMiddle = null;
+/** World units per CSS pixel at the focal point. */
+const worldPerPixel = () => (2 * orbit.distance * Math.tan(Math.PI / 12)) / Math.max(1, canvas.clientHeight);
+/** Moves the focal point with the screen: a pointer moving right drags the cube right. */
+const pan = (/** @type {number} */ dx, /** @type {number} */ dy) => {
+  orbit.pan[0] -= dx * worldPerPixel();
+  orbit.pan[1] += dy * worldPerPixel();
+};
 canvas.addEventListener("pointerdown", (event) => {
   pointers.set(event.pointerId, { x: event.clientX, y: event.clientY });
   canvas.setPointerCapture(event.pointerId);
-  drag = { x: event.clientX, y: event.clientY };
+  dragging = true;
   pinch = pointers.size === 2 ? spread() : 0;
+  lastMiddle = pointers.size === 2 ? middle() : null;
 });
 canvas.addEventListener("pointermove", (event) => {
   const last = pointers.get(event.pointerId);
   if (!last) return;
   const [dx, dy] = [event.clientX - last.x, event.clientY - last.y];
   pointers.set(event.pointerId, { x: event.clientX, y: event.clientY });
-  if (pointers.size === 1) {
+  if (pointers.size === 1 && (event.shiftKey || event.buttons === 4)) {
+    pan(dx, dy);
+  } else if (pointers.size === 1) {
     orbit.azimuth -= dx * 0.01;
     orbit.elevation = Math.max(-1.5, Math.min(1.5, orbit.elevation + dy * 0.01));
   } else if (pointers.size === 2 && pinch > 0) {
     const now = spread();
     if (now > 0) orbit.distance *= pinch / now; // fingers apart: closer
     pinch = now;
+    const centre = middle();
+    if (lastMiddle) pan(centre.x - lastMiddle.x, centre.y - lastMiddle.y);
+    lastMiddle = centre;
   }
   changed();
 });
 const lifted = (/** @type {PointerEvent} */ event) => {
   if (!pointers.delete(event.pointerId)) return;
   pinch = 0;
+  lastMiddle = null;
   if (pointers.size === 0) {
-    drag = null;
+    dragging = false;
     changed();
   }
 };
@@ -308,21 +706,63 @@ canvas.addEventListener("wheel", (event) => {
 }, { passive: false });
 element("mode").addEventListener("change", changed);
 element("colours").addEventListener("change", changed);
-for (const id of ["stretch", "z0", "z1"]) element(id).addEventListener("input", changed);
-element("threshold").addEventListener("input", () => {
-  element("threshold-value").textContent = `${/** @type {HTMLInputElement} */ (element("threshold")).value}σ`;
+for (const id of ["x0", "x1", "y0", "y1", "z0", "z1"]) element(id).addEventListener("input", changed);
+element("stretch").addEventListener("input", () => {
+  describeUnits();
+  changed();
+});
+for (const id of ["threshold", "top"]) {
+  element(id).addEventListener("input", () => {
+    (/** @type {HTMLSelectElement} */ (element("preset"))).value = "";
+    updateThresholdLabel();
+    changed();
+  });
+}
+element("preset").addEventListener("change", () => {
+  const [from, to] = /** @type {HTMLSelectElement} */ (element("preset")).value.split(",");
+  if (!from || !cube) return;
+  const sigma = cube.statistics.noise_sigma || 1;
+  input("threshold").value = from;
+  input("top").value = to === "max" ? String(Math.round((10 * (cube.statistics.max ?? 10 * sigma)) / sigma) / 10) : to;
+  updateThresholdLabel();
+  changed();
+});
+element("reset-crop").addEventListener("click", () => {
+  if (!cube) return;
+  ["x", "y", "z"].forEach((axis, i) => {
+    input(`${axis}0`).value = "0";
+    input(`${axis}1`).value = String(cube?.dimensions[i]);
+  });
   changed();
 });
 
-const list = await client.listFiles("");
-for (const entry of list.entries.filter((e) => e.kind === "file")) {
-  const item = document.createElement("li");
-  const button = document.createElement("button");
-  button.textContent = entry.name;
-  button.addEventListener("click", () => open(entry.name).catch(showError));
-  item.append(button);
-  element("entries").append(item);
+/** The folder listed (relative to the served root, "" for the root). */
+let folder = "";
+async function showFolder(/** @type {string} */ directory) {
+  const list = await client.listFiles(directory);
+  folder = list.directory;
+  element("path").textContent = folder ? `/${folder}` : "/";
+  const entries = element("entries");
+  entries.replaceChildren();
+  const item = (/** @type {string} */ label, /** @type {() => void} */ action, /** @type {string} */ file) => {
+    const li = document.createElement("li");
+    const button = document.createElement("button");
+    button.textContent = label;
+    button.dataset.file = file;
+    button.classList.toggle("selected", cube?.file === file);
+    button.addEventListener("click", action);
+    li.append(button);
+    entries.append(li);
+  };
+  const join = (/** @type {string} */ name) => (folder ? `${folder}/${name}` : name);
+  if (folder) item("↑ ..", () => showFolder(folder.split("/").slice(0, -1).join("/")).catch(showError), "");
+  for (const entry of list.entries) {
+    if (entry.kind === "directory") item(`${entry.name}/`, () => showFolder(join(entry.name)).catch(showError), "");
+    else item(entry.name, () => open(join(entry.name)).catch(showError), join(entry.name));
+  }
 }
+
+await showFolder("");
 const wanted = params.get("file");
 if (wanted) await open(wanted).catch(showError);
 else state.ready = true;

@@ -25,6 +25,8 @@ precision highp int;
 precision highp sampler3D;
 uniform sampler3D volume;
 uniform ivec3 extent;          // the level's voxels
+uniform ivec3 origin;          // the level voxel of texel (0, 0, 0): a part of a level
+uniform ivec3 texels;          // the texture's size
 uniform vec3 factors;          // its xy, xy, z factors
 uniform vec3 spacing;
 uniform vec3 boxLow, boxHigh;  // world bounds of the crop
@@ -84,7 +86,7 @@ bool sampleAt(vec3 p, out float value) {
   ivec3 l = ivec3(low);
   ivec3 h = min(l + 1, extent - 1);
   ivec3 nearest = ivec3(w.x < 0.5 ? l.x : h.x, w.y < 0.5 ? l.y : h.y, w.z < 0.5 ? l.z : h.z);
-  float centre = texelFetch(volume, nearest, 0).r;
+  float centre = texelFetch(volume, clamp(nearest - origin, ivec3(0), texels - 1), 0).r;
   if (isnan(centre)) return false;
   float sum = 0.0, total = 0.0;
   for (int corner = 0; corner < 8; corner++) {
@@ -92,7 +94,7 @@ bool sampleAt(vec3 p, out float value) {
     ivec3 at = ivec3(pick.x == 1 ? h.x : l.x, pick.y == 1 ? h.y : l.y, pick.z == 1 ? h.z : l.z);
     vec3 f = mix(1.0 - w, w, vec3(pick));
     float weight = f.x * f.y * f.z;
-    float v = texelFetch(volume, at, 0).r;
+    float v = texelFetch(volume, clamp(at - origin, ivec3(0), texels - 1), 0).r;
     if (weight > 0.0 && !isnan(v)) { sum += weight * v; total += weight; }
   }
   if (total <= 0.0) return false;
@@ -157,8 +159,11 @@ void main() {
  * @typedef {object} ProxyLevel
  * @property {number} xy
  * @property {number} z
- * @property {[number, number, number]} dimensions
+ * @property {[number, number, number]} dimensions of `values`
  * @property {Float32Array} values x fastest
+ * @property {[number, number, number]} [origin] the level voxel of `values[0]` when they
+ *   are a part of the level (a crop's bricks), else (0, 0, 0)
+ * @property {[number, number, number]} [levelDimensions] the whole level's, when a part
  */
 
 /**
@@ -178,7 +183,8 @@ const normalise = (a) => {
 export function placeBrick(/** @type {ProxyLevel} */ level, /** @type {import("./client.js").VolumeBrick} */ brick) {
   const [X, Y] = level.dimensions;
   const [nx, ny, nz] = brick.dimensions;
-  const [ox, oy, oz] = brick.origin;
+  const start = level.origin ?? [0, 0, 0];
+  const [ox, oy, oz] = [0, 1, 2].map((i) => brick.origin[i] - start[i]);
   for (let z = 0; z < nz; z++) {
     for (let y = 0; y < ny; y++) {
       const from = nx * (y + ny * z);
@@ -188,14 +194,18 @@ export function placeBrick(/** @type {ProxyLevel} */ level, /** @type {import(".
 }
 
 export class ProxyRenderer {
-  /** @param {HTMLCanvasElement} canvas */
-  constructor(canvas) {
+  /**
+   * @param {HTMLCanvasElement} canvas
+   * @param {{maxTextureSize?: number}} [options] a lower 3-D texture limit than the device's
+   *   (to try how a viewer copes with a small device)
+   */
+  constructor(canvas, options = {}) {
     const gl = canvas.getContext("webgl2", { antialias: false, preserveDrawingBuffer: true });
     if (!gl) throw new Error("this browser has no WebGL2");
     this.gl = gl;
     this.canvas = canvas;
     /** The largest 3-D texture side this device takes. */
-    this.maxTextureSize = /** @type {number} */ (gl.getParameter(gl.MAX_3D_TEXTURE_SIZE));
+    this.maxTextureSize = Math.min(/** @type {number} */ (gl.getParameter(gl.MAX_3D_TEXTURE_SIZE)), options.maxTextureSize ?? Infinity);
     const compile = (/** @type {number} */ type, /** @type {string} */ source) => {
       const shader = /** @type {WebGLShader} */ (gl.createShader(type));
       gl.shaderSource(shader, source);
@@ -266,7 +276,9 @@ export class ProxyRenderer {
     gl.uniform1i(u("volume"), 0);
     gl.activeTexture(gl.TEXTURE0);
     gl.bindTexture(gl.TEXTURE_3D, this.texture);
-    gl.uniform3i(u("extent"), ...level.dimensions);
+    gl.uniform3i(u("extent"), ...(level.levelDimensions ?? level.dimensions));
+    gl.uniform3i(u("origin"), ...(level.origin ?? [0, 0, 0]));
+    gl.uniform3i(u("texels"), ...level.dimensions);
     gl.uniform3f(u("factors"), factors[0], factors[1], factors[2]);
     gl.uniform3f(u("spacing"), spacing[0], spacing[1], spacing[2]);
     gl.uniform3f(u("boxLow"), crop[0] * spacing[0], crop[2] * spacing[1], crop[4] * spacing[2]);
