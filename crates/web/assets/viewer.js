@@ -66,11 +66,11 @@ const state = {
   /** @type {((cost?: number) => void) | null} */ redraw: null,
   /** @type {any} */ lastRequest: null,
   /** @type {[number, number, number] | null} */ cubeDimensions: null,
-  /** Timings (ms): selection to the first proxy frame drawn; each proxy frame (to a pixel read
+  /** Timings (ms): selection (and the page's navigation) to the first proxy frame drawn; each proxy frame (to a pixel read
    * back, since `finish` returns early on some drivers); each final still's request to its
    * being on screen, beside the server's time for that request (render, readback and encode of
    * its preview and its final still). */
-  timings: { firstProxy: /** @type {number | null} */ (null), frames: /** @type {number[]} */ ([]),
+  timings: { firstProxy: /** @type {number | null} */ (null), firstProxyFromLoad: /** @type {number | null} */ (null), frames: /** @type {number[]} */ ([]),
     requestToStill: /** @type {number[]} */ ([]), stillServer: /** @type {number[]} */ ([]) },
   noiseSigma: 1,
 };
@@ -228,7 +228,10 @@ function drawProxy(cost) {
     // Half-way (in log) to the factor that would have hit the target.
     state.cost = Math.max(1, Math.min(MAX_COST, c * Math.sqrt(lastFrameMs / FRAME_TARGET_MS)));
   }
-  if (state.timings.firstProxy === null && selectedAt > 0) state.timings.firstProxy = now - selectedAt;
+  if (state.timings.firstProxy === null && selectedAt > 0) {
+    state.timings.firstProxy = now - selectedAt;
+    state.timings.firstProxyFromLoad = now; // performance.now() counts from the navigation
+  }
   const level = renderer.level;
   const part = level.origin ? ` of the crop (${level.dimensions.join("×")})` : "";
   status.textContent = `proxy: level ${state.level}${part}, ${canvas.width}×${canvas.height} px` +

@@ -271,63 +271,18 @@ pub fn run(options: Options) -> Result<()> {
 }
 
 fn chart(path: &Path, rows: &[Row]) -> Result<()> {
-    use plotters::prelude::*;
-    let root = SVGBackend::new(path, (760, 400)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let series: [(&str, fn(&Row) -> f64); 5] = [
-        ("native libzfp, 1 thread", |r| r.native),
-        ("WebAssembly, Node", |r| r.node),
-        ("WebAssembly, Chromium", |r| r.chromium),
-        ("Chromium, 1 worker", |r| r.chromium_pool[0]),
-        ("Chromium, 2 workers", |r| r.chromium_pool[1]),
-    ];
-    let top =
-        rows.iter().flat_map(|r| series.iter().map(move |(_, f)| f(r))).fold(0.0, f64::max) * 1.25;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "brick decoding, precision 12 (MB/s of float32 decoded, median)",
-            ("sans-serif", 15),
-        )
-        .margin(10)
-        .x_label_area_size(40)
-        .y_label_area_size(55)
-        .build_cartesian_2d(0f64..rows.len() as f64, 0f64..top)
-        .map_err(|e| anyhow!("{e}"))?;
-    let names: Vec<String> = rows.iter().map(|r| r.name.clone()).collect();
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(rows.len() * 2 + 1)
-        .x_label_formatter(&|x| {
-            let index = x.floor() as usize;
-            if (x - index as f64 - 0.5).abs() < 0.01 {
-                names.get(index).cloned().unwrap_or_default()
-            } else {
-                String::new()
-            }
-        })
-        .y_desc("MB/s")
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    let width = 0.8 / series.len() as f64;
-    for (s, (label, value)) in series.iter().enumerate() {
-        let colour = crate::bench::PALETTE[s % crate::bench::PALETTE.len()];
-        chart
-            .draw_series(rows.iter().enumerate().map(|(i, r)| {
-                let x0 = i as f64 + 0.1 + s as f64 * width;
-                Rectangle::new([(x0, 0.0), (x0 + width * 0.9, value(r))], colour.filled())
-            }))
-            .map_err(|e| anyhow!("{e}"))?
-            .label(*label)
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled()));
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    root.present().map_err(|e| anyhow!("{e}"))?;
-    Ok(())
+    crate::bench::grouped_bars(
+        path,
+        "brick decoding, precision 12 (MB/s of float32 decoded, median)",
+        "MB/s",
+        rows,
+        |r| r.name.clone(),
+        &[
+            ("native libzfp, 1 thread", |r| r.native),
+            ("WebAssembly, Node", |r| r.node),
+            ("WebAssembly, Chromium", |r| r.chromium),
+            ("Chromium, 1 worker", |r| r.chromium_pool[0]),
+            ("Chromium, 2 workers", |r| r.chromium_pool[1]),
+        ],
+    )
 }

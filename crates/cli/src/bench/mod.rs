@@ -1,7 +1,8 @@
 //! `cvol bench …`: benchmarks that print figures and write CSV and charts. Each figure is a
 //! median of repeated runs, next to a baseline measured in the same run. One module per
-//! benchmark (`codec_rates`, `decoding`, `frames`, `hosts`, `memory`, `sharing`; conversion is here); what they share
-//! — the median, CSV quoting, the charts' palette — is here once.
+//! benchmark (`codec_rates`, `decoding`, `frames`, `hosts`, `memory`, `sharing`, `viewer`;
+//! conversion is here); what they share — the median, CSV quoting, the charts' palette, a
+//! grouped bar chart — is here once.
 
 pub(crate) mod codec_rates;
 pub(crate) mod decoding;
@@ -9,6 +10,7 @@ pub(crate) mod frames;
 pub(crate) mod hosts;
 mod memory;
 pub(crate) mod sharing;
+pub(crate) mod viewer;
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -76,6 +78,11 @@ pub enum BenchCommand {
     /// thread, on the payloads `cvol serve` sends for the demo cube and the cubes given; writes
     /// CSV and a chart.
     Client(crate::bench::decoding::Options),
+    /// The hybrid viewer in headless Chromium against `cvol serve`, driven as a user would
+    /// (open, drag, pause, repeat): navigation to the first proxy frame, proxy frame times
+    /// while dragging, each still's request to on screen against the server's time, bytes per
+    /// session minute; writes CSV and a chart.
+    Viewer(crate::bench::viewer::Options),
     /// A host inside a memory cgroup whose limit is below the cube it serves: a synthetic FITS
     /// cube of `--shape`, every level streamed, stills at several levels; the host's peak
     /// memory, the cgroup's OOM kills and whether every request was answered. Needs root.
@@ -144,6 +151,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Serve(options) => crate::bench::hosts::run(options),
         BenchCommand::Sharing(options) => crate::bench::sharing::run(options),
         BenchCommand::Client(options) => crate::bench::decoding::run(options),
+        BenchCommand::Viewer(options) => crate::bench::viewer::run(options),
         BenchCommand::Memory { host, work_dir, shape, limit_mib, quick } => {
             bench_memory(host, &work_dir, &shape, limit_mib, !quick)
         }
@@ -267,6 +275,67 @@ pub(crate) const PALETTE: [plotters::style::RGBColor; 6] = [
     plotters::style::RGBColor(148, 103, 189),
     plotters::style::RGBColor(140, 86, 75),
 ];
+
+/// Bars grouped by row (one group per row, labelled with its name), one bar per series.
+pub(crate) fn grouped_bars<R>(
+    path: &Path,
+    caption: &str,
+    unit: &str,
+    rows: &[R],
+    name: fn(&R) -> String,
+    series: &[(&str, fn(&R) -> f64)],
+) -> Result<()> {
+    use plotters::prelude::*;
+    let error = |e: &dyn std::fmt::Display| anyhow::anyhow!("{e}");
+    let root = SVGBackend::new(path, (760, 400)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| error(&e))?;
+    let top =
+        rows.iter().flat_map(|r| series.iter().map(move |(_, f)| f(r))).fold(0.0, f64::max) * 1.3;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(caption, ("sans-serif", 15))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0f64..rows.len() as f64, 0f64..top)
+        .map_err(|e| error(&e))?;
+    let names: Vec<String> = rows.iter().map(name).collect();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(rows.len() * 2 + 1)
+        .x_label_formatter(&|x| {
+            let index = x.floor() as usize;
+            if (x - index as f64 - 0.5).abs() < 0.01 {
+                names.get(index).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .y_desc(unit)
+        .draw()
+        .map_err(|e| error(&e))?;
+    let width = 0.8 / series.len() as f64;
+    for (s, (label, value)) in series.iter().enumerate() {
+        let colour = PALETTE[s % PALETTE.len()];
+        chart
+            .draw_series(rows.iter().enumerate().map(|(i, r)| {
+                let x0 = i as f64 + 0.1 + s as f64 * width;
+                Rectangle::new([(x0, 0.0), (x0 + width * 0.9, value(r))], colour.filled())
+            }))
+            .map_err(|e| error(&e))?
+            .label(*label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| error(&e))?;
+    root.present().map_err(|e| error(&e))?;
+    Ok(())
+}
 
 /// A CSV field as RFC 4180 writes it: quoted when it holds a comma, a quote or a line break
 /// (renderer names such as "llvmpipe (LLVM 15.0.6, 256 bits) (Gl, Cpu)" do).

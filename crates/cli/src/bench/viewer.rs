@@ -1,0 +1,229 @@
+//! `cvol bench viewer`: the hybrid viewer in headless Chromium against `cvol serve` on
+//! loopback, as a user drives it — the page loaded, the cube opened, then drags (orbit) each
+//! followed by a pause for the still. Per session: navigation to the first proxy frame, proxy
+//! frame times while dragging, each still's request to its being on screen beside the server's
+//! time for it, and the bytes moved per minute of the session. A fresh browser per session, so
+//! nothing is compiled or cached from the one before. Here Chromium draws with SwiftShader (the
+//! CPU); a real GPU changes the frame times, not the policy.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, Context, Result};
+use client::browser::Browser;
+use client::HostProcess;
+use serde_json::Value;
+
+use crate::bench::median;
+
+#[derive(clap::Args)]
+pub struct Options {
+    /// FITS or HDF5 cubes to view besides the demo cube.
+    pub files: Vec<PathBuf>,
+    /// Where the demo cube is made once and kept.
+    #[arg(long, default_value = "target/bench-viewer")]
+    pub work_dir: PathBuf,
+    /// Where the CSV and chart go.
+    #[arg(long, default_value = "docs/bench")]
+    pub out_dir: PathBuf,
+    /// Sessions per cube (medians over them).
+    #[arg(long, default_value_t = 3)]
+    pub sessions: usize,
+    /// Drags per session, each followed by a pause for the still.
+    #[arg(long, default_value_t = 6)]
+    pub drags: usize,
+}
+
+/// One session's figures (ms, bytes).
+struct Session {
+    first_proxy_from_load: f64,
+    first_proxy_from_selection: f64,
+    drag_frames: Vec<f64>,
+    request_to_still: Vec<f64>,
+    still_server: Vec<f64>,
+    bytes_per_minute: f64,
+}
+
+fn float(value: &Value, what: &str) -> Result<f64> {
+    value.as_f64().ok_or_else(|| anyhow!("{what}: not a number ({value})"))
+}
+
+fn floats(value: &Value) -> Vec<f64> {
+    value.as_array().map(|a| a.iter().filter_map(Value::as_f64).collect()).unwrap_or_default()
+}
+
+fn session(http: &str, file: &str, drags: usize) -> Result<Session> {
+    let mut browser = Browser::launch()?;
+    let started = Instant::now();
+    browser.navigate(&format!("{http}/viewer.html?file={file}"))?;
+    browser.wait_for(
+        "window.cvolViewer && (window.cvolViewer.errors.length > 0 || (window.cvolViewer.ready && window.cvolViewer.stillsShown >= 1))",
+        Duration::from_secs(120),
+    )?;
+    let errors = browser.evaluate("window.cvolViewer.errors")?;
+    if errors.as_array().is_some_and(|e| !e.is_empty()) {
+        return Err(anyhow!("the viewer reported errors: {errors}"));
+    }
+    let timings = browser.evaluate("window.cvolViewer.timings")?;
+    let first_proxy_from_load = float(&timings["firstProxyFromLoad"], "firstProxyFromLoad")?;
+    let first_proxy_from_selection = float(&timings["firstProxy"], "firstProxy")?;
+    let centre = browser.evaluate(
+        "(() => { const r = document.getElementById('proxy').getBoundingClientRect(); return [r.x + r.width / 2, r.y + r.height / 2]; })()",
+    )?;
+    let (x, y) = (float(&centre[0], "x")?, float(&centre[1], "y")?);
+    let mut drag_frames = Vec::new();
+    for drag in 0..drags {
+        let frames_before = browser.evaluate("window.cvolViewer.timings.frames.length")?;
+        let shown = browser.evaluate("window.cvolViewer.stillsShown")?;
+        let direction = if drag % 2 == 0 { 1.0 } else { -1.0 };
+        browser.mouse("mousePressed", x, y)?;
+        // A second of dragging: a move every 16 ms, as a pointer at 60 Hz.
+        let moving = Instant::now();
+        let mut step = 0;
+        while moving.elapsed() < Duration::from_secs(1) {
+            step += 1;
+            browser.mouse(
+                "mouseMoved",
+                x + direction * 2.0 * step as f64,
+                y + step as f64 * 0.5,
+            )?;
+            std::thread::sleep(Duration::from_millis(16));
+        }
+        browser.mouse("mouseReleased", x + direction * 2.0 * step as f64, y + step as f64 * 0.5)?;
+        let frames = browser.evaluate(&format!(
+            "window.cvolViewer.timings.frames.slice({})",
+            frames_before.as_u64().unwrap_or(0)
+        ))?;
+        drag_frames.extend(floats(&frames));
+        browser.wait_for(
+            &format!("window.cvolViewer.stillsShown > {shown}"),
+            Duration::from_secs(60),
+        )?;
+    }
+    let timings = browser.evaluate("window.cvolViewer.timings")?;
+    let bytes = float(&browser.evaluate("window.cvolViewer.bytesReceived")?, "bytesReceived")?;
+    let minutes = started.elapsed().as_secs_f64() / 60.0;
+    Ok(Session {
+        first_proxy_from_load,
+        first_proxy_from_selection,
+        drag_frames,
+        // The first still after load is the page's; the drags' are what a user waits for.
+        request_to_still: floats(&timings["requestToStill"]).into_iter().skip(1).collect(),
+        still_server: floats(&timings["stillServer"]).into_iter().skip(1).collect(),
+        bytes_per_minute: bytes / minutes,
+    })
+}
+
+struct Row {
+    name: String,
+    first_proxy_from_load: f64,
+    first_proxy_from_selection: f64,
+    drag_frame: f64,
+    drag_frame_p90: f64,
+    request_to_still: f64,
+    still_server: f64,
+    still_overhead: f64,
+    mib_per_minute: f64,
+}
+
+pub fn run(options: Options) -> Result<()> {
+    let demo = options.work_dir.join("demo");
+    if !demo.join("demo-galaxy.hdf5").exists() {
+        crate::demo(&demo)?;
+    }
+    let mut cubes = vec![("demo galaxy (synthetic)".to_string(), demo, "demo-galaxy.hdf5".into())];
+    for file in &options.files {
+        let canonical = file.canonicalize().with_context(|| file.display().to_string())?;
+        let folder = canonical.parent().map(Path::to_path_buf).unwrap_or_default();
+        let name = canonical.file_name().unwrap_or_default().to_string_lossy().into_owned();
+        cubes.push((name.clone(), folder, name));
+    }
+    let exe = std::env::current_exe()?.to_string_lossy().into_owned();
+    let mut rows = Vec::new();
+    for (name, folder, file) in &cubes {
+        let host = HostProcess::start(&[exe.clone(), "serve".into()], folder)?;
+        let http = host.url.replace("ws://", "http://");
+        let sessions: Vec<Session> = (0..options.sessions)
+            .map(|_| session(&http, file, options.drags))
+            .collect::<Result<_>>()?;
+        host.stop()?;
+        let all = |f: &dyn Fn(&Session) -> Vec<f64>| -> Vec<f64> {
+            sessions.iter().flat_map(f).collect()
+        };
+        let mut frames = all(&|s| s.drag_frames.clone());
+        frames.sort_by(f64::total_cmp);
+        let p90 = frames.get(frames.len() * 9 / 10).copied().unwrap_or(f64::NAN);
+        // Overhead: on screen after the request, less the server's time, per still.
+        let mut overhead: Vec<f64> = sessions
+            .iter()
+            .flat_map(|s| s.request_to_still.iter().zip(&s.still_server).map(|(a, b)| a - b))
+            .collect();
+        let row = Row {
+            name: name.clone(),
+            first_proxy_from_load: median(&mut all(&|s| vec![s.first_proxy_from_load])),
+            first_proxy_from_selection: median(&mut all(&|s| vec![s.first_proxy_from_selection])),
+            drag_frame: median(&mut frames),
+            drag_frame_p90: p90,
+            request_to_still: median(&mut all(&|s| s.request_to_still.clone())),
+            still_server: median(&mut all(&|s| s.still_server.clone())),
+            still_overhead: median(&mut overhead),
+            mib_per_minute: median(&mut all(&|s| vec![s.bytes_per_minute])) / 1048576.0,
+        };
+        println!(
+            "{name}: first proxy frame {:.0} ms after navigation ({:.0} ms after selection); \
+             frames while dragging median {:.0} ms, p90 {:.0} ms ({} frames); still on screen \
+             {:.0} ms after its request, server {:.0} ms, so +{:.0} ms (median over {} stills); \
+             {:.1} MiB per session minute",
+            row.first_proxy_from_load,
+            row.first_proxy_from_selection,
+            row.drag_frame,
+            row.drag_frame_p90,
+            frames.len(),
+            row.request_to_still,
+            row.still_server,
+            row.still_overhead,
+            overhead.len(),
+            row.mib_per_minute
+        );
+        rows.push(row);
+    }
+    std::fs::create_dir_all(&options.out_dir)?;
+    let mut csv = String::from(
+        "cube,first_proxy_from_load_ms,first_proxy_from_selection_ms,drag_frame_median_ms,drag_frame_p90_ms,request_to_still_ms,still_server_ms,still_overhead_ms,mib_per_session_minute\n",
+    );
+    for r in &rows {
+        csv.push_str(&format!(
+            "{},{:.0},{:.0},{:.0},{:.0},{:.0},{:.0},{:.0},{:.2}\n",
+            crate::bench::csv_field(&r.name),
+            r.first_proxy_from_load,
+            r.first_proxy_from_selection,
+            r.drag_frame,
+            r.drag_frame_p90,
+            r.request_to_still,
+            r.still_server,
+            r.still_overhead,
+            r.mib_per_minute
+        ));
+    }
+    std::fs::write(options.out_dir.join("viewer.csv"), csv)?;
+    chart(&options.out_dir.join("viewer.svg"), &rows)?;
+    println!("wrote viewer.csv and viewer.svg to {}", options.out_dir.display());
+    Ok(())
+}
+
+fn chart(path: &Path, rows: &[Row]) -> Result<()> {
+    crate::bench::grouped_bars(
+        path,
+        "the viewer in headless Chromium (SwiftShader), medians, ms",
+        "ms",
+        rows,
+        |r| r.name.clone(),
+        &[
+            ("navigation to first proxy frame", |r| r.first_proxy_from_load),
+            ("proxy frame while dragging", |r| r.drag_frame),
+            ("still: server time", |r| r.still_server),
+            ("still: request to on screen", |r| r.request_to_still),
+            ("still: beyond the server's time", |r| r.still_overhead.max(0.0)),
+        ],
+    )
+}
