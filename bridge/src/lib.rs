@@ -26,6 +26,12 @@ mod ffi {
         gpu_texture_bytes: u64,
         /// Most cubes kept open for all sessions.
         open_cubes: usize,
+        /// FITS files at least this large open with estimated statistics and an approximate
+        /// coarsest level while one background pass computes the exact ones.
+        estimate_above_bytes: u64,
+        /// Where those exact results are kept between runs ("": not kept); never inside
+        /// `root`. CARTA's own cache folder (e.g. `~/.carta/cache/volume`) is a good place.
+        derived_cache_dir: String,
         /// Largest inbound frame, bytes.
         max_inbound_bytes: usize,
         /// Most bricks one Volume request may produce.
@@ -163,6 +169,8 @@ pub fn default_plugin_config(root: &str) -> PluginConfig {
         brick_cache_bytes: defaults.brick_cache_bytes,
         gpu_texture_bytes: defaults.gpu_texture_bytes,
         open_cubes: defaults.open_cubes,
+        estimate_above_bytes: defaults.estimate_above_bytes,
+        derived_cache_dir: String::new(),
         max_inbound_bytes: defaults.limits.max_inbound_bytes,
         max_bricks_per_request: defaults.limits.max_bricks_per_request,
         max_requests_in_flight: defaults.limits.max_requests_in_flight,
@@ -182,6 +190,9 @@ pub fn service_config(config: &PluginConfig) -> Result<protocol::Config, String>
     service.brick_cache_bytes = config.brick_cache_bytes;
     service.gpu_texture_bytes = config.gpu_texture_bytes;
     service.open_cubes = config.open_cubes;
+    service.estimate_above_bytes = config.estimate_above_bytes;
+    service.derived_cache_dir =
+        (!config.derived_cache_dir.is_empty()).then(|| config.derived_cache_dir.clone().into());
     service.limits.max_inbound_bytes = config.max_inbound_bytes;
     service.limits.max_bricks_per_request = config.max_bricks_per_request;
     service.limits.max_requests_in_flight = config.max_requests_in_flight;

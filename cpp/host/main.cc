@@ -33,6 +33,8 @@ struct Options {
     std::string host = "127.0.0.1";
     int port = 9000;
     size_t threads = 0;
+    std::string cache_dir;
+    long long estimate_above_bytes = -1; // the plugin's default
 };
 
 bool ParseOptions(int argc, char** argv, Options& options) {
@@ -45,6 +47,10 @@ bool ParseOptions(int argc, char** argv, Options& options) {
             options.port = std::atoi(argv[++i]);
         } else if (argument == "--threads" && has_value) {
             options.threads = std::strtoul(argv[++i], nullptr, 10);
+        } else if (argument == "--cache-dir" && has_value) {
+            options.cache_dir = argv[++i];
+        } else if (argument == "--estimate-above" && has_value) {
+            options.estimate_above_bytes = std::strtoll(argv[++i], nullptr, 10);
         } else if (!argument.empty() && argument[0] != '-' && options.root.empty()) {
             options.root = argument;
         } else {
@@ -136,7 +142,10 @@ void Report(const std::exception& error) {
 int main(int argc, char** argv) {
     Options options;
     if (!ParseOptions(argc, argv, options)) {
-        std::fprintf(stderr, "usage: %s DIR [--host 127.0.0.1] [--port 9000] [--threads 0]\n", argv[0]);
+        std::fprintf(stderr,
+            "usage: %s DIR [--host 127.0.0.1] [--port 9000] [--threads 0] [--cache-dir DIR] "
+            "[--estimate-above BYTES]\n",
+            argv[0]);
         return 2;
     }
     // Before the plugin starts its threads, so that they inherit the mask.
@@ -158,6 +167,10 @@ int main(int argc, char** argv) {
     try {
         auto config = carta_volume::DefaultPluginConfig(resolved);
         config.worker_threads = options.threads;
+        config.derived_cache_dir = options.cache_dir;
+        if (options.estimate_above_bytes >= 0) {
+            config.estimate_above_bytes = static_cast<uint64_t>(options.estimate_above_bytes);
+        }
         // A dev server, like cvol serve: clients get the root's listing on connect.
         config.list_on_connect = true;
         plugin.emplace(carta_volume::NewPlugin(config));

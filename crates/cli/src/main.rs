@@ -105,6 +105,15 @@ enum Command {
         /// Require a token on loopback too (beyond loopback it always is).
         #[arg(long)]
         require_token: bool,
+        /// Where exact statistics and coarsest levels computed from FITS files are kept
+        /// between runs. Default: `$XDG_CACHE_HOME/carta-volume` (or `~/.cache/carta-volume`);
+        /// `none` keeps nothing.
+        #[arg(long)]
+        cache_dir: Option<PathBuf>,
+        /// FITS files at least this many MiB open at once with estimated statistics and an
+        /// approximate coarsest level, the exact ones following from a background pass.
+        #[arg(long, default_value_t = protocol::Config::new("").estimate_above_bytes >> 20)]
+        estimate_above_mib: u64,
     },
     /// Benchmarks that print figures and write CSV.
     Bench {
@@ -156,9 +165,17 @@ fn run(cli: Cli) -> Result<()> {
             allow_origins,
             token,
             require_token,
+            cache_dir,
+            estimate_above_mib,
         } => {
             let mut config = protocol::Config::new("");
             config.worker_threads = threads;
+            config.estimate_above_bytes = estimate_above_mib << 20;
+            config.derived_cache_dir = match cache_dir {
+                Some(dir) if dir.as_os_str() == "none" => None,
+                Some(dir) => Some(dir),
+                None => default_cache_dir(),
+            };
             config.renderer = renderer;
             config.limits.max_frame_samples = max_frame_samples;
             let token = match token {
@@ -181,6 +198,15 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Bench { what } => bench::run(what),
     }
+}
+
+/// `$XDG_CACHE_HOME/carta-volume`, else `~/.cache/carta-volume` (the XDG default).
+fn default_cache_dir() -> Option<PathBuf> {
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .filter(|dir| !dir.is_empty())
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|home| PathBuf::from(home).join(".cache")))?;
+    Some(base.join("carta-volume"))
 }
 
 fn convert(input: PathBuf, output: PathBuf, budget_mib: usize, force: bool) -> Result<()> {

@@ -76,6 +76,11 @@ pub struct Cube {
     shape: Shape3,
     ladder: LevelLadder,
     statistics: OnceLock<Statistics>,
+    /// A level computed whole from the file ([`Cube::exact_pass`], or a cache), served from
+    /// memory.
+    computed_level: OnceLock<(Level, Array3<f32>)>,
+    /// The brick cache's name for this cube's approximate bricks (never mixed with the exact).
+    approximate_id: u64,
 }
 
 /// Which format a file is in, by its first bytes (never by its name).
@@ -160,6 +165,8 @@ impl Cube {
             shape,
             ladder: LevelLadder::for_shape(shape),
             statistics,
+            computed_level: OnceLock::new(),
+            approximate_id: NEXT_CUBE_ID.fetch_add(1, Ordering::Relaxed),
         })
     }
 
@@ -293,6 +300,13 @@ impl Cube {
                 shape: level_shape,
             });
         }
+        if let Some((computed, values)) = self.computed_level.get() {
+            if *computed == level {
+                let [x0, y0, z0] = region.start;
+                let [x1, y1, z1] = region.end;
+                return Ok(values.slice(s![z0..z1, y0..y1, x0..x1]).to_owned());
+            }
+        }
         match &self.source {
             Source::Fits(fits) if level == Level::FULL => fits.read_region(region),
             Source::Idia(idia) if idia.stores(level) => idia.read_region(level, region),
@@ -348,6 +362,48 @@ impl Cube {
     pub fn brick(&self, level: Level, id: BrickId, cache: &BrickCache) -> Result<SharedBrick> {
         let key = BrickKey { cube: self.id, level, brick: id };
         cache.get_or_load(key, || self.read_brick(level, id).map(Arc::new))
+    }
+
+    /// One brick of `level` approximated from one plane per output plane
+    /// ([`Cube::approximate_region`]), through `cache` under a name of its own.
+    pub fn approximate_brick(
+        &self,
+        level: Level,
+        id: BrickId,
+        cache: &BrickCache,
+    ) -> Result<SharedBrick> {
+        let key = BrickKey { cube: self.approximate_id, level, brick: id };
+        cache.get_or_load(key, || {
+            let grid = self.grid(level)?;
+            let region = grid.region_of(id).ok_or_else(|| CubeError::UnknownBrick {
+                path: self.path.clone(),
+                level,
+                id: id.0,
+                count: grid.brick_count(),
+            })?;
+            let values = self.approximate_region(level, &region)?;
+            Ok(Arc::new(Brick { level, id, region, values }))
+        })
+    }
+
+    /// The statistics when they are known without reading the whole file now: stored in it,
+    /// computed before, or given by [`Cube::adopt`].
+    pub fn statistics_if_known(&self) -> Option<&Statistics> {
+        self.statistics.get()
+    }
+
+    /// Whether `level` comes from the file or from memory as it is (stored, or computed whole),
+    /// rather than averaged brick by brick on demand.
+    pub fn has_whole(&self, level: Level) -> bool {
+        self.stores(level) || self.computed_level.get().is_some_and(|(l, _)| *l == level)
+    }
+
+    /// Takes statistics and a whole level computed elsewhere (a cache, a background pass).
+    /// The first of each wins; later ones are the same numbers.
+    pub fn adopt(&self, derived: crate::derived::Derived) {
+        // The level first: once the statistics are known, the cube counts as exact.
+        let _ = self.computed_level.set((derived.level, derived.values));
+        let _ = self.statistics.set(derived.statistics);
     }
 
     /// Whole-cube statistics with a histogram: read from the file when it has them, otherwise

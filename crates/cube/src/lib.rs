@@ -5,7 +5,9 @@
 //! into 64³ bricks named by a stable [`BrickId`]. Bricks are read alone through box reads, so a
 //! cube far larger than memory can be served; levels a file does not store are averaged from
 //! the full cube on demand, only for the bricks asked for, and kept in a shared
-//! [`BrickCache`] with a byte budget. [`convert`] writes a FITS cube as an IDIA HDF5 file that
+//! [`BrickCache`] with a byte budget. A big FITS cube opens without a full read: statistics
+//! estimated from a sample of planes, its coarsest level approximated from one plane per slab,
+//! the exact ones from one background pass, kept in a [`DerivedCache`] folder. [`convert`] writes a FITS cube as an IDIA HDF5 file that
 //! CARTA opens, plus the whole pyramid, in a single bounded-memory stream.
 //!
 //! The crate must not know about sockets, codecs, rendering or any host: it hands out plain
@@ -28,6 +30,7 @@ mod bricks;
 mod cache;
 pub mod convert;
 mod cube;
+mod derived;
 mod error;
 mod fits;
 pub mod fits_writer;
@@ -36,6 +39,7 @@ mod header;
 pub mod idia;
 mod level;
 mod probe;
+mod quick;
 mod stats;
 pub mod synthetic;
 pub mod wcs;
@@ -44,6 +48,7 @@ pub use bricks::{Brick, BrickGrid, BrickId, SharedBrick, BRICK_SIZE};
 pub use cache::{BrickCache, BrickKey, CacheCounters};
 pub use convert::{convert, ConvertOptions, ConvertReport};
 pub use cube::{detect_format, Cube, Format, LevelInfo, STREAMING_SLAB_BYTES};
+pub use derived::{Derived, DerivedCache};
 pub use error::{CubeError, Result};
 pub use fits::FitsCube;
 pub use geometry::{Region, Shape3, MAX_AXIS_LENGTH, MAX_VOXELS};
@@ -52,4 +57,5 @@ pub use header::{
 };
 pub use level::{downsample, Level, LevelLadder, SumCount};
 pub use probe::{set_probe_wait, PROBE_WAIT};
+pub use quick::Estimate;
 pub use stats::{Histogram, Statistics, StatsAccumulator};

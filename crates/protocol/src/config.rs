@@ -57,6 +57,17 @@ pub struct Config {
     pub list_on_connect: bool,
     /// Which ray caster draws stills.
     pub renderer: render::RendererChoice,
+    /// FITS files at least this large are opened without a full read: FileSelect answers with
+    /// statistics estimated from a sample, the coarsest level is approximate, and the exact
+    /// ones follow from a background pass (`FileStatus`).
+    pub estimate_above_bytes: u64,
+    /// The sample FileSelect reads for estimated statistics, bytes.
+    pub estimate_sample_bytes: usize,
+    /// Where exact statistics and coarsest levels computed from files are kept between runs
+    /// (none: not kept). Never inside the served folder.
+    pub derived_cache_dir: Option<PathBuf>,
+    /// The most bytes that folder may hold.
+    pub derived_cache_bytes: u64,
     /// The limits.
     pub limits: Limits,
 }
@@ -72,6 +83,10 @@ impl Config {
             open_cubes: 32,
             list_on_connect: true,
             renderer: render::RendererChoice::Auto,
+            estimate_above_bytes: 256 << 20,
+            estimate_sample_bytes: 32 << 20,
+            derived_cache_dir: None,
+            derived_cache_bytes: 2 << 30,
             limits: Limits::default(),
         }
     }
@@ -106,9 +121,28 @@ impl Config {
             ("send_window_bytes", self.limits.send_window_bytes as u64),
             ("max_list_entries", self.limits.max_list_entries as u64),
             ("max_frame_samples", self.limits.max_frame_samples),
+            ("estimate_sample_bytes", self.estimate_sample_bytes as u64),
+            ("derived_cache_bytes", self.derived_cache_bytes),
         ];
         if let Some((name, _)) = positive.iter().find(|(_, value)| *value == 0) {
             return Err(setting(name, "must be positive"));
+        }
+        if let Some(dir) = &self.derived_cache_dir {
+            // What the service computes is not the user's: nothing of it lands among their
+            // files (where it would also be listed and served).
+            let inside = |dir: &std::path::Path| {
+                let root = self.root.canonicalize().unwrap_or_else(|_| self.root.clone());
+                let mut probe = dir.to_path_buf();
+                // The folder may not exist yet: its nearest existing ancestor decides.
+                while !probe.exists() && probe.pop() {}
+                probe.canonicalize().is_ok_and(|p| p.starts_with(&root))
+            };
+            if inside(dir) {
+                return Err(setting(
+                    "derived_cache_dir",
+                    &format!("{} is inside the served folder", dir.display()),
+                ));
+            }
         }
         if self.worker_threads > MAX_WORKER_THREADS {
             return Err(setting(

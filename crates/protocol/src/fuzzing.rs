@@ -19,6 +19,8 @@ pub enum Planned {
     Listed(usize),
     /// The file a FileSelect opens, inside the root.
     Selected(std::path::PathBuf),
+    /// A FileStatus (answered from the selection alone).
+    Status,
     /// Bricks a Volume streams.
     Bricks(usize),
     /// An Image's pixels and the voxels of its level's crop.
@@ -41,14 +43,19 @@ pub fn plan(text: &str, root: &ServedRoot, cube: &Arc<Cube>) -> Result<Planned> 
             assert!(path.starts_with(root.path()), "{path:?} is outside the served root");
             Ok(Planned::Selected(path))
         }
+        Request::FileStatus(_) => Ok(Planned::Status),
         Request::Volume(volume) => {
             let noise_sigma = cube
                 .statistics()?
                 .histogram
                 .as_ref()
                 .and_then(crate::volume::histogram_noise_sigma);
-            let selected =
-                Arc::new(Selected { name: "fuzz".into(), cube: Arc::clone(cube), noise_sigma });
+            let selected = Arc::new(Selected {
+                name: "fuzz".into(),
+                cube: Arc::clone(cube),
+                noise_sigma,
+                pass: None,
+            });
             let stream = crate::volume::plan(&volume, selected, 4096)?;
             Ok(Planned::Bricks(stream.brick_count()))
         }

@@ -141,6 +141,12 @@ impl Session {
                         self.queue_image(image, binary, selected.clone());
                     }
                 }
+                Request::FileStatus(status) => {
+                    match self.handle(kind, || self.file_status(&status)) {
+                        Ok(reply) => self.send_json(&reply),
+                        Err(error) => self.send_error(Some(kind.into()), id, error),
+                    }
+                }
                 Request::Volume(volume) => {
                     match self.handle(kind, || self.volume_stream(&volume)) {
                         Ok(stream) => {

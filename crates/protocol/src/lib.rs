@@ -32,6 +32,7 @@ mod lanes;
 mod list;
 pub mod messages;
 mod pacing;
+mod quick;
 mod select;
 mod service;
 mod session;

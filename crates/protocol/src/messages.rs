@@ -86,6 +86,18 @@ pub struct VolumeRequest {
     pub binary: bool,
 }
 
+/// `FileStatus`: whether the selected cube's exact statistics and coarsest level are ready
+/// (a big cube's are computed in the background after FileSelect answered with estimates).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FileStatusRequest {
+    #[serde(rename = "type")]
+    _type: String,
+    /// Echoed in the reply.
+    #[serde(default)]
+    pub request_id: Option<u64>,
+}
+
 /// A parsed client message.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Request {
@@ -93,6 +105,8 @@ pub enum Request {
     FileList(FileListRequest),
     /// Open a cube.
     FileSelect(FileSelectRequest),
+    /// How far the selected cube's exact statistics and coarsest level are.
+    FileStatus(FileStatusRequest),
     /// Stream bricks.
     Volume(VolumeRequest),
     /// Render a frame; `binary` asks for the JPEG/PNG in a binary frame.
@@ -105,6 +119,7 @@ impl Request {
         match self {
             Request::FileList(_) => "FileList",
             Request::FileSelect(_) => "FileSelect",
+            Request::FileStatus(_) => "FileStatus",
             Request::Volume(_) => "Volume",
             Request::Image(..) => "Image",
         }
@@ -115,6 +130,7 @@ impl Request {
         match self {
             Request::FileList(r) => r.request_id,
             Request::FileSelect(r) => r.request_id,
+            Request::FileStatus(r) => r.request_id,
             Request::Volume(r) => r.request_id,
             Request::Image(r, _) => r.request_id,
         }
@@ -171,6 +187,9 @@ pub fn parse(text: &str) -> std::result::Result<Request, ParseFailure> {
         Some("FileSelect") => {
             serde_json::from_value(value.clone()).map(Request::FileSelect).map_err(field_error)
         }
+        Some("FileStatus") => {
+            serde_json::from_value(value.clone()).map(Request::FileStatus).map_err(field_error)
+        }
         Some("Volume") => {
             serde_json::from_value(value.clone()).map(Request::Volume).map_err(field_error)
         }
@@ -193,7 +212,9 @@ pub fn parse(text: &str) -> std::result::Result<Request, ParseFailure> {
         }
         Some(other) => Err(fail(
             ErrorCode::UnknownType,
-            format!("unknown request type {other:?} (FileList, FileSelect, Volume or Image)"),
+            format!(
+                "unknown request type {other:?} (FileList, FileSelect, FileStatus, Volume or Image)"
+            ),
         )),
         None => Err(fail(ErrorCode::UnknownType, "the request has no string \"type\"".into())),
     }
@@ -240,6 +261,23 @@ pub struct LevelDescription {
     pub bricks: [usize; 3],
     /// True when the file stores the level (otherwise it is computed on first use).
     pub stored: bool,
+    /// True while its bricks are approximated from one plane per slab (a big cube's coarsest
+    /// level until the exact pass has read the whole file).
+    pub approximate: bool,
+}
+
+/// How estimated statistics were made (`StatisticsDescription.estimated`).
+#[derive(Clone, Debug, Serialize)]
+pub struct EstimateDescription {
+    /// Planes read, evenly spaced along z.
+    pub planes: usize,
+    /// Of how many.
+    pub of_planes: usize,
+    /// Voxels read.
+    pub voxels: u64,
+    /// The noise σ's relative standard error: the spread of the sampled planes' robust σ
+    /// and the histogram's bin width (null when neither can be said).
+    pub noise_sigma_relative_error: Option<f64>,
 }
 
 /// Statistics in `BigFileDimensions`.
@@ -264,6 +302,30 @@ pub struct StatisticsDescription {
     pub infinite_count: u64,
     /// The histogram of finite values, when there is one.
     pub histogram: Option<cube::Histogram>,
+    /// Null for exact statistics; how they were estimated otherwise (counts, sums and the
+    /// histogram scaled to the whole cube, min and max the sample's).
+    pub estimated: Option<EstimateDescription>,
+}
+
+/// The `FileStatus` reply.
+#[derive(Clone, Debug, Serialize)]
+pub struct FileStatusReply {
+    #[serde(rename = "type")]
+    pub(crate) message_type: &'static str,
+    /// The request's id.
+    pub request_id: Option<u64>,
+    /// The selected cube.
+    pub file: String,
+    /// True when the statistics are exact and no level is approximate.
+    pub exact: bool,
+    /// The background pass's progress, 0 to 1 (1 when there is none to wait for).
+    pub progress: f64,
+    /// Why the background pass failed, if it did (the estimates then stay).
+    pub error: Option<String>,
+    /// The statistics now.
+    pub statistics: StatisticsDescription,
+    /// The levels now (`approximate` cleared once the exact pass is done).
+    pub levels: Vec<LevelDescription>,
 }
 
 /// The `BigFileDimensions` reply.
@@ -313,6 +375,9 @@ pub struct BrickHeader {
     pub index: usize,
     /// Bricks the request produces.
     pub count: usize,
+    /// Present (true) when the brick is approximated from one plane per slab.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub approximate: bool,
 }
 
 /// The closing message of a Volume request.
@@ -330,6 +395,8 @@ pub struct VolumeDone {
     pub payload_bytes: usize,
     /// The codec mode and the parameter used (after converting `accuracy_sigma`).
     pub codec: codec::Mode,
+    /// True when the bricks were approximate (see `LevelDescription.approximate`).
+    pub approximate: bool,
 }
 
 /// Milliseconds per stage of an Image reply.

@@ -1,5 +1,6 @@
 //! The FileSelect handler: a cube of the served root opened (or found open), and described —
-//! shape, levels, statistics with a robust noise σ, axes — in the BigFileDimensions reply.
+//! shape, levels, statistics with a robust noise σ (estimated for a big FITS file, see
+//! `quick.rs`), axes — in the BigFileDimensions reply.
 
 use std::sync::Arc;
 
@@ -21,9 +22,9 @@ impl Session {
             ));
         }
         let cube = self.service.open_cube(&path)?;
-        let stats = cube.statistics()?;
-        let finite = |v: f64| v.is_finite().then_some(v);
-        let noise_sigma = stats.histogram.as_ref().and_then(crate::volume::histogram_noise_sigma);
+        let (stats, pass) = self.service.quick.statistics_for(&cube, &path)?;
+        let statistics = crate::quick::describe(&stats, pass.as_ref().map(|p| &p.estimate));
+        let noise_sigma = statistics.noise_sigma;
         let ladder = cube.ladder();
         let coarsest = ladder.coarsest();
         let reply = messages::BigFileDimensions {
@@ -33,34 +34,18 @@ impl Session {
             format: cube.format().name(),
             dimensions: cube.shape().to_array(),
             brick_size: cube::BRICK_SIZE,
-            levels: cube
-                .levels()
-                .into_iter()
-                .map(|info| messages::LevelDescription {
-                    xy: info.level.xy,
-                    z: info.level.z,
-                    dimensions: info.dimensions,
-                    bricks: info.bricks,
-                    stored: info.stored,
-                })
-                .collect(),
+            levels: crate::quick::levels(&cube, pass.as_deref()),
             coarsest: messages::LevelRequest { xy: coarsest.xy, z: coarsest.z },
-            statistics: messages::StatisticsDescription {
-                min: finite(stats.min),
-                max: finite(stats.max),
-                mean: finite(stats.mean()),
-                std_dev: finite(stats.std_dev()),
-                noise_sigma,
-                finite_count: stats.finite_count,
-                nan_count: stats.nan_count,
-                infinite_count: stats.infinite_count,
-                histogram: stats.histogram.clone(),
-            },
+            statistics,
             axes: cube.axes().clone(),
             notes: cube.notes().to_vec(),
         };
-        let selected =
-            Arc::new(Selected { name: reply.file.clone(), cube: Arc::clone(&cube), noise_sigma });
+        let selected = Arc::new(Selected {
+            name: reply.file.clone(),
+            cube: Arc::clone(&cube),
+            noise_sigma,
+            pass,
+        });
         Ok((selected, reply))
     }
 }

@@ -56,6 +56,7 @@ pub struct Service {
     pub(crate) open_cubes: usize,
     pub(crate) gpu_texture_bytes: u64,
     pub(crate) list_on_connect: bool,
+    pub(crate) quick: crate::quick::QuickOpen,
     /// Test-only fault injection: the request type whose handler panics.
     #[cfg(test)]
     pub(crate) panic_in: Mutex<Option<&'static str>>,
@@ -126,6 +127,7 @@ impl Service {
         let pool = Workers::new(threads)
             .map_err(|error| ProtocolError::new(ErrorCode::Internal, error.to_string()))?;
         tracing::info!(root = %root.path().display(), threads, "service ready");
+        let quick = crate::quick::QuickOpen::new(&config);
         Ok(Arc::new(Service {
             root,
             limits: config.limits,
@@ -138,6 +140,7 @@ impl Service {
             open_cubes: config.open_cubes.max(1),
             gpu_texture_bytes: config.gpu_texture_bytes,
             list_on_connect: config.list_on_connect,
+            quick,
             #[cfg(test)]
             panic_in: Mutex::new(None),
         }))
@@ -250,4 +253,6 @@ pub(crate) struct Selected {
     pub(crate) cube: Arc<Cube>,
     /// Robust noise σ, for `accuracy_sigma`.
     pub(crate) noise_sigma: Option<f64>,
+    /// The background pass computing the exact statistics and coarsest level, while one runs.
+    pub(crate) pass: Option<Arc<crate::quick::ExactPass>>,
 }

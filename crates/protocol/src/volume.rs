@@ -23,6 +23,9 @@ pub(crate) struct VolumeStream {
     binary: bool,
     pub(crate) ready: VecDeque<Outbound>,
     payload_bytes: usize,
+    /// Bricks approximated from one plane per slab (a big cube's coarsest level while its
+    /// exact pass runs).
+    approximate: bool,
 }
 
 impl crate::session::Session {
@@ -246,8 +249,10 @@ pub(crate) fn plan(
         ));
     }
     let mode = codec_mode(request, &selected)?;
+    let approximate = crate::quick::is_approximate(&selected.cube, selected.pass.as_deref(), level);
     Ok(VolumeStream {
         request_id: request.request_id,
+        approximate,
         selected,
         level,
         bricks,
@@ -288,6 +293,7 @@ impl VolumeStream {
             bricks: self.bricks.len(),
             payload_bytes: self.payload_bytes,
             codec: self.mode,
+            approximate: self.approximate,
         }
     }
 
@@ -297,11 +303,15 @@ impl VolumeStream {
         let end = (self.next + batch).min(self.bricks.len());
         let ids = &self.bricks[self.next..end];
         let cube = &self.selected.cube;
-        let (level, mode) = (self.level, self.mode);
+        let (level, mode, approximate) = (self.level, self.mode, self.approximate);
         let encoded: Vec<Result<(cube::SharedBrick, Vec<u8>)>> = ids
             .par_iter()
             .map(|&id| {
-                let brick = cube.brick(level, id, cache)?;
+                let brick = if approximate {
+                    cube.approximate_brick(level, id, cache)?
+                } else {
+                    cube.brick(level, id, cache)?
+                };
                 let values = brick.values.as_slice().expect("bricks are contiguous");
                 let shape = brick.region.shape();
                 let payload = ENCODER.with(|encoder| {
@@ -327,6 +337,7 @@ impl VolumeStream {
                 dimensions: brick.region.shape().to_array(),
                 index: self.next + offset + 1,
                 count,
+                approximate,
             };
             let message = if self.binary {
                 Outbound {

@@ -2,78 +2,11 @@
 //! which level a budget picks (and how ties break), and what `accuracy_sigma` promises. The
 //! conformance suite checks the same over a WebSocket against every host.
 
-use std::sync::Arc;
-use std::time::{Duration, Instant};
-
-use protocol::{Config, Outbound, Service, Session};
 use serde_json::{json, Value};
 
 mod common;
 
-use common::{parts, Recorder};
-
-/// A session over a folder with `cube.fits` (`shape`, noise σ = 1), as a host that writes
-/// everything at once.
-struct Harness {
-    _dir: tempfile::TempDir,
-    _service: Arc<Service>,
-    session: Arc<Session>,
-    sink: Arc<Recorder>,
-    path: std::path::PathBuf,
-    seen: usize,
-}
-
-impl Harness {
-    fn new(shape: cube::Shape3) -> Harness {
-        Harness::with_renderer(shape, render::RendererChoice::Auto)
-    }
-
-    fn with_renderer(shape: cube::Shape3, renderer: render::RendererChoice) -> Harness {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("cube.fits");
-        cube::synthetic::CubeSpec::radio(shape, 11)
-            .write_fits(&path, cube::fits_writer::FitsSpec::float32(vec![]))
-            .unwrap();
-        let mut config = Config::new(dir.path());
-        config.worker_threads = 2;
-        config.list_on_connect = false;
-        config.renderer = renderer;
-        let service = Service::new(config).unwrap();
-        let sink = Arc::new(Recorder::default());
-        let session = service.open_session(sink.clone());
-        Harness { _dir: dir, _service: service, session, sink, path, seen: 0 }
-    }
-
-    /// Sends `request` and collects frames up to its final reply (header JSON, payload).
-    fn reply(&mut self, request: Value) -> Vec<(Value, Vec<u8>)> {
-        self.session.on_message(request.to_string().as_bytes(), false);
-        let started = Instant::now();
-        let mut frames = Vec::new();
-        loop {
-            let fresh: Vec<Outbound> = self.sink.messages.lock().unwrap()[self.seen..].to_vec();
-            self.seen += fresh.len();
-            for message in fresh {
-                self.session.on_sent(message.bytes.len(), 0);
-                let (header, payload) = parts(&message);
-                let payload = payload.to_vec();
-                let last = header["type"] != "Volume";
-                frames.push((header, payload));
-                if last {
-                    return frames;
-                }
-            }
-            assert!(started.elapsed() < Duration::from_secs(60), "no final reply to {request}");
-            std::thread::sleep(Duration::from_millis(1));
-        }
-    }
-
-    fn error_code(&mut self, request: Value) -> String {
-        let frames = self.reply(request.clone());
-        let (last, _) = frames.last().unwrap();
-        assert_eq!(last["type"], "Error", "{request} was accepted: {last}");
-        last["code"].as_str().unwrap().to_string()
-    }
-}
+use common::Harness;
 
 #[test]
 fn a_crop_selects_the_bricks_it_touches_and_refuses_what_leaves_the_cube() {

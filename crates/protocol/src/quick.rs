@@ -1,0 +1,230 @@
+//! Big cubes without waiting: FileSelect of a FITS file at least `estimate_above_bytes` large
+//! answers with statistics estimated from a sample of planes, its coarsest level streams
+//! approximated from one plane per slab, and one background pass per cube reads the whole file
+//! for the exact ones, which the derived cache keeps for the next open. `FileStatus` says how
+//! far the pass is; the reply after it is done carries the exact statistics.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use cube::{Cube, DerivedCache, Level};
+
+use crate::config::Config;
+use crate::error::Result;
+use crate::messages::{self, EstimateDescription, StatisticsDescription};
+use crate::service::lock;
+use crate::session::Session;
+
+/// The service's settings and state for quick opens.
+pub(crate) struct QuickOpen {
+    above_bytes: u64,
+    sample_bytes: usize,
+    pub(crate) derived: Option<DerivedCache>,
+    /// Passes under way (or failed), by cube id.
+    passes: Mutex<HashMap<u64, Arc<ExactPass>>>,
+}
+
+/// One cube's background pass, and the estimates that stand until it is done.
+pub(crate) struct ExactPass {
+    pub(crate) statistics: cube::Statistics,
+    pub(crate) estimate: cube::Estimate,
+    /// Progress 0–1, as f64 bits.
+    progress: AtomicU64,
+    failed: Mutex<Option<String>>,
+}
+
+impl ExactPass {
+    pub(crate) fn progress(&self) -> f64 {
+        f64::from_bits(self.progress.load(Ordering::Relaxed))
+    }
+
+    pub(crate) fn failure(&self) -> Option<String> {
+        lock(&self.failed).clone()
+    }
+}
+
+impl QuickOpen {
+    pub(crate) fn new(config: &Config) -> QuickOpen {
+        QuickOpen {
+            above_bytes: config.estimate_above_bytes,
+            sample_bytes: config.estimate_sample_bytes,
+            derived: config
+                .derived_cache_dir
+                .as_ref()
+                .map(|dir| DerivedCache::new(dir, config.derived_cache_bytes)),
+            passes: Mutex::new(HashMap::new()),
+        }
+    }
+
+    /// The statistics to describe `cube` with now: exact when known (stored, computed, in the
+    /// cache) or cheap to compute (a small file); else estimates, with the background pass
+    /// started (once per cube) and returned.
+    pub(crate) fn statistics_for(
+        &self,
+        cube: &Arc<Cube>,
+        path: &Path,
+    ) -> Result<(cube::Statistics, Option<Arc<ExactPass>>)> {
+        if let Some(known) = cube.statistics_if_known() {
+            return Ok((known.clone(), None));
+        }
+        if let Some(derived) = self.derived.as_ref().and_then(|cache| cache.load(path)) {
+            if derived.level == cube.ladder().coarsest() {
+                tracing::info!(file = %path.display(), "statistics and coarsest level from the cache");
+                cube.adopt(derived);
+                return Ok((cube.statistics()?.clone(), None));
+            }
+        }
+        let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+        if cube.format() != cube::Format::Fits || size < self.above_bytes {
+            return Ok((cube.statistics()?.clone(), None));
+        }
+        let pass = {
+            let mut passes = lock(&self.passes);
+            match passes.get(&cube.id()) {
+                Some(pass) => Arc::clone(pass),
+                None => {
+                    let (statistics, estimate) = cube.estimate_statistics(self.sample_bytes)?;
+                    let pass = Arc::new(ExactPass {
+                        statistics,
+                        estimate,
+                        progress: AtomicU64::new(0f64.to_bits()),
+                        failed: Mutex::new(None),
+                    });
+                    passes.insert(cube.id(), Arc::clone(&pass));
+                    self.start(Arc::clone(cube), path.to_path_buf(), Arc::clone(&pass));
+                    pass
+                }
+            }
+        };
+        Ok((pass.statistics.clone(), Some(pass)))
+    }
+
+    /// The pass under way for `cube`, if one is.
+    pub(crate) fn pass_of(&self, cube: &Cube) -> Option<Arc<ExactPass>> {
+        lock(&self.passes).get(&cube.id()).cloned()
+    }
+
+    fn start(&self, cube: Arc<Cube>, path: PathBuf, pass: Arc<ExactPass>) {
+        let derived = self.derived.clone();
+        // Its own thread, not a worker: a pass takes as long as reading the file, and the
+        // workers serve every session's requests meanwhile.
+        let spawned = std::thread::Builder::new().name("cvol-exact-pass".into()).spawn(move || {
+            crate::workers::block_stop_signals();
+            let level = cube.ladder().coarsest();
+            let started = std::time::Instant::now();
+            let report = |fraction: f64| pass.progress.store(fraction.to_bits(), Ordering::Relaxed);
+            match cube.exact_pass(level, &report) {
+                Ok((values, statistics)) => {
+                    let computed = cube::Derived { statistics, level, values };
+                    if let Some(cache) = &derived {
+                        if let Err(error) = cache.store(&path, &computed) {
+                            tracing::warn!(file = %path.display(), cache = %cache.dir().display(), %error, "could not keep the exact statistics");
+                        }
+                    }
+                    cube.adopt(computed);
+                    tracing::info!(file = %path.display(), seconds = started.elapsed().as_secs_f64(), "exact statistics and coarsest level computed");
+                }
+                Err(error) => {
+                    tracing::warn!(file = %path.display(), %error, "the exact pass failed; estimates stay");
+                    *lock(&pass.failed) = Some(error.to_string());
+                }
+            }
+        });
+        if let Err(error) = spawned {
+            tracing::warn!(%error, "could not start the exact pass");
+        }
+    }
+}
+
+/// Whether `level` of `cube` is served approximate now.
+pub(crate) fn is_approximate(cube: &Cube, pass: Option<&ExactPass>, level: Level) -> bool {
+    pass.is_some() && level == cube.ladder().coarsest() && !cube.has_whole(level)
+}
+
+/// Statistics as the messages describe them.
+pub(crate) fn describe(
+    stats: &cube::Statistics,
+    estimate: Option<&cube::Estimate>,
+) -> StatisticsDescription {
+    let finite = |v: f64| v.is_finite().then_some(v);
+    let noise_sigma = stats.histogram.as_ref().and_then(crate::volume::histogram_noise_sigma);
+    let estimated = estimate.map(|e| {
+        // The histogram's bins blur the σ it gives: counts spread linearly across each bin
+        // put a median within about (width/σ)²/8 of σ (the error of linear interpolation of
+        // a smooth distribution), beside the planes' spread.
+        let binning = match (&stats.histogram, noise_sigma) {
+            (Some(h), Some(sigma)) if sigma > 0.0 && !h.counts.is_empty() => {
+                Some(((h.max - h.min) / h.counts.len() as f64 / sigma).powi(2) / 8.0)
+            }
+            _ => None,
+        };
+        let noise_sigma_relative_error = match (e.plane_sigma_relative_error, binning) {
+            (None, None) => None,
+            (a, b) => Some(a.unwrap_or(0.0).hypot(b.unwrap_or(0.0))),
+        };
+        EstimateDescription {
+            planes: e.planes,
+            of_planes: e.of_planes,
+            voxels: e.voxels,
+            noise_sigma_relative_error,
+        }
+    });
+    StatisticsDescription {
+        min: finite(stats.min),
+        max: finite(stats.max),
+        mean: finite(stats.mean()),
+        std_dev: finite(stats.std_dev()),
+        noise_sigma,
+        finite_count: stats.finite_count,
+        nan_count: stats.nan_count,
+        infinite_count: stats.infinite_count,
+        histogram: stats.histogram.clone(),
+        estimated,
+    }
+}
+
+/// The levels as the messages describe them.
+pub(crate) fn levels(cube: &Cube, pass: Option<&ExactPass>) -> Vec<messages::LevelDescription> {
+    cube.levels()
+        .into_iter()
+        .map(|info| messages::LevelDescription {
+            xy: info.level.xy,
+            z: info.level.z,
+            dimensions: info.dimensions,
+            bricks: info.bricks,
+            stored: info.stored,
+            approximate: is_approximate(cube, pass, info.level),
+        })
+        .collect()
+}
+
+impl Session {
+    pub(crate) fn file_status(
+        &self,
+        request: &messages::FileStatusRequest,
+    ) -> Result<messages::FileStatusReply> {
+        let selected = self.selected(lock(&self.state).selected.clone())?;
+        let cube = &selected.cube;
+        let pass = self.service.quick.pass_of(cube);
+        let exact = cube.statistics_if_known();
+        let (statistics, pass) = match (exact, &pass) {
+            // Done: the exact numbers, and the pass forgotten.
+            (Some(stats), _) => (describe(stats, None), None),
+            (None, Some(pass)) => (describe(&pass.statistics, Some(&pass.estimate)), Some(pass)),
+            (None, None) => (describe(cube.statistics()?, None), None),
+        };
+        Ok(messages::FileStatusReply {
+            message_type: "FileStatus",
+            request_id: request.request_id,
+            file: selected.name.clone(),
+            exact: statistics.estimated.is_none()
+                && !is_approximate(cube, pass.map(|p| p.as_ref()), cube.ladder().coarsest()),
+            progress: pass.map_or(1.0, |p| p.progress()),
+            error: pass.and_then(|p| p.failure()),
+            levels: levels(cube, pass.map(|p| p.as_ref())),
+            statistics,
+        })
+    }
+}
