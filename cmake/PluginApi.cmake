@@ -4,7 +4,7 @@
 # cxxbridge1$ shims.
 
 function(carta_volume_is_api_symbol name result)
-  if(name MATCHES "^_ZN?K?(4rust|12carta_volume)" OR name MATCHES "^_ZT[IVST]N?K?(4rust|12carta_volume)"
+  if(name MATCHES "^_ZN?[KRO]*(4rust|12carta_volume)" OR name MATCHES "^_ZT[IVST]N?K?(4rust|12carta_volume)"
      OR name MATCHES "cxxbridge1\\$")
     set(${result} TRUE PARENT_SCOPE)
   else()

@@ -79,6 +79,16 @@ foreach(check IN LISTS conformance_checks ITEMS token)
             host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token)
   set_tests_properties(conformance_carta_shaped_host.${check} PROPERTIES TIMEOUT 300)
 endforeach()
+# Big FITS cubes opened quickly: both hosts started so that every FITS file counts as big, and
+# with no cache folder (each run starts cold).
+add_test(NAME conformance_cpp_host.quick-open
+  COMMAND ${conformance} --quick-open --only quick-open
+          host $<TARGET_FILE:carta-volume-host> --threads 2 --estimate-above 0)
+add_test(NAME conformance_rust_host.quick-open
+  COMMAND ${conformance} --quick-open --only quick-open
+          host ${cvol} serve --threads 2 --estimate-above-mib 0 --cache-dir none)
+set_tests_properties(conformance_cpp_host.quick-open conformance_rust_host.quick-open
+  PROPERTIES TIMEOUT 300)
 # Every check the suite has is registered above.
 add_test(NAME conformance_checks_are_all_registered
   COMMAND ${CMAKE_COMMAND} "-DCONFORMANCE=${conformance}" "-DEXPECTED=${conformance_checks}"

@@ -598,3 +598,62 @@ fn the_viewer_shows_a_real_cube() {
     drop(browser);
     host.stop().unwrap();
 }
+
+#[test]
+fn the_viewer_shows_a_big_cubes_estimates_then_its_exact_numbers() {
+    let dir = demo_folder();
+    // Every FITS file counts as big on this host: estimated statistics, an approximate
+    // coarsest level until the exact pass is done.
+    let mut command = serve_command();
+    command.extend(["--estimate-above-mib", "0", "--cache-dir", "none"].map(String::from));
+    let host = HostProcess::start(&command, dir.path()).unwrap();
+    let http = host.url.replace("ws://", "http://");
+    let mut browser = Browser::launch().unwrap();
+    open_viewer(&mut browser, &format!("{http}/viewer.html?file=demo-galaxy.fits"));
+    browser
+        .wait_for(
+            "window.cvolViewer.messages.includes('exact statistics') && window.cvolViewer.stillsShown >= 1",
+            Duration::from_secs(120),
+        )
+        .unwrap();
+    let messages = browser.evaluate("window.cvolViewer.messages").unwrap();
+    assert!(
+        messages
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|m| m.as_str().unwrap().starts_with("statistics estimated from")),
+        "{messages}"
+    );
+    assert_eq!(browser.evaluate("window.cvolViewer.estimated").unwrap(), Value::Bool(false));
+    // An approximate coarsest level shown first is streamed again, exact, once the host says so.
+    let streams = browser.evaluate("window.cvolViewer.streams").unwrap();
+    let streams = streams.as_array().unwrap();
+    if streams[0]["approximate"] == true {
+        assert!(
+            streams[1..]
+                .iter()
+                .any(|s| s["level"] == streams[0]["level"] && s["approximate"] == false),
+            "{streams:?}"
+        );
+    }
+    // The σ the viewer now uses is the exact one.
+    let exact = browser
+        .evaluate(
+            r#"(async () => {
+  const cvol = await import("/cvol/index.js");
+  const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
+  await client.selectFile("demo-galaxy.fits");
+  let status = await client.fileStatus();
+  while (!status.exact) { await new Promise((r) => setTimeout(r, 100)); status = await client.fileStatus(); }
+  client.close();
+  return status.statistics.noise_sigma;
+})()"#,
+        )
+        .unwrap();
+    let used = browser.evaluate("window.cvolViewer.noiseSigma").unwrap();
+    assert_eq!(used, exact, "the viewer's σ after the exact pass");
+    assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
+    drop(browser);
+    host.stop().unwrap();
+}

@@ -40,9 +40,11 @@ pub struct Derived {
     pub values: Array3<f32>,
 }
 
-/// Which file an entry is of: it must still be that file.
+/// Which file an entry is of: it must still be that file. Taken before a computation starts
+/// ([`DerivedCache::snapshot`]), so that what was computed from a file that changed meanwhile
+/// is never filed under its new identity.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct Identity {
+pub struct Identity {
     path: String,
     size: u64,
     modified_ns: u128,
@@ -145,13 +147,25 @@ impl DerivedCache {
         })
     }
 
-    /// Keeps `derived` for the file at `path`, then trims the folder to its budget. Failures
-    /// (a read-only folder, a full disk) cost only the next open's time: they are returned for
-    /// the caller to log, never fatal.
-    pub fn store(&self, path: &Path, derived: &Derived) -> std::io::Result<()> {
+    /// The file at `path` as it is now (None when it cannot be read).
+    pub fn snapshot(path: &Path) -> Option<Identity> {
+        identity(path)
+    }
+
+    /// Keeps `derived`, computed from the file at `path` while it was `before`, then trims the
+    /// folder to its budget. A file that changed since is refused. Failures (a read-only
+    /// folder, a full disk) cost only the next open's time: they are returned for the caller
+    /// to log, never fatal.
+    pub fn store(&self, path: &Path, before: &Identity, derived: &Derived) -> std::io::Result<()> {
         let identity = identity(path).ok_or_else(|| {
             std::io::Error::new(std::io::ErrorKind::NotFound, format!("{}", path.display()))
         })?;
+        if &identity != before {
+            return Err(std::io::Error::other(format!(
+                "{} changed while it was read; nothing kept",
+                path.display()
+            )));
+        }
         std::fs::create_dir_all(&self.dir)?;
         let s = &derived.statistics;
         let finite = |v: f64| v.is_finite().then_some(v);
@@ -217,5 +231,100 @@ impl DerivedCache {
                 total -= size;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn derived(seed: f32) -> Derived {
+        let values = Array3::from_shape_fn((2, 3, 4), |(z, y, x)| {
+            if x == 1 {
+                f32::NAN
+            } else {
+                seed + (x + 4 * y + 12 * z) as f32
+            }
+        });
+        Derived {
+            statistics: Statistics {
+                min: f64::NAN, // an all-NaN cube's: kept as null, read back as NaN
+                max: f64::NAN,
+                sum: 1.5,
+                sum_sq: 2.5,
+                finite_count: 18,
+                nan_count: 6,
+                infinite_count: 0,
+                histogram: Some(Histogram { min: -1.0, max: 1.0, counts: vec![1, 2, 3] }),
+            },
+            level: Level::new(4, 2).unwrap(),
+            values,
+        }
+    }
+
+    fn same(a: &Derived, b: &Derived) -> bool {
+        let bits = |d: &Derived| d.values.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        a.level == b.level
+            && bits(a) == bits(b)
+            && a.statistics.finite_count == b.statistics.finite_count
+            && a.statistics.histogram == b.statistics.histogram
+            && a.statistics.min.is_nan() == b.statistics.min.is_nan()
+    }
+
+    #[test]
+    fn an_entry_round_trips_and_a_changed_file_misses() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("cube.fits");
+        std::fs::write(&file, b"the cube").unwrap();
+        let cache = DerivedCache::new(dir.path().join("cache"), 1 << 20);
+        assert!(cache.load(&file).is_none(), "empty");
+        let before = DerivedCache::snapshot(&file).unwrap();
+        cache.store(&file, &before, &derived(0.0)).unwrap();
+        assert!(same(&cache.load(&file).unwrap(), &derived(0.0)));
+        // Another size: another identity, a miss; and a pass that saw the old file keeps nothing.
+        std::fs::write(&file, b"the cube, changed").unwrap();
+        assert!(cache.load(&file).is_none(), "a changed file misses");
+        let error = cache.store(&file, &before, &derived(1.0)).unwrap_err();
+        assert!(error.to_string().contains("changed while it was read"), "{error}");
+        // A damaged entry is a miss, not an error.
+        let now = DerivedCache::snapshot(&file).unwrap();
+        cache.store(&file, &now, &derived(2.0)).unwrap();
+        let entry = std::fs::read_dir(cache.dir())
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| std::fs::read(p).unwrap().len() > 0 && cache.entry(&now) == *p)
+            .unwrap();
+        let bytes = std::fs::read(&entry).unwrap();
+        std::fs::write(&entry, &bytes[..bytes.len() - 3]).unwrap();
+        assert!(cache.load(&file).is_none(), "truncated");
+    }
+
+    #[test]
+    fn the_folder_is_trimmed_to_its_budget_oldest_first() {
+        let dir = tempfile::tempdir().unwrap();
+        // Room for about two entries of this size.
+        let one = {
+            let probe = DerivedCache::new(dir.path().join("probe"), u64::MAX);
+            let file = dir.path().join("probe.fits");
+            std::fs::write(&file, b"x").unwrap();
+            probe.store(&file, &DerivedCache::snapshot(&file).unwrap(), &derived(0.0)).unwrap();
+            std::fs::read_dir(probe.dir())
+                .unwrap()
+                .next()
+                .unwrap()
+                .unwrap()
+                .metadata()
+                .unwrap()
+                .len()
+        };
+        let cache = DerivedCache::new(dir.path().join("cache"), 2 * one + one / 2);
+        let files: Vec<PathBuf> = (0..3).map(|i| dir.path().join(format!("{i}.fits"))).collect();
+        for (i, file) in files.iter().enumerate() {
+            std::fs::write(file, format!("cube {i}")).unwrap();
+            cache.store(file, &DerivedCache::snapshot(file).unwrap(), &derived(i as f32)).unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        assert!(cache.load(&files[0]).is_none(), "the oldest went");
+        assert!(cache.load(&files[1]).is_some() && cache.load(&files[2]).is_some());
     }
 }

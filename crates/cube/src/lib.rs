@@ -48,7 +48,7 @@ pub use bricks::{Brick, BrickGrid, BrickId, SharedBrick, BRICK_SIZE};
 pub use cache::{BrickCache, BrickKey, CacheCounters};
 pub use convert::{convert, ConvertOptions, ConvertReport};
 pub use cube::{detect_format, Cube, Format, LevelInfo, STREAMING_SLAB_BYTES};
-pub use derived::{Derived, DerivedCache};
+pub use derived::{Derived, DerivedCache, Identity};
 pub use error::{CubeError, Result};
 pub use fits::FitsCube;
 pub use geometry::{Region, Shape3, MAX_AXIS_LENGTH, MAX_VOXELS};
@@ -57,5 +57,5 @@ pub use header::{
 };
 pub use level::{downsample, Level, LevelLadder, SumCount};
 pub use probe::{set_probe_wait, PROBE_WAIT};
-pub use quick::Estimate;
+pub use quick::{Estimate, APPROXIMATE_READ_BYTES};
 pub use stats::{Histogram, Statistics, StatsAccumulator};

@@ -1,5 +1,6 @@
 //! Opening a big cube without reading it all first: statistics estimated from a bounded sample
-//! of planes, the coarsest level approximated from one plane per slab, and the exact ones from
+//! of planes, the coarsest level approximated from one plane per slab (a band of rows per cell
+//! when the planes are huge: at most [`APPROXIMATE_READ_BYTES`]), and the exact ones from
 //! one background pass over the file ([`Cube::exact_pass`]), which a [`DerivedCache`] keeps
 //! for the next open (see `derived.rs`).
 
@@ -11,6 +12,9 @@ use crate::error::Result;
 use crate::geometry::Region;
 use crate::level::{Level, SumCount};
 use crate::stats::{Histogram, Statistics, StatsAccumulator};
+
+/// The most an approximate level reads, whole: a 100 GB cube's coarsest level in seconds.
+pub const APPROXIMATE_READ_BYTES: usize = 256 << 20;
 
 /// How statistics were estimated, and how far the noise σ may be off.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -120,25 +124,54 @@ impl Cube {
 
     /// A box of `level` approximated from one full-resolution plane per output plane (the
     /// middle one of the planes it averages), each averaged over its XY cells as the exact
-    /// level is: what reading 1/z-factor of the data gives. Exact when the level's z factor
-    /// is 1.
+    /// level is — or, when that would read more than [`APPROXIMATE_READ_BYTES`] for the whole
+    /// level (planes of many thousand pixels a side), over a band of rows in the middle of
+    /// each cell, as many as the budget allows (one at least). Exact when the level's z factor
+    /// is 1 and the band is the whole cell.
     pub fn approximate_region(&self, level: Level, region: &Region) -> Result<Array3<f32>> {
+        self.approximate_region_within(level, region, APPROXIMATE_READ_BYTES)
+    }
+
+    fn approximate_region_within(
+        &self,
+        level: Level,
+        region: &Region,
+        budget_bytes: usize,
+    ) -> Result<Array3<f32>> {
         let shape = self.shape();
         let full = level.full_region_of(region, shape);
-        let factor_z = level.z as usize;
+        let (factor_xy, factor_z) = (level.xy as usize, level.z as usize);
+        let level_shape = level.shape(shape);
+        let one_row_per_cell = level_shape.z * level_shape.y * shape.x * std::mem::size_of::<f32>();
+        let band = (budget_bytes / one_row_per_cell.max(1)).clamp(1, factor_xy);
         let mut out = Array3::<f32>::zeros(region.shape().array_dim());
         for (index, out_z) in (region.start[2]..region.end[2]).enumerate() {
             let first = out_z * factor_z;
             let last = ((out_z + 1) * factor_z).min(shape.z);
             let plane = (first + last - 1) / 2;
-            let slab = Region {
-                start: [full.start[0], full.start[1], plane],
-                end: [full.end[0], full.end[1], plane + 1],
-            };
-            let values = self.read_region(Level::FULL, &slab)?;
-            let factors = [level.xy as usize, level.xy as usize, 1];
-            let means = SumCount::of_values(values.view(), factors).means();
-            out.slice_mut(s![index..index + 1, .., ..]).assign(&means);
+            if band == factor_xy {
+                let slab = Region {
+                    start: [full.start[0], full.start[1], plane],
+                    end: [full.end[0], full.end[1], plane + 1],
+                };
+                let values = self.read_region(Level::FULL, &slab)?;
+                let means = SumCount::of_values(values.view(), [factor_xy, factor_xy, 1]).means();
+                out.slice_mut(s![index..index + 1, .., ..]).assign(&means);
+                continue;
+            }
+            for (row, out_y) in (region.start[1]..region.end[1]).enumerate() {
+                let cell_first = out_y * factor_xy;
+                let cell_last = ((out_y + 1) * factor_xy).min(shape.y);
+                let rows = band.min(cell_last - cell_first);
+                let start = cell_first + (cell_last - cell_first - rows) / 2;
+                let strip = Region {
+                    start: [full.start[0], start, plane],
+                    end: [full.end[0], start + rows, plane + 1],
+                };
+                let values = self.read_region(Level::FULL, &strip)?;
+                let means = SumCount::of_values(values.view(), [factor_xy, rows, 1]).means();
+                out.slice_mut(s![index..index + 1, row..row + 1, ..]).assign(&means);
+            }
         }
         Ok(out)
     }
@@ -202,6 +235,46 @@ mod tests {
         assert_eq!(sample_planes(3, 10, 1000), vec![0, 1, 2]);
         assert_eq!(sample_planes(7, 1000, 10), vec![3], "one plane at least");
         assert_eq!(sample_planes(1, 10, 10), vec![0]);
+    }
+
+    #[test]
+    fn an_approximate_level_reads_the_middle_plane_and_within_a_budget_the_middle_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cube.fits");
+        let shape = crate::Shape3::new(70, 45, 30);
+        crate::synthetic::CubeSpec::radio(shape, 4)
+            .write_fits(&path, crate::fits_writer::FitsSpec::float32(vec![]))
+            .unwrap();
+        let cube = Cube::open(&path).unwrap();
+        let level = Level::new(4, 8).unwrap();
+        let whole = level.shape(shape).full_region();
+        let full = cube.read_region(Level::FULL, &shape.full_region()).unwrap();
+        // Output (z, y, x) from plane z·8 + 3 (the middle of its eight; the last of four left
+        // holds planes 24–29, middle 26); rows: all four of the cell, or the middle one.
+        for (budget, band) in [(usize::MAX, 4usize), (1, 1)] {
+            let got = cube.approximate_region_within(level, &whole, budget).unwrap();
+            for ((z, y, x), &value) in got.indexed_iter() {
+                let plane = (z * 8 + ((z * 8 + 8).min(30) - 1)) / 2;
+                let rows = (y * 4..((y + 1) * 4).min(45)).collect::<Vec<_>>();
+                let start = rows[0] + (rows.len() - band.min(rows.len())) / 2;
+                let (mut sum, mut count) = (0f64, 0);
+                for row in start..start + band.min(rows.len()) {
+                    for column in x * 4..((x + 1) * 4).min(70) {
+                        let v = full[[plane, row, column]];
+                        if !v.is_nan() {
+                            sum += v as f64;
+                            count += 1;
+                        }
+                    }
+                }
+                let expected = if count == 0 { f32::NAN } else { (sum / count as f64) as f32 };
+                assert!(
+                    (value.is_nan() && expected.is_nan())
+                        || (value - expected).abs() <= 1e-6 * expected.abs().max(1.0),
+                    "budget {budget}: ({z}, {y}, {x}) {value} vs {expected}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! The wire messages and the four shared handlers of carta-volume — FileList,
-//! BigFileDimensions (the reply to FileSelect), Volume and Image — written once for every host.
+//! BigFileDimensions (the reply to FileSelect, with FileStatus after it for a big cube), Volume
+//! and Image — written once for every host.
 //!
 //! A host creates one [`Service`] (served root, worker pool, read-only caches, the GPU
 //! renderer) and one [`Session`] per connection, gives each inbound frame to
@@ -12,7 +13,7 @@
 //! `lanes.rs` (the serial lane and the frame lane), `pacing.rs` (the send window), `config.rs`
 //! (settings and their one rule), `workers.rs` (the pool and the exit path), `guard.rs`
 //! (panics to Errors), and one module per handler: `list.rs`, `select.rs`, `volume.rs`,
-//! `image.rs`.
+//! `image.rs`; `quick.rs` is the big-cube path (estimates, the background pass, FileStatus).
 //!
 //! This crate must not know uWebSockets, C++ or any transport: hosts hand it bytes and take
 //! bytes back.

@@ -22,8 +22,8 @@ pub(crate) struct QuickOpen {
     above_bytes: u64,
     sample_bytes: usize,
     pub(crate) derived: Option<DerivedCache>,
-    /// Passes under way (or failed), by cube id.
-    passes: Mutex<HashMap<u64, Arc<ExactPass>>>,
+    /// Passes under way, done or failed, by cube id (empty while a FileSelect estimates).
+    passes: Mutex<HashMap<u64, Arc<Mutex<Option<Arc<ExactPass>>>>>>,
 }
 
 /// One cube's background pass, and the estimates that stand until it is done.
@@ -80,9 +80,12 @@ impl QuickOpen {
         if cube.format() != cube::Format::Fits || size < self.above_bytes {
             return Ok((cube.statistics()?.clone(), None));
         }
+        // The map's lock only finds the cube's slot; the slot's lock is held while its sample
+        // is read, so that FileSelects of other cubes do not wait for this one's disk.
+        let slot = Arc::clone(lock(&self.passes).entry(cube.id()).or_default());
         let pass = {
-            let mut passes = lock(&self.passes);
-            match passes.get(&cube.id()) {
+            let mut slot = lock(&slot);
+            match &*slot {
                 Some(pass) => Arc::clone(pass),
                 None => {
                     let (statistics, estimate) = cube.estimate_statistics(self.sample_bytes)?;
@@ -92,7 +95,7 @@ impl QuickOpen {
                         progress: AtomicU64::new(0f64.to_bits()),
                         failed: Mutex::new(None),
                     });
-                    passes.insert(cube.id(), Arc::clone(&pass));
+                    *slot = Some(Arc::clone(&pass));
                     self.start(Arc::clone(cube), path.to_path_buf(), Arc::clone(&pass));
                     pass
                 }
@@ -103,7 +106,9 @@ impl QuickOpen {
 
     /// The pass under way for `cube`, if one is.
     pub(crate) fn pass_of(&self, cube: &Cube) -> Option<Arc<ExactPass>> {
-        lock(&self.passes).get(&cube.id()).cloned()
+        let slot = lock(&self.passes).get(&cube.id()).cloned()?;
+        let pass = lock(&slot).clone();
+        pass
     }
 
     fn start(&self, cube: Arc<Cube>, path: PathBuf, pass: Arc<ExactPass>) {
@@ -114,12 +119,13 @@ impl QuickOpen {
             crate::workers::block_stop_signals();
             let level = cube.ladder().coarsest();
             let started = std::time::Instant::now();
+            let before = DerivedCache::snapshot(&path);
             let report = |fraction: f64| pass.progress.store(fraction.to_bits(), Ordering::Relaxed);
             match cube.exact_pass(level, &report) {
                 Ok((values, statistics)) => {
                     let computed = cube::Derived { statistics, level, values };
-                    if let Some(cache) = &derived {
-                        if let Err(error) = cache.store(&path, &computed) {
+                    if let (Some(cache), Some(before)) = (&derived, &before) {
+                        if let Err(error) = cache.store(&path, before, &computed) {
                             tracing::warn!(file = %path.display(), cache = %cache.dir().display(), %error, "could not keep the exact statistics");
                         }
                     }

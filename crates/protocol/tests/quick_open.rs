@@ -94,6 +94,10 @@ fn a_big_cube_opens_with_estimates_then_exact_and_the_cache_keeps_them() {
     let exact_level = reference.read_region(level, &whole).unwrap();
     let approximate_level = reference.approximate_region(level, &whole).unwrap();
     let (values, approximate) = coarsest(&mut harness, level);
+    println!(
+        "the first coarsest level was {}",
+        if approximate { "approximate" } else { "exact already" }
+    );
     let expected = if approximate { &approximate_level } else { &exact_level };
     assert!(same(&values, expected.as_slice().unwrap()), "approximate: {approximate}");
     assert!(!same(exact_level.as_slice().unwrap(), approximate_level.as_slice().unwrap()));

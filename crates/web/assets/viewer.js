@@ -55,7 +55,9 @@ const state = {
   stillsShown: 0,
   stillsDropped: 0,
   level: /** @type {string | null} */ (null),
-  /** The levels streamed, in order: `{level, crop, accuracySigma, bytes, seconds}`. */
+  /** Whether the cube's statistics are estimates still (a big FITS cube being read). */
+  estimated: false,
+  /** The levels streamed, in order: `{level, crop, accuracySigma, bytes, seconds, approximate}`. */
   streams: /** @type {any[]} */ ([]),
   /** Payload bytes of bricks and stills received. */
   bytesReceived: 0,
@@ -384,6 +386,7 @@ async function open(file, options = {}) {
   selectedAt = performance.now();
   state.timings.firstProxy = null;
   state.ready = false;
+  state.estimated = false;
   const selected = await client.selectFile(file);
   if (signal.aborted) return;
   cube = selected;
@@ -405,11 +408,62 @@ async function open(file, options = {}) {
   await stream(coarsest, null, ACCURACY_SIGMAS[0], signal);
   if (signal.aborted) return;
   changed(); // the first frame, and the first still after the pause
-  const finer = withinBudget(cube.levels.filter((l) => voxels(l.dimensions) > voxels(coarsest.dimensions)), (l) => l.dimensions);
-  if (finer) await stream(finer.level, null, finer.accuracySigma, signal);
+  // A cube still being read for its exact statistics has no finer level to give soon (each is
+  // averaged from the whole file on demand, beside the host's own pass): those wait.
+  if (!cube.statistics.estimated) await streamFiner(signal);
   if (signal.aborted) return;
   state.ready = true;
-  refineForCrop().catch(showError);
+  if (cube.statistics.estimated) awaitExact(cube, signal).catch(showError);
+  else refineForCrop().catch(showError);
+}
+
+/** The finest whole level within the budget, if finer than the coarsest. */
+async function streamFiner(/** @type {AbortSignal} */ signal) {
+  if (!cube) return;
+  const coarsest = cube.levels[cube.levels.length - 1];
+  const finer = withinBudget(cube.levels.filter((l) => voxels(l.dimensions) > voxels(coarsest.dimensions)), (l) => l.dimensions);
+  if (finer) await stream(finer.level, null, finer.accuracySigma, signal);
+}
+
+/**
+ * A big cube is described with estimated statistics and an approximate coarsest level while
+ * the host reads the whole file once: say so, ask how far it is every second, and when it is
+ * done take the exact statistics (σ, histogram) and stream the coarsest level again if the
+ * approximate one is what is shown.
+ * @param {import("./cvol/client.js").BigFileDimensions} opened
+ * @param {AbortSignal} signal
+ */
+async function awaitExact(opened, signal) {
+  const e = opened.statistics.estimated;
+  if (!e) return;
+  const error = e.noise_sigma_relative_error === null ? "" : ` (σ ±${(100 * e.noise_sigma_relative_error).toFixed(1)} %)`;
+  say(`statistics estimated from ${e.planes} of ${e.of_planes} planes${error}; the host is reading the whole file for the exact ones`);
+  state.estimated = true;
+  for (;;) {
+    await new Promise((resolve) => setTimeout(resolve, 1000));
+    if (signal.aborted || cube !== opened) return;
+    const status = await client.fileStatus();
+    if (status.error) return say(`the exact statistics failed: ${status.error}; the estimates stay`);
+    if (!status.exact) {
+      message.textContent = `statistics estimated; the host has read ${(100 * status.progress).toFixed(0)} % for the exact ones`;
+      continue;
+    }
+    opened.statistics = status.statistics;
+    opened.levels = status.levels;
+    state.noiseSigma = status.statistics.noise_sigma ?? 1;
+    state.estimated = false;
+    say("exact statistics");
+    updateThresholdLabel();
+    drawHistogram();
+    const coarsest = opened.levels[opened.levels.length - 1];
+    if (wholeLevel && wholeLevel.xy === coarsest.xy && wholeLevel.z === coarsest.z && state.streams.some((s) => s.approximate)) {
+      await stream(coarsest, null, ACCURACY_SIGMAS[0], signal);
+    }
+    changed(); // the threshold in σ means another value now: a new frame and still
+    await streamFiner(signal);
+    refineForCrop().catch(showError);
+    return;
+  }
 }
 
 function resetView() {
@@ -464,10 +518,11 @@ async function stream(level, crop, accuracySigma, signal) {
   measured.bytes += bytes;
   measured.seconds += seconds;
   measured.voxels += voxels(dimensions);
-  state.streams.push({ level: `${level.xy}×${level.xy}×${level.z}`, crop, accuracySigma: codec ? accuracySigma : null, bytes, seconds });
+  const approximate = bricks.some((b) => b.approximate);
+  state.streams.push({ level: `${level.xy}×${level.xy}×${level.z}`, crop, accuracySigma: codec ? accuracySigma : null, bytes, seconds, approximate });
   renderer.setLevel(proxy);
   if (whole) wholeLevel = proxy;
-  state.level = `${level.xy}×${level.xy}×${level.z}`;
+  state.level = `${level.xy}×${level.xy}×${level.z}${approximate ? " (approximate)" : ""}`;
   // A finer proxy changes nothing the still shows: no new request, and no frame drawn beneath a
   // still that is coming or shown (the next input draws it).
   if (stillVersion !== viewVersion) scheduleDraw();

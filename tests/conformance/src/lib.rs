@@ -11,6 +11,7 @@ mod deflate;
 pub mod faults;
 mod frames;
 mod host;
+mod quick;
 
 pub use client::{resident_bytes, Client, Frame, HostProcess};
 pub use host::check_host;
@@ -67,6 +68,9 @@ pub struct HostTraits {
     pub token: Option<String>,
     /// More URL query for every connection, as is (`key=value&…`).
     pub query: Option<String>,
+    /// The host counts every FITS file as big (estimated statistics, an approximate coarsest
+    /// level until its exact pass is done): adds the quick-open check.
+    pub quick_open: bool,
 }
 
 /// A host under test: its URL (as it printed it) and its traits.
@@ -281,6 +285,13 @@ pub fn checks(traits: &HostTraits) -> Vec<Check> {
             slug: "token",
             name: "connections without the token are refused",
             run: |c| check_token(c.host, c.data),
+        });
+    }
+    if traits.quick_open {
+        checks.push(Check {
+            slug: "quick-open",
+            name: "a big FITS cube: estimates, approximate then exact coarsest level, FileStatus",
+            run: |c| quick::check_quick_open(c.host, c.data),
         });
     }
     checks.extend([

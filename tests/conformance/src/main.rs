@@ -11,14 +11,15 @@
 //! - `--silent-on-connect`: the host sends nothing until asked (`list_on_connect` off);
 //! - `--host-owns-binary`: binary frames are the host's own and never reach the plugin;
 //! - `--token TOKEN`: the host requires `token=TOKEN` in the URL (and must refuse without);
-//! - `--query QUERY`: more URL query for every connection.
+//! - `--query QUERY`: more URL query for every connection;
+//! - `--quick-open`: the host counts every FITS file as big (adds the quick-open check).
 //!
 //! Exit status 0 when every check passed.
 
 use anyhow::{bail, Context, Result};
 
 const USAGE: &str = "usage: cvol-conformance [--silent-on-connect] [--host-owns-binary] \
-    [--token TOKEN] [--query QUERY] [--only SLUG,…] \
+    [--token TOKEN] [--query QUERY] [--quick-open] [--only SLUG,…] \
     (host PROGRAM [ARGS…] | --url URL DIR | run URL DIR | prepare DIR | list)";
 
 fn main() -> Result<()> {
@@ -30,6 +31,7 @@ fn main() -> Result<()> {
         match args.first().map(String::as_str) {
             Some("--silent-on-connect") => traits.silent_on_connect = true,
             Some("--host-owns-binary") => traits.owns_binary_frames = true,
+            Some("--quick-open") => traits.quick_open = true,
             Some("--token") => {
                 traits.token = Some(value()?);
                 args.remove(0);

@@ -1,6 +1,6 @@
 //! `cvol bench …`: benchmarks that print figures and write CSV and charts. Each figure is a
 //! median of repeated runs, next to a baseline measured in the same run. One module per
-//! benchmark (`codec_rates`, `decoding`, `frames`, `hosts`, `memory`, `sharing`, `viewer`;
+//! benchmark (`codec_rates`, `decoding`, `frames`, `hosts`, `memory`, `opening`, `sharing`, `viewer`;
 //! conversion is here); what they share — the median, CSV quoting, the charts' palette, a
 //! grouped bar chart — is here once.
 
@@ -9,6 +9,7 @@ pub(crate) mod decoding;
 pub(crate) mod frames;
 pub(crate) mod hosts;
 mod memory;
+pub(crate) mod opening;
 pub(crate) mod sharing;
 pub(crate) mod viewer;
 
@@ -83,6 +84,10 @@ pub enum BenchCommand {
     /// while dragging, each still's request to on screen against the server's time, bytes per
     /// session minute; writes CSV and a chart.
     Viewer(crate::bench::viewer::Options),
+    /// Big FITS cubes opened through `cvol serve` with a cold page cache: FileSelect
+    /// (estimated statistics), the first (approximate) proxy, the time to exact, and
+    /// FileSelect after a restart (from the cache), against the cube's size; CSV and a chart.
+    Open(crate::bench::opening::Options),
     /// A host inside a memory cgroup whose limit is below the cube it serves: a synthetic FITS
     /// cube of `--shape`, every level streamed, stills at several levels; the host's peak
     /// memory, the cgroup's OOM kills and whether every request was answered. Needs root.
@@ -152,6 +157,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Sharing(options) => crate::bench::sharing::run(options),
         BenchCommand::Client(options) => crate::bench::decoding::run(options),
         BenchCommand::Viewer(options) => crate::bench::viewer::run(options),
+        BenchCommand::Open(options) => crate::bench::opening::run(options),
         BenchCommand::Memory { host, work_dir, shape, limit_mib, quick } => {
             bench_memory(host, &work_dir, &shape, limit_mib, !quick)
         }

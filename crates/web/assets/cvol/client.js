@@ -28,6 +28,8 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  * @property {[number, number, number]} dimensions in the level's voxels
  * @property {[number, number, number]} bricks bricks per axis
  * @property {boolean} stored
+ * @property {boolean} approximate its bricks approximated from one plane per slab (a big FITS
+ *   cube's coarsest level until the host's exact pass has read the whole file)
  */
 /**
  * @typedef {object} Statistics
@@ -40,6 +42,8 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  * @property {number} nan_count
  * @property {number} infinite_count
  * @property {{min: number, max: number, counts: number[]}} histogram
+ * @property {{planes: number, of_planes: number, voxels: number, noise_sigma_relative_error: number | null} | null} estimated
+ *   null when exact; else how the estimate was made (counts scaled to the cube)
  */
 /**
  * @typedef {object} BigFileDimensions
@@ -75,6 +79,7 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  * @property {Float32Array} values x fastest, NaN and ±Inf exact
  * @property {number} bytes payload bytes on the wire
  * @property {number} decodeMs
+ * @property {boolean} approximate see Level.approximate
  */
 /**
  * @typedef {object} VolumeDone
@@ -82,6 +87,7 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  * @property {number} bricks
  * @property {number} payload_bytes
  * @property {{mode: string, value: number}} codec
+ * @property {boolean} approximate
  */
 /**
  * @typedef {object} ImageReply
@@ -405,6 +411,16 @@ export class CvolClient extends EventTarget {
   }
 
   /**
+   * How far the selected cube's exact statistics and coarsest level are (a big FITS cube is
+   * described with estimates first): `exact`, `progress` (0–1), `error`, `statistics`,
+   * `levels`. Answered at once; ask again (e.g. every second) until `exact`.
+   * @returns {Promise<{file: string, exact: boolean, progress: number, error: string | null, statistics: Statistics, levels: Level[]}>}
+   */
+  async fileStatus() {
+    return /** @type {any} */ (await this.call({ type: "FileStatus" }, "FileStatus"));
+  }
+
+  /**
    * Streams bricks of the selected cube.
    * @param {VolumeRequest} request
    * @param {{signal?: AbortSignal}} [options] aborting it cancels the stream (see VolumeStream)
@@ -457,6 +473,7 @@ export class CvolClient extends EventTarget {
       values: brick.values,
       bytes: length,
       decodeMs: brick.decodeMs ?? performance.now() - started,
+      approximate: header.approximate === true,
     };
   }
 

@@ -1,0 +1,86 @@
+//! Big FITS cubes through `cvol serve`, as processes: two hosts sharing one cache folder open
+//! the same cube at once (both run the exact pass and write the entry); the folder then holds
+//! one whole entry and no temporary, and a third host answers FileSelect from it, exactly.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use client::{Client, HostProcess};
+use serde_json::{json, Value};
+
+fn host(dir: &Path, cache: &Path) -> HostProcess {
+    let command = [
+        env!("CARGO_BIN_EXE_cvol"),
+        "serve",
+        "--threads",
+        "2",
+        "--estimate-above-mib",
+        "0",
+        "--cache-dir",
+        cache.to_str().unwrap(),
+    ]
+    .map(String::from);
+    HostProcess::start(&command, dir).unwrap()
+}
+
+fn select(client: &mut Client) -> Value {
+    client.expect("FileList").unwrap();
+    client.send(&json!({"type": "FileSelect", "file": "big.fits"})).unwrap();
+    client.expect("BigFileDimensions").unwrap().json
+}
+
+fn exact(client: &mut Client) -> Value {
+    let started = Instant::now();
+    loop {
+        client.send(&json!({"type": "FileStatus"})).unwrap();
+        let status = client.expect("FileStatus").unwrap().json;
+        if status["exact"] == true {
+            return status;
+        }
+        assert!(status["error"].is_null(), "{status}");
+        assert!(started.elapsed() < Duration::from_secs(120), "{status}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn two_hosts_share_a_cache_folder_and_a_third_opens_from_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = tempfile::tempdir().unwrap();
+    cube::synthetic::CubeSpec::radio(cube::Shape3::new(300, 260, 210), 23)
+        .write_fits(&dir.path().join("big.fits"), cube::fits_writer::FitsSpec::float32(vec![]))
+        .unwrap();
+    let (first, second) = (host(dir.path(), cache.path()), host(dir.path(), cache.path()));
+    let mut clients = [Client::connect(&first.url).unwrap(), Client::connect(&second.url).unwrap()];
+    for client in &mut clients {
+        let description = select(client);
+        assert!(description["statistics"]["estimated"].is_object(), "{description}");
+    }
+    let statuses: Vec<Value> = clients.iter_mut().map(exact).collect();
+    assert_eq!(statuses[0]["statistics"], statuses[1]["statistics"], "the same exact numbers");
+    drop(clients);
+    first.stop().unwrap();
+    second.stop().unwrap();
+    let names: Vec<String> = std::fs::read_dir(cache.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names.len(), 1, "one entry and no temporary: {names:?}");
+    assert!(names[0].ends_with(".cvol-derived"), "{names:?}");
+
+    let third = host(dir.path(), cache.path());
+    let mut client = Client::connect(&third.url).unwrap();
+    let description = select(&mut client);
+    assert!(description["statistics"]["estimated"].is_null(), "from the cache: {description}");
+    assert_eq!(
+        description["statistics"]["finite_count"],
+        statuses[0]["statistics"]["finite_count"]
+    );
+    let levels = description["levels"].as_array().unwrap();
+    assert!(levels.iter().all(|l| l["approximate"] == false), "{levels:?}");
+    client.send(&json!({"type": "Volume", "level": description["coarsest"]})).unwrap();
+    let done = client.expect("VolumeDone").unwrap().json;
+    assert_eq!(done["approximate"], false);
+    drop(client);
+    third.stop().unwrap();
+}
