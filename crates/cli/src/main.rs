@@ -349,7 +349,7 @@ fn serve(
         // 0.0.0.0 is no address to type into a browser: the machine's name is.
         let page_host =
             if host.is_unspecified() { machine_name().unwrap_or(address) } else { address };
-        println!("the browser client: http://{page_host}:{bound}/{query}");
+        println!("the viewer: http://{page_host}:{bound}/{query}");
         if !host.is_loopback() {
             println!("listening beyond loopback: only clients with the token above get in");
         }

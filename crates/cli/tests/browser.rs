@@ -92,7 +92,7 @@ fn the_first_page_streams_the_demo_cube_bit_for_bit() {
     let host = serve(dir.path());
     let http = host.url.replace("ws://", "http://");
     let mut browser = Browser::launch().unwrap();
-    browser.navigate(&format!("{http}/?file=demo-galaxy.hdf5&verify")).unwrap();
+    browser.navigate(&format!("{http}/stream.html?file=demo-galaxy.hdf5&verify")).unwrap();
     let report = finished_report(&mut browser);
     browser.screenshot(&artifact("first-page.png")).unwrap();
     assert_eq!(report["errors"], json!([]), "{report}");
@@ -151,14 +151,14 @@ fn the_page_works_when_a_token_is_required() {
     let mut browser = Browser::launch().unwrap();
     // The token in the page's URL: its scripts, decoder and workers then come with the cookie
     // the host sets, its WebSocket with the token in its URL.
-    browser.navigate(&format!("{http}/?token={token}&file=demo-galaxy.hdf5")).unwrap();
+    browser.navigate(&format!("{http}/stream.html?token={token}&file=demo-galaxy.hdf5")).unwrap();
     let report = finished_report(&mut browser);
     assert_eq!(report["errors"], json!([]), "{report}");
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     assert!(report["streams"].as_array().unwrap().iter().all(|s| s["done"] == true), "{report}");
     // Without the token the same page is refused.
     let mut stranger = Browser::launch().unwrap();
-    stranger.navigate(&format!("{http}/?file=demo-galaxy.hdf5")).unwrap();
+    stranger.navigate(&format!("{http}/stream.html?file=demo-galaxy.hdf5")).unwrap();
     let body = stranger.evaluate("document.body.innerText").unwrap();
     assert!(body.as_str().unwrap().contains("requires a token"), "{body}");
     drop((browser, stranger));
@@ -282,8 +282,12 @@ fn get(url: &str, path: &str) -> (String, String, usize) {
 fn cvol_serve_answers_page_requests_with_their_types() {
     let dir = tempfile::tempdir().unwrap();
     let host = serve(dir.path());
-    let (status, mime, _) = get(&host.url, "/");
+    let (status, mime, length) = get(&host.url, "/");
     assert_eq!((status.as_str(), mime.as_str()), ("HTTP/1.1 200 OK", "text/html; charset=utf-8"));
+    // The front page is the viewer; the streaming page has its own name.
+    assert_eq!(length, web::asset("/viewer.html").unwrap().bytes.len());
+    let (_, _, length) = get(&host.url, "/stream.html");
+    assert_eq!(length, web::asset("/stream.html").unwrap().bytes.len());
     let (status, mime, _) = get(&host.url, "/cvol/cvol-decode.wasm");
     assert_eq!((status.as_str(), mime.as_str()), ("HTTP/1.1 200 OK", "application/wasm"));
     let (_, mime, _) = get(&host.url, "/cvol/client.js?v=1");

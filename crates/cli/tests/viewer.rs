@@ -94,27 +94,11 @@ const COMPARE: &str = r#"(async (mode, finest, stretch, crop) => {
 
 #[test]
 fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
-    let dir = tempfile::tempdir().unwrap();
-    assert!(Command::new(env!("CARGO_BIN_EXE_cvol"))
-        .args(["demo", "--out"])
-        .arg(dir.path())
-        .stdout(std::process::Stdio::null())
-        .status()
-        .unwrap()
-        .success());
-    let command = [env!("CARGO_BIN_EXE_cvol"), "serve", "--threads", "2"].map(String::from);
-    let host = HostProcess::start(&command, dir.path()).unwrap();
+    let dir = demo_folder();
+    let host = HostProcess::start(&serve_command(), dir.path()).unwrap();
     let http = host.url.replace("ws://", "http://");
     let mut browser = Browser::launch().unwrap();
-    browser.navigate(&format!("{http}/viewer.html?file=demo-galaxy.hdf5")).unwrap();
-    browser
-        .wait_for(
-            "window.cvolViewer && (window.cvolViewer.ready || window.cvolViewer.errors.length > 0)",
-            Duration::from_secs(120),
-        )
-        .unwrap();
-    let errors = browser.evaluate("window.cvolViewer.errors").unwrap();
-    assert_eq!(errors, serde_json::json!([]), "{errors}");
+    open_viewer(&mut browser, &format!("{http}/viewer.html?file=demo-galaxy.hdf5"));
     // The first still after load (the view settles 200 ms after the last level arrives).
     browser.wait_for("window.cvolViewer.stillsShown >= 1", Duration::from_secs(60)).unwrap();
     browser.screenshot(&artifact("viewer.png")).unwrap();

@@ -345,15 +345,20 @@ impl Cube {
         Ok(out)
     }
 
-    /// Reads (or computes) one brick without the cache.
-    pub fn read_brick(&self, level: Level, id: BrickId) -> Result<Brick> {
+    /// The box brick `id` of `level` covers, in the level's voxels.
+    fn brick_region(&self, level: Level, id: BrickId) -> Result<Region> {
         let grid = self.grid(level)?;
-        let region = grid.region_of(id).ok_or_else(|| CubeError::UnknownBrick {
+        grid.region_of(id).ok_or_else(|| CubeError::UnknownBrick {
             path: self.path.clone(),
             level,
             id: id.0,
             count: grid.brick_count(),
-        })?;
+        })
+    }
+
+    /// Reads (or computes) one brick without the cache.
+    pub fn read_brick(&self, level: Level, id: BrickId) -> Result<Brick> {
+        let region = self.brick_region(level, id)?;
         let values = self.read_region(level, &region)?;
         Ok(Brick { level, id, region, values })
     }
@@ -374,13 +379,7 @@ impl Cube {
     ) -> Result<SharedBrick> {
         let key = BrickKey { cube: self.approximate_id, level, brick: id };
         cache.get_or_load(key, || {
-            let grid = self.grid(level)?;
-            let region = grid.region_of(id).ok_or_else(|| CubeError::UnknownBrick {
-                path: self.path.clone(),
-                level,
-                id: id.0,
-                count: grid.brick_count(),
-            })?;
+            let region = self.brick_region(level, id)?;
             let values = self.approximate_region(level, &region)?;
             Ok(Arc::new(Brick { level, id, region, values }))
         })

@@ -122,7 +122,7 @@ async function select(file) {
   const query = new URLSearchParams(params);
   query.set("file", file);
   query.delete("verify");
-  link.href = `viewer.html?${query}`;
+  link.href = `/?${query}`;
   current.abort();
   current = new AbortController();
   const signal = current.signal;

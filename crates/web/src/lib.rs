@@ -1,8 +1,8 @@
 //! The browser side of carta-volume, embedded for `cvol serve`: the client library (ES modules
 //! under `assets/cvol/`, JavaScript with JSDoc types that `tsc --checkJs` checks), the brick
 //! decoder compiled to WebAssembly from libzfp's own source (`build.rs`, `wasm/decode.c`), and
-//! the first page (`assets/index.html`, `app.js`) that shows a cube arriving, and the hybrid
-//! viewer (`viewer.html`, `viewer.js`, `cvol/proxy.js`).
+//! the hybrid viewer served at `/` (`viewer.html`, `viewer.js`, `cvol/proxy.js`), and the
+//! streaming page (`stream.html`, `app.js`) that shows a cube arriving brick by brick.
 //!
 //! This crate only holds files and their types: it knows nothing of sockets, HTTP or the
 //! handlers. `cvol serve` answers GET requests from [`asset`]; the plugin inside CARTA does not
@@ -35,7 +35,7 @@ macro_rules! assets {
 
 /// Every file under `assets/`, by the path it is served at (without the leading `/`).
 const FILES: &[(&str, &[u8])] = assets![
-    "index.html",
+    "stream.html",
     "app.js",
     "app.css",
     "bench.html",
@@ -63,10 +63,10 @@ fn mime_of(path: &str) -> &'static str {
     }
 }
 
-/// The file served at `path` (the URL's path, query stripped), or `None`. `/` is the page.
+/// The file served at `path` (the URL's path, query stripped), or `None`. `/` is the viewer.
 pub fn asset(path: &str) -> Option<Asset> {
     let path = path.strip_prefix('/').unwrap_or(path);
-    let path = if path.is_empty() { "index.html" } else { path };
+    let path = if path.is_empty() { "viewer.html" } else { path };
     if path == "cvol/cvol-decode.wasm" {
         return Some(Asset { bytes: DECODER_WASM, mime: mime_of(path) });
     }

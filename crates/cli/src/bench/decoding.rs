@@ -169,7 +169,7 @@ fn page_load(url: &str, file: &str, repeat: usize) -> Result<Vec<f64>> {
     (0..repeat)
         .map(|_| {
             let mut browser = Browser::launch()?;
-            browser.navigate(&format!("{http}/?file={file}"))?;
+            browser.navigate(&format!("{http}/stream.html?file={file}"))?;
             let value = browser.wait_for(
                 "window.cvolReport && window.cvolReport.coarsestOnScreenMs",
                 Duration::from_secs(60),
