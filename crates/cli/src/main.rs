@@ -7,7 +7,7 @@ mod info;
 mod render_command;
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
@@ -37,6 +37,11 @@ enum Command {
         /// Replace the output if it exists.
         #[arg(long)]
         force: bool,
+        /// Where `cvol serve` keeps what it computes from FITS files (as its --cache-dir): the
+        /// input's statistics and coarsest level are left there too, so that serving the FITS
+        /// file itself opens at once. `none` leaves nothing.
+        #[arg(long)]
+        cache_dir: Option<PathBuf>,
     },
     /// Print a cube's shape, axes, statistics and levels.
     Info {
@@ -142,8 +147,21 @@ fn main() -> std::process::ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Convert { input, output, budget_mib, force } => {
-            convert(input, output, budget_mib, force)
+        Command::Convert { input, output, budget_mib, force, cache_dir } => {
+            let cache = match cache_dir {
+                Some(dir) if dir.as_os_str() == "none" => None,
+                Some(dir) => Some(dir),
+                None => default_cache_dir(),
+            };
+            let before = cube::DerivedCache::snapshot(&input);
+            convert(input.clone(), output.clone(), budget_mib, force)?;
+            if let (Some(dir), Some(before)) = (cache, before) {
+                // Not fatal: the conversion is done; only a later open of the FITS file waits.
+                if let Err(error) = keep_for_serving(&input, &before, &output, &dir) {
+                    eprintln!("note: nothing kept in {}: {error:#}", dir.display());
+                }
+            }
+            Ok(())
         }
         Command::Info { file, json } => info::print(&file, json),
         Command::Demo { out } => demo(&out),
@@ -198,6 +216,24 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Bench { what } => bench::run(what),
     }
+}
+
+/// Leaves the statistics and coarsest level a conversion wrote into `output` in the cache
+/// folder `dir`, filed for `input` as it was before (`before`): what `cvol serve`'s exact pass
+/// would compute from the FITS file, which then opens at once.
+fn keep_for_serving(
+    input: &Path,
+    before: &cube::Identity,
+    output: &Path,
+    dir: &Path,
+) -> Result<()> {
+    let converted = cube::Cube::open(output)?;
+    let statistics = converted.statistics()?.clone();
+    let level = converted.ladder().coarsest();
+    let values = converted.read_region(level, &level.shape(converted.shape()).full_region())?;
+    let cache = cube::DerivedCache::new(dir, protocol::Config::new("").derived_cache_bytes);
+    cache.store(input, before, &cube::Derived { statistics, level, values })?;
+    Ok(())
 }
 
 /// `$XDG_CACHE_HOME/carta-volume`, else `~/.cache/carta-volume` (the XDG default).

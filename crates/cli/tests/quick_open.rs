@@ -84,3 +84,47 @@ fn two_hosts_share_a_cache_folder_and_a_third_opens_from_it() {
     drop(client);
     third.stop().unwrap();
 }
+
+#[test]
+fn a_converted_fits_file_is_served_from_what_the_conversion_left_in_the_cache() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let cache = tempfile::tempdir().unwrap();
+    let fits = dir.path().join("big.fits");
+    cube::synthetic::CubeSpec::radio(cube::Shape3::new(150, 130, 90), 5)
+        .write_fits(&fits, cube::fits_writer::FitsSpec::float32(vec![]))
+        .unwrap();
+    let converted = std::process::Command::new(env!("CARGO_BIN_EXE_cvol"))
+        .arg("convert")
+        .arg(&fits)
+        .arg(out.path().join("big.hdf5"))
+        .arg("--cache-dir")
+        .arg(cache.path())
+        .output()
+        .unwrap();
+    assert!(converted.status.success(), "{}", String::from_utf8_lossy(&converted.stderr));
+    let host = host(dir.path(), cache.path());
+    let mut client = Client::connect(&host.url).unwrap();
+    let description = select(&mut client);
+    assert!(description["statistics"]["estimated"].is_null(), "{description}");
+    let exact = cube::Cube::open(&fits).unwrap();
+    let truth = exact.statistics().unwrap();
+    assert_eq!(description["statistics"]["finite_count"], truth.finite_count);
+    assert_eq!(description["statistics"]["nan_count"], truth.nan_count);
+    client
+        .send(&json!({"type": "Volume", "level": description["coarsest"], "binary": true,
+                        "codec": {"mode": "reversible"}}))
+        .unwrap();
+    let brick = client.expect("Volume").unwrap();
+    let values = codec::Decoder::new().decode(&brick.payload).unwrap().values;
+    let level = exact.ladder().coarsest();
+    let expected = exact.read_region(level, &level.shape(exact.shape()).full_region()).unwrap();
+    for (got, want) in values.iter().zip(expected.iter()) {
+        assert!(
+            (got.is_nan() && want.is_nan()) || (got - want).abs() <= 2e-7 * want.abs().max(1.0),
+            "{got} vs {want}: the converter's level is the same NaN-ignoring mean"
+        );
+    }
+    drop(client);
+    host.stop().unwrap();
+}
