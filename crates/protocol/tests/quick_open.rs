@@ -188,3 +188,48 @@ fn a_cache_folder_inside_the_served_folder_is_refused() {
     let error = Service::new(config).err().expect("refused");
     assert!(error.to_string().contains("derived_cache_dir"), "{error}");
 }
+
+/// Every real FITS cube in `../shared/data` (4-D with a Stokes axis, NaN-heavy, per-plane
+/// beams), opened as big ones: estimates, then exactly the statistics a full read gives.
+#[test]
+fn the_real_fits_cubes_open_quickly_and_turn_exact() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
+    if !data.is_dir() {
+        assert!(std::env::var_os("CVOL_REQUIRE_DATA").is_none(), "no {}", data.display());
+        eprintln!("no shared/data beside this checkout; real cubes not opened quickly");
+        return;
+    }
+    let cache = tempfile::tempdir().unwrap();
+    let mut config = Config::new(&data);
+    config.list_on_connect = false;
+    config.estimate_above_bytes = 0;
+    config.estimate_sample_bytes = 64 << 10; // a few planes of each
+    config.derived_cache_dir = Some(cache.path().to_path_buf());
+    let service = Service::new(config).unwrap();
+    let mut opened = 0;
+    for entry in std::fs::read_dir(&data).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("fits") {
+            continue;
+        }
+        let name = path.file_name().unwrap().to_str().unwrap().to_string();
+        let mut harness = Harness::reusing(&service, &path);
+        let reply = harness.reply(json!({"type": "FileSelect", "file": name}));
+        let description = &reply[0].0;
+        assert_eq!(description["type"], "BigFileDimensions", "{name}: {description}");
+        assert!(description["statistics"]["estimated"].is_object(), "{name}");
+        let status = wait_for_exact(&mut harness);
+        let truth = Cube::open(&path).unwrap();
+        let truth = truth.statistics().unwrap();
+        let exact = &status["statistics"];
+        assert_eq!(exact["finite_count"], truth.finite_count, "{name}");
+        assert_eq!(exact["nan_count"], truth.nan_count, "{name}");
+        assert_eq!(
+            exact["histogram"]["counts"],
+            json!(truth.histogram.as_ref().unwrap().counts),
+            "{name}"
+        );
+        opened += 1;
+    }
+    assert!(opened >= 6, "the six real FITS cubes: {opened}");
+}
