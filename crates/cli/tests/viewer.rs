@@ -484,6 +484,18 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     browser.screenshot(&artifact("controls.png")).unwrap();
 
+    // Frames too slow even at the largest cost factor: moving frames draw the coarsest level.
+    browser
+        .evaluate("window.cvolViewer.motionFallback = true; window.cvolViewer.changed(); 0")
+        .unwrap();
+    browser
+        .wait_for(
+            "document.getElementById('status').textContent.includes('while moving')",
+            Duration::from_secs(30),
+        )
+        .unwrap();
+    assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
+
     // A device whose 3-D textures are smaller than the finer levels: a coarser level, said so.
     open_viewer(&mut browser, &format!("{http}/viewer.html?file=demo-galaxy.hdf5&maxTexture=100"));
     let messages = browser.evaluate("window.cvolViewer.messages").unwrap();

@@ -63,6 +63,10 @@ const state = {
   bytesReceived: 0,
   /** What the proxy's frames cost below a full frame while moving (see `drawProxy`). */
   cost: 16,
+  /** Whether moving frames draw the coarsest level instead (the one shown is too slow even at
+   * the largest cost factor), and their own cost factor. */
+  motionFallback: false,
+  motionCost: 4,
   /** @type {any} */ renderer: null,
   /** @type {any} */ view: null,
   /** @type {((cost?: number) => void) | null} */ redraw: null,
@@ -214,13 +218,16 @@ function drawProxy(cost) {
   const view = currentView();
   if (!view || !cube || !renderer.level) return;
   state.view = view;
-  const c = Math.max(1, cost ?? state.cost);
+  // Level of detail as a last resort: the coarsest level while moving, when the level shown
+  // takes more than twice the target even on the coarsest pixel grid and sparsest step.
+  const motion = cost === undefined && state.motionFallback && renderer.motion !== null;
+  const c = Math.max(1, cost ?? (motion ? state.motionCost : state.cost));
   const k = Math.min(4, Math.sqrt(c));
   const stepScale = Math.min(4, c / (k * k));
   canvas.width = Math.max(1, Math.round(view.width / k));
   canvas.height = Math.max(1, Math.round(view.height / k));
   const started = performance.now();
-  renderer.render({ ...view, step: 0.5 * stepScale }, cube.dimensions);
+  renderer.render({ ...view, step: 0.5 * stepScale }, cube.dimensions, { motion });
   const gl = renderer.gl;
   gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
   const now = performance.now();
@@ -228,15 +235,21 @@ function drawProxy(cost) {
   state.timings.frames.push(lastFrameMs);
   if (cost === undefined) {
     // Half-way (in log) to the factor that would have hit the target.
-    state.cost = Math.max(1, Math.min(MAX_COST, c * Math.sqrt(lastFrameMs / FRAME_TARGET_MS)));
+    const next = Math.max(1, Math.min(MAX_COST, c * Math.sqrt(lastFrameMs / FRAME_TARGET_MS)));
+    if (motion) state.motionCost = next;
+    else {
+      state.cost = next;
+      if (c >= MAX_COST && lastFrameMs > 2 * FRAME_TARGET_MS) state.motionFallback = true;
+    }
   }
   if (state.timings.firstProxy === null && selectedAt > 0) {
     state.timings.firstProxy = now - selectedAt;
     state.timings.firstProxyFromLoad = now; // performance.now() counts from the navigation
   }
-  const level = renderer.level;
+  const level = motion && renderer.motion ? renderer.motion.level : renderer.level;
   const part = level.origin ? ` of the crop (${level.dimensions.join("×")})` : "";
-  status.textContent = `proxy: level ${state.level}${part}, ${canvas.width}×${canvas.height} px` +
+  const name = motion ? `${level.xy}×${level.xy}×${level.z} while moving` : state.level;
+  status.textContent = `proxy: level ${name}${part}, ${canvas.width}×${canvas.height} px` +
     `${stepScale > 1.01 ? `, ${stepScale.toFixed(1)}× the still's step` : ""}, ${lastFrameMs.toFixed(0)} ms per frame, ` +
     `${(state.bytesReceived / 1024).toFixed(0)} KiB received`;
 }
@@ -392,7 +405,11 @@ async function open(file, options = {}) {
   cube = selected;
   state.cubeDimensions = cube.dimensions;
   state.noiseSigma = cube.statistics.noise_sigma ?? 1;
+  // Nothing of the cube shown before is drawn with this one's view.
   wholeLevel = null;
+  renderer.level = null;
+  renderer.setMotionLevel(null);
+  state.motionFallback = false;
   Object.assign(measured, { bytes: 0, seconds: 0, voxels: 0 });
   for (const button of element("entries").querySelectorAll("button")) button.classList.toggle("selected", button.dataset.file === file);
   if (!options.keepView) resetView();
@@ -522,6 +539,10 @@ async function stream(level, crop, accuracySigma, signal) {
   state.streams.push({ level: `${level.xy}×${level.xy}×${level.z}`, crop, accuracySigma: codec ? accuracySigma : null, bytes, seconds, approximate });
   renderer.setLevel(proxy);
   if (whole) wholeLevel = proxy;
+  // The first level of a cube, its coarsest, is what moving frames fall back to; a new level
+  // shown is tried at full detail again.
+  if (whole && renderer.motion === null) renderer.setMotionLevel(proxy);
+  else state.motionFallback = false;
   state.level = `${level.xy}×${level.xy}×${level.z}${approximate ? " (approximate)" : ""}`;
   // A finer proxy changes nothing the still shows: no new request, and no frame drawn beneath a
   // still that is coming or shown (the next input draws it).

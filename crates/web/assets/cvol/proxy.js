@@ -228,6 +228,9 @@ export class ProxyRenderer {
     this.texture = gl.createTexture();
     /** @type {ProxyLevel | null} */
     this.level = null;
+    /** A coarser level to draw while the user moves, when the level above is too slow. */
+    /** @type {{level: ProxyLevel, texture: WebGLTexture | null} | null} */
+    this.motion = null;
   }
 
   /** Whether a level fits this device's 3-D texture limit. */
@@ -237,15 +240,34 @@ export class ProxyRenderer {
 
   /** Uploads a level (replacing the one shown). */
   setLevel(/** @type {ProxyLevel} */ level) {
+    this.upload(this.texture, level);
+    this.level = level;
+  }
+
+  /** Uploads the level `render(…, {motion: true})` draws (null: none). */
+  setMotionLevel(/** @type {ProxyLevel | null} */ level) {
+    if (!level) {
+      this.motion = null;
+      return;
+    }
+    const texture = this.motion?.texture ?? this.gl.createTexture();
+    this.upload(texture, level);
+    this.motion = { level, texture };
+  }
+
+  /**
+   * @param {WebGLTexture | null} texture
+   * @param {ProxyLevel} level
+   */
+  upload(texture, level) {
     if (!this.fits(level.dimensions)) throw new Error(`a ${level.dimensions.join("×")} level exceeds this device's 3-D texture limit (${this.maxTextureSize})`);
     const gl = this.gl;
-    gl.bindTexture(gl.TEXTURE_3D, this.texture);
+    gl.bindTexture(gl.TEXTURE_3D, texture);
     gl.texParameteri(gl.TEXTURE_3D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
     gl.texParameteri(gl.TEXTURE_3D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
     gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
     const [x, y, z] = level.dimensions;
     gl.texImage3D(gl.TEXTURE_3D, 0, gl.R32F, x, y, z, 0, gl.RED, gl.FLOAT, level.values);
-    this.level = level;
   }
 
   /**
@@ -253,9 +275,11 @@ export class ProxyRenderer {
    * spacing, background, step, jitter_seed) of the level uploaded, at the canvas's size.
    * @param {Record<string, any>} view
    * @param {[number, number, number]} cube full-resolution dimensions (for the default crop)
+   * @param {{motion?: boolean}} [options] draw the motion level (`setMotionLevel`) if there is one
    */
-  render(view, cube) {
-    const level = this.level;
+  render(view, cube, options = {}) {
+    const chosen = options.motion && this.motion ? this.motion : { level: this.level, texture: this.texture };
+    const level = chosen.level;
     if (!level) return;
     const gl = this.gl;
     const { width, height } = this.canvas;
@@ -275,7 +299,7 @@ export class ProxyRenderer {
     const opacities = transfer.opacity.slice(0, MAX_POINTS);
     gl.uniform1i(u("volume"), 0);
     gl.activeTexture(gl.TEXTURE0);
-    gl.bindTexture(gl.TEXTURE_3D, this.texture);
+    gl.bindTexture(gl.TEXTURE_3D, chosen.texture);
     gl.uniform3i(u("extent"), ...(level.levelDimensions ?? level.dimensions));
     gl.uniform3i(u("origin"), ...(level.origin ?? [0, 0, 0]));
     gl.uniform3i(u("texels"), ...level.dimensions);
