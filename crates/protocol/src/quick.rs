@@ -113,6 +113,7 @@ impl QuickOpen {
 
     fn start(&self, cube: Arc<Cube>, path: PathBuf, pass: Arc<ExactPass>) {
         let derived = self.derived.clone();
+        let unstarted = Arc::clone(&pass);
         // Its own thread, not a worker: a pass takes as long as reading the file, and the
         // workers serve every session's requests meanwhile.
         let spawned = std::thread::Builder::new().name("cvol-exact-pass".into()).spawn(move || {
@@ -140,6 +141,7 @@ impl QuickOpen {
         });
         if let Err(error) = spawned {
             tracing::warn!(%error, "could not start the exact pass");
+            *lock(&unstarted.failed) = Some(format!("could not start the exact pass: {error}"));
         }
     }
 }

@@ -347,7 +347,7 @@ function showError(error) {
 
 /** A message on screen (server errors, limits met), kept for the tests. */
 function say(/** @type {string} */ text) {
-  state.messages.push(text);
+  if (state.messages[state.messages.length - 1] !== text) state.messages.push(text);
   message.textContent = text;
 }
 
@@ -585,18 +585,14 @@ async function refineForCrop() {
   };
   const finer = cube.levels.filter((l) => l.xy * l.xy * l.z < current.xy * current.xy * current.z);
   if (finer.length === 0) return;
-  const messagesBefore = state.messages.length;
   const choice = withinBudget(finer, region);
   if (!choice) return;
-  if (state.messages.length > messagesBefore) message.textContent = state.messages[state.messages.length - 1];
   const level = choice.level;
   const factors = [level.xy, level.xy, level.z];
   const margin = /** @type {[number, number, number, number, number, number]} */ ([0, 1, 2].flatMap((i) => [
     Math.max(0, crop[2 * i] - factors[i]), Math.min(dims[i], crop[2 * i + 1] + factors[i]),
   ]));
-  const version = viewVersion;
   await stream(level, margin, choice.accuracySigma, opening.signal);
-  if (version !== viewVersion) return;
 }
 
 /** The units beside the controls: σ in the cube's unit, a channel's width, a pixel's size. */
