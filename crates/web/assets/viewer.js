@@ -643,6 +643,9 @@ function histogramAxis() {
 const histogramX = (/** @type {number} */ s) => (histogramAxis().toX(s) / histogramCanvas.width) * histogramCanvas.clientWidth;
 Object.assign(state, { histogramX });
 
+/** The strip under the histogram that holds its axis, in canvas pixels. */
+const AXIS = 12;
+
 function drawHistogram() {
   const context = histogramCanvas.getContext("2d");
   if (!context || !cube) return;
@@ -659,24 +662,34 @@ function drawHistogram() {
     histogram.counts.forEach((count, i) => {
       const x0 = toX((histogram.min + i * bin) / sigma);
       const x1 = toX((histogram.min + (i + 1) * bin) / sigma);
-      const h = (Math.log10(1 + count) / most) * (height - 14);
-      context.fillRect(x0, height - h, Math.max(1, x1 - x0), h);
+      const h = (Math.log10(1 + count) / most) * (height - 26);
+      context.fillRect(x0, height - AXIS - h, Math.max(1, x1 - x0), h);
     });
+  }
+  // The axis: ticks at round numbers of σ (the axis is compressed beyond a few σ).
+  context.fillStyle = "#c3cad8";
+  context.font = "10px system-ui, sans-serif";
+  for (const s of [-5, 0, 1, 2, 3, 5, 10, 20, 50, 100, 200, 500, 1000]) {
+    const x = toX(s);
+    if (x < 0 || x > width - 16) continue;
+    context.fillRect(x, height - AXIS, 1, 3);
+    context.fillText(`${s}σ`, x + 2, height - 2);
   }
   const { threshold, top } = ramp();
   const knee = threshold + 0.25 * (top - threshold);
   context.strokeStyle = "#ffb347";
   context.lineWidth = 2;
   context.beginPath();
-  context.moveTo(toX(threshold), height - 2);
-  context.lineTo(toX(knee), height - 2 - 0.5 * (height - 16));
-  context.lineTo(toX(top), height - 2 - 0.9 * (height - 16));
+  const base = height - AXIS;
+  context.moveTo(toX(threshold), base);
+  context.lineTo(toX(knee), base - 0.5 * (base - 14));
+  context.lineTo(toX(top), base - 0.9 * (base - 14));
   context.stroke();
   context.fillStyle = "#fff";
   context.font = "11px system-ui, sans-serif";
   for (const [s, label] of [[threshold, `${threshold}σ`], [top, `${top}σ`]]) {
     const x = toX(/** @type {number} */ (s));
-    context.fillRect(x - 1, 0, 2, height);
+    context.fillRect(x - 1, 0, 2, height - AXIS);
     context.fillText(String(label), Math.min(width - 40, x + 3), 11);
   }
 }
