@@ -4,8 +4,7 @@
 //! The package's own build (a `make` inside the registry cache, GCC LTO objects, libuv) is not
 //! used. Its location comes from `cargo metadata`, so any registry or vendored source works.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::PathBuf;
 
 const PACKAGE: &str = "libuwebsockets-sys";
 
@@ -13,30 +12,7 @@ fn source_dir() -> PathBuf {
     if let Some(dir) = std::env::var_os("UWEBSOCKETS_SOURCE_DIR") {
         return PathBuf::from(dir);
     }
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let manifest = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap()).join("Cargo.toml");
-    // Offline and for this target only: the package is already fetched (it is a dependency),
-    // and packages for other platforms need not be.
-    let target = std::env::var("TARGET").expect("cargo sets TARGET");
-    let output = Command::new(cargo)
-        .args(["metadata", "--format-version", "1", "--offline", "--filter-platform", &target])
-        .arg("--manifest-path")
-        .arg(&manifest)
-        .output()
-        .expect("running cargo metadata");
-    assert!(
-        output.status.success(),
-        "cargo metadata failed: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let metadata: serde_json::Value =
-        serde_json::from_slice(&output.stdout).expect("cargo metadata prints JSON");
-    let package = metadata["packages"]
-        .as_array()
-        .and_then(|packages| packages.iter().find(|p| p["name"] == PACKAGE))
-        .unwrap_or_else(|| panic!("{PACKAGE} is not in cargo metadata's package list"));
-    let manifest_path = package["manifest_path"].as_str().expect("manifest_path");
-    Path::new(manifest_path).parent().expect("a folder").join("uWebSockets")
+    build_support::package_dir(PACKAGE).join("uWebSockets")
 }
 
 fn main() {

@@ -5,7 +5,7 @@
 //! build compiles it (64-bit stream words, rounding never, no OpenMP), so the decoder's output
 //! equals the Rust decoder's bit for bit (the tests check it).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 
 const PACKAGE: &str = "zfp-sys";
@@ -16,32 +16,8 @@ fn zfp_source() -> PathBuf {
     if let Some(dir) = std::env::var_os("CVOL_ZFP_SOURCE_DIR") {
         return PathBuf::from(dir);
     }
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let manifest = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap()).join("Cargo.toml");
-    let target = std::env::var("TARGET").expect("cargo sets TARGET");
-    let output = Command::new(cargo)
-        .args(["metadata", "--format-version", "1", "--offline", "--filter-platform", &target])
-        .arg("--manifest-path")
-        .arg(&manifest)
-        .output()
-        .expect("running cargo metadata");
-    assert!(
-        output.status.success(),
-        "cargo metadata failed: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let metadata: serde_json::Value =
-        serde_json::from_slice(&output.stdout).expect("cargo metadata prints JSON");
-    let packages: Vec<&serde_json::Value> = metadata["packages"]
-        .as_array()
-        .expect("a package list")
-        .iter()
-        .filter(|p| p["name"] == PACKAGE)
-        .collect();
     // One copy, the codec's: two versions would leave it open which one the server encodes with.
-    assert_eq!(packages.len(), 1, "expected exactly one {PACKAGE} in the workspace");
-    let manifest_path = packages[0]["manifest_path"].as_str().expect("manifest_path");
-    Path::new(manifest_path).parent().expect("a folder").join("zfp")
+    build_support::package_dir(PACKAGE).join("zfp")
 }
 
 fn compiler() -> String {
