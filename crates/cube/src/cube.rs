@@ -324,10 +324,8 @@ impl Cube {
     fn compute_region(&self, level: Level, region: &Region) -> Result<Array3<f32>> {
         let full = level.full_region_of(region, self.shape);
         let plane_bytes = full.shape().x * full.shape().y * std::mem::size_of::<f32>();
-        // Slabs hold whole cells along z, so each slab completes its own output planes.
         let factor_z = level.z as usize;
-        let planes_per_slab =
-            ((STREAMING_SLAB_BYTES / plane_bytes.max(1)) / factor_z).max(1) * factor_z;
+        let planes_per_slab = planes_per_slab(plane_bytes, factor_z);
         let mut out = Array3::<f32>::zeros(region.shape().array_dim());
         let mut z = full.start[2];
         while z < full.end[2] {
@@ -449,19 +447,33 @@ impl Cube {
             let values = self.read_full(&slab)?;
             totals.add_slice(values.as_slice().expect("contiguous"));
         }
-        let histogram = match totals.range() {
-            Some((min, max)) => {
-                let bins = Histogram::bin_count_for_plane(self.shape.x, self.shape.y);
-                let mut histogram = Histogram::new(min as f64, max as f64, bins);
-                for slab in self.channel_slabs() {
-                    histogram.add_all(self.read_full(&slab)?.iter().copied());
-                }
-                Some(histogram)
-            }
-            None => None,
-        };
+        let histogram = self.histogram_pass(self.channel_slabs(), totals.range(), |_| {})?;
         Ok(totals.finish(histogram))
     }
+
+    /// The cube histogram over `range` (the finite values' exact range; None: there are none),
+    /// from a second read of `slabs`, which cover the cube; `after_slab` is told how many are done.
+    pub(crate) fn histogram_pass(
+        &self,
+        slabs: impl IntoIterator<Item = Region>,
+        range: Option<(f32, f32)>,
+        mut after_slab: impl FnMut(usize),
+    ) -> Result<Option<Histogram>> {
+        let Some((min, max)) = range else { return Ok(None) };
+        let bins = Histogram::bin_count_for_plane(self.shape.x, self.shape.y);
+        let mut histogram = Histogram::new(min as f64, max as f64, bins);
+        for (done, slab) in slabs.into_iter().enumerate() {
+            histogram.add_all(self.read_full(&slab)?.iter().copied());
+            after_slab(done + 1);
+        }
+        Ok(Some(histogram))
+    }
+}
+
+/// Planes per step of a streaming read that averages whole cells of `factor_z` planes (so each
+/// step completes its own output planes), within [`STREAMING_SLAB_BYTES`]; one cell at least.
+pub(crate) fn planes_per_slab(plane_bytes: usize, factor_z: usize) -> usize {
+    ((STREAMING_SLAB_BYTES / plane_bytes.max(1)) / factor_z).max(1) * factor_z
 }
 
 impl std::fmt::Debug for Cube {

@@ -7,7 +7,7 @@
 use ndarray::{s, Array3};
 use serde::Serialize;
 
-use crate::cube::{Cube, STREAMING_SLAB_BYTES};
+use crate::cube::{planes_per_slab, Cube};
 use crate::error::Result;
 use crate::geometry::Region;
 use crate::level::{Level, SumCount};
@@ -187,8 +187,7 @@ impl Cube {
         let shape = self.shape();
         let plane_bytes = shape.x * shape.y * std::mem::size_of::<f32>();
         let factor_z = level.z as usize;
-        let planes_per_slab =
-            ((STREAMING_SLAB_BYTES / plane_bytes.max(1)) / factor_z).max(1) * factor_z;
+        let planes_per_slab = planes_per_slab(plane_bytes, factor_z);
         let level_shape = level.shape(shape);
         let mut out = Array3::<f32>::zeros(level_shape.full_region().shape().array_dim());
         let mut totals = StatsAccumulator::default();
@@ -208,18 +207,9 @@ impl Cube {
             out.slice_mut(s![out_z..out_z + means.dim().0, .., ..]).assign(&means);
             progress((done + 1) as f64 / steps);
         }
-        let histogram = match totals.range() {
-            Some((min, max)) => {
-                let bins = Histogram::bin_count_for_plane(shape.x, shape.y);
-                let mut histogram = Histogram::new(min as f64, max as f64, bins);
-                for (done, slab) in slabs.iter().enumerate() {
-                    histogram.add_all(self.read_region(Level::FULL, slab)?.iter().copied());
-                    progress(0.5 + (done + 1) as f64 / steps);
-                }
-                Some(histogram)
-            }
-            None => None,
-        };
+        let histogram = self.histogram_pass(slabs.iter().copied(), totals.range(), |done| {
+            progress(0.5 + done as f64 / steps)
+        })?;
         progress(1.0);
         Ok((out, totals.finish(histogram)))
     }
