@@ -89,8 +89,9 @@ fn blanks_and_infinities_follow_the_reference_rule() {
     }
 }
 
-/// The vector group test and the scalar one give the same bits, so the same frame, byte for byte
-/// (`CVOL_CPU_SIMD=off` is read when a frame starts).
+/// The vector group tests (AVX-512 where the CPU has it, AVX2) and the scalar one give the same
+/// bits, so the same frame, byte for byte (`CVOL_CPU_SIMD` is read when a frame starts), at a
+/// threshold in the noise and one above it.
 #[test]
 fn the_vector_and_scalar_group_tests_give_the_same_frame() {
     let (_, values) = volumes().remove(3);
@@ -98,14 +99,23 @@ fn the_vector_and_scalar_group_tests_give_the_same_frame() {
     // A renderer of its own, so that other tests' frames do not run while the variable is set.
     let cpu = CpuRenderer::new(1 << 28, 2);
     for mode in ["composite", "mip"] {
-        let scene = with_threshold(mode, 0.5, 128, 96);
-        std::env::remove_var("CVOL_CPU_SIMD");
-        let (vector, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
-        std::env::set_var("CVOL_CPU_SIMD", "off");
-        let (scalar, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
-        std::env::remove_var("CVOL_CPU_SIMD");
-        let differing = vector.rgba.iter().zip(&scalar.rgba).filter(|(a, b)| a != b).count();
-        assert_eq!(differing, 0, "{mode}: {differing} bytes differ");
+        for threshold in [0.5, 2.0] {
+            let scene = with_threshold(mode, threshold, 128, 96);
+            let mut frames = Vec::new();
+            for simd in ["", "avx2", "off"] {
+                std::env::set_var("CVOL_CPU_SIMD", simd);
+                frames.push(cpu.render(&scene, &volume, None, &Cancel::new()).unwrap().0);
+            }
+            std::env::remove_var("CVOL_CPU_SIMD");
+            for (name, frame) in ["widest", "avx2"].iter().zip(&frames) {
+                let scalar = &frames[2];
+                let differing = frame.rgba.iter().zip(&scalar.rgba).filter(|(a, b)| a != b).count();
+                assert_eq!(
+                    differing, 0,
+                    "{mode} at {threshold}: {differing} bytes of {name} differ"
+                );
+            }
+        }
     }
 }
 

@@ -130,9 +130,25 @@ fn milliseconds(duration: std::time::Duration) -> f64 {
 struct References {
     step: f64,
     frames: HashMap<(&'static str, (u32, u32)), Frame>,
+    /// `--quick`: no reference is drawn and PSNR is not measured.
+    skip: bool,
 }
 
 impl References {
+    /// PSNR of `frame` against the reference of its scene and size (NaN under `--quick`).
+    fn psnr(
+        &mut self,
+        frame: &Frame,
+        data: &Dataset,
+        kind: SceneKind,
+        size: (u32, u32),
+    ) -> Result<f64> {
+        if self.skip {
+            return Ok(f64::NAN);
+        }
+        Ok(render::psnr(frame, self.get(data, kind, size)?))
+    }
+
     fn get(&mut self, data: &Dataset, kind: SceneKind, size: (u32, u32)) -> Result<&Frame> {
         if !self.frames.contains_key(&(kind.name, size)) {
             let scene = scene_of(data, kind, size, self.step)?;
@@ -206,7 +222,7 @@ fn measure(
     if let Some(path) = save {
         std::fs::write(path, &jpeg).with_context(|| format!("writing {}", path.display()))?;
     }
-    let psnr_db = render::psnr(&frame, references.get(data, kind, size)?);
+    let psnr_db = references.psnr(&frame, data, kind, size)?;
     Ok(Row {
         dataset: data.name.clone(),
         scene: kind.name,
@@ -283,7 +299,7 @@ fn measure_vtk(
         .map(|s| s * 1e3)
         .collect();
     let frame = render::encode::decode(&std::fs::read(&image)?)?;
-    let psnr_db = render::psnr(&frame, references.get(data, kind, size)?);
+    let psnr_db = references.psnr(&frame, data, kind, size)?;
     Ok(Some(Row {
         dataset: data.name.clone(),
         scene: kind.name,
@@ -318,6 +334,11 @@ pub struct Options {
     pub vtk: bool,
     /// The ray casters measured.
     pub renderers: Vec<RendererChoice>,
+    /// Only the 5σ, noise-threshold and MIP scenes at step 1, without references, VTK or
+    /// files: a quick look while changing a ray caster, not a figure to record.
+    pub quick: bool,
+    /// Only the scenes of these names (all when empty).
+    pub scenes: Vec<String>,
 }
 
 pub fn run(options: Options) -> Result<()> {
@@ -351,6 +372,9 @@ pub fn run(options: Options) -> Result<()> {
         datasets.push(Dataset::new(name, 2 + index as u64, values));
     }
 
+    let wanted = |kind: SceneKind| {
+        options.scenes.is_empty() || options.scenes.iter().any(|s| s == kind.name)
+    };
     let mut rows = Vec::new();
     let mut vtk_missing = false;
     for data in &mut datasets {
@@ -359,7 +383,11 @@ pub fn run(options: Options) -> Result<()> {
             "\n{} ({nx}×{ny}×{nz}, median {:.3}, noise σ {:.3}, max {:.3})",
             data.name, data.median, data.sigma, data.max
         );
-        let mut references = References { step: options.reference_step, frames: HashMap::new() };
+        let mut references = References {
+            step: options.reference_step,
+            frames: HashMap::new(),
+            skip: options.quick,
+        };
         let r = options.repeat;
         let mut add = |row: Row| {
             print_row(&row);
@@ -371,8 +399,11 @@ pub fn run(options: Options) -> Result<()> {
         let big = (1024, 1024);
         for (index, renderer) in renderers.iter().enumerate() {
             let first_renderer = index == 0;
-            for step in STEPS {
-                let save = (step == DEFAULT_STEP && first_renderer).then_some(frame_path.as_path());
+            let (steps, scene_steps): (&[f64], &[f64]) =
+                if options.quick { (&[1.0], &[1.0]) } else { (&STEPS, &[DEFAULT_STEP, 1.0]) };
+            for &step in steps.iter().filter(|_| wanted(THRESHOLD)) {
+                let save = (step == DEFAULT_STEP && first_renderer && !options.quick)
+                    .then_some(frame_path.as_path());
                 let row = measure(
                     renderer,
                     data,
@@ -387,7 +418,7 @@ pub fn run(options: Options) -> Result<()> {
                 )?;
                 add(row);
             }
-            for level in LEVELS {
+            for level in LEVELS.into_iter().filter(|_| !options.quick && wanted(THRESHOLD)) {
                 let row = measure(
                     renderer,
                     data,
@@ -402,7 +433,7 @@ pub fn run(options: Options) -> Result<()> {
                 )?;
                 add(row);
             }
-            for size in SIZES {
+            for size in SIZES.into_iter().filter(|_| !options.quick && wanted(THRESHOLD)) {
                 let row = measure(
                     renderer,
                     data,
@@ -417,8 +448,8 @@ pub fn run(options: Options) -> Result<()> {
                 )?;
                 add(row);
             }
-            for kind in [NOISY, NOISIER, MIP] {
-                for step in [DEFAULT_STEP, 1.0] {
+            for kind in [NOISY, NOISIER, MIP].into_iter().filter(|&kind| wanted(kind)) {
+                for &step in scene_steps {
                     let row = measure(
                         renderer,
                         data,
@@ -435,7 +466,7 @@ pub fn run(options: Options) -> Result<()> {
                 }
             }
         }
-        if options.vtk && !vtk_missing {
+        if options.vtk && !vtk_missing && !options.quick {
             for (kind, size) in [
                 (THRESHOLD, (512, 512)),
                 (THRESHOLD, big),
@@ -443,7 +474,10 @@ pub fn run(options: Options) -> Result<()> {
                 (NOISY, big),
                 (NOISIER, big),
                 (MIP, big),
-            ] {
+            ]
+            .into_iter()
+            .filter(|&(kind, _)| wanted(kind))
+            {
                 match measure_vtk(data, &mut references, kind, size, r, work.path())? {
                     Some(row) => add(row),
                     None => {
@@ -484,6 +518,9 @@ pub fn run(options: Options) -> Result<()> {
                 vtk.render_ms / (ours.render_ms + ours.readback_ms)
             );
         }
+    }
+    if options.quick {
+        return Ok(());
     }
     let csv = options.out_dir.join("render.csv");
     write_csv(&csv, &rows)?;

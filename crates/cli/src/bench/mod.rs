@@ -64,6 +64,13 @@ pub enum BenchCommand {
         /// adapter there is), comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "cpu,gpu")]
         renderers: Vec<render::RendererChoice>,
+        /// Only the 5σ, 2σ, 3σ and MIP scenes at step 1: no reference (so no PSNR), no VTK,
+        /// no files — to look quickly while changing a ray caster, not a figure to record.
+        #[arg(long)]
+        quick: bool,
+        /// Only these scenes (names as printed, e.g. `MIP,threshold 2σ`; default all).
+        #[arg(long, value_delimiter = ',')]
+        scenes: Vec<String>,
     },
     /// A host over loopback, as a client sees it: Volume latency to the last brick decoded
     /// (host caches cold and warm), Image reply against the frame's own time, small-message
@@ -144,6 +151,8 @@ pub fn run(command: BenchCommand) -> Result<()> {
             reference_step,
             no_vtk,
             renderers,
+            quick,
+            scenes,
         } => crate::bench::frames::run(crate::bench::frames::Options {
             files,
             out_dir,
@@ -152,6 +161,8 @@ pub fn run(command: BenchCommand) -> Result<()> {
             reference_step,
             vtk: !no_vtk,
             renderers,
+            quick,
+            scenes,
         }),
         BenchCommand::Serve(options) => crate::bench::hosts::run(options),
         BenchCommand::Sharing(options) => crate::bench::sharing::run(options),

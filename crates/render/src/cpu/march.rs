@@ -13,16 +13,36 @@ use super::cells::{floor_key, CellBits, CellKeys};
 use super::Prepared;
 use crate::gpu::SKIP_BLOCK;
 
-/// True where groups of samples are tested with AVX2 (`CVOL_CPU_SIMD=off` turns it off, to
-/// measure it and to test that both give the same frame). Asked once per frame.
-pub(super) fn simd_available() -> bool {
+/// The vector instructions the march uses: the widest the CPU has, unless `CVOL_CPU_SIMD` says
+/// `off` or `avx2` (to measure them, and to test that all give the same frame). Asked once per
+/// frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) enum Simd {
+    Scalar,
+    Avx2,
+    /// The same AVX2 code compiled with AVX-512VL too: 32 vector registers instead of 16, so
+    /// the ray's constants stay in registers (3–13 % faster, measured in one process against
+    /// AVX2; sixteen-lane gathers were tried and were no faster than two of eight).
+    Avx512,
+}
+
+pub(super) fn simd_available() -> Simd {
     #[cfg(target_arch = "x86_64")]
     {
-        std::env::var("CVOL_CPU_SIMD").map_or(true, |v| v != "off")
-            && std::arch::is_x86_feature_detected!("avx2")
+        let asked = std::env::var("CVOL_CPU_SIMD").unwrap_or_default();
+        if asked == "off" || !std::arch::is_x86_feature_detected!("avx2") {
+            return Simd::Scalar;
+        }
+        let avx512 = std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl");
+        if asked == "avx2" || !avx512 {
+            Simd::Avx2
+        } else {
+            Simd::Avx512
+        }
     }
     #[cfg(not(target_arch = "x86_64"))]
-    false
+    Simd::Scalar
 }
 
 /// What a ray reads to pass over samples, by mode.
@@ -51,8 +71,8 @@ pub(super) struct RayCaster<'a> {
     offset: DVec3,
     step: f64,
     background: [f32; 3],
-    /// The CPU has AVX2: groups are tested in one vector.
-    avx2: bool,
+    /// What groups are tested with.
+    simd: Simd,
     /// Where the opacity ramp starts (−∞ when the first point is visible): a sample at or below
     /// it is transparent.
     ramp_low: f32,
@@ -66,7 +86,7 @@ impl<'a> RayCaster<'a> {
         skipping: Skipping<'a>,
         lut: &'a [[f32; 4]],
         step: f64,
-        avx2: bool,
+        simd: Simd,
     ) -> Self {
         let (lut_low, lut_high) = scene.transfer.value_range();
         let span = lut_high - lut_low;
@@ -90,14 +110,36 @@ impl<'a> RayCaster<'a> {
             offset,
             step,
             background: [bg.x as f32, bg.y as f32, bg.z as f32],
-            avx2,
+            simd,
             ramp_low: scene.transfer.visible_range().map_or(f32::INFINITY, |(low, _)| low as f32),
             half_tan: scene.camera.half_tan(),
         }
     }
 
-    /// The colour of pixel `(column, row)`, packed as the frame's RGBA bytes.
-    pub(super) fn pixel(&self, column: u32, row: u32) -> [u8; 4] {
+    /// The pixels `columns` of `row`, appended to `out` as the frame's RGBA bytes.
+    pub(super) fn row(&self, row: u32, columns: std::ops::Range<u32>, out: &mut Vec<u8>) {
+        // The rays of a batch are set up first, then marched: set-up (a square root and seven
+        // divisions in f64, each waiting on the one before) overlaps across independent pixels
+        // instead of stalling between two marches — a fifth of a frame of a small cube.
+        let mut rays = [None; RAY_BATCH];
+        // Where the last MIP ray found its maximum (see `mip_with`).
+        let mut hint = None;
+        let mut first = columns.start;
+        while first < columns.end {
+            let count = ((columns.end - first) as usize).min(RAY_BATCH);
+            for (offset, ray) in rays[..count].iter_mut().enumerate() {
+                *ray = self.ray(first + offset as u32, row);
+            }
+            for ray in &rays[..count] {
+                out.extend_from_slice(&self.shade(ray.as_ref(), &mut hint));
+            }
+            first += count as u32;
+        }
+    }
+
+    /// The ray of pixel `(column, row)` in index space, `None` where it misses the volume.
+    #[inline(always)]
+    fn ray(&self, column: u32, row: u32) -> Option<Ray> {
         let scene = self.scene;
         let (origin, direction) = scene.camera.ray_with(
             column as f64,
@@ -106,27 +148,33 @@ impl<'a> RayCaster<'a> {
             scene.height,
             self.half_tan,
         );
-        let color = match intersect(origin, direction, self.low, self.high) {
+        let (enter, leave) = intersect(origin, direction, self.low, self.high)?;
+        let start = enter + jitter(column, row, scene.jitter_seed) * self.step;
+        Some(Ray {
+            origin: (origin * self.scale + self.offset).as_vec3().to_array(),
+            direction: (direction * self.scale).as_vec3().to_array(),
+            start: start as f32,
+            leave: leave as f32,
+            step: self.step as f32,
+        })
+    }
+
+    /// The colour of a pixel from its ray, packed as RGBA bytes.
+    #[inline(always)]
+    fn shade(&self, ray: Option<&Ray>, hint: &mut Option<f32>) -> [u8; 4] {
+        let color = match ray {
             None => self.background,
-            Some((enter, leave)) => {
-                let start = enter + jitter(column, row, scene.jitter_seed) * self.step;
-                let ray = Ray {
-                    origin: (origin * self.scale + self.offset).as_vec3().to_array(),
-                    direction: (direction * self.scale).as_vec3().to_array(),
-                    start: start as f32,
-                    leave: leave as f32,
-                    step: self.step as f32,
-                };
-                match (&self.skipping, scene.mode) {
-                    (Skipping::Composite { distance, cells }, RenderMode::Composite) => {
-                        self.composite(&ray, distance, cells)
-                    }
-                    (Skipping::Mip { cells, transparent_up_to }, RenderMode::Mip) => {
-                        self.mip(&ray, cells, *transparent_up_to)
-                    }
-                    _ => unreachable!("the skipping data is built for the scene's mode"),
+            Some(ray) => match (&self.skipping, self.scene.mode) {
+                (Skipping::Composite { distance, cells }, RenderMode::Composite) => {
+                    self.composite(ray, distance, cells)
                 }
-            }
+                (Skipping::Mip { cells, transparent_up_to }, RenderMode::Mip) => {
+                    let (color, found_at) = self.mip(ray, cells, *transparent_up_to, *hint);
+                    *hint = found_at;
+                    color
+                }
+                _ => unreachable!("the skipping data is built for the scene's mode"),
+            },
         };
         // floor(x + 0.5), as the shader's pack4x8unorm: `round` is a libm call here (no SSE4.1
         // at the default target), 2 % of a small cube's frame.
@@ -136,9 +184,11 @@ impl<'a> RayCaster<'a> {
 
     fn composite(&self, ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3] {
         #[cfg(target_arch = "x86_64")]
-        if self.avx2 {
-            // SAFETY: `avx2` is set only where the CPU reports AVX2.
-            return unsafe { self.composite_avx2(ray, distance, cells) };
+        match self.simd {
+            // SAFETY: `simd` names only what the CPU reports.
+            Simd::Avx512 => return unsafe { self.composite_avx512(ray, distance, cells) },
+            Simd::Avx2 => return unsafe { self.composite_avx2(ray, distance, cells) },
+            Simd::Scalar => {}
         }
         self.composite_with::<false>(ray, distance, cells)
     }
@@ -147,6 +197,12 @@ impl<'a> RayCaster<'a> {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn composite_avx2(&self, ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3] {
+        self.composite_with::<true>(ray, distance, cells)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f,avx512vl")]
+    unsafe fn composite_avx512(&self, ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3] {
         self.composite_with::<true>(ray, distance, cells)
     }
 
@@ -161,18 +217,33 @@ impl<'a> RayCaster<'a> {
         let mut color = [0f32; 3];
         let mut alpha = 0f32;
         let mut t = ray.start;
+        // The next group's test, made before this group's samples are composited: its loads
+        // then wait beside that work, not after it.
+        let mut ahead = None;
         'march: while t <= ray.leave {
-            let (_, first) = v.locate(ray.at(t));
-            let reach = distance[v.block_index(first.voxel)];
-            // A group's test passes over eight samples (about two blocks) for less than a jump
-            // costs: jump only where the empty region reaches further.
-            if reach >= MIN_JUMP {
-                t = v.skip_past(first.voxel, reach, t, ray);
-                continue;
+            let visible = match ahead.take() {
+                Some(visible) => visible,
+                None => {
+                    let (_, first) = v.locate(ray.at(t));
+                    let reach = distance[v.block_index(first.voxel)];
+                    // A group's test passes over eight samples (about two blocks) for less
+                    // than a jump costs: jump only where the empty region reaches further.
+                    if reach >= MIN_JUMP {
+                        t = v.skip_past(first.voxel, reach, t, ray);
+                        continue;
+                    }
+                    self.group_mask::<SIMD>(ray, t, Group::Visible(cells))
+                }
+            };
+            let next = t + GROUP as f32 * ray.step;
+            if next <= ray.leave {
+                let (_, first) = v.locate(ray.at(next));
+                if distance[v.block_index(first.voxel)] < MIN_JUMP {
+                    ahead = Some(self.group_mask::<SIMD>(ray, next, Group::Visible(cells)));
+                }
             }
             // First the group's visible samples (eight in one vector where two or more are
             // visible) and their colours, then the compositing, in order.
-            let visible = self.group_mask::<SIMD>(ray, t, Group::Visible(cells));
             let values = self.group_values::<SIMD>(ray, t, visible);
             let mut mapped = [[0f32; 4]; GROUP];
             let mut count = 0;
@@ -200,7 +271,7 @@ impl<'a> RayCaster<'a> {
                     break 'march;
                 }
             }
-            t += GROUP as f32 * ray.step;
+            t = next;
         }
         let bg = self.background;
         [
@@ -212,33 +283,87 @@ impl<'a> RayCaster<'a> {
 
     // MIP frames need no block jumps: a jump past one block (all a block's maximum allows)
     // costs more than the group test that passes over two.
-    fn mip(&self, ray: &Ray, cells: &CellKeys, transparent_up_to: f32) -> [f32; 3] {
+    fn mip(
+        &self,
+        ray: &Ray,
+        cells: &CellKeys,
+        transparent_up_to: f32,
+        hint: Option<f32>,
+    ) -> ([f32; 3], Option<f32>) {
         #[cfg(target_arch = "x86_64")]
-        if self.avx2 {
-            // SAFETY: `avx2` is set only where the CPU reports AVX2.
-            return unsafe { self.mip_avx2(ray, cells, transparent_up_to) };
+        match self.simd {
+            // SAFETY: `simd` names only what the CPU reports.
+            Simd::Avx512 => return unsafe { self.mip_avx512(ray, cells, transparent_up_to, hint) },
+            Simd::Avx2 => return unsafe { self.mip_avx2(ray, cells, transparent_up_to, hint) },
+            Simd::Scalar => {}
         }
-        self.mip_with::<false>(ray, cells, transparent_up_to)
+        self.mip_with::<false>(ray, cells, transparent_up_to, hint)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn mip_avx2(&self, ray: &Ray, cells: &CellKeys, transparent_up_to: f32) -> [f32; 3] {
-        self.mip_with::<true>(ray, cells, transparent_up_to)
+    unsafe fn mip_avx2(
+        &self,
+        ray: &Ray,
+        cells: &CellKeys,
+        transparent_up_to: f32,
+        hint: Option<f32>,
+    ) -> ([f32; 3], Option<f32>) {
+        self.mip_with::<true>(ray, cells, transparent_up_to, hint)
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f,avx512vl")]
+    unsafe fn mip_avx512(
+        &self,
+        ray: &Ray,
+        cells: &CellKeys,
+        transparent_up_to: f32,
+        hint: Option<f32>,
+    ) -> ([f32; 3], Option<f32>) {
+        self.mip_with::<true>(ray, cells, transparent_up_to, hint)
+    }
+
+    /// The pixel's colour and the ray parameter of its maximum. `hint`, where the ray of the
+    /// pixel before found its maximum, is where this one starts looking: the sample of this ray
+    /// nearest to it is almost as large, and every sample at most the maximum so far is passed
+    /// over by its cell's key, so a good first maximum spares most interpolations. The
+    /// maximum of a set of samples does not depend on the order they are visited in, so the
+    /// pixel is the same with any hint or none.
     #[inline(always)]
     fn mip_with<const SIMD: bool>(
         &self,
         ray: &Ray,
         cells: &CellKeys,
         transparent_up_to: f32,
-    ) -> [f32; 3] {
+        hint: Option<f32>,
+    ) -> ([f32; 3], Option<f32>) {
         let mut maximum = f32::NEG_INFINITY;
-        let mut found = false;
+        let mut found_at = None;
         // A sample at most `needed` cannot change the pixel: it does not raise the maximum, or
         // the maximum stays drawn fully transparent. Its key changes only with the maximum.
         let mut needed_key = floor_key(transparent_up_to);
+        // Group `g` starts at `start + 8g · step` (a product, not a running sum, so that the
+        // hint's sample is computed exactly as the march computes it).
+        let group_start = |group: u32| ray.start + (group * GROUP as u32) as f32 * ray.step;
+        if let Some(at) = hint {
+            let sample = (at - ray.start) / ray.step + 0.5;
+            if sample >= 0.0 && sample < (u32::MAX / 2) as f32 {
+                let sample = sample as u32;
+                let t =
+                    group_start(sample / GROUP as u32) + (sample % GROUP as u32) as f32 * ray.step;
+                if t <= ray.leave {
+                    let (position, cell) = self.volume.locate(ray.at(t));
+                    let value = self.volume.sample(position, &cell);
+                    if !value.is_nan() {
+                        maximum = value;
+                        found_at = Some(t);
+                        needed_key = floor_key(maximum.max(transparent_up_to));
+                    }
+                }
+            }
+        }
+        let mut group = 0;
         let mut t = ray.start;
         while t <= ray.leave {
             let candidates = self.group_mask::<SIMD>(ray, t, Group::Above(cells, needed_key));
@@ -250,21 +375,25 @@ impl<'a> RayCaster<'a> {
                     let index = remaining.trailing_zeros() as usize;
                     remaining &= remaining - 1;
                     let value = values[index];
-                    if !value.is_nan() && (!found || value > maximum) {
+                    if !value.is_nan() && (found_at.is_none() || value > maximum) {
                         maximum = value;
-                        found = true;
+                        found_at = Some(t + index as f32 * ray.step);
                         needed_key = floor_key(maximum.max(transparent_up_to));
                     }
                 }
             }
-            t += GROUP as f32 * ray.step;
+            group += 1;
+            t = group_start(group);
         }
-        if !found {
-            return self.background;
+        if found_at.is_none() {
+            return (self.background, None);
         }
         let [r, g, b, a] = self.transfer(maximum);
         let bg = self.background;
-        [a * r + (1.0 - a) * bg[0], a * g + (1.0 - a) * bg[1], a * b + (1.0 - a) * bg[2]]
+        (
+            [a * r + (1.0 - a) * bg[0], a * g + (1.0 - a) * bg[1], a * b + (1.0 - a) * bg[2]],
+            found_at,
+        )
     }
 
     /// The samples of a group at the bits of `mask` (others unspecified), with the NaN rule:
@@ -368,7 +497,11 @@ pub(super) enum Group<'a> {
     Above(&'a CellKeys, u16),
 }
 
+/// Rays set up together before they are marched (see `RayCaster::row`).
+const RAY_BATCH: usize = 16;
+
 /// A ray in index space: samples at `start + k · step` up to `leave`.
+#[derive(Clone, Copy)]
 pub(super) struct Ray {
     origin: [f32; 3],
     direction: [f32; 3],

@@ -263,7 +263,7 @@ impl CpuRenderer {
         let transparent_up_to =
             scene.transfer.visible_range().map_or(f32::INFINITY, |(low, _)| low as f32);
         let tile_edge = tile_edge();
-        let avx2 = march::simd_available();
+        let simd = march::simd_available();
         let (columns, rows) = (scene.width.div_ceil(tile_edge), scene.height.div_ceil(tile_edge));
         let tiles = (columns * rows) as usize;
         let shared = (Arc::new(scene.clone()), Arc::clone(prepared), lut, composite);
@@ -273,15 +273,13 @@ impl CpuRenderer {
                 Some(cells) => Skipping::Composite { distance: &cells.1, cells: &cells.0 },
                 None => Skipping::Mip { cells: prepared.mip_cells(), transparent_up_to },
             };
-            let caster = RayCaster::new(scene, prepared, skipping, lut, step, avx2);
+            let caster = RayCaster::new(scene, prepared, skipping, lut, step, simd);
             let (x0, y0) =
                 ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
             let (x1, y1) = ((x0 + tile_edge).min(scene.width), (y0 + tile_edge).min(scene.height));
             let mut bytes = Vec::with_capacity(((x1 - x0) * (y1 - y0) * 4) as usize);
             for row in y0..y1 {
-                for column in x0..x1 {
-                    bytes.extend_from_slice(&caster.pixel(column, row));
-                }
+                caster.row(row, x0..x1, &mut bytes);
             }
             bytes
         });
