@@ -217,30 +217,23 @@ impl<'a> RayCaster<'a> {
         let mut color = [0f32; 3];
         let mut alpha = 0f32;
         let mut t = ray.start;
-        // The next group's test, made before this group's samples are composited: its loads
-        // then wait beside that work, not after it.
-        let mut ahead = None;
+        let mut test = self.test_group::<SIMD>(ray, t, distance, cells);
         'march: while t <= ray.leave {
-            let visible = match ahead.take() {
-                Some(visible) => visible,
-                None => {
-                    let (_, first) = v.locate(ray.at(t));
-                    let reach = distance[v.block_index(first.voxel)];
-                    // A group's test passes over eight samples (about two blocks) for less
-                    // than a jump costs: jump only where the empty region reaches further.
-                    if reach >= MIN_JUMP {
-                        t = v.skip_past(first.voxel, reach, t, ray);
-                        continue;
-                    }
-                    self.group_mask::<SIMD>(ray, t, Group::Visible(cells))
+            let visible = match test {
+                Test::Visible(visible) => visible,
+                Test::Jump { voxel, reach } => {
+                    t = v.skip_past(voxel, reach, t, ray);
+                    test = self.test_group::<SIMD>(ray, t, distance, cells);
+                    continue;
                 }
             };
+            // The next group's test, made before this group's samples are composited: its
+            // loads then wait beside that work, not after it.
             let next = t + GROUP as f32 * ray.step;
-            if next <= ray.leave {
-                let (_, first) = v.locate(ray.at(next));
-                if distance[v.block_index(first.voxel)] < MIN_JUMP {
-                    ahead = Some(self.group_mask::<SIMD>(ray, next, Group::Visible(cells)));
-                }
+            test = self.test_group::<SIMD>(ray, next, distance, cells);
+            if visible == 0 {
+                t = next;
+                continue;
             }
             // First the group's visible samples (eight in one vector where two or more are
             // visible) and their colours, then the compositing, in order.
@@ -279,6 +272,32 @@ impl<'a> RayCaster<'a> {
             color[1] + (1.0 - alpha) * bg[1],
             color[2] + (1.0 - alpha) * bg[2],
         ]
+    }
+
+    /// The group of samples from `t` on: a jump where its first sample's block is in an empty
+    /// region at least [`MIN_JUMP`] blocks deep (a group's test passes over eight samples, about
+    /// two blocks, for less than a jump costs), else which samples can show. The first sample's
+    /// block is found from the vector test's own coordinates.
+    #[inline(always)]
+    fn test_group<const SIMD: bool>(
+        &self,
+        ray: &Ray,
+        t: f32,
+        distance: &[u32],
+        cells: &CellBits,
+    ) -> Test {
+        #[cfg(target_arch = "x86_64")]
+        if SIMD {
+            // SAFETY: SIMD is true only under `composite_avx2` and `composite_avx512`.
+            return unsafe { avx2::test_group(self.volume, ray, t, distance, cells) };
+        }
+        let v = self.volume;
+        let (_, first) = v.locate(ray.at(t));
+        let reach = distance[v.block_index(first.voxel)];
+        if reach >= MIN_JUMP {
+            return Test::Jump { voxel: first.voxel, reach };
+        }
+        Test::Visible(self.group_mask::<SIMD>(ray, t, Group::Visible(cells)))
     }
 
     // MIP frames need no block jumps: a jump past one block (all a block's maximum allows)
@@ -436,8 +455,13 @@ impl<'a> RayCaster<'a> {
     fn group_mask<const SIMD: bool>(&self, ray: &Ray, t: f32, group: Group) -> u32 {
         #[cfg(target_arch = "x86_64")]
         if SIMD {
-            // SAFETY: SIMD is true only under `composite_avx2` and `mip_avx2`.
-            return unsafe { avx2::group_mask(self.volume, ray, t, &group) };
+            // SAFETY: SIMD is true only under the AVX2 and AVX-512 marches.
+            return unsafe {
+                match group {
+                    Group::Visible(cells) => avx2::visible_mask(self.volume, ray, t, cells),
+                    Group::Above(cells, key) => avx2::above_mask(self.volume, ray, t, cells, key),
+                }
+            };
         }
         let mut mask = 0;
         for index in 0..GROUP {
@@ -488,6 +512,14 @@ const MIN_JUMP: u32 = 3;
 
 /// Samples tested at once: a ray passes over its samples in groups of eight, one vector.
 const GROUP: usize = 8;
+
+/// What a composite ray does with a group of samples (see `RayCaster::test_group`).
+pub(super) enum Test {
+    /// Bit `i`: sample `i` is on the ray and in a half-cell that can show.
+    Visible(u32),
+    /// Jump past the empty region `reach` blocks around the block of `voxel`.
+    Jump { voxel: [usize; 3], reach: u32 },
+}
 
 /// The test a group's samples are put to.
 pub(super) enum Group<'a> {
@@ -624,73 +656,125 @@ impl Prepared {
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::{Group, Prepared, Ray, GROUP};
+    use super::{CellBits, CellKeys, Prepared, Ray, Test, GROUP, MIN_JUMP};
 
     /// [`super::RayCaster::group_mask`] in AVX2: the same products and sums in the same order
     /// (no fused multiply-add), the same clamp and truncation.
     #[inline]
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn group_mask(volume: &Prepared, ray: &Ray, t: f32, group: &Group) -> u32 {
+    pub(super) unsafe fn visible_mask(
+        volume: &Prepared,
+        ray: &Ray,
+        t: f32,
+        cells: &CellBits,
+    ) -> u32 {
+        let (on_ray, [x, y, z]) = half_cells(volume, ray, t);
+        visible_bits(cells, x, y, z) & on_ray & ((1 << GROUP) - 1)
+    }
+
+    /// [`super::RayCaster::group_mask`] of `Group::Above` in AVX2, as [`visible_mask`].
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn above_mask(
+        volume: &Prepared,
+        ray: &Ray,
+        t: f32,
+        cells: &CellKeys,
+        key: u16,
+    ) -> u32 {
         let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
         let t_i = _mm256_add_ps(_mm256_set1_ps(t), _mm256_mul_ps(lanes, _mm256_set1_ps(ray.step)));
         let on_ray =
             _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(t_i, _mm256_set1_ps(ray.leave))) as u32;
-        let position = [
-            clamped_axis(ray.origin[0], ray.direction[0], volume.last[0], t_i),
-            clamped_axis(ray.origin[1], ray.direction[1], volume.last[1], t_i),
-            clamped_axis(ray.origin[2], ray.direction[2], volume.last[2], t_i),
+        // No closure here: it would not inherit the target feature (see `group_values`).
+        let (x, y, z) = (
+            _mm256_cvttps_epi32(clamped_axis(ray.origin[0], ray.direction[0], volume.last[0], t_i)),
+            _mm256_cvttps_epi32(clamped_axis(ray.origin[1], ray.direction[1], volume.last[1], t_i)),
+            _mm256_cvttps_epi32(clamped_axis(ray.origin[2], ray.direction[2], volume.last[2], t_i)),
+        );
+        let (keys, [gx, gy, _]) = cells.raw();
+        let brick = brick_index(x, y, z, 2, gx, gy);
+        let within = _mm256_or_si256(
+            _mm256_or_si256(
+                _mm256_slli_epi32::<4>(_mm256_and_si256(z, _mm256_set1_epi32(3))),
+                _mm256_slli_epi32::<2>(_mm256_and_si256(y, _mm256_set1_epi32(3))),
+            ),
+            _mm256_and_si256(x, _mm256_set1_epi32(3)),
+        );
+        let index = _mm256_add_epi32(_mm256_slli_epi32::<6>(brick), within);
+        // SAFETY: clamped voxels give key indices inside `keys`, which has one element
+        // of padding, so the 32 bits read at the last key stay inside it.
+        let gathered = _mm256_i32gather_epi32::<2>(keys.as_ptr() as *const i32, index);
+        let bound = _mm256_and_si256(gathered, _mm256_set1_epi32(0xffff));
+        let above = _mm256_cmpgt_epi32(bound, _mm256_set1_epi32(i32::from(key)));
+        _mm256_movemask_ps(_mm256_castsi256_ps(above)) as u32 & on_ray & ((1 << GROUP) - 1)
+    }
+
+    /// [`super::RayCaster::test_group`] in AVX2: the jump test from lane 0 of the vector
+    /// test's coordinates (the half-cell's integer part halved is the voxel `locate` finds:
+    /// the same clamped position, doubled exactly), then the visible bits.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn test_group(
+        volume: &Prepared,
+        ray: &Ray,
+        t: f32,
+        distance: &[u32],
+        cells: &CellBits,
+    ) -> Test {
+        let (on_ray, [x, y, z]) = half_cells(volume, ray, t);
+        let voxel = [
+            (_mm256_cvtsi256_si32(x) >> 1) as usize,
+            (_mm256_cvtsi256_si32(y) >> 1) as usize,
+            (_mm256_cvtsi256_si32(z) >> 1) as usize,
         ];
-        let passes = match group {
-            Group::Visible(cells) => {
-                // Half-cells: the doubled position's integer part.
-                let (x, y, z) = (
-                    _mm256_cvttps_epi32(_mm256_add_ps(position[0], position[0])),
-                    _mm256_cvttps_epi32(_mm256_add_ps(position[1], position[1])),
-                    _mm256_cvttps_epi32(_mm256_add_ps(position[2], position[2])),
-                );
-                let (words, [gx, gy, _]) = cells.raw();
-                let brick = brick_index(x, y, z, 3, gx, gy);
-                let word64 = _mm256_add_epi32(
-                    _mm256_slli_epi32::<3>(brick),
-                    _mm256_and_si256(z, _mm256_set1_epi32(7)),
-                );
-                let bit64 = _mm256_or_si256(
-                    _mm256_slli_epi32::<3>(_mm256_and_si256(y, _mm256_set1_epi32(7))),
-                    _mm256_and_si256(x, _mm256_set1_epi32(7)),
-                );
-                let word32 =
-                    _mm256_add_epi32(_mm256_slli_epi32::<1>(word64), _mm256_srli_epi32::<5>(bit64));
-                // SAFETY: clamped voxels give word indices inside `words` (see `CellBits::raw`).
-                let gathered = _mm256_i32gather_epi32::<4>(words.as_ptr() as *const i32, word32);
-                let bit =
-                    _mm256_srlv_epi32(gathered, _mm256_and_si256(bit64, _mm256_set1_epi32(31)));
-                _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_slli_epi32::<31>(bit))) as u32
-            }
-            Group::Above(cells, key) => {
-                let (x, y, z) = (
-                    _mm256_cvttps_epi32(position[0]),
-                    _mm256_cvttps_epi32(position[1]),
-                    _mm256_cvttps_epi32(position[2]),
-                );
-                let (keys, [gx, gy, _]) = cells.raw();
-                let brick = brick_index(x, y, z, 2, gx, gy);
-                let within = _mm256_or_si256(
-                    _mm256_or_si256(
-                        _mm256_slli_epi32::<4>(_mm256_and_si256(z, _mm256_set1_epi32(3))),
-                        _mm256_slli_epi32::<2>(_mm256_and_si256(y, _mm256_set1_epi32(3))),
-                    ),
-                    _mm256_and_si256(x, _mm256_set1_epi32(3)),
-                );
-                let index = _mm256_add_epi32(_mm256_slli_epi32::<6>(brick), within);
-                // SAFETY: as above; `keys` has one element of padding, so the 32 bits read at
-                // the last key stay inside it.
-                let gathered = _mm256_i32gather_epi32::<2>(keys.as_ptr() as *const i32, index);
-                let bound = _mm256_and_si256(gathered, _mm256_set1_epi32(0xffff));
-                let above = _mm256_cmpgt_epi32(bound, _mm256_set1_epi32(i32::from(*key)));
-                _mm256_movemask_ps(_mm256_castsi256_ps(above)) as u32
-            }
-        };
-        passes & on_ray & ((1 << GROUP) - 1)
+        let reach = distance[volume.block_index(voxel)];
+        if reach >= MIN_JUMP {
+            return Test::Jump { voxel, reach };
+        }
+        Test::Visible(visible_bits(cells, x, y, z) & on_ray & ((1 << GROUP) - 1))
+    }
+
+    /// Whether each sample from `t` on is on the ray, and its half-cell (twice the clamped
+    /// position's integer part) per axis.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn half_cells(volume: &Prepared, ray: &Ray, t: f32) -> (u32, [__m256i; 3]) {
+        let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        let t_i = _mm256_add_ps(_mm256_set1_ps(t), _mm256_mul_ps(lanes, _mm256_set1_ps(ray.step)));
+        let on_ray =
+            _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(t_i, _mm256_set1_ps(ray.leave))) as u32;
+        let px = clamped_axis(ray.origin[0], ray.direction[0], volume.last[0], t_i);
+        let py = clamped_axis(ray.origin[1], ray.direction[1], volume.last[1], t_i);
+        let pz = clamped_axis(ray.origin[2], ray.direction[2], volume.last[2], t_i);
+        let half = [
+            _mm256_cvttps_epi32(_mm256_add_ps(px, px)),
+            _mm256_cvttps_epi32(_mm256_add_ps(py, py)),
+            _mm256_cvttps_epi32(_mm256_add_ps(pz, pz)),
+        ];
+        (on_ray, half)
+    }
+
+    /// The bits of the half-cells `x`, `y`, `z` (see `CellBits`).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn visible_bits(cells: &CellBits, x: __m256i, y: __m256i, z: __m256i) -> u32 {
+        let (words, [gx, gy, _]) = cells.raw();
+        let brick = brick_index(x, y, z, 3, gx, gy);
+        let word64 = _mm256_add_epi32(
+            _mm256_slli_epi32::<3>(brick),
+            _mm256_and_si256(z, _mm256_set1_epi32(7)),
+        );
+        let bit64 = _mm256_or_si256(
+            _mm256_slli_epi32::<3>(_mm256_and_si256(y, _mm256_set1_epi32(7))),
+            _mm256_and_si256(x, _mm256_set1_epi32(7)),
+        );
+        let word32 =
+            _mm256_add_epi32(_mm256_slli_epi32::<1>(word64), _mm256_srli_epi32::<5>(bit64));
+        // SAFETY: clamped voxels give word indices inside `words` (see `CellBits::raw`).
+        let gathered = _mm256_i32gather_epi32::<4>(words.as_ptr() as *const i32, word32);
+        let bit = _mm256_srlv_epi32(gathered, _mm256_and_si256(bit64, _mm256_set1_epi32(31)));
+        _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_slli_epi32::<31>(bit))) as u32
     }
 
     /// [`super::RayCaster::group_values`]: the fast interpolation of `Prepared::sample` in
