@@ -52,6 +52,45 @@ fn thresholds_in_the_noise_match_the_reference() {
     }
 }
 
+/// MIP with a colour map that ends below the data's maximum (as the viewer's presets do, at a
+/// percentile): rays stop once their maximum is past the map's end, and the frame is still the
+/// reference's, the same with every group test.
+#[test]
+fn a_saturated_maximum_ends_the_ray_with_the_same_frame() {
+    let cpu = CpuRenderer::new(1 << 28, 2);
+    let (_, values) = volumes().remove(2);
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    let request: ImageRequest = serde_json::from_value(serde_json::json!({
+        "width": 160, "height": 128, "mode": "mip", "step": 1.0,
+        "camera": cameras()[0].1.clone(),
+        "transfer_function": {"colors": [[0, 0, 0, 1], [2, 1, 1, 1]], "opacity": [[0, 0], [2, 1]]}
+    }))
+    .unwrap();
+    let scene = request.to_scene([51, 45, 37]).unwrap();
+    // At the frame's own step: a finer one finds higher noise peaks, which this steep map
+    // shows as a different picture.
+    let expected = reference(&scene, &volume, 1.0);
+    let mut frames = Vec::new();
+    for simd in ["", "off"] {
+        std::env::set_var("CVOL_CPU_SIMD", simd);
+        frames.push(cpu.render(&scene, &volume, None, &Cancel::new()).unwrap().0);
+    }
+    std::env::remove_var("CVOL_CPU_SIMD");
+    let quality = psnr(&frames[0], &expected);
+    if quality < 40.0 {
+        save_failure("cpu saturated mip", &frames[0], &expected);
+    }
+    assert!(quality >= 40.0, "{quality:.1} dB");
+    // The same samples as the reference's: no pixel more than a level or two from it (a ray
+    // stopped before its maximum would be off by up to the map's whole range).
+    let worst = frames[0].rgba.iter().zip(&expected.rgba).map(|(a, b)| a.abs_diff(*b)).max();
+    assert!(worst <= Some(2), "a byte differs from the reference's by {worst:?}");
+    assert_eq!(frames[0].rgba, frames[1].rgba, "vector and scalar frames differ");
+    // The map does saturate: part of the frame is its last colour.
+    let white = frames[0].rgba.chunks(4).filter(|p| p[..3] == [255, 255, 255]).count();
+    assert!(white > 200, "{white} saturated pixels");
+}
+
 fn with_threshold(mode: &str, threshold: f64, width: u32, height: u32) -> Scene {
     let request: ImageRequest = serde_json::from_value(serde_json::json!({
         "width": width, "height": height, "mode": mode, "step": 1.0,

@@ -384,7 +384,9 @@ impl<'a> RayCaster<'a> {
         }
         let mut group = 0;
         let mut t = ray.start;
-        while t <= ray.leave {
+        // Past the table's last entry every value is drawn alike: nothing further along the
+        // ray can change the pixel once the maximum is there.
+        while t <= ray.leave && !self.saturates(maximum) {
             let candidates = self.group_mask::<SIMD>(ray, t, Group::Above(cells, needed_key));
             if candidates != 0 {
                 // The candidates' samples (in one vector where two or more are), then in order.
@@ -474,6 +476,18 @@ impl<'a> RayCaster<'a> {
             mask |= u32::from(t_i <= ray.leave && passes) << index;
         }
         mask
+    }
+
+    /// True where `value` and every larger value take the lookup table's last entry: the
+    /// position `transfer` computes is clamped there (it does not decrease as the value grows).
+    #[inline(always)]
+    fn saturates(&self, value: f32) -> bool {
+        let last = (self.lut.len() - 1) as f32;
+        if self.lut_scale > 0.0 {
+            (value - self.lut_low) * self.lut_scale >= last
+        } else {
+            value >= self.lut_low
+        }
     }
 
     /// The lookup table at `value`, piecewise linear between entries, clamped (as the shader).
