@@ -45,6 +45,18 @@ pub(super) fn simd_available() -> Simd {
     Simd::Scalar
 }
 
+/// `$name`: the vector march `$march::<true>` compiled with the target features `$features`
+/// (a function's target features cannot be a generic parameter).
+macro_rules! compiled_with {
+    ($features:literal, $name:ident, $march:ident($($arg:ident: $type:ty),*) -> $out:ty) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $features)]
+        unsafe fn $name(&self, $($arg: $type),*) -> $out {
+            self.$march::<true>($($arg),*)
+        }
+    };
+}
+
 /// What a ray reads to pass over samples, by mode.
 pub(super) enum Skipping<'a> {
     /// Per block the Chebyshev distance to the nearest block that can show; per half-cell 1
@@ -193,18 +205,12 @@ impl<'a> RayCaster<'a> {
         self.composite_with::<false>(ray, distance, cells)
     }
 
-    /// The whole march compiled for AVX2, so that the vector group tests inline into it.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn composite_avx2(&self, ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3] {
-        self.composite_with::<true>(ray, distance, cells)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,avx512f,avx512vl")]
-    unsafe fn composite_avx512(&self, ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3] {
-        self.composite_with::<true>(ray, distance, cells)
-    }
+    // The whole march compiled for AVX2, so that the vector group tests inline into it, and
+    // again with AVX-512VL.
+    compiled_with!("avx2", composite_avx2,
+        composite_with(ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3]);
+    compiled_with!("avx2,avx512f,avx512vl", composite_avx512,
+        composite_with(ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3]);
 
     #[inline(always)]
     fn composite_with<const SIMD: bool>(
@@ -319,29 +325,10 @@ impl<'a> RayCaster<'a> {
         self.mip_with::<false>(ray, cells, transparent_up_to, hint)
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn mip_avx2(
-        &self,
-        ray: &Ray,
-        cells: &CellKeys,
-        transparent_up_to: f32,
-        hint: Option<f32>,
-    ) -> ([f32; 3], Option<f32>) {
-        self.mip_with::<true>(ray, cells, transparent_up_to, hint)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,avx512f,avx512vl")]
-    unsafe fn mip_avx512(
-        &self,
-        ray: &Ray,
-        cells: &CellKeys,
-        transparent_up_to: f32,
-        hint: Option<f32>,
-    ) -> ([f32; 3], Option<f32>) {
-        self.mip_with::<true>(ray, cells, transparent_up_to, hint)
-    }
+    compiled_with!("avx2", mip_avx2, mip_with(ray: &Ray, cells: &CellKeys,
+        transparent_up_to: f32, hint: Option<f32>) -> ([f32; 3], Option<f32>));
+    compiled_with!("avx2,avx512f,avx512vl", mip_avx512, mip_with(ray: &Ray, cells: &CellKeys,
+        transparent_up_to: f32, hint: Option<f32>) -> ([f32; 3], Option<f32>));
 
     /// The pixel's colour and the ray parameter of its maximum. `hint`, where the ray of the
     /// pixel before found its maximum, is where this one starts looking: the sample of this ray
