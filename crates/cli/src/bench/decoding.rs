@@ -244,27 +244,26 @@ pub fn run(options: Options) -> Result<()> {
         );
         rows.push(row);
     }
-    std::fs::create_dir_all(&options.out_dir)?;
-    let mut csv = String::from(
-        "cube,bricks,voxels,payload_bytes,native_mb_s,node_mb_s,node_pool1_mb_s,node_pool2_mb_s,chromium_mb_s,chromium_pool1_mb_s,chromium_pool2_mb_s\n",
-    );
-    for r in &rows {
-        csv.push_str(&format!(
-            "{},{},{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1}\n",
-            crate::bench::csv_field(&r.name),
-            r.bricks,
-            r.voxels,
-            r.payload_bytes,
-            r.native,
-            r.node,
-            r.node_pool[0],
-            r.node_pool[1],
-            r.chromium,
-            r.chromium_pool[0],
-            r.chromium_pool[1]
-        ));
-    }
-    std::fs::write(options.out_dir.join("client.csv"), csv)?;
+    crate::bench::write_csv_lines(
+        &options.out_dir.join("client.csv"),
+        "cube,bricks,voxels,payload_bytes,native_mb_s,node_mb_s,node_pool1_mb_s,node_pool2_mb_s,chromium_mb_s,chromium_pool1_mb_s,chromium_pool2_mb_s",
+        rows.iter().map(|r| {
+            format!(
+                "{},{},{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1}",
+                crate::bench::csv_field(&r.name),
+                r.bricks,
+                r.voxels,
+                r.payload_bytes,
+                r.native,
+                r.node,
+                r.node_pool[0],
+                r.node_pool[1],
+                r.chromium,
+                r.chromium_pool[0],
+                r.chromium_pool[1]
+            )
+        }),
+    )?;
     chart(&options.out_dir.join("client.svg"), &rows)?;
     println!("wrote client.csv and client.svg to {}", options.out_dir.display());
     Ok(())

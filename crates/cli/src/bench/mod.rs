@@ -364,6 +364,25 @@ pub(crate) fn csv_field(text: &str) -> String {
     }
 }
 
+/// Writes a benchmark's CSV: `header` (its column names, comma-separated), then one line per
+/// row, into `path`'s folder (made when missing).
+pub(crate) fn write_csv_lines(
+    path: &Path,
+    header: &str,
+    lines: impl IntoIterator<Item = String>,
+) -> Result<()> {
+    let mut text = format!("{header}\n");
+    for line in lines {
+        text.push_str(&line);
+        text.push('\n');
+    }
+    if let Some(folder) = path.parent() {
+        std::fs::create_dir_all(folder)
+            .with_context(|| format!("creating {}", folder.display()))?;
+    }
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
 /// The median (the mean of the middle two for an even count; NaN for none), the one every
 /// benchmark quotes.
 pub(crate) fn median(values: &mut [f64]) -> f64 {
@@ -489,5 +508,13 @@ mod tests {
         assert_eq!(super::csv_field("plain"), "plain");
         assert_eq!(super::csv_field("llvmpipe (Gl, Cpu)"), "\"llvmpipe (Gl, Cpu)\"");
         assert_eq!(super::csv_field("a \"b\""), "\"a \"\"b\"\"\"");
+    }
+
+    #[test]
+    fn a_csv_is_its_header_then_a_line_per_row_in_a_folder_made_for_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("new/run.csv");
+        super::write_csv_lines(&path, "a,b", ["1,2".to_string(), "3,4".to_string()]).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "a,b\n1,2\n3,4\n");
     }
 }

@@ -178,26 +178,27 @@ pub fn run(options: Options) -> Result<()> {
         );
         rows.push(row);
     }
-    std::fs::create_dir_all(&options.out_dir)?;
-    let mut csv = String::from("gib,x,y,z,file_select_cold_ms,first_proxy_ms,exact_after_ms,exact_coarsest_ms,file_select_cached_ms,noise_sigma_estimated,noise_sigma_exact,stated_relative_error\n");
-    for r in &rows {
-        csv.push_str(&format!(
-            "{},{},{},{},{:.0},{:.0},{:.0},{:.0},{:.1},{:.5},{:.5},{:.4}\n",
-            r.gib,
-            r.shape.x,
-            r.shape.y,
-            r.shape.z,
-            r.select_cold_ms,
-            r.first_proxy_ms,
-            r.exact_after_ms,
-            r.exact_proxy_ms,
-            r.select_cached_ms,
-            r.sigma_estimated,
-            r.sigma_exact,
-            r.stated_error
-        ));
-    }
-    std::fs::write(options.out_dir.join("open.csv"), csv)?;
+    crate::bench::write_csv_lines(
+        &options.out_dir.join("open.csv"),
+        "gib,x,y,z,file_select_cold_ms,first_proxy_ms,exact_after_ms,exact_coarsest_ms,file_select_cached_ms,noise_sigma_estimated,noise_sigma_exact,stated_relative_error",
+        rows.iter().map(|r| {
+            format!(
+                "{},{},{},{},{:.0},{:.0},{:.0},{:.0},{:.1},{:.5},{:.5},{:.4}",
+                r.gib,
+                r.shape.x,
+                r.shape.y,
+                r.shape.z,
+                r.select_cold_ms,
+                r.first_proxy_ms,
+                r.exact_after_ms,
+                r.exact_proxy_ms,
+                r.select_cached_ms,
+                r.sigma_estimated,
+                r.sigma_exact,
+                r.stated_error
+            )
+        }),
+    )?;
     crate::bench::grouped_bars(
         &options.out_dir.join("open.svg"),
         "opening big FITS cubes, cold page cache (ms)",

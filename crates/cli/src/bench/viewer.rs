@@ -187,25 +187,24 @@ pub fn run(options: Options) -> Result<()> {
         );
         rows.push(row);
     }
-    std::fs::create_dir_all(&options.out_dir)?;
-    let mut csv = String::from(
-        "cube,first_proxy_from_load_ms,first_proxy_from_selection_ms,drag_frame_median_ms,drag_frame_p90_ms,request_to_still_ms,still_server_ms,still_overhead_ms,mib_per_session_minute\n",
-    );
-    for r in &rows {
-        csv.push_str(&format!(
-            "{},{:.0},{:.0},{:.0},{:.0},{:.0},{:.0},{:.0},{:.2}\n",
-            crate::bench::csv_field(&r.name),
-            r.first_proxy_from_load,
-            r.first_proxy_from_selection,
-            r.drag_frame,
-            r.drag_frame_p90,
-            r.request_to_still,
-            r.still_server,
-            r.still_overhead,
-            r.mib_per_minute
-        ));
-    }
-    std::fs::write(options.out_dir.join("viewer.csv"), csv)?;
+    crate::bench::write_csv_lines(
+        &options.out_dir.join("viewer.csv"),
+        "cube,first_proxy_from_load_ms,first_proxy_from_selection_ms,drag_frame_median_ms,drag_frame_p90_ms,request_to_still_ms,still_server_ms,still_overhead_ms,mib_per_session_minute",
+        rows.iter().map(|r| {
+            format!(
+                "{},{:.0},{:.0},{:.0},{:.0},{:.0},{:.0},{:.0},{:.2}",
+                crate::bench::csv_field(&r.name),
+                r.first_proxy_from_load,
+                r.first_proxy_from_selection,
+                r.drag_frame,
+                r.drag_frame_p90,
+                r.request_to_still,
+                r.still_server,
+                r.still_overhead,
+                r.mib_per_minute
+            )
+        }),
+    )?;
     chart(&options.out_dir.join("viewer.svg"), &rows)?;
     println!("wrote viewer.csv and viewer.svg to {}", options.out_dir.display());
     Ok(())

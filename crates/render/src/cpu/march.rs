@@ -303,7 +303,7 @@ impl<'a> RayCaster<'a> {
         if reach >= MIN_JUMP {
             return Test::Jump { voxel: first.voxel, reach };
         }
-        Test::Visible(self.group_mask::<SIMD>(ray, t, Group::Visible(cells)))
+        Test::Visible(self.group_mask::<false>(ray, t, Group::Visible(cells)))
     }
 
     // MIP frames need no block jumps: a jump past one block (all a block's maximum allows)
@@ -439,18 +439,14 @@ impl<'a> RayCaster<'a> {
 
     /// Which of the [`GROUP`] samples from `t` on (bit `i`: the sample at `t + i · step`) are
     /// on the ray and pass `group`'s test: eight cell lookups in one AVX2 gather where the CPU
-    /// has it, else one by one, with the same arithmetic (so the same bits) either way.
+    /// has it, else one by one, with the same arithmetic (so the same bits) either way. (A
+    /// vector march tests its composite groups in `avx2::test_group`, with the jump test.)
     #[inline(always)]
     fn group_mask<const SIMD: bool>(&self, ray: &Ray, t: f32, group: Group) -> u32 {
         #[cfg(target_arch = "x86_64")]
-        if SIMD {
+        if let (true, Group::Above(cells, key)) = (SIMD, &group) {
             // SAFETY: SIMD is true only under the AVX2 and AVX-512 marches.
-            return unsafe {
-                match group {
-                    Group::Visible(cells) => avx2::visible_mask(self.volume, ray, t, cells),
-                    Group::Above(cells, key) => avx2::above_mask(self.volume, ray, t, cells, key),
-                }
-            };
+            return unsafe { avx2::above_mask(self.volume, ray, t, cells, *key) };
         }
         let mut mask = 0;
         for index in 0..GROUP {
@@ -659,21 +655,8 @@ mod avx2 {
 
     use super::{CellBits, CellKeys, Prepared, Ray, Test, GROUP, MIN_JUMP};
 
-    /// [`super::RayCaster::group_mask`] in AVX2: the same products and sums in the same order
-    /// (no fused multiply-add), the same clamp and truncation.
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn visible_mask(
-        volume: &Prepared,
-        ray: &Ray,
-        t: f32,
-        cells: &CellBits,
-    ) -> u32 {
-        let (on_ray, [x, y, z]) = half_cells(volume, ray, t);
-        visible_bits(cells, x, y, z) & on_ray & ((1 << GROUP) - 1)
-    }
-
-    /// [`super::RayCaster::group_mask`] of `Group::Above` in AVX2, as [`visible_mask`].
+    /// [`super::RayCaster::group_mask`] of `Group::Above` in AVX2: the same products and sums
+    /// in the same order (no fused multiply-add), the same clamp and truncation.
     #[inline]
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn above_mask(
