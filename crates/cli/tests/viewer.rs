@@ -612,6 +612,13 @@ fn the_viewer_shows_a_big_cubes_estimates_then_its_exact_numbers() {
             Duration::from_secs(120),
         )
         .unwrap();
+    // The exact level replaces the approximate one after the message says so: wait for it.
+    let shown_exact = browser.wait_for(
+        "window.cvolViewer.level !== null && !window.cvolViewer.level.includes('approximate')",
+        Duration::from_secs(60),
+    );
+    let streams = browser.evaluate("window.cvolViewer.streams").unwrap();
+    assert!(shown_exact.is_ok(), "still approximate: {streams}");
     let messages = browser.evaluate("window.cvolViewer.messages").unwrap();
     assert!(
         messages
@@ -622,16 +629,13 @@ fn the_viewer_shows_a_big_cubes_estimates_then_its_exact_numbers() {
         "{messages}"
     );
     assert_eq!(browser.evaluate("window.cvolViewer.estimated").unwrap(), Value::Bool(false));
-    // An approximate coarsest level shown first is streamed again, exact, once the host says so.
-    let streams = browser.evaluate("window.cvolViewer.streams").unwrap();
+    // An approximate coarsest level shown first is streamed again, exact, once the host says
+    // so, before any finer level (those wait for the exact pass).
+    eprintln!("levels streamed: {streams}");
     let streams = streams.as_array().unwrap();
     if streams[0]["approximate"] == true {
-        assert!(
-            streams[1..]
-                .iter()
-                .any(|s| s["level"] == streams[0]["level"] && s["approximate"] == false),
-            "{streams:?}"
-        );
+        assert_eq!(streams[1]["level"], streams[0]["level"], "{streams:?}");
+        assert_eq!(streams[1]["approximate"], false, "{streams:?}");
     }
     // The σ the viewer now uses is the exact one.
     let exact = browser

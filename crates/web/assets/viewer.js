@@ -357,6 +357,9 @@ let opening = new AbortController();
 /** @type {ProxyLevel | null} */
 let wholeLevel = null;
 const measured = { bytes: 0, seconds: 0, voxels: 0 };
+/** A finer whole level is on its way: a crop refined meanwhile would choose from the coarser
+ * one shown and stream what is coming anyway (its callers refine after it). */
+let streamingFiner = false;
 
 const voxels = (/** @type {number[]} */ d) => d[0] * d[1] * d[2];
 
@@ -439,7 +442,13 @@ async function streamFiner(/** @type {AbortSignal} */ signal) {
   if (!cube) return;
   const coarsest = cube.levels[cube.levels.length - 1];
   const finer = withinBudget(cube.levels.filter((l) => voxels(l.dimensions) > voxels(coarsest.dimensions)), (l) => l.dimensions);
-  if (finer) await stream(finer.level, null, finer.accuracySigma, signal);
+  if (!finer) return;
+  streamingFiner = true;
+  try {
+    await stream(finer.level, null, finer.accuracySigma, signal);
+  } finally {
+    streamingFiner = false;
+  }
 }
 
 /**
@@ -564,7 +573,9 @@ function covers(/** @type {ProxyLevel} */ proxy, /** @type {number[]} */ crop) {
 /** After the crop changed: a finer level of just the crop if it fits the budget now; back to
  * the whole level when the crop outgrew the part shown. */
 async function refineForCrop() {
-  if (!cube || !state.ready || !wholeLevel) return;
+  // While a big cube is read for its exact statistics its finer levels wait (see `open`);
+  // `awaitExact` refines once the pass is done.
+  if (!cube || !state.ready || !wholeLevel || state.estimated || streamingFiner) return;
   const crop = cropBox();
   const shown = renderer.level;
   if (shown && !covers(shown, crop)) {
