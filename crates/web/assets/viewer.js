@@ -360,6 +360,10 @@ const measured = { bytes: 0, seconds: 0, voxels: 0 };
 /** A finer whole level is on its way: a crop refined meanwhile would choose from the coarser
  * one shown and stream what is coming anyway (its callers refine after it). */
 let streamingFiner = false;
+/** The cube whose exact pass `awaitExact` waits for: its finer levels wait too (see `open`).
+ * Held by identity, so that a pass given up for another cube frees nothing of that one's. */
+/** @type {import("./cvol/client.js").BigFileDimensions | null} */
+let awaitingExact = null;
 
 const voxels = (/** @type {number[]} */ d) => d[0] * d[1] * d[2];
 
@@ -465,30 +469,37 @@ async function awaitExact(opened, signal) {
   const error = e.noise_sigma_relative_error === null ? "" : ` (σ ±${(100 * e.noise_sigma_relative_error).toFixed(1)} %)`;
   say(`statistics estimated from ${e.planes} of ${e.of_planes} planes${error}; the host is reading the whole file for the exact ones`);
   state.estimated = true;
-  for (;;) {
-    await new Promise((resolve) => setTimeout(resolve, 1000));
-    if (signal.aborted || cube !== opened) return;
-    const status = await client.fileStatus();
-    if (status.error) return say(`the exact statistics failed: ${status.error}; the estimates stay`);
-    if (!status.exact) {
-      message.textContent = `statistics estimated; the host has read ${(100 * status.progress).toFixed(0)} % for the exact ones`;
-      continue;
+  awaitingExact = opened;
+  try {
+    for (;;) {
+      await new Promise((resolve) => setTimeout(resolve, 1000));
+      if (signal.aborted || cube !== opened) return;
+      const status = await client.fileStatus();
+      // Finer levels are exact reads of the file whatever became of the pass: no longer held.
+      if (status.error) return say(`the exact statistics failed: ${status.error}; the estimates stay`);
+      if (!status.exact) {
+        message.textContent = `statistics estimated; the host has read ${(100 * status.progress).toFixed(0)} % for the exact ones`;
+        continue;
+      }
+      opened.statistics = status.statistics;
+      opened.levels = status.levels;
+      state.noiseSigma = status.statistics.noise_sigma ?? 1;
+      state.estimated = false;
+      awaitingExact = null;
+      say("exact statistics");
+      updateThresholdLabel();
+      drawHistogram();
+      const coarsest = opened.levels[opened.levels.length - 1];
+      if (wholeLevel && wholeLevel.xy === coarsest.xy && wholeLevel.z === coarsest.z && state.streams.some((s) => s.approximate)) {
+        await stream(coarsest, null, ACCURACY_SIGMAS[0], signal);
+      }
+      changed(); // the threshold in σ means another value now: a new frame and still
+      await streamFiner(signal);
+      refineForCrop().catch(showError);
+      return;
     }
-    opened.statistics = status.statistics;
-    opened.levels = status.levels;
-    state.noiseSigma = status.statistics.noise_sigma ?? 1;
-    state.estimated = false;
-    say("exact statistics");
-    updateThresholdLabel();
-    drawHistogram();
-    const coarsest = opened.levels[opened.levels.length - 1];
-    if (wholeLevel && wholeLevel.xy === coarsest.xy && wholeLevel.z === coarsest.z && state.streams.some((s) => s.approximate)) {
-      await stream(coarsest, null, ACCURACY_SIGMAS[0], signal);
-    }
-    changed(); // the threshold in σ means another value now: a new frame and still
-    await streamFiner(signal);
-    refineForCrop().catch(showError);
-    return;
+  } finally {
+    if (awaitingExact === opened) awaitingExact = null;
   }
 }
 
@@ -575,7 +586,7 @@ function covers(/** @type {ProxyLevel} */ proxy, /** @type {number[]} */ crop) {
 async function refineForCrop() {
   // While a big cube is read for its exact statistics its finer levels wait (see `open`);
   // `awaitExact` refines once the pass is done.
-  if (!cube || !state.ready || !wholeLevel || state.estimated || streamingFiner) return;
+  if (!cube || !state.ready || !wholeLevel || awaitingExact === cube || streamingFiner) return;
   const crop = cropBox();
   const shown = renderer.level;
   if (shown && !covers(shown, crop)) {
