@@ -4,12 +4,12 @@
 //! slow-reader checks measure the host, and other hosts beside it would be noise. CTest runs
 //! every check against the C++ hosts the same way.
 
-use std::sync::Mutex;
+use parking_lot::Mutex;
 
 static ONE_HOST_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 fn check(slug: &str) {
-    let _alone = ONE_HOST_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    let _alone = ONE_HOST_AT_A_TIME.lock();
     let work = tempfile::tempdir().unwrap();
     let command: Vec<String> =
         [env!("CARGO_BIN_EXE_cvol"), "serve", "--threads", "2"].map(String::from).to_vec();

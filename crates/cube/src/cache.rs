@@ -7,9 +7,11 @@
 //! both load it and the second insert wins (wasted work, never a wrong answer).
 
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
-use lru::LruCache;
+// The workspace's cache crate, not this module.
+use ::cache::{ByteLru, Inserted};
+use parking_lot::Mutex;
 
 use crate::bricks::{BrickId, SharedBrick};
 use crate::error::Result;
@@ -27,11 +29,6 @@ pub struct BrickKey {
     pub brick: BrickId,
 }
 
-struct Entries {
-    bricks: LruCache<BrickKey, SharedBrick>,
-    bytes: usize,
-}
-
 /// Counters a test or an operator can read.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct CacheCounters {
@@ -46,7 +43,7 @@ pub struct CacheCounters {
 /// The cache (see the module documentation).
 pub struct BrickCache {
     budget_bytes: usize,
-    entries: Mutex<Entries>,
+    bricks: Mutex<ByteLru<BrickKey, SharedBrick>>,
     hits: AtomicU64,
     misses: AtomicU64,
     evictions: AtomicU64,
@@ -57,7 +54,7 @@ impl BrickCache {
     pub fn new(budget_bytes: usize) -> Self {
         Self {
             budget_bytes,
-            entries: Mutex::new(Entries { bricks: LruCache::unbounded(), bytes: 0 }),
+            bricks: Mutex::new(ByteLru::new(budget_bytes as u64)),
             hits: AtomicU64::new(0),
             misses: AtomicU64::new(0),
             evictions: AtomicU64::new(0),
@@ -71,12 +68,12 @@ impl BrickCache {
 
     /// Voxel bytes held now.
     pub fn held_bytes(&self) -> usize {
-        self.lock().bytes
+        self.bricks.lock().held() as usize
     }
 
     /// Bricks held now.
     pub fn len(&self) -> usize {
-        self.lock().bricks.len()
+        self.bricks.lock().len()
     }
 
     /// True when nothing is held.
@@ -99,40 +96,17 @@ impl BrickCache {
         key: BrickKey,
         load: impl FnOnce() -> Result<SharedBrick>,
     ) -> Result<SharedBrick> {
-        if let Some(brick) = self.lock().bricks.get(&key) {
+        if let Some(brick) = self.bricks.lock().get(&key) {
             self.hits.fetch_add(1, Ordering::Relaxed);
             return Ok(Arc::clone(brick));
         }
         self.misses.fetch_add(1, Ordering::Relaxed);
         let brick = load()?;
-        self.insert(key, Arc::clone(&brick));
+        let size = brick.size_bytes() as u64;
+        if let Inserted::Kept { evicted } = self.bricks.lock().insert(key, Arc::clone(&brick), size)
+        {
+            self.evictions.fetch_add(evicted as u64, Ordering::Relaxed);
+        }
         Ok(brick)
-    }
-
-    fn insert(&self, key: BrickKey, brick: SharedBrick) {
-        let size = brick.size_bytes();
-        if size > self.budget_bytes {
-            return;
-        }
-        let mut entries = self.lock();
-        if let Some(previous) = entries.bricks.put(key, brick) {
-            entries.bytes -= previous.size_bytes();
-        }
-        entries.bytes += size;
-        while entries.bytes > self.budget_bytes {
-            match entries.bricks.pop_lru() {
-                Some((_, evicted)) => {
-                    entries.bytes -= evicted.size_bytes();
-                    self.evictions.fetch_add(1, Ordering::Relaxed);
-                }
-                None => break,
-            }
-        }
-    }
-
-    fn lock(&self) -> std::sync::MutexGuard<'_, Entries> {
-        // A panic while holding the lock cannot leave the map inconsistent with `bytes` in a
-        // way that matters more than losing the cache, so keep serving.
-        self.entries.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 }

@@ -12,10 +12,10 @@
 //! A gzip-compressed file is decompressed into memory by cfitsio when opened: serve or convert
 //! such files only when their uncompressed size fits in memory.
 
+use parking_lot::Mutex;
 use std::ffi::{CStr, CString};
 use std::os::raw::{c_char, c_int, c_long, c_void};
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 
 use fitsio_sys as ffi;
 use ndarray::Array3;
@@ -89,7 +89,7 @@ fn check(path: &Path, status: c_int) -> Result<()> {
 impl FitsCube {
     /// Opens `path` and finds its image.
     pub fn open(path: &Path) -> Result<FitsCube> {
-        let _lock = CFITSIO.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let _lock = CFITSIO.lock();
         let name = CString::new(path.as_os_str().as_encoded_bytes())
             .map_err(|_| invalid(path, "file name contains a NUL byte"))?;
         let mut raw: *mut ffi::fitsfile = std::ptr::null_mut();
@@ -439,8 +439,8 @@ impl FitsCube {
         let mut any_null: c_int = 0;
         let mut status: c_int = 0;
         let buffer = out.as_slice_mut().expect("a new array is contiguous");
-        let _lock = CFITSIO.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-        let handle = self.handle.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let _lock = CFITSIO.lock();
+        let handle = self.handle.lock();
         // SAFETY: `buffer` holds exactly the box's voxel count of f32; cfitsio writes that many.
         unsafe {
             ffi::ffmahd(handle.0, self.hdu_number, std::ptr::null_mut(), &mut status);
@@ -463,8 +463,8 @@ impl FitsCube {
 
 impl Drop for FitsCube {
     fn drop(&mut self) {
-        let _lock = CFITSIO.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-        let handle = self.handle.get_mut().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let _lock = CFITSIO.lock();
+        let handle = self.handle.get_mut();
         let mut status = 0;
         // SAFETY: opened in `open`, closed exactly once here.
         unsafe { ffi::ffclos(handle.0, &mut status) };

@@ -44,8 +44,8 @@ mod stats;
 pub mod synthetic;
 pub mod wcs;
 
+pub use crate::cache::{BrickCache, BrickKey, CacheCounters};
 pub use bricks::{Brick, BrickGrid, BrickId, SharedBrick, BRICK_SIZE};
-pub use cache::{BrickCache, BrickKey, CacheCounters};
 pub use convert::{convert, ConvertOptions, ConvertReport};
 pub use cube::{detect_format, Cube, Format, LevelInfo, STREAMING_SLAB_BYTES};
 pub use derived::{Derived, DerivedCache, Identity};

@@ -5,8 +5,8 @@
 //! the relaxations real files need) are exactly what it exists for, and CARTA reads WCS
 //! through it too (casacore), so both agree.
 
+use parking_lot::Mutex;
 use std::ffi::{c_char, c_int, CStr};
-use std::sync::Mutex;
 
 use crate::header::{Header, HeaderValue};
 
@@ -158,7 +158,7 @@ impl LinearWcs {
         // SAFETY: a zeroed struct of numbers and byte arrays is valid; the shim fills it.
         let mut out: LinearWcsFfi = unsafe { std::mem::zeroed() };
         let status = {
-            let _only_caller = WCSLIB.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+            let _only_caller = WCSLIB.lock();
             // SAFETY: `bytes` holds `ncards` 80-byte cards and a NUL; the shim writes only
             // `out`.
             unsafe { cvol_wcs_read(bytes.as_mut_ptr().cast(), ncards as c_int, &mut out) }

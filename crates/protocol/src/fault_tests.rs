@@ -2,7 +2,9 @@
 //! [`Service`]) and a served file whose header lies about its size. Each is answered with an
 //! Error, and the session answers what comes after.
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
+
+use parking_lot::Mutex;
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
@@ -14,7 +16,7 @@ struct Replies(Mutex<Vec<Outbound>>);
 
 impl Sink for Replies {
     fn send(&self, message: Outbound) {
-        self.0.lock().unwrap().push(message);
+        self.0.lock().push(message);
     }
 }
 
@@ -24,7 +26,7 @@ impl Replies {
     fn next(&self, seen: &mut usize) -> Value {
         let started = Instant::now();
         loop {
-            if let Some(message) = self.0.lock().unwrap().get(*seen) {
+            if let Some(message) = self.0.lock().get(*seen) {
                 *seen += 1;
                 return if message.binary {
                     crate::split_binary_frame(&message.bytes).unwrap().0
@@ -39,7 +41,7 @@ impl Replies {
 
     /// Reports everything handed over so far as written (a host with a fast socket).
     fn written(&self, session: &Arc<Session>) {
-        for message in self.0.lock().unwrap().iter() {
+        for message in self.0.lock().iter() {
             session.on_sent(message.bytes.len(), 0);
         }
     }
@@ -109,7 +111,7 @@ fn a_panicking_handler_is_answered_with_an_internal_error_and_the_lanes_go_on() 
     assert_eq!(replies.next(&mut seen)["type"], "FileList", "the root's listing on connect");
     let mut id = 0;
     for kind in ["FileList", "FileSelect", "Volume", "Image"] {
-        *service.panic_in.lock().unwrap() = Some(kind);
+        *service.panic_in.lock() = Some(kind);
         id += 1;
         send(&session, request_of(kind, id));
         let reply = final_reply_to(&replies, &session, &mut seen, id);
@@ -118,7 +120,7 @@ fn a_panicking_handler_is_answered_with_an_internal_error_and_the_lanes_go_on() 
         assert_eq!(reply["request_type"], kind, "{kind}: {reply}");
         let message = reply["message"].as_str().unwrap();
         assert!(message.contains(&format!("injected into the {kind} handler")), "{message}");
-        *service.panic_in.lock().unwrap() = None;
+        *service.panic_in.lock() = None;
         // The same lane answers the same request once the fault is gone, and so does the
         // other lane.
         for kind_after in [kind, "FileList", "FileSelect", "Image"] {

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use crate::error::{ErrorCode, ProtocolError};
 use crate::messages::Request;
 use crate::pacing::Pumped;
-use crate::service::{lock, Selected};
+use crate::service::Selected;
 use crate::session::Session;
 
 #[derive(Default)]
@@ -55,7 +55,7 @@ pub(crate) struct ImageSlot {
 impl Session {
     pub(crate) fn enqueue(self: &Arc<Self>, request: Request) {
         if let Request::Image(image, binary) = request {
-            let mut state = lock(&self.state);
+            let mut state = self.state.lock();
             if state.selects_pending > 0 {
                 // Behind the FileSelect it follows.
                 state.queue.push_back(Request::Image(image, binary));
@@ -66,7 +66,7 @@ impl Session {
             drop(state);
             return self.queue_image(image, binary, selected);
         }
-        let mut state = lock(&self.state);
+        let mut state = self.state.lock();
         let queued = state.queue.iter().filter(|r| !matches!(r, Request::Image(..))).count()
             + usize::from(state.running);
         if queued >= self.service.limits.max_requests_in_flight {
@@ -90,7 +90,7 @@ impl Session {
     }
 
     pub(crate) fn kick_lane(self: &Arc<Self>) {
-        let mut state = lock(&self.state);
+        let mut state = self.state.lock();
         if state.running {
             return;
         }
@@ -104,7 +104,7 @@ impl Session {
     pub(crate) fn run_lane(self: &Arc<Self>) {
         loop {
             let request = {
-                let mut state = lock(&self.state);
+                let mut state = self.state.lock();
                 match state.queue.pop_front() {
                     Some(request) if !self.is_closed() => request,
                     _ => {
@@ -122,7 +122,7 @@ impl Session {
                 Request::FileSelect(select) => {
                     match self.handle(kind, || self.file_select(&select)) {
                         Ok((selected, reply)) => {
-                            lock(&self.state).selected = Some(selected);
+                            self.state.lock().selected = Some(selected);
                             self.send_json(&reply);
                         }
                         Err(error) => self.send_error(Some(kind.into()), id, error),
@@ -134,7 +134,7 @@ impl Session {
                     // the frame lane directly once no select is pending) can overtake them:
                     // the frame lane draws the latest request, and an older one reaching it
                     // last would replace the newer.
-                    let mut state = lock(&self.state);
+                    let mut state = self.state.lock();
                     state.selects_pending -= 1;
                     let selected = state.selected.clone();
                     for (image, binary) in state.take_frames_before_next_select() {
@@ -161,7 +161,7 @@ impl Session {
                 Request::Image(image, binary) => {
                     // Only as a fallback: frames queued behind a FileSelect leave the queue
                     // when it ends (above), so none is normally left here.
-                    let selected = lock(&self.state).selected.clone();
+                    let selected = self.state.lock().selected.clone();
                     self.queue_image(image, binary, selected);
                 }
             }
@@ -174,7 +174,7 @@ impl Session {
         binary: bool,
         selected: Option<Arc<Selected>>,
     ) {
-        let mut slot = lock(&self.image);
+        let mut slot = self.image.lock();
         if let Some((superseded, ..)) = slot.pending.replace((image, binary, selected)) {
             tracing::debug!(session = self.id, id = ?superseded.request_id, "image request superseded");
         }
@@ -194,7 +194,7 @@ impl Session {
         loop {
             let cancel = render::Cancel::new();
             let (request, binary, selected) = {
-                let mut slot = lock(&self.image);
+                let mut slot = self.image.lock();
                 match slot.pending.take() {
                     Some(next) if !self.is_closed() => {
                         slot.drawing = Some(cancel.clone());
@@ -229,7 +229,7 @@ impl Session {
                     )
                 });
                 let stale = {
-                    let slot = lock(&self.image);
+                    let slot = self.image.lock();
                     slot.pending.is_some() || cancel.is_cancelled()
                 };
                 if stale {
@@ -246,7 +246,7 @@ impl Session {
                     }
                 }
             }
-            lock(&self.image).drawing = None;
+            self.image.lock().drawing = None;
         }
     }
 }

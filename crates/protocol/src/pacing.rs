@@ -4,9 +4,10 @@
 //! thread, and resumes when the host reports a drain ([`Session::on_drain`]). Per-connection
 //! memory stays near the window and nothing is dropped, whatever the client's link.
 
-use std::sync::{Arc, MutexGuard};
+use std::sync::Arc;
 
-use crate::service::lock;
+use parking_lot::MutexGuard;
+
 use crate::session::Session;
 use crate::volume::VolumeStream;
 
@@ -52,7 +53,7 @@ impl Session {
                 return Pumped::Done;
             }
             if let Some(message) = stream.ready.pop_front() {
-                let mut flow = lock(&self.flow);
+                let mut flow = self.flow.lock();
                 if !self.has_room(&flow, message.bytes.len()) {
                     stream.ready.push_front(message);
                     flow.parked = Some(stream);

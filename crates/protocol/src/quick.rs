@@ -7,14 +7,15 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
+
+use parking_lot::Mutex;
 
 use cube::{Cube, DerivedCache, Level};
 
 use crate::config::Config;
 use crate::error::Result;
 use crate::messages::{self, EstimateDescription, StatisticsDescription};
-use crate::service::lock;
 use crate::session::Session;
 
 /// The service's settings and state for quick opens.
@@ -41,7 +42,7 @@ impl ExactPass {
     }
 
     pub(crate) fn failure(&self) -> Option<String> {
-        lock(&self.failed).clone()
+        self.failed.lock().clone()
     }
 }
 
@@ -82,9 +83,9 @@ impl QuickOpen {
         }
         // The map's lock only finds the cube's slot; the slot's lock is held while its sample
         // is read, so that FileSelects of other cubes do not wait for this one's disk.
-        let slot = Arc::clone(lock(&self.passes).entry(cube.id()).or_default());
+        let slot = Arc::clone(self.passes.lock().entry(cube.id()).or_default());
         let pass = {
-            let mut slot = lock(&slot);
+            let mut slot = slot.lock();
             match &*slot {
                 Some(pass) => Arc::clone(pass),
                 None => {
@@ -106,8 +107,8 @@ impl QuickOpen {
 
     /// The pass under way for `cube`, if one is.
     pub(crate) fn pass_of(&self, cube: &Cube) -> Option<Arc<ExactPass>> {
-        let slot = lock(&self.passes).get(&cube.id()).cloned()?;
-        let pass = lock(&slot).clone();
+        let slot = self.passes.lock().get(&cube.id()).cloned()?;
+        let pass = slot.lock().clone();
         pass
     }
 
@@ -135,13 +136,13 @@ impl QuickOpen {
                 }
                 Err(error) => {
                     tracing::warn!(file = %path.display(), %error, "the exact pass failed; estimates stay");
-                    *lock(&pass.failed) = Some(error.to_string());
+                    *pass.failed.lock() = Some(error.to_string());
                 }
             }
         });
         if let Err(error) = spawned {
             tracing::warn!(%error, "could not start the exact pass");
-            *lock(&unstarted.failed) = Some(format!("could not start the exact pass: {error}"));
+            *unstarted.failed.lock() = Some(format!("could not start the exact pass: {error}"));
         }
     }
 }
@@ -213,7 +214,7 @@ impl Session {
         &self,
         request: &messages::FileStatusRequest,
     ) -> Result<messages::FileStatusReply> {
-        let selected = self.selected(lock(&self.state).selected.clone())?;
+        let selected = self.selected(self.state.lock().selected.clone())?;
         let cube = &selected.cube;
         let pass = self.service.quick.pass_of(cube);
         let exact = cube.statistics_if_known();

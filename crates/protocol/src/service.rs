@@ -3,12 +3,14 @@
 //! renderer — and the [`Sink`] through which replies leave. Sessions are in `session.rs`, their
 //! two lanes in `lanes.rs`, pacing in `pacing.rs`, each handler in a module of its own.
 
+use cache::ByteLru;
 use cube::{BrickCache, Cube};
 use render::{Renderer, RendererChoice};
-use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
+use std::sync::{Arc, OnceLock};
+
+use parking_lot::Mutex;
 
 use crate::config::{Config, Limits};
 use crate::error::{ErrorCode, ProtocolError, Result};
@@ -53,7 +55,6 @@ pub struct Service {
     pub(crate) renderer: OnceLock<std::result::Result<Renderer, String>>,
     pub(crate) renderer_choice: RendererChoice,
     pub(crate) next_session: AtomicU64,
-    pub(crate) open_cubes: usize,
     pub(crate) gpu_texture_bytes: u64,
     pub(crate) list_on_connect: bool,
     pub(crate) quick: crate::quick::QuickOpen,
@@ -62,14 +63,11 @@ pub struct Service {
     pub(crate) panic_in: Mutex<Option<&'static str>>,
 }
 
-struct OpenCubes {
-    by_path: HashMap<PathBuf, OpenCube>,
-    clock: u64,
-}
+/// The cubes open, by path, each counted as one against `Config::open_cubes`.
+type OpenCubes = ByteLru<PathBuf, OpenCube>;
 
 struct OpenCube {
     cube: Arc<Cube>,
-    last_used: u64,
     identity: Option<FileIdentity>,
 }
 
@@ -94,10 +92,6 @@ impl FileIdentity {
             modified: metadata.modified().ok(),
         })
     }
-}
-
-pub(crate) fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
-    mutex.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 impl Service {
@@ -133,11 +127,10 @@ impl Service {
             limits: config.limits,
             pool,
             bricks: BrickCache::new(config.brick_cache_bytes),
-            cubes: Mutex::new(OpenCubes { by_path: HashMap::new(), clock: 0 }),
+            cubes: Mutex::new(OpenCubes::new(config.open_cubes.max(1) as u64)),
             renderer: OnceLock::new(),
             renderer_choice: config.renderer,
             next_session: AtomicU64::new(1),
-            open_cubes: config.open_cubes.max(1),
             gpu_texture_bytes: config.gpu_texture_bytes,
             list_on_connect: config.list_on_connect,
             quick,
@@ -209,40 +202,26 @@ impl Service {
     pub(crate) fn open_cube(&self, path: &std::path::Path) -> Result<Arc<Cube>> {
         let identity = FileIdentity::of(path);
         {
-            let mut cubes = lock(&self.cubes);
-            cubes.clock += 1;
-            let now = cubes.clock;
-            match cubes.by_path.get_mut(path) {
-                Some(entry) if entry.identity == identity => {
-                    entry.last_used = now;
-                    return Ok(Arc::clone(&entry.cube));
-                }
+            let mut cubes = self.cubes.lock();
+            match cubes.get(&path.to_path_buf()) {
+                Some(entry) if entry.identity == identity => return Ok(Arc::clone(&entry.cube)),
                 Some(_) => {
                     tracing::info!(file = %path.display(), "the file changed since it was opened; opening it again");
-                    cubes.by_path.remove(path);
+                    cubes.remove(&path.to_path_buf());
                 }
                 None => {}
             }
         }
         // Opened outside the lock: a slow open must not hold up other sessions.
         let cube = Arc::new(Cube::open(path)?);
-        let mut cubes = lock(&self.cubes);
-        let last_used = cubes.clock;
-        let entry = cubes.by_path.entry(path.to_path_buf()).or_insert(OpenCube {
-            cube,
-            last_used,
-            identity,
-        });
-        let cube = Arc::clone(&entry.cube);
-        while cubes.by_path.len() > self.open_cubes {
-            let oldest = cubes
-                .by_path
-                .iter()
-                .min_by_key(|(_, entry)| entry.last_used)
-                .map(|(path, _)| path.clone())
-                .expect("not empty");
-            cubes.by_path.remove(&oldest);
+        let mut cubes = self.cubes.lock();
+        // Another session may have opened the same file meanwhile: one handle serves both.
+        if let Some(entry) = cubes.get(&path.to_path_buf()) {
+            if entry.identity == identity {
+                return Ok(Arc::clone(&entry.cube));
+            }
         }
+        cubes.insert(path.to_path_buf(), OpenCube { cube: Arc::clone(&cube), identity }, 1);
         Ok(cube)
     }
 }

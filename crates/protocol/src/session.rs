@@ -4,14 +4,16 @@
 //! the host's [`Sink`], paced by what the host reports written (`pacing.rs`).
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
+
+use parking_lot::Mutex;
 
 use crate::error::{ErrorCode, ProtocolError, Result};
 use crate::guard::guarded;
 use crate::lanes::{ImageSlot, LaneState};
 use crate::messages;
 use crate::pacing::Flow;
-use crate::service::{lock, Outbound, Selected, Service, Sink};
+use crate::service::{Outbound, Selected, Service, Sink};
 
 /// One connection's state. Nothing in it is shared with other sessions.
 pub struct Session {
@@ -87,7 +89,7 @@ impl Session {
     /// The host wrote `bytes` of a message this session handed it; `buffered_amount` is what the
     /// socket holds unsent now.
     pub fn on_sent(self: &Arc<Self>, bytes: usize, buffered_amount: usize) {
-        let mut flow = lock(&self.flow);
+        let mut flow = self.flow.lock();
         flow.in_transit = flow.in_transit.saturating_sub(bytes);
         flow.buffered = buffered_amount;
         self.resume_if_room(flow);
@@ -95,7 +97,7 @@ impl Session {
 
     /// The socket drained to `buffered_amount` bytes.
     pub fn on_drain(self: &Arc<Self>, buffered_amount: usize) {
-        let mut flow = lock(&self.flow);
+        let mut flow = self.flow.lock();
         flow.buffered = buffered_amount;
         self.resume_if_room(flow);
     }
@@ -106,9 +108,9 @@ impl Session {
         if self.closed.swap(true, Ordering::AcqRel) {
             return;
         }
-        lock(&self.state).queue.clear();
-        lock(&self.flow).parked = None;
-        let mut image = lock(&self.image);
+        self.state.lock().queue.clear();
+        self.flow.lock().parked = None;
+        let mut image = self.image.lock();
         image.pending = None;
         if let Some(drawing) = image.drawing.take() {
             drawing.cancel();
@@ -128,7 +130,7 @@ impl Session {
         if self.is_closed() {
             return;
         }
-        lock(&self.flow).in_transit += message.bytes.len();
+        self.flow.lock().in_transit += message.bytes.len();
         self.sink.send(message);
     }
 
@@ -159,7 +161,7 @@ impl Session {
     pub(crate) fn handle<T>(&self, request: &str, work: impl FnOnce() -> Result<T>) -> Result<T> {
         guarded(request, || {
             #[cfg(test)]
-            if lock(&self.service.panic_in).is_some_and(|target| target == request) {
+            if self.service.panic_in.lock().is_some_and(|target| target == request) {
                 panic!("injected into the {request} handler");
             }
             work()

@@ -30,7 +30,7 @@ pub(crate) struct VolumeStream {
 
 impl crate::session::Session {
     pub(crate) fn volume_stream(&self, request: &messages::VolumeRequest) -> Result<VolumeStream> {
-        let selected = self.selected(crate::service::lock(&self.state).selected.clone())?;
+        let selected = self.selected(self.state.lock().selected.clone())?;
         crate::volume::plan(request, selected, self.service.limits.max_bricks_per_request)
     }
 }

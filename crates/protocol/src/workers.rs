@@ -9,7 +9,9 @@
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc;
-use std::sync::{Arc, Condvar, Mutex};
+use std::sync::Arc;
+
+use parking_lot::{Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 /// Set by [`prepare_for_exit`]: no worker starts a job from then on, in any service.
@@ -94,7 +96,7 @@ struct Running(Arc<(Mutex<usize>, Condvar)>);
 impl Drop for Running {
     fn drop(&mut self) {
         let (count, ended) = &*self.0;
-        *count.lock().unwrap_or_else(|p| p.into_inner()) -= 1;
+        *count.lock() -= 1;
         ended.notify_all();
     }
 }
@@ -107,7 +109,7 @@ impl Workers {
         let running = Arc::new((Mutex::new(0usize), Condvar::new()));
         for index in 0..count.max(1) {
             let receiver = Arc::clone(&receiver);
-            *running.0.lock().unwrap_or_else(|p| p.into_inner()) += 1;
+            *running.0.lock() += 1;
             let counted = Running(Arc::clone(&running));
             let started =
                 std::thread::Builder::new().name(format!("cvol-worker-{index}")).spawn(move || {
@@ -115,7 +117,7 @@ impl Workers {
                     block_stop_signals();
                     loop {
                         let job = {
-                            let receiver = receiver.lock().unwrap_or_else(|p| p.into_inner());
+                            let receiver = receiver.lock();
                             receiver.recv()
                         };
                         let Ok(job) = job else { return };
@@ -135,22 +137,22 @@ impl Workers {
     /// exit handlers (Mesa's and LLVM's among them) while a worker may still be inside the
     /// renderer, which can corrupt the heap. Not from a job: it would wait for itself.
     pub(crate) fn shutdown(&self, wait: Duration) -> bool {
-        self.sender.lock().unwrap_or_else(|p| p.into_inner()).take();
+        self.sender.lock().take();
         let deadline = Instant::now() + wait;
         let (count, ended) = &*self.running;
-        let mut left = count.lock().unwrap_or_else(|p| p.into_inner());
+        let mut left = count.lock();
         while *left > 0 {
             let now = Instant::now();
             if now >= deadline {
                 return false;
             }
-            left = ended.wait_timeout(left, deadline - now).unwrap_or_else(|p| p.into_inner()).0;
+            ended.wait_for(&mut left, deadline - now);
         }
         true
     }
 
     pub(crate) fn spawn(&self, job: impl FnOnce() + Send + 'static) {
-        if let Some(sender) = self.sender.lock().unwrap_or_else(|p| p.into_inner()).as_ref() {
+        if let Some(sender) = self.sender.lock().as_ref() {
             // Fails only once the workers are gone, when nothing is left to do the job for.
             let _ = sender.send(Box::new(job));
         }
@@ -160,7 +162,7 @@ impl Workers {
 impl Drop for Workers {
     fn drop(&mut self) {
         // Closing the queue ends every worker once it finishes its job.
-        self.sender.lock().unwrap_or_else(|p| p.into_inner()).take();
+        self.sender.lock().take();
     }
 }
 

@@ -19,7 +19,9 @@ pub use uws::{Page, Pages};
 use std::collections::HashMap;
 use std::net::IpAddr;
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex, RwLock};
+use std::sync::Arc;
+
+use parking_lot::{Mutex, RwLock};
 
 use protocol::{Outbound, Service, Session, Sink};
 
@@ -86,12 +88,12 @@ struct Mailbox {
 
 impl Mailbox {
     fn post(self: &Arc<Self>, connection: u64, message: Outbound) {
-        let alive = self.alive.read().unwrap_or_else(|p| p.into_inner());
+        let alive = self.alive.read();
         if !*alive {
             return;
         }
         let first = {
-            let mut queue = self.queue.lock().unwrap_or_else(|p| p.into_inner());
+            let mut queue = self.queue.lock();
             queue.push(Pending { connection, message });
             queue.len() == 1
         };
@@ -162,8 +164,7 @@ impl uws::Handler for Host {
     }
 
     fn deferred(&mut self) {
-        let batch =
-            std::mem::take(&mut *self.mailbox.queue.lock().unwrap_or_else(|p| p.into_inner()));
+        let batch = std::mem::take(&mut *self.mailbox.queue.lock());
         for Pending { connection, message } in batch {
             // A reply for a connection that closed meanwhile is dropped.
             let Some((socket, session)) = self.connections.get(&connection).cloned() else {
@@ -240,7 +241,7 @@ pub fn serve(options: ServeOptions, ready: impl FnOnce(u16)) -> Result<(), Serve
             stopper.wake();
             // Clients get a close frame and this long to answer it; then the rest is cut.
             std::thread::sleep(CLOSE_GRACE);
-            let alive = loop_alive.alive.read().unwrap_or_else(|p| p.into_inner());
+            let alive = loop_alive.alive.read();
             if *alive {
                 tracing::info!("closing the connections that did not close");
                 forcer.wake();
@@ -250,7 +251,7 @@ pub fn serve(options: ServeOptions, ready: impl FnOnce(u16)) -> Result<(), Serve
     ready(port);
     running.run();
     // No thread may defer onto the loop from here on.
-    *mailbox.alive.write().unwrap_or_else(|p| p.into_inner()) = false;
+    *mailbox.alive.write() = false;
     for (_, session) in running.handler().connections.drain().map(|(_, c)| c) {
         session.close();
     }

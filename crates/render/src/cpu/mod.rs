@@ -14,8 +14,10 @@ mod cells;
 mod march;
 mod schedule;
 
-use std::collections::HashMap;
-use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
+use std::sync::{Arc, OnceLock};
+
+use cache::ByteLru;
+use parking_lot::{Mutex, MutexGuard};
 use std::time::Instant;
 
 use crate::error::{RenderError, Result};
@@ -90,7 +92,7 @@ impl Prepared {
 
     fn composite_cells(&self, visible: Option<(f64, f64)>) -> CompositeCells {
         let key = visible.map(|(low, high)| (low.to_bits(), high.to_bits()));
-        let mut kept = self.composite.lock().unwrap_or_else(|p| p.into_inner());
+        let mut kept = self.composite.lock();
         if let Some((kept_key, cells)) = kept.as_ref() {
             if *kept_key == key {
                 return Arc::clone(cells);
@@ -109,40 +111,8 @@ impl Prepared {
     }
 }
 
-struct Cache {
-    volumes: HashMap<VolumeKey, (Arc<Prepared>, u64)>,
-    budget: u64,
-    clock: u64,
-}
-
-impl Cache {
-    fn get(&mut self, key: &VolumeKey) -> Option<Arc<Prepared>> {
-        self.clock += 1;
-        let now = self.clock;
-        let (prepared, used) = self.volumes.get_mut(key)?;
-        *used = now;
-        Some(Arc::clone(prepared))
-    }
-
-    /// Adds `prepared`, then evicts the least recently used others until within the budget.
-    fn insert(&mut self, key: VolumeKey, prepared: Arc<Prepared>) {
-        self.clock += 1;
-        self.volumes.insert(key, (prepared, self.clock));
-        let held = |volumes: &HashMap<VolumeKey, (Arc<Prepared>, u64)>| {
-            volumes.values().map(|(p, _)| p.bytes()).sum::<u64>()
-        };
-        while held(&self.volumes) > self.budget && self.volumes.len() > 1 {
-            let oldest = *self
-                .volumes
-                .iter()
-                .filter(|(k, _)| **k != key)
-                .min_by_key(|(_, (_, used))| *used)
-                .map(|(k, _)| k)
-                .expect("more than one entry");
-            self.volumes.remove(&oldest);
-        }
-    }
-}
+/// Prepared volumes, by the key of the level and box they hold, sized by [`Prepared::bytes`].
+type Cache = ByteLru<VolumeKey, Arc<Prepared>>;
 
 /// The process's CPU renderer.
 pub struct CpuRenderer {
@@ -164,21 +134,21 @@ impl CpuRenderer {
     }
 
     /// A renderer with its own `threads` drawing threads, keeping at most `budget` bytes of
-    /// prepared volumes (the one being drawn always stays).
+    /// prepared volumes (a volume larger than that is drawn but not kept).
     pub fn new(budget: u64, threads: usize) -> CpuRenderer {
         CpuRenderer {
-            cache: Mutex::new(Cache { volumes: HashMap::new(), budget, clock: 0 }),
+            cache: Mutex::new(Cache::new(budget)),
             scheduler: Scheduler::start(threads),
         }
     }
 
     fn cache(&self) -> MutexGuard<'_, Cache> {
-        self.cache.lock().unwrap_or_else(|p| p.into_inner())
+        self.cache.lock()
     }
 
     /// Keeps at most `bytes` of prepared volumes from now on.
     pub fn set_budget(&self, bytes: u64) {
-        self.cache().budget = bytes;
+        self.cache().set_budget(bytes);
     }
 
     /// Bytes a volume of `dims` voxels holds once prepared: per voxel its value (4), the
@@ -191,7 +161,7 @@ impl CpuRenderer {
 
     /// True when a volume of `dims` voxels fits the budget: there is no texture limit.
     pub fn can_hold(&self, dims: [usize; 3]) -> bool {
-        let budget = self.cache().budget;
+        let budget = self.cache().budget();
         Self::bytes_for(dims).is_some_and(|bytes| bytes <= budget)
     }
 
@@ -202,7 +172,7 @@ impl CpuRenderer {
         key: VolumeKey,
         cancel: &Cancel,
     ) -> Result<Option<(Frame, Timings)>> {
-        let Some(prepared) = self.cache().get(&key) else {
+        let Some(prepared) = self.cache().get(&key).cloned() else {
             return Ok(None);
         };
         self.draw(scene, &prepared, Timings::default(), cancel).map(Some)
@@ -216,7 +186,7 @@ impl CpuRenderer {
         key: Option<VolumeKey>,
         cancel: &Cancel,
     ) -> Result<(Frame, Timings)> {
-        let cached = key.and_then(|key| self.cache().get(&key));
+        let cached = key.and_then(|key| self.cache().get(&key).cloned());
         let mut timings = Timings::default();
         let prepared = match cached {
             Some(prepared) => prepared,
@@ -225,7 +195,8 @@ impl CpuRenderer {
                 let prepared = Arc::new(Prepared::new(volume));
                 timings.upload = started.elapsed();
                 if let Some(key) = key {
-                    self.cache().insert(key, Arc::clone(&prepared));
+                    let bytes = prepared.bytes();
+                    self.cache().insert(key, Arc::clone(&prepared), bytes);
                 }
                 prepared
             }

@@ -10,7 +10,9 @@
 use std::collections::VecDeque;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::Arc;
+
+use parking_lot::{Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 /// A flag a caller sets to stop a frame in progress; the frame then ends with
@@ -95,11 +97,6 @@ pub(super) struct Scheduler {
     pub(super) threads: usize,
 }
 
-fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
-    // A tile that panicked is caught before it can poison anything; take the data regardless.
-    mutex.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
-}
-
 impl Scheduler {
     /// Starts `threads` drawing threads (at least one); they live as long as the process.
     pub(super) fn start(threads: usize) -> Arc<Scheduler> {
@@ -125,7 +122,7 @@ impl Scheduler {
             let started = Instant::now();
             let drawn = catch_unwind(AssertUnwindSafe(|| (job.work)(tile)));
             job.spent.fetch_add(started.elapsed().as_nanos() as u64, Ordering::Relaxed);
-            let mut progress = lock(&job.progress);
+            let mut progress = job.progress.lock();
             match drawn {
                 Ok(bytes) => progress.results[tile] = Some(bytes),
                 Err(payload) => {
@@ -148,10 +145,10 @@ impl Scheduler {
     /// The next tile of the frame that has had the least drawing time; frames done or
     /// cancelled leave the queue.
     fn next_tile(&self) -> (Arc<Job>, usize) {
-        let mut queue = lock(&self.queue);
+        let mut queue = self.queue.lock();
         loop {
             queue.retain(|job| {
-                let mut progress = lock(&job.progress);
+                let mut progress = job.progress.lock();
                 if stopped(&job.cancel) || progress.taken == job.tiles {
                     job.abandon(&mut progress);
                     false
@@ -162,11 +159,11 @@ impl Scheduler {
             let Some(index) =
                 (0..queue.len()).min_by_key(|&i| queue[i].spent.load(Ordering::Relaxed))
             else {
-                queue = self.work_ready.wait(queue).unwrap_or_else(|p| p.into_inner());
+                self.work_ready.wait(&mut queue);
                 continue;
             };
             let job = Arc::clone(&queue[index]);
-            let mut progress = lock(&job.progress);
+            let mut progress = job.progress.lock();
             let tile = progress.taken;
             progress.taken += 1;
             return (Arc::clone(&job), tile);
@@ -194,7 +191,7 @@ impl Scheduler {
             finished: Condvar::new(),
         });
         if tiles > 0 {
-            let mut queue = lock(&self.queue);
+            let mut queue = self.queue.lock();
             // Level with the least served frame: neither ahead of those drawing nor owed the
             // time they had before it came.
             let level = queue.iter().map(|j| j.spent.load(Ordering::Relaxed)).min().unwrap_or(0);
@@ -203,13 +200,9 @@ impl Scheduler {
             drop(queue);
             self.work_ready.notify_all();
         }
-        let mut progress = lock(&job.progress);
+        let mut progress = job.progress.lock();
         while progress.done < tiles {
-            let (next, _) = job
-                .finished
-                .wait_timeout(progress, Duration::from_millis(5))
-                .unwrap_or_else(|p| p.into_inner());
-            progress = next;
+            job.finished.wait_for(&mut progress, Duration::from_millis(5));
             if stopped(cancel) && progress.taken < tiles {
                 // The threads may all be busy with other frames: give the tiles up here rather
                 // than when a thread next reaches this frame.

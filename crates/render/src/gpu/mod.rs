@@ -17,7 +17,9 @@ mod cache;
 mod layout;
 pub mod skip;
 
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, OnceLock};
+
+use parking_lot::Mutex;
 use std::time::{Duration, Instant};
 
 use wgpu::util::DeviceExt;
@@ -91,9 +93,10 @@ impl GpuRenderer {
             .map_err(RenderError::Gpu)
     }
 
-    /// Keeps at most `bytes` of volume textures from now on (the one being drawn always stays).
+    /// Keeps at most `bytes` of volume textures from now on (a volume larger than that is
+    /// drawn but not kept; [`GpuRenderer::can_hold`] refuses it first).
     pub fn set_texture_budget(&self, bytes: u64) {
-        self.cache.lock().unwrap_or_else(|p| p.into_inner()).budget = bytes;
+        self.cache.lock().set_budget(bytes);
     }
 
     /// True when a volume of `dims` voxels (`[x, y, z]`) can be drawn: no axis past the
@@ -103,7 +106,7 @@ impl GpuRenderer {
     pub fn can_hold(&self, dims: [usize; 3]) -> bool {
         let limit = self.device.limits().max_texture_dimension_3d as usize;
         let per_voxel = if self.filtered { 5 } else { 4 };
-        let budget = self.cache.lock().unwrap_or_else(|p| p.into_inner()).budget;
+        let budget = self.cache.lock().budget();
         let bytes = dims.iter().try_fold(per_voxel as u64, |bytes, &n| bytes.checked_mul(n as u64));
         dims.iter().all(|&n| n <= limit) && bytes.is_some_and(|bytes| bytes <= budget)
     }
@@ -237,7 +240,7 @@ impl GpuRenderer {
 
     /// Volume texture bytes held now.
     pub fn cached_bytes(&self) -> u64 {
-        self.cache.lock().unwrap_or_else(|p| p.into_inner()).bytes
+        self.cache.lock().held()
     }
 
     fn volume_texture(
@@ -254,7 +257,7 @@ impl GpuRenderer {
             )));
         }
         if let Some(key) = key {
-            let mut cache = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+            let mut cache = self.cache.lock();
             if let Some(found) = cache.get(&key) {
                 return Ok((
                     found.texture.clone(),
@@ -312,10 +315,8 @@ impl GpuRenderer {
                 texture: texture.clone(),
                 mask: mask.clone(),
                 ranges: Arc::clone(&ranges),
-                bytes: bytes_len,
-                last_used: 0,
             };
-            self.cache.lock().unwrap_or_else(|p| p.into_inner()).insert(key, volume);
+            self.cache.lock().insert(key, volume, bytes_len);
         }
         Ok((texture, mask, ranges, upload))
     }
@@ -353,7 +354,7 @@ impl GpuRenderer {
         factors: [u32; 3],
         origin: [usize; 3],
     ) -> Result<Option<(Frame, Timings)>> {
-        let Some(dims) = self.cache.lock().unwrap_or_else(|p| p.into_inner()).dims_of(&key) else {
+        let Some(dims) = self.cache.lock().peek(&key).map(|found| found.dims) else {
             return Ok(None);
         };
         // The cached path reads only the extent of `values`, never a voxel: a broadcast
@@ -401,7 +402,7 @@ impl GpuRenderer {
         skip_empty: bool,
         must_be_cached: bool,
     ) -> Result<(Frame, Timings)> {
-        let mut reusable = self.frame_lock.lock().unwrap_or_else(|p| p.into_inner());
+        let mut reusable = self.frame_lock.lock();
         let (texture, mask, ranges, upload) = self.volume_texture(volume, key, must_be_cached)?;
         let started = Instant::now();
         let mut params = Uniforms::new(scene, volume);
