@@ -246,7 +246,7 @@ impl Plugin {
         }
         guarded("OpenSession", || {
             let sink = Arc::new(CppSink { sink });
-            let session = self.service.open_session(sink);
+            let session = protocol::Session::open(&self.service, sink);
             Box::new(Session { session })
         })
     }

@@ -106,7 +106,7 @@ fn final_reply_to(replies: &Replies, session: &Arc<Session>, seen: &mut usize, i
 fn a_panicking_handler_is_answered_with_an_internal_error_and_the_lanes_go_on() {
     let (_dir, service) = service();
     let replies = Arc::new(Replies::default());
-    let session = service.open_session(replies.clone());
+    let session = Session::open(&service, replies.clone());
     let mut seen = 0;
     assert_eq!(replies.next(&mut seen)["type"], "FileList", "the root's listing on connect");
     let mut id = 0;
@@ -152,7 +152,7 @@ fn a_header_that_lies_about_its_size_is_refused_and_the_session_goes_on() {
     std::fs::write(dir.path().join("huge.fits"), bytes).unwrap();
 
     let replies = Arc::new(Replies::default());
-    let session = service.open_session(replies.clone());
+    let session = Session::open(&service, replies.clone());
     let mut seen = 0;
     replies.next(&mut seen);
     send(&session, json!({"type": "FileSelect", "request_id": 1, "file": "huge.fits"}));

@@ -8,8 +8,8 @@ use cube::{Cube, Region};
 
 use crate::error::Result;
 use crate::files::ServedRoot;
+use crate::handlers::Selected;
 use crate::messages::{self, Request};
-use crate::service::Selected;
 
 /// What a request would do once planned: the bricks a Volume streams, the pixels and level an
 /// Image draws, the entries a FileList lists.
@@ -45,18 +45,15 @@ pub fn plan(text: &str, root: &ServedRoot, cube: &Arc<Cube>) -> Result<Planned> 
         }
         Request::FileStatus(_) => Ok(Planned::Status),
         Request::Volume(volume) => {
-            let noise_sigma = cube
-                .statistics()?
-                .histogram
-                .as_ref()
-                .and_then(crate::volume::histogram_noise_sigma);
+            let noise_sigma =
+                cube.statistics()?.histogram.as_ref().and_then(crate::noise::histogram_noise_sigma);
             let selected = Arc::new(Selected {
                 name: "fuzz".into(),
                 cube: Arc::clone(cube),
                 noise_sigma,
                 pass: None,
             });
-            let stream = crate::volume::plan(&volume, selected, 4096)?;
+            let stream = crate::handlers::plan_volume(&volume, selected, 4096)?;
             Ok(Planned::Bricks(stream.brick_count()))
         }
         Request::Image(image, _) => {

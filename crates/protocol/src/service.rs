@@ -1,13 +1,13 @@
 //! The service: what a host creates once and every session shares — the served root, the
-//! worker pool, the brick cache, the open cubes (reopened when their file changes) and the
-//! renderer — and the [`Sink`] through which replies leave. Sessions are in `session.rs`, their
-//! two lanes in `lanes.rs`, pacing in `pacing.rs`, each handler in a module of its own.
+//! worker pool, the brick cache, the open cubes (reopened when their file changes), the big-cube
+//! estimates and the renderer. It knows nothing of sessions: `session/` holds a service, the
+//! handlers (`handlers/`) read from one.
 
 use cache::ByteLru;
 use cube::{BrickCache, Cube};
 use render::{Renderer, RendererChoice};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, OnceLock};
 
 use parking_lot::Mutex;
@@ -15,30 +15,7 @@ use parking_lot::Mutex;
 use crate::config::{Config, Limits};
 use crate::error::{ErrorCode, ProtocolError, Result};
 use crate::files::ServedRoot;
-use crate::lanes::{ImageSlot, LaneState};
-use crate::messages;
-use crate::pacing::Flow;
-use crate::session::Session;
 use crate::workers::Workers;
-
-/// A message for the host to send.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Outbound {
-    /// The frame's bytes (UTF-8 JSON for text frames).
-    pub bytes: Vec<u8>,
-    /// Binary frame (otherwise text).
-    pub binary: bool,
-    /// Whether permessage-deflate is worth it: true for JSON control messages, false for ZFP
-    /// payloads and images, which do not compress (as in CARTA).
-    pub compress: bool,
-}
-
-/// Where a session's replies go. Called from any thread; must not block for long (queue and
-/// hand over to the event loop, as `uWS::Loop::defer` does).
-pub trait Sink: Send + Sync {
-    /// Sends one message on the session's connection (or drops it if the connection is gone).
-    fn send(&self, message: Outbound);
-}
 
 /// How long a host waits at exit for the jobs under way (see [`Service::shutdown`]): longer
 /// than the slowest frame a software renderer draws within the limits, shorter than the 15 s
@@ -52,12 +29,12 @@ pub struct Service {
     pub(crate) pool: Workers,
     pub(crate) bricks: BrickCache,
     cubes: Mutex<OpenCubes>,
-    pub(crate) renderer: OnceLock<std::result::Result<Renderer, String>>,
-    pub(crate) renderer_choice: RendererChoice,
-    pub(crate) next_session: AtomicU64,
-    pub(crate) gpu_texture_bytes: u64,
-    pub(crate) list_on_connect: bool,
-    pub(crate) quick: crate::quick::QuickOpen,
+    renderer: OnceLock<std::result::Result<Renderer, String>>,
+    renderer_choice: RendererChoice,
+    next_session: AtomicU64,
+    gpu_texture_bytes: u64,
+    list_on_connect: bool,
+    pub(crate) estimates: crate::estimates::Estimates,
     /// Test-only fault injection: the request type whose handler panics.
     #[cfg(test)]
     pub(crate) panic_in: Mutex<Option<&'static str>>,
@@ -121,7 +98,7 @@ impl Service {
         let pool = Workers::new(threads)
             .map_err(|error| ProtocolError::new(ErrorCode::Internal, error.to_string()))?;
         tracing::info!(root = %root.path().display(), threads, "service ready");
-        let quick = crate::quick::QuickOpen::new(&config);
+        let estimates = crate::estimates::Estimates::new(&config);
         Ok(Arc::new(Service {
             root,
             limits: config.limits,
@@ -133,7 +110,7 @@ impl Service {
             next_session: AtomicU64::new(1),
             gpu_texture_bytes: config.gpu_texture_bytes,
             list_on_connect: config.list_on_connect,
-            quick,
+            estimates,
             #[cfg(test)]
             panic_in: Mutex::new(None),
         }))
@@ -166,25 +143,14 @@ impl Service {
         ended
     }
 
-    /// A session for a new connection; with `list_on_connect`, the root's FileList is queued as
-    /// its first message.
-    pub fn open_session(self: &Arc<Self>, sink: Arc<dyn Sink>) -> Arc<Session> {
-        let id = self.next_session.fetch_add(1, Ordering::Relaxed);
-        let session = Arc::new(Session {
-            id,
-            service: Arc::clone(self),
-            sink,
-            closed: AtomicBool::new(false),
-            state: Mutex::new(LaneState::default()),
-            flow: Mutex::new(Flow::default()),
-            image: Mutex::new(ImageSlot::default()),
-        });
-        tracing::info!(session = id, "session opened");
-        if self.list_on_connect {
-            let listing = messages::parse(r#"{"type": "FileList"}"#).expect("a valid request");
-            session.enqueue(listing);
-        }
-        session
+    /// Whether a new session gets the root's FileList unasked.
+    pub(crate) fn list_on_connect(&self) -> bool {
+        self.list_on_connect
+    }
+
+    /// The id of the next session opened (unique within the service), for logs.
+    pub(crate) fn next_session_id(&self) -> u64 {
+        self.next_session.fetch_add(1, Ordering::Relaxed)
     }
 
     pub(crate) fn renderer(&self) -> Result<Renderer> {
@@ -224,14 +190,4 @@ impl Service {
         cubes.insert(path.to_path_buf(), OpenCube { cube: Arc::clone(&cube), identity }, 1);
         Ok(cube)
     }
-}
-
-/// The cube a session selected.
-pub(crate) struct Selected {
-    pub(crate) name: String,
-    pub(crate) cube: Arc<Cube>,
-    /// Robust noise σ, for `accuracy_sigma`.
-    pub(crate) noise_sigma: Option<f64>,
-    /// The background pass computing the exact statistics and coarsest level, while one runs.
-    pub(crate) pass: Option<Arc<crate::quick::ExactPass>>,
 }

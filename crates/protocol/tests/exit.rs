@@ -35,7 +35,7 @@ fn from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent() {
     config.worker_threads = 2;
     let service = Service::new(config).unwrap();
     let sink = Arc::new(Recorder::default());
-    let session = service.open_session(sink.clone());
+    let session = protocol::Session::open(&service, sink.clone());
     let send = |json: serde_json::Value| session.on_message(json.to_string().as_bytes(), false);
     send(serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
     send(

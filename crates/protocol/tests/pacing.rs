@@ -101,7 +101,7 @@ fn brick_streams_wait_for_the_host_and_lose_nothing() {
     let window = 1 << 20;
     let (_dir, service) = service(window);
     let sink = Arc::new(Recorder::default());
-    let session = service.open_session(sink.clone());
+    let session = protocol::Session::open(&service, sink.clone());
     request(&session, serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
     sink.wait_for(2);
     // Level (1, 1): 3 × 3 × 2 = 18 bricks of up to 1 MiB each, losslessly coded.
@@ -127,7 +127,7 @@ fn brick_streams_wait_for_the_host_and_lose_nothing() {
 fn a_closed_session_sends_nothing_more() {
     let (_dir, service) = service(64 << 10);
     let sink = Arc::new(Recorder::default());
-    let session = service.open_session(sink.clone());
+    let session = protocol::Session::open(&service, sink.clone());
     request(&session, serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
     sink.wait_for(2);
     let written: usize = sink.messages.lock().unwrap().iter().map(|m| m.bytes.len()).sum();
@@ -158,7 +158,7 @@ fn concurrent_uploads_frames_and_streams_all_finish() {
     let sessions: Vec<(Arc<Recorder>, Arc<Session>)> = (0..12)
         .map(|_| {
             let recorder = Arc::new(Recorder::default());
-            let session = service.open_session(recorder.clone());
+            let session = protocol::Session::open(&service, recorder.clone());
             (recorder, session)
         })
         .collect();
@@ -213,7 +213,7 @@ fn concurrent_uploads_frames_and_streams_all_finish() {
 fn shutdown_returns_once_the_work_under_way_has_ended() {
     let (_dir, service) = service_with(|config| config.limits.send_window_bytes = 64 << 20);
     let recorder = Arc::new(Recorder::default());
-    let session = service.open_session(recorder.clone());
+    let session = protocol::Session::open(&service, recorder.clone());
     recorder.wait_for(1);
     request(&session, serde_json::json!({"type": "FileSelect", "file": "cube.fits"}));
     recorder.wait_for(2);
@@ -241,7 +241,7 @@ fn frames_behind_a_select_are_not_overtaken_by_later_ones() {
     // A window the first bricks fill: with nothing reported written the stream parks.
     let (_dir, service) = service(1 << 20);
     let recorder = Arc::new(Recorder::default());
-    let session = service.open_session(recorder.clone());
+    let session = protocol::Session::open(&service, recorder.clone());
     recorder.wait_for(1);
     let image = |id: u64| image_request(id, 64, 48);
     // All three before the select can finish: the frame queues behind it.

@@ -136,7 +136,7 @@ impl uws::Handler for Host {
         self.next_connection += 1;
         let connection = self.next_connection;
         let sink = Arc::new(ConnectionSink { connection, mailbox: Arc::clone(&self.mailbox) });
-        let session = self.service.open_session(sink);
+        let session = protocol::Session::open(&self.service, sink);
         tracing::debug!(connection, session = session.id(), "connection opened");
         self.connections.insert(connection, (socket, session));
         self.by_socket.insert(socket, connection);

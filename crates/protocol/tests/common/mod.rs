@@ -76,14 +76,14 @@ impl Harness {
         configure(&mut config);
         let service = Service::new(config).unwrap();
         let sink = Arc::new(Recorder::default());
-        let session = service.open_session(sink.clone());
+        let session = protocol::Session::open(&service, sink.clone());
         Harness { dir, service, session, sink, path, seen: 0 }
     }
 
     /// A session of `service` (already made, over the folder holding `path`).
     pub fn reusing(service: &Arc<Service>, path: &std::path::Path) -> Harness {
         let sink = Arc::new(Recorder::default());
-        let session = service.open_session(sink.clone());
+        let session = protocol::Session::open(&service, sink.clone());
         let dir = tempfile::tempdir().unwrap(); // unused: the folder belongs to another harness
         Harness {
             dir,

@@ -1,32 +1,62 @@
 //! A session: one connection's state, and what a host calls on it. [`Session::on_message`]
-//! runs on the host's event-loop thread and only parses and queues: FileList, FileSelect and
-//! Volume go to the serial lane, Image to the frame lane (`lanes.rs`); replies leave through
-//! the host's [`Sink`], paced by what the host reports written (`pacing.rs`).
+//! runs on the host's event-loop thread and only parses and queues: FileList, FileSelect,
+//! FileStatus and Volume go to the serial lane, Image to the frame lane (`lanes.rs`); replies
+//! leave through the host's [`Sink`], paced by what the host reports written (`pacing.rs`).
+//! What each request does is a handler's (`crate::handlers`); a session decides when each runs
+//! and where its reply goes.
+
+mod lanes;
+mod pacing;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use parking_lot::Mutex;
-
 use crate::error::{ErrorCode, ProtocolError, Result};
 use crate::guard::guarded;
-use crate::lanes::{ImageSlot, LaneState};
 use crate::messages;
-use crate::pacing::Flow;
-use crate::service::{Outbound, Selected, Service, Sink};
+use crate::outbound::{Outbound, Sink};
+use crate::service::Service;
+
+use lanes::Lanes;
+use pacing::Pacing;
 
 /// One connection's state. Nothing in it is shared with other sessions.
+///
+/// Its locks, and the one order in which they may nest: the serial lane's (`Lanes::serial`)
+/// before the frame lane's (`Lanes::frame`) — a FileSelect that ends hands the frames queued
+/// behind it to the frame lane under its own lock, so that no later frame overtakes them. The
+/// send window's lock (`Pacing::flow`) is never held while another is taken, and no lock is
+/// held while the sink is called with a reply.
 pub struct Session {
-    pub(crate) id: u64,
-    pub(crate) service: Arc<Service>,
-    pub(crate) sink: Arc<dyn Sink>,
-    pub(crate) closed: AtomicBool,
-    pub(crate) state: Mutex<LaneState>,
-    pub(crate) flow: Mutex<Flow>,
-    pub(crate) image: Mutex<ImageSlot>,
+    id: u64,
+    service: Arc<Service>,
+    sink: Arc<dyn Sink>,
+    closed: AtomicBool,
+    lanes: Lanes,
+    pacing: Pacing,
 }
 
 impl Session {
+    /// A session of `service` for a new connection whose replies go to `sink`; with the
+    /// service's `list_on_connect`, the root's FileList is queued as its first message.
+    pub fn open(service: &Arc<Service>, sink: Arc<dyn Sink>) -> Arc<Session> {
+        let id = service.next_session_id();
+        let session = Arc::new(Session {
+            id,
+            service: Arc::clone(service),
+            sink,
+            closed: AtomicBool::new(false),
+            lanes: Lanes::default(),
+            pacing: Pacing::default(),
+        });
+        tracing::info!(session = id, "session opened");
+        if service.list_on_connect() {
+            let listing = messages::parse(r#"{"type": "FileList"}"#).expect("a valid request");
+            session.enqueue(listing);
+        }
+        session
+    }
+
     /// The session's id (unique within the service), for logs.
     pub fn id(&self) -> u64 {
         self.id
@@ -89,17 +119,12 @@ impl Session {
     /// The host wrote `bytes` of a message this session handed it; `buffered_amount` is what the
     /// socket holds unsent now.
     pub fn on_sent(self: &Arc<Self>, bytes: usize, buffered_amount: usize) {
-        let mut flow = self.flow.lock();
-        flow.in_transit = flow.in_transit.saturating_sub(bytes);
-        flow.buffered = buffered_amount;
-        self.resume_if_room(flow);
+        self.report_written(Some(bytes), buffered_amount);
     }
 
     /// The socket drained to `buffered_amount` bytes.
     pub fn on_drain(self: &Arc<Self>, buffered_amount: usize) {
-        let mut flow = self.flow.lock();
-        flow.buffered = buffered_amount;
-        self.resume_if_room(flow);
+        self.report_written(None, buffered_amount);
     }
 
     /// The connection closed: queued work is dropped, work in flight stops at its next step and
@@ -108,14 +133,8 @@ impl Session {
         if self.closed.swap(true, Ordering::AcqRel) {
             return;
         }
-        self.state.lock().queue.clear();
-        self.flow.lock().parked = None;
-        let mut image = self.image.lock();
-        image.pending = None;
-        if let Some(drawing) = image.drawing.take() {
-            drawing.cancel();
-        }
-        drop(image);
+        self.lanes.close();
+        self.pacing.close();
         tracing::info!(session = self.id, "session closed");
     }
 
@@ -125,21 +144,11 @@ impl Session {
         self.closed.load(Ordering::Acquire) || crate::workers::exiting()
     }
 
-    /// Hands a message to the sink at once, counting it as in transit.
-    pub(crate) fn send_now(&self, message: Outbound) {
-        if self.is_closed() {
-            return;
-        }
-        self.flow.lock().in_transit += message.bytes.len();
-        self.sink.send(message);
+    fn send_json(&self, value: &impl serde::Serialize) {
+        self.send_now(Outbound::json(value));
     }
 
-    pub(crate) fn send_json(&self, value: &impl serde::Serialize) {
-        let bytes = serde_json::to_vec(value).expect("replies serialise");
-        self.send_now(Outbound { bytes, binary: false, compress: true });
-    }
-
-    pub(crate) fn send_error(
+    fn send_error(
         &self,
         request_type: Option<String>,
         request_id: Option<u64>,
@@ -158,19 +167,13 @@ impl Session {
 
     /// Runs one request's handler (or one step of it) so that a panic inside becomes an
     /// `internal` Error for that request and the lane goes on (see `guard.rs`).
-    pub(crate) fn handle<T>(&self, request: &str, work: impl FnOnce() -> Result<T>) -> Result<T> {
+    fn handle<T>(&self, request: &str, work: impl FnOnce() -> Result<T>) -> Result<T> {
         guarded(request, || {
             #[cfg(test)]
             if self.service.panic_in.lock().is_some_and(|target| target == request) {
                 panic!("injected into the {request} handler");
             }
             work()
-        })
-    }
-
-    pub(crate) fn selected(&self, from: Option<Arc<Selected>>) -> Result<Arc<Selected>> {
-        from.ok_or_else(|| {
-            ProtocolError::new(ErrorCode::NoFileSelected, "no cube selected: send FileSelect first")
         })
     }
 }

@@ -6,30 +6,64 @@
 
 use std::sync::Arc;
 
-use parking_lot::MutexGuard;
+use parking_lot::{Mutex, MutexGuard};
 
-use crate::session::Session;
-use crate::volume::VolumeStream;
+use super::Session;
+use crate::handlers::VolumeStream;
+use crate::outbound::Outbound;
 
+/// The send window's state; its lock is never held while another is taken.
 #[derive(Default)]
-pub(crate) struct Flow {
-    pub(crate) in_transit: usize,
-    pub(crate) buffered: usize,
-    pub(crate) parked: Option<VolumeStream>,
+pub(super) struct Pacing {
+    flow: Mutex<Flow>,
 }
 
-pub(crate) enum Pumped {
+impl Pacing {
+    /// Drops a parked stream: it will not resume.
+    pub(super) fn close(&self) {
+        self.flow.lock().parked = None;
+    }
+}
+
+#[derive(Default)]
+struct Flow {
+    in_transit: usize,
+    buffered: usize,
+    parked: Option<VolumeStream>,
+}
+
+pub(super) enum Pumped {
     Done,
     Parked,
 }
 
 impl Session {
-    pub(crate) fn has_room(&self, flow: &Flow, bytes: usize) -> bool {
+    /// Hands a message to the sink at once, counting it as in transit.
+    pub(super) fn send_now(&self, message: Outbound) {
+        if self.is_closed() {
+            return;
+        }
+        self.pacing.flow.lock().in_transit += message.bytes.len();
+        self.sink.send(message);
+    }
+
+    /// What the host reported: `bytes` of a message written (if any), `buffered_amount` left in
+    /// the socket. A parked stream resumes when there is room.
+    pub(super) fn report_written(self: &Arc<Self>, bytes: Option<usize>, buffered_amount: usize) {
+        let mut flow = self.pacing.flow.lock();
+        if let Some(bytes) = bytes {
+            flow.in_transit = flow.in_transit.saturating_sub(bytes);
+        }
+        flow.buffered = buffered_amount;
+        self.resume_if_room(flow);
+    }
+
+    fn has_room(&self, flow: &Flow, bytes: usize) -> bool {
         let held = flow.in_transit + flow.buffered;
         held == 0 || held + bytes <= self.service.limits.send_window_bytes
     }
 
-    pub(crate) fn resume_if_room(self: &Arc<Self>, mut flow: MutexGuard<'_, Flow>) {
+    fn resume_if_room(self: &Arc<Self>, mut flow: MutexGuard<'_, Flow>) {
         let ready = match &flow.parked {
             Some(stream) => self.has_room(&flow, stream.next_message_bytes()),
             None => false,
@@ -47,13 +81,13 @@ impl Session {
     }
 
     /// Streams bricks until done, or parks the stream when the window is full.
-    pub(crate) fn pump(self: &Arc<Self>, mut stream: VolumeStream) -> Pumped {
+    pub(super) fn pump(self: &Arc<Self>, mut stream: VolumeStream) -> Pumped {
         loop {
             if self.is_closed() {
                 return Pumped::Done;
             }
             if let Some(message) = stream.ready.pop_front() {
-                let mut flow = self.flow.lock();
+                let mut flow = self.pacing.flow.lock();
                 if !self.has_room(&flow, message.bytes.len()) {
                     stream.ready.push_front(message);
                     flow.parked = Some(stream);

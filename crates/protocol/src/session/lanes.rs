@@ -7,26 +7,45 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 
+use parking_lot::Mutex;
+
+use super::pacing::Pumped;
+use super::Session;
 use crate::error::{ErrorCode, ProtocolError};
+use crate::handlers::{self, require_selected, Selected};
 use crate::messages::Request;
-use crate::pacing::Pumped;
-use crate::service::Selected;
-use crate::session::Session;
+
+/// The two lanes' state; the lock order is the session's (`serial` before `frame`).
+#[derive(Default)]
+pub(super) struct Lanes {
+    serial: Mutex<LaneState>,
+    frame: Mutex<ImageSlot>,
+}
+
+impl Lanes {
+    /// Drops what is queued and stops the frame being drawn.
+    pub(super) fn close(&self) {
+        self.serial.lock().queue.clear();
+        let mut frame = self.frame.lock();
+        frame.pending = None;
+        if let Some(drawing) = frame.drawing.take() {
+            drawing.cancel();
+        }
+    }
+}
 
 #[derive(Default)]
-pub(crate) struct LaneState {
-    pub(crate) selected: Option<Arc<Selected>>,
-    pub(crate) queue: VecDeque<Request>,
-    pub(crate) running: bool,
+struct LaneState {
+    selected: Option<Arc<Selected>>,
+    queue: VecDeque<Request>,
+    running: bool,
     /// FileSelect requests queued or running: an Image must wait for them.
-    pub(crate) selects_pending: usize,
+    selects_pending: usize,
 }
 
 impl LaneState {
     /// Removes and returns, in order, the Image requests queued before the next FileSelect.
-    pub(crate) fn take_frames_before_next_select(
-        &mut self,
-    ) -> Vec<(Box<render::ImageRequest>, bool)> {
+    fn take_frames_before_next_select(&mut self) -> Vec<(Box<render::ImageRequest>, bool)> {
         let mut frames = Vec::new();
         let mut kept = VecDeque::with_capacity(self.queue.len());
         let mut past_select = false;
@@ -45,17 +64,17 @@ impl LaneState {
 }
 
 #[derive(Default)]
-pub(crate) struct ImageSlot {
-    pub(crate) pending: Option<(Box<render::ImageRequest>, bool, Option<Arc<Selected>>)>,
-    pub(crate) running: bool,
+struct ImageSlot {
+    pending: Option<(Box<render::ImageRequest>, bool, Option<Arc<Selected>>)>,
+    running: bool,
     /// Stops the frame being drawn: a newer request or the session's close sets it.
-    pub(crate) drawing: Option<render::Cancel>,
+    drawing: Option<render::Cancel>,
 }
 
 impl Session {
-    pub(crate) fn enqueue(self: &Arc<Self>, request: Request) {
+    pub(super) fn enqueue(self: &Arc<Self>, request: Request) {
         if let Request::Image(image, binary) = request {
-            let mut state = self.state.lock();
+            let mut state = self.lanes.serial.lock();
             if state.selects_pending > 0 {
                 // Behind the FileSelect it follows.
                 state.queue.push_back(Request::Image(image, binary));
@@ -66,7 +85,7 @@ impl Session {
             drop(state);
             return self.queue_image(image, binary, selected);
         }
-        let mut state = self.state.lock();
+        let mut state = self.lanes.serial.lock();
         let queued = state.queue.iter().filter(|r| !matches!(r, Request::Image(..))).count()
             + usize::from(state.running);
         if queued >= self.service.limits.max_requests_in_flight {
@@ -89,8 +108,8 @@ impl Session {
         self.kick_lane();
     }
 
-    pub(crate) fn kick_lane(self: &Arc<Self>) {
-        let mut state = self.state.lock();
+    pub(super) fn kick_lane(self: &Arc<Self>) {
+        let mut state = self.lanes.serial.lock();
         if state.running {
             return;
         }
@@ -101,10 +120,10 @@ impl Session {
     }
 
     /// Runs the lane's requests in order until it is empty or a brick stream parks.
-    pub(crate) fn run_lane(self: &Arc<Self>) {
+    pub(super) fn run_lane(self: &Arc<Self>) {
         loop {
             let request = {
-                let mut state = self.state.lock();
+                let mut state = self.lanes.serial.lock();
                 match state.queue.pop_front() {
                     Some(request) if !self.is_closed() => request,
                     _ => {
@@ -115,14 +134,16 @@ impl Session {
             };
             let (kind, id) = (request.type_name(), request.request_id());
             match request {
-                Request::FileList(list) => match self.handle(kind, || self.file_list(&list)) {
-                    Ok(reply) => self.send_json(&reply),
-                    Err(error) => self.send_error(Some(kind.into()), id, error),
-                },
+                Request::FileList(list) => {
+                    match self.handle(kind, || handlers::file_list(&self.service, &list)) {
+                        Ok(reply) => self.send_json(&reply),
+                        Err(error) => self.send_error(Some(kind.into()), id, error),
+                    }
+                }
                 Request::FileSelect(select) => {
-                    match self.handle(kind, || self.file_select(&select)) {
+                    match self.handle(kind, || handlers::file_select(&self.service, &select)) {
                         Ok((selected, reply)) => {
-                            self.state.lock().selected = Some(selected);
+                            self.lanes.serial.lock().selected = Some(selected);
                             self.send_json(&reply);
                         }
                         Err(error) => self.send_error(Some(kind.into()), id, error),
@@ -134,7 +155,7 @@ impl Session {
                     // the frame lane directly once no select is pending) can overtake them:
                     // the frame lane draws the latest request, and an older one reaching it
                     // last would replace the newer.
-                    let mut state = self.state.lock();
+                    let mut state = self.lanes.serial.lock();
                     state.selects_pending -= 1;
                     let selected = state.selected.clone();
                     for (image, binary) in state.take_frames_before_next_select() {
@@ -142,13 +163,22 @@ impl Session {
                     }
                 }
                 Request::FileStatus(status) => {
-                    match self.handle(kind, || self.file_status(&status)) {
+                    let selected = self.lanes.serial.lock().selected.clone();
+                    let status = self.handle(kind, || {
+                        handlers::file_status(&self.service, &*require_selected(selected)?, &status)
+                    });
+                    match status {
                         Ok(reply) => self.send_json(&reply),
                         Err(error) => self.send_error(Some(kind.into()), id, error),
                     }
                 }
                 Request::Volume(volume) => {
-                    match self.handle(kind, || self.volume_stream(&volume)) {
+                    let selected = self.lanes.serial.lock().selected.clone();
+                    let stream = self.handle(kind, || {
+                        let max_bricks = self.service.limits.max_bricks_per_request;
+                        handlers::plan_volume(&volume, require_selected(selected)?, max_bricks)
+                    });
+                    match stream {
                         Ok(stream) => {
                             if let Pumped::Parked = self.pump(stream) {
                                 // The lane stays marked running; `resume_if_room` continues it.
@@ -161,20 +191,20 @@ impl Session {
                 Request::Image(image, binary) => {
                     // Only as a fallback: frames queued behind a FileSelect leave the queue
                     // when it ends (above), so none is normally left here.
-                    let selected = self.state.lock().selected.clone();
+                    let selected = self.lanes.serial.lock().selected.clone();
                     self.queue_image(image, binary, selected);
                 }
             }
         }
     }
 
-    pub(crate) fn queue_image(
+    pub(super) fn queue_image(
         self: &Arc<Self>,
         image: Box<render::ImageRequest>,
         binary: bool,
         selected: Option<Arc<Selected>>,
     ) {
-        let mut slot = self.image.lock();
+        let mut slot = self.lanes.frame.lock();
         if let Some((superseded, ..)) = slot.pending.replace((image, binary, selected)) {
             tracing::debug!(session = self.id, id = ?superseded.request_id, "image request superseded");
         }
@@ -190,11 +220,11 @@ impl Session {
         self.service.pool.spawn(move || session.run_images());
     }
 
-    pub(crate) fn run_images(self: &Arc<Self>) {
+    pub(super) fn run_images(self: &Arc<Self>) {
         loop {
             let cancel = render::Cancel::new();
             let (request, binary, selected) = {
-                let mut slot = self.image.lock();
+                let mut slot = self.lanes.frame.lock();
                 match slot.pending.take() {
                     Some(next) if !self.is_closed() => {
                         slot.drawing = Some(cancel.clone());
@@ -215,10 +245,10 @@ impl Session {
             };
             for (request, stage) in stages {
                 let result = self.handle("Image", || {
-                    let selected = self.selected(selected.clone())?;
+                    let selected = require_selected(selected.clone())?;
                     let renderer = self.service.renderer()?;
                     let budget = self.service.limits.max_frame_samples;
-                    crate::image::render_reply(
+                    handlers::render_reply(
                         &renderer,
                         &selected.cube,
                         &request,
@@ -229,7 +259,7 @@ impl Session {
                     )
                 });
                 let stale = {
-                    let slot = self.image.lock();
+                    let slot = self.lanes.frame.lock();
                     slot.pending.is_some() || cancel.is_cancelled()
                 };
                 if stale {
@@ -246,7 +276,7 @@ impl Session {
                     }
                 }
             }
-            self.image.lock().drawing = None;
+            self.lanes.frame.lock().drawing = None;
         }
     }
 }

@@ -16,10 +16,10 @@ use cube::{Cube, DerivedCache, Level};
 use crate::config::Config;
 use crate::error::Result;
 use crate::messages::{self, EstimateDescription, StatisticsDescription};
-use crate::session::Session;
 
-/// The service's settings and state for quick opens.
-pub(crate) struct QuickOpen {
+/// The service's settings and state for big cubes: when to estimate, the background passes,
+/// the derived cache.
+pub(crate) struct Estimates {
     above_bytes: u64,
     sample_bytes: usize,
     pub(crate) derived: Option<DerivedCache>,
@@ -46,9 +46,9 @@ impl ExactPass {
     }
 }
 
-impl QuickOpen {
-    pub(crate) fn new(config: &Config) -> QuickOpen {
-        QuickOpen {
+impl Estimates {
+    pub(crate) fn new(config: &Config) -> Estimates {
+        Estimates {
             above_bytes: config.estimate_above_bytes,
             sample_bytes: config.estimate_sample_bytes,
             derived: config
@@ -158,7 +158,7 @@ pub(crate) fn describe(
     estimate: Option<&cube::Estimate>,
 ) -> StatisticsDescription {
     let finite = |v: f64| v.is_finite().then_some(v);
-    let noise_sigma = stats.histogram.as_ref().and_then(crate::volume::histogram_noise_sigma);
+    let noise_sigma = stats.histogram.as_ref().and_then(crate::noise::histogram_noise_sigma);
     let estimated = estimate.map(|e| {
         // The histogram's bins blur the σ it gives: counts spread linearly across each bin
         // put a median within about (width/σ)²/8 of σ (the error of linear interpolation of
@@ -207,33 +207,4 @@ pub(crate) fn levels(cube: &Cube, pass: Option<&ExactPass>) -> Vec<messages::Lev
             approximate: is_approximate(cube, pass, info.level),
         })
         .collect()
-}
-
-impl Session {
-    pub(crate) fn file_status(
-        &self,
-        request: &messages::FileStatusRequest,
-    ) -> Result<messages::FileStatusReply> {
-        let selected = self.selected(self.state.lock().selected.clone())?;
-        let cube = &selected.cube;
-        let pass = self.service.quick.pass_of(cube);
-        let exact = cube.statistics_if_known();
-        let (statistics, pass) = match (exact, &pass) {
-            // Done: the exact numbers, and the pass forgotten.
-            (Some(stats), _) => (describe(stats, None), None),
-            (None, Some(pass)) => (describe(&pass.statistics, Some(&pass.estimate)), Some(pass)),
-            (None, None) => (describe(cube.statistics()?, None), None),
-        };
-        Ok(messages::FileStatusReply {
-            message_type: "FileStatus",
-            request_id: request.request_id,
-            file: selected.name.clone(),
-            exact: statistics.estimated.is_none()
-                && !is_approximate(cube, pass.map(|p| p.as_ref()), cube.ladder().coarsest()),
-            progress: pass.map_or(1.0, |p| p.progress()),
-            error: pass.and_then(|p| p.failure()),
-            levels: levels(cube, pass.map(|p| p.as_ref())),
-            statistics,
-        })
-    }
 }

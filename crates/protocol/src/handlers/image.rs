@@ -9,7 +9,7 @@ use render::{Cancel, CpuRenderer, ImageFormat, ImageRequest, LevelVolume, Render
 
 use crate::error::Result;
 use crate::messages::{self, ImageTimings, LevelRequest};
-use crate::service::Outbound;
+use crate::outbound::Outbound;
 
 fn milliseconds(duration: std::time::Duration) -> f64 {
     (duration.as_secs_f64() * 1e6).round() / 1e3

@@ -1,0 +1,19 @@
+//! The handlers: each request turned into its reply, as a function of the service and (for
+//! the requests after FileSelect) the cube the session selected. They know nothing of sessions,
+//! lanes or pacing; `session/` decides when each runs and sends what it returns.
+//!
+//! `list.rs` (FileList), `select.rs` (FileSelect → BigFileDimensions, and [`Selected`]),
+//! `status.rs` (FileStatus), `volume.rs` (Volume: the plan and the brick stream it encodes),
+//! `image.rs` (Image: the still).
+
+pub(crate) mod image;
+mod list;
+mod select;
+mod status;
+pub(crate) mod volume;
+
+pub(crate) use image::render_reply;
+pub(crate) use list::file_list;
+pub(crate) use select::{file_select, require_selected, Selected};
+pub(crate) use status::file_status;
+pub(crate) use volume::{plan_volume, VolumeStream};

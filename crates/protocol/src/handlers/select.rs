@@ -1,0 +1,65 @@
+//! The FileSelect handler: a cube of the served root opened (or found open), and described —
+//! shape, levels, statistics with a robust noise σ (estimated for a big FITS file, see
+//! `estimates.rs`), axes — in the BigFileDimensions reply; and [`Selected`], what the later
+//! requests of the session work on.
+
+use std::sync::Arc;
+
+use cube::Cube;
+
+use crate::error::{ErrorCode, ProtocolError, Result};
+use crate::estimates::{self, ExactPass};
+use crate::messages;
+use crate::service::Service;
+
+/// The cube a session selected.
+pub(crate) struct Selected {
+    pub(crate) name: String,
+    pub(crate) cube: Arc<Cube>,
+    /// Robust noise σ, for `accuracy_sigma`.
+    pub(crate) noise_sigma: Option<f64>,
+    /// The background pass computing the exact statistics and coarsest level, while one runs.
+    pub(crate) pass: Option<Arc<ExactPass>>,
+}
+
+/// The selection a request needs, or the Error that says to select first.
+pub(crate) fn require_selected(selected: Option<Arc<Selected>>) -> Result<Arc<Selected>> {
+    selected.ok_or_else(|| {
+        ProtocolError::new(ErrorCode::NoFileSelected, "no cube selected: send FileSelect first")
+    })
+}
+
+pub(crate) fn file_select(
+    service: &Service,
+    request: &messages::FileSelectRequest,
+) -> Result<(Arc<Selected>, messages::BigFileDimensions)> {
+    let path = service.root.resolve(&request.file)?;
+    if !path.is_file() {
+        return Err(ProtocolError::new(
+            ErrorCode::UnknownFile,
+            format!("{:?} is not a file", request.file),
+        ));
+    }
+    let cube = service.open_cube(&path)?;
+    let (stats, pass) = service.estimates.statistics_for(&cube, &path)?;
+    let statistics = estimates::describe(&stats, pass.as_ref().map(|p| &p.estimate));
+    let noise_sigma = statistics.noise_sigma;
+    let ladder = cube.ladder();
+    let coarsest = ladder.coarsest();
+    let reply = messages::BigFileDimensions {
+        message_type: "BigFileDimensions",
+        request_id: request.request_id,
+        file: service.root.relative_name(&path),
+        format: cube.format().name(),
+        dimensions: cube.shape().to_array(),
+        brick_size: cube::BRICK_SIZE,
+        levels: estimates::levels(&cube, pass.as_deref()),
+        coarsest: messages::LevelRequest { xy: coarsest.xy, z: coarsest.z },
+        statistics,
+        axes: cube.axes().clone(),
+        notes: cube.notes().to_vec(),
+    };
+    let selected =
+        Arc::new(Selected { name: reply.file.clone(), cube: Arc::clone(&cube), noise_sigma, pass });
+    Ok((selected, reply))
+}
