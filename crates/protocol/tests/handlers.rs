@@ -115,7 +115,10 @@ fn accuracy_sigma_bounds_every_error_by_that_many_noise_sigmas() {
 /// it: asked for wgpu on llvmpipe, the service draws these with the CPU ray caster).
 #[test]
 fn cubes_with_more_channels_than_a_texture_holds_render() {
+    #[cfg(feature = "gpu")]
     let gpu = render::GpuRenderer::shared().is_ok();
+    #[cfg(not(feature = "gpu"))]
+    let gpu = false;
     let renderers = if gpu {
         vec![render::RendererChoice::Auto, render::RendererChoice::Gpu]
     } else {

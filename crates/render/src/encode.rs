@@ -5,7 +5,7 @@ use image::codecs::png::PngEncoder;
 use image::ImageEncoder;
 
 use crate::error::{RenderError, Result};
-use crate::reference::Frame;
+use crate::frame::Frame;
 use crate::request::ImageFormat;
 
 /// Encodes `frame` (its alpha is dropped: frames are opaque). JPEG keeps full-resolution

@@ -2,17 +2,21 @@
 //! camera, transfer function, crop and frame size — at the level of detail the view needs.
 //!
 //! A JSON [`ImageRequest`] is validated into a [`Scene`] (a degenerate request is refused with
-//! the field it concerns); [`choose_level`] picks the coarsest level whose voxels are no larger
-//! than a pixel's footprint; a [`LevelVolume`] is that level's voxels over the crop box, placed
-//! in VTK's world space (full-resolution voxel `(i, j, k)` at `(i·sx, j·sy, k·sz)`).
-//! [`reference::render`] is the CPU reference: the semantics written plainly in f64 with a
-//! chosen step, against which faster renderers are judged. The wgpu ray caster ([`gpu`])
-//! renders the same scenes: `gpu/adapter.rs` picks the device, `gpu/cache.rs` keeps volume
-//! textures, `gpu/skip.rs` builds what empty-space skipping reads, `gpu/layout.rs` packs the
-//! uniforms `gpu/raycast.wgsl` reads, `gpu/mod.rs` draws and reads back. Where there is no
-//! hardware GPU the native CPU ray caster ([`cpu`]) draws the same frames, in tiles that
-//! sessions' frames share by drawing time and that a cancelled frame stops between; [`Renderer`] is
-//! the one a process uses.
+//! the field it concerns; `transfer.rs` holds the transfer function and its request);
+//! [`choose_level`] picks the coarsest level whose voxels are no larger than a pixel's
+//! footprint; a [`LevelVolume`] is that level's voxels over the crop box, placed in VTK's world
+//! space (full-resolution voxel `(i, j, k)` at `(i·sx, j·sy, k·sz)`).
+//!
+//! What every ray caster shares is backend-neutral: the scene (`request.rs`, `transfer.rs`,
+//! `lod.rs`), ray geometry ([`geometry`]), the transfer function's lookup table (`lut.rs`), the
+//! skip blocks (`skip.rs`) and what a frame is ([`Frame`], [`Timings`], [`VolumeKey`],
+//! [`psnr`]). The ray casters are leaves over it: [`reference::render`], the CPU reference (the
+//! semantics written plainly in f64 with a chosen step, against which faster renderers are
+//! judged); the native CPU ray caster ([`cpu`]), which draws where there is no hardware GPU, in
+//! tiles that sessions' frames share by drawing time and that a cancelled frame stops between;
+//! and with the `gpu` feature (on by default) the wgpu ray caster (`gpu`: `adapter.rs` picks
+//! the device, `cache.rs` keeps volume textures, `layout.rs` packs the uniforms `raycast.wgsl`
+//! reads). [`Renderer`] is the one a process uses.
 //!
 //! The renderer knows levels and bricks as arrays; it must not know files or sockets.
 #![deny(missing_docs)]
@@ -20,20 +24,27 @@
 pub mod cpu;
 pub mod encode;
 mod error;
+mod frame;
+pub mod geometry;
+#[cfg(feature = "gpu")]
 pub mod gpu;
 mod lod;
+mod lut;
 pub mod reference;
 mod renderer;
 pub mod request;
+mod skip;
 pub mod transfer;
 pub mod volume;
 
 pub use cpu::{Cancel, CpuRenderer};
 pub use error::{RenderError, Result};
-pub use gpu::{GpuRenderer, Timings};
+pub use frame::{psnr, Frame, Timings, VolumeKey};
+#[cfg(feature = "gpu")]
+pub use gpu::GpuRenderer;
 pub use lod::choose_level;
-pub use reference::{psnr, Frame};
 pub use renderer::{Renderer, RendererChoice};
 pub use request::{Camera, ImageFormat, ImageRequest, RenderMode, Scene};
-pub use transfer::TransferFunction;
+pub use skip::{BlockRanges, FAR, SKIP_BLOCK};
+pub use transfer::{TransferFunction, TransferRequest};
 pub use volume::LevelVolume;

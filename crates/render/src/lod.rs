@@ -1,7 +1,7 @@
 //! Which level of detail a frame needs: the coarsest whose voxels are no larger than what one
 //! pixel covers where the volume is, so that nothing finer than the frame can show is read.
 
-use crate::reference::world_bounds;
+use crate::geometry::world_bounds;
 use crate::request::Scene;
 
 /// The XY and Z factors to render `scene` with, from the cube's ladders (finest first). A voxel

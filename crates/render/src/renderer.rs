@@ -1,13 +1,15 @@
 //! Which ray caster draws a process's frames: the wgpu one on a hardware GPU, the native CPU one
 //! everywhere else (where wgpu would run on Mesa's software rasterisers, several times slower
-//! on the scenes astronomers make; see docs/benchmarks.md).
+//! on the scenes astronomers make; see docs/benchmarks.md). Built without the `gpu` feature,
+//! the CPU one always, and asking for the GPU is an error that says so.
 
 use std::sync::Arc;
 
 use crate::cpu::{Cancel, CpuRenderer};
 use crate::error::Result;
-use crate::gpu::{GpuRenderer, Timings, VolumeKey};
-use crate::reference::Frame;
+use crate::frame::{Frame, Timings, VolumeKey};
+#[cfg(feature = "gpu")]
+use crate::gpu::GpuRenderer;
 use crate::request::Scene;
 use crate::volume::LevelVolume;
 
@@ -40,6 +42,7 @@ impl std::str::FromStr for RendererChoice {
 #[derive(Clone)]
 pub enum Renderer {
     /// wgpu.
+    #[cfg(feature = "gpu")]
     Gpu(Arc<GpuRenderer>),
     /// The native CPU ray caster.
     Cpu(Arc<CpuRenderer>),
@@ -48,15 +51,21 @@ pub enum Renderer {
 impl Renderer {
     /// The process's renderer of `choice`, keeping at most `budget` bytes of volumes.
     pub fn shared(choice: RendererChoice, budget: u64) -> Result<Renderer> {
-        let gpu = match choice {
-            RendererChoice::Cpu => false,
-            RendererChoice::Gpu => true,
-            RendererChoice::Auto => crate::gpu::hardware_adapter().is_some(),
-        };
-        let renderer = if gpu {
-            Renderer::Gpu(GpuRenderer::shared()?)
-        } else {
-            Renderer::Cpu(CpuRenderer::shared())
+        let renderer = match choice {
+            RendererChoice::Cpu => Renderer::Cpu(CpuRenderer::shared()),
+            #[cfg(feature = "gpu")]
+            RendererChoice::Gpu => Renderer::Gpu(GpuRenderer::shared()?),
+            #[cfg(feature = "gpu")]
+            RendererChoice::Auto if crate::gpu::hardware_adapter().is_some() => {
+                Renderer::Gpu(GpuRenderer::shared()?)
+            }
+            #[cfg(not(feature = "gpu"))]
+            RendererChoice::Gpu => {
+                return Err(crate::RenderError::Gpu(
+                    "this build has no GPU renderer (built without the `gpu` feature)".into(),
+                ))
+            }
+            RendererChoice::Auto => Renderer::Cpu(CpuRenderer::shared()),
         };
         renderer.set_budget(budget);
         Ok(renderer)
@@ -65,6 +74,7 @@ impl Renderer {
     /// What draws, for logs and replies.
     pub fn name(&self) -> String {
         match self {
+            #[cfg(feature = "gpu")]
             Renderer::Gpu(gpu) => format!("wgpu ({})", gpu.adapter),
             Renderer::Cpu(cpu) => format!("CPU ray caster ({} threads)", cpu.threads()),
         }
@@ -72,14 +82,21 @@ impl Renderer {
 
     fn set_budget(&self, bytes: u64) {
         match self {
+            #[cfg(feature = "gpu")]
             Renderer::Gpu(gpu) => gpu.set_texture_budget(bytes),
             Renderer::Cpu(cpu) => cpu.set_budget(bytes),
         }
     }
 
+    /// True for the wgpu ray caster.
+    pub fn is_gpu(&self) -> bool {
+        !matches!(self, Renderer::Cpu(_))
+    }
+
     /// True when a volume of `dims` voxels can be drawn (texture limits, budget).
     pub fn can_hold(&self, dims: [usize; 3]) -> bool {
         match self {
+            #[cfg(feature = "gpu")]
             Renderer::Gpu(gpu) => gpu.can_hold(dims),
             Renderer::Cpu(cpu) => cpu.can_hold(dims),
         }
@@ -94,6 +111,7 @@ impl Renderer {
         cancel: &Cancel,
     ) -> Result<Option<(Frame, Timings)>> {
         match self {
+            #[cfg(feature = "gpu")]
             Renderer::Gpu(gpu) => {
                 let factors = [key.xy, key.xy, key.z];
                 gpu.render_cached(scene, key, factors, key.start)
@@ -111,6 +129,7 @@ impl Renderer {
         cancel: &Cancel,
     ) -> Result<(Frame, Timings)> {
         match self {
+            #[cfg(feature = "gpu")]
             Renderer::Gpu(gpu) => gpu.render(scene, volume, key),
             Renderer::Cpu(cpu) => cpu.render(scene, volume, key, cancel),
         }

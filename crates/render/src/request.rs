@@ -8,7 +8,7 @@ use glam::DVec3;
 use serde::Deserialize;
 
 use crate::error::{RenderError, Result};
-use crate::transfer::TransferFunction;
+use crate::transfer::{TransferFunction, TransferRequest};
 
 /// Largest frame, in pixels (4096 × 4096).
 pub const MAX_PIXELS: u64 = 4096 * 4096;
@@ -41,24 +41,6 @@ fn default_view_angle() -> f64 {
 }
 
 fn default_parallel_scale() -> f64 {
-    1.0
-}
-
-/// The transfer function as sent: colour and opacity points in data units.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct TransferRequest {
-    /// `[value, r, g, b]`, components 0–1, sorted by value.
-    pub colors: Vec<[f64; 4]>,
-    /// `[value, opacity]`, opacity 0–1, sorted by value.
-    pub opacity: Vec<[f64; 2]>,
-    /// World distance over which a sample's opacity applies as given (VTK's scalar opacity unit
-    /// distance; default 1).
-    #[serde(default = "default_unit_distance")]
-    pub unit_distance: f64,
-}
-
-fn default_unit_distance() -> f64 {
     1.0
 }
 

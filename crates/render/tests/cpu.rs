@@ -118,7 +118,7 @@ fn blanks_and_infinities_follow_the_reference_rule() {
     let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
     for mode in ["composite", "mip"] {
         let scene = with_threshold(mode, 0.8, 120, 100);
-        let expected = reference(&scene, &volume, render::reference::world_step(&scene, &volume));
+        let expected = reference(&scene, &volume, render::geometry::world_step(&scene, &volume));
         let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
         let quality = psnr(&frame, &expected);
         if quality < 40.0 {

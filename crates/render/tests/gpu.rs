@@ -40,8 +40,7 @@ fn a_cached_volume_is_not_uploaded_again() {
     let (_, values) = volumes().remove(0);
     let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
     let scene = scene(cameras()[0].1.clone(), serde_json::json!({}));
-    let key =
-        render::gpu::VolumeKey { data: 9_999, xy: 1, z: 1, start: [0; 3], extent: [51, 45, 37] };
+    let key = render::VolumeKey { data: 9_999, xy: 1, z: 1, start: [0; 3], extent: [51, 45, 37] };
     let (first, timings) = gpu.render(&scene, &volume, Some(key)).unwrap();
     // Look at one frame the way a user would: through a real PNG decoder.
     let png = render::encode::encode(&first, render::ImageFormat::Png, 100).unwrap();
@@ -127,8 +126,7 @@ fn reused_frame_buffers_never_show_the_last_frame() {
     let Some(gpu) = gpu() else { return };
     let (_, values) = volumes().remove(2);
     let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
-    let key =
-        render::gpu::VolumeKey { data: 9_998, xy: 1, z: 1, start: [0; 3], extent: [51, 45, 37] };
+    let key = render::VolumeKey { data: 9_998, xy: 1, z: 1, start: [0; 3], extent: [51, 45, 37] };
     let camera = cameras()[0].1.clone();
     // Each threshold below the one before: skip words kept from a higher threshold would skip
     // what the lower one shows.

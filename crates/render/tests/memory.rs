@@ -44,7 +44,7 @@ fn repeated_frames_keep_memory_flat() {
     .unwrap();
     let scene = request.to_scene([60, 50, 40]).unwrap();
     let key =
-        Some(render::gpu::VolumeKey { data: 77, xy: 1, z: 1, start: [0; 3], extent: [60, 50, 40] });
+        Some(render::VolumeKey { data: 77, xy: 1, z: 1, start: [0; 3], extent: [60, 50, 40] });
     let render = |frames: usize| {
         for _ in 0..frames {
             renderer.render(&scene, &volume, key).unwrap();

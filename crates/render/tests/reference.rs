@@ -4,7 +4,8 @@
 mod common;
 
 use ndarray::Array3;
-use render::reference::{render, world_step};
+use render::geometry::world_step;
+use render::reference::render;
 use render::{choose_level, psnr, ImageRequest, LevelVolume, RenderMode, Scene};
 
 const CUBE: [u64; 3] = [33, 29, 21];

@@ -155,7 +155,7 @@ impl References {
             let volume =
                 LevelVolume { values: data.full.view(), factors: [1, 1, 1], origin: [0; 3] };
             let started = Instant::now();
-            let step = render::reference::world_step(&scene, &volume);
+            let step = render::geometry::world_step(&scene, &volume);
             let frame = render::reference::render(&scene, &volume, step);
             println!(
                 "  reference {} {}×{}: step {} voxel, {:.1} s on the CPU",
@@ -201,7 +201,7 @@ fn measure(
     let (nz, ny, nx) = values.dim();
     let volume =
         LevelVolume { values: values.view(), factors: [level.0, level.0, level.1], origin: [0; 3] };
-    let key = Some(render::gpu::VolumeKey {
+    let key = Some(render::VolumeKey {
         data: id,
         xy: level.0,
         z: level.1,

@@ -55,7 +55,7 @@ fn level_to_draw(
 /// The samples a frame takes at most: every pixel's ray through the whole crop box's diagonal
 /// at the level's step (what `limits.max_frame_samples` bounds).
 pub(crate) fn frame_cost(scene: &render::Scene, factors: [u32; 3]) -> u64 {
-    let (low, high) = render::reference::world_bounds(scene);
+    let (low, high) = render::geometry::world_bounds(scene);
     let side = |axis: usize| factors[axis] as f64 * scene.spacing[axis];
     let step = scene.step * side(0).min(side(1)).min(side(2));
     let along = ((high - low).length() / step).floor() + 1.0;
@@ -81,7 +81,7 @@ pub(crate) fn render_reply(
     // level it needs, however many channels the cube has.
     let cpu_fallback;
     let (renderer, (level, region)) = match level_to_draw(renderer, cube, &scene, &crop) {
-        Err(_) if matches!(renderer, Renderer::Gpu(_)) => {
+        Err(_) if renderer.is_gpu() => {
             cpu_fallback = Renderer::Cpu(CpuRenderer::shared());
             (&cpu_fallback, level_to_draw(&cpu_fallback, cube, &scene, &crop)?)
         }
@@ -101,7 +101,7 @@ pub(crate) fn render_reply(
             ),
         ));
     }
-    let key = render::gpu::VolumeKey {
+    let key = render::VolumeKey {
         data: cube.id(),
         xy,
         z,

@@ -3,16 +3,19 @@
 //! time under a mask, paying for every sample a lane takes; here each ray pays only for its own
 //! samples, and passes over those that cannot show one half-cell at a time (`cells.rs`), so a
 //! threshold near the noise — where 4³ blocks find nothing to skip — costs a bit test per
-//! invisible sample (eight in one gather) instead of a trilinear fetch. `march.rs` marches the rays, `schedule.rs`
-//! shares the threads between frames in tiles and stops cancelled ones.
+//! invisible sample (eight in one gather) instead of a trilinear fetch. `setup.rs` sets rays and samples up,
+//! `march.rs` marches them, `simd.rs` holds the vector instructions, `schedule.rs` shares the
+//! threads between frames in tiles and stops cancelled ones.
 //!
 //! The semantics are the shader's (and so the reference's): the same rays, jitter, NaN rule,
-//! step-corrected lookup table and early termination. Volumes are kept between frames, least
-//! recently used evicted first, within a byte budget; there is no texture limit.
+//! step-corrected lookup table and early termination. Volumes are kept between frames within a
+//! byte budget (the workspace's one cache rule, `crates/cache`); there is no texture limit.
 
 mod cells;
 mod march;
 mod schedule;
+mod setup;
+mod simd;
 
 use std::sync::{Arc, OnceLock};
 
@@ -21,9 +24,11 @@ use parking_lot::{Mutex, MutexGuard};
 use std::time::Instant;
 
 use crate::error::{RenderError, Result};
-use crate::gpu::{lookup_table, BlockRanges, Timings, VolumeKey};
-use crate::reference::{world_step, Frame};
+use crate::frame::{Frame, Timings, VolumeKey};
+use crate::geometry::world_step;
+use crate::lut::lookup_table;
 use crate::request::{RenderMode, Scene};
+use crate::skip::BlockRanges;
 use crate::volume::LevelVolume;
 
 use cells::{CellBits, CellKeys};
@@ -136,10 +141,7 @@ impl CpuRenderer {
     /// A renderer with its own `threads` drawing threads, keeping at most `budget` bytes of
     /// prepared volumes (a volume larger than that is drawn but not kept).
     pub fn new(budget: u64, threads: usize) -> CpuRenderer {
-        CpuRenderer {
-            cache: Mutex::new(Cache::new(budget)),
-            scheduler: Scheduler::start(threads),
-        }
+        CpuRenderer { cache: Mutex::new(Cache::new(budget)), scheduler: Scheduler::start(threads) }
     }
 
     fn cache(&self) -> MutexGuard<'_, Cache> {
@@ -234,7 +236,7 @@ impl CpuRenderer {
         let transparent_up_to =
             scene.transfer.visible_range().map_or(f32::INFINITY, |(low, _)| low as f32);
         let tile_edge = tile_edge();
-        let simd = march::simd_available();
+        let simd = simd::simd_available();
         let (columns, rows) = (scene.width.div_ceil(tile_edge), scene.height.div_ceil(tile_edge));
         let tiles = (columns * rows) as usize;
         let shared = (Arc::new(scene.clone()), Arc::clone(prepared), lut, composite);

@@ -1,11 +1,11 @@
 //! The uniform block the ray-casting shader reads, laid out as `Params` in raycast.wgsl: what
 //! each slot holds is said once, here and there alike.
 
-use crate::reference::{world_bounds, world_step};
+use crate::geometry::{world_bounds, world_step};
 use crate::request::Scene;
 use crate::volume::LevelVolume;
 
-use super::LUT_ENTRIES;
+use crate::lut::LUT_ENTRIES;
 
 /// `Params` of raycast.wgsl: 15 rows of 16 bytes.
 #[repr(C)]

@@ -10,12 +10,13 @@
 //! the shader gets what lets it skip: for composite frames the Chebyshev distance
 //! to the nearest block the transfer function can show, for MIP the block's maximum. The
 //! transfer function travels as a lookup table of colour and (step-corrected) opacity sampled at
-//! [`LUT_ENTRIES`] values between its first and last point, interpolated linearly in the shader.
+//! [`crate::lut::LUT_ENTRIES`] values between its first and last point, interpolated linearly in
+//! the shader. What it shares with the other ray casters (the lookup table, ray geometry, the
+//! skip blocks, frames and keys) lives outside `gpu/`, which nothing else uses.
 
 mod adapter;
 mod cache;
 mod layout;
-pub mod skip;
 
 use std::sync::{Arc, OnceLock};
 
@@ -25,30 +26,17 @@ use std::time::{Duration, Instant};
 use wgpu::util::DeviceExt;
 
 use crate::error::{RenderError, Result};
-use crate::reference::{world_step, Frame};
+use crate::frame::{Frame, Timings, VolumeKey};
+use crate::geometry::world_step;
+use crate::lut::lookup_table;
 use crate::request::{RenderMode, Scene};
+use crate::skip::{BlockRanges, SKIP_BLOCK};
 use crate::volume::LevelVolume;
 
 pub use adapter::hardware_adapter;
 use adapter::pick_adapter;
-pub use cache::VolumeKey;
 use cache::{CachedVolume, TextureCache};
 use layout::Uniforms;
-pub use skip::{BlockRanges, FAR, SKIP_BLOCK};
-
-/// Entries of the transfer-function lookup table.
-pub const LUT_ENTRIES: usize = 1024;
-
-/// Where a frame's time went.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Timings {
-    /// Creating and filling the volume texture (zero when it was cached).
-    pub upload: Duration,
-    /// The ray-casting dispatch, until the GPU finished it.
-    pub render: Duration,
-    /// Copying the pixels back to the CPU.
-    pub readback: Duration,
-}
 
 /// The process's GPU renderer.
 pub struct GpuRenderer {
@@ -548,22 +536,4 @@ impl GpuRenderer {
             .map(|_| ())
             .map_err(|error| RenderError::Gpu(format!("the GPU did not finish the frame: {error}")))
     }
-}
-
-/// The transfer function at [`LUT_ENTRIES`] values. For composite frames the opacity is already
-/// corrected for the step (`1 − (1 − a)^(step / unit distance)`, as the reference does per
-/// sample), which saves a `pow` per sample; MIP uses the opacity as given.
-pub(crate) fn lookup_table(scene: &Scene, step: f64) -> Vec<[f32; 4]> {
-    let (low, high) = scene.transfer.value_range();
-    (0..LUT_ENTRIES)
-        .map(|i| {
-            let value = low + (high - low) * i as f64 / (LUT_ENTRIES - 1) as f64;
-            let c = scene.transfer.color(value);
-            let opacity = match scene.mode {
-                RenderMode::Composite => scene.transfer.opacity_over(value, step),
-                RenderMode::Mip => scene.transfer.opacity(value),
-            };
-            [c.x as f32, c.y as f32, c.z as f32, opacity as f32]
-        })
-        .collect()
 }
