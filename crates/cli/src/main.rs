@@ -1,8 +1,7 @@
 //! `cvol`: the carta-volume command line — convert, info, demo, render, serve (the standalone
-//! host, `crates/server`) and bench (`bench/`). It talks to hosts through the reference client
-//! (`crates/client`) and links no test code.
+//! host, `crates/server`) and bench (the benchmarks, `crates/bench`, which drive hosts through
+//! the reference client `crates/client`). It links no test code.
 
-mod bench;
 mod info;
 mod render_command;
 

@@ -2,7 +2,8 @@
 //! [`Frame`]s it receives, split as `docs/protocol.md` says), a host started as a process on a
 //! folder and a free loopback port ([`HostProcess`]), what a process holds in memory
 //! ([`resident_bytes`]) and a memory cgroup to hold it in ([`MemoryCgroup`]), and the catalogue
-//! of malformed requests with the Error code each must get ([`malformed_request`]). The
+//! of malformed requests with the Error code each must get ([`malformed_request`]), and the
+//! requests the conformance suite and the benchmarks both send ([`requests`]). The
 //! conformance suite, `cvol bench` and other tools share it; [`browser`] drives a headless
 //! Chromium for the browser client's tests.
 //!
@@ -11,6 +12,7 @@
 
 pub mod browser;
 mod host;
+pub mod requests;
 
 pub use host::{resident_bytes, HostProcess, MemoryCgroup};
 
@@ -170,6 +172,12 @@ impl Client {
             }
         }
         Err(ClientError::Unexpected(format!("no {kind} in 10 000 frames")))
+    }
+
+    /// Selects `file` (request id 1) and returns its BigFileDimensions reply.
+    pub fn select(&mut self, file: &str) -> Result<Value> {
+        self.send(&requests::file_select(file, 1))?;
+        Ok(self.expect("BigFileDimensions")?.json)
     }
 
     /// Reads the Error that must answer a bad request.

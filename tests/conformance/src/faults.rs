@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, ensure, Context, Result};
 use serde_json::{json, Value};
 
-use crate::{select, Client, Target};
+use crate::{Client, Target};
 
 /// 200³ voxels: 4 × 4 × 4 = 64 bricks at full resolution, 32 MB of float32.
 pub const STREAMED: &str = "faults/stream.fits";
@@ -32,7 +32,7 @@ pub fn prepare(dir: &Path) -> Result<()> {
 pub use client::resident_bytes;
 
 fn full_stream_request(id: u64) -> Value {
-    json!({"type": "Volume", "request_id": id, "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}, "binary": true})
+    client::requests::full_resolution_reversible(id)
 }
 
 fn frame_request(id: u64) -> Value {
@@ -47,7 +47,7 @@ fn frame_request(id: u64) -> Value {
 fn whole_stream(host: &Target) -> Result<()> {
     let mut client = host.connect()?;
     client.expect("FileList")?;
-    select(&mut client, STREAMED)?;
+    client.select(STREAMED)?;
     client.send(&full_stream_request(2))?;
     client.expect("VolumeDone")?;
     client.close();
@@ -82,7 +82,7 @@ fn vanishing_clients(host: &Target, pid: Option<u32>) -> Result<()> {
     for round in 0..rounds {
         let mut client = host.connect()?;
         client.expect("FileList")?;
-        select(&mut client, STREAMED)?;
+        client.select(STREAMED)?;
         client.send(&full_stream_request(2))?;
         client.send(&frame_request(3))?;
         client.expect("Volume")?;
@@ -116,7 +116,7 @@ fn another_session_volume_median(host: &Target) -> Result<Duration> {
     let mut times = Vec::new();
     let mut client = host.connect()?;
     client.expect("FileList")?;
-    select(&mut client, crate::SMALL)?;
+    client.select(crate::SMALL)?;
     for id in 0..10u64 {
         let started = Instant::now();
         client.send(
@@ -137,7 +137,7 @@ fn slow_reader(host: &Target, pid: Option<u32>) -> Result<()> {
     let before = pid.map(resident_bytes).transpose()?;
     let mut client = host.connect()?;
     client.expect("FileList")?;
-    select(&mut client, STREAMED)?;
+    client.select(STREAMED)?;
     client.send(&full_stream_request(2))?;
     // Reads raw bytes at about 100 KB/s for 6 s, without parsing (the frames do not matter);
     // meanwhile another session must be answered as usual.
@@ -185,11 +185,11 @@ fn changing_file(host: &Target, data: &Path) -> Result<()> {
     std::fs::copy(data.join(STREAMED), &changing)?;
     let mut reader = host.connect()?;
     reader.expect("FileList")?;
-    select(&mut reader, CHANGING)?;
+    reader.select(CHANGING)?;
     // An unrelated session on another file, before and after.
     let mut bystander = host.connect()?;
     bystander.expect("FileList")?;
-    select(&mut bystander, crate::RADIO)?;
+    bystander.select(crate::RADIO)?;
 
     reader.send(&full_stream_request(2))?;
     reader.expect("Volume")?;
@@ -269,7 +269,7 @@ fn soak_request(index: u64) -> (Value, Option<&'static str>) {
 pub fn soak_session(host: &Target, requests: u64, seed: u64) -> Result<u64> {
     let mut client = host.connect()?;
     client.expect("FileList")?;
-    select(&mut client, crate::RADIO)?;
+    client.select(crate::RADIO)?;
     let mut bad = 0;
     for step in 0..requests {
         let index = seed * 1_000_000 + step;

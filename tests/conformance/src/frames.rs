@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use anyhow::{ensure, Context, Result};
 use serde_json::{json, Value};
 
-use crate::{image_request, select, Target, RADIO};
+use crate::{image_request, Target, RADIO};
 
 /// A frame of the radio cube that takes seconds on a CPU: 2048² at a fine step, within the
 /// default budget (7.5·10⁹ samples against 2·10¹⁰).
@@ -26,7 +26,7 @@ fn small(id: u64) -> Value {
 fn session(host: &Target) -> Result<crate::Client> {
     let mut client = host.connect()?;
     client.expect("FileList")?;
-    select(&mut client, RADIO)?;
+    client.select(RADIO)?;
     Ok(client)
 }
 

@@ -46,8 +46,8 @@ pub fn check_host(
 fn stop_while_busy(process: HostProcess, host: &crate::Target) -> Result<()> {
     let mut client = host.connect()?;
     client.expect("FileList")?;
-    crate::select(&mut client, crate::RADIO)?;
-    client.send(&serde_json::json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}, "binary": true}))?;
+    client.select(crate::RADIO)?;
+    client.send(&client::requests::full_resolution_reversible(1))?;
     client.send(&crate::image_request(2048, 2048, "png", 90))?;
     client.expect("Volume")?;
     Ok(process.stop()?)

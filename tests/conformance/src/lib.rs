@@ -222,11 +222,6 @@ fn check_stream(
     Ok(())
 }
 
-pub(crate) fn select(client: &mut Client, file: &str) -> Result<Value> {
-    client.send(&json!({"type": "FileSelect", "file": file, "request_id": 1}))?;
-    Ok(client.expect("BigFileDimensions")?.json)
-}
-
 pub(crate) fn image_request(width: u32, height: u32, format: &str, id: u64) -> Value {
     json!({
         "type": "Image", "request_id": id, "width": width, "height": height, "format": format,
@@ -452,7 +447,7 @@ fn check_file_select(host: &Target, data: &Path) -> Result<()> {
     let mut client = host.connect()?;
     client.expect("FileList")?;
     for file in [RADIO, GALAXY] {
-        let reply = select(&mut client, file)?;
+        let reply = client.select(file)?;
         let cube = cube::Cube::open(data.join(file))?;
         ensure!(reply["request_id"] == 1 && reply["file"] == file, "{reply:.300}");
         ensure!(
@@ -503,7 +498,7 @@ fn check_coarsest_volume(host: &Target, data: &Path) -> Result<()> {
     let mut client = host.connect()?;
     client.expect("FileList")?;
     for file in [RADIO, GALAXY] {
-        let reply = select(&mut client, file)?;
+        let reply = client.select(file)?;
         let cube = cube::Cube::open(data.join(file))?;
         let coarsest = cube.ladder().coarsest();
         client.send(&json!({"type": "Volume", "request_id": 3, "level": reply["coarsest"], "codec": {"mode": "accuracy", "value": 0.01}}))?;
@@ -518,7 +513,7 @@ fn check_coarsest_volume(host: &Target, data: &Path) -> Result<()> {
 fn check_cropped_volume(host: &Target, data: &Path) -> Result<()> {
     let mut client = host.connect()?;
     client.expect("FileList")?;
-    select(&mut client, RADIO)?;
+    client.select(RADIO)?;
     let cube = cube::Cube::open(data.join(RADIO))?;
     let crop = [70usize, 129, 0, 60, 3, 50];
     for (xy, z) in [(1, 1), (2, 1)] {
@@ -542,7 +537,7 @@ fn check_cropped_volume(host: &Target, data: &Path) -> Result<()> {
 fn check_budget_and_ids(host: &Target, data: &Path) -> Result<()> {
     let mut client = host.connect()?;
     client.expect("FileList")?;
-    select(&mut client, GALAXY)?;
+    client.select(GALAXY)?;
     let cube = cube::Cube::open(data.join(GALAXY))?;
     let budget = 200_000u64;
     client.send(&json!({"type": "Volume", "request_id": 6, "budget_voxels": budget, "codec": {"mode": "accuracy_sigma", "value": 0.5}}))?;
@@ -578,7 +573,7 @@ fn check_budget_and_ids(host: &Target, data: &Path) -> Result<()> {
 fn check_image(host: &Target, data: &Path) -> Result<()> {
     let mut client = host.connect()?;
     client.expect("FileList")?;
-    select(&mut client, RADIO)?;
+    client.select(RADIO)?;
     let cube = cube::Cube::open(data.join(RADIO))?;
     let png = image_request(160, 120, "png", 8);
     client.send(&png)?;
@@ -619,7 +614,7 @@ fn check_image(host: &Target, data: &Path) -> Result<()> {
 fn check_burst(host: &Target, _data: &Path) -> Result<()> {
     let mut client = host.connect()?;
     client.expect("FileList")?;
-    select(&mut client, RADIO)?;
+    client.select(RADIO)?;
     for id in 20..30 {
         client.send(&image_request(320, 240, "jpeg", id))?;
     }
@@ -674,7 +669,7 @@ fn check_bad_input(host: &Target, data: &Path) -> Result<()> {
     );
     client.send(&json!({"type": "FileList", "directory": ".."}))?;
     client.expect_error("unknown_file")?;
-    select(&mut client, RADIO)?;
+    client.select(RADIO)?;
     let bad_volumes = [
         (json!({"type": "Volume", "level": {"xy": 3, "z": 1}}), "unknown_level"),
         (json!({"type": "Volume", "level": {"xy": 1024, "z": 1}}), "unknown_level"),
@@ -751,7 +746,7 @@ fn check_concurrent(host: &Target, data: &Path) -> Result<()> {
                 let file = files[index % files.len()];
                 let mut client = host.connect()?;
                 client.expect("FileList")?;
-                let reply = select(&mut client, file)?;
+                let reply = client.select(file)?;
                 let cube = cube::Cube::open(data.join(file))?;
                 ensure!(reply["dimensions"] == json!(cube.shape().to_array()), "session {index}: dimensions of another file");
                 let coarsest = cube.ladder().coarsest();
@@ -773,7 +768,7 @@ fn check_disconnect(host: &Target, data: &Path) -> Result<()> {
     for _ in 0..3 {
         let mut client = host.connect()?;
         client.expect("FileList")?;
-        select(&mut client, RADIO)?;
+        client.select(RADIO)?;
         client.send(
             &json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}}),
         )?;

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use anyhow::{ensure, Context, Result};
 use serde_json::{json, Value};
 
-use crate::{select, Target, GALAXY, RADIO};
+use crate::{Target, GALAXY, RADIO};
 
 /// The coarsest level of `cube` as the host streams it now (reversible), and whether it said
 /// approximate.
@@ -47,7 +47,7 @@ fn bitwise_equal(a: &[f32], b: &[f32]) -> bool {
 pub(crate) fn check_quick_open(host: &Target, data: &std::path::Path) -> Result<()> {
     let mut client = host.connect()?;
     client.expect("FileList")?;
-    let reply = select(&mut client, RADIO)?;
+    let reply = client.select(RADIO)?;
     let estimated = &reply["statistics"]["estimated"];
     ensure!(
         estimated.is_object(),
@@ -99,7 +99,7 @@ pub(crate) fn check_quick_open(host: &Target, data: &std::path::Path) -> Result<
     let (values, approximate) = coarsest(&mut client, &reply)?;
     ensure!(!approximate, "approximate after FileStatus said exact");
     ensure!(bitwise_equal(&values, exact.as_slice().context("contiguous")?), "the exact level");
-    let hdf5 = select(&mut client, GALAXY)?;
+    let hdf5 = client.select(GALAXY)?;
     ensure!(hdf5["statistics"]["estimated"].is_null(), "an IDIA HDF5 file's statistics are stored");
     client.close();
     Ok(())

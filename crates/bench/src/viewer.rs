@@ -14,7 +14,7 @@ use client::browser::Browser;
 use client::HostProcess;
 use serde_json::Value;
 
-use crate::bench::median;
+use crate::median;
 
 #[derive(clap::Args)]
 pub struct Options {
@@ -114,22 +114,35 @@ fn session(http: &str, file: &str, drags: usize) -> Result<Session> {
     })
 }
 
+#[derive(serde::Serialize)]
 struct Row {
+    #[serde(rename = "cube")]
     name: String,
+    #[serde(rename = "first_proxy_from_load_ms", serialize_with = "crate::table::fixed::<0, _>")]
     first_proxy_from_load: f64,
+    #[serde(
+        rename = "first_proxy_from_selection_ms",
+        serialize_with = "crate::table::fixed::<0, _>"
+    )]
     first_proxy_from_selection: f64,
+    #[serde(rename = "drag_frame_median_ms", serialize_with = "crate::table::fixed::<0, _>")]
     drag_frame: f64,
+    #[serde(rename = "drag_frame_p90_ms", serialize_with = "crate::table::fixed::<0, _>")]
     drag_frame_p90: f64,
+    #[serde(rename = "request_to_still_ms", serialize_with = "crate::table::fixed::<0, _>")]
     request_to_still: f64,
+    #[serde(rename = "still_server_ms", serialize_with = "crate::table::fixed::<0, _>")]
     still_server: f64,
+    #[serde(rename = "still_overhead_ms", serialize_with = "crate::table::fixed::<0, _>")]
     still_overhead: f64,
+    #[serde(rename = "mib_per_session_minute", serialize_with = "crate::table::fixed::<2, _>")]
     mib_per_minute: f64,
 }
 
 pub fn run(options: Options) -> Result<()> {
     let demo = options.work_dir.join("demo");
     if !demo.join("demo-galaxy.hdf5").exists() {
-        crate::demo(&demo)?;
+        crate::write_demo(&demo)?;
     }
     let mut cubes = vec![("demo galaxy (synthetic)".to_string(), demo, "demo-galaxy.hdf5".into())];
     for file in &options.files {
@@ -187,31 +200,14 @@ pub fn run(options: Options) -> Result<()> {
         );
         rows.push(row);
     }
-    crate::bench::write_csv_lines(
-        &options.out_dir.join("viewer.csv"),
-        "cube,first_proxy_from_load_ms,first_proxy_from_selection_ms,drag_frame_median_ms,drag_frame_p90_ms,request_to_still_ms,still_server_ms,still_overhead_ms,mib_per_session_minute",
-        rows.iter().map(|r| {
-            format!(
-                "{},{:.0},{:.0},{:.0},{:.0},{:.0},{:.0},{:.0},{:.2}",
-                crate::bench::csv_field(&r.name),
-                r.first_proxy_from_load,
-                r.first_proxy_from_selection,
-                r.drag_frame,
-                r.drag_frame_p90,
-                r.request_to_still,
-                r.still_server,
-                r.still_overhead,
-                r.mib_per_minute
-            )
-        }),
-    )?;
+    crate::table::write(&options.out_dir.join("viewer.csv"), &rows)?;
     chart(&options.out_dir.join("viewer.svg"), &rows)?;
     println!("wrote viewer.csv and viewer.svg to {}", options.out_dir.display());
     Ok(())
 }
 
 fn chart(path: &Path, rows: &[Row]) -> Result<()> {
-    crate::bench::grouped_bars(
+    crate::chart::grouped_bars(
         path,
         "the viewer in headless Chromium (SwiftShader), medians, ms",
         "ms",

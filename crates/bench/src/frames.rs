@@ -13,7 +13,7 @@ use render::{
     Cancel, Frame, ImageFormat, ImageRequest, LevelVolume, Renderer, RendererChoice, Scene,
 };
 
-use crate::bench::codec_rates::noise_sigma;
+use crate::codec_rates::noise_sigma;
 
 /// The VTK side of the benchmark, run with `python3`.
 const VTK_SCRIPT: &str = include_str!("vtk_render.py");
@@ -233,9 +233,9 @@ fn measure(
         level,
         step,
         upload_ms: milliseconds(first.upload),
-        render_ms: crate::bench::median(&mut renders),
-        readback_ms: crate::bench::median(&mut readbacks),
-        jpeg_ms: crate::bench::median(&mut jpegs),
+        render_ms: crate::median(&mut renders),
+        readback_ms: crate::median(&mut readbacks),
+        jpeg_ms: crate::median(&mut jpegs),
         psnr_db,
     })
 }
@@ -310,7 +310,7 @@ fn measure_vtk(
         level: (1, 1),
         step: 1.0,
         upload_ms: report["first_s"].as_f64().unwrap_or(f64::NAN) * 1e3,
-        render_ms: crate::bench::median(&mut renders),
+        render_ms: crate::median(&mut renders),
         readback_ms: 0.0,
         jpeg_ms: 0.0,
         psnr_db,
@@ -349,7 +349,7 @@ pub fn run(options: Options) -> Result<()> {
         .collect::<Result<_, _>>()?;
     std::fs::create_dir_all(&options.out_dir)?;
     let work = tempfile::tempdir()?;
-    let shape = crate::bench::parse_shape(&options.shape)?;
+    let shape = crate::parse_shape(&options.shape)?;
     println!(
         "renderers: {} · {} timed frames per point after one warm-up, medians · reference: CPU, f64, step {} voxel",
         renderers.iter().map(Renderer::name).collect::<Vec<_>>().join(", "),
@@ -530,42 +530,61 @@ pub fn run(options: Options) -> Result<()> {
     Ok(())
 }
 
+/// A row of `render.csv`.
+#[derive(serde::Serialize)]
+struct RenderCsv<'a> {
+    dataset: &'a str,
+    scene: &'a str,
+    renderer: &'a str,
+    knob: &'a str,
+    width: u32,
+    height: u32,
+    level_xy: u32,
+    level_z: u32,
+    #[serde(serialize_with = "crate::table::shown")]
+    step_voxels: f64,
+    #[serde(serialize_with = "crate::table::fixed::<2, _>")]
+    upload_ms: f64,
+    #[serde(serialize_with = "crate::table::fixed::<2, _>")]
+    render_ms: f64,
+    #[serde(serialize_with = "crate::table::fixed::<2, _>")]
+    readback_ms: f64,
+    #[serde(serialize_with = "crate::table::fixed::<2, _>")]
+    jpeg_ms: f64,
+    #[serde(serialize_with = "crate::table::fixed::<2, _>")]
+    psnr_db: f64,
+}
+
 fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
-    use std::fmt::Write as _;
-    let mut text = String::from(
-        "dataset,scene,renderer,knob,width,height,level_xy,level_z,step_voxels,upload_ms,render_ms,readback_ms,jpeg_ms,psnr_db\n",
-    );
-    for r in rows {
-        writeln!(
-            text,
-            "{},{},{},{},{},{},{},{},{},{:.2},{:.2},{:.2},{:.2},{:.2}",
-            crate::bench::csv_field(&r.dataset),
-            crate::bench::csv_field(r.scene),
-            crate::bench::csv_field(&r.renderer),
-            crate::bench::csv_field(r.knob),
-            r.width,
-            r.height,
-            r.level.0,
-            r.level.1,
-            r.step,
-            r.upload_ms,
-            r.render_ms,
-            r.readback_ms,
-            r.jpeg_ms,
-            r.psnr_db
-        )?;
-    }
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+    crate::table::write(
+        path,
+        rows.iter().map(|r| RenderCsv {
+            dataset: &r.dataset,
+            scene: r.scene,
+            renderer: &r.renderer,
+            knob: r.knob,
+            width: r.width,
+            height: r.height,
+            level_xy: r.level.0,
+            level_z: r.level.1,
+            step_voxels: r.step,
+            upload_ms: r.upload_ms,
+            render_ms: r.render_ms,
+            readback_ms: r.readback_ms,
+            jpeg_ms: r.jpeg_ms,
+            psnr_db: r.psnr_db,
+        }),
+    )
 }
 
 mod charts {
     use std::path::Path;
 
-    use anyhow::{anyhow, Result};
+    use anyhow::Result;
     use plotters::prelude::*;
 
     use super::Row;
-    use crate::bench::PALETTE;
+    use crate::chart::{Drawn, PALETTE};
 
     fn label(row: &Row) -> String {
         match row.knob {
@@ -587,9 +606,7 @@ mod charts {
         }
         let columns = names.len().min(2);
         let root =
-            SVGBackend::new(path, (620 * columns as u32, 460 * names.len().div_ceil(2) as u32))
-                .into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+            crate::chart::page(path, (620 * columns as u32, 460 * names.len().div_ceil(2) as u32))?;
         let panels = root.split_evenly((names.len().div_ceil(2), columns));
         for (panel, name) in panels.iter().zip(&names) {
             let mine: Vec<&Row> =
@@ -611,13 +628,13 @@ mod charts {
                     (t_low.max(0.1) / 1.5..t_high * 1.5).log_scale(),
                     (p_low - 3.0).floor()..(p_high + 3.0).ceil(),
                 )
-                .map_err(|e| anyhow!("{e}"))?;
+                .drawn()?;
             chart
                 .configure_mesh()
                 .x_desc("render + readback, ms (median)")
                 .y_desc("PSNR vs CPU reference, dB")
                 .draw()
-                .map_err(|e| anyhow!("{e}"))?;
+                .drawn()?;
             let mut drawers: Vec<&str> = Vec::new();
             for row in &mine {
                 if row.knob != "vtk" && !drawers.contains(&row.renderer.as_str()) {
@@ -654,15 +671,13 @@ mod charts {
                 if matches!(*knob, "step" | "level" | "size") {
                     chart
                         .draw_series(LineSeries::new(xy.clone(), colour.stroke_width(2)))
-                        .map_err(|e| anyhow!("{e}"))?
+                        .drawn()?
                         .label(caption)
-                        .legend(move |(x, y)| {
-                            PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
-                        });
+                        .legend(crate::chart::line_key(colour));
                 } else {
                     chart
                         .draw_series(xy.iter().map(|&p| Cross::new(p, 5, colour.stroke_width(2))))
-                        .map_err(|e| anyhow!("{e}"))?
+                        .drawn()?
                         .label(caption)
                         .legend(move |(x, y)| Cross::new((x + 8, y), 5, colour.stroke_width(2)));
                 }
@@ -672,17 +687,11 @@ mod charts {
                             + Circle::new((0, 0), 3, colour.filled())
                             + Text::new(label(r), (5, -12), ("sans-serif", 11))
                     }))
-                    .map_err(|e| anyhow!("{e}"))?;
+                    .drawn()?;
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .draw()
-                .map_err(|e| anyhow!("{e}"))?;
+            crate::chart::legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         }
-        root.present().map_err(|e| anyhow!("{e}"))?;
+        root.present().drawn()?;
         Ok(())
     }
 }

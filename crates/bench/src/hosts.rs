@@ -7,17 +7,16 @@
 //! served folder and `--port 0` and prints its `ws://` URL on stdout (the C++ host does), so the
 //! same run measures every host given and compares them.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use anyhow::{anyhow, bail, ensure, Context, Result};
-use client::{Client, HostProcess};
+use anyhow::{bail, ensure, Context, Result};
+use client::{requests, Client, HostProcess};
 use serde_json::{json, Value};
 
-use crate::bench::median;
+use crate::median;
 
 /// What `cvol bench serve` measures, and where it writes.
 #[derive(clap::Args)]
@@ -61,14 +60,19 @@ const SOAK_IMAGE_SIZE: (u32, u32) = (256, 256);
 const IMAGE_OVERHEAD_TARGET_MS: f64 = 30.0;
 
 /// One measured figure of one host.
+#[derive(serde::Serialize)]
 struct Row {
     host: String,
     measurement: String,
     runs: usize,
+    #[serde(serialize_with = "crate::table::fixed::<3, _>")]
     median_ms: f64,
+    #[serde(serialize_with = "crate::table::fixed::<3, _>")]
     min_ms: f64,
+    #[serde(serialize_with = "crate::table::fixed::<3, _>")]
     max_ms: f64,
     /// What the figure is compared with, if it has a target.
+    #[serde(serialize_with = "crate::table::shown_or_empty")]
     target_ms: Option<f64>,
     detail: String,
 }
@@ -111,8 +115,7 @@ pub(crate) fn prepare_cube(work_dir: &Path, shape: cube::Shape3) -> Result<Strin
 
 fn select(client: &mut Client, file: &str) -> Result<Value> {
     client.expect("FileList")?;
-    client.send(&json!({"type": "FileSelect", "file": file, "request_id": 1}))?;
-    Ok(client.expect("BigFileDimensions")?.json)
+    Ok(client.select(file)?)
 }
 
 /// What one Volume request delivered.
@@ -170,33 +173,13 @@ fn volume(client: &mut Client, request: Value, decoder: &mut codec::Decoder) -> 
 }
 
 fn volume_request(id: u64, level: (u32, u32), binary: bool) -> Value {
-    json!({"type": "Volume", "request_id": id, "level": {"xy": level.0, "z": level.1}, "binary": binary})
+    requests::volume_of_level(id, &json!({"xy": level.0, "z": level.1}), binary)
 }
 
 /// A three-quarter view of the whole cube with a threshold transfer function at 5 σ, the
 /// camera turned by `azimuth` degrees about the spectral axis.
 fn image_request(id: u64, size: (u32, u32), description: &Value, azimuth: f64) -> Value {
-    let dims: Vec<f64> =
-        (0..3).map(|axis| description["dimensions"][axis].as_f64().unwrap_or(1.0)).collect();
-    let sigma = description["statistics"]["noise_sigma"].as_f64().unwrap_or(1.0);
-    let centre = [dims[0] / 2.0, dims[1] / 2.0, dims[2] / 2.0];
-    let radius = 2.2 * dims.iter().copied().fold(0.0, f64::max);
-    let angle = (azimuth - 50.0).to_radians();
-    let position = [
-        centre[0] + radius * angle.cos(),
-        centre[1] + radius * angle.sin(),
-        centre[2] + 0.6 * radius,
-    ];
-    json!({
-        "type": "Image", "request_id": id, "width": size.0, "height": size.1,
-        "format": "jpeg", "quality": 90, "binary": true,
-        "camera": {"position": position, "focal_point": centre, "view_up": [0, 0, 1], "view_angle": 30},
-        "transfer_function": {
-            "colors": [[5.0 * sigma, 0.1, 0.2, 0.8], [12.0 * sigma, 0.9, 0.6, 0.2], [30.0 * sigma, 1, 1, 1]],
-            "opacity": [[5.0 * sigma, 0.0], [30.0 * sigma, 0.8]]
-        },
-        "background": [0.0, 0.0, 0.0]
-    })
+    requests::three_quarter_view(id, size, description, azimuth, 5.0)
 }
 
 /// The Image reply's header and JPEG, checked to be a frame of the requested size.
@@ -545,7 +528,7 @@ fn host_name(command: &[String]) -> String {
 }
 
 pub fn run(options: Options) -> Result<()> {
-    let shape = crate::bench::parse_shape(&options.shape)?;
+    let shape = crate::parse_shape(&options.shape)?;
     let file = prepare_cube(&options.work_dir, shape)?;
     let dir = std::fs::canonicalize(&options.work_dir)?;
     let hosts: Vec<Vec<String>> = if options.hosts.is_empty() {
@@ -648,7 +631,7 @@ pub fn run(options: Options) -> Result<()> {
     let run_path = options.out_dir.join("serve-run.txt");
     std::fs::write(&run_path, &report)
         .with_context(|| format!("writing {}", run_path.display()))?;
-    write_csv(&options.out_dir.join("serve.csv"), &rows)?;
+    crate::table::write(&options.out_dir.join("serve.csv"), &rows)?;
     if !soaks.is_empty() {
         memory_chart(&options.out_dir.join("serve-soak-memory.svg"), &soaks)?;
     }
@@ -661,34 +644,12 @@ pub fn run(options: Options) -> Result<()> {
     Ok(())
 }
 
-fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
-    let mut file =
-        std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))?;
-    writeln!(file, "host,measurement,runs,median_ms,min_ms,max_ms,target_ms,detail")?;
-    for row in rows {
-        writeln!(
-            file,
-            "{},{},{},{:.3},{:.3},{:.3},{},{}",
-            crate::bench::csv_field(&row.host),
-            crate::bench::csv_field(&row.measurement),
-            row.runs,
-            row.median_ms,
-            row.min_ms,
-            row.max_ms,
-            row.target_ms.map(|t| t.to_string()).unwrap_or_default(),
-            crate::bench::csv_field(&row.detail)
-        )?;
-    }
-    Ok(())
-}
-
 /// The host's resident memory during the soak, one line per host.
 fn memory_chart(path: &Path, soaks: &[Soak]) -> Result<()> {
     use plotters::prelude::*;
 
-    use crate::bench::PALETTE;
-    let root = SVGBackend::new(path, (720, 420)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    use crate::chart::{Drawn, PALETTE};
+    let root = crate::chart::page(path, (720, 420))?;
     let seconds = soaks.iter().map(|s| s.seconds).fold(1.0, f64::max);
     let peak = soaks.iter().flat_map(|s| s.memory.iter().map(|(_, m)| *m)).fold(1.0, f64::max);
     let mut chart = ChartBuilder::on(&root)
@@ -700,30 +661,17 @@ fn memory_chart(path: &Path, soaks: &[Soak]) -> Result<()> {
         .x_label_area_size(40)
         .y_label_area_size(60)
         .build_cartesian_2d(0.0..seconds, 0.0..peak * 1.15)
-        .map_err(|e| anyhow!("{e}"))?;
-    chart
-        .configure_mesh()
-        .x_desc("seconds")
-        .y_desc("resident MiB")
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
+        .drawn()?;
+    chart.configure_mesh().x_desc("seconds").y_desc("resident MiB").draw().drawn()?;
     for (index, soak) in soaks.iter().enumerate() {
         let colour = PALETTE[index % PALETTE.len()];
         chart
             .draw_series(LineSeries::new(soak.memory.clone(), colour.stroke_width(2)))
-            .map_err(|e| anyhow!("{e}"))?
+            .drawn()?
             .label(soak.host.clone())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
-            });
+            .legend(crate::chart::line_key(colour));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.8))
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    root.present().map_err(|e| anyhow!("{e}"))?;
+    crate::chart::legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+    root.present().drawn()?;
     Ok(())
 }

@@ -1,13 +1,13 @@
 //! `cvol bench codec`: bits per voxel, error and speed of every codec mode on synthetic and real
 //! bricks, against libzfp called directly on the same bricks in the same run.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use codec::{BrickShape, Decoder, Encoder, Mode};
 use rayon::prelude::*;
+use serde::Serialize;
 
 /// One set of bricks with the noise σ errors are expressed in.
 struct Dataset {
@@ -203,7 +203,7 @@ fn measure(
     let encode_vs_libzfp = fastest(&times[1]) / fastest(&times[0]);
     let decode_vs_libzfp = fastest(&times[3]) / fastest(&times[2]);
     let [encode, baseline_encode, decode, baseline_decode, encode_parallel, decode_parallel] =
-        times.map(|mut t| crate::bench::median(&mut t));
+        times.map(|mut t| crate::median(&mut t));
 
     let (mut max_error, mut squares, mut count) = (0f64, 0f64, 0usize);
     let (mut lowest, mut highest) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -371,7 +371,7 @@ fn special_cases(repeat: usize) -> Result<()> {
             }
         }));
     }
-    let (ours, plain) = (crate::bench::median(&mut ours), crate::bench::median(&mut plain));
+    let (ours, plain) = (crate::median(&mut ours), crate::median(&mut plain));
     println!(
         "25 % NaN brick, precision 12, encode + decode: codec {:.2} ms, libzfp alone on the filled brick {:.2} ms: NaN handling costs {:+.1} %",
         ours / rounds as f64 * 1e3,
@@ -397,8 +397,7 @@ fn special_cases(repeat: usize) -> Result<()> {
             codec::encode_bricks(&refs, mode).expect("encode");
         }));
     }
-    let (single, parallel) =
-        (crate::bench::median(&mut single), crate::bench::median(&mut parallel));
+    let (single, parallel) = (crate::median(&mut single), crate::median(&mut parallel));
     println!(
         "64 radio bricks, precision 12: single thread {:.0} ms, {} threads {:.0} ms: speed-up {:.2}×",
         single * 1e3,
@@ -409,44 +408,74 @@ fn special_cases(repeat: usize) -> Result<()> {
     Ok(())
 }
 
+/// A row of `codec.csv`.
+#[derive(Serialize)]
+struct CodecCsv<'a> {
+    dataset: &'a str,
+    mode: &'static str,
+    #[serde(serialize_with = "crate::table::shown")]
+    parameter: f64,
+    #[serde(serialize_with = "crate::table::fixed::<4, _>")]
+    bits_per_voxel: f64,
+    #[serde(serialize_with = "crate::table::scientific::<6, _>")]
+    max_error: f64,
+    #[serde(serialize_with = "crate::table::scientific::<6, _>")]
+    rms_error: f64,
+    #[serde(serialize_with = "crate::table::fixed::<3, _>")]
+    psnr_db: f64,
+    #[serde(serialize_with = "crate::table::fixed::<5, _>")]
+    max_error_sigma: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    encode_mbs: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    decode_mbs: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    encode_parallel_mbs: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    decode_parallel_mbs: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    libzfp_encode_mbs: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    libzfp_decode_mbs: f64,
+    #[serde(serialize_with = "crate::table::fixed::<3, _>")]
+    encode_vs_libzfp: f64,
+    #[serde(serialize_with = "crate::table::fixed::<3, _>")]
+    decode_vs_libzfp: f64,
+}
+
 fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
-    let mut file =
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    writeln!(file, "dataset,mode,parameter,bits_per_voxel,max_error,rms_error,psnr_db,max_error_sigma,encode_mbs,decode_mbs,encode_parallel_mbs,decode_parallel_mbs,libzfp_encode_mbs,libzfp_decode_mbs,encode_vs_libzfp,decode_vs_libzfp")?;
-    for row in rows {
-        writeln!(
-            file,
-            "{},{},{},{:.4},{:.6e},{:.6e},{:.3},{:.5},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.3},{:.3}",
-            crate::bench::csv_field(&row.dataset),
-            row.mode.name(),
-            row.mode.parameter(),
-            row.bits_per_voxel,
-            row.max_error,
-            row.rms_error,
-            row.psnr_db,
-            row.max_error_sigma,
-            row.encode_mbs,
-            row.decode_mbs,
-            row.encode_parallel_mbs,
-            row.decode_parallel_mbs,
-            row.baseline_encode_mbs,
-            row.baseline_decode_mbs,
-            row.encode_vs_libzfp,
-            row.decode_vs_libzfp
-        )?;
-    }
-    Ok(())
+    crate::table::write(
+        path,
+        rows.iter().map(|row| CodecCsv {
+            dataset: &row.dataset,
+            mode: row.mode.name(),
+            parameter: row.mode.parameter(),
+            bits_per_voxel: row.bits_per_voxel,
+            max_error: row.max_error,
+            rms_error: row.rms_error,
+            psnr_db: row.psnr_db,
+            max_error_sigma: row.max_error_sigma,
+            encode_mbs: row.encode_mbs,
+            decode_mbs: row.decode_mbs,
+            encode_parallel_mbs: row.encode_parallel_mbs,
+            decode_parallel_mbs: row.decode_parallel_mbs,
+            libzfp_encode_mbs: row.baseline_encode_mbs,
+            libzfp_decode_mbs: row.baseline_decode_mbs,
+            encode_vs_libzfp: row.encode_vs_libzfp,
+            decode_vs_libzfp: row.decode_vs_libzfp,
+        }),
+    )
 }
 
 mod charts {
     use std::path::Path;
 
-    use anyhow::{anyhow, Result};
+    use anyhow::Result;
     use plotters::prelude::*;
 
     use super::Row;
 
-    use crate::bench::PALETTE;
+    use crate::chart::{Drawn, PALETTE};
 
     fn datasets(rows: &[Row]) -> Vec<String> {
         let mut names: Vec<String> = Vec::new();
@@ -462,12 +491,10 @@ mod charts {
     /// set, one curve per lossy mode.
     pub fn error_against_bits(path: &Path, rows: &[Row]) -> Result<()> {
         let names = datasets(rows);
-        let root = SVGBackend::new(
+        let root = crate::chart::page(
             path,
             (480 * names.len().min(3) as u32, 380 * names.len().div_ceil(3) as u32),
-        )
-        .into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        )?;
         let panels = root.split_evenly((names.len().div_ceil(3), names.len().min(3)));
         for (panel, name) in panels.iter().zip(&names) {
             let mine: Vec<&Row> =
@@ -488,13 +515,13 @@ mod charts {
                     0f64..max_bits,
                     (low.max(1e-9) / 2.0..high.max(1e-8) * 2.0).log_scale(),
                 )
-                .map_err(|e| anyhow!("{e}"))?;
+                .drawn()?;
             chart
                 .configure_mesh()
                 .x_desc("bits per voxel (payload)")
                 .y_desc("RMS error / noise σ")
                 .draw()
-                .map_err(|e| anyhow!("{e}"))?;
+                .drawn()?;
             for (index, mode) in ["precision", "accuracy", "rate"].iter().enumerate() {
                 let mut points: Vec<(f64, f64)> = mine
                     .iter()
@@ -505,31 +532,23 @@ mod charts {
                 let colour = PALETTE[index];
                 chart
                     .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))
-                    .map_err(|e| anyhow!("{e}"))?
+                    .drawn()?
                     .label(*mode)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
-                    });
+                    .legend(crate::chart::line_key(colour));
                 chart
                     .draw_series(points.iter().map(|&p| Circle::new(p, 3, colour.filled())))
-                    .map_err(|e| anyhow!("{e}"))?;
+                    .drawn()?;
             }
-            chart
-                .configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .draw()
-                .map_err(|e| anyhow!("{e}"))?;
+            crate::chart::legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         }
-        root.present().map_err(|e| anyhow!("{e}"))?;
+        root.present().drawn()?;
         Ok(())
     }
 
     /// Single-thread encode and decode MB/s against the precision parameter, with libzfp alone
     /// as the dashed baseline.
     pub fn speed_against_precision(path: &Path, rows: &[Row]) -> Result<()> {
-        let root = SVGBackend::new(path, (900, 420)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        let root = crate::chart::page(path, (900, 420))?;
         let precision: Vec<&Row> = rows.iter().filter(|r| r.mode.name() == "precision").collect();
         let top =
             precision.iter().map(|r| r.decode_mbs.max(r.baseline_decode_mbs)).fold(1.0, f64::max)
@@ -552,13 +571,13 @@ mod charts {
                 .x_label_area_size(36)
                 .y_label_area_size(52)
                 .build_cartesian_2d(5f64..21f64, 0f64..top)
-                .map_err(|e| anyhow!("{e}"))?;
+                .drawn()?;
             chart
                 .configure_mesh()
                 .x_desc("ZFP precision (bits)")
                 .y_desc("MB/s of float32")
                 .draw()
-                .map_err(|e| anyhow!("{e}"))?;
+                .drawn()?;
             for (index, name) in datasets(rows).iter().enumerate() {
                 let colour = PALETTE[index % PALETTE.len()];
                 let mine: Vec<&&Row> = precision.iter().filter(|r| &r.dataset == name).collect();
@@ -568,23 +587,16 @@ mod charts {
                     mine.iter().map(|r| (r.mode.parameter(), pick_zfp(r))).collect();
                 chart
                     .draw_series(LineSeries::new(ours, colour.stroke_width(2)))
-                    .map_err(|e| anyhow!("{e}"))?
+                    .drawn()?
                     .label(name.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
-                    });
+                    .legend(crate::chart::line_key(colour));
                 chart
                     .draw_series(DashedLineSeries::new(zfp, 6, 4, colour.stroke_width(1)))
-                    .map_err(|e| anyhow!("{e}"))?;
+                    .drawn()?;
             }
-            chart
-                .configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .draw()
-                .map_err(|e| anyhow!("{e}"))?;
+            crate::chart::legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         }
-        root.present().map_err(|e| anyhow!("{e}"))?;
+        root.present().drawn()?;
         Ok(())
     }
 }

@@ -13,6 +13,8 @@ use anyhow::{bail, ensure, Context, Result};
 use client::{Client, HostProcess, MemoryCgroup};
 use serde_json::json;
 
+use crate::parse_shape;
+
 /// What the run measured.
 pub(crate) struct MemoryReport {
     /// Requests sent and answered.
@@ -82,8 +84,7 @@ fn drive(url: &str, cube_name: &str, every_level: bool) -> Result<Driven> {
     // A FileSelect of a FITS cube of several GiB computes its statistics in two passes first.
     let mut client = Client::connect_waiting(url, Duration::from_secs(1200))?;
     client.expect("FileList")?;
-    client.send(&json!({"type": "FileSelect", "file": cube_name, "request_id": 1}))?;
-    let description = client.expect("BigFileDimensions")?.json;
+    let description = client.select(cube_name)?;
     let mut requests = 1;
     let mut bricks = 0;
     let levels: Vec<serde_json::Value> =
@@ -151,4 +152,52 @@ fn drive(url: &str, cube_name: &str, every_level: bool) -> Result<Driven> {
     }
     client.close();
     Ok((requests, bricks, stills))
+}
+
+/// `cvol bench memory`.
+pub(crate) fn run(
+    host: Option<String>,
+    work_dir: &Path,
+    shape: &str,
+    limit_mib: u64,
+    every_level: bool,
+) -> Result<()> {
+    let shape = parse_shape(shape)?;
+    std::fs::create_dir_all(work_dir)?;
+    let name = format!("radio-{}x{}x{}.fits", shape.x, shape.y, shape.z);
+    let path = work_dir.join(&name);
+    if !path.exists() {
+        println!("writing {} ({} MB) …", path.display(), shape.voxel_count() * 4 / 1_000_000);
+        let partial = work_dir.join(format!("{name}.partial"));
+        cube::synthetic::CubeSpec::radio(shape, 61)
+            .write_fits(&partial, cube::fits_writer::FitsSpec::float32(vec![]))?;
+        std::fs::rename(&partial, &path)?;
+    }
+    let size = std::fs::metadata(&path)?.len();
+    let command: Vec<String> = match host {
+        Some(command) => command.split_whitespace().map(String::from).collect(),
+        None => vec![std::env::current_exe()?.to_string_lossy().into_owned(), "serve".into()],
+    };
+    println!(
+        "serving {name} ({:.2} GiB) under a {limit_mib} MiB cgroup limit: {}, stills …",
+        size as f64 / (1u64 << 30) as f64,
+        if every_level { "every level" } else { "the coarsest, a middle level, a crop" }
+    );
+    let report = serve_within(&command, work_dir, &name, limit_mib << 20, every_level)?;
+    println!(
+        "{} requests answered, {} bricks, stills drawn at levels {:?}\nhost peak RSS {} MiB \
+         (limit {limit_mib} MiB), cgroup peak charge {} MiB (page cache included), OOM kills {}, \
+         {:.0} s",
+        report.requests,
+        report.bricks,
+        report.stills,
+        report.peak_rss >> 20,
+        report.cgroup_peak.map_or("?".into(), |b| (b >> 20).to_string()),
+        report.oom_kills,
+        report.seconds
+    );
+    if report.oom_kills > 0 || report.peak_rss >= limit_mib << 20 {
+        bail!("the host did not stay within the limit");
+    }
+    Ok(())
 }

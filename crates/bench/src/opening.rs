@@ -64,6 +64,32 @@ struct Row {
     stated_error: f64,
 }
 
+/// A row of `open.csv`.
+#[derive(serde::Serialize)]
+struct OpenCsv {
+    #[serde(serialize_with = "crate::table::shown")]
+    gib: f64,
+    x: usize,
+    y: usize,
+    z: usize,
+    #[serde(serialize_with = "crate::table::fixed::<0, _>")]
+    file_select_cold_ms: f64,
+    #[serde(serialize_with = "crate::table::fixed::<0, _>")]
+    first_proxy_ms: f64,
+    #[serde(serialize_with = "crate::table::fixed::<0, _>")]
+    exact_after_ms: f64,
+    #[serde(serialize_with = "crate::table::fixed::<0, _>")]
+    exact_coarsest_ms: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    file_select_cached_ms: f64,
+    #[serde(serialize_with = "crate::table::fixed::<5, _>")]
+    noise_sigma_estimated: f64,
+    #[serde(serialize_with = "crate::table::fixed::<5, _>")]
+    noise_sigma_exact: f64,
+    #[serde(serialize_with = "crate::table::fixed::<4, _>")]
+    stated_relative_error: f64,
+}
+
 fn select(client: &mut Client, file: &str) -> Result<(f64, serde_json::Value)> {
     let started = Instant::now();
     client.send(&json!({"type": "FileSelect", "file": file}))?;
@@ -178,28 +204,24 @@ pub fn run(options: Options) -> Result<()> {
         );
         rows.push(row);
     }
-    crate::bench::write_csv_lines(
+    crate::table::write(
         &options.out_dir.join("open.csv"),
-        "gib,x,y,z,file_select_cold_ms,first_proxy_ms,exact_after_ms,exact_coarsest_ms,file_select_cached_ms,noise_sigma_estimated,noise_sigma_exact,stated_relative_error",
-        rows.iter().map(|r| {
-            format!(
-                "{},{},{},{},{:.0},{:.0},{:.0},{:.0},{:.1},{:.5},{:.5},{:.4}",
-                r.gib,
-                r.shape.x,
-                r.shape.y,
-                r.shape.z,
-                r.select_cold_ms,
-                r.first_proxy_ms,
-                r.exact_after_ms,
-                r.exact_proxy_ms,
-                r.select_cached_ms,
-                r.sigma_estimated,
-                r.sigma_exact,
-                r.stated_error
-            )
+        rows.iter().map(|r| OpenCsv {
+            gib: r.gib,
+            x: r.shape.x,
+            y: r.shape.y,
+            z: r.shape.z,
+            file_select_cold_ms: r.select_cold_ms,
+            first_proxy_ms: r.first_proxy_ms,
+            exact_after_ms: r.exact_after_ms,
+            exact_coarsest_ms: r.exact_proxy_ms,
+            file_select_cached_ms: r.select_cached_ms,
+            noise_sigma_estimated: r.sigma_estimated,
+            noise_sigma_exact: r.sigma_exact,
+            stated_relative_error: r.stated_error,
         }),
     )?;
-    crate::bench::grouped_bars(
+    crate::chart::grouped_bars(
         &options.out_dir.join("open.svg"),
         "opening big FITS cubes, cold page cache (ms)",
         "ms",

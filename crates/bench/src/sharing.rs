@@ -9,11 +9,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use anyhow::{anyhow, ensure, Context, Result};
+use anyhow::{anyhow, ensure, Result};
 use client::{Client, HostProcess};
 use serde_json::{json, Value};
 
-use crate::bench::median;
+use crate::median;
 
 /// What `cvol bench sharing` measures, and where it writes.
 #[derive(clap::Args)]
@@ -66,8 +66,7 @@ fn request(id: u64, size: (u32, u32), step: f64, description: &Value) -> Value {
 fn session(url: &str, file: &str) -> Result<(Client, Value)> {
     let mut client = Client::connect(url)?;
     client.expect("FileList")?;
-    client.send(&json!({"type": "FileSelect", "file": file, "request_id": 1}))?;
-    let description = client.expect("BigFileDimensions")?.json;
+    let description = client.select(file)?;
     Ok((client, description))
 }
 
@@ -100,8 +99,8 @@ fn keep_busy(url: String, file: String, stop: Arc<AtomicBool>) -> Result<Vec<f64
 }
 
 pub fn run(options: Options) -> Result<()> {
-    let shape = crate::bench::parse_shape(&options.shape)?;
-    let file = crate::bench::hosts::prepare_cube(&options.work_dir, shape)?;
+    let shape = crate::parse_shape(&options.shape)?;
+    let file = crate::hosts::prepare_cube(&options.work_dir, shape)?;
     let dir = std::fs::canonicalize(&options.work_dir)?;
     let command: Vec<String> = match &options.host {
         Some(command) => command.split_whitespace().map(String::from).collect(),
@@ -201,26 +200,48 @@ pub fn run(options: Options) -> Result<()> {
     probe.close();
     host.stop()?;
 
-    std::fs::create_dir_all(&options.out_dir)?;
-    let mut csv = String::from("other_large_stills,small_still_ms,ratio_to_alone\n");
-    for (others, ms) in &rows {
-        csv.push_str(&format!("{others},{ms:.1},{:.2}\n", ms / alone_ms));
+    let ratio = |ms: f64| Some(ms / alone_ms);
+    let mut csv: Vec<SharingCsv> = rows
+        .iter()
+        .map(|&(others, ms)| SharingCsv {
+            other_large_stills: others.to_string(),
+            small_still_ms: ms,
+            ratio_to_alone: ratio(ms),
+        })
+        .collect();
+    for (case, ms, ratio) in [
+        ("replaced_mid_frame", replaced_ms, ratio(replaced_ms)),
+        ("progressive_preview_1024", preview_ms, None),
+        ("progressive_final_1024", final_ms, None),
+        ("plain_1024", plain_ms, None),
+    ] {
+        csv.push(SharingCsv {
+            other_large_stills: case.into(),
+            small_still_ms: ms,
+            ratio_to_alone: ratio,
+        });
     }
-    csv.push_str(&format!("replaced_mid_frame,{replaced_ms:.1},{:.2}\n", replaced_ms / alone_ms));
-    csv.push_str(&format!("progressive_preview_1024,{preview_ms:.1},\n"));
-    csv.push_str(&format!("progressive_final_1024,{final_ms:.1},\n"));
-    csv.push_str(&format!("plain_1024,{plain_ms:.1},\n"));
-    let path = options.out_dir.join("sharing.csv");
-    std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
+    crate::table::write(&options.out_dir.join("sharing.csv"), csv)?;
     chart(&options.out_dir.join("sharing.svg"), &rows, large_alone)?;
     println!("wrote sharing.csv and sharing.svg to {}", options.out_dir.display());
     Ok(())
 }
 
+/// A row of `sharing.csv`: a count of large stills drawing beside, or one of the other cases.
+#[derive(serde::Serialize)]
+struct SharingCsv {
+    other_large_stills: String,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    small_still_ms: f64,
+    #[serde(serialize_with = "crate::table::fixed_or_empty::<2, _>")]
+    ratio_to_alone: Option<f64>,
+}
+
 fn chart(path: &std::path::Path, rows: &[(usize, f64)], large_alone: f64) -> Result<()> {
     use plotters::prelude::*;
-    let root = SVGBackend::new(path, (560, 380)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+
+    use crate::chart::Drawn;
+    let root = crate::chart::page(path, (560, 380))?;
     let top = rows.iter().map(|r| r.1).fold(0.0, f64::max) * 1.3;
     let mut chart = ChartBuilder::on(&root)
         .caption(
@@ -231,23 +252,23 @@ fn chart(path: &std::path::Path, rows: &[(usize, f64)], large_alone: f64) -> Res
         .x_label_area_size(40)
         .y_label_area_size(50)
         .build_cartesian_2d(-0.5f64..4.5, 0f64..top)
-        .map_err(|e| anyhow!("{e}"))?;
+        .drawn()?;
     chart
         .configure_mesh()
         .x_desc("large stills drawing in other sessions")
         .y_desc("small still reply, ms (median)")
         .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    let colour = crate::bench::PALETTE[0];
+        .drawn()?;
+    let colour = crate::chart::PALETTE[0];
     chart
         .draw_series(LineSeries::new(
             rows.iter().map(|r| (r.0 as f64, r.1)),
             colour.stroke_width(2),
         ))
-        .map_err(|e| anyhow!("{e}"))?;
+        .drawn()?;
     chart
         .draw_series(rows.iter().map(|r| Circle::new((r.0 as f64, r.1), 4, colour.filled())))
-        .map_err(|e| anyhow!("{e}"))?;
-    root.present().map_err(|e| anyhow!("{e}"))?;
+        .drawn()?;
+    root.present().drawn()?;
     Ok(())
 }

@@ -14,7 +14,7 @@ use client::browser::Browser;
 use client::{Client, HostProcess};
 use serde_json::{json, Value};
 
-use crate::bench::median;
+use crate::median;
 
 /// What `cvol bench client` measures, and where it writes.
 #[derive(clap::Args)]
@@ -46,6 +46,29 @@ struct Row {
     node_pool: [f64; 2],
     chromium: f64,
     chromium_pool: [f64; 2],
+}
+
+/// A row of `client.csv`.
+#[derive(serde::Serialize)]
+struct ClientCsv<'a> {
+    cube: &'a str,
+    bricks: usize,
+    voxels: u64,
+    payload_bytes: usize,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    native_mb_s: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    node_mb_s: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    node_pool1_mb_s: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    node_pool2_mb_s: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    chromium_mb_s: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    chromium_pool1_mb_s: f64,
+    #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+    chromium_pool2_mb_s: f64,
 }
 
 const NODE_SCRIPT: &str = include_str!("node_decode.mjs");
@@ -186,7 +209,7 @@ fn rate(value: &Value) -> Result<f64> {
 pub fn run(options: Options) -> Result<()> {
     let demo = options.work_dir.join("demo");
     if !demo.join("demo-galaxy.hdf5").exists() {
-        crate::demo(&demo)?;
+        crate::write_demo(&demo)?;
     }
     let mut cubes =
         vec![("demo galaxy (synthetic)".to_string(), demo.clone(), "demo-galaxy.hdf5".to_string())];
@@ -244,24 +267,20 @@ pub fn run(options: Options) -> Result<()> {
         );
         rows.push(row);
     }
-    crate::bench::write_csv_lines(
+    crate::table::write(
         &options.out_dir.join("client.csv"),
-        "cube,bricks,voxels,payload_bytes,native_mb_s,node_mb_s,node_pool1_mb_s,node_pool2_mb_s,chromium_mb_s,chromium_pool1_mb_s,chromium_pool2_mb_s",
-        rows.iter().map(|r| {
-            format!(
-                "{},{},{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1}",
-                crate::bench::csv_field(&r.name),
-                r.bricks,
-                r.voxels,
-                r.payload_bytes,
-                r.native,
-                r.node,
-                r.node_pool[0],
-                r.node_pool[1],
-                r.chromium,
-                r.chromium_pool[0],
-                r.chromium_pool[1]
-            )
+        rows.iter().map(|r| ClientCsv {
+            cube: &r.name,
+            bricks: r.bricks,
+            voxels: r.voxels,
+            payload_bytes: r.payload_bytes,
+            native_mb_s: r.native,
+            node_mb_s: r.node,
+            node_pool1_mb_s: r.node_pool[0],
+            node_pool2_mb_s: r.node_pool[1],
+            chromium_mb_s: r.chromium,
+            chromium_pool1_mb_s: r.chromium_pool[0],
+            chromium_pool2_mb_s: r.chromium_pool[1],
         }),
     )?;
     chart(&options.out_dir.join("client.svg"), &rows)?;
@@ -270,7 +289,7 @@ pub fn run(options: Options) -> Result<()> {
 }
 
 fn chart(path: &Path, rows: &[Row]) -> Result<()> {
-    crate::bench::grouped_bars(
+    crate::chart::grouped_bars(
         path,
         "brick decoding, precision 12 (MB/s of float32 decoded, median)",
         "MB/s",

@@ -1,0 +1,238 @@
+//! carta-volume's benchmarks, what `cvol bench …` runs: each prints its figures — medians of
+//! repeated runs, next to a baseline measured in the same run — and writes CSV and charts
+//! (`docs/benchmarks.md` records them with the commands that made them). One module per
+//! benchmark: `codec_rates` (the brick codec), `convert` (FITS → HDF5), `decoding` (the
+//! browser client's decoder), `frames` (the ray casters against VTK), `hosts` (a host over
+//! loopback), `memory` (a host in a memory cgroup), `opening` (big FITS cubes), `sharing`
+//! (stills of several sessions), `viewer` (the hybrid viewer in Chromium). What they share is
+//! here once: the median and shapes (this file), CSV rows (`table.rs`), charts (`chart.rs`);
+//! the requests they send are the client crate's, shared with the conformance suite.
+//!
+//! The benchmarks drive hosts as separate processes (`cvol serve` by default: this process's
+//! own executable); this crate links no host.
+
+mod chart;
+mod codec_rates;
+mod convert;
+mod decoding;
+mod frames;
+mod hosts;
+mod memory;
+mod opening;
+mod sharing;
+mod table;
+mod viewer;
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::Subcommand;
+
+/// The benchmarks, as `cvol bench` names them.
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// The brick codec: bits per voxel, error and speed of every mode on synthetic bricks and
+    /// on the bricks of any cubes given, against libzfp alone; writes CSV and SVG charts.
+    Codec {
+        /// FITS or HDF5 cubes whose full-resolution bricks to add (up to 64 each).
+        files: Vec<PathBuf>,
+        /// Where the CSV and charts go.
+        #[arg(long, default_value = "docs/bench")]
+        out_dir: PathBuf,
+        /// Runs of each timing; medians are reported.
+        #[arg(long, default_value_t = 5)]
+        repeat: usize,
+        /// Synthetic 64³ bricks per kind.
+        #[arg(long, default_value_t = 8)]
+        bricks: usize,
+    },
+    /// The GPU ray caster: frame time (upload, render, readback, JPEG) against PSNR to the CPU
+    /// reference over steps, levels and frame sizes, for a synthetic radio cube and any cubes
+    /// given, with VTK's GPU ray-cast mapper on the same scenes as the baseline; writes CSV, an
+    /// SVG chart and one JPEG per data set.
+    Render {
+        /// FITS or HDF5 cubes to add (read whole at full resolution).
+        files: Vec<PathBuf>,
+        /// Where the CSV, chart and frames go.
+        #[arg(long, default_value = "docs/bench")]
+        out_dir: PathBuf,
+        /// Timed frames per point (after one warm-up); medians are reported.
+        #[arg(long, default_value_t = 5)]
+        repeat: usize,
+        /// Shape of the synthetic radio cube, `XxYxZ`.
+        #[arg(long, default_value = "256x256x256")]
+        shape: String,
+        /// The CPU reference's step, in voxels.
+        #[arg(long, default_value_t = 0.25)]
+        reference_step: f64,
+        /// Leave VTK out.
+        #[arg(long)]
+        no_vtk: bool,
+        /// The ray casters to measure: `cpu` (the native one), `gpu` (wgpu on whatever
+        /// adapter there is), comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "cpu,gpu")]
+        renderers: Vec<render::RendererChoice>,
+        /// Only the 5σ, 2σ, 3σ and MIP scenes at step 1: no reference (so no PSNR), no VTK,
+        /// no files — to look quickly while changing a ray caster, not a figure to record.
+        #[arg(long)]
+        quick: bool,
+        /// Only these scenes (names as printed, e.g. `MIP,threshold 2σ`; default all).
+        #[arg(long, value_delimiter = ',')]
+        scenes: Vec<String>,
+    },
+    /// A host over loopback, as a client sees it: Volume latency to the last brick decoded
+    /// (host caches cold and warm), Image reply against the frame's own time, small-message
+    /// round trips, and a soak of concurrent sessions with the host's memory sampled; writes
+    /// CSV, a run log and a memory chart.
+    Serve(hosts::Options),
+    /// Whether a small still waits for other sessions' large ones: its reply time with 0, 1
+    /// and 4 large stills drawing in other sessions, and a large frame cancelled by the next
+    /// request; writes CSV and a chart.
+    Sharing(sharing::Options),
+    /// The browser client's brick decoding: the WebAssembly decoder in Node and in headless
+    /// Chromium (main thread, and pools of 1 and 2 workers) against native libzfp on one
+    /// thread, on the payloads `cvol serve` sends for the demo cube and the cubes given; writes
+    /// CSV and a chart.
+    Client(decoding::Options),
+    /// The hybrid viewer in headless Chromium against `cvol serve`, driven as a user would
+    /// (open, drag, pause, repeat): navigation to the first proxy frame, proxy frame times
+    /// while dragging, each still's request to on screen against the server's time, bytes per
+    /// session minute; writes CSV and a chart.
+    Viewer(viewer::Options),
+    /// Big FITS cubes opened through `cvol serve` with a cold page cache: FileSelect
+    /// (estimated statistics), the first (approximate) proxy, the time to exact, and
+    /// FileSelect after a restart (from the cache), against the cube's size; CSV and a chart.
+    Open(opening::Options),
+    /// A host inside a memory cgroup whose limit is below the cube it serves: a synthetic FITS
+    /// cube of `--shape`, every level streamed, stills at several levels; the host's peak
+    /// memory, the cgroup's OOM kills and whether every request was answered. Needs root.
+    Memory {
+        /// Host command (as for `serve`); default this program's `serve`.
+        #[arg(long = "host-command")]
+        host: Option<String>,
+        /// Where the cube is written once and kept.
+        #[arg(long, default_value = "target/bench-memory")]
+        work_dir: PathBuf,
+        /// Shape of the synthetic radio cube, `XxYxZ` (the default is 6.4 GB of float32).
+        #[arg(long, default_value = "1200x1200x1100")]
+        shape: String,
+        /// The cgroup's memory limit, MiB.
+        #[arg(long, default_value_t = 1024)]
+        limit_mib: u64,
+        /// Stream the coarsest level, a middle one and a full-resolution crop instead of every
+        /// level (the test suite's size).
+        #[arg(long)]
+        quick: bool,
+    },
+    /// FITS → HDF5 conversion: input MB/s and peak RSS of `cvol convert`, against a plain copy
+    /// of the same file (read + write, the I/O floor).
+    Convert {
+        /// Cube shape `XxYxZ` (the default is 512³ float32, 512 MiB).
+        #[arg(long, default_value = "512x512x512")]
+        shape: String,
+        /// Runs of each measurement; medians are reported.
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+        /// Where the synthetic input and outputs go (a temporary folder by default).
+        #[arg(long)]
+        work_dir: Option<PathBuf>,
+        /// Append one CSV row per run here.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Convert this FITS file instead of a fresh synthetic one; when it does not exist, the
+        /// synthetic cube is written there and kept for later runs.
+        #[arg(long)]
+        input: Option<PathBuf>,
+    },
+}
+
+/// Runs one benchmark.
+pub fn run(command: BenchCommand) -> Result<()> {
+    match command {
+        BenchCommand::Codec { files, out_dir, repeat, bricks } => {
+            crate::codec_rates::run(&files, &out_dir, repeat, bricks)
+        }
+        BenchCommand::Render {
+            files,
+            out_dir,
+            repeat,
+            shape,
+            reference_step,
+            no_vtk,
+            renderers,
+            quick,
+            scenes,
+        } => crate::frames::run(crate::frames::Options {
+            files,
+            out_dir,
+            repeat,
+            shape,
+            reference_step,
+            vtk: !no_vtk,
+            renderers,
+            quick,
+            scenes,
+        }),
+        BenchCommand::Serve(options) => crate::hosts::run(options),
+        BenchCommand::Sharing(options) => crate::sharing::run(options),
+        BenchCommand::Client(options) => crate::decoding::run(options),
+        BenchCommand::Viewer(options) => crate::viewer::run(options),
+        BenchCommand::Open(options) => crate::opening::run(options),
+        BenchCommand::Memory { host, work_dir, shape, limit_mib, quick } => {
+            memory::run(host, &work_dir, &shape, limit_mib, !quick)
+        }
+        BenchCommand::Convert { shape, repeat, work_dir, csv, input } => {
+            convert::run(&shape, repeat, work_dir, csv, input)
+        }
+    }
+}
+
+/// Writes the demo cube into `dir` with this executable's `demo` (what `cvol demo --out DIR`
+/// writes), so that a benchmark serves the cube users see first.
+pub(crate) fn write_demo(dir: &std::path::Path) -> Result<()> {
+    let status = std::process::Command::new(std::env::current_exe()?)
+        .arg("demo")
+        .arg("--out")
+        .arg(dir)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .context("starting `cvol demo`")?;
+    if !status.success() {
+        bail!("`cvol demo --out {}` failed ({status})", dir.display());
+    }
+    Ok(())
+}
+
+pub(crate) fn parse_shape(text: &str) -> Result<cube::Shape3> {
+    let parts: Vec<usize> = text
+        .split(['x', '×'])
+        .map(|p| p.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("shape {text:?} is not XxYxZ"))?;
+    match parts[..] {
+        [x, y, z] if x > 0 && y > 0 && z > 0 => Ok(cube::Shape3::new(x, y, z)),
+        _ => bail!("shape {text:?} is not XxYxZ with positive sizes"),
+    }
+}
+
+/// The median (the mean of the middle two for an even count; NaN for none), the one every
+/// benchmark quotes.
+pub(crate) fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(|a, b| a.total_cmp(b));
+    let n = values.len();
+    match n {
+        0 => f64::NAN,
+        _ if n % 2 == 1 => values[n / 2],
+        _ => 0.5 * (values[n / 2 - 1] + values[n / 2]),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn median_of_odd_even_and_empty_counts() {
+        assert_eq!(super::median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(super::median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert!(super::median(&mut []).is_nan());
+    }
+}
