@@ -145,9 +145,11 @@ mod ffi {
 // SAFETY: `carta_volume::Sink` documents that `Send` may be called from any thread, at once
 // from several; the host's implementation promises it.
 unsafe impl Send for ffi::Sink {}
+// SAFETY: as for `Send`: several threads may call `Send` at once.
 unsafe impl Sync for ffi::Sink {}
 // SAFETY: `carta_volume::LogSink` documents that `Log` may be called from any thread.
 unsafe impl Send for ffi::LogSink {}
+// SAFETY: as for `Send`: several threads may log at once.
 unsafe impl Sync for ffi::LogSink {}
 
 pub use ffi::PluginConfig;

@@ -62,6 +62,9 @@ pub(crate) fn box_key(colour: RGBColor) -> impl Fn((i32, i32)) -> Rectangle<(i32
     move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled())
 }
 
+/// A series of a bar chart: its legend and its value for a row.
+pub(crate) type Series<'a, R> = (&'a str, fn(&R) -> f64);
+
 /// Bars grouped by row (one group per row, labelled with its name), one bar per series.
 pub(crate) fn grouped_bars<R>(
     path: &Path,
@@ -69,7 +72,7 @@ pub(crate) fn grouped_bars<R>(
     unit: &str,
     rows: &[R],
     name: fn(&R) -> String,
-    series: &[(&str, fn(&R) -> f64)],
+    series: &[Series<R>],
 ) -> Result<()> {
     let root = page(path, (760, 400))?;
     let top =

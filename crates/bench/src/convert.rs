@@ -40,6 +40,7 @@ fn run_measured(command: &mut Command) -> Result<ChildRun> {
     let mut status = 0;
     // SAFETY: plain syscall on our own child; rusage is a POD out-parameter.
     let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: waits for our own child, with out-pointers to locals.
     let waited = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
     let seconds = started.elapsed().as_secs_f64();
     std::mem::forget(child);

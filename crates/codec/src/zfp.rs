@@ -24,6 +24,7 @@ impl Zfp {
         let (stream, field) =
             unsafe { (ffi::zfp_stream_open(std::ptr::null_mut()), ffi::zfp_field_alloc()) };
         assert!(!stream.is_null() && !field.is_null(), "libzfp could not allocate a stream");
+        // SAFETY: the field was just allocated and is not null (asserted).
         unsafe { ffi::zfp_field_set_type(field, ffi::zfp_type_zfp_type_float) };
         Self { stream, field }
     }

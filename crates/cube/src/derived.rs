@@ -292,7 +292,7 @@ mod tests {
         let entry = std::fs::read_dir(cache.dir())
             .unwrap()
             .map(|e| e.unwrap().path())
-            .find(|p| std::fs::read(p).unwrap().len() > 0 && cache.entry(&now) == *p)
+            .find(|p| !std::fs::read(p).unwrap().is_empty() && cache.entry(&now) == *p)
             .unwrap();
         let bytes = std::fs::read(&entry).unwrap();
         std::fs::write(&entry, &bytes[..bytes.len() - 3]).unwrap();

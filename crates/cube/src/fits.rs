@@ -69,6 +69,7 @@ fn status_message(status: c_int) -> String {
     // The error stack holds the specific reason (e.g. which keyword was illegal).
     // SAFETY: as above; ffgmsg returns 0 once the stack is empty.
     while unsafe { ffi::ffgmsg(detail.as_mut_ptr()) } != 0 {
+        // SAFETY: ffgmsg wrote a NUL-terminated message of at most 80 characters into the 81.
         let line = unsafe { CStr::from_ptr(detail.as_ptr()) }.to_string_lossy();
         if !line.trim().is_empty() {
             message.push_str("; ");
@@ -133,6 +134,7 @@ impl FitsCube {
         check(path, status)?;
         for hdu in 1..=hdu_count {
             let mut hdu_type: c_int = 0;
+            // SAFETY: valid handle, an HDU number cfitsio counted, out-pointers to locals.
             unsafe { ffi::ffmahd(raw, hdu, &mut hdu_type, &mut status) };
             check(path, status)?;
             if hdu_type != IMAGE_HDU {
@@ -141,6 +143,7 @@ impl FitsCube {
             let mut bitpix: c_int = 0;
             let mut naxis: c_int = 0;
             let mut naxes = [0 as ffi::LONGLONG; MAX_AXES];
+            // SAFETY: valid handle; `naxes` holds the MAX_AXES entries cfitsio is told it has.
             unsafe {
                 ffi::ffgiprll(
                     raw,
@@ -187,6 +190,7 @@ impl FitsCube {
             ffi::LONGLONG,
             ffi::LONGLONG,
         ) = (0, 0, 0);
+        // SAFETY: valid handle, out-pointers to locals.
         unsafe {
             ffi::ffghadll(raw, &mut header_start, &mut data_start, &mut data_end, &mut status)
         };
@@ -239,6 +243,7 @@ impl FitsCube {
         }
         check(path, status)?;
         let mut rows: c_long = 0;
+        // SAFETY: valid handle on the BEAMS table, out-pointers to locals.
         unsafe { ffi::ffgnrw(raw, &mut rows, &mut status) };
         check(path, status)?;
         let column = |name: &str, status: &mut c_int| -> (c_int, f64) {
@@ -259,6 +264,8 @@ impl FitsCube {
                     &mut ignored,
                 )
             };
+            // SAFETY: cfitsio writes at most 71 characters and a NUL into the 81 of `unit`,
+            // which starts zeroed, so it is NUL-terminated either way.
             let unit = unsafe { CStr::from_ptr(unit.as_ptr()) }
                 .to_string_lossy()
                 .trim()
@@ -332,6 +339,7 @@ impl FitsCube {
     fn read_header(path: &Path, raw: *mut ffi::fitsfile) -> Result<Header> {
         let mut status = 0;
         let (mut key_count, mut more) = (0, 0);
+        // SAFETY: valid handle, out-pointers to locals.
         unsafe { ffi::ffghsp(raw, &mut key_count, &mut more, &mut status) };
         check(path, status)?;
         let mut header = Header::default();
@@ -339,6 +347,8 @@ impl FitsCube {
             let mut key = [0 as c_char; 80];
             let mut value = [0 as c_char; 80];
             let mut comment = [0 as c_char; 80];
+            // SAFETY: valid handle, a key index below the count cfitsio gave; cfitsio writes at
+            // most FLEN_KEYWORD (75) and FLEN_VALUE (71) bytes with their NUL into these 80.
             unsafe {
                 ffi::ffgkyn(
                     raw,
@@ -350,11 +360,13 @@ impl FitsCube {
                 )
             };
             check(path, status)?;
+            // SAFETY: NUL-terminated by cfitsio (above), or still zeroed.
             let key = unsafe { CStr::from_ptr(key.as_ptr()) }.to_string_lossy().trim().to_string();
             if key.is_empty() || matches!(key.as_str(), "COMMENT" | "HISTORY" | "CONTINUE" | "END")
             {
                 continue;
             }
+            // SAFETY: as for `key`.
             let value = unsafe { CStr::from_ptr(value.as_ptr()) }.to_string_lossy().into_owned();
             if let Some(parsed) = HeaderValue::parse(&value) {
                 header.insert(&key, parsed);

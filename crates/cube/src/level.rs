@@ -43,12 +43,10 @@ impl Level {
     /// of the end), so a crop maps to every level cell it overlaps.
     pub fn region_from_full(self, full: &Region) -> Region {
         let f = self.factors();
-        let mut out = *full;
-        for axis in 0..3 {
-            out.start[axis] = full.start[axis] / f[axis];
-            out.end[axis] = div_ceil(full.end[axis], f[axis]);
+        Region {
+            start: std::array::from_fn(|axis| full.start[axis] / f[axis]),
+            end: std::array::from_fn(|axis| div_ceil(full.end[axis], f[axis])),
         }
-        out
     }
 
     /// The full-resolution voxels that a box of this level's voxels averages, clipped to the

@@ -63,6 +63,7 @@ fn descriptors_on(path: &Path) -> Vec<libc::c_int> {
         .filter(|&fd| {
             // SAFETY: fstat on a descriptor number; a closed one fails harmlessly.
             let mut stat: libc::stat = unsafe { std::mem::zeroed() };
+            // SAFETY: as above, with an out-pointer to a local.
             let open = unsafe { libc::fstat(fd, &mut stat) } == 0;
             open && stat.st_dev == target.dev() && stat.st_ino == target.ino()
         })
@@ -87,12 +88,14 @@ fn close_inherited(keep: &[libc::c_int]) {
         // Kernels before 5.9: one close per possible descriptor.
         // SAFETY: getrlimit and close on the child's own table.
         let mut limit: libc::rlimit = unsafe { std::mem::zeroed() };
+        // SAFETY: an out-pointer to a local.
         let top = if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut limit) } == 0 {
             limit.rlim_cur.min(1 << 20) as libc::c_int
         } else {
             1024
         };
         for fd in first as libc::c_int..top {
+            // SAFETY: closing a descriptor of the child's own table (one not open is EBADF).
             unsafe { libc::close(fd) };
         }
     }
@@ -105,6 +108,11 @@ fn close_inherited(keep: &[libc::c_int]) {
 /// host thread held the lock gave the child a lock no thread would ever release: it hung until
 /// the probe's wait refused a healthy file (the coexistence test, reading the same file from
 /// the host at the same time, failed 5 times in 6).
+///
+/// # Safety
+///
+/// Called by libhdf5 only, as the create callback `survives` registers, with `data` the `Fork`
+/// it passed, alive and not otherwise borrowed for the call.
 unsafe extern "C" fn fork_inside_the_library(
     _list: hdf5_sys::h5i::hid_t,
     data: *mut std::ffi::c_void,

@@ -410,7 +410,8 @@ fn an_hdf5_file_changed_in_place_under_an_open_cube_gives_errors_naming_it() {
         path
     };
     let other = std::fs::read(idia("other", Shape3::new(170, 133, 70), 2)).unwrap();
-    let changes: [(&str, Box<dyn Fn(&std::path::Path)>); 3] = [
+    type Change<'a> = (&'static str, Box<dyn Fn(&std::path::Path) + 'a>);
+    let changes: [Change; 3] = [
         (
             "truncated",
             Box::new(|path| {

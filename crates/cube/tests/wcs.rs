@@ -181,6 +181,8 @@ fn check(name: &str, cube: &Cube, reference: &Value) {
     let axes = cube.axes();
     let psm = reference["psm"].as_array().unwrap();
     let n = psm.len().min(axes.axes.len());
+    // (i, j) address one matrix entry in three arrays at once: indices are the clearest here.
+    #[allow(clippy::needless_range_loop)]
     for i in 0..n {
         for j in 0..n {
             let ours = axes.axes[i].cdelt * axes.pc[i][j];

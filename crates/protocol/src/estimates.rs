@@ -23,9 +23,12 @@ pub(crate) struct Estimates {
     above_bytes: u64,
     sample_bytes: usize,
     pub(crate) derived: Option<DerivedCache>,
-    /// Passes under way, done or failed, by cube id (empty while a FileSelect estimates).
-    passes: Mutex<HashMap<u64, Arc<Mutex<Option<Arc<ExactPass>>>>>>,
+    /// Passes under way, done or failed, by cube id.
+    passes: Mutex<HashMap<u64, PassSlot>>,
 }
+
+/// A cube's pass, once its FileSelect has estimated (empty while it does).
+type PassSlot = Arc<Mutex<Option<Arc<ExactPass>>>>;
 
 /// One cube's background pass, and the estimates that stand until it is done.
 pub(crate) struct ExactPass {

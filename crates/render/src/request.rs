@@ -303,11 +303,9 @@ impl ImageRequest {
         let up = across.normalize();
         let right = forward.cross(up);
         let camera = &self.camera;
-        if !camera.parallel
-            && !(camera.view_angle.is_finite()
-                && camera.view_angle > 0.0
-                && camera.view_angle < 180.0)
-        {
+        let angle = camera.view_angle;
+        let angle_valid = angle.is_finite() && angle > 0.0 && angle < 180.0;
+        if !camera.parallel && !angle_valid {
             return bad(format!(
                 "camera.view_angle {} is not between 0 and 180 degrees",
                 camera.view_angle

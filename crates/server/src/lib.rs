@@ -130,7 +130,8 @@ struct Host {
 impl uws::Handler for Host {
     fn open(&mut self, socket: uws::Socket) {
         if self.stopping {
-            socket.end(1001, "the server is shutting down");
+            // SAFETY: on the loop, in the socket's `open` event.
+            unsafe { socket.end(1001, "the server is shutting down") };
             return;
         }
         self.next_connection += 1;
@@ -150,7 +151,8 @@ impl uws::Handler for Host {
 
     fn drain(&mut self, socket: uws::Socket) {
         if let Some(session) = self.session_of(socket) {
-            session.on_drain(socket.buffered_amount());
+            // SAFETY: on the loop, in the socket's `drain` event.
+            session.on_drain(unsafe { socket.buffered_amount() });
         }
     }
 
@@ -171,15 +173,20 @@ impl uws::Handler for Host {
                 continue;
             };
             let length = message.bytes.len();
-            socket.send(&message.bytes, message.binary, message.compress);
-            session.on_sent(length, socket.buffered_amount());
+            // SAFETY: on the loop; `connections` holds a socket from its `open` to its `close`.
+            let buffered = unsafe {
+                socket.send(&message.bytes, message.binary, message.compress);
+                socket.buffered_amount()
+            };
+            session.on_sent(length, buffered);
         }
     }
 
     fn stop(&mut self) {
         self.stopping = true;
         for (socket, _) in self.connections.values() {
-            socket.end(1001, "the server is shutting down");
+            // SAFETY: on the loop; `connections` holds a socket from its `open` to its `close`.
+            unsafe { socket.end(1001, "the server is shutting down") };
         }
     }
 }

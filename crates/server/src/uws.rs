@@ -31,16 +31,21 @@ pub trait Handler {
     fn stop(&mut self);
 }
 
-/// A WebSocket, valid on the loop thread from its `open` to its `close`.
+/// A WebSocket, valid on the loop thread from its `open` to its `close`. It is a handle, not
+/// an owner: comparing and hashing it is always safe, using it is not (see each method).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Socket(*mut ffi::uws_websocket_t);
 
 impl Socket {
     /// Sends one frame (never dropped: the route has no backpressure limit).
-    pub fn send(&self, bytes: &[u8], binary: bool, compress: bool) {
+    ///
+    /// # Safety
+    ///
+    /// On the loop thread, between the socket's `open` and its `close` event.
+    pub unsafe fn send(&self, bytes: &[u8], binary: bool, compress: bool) {
         let opcode = if binary { ffi::uws_opcode_t_BINARY } else { ffi::uws_opcode_t_TEXT };
-        // SAFETY: the socket is open (the host only keeps sockets between open and close) and
-        // the bytes outlive the call, which copies them.
+        // SAFETY: the socket is open (the caller's promise) and the bytes outlive the call,
+        // which copies them.
         unsafe {
             ffi::uws_ws_send_with_options(
                 0,
@@ -55,14 +60,22 @@ impl Socket {
     }
 
     /// Bytes written to the socket but not yet to the network.
-    pub fn buffered_amount(&self) -> usize {
-        // SAFETY: as for `send`.
+    ///
+    /// # Safety
+    ///
+    /// As for [`Socket::send`].
+    pub unsafe fn buffered_amount(&self) -> usize {
+        // SAFETY: the socket is open (the caller's promise).
         unsafe { ffi::uws_ws_get_buffered_amount(0, self.0) as usize }
     }
 
     /// Closes with a status code and reason.
-    pub fn end(&self, code: i32, reason: &str) {
-        // SAFETY: as for `send`.
+    ///
+    /// # Safety
+    ///
+    /// As for [`Socket::send`]; the socket's `close` event follows.
+    pub unsafe fn end(&self, code: i32, reason: &str) {
+        // SAFETY: the socket is open (the caller's promise); uWebSockets copies the reason.
         unsafe { ffi::uws_ws_end(0, self.0, code, reason.as_ptr().cast::<c_char>(), reason.len()) }
     }
 }
@@ -126,13 +139,24 @@ impl<H: Handler> State<H> {
     }
 }
 
+/// The state a callback's `user` pointer carries.
+///
+/// # Safety
+///
+/// `user` is the `State<H>` that `App::websocket` leaked for the lifetime of the loop, and the
+/// callback runs on the loop (uWebSockets calls its callbacks nowhere else).
 unsafe fn state<'a, H>(user: *mut c_void) -> &'a State<H> {
-    // SAFETY (callers): `user` is the `State<H>` that `App::websocket` leaked for the
-    // lifetime of the loop.
+    // SAFETY: the caller's promise: a live, leaked `State<H>`, only read through `&`.
     unsafe { &*(user as *const State<H>) }
 }
 
+// The trampolines below are what uWebSockets calls, on the loop, with the `user` pointer it was
+// registered with (`App::websocket`) and, for socket events, the socket the event is about,
+// open for the duration of the call. Each is `unsafe extern "C"` because C calls it with
+// those promises; each `unsafe` block inside relies on them alone.
+
 unsafe extern "C" fn on_open<H: Handler>(ws: *mut ffi::uws_websocket_t, user: *mut c_void) {
+    // SAFETY: `user` is the registered state (see above).
     unsafe { state::<H>(user) }.deliver(Event::Open(Socket(ws)));
 }
 
@@ -143,6 +167,7 @@ unsafe extern "C" fn on_message<H: Handler>(
     opcode: ffi::uws_opcode_t,
     user: *mut c_void,
 ) {
+    // SAFETY: `user` is the registered state (see above).
     let state = unsafe { state::<H>(user) };
     let data = if length == 0 {
         &[][..]
@@ -176,6 +201,7 @@ unsafe extern "C" fn on_message<H: Handler>(
 }
 
 unsafe extern "C" fn on_drain<H: Handler>(ws: *mut ffi::uws_websocket_t, user: *mut c_void) {
+    // SAFETY: `user` is the registered state (see above).
     unsafe { state::<H>(user) }.deliver(Event::Drain(Socket(ws)));
 }
 
@@ -186,18 +212,22 @@ unsafe extern "C" fn on_close<H: Handler>(
     _length: usize,
     user: *mut c_void,
 ) {
+    // SAFETY: `user` is the registered state (see above).
     unsafe { state::<H>(user) }.deliver(Event::Close(Socket(ws), code));
 }
 
 unsafe extern "C" fn on_deferred<H: Handler>(user: *mut c_void) {
+    // SAFETY: `user` is the registered state (see above).
     unsafe { state::<H>(user) }.deliver(Event::Deferred);
 }
 
 unsafe extern "C" fn on_stop<H: Handler>(user: *mut c_void) {
+    // SAFETY: `user` is the registered state (see above).
     unsafe { state::<H>(user) }.deliver(Event::Stop);
 }
 
 unsafe extern "C" fn on_force_stop<H: Handler>(user: *mut c_void) {
+    // SAFETY: `user` is the registered state (see above).
     unsafe { state::<H>(user) }.deliver(Event::ForceStop);
 }
 
@@ -206,6 +236,7 @@ unsafe extern "C" fn on_listen<H: Handler>(
     _config: ffi::uws_app_listen_config_t,
     user: *mut c_void,
 ) {
+    // SAFETY: `user` is the registered state (see above).
     unsafe { state::<H>(user) }.listen_socket.set(listen_socket);
 }
 
@@ -278,6 +309,7 @@ pub struct Waker {
 // SAFETY: `uws_loop_defer` is uWebSockets' thread-safe call; the pointers are only passed to it,
 // and the owner stops every use before the loop ends (see `Mailbox::alive` in lib.rs).
 unsafe impl Send for Waker {}
+// SAFETY: as for `Send`: `wake` only passes the pointers to `uws_loop_defer`.
 unsafe impl Sync for Waker {}
 
 impl Waker {
@@ -304,6 +336,7 @@ impl<H: Handler> Running<H> {
                 self.state.cast(),
             )
         };
+        // SAFETY: the state lives as long as the loop (leaked by `App::websocket`).
         let listen = unsafe { &*self.state }.listen_socket.get();
         if listen.is_null() {
             return None;
@@ -344,6 +377,8 @@ impl<H: Handler> Running<H> {
 
     /// The handler, once the loop has ended.
     pub fn handler(&mut self) -> std::cell::RefMut<'_, H> {
+        // SAFETY: the state lives until `Drop` (leaked by `App::websocket`), and `&mut self`
+        // keeps this borrow within it.
         unsafe { &*self.state }.handler.borrow_mut()
     }
 }
@@ -478,6 +513,7 @@ unsafe extern "C" fn on_get(res: *mut ffi::uws_res_t, req: *mut ffi::uws_req_t, 
     let route = unsafe { &*(user as *const PageRoute) };
     // SAFETY: `req` is valid during this callback.
     let head = unsafe { request_head(req) };
+    // SAFETY: as above.
     let url = unsafe { request_path(req) };
     let cookie = match route.access.check_page(&head) {
         Verdict::Refuse(reason) => {
@@ -515,11 +551,13 @@ unsafe extern "C" fn on_upgrade<H: Handler>(
     context: *mut ffi::uws_socket_context_t,
     user: *mut c_void,
 ) {
+    // SAFETY: `user` is the registered state (see above).
     let state = unsafe { state::<H>(user) };
     // SAFETY: `req` is valid during this callback, and so are the header bytes below, which
     // uws_res_upgrade copies.
     let head = unsafe { request_head(req) };
     match state.access.check_upgrade(&head) {
+        // SAFETY: as above; `res` and `context` are this upgrade's, valid during the callback.
         Verdict::Allow | Verdict::AllowSettingCookie(_) => unsafe {
             let key = raw_header(req, "sec-websocket-key");
             let protocol = raw_header(req, "sec-websocket-protocol");

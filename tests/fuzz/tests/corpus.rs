@@ -5,7 +5,10 @@
 
 use std::path::{Path, PathBuf};
 
-const HARNESSES: [(&str, fn(&[u8])); 4] = [
+/// A harness by name.
+type Harness = (&'static str, fn(&[u8]));
+
+const HARNESSES: [Harness; 4] = [
     ("request", fuzz_targets::request),
     ("brick", fuzz_targets::brick),
     ("fits", fuzz_targets::fits),

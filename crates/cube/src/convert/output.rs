@@ -226,6 +226,8 @@ pub(super) fn write_string_attribute(
     buffer[..ascii.len()].copy_from_slice(&ascii);
     let name_c = std::ffi::CString::new(name)
         .map_err(|_| invalid(path, format!("attribute name {name:?} has a NUL byte")))?;
+    // SAFETY: plain libhdf5 calls under hdf5-metno's lock on ids made here and closed here;
+    // `buffer` and `name_c` outlive them and are NUL-terminated.
     let status = hdf5::sync::sync(|| unsafe {
         let string_type = H5Tcopy(*H5T_C_S1);
         H5Tset_size(string_type, SIZE);

@@ -83,7 +83,7 @@ impl Harness {
     /// A session of `service` (already made, over the folder holding `path`).
     pub fn reusing(service: &Arc<Service>, path: &std::path::Path) -> Harness {
         let sink = Arc::new(Recorder::default());
-        let session = protocol::Session::open(&service, sink.clone());
+        let session = protocol::Session::open(service, sink.clone());
         let dir = tempfile::tempdir().unwrap(); // unused: the folder belongs to another harness
         Harness {
             dir,

@@ -158,6 +158,7 @@ impl<'a> RayCaster<'a> {
         match self.simd {
             // SAFETY: `simd` names only what the CPU reports.
             Simd::Avx512 => return unsafe { self.composite_avx512(ray, distance, cells) },
+            // SAFETY: as above.
             Simd::Avx2 => return unsafe { self.composite_avx2(ray, distance, cells) },
             Simd::Scalar => {}
         }
@@ -278,6 +279,7 @@ impl<'a> RayCaster<'a> {
         match self.simd {
             // SAFETY: `simd` names only what the CPU reports.
             Simd::Avx512 => return unsafe { self.mip_avx512(ray, cells, transparent_up_to, hint) },
+            // SAFETY: as above.
             Simd::Avx2 => return unsafe { self.mip_avx2(ray, cells, transparent_up_to, hint) },
             Simd::Scalar => {}
         }
