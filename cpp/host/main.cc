@@ -8,8 +8,10 @@
 
 #include <pthread.h>
 #include <signal.h>
+#include <charconv>
 #include <chrono>
 #include <climits>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
@@ -37,6 +39,21 @@ struct Options {
     long long estimate_above_bytes = -1; // the plugin's default
 };
 
+// Parses all of `text` as a decimal number within [min, max]; false for anything else ("9o00",
+// "", "-1" where negatives are out of range, a number past the type), so a typo is a usage
+// error instead of a port or thread count nobody asked for.
+template <typename Number>
+bool ParseNumber(const char* text, Number min, Number max, Number& out) {
+    const char* end = text + std::char_traits<char>::length(text);
+    Number value{};
+    auto [rest, error] = std::from_chars(text, end, value);
+    if (error != std::errc() || rest != end || value < min || value > max) {
+        return false;
+    }
+    out = value;
+    return true;
+}
+
 bool ParseOptions(int argc, char** argv, Options& options) {
     for (int i = 1; i < argc; ++i) {
         std::string argument = argv[i];
@@ -44,20 +61,26 @@ bool ParseOptions(int argc, char** argv, Options& options) {
         if (argument == "--host" && has_value) {
             options.host = argv[++i];
         } else if (argument == "--port" && has_value) {
-            options.port = std::atoi(argv[++i]);
+            if (!ParseNumber(argv[++i], 0, 65535, options.port)) {
+                return false;
+            }
         } else if (argument == "--threads" && has_value) {
-            options.threads = std::strtoul(argv[++i], nullptr, 10);
+            if (!ParseNumber<size_t>(argv[++i], 0, SIZE_MAX, options.threads)) {
+                return false;
+            }
         } else if (argument == "--cache-dir" && has_value) {
             options.cache_dir = argv[++i];
         } else if (argument == "--estimate-above" && has_value) {
-            options.estimate_above_bytes = std::strtoll(argv[++i], nullptr, 10);
+            if (!ParseNumber<long long>(argv[++i], 0, LLONG_MAX, options.estimate_above_bytes)) {
+                return false;
+            }
         } else if (!argument.empty() && argument[0] != '-' && options.root.empty()) {
             options.root = argument;
         } else {
             return false;
         }
     }
-    return !options.root.empty() && options.port >= 0 && options.port <= 65535;
+    return !options.root.empty();
 }
 
 // The event loop as worker threads see it: after the loop has ended nothing may defer onto it.

@@ -2,7 +2,7 @@
 //! repeated runs, next to a baseline measured in the same run — and writes CSV and charts
 //! (`docs/benchmarks.md` records them with the commands that made them). One module per
 //! benchmark: `codec_rates` (the brick codec), `convert` (FITS → HDF5), `decoding` (the
-//! browser client's decoder), `frames` (the ray casters against VTK), `hosts` (a host over
+//! browser client's decoder), `ray_casters` (the ray casters against VTK), `hosts` (a host over
 //! loopback), `memory` (a host in a memory cgroup), `opening` (big FITS cubes), `sharing`
 //! (stills of several sessions), `viewer` (the hybrid viewer in Chromium). What they share is
 //! here once: the median and shapes (this file), CSV rows (`table.rs`), charts (`chart.rs`);
@@ -15,10 +15,10 @@ mod chart;
 mod codec_rates;
 mod convert;
 mod decoding;
-mod frames;
 mod hosts;
 mod memory;
 mod opening;
+mod ray_casters;
 mod sharing;
 mod table;
 mod viewer;
@@ -162,7 +162,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
             renderers,
             quick,
             scenes,
-        } => crate::frames::run(crate::frames::Options {
+        } => crate::ray_casters::run(crate::ray_casters::Options {
             files,
             out_dir,
             repeat,

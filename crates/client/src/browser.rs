@@ -39,6 +39,10 @@ fn failed(what: impl Into<String>) -> ClientError {
     ClientError::Host(what.into())
 }
 
+fn parse(what: &str, error: impl std::error::Error + Send + Sync + 'static) -> ClientError {
+    ClientError::Parse { what: what.into(), source: Box::new(error) }
+}
+
 fn http_get(port: u16, path: &str) -> Result<String> {
     let mut stream =
         TcpStream::connect(("127.0.0.1", port)).map_err(io("connecting to DevTools"))?;
@@ -121,7 +125,7 @@ impl Browser {
             std::thread::sleep(Duration::from_millis(50));
         };
         let targets: Value = serde_json::from_str(&http_get(port, "/json/list")?)
-            .map_err(|error| failed(format!("DevTools' target list: {error}")))?;
+            .map_err(|error| parse("DevTools' target list", error))?;
         let page = targets
             .as_array()
             .and_then(|list| list.iter().find(|t| t["type"] == "page"))
@@ -160,7 +164,7 @@ impl Browser {
                 _ => continue,
             };
             let value: Value = serde_json::from_str(text.as_str())
-                .map_err(|error| failed(format!("DevTools sent no JSON: {error}")))?;
+                .map_err(|error| parse("DevTools sent no JSON", error))?;
             if value["id"] == id {
                 if let Some(error) = value.get("error") {
                     return Err(failed(format!("{method}: {error}")));
@@ -301,7 +305,7 @@ impl Browser {
         let data = result["data"].as_str().ok_or_else(|| failed("no screenshot data"))?;
         let png = base64::engine::general_purpose::STANDARD
             .decode(data)
-            .map_err(|error| failed(format!("the screenshot is not base64: {error}")))?;
+            .map_err(|error| parse("the screenshot is not base64", error))?;
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent)
                 .map_err(io(format!("creating {}", parent.display())))?;

@@ -45,6 +45,14 @@ pub enum ClientError {
     /// A frame that is not what the protocol says.
     #[error("{0}")]
     Malformed(String),
+    /// Something a host or browser sent that did not parse.
+    #[error("{what}: {source}")]
+    Parse {
+        /// What was being read.
+        what: String,
+        /// The parser's error.
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// A frame other than the one expected.
     #[error("{0}")]
     Unexpected(String),
@@ -130,8 +138,13 @@ impl Client {
                     return Ok(Frame { json, payload: Vec::new(), binary: false });
                 }
                 Message::Binary(bytes) => {
-                    let (json, payload) = protocol::split_binary_frame(&bytes)
-                        .map_err(|error| ClientError::Malformed(error.to_string()))?;
+                    let (json, payload) =
+                        protocol::split_binary_frame(&bytes).map_err(|error| {
+                            ClientError::Parse {
+                                what: "a binary frame".into(),
+                                source: Box::new(error),
+                            }
+                        })?;
                     return Ok(Frame { json, payload: payload.to_vec(), binary: true });
                 }
                 Message::Close(_) => return Err(ClientError::Closed),

@@ -19,6 +19,17 @@ pub enum CodecError {
     /// A payload that is truncated, inconsistent or not a brick payload at all.
     #[error("malformed brick payload: {0}")]
     Malformed(String),
+    /// A JSON payload field that is not base64.
+    #[error("malformed brick payload: {field} is not base64: {source}")]
+    NotBase64 {
+        /// The field.
+        field: String,
+        /// Why.
+        source: base64::DecodeError,
+    },
+    /// A payload header whose mode and parameter are not a mode the codec has.
+    #[error("malformed brick payload: {0}")]
+    MalformedMode(#[source] Box<CodecError>),
     /// ZFP itself failed (for example a stream that ends before its last block).
     #[error("ZFP {0}")]
     Zfp(String),

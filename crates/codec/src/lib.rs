@@ -189,7 +189,7 @@ impl Mode {
             4 => "reversible",
             other => return Err(CodecError::Malformed(format!("mode {other} is not 1–4"))),
         };
-        Mode::from_name(name, parameter).map_err(|error| CodecError::Malformed(error.to_string()))
+        Mode::from_name(name, parameter).map_err(|error| CodecError::MalformedMode(Box::new(error)))
     }
 
     /// The largest absolute error this mode allows for a finite voxel whose 4³ ZFP block has

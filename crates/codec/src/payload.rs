@@ -121,7 +121,7 @@ impl Payload {
         let bytes = |field: &str, text: &str| {
             engine
                 .decode(text)
-                .map_err(|error| CodecError::Malformed(format!("{field} is not base64: {error}")))
+                .map_err(|source| CodecError::NotBase64 { field: field.into(), source })
         };
         let list = |field: &str, text: &str| -> Result<Vec<i32>> {
             let raw = bytes(field, text)?;

@@ -16,7 +16,7 @@ fn sample(mode: Mode) -> Vec<u8> {
 
 fn expect_malformed(bytes: &[u8], what: &str) {
     match Decoder::new().decode(bytes) {
-        Err(CodecError::Malformed(_)) | Err(CodecError::Zfp(_)) => {}
+        Err(CodecError::Malformed(_) | CodecError::MalformedMode(_) | CodecError::Zfp(_)) => {}
         other => panic!("{what}: expected a refusal, got {other:?}"),
     }
 }

@@ -56,7 +56,7 @@ pub fn plan(text: &str, root: &ServedRoot, cube: &Arc<Cube>) -> Result<Planned> 
             let stream = crate::handlers::plan_volume(&volume, selected, 4096)?;
             Ok(Planned::Bricks(stream.brick_count()))
         }
-        Request::Image(image, _) => {
+        Request::Image { view: image, .. } => {
             let shape = cube.shape();
             let scene = image.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
             let (xy, z) = render::choose_level(&scene, &cube.ladder().xy, &cube.ladder().z);

@@ -44,7 +44,7 @@ pub use config::{Config, Limits, MAX_WORKER_THREADS};
 pub use error::{ErrorCode, ProtocolError, Result};
 pub use files::ServedRoot;
 pub use guard::panic_message;
-pub use messages::{split_binary_frame, Request};
+pub use messages::{split_binary_frame, Framing, Request};
 pub use outbound::{Outbound, Sink};
 pub use service::{Service, SHUTDOWN_WAIT};
 pub use session::Session;

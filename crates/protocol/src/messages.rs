@@ -109,8 +109,24 @@ pub enum Request {
     FileStatus(FileStatusRequest),
     /// Stream bricks.
     Volume(VolumeRequest),
-    /// Render a frame; `binary` asks for the JPEG/PNG in a binary frame.
-    Image(Box<render::ImageRequest>, bool),
+    /// Render a frame.
+    Image {
+        /// The view, as the renderer takes it.
+        view: Box<render::ImageRequest>,
+        /// How the JPEG/PNG travels (the request's `binary`).
+        framing: Framing,
+    },
+}
+
+/// How a reply's encoded bytes travel: after its JSON header in one binary frame, or as base64
+/// inside its JSON (layouts in `docs/protocol.md`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Framing {
+    /// A binary frame: `CVOL`, the header's length, the JSON header, the bytes.
+    Binary,
+    /// A text frame: the JSON header with the bytes as base64 in `data`.
+    #[default]
+    Json,
 }
 
 impl Request {
@@ -121,7 +137,7 @@ impl Request {
             Request::FileSelect(_) => "FileSelect",
             Request::FileStatus(_) => "FileStatus",
             Request::Volume(_) => "Volume",
-            Request::Image(..) => "Image",
+            Request::Image { .. } => "Image",
         }
     }
 
@@ -132,7 +148,7 @@ impl Request {
             Request::FileSelect(r) => r.request_id,
             Request::FileStatus(r) => r.request_id,
             Request::Volume(r) => r.request_id,
-            Request::Image(r, _) => r.request_id,
+            Request::Image { view, .. } => view.request_id,
         }
     }
 }
@@ -196,9 +212,9 @@ pub fn parse(text: &str) -> std::result::Result<Request, ParseFailure> {
         Some("Image") => {
             // `binary` belongs to the transport, not to the renderer's request.
             let mut value = value.clone();
-            let binary = match value.as_object_mut().and_then(|o| o.remove("binary")) {
-                None => false,
-                Some(serde_json::Value::Bool(b)) => b,
+            let framing = match value.as_object_mut().and_then(|o| o.remove("binary")) {
+                None | Some(serde_json::Value::Bool(false)) => Framing::Json,
+                Some(serde_json::Value::Bool(true)) => Framing::Binary,
                 Some(other) => {
                     return Err(fail(
                         ErrorCode::BadField,
@@ -207,7 +223,7 @@ pub fn parse(text: &str) -> std::result::Result<Request, ParseFailure> {
                 }
             };
             serde_json::from_value::<render::ImageRequest>(value)
-                .map(|r| Request::Image(Box::new(r), binary))
+                .map(|view| Request::Image { view: Box::new(view), framing })
                 .map_err(field_error)
         }
         Some(other) => Err(fail(

@@ -6,9 +6,17 @@ pub enum RenderError {
     /// The request is malformed or degenerate; the text names the field.
     #[error("invalid Image request: {0}")]
     Request(String),
-    /// No usable GPU device, or the device failed.
+    /// No usable GPU device, or the device refused what was asked (the text says what).
     #[error("GPU: {0}")]
     Gpu(String),
+    /// A call into the GPU failed.
+    #[error("GPU: {what}: {source}")]
+    GpuCall {
+        /// What was being done.
+        what: String,
+        /// wgpu's error.
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// A volume texture that a cached render relied on was evicted before the frame started
     /// (another frame needed the room); [`crate::GpuRenderer::render_cached`] turns this into
     /// "not cached", so callers see it only from lower-level calls.

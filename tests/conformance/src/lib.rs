@@ -9,9 +9,9 @@
 
 mod deflate;
 pub mod faults;
-mod frames;
 mod host;
 mod quick;
+mod stills;
 
 pub use client::{resident_bytes, Client, Frame, HostProcess};
 pub use host::check_host;
@@ -328,22 +328,22 @@ pub fn checks(traits: &HostTraits) -> Vec<Check> {
         Check {
             slug: "fair-frames",
             name: "a small frame beside another session's large one; the large one cancelled",
-            run: |c| frames::check_fair_and_cancelled(c.host),
+            run: |c| stills::check_fair_and_cancelled(c.host),
         },
         Check {
             slug: "closed-frame",
             name: "a closed session's frame in progress stops",
-            run: |c| frames::check_closed_session_stops(c.host),
+            run: |c| stills::check_closed_session_stops(c.host),
         },
         Check {
             slug: "progressive",
             name: "a progressive Image: preview, then the frame, unless superseded",
-            run: |c| frames::check_progressive(c.host),
+            run: |c| stills::check_progressive(c.host),
         },
         Check {
             slug: "frame-budget",
             name: "an Image past the cost budget is refused with limit_exceeded",
-            run: |c| frames::check_cost_budget(c.host),
+            run: |c| stills::check_cost_budget(c.host),
         },
         Check {
             slug: "bad-input",

@@ -8,7 +8,7 @@ use cube::{Cube, Level, Region};
 use render::{Cancel, CpuRenderer, ImageFormat, ImageRequest, LevelVolume, Renderer};
 
 use crate::error::Result;
-use crate::messages::{self, ImageTimings, LevelRequest};
+use crate::messages::{self, Framing, ImageTimings, LevelRequest};
 use crate::outbound::Outbound;
 
 fn milliseconds(duration: std::time::Duration) -> f64 {
@@ -68,7 +68,7 @@ pub(crate) fn render_reply(
     renderer: &Renderer,
     cube: &Cube,
     request: &ImageRequest,
-    binary: bool,
+    framing: Framing,
     max_frame_samples: u64,
     cancel: &Cancel,
     stage: Option<&'static str>,
@@ -141,7 +141,7 @@ pub(crate) fn render_reply(
         },
         stage,
     };
-    Ok(if binary {
+    Ok(if framing == Framing::Binary {
         Outbound { bytes: messages::binary_frame(&header, &encoded), binary: true, compress: false }
     } else {
         let mut json = serde_json::to_value(&header).expect("headers serialise");

@@ -13,7 +13,7 @@ use super::pacing::Pumped;
 use super::Session;
 use crate::error::{ErrorCode, ProtocolError};
 use crate::handlers::{self, require_selected, Selected};
-use crate::messages::Request;
+use crate::messages::{Framing, Request};
 
 /// The two lanes' state; the lock order is the session's (`serial` before `frame`).
 #[derive(Default)]
@@ -45,13 +45,13 @@ struct LaneState {
 
 impl LaneState {
     /// Removes and returns, in order, the Image requests queued before the next FileSelect.
-    fn take_frames_before_next_select(&mut self) -> Vec<(Box<render::ImageRequest>, bool)> {
+    fn take_frames_before_next_select(&mut self) -> Vec<(Box<render::ImageRequest>, Framing)> {
         let mut frames = Vec::new();
         let mut kept = VecDeque::with_capacity(self.queue.len());
         let mut past_select = false;
         for request in self.queue.drain(..) {
             match request {
-                Request::Image(image, binary) if !past_select => frames.push((image, binary)),
+                Request::Image { view, framing } if !past_select => frames.push((view, framing)),
                 other => {
                     past_select |= matches!(other, Request::FileSelect(_));
                     kept.push_back(other);
@@ -65,7 +65,7 @@ impl LaneState {
 
 #[derive(Default)]
 struct ImageSlot {
-    pending: Option<(Box<render::ImageRequest>, bool, Option<Arc<Selected>>)>,
+    pending: Option<(Box<render::ImageRequest>, Framing, Option<Arc<Selected>>)>,
     running: bool,
     /// Stops the frame being drawn: a newer request or the session's close sets it.
     drawing: Option<render::Cancel>,
@@ -73,20 +73,20 @@ struct ImageSlot {
 
 impl Session {
     pub(super) fn enqueue(self: &Arc<Self>, request: Request) {
-        if let Request::Image(image, binary) = request {
+        if let Request::Image { view, framing } = request {
             let mut state = self.lanes.serial.lock();
             if state.selects_pending > 0 {
                 // Behind the FileSelect it follows.
-                state.queue.push_back(Request::Image(image, binary));
+                state.queue.push_back(Request::Image { view, framing });
                 drop(state);
                 return self.kick_lane();
             }
             let selected = state.selected.clone();
             drop(state);
-            return self.queue_image(image, binary, selected);
+            return self.queue_image(view, framing, selected);
         }
         let mut state = self.lanes.serial.lock();
-        let queued = state.queue.iter().filter(|r| !matches!(r, Request::Image(..))).count()
+        let queued = state.queue.iter().filter(|r| !matches!(r, Request::Image { .. })).count()
             + usize::from(state.running);
         if queued >= self.service.limits.max_requests_in_flight {
             drop(state);
@@ -158,8 +158,8 @@ impl Session {
                     let mut state = self.lanes.serial.lock();
                     state.selects_pending -= 1;
                     let selected = state.selected.clone();
-                    for (image, binary) in state.take_frames_before_next_select() {
-                        self.queue_image(image, binary, selected.clone());
+                    for (view, framing) in state.take_frames_before_next_select() {
+                        self.queue_image(view, framing, selected.clone());
                     }
                 }
                 Request::FileStatus(status) => {
@@ -188,11 +188,11 @@ impl Session {
                         Err(error) => self.send_error(Some(kind.into()), id, error),
                     }
                 }
-                Request::Image(image, binary) => {
+                Request::Image { view, framing } => {
                     // Only as a fallback: frames queued behind a FileSelect leave the queue
                     // when it ends (above), so none is normally left here.
                     let selected = self.lanes.serial.lock().selected.clone();
-                    self.queue_image(image, binary, selected);
+                    self.queue_image(view, framing, selected);
                 }
             }
         }
@@ -201,11 +201,11 @@ impl Session {
     pub(super) fn queue_image(
         self: &Arc<Self>,
         image: Box<render::ImageRequest>,
-        binary: bool,
+        framing: Framing,
         selected: Option<Arc<Selected>>,
     ) {
         let mut slot = self.lanes.frame.lock();
-        if let Some((superseded, ..)) = slot.pending.replace((image, binary, selected)) {
+        if let Some((superseded, ..)) = slot.pending.replace((image, framing, selected)) {
             tracing::debug!(session = self.id, id = ?superseded.request_id, "image request superseded");
         }
         if let Some(drawing) = &slot.drawing {
@@ -223,7 +223,7 @@ impl Session {
     pub(super) fn run_images(self: &Arc<Self>) {
         loop {
             let cancel = render::Cancel::new();
-            let (request, binary, selected) = {
+            let (request, framing, selected) = {
                 let mut slot = self.lanes.frame.lock();
                 match slot.pending.take() {
                     Some(next) if !self.is_closed() => {
@@ -252,7 +252,7 @@ impl Session {
                         &renderer,
                         &selected.cube,
                         &request,
-                        binary,
+                        framing,
                         budget,
                         &cancel,
                         stage,

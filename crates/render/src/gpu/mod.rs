@@ -121,8 +121,9 @@ impl GpuRenderer {
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         }))
-        .map_err(|error| {
-            RenderError::Gpu(format!("device request failed on {}: {error}", info.name))
+        .map_err(|error| RenderError::GpuCall {
+            what: format!("device request failed on {}", info.name),
+            source: Box::new(error),
         })?;
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("raycast.wgsl"),
@@ -511,13 +512,18 @@ impl GpuRenderer {
             let _ = sender.send(result);
         });
         self.wait(submitted)?;
-        receiver
-            .recv()
-            .map_err(|_| RenderError::Gpu("the readback was dropped".into()))?
-            .map_err(|error| RenderError::Gpu(format!("mapping the frame failed: {error}")))?;
+        receiver.recv().map_err(|_| RenderError::Gpu("the readback was dropped".into()))?.map_err(
+            |error| RenderError::GpuCall {
+                what: "mapping the frame failed".into(),
+                source: Box::new(error),
+            },
+        )?;
         let rgba = slice
             .get_mapped_range()
-            .map_err(|error| RenderError::Gpu(format!("reading the frame failed: {error}")))?
+            .map_err(|error| RenderError::GpuCall {
+                what: "reading the frame failed".into(),
+                source: Box::new(error),
+            })?
             .to_vec();
         readback.unmap();
         let readback_time = started.elapsed();
@@ -534,6 +540,9 @@ impl GpuRenderer {
                 timeout: Some(Duration::from_secs(120)),
             })
             .map(|_| ())
-            .map_err(|error| RenderError::Gpu(format!("the GPU did not finish the frame: {error}")))
+            .map_err(|error| RenderError::GpuCall {
+                what: "the GPU did not finish the frame".into(),
+                source: Box::new(error),
+            })
     }
 }
