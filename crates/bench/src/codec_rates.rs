@@ -539,7 +539,7 @@ mod charts {
                     .draw_series(points.iter().map(|&p| Circle::new(p, 3, colour.filled())))
                     .drawn()?;
             }
-            crate::chart::legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+            crate::chart::legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
         }
         root.present().drawn()?;
         Ok(())
@@ -594,7 +594,7 @@ mod charts {
                     .draw_series(DashedLineSeries::new(zfp, 6, 4, colour.stroke_width(1)))
                     .drawn()?;
             }
-            crate::chart::legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+            crate::chart::legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
         }
         root.present().drawn()?;
         Ok(())
