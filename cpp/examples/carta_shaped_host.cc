@@ -25,8 +25,9 @@
 
 namespace {
 
+// CARTA's event types (its ICD's EventType enum): REGISTER_VIEWER 1, REGISTER_VIEWER_ACK 18.
 constexpr uint16_t kRegisterViewer = 1;
-constexpr uint16_t kRegisterViewerAck = 2;
+constexpr uint16_t kRegisterViewerAck = 18;
 constexpr uint16_t kIcdVersion = 28;
 
 struct EventHeader {

@@ -13,6 +13,8 @@
 #define CARTA_VOLUME_EXAMPLES_VOLUME_SEAM_H_
 
 #include <cstdint>
+#include <cstdio>
+#include <exception>
 #include <memory>
 #include <string>
 #include <string_view>
@@ -32,6 +34,19 @@ struct PerSocketData {
 using WSType = uWS::WebSocket<false, true, PerSocketData>;
 
 class VolumeSeam {
+    // Every call into the plugin from a uWS callback goes through this: an exception (a
+    // `rust::Error`, which the plugin throws only for a host-side fault such as a socket it no
+    // longer knows) must not unwind through uSockets' C frames, which would terminate the
+    // backend. CARTA would log with spdlog::error instead of stderr.
+    template <typename Call>
+    static void Guarded(const char* what, Call&& call) {
+        try {
+            call();
+        } catch (const std::exception& error) {
+            std::fprintf(stderr, "carta-volume: %s failed: %s\n", what, error.what());
+        }
+    }
+
 public:
     // At SessionManager's construction, on the loop thread.
     VolumeSeam(uWS::Loop* loop, const carta_volume::PluginConfig& config) : _loop(loop), _plugin(carta_volume::NewPlugin(config)) {}
@@ -40,7 +55,9 @@ public:
     void OnConnect(WSType* ws) {
         uint32_t session_id = ws->getUserData()->session_id;
         _sockets[session_id] = ws;
-        _sessions.emplace(session_id, _plugin->OpenSession(std::make_shared<Sink>(this, session_id)));
+        Guarded("OpenSession", [&] {
+            _sessions.emplace(session_id, _plugin->OpenSession(std::make_shared<Sink>(this, session_id)));
+        });
     }
 
     // At the top of SessionManager::OnMessage: true when the frame was the plugin's.
@@ -52,8 +69,10 @@ public:
         if (session == _sessions.end()) {
             return false;
         }
-        session->second->OnMessage(
-            rust::Slice<const uint8_t>(reinterpret_cast<const uint8_t*>(message.data()), message.size()), false);
+        Guarded("OnMessage", [&] {
+            session->second->OnMessage(
+                rust::Slice<const uint8_t>(reinterpret_cast<const uint8_t*>(message.data()), message.size()), false);
+        });
         return true;
     }
 
@@ -61,7 +80,7 @@ public:
     void OnDrain(WSType* ws) {
         auto session = _sessions.find(ws->getUserData()->session_id);
         if (session != _sessions.end()) {
-            session->second->OnDrain(ws->getBufferedAmount());
+            Guarded("OnDrain", [&] { session->second->OnDrain(ws->getBufferedAmount()); });
         }
     }
 
@@ -71,7 +90,7 @@ public:
         _sockets.erase(session_id);
         auto session = _sessions.find(session_id);
         if (session != _sessions.end()) {
-            session->second->Close();
+            Guarded("Close", [&] { session->second->Close(); });
             _sessions.erase(session);
         }
     }
@@ -96,7 +115,7 @@ private:
                     return;
                 }
                 socket->second->send(message, binary ? uWS::OpCode::BINARY : uWS::OpCode::TEXT, compress);
-                session->second->OnSent(message.size(), socket->second->getBufferedAmount());
+                Guarded("OnSent", [&] { session->second->OnSent(message.size(), socket->second->getBufferedAmount()); });
             });
         }
 

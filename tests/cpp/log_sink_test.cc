@@ -80,6 +80,8 @@ TEST(LogSink, ThePluginsLogReachesTheHostsLogger) {
     EXPECT_TRUE(log->Has(2, "protocol", "session opened"));
     EXPECT_TRUE(log->Has(2, "protocol", "request refused")) << "with its fields";
     EXPECT_TRUE(log->Has(2, "protocol", "no-such.fits")) << "fields appended as key=value";
+    EXPECT_TRUE(log->Has(2, "protocol", "request refused session=")) << "the event's text, then its fields";
+    EXPECT_TRUE(log->Has(2, "protocol", " reason=")) << "the refusal's reason is a field of its own";
     for (const auto& entry : log->Entries()) {
         EXPECT_EQ(entry.message.find('\x1b'), std::string::npos) << "colour codes in: " << entry.message;
         EXPECT_LE(entry.level, 2) << "filtered at info: " << entry.message;

@@ -187,6 +187,18 @@ impl Client {
         Err(ClientError::Unexpected(format!("no {kind} in 10 000 frames")))
     }
 
+    /// The next binary frame's bytes as they came (a host's own frames beside the plugin's, such
+    /// as CARTA's), skipping text frames.
+    pub fn receive_raw_binary(&mut self) -> Result<Vec<u8>> {
+        loop {
+            match self.socket.read().map_err(ClientError::Receive)? {
+                Message::Binary(bytes) => return Ok(bytes.to_vec()),
+                Message::Close(_) => return Err(ClientError::Closed),
+                _ => continue,
+            }
+        }
+    }
+
     /// Selects `file` (request id 1) and returns its BigFileDimensions reply.
     pub fn select(&mut self, file: &str) -> Result<Value> {
         self.send(&requests::file_select(file, 1))?;

@@ -720,6 +720,22 @@ fn check_bad_input(host: &Target, data: &Path) -> Result<()> {
         client.send(&json!({"type": "FileList", "request_id": 43}))?;
         let next = client.receive()?.json;
         ensure!(next["request_id"] == 43, "the plugin answered a binary frame: {next:.300}");
+        // CARTA's REGISTER_VIEWER (event type 1, ICD 28, request id 7, empty body) is the
+        // host's too, answered by its REGISTER_VIEWER_ACK: event type 18, the same request id.
+        let mut register = vec![1u8, 0, 28, 0];
+        register.extend_from_slice(&7u32.to_le_bytes());
+        client.send_binary(register)?;
+        let ack = client.receive_raw_binary()?;
+        ensure!(ack.len() >= 8, "a {}-byte answer to REGISTER_VIEWER", ack.len());
+        let (event, request) = (
+            u16::from_le_bytes([ack[0], ack[1]]),
+            u32::from_le_bytes([ack[4], ack[5], ack[6], ack[7]]),
+        );
+        ensure!(
+            (event, request) == (18, 7),
+            "REGISTER_VIEWER answered with event type {event}, request id {request}: \
+             CARTA's REGISTER_VIEWER_ACK is type 18 with the request's id"
+        );
     } else {
         client.expect_error("bad_json")?;
     }

@@ -155,7 +155,7 @@ impl Session {
         error: ProtocolError,
     ) {
         let message = self.service.root.redact(&error.message);
-        tracing::info!(session = self.id, request = ?request_type, id = ?request_id, code = ?error.code, %message, "request refused");
+        tracing::info!(session = self.id, request = ?request_type, id = ?request_id, code = ?error.code, reason = %message, "request refused");
         self.send_json(&messages::ErrorReply {
             message_type: "Error",
             request_id,
