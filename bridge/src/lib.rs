@@ -18,7 +18,7 @@ mod ffi {
     struct PluginConfig {
         /// The folder served; nothing outside it is reachable.
         root: String,
-        /// Worker threads (0: one per core).
+        /// Worker threads (0: one per core, at least 8).
         worker_threads: usize,
         /// Bytes of decoded bricks cached for all sessions.
         brick_cache_bytes: usize,

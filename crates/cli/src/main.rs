@@ -83,7 +83,7 @@ enum Command {
         /// Port (0: any free port).
         #[arg(long, default_value_t = 9000)]
         port: u16,
-        /// Worker threads (0: one per core).
+        /// Worker threads (0: one per core, at least 8).
         #[arg(long, default_value_t = 0)]
         threads: usize,
         /// Memory the host may use, MiB; the brick cache and the renderer's textures are sized

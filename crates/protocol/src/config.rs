@@ -44,7 +44,7 @@ impl Default for Limits {
 pub struct Config {
     /// The folder served.
     pub root: PathBuf,
-    /// Worker threads (0: one per core).
+    /// Worker threads (0: one per core, at least 8 — see `Service::new`).
     pub worker_threads: usize,
     /// Bytes of decoded bricks kept for all sessions.
     pub brick_cache_bytes: usize,
@@ -108,7 +108,7 @@ pub const MAX_WORKER_THREADS: usize = 1024;
 
 impl Config {
     /// Checks every setting: sizes and counts positive (a zero would stall every stream or
-    /// refuse every request), worker threads at most [`MAX_WORKER_THREADS`] (0: one per core).
+    /// refuse every request), worker threads at most [`MAX_WORKER_THREADS`] (0: one per core, at least 8).
     /// The error names the setting.
     pub fn validate(&self) -> Result<()> {
         let positive = [
@@ -148,7 +148,7 @@ impl Config {
             return Err(setting(
                 "worker_threads",
                 &format!(
-                    "is {}; at most {MAX_WORKER_THREADS} (0: one per core)",
+                    "is {}; at most {MAX_WORKER_THREADS} (0: one per core, at least 8)",
                     self.worker_threads
                 ),
             ));

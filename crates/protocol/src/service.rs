@@ -84,7 +84,8 @@ impl Service {
         let threads = if config.worker_threads == 0 {
             // At least eight: a session's frame holds a worker while it waits for the
             // renderer's threads, and sessions' frames must be able to draw side by side
-            // (the renderer interleaves them).
+            // (the renderer interleaves them). A waiting worker costs its stack only, so
+            // eight are cheap on a 2-core node too.
             std::thread::available_parallelism().map_or(2, |n| n.get()).max(8)
         } else {
             config.worker_threads
@@ -92,7 +93,9 @@ impl Service {
         crate::guard::install_panic_log();
         // Rayon's global pool runs the jobs' parallel loops; its threads block the stop
         // signals like the workers (fails harmlessly when something built it already).
+        // Named, so that a host's operator can tell them from the host's own threads.
         let _ = rayon::ThreadPoolBuilder::new()
+            .thread_name(|index| format!("cvol-rayon-{index}"))
             .start_handler(|_| crate::workers::block_stop_signals())
             .build_global();
         let pool = Workers::new(threads)
