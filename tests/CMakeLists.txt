@@ -79,6 +79,12 @@ foreach(check IN LISTS conformance_checks ITEMS token)
             host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token)
   set_tests_properties(conformance_carta_shaped_host.${check} PROPERTIES TIMEOUT 300)
 endforeach()
+# CARTA's second exit path: no session for --exit-timeout seconds after the last one closed
+# with work under way, SIGALRM; the host must exit by itself with status 0.
+add_test(NAME conformance_carta_shaped_host.exit-when-idle
+  COMMAND ${conformance} ${carta_shaped_traits} --exits-when-idle 2 --only file-list
+          host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token --exit-timeout 2)
+set_tests_properties(conformance_carta_shaped_host.exit-when-idle PROPERTIES TIMEOUT 300)
 # Big FITS cubes opened quickly: both hosts started so that every FITS file counts as big, and
 # with no cache folder (each run starts cold).
 add_test(NAME conformance_cpp_host.quick-open

@@ -7,11 +7,17 @@
 //   `carta-auth-token` header), as CARTA's ValidateAuthToken does;
 // - the plugin runs with DefaultPluginConfig: nothing is sent until the client asks;
 // - SIGINT (and SIGTERM) run a handler that calls exit(0), as CARTA's ExitBackend does, with
-//   the one line the plugin asks for before it.
+//   the one line the plugin asks for before it;
+// - with --exit-timeout S, S seconds after the last session closes (and with --initial-timeout
+//   S, S seconds after start without a session) SIGALRM runs CARTA's other exit path,
+//   ExitNoSessions: exit(0) from the handler when no session is open, with the same line first.
 // CTest runs the conformance suite against it (tests/CMakeLists.txt).
 //
 //   carta-shaped-host DIR [--host 127.0.0.1] [--port 3002] [--token TOKEN] [--threads 0]
 
+#include <unistd.h>
+
+#include <atomic>
 #include <climits>
 #include <csignal>
 #include <cstdio>
@@ -47,6 +53,19 @@ void ExitBackend(int /*signal*/) {
     exit(quiet ? 0 : 3);
 }
 
+// CARTA's ExitNoSessions (SIGALRM, armed by --exit_timeout and --initial_timeout): exits when
+// no session is open, the plugin stopped first as for ExitBackend. The plugin's threads block
+// SIGALRM, so this never runs on one of them (it would wait for itself).
+std::atomic<int> open_sessions{0};
+unsigned int exit_timeout_s = 0;
+
+void ExitNoSessions(int /*signal*/) {
+    if (open_sessions.load() == 0) {
+        bool quiet = carta_volume::PrepareForExit(10000);
+        exit(quiet ? 0 : 3);
+    }
+}
+
 bool ValidateAuthToken(uWS::HttpRequest* request) {
     if (auth_token.empty()) {
         return true;
@@ -73,6 +92,7 @@ int main(int argc, char** argv) {
     std::string root, host = "127.0.0.1";
     int port = 3002;
     size_t threads = 0;
+    unsigned int initial_timeout_s = 0;
     for (int i = 1; i < argc; ++i) {
         std::string argument = argv[i];
         bool has_value = i + 1 < argc;
@@ -84,10 +104,17 @@ int main(int argc, char** argv) {
             auth_token = argv[++i];
         } else if (argument == "--threads" && has_value) {
             threads = std::strtoul(argv[++i], nullptr, 10);
+        } else if (argument == "--exit-timeout" && has_value) {
+            exit_timeout_s = static_cast<unsigned int>(std::strtoul(argv[++i], nullptr, 10));
+        } else if (argument == "--initial-timeout" && has_value) {
+            initial_timeout_s = static_cast<unsigned int>(std::strtoul(argv[++i], nullptr, 10));
         } else if (!argument.empty() && argument[0] != '-' && root.empty()) {
             root = argument;
         } else {
-            std::fprintf(stderr, "usage: %s DIR [--host H] [--port N] [--token TOKEN] [--threads N]\n", argv[0]);
+            std::fprintf(stderr,
+                         "usage: %s DIR [--host H] [--port N] [--token TOKEN] [--threads N] [--exit-timeout S] "
+                         "[--initial-timeout S]\n",
+                         argv[0]);
             return 2;
         }
     }
@@ -102,6 +129,10 @@ int main(int argc, char** argv) {
     sigemptyset(&exit_handler.sa_mask);
     sigaction(SIGINT, &exit_handler, nullptr);
     sigaction(SIGTERM, &exit_handler, nullptr);
+    struct sigaction no_sessions_handler {};
+    no_sessions_handler.sa_handler = ExitNoSessions;
+    sigemptyset(&no_sessions_handler.sa_mask);
+    sigaction(SIGALRM, &no_sessions_handler, nullptr);
 
     auto config = carta_volume::DefaultPluginConfig(resolved);
     config.worker_threads = threads;
@@ -125,7 +156,10 @@ int main(int argc, char** argv) {
         auto extensions = request->getHeader("sec-websocket-extensions");
         response->template upgrade<example::PerSocketData>({++session_number, "127.0.0.1"}, key, protocol, extensions, context);
     };
-    behavior.open = [seam](example::WSType* ws) { seam->OnConnect(ws); };
+    behavior.open = [seam](example::WSType* ws) {
+        ++open_sessions;
+        seam->OnConnect(ws);
+    };
     behavior.message = [seam](example::WSType* ws, std::string_view message, uWS::OpCode op_code) {
         if (seam->Claim(ws, message, op_code)) {
             return;
@@ -137,7 +171,14 @@ int main(int argc, char** argv) {
         }
     };
     behavior.drain = [seam](example::WSType* ws) { seam->OnDrain(ws); };
-    behavior.close = [seam](example::WSType* ws, int /*code*/, std::string_view /*message*/) { seam->OnDisconnect(ws); };
+    behavior.close = [seam](example::WSType* ws, int /*code*/, std::string_view /*message*/) {
+        // Close first, before anything that could return early (CARTA returns early on close
+        // code 4003, before its own cleanup).
+        seam->OnDisconnect(ws);
+        if (--open_sessions == 0 && exit_timeout_s > 0) {
+            alarm(exit_timeout_s);
+        }
+    };
     app.ws<example::PerSocketData>("/*", std::move(behavior));
 
     bool listening = false;
@@ -153,6 +194,9 @@ int main(int argc, char** argv) {
     }
     std::printf("serving %s on ws://%s:%d\n", resolved, host.c_str(), port);
     std::fflush(stdout);
+    if (initial_timeout_s > 0) {
+        alarm(initial_timeout_s);
+    }
     app.run();
     return 0;
 }

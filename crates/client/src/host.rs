@@ -60,6 +60,26 @@ impl HostProcess {
         self.child.id()
     }
 
+    /// Waits for the host to exit by itself; fails unless it does, with status 0, `within`.
+    pub fn wait_for_exit(mut self, within: Duration) -> Result<()> {
+        let deadline = Instant::now() + within;
+        loop {
+            if let Some(status) = self.child.try_wait().map_err(io("waiting for the host"))? {
+                if !status.success() {
+                    return Err(ClientError::Host(format!("the host exited with {status}")));
+                }
+                return Ok(());
+            }
+            if Instant::now() > deadline {
+                return Err(ClientError::Host(format!(
+                    "the host did not exit by itself within {} s",
+                    within.as_secs()
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     /// Stops the host with SIGTERM; fails unless it exits with status 0 within 15 s.
     pub fn stop(mut self) -> Result<()> {
         // SAFETY: a signal to our own child process.

@@ -56,7 +56,10 @@ pub(crate) fn block_stop_signals() {
     unsafe {
         let mut signals: libc::sigset_t = std::mem::zeroed();
         libc::sigemptyset(&mut signals);
-        for signal in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP, libc::SIGQUIT] {
+        // SIGALRM too: CARTA's second exit path (`ExitNoSessions`, its `--exit_timeout`) runs
+        // from that signal, and a handler that waits for the plugin's work must not run on a
+        // thread of that work.
+        for signal in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP, libc::SIGQUIT, libc::SIGALRM] {
             libc::sigaddset(&mut signals, signal);
         }
         libc::pthread_sigmask(libc::SIG_BLOCK, &signals, std::ptr::null_mut());

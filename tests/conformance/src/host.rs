@@ -28,16 +28,39 @@ pub fn check_host(
     let outcomes = crate::run(&host, &data, Some(process.pid()), only)?;
     let passed = crate::report(&outcomes);
     let busy = only.is_empty() || only.iter().any(|slug| slug == STOP_WHILE_BUSY);
-    let stopped = if busy { stop_while_busy(process, &host) } else { Ok(process.stop()?) };
-    let how = if busy { " with a stream and a frame under way" } else { "" };
+    let (stopped, how) = match traits.exits_when_idle {
+        Some(seconds) => (
+            exit_when_idle(process, &host, seconds),
+            format!(" by itself, {seconds} s after its last session closed with work under way"),
+        ),
+        None if busy => (
+            stop_while_busy(process, &host),
+            " on SIGTERM with a stream and a frame under way".into(),
+        ),
+        None => (Ok(process.stop()?), " on SIGTERM".into()),
+    };
     match stopped {
-        Ok(()) => println!("PASS  {} stopped cleanly on SIGTERM{how}", command[0]),
+        Ok(()) => println!("PASS  {} stopped cleanly{how}", command[0]),
         Err(error) => {
             println!("FAIL  {}: {error:#}", command[0]);
             return Ok(false);
         }
     }
     Ok(passed)
+}
+
+/// Leaves the host with no session, the last one closed while a full-resolution stream and a
+/// 2048² frame were under way: the host must exit by itself within its idle time (and a
+/// margin for the plugin's wait), with status 0 — its exit handler waited for the plugin's work.
+fn exit_when_idle(process: HostProcess, host: &crate::Target, seconds: u64) -> Result<()> {
+    let mut client = host.connect()?;
+    client.expect("FileList")?;
+    client.select(crate::RADIO)?;
+    client.send(&client::requests::full_resolution_reversible(1))?;
+    client.send(&crate::image_request(2048, 2048, "png", 90))?;
+    client.expect("Volume")?;
+    client.close();
+    Ok(process.wait_for_exit(std::time::Duration::from_secs(seconds + 15))?)
 }
 
 /// Stops the host while a full-resolution stream and a 2048² frame are under way: the exit

@@ -71,6 +71,10 @@ pub struct HostTraits {
     /// The host counts every FITS file as big (estimated statistics, an approximate coarsest
     /// level until its exact pass is done): adds the quick-open check.
     pub quick_open: bool,
+    /// The host exits by itself, with status 0, once no session has been open for this many
+    /// seconds (CARTA's `--exit_timeout`, from a SIGALRM handler): the suite ends it that way,
+    /// after a session with work under way closes, instead of with SIGTERM.
+    pub exits_when_idle: Option<u64>,
 }
 
 /// A host under test: its URL (as it printed it) and its traits.

@@ -12,14 +12,16 @@
 //! - `--host-owns-binary`: binary frames are the host's own and never reach the plugin;
 //! - `--token TOKEN`: the host requires `token=TOKEN` in the URL (and must refuse without);
 //! - `--query QUERY`: more URL query for every connection;
-//! - `--quick-open`: the host counts every FITS file as big (adds the quick-open check).
+//! - `--quick-open`: the host counts every FITS file as big (adds the quick-open check);
+//! - `--exits-when-idle SECONDS`: the host exits by itself, status 0, once no session has been
+//!   open for SECONDS (CARTA's exit timeout); the suite ends it so instead of with SIGTERM.
 //!
 //! Exit status 0 when every check passed.
 
 use anyhow::{bail, Context, Result};
 
 const USAGE: &str = "usage: cvol-conformance [--silent-on-connect] [--host-owns-binary] \
-    [--token TOKEN] [--query QUERY] [--quick-open] [--only SLUG,…] \
+    [--token TOKEN] [--query QUERY] [--quick-open] [--exits-when-idle SECONDS] [--only SLUG,…] \
     (host PROGRAM [ARGS…] | --url URL DIR | run URL DIR | prepare DIR | list)";
 
 fn main() -> Result<()> {
@@ -34,6 +36,10 @@ fn main() -> Result<()> {
             Some("--quick-open") => traits.quick_open = true,
             Some("--token") => {
                 traits.token = Some(value()?);
+                args.remove(0);
+            }
+            Some("--exits-when-idle") => {
+                traits.exits_when_idle = Some(value()?.parse().context(USAGE)?);
                 args.remove(0);
             }
             Some("--query") => {
