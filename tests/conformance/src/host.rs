@@ -53,25 +53,26 @@ pub fn check_host(
 /// 2048² frame were under way: the host must exit by itself within its idle time (and a
 /// margin for the plugin's wait), with status 0 — its exit handler waited for the plugin's work.
 fn exit_when_idle(process: HostProcess, host: &crate::Target, seconds: u64) -> Result<()> {
+    busy_session(host)?.close();
+    Ok(process.wait_for_exit(std::time::Duration::from_secs(seconds + 15))?)
+}
+
+/// A session with a full-resolution stream (its first brick arrived) and a 2048² frame under
+/// way: the most work one session keeps a host busy with.
+fn busy_session(host: &crate::Target) -> Result<client::Client> {
     let mut client = host.connect()?;
     client.expect("FileList")?;
     client.select(crate::RADIO)?;
     client.send(&client::requests::full_resolution_reversible(1))?;
     client.send(&crate::image_request(2048, 2048, "png", 90))?;
     client.expect("Volume")?;
-    client.close();
-    Ok(process.wait_for_exit(std::time::Duration::from_secs(seconds + 15))?)
+    Ok(client)
 }
 
 /// Stops the host while a full-resolution stream and a 2048² frame are under way: the exit
 /// path must wait for (or stop) the plugin's work, not run the libraries' exit handlers under
 /// it (CARTA exits from its signal handler).
 fn stop_while_busy(process: HostProcess, host: &crate::Target) -> Result<()> {
-    let mut client = host.connect()?;
-    client.expect("FileList")?;
-    client.select(crate::RADIO)?;
-    client.send(&client::requests::full_resolution_reversible(1))?;
-    client.send(&crate::image_request(2048, 2048, "png", 90))?;
-    client.expect("Volume")?;
+    let _busy = busy_session(host)?;
     Ok(process.stop()?)
 }
