@@ -49,10 +49,69 @@ pub(super) fn pick_adapter() -> Result<wgpu::Adapter> {
 }
 
 /// The adapter's name when it is a hardware GPU (`None` for Mesa's software renderers or no
-/// adapter at all), without creating a device.
+/// adapter at all), without creating a device. Where no GPU driver's device node exists, no
+/// adapter can be hardware and wgpu is not asked: asking loads Mesa's software drivers (LLVM,
+/// EGL, the Vulkan loader and its drivers) into the process only to learn that, and there they
+/// stay, with their exit handlers, in CARTA's backend on its usual GPU-less node.
 pub fn hardware_adapter() -> Option<String> {
+    if !has_gpu_device_node() {
+        return None;
+    }
     let adapter = pick_adapter().ok()?;
     let info = adapter.get_info();
     (info.device_type != wgpu::DeviceType::Cpu)
         .then(|| format!("{} ({:?})", info.name, info.backend))
+}
+
+/// True when this machine has a GPU driver's device node (see [`hardware_adapter`]).
+pub fn has_gpu_device_node() -> bool {
+    gpu_device_node_present(std::path::Path::new("/dev"))
+}
+
+/// True when `dev` holds a node a GPU driver serves: a DRM render or card node (`dri/renderD…`,
+/// `dri/card…`: Mesa's hardware drivers, AMD's, Intel's, NVIDIA's with nvidia-drm), NVIDIA's own
+/// (`nvidia0`…), or WSL's GPU (`dxg`). Containers given a GPU get these nodes too.
+fn gpu_device_node_present(dev: &std::path::Path) -> bool {
+    let names = |folder: &std::path::Path| -> Vec<String> {
+        std::fs::read_dir(folder)
+            .map(|entries| {
+                entries.flatten().map(|e| e.file_name().to_string_lossy().into_owned()).collect()
+            })
+            .unwrap_or_default()
+    };
+    let numbered = |name: &str, prefix: &str| {
+        name.strip_prefix(prefix)
+            .is_some_and(|rest| !rest.is_empty() && rest.bytes().all(|b| b.is_ascii_digit()))
+    };
+    names(&dev.join("dri")).iter().any(|n| numbered(n, "renderD") || numbered(n, "card"))
+        || names(dev).iter().any(|n| numbered(n, "nvidia") || n == "dxg")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::gpu_device_node_present;
+
+    #[test]
+    fn device_nodes_of_gpu_drivers_are_recognised() {
+        let dev = tempfile::tempdir().unwrap();
+        let touch = |name: &str| {
+            let path = dev.path().join(name);
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            std::fs::write(path, b"").unwrap();
+        };
+        // What a GPU-less node has: nothing of a GPU driver's.
+        touch("null");
+        touch("nvidiactl-not-a-device");
+        touch("nvidia-uvm");
+        touch("dri/by-path");
+        assert!(!gpu_device_node_present(dev.path()));
+        for node in ["dri/renderD128", "dri/card0", "nvidia0", "dxg"] {
+            let with = tempfile::tempdir().unwrap();
+            let path = with.path().join(node);
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            std::fs::write(&path, b"").unwrap();
+            assert!(gpu_device_node_present(with.path()), "{node}");
+        }
+        assert!(!gpu_device_node_present(&dev.path().join("absent")));
+    }
 }

@@ -33,8 +33,8 @@ use crate::request::{RenderMode, Scene};
 use crate::skip::{BlockRanges, SKIP_BLOCK};
 use crate::volume::LevelVolume;
 
-pub use adapter::hardware_adapter;
 use adapter::pick_adapter;
+pub use adapter::{hardware_adapter, has_gpu_device_node};
 use cache::{CachedVolume, TextureCache};
 use layout::Uniforms;
 
