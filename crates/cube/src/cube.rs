@@ -1,4 +1,5 @@
-//! [`Cube`]: one open file, whatever its format, seen as a pyramid of bricked levels.
+//! [`Cube`]: one open file (or an image a host reads for it), whatever its format, seen as a
+//! pyramid of bricked levels.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -14,6 +15,7 @@ use crate::error::{CubeError, Result};
 use crate::fits::FitsCube;
 use crate::geometry::{Region, Shape3};
 use crate::header::{AxesDescription, Header};
+use crate::host::{HostCube, HostImage, Release};
 use crate::idia::IdiaCube;
 use crate::level::{Level, LevelLadder, SumCount};
 use crate::stats::{Histogram, Statistics, StatsAccumulator};
@@ -34,6 +36,8 @@ pub enum Format {
     FitsGzip,
     /// IDIA-schema HDF5.
     Hdf5,
+    /// An image a host opened and reads for the plugin ([`HostImage`]).
+    Host,
 }
 
 impl Format {
@@ -43,6 +47,7 @@ impl Format {
             Format::Fits => "fits",
             Format::FitsGzip => "fits.gz",
             Format::Hdf5 => "hdf5",
+            Format::Host => "host",
         }
     }
 }
@@ -50,6 +55,7 @@ impl Format {
 enum Source {
     Fits(FitsCube),
     Idia(IdiaCube),
+    Host(HostCube),
 }
 
 /// A level as a client sees it: its factors, its shape and its bricks.
@@ -86,6 +92,18 @@ pub struct Cube {
 /// Which format a file is in, by its first bytes (never by its name).
 pub fn detect_format(path: &Path) -> Result<Format> {
     let io_error = |cause| CubeError::Io { path: path.to_path_buf(), cause };
+    if path.is_dir() {
+        return Err(CubeError::UnknownFormat {
+            path: path.to_path_buf(),
+            reason: match folder_image_kind(path) {
+                Some(kind) => format!(
+                    "{kind}, which CARTA reads through casacore: open it in CARTA (the plugin gets \
+                     it from CARTA's loaders by its file id), or export it as FITS for this host"
+                ),
+                None => "a folder, not a file".into(),
+            },
+        });
+    }
     let mut file = std::fs::File::open(path).map_err(io_error)?;
     let mut start = [0u8; 80];
     let read = read_up_to(&mut file, &mut start).map_err(io_error)?;
@@ -122,6 +140,20 @@ pub fn detect_format(path: &Path) -> Result<Format> {
     Err(CubeError::UnknownFormat { path: path.to_path_buf(), reason })
 }
 
+/// The image kinds that are folders, by the files casacore's openers look for: a CASA image
+/// (a casacore table: `table.dat`, with `table.f0` data) and a MIRIAD image (`header` and
+/// `image` items).
+fn folder_image_kind(path: &Path) -> Option<&'static str> {
+    let has = |name: &str| path.join(name).is_file();
+    if has("table.dat") {
+        Some("a CASA image (a casacore table folder)")
+    } else if has("header") && has("image") {
+        Some("a MIRIAD image folder")
+    } else {
+        None
+    }
+}
+
 fn read_up_to(file: &mut std::fs::File, buffer: &mut [u8]) -> std::io::Result<usize> {
     let mut filled = 0;
     while filled < buffer.len() {
@@ -140,6 +172,7 @@ impl Cube {
         let format = detect_format(path)?;
         let source = match format {
             Format::Fits | Format::FitsGzip => Source::Fits(FitsCube::open(path)?),
+            Format::Host => unreachable!("detect_format names files, never a host's image"),
             Format::Hdf5 => {
                 crate::probe::survives(path, || {
                     if let Ok(idia) = IdiaCube::open_for_probe(path) {
@@ -149,17 +182,36 @@ impl Cube {
                 Source::Idia(IdiaCube::open(path)?)
             }
         };
-        let shape = match &source {
-            Source::Fits(fits) => fits.shape,
-            Source::Idia(idia) => idia.shape,
-        };
         let statistics = OnceLock::new();
         if let Source::Idia(IdiaCube { statistics: Some(stored), .. }) = &source {
             let _ = statistics.set(stored.clone());
         }
-        Ok(Cube {
+        Ok(Cube::with_source(path.to_path_buf(), format, source, statistics))
+    }
+
+    /// A cube on an image a host opened and reads ([`HostImage`]); with what ends its reads
+    /// when the host closes the image. Nothing is read until levels, bricks or statistics are
+    /// asked for; the derived cache never holds it (there may be no file to key it by).
+    pub fn from_host(image: Arc<dyn HostImage>) -> Result<(Cube, Release)> {
+        let (host, release) = HostCube::new(image)?;
+        let path = PathBuf::from(&host.name);
+        Ok((Cube::with_source(path, Format::Host, Source::Host(host), OnceLock::new()), release))
+    }
+
+    fn with_source(
+        path: PathBuf,
+        format: Format,
+        source: Source,
+        statistics: OnceLock<Statistics>,
+    ) -> Cube {
+        let shape = match &source {
+            Source::Fits(fits) => fits.shape,
+            Source::Idia(idia) => idia.shape,
+            Source::Host(host) => host.shape,
+        };
+        Cube {
             id: NEXT_CUBE_ID.fetch_add(1, Ordering::Relaxed),
-            path: path.to_path_buf(),
+            path,
             format,
             source,
             shape,
@@ -167,7 +219,7 @@ impl Cube {
             statistics,
             computed_level: OnceLock::new(),
             approximate_id: NEXT_CUBE_ID.fetch_add(1, Ordering::Relaxed),
-        })
+        }
     }
 
     /// Process-unique id of this open cube (the cache key).
@@ -200,6 +252,7 @@ impl Cube {
         match &self.source {
             Source::Fits(fits) => &fits.header,
             Source::Idia(idia) => &idia.header,
+            Source::Host(host) => &host.header,
         }
     }
 
@@ -208,6 +261,7 @@ impl Cube {
         match &self.source {
             Source::Fits(fits) => &fits.axes,
             Source::Idia(idia) => &idia.axes,
+            Source::Host(host) => &host.axes,
         }
     }
 
@@ -216,6 +270,7 @@ impl Cube {
         match &self.source {
             Source::Fits(fits) => &fits.notes,
             Source::Idia(idia) => &idia.notes,
+            Source::Host(host) => &host.notes,
         }
     }
 
@@ -223,14 +278,14 @@ impl Cube {
     pub fn fits(&self) -> Option<&FitsCube> {
         match &self.source {
             Source::Fits(fits) => Some(fits),
-            Source::Idia(_) => None,
+            Source::Idia(_) | Source::Host(_) => None,
         }
     }
 
     /// True when the file stores `level` (the full cube always is).
     pub fn stores(&self, level: Level) -> bool {
         match &self.source {
-            Source::Fits(_) => level == Level::FULL,
+            Source::Fits(_) | Source::Host(_) => level == Level::FULL,
             Source::Idia(idia) => idia.stores(level),
         }
     }
@@ -310,6 +365,7 @@ impl Cube {
         match &self.source {
             Source::Fits(fits) if level == Level::FULL => fits.read_region(region),
             Source::Idia(idia) if idia.stores(level) => idia.read_region(level, region),
+            Source::Host(host) if level == Level::FULL => host.read_region(region),
             _ => self.compute_region(level, region),
         }
     }
@@ -318,6 +374,7 @@ impl Cube {
         match &self.source {
             Source::Fits(fits) => fits.read_region(region),
             Source::Idia(idia) => idia.read_region(Level::FULL, region),
+            Source::Host(host) => host.read_region(region),
         }
     }
 

@@ -41,6 +41,17 @@ impl HeaderValue {
         raw.replace(['D', 'd'], "E").parse::<f64>().ok().map(HeaderValue::Float)
     }
 
+    /// The value as a FITS card writes it (what [`HeaderValue::parse`] reads back).
+    pub fn to_card_value(&self) -> String {
+        match self {
+            HeaderValue::String(text) => format!("'{}'", text.replace('\'', "''")),
+            HeaderValue::Logical(true) => "T".into(),
+            HeaderValue::Logical(false) => "F".into(),
+            HeaderValue::Integer(value) => value.to_string(),
+            HeaderValue::Float(value) => format!("{value:E}"),
+        }
+    }
+
     /// The value as a number, if it is one.
     pub fn as_f64(&self) -> Option<f64> {
         match self {

@@ -1,6 +1,7 @@
 //! Cube access for carta-volume: the one crate that knows file formats.
 //!
-//! A [`Cube`] is an open FITS, gzip-compressed FITS or IDIA-schema HDF5 file, seen as a pyramid
+//! A [`Cube`] is an open FITS, gzip-compressed FITS or IDIA-schema HDF5 file (or an image a host
+//! opened and reads for it, [`HostImage`]: CARTA's loaders), seen as a pyramid
 //! of [`Level`]s (power-of-two NaN-ignoring means, with independent XY and Z factors), each cut
 //! into 64³ bricks named by a stable [`BrickId`]. Bricks are read alone through box reads, so a
 //! cube far larger than memory can be served; levels a file does not store are averaged from
@@ -36,6 +37,7 @@ mod fits;
 pub mod fits_writer;
 mod geometry;
 mod header;
+mod host;
 pub mod idia;
 mod level;
 mod probe;
@@ -55,6 +57,7 @@ pub use geometry::{Region, Shape3, MAX_AXIS_LENGTH, MAX_VOXELS};
 pub use header::{
     AxesDescription, Axis, Beam, Celestial, ChannelBeams, Header, HeaderValue, Spectral,
 };
+pub use host::{HostImage, HostImageInfo, MemoryImage, Release};
 pub use level::{downsample, Level, LevelLadder, SumCount};
 pub use probe::{set_probe_wait, PROBE_WAIT};
 pub use quick::{Estimate, APPROXIMATE_READ_BYTES};

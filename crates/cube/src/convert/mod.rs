@@ -104,6 +104,7 @@ pub fn convert(input: &Path, output: &Path, options: &ConvertOptions) -> Result<
     let fits = match cube.format() {
         Format::Fits | Format::FitsGzip => cube.fits().expect("a FITS cube"),
         Format::Hdf5 => return Err(invalid(input, "is already HDF5; convert reads FITS")),
+        Format::Host => unreachable!("Cube::open reads files, never a host's image"),
     };
     let temporary = TemporaryOutput::new(output)?;
     let layout = Layout::create(&temporary.path, fits)?;
