@@ -51,6 +51,23 @@ impl ProtocolError {
     }
 }
 
+impl ProtocolError {
+    /// The error of a request that named the host's image `file_id`: the message names it.
+    pub fn for_file_id(mut self, file_id: i64) -> Self {
+        self.message = format!("file_id {file_id}: {}", self.message);
+        self
+    }
+
+    /// As [`ProtocolError::for_file_id`] when the request named an id (and the message does
+    /// not name it already).
+    pub(crate) fn naming(self, file_id: Option<i64>) -> Self {
+        match file_id {
+            Some(id) if !self.message.starts_with("file_id ") => self.for_file_id(id),
+            _ => self,
+        }
+    }
+}
+
 impl From<cube::CubeError> for ProtocolError {
     fn from(error: cube::CubeError) -> Self {
         use cube::CubeError as E;

@@ -39,7 +39,7 @@ pub fn plan(text: &str, root: &ServedRoot, cube: &Arc<Cube>) -> Result<Planned> 
     match request {
         Request::FileList(list) => Ok(Planned::Listed(root.list(&list.directory, 100)?.1.len())),
         Request::FileSelect(select) => {
-            let path = root.resolve(&select.file)?;
+            let path = root.resolve(select.file.as_deref().unwrap_or_default())?;
             assert!(path.starts_with(root.path()), "{path:?} is outside the served root");
             Ok(Planned::Selected(path))
         }

@@ -50,8 +50,12 @@ pub struct FileSelectRequest {
     /// Echoed in the reply.
     #[serde(default)]
     pub request_id: Option<u64>,
-    /// The cube, relative to the served root.
-    pub file: String,
+    /// The cube, relative to the served root; or give `file_id`.
+    #[serde(default)]
+    pub file: Option<String>,
+    /// An image the host opened and registered under this id (CARTA's `file_id`).
+    #[serde(default, deserialize_with = "file_id")]
+    pub file_id: Option<i64>,
 }
 
 /// `Volume`: the bricks of one level over a crop box.
@@ -84,6 +88,9 @@ pub struct VolumeRequest {
     /// Bricks in binary frames instead of JSON with base64.
     #[serde(default)]
     pub binary: bool,
+    /// The host's image to stream (FileSelect with it first); default: the selected cube.
+    #[serde(default, deserialize_with = "file_id")]
+    pub file_id: Option<i64>,
 }
 
 /// `FileStatus`: whether the selected cube's exact statistics and coarsest level are ready
@@ -96,6 +103,31 @@ pub struct FileStatusRequest {
     /// Echoed in the reply.
     #[serde(default)]
     pub request_id: Option<u64>,
+    /// The host's image asked about (FileSelect with it first); default: the selected cube.
+    #[serde(default, deserialize_with = "file_id")]
+    pub file_id: Option<i64>,
+}
+
+/// The largest file id: CARTA's are 32-bit and never negative.
+pub const MAX_FILE_ID: i64 = i32::MAX as i64;
+
+/// A `file_id` field: an integer from 0 to [`MAX_FILE_ID`].
+fn file_id<'de, D: serde::Deserializer<'de>>(
+    deserializer: D,
+) -> std::result::Result<Option<i64>, D::Error> {
+    let value = Option::<serde_json::Value>::deserialize(deserializer)?;
+    match value {
+        None | Some(serde_json::Value::Null) => Ok(None),
+        Some(value) => check_file_id(&value).map(Some).map_err(serde::de::Error::custom),
+    }
+}
+
+fn check_file_id(value: &serde_json::Value) -> std::result::Result<i64, String> {
+    value.as_i64().filter(|id| (0..=MAX_FILE_ID).contains(id)).ok_or_else(|| {
+        format!(
+            "file_id must be an integer from 0 to {MAX_FILE_ID} (a host's file id), not {value}"
+        )
+    })
 }
 
 /// A parsed client message.
@@ -115,6 +147,8 @@ pub enum Request {
         view: Box<render::ImageRequest>,
         /// How the JPEG/PNG travels (the request's `binary`).
         framing: Framing,
+        /// The host's image to draw (FileSelect with it first); default: the selected cube.
+        file_id: Option<i64>,
     },
 }
 
@@ -222,8 +256,16 @@ pub fn parse(text: &str) -> std::result::Result<Request, ParseFailure> {
                     ))
                 }
             };
+            // So is the image it names: the renderer draws what it is given.
+            let file_id =
+                match value.as_object_mut().and_then(|o| o.remove("file_id")) {
+                    None | Some(serde_json::Value::Null) => None,
+                    Some(id) => Some(check_file_id(&id).map_err(|message| {
+                        fail(ErrorCode::BadField, format!("Image: {message}"))
+                    })?),
+                };
             serde_json::from_value::<render::ImageRequest>(value)
-                .map(|view| Request::Image { view: Box::new(view), framing })
+                .map(|view| Request::Image { view: Box::new(view), framing, file_id })
                 .map_err(field_error)
         }
         Some(other) => Err(fail(
@@ -332,6 +374,9 @@ pub struct FileStatusReply {
     pub request_id: Option<u64>,
     /// The selected cube.
     pub file: String,
+    /// The host's id of the image, when the request named one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub file_id: Option<i64>,
     /// True when the statistics are exact and no level is approximate.
     pub exact: bool,
     /// The background pass's progress, 0 to 1 (1 when there is none to wait for).
@@ -351,9 +396,12 @@ pub struct BigFileDimensions {
     pub(crate) message_type: &'static str,
     /// The request's id.
     pub request_id: Option<u64>,
-    /// The file, relative to the root.
+    /// The file, relative to the root (for a host's image, the name the host gave it).
     pub file: String,
-    /// `"fits"` or `"hdf5"`.
+    /// The host's id of the image, when the request named one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub file_id: Option<i64>,
+    /// `"fits"`, `"hdf5"`, or `"host"` for an image the host reads.
     pub format: &'static str,
     /// Full-resolution shape `[x, y, z]`.
     pub dimensions: [usize; 3],

@@ -14,6 +14,6 @@ pub(crate) mod volume;
 
 pub(crate) use image::render_reply;
 pub(crate) use list::file_list;
-pub(crate) use select::{file_select, require_selected, Selected};
+pub(crate) use select::{file_select, file_select_host, require_selected, Selected};
 pub(crate) use status::file_status;
 pub(crate) use volume::{plan_volume, VolumeStream};

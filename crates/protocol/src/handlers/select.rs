@@ -33,15 +33,47 @@ pub(crate) fn file_select(
     service: &Service,
     request: &messages::FileSelectRequest,
 ) -> Result<(Arc<Selected>, messages::BigFileDimensions)> {
-    let path = service.root.resolve(&request.file)?;
-    if !path.is_file() {
+    let Some(file) = &request.file else {
         return Err(ProtocolError::new(
-            ErrorCode::UnknownFile,
-            format!("{:?} is not a file", request.file),
+            ErrorCode::BadField,
+            "FileSelect: name a file (\"file\", relative to the root) or a host's image (\"file_id\")",
         ));
+    };
+    let path = service.root.resolve(file)?;
+    if !path.is_file() {
+        return Err(ProtocolError::new(ErrorCode::UnknownFile, format!("{file:?} is not a file")));
     }
     let cube = service.open_cube(&path)?;
     let (stats, pass) = service.estimates.statistics_for(&cube, &path)?;
+    Ok(describe(service.root.relative_name(&path), None, cube, stats, pass, request))
+}
+
+/// FileSelect of the image a host registered under `file_id`: its statistics exact (read
+/// through the host once, then kept with the cube), no derived cache (there may be no file).
+pub(crate) fn file_select_host(
+    file_id: i64,
+    cube: Arc<Cube>,
+    request: &messages::FileSelectRequest,
+) -> Result<(Arc<Selected>, messages::BigFileDimensions)> {
+    if request.file.is_some() {
+        return Err(ProtocolError::new(
+            ErrorCode::BadField,
+            "FileSelect: \"file\" and \"file_id\" name two images; give one",
+        ));
+    }
+    let stats = cube.statistics()?.clone();
+    let name = cube.path().display().to_string();
+    Ok(describe(name, Some(file_id), cube, stats, None, request))
+}
+
+fn describe(
+    name: String,
+    file_id: Option<i64>,
+    cube: Arc<Cube>,
+    stats: cube::Statistics,
+    pass: Option<Arc<ExactPass>>,
+    request: &messages::FileSelectRequest,
+) -> (Arc<Selected>, messages::BigFileDimensions) {
     let statistics = estimates::describe(&stats, pass.as_ref().map(|p| &p.estimate));
     let noise_sigma = statistics.noise_sigma;
     let ladder = cube.ladder();
@@ -49,7 +81,8 @@ pub(crate) fn file_select(
     let reply = messages::BigFileDimensions {
         message_type: "BigFileDimensions",
         request_id: request.request_id,
-        file: service.root.relative_name(&path),
+        file: name,
+        file_id,
         format: cube.format().name(),
         dimensions: cube.shape().to_array(),
         brick_size: cube::BRICK_SIZE,
@@ -59,7 +92,6 @@ pub(crate) fn file_select(
         axes: cube.axes().clone(),
         notes: cube.notes().to_vec(),
     };
-    let selected =
-        Arc::new(Selected { name: reply.file.clone(), cube: Arc::clone(&cube), noise_sigma, pass });
-    Ok((selected, reply))
+    let selected = Arc::new(Selected { name: reply.file.clone(), cube, noise_sigma, pass });
+    (selected, reply)
 }

@@ -25,6 +25,7 @@ pub(crate) fn file_status(
         message_type: "FileStatus",
         request_id: request.request_id,
         file: selected.name.clone(),
+        file_id: request.file_id,
         exact: statistics.estimated.is_none()
             && !is_approximate(cube, pass.map(|p| p.as_ref()), cube.ladder().coarsest()),
         progress: pass.map_or(1.0, |p| p.progress()),

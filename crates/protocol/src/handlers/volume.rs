@@ -16,6 +16,8 @@ use crate::outbound::Outbound;
 /// A Volume request under way.
 pub(crate) struct VolumeStream {
     pub(crate) request_id: Option<u64>,
+    /// The host's image the request named, for its errors.
+    pub(crate) file_id: Option<i64>,
     selected: Arc<Selected>,
     level: Level,
     bricks: Vec<BrickId>,
@@ -151,6 +153,7 @@ pub(crate) fn plan_volume(
         crate::estimates::is_approximate(&selected.cube, selected.pass.as_deref(), level);
     Ok(VolumeStream {
         request_id: request.request_id,
+        file_id: request.file_id,
         approximate,
         selected,
         level,

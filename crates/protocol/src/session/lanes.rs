@@ -11,8 +11,8 @@ use parking_lot::Mutex;
 
 use super::pacing::Pumped;
 use super::Session;
-use crate::error::{ErrorCode, ProtocolError};
-use crate::handlers::{self, require_selected, Selected};
+use crate::error::{ErrorCode, ProtocolError, Result};
+use crate::handlers::{self, Selected};
 use crate::messages::{Framing, Request};
 
 /// The two lanes' state; the lock order is the session's (`serial` before `frame`).
@@ -45,13 +45,15 @@ struct LaneState {
 
 impl LaneState {
     /// Removes and returns, in order, the Image requests queued before the next FileSelect.
-    fn take_frames_before_next_select(&mut self) -> Vec<(Box<render::ImageRequest>, Framing)> {
+    fn take_frames_before_next_select(&mut self) -> Vec<QueuedFrame> {
         let mut frames = Vec::new();
         let mut kept = VecDeque::with_capacity(self.queue.len());
         let mut past_select = false;
         for request in self.queue.drain(..) {
             match request {
-                Request::Image { view, framing } if !past_select => frames.push((view, framing)),
+                Request::Image { view, framing, file_id } if !past_select => {
+                    frames.push((view, framing, file_id))
+                }
                 other => {
                     past_select |= matches!(other, Request::FileSelect(_));
                     kept.push_back(other);
@@ -63,9 +65,12 @@ impl LaneState {
     }
 }
 
+type QueuedFrame = (Box<render::ImageRequest>, Framing, Option<i64>);
+
 #[derive(Default)]
 struct ImageSlot {
-    pending: Option<(Box<render::ImageRequest>, Framing, Option<Arc<Selected>>)>,
+    /// The next frame, with the cube it draws (or why there is none).
+    pending: Option<(Box<render::ImageRequest>, Framing, Result<Arc<Selected>>)>,
     running: bool,
     /// Stops the frame being drawn: a newer request or the session's close sets it.
     drawing: Option<render::Cancel>,
@@ -73,17 +78,17 @@ struct ImageSlot {
 
 impl Session {
     pub(super) fn enqueue(self: &Arc<Self>, request: Request) {
-        if let Request::Image { view, framing } = request {
+        if let Request::Image { view, framing, file_id } = request {
             let mut state = self.lanes.serial.lock();
             if state.selects_pending > 0 {
                 // Behind the FileSelect it follows.
-                state.queue.push_back(Request::Image { view, framing });
+                state.queue.push_back(Request::Image { view, framing, file_id });
                 drop(state);
                 return self.kick_lane();
             }
-            let selected = state.selected.clone();
+            let selection = self.selection(file_id, state.selected.clone());
             drop(state);
-            return self.queue_image(view, framing, selected);
+            return self.queue_image(view, framing, selection, file_id);
         }
         let mut state = self.lanes.serial.lock();
         let queued = state.queue.iter().filter(|r| !matches!(r, Request::Image { .. })).count()
@@ -141,8 +146,20 @@ impl Session {
                     }
                 }
                 Request::FileSelect(select) => {
-                    match self.handle(kind, || handlers::file_select(&self.service, &select)) {
+                    let chosen = self.handle(kind, || match select.file_id {
+                        Some(file_id) => {
+                            let cube = self.host_cube(file_id)?;
+                            handlers::file_select_host(file_id, cube, &select)
+                                .map_err(|error| error.for_file_id(file_id))
+                        }
+                        None => handlers::file_select(&self.service, &select),
+                    });
+                    match chosen {
                         Ok((selected, reply)) => {
+                            if let Some(file_id) = select.file_id {
+                                self.keep_selection(file_id, &selected);
+                            }
+                            // Also the session's selection: requests without an id use it.
                             self.lanes.serial.lock().selected = Some(selected);
                             self.send_json(&reply);
                         }
@@ -158,14 +175,17 @@ impl Session {
                     let mut state = self.lanes.serial.lock();
                     state.selects_pending -= 1;
                     let selected = state.selected.clone();
-                    for (view, framing) in state.take_frames_before_next_select() {
-                        self.queue_image(view, framing, selected.clone());
+                    for (view, framing, file_id) in state.take_frames_before_next_select() {
+                        let selection = self.selection(file_id, selected.clone());
+                        self.queue_image(view, framing, selection, file_id);
                     }
                 }
                 Request::FileStatus(status) => {
                     let selected = self.lanes.serial.lock().selected.clone();
                     let status = self.handle(kind, || {
-                        handlers::file_status(&self.service, &*require_selected(selected)?, &status)
+                        let selected = self.selection(status.file_id, selected)?;
+                        handlers::file_status(&self.service, &selected, &status)
+                            .map_err(|error| error.naming(status.file_id))
                     });
                     match status {
                         Ok(reply) => self.send_json(&reply),
@@ -176,7 +196,9 @@ impl Session {
                     let selected = self.lanes.serial.lock().selected.clone();
                     let stream = self.handle(kind, || {
                         let max_bricks = self.service.limits.max_bricks_per_request;
-                        handlers::plan_volume(&volume, require_selected(selected)?, max_bricks)
+                        let selected = self.selection(volume.file_id, selected)?;
+                        handlers::plan_volume(&volume, selected, max_bricks)
+                            .map_err(|error| error.naming(volume.file_id))
                     });
                     match stream {
                         Ok(stream) => {
@@ -188,11 +210,12 @@ impl Session {
                         Err(error) => self.send_error(Some(kind.into()), id, error),
                     }
                 }
-                Request::Image { view, framing } => {
+                Request::Image { view, framing, file_id } => {
                     // Only as a fallback: frames queued behind a FileSelect leave the queue
                     // when it ends (above), so none is normally left here.
                     let selected = self.lanes.serial.lock().selected.clone();
-                    self.queue_image(view, framing, selected);
+                    let selection = self.selection(file_id, selected);
+                    self.queue_image(view, framing, selection, file_id);
                 }
             }
         }
@@ -202,10 +225,12 @@ impl Session {
         self: &Arc<Self>,
         image: Box<render::ImageRequest>,
         framing: Framing,
-        selected: Option<Arc<Selected>>,
+        selection: Result<Arc<Selected>>,
+        file_id: Option<i64>,
     ) {
+        let selection = selection.map_err(|error| error.naming(file_id));
         let mut slot = self.lanes.frame.lock();
-        if let Some((superseded, ..)) = slot.pending.replace((image, framing, selected)) {
+        if let Some((superseded, ..)) = slot.pending.replace((image, framing, selection)) {
             tracing::debug!(session = self.id, id = ?superseded.request_id, "image request superseded");
         }
         if let Some(drawing) = &slot.drawing {
@@ -245,7 +270,7 @@ impl Session {
             };
             for (request, stage) in stages {
                 let result = self.handle("Image", || {
-                    let selected = require_selected(selected.clone())?;
+                    let selected = selected.clone()?;
                     let renderer = self.service.renderer()?;
                     let budget = self.service.limits.max_frame_samples;
                     handlers::render_reply(
@@ -278,5 +303,14 @@ impl Session {
             }
             self.lanes.frame.lock().drawing = None;
         }
+    }
+}
+
+impl Session {
+    /// The serial lane's selection, for the registry of host images to clear.
+    pub(super) fn lanes_selection(
+        &self,
+    ) -> parking_lot::MappedMutexGuard<'_, Option<Arc<Selected>>> {
+        parking_lot::MutexGuard::map(self.lanes.serial.lock(), |state| &mut state.selected)
     }
 }

@@ -5,6 +5,7 @@
 //! What each request does is a handler's (`crate::handlers`); a session decides when each runs
 //! and where its reply goes.
 
+mod images;
 mod lanes;
 mod pacing;
 
@@ -17,6 +18,7 @@ use crate::messages;
 use crate::outbound::{Outbound, Sink};
 use crate::service::Service;
 
+use images::Images;
 use lanes::Lanes;
 use pacing::Pacing;
 
@@ -26,7 +28,8 @@ use pacing::Pacing;
 /// before the frame lane's (`Lanes::frame`) — a FileSelect that ends hands the frames queued
 /// behind it to the frame lane under its own lock, so that no later frame overtakes them. The
 /// send window's lock (`Pacing::flow`) is never held while another is taken, and no lock is
-/// held while the sink is called with a reply.
+/// held while the sink is called with a reply. The registered images' lock (`Images`) is taken
+/// alone or inside the serial lane's, never around another.
 pub struct Session {
     id: u64,
     service: Arc<Service>,
@@ -34,6 +37,7 @@ pub struct Session {
     closed: AtomicBool,
     lanes: Lanes,
     pacing: Pacing,
+    images: Images,
 }
 
 impl Session {
@@ -48,6 +52,7 @@ impl Session {
             closed: AtomicBool::new(false),
             lanes: Lanes::default(),
             pacing: Pacing::default(),
+            images: Images::default(),
         });
         tracing::info!(session = id, "session opened");
         if service.list_on_connect() {
@@ -135,6 +140,7 @@ impl Session {
         }
         self.lanes.close();
         self.pacing.close();
+        self.images.close();
         tracing::info!(session = self.id, "session closed");
     }
 

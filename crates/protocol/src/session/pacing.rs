@@ -106,7 +106,11 @@ impl Session {
             let batch = rayon::current_num_threads().max(1);
             let encoded = self.handle("Volume", || stream.encode_next(batch, &self.service.bricks));
             if let Err(error) = encoded {
-                self.send_error(Some("Volume".into()), stream.request_id, error);
+                self.send_error(
+                    Some("Volume".into()),
+                    stream.request_id,
+                    error.naming(stream.file_id),
+                );
                 return Pumped::Done;
             }
         }

@@ -1,0 +1,143 @@
+//! The images a host opened and registered in a session under its file ids (CARTA's
+//! OPEN_FILE/CLOSE_FILE), and which cube a request works on: the image its `file_id` names, or
+//! the session's selection.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use cube::{Cube, HostImage, Release};
+use parking_lot::Mutex;
+
+use super::Session;
+use crate::error::{ErrorCode, ProtocolError, Result};
+use crate::handlers::{require_selected, Selected};
+use crate::messages::MAX_FILE_ID;
+
+/// The registered images. Its lock is taken alone, or inside the serial lane's, and never held
+/// while another is taken.
+#[derive(Default)]
+pub(super) struct Images(Mutex<HashMap<i64, Registered>>);
+
+struct Registered {
+    cube: Arc<Cube>,
+    release: Release,
+    /// Its FileSelect's outcome, once one succeeded.
+    selected: Option<Arc<Selected>>,
+}
+
+impl Images {
+    /// Ends every registered image's reads (the session closed).
+    pub(super) fn close(&self) {
+        for (_, registered) in self.0.lock().drain() {
+            registered.release.release();
+        }
+    }
+}
+
+fn check_id(file_id: i64) -> Result<()> {
+    if (0..=MAX_FILE_ID).contains(&file_id) {
+        Ok(())
+    } else {
+        Err(ProtocolError::new(
+            ErrorCode::BadField,
+            format!("file_id {file_id}: a host's file id is from 0 to {MAX_FILE_ID}"),
+        ))
+    }
+}
+
+impl Session {
+    /// Registers an image the host opened under its `file_id`, replacing (and closing) one the
+    /// id named before, as CARTA reuses a frame's id for the image opened in its place. Reads
+    /// only the image's description; levels, bricks and statistics are made from its reads when
+    /// asked for, on the plugin's threads.
+    pub fn register_image(&self, file_id: i64, image: Arc<dyn HostImage>) -> Result<()> {
+        check_id(file_id)?;
+        if self.is_closed() {
+            return Err(ProtocolError::new(ErrorCode::Internal, "the session is closed"));
+        }
+        let (cube, release) =
+            Cube::from_host(image).map_err(|e| ProtocolError::from(e).for_file_id(file_id))?;
+        tracing::debug!(session = self.id, file_id, image = %cube.path().display(), "image registered");
+        let replaced = self
+            .images
+            .0
+            .lock()
+            .insert(file_id, Registered { cube: Arc::new(cube), release, selected: None });
+        if let Some(replaced) = replaced {
+            self.forget(replaced);
+        }
+        Ok(())
+    }
+
+    /// The host closed the image it registered under `file_id`: nothing reads it from now on,
+    /// a stream or still under way for it included, and requests naming the id are refused.
+    /// False when the id named no image.
+    pub fn release_image(&self, file_id: i64) -> bool {
+        let removed = self.images.0.lock().remove(&file_id);
+        match removed {
+            Some(registered) => {
+                tracing::debug!(session = self.id, file_id, "image released");
+                self.forget(registered);
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn forget(&self, registered: Registered) {
+        registered.release.release();
+        // When it was the session's selection too, requests without an id lose it as well.
+        let mut state = self.lanes_selection();
+        if state.as_ref().is_some_and(|s| Arc::ptr_eq(&s.cube, &registered.cube)) {
+            *state = None;
+        }
+    }
+
+    /// The cube registered under `file_id`, for its FileSelect.
+    pub(super) fn host_cube(&self, file_id: i64) -> Result<Arc<Cube>> {
+        self.registered(file_id, |registered| Ok(Arc::clone(&registered.cube)))
+    }
+
+    /// Keeps a FileSelect's outcome for the requests that name `file_id`, unless the image was
+    /// released or replaced meanwhile.
+    pub(super) fn keep_selection(&self, file_id: i64, selected: &Arc<Selected>) {
+        if let Some(registered) = self.images.0.lock().get_mut(&file_id) {
+            if Arc::ptr_eq(&registered.cube, &selected.cube) {
+                registered.selected = Some(Arc::clone(selected));
+            }
+        }
+    }
+
+    /// What a request works on: the image its `file_id` names (selected with FileSelect), or
+    /// the session's selection.
+    pub(super) fn selection(
+        &self,
+        file_id: Option<i64>,
+        current: Option<Arc<Selected>>,
+    ) -> Result<Arc<Selected>> {
+        let Some(file_id) = file_id else { return require_selected(current) };
+        self.registered(file_id, |registered| {
+            registered.selected.clone().ok_or_else(|| {
+                ProtocolError::new(
+                    ErrorCode::NoFileSelected,
+                    format!("file_id {file_id}: send FileSelect with it first"),
+                )
+            })
+        })
+    }
+
+    fn registered<T>(
+        &self,
+        file_id: i64,
+        then: impl FnOnce(&Registered) -> Result<T>,
+    ) -> Result<T> {
+        check_id(file_id)?;
+        match self.images.0.lock().get(&file_id) {
+            Some(registered) => then(registered),
+            None => Err(ProtocolError::new(
+                ErrorCode::UnknownFile,
+                format!("file_id {file_id} names no image open in this session"),
+            )),
+        }
+    }
+}

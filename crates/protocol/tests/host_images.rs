@@ -1,0 +1,238 @@
+//! Images a host opened and registered under its file ids (CARTA's OPEN_FILE): requests that
+//! name `file_id` are served from the host's reads exactly as the same cube read by the plugin
+//! from its file; ids never opened, closed, reused or out of range, and a failing host, are
+//! refused with an Error naming the id, and the session goes on.
+
+mod common;
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use common::{parts, Harness};
+use cube::{HostImage, HostImageInfo, MemoryImage, Region};
+use serde_json::{json, Value};
+
+const SHAPE: cube::Shape3 = cube::Shape3 { x: 150, y: 77, z: 70 };
+
+/// The harness's cube (`cube.fits`) as an image a host holds.
+fn same_as_file() -> MemoryImage {
+    let spec = cube::synthetic::CubeSpec::radio(SHAPE, 11);
+    MemoryImage::new("cube (host)", spec.to_array(), &spec.header_cards())
+}
+
+fn image_request(id: u64, file_id: Option<i64>) -> Value {
+    let mut request = json!({
+        "type": "Image", "request_id": id, "width": 96, "height": 64, "format": "png",
+        "camera": {"position": [400, 38, 35], "focal_point": [74.5, 38, 34.5], "view_up": [0, 0, 1],
+                   "view_angle": 30},
+        "transfer_function": {"colors": [[0, 1, 1, 1]], "opacity": [[-1, 0.0], [8, 0.8]]}
+    });
+    if let Some(file_id) = file_id {
+        request["file_id"] = json!(file_id);
+    }
+    request
+}
+
+fn volume_request(file_id: Option<i64>) -> Value {
+    let mut request = json!({"type": "Volume", "level": {"xy": 2, "z": 2}, "binary": true,
+                             "codec": {"mode": "accuracy_sigma", "value": 0.5}});
+    if let Some(file_id) = file_id {
+        request["file_id"] = json!(file_id);
+    }
+    request
+}
+
+/// Each brick's payload, by id.
+fn bricks(frames: &[(Value, Vec<u8>)]) -> Vec<(u64, Vec<u8>)> {
+    let mut out: Vec<(u64, Vec<u8>)> = frames
+        .iter()
+        .filter(|(h, _)| h["type"] == "Volume")
+        .map(|(h, payload)| (h["brick"].as_u64().unwrap(), payload.clone()))
+        .collect();
+    out.sort();
+    out
+}
+
+fn without_names(mut reply: Value) -> Value {
+    for field in ["file", "file_id", "format", "request_id"] {
+        reply.as_object_mut().unwrap().remove(field);
+    }
+    reply
+}
+
+#[test]
+fn an_image_by_file_id_is_served_as_its_file_is() {
+    let mut harness = Harness::with_renderer(SHAPE, render::RendererChoice::Cpu);
+    let from_file = harness.reply(json!({"type": "FileSelect", "file": "cube.fits"}));
+    let file_volume = bricks(&harness.reply(volume_request(None)));
+    let file_image = harness.reply(image_request(1, None)).pop().unwrap();
+
+    harness.session.register_image(3, Arc::new(same_as_file())).unwrap();
+    let from_host = harness.reply(json!({"type": "FileSelect", "file_id": 3, "request_id": 7}));
+    let (dimensions, _) = &from_host[0];
+    assert_eq!(dimensions["type"], "BigFileDimensions", "{dimensions}");
+    assert_eq!(
+        (dimensions["file_id"].as_i64(), dimensions["format"].as_str()),
+        (Some(3), Some("host"))
+    );
+    assert_eq!(dimensions["file"], "cube (host)");
+    assert_eq!(without_names(dimensions.clone()), without_names(from_file[0].0.clone()));
+
+    let host_volume = bricks(&harness.reply(volume_request(Some(3))));
+    assert!(!host_volume.is_empty());
+    assert_eq!(host_volume, file_volume, "the bricks differ from the file's");
+    let host_image = harness.reply(image_request(2, Some(3))).pop().unwrap();
+    assert_eq!(host_image.0["type"], "Image", "{}", host_image.0);
+    assert_eq!(host_image.1, file_image.1, "the still differs from the file's");
+
+    let status = harness.reply(json!({"type": "FileStatus", "file_id": 3})).pop().unwrap().0;
+    assert_eq!(
+        (status["type"].as_str(), status["exact"].as_bool()),
+        (Some("FileStatus"), Some(true))
+    );
+    assert_eq!(status["file_id"], 3);
+}
+
+#[test]
+fn ids_never_opened_unselected_closed_or_out_of_range_are_refused() {
+    let mut harness = Harness::new(SHAPE);
+    let error = |harness: &mut Harness, request: Value| {
+        let (reply, _) = harness.reply(request.clone()).pop().unwrap();
+        assert_eq!(reply["type"], "Error", "{request} was accepted: {reply}");
+        (
+            reply["code"].as_str().unwrap().to_string(),
+            reply["message"].as_str().unwrap().to_string(),
+        )
+    };
+    let (code, message) = error(&mut harness, volume_request(Some(9)));
+    assert_eq!(code, "unknown_file");
+    assert!(message.contains("file_id 9"), "{message}");
+    for bad in [json!(-1), json!(1u64 << 40), json!("3"), json!(1.5)] {
+        let (code, message) = error(&mut harness, json!({"type": "FileSelect", "file_id": bad}));
+        assert_eq!(code, "bad_field", "{bad}: {message}");
+        let mut image = image_request(1, None);
+        image["file_id"] = bad.clone();
+        assert_eq!(error(&mut harness, image).0, "bad_field", "{bad}");
+    }
+    assert!(harness.session.register_image(-4, Arc::new(same_as_file())).is_err());
+
+    harness.session.register_image(3, Arc::new(same_as_file())).unwrap();
+    let (code, message) = error(&mut harness, image_request(1, Some(3)));
+    assert_eq!(code, "no_file_selected");
+    assert!(message.contains("file_id 3") && message.contains("FileSelect"), "{message}");
+    let (code, _) =
+        error(&mut harness, json!({"type": "FileSelect", "file_id": 3, "file": "cube.fits"}));
+    assert_eq!(code, "bad_field");
+    let (code, _) = error(&mut harness, json!({"type": "FileSelect"}));
+    assert_eq!(code, "bad_field");
+
+    let reply = harness.reply(json!({"type": "FileSelect", "file_id": 3})).pop().unwrap().0;
+    assert_eq!(reply["type"], "BigFileDimensions");
+    assert!(harness.session.release_image(3));
+    assert!(!harness.session.release_image(3), "released twice");
+    for request in [volume_request(Some(3)), image_request(2, Some(3))] {
+        let (code, message) = error(&mut harness, request);
+        assert_eq!(code, "unknown_file");
+        assert!(message.contains("file_id 3"), "{message}");
+    }
+    // It was the session's selection too: requests without an id lose it as well.
+    assert_eq!(error(&mut harness, volume_request(None)).0, "no_file_selected");
+    // The session goes on.
+    let listing = harness.reply(json!({"type": "FileList"})).pop().unwrap().0;
+    assert_eq!(listing["type"], "FileList");
+}
+
+/// A host image whose reads can be slowed, made to fail, and counted.
+struct Controlled {
+    image: MemoryImage,
+    reads: AtomicUsize,
+    slow: AtomicBool,
+    failing: AtomicBool,
+}
+
+impl HostImage for Controlled {
+    fn info(&self) -> HostImageInfo {
+        self.image.info()
+    }
+    fn read(&self, region: &Region, out: &mut [f32]) -> Result<(), String> {
+        self.reads.fetch_add(1, Ordering::SeqCst);
+        if self.failing.load(Ordering::SeqCst) {
+            return Err("the image's table is locked by another process".into());
+        }
+        if self.slow.load(Ordering::SeqCst) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.image.read(region, out)
+    }
+}
+
+fn controlled() -> Arc<Controlled> {
+    Arc::new(Controlled {
+        image: same_as_file(),
+        reads: AtomicUsize::new(0),
+        slow: AtomicBool::new(false),
+        failing: AtomicBool::new(false),
+    })
+}
+
+#[test]
+fn a_failing_host_read_is_an_error_naming_the_id() {
+    let mut harness = Harness::new(SHAPE);
+    let image = controlled();
+    image.failing.store(true, Ordering::SeqCst);
+    harness.session.register_image(5, image.clone()).unwrap();
+    let (reply, _) = harness.reply(json!({"type": "FileSelect", "file_id": 5})).pop().unwrap();
+    assert_eq!((reply["type"].as_str(), reply["code"].as_str()), (Some("Error"), Some("bad_file")));
+    let message = reply["message"].as_str().unwrap();
+    assert!(message.contains("file_id 5") && message.contains("table is locked"), "{message}");
+    // Once the host reads again, the same id works.
+    image.failing.store(false, Ordering::SeqCst);
+    let (reply, _) = harness.reply(json!({"type": "FileSelect", "file_id": 5})).pop().unwrap();
+    assert_eq!(reply["type"], "BigFileDimensions", "{reply}");
+}
+
+#[test]
+fn an_image_closed_while_its_stream_runs_is_not_read_afterwards() {
+    let mut harness = Harness::new(SHAPE);
+    let image = controlled();
+    harness.session.register_image(8, image.clone()).unwrap();
+    let (reply, _) = harness.reply(json!({"type": "FileSelect", "file_id": 8})).pop().unwrap();
+    assert_eq!(reply["type"], "BigFileDimensions");
+    // The full level, brick by brick from slow host reads.
+    image.slow.store(true, Ordering::SeqCst);
+    let mut request = volume_request(Some(8));
+    request["level"] = json!({"xy": 1, "z": 1});
+    harness.session.on_message(request.to_string().as_bytes(), false);
+    let started = Instant::now();
+    while image.reads.load(Ordering::SeqCst) < 3 {
+        assert!(started.elapsed() < Duration::from_secs(30), "the stream never read");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(harness.session.release_image(8));
+    let reads_at_release = image.reads.load(Ordering::SeqCst);
+    // The stream ends with an Error naming the id; at most the reads already under way finish.
+    let started = Instant::now();
+    let last = loop {
+        let messages = harness.sink.messages.lock().unwrap().clone();
+        for message in &messages {
+            harness.session.on_sent(message.bytes.len(), 0);
+        }
+        if let Some(last) = messages.last().map(|m| parts(m).0) {
+            if last["type"] != "Volume" && last["type"] != "BigFileDimensions" {
+                break last;
+            }
+        }
+        assert!(started.elapsed() < Duration::from_secs(30), "the stream did not end");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    assert_eq!(last["type"], "Error", "{last}");
+    let message = last["message"].as_str().unwrap();
+    assert!(message.contains("file_id 8") && message.contains("closed"), "{message}");
+    let workers = 2;
+    assert!(
+        image.reads.load(Ordering::SeqCst) <= reads_at_release + workers,
+        "the closed image was read {} more times",
+        image.reads.load(Ordering::SeqCst) - reads_at_release
+    );
+}
