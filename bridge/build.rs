@@ -9,4 +9,5 @@ fn main() {
         .compile("carta_volume_bridge_cxx");
     println!("cargo:rerun-if-changed=src/lib.rs");
     println!("cargo:rerun-if-changed=../cpp/include/carta_volume/sink.h");
+    println!("cargo:rerun-if-changed=../cpp/include/carta_volume/host_image.h");
 }

@@ -24,6 +24,14 @@ add_test(NAME bridge_test COMMAND bridge_test)
 set_tests_properties(bridge_test PROPERTIES
   FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
 
+# An image a C++ host opened, served by its file id from the host's reads.
+add_executable(host_image_test cpp/host_image_test.cc)
+target_link_libraries(host_image_test PRIVATE carta_volume::plugin GTest::gtest GTest::gtest_main)
+target_compile_options(host_image_test PRIVATE -Wall -Wextra)
+add_test(NAME host_image_test COMMAND host_image_test)
+set_tests_properties(host_image_test PROPERTIES
+  FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
+
 # A host that links the system libzfp and libhdf5 itself, and the plugin.
 add_executable(coexistence_test cpp/coexistence_test.cc)
 target_include_directories(coexistence_test PRIVATE ${CARTA_VOLUME_SYSTEM_ZFP_INCLUDE} ${HDF5_C_INCLUDE_DIRS})

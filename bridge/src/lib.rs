@@ -53,8 +53,47 @@ mod ffi {
         max_frame_samples: u64,
     }
 
+    /// A host image's shape (`carta_volume::HostImage::Shape`).
+    #[derive(Clone, Copy, Debug)]
+    struct ImageShape {
+        x: u64,
+        y: u64,
+        z: u64,
+    }
+
+    /// A FITS-style header entry (`carta_volume::HostImage::Header`).
+    #[derive(Clone, Debug)]
+    struct HeaderEntry {
+        key: String,
+        value: String,
+    }
+
+    /// A half-open box in full-resolution voxels (`carta_volume::HostImage::Read`).
+    #[derive(Clone, Copy, Debug)]
+    struct ImageRegion {
+        x0: u64,
+        x1: u64,
+        y0: u64,
+        y1: u64,
+        z0: u64,
+        z1: u64,
+    }
+
     unsafe extern "C++" {
         include!("carta_volume/sink.h");
+        include!("carta_volume/host_image.h");
+
+        /// Implemented by the host: an image it opened.
+        type HostImage;
+
+        #[cxx_name = "Name"]
+        fn name(self: &HostImage) -> Result<String>;
+        #[cxx_name = "Shape"]
+        fn shape(self: &HostImage) -> Result<ImageShape>;
+        #[cxx_name = "Header"]
+        fn header(self: &HostImage) -> Result<Vec<HeaderEntry>>;
+        #[cxx_name = "Read"]
+        fn read(self: &HostImage, region: &ImageRegion, out: &mut [f32]) -> Result<()>;
 
         /// Implemented by the host: where a session's replies go.
         type Sink;
@@ -115,6 +154,20 @@ mod ffi {
         #[cxx_name = "Id"]
         fn id(self: &Session) -> u64;
 
+        /// Registers an image the host opened (CARTA: OPEN_FILE) under its `file_id`, so that
+        /// requests naming the id are served from its reads; an id registered before is
+        /// replaced (and its image released). Reads the image's name, shape and header now, its
+        /// voxels later from the plugin's threads. Throws when the id is out of range (0 to
+        /// 2³¹−1) or the image cannot be served (an empty axis, a throwing description).
+        #[cxx_name = "RegisterImage"]
+        fn register_image(self: &Session, file_id: i32, image: SharedPtr<HostImage>) -> Result<()>;
+
+        /// The host closed the image (CARTA: CLOSE_FILE): no read of it starts afterwards,
+        /// work under way included; requests naming the id are refused. False when the id named
+        /// no image. The plugin lets go of the image once the reads under way end.
+        #[cxx_name = "ReleaseImage"]
+        fn release_image(self: &Session, file_id: i32) -> bool;
+
         /// Sends the plugin's log (tracing) to stderr, filtered as `RUST_LOG` would be (for
         /// example "info" or "protocol=debug"); throws if the filter does not parse.
         #[cxx_name = "InitLogging"]
@@ -147,6 +200,12 @@ mod ffi {
 unsafe impl Send for ffi::Sink {}
 // SAFETY: as for `Send`: several threads may call `Send` at once.
 unsafe impl Sync for ffi::Sink {}
+// SAFETY: `carta_volume::HostImage` documents that `Read` may be called from any thread, at
+// once from several; the host's implementation promises it (its other methods are called once,
+// at registration).
+unsafe impl Send for ffi::HostImage {}
+// SAFETY: as for `Send`: several threads may read at once.
+unsafe impl Sync for ffi::HostImage {}
 // SAFETY: `carta_volume::LogSink` documents that `Log` may be called from any thread.
 unsafe impl Send for ffi::LogSink {}
 // SAFETY: as for `Send`: several threads may log at once.
@@ -281,6 +340,66 @@ impl Session {
 
     fn id(&self) -> u64 {
         self.session.id()
+    }
+}
+
+/// The host's image, as the cube crate sees it: its description read once.
+struct CppImage {
+    image: cxx::SharedPtr<ffi::HostImage>,
+    info: cube::HostImageInfo,
+}
+
+impl CppImage {
+    fn new(image: cxx::SharedPtr<ffi::HostImage>) -> Result<CppImage, String> {
+        let Some(host) = image.as_ref() else {
+            return Err("carta-volume: RegisterImage was given a null image".into());
+        };
+        fn threw(what: &'static str) -> impl Fn(cxx::Exception) -> String {
+            move |error| format!("HostImage::{what} threw: {error}")
+        }
+        let name = host.name().map_err(threw("Name"))?;
+        let shape = host.shape().map_err(threw("Shape"))?;
+        let header = host.header().map_err(threw("Header"))?;
+        let axis = |length: u64| usize::try_from(length).unwrap_or(usize::MAX);
+        let info = cube::HostImageInfo {
+            name,
+            shape: [axis(shape.x), axis(shape.y), axis(shape.z)],
+            header: header.into_iter().map(|entry| (entry.key, entry.value)).collect(),
+        };
+        Ok(CppImage { image, info })
+    }
+}
+
+impl cube::HostImage for CppImage {
+    fn info(&self) -> cube::HostImageInfo {
+        self.info.clone()
+    }
+
+    fn read(&self, region: &cube::Region, out: &mut [f32]) -> Result<(), String> {
+        let Some(host) = self.image.as_ref() else { return Err("no image".into()) };
+        let [x0, y0, z0] = region.start.map(|v| v as u64);
+        let [x1, y1, z1] = region.end.map(|v| v as u64);
+        let region = ffi::ImageRegion { x0, x1, y0, y1, z0, z1 };
+        host.read(&region, out).map_err(|error| format!("HostImage::Read threw: {error}"))
+    }
+}
+
+impl Session {
+    fn register_image(
+        &self,
+        file_id: i32,
+        image: cxx::SharedPtr<ffi::HostImage>,
+    ) -> Result<(), String> {
+        guarded("RegisterImage", || {
+            let image = CppImage::new(image).map_err(|e| format!("file_id {file_id}: {e}"))?;
+            self.session
+                .register_image(file_id.into(), Arc::new(image))
+                .map_err(|error| format!("carta-volume: {error}"))
+        })?
+    }
+
+    fn release_image(&self, file_id: i32) -> bool {
+        guarded("ReleaseImage", || self.session.release_image(file_id.into())).unwrap_or(false)
     }
 }
 
