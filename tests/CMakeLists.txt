@@ -63,7 +63,7 @@ add_test(NAME plugin_exports_only_its_api
           -DNM=${CARTA_VOLUME_NM} -P ${CMAKE_CURRENT_SOURCE_DIR}/cpp/CheckExports.cmake)
 
 # The conformance suite, one CTest per check (`ctest -R conformance_cpp_host.image`), against
-# the reference C++ host, `cvol serve`, and the seam of cpp/examples/volume_seam.h inside a
+# the reference C++ host, `cvol serve`, and the seam of carta_volume/volume_seam.h inside a
 # host shaped like CARTA's backend: silent until asked, binary frames its own, an auth token in
 # the URL, exit(0) from its signal handler. Each test starts its host, runs its check and stops
 # the host (with work under way for stop-while-busy).
@@ -93,6 +93,17 @@ add_test(NAME conformance_carta_shaped_host.exit-when-idle
   COMMAND ${conformance} ${carta_shaped_traits} --exits-when-idle 2 --only file-list
           host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token --exit-timeout 2)
 set_tests_properties(conformance_carta_shaped_host.exit-when-idle PROPERTIES TIMEOUT 300)
+# CARTA's OPEN_FILE and CLOSE_FILE: a CASA image (written by python3-casacore from the fixture's
+# FITS file) and a FITS file opened through casacore in the host, served by file id.
+add_test(NAME conformance_carta_shaped_host.open-file
+  COMMAND ${conformance} ${carta_shaped_traits} --opens-files --only open-file
+          host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token)
+# CARTA's --idle_timeout: a client that only sends the plugin's requests is active.
+add_test(NAME conformance_carta_shaped_host.idle-timeout
+  COMMAND ${conformance} ${carta_shaped_traits} --idle-timeout 3 --only idle-timeout
+          host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token --idle-timeout 3)
+set_tests_properties(conformance_carta_shaped_host.open-file conformance_carta_shaped_host.idle-timeout
+  PROPERTIES TIMEOUT 300)
 # Big FITS cubes opened quickly: both hosts started so that every FITS file counts as big, and
 # with no cache folder (each run starts cold).
 add_test(NAME conformance_cpp_host.quick-open

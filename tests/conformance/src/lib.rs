@@ -7,6 +7,7 @@
 //! through the reference client (`crates/client`), which `cvol bench` shares; nothing outside
 //! the tests links this crate.
 
+pub mod carta;
 mod deflate;
 pub mod faults;
 mod host;
@@ -75,6 +76,12 @@ pub struct HostTraits {
     /// seconds (CARTA's `--exit_timeout`, from a SIGALRM handler): the suite ends it that way,
     /// after a session with work under way closes, instead of with SIGTERM.
     pub exits_when_idle: Option<u64>,
+    /// The host opens images with CARTA's OPEN_FILE and CLOSE_FILE (binary, protobuf) and
+    /// registers them with the plugin under the client's `file_id`: adds the open-file check.
+    pub opens_files: bool,
+    /// The host drops a connection whose client sent nothing for this many seconds (CARTA's
+    /// `--idle_timeout`): adds the idle-timeout check, that the plugin's requests count.
+    pub idle_timeout: Option<u64>,
 }
 
 /// A host under test: its URL (as it printed it) and its traits.
@@ -291,6 +298,20 @@ pub fn checks(traits: &HostTraits) -> Vec<Check> {
             slug: "quick-open",
             name: "a big FITS cube: estimates, approximate then exact coarsest level, FileStatus",
             run: |c| quick::check_quick_open(c.host, c.data),
+        });
+    }
+    if traits.opens_files {
+        checks.push(Check {
+            slug: "open-file",
+            name: "OPEN_FILE of a CASA image and a FITS file, served by file_id; CLOSE_FILE",
+            run: |c| carta::check_open_file(c.host, c.data),
+        });
+    }
+    if traits.idle_timeout.is_some() {
+        checks.push(Check {
+            slug: "idle-timeout",
+            name: "CARTA's idle timeout: a 3-D-only client stays, a silent one is dropped",
+            run: |c| carta::check_idle_timeout(c.host, c.host.traits.idle_timeout.unwrap_or(0)),
         });
     }
     checks.extend([

@@ -14,14 +14,18 @@
 //! - `--query QUERY`: more URL query for every connection;
 //! - `--quick-open`: the host counts every FITS file as big (adds the quick-open check);
 //! - `--exits-when-idle SECONDS`: the host exits by itself, status 0, once no session has been
-//!   open for SECONDS (CARTA's exit timeout); the suite ends it so instead of with SIGTERM.
+//!   open for SECONDS (CARTA's exit timeout); the suite ends it so instead of with SIGTERM;
+//! - `--opens-files`: the host opens images with CARTA's OPEN_FILE/CLOSE_FILE and registers
+//!   them with the plugin by file id (adds the open-file check);
+//! - `--idle-timeout SECONDS`: the host drops a connection whose client sent nothing for
+//!   SECONDS, as CARTA's `--idle_timeout` does (adds the idle-timeout check).
 //!
 //! Exit status 0 when every check passed.
 
 use anyhow::{bail, Context, Result};
 
 const USAGE: &str = "usage: cvol-conformance [--silent-on-connect] [--host-owns-binary] \
-    [--token TOKEN] [--query QUERY] [--quick-open] [--exits-when-idle SECONDS] [--only SLUG,…] \
+    [--token TOKEN] [--query QUERY] [--quick-open] [--exits-when-idle SECONDS] [--opens-files] [--idle-timeout SECONDS] [--only SLUG,…] \
     (host PROGRAM [ARGS…] | --url URL DIR | run URL DIR | prepare DIR | list)";
 
 fn main() -> Result<()> {
@@ -34,6 +38,11 @@ fn main() -> Result<()> {
             Some("--silent-on-connect") => traits.silent_on_connect = true,
             Some("--host-owns-binary") => traits.owns_binary_frames = true,
             Some("--quick-open") => traits.quick_open = true,
+            Some("--opens-files") => traits.opens_files = true,
+            Some("--idle-timeout") => {
+                traits.idle_timeout = Some(value()?.parse().context(USAGE)?);
+                args.remove(0);
+            }
             Some("--token") => {
                 traits.token = Some(value()?);
                 args.remove(0);
