@@ -15,6 +15,7 @@ mod chart;
 mod codec_rates;
 mod convert;
 mod decoding;
+mod host_images;
 mod hosts;
 mod memory;
 mod opening;
@@ -85,6 +86,10 @@ pub enum BenchCommand {
     /// round trips, and a soak of concurrent sessions with the host's memory sampled; writes
     /// CSV, a run log and a memory chart.
     Serve(hosts::Options),
+    /// An image read through the host (CARTA's OPEN_FILE; casacore in the CARTA-shaped host)
+    /// against the same cube read by the plugin itself: FileSelect, the coarsest level, the
+    /// full resolution and a still, medians and ratios; writes CSV and a chart.
+    HostImages(host_images::Options),
     /// Whether a small still waits for other sessions' large ones: its reply time with 0, 1
     /// and 4 large stills drawing in other sessions, and a large frame cancelled by the next
     /// request; writes CSV and a chart.
@@ -175,6 +180,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
         }),
         BenchCommand::Serve(options) => crate::hosts::run(options),
         BenchCommand::Sharing(options) => crate::sharing::run(options),
+        BenchCommand::HostImages(options) => crate::host_images::run(options),
         BenchCommand::Client(options) => crate::decoding::run(options),
         BenchCommand::Viewer(options) => crate::viewer::run(options),
         BenchCommand::Open(options) => crate::opening::run(options),

@@ -3,7 +3,8 @@
 //! folder and a free loopback port ([`HostProcess`]), what a process holds in memory
 //! ([`resident_bytes`]) and a memory cgroup to hold it in ([`MemoryCgroup`]), and the catalogue
 //! of malformed requests with the Error code each must get ([`malformed_request`]), and the
-//! requests the conformance suite and the benchmarks both send ([`requests`]). The
+//! requests the conformance suite and the benchmarks both send ([`requests`]), and CARTA's own
+//! OPEN_FILE/CLOSE_FILE messages for hosts that open images as CARTA does ([`carta`]). The
 //! conformance suite, `cvol bench` and other tools share it; [`browser`] drives a headless
 //! Chromium for the browser client's tests.
 //!
@@ -11,6 +12,7 @@
 //! uWebSockets, no C++, nothing of the handlers.
 
 pub mod browser;
+pub mod carta;
 mod host;
 pub mod requests;
 

@@ -1,8 +1,7 @@
 //! Checks of a host shaped like CARTA's backend: images opened with CARTA's OPEN_FILE and named
 //! by its `file_id` (read through the host, not the plugin's own readers), closed with
 //! CLOSE_FILE; CARTA's idle timeout counting the plugin's messages as the client's activity.
-//! CARTA's binary messages are written here from its ICD's field numbers (8-byte header, then
-//! protobuf), as a frontend's generated classes would.
+//! CARTA's binary messages come from the reference client (`client::carta`).
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -10,154 +9,12 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, ensure, Context, Result};
 use serde_json::json;
 
+use client::carta::{close_file, open_file, parse_open_file_ack, write_casa_image, OpenFileAck};
+
 use crate::{check_stream, image_request, Target, RADIO, SMALL};
 
 /// The CASA image the open-file check writes beside [`RADIO`] (the same voxels).
 pub const RADIO_CASA: &str = "radio.image";
-
-const OPEN_FILE: u16 = 4;
-const CLOSE_FILE: u16 = 13;
-const OPEN_FILE_ACK: u16 = 21;
-const ICD_VERSION: u16 = 28;
-
-fn frame(event: u16, request_id: u32, body: &[u8]) -> Vec<u8> {
-    let mut bytes = Vec::with_capacity(8 + body.len());
-    bytes.extend_from_slice(&event.to_le_bytes());
-    bytes.extend_from_slice(&ICD_VERSION.to_le_bytes());
-    bytes.extend_from_slice(&request_id.to_le_bytes());
-    bytes.extend_from_slice(body);
-    bytes
-}
-
-fn put_varint(out: &mut Vec<u8>, mut value: u64) {
-    while value >= 0x80 {
-        out.push((value as u8 & 0x7f) | 0x80);
-        value >>= 7;
-    }
-    out.push(value as u8);
-}
-
-fn put_string(out: &mut Vec<u8>, field: u64, text: &str) {
-    put_varint(out, field << 3 | 2);
-    put_varint(out, text.len() as u64);
-    out.extend_from_slice(text.as_bytes());
-}
-
-fn put_sfixed32(out: &mut Vec<u8>, field: u64, value: i32) {
-    put_varint(out, field << 3 | 5);
-    out.extend_from_slice(&value.to_le_bytes());
-}
-
-/// CARTA's OPEN_FILE {directory 1, file 2, hdu 3, file_id 4 (sfixed32), render_mode 5}.
-pub fn open_file(request_id: u32, directory: &str, file: &str, file_id: i32) -> Vec<u8> {
-    let mut body = Vec::new();
-    put_string(&mut body, 1, directory);
-    put_string(&mut body, 2, file);
-    put_string(&mut body, 3, "");
-    put_sfixed32(&mut body, 4, file_id);
-    frame(OPEN_FILE, request_id, &body)
-}
-
-/// CARTA's CLOSE_FILE {file_id 1 (sfixed32)}.
-pub fn close_file(file_id: i32) -> Vec<u8> {
-    let mut body = Vec::new();
-    put_sfixed32(&mut body, 1, file_id);
-    frame(CLOSE_FILE, 0, &body)
-}
-
-/// What an OPEN_FILE_ACK said.
-#[derive(Debug)]
-pub struct OpenFileAck {
-    pub request_id: u32,
-    pub success: bool,
-    pub file_id: i32,
-    pub message: String,
-}
-
-fn varint(bytes: &mut &[u8]) -> Result<u64> {
-    let mut value = 0u64;
-    for shift in (0..64).step_by(7) {
-        let (&byte, rest) = bytes.split_first().context("a truncated varint")?;
-        *bytes = rest;
-        value |= u64::from(byte & 0x7f) << shift;
-        if byte & 0x80 == 0 {
-            return Ok(value);
-        }
-    }
-    bail!("a varint past 64 bits")
-}
-
-/// Reads an OPEN_FILE_ACK (event 21): success 1, file_id 2 (sfixed32), message 3; the others
-/// skipped by their wire type.
-pub fn parse_open_file_ack(frame: &[u8]) -> Result<OpenFileAck> {
-    ensure!(frame.len() >= 8, "a {}-byte frame where OPEN_FILE_ACK was due", frame.len());
-    let event = u16::from_le_bytes([frame[0], frame[1]]);
-    ensure!(
-        event == OPEN_FILE_ACK,
-        "event type {event} where OPEN_FILE_ACK ({OPEN_FILE_ACK}) was due"
-    );
-    let request_id = u32::from_le_bytes(frame[4..8].try_into()?);
-    let mut ack = OpenFileAck { request_id, success: false, file_id: 0, message: String::new() };
-    let mut body = &frame[8..];
-    while !body.is_empty() {
-        let key = varint(&mut body)?;
-        let (field, wire) = (key >> 3, key & 7);
-        match wire {
-            0 => {
-                let value = varint(&mut body)?;
-                if field == 1 {
-                    ack.success = value != 0;
-                }
-            }
-            1 | 5 => {
-                let size = if wire == 1 { 8 } else { 4 };
-                ensure!(body.len() >= size, "a truncated fixed field");
-                if field == 2 && size == 4 {
-                    ack.file_id = i32::from_le_bytes(body[..4].try_into()?);
-                }
-                body = &body[size..];
-            }
-            2 => {
-                let length = varint(&mut body)? as usize;
-                ensure!(body.len() >= length, "a truncated field {field}");
-                if field == 3 {
-                    ack.message = String::from_utf8_lossy(&body[..length]).into_owned();
-                }
-                body = &body[length..];
-            }
-            _ => bail!("wire type {wire} in OPEN_FILE_ACK"),
-        }
-    }
-    Ok(ack)
-}
-
-/// Writes `name`, a CASA image of `fits`'s voxels, into `data` with python-casacore (Debian's
-/// python3-casacore, for /usr/bin/python3), unless it is there.
-pub fn write_casa_image(data: &Path, fits: &str, name: &str) -> Result<()> {
-    if data.join(name).join("table.dat").exists() {
-        return Ok(());
-    }
-    let partial = data.join(format!("{name}.{}.partial", std::process::id()));
-    let script = "import sys\nfrom casacore.images import image\nimage(sys.argv[1]).saveas(sys.argv[2], overwrite=True)\n";
-    let status = std::process::Command::new("/usr/bin/python3")
-        .args(["-c", script])
-        .arg(data.join(fits))
-        .arg(&partial)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .status()
-        .context("running /usr/bin/python3 (python3-casacore writes the CASA image)")?;
-    ensure!(status.success(), "python3-casacore could not write {name} from {fits} ({status})");
-    match std::fs::rename(&partial, data.join(name)) {
-        Ok(()) => Ok(()),
-        // Another check wrote it meanwhile.
-        Err(_) if data.join(name).join("table.dat").exists() => {
-            std::fs::remove_dir_all(&partial).ok();
-            Ok(())
-        }
-        Err(error) => Err(error).context(format!("renaming {}", partial.display())),
-    }
-}
 
 fn open(
     client: &mut crate::Client,
