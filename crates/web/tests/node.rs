@@ -24,7 +24,7 @@ fn run(command: &mut Command, what: &str) {
 }
 
 #[test]
-fn node_tests_of_the_decoder_frames_and_pool_pass() {
+fn node_tests_of_the_decoder_frames_pool_and_client_pass() {
     let dir = tempfile::tempdir().unwrap();
     let assets = dir.path().join("assets");
     web::write_to(&assets).unwrap();
@@ -33,7 +33,7 @@ fn node_tests_of_the_decoder_frames_and_pool_pass() {
     cases.extend(common::mutated_cases(300));
     common::write_cases(&dir.path().join("cases"), &cases);
     let tests = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/js");
-    let files: Vec<_> = ["decoder.test.mjs", "frames.test.mjs", "pool.test.mjs"]
+    let files: Vec<_> = ["decoder.test.mjs", "frames.test.mjs", "pool.test.mjs", "client.test.mjs"]
         .iter()
         .map(|name| tests.join(name))
         .collect();

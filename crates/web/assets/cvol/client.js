@@ -2,10 +2,11 @@
 /**
  * A carta-volume session in the browser: the requests of `docs/protocol.md` as promises, a
  * Volume request as an async iterator of decoded bricks, typed Error replies, client-side
- * cancellation, and CARTA's `PING` keep-alive.
+ * cancellation, and CARTA's `PING` keep-alive. On a WebSocket of its own (`CvolClient.connect`,
+ * the dev server) or on one a frontend owns (`CvolClient.attach`: CARTA's, beside its ICD).
  * @module
  */
-import { parseBinaryFrame, parseTextFrame, FrameError } from "./frames.js";
+import { isPluginFrame, parseBinaryFrame, parseTextFrame, FrameError } from "./frames.js";
 import { BrickDecoder, payloadFromJson } from "./decoder.js";
 
 /**
@@ -260,14 +261,22 @@ function errorOf(header) {
 }
 
 /**
- * One connection to a carta-volume host.
+ * Where a client's requests go: a WebSocket of its own, or a frontend's socket it shares.
+ * @typedef {object} Transport
+ * @property {(text: string) => void} send sends one text frame
+ * @property {() => boolean} isOpen whether a frame sent now can arrive
+ * @property {(code: number, reason: string) => void} close ends the client's use of it
+ */
+
+/**
+ * One session with a carta-volume host.
  * Events: `filelist` (a FileList nobody asked for: the one sent on connect; `detail` is it),
  * `error` (an Error reply to no request, e.g. an unreadable frame; `detail` is a CvolError),
  * `close` (`detail`: {code, reason}).
  */
 export class CvolClient extends EventTarget {
   /**
-   * Opens a connection.
+   * Opens a connection of its own (the dev server, `cvol serve`).
    * @param {string} url `ws://host:port/` (add `?token=…` where the host requires one)
    * @param {object} [options]
    * @param {Decoder} [options.decoder] decodes bricks (a DecoderPool; default one BrickDecoder
@@ -283,47 +292,109 @@ export class CvolClient extends EventTarget {
       socket.addEventListener("error", () => reject(new Error(`cannot connect to ${url}`)), { once: true });
     });
     const decoder = options.decoder ?? (await BrickDecoder.create());
-    return new CvolClient(socket, decoder, options.pingIntervalMs ?? 20000);
+    const transport = {
+      send: (/** @type {string} */ text) => socket.send(text),
+      isOpen: () => socket.readyState === WebSocket.OPEN,
+      close: (/** @type {number} */ code, /** @type {string} */ reason) => socket.close(code, reason),
+    };
+    const client = new CvolClient(transport, decoder, options.pingIntervalMs ?? 20000);
+    // Every frame on its own socket is the client's (PONG included).
+    socket.addEventListener("message", (event) => client.received(event.data));
+    socket.addEventListener("close", (event) => client.transportClosed(event.code, event.reason));
+    return client;
   }
 
   /**
-   * @param {WebSocket} socket open, binaryType "arraybuffer"
+   * A session on a socket the frontend owns (CARTA's one connection, which also carries its
+   * ICD): the client sends through `send` and never reads the socket itself; the frontend
+   * offers it every incoming frame (`offer`, before its own decoder) and tells it when the
+   * socket closed (`transportClosed`). The frontend keeps the socket alive (CARTA pings), so
+   * this client does not ping. `close()` detaches the client and leaves the socket open.
+   * @param {{send: (text: string) => void, isOpen?: () => boolean}} socket
+   * @param {object} [options]
+   * @param {Decoder} [options.decoder] as for `connect`
+   * @returns {Promise<CvolClient>}
+   */
+  static async attach(socket, options = {}) {
+    const decoder = options.decoder ?? (await BrickDecoder.create());
+    let attached = true;
+    /** @type {CvolClient} */
+    let client;
+    const transport = {
+      send: (/** @type {string} */ text) => socket.send(text),
+      isOpen: () => attached && (socket.isOpen?.() ?? true),
+      close: (/** @type {number} */ code, /** @type {string} */ reason) => {
+        attached = false;
+        client.transportClosed(code, reason);
+      },
+    };
+    client = new CvolClient(transport, decoder, 0);
+    client.shared = true;
+    return client;
+  }
+
+  /**
+   * @param {Transport} transport
    * @param {Decoder} decoder
    * @param {number} pingIntervalMs
    */
-  constructor(socket, decoder, pingIntervalMs) {
+  constructor(transport, decoder, pingIntervalMs) {
     super();
-    /** @private */ this.socket = socket;
+    /** @private */ this.transport = transport;
     /** @private */ this.decoder = decoder;
     /** @private */ this.nextRequestId = 1;
     /** @private @type {Map<number, Pending>} */ this.pending = new Map();
+    /** @private */ this.shared = false;
+    /** @private */ this.ended = false;
     /** The FileList the host sent on connect, once it has (null inside CARTA: ask for it). */
     /** @type {FileList | null} */ this.initialFileList = null;
     /** When the last PONG arrived (performance.now()), null before any. */
     /** @type {number | null} */ this.lastPong = null;
-    socket.addEventListener("message", (event) => this.received(event.data));
-    socket.addEventListener("close", (event) => {
-      clearInterval(this.pinger);
-      const error = new Superseded(`the connection closed (${event.code}${event.reason ? ": " + event.reason : ""})`);
-      for (const pending of this.pending.values()) pending.fail(error);
-      this.pending.clear();
-      this.dispatchEvent(new CustomEvent("close", { detail: { code: event.code, reason: event.reason } }));
-    });
     /** @private */
     this.pinger = pingIntervalMs > 0 ? setInterval(() => this.ping(), pingIntervalMs) : undefined;
   }
 
-  /** Sends CARTA's keep-alive `PING` (answered with `PONG`). */
-  ping() {
-    if (this.socket.readyState === WebSocket.OPEN) this.socket.send("PING");
-  }
-
-  /** Closes the connection; requests in flight reject with Superseded. */
-  close() {
-    this.socket.close(1000, "done");
+  /**
+   * Offers a frame from a shared socket: true when it was the plugin's (a JSON text frame or
+   * a `CVOL` binary frame) and the client took it; false for anything else (CARTA's
+   * protobuf messages, `PONG`), which the frontend then decodes itself.
+   * @param {string | ArrayBuffer} data the WebSocket message's data (binaryType "arraybuffer")
+   * @returns {boolean}
+   */
+  offer(data) {
+    if (this.ended || !isPluginFrame(data)) return false;
+    this.received(data);
+    return true;
   }
 
   /**
+   * The socket closed (called by the frontend for a shared one): requests in flight reject
+   * with Superseded, and a `close` event follows.
+   * @param {number} code
+   * @param {string} reason
+   */
+  transportClosed(code, reason) {
+    if (this.ended) return;
+    this.ended = true;
+    clearInterval(this.pinger);
+    const error = new Superseded(`the connection closed (${code}${reason ? ": " + reason : ""})`);
+    for (const pending of this.pending.values()) pending.fail(error);
+    this.pending.clear();
+    this.dispatchEvent(new CustomEvent("close", { detail: { code, reason } }));
+  }
+
+  /** Sends CARTA's keep-alive `PING` (answered with `PONG`). */
+  ping() {
+    if (this.transport.isOpen()) this.transport.send("PING");
+  }
+
+  /** Closes the connection (detaches from a shared one); requests in flight reject with Superseded. */
+  close() {
+    this.transport.close(1000, this.shared ? "detached" : "done");
+  }
+
+  /**
+   * A frame of this client's own.
    * @private
    * @param {string | ArrayBuffer} data
    */
@@ -359,13 +430,13 @@ export class CvolClient extends EventTarget {
    * @returns {number} the request's id
    */
   send(request, pending) {
-    if (this.socket.readyState !== WebSocket.OPEN) {
+    if (this.ended || !this.transport.isOpen()) {
       pending.fail(new Superseded("the connection is closed"));
       return -1;
     }
     const id = this.nextRequestId++;
     this.pending.set(id, pending);
-    this.socket.send(JSON.stringify({ ...request, request_id: id }));
+    this.transport.send(JSON.stringify({ ...request, request_id: id }));
     return id;
   }
 

@@ -67,6 +67,20 @@ export function parseBinaryFrame(buffer) {
 }
 
 /**
+ * Whether a frame on a socket shared with another protocol is the plugin's: a text frame
+ * holding a JSON object, or a binary frame starting with `CVOL`. CARTA's own frames are binary
+ * with an 8-byte header whose first two bytes are its event type (1–89; "CV" would be 22083),
+ * and its text replies are `PONG`, so neither is ever claimed.
+ * @param {string | ArrayBuffer | ArrayBufferView} data a WebSocket message's data
+ * @returns {boolean}
+ */
+export function isPluginFrame(data) {
+  if (typeof data === "string") return data.trimStart().startsWith("{");
+  const bytes = ArrayBuffer.isView(data) ? new Uint8Array(data.buffer, data.byteOffset, data.byteLength) : new Uint8Array(data);
+  return bytes.length >= 8 && MAGIC.every((byte, i) => bytes[i] === byte);
+}
+
+/**
  * Parses a text frame; `PONG` (the keep-alive's answer) gives null.
  * @param {string} text
  * @returns {Frame | null}

@@ -8,4 +8,4 @@
 export { CvolClient, CvolError, Superseded, VolumeStream } from "./client.js";
 export { BrickDecoder, PayloadError, compileDecoder, payloadFromJson, DECODER_URL } from "./decoder.js";
 export { DecoderPool, browserWorker } from "./pool.js";
-export { parseBinaryFrame, parseTextFrame, FrameError } from "./frames.js";
+export { isPluginFrame, parseBinaryFrame, parseTextFrame, FrameError } from "./frames.js";

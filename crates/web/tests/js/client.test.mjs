@@ -1,0 +1,93 @@
+// The client on a socket it does not own (CARTA's one connection): it sends through the
+// frontend's function, claims only its own frames (JSON text, CVOL binary), never CARTA's
+// (binary with an 8-byte ICD header, PONG), and ends its requests when told the socket closed.
+import { test } from "node:test";
+import assert from "node:assert/strict";
+import { module } from "./fixtures.mjs";
+
+const { CvolClient, Superseded, isPluginFrame } = await module("cvol/index.js");
+
+/** A frontend's socket: what the client sent, and whether it is open. */
+function sharedSocket() {
+  const sent = [];
+  return { sent, open: true, send: (text) => sent.push(text), isOpen() { return this.open; } };
+}
+
+/** CARTA's binary message: {u16 event type, u16 ICD version, u32 request id} + a body. */
+function cartaFrame(eventType, requestId, body = [8, 1]) {
+  const bytes = new Uint8Array(8 + body.length);
+  const view = new DataView(bytes.buffer);
+  view.setUint16(0, eventType, true);
+  view.setUint16(2, 28, true);
+  view.setUint32(4, requestId, true);
+  bytes.set(body, 8);
+  return bytes.buffer;
+}
+
+function cvolFrame(header) {
+  const json = new TextEncoder().encode(JSON.stringify(header));
+  const bytes = new Uint8Array(8 + json.length);
+  bytes.set([0x43, 0x56, 0x4f, 0x4c]);
+  new DataView(bytes.buffer).setUint32(4, json.length, true);
+  bytes.set(json, 8);
+  return bytes.buffer;
+}
+
+const noDecoder = { decode: async () => { throw new Error("no bricks in these tests"); } };
+
+test("the plugin's frames are claimed and CARTA's are not", () => {
+  assert.equal(isPluginFrame('{"type": "FileList"}'), true);
+  assert.equal(isPluginFrame(cvolFrame({ type: "Image" })), true);
+  assert.equal(isPluginFrame(new Uint8Array(cvolFrame({ type: "Image" }))), true);
+  // REGISTER_VIEWER_ACK (18), OPEN_FILE_ACK (21), RASTER_TILE_DATA (32), an empty body, PONG.
+  for (const frame of [cartaFrame(18, 1), cartaFrame(21, 2), cartaFrame(32, 0, [1, 2, 3, 4, 5, 6]), cartaFrame(21, 3, [])]) {
+    assert.equal(isPluginFrame(frame), false);
+  }
+  assert.equal(isPluginFrame("PONG"), false);
+  assert.equal(isPluginFrame(new ArrayBuffer(3)), false);
+});
+
+test("a client on a shared socket sends through it and takes only its replies", async () => {
+  const socket = sharedSocket();
+  const client = await CvolClient.attach(socket, { decoder: noDecoder });
+  const listing = client.listFiles("");
+  assert.equal(socket.sent.length, 1, "one request sent, no PING: the frontend keeps the socket alive");
+  const request = JSON.parse(socket.sent[0]);
+  assert.equal(request.type, "FileList");
+  // CARTA's traffic on the same socket is left to the frontend's decoder.
+  assert.equal(client.offer(cartaFrame(21, request.request_id)), false);
+  assert.equal(client.offer("PONG"), false);
+  const reply = { type: "FileList", request_id: request.request_id, directory: "", entries: [] };
+  assert.equal(client.offer(JSON.stringify(reply)), true);
+  assert.deepEqual((await listing).entries, []);
+  // A still by file id, answered in a CVOL binary frame.
+  const still = client.requestImage({ file_id: 3, width: 2, height: 2, format: "png" });
+  const image = JSON.parse(socket.sent[1]);
+  assert.equal(image.file_id, 3);
+  assert.equal(client.offer(cvolFrame({ type: "Image", request_id: image.request_id, format: "png", width: 2, height: 2 })), true);
+  assert.equal((await still).width, 2);
+  // A reply to nothing pending is still the plugin's: claimed, and dropped.
+  assert.equal(client.offer(JSON.stringify({ type: "VolumeDone", request_id: 99 })), true);
+});
+
+test("the socket closing ends the requests in flight; a detached client claims nothing", async () => {
+  const socket = sharedSocket();
+  const client = await CvolClient.attach(socket, { decoder: noDecoder });
+  const closed = new Promise((resolve) => client.addEventListener("close", (event) => resolve(event.detail)));
+  const pending = client.selectFile("cube.fits");
+  client.transportClosed(1006, "lost");
+  await assert.rejects(pending, Superseded);
+  assert.deepEqual(await closed, { code: 1006, reason: "lost" });
+  await assert.rejects(client.listFiles(), Superseded);
+  assert.equal(socket.sent.length, 1, "nothing sent after the close");
+
+  const other = await CvolClient.attach(socket, { decoder: noDecoder });
+  const inFlight = other.listFiles();
+  other.close();
+  await assert.rejects(inFlight, Superseded);
+  assert.equal(other.offer(JSON.stringify({ type: "FileList", request_id: 1 })), false);
+  await assert.rejects(other.listFiles(), Superseded);
+  socket.open = false;
+  const third = await CvolClient.attach(socket, { decoder: noDecoder });
+  await assert.rejects(third.listFiles(), Superseded, "a closed frontend socket fails requests at once");
+});
