@@ -19,6 +19,9 @@ if(CMAKE_SOURCE_DIR STREQUAL PROJECT_SOURCE_DIR)
 endif()
 option(CARTA_VOLUME_BUILD_HOST "Build the reference C++ host (carta-volume-host)" ${carta_volume_top_level})
 option(CARTA_VOLUME_BUILD_TESTS "Build the C++ tests and register them with CTest" ${carta_volume_top_level})
+# Inside a host's build (CARTA's add_subdirectory) the plugin is a static archive linked into
+# the host: the host's `make install` installs none of it unless asked.
+option(CARTA_VOLUME_INSTALL "Install the plugin's archive, headers and CMake package" ${carta_volume_top_level})
 
 if(CARTA_VOLUME_BUILD_TESTS)
   # The conformance suite runs against both hosts: cargo builds the Rust host and the suite in
@@ -39,4 +42,6 @@ if(CARTA_VOLUME_BUILD_TESTS)
   add_subdirectory(tests)
 endif()
 
-include(${CMAKE_CURRENT_SOURCE_DIR}/cmake/Install.cmake)
+if(CARTA_VOLUME_INSTALL)
+  include(${CMAKE_CURRENT_SOURCE_DIR}/cmake/Install.cmake)
+endif()

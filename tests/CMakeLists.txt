@@ -119,6 +119,13 @@ add_test(NAME conformance_checks_are_all_registered
   COMMAND ${CMAKE_COMMAND} "-DCONFORMANCE=${conformance}" "-DEXPECTED=${conformance_checks}"
           -P ${CMAKE_CURRENT_SOURCE_DIR}/cpp/CheckConformanceList.cmake)
 
+# A host that adds the plugin with add_subdirectory (CARTA) installs none of it unless asked.
+add_test(NAME subproject_installs_none_of_the_plugin
+  COMMAND ${CMAKE_COMMAND} -DSOURCE=${CMAKE_CURRENT_SOURCE_DIR}/cpp/subproject
+          -DBINARY=${CMAKE_CURRENT_BINARY_DIR}/subproject-test -DCARTA_VOLUME_DIR=${PROJECT_SOURCE_DIR}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cpp/CheckSubprojectInstall.cmake)
+set_tests_properties(subproject_installs_none_of_the_plugin PROPERTIES TIMEOUT 300)
+
 # cmake --install, then find_package(carta_volume) from another project.
 add_test(NAME install_and_find_package
   COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DWORK=${CMAKE_CURRENT_BINARY_DIR}/install-test

@@ -77,7 +77,7 @@ TEST(LogSink, ThePluginsLogReachesTheHostsLogger) {
     session->Close();
 
     EXPECT_TRUE(log->Has(2, "protocol", "service ready")) << "info from the service's start";
-    EXPECT_TRUE(log->Has(2, "protocol", "session opened"));
+    EXPECT_FALSE(log->Has(2, "protocol", "session opened")) << "a connection is not news at info";
     EXPECT_TRUE(log->Has(2, "protocol", "request refused")) << "with its fields";
     EXPECT_TRUE(log->Has(2, "protocol", "no-such.fits")) << "fields appended as key=value";
     EXPECT_TRUE(log->Has(2, "protocol", "request refused session=")) << "the event's text, then its fields";

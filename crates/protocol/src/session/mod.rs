@@ -54,7 +54,8 @@ impl Session {
             pacing: Pacing::default(),
             images: Images::default(),
         });
-        tracing::info!(session = id, "session opened");
+        // Debug, not info: a backend serving many users would log two lines per connection.
+        tracing::debug!(session = id, "session opened");
         if service.list_on_connect() {
             let listing = messages::parse(r#"{"type": "FileList"}"#).expect("a valid request");
             session.enqueue(listing);
@@ -141,7 +142,7 @@ impl Session {
         self.lanes.close();
         self.pacing.close();
         self.images.close();
-        tracing::info!(session = self.id, "session closed");
+        tracing::debug!(session = self.id, "session closed");
     }
 
     /// True once [`Session::close`] ran, or the process prepares to exit
