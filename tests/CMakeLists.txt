@@ -98,11 +98,16 @@ set_tests_properties(conformance_carta_shaped_host.exit-when-idle PROPERTIES TIM
 add_test(NAME conformance_carta_shaped_host.open-file
   COMMAND ${conformance} ${carta_shaped_traits} --opens-files --only open-file
           host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token)
+# A CARTA-shaped frontend page in Chromium on the same host: one socket, OPEN_FILE, the 3-D view.
+add_test(NAME conformance_carta_shaped_host.carta-page
+  COMMAND ${conformance} ${carta_shaped_traits} --opens-files --only carta-page
+          host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token)
 # CARTA's --idle_timeout: a client that only sends the plugin's requests is active.
 add_test(NAME conformance_carta_shaped_host.idle-timeout
   COMMAND ${conformance} ${carta_shaped_traits} --idle-timeout 3 --only idle-timeout
           host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token --idle-timeout 3)
-set_tests_properties(conformance_carta_shaped_host.open-file conformance_carta_shaped_host.idle-timeout
+set_tests_properties(conformance_carta_shaped_host.open-file conformance_carta_shaped_host.carta-page
+  conformance_carta_shaped_host.idle-timeout
   PROPERTIES TIMEOUT 300)
 # Big FITS cubes opened quickly: both hosts started so that every FITS file counts as big, and
 # with no cache folder (each run starts cold).

@@ -7,6 +7,7 @@
 // (to see how a small device copes).
 import { CvolClient, DecoderPool, Superseded } from "./cvol/index.js";
 import { ProxyRenderer, placeBrick } from "./cvol/proxy.js";
+import { HybridStills } from "./cvol/hybrid.js";
 
 const IDLE_MS = 200;
 /** While the user moves, the proxy's pixel grid is coarsened until a frame takes about this. */
@@ -53,7 +54,6 @@ const state = {
   messages: /** @type {string[]} */ ([]),
   imageRequests: 0,
   stillsShown: 0,
-  stillsDropped: 0,
   level: /** @type {string | null} */ (null),
   /** Whether the cube's statistics are estimates still (a big FITS cube being read). */
   estimated: false,
@@ -128,9 +128,6 @@ let cube = null;
 /** Orbit state: angles in radians around the crop's centre (moved by `pan`, world units along
  * the screen's right and up), distance in world units. */
 const orbit = { azimuth: -0.6, elevation: 0.45, distance: 0, pan: [0, 0] };
-let viewVersion = 0;
-/** @type {ReturnType<typeof setTimeout> | undefined} */
-let idleTimer;
 
 /** @param {string} id */
 const number = (id) => Number(input(id).value);
@@ -202,8 +199,6 @@ function currentView() {
 /** When the current cube was selected, until its first proxy frame. */
 let selectedAt = 0;
 let lastFrameMs = 0;
-/** The view a still was last asked for. */
-let stillVersion = -1;
 
 /**
  * Draws the proxy of the current view, at a cost factor `cost` (≥ 1) below a full frame's: first
@@ -256,8 +251,6 @@ function drawProxy(cost) {
 state.redraw = drawProxy;
 
 let drawPending = false;
-/** Whether a pointer is down: a drag in progress. */
-let dragging = false;
 
 /** One proxy frame per display frame, however many events arrive meanwhile. */
 function scheduleDraw() {
@@ -269,72 +262,59 @@ function scheduleDraw() {
   });
 }
 
+/** The view a still was last asked for (its HybridStills version). */
+let stillVersion = -1;
+
+/** The pause → still policy (cvol/hybrid.js): stale stills never shown, progressive stills. */
+const stills = new HybridStills({
+  // Through `client` as it is now: a reconnect replaces it.
+  client: { requestImage: (request, options) => client.requestImage(request, options) },
+  idleMs: IDLE_MS,
+  view: () => {
+    const view = currentView();
+    if (view) {
+      stillVersion = stills.version;
+      state.imageRequests++;
+      state.lastRequest = view;
+    }
+    return view;
+  },
+  show: ({ image, final, requestedAt, serverMs, current }) => {
+    state.bytesReceived += image.data.length;
+    const t = image.timings;
+    const url = URL.createObjectURL(new Blob([image.data], { type: "image/jpeg" }));
+    still.onload = () => {
+      URL.revokeObjectURL(url);
+      if (!current()) return;
+      still.classList.add("shown");
+      if (!final) return;
+      state.stillsShown++;
+      const onScreen = performance.now() - requestedAt;
+      state.timings.requestToStill.push(onScreen);
+      state.timings.stillServer.push(serverMs);
+      status.textContent = `still: level ${image.level.xy}×${image.level.xy}×${image.level.z}, ${image.width}×${image.height} px, ` +
+        `render ${t.render_ms?.toFixed(0)} ms, on screen ${onScreen.toFixed(0)} ms after the request`;
+    };
+    still.src = url;
+  },
+  hide: () => still.classList.remove("shown"),
+  // The user stopped: a finer level of the crop too, when it now fits the budget.
+  settled: () => refineForCrop().catch(showError),
+  failed: showError,
+});
+// Stills dropped: of a view left behind, or superseded by a newer request.
+Object.defineProperty(state, "stillsDropped", { get: () => stills.counts.dropped, enumerable: true });
+
 /** Any input: the proxy at once, the still hidden, a new still asked for after the pause. */
 function changed() {
-  viewVersion++;
-  still.classList.remove("shown");
   scheduleDraw();
   drawHistogram();
-  clearTimeout(idleTimer);
   // A button held down is a drag in progress, however slowly the pointer moves (a slow GPU's
   // frames can space its events more than the pause apart): the still waits for its release.
-  if (!dragging) idleTimer = setTimeout(settled, IDLE_MS);
+  stills.changed();
 }
 
-/** The user stopped: the still, and a finer level of the crop when it now fits the budget. */
-function settled() {
-  askForStill();
-  refineForCrop().catch(showError);
-}
-
-async function askForStill() {
-  const view = currentView();
-  if (!view) return;
-  const version = viewVersion;
-  stillVersion = version;
-  state.imageRequests++;
-  state.lastRequest = view;
-  const asked = performance.now();
-  /** The server's time for this request: the preview's and the final still's. */
-  let serverMs = 0;
-  try {
-    // Progressive: a preview on a grid half as fine first, shown as soon as it comes, then the
-    // full still (the server cancels the latter when a newer request comes first).
-    const show = (/** @type {import("./cvol/client.js").ImageReply} */ image, /** @type {boolean} */ final) => {
-      state.bytesReceived += image.data.length;
-      const t = image.timings;
-      serverMs += (t.render_ms ?? 0) + (t.readback_ms ?? 0) + (t.encode_ms ?? 0);
-      const url = URL.createObjectURL(new Blob([image.data], { type: "image/jpeg" }));
-      still.onload = () => {
-        URL.revokeObjectURL(url);
-        if (version !== viewVersion) return;
-        still.classList.add("shown");
-        if (!final) return;
-        state.stillsShown++;
-        const onScreen = performance.now() - asked;
-        state.timings.requestToStill.push(onScreen);
-        state.timings.stillServer.push(serverMs);
-        status.textContent = `still: level ${image.level.xy}×${image.level.xy}×${image.level.z}, ${image.width}×${image.height} px, ` +
-          `render ${t.render_ms?.toFixed(0)} ms, on screen ${onScreen.toFixed(0)} ms after the request`;
-      };
-      still.src = url;
-    };
-    const image = await client.requestImage({ ...view, format: "jpeg", quality: 92, progressive: true }, {
-      onPreview: (preview) => {
-        if (version === viewVersion) show(preview, false);
-      },
-    });
-    if (version !== viewVersion) {
-      state.stillsDropped++; // the user moved on: never show a still of a view left behind
-      return;
-    }
-    show(image, true);
-  } catch (error) {
-    // Superseded: the server drew the newer request instead; never shown either way.
-    if (error instanceof Superseded) state.stillsDropped++;
-    else showError(error);
-  }
-}
+const askForStill = () => stills.ask().catch(showError);
 
 Object.assign(state, { askForStill, changed, currentView, orbit });
 
@@ -566,7 +546,7 @@ async function stream(level, crop, accuracySigma, signal) {
   state.level = `${level.xy}×${level.xy}×${level.z}${approximate ? " (approximate)" : ""}`;
   // A finer proxy changes nothing the still shows: no new request, and no frame drawn beneath a
   // still that is coming or shown (the next input draws it).
-  if (stillVersion !== viewVersion) scheduleDraw();
+  if (stillVersion !== stills.version) scheduleDraw();
 }
 
 /** Whether a part of a level holds every voxel the crop's samples read (one voxel of margin). */
@@ -592,7 +572,7 @@ async function refineForCrop() {
   if (shown && !covers(shown, crop)) {
     renderer.setLevel(wholeLevel);
     state.level = `${wholeLevel.xy}×${wholeLevel.xy}×${wholeLevel.z}`;
-    if (stillVersion !== viewVersion) scheduleDraw();
+    if (stillVersion !== stills.version) scheduleDraw();
   }
   const current = /** @type {ProxyLevel} */ (renderer.level);
   const dims = cube.dimensions;
@@ -726,14 +706,14 @@ histogramCanvas.addEventListener("pointerdown", (event) => {
   const { threshold, top } = ramp();
   marker = Math.abs(x - toX(threshold)) <= Math.abs(x - toX(top)) ? "threshold" : "top";
   histogramCanvas.setPointerCapture(event.pointerId);
-  dragging = true;
+  stills.dragging = true;
   moveMarker(event);
 });
 histogramCanvas.addEventListener("pointermove", (event) => { if (marker) moveMarker(event); });
 const releaseMarker = () => {
   if (!marker) return;
   marker = null;
-  dragging = false;
+  stills.dragging = false;
   changed();
 };
 histogramCanvas.addEventListener("pointerup", releaseMarker);
@@ -774,7 +754,7 @@ const pan = (/** @type {number} */ dx, /** @type {number} */ dy) => {
 canvas.addEventListener("pointerdown", (event) => {
   pointers.set(event.pointerId, { x: event.clientX, y: event.clientY });
   canvas.setPointerCapture(event.pointerId);
-  dragging = true;
+  stills.dragging = true;
   pinch = pointers.size === 2 ? spread() : 0;
   lastMiddle = pointers.size === 2 ? middle() : null;
 });
@@ -803,7 +783,7 @@ const lifted = (/** @type {PointerEvent} */ event) => {
   pinch = 0;
   lastMiddle = null;
   if (pointers.size === 0) {
-    dragging = false;
+    stills.dragging = false;
     changed();
   }
 };

@@ -1,8 +1,10 @@
 //! The browser side of carta-volume, embedded for `cvol serve`: the client library (ES modules
 //! under `assets/cvol/`, JavaScript with JSDoc types that `tsc --checkJs` checks), the brick
 //! decoder compiled to WebAssembly from libzfp's own source (`build.rs`, `wasm/decode.c`), and
-//! the hybrid viewer served at `/` (`viewer.html`, `viewer.js`, `cvol/proxy.js`), and the
-//! streaming page (`stream.html`, `app.js`) that shows a cube arriving brick by brick.
+//! the hybrid viewer served at `/` (`viewer.html`, `viewer.js`, `cvol/proxy.js`,
+//! `cvol/hybrid.js`), the streaming page (`stream.html`, `app.js`) that shows a cube arriving
+//! brick by brick, and the 3-D view as a CARTA frontend embeds it on CARTA's one socket
+//! (`carta.html`, `carta.js`).
 //!
 //! This crate only holds files and their types: it knows nothing of sockets, HTTP or the
 //! handlers. `cvol serve` answers GET requests from [`asset`]; the plugin inside CARTA does not
@@ -42,6 +44,8 @@ const FILES: &[(&str, &[u8])] = assets![
     "bench.js",
     "viewer.html",
     "viewer.js",
+    "carta.html",
+    "carta.js",
     "cvol/index.js",
     "cvol/client.js",
     "cvol/frames.js",
@@ -49,6 +53,7 @@ const FILES: &[(&str, &[u8])] = assets![
     "cvol/pool.js",
     "cvol/decode-worker.js",
     "cvol/proxy.js",
+    "cvol/hybrid.js",
     "package.json",
 ];
 

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, ensure, Context, Result};
 use serde_json::json;
 
+use client::browser::Browser;
 use client::carta::{close_file, open_file, parse_open_file_ack, write_casa_image, OpenFileAck};
 
 use crate::{check_stream, image_request, Target, RADIO, SMALL};
@@ -166,5 +167,120 @@ pub fn check_idle_timeout(host: &Target, seconds: u64) -> Result<()> {
         }
     }
     active.close();
+    Ok(())
+}
+
+/// The web assets over HTTP on a loopback port (what `cvol serve` answers GET with), for the
+/// CARTA-shaped page: the CARTA-shaped host serves no pages, as CARTA's backend does not.
+struct PageServer {
+    port: u16,
+}
+
+impl PageServer {
+    fn start() -> Result<PageServer> {
+        use std::io::{BufRead, BufReader, Write};
+        let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
+        let port = listener.local_addr()?.port();
+        std::thread::spawn(move || {
+            for stream in listener.incoming().flatten() {
+                std::thread::spawn(move || {
+                    let mut reader = BufReader::new(&stream);
+                    let mut line = String::new();
+                    if reader.read_line(&mut line).is_err() {
+                        return;
+                    }
+                    let path = line.split_whitespace().nth(1).unwrap_or("/");
+                    let path = path.split('?').next().unwrap_or(path);
+                    let mut writer = &stream;
+                    let _ = match web::asset(path) {
+                        Some(asset) => write!(
+                            writer,
+                            "HTTP/1.1 200 OK\r\nContent-Type: {}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+                            asset.mime,
+                            asset.bytes.len()
+                        )
+                        .and_then(|()| writer.write_all(asset.bytes)),
+                        None => write!(writer, "HTTP/1.1 404 Not Found\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"),
+                    };
+                });
+            }
+        });
+        Ok(PageServer { port })
+    }
+}
+
+/// A CARTA-shaped frontend page in Chromium (`crates/web/assets/carta.html`): on one socket to
+/// the host it registers (REGISTER_VIEWER → ACK 18), opens a CASA image with OPEN_FILE under a
+/// file id it picks and shows its 3-D view through the library (`CvolClient.attach`, the proxy
+/// renderer, the hybrid policy): the proxy drawn, a drag sends one Image request, the still
+/// shown, no console error, and no frame reaches the wrong decoder.
+pub fn check_carta_page(host: &Target, data: &Path) -> Result<()> {
+    write_casa_image(data, RADIO, RADIO_CASA)?;
+    let server = PageServer::start()?;
+    let mut browser = Browser::launch()?;
+    let backend: String = host
+        .session_url()
+        .bytes()
+        .map(|b| match b {
+            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' | b'~' => {
+                (b as char).to_string()
+            }
+            _ => format!("%{b:02X}"),
+        })
+        .collect();
+    let url = format!(
+        "http://127.0.0.1:{}/carta.html?backend={backend}&file={RADIO_CASA}&fileId=7",
+        server.port
+    );
+    browser.navigate(&url)?;
+    let wait = Duration::from_secs(60);
+    browser.wait_for(
+        "window.cartaPage && (window.cartaPage.ready || window.cartaPage.errors.length > 0)",
+        wait,
+    )?;
+    let facts = |browser: &mut Browser| -> Result<serde_json::Value> {
+        Ok(browser.evaluate(
+            "(({cartaEvents, pluginFramesInCartaDecoder, cartaFramesClaimed, openFileAck, proxyFrames, stillsShown, errors, stills}) => \
+             ({cartaEvents, pluginFramesInCartaDecoder, cartaFramesClaimed, openFileAck, proxyFrames, stillsShown, errors, \
+               asked: stills ? stills.counts.asked : null}))(window.cartaPage)",
+        )?)
+    };
+    let before = facts(&mut browser)?;
+    ensure!(before["errors"] == json!([]), "the page failed: {before}");
+    let events = before["cartaEvents"].as_array().context("cartaEvents")?;
+    ensure!(
+        events.contains(&json!(18)) && events.contains(&json!(21)),
+        "CARTA's acks not seen: {before}"
+    );
+    ensure!(before["openFileAck"]["success"] == true, "OPEN_FILE_ACK: {before}");
+    ensure!(before["proxyFrames"].as_u64() >= Some(1), "no proxy frame: {before}");
+    ensure!(before["asked"] == 0, "a still asked for before any input: {before}");
+    // A drag across the canvas, then the pause.
+    let (x, y) = (320.0, 240.0);
+    browser.mouse("mousePressed", x, y)?;
+    for step in 1..=10 {
+        browser.mouse("mouseMoved", x + 8.0 * step as f64, y + 3.0 * step as f64)?;
+        std::thread::sleep(Duration::from_millis(30));
+    }
+    browser.mouse("mouseReleased", x + 80.0, y + 30.0)?;
+    browser.wait_for(
+        "window.cartaPage.stillsShown >= 1 || window.cartaPage.errors.length > 0",
+        wait,
+    )?;
+    std::thread::sleep(Duration::from_millis(600));
+    let after = facts(&mut browser)?;
+    ensure!(after["errors"] == json!([]), "the page failed: {after}");
+    ensure!(after["asked"] == 1, "a drag should send one Image request: {after}");
+    ensure!(after["stillsShown"] == 1, "the still is not shown: {after}");
+    ensure!(
+        after["proxyFrames"].as_u64() > before["proxyFrames"].as_u64(),
+        "the drag drew no proxy frame: {after}"
+    );
+    ensure!(
+        after["pluginFramesInCartaDecoder"] == 0,
+        "plugin frames reached the page's CARTA decoder: {after}"
+    );
+    ensure!(after["cartaFramesClaimed"] == 0, "the plugin's client claimed CARTA frames: {after}");
+    ensure!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     Ok(())
 }

@@ -306,6 +306,12 @@ pub fn checks(traits: &HostTraits) -> Vec<Check> {
             name: "OPEN_FILE of a CASA image and a FITS file, served by file_id; CLOSE_FILE",
             run: |c| carta::check_open_file(c.host, c.data),
         });
+        checks.push(Check {
+            slug: "carta-page",
+            name:
+                "a CARTA-shaped page in Chromium: one socket, OPEN_FILE, proxy, a drag, the still",
+            run: |c| carta::check_carta_page(c.host, c.data),
+        });
     }
     if traits.idle_timeout.is_some() {
         checks.push(Check {

@@ -67,6 +67,8 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  * @property {number[]} [bricks]
  * @property {{mode: string, value?: number}} [codec]
  * @property {boolean} [binary] bricks in binary frames (default true here)
+ * @property {number} [file_id] the image the host registered under this id (selected with
+ *   `selectFileId`), not the session's selected file
  */
 /**
  * One decoded brick of a Volume stream.
@@ -479,6 +481,16 @@ export class CvolClient extends EventTarget {
    */
   async selectFile(file) {
     return /** @type {BigFileDimensions} */ (await this.call({ type: "FileSelect", file }, "BigFileDimensions"));
+  }
+
+  /**
+   * Selects an image the host opened and registered under `fileId` (inside CARTA: the
+   * `file_id` of its OPEN_FILE); Volume and Image requests naming the same `file_id` concern it.
+   * @param {number} fileId
+   * @returns {Promise<BigFileDimensions>}
+   */
+  async selectFileId(fileId) {
+    return /** @type {BigFileDimensions} */ (await this.call({ type: "FileSelect", file_id: fileId }, "BigFileDimensions"));
   }
 
   /**
