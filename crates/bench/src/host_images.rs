@@ -5,7 +5,10 @@
 //! resolution streamed, and a 512² noise-threshold still; medians, and each host source's ratio
 //! to the plugin's. Sources: the FITS file by path (the baseline), the same FITS file read by
 //! casacore, and a CASA image of it read by casacore. Their order rotates between repetitions,
-//! and every file is read once before, so the page cache favours none.
+//! and every file is read once before, so the page cache favours none. Then, in this process,
+//! the interface alone: every full-resolution brick and the coarsest level read from a cube on
+//! the FITS file, and from a cube on a `HostImage` whose reads are the same reader's — what the
+//! host interface itself adds, without casacore.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -33,6 +36,68 @@ pub struct Options {
     /// Where the CSV and chart go.
     #[arg(long, default_value = "docs/bench")]
     pub out_dir: PathBuf,
+}
+
+/// A host image whose reads are the plugin's own FITS reader: the interface without casacore.
+struct ReaderImage(cube::Cube);
+
+impl cube::HostImage for ReaderImage {
+    fn info(&self) -> cube::HostImageInfo {
+        let shape = self.0.shape();
+        cube::HostImageInfo {
+            name: format!("{} (host)", self.0.path().display()),
+            shape: [shape.x, shape.y, shape.z],
+            header: Vec::new(),
+        }
+    }
+
+    fn read(&self, region: &cube::Region, out: &mut [f32]) -> std::result::Result<(), String> {
+        let values = self.0.read_region(cube::Level::FULL, region).map_err(|e| e.to_string())?;
+        out.copy_from_slice(values.as_slice().ok_or("not contiguous")?);
+        Ok(())
+    }
+}
+
+/// Milliseconds to read every full-resolution brick of `cube` (no cache), and its coarsest
+/// level whole.
+fn read_times(cube: &cube::Cube) -> Result<[f64; 2]> {
+    let started = Instant::now();
+    let grid = cube.grid(cube::Level::FULL)?;
+    for id in 0..grid.brick_count() {
+        cube.read_brick(cube::Level::FULL, cube::BrickId(id as u32))?;
+    }
+    let bricks_ms = started.elapsed().as_secs_f64() * 1e3;
+    let started = Instant::now();
+    let coarsest = cube.ladder().coarsest();
+    cube.read_region(coarsest, &coarsest.shape(cube.shape()).full_region())?;
+    Ok([bricks_ms, started.elapsed().as_secs_f64() * 1e3])
+}
+
+/// The interface alone, in this process: the plugin's reader directly and through a host image.
+fn interface_only(fits: &Path, repeat: usize) -> Result<[[f64; 2]; 2]> {
+    let mut times = [[Vec::new(), Vec::new()], [Vec::new(), Vec::new()]];
+    for repetition in 0..repeat {
+        for turn in 0..2 {
+            let through_host = (turn + repetition) % 2 == 1;
+            let cube = if through_host {
+                let image = std::sync::Arc::new(ReaderImage(cube::Cube::open(fits)?));
+                cube::Cube::from_host(image)?.0
+            } else {
+                cube::Cube::open(fits)?
+            };
+            let measured = read_times(&cube)?;
+            for (step, ms) in measured.into_iter().enumerate() {
+                times[usize::from(through_host)][step].push(ms);
+            }
+        }
+    }
+    let mut medians = [[0.0; 2]; 2];
+    for source in 0..2 {
+        for step in 0..2 {
+            medians[source][step] = median(&mut times[source][step]);
+        }
+    }
+    Ok(medians)
 }
 
 const SOURCES: [&str; 3] =
@@ -163,6 +228,17 @@ pub fn run(options: Options) -> Result<()> {
             }
             drop(client);
             host.stop()?;
+        }
+        let interface = interface_only(&folder.join(&fits), options.repeat)?;
+        for (step, step_name) in ["bricks read (in process)", "coarsest read (in process)"].into_iter().enumerate() {
+            let [direct, through] = [interface[0][step], interface[1][step]];
+            println!(
+                "{name:<28} {step_name:<27} the plugin's reader {direct:>8.1} ms · the same reader through HostImage {through:>8.1} ms ({:.2}×)",
+                through / direct
+            );
+            for (source, ms) in [("plugin reads the FITS file", direct), ("HostImage over the plugin's reader", through)] {
+                rows.push(HostImagesCsv { cube: name.clone(), step: step_name, source, median_ms: ms, ratio_to_plugin: ms / direct });
+            }
         }
         for (step, step_name) in STEPS.iter().enumerate() {
             let medians: Vec<f64> =

@@ -48,8 +48,11 @@ pub(crate) fn file_select(
     Ok(describe(service.root.relative_name(&path), None, cube, stats, pass, request))
 }
 
-/// FileSelect of the image a host registered under `file_id`: its statistics exact (read
-/// through the host once, then kept with the cube), no derived cache (there may be no file).
+/// FileSelect of the image a host registered under `file_id`: its statistics exact, no derived
+/// cache (there may be no file). The reads that make the statistics make the coarsest level
+/// too, kept with the cube: a read through the host (casacore under one mutex, inside CARTA)
+/// costs more than the plugin's own, and the coarsest level is what every viewer streams first
+/// and draws its first stills from.
 pub(crate) fn file_select_host(
     file_id: i64,
     cube: Arc<Cube>,
@@ -60,6 +63,11 @@ pub(crate) fn file_select_host(
             ErrorCode::BadField,
             "FileSelect: \"file\" and \"file_id\" name two images; give one",
         ));
+    }
+    if cube.statistics_if_known().is_none() {
+        let level = cube.ladder().coarsest();
+        let (values, statistics) = cube.exact_pass(level, &|_| {})?;
+        cube.adopt(cube::Derived { statistics, level, values });
     }
     let stats = cube.statistics()?.clone();
     let name = cube.path().display().to_string();
