@@ -230,14 +230,25 @@ pub fn run(options: Options) -> Result<()> {
             host.stop()?;
         }
         let interface = interface_only(&folder.join(&fits), options.repeat)?;
-        for (step, step_name) in ["bricks read (in process)", "coarsest read (in process)"].into_iter().enumerate() {
+        for (step, step_name) in
+            ["bricks read (in process)", "coarsest read (in process)"].into_iter().enumerate()
+        {
             let [direct, through] = [interface[0][step], interface[1][step]];
             println!(
                 "{name:<28} {step_name:<27} the plugin's reader {direct:>8.1} ms · the same reader through HostImage {through:>8.1} ms ({:.2}×)",
                 through / direct
             );
-            for (source, ms) in [("plugin reads the FITS file", direct), ("HostImage over the plugin's reader", through)] {
-                rows.push(HostImagesCsv { cube: name.clone(), step: step_name, source, median_ms: ms, ratio_to_plugin: ms / direct });
+            for (source, ms) in [
+                ("plugin reads the FITS file", direct),
+                ("HostImage over the plugin's reader", through),
+            ] {
+                rows.push(HostImagesCsv {
+                    cube: name.clone(),
+                    step: step_name,
+                    source,
+                    median_ms: ms,
+                    ratio_to_plugin: ms / direct,
+                });
             }
         }
         for (step, step_name) in STEPS.iter().enumerate() {
