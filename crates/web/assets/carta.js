@@ -3,10 +3,10 @@
 // CARTA's ICD itself (REGISTER_VIEWER, OPEN_FILE under a file id it picks, binary protobuf
 // frames with the 8-byte header) and hands the same socket to the carta-volume client
 // (`CvolClient.attach`), offering it each frame before its own decoder. The widget is a canvas,
-// the library's proxy renderer and hybrid policy, and a drag to orbit. Served by `cvol serve`
+// the library's proxy renderer, level loader and hybrid policy, and a drag to orbit. Served by `cvol serve`
 // at /carta.html; `?backend=ws://…` is the CARTA-shaped host (with its token), `file` the image
 // to open (default radio.image), `fileId` its id (default 7).
-import { CvolClient, HybridStills, ProxyRenderer, isPluginFrame, placeBrick } from "./cvol/index.js";
+import { CvolClient, HybridStills, LevelLoader, ProxyRenderer, isPluginFrame } from "./cvol/index.js";
 
 const params = new URLSearchParams(location.search);
 const backend = params.get("backend") ?? `ws://${location.hostname}:3002/`;
@@ -28,6 +28,8 @@ const page = {
   /** OPEN_FILE_ACK: {success, message}. */
   openFileAck: /** @type {{success: boolean, message: string} | null} */ (null),
   proxyFrames: 0,
+  /** The levels the loader showed, in order. */
+  levels: /** @type {string[]} */ ([]),
   ready: false,
   stills: /** @type {HybridStills | null} */ (null),
   stillsShown: 0,
@@ -179,11 +181,21 @@ async function main() {
   page.openFileAck = readOpenFileAck(/** @type {Uint8Array} */ (await acknowledged));
   if (!page.openFileAck.success) throw new Error(`OPEN_FILE ${fileName}: ${page.openFileAck.message}`);
   cube = await client.selectFileId(fileId);
-  const level = /** @type {import("./cvol/client.js").Level} */ (cube.levels.find((l) => l.xy === cube?.coarsest.xy && l.z === cube?.coarsest.z));
-  const proxy = { xy: level.xy, z: level.z, dimensions: level.dimensions, values: new Float32Array(level.dimensions[0] * level.dimensions[1] * level.dimensions[2]).fill(NaN) };
-  for await (const brick of client.streamVolume({ file_id: fileId, level: cube.coarsest })) placeBrick(proxy, brick);
-  renderer.setLevel(proxy);
-  draw();
+  const opened = cube;
+  const loader = new LevelLoader({
+    client: () => /** @type {CvolClient} */ (client),
+    renderer,
+    fileId,
+    crop: () => [0, opened.dimensions[0], 0, opened.dimensions[1], 0, opened.dimensions[2]],
+    onLevel: (proxy) => {
+      renderer.setLevel(proxy);
+      page.levels.push(`${proxy.xy}×${proxy.xy}×${proxy.z}`);
+      draw();
+    },
+    say: (text) => { status.textContent = text; },
+    failed: fail,
+  });
+  await loader.load(cube, loader.begin());
   const stills = new HybridStills({
     client,
     view: currentView,
@@ -198,6 +210,7 @@ async function main() {
       still.src = url;
     },
     hide: () => still.classList.remove("shown"),
+    settled: () => loader.refine().catch(fail),
     failed: fail,
   });
   page.stills = stills;
@@ -222,7 +235,7 @@ async function main() {
     stills.dragEnded();
   });
   page.ready = true;
-  status.textContent = `${cube.file} (file_id ${fileId}): ${cube.dimensions.join("×")}, proxy level ${level.xy}×${level.xy}×${level.z}`;
+  status.textContent = `${cube.file} (file_id ${fileId}): ${cube.dimensions.join("×")}, proxy levels ${page.levels.join(", ")}`;
 }
 
 main().catch(fail);

@@ -6,8 +6,9 @@
 // `?maxTexture=N` lowers the 3-D texture limit and `?maxVoxels=N` the voxels of one texture
 // (to see how a small device copes).
 import { CvolClient, DecoderPool, Superseded } from "./cvol/index.js";
-import { ProxyRenderer, placeBrick } from "./cvol/proxy.js";
+import { ProxyRenderer } from "./cvol/proxy.js";
 import { HybridStills } from "./cvol/hybrid.js";
+import { LevelLoader } from "./cvol/loader.js";
 
 const IDLE_MS = 200;
 /** While the user moves, the proxy's pixel grid is coarsened until a frame takes about this. */
@@ -57,6 +58,8 @@ const state = {
   level: /** @type {string | null} */ (null),
   /** Whether the cube's statistics are estimates still (a big FITS cube being read). */
   estimated: false,
+  /** What the level loader is doing (cvol/loader.js's states). */
+  loading: /** @type {string} */ ("idle"),
   /** The levels streamed, in order: `{level, crop, accuracySigma, bytes, seconds, approximate}`. */
   streams: /** @type {any[]} */ ([]),
   /** Payload bytes of bricks and stills received. */
@@ -106,7 +109,7 @@ async function connect() {
 async function lostConnection(/** @type {CvolClient} */ lost) {
   if (lost !== client) return;
   state.connected = false;
-  opening.abort();
+  loader.begin();
   element("connection").textContent = `connection to ${location.host} lost; reconnecting…`;
   element("connection").classList.add("error");
   for (let wait = 250; ; wait = Math.min(4000, wait * 2)) {
@@ -299,7 +302,7 @@ const stills = new HybridStills({
   },
   hide: () => still.classList.remove("shown"),
   // The user stopped: a finer level of the crop too, when it now fits the budget.
-  settled: () => refineForCrop().catch(showError),
+  settled: () => loader.refine().catch(showError),
   failed: showError,
 });
 // Stills dropped: of a view left behind, or superseded by a newer request.
@@ -331,73 +334,76 @@ function say(/** @type {string} */ text) {
   message.textContent = text;
 }
 
-/** Cancels the streams of the cube opened before. */
-let opening = new AbortController();
-/** The finest whole level streamed (what a crop falls back to), and the budget's measurements. */
-/** @type {ProxyLevel | null} */
-let wholeLevel = null;
-const measured = { bytes: 0, seconds: 0, voxels: 0 };
-/** A finer whole level is on its way: a crop refined meanwhile would choose from the coarser
- * one shown and stream what is coming anyway (its callers refine after it). */
-let streamingFiner = false;
-/** The cube whose exact pass `awaitExact` waits for: its finer levels wait too (see `open`).
- * Held by identity, so that a pass given up for another cube frees nothing of that one's. */
-/** @type {import("./cvol/client.js").BigFileDimensions | null} */
-let awaitingExact = null;
-
-const voxels = (/** @type {number[]} */ d) => d[0] * d[1] * d[2];
-
-/**
- * The budget: payload bytes the streams so far say arrive in FINER_LEVEL_SECONDS, and the bytes
- * per voxel they took at the first accuracy; each doubling of the codec's tolerance saves about
- * one bit per voxel (ZFP's fixed-accuracy mode drops one bit plane per doubling).
- * Returns the finest of `levels` whose `region` fits it and the device's texture limit, with the
- * finest accuracy that makes it fit, or null.
- * @param {Level[]} levels finest first
- * @param {(level: Level) => [number, number, number]} region the voxels a level would send
- */
-function withinBudget(levels, region) {
-  if (measured.seconds <= 0 || measured.voxels <= 0) return null;
-  const budgetBytes = (FINER_LEVEL_SECONDS * measured.bytes) / measured.seconds;
-  const bytesPerVoxel = measured.bytes / measured.voxels;
-  for (const level of levels) {
-    const dims = region(level);
-    if (voxels(dims) > MAX_FINER_VOXELS) continue;
-    if (!renderer.fits(dims)) {
-      say(`level ${level.xy}×${level.xy}×${level.z} (${dims.join("×")}) exceeds this device's 3-D texture limit (${renderer.maxTextureSize}); showing a coarser one`);
-      continue;
+/** Which levels the proxy shows (cvol/loader.js): the coarsest, a finer one within the byte
+ * budget, the crop's, a big cube's exact pass awaited. */
+const loader = new LevelLoader({
+  client: () => client,
+  renderer,
+  crop: cropBox,
+  maxFinerVoxels: MAX_FINER_VOXELS,
+  finerLevelSeconds: FINER_LEVEL_SECONDS,
+  accuracySigmas: ACCURACY_SIGMAS,
+  say,
+  note: (text) => { message.textContent = text; },
+  onBrick: (bytes, index, count) => {
+    state.bytesReceived += bytes;
+    progress.max = count;
+    progress.value = index;
+  },
+  onStream: (record) => state.streams.push(record),
+  onState: (loading) => {
+    state.loading = loading;
+    if (loading === "awaiting-exact") state.estimated = true;
+  },
+  onLevel: (proxy, shown) => {
+    renderer.setLevel(proxy);
+    const { level } = shown;
+    if (shown.fallback) {
+      state.level = `${level.xy}×${level.xy}×${level.z}`;
+    } else {
+      // The first level of a cube, its coarsest, is what moving frames fall back to; a new
+      // level shown is tried at full detail again.
+      if (shown.whole && renderer.motion === null) renderer.setMotionLevel(proxy);
+      else state.motionFallback = false;
+      state.level = `${level.xy}×${level.xy}×${level.z}${shown.approximate ? " (approximate)" : ""}`;
     }
-    for (const sigmas of ACCURACY_SIGMAS) {
-      const perVoxel = Math.max(bytesPerVoxel / 8, bytesPerVoxel - Math.log2(sigmas / ACCURACY_SIGMAS[0]) / 8);
-      if (voxels(dims) * perVoxel <= budgetBytes) return { level, accuracySigma: sigmas };
-    }
-  }
-  return null;
-}
+    // A finer proxy changes nothing the still shows: no new request, and no frame drawn beneath
+    // a still that is coming or shown (the next input draws it).
+    if (stillVersion !== stills.version) scheduleDraw();
+  },
+  onExact: (opened) => {
+    state.noiseSigma = opened.statistics.noise_sigma ?? 1;
+    state.estimated = false;
+    say("exact statistics");
+    updateThresholdLabel();
+    drawHistogram();
+  },
+  // The first frame, and the first still after the pause (again once a big cube is exact: the
+  // threshold in σ means another value then).
+  onFirstLevel: () => changed(),
+  failed: showError,
+});
 
 /**
  * @param {string} file
  * @param {{keepView?: boolean}} [options] a reopen after a reconnect keeps the view and crop
  */
 async function open(file, options = {}) {
-  opening.abort();
-  opening = new AbortController();
-  const signal = opening.signal;
+  const signal = loader.begin();
   selectedAt = performance.now();
   state.timings.firstProxy = null;
   state.ready = false;
   state.estimated = false;
+  progress.value = 0;
   const selected = await client.selectFile(file);
   if (signal.aborted) return;
   cube = selected;
   state.cubeDimensions = cube.dimensions;
   state.noiseSigma = cube.statistics.noise_sigma ?? 1;
   // Nothing of the cube shown before is drawn with this one's view.
-  wholeLevel = null;
   renderer.level = null;
   renderer.setMotionLevel(null);
   state.motionFallback = false;
-  Object.assign(measured, { bytes: 0, seconds: 0, voxels: 0 });
   for (const button of element("entries").querySelectorAll("button")) button.classList.toggle("selected", button.dataset.file === file);
   if (!options.keepView) resetView();
   describeUnits();
@@ -409,78 +415,12 @@ async function open(file, options = {}) {
     changed();
     return;
   }
-  await stream(coarsest, null, ACCURACY_SIGMAS[0], signal);
-  if (signal.aborted) return;
-  changed(); // the first frame, and the first still after the pause
   // A cube still being read for its exact statistics has no finer level to give soon (each is
-  // averaged from the whole file on demand, beside the host's own pass): those wait.
-  if (!cube.statistics.estimated) await streamFiner(signal);
+  // averaged from the whole file on demand, beside the host's own pass): the loader holds those.
+  await loader.load(cube, signal);
   if (signal.aborted) return;
   state.ready = true;
-  if (cube.statistics.estimated) awaitExact(cube, signal).catch(showError);
-  else refineForCrop().catch(showError);
-}
-
-/** The finest whole level within the budget, if finer than the coarsest. */
-async function streamFiner(/** @type {AbortSignal} */ signal) {
-  if (!cube) return;
-  const coarsest = cube.levels[cube.levels.length - 1];
-  const finer = withinBudget(cube.levels.filter((l) => voxels(l.dimensions) > voxels(coarsest.dimensions)), (l) => l.dimensions);
-  if (!finer) return;
-  streamingFiner = true;
-  try {
-    await stream(finer.level, null, finer.accuracySigma, signal);
-  } finally {
-    streamingFiner = false;
-  }
-}
-
-/**
- * A big cube is described with estimated statistics and an approximate coarsest level while
- * the host reads the whole file once: say so, ask how far it is every second, and when it is
- * done take the exact statistics (σ, histogram) and stream the coarsest level again if the
- * approximate one is what is shown.
- * @param {import("./cvol/client.js").BigFileDimensions} opened
- * @param {AbortSignal} signal
- */
-async function awaitExact(opened, signal) {
-  const e = opened.statistics.estimated;
-  if (!e) return;
-  const error = e.noise_sigma_relative_error === null ? "" : ` (σ ±${(100 * e.noise_sigma_relative_error).toFixed(1)} %)`;
-  say(`statistics estimated from ${e.planes} of ${e.of_planes} planes${error}; the host is reading the whole file for the exact ones`);
-  state.estimated = true;
-  awaitingExact = opened;
-  try {
-    for (;;) {
-      await new Promise((resolve) => setTimeout(resolve, 1000));
-      if (signal.aborted || cube !== opened) return;
-      const status = await client.fileStatus();
-      // Finer levels are exact reads of the file whatever became of the pass: no longer held.
-      if (status.error) return say(`the exact statistics failed: ${status.error}; the estimates stay`);
-      if (!status.exact) {
-        message.textContent = `statistics estimated; the host has read ${(100 * status.progress).toFixed(0)} % for the exact ones`;
-        continue;
-      }
-      opened.statistics = status.statistics;
-      opened.levels = status.levels;
-      state.noiseSigma = status.statistics.noise_sigma ?? 1;
-      state.estimated = false;
-      awaitingExact = null;
-      say("exact statistics");
-      updateThresholdLabel();
-      drawHistogram();
-      const coarsest = opened.levels[opened.levels.length - 1];
-      if (wholeLevel && wholeLevel.xy === coarsest.xy && wholeLevel.z === coarsest.z && state.streams.some((s) => s.approximate)) {
-        await stream(coarsest, null, ACCURACY_SIGMAS[0], signal);
-      }
-      changed(); // the threshold in σ means another value now: a new frame and still
-      await streamFiner(signal);
-      refineForCrop().catch(showError);
-      return;
-    }
-  } finally {
-    if (awaitingExact === opened) awaitingExact = null;
-  }
+  loader.refine().catch(showError);
 }
 
 function resetView() {
@@ -495,106 +435,6 @@ function resetView() {
   const sigma = cube.statistics.noise_sigma || 1;
   input("top").value = String(Math.round((10 * (cube.statistics.max ?? 10 * sigma)) / sigma) / 10);
   updateThresholdLabel();
-}
-
-/**
- * Streams one level (or the part of it a crop touches) into the proxy and shows it.
- * @param {Level} level
- * @param {[number, number, number, number, number, number] | null} crop full-resolution voxels
- * @param {number} accuracySigma
- * @param {AbortSignal} signal
- */
-async function stream(level, crop, accuracySigma, signal) {
-  if (!cube) return;
-  const started = performance.now();
-  /** @type {import("./cvol/client.js").VolumeBrick[]} */
-  const bricks = [];
-  let bytes = 0;
-  progress.value = 0;
-  const codec = (cube.statistics.noise_sigma ?? 0) > 0 ? { mode: "accuracy_sigma", value: accuracySigma } : undefined;
-  for await (const brick of client.streamVolume({ level: { xy: level.xy, z: level.z }, ...(crop ? { crop } : {}), ...(codec ? { codec } : {}) }, { signal })) {
-    bricks.push(brick);
-    bytes += brick.bytes;
-    state.bytesReceived += brick.bytes;
-    progress.max = brick.count;
-    progress.value = brick.index;
-  }
-  if (signal.aborted || bricks.length === 0) return;
-  const seconds = (performance.now() - started) / 1000;
-  // The part of the level the bricks cover (all of it without a crop).
-  const low = [0, 1, 2].map((i) => Math.min(...bricks.map((b) => b.origin[i])));
-  const high = [0, 1, 2].map((i) => Math.max(...bricks.map((b) => b.origin[i] + b.dimensions[i])));
-  const dimensions = /** @type {[number, number, number]} */ (high.map((h, i) => h - low[i]));
-  const values = new Float32Array(voxels(dimensions)).fill(NaN);
-  const whole = dimensions.every((d, i) => d === level.dimensions[i]);
-  /** @type {ProxyLevel} */
-  const proxy = whole
-    ? { xy: level.xy, z: level.z, dimensions, values }
-    : { xy: level.xy, z: level.z, dimensions, values, origin: /** @type {[number, number, number]} */ (low), levelDimensions: level.dimensions };
-  for (const brick of bricks) placeBrick(proxy, brick);
-  measured.bytes += bytes;
-  measured.seconds += seconds;
-  measured.voxels += voxels(dimensions);
-  const approximate = bricks.some((b) => b.approximate);
-  state.streams.push({ level: `${level.xy}×${level.xy}×${level.z}`, crop, accuracySigma: codec ? accuracySigma : null, bytes, seconds, approximate });
-  renderer.setLevel(proxy);
-  if (whole) wholeLevel = proxy;
-  // The first level of a cube, its coarsest, is what moving frames fall back to; a new level
-  // shown is tried at full detail again.
-  if (whole && renderer.motion === null) renderer.setMotionLevel(proxy);
-  else state.motionFallback = false;
-  state.level = `${level.xy}×${level.xy}×${level.z}${approximate ? " (approximate)" : ""}`;
-  // A finer proxy changes nothing the still shows: no new request, and no frame drawn beneath a
-  // still that is coming or shown (the next input draws it).
-  if (stillVersion !== stills.version) scheduleDraw();
-}
-
-/** Whether a part of a level holds every voxel the crop's samples read (one voxel of margin). */
-function covers(/** @type {ProxyLevel} */ proxy, /** @type {number[]} */ crop) {
-  if (!proxy.origin || !proxy.levelDimensions) return true;
-  const factors = [proxy.xy, proxy.xy, proxy.z];
-  return [0, 1, 2].every((i) => {
-    const low = Math.max(0, Math.floor(crop[2 * i] / factors[i]) - 1);
-    const high = Math.min(/** @type {number[]} */ (proxy.levelDimensions)[i], Math.ceil(crop[2 * i + 1] / factors[i]) + 1);
-    const origin = /** @type {number[]} */ (proxy.origin)[i];
-    return low >= origin && high <= origin + proxy.dimensions[i];
-  });
-}
-
-/** After the crop changed: a finer level of just the crop if it fits the budget now; back to
- * the whole level when the crop outgrew the part shown. */
-async function refineForCrop() {
-  // While a big cube is read for its exact statistics its finer levels wait (see `open`);
-  // `awaitExact` refines once the pass is done.
-  if (!cube || !state.ready || !wholeLevel || awaitingExact === cube || streamingFiner) return;
-  const crop = cropBox();
-  const shown = renderer.level;
-  if (shown && !covers(shown, crop)) {
-    renderer.setLevel(wholeLevel);
-    state.level = `${wholeLevel.xy}×${wholeLevel.xy}×${wholeLevel.z}`;
-    if (stillVersion !== stills.version) scheduleDraw();
-  }
-  const current = /** @type {ProxyLevel} */ (renderer.level);
-  const dims = cube.dimensions;
-  /** The level voxels, brick-aligned, that the crop (with a voxel of margin) touches. */
-  const region = (/** @type {Level} */ level) => {
-    const factors = [level.xy, level.xy, level.z];
-    return /** @type {[number, number, number]} */ ([0, 1, 2].map((i) => {
-      const low = Math.max(0, Math.floor(crop[2 * i] / factors[i]) - 1);
-      const high = Math.min(level.dimensions[i], Math.ceil(crop[2 * i + 1] / factors[i]) + 1);
-      return Math.min(level.dimensions[i], Math.ceil(high / 64) * 64) - Math.floor(low / 64) * 64;
-    }));
-  };
-  const finer = cube.levels.filter((l) => l.xy * l.xy * l.z < current.xy * current.xy * current.z);
-  if (finer.length === 0) return;
-  const choice = withinBudget(finer, region);
-  if (!choice) return;
-  const level = choice.level;
-  const factors = [level.xy, level.xy, level.z];
-  const margin = /** @type {[number, number, number, number, number, number]} */ ([0, 1, 2].flatMap((i) => [
-    Math.max(0, crop[2 * i] - factors[i]), Math.min(dims[i], crop[2 * i + 1] + factors[i]),
-  ]));
-  await stream(level, margin, choice.accuracySigma, opening.signal);
 }
 
 /** The units beside the controls: σ in the cube's unit, a channel's width, a pixel's size. */

@@ -240,8 +240,8 @@ pub fn check_carta_page(host: &Target, data: &Path) -> Result<()> {
     )?;
     let facts = |browser: &mut Browser| -> Result<serde_json::Value> {
         Ok(browser.evaluate(
-            "(({cartaEvents, pluginFramesInCartaDecoder, cartaFramesClaimed, openFileAck, proxyFrames, stillsShown, errors, stills}) => \
-             ({cartaEvents, pluginFramesInCartaDecoder, cartaFramesClaimed, openFileAck, proxyFrames, stillsShown, errors, \
+            "(({cartaEvents, pluginFramesInCartaDecoder, cartaFramesClaimed, openFileAck, proxyFrames, stillsShown, errors, stills, levels}) => \
+             ({cartaEvents, pluginFramesInCartaDecoder, cartaFramesClaimed, openFileAck, proxyFrames, stillsShown, errors, levels, \
                asked: stills ? stills.counts.asked : null}))(window.cartaPage)",
         )?)
     };
@@ -254,6 +254,10 @@ pub fn check_carta_page(host: &Target, data: &Path) -> Result<()> {
     );
     ensure!(before["openFileAck"]["success"] == true, "OPEN_FILE_ACK: {before}");
     ensure!(before["proxyFrames"].as_u64() >= Some(1), "no proxy frame: {before}");
+    ensure!(
+        before["levels"].as_array().is_some_and(|levels| !levels.is_empty()),
+        "the level loader showed no level: {before}"
+    );
     ensure!(before["asked"] == 0, "a still asked for before any input: {before}");
     // A drag across the canvas, then the pause.
     let (x, y) = (320.0, 240.0);

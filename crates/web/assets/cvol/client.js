@@ -497,10 +497,12 @@ export class CvolClient extends EventTarget {
    * How far the selected cube's exact statistics and coarsest level are (a big FITS cube is
    * described with estimates first): `exact`, `progress` (0–1), `error`, `statistics`,
    * `levels`. Answered at once; ask again (e.g. every second) until `exact`.
+   * @param {number} [fileId] the image a host registered under this id, not the selected file
    * @returns {Promise<{file: string, exact: boolean, progress: number, error: string | null, statistics: Statistics, levels: Level[]}>}
    */
-  async fileStatus() {
-    return /** @type {any} */ (await this.call({ type: "FileStatus" }, "FileStatus"));
+  async fileStatus(fileId) {
+    const request = fileId === undefined ? { type: "FileStatus" } : { type: "FileStatus", file_id: fileId };
+    return /** @type {any} */ (await this.call(request, "FileStatus"));
   }
 
   /**

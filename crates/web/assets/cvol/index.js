@@ -9,5 +9,6 @@ export { CvolClient, CvolError, Superseded, VolumeStream } from "./client.js";
 export { BrickDecoder, PayloadError, compileDecoder, payloadFromJson, DECODER_URL } from "./decoder.js";
 export { DecoderPool, browserWorker } from "./pool.js";
 export { HybridStills } from "./hybrid.js";
+export { LevelLoader } from "./loader.js";
 export { ProxyRenderer, placeBrick } from "./proxy.js";
 export { isPluginFrame, parseBinaryFrame, parseTextFrame, FrameError } from "./frames.js";
