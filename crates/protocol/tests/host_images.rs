@@ -236,3 +236,36 @@ fn an_image_closed_while_its_stream_runs_is_not_read_afterwards() {
         image.reads.load(Ordering::SeqCst) - reads_at_release
     );
 }
+
+#[test]
+fn a_blank_image_is_described_streamed_and_drawn_without_error() {
+    // An image with no finite voxel (a moment map of an empty region, a fully masked cube).
+    let mut harness = Harness::with_renderer(SHAPE, render::RendererChoice::Cpu);
+    let blank = ndarray::Array3::<f32>::from_elem((9, 20, 33), f32::NAN);
+    harness
+        .session
+        .register_image(5, Arc::new(MemoryImage::new("blank (host)", blank, &[])))
+        .unwrap();
+    let reply = harness.reply(json!({"type": "FileSelect", "file_id": 5})).pop().unwrap().0;
+    assert_eq!(reply["type"], "BigFileDimensions", "{reply}");
+    assert_eq!(reply["statistics"]["nan_count"], 33 * 20 * 9);
+    assert_eq!(reply["statistics"]["finite_count"], 0);
+    assert!(reply["statistics"]["noise_sigma"].is_null(), "{}", reply["statistics"]);
+    let stream = harness
+        .reply(json!({"type": "Volume", "file_id": 5, "level": reply["coarsest"], "binary": true}));
+    let (done, _) = stream.last().unwrap();
+    assert_eq!(done["type"], "VolumeDone", "{done}");
+    let mut decoder = codec::Decoder::new();
+    for (header, payload) in stream.iter().filter(|(h, _)| h["type"] == "Volume") {
+        let brick = decoder.decode(payload).unwrap();
+        assert!(
+            brick.values.iter().all(|v| v.is_nan()),
+            "brick {}: a blank came back finite",
+            header["brick"]
+        );
+    }
+    let mut still = image_request(6, Some(5));
+    still["camera"] = json!({"position": [16, -60, 4], "focal_point": [16, 9.5, 4], "view_up": [0, 0, 1], "view_angle": 30});
+    let (image, _) = harness.reply(still).pop().unwrap();
+    assert_eq!(image["type"], "Image", "{image}");
+}

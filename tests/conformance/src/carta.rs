@@ -97,6 +97,9 @@ pub fn check_open_file(host: &Target, data: &Path) -> Result<()> {
             "{file}: {ack:?} (should say {why:?})"
         );
     }
+    // An id the plugin cannot take (CARTA's are 0 and up): refused in the ack too.
+    let ack = open(&mut client, 20, RADIO_CASA, -5)?;
+    ensure!(!ack.success && ack.message.contains("-5"), "OPEN_FILE with file_id -5: {ack:?}");
     client.send(&json!({"type": "FileSelect", "file_id": 4, "request_id": 21}))?;
     let refused = client.expect_error("unknown_file")?;
     ensure!(refused["message"].as_str().unwrap_or("").contains("file_id 4"), "{refused}");
