@@ -32,6 +32,7 @@
 #include <cstring>
 #include <string>
 #include <unordered_set>
+#include <vector>
 
 #include <App.h>
 
@@ -98,7 +99,9 @@ std::string OpenFile(Seam* seam, WSType* ws, const carta_wire::OpenFile& request
         return relative + ": no such file";
     }
     std::string real(resolved);
-    if (real.compare(0, top_level_folder.size() + 1, top_level_folder + "/") != 0) {
+    // CARTA's top level defaults to "/": then every absolute path is inside it.
+    std::string inside = top_level_folder == "/" ? "/" : top_level_folder + "/";
+    if (real.compare(0, inside.size(), inside) != 0) {
         return relative + ": outside the top-level folder";
     }
     std::shared_ptr<example::CasacoreImage> image;
