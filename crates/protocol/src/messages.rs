@@ -122,8 +122,13 @@ fn file_id<'de, D: serde::Deserializer<'de>>(
     }
 }
 
+/// Whether `id` can be a host's file id (0 to [`MAX_FILE_ID`]).
+pub(crate) fn is_file_id(id: i64) -> bool {
+    (0..=MAX_FILE_ID).contains(&id)
+}
+
 fn check_file_id(value: &serde_json::Value) -> std::result::Result<i64, String> {
-    value.as_i64().filter(|id| (0..=MAX_FILE_ID).contains(id)).ok_or_else(|| {
+    value.as_i64().filter(|&id| is_file_id(id)).ok_or_else(|| {
         format!(
             "file_id must be an integer from 0 to {MAX_FILE_ID} (a host's file id), not {value}"
         )

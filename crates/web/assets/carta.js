@@ -65,7 +65,16 @@ function cartaMessage(type, requestId, body = []) {
  */
 function stringField(field, text) {
   const bytes = [...new TextEncoder().encode(text)];
-  return [(field << 3) | 2, bytes.length, ...bytes]; // names shorter than 128 bytes
+  /** @type {number[]} */
+  const length = [];
+  for (let n = bytes.length; ; n >>>= 7) {
+    if (n < 0x80) {
+      length.push(n);
+      break;
+    }
+    length.push((n & 0x7f) | 0x80);
+  }
+  return [(field << 3) | 2, ...length, ...bytes];
 }
 /** OpenFile {directory 1, file 2, hdu 3, file_id 4 (sfixed32)}. */
 function openFile(/** @type {string} */ file, /** @type {number} */ id) {

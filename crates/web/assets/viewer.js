@@ -42,8 +42,6 @@ const message = element("message");
 const progress = /** @type {HTMLProgressElement} */ (element("progress"));
 const histogramCanvas = /** @type {HTMLCanvasElement} */ (element("histogram"));
 
-/** @typedef {import("./cvol/client.js").Level} Level */
-/** @typedef {import("./cvol/proxy.js").ProxyLevel} ProxyLevel */
 
 /** For tests and the curious: what the viewer did. */
 const state = {

@@ -11,7 +11,7 @@ use parking_lot::Mutex;
 use super::Session;
 use crate::error::{ErrorCode, ProtocolError, Result};
 use crate::handlers::{require_selected, Selected};
-use crate::messages::MAX_FILE_ID;
+use crate::messages::{is_file_id, MAX_FILE_ID};
 
 /// The registered images. Its lock is taken alone, or inside the serial lane's, and never held
 /// while another is taken.
@@ -35,7 +35,7 @@ impl Images {
 }
 
 fn check_id(file_id: i64) -> Result<()> {
-    if (0..=MAX_FILE_ID).contains(&file_id) {
+    if is_file_id(file_id) {
         Ok(())
     } else {
         Err(ProtocolError::new(
