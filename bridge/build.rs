@@ -1,6 +1,7 @@
 //! Generates the C++ side of the bridge (`carta-volume-bridge/src/lib.rs.h` and its glue) and
-//! compiles the glue into this crate, so the static library is all a host links. cxx-build also
-//! links the generated headers under `$CARGO_TARGET_DIR/cxxbridge/`, where CMake finds them.
+//! compiles the glue into this crate, so the static library is all a host links. Hosts include the
+//! same header from `bridge/header` (cvol-bridge-header), which CMake runs before this build;
+//! CTest `bridge_header_is_cxx_builds` holds the two equal.
 
 fn main() {
     cxx_build::bridge("src/lib.rs")

@@ -56,7 +56,8 @@ if(CARTA_VOLUME_VENDOR_DIR)
 endif()
 
 set(bridge_archive "${CARTA_VOLUME_CARGO_OUTPUT_DIR}/libcarta_volume_bridge.a")
-set(generated_include "${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge")
+set(generated_include "${CMAKE_CURRENT_BINARY_DIR}/carta_volume_generated")
+set(CARTA_VOLUME_GENERATED_INCLUDE "${generated_include}" CACHE INTERNAL "")
 set(plugin_archive "${CMAKE_CURRENT_BINARY_DIR}/carta_volume/libcarta_volume_plugin.a")
 file(MAKE_DIRECTORY "${CMAKE_CURRENT_BINARY_DIR}/carta_volume")
 
@@ -65,7 +66,26 @@ foreach(package IN LISTS CARTA_VOLUME_CARGO_PACKAGES)
   list(APPEND cargo_packages -p ${package})
 endforeach()
 
+# The bridge's header and cxx's rust/cxx.h, written from bridge/src/lib.rs alone by a small tool
+# (cxx-gen, the generator inside cxx-build) before the plugin's cargo build: a host's sources
+# that include them (twelve of CARTA's) compile while cargo builds the rest, not after it. The
+# tool rewrites a header only when its text changes, so nothing recompiles for nothing.
+set(bridge_headers "${generated_include}/carta-volume-bridge/src/lib.rs.h" "${generated_include}/rust/cxx.h")
+add_custom_command(
+  OUTPUT ${bridge_headers}
+  COMMAND ${CMAKE_COMMAND} -E env CARGO_TARGET_DIR=${CARTA_VOLUME_CARGO_TARGET_DIR}
+          ${CARGO_EXECUTABLE} run --quiet --locked ${CARTA_VOLUME_CARGO_OFFLINE} ${CARTA_VOLUME_CARGO_SOURCES}
+          --profile ${CARTA_VOLUME_CARGO_PROFILE} -p carta-volume-bridge-header --
+          "${CARTA_VOLUME_SOURCE_DIR}/bridge/src/lib.rs" "${generated_include}"
+  DEPENDS "${CARTA_VOLUME_SOURCE_DIR}/bridge/src/lib.rs" "${CARTA_VOLUME_SOURCE_DIR}/bridge/header/src/main.rs"
+          "${CARTA_VOLUME_SOURCE_DIR}/Cargo.lock"
+  WORKING_DIRECTORY "${CARTA_VOLUME_SOURCE_DIR}"
+  COMMENT "the bridge's C++ header"
+  VERBATIM)
+add_custom_target(carta_volume_bridge_header DEPENDS ${bridge_headers})
+
 # Always run: cargo decides what is out of date, and leaves its outputs untouched when nothing is.
+# After the header: both take cargo's lock on the target directory, and the header's turn is short.
 add_custom_target(carta_volume_cargo ALL
   COMMAND ${CMAKE_COMMAND} -E env CARGO_TARGET_DIR=${CARTA_VOLUME_CARGO_TARGET_DIR}
           ${CARGO_EXECUTABLE} build --locked ${CARTA_VOLUME_CARGO_OFFLINE} ${CARTA_VOLUME_CARGO_SOURCES}
@@ -75,6 +95,7 @@ add_custom_target(carta_volume_cargo ALL
   COMMENT "cargo build (${CARTA_VOLUME_CARGO_PROFILE}): ${cargo_packages}"
   USES_TERMINAL
   VERBATIM)
+add_dependencies(carta_volume_cargo carta_volume_bridge_header)
 
 find_program(CARTA_VOLUME_OBJCOPY NAMES objcopy)
 find_program(CARTA_VOLUME_NM NAMES nm)
@@ -105,21 +126,30 @@ pkg_check_modules(CARTA_VOLUME_TURBOJPEG REQUIRED libturbojpeg)
 find_package(Threads REQUIRED)
 
 include(GNUInstallDirs)
-add_library(carta_volume_plugin INTERFACE)
-target_include_directories(carta_volume_plugin INTERFACE
+# carta_volume::headers: the plugin's headers alone, waiting only for the bridge's header. Sources
+# compiled through it (an OBJECT library) start while cargo builds; carta_volume::plugin, which
+# the final link needs, waits for the archive.
+add_library(carta_volume_headers INTERFACE)
+target_include_directories(carta_volume_headers INTERFACE
   "$<BUILD_INTERFACE:${CARTA_VOLUME_SOURCE_DIR}/cpp/include>"
   "$<BUILD_INTERFACE:${generated_include}>"
   "$<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>")
+target_compile_features(carta_volume_headers INTERFACE cxx_std_17)
+add_dependencies(carta_volume_headers carta_volume_bridge_header)
+set_target_properties(carta_volume_headers PROPERTIES EXPORT_NAME headers)
+add_library(carta_volume::headers ALIAS carta_volume_headers)
+
+add_library(carta_volume_plugin INTERFACE)
 # Installed, the system libraries are named by targets that the package's config file defines
 # on the consumer's machine (cmake/carta_volumeConfig.cmake.in), never by this machine's paths:
 # a prefix built here must work where HDF5 lives elsewhere.
 target_link_libraries(carta_volume_plugin INTERFACE
+  carta_volume_headers
   "$<BUILD_INTERFACE:${plugin_archive}>"
   "$<INSTALL_INTERFACE:\${_IMPORT_PREFIX}/${CMAKE_INSTALL_LIBDIR}/libcarta_volume_plugin.a>"
   "$<BUILD_INTERFACE:${HDF5_C_LIBRARIES};${CARTA_VOLUME_CFITSIO_LINK_LIBRARIES};${CARTA_VOLUME_WCSLIB_LINK_LIBRARIES};${CARTA_VOLUME_TURBOJPEG_LINK_LIBRARIES}>"
   "$<INSTALL_INTERFACE:carta_volume::system_libraries>"
   Threads::Threads ${CMAKE_DL_LIBS} m)
-target_compile_features(carta_volume_plugin INTERFACE cxx_std_17)
 add_dependencies(carta_volume_plugin carta_volume_plugin_archive)
 set_target_properties(carta_volume_plugin PROPERTIES EXPORT_NAME plugin)
 add_library(carta_volume::plugin ALIAS carta_volume_plugin)

@@ -1,7 +1,7 @@
 # `cmake --install build --prefix P` puts the plugin where find_package(carta_volume) finds it
 # (GNUInstallDirs: LIBDIR is lib on Debian's CMake, lib64 on Fedora's):
 # P/LIBDIR/libcarta_volume_plugin.a, P/INCLUDEDIR/{carta_volume,carta-volume-bridge,rust}/ and
-# P/LIBDIR/cmake/carta_volume/, which defines carta_volume::plugin. The prefix is relocatable:
+# P/LIBDIR/cmake/carta_volume/, which defines carta_volume::plugin and carta_volume::headers. The prefix is relocatable:
 # nothing in it names this machine's paths, and the config file finds HDF5, CFITSIO and
 # TurboJPEG where the consumer has them.
 
@@ -26,17 +26,10 @@ if(NOT CARTA_VOLUME_INSTALL_DEBUG_INFO)
   ")
 endif()
 install(DIRECTORY "${CARTA_VOLUME_SOURCE_DIR}/cpp/include/carta_volume" DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-# cxx-build leaves symbolic links to these in the cargo target directory; install copies the
-# files they point to (a copied link would dangle).
-foreach(header "carta-volume-bridge/src/lib.rs.h" "rust/cxx.h")
-  get_filename_component(header_dir "${header}" DIRECTORY)
-  install(CODE "
-    get_filename_component(resolved \"${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge/${header}\" REALPATH)
-    file(INSTALL DESTINATION \"\${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_INCLUDEDIR}/${header_dir}\" TYPE FILE FILES \"\${resolved}\")
-  ")
-endforeach()
+install(DIRECTORY "${CARTA_VOLUME_GENERATED_INCLUDE}/carta-volume-bridge" "${CARTA_VOLUME_GENERATED_INCLUDE}/rust"
+        DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.h")
 
-install(TARGETS carta_volume_plugin EXPORT carta_volume_targets)
+install(TARGETS carta_volume_headers carta_volume_plugin EXPORT carta_volume_targets)
 install(EXPORT carta_volume_targets NAMESPACE carta_volume:: DESTINATION ${carta_volume_package_dir})
 configure_package_config_file("${CARTA_VOLUME_SOURCE_DIR}/cmake/carta_volumeConfig.cmake.in"
   "${CMAKE_CURRENT_BINARY_DIR}/carta_volumeConfig.cmake"

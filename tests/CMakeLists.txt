@@ -131,6 +131,21 @@ add_test(NAME subproject_installs_none_of_the_plugin
           -P ${CMAKE_CURRENT_SOURCE_DIR}/cpp/CheckSubprojectInstall.cmake)
 set_tests_properties(subproject_installs_none_of_the_plugin PROPERTIES TIMEOUT 300)
 
+# The same host's sources wait for the bridge's header only, not for the plugin's Rust.
+add_test(NAME host_sources_compile_beside_the_rust_build
+  COMMAND ${CMAKE_COMMAND} -DSOURCE=${CMAKE_CURRENT_SOURCE_DIR}/cpp/subproject
+          -DBINARY=${CMAKE_CURRENT_BINARY_DIR}/build-order-test -DCARTA_VOLUME_DIR=${PROJECT_SOURCE_DIR}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cpp/CheckBuildOrder.cmake)
+# The header the tool writes is the one cxx-build compiled the archive's glue against.
+add_test(NAME bridge_header_is_cxx_builds
+  COMMAND ${CMAKE_COMMAND} -E compare_files
+          ${CARTA_VOLUME_GENERATED_INCLUDE}/carta-volume-bridge/src/lib.rs.h
+          ${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge/carta-volume-bridge/src/lib.rs.h)
+add_test(NAME cxx_header_is_cxx_builds
+  COMMAND ${CMAKE_COMMAND} -E compare_files
+          ${CARTA_VOLUME_GENERATED_INCLUDE}/rust/cxx.h ${CARTA_VOLUME_CARGO_TARGET_DIR}/cxxbridge/rust/cxx.h)
+set_tests_properties(host_sources_compile_beside_the_rust_build PROPERTIES TIMEOUT 300)
+
 # cmake --install, then find_package(carta_volume) from another project.
 add_test(NAME install_and_find_package
   COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DWORK=${CMAKE_CURRENT_BINARY_DIR}/install-test
