@@ -1,9 +1,9 @@
 # `cmake --install build --prefix P` puts the plugin where find_package(carta_volume) finds it
 # (GNUInstallDirs: LIBDIR is lib on Debian's CMake, lib64 on Fedora's):
 # P/LIBDIR/libcarta_volume_plugin.a, P/INCLUDEDIR/{carta_volume,carta-volume-bridge,rust}/ and
-# P/LIBDIR/cmake/carta_volume/, which defines carta_volume::plugin and carta_volume::headers. The prefix is relocatable:
-# nothing in it names this machine's paths, and the config file finds HDF5, CFITSIO and
-# TurboJPEG where the consumer has them.
+# P/LIBDIR/cmake/carta_volume/, which defines carta_volume::plugin and carta_volume::headers.
+# The prefix is relocatable: nothing in it names this machine's paths, and the config file finds
+# HDF5, CFITSIO and TurboJPEG where the consumer has them.
 
 include_guard(GLOBAL)
 include(CMakePackageConfigHelpers)

@@ -1,8 +1,11 @@
 //! Big cubes without waiting: FileSelect of a FITS file at least `estimate_above_bytes` large
 //! answers with statistics estimated from a sample of planes, its coarsest level streams
 //! approximated from one plane per slab, and one background pass per cube reads the whole file
-//! for the exact ones, which the derived cache keeps for the next open. `FileStatus` says how
-//! far the pass is; the reply after it is done carries the exact statistics.
+//! for the exact ones, which the derived cache keeps for the next open. An image a host
+//! registered (CARTA's OPEN_FILE) of that many bytes of values is treated the same, read through
+//! the host, without the derived cache (it may have no file, and the host's image may change
+//! under the same name). `FileStatus` says how far the pass is; the reply after it is done
+//! carries the exact statistics.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -84,6 +87,43 @@ impl Estimates {
         if cube.format() != cube::Format::Fits || size < self.above_bytes {
             return Ok((cube.statistics()?.clone(), None));
         }
+        self.estimate(cube, Some(path))
+    }
+
+    /// The same for an image a host registered: estimates when its values take at least
+    /// `estimate_above_bytes`; else exact, from reads that make its coarsest level too (kept
+    /// with the cube: a read through the host costs more than the plugin's own, and the
+    /// coarsest level is what every viewer streams first and draws its first stills from).
+    pub(crate) fn statistics_for_host(
+        &self,
+        cube: &Arc<Cube>,
+    ) -> Result<(cube::Statistics, Option<Arc<ExactPass>>)> {
+        if let Some(known) = cube.statistics_if_known() {
+            return Ok((known.clone(), None));
+        }
+        let bytes = cube.shape().voxel_count() as u64 * std::mem::size_of::<f32>() as u64;
+        if bytes < self.above_bytes {
+            let level = cube.ladder().coarsest();
+            let (values, statistics) = cube.exact_pass(level, &|_| {})?;
+            cube.adopt(cube::Derived { statistics, level, values });
+            return Ok((cube.statistics()?.clone(), None));
+        }
+        self.estimate(cube, None)
+    }
+
+    /// The host released the image `cube` read: its pass is forgotten (a pass under way ends at
+    /// its next read, which the release refuses).
+    pub(crate) fn forget(&self, cube: &Cube) {
+        self.passes.lock().remove(&cube.id());
+    }
+
+    /// Estimates from a sample, and the background pass started once per cube; `path` names
+    /// the file whose exact numbers the derived cache keeps.
+    fn estimate(
+        &self,
+        cube: &Arc<Cube>,
+        path: Option<&Path>,
+    ) -> Result<(cube::Statistics, Option<Arc<ExactPass>>)> {
         // The map's lock only finds the cube's slot; the slot's lock is held while its sample
         // is read, so that FileSelects of other cubes do not wait for this one's disk.
         let slot = Arc::clone(self.passes.lock().entry(cube.id()).or_default());
@@ -100,7 +140,7 @@ impl Estimates {
                         failed: Mutex::new(None),
                     });
                     *slot = Some(Arc::clone(&pass));
-                    self.start(Arc::clone(cube), path.to_path_buf(), Arc::clone(&pass));
+                    self.start(Arc::clone(cube), path.map(Path::to_path_buf), Arc::clone(&pass));
                     pass
                 }
             }
@@ -115,8 +155,9 @@ impl Estimates {
         pass
     }
 
-    fn start(&self, cube: Arc<Cube>, path: PathBuf, pass: Arc<ExactPass>) {
-        let derived = self.derived.clone();
+    fn start(&self, cube: Arc<Cube>, path: Option<PathBuf>, pass: Arc<ExactPass>) {
+        let derived = path.as_ref().and(self.derived.clone());
+        let name = cube.path().to_path_buf();
         let unstarted = Arc::clone(&pass);
         // Its own thread, not a worker: a pass takes as long as reading the file, and the
         // workers serve every session's requests meanwhile.
@@ -124,21 +165,21 @@ impl Estimates {
             crate::workers::block_stop_signals();
             let level = cube.ladder().coarsest();
             let started = std::time::Instant::now();
-            let before = DerivedCache::snapshot(&path);
+            let before = path.as_deref().and_then(DerivedCache::snapshot);
             let report = |fraction: f64| pass.progress.store(fraction.to_bits(), Ordering::Relaxed);
             match cube.exact_pass(level, &report) {
                 Ok((values, statistics)) => {
                     let computed = cube::Derived { statistics, level, values };
-                    if let (Some(cache), Some(before)) = (&derived, &before) {
-                        if let Err(error) = cache.store(&path, before, &computed) {
+                    if let (Some(cache), Some(path), Some(before)) = (&derived, &path, &before) {
+                        if let Err(error) = cache.store(path, before, &computed) {
                             tracing::warn!(file = %path.display(), cache = %cache.dir().display(), %error, "could not keep the exact statistics");
                         }
                     }
                     cube.adopt(computed);
-                    tracing::info!(file = %path.display(), seconds = started.elapsed().as_secs_f64(), "exact statistics and coarsest level computed");
+                    tracing::info!(file = %name.display(), seconds = started.elapsed().as_secs_f64(), "exact statistics and coarsest level computed");
                 }
                 Err(error) => {
-                    tracing::warn!(file = %path.display(), %error, "the exact pass failed; estimates stay");
+                    tracing::warn!(file = %name.display(), %error, "the exact pass failed; estimates stay");
                     *pass.failed.lock() = Some(error.to_string());
                 }
             }

@@ -269,3 +269,96 @@ fn a_blank_image_is_described_streamed_and_drawn_without_error() {
     let (image, _) = harness.reply(still).pop().unwrap();
     assert_eq!(image["type"], "Image", "{image}");
 }
+
+/// Configured so that every image counts as big and its estimate reads `planes` planes.
+fn every_image_big(planes: usize) -> impl FnOnce(&mut protocol::Config) {
+    move |config: &mut protocol::Config| {
+        config.estimate_above_bytes = 0;
+        config.estimate_sample_bytes = SHAPE.x * SHAPE.y * 4 * planes;
+    }
+}
+
+/// FileStatus of `file_id` (else of the selection) until its statistics are exact.
+fn wait_for_exact(harness: &mut Harness, file_id: Option<i64>) -> Value {
+    let started = Instant::now();
+    loop {
+        let mut request = json!({"type": "FileStatus"});
+        if let Some(file_id) = file_id {
+            request["file_id"] = json!(file_id);
+        }
+        let status = harness.reply(request).pop().unwrap().0;
+        assert_eq!(status["type"], "FileStatus", "{status}");
+        assert!(status["error"].is_null(), "{status}");
+        if status["exact"] == true {
+            return status;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "no exact statistics: {status}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_big_host_image_opens_with_estimates_then_turns_exact() {
+    let mut harness = Harness::with_config(SHAPE, every_image_big(7));
+    // The file too is big here: its exact numbers once its own pass is done.
+    harness.reply(json!({"type": "FileSelect", "file": "cube.fits"}));
+    let file_statistics = wait_for_exact(&mut harness, None)["statistics"].clone();
+    let image = controlled();
+    harness.session.register_image(4, image.clone()).unwrap();
+    // Slow reads: the pass is still under way when the estimates are looked at.
+    image.slow.store(true, Ordering::SeqCst);
+    let started = Instant::now();
+    let reply = harness.reply(json!({"type": "FileSelect", "file_id": 4})).pop().unwrap().0;
+    let answered = started.elapsed();
+    assert_eq!(reply["type"], "BigFileDimensions", "{reply}");
+    let estimated = &reply["statistics"]["estimated"];
+    assert_eq!(
+        (estimated["planes"].as_u64(), estimated["of_planes"].as_u64()),
+        (Some(7), Some(70))
+    );
+    assert_eq!(reply["levels"].as_array().unwrap().last().unwrap()["approximate"], true);
+    let reads_at_reply = image.reads.load(Ordering::SeqCst);
+    println!("FileSelect answered in {answered:?} after {reads_at_reply} host reads");
+    let status = harness.reply(json!({"type": "FileStatus", "file_id": 4})).pop().unwrap().0;
+    assert_eq!(status["exact"], false, "{status}");
+    assert!(status["progress"].as_f64().unwrap() < 1.0, "{status}");
+
+    image.slow.store(false, Ordering::SeqCst);
+    let status = wait_for_exact(&mut harness, Some(4));
+    assert!(status["statistics"]["estimated"].is_null(), "{status}");
+    assert!(status["levels"].as_array().unwrap().iter().all(|l| l["approximate"] == false));
+    // The exact numbers are the file's, read by the plugin itself.
+    for field in ["finite_count", "nan_count", "min", "max", "noise_sigma", "histogram"] {
+        assert_eq!(status["statistics"][field], file_statistics[field], "{field}");
+    }
+    // A new FileSelect of the same id is exact at once, and starts no second pass.
+    let reads_done = image.reads.load(Ordering::SeqCst);
+    let again = harness.reply(json!({"type": "FileSelect", "file_id": 4})).pop().unwrap().0;
+    assert!(again["statistics"]["estimated"].is_null(), "{again}");
+    assert_eq!(image.reads.load(Ordering::SeqCst), reads_done, "the image was read again");
+}
+
+#[test]
+fn a_big_host_image_released_during_its_pass_is_not_read_afterwards() {
+    let mut harness = Harness::with_config(SHAPE, every_image_big(3));
+    let image = controlled();
+    harness.session.register_image(6, image.clone()).unwrap();
+    image.slow.store(true, Ordering::SeqCst);
+    let reply = harness.reply(json!({"type": "FileSelect", "file_id": 6})).pop().unwrap().0;
+    assert_eq!(reply["type"], "BigFileDimensions", "{reply}");
+    assert!(harness.session.release_image(6));
+    let reads_at_release = image.reads.load(Ordering::SeqCst);
+    std::thread::sleep(Duration::from_millis(300));
+    // The read under way at the release may finish; none starts after it.
+    assert!(
+        image.reads.load(Ordering::SeqCst) <= reads_at_release + 1,
+        "the released image was read {} more times",
+        image.reads.load(Ordering::SeqCst) - reads_at_release
+    );
+    let (status, _) = harness.reply(json!({"type": "FileStatus", "file_id": 6})).pop().unwrap();
+    assert_eq!(status["code"], "unknown_file", "{status}");
+    // The same id names the next image the host opens, from the start.
+    harness.session.register_image(6, controlled()).unwrap();
+    let reply = harness.reply(json!({"type": "FileSelect", "file_id": 6})).pop().unwrap().0;
+    assert_eq!(reply["type"], "BigFileDimensions", "{reply}");
+}

@@ -1,7 +1,7 @@
-//! The FileSelect handler: a cube of the served root opened (or found open), and described —
-//! shape, levels, statistics with a robust noise σ (estimated for a big FITS file, see
-//! `estimates.rs`), axes — in the BigFileDimensions reply; and [`Selected`], what the later
-//! requests of the session work on.
+//! The FileSelect handler: a cube of the served root opened (or found open), or an image a host
+//! registered, described — shape, levels, statistics with a robust noise σ (estimated for a big
+//! FITS file or host image, see `estimates.rs`), axes — in the BigFileDimensions reply; and
+//! [`Selected`], what the later requests of the session work on.
 
 use std::sync::Arc;
 
@@ -48,12 +48,11 @@ pub(crate) fn file_select(
     Ok(describe(service.root.relative_name(&path), None, cube, stats, pass, request))
 }
 
-/// FileSelect of the image a host registered under `file_id`: its statistics exact, no derived
-/// cache (there may be no file). The reads that make the statistics make the coarsest level
-/// too, kept with the cube: a read through the host (casacore under one mutex, inside CARTA)
-/// costs more than the plugin's own, and the coarsest level is what every viewer streams first
-/// and draws its first stills from.
+/// FileSelect of the image a host registered under `file_id`: exact statistics, or for a big
+/// image estimates with the background pass reading it through the host (`estimates.rs`); no
+/// derived cache (there may be no file).
 pub(crate) fn file_select_host(
+    service: &Service,
     file_id: i64,
     cube: Arc<Cube>,
     request: &messages::FileSelectRequest,
@@ -64,14 +63,9 @@ pub(crate) fn file_select_host(
             "FileSelect: \"file\" and \"file_id\" name two images; give one",
         ));
     }
-    if cube.statistics_if_known().is_none() {
-        let level = cube.ladder().coarsest();
-        let (values, statistics) = cube.exact_pass(level, &|_| {})?;
-        cube.adopt(cube::Derived { statistics, level, values });
-    }
-    let stats = cube.statistics()?.clone();
+    let (stats, pass) = service.estimates.statistics_for_host(&cube)?;
     let name = cube.path().display().to_string();
-    Ok(describe(name, Some(file_id), cube, stats, None, request))
+    Ok(describe(name, Some(file_id), cube, stats, pass, request))
 }
 
 fn describe(

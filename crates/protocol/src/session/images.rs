@@ -86,6 +86,7 @@ impl Session {
 
     fn forget(&self, registered: Registered) {
         registered.release.release();
+        self.service.estimates.forget(&registered.cube);
         // When it was the session's selection too, requests without an id lose it as well.
         let mut state = self.lanes_selection();
         if state.as_ref().is_some_and(|s| Arc::ptr_eq(&s.cube, &registered.cube)) {

@@ -149,7 +149,7 @@ impl Session {
                     let chosen = self.handle(kind, || match select.file_id {
                         Some(file_id) => {
                             let cube = self.host_cube(file_id)?;
-                            handlers::file_select_host(file_id, cube, &select)
+                            handlers::file_select_host(&self.service, file_id, cube, &select)
                                 .map_err(|error| error.for_file_id(file_id))
                         }
                         None => handlers::file_select(&self.service, &select),
