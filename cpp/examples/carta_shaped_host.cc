@@ -54,6 +54,11 @@ using Seam = carta_volume::VolumeSeam<WSType>;
 std::string auth_token;
 std::string top_level_folder;
 
+// What every path inside the top-level folder starts with (CARTA's default top level is "/").
+std::string TopLevelPrefix() {
+    return top_level_folder == "/" ? "/" : top_level_folder + "/";
+}
+
 // CARTA's ExitBackend, plus the plugin's line: no plugin work may be under way while exit()
 // runs the libraries' exit handlers (Mesa's, LLVM's, libhdf5's).
 // CARTA exits 0 either way; this host says when the plugin's work outlived the wait, so that
@@ -83,34 +88,42 @@ bool ValidateAuthToken(uWS::HttpRequest* request) {
     return request->getHeader("carta-auth-token") == auth_token || request->getQuery("token") == auth_token;
 }
 
-// OPEN_FILE: the image at DIRECTORY/FILE under the top-level folder, opened with casacore and
-// registered under the client's file_id; why not, in OPEN_FILE_ACK's message, as CARTA does.
-std::string OpenFile(Seam* seam, WSType* ws, const carta_wire::OpenFile& request) {
-    if (request.lel_expr) {
-        return request.file + ": image expressions (LEL) are not opened by this host";
-    }
-    if (!request.hdu.empty() && request.hdu != "0") {
-        return "HDU " + request.hdu + ": this host reads the first HDU only";
-    }
-    std::string relative = request.directory.empty() ? request.file : request.directory + "/" + request.file;
+// `relative` resolved under the top-level folder into `real`; empty when it exists inside it,
+// else why not.
+std::string InsideTopLevel(const std::string& relative, std::string& real) {
     char resolved[PATH_MAX];
     std::string path = top_level_folder + "/" + relative;
-    if (request.file.empty() || !realpath(path.c_str(), resolved)) {
+    if (!realpath(path.c_str(), resolved)) {
         return relative + ": no such file";
     }
-    std::string real(resolved);
-    // CARTA's top level defaults to "/": then every absolute path is inside it.
-    std::string inside = top_level_folder == "/" ? "/" : top_level_folder + "/";
-    if (real.compare(0, inside.size(), inside) != 0) {
+    real = resolved;
+    if (real != top_level_folder && real.compare(0, TopLevelPrefix().size(), TopLevelPrefix()) != 0) {
         return relative + ": outside the top-level folder";
     }
+    return {};
+}
+
+// OPEN_FILE: the image at DIRECTORY/FILE under the top-level folder (HDU `hdu` of a FITS file),
+// or with lel_expr the image expression FILE over images in DIRECTORY, opened with casacore and
+// registered under the client's file_id; why not, in OPEN_FILE_ACK's message, as CARTA does.
+std::string OpenFile(Seam* seam, WSType* ws, const carta_wire::OpenFile& request) {
     std::shared_ptr<example::CasacoreImage> image;
-    try {
-        image = std::make_shared<example::CasacoreImage>(real, relative);
-    } catch (const std::exception& error) {
-        return relative + ": " + error.what();
+    std::string relative = request.directory.empty() ? request.file : request.directory + "/" + request.file;
+    if (request.file.empty()) {
+        return relative + ": no such file";
     }
-    std::string refused = seam->OnOpenFile(ws, request.file_id, image);
+    std::string real;
+    std::string refused = InsideTopLevel(request.lel_expr ? (request.directory.empty() ? "." : request.directory) : relative, real);
+    if (!refused.empty()) {
+        return refused;
+    }
+    try {
+        image = request.lel_expr ? example::CasacoreImage::OpenExpression(request.file, real, TopLevelPrefix())
+                                 : example::CasacoreImage::OpenFile(real, relative, request.hdu);
+    } catch (const std::exception& error) {
+        return (request.lel_expr ? request.file : relative) + ": " + error.what();
+    }
+    refused = seam->OnOpenFile(ws, request.file_id, image);
     return refused.empty() ? refused : relative + ": " + refused;
 }
 

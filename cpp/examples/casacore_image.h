@@ -8,7 +8,10 @@
 #define CARTA_VOLUME_EXAMPLES_CASACORE_IMAGE_H_
 
 #include <cctype>
+#include <charconv>
+#include <climits>
 #include <cstdio>
+#include <cstdlib>
 #include <limits>
 #include <memory>
 #include <mutex>
@@ -21,8 +24,13 @@
 #include <casacore/casa/Arrays/Slicer.h>
 #include <casacore/casa/Containers/Record.h>
 #include <casacore/coordinates/Coordinates/CoordinateSystem.h>
+#include <casacore/images/Images/FITSImage.h>
+#include <casacore/images/Images/ImageExpr.h>
+#include <casacore/images/Images/ImageExprParse.h>
 #include <casacore/images/Images/ImageInterface.h>
 #include <casacore/images/Images/ImageOpener.h>
+#include <casacore/lattices/LEL/LatticeExpr.h>
+#include <casacore/lattices/LEL/LatticeExprNode.h>
 
 #include "carta_volume/plugin.h"
 
@@ -30,20 +38,73 @@ namespace example {
 
 class CasacoreImage : public carta_volume::HostImage {
 public:
-    // Opens `path` (a CASA image folder, a MIRIAD folder or a FITS file); throws with casacore's
-    // reason when it cannot be read as a float image of two to four axes.
-    CasacoreImage(const std::string& path, const std::string& name) : _name(name) {
-        std::unique_ptr<casacore::LatticeBase> lattice(casacore::ImageOpener::openImage(path));
-        if (!lattice) {
-            throw std::runtime_error("casacore cannot open it as an image");
+    // Opens `path` (a CASA image folder, a MIRIAD folder or a FITS file) as CARTA's loaders do:
+    // `hdu` is OPEN_FILE's ("" or "0": the first; "1", or CARTA's "1: EXTNAME", another HDU of a
+    // FITS file). Throws with the reason when it cannot be read as a float image of 2 to 4 axes.
+    static std::shared_ptr<CasacoreImage> OpenFile(const std::string& path, const std::string& name, const std::string& hdu) {
+        unsigned int hdu_number = 0;
+        if (!hdu.empty()) {
+            auto [end, error] = std::from_chars(hdu.data(), hdu.data() + hdu.size(), hdu_number);
+            if (error != std::errc() || (end != hdu.data() + hdu.size() && *end != ':')) {
+                throw std::runtime_error("HDU \"" + hdu + "\" is not an HDU number");
+            }
         }
-        if (lattice->dataType() != casacore::TpFloat) {
-            throw std::runtime_error("not a float image (casacore data type " + std::to_string(lattice->dataType()) + ")");
+        if (hdu_number == 0) {
+            std::unique_ptr<casacore::LatticeBase> lattice(casacore::ImageOpener::openImage(path));
+            if (!lattice) {
+                throw std::runtime_error("casacore cannot open it as an image");
+            }
+            if (lattice->dataType() != casacore::TpFloat) {
+                throw std::runtime_error("not a float image (casacore data type " + std::to_string(lattice->dataType()) + ")");
+            }
+            std::unique_ptr<casacore::ImageInterface<casacore::Float>> image(
+                dynamic_cast<casacore::ImageInterface<casacore::Float>*>(lattice.get()));
+            if (!image) {
+                throw std::runtime_error("casacore opened it as a lattice, not an image");
+            }
+            lattice.release();
+            return std::make_shared<CasacoreImage>(std::move(image), name);
         }
-        _image.reset(dynamic_cast<casacore::ImageInterface<casacore::Float>*>(lattice.release()));
-        if (!_image) {
-            throw std::runtime_error("casacore opened it as a lattice, not an image");
+        if (casacore::ImageOpener::imageType(path) != casacore::ImageOpener::FITS) {
+            throw std::runtime_error("HDU " + std::to_string(hdu_number) + ": only a FITS file has HDUs");
         }
+        return std::make_shared<CasacoreImage>(std::make_unique<casacore::FITSImage>(path, 0, hdu_number), name);
+    }
+
+    // An image expression (casacore's LEL, OPEN_FILE's lel_expr) over images in `directory`,
+    // e.g. "2 * cube.image" or "a.image - b.image", named by its text. Every image it reads must
+    // lie inside `inside` (the top-level folder, ending in '/'): names are taken plain, relative
+    // to `directory` (a plain LEL name holds no '/'), and quoted or escaped names, which could
+    // name any path, are refused before casacore opens anything; symbolic links are followed and
+    // checked after.
+    static std::shared_ptr<CasacoreImage> OpenExpression(const std::string& expression, const std::string& directory,
+                                                         const std::string& inside) {
+        if (expression.find_first_of("'\"\\$~") != std::string::npos) {
+            throw std::runtime_error("this host reads expressions over images of the folder by their plain names; "
+                                     "quoted, escaped, ~ or $ names are refused");
+        }
+        casacore::LatticeExprNode node = casacore::ImageExprParse::command(expression, directory);
+        for (const casacore::String& used : casacore::ImageExprParse::getImageNames()) {
+            const std::string name(used);
+            std::string path = !name.empty() && name[0] == '/' ? name : directory + "/" + name;
+            char resolved[PATH_MAX];
+            if (!realpath(path.c_str(), resolved) || std::string(resolved).compare(0, inside.size(), inside) != 0) {
+                throw std::runtime_error("it reads an image outside the top-level folder");
+            }
+        }
+        if (node.dataType() == casacore::TpDouble) {
+            node = casacore::toFloat(node);
+        }
+        if (node.dataType() != casacore::TpFloat) {
+            throw std::runtime_error("not a real-valued expression (casacore data type " + std::to_string(node.dataType()) + ")");
+        }
+        return std::make_shared<CasacoreImage>(
+            std::make_unique<casacore::ImageExpr<casacore::Float>>(casacore::LatticeExpr<casacore::Float>(node), expression),
+            expression);
+    }
+
+    CasacoreImage(std::unique_ptr<casacore::ImageInterface<casacore::Float>> image, const std::string& name)
+        : _name(name), _image(std::move(image)) {
         FindAxes();
         _header = FitsHeader();
         // casacore opens lazily: a truncated file opens and fails at its first read. Its last

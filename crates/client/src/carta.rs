@@ -41,14 +41,46 @@ fn put_sfixed32(out: &mut Vec<u8>, field: u64, value: i32) {
     out.extend_from_slice(&value.to_le_bytes());
 }
 
-/// CARTA's OPEN_FILE {directory 1, file 2, hdu 3, file_id 4 (sfixed32), render_mode 5}:
-/// `file` in `directory` (relative to the host's top-level folder), to be known as `file_id`.
+/// CARTA's OPEN_FILE {directory 1, file 2, hdu 3, file_id 4 (sfixed32), render_mode 5,
+/// lel_expr 6}: `file` in `directory` (relative to the host's top-level folder), to be known as
+/// `file_id`.
 pub fn open_file(request_id: u32, directory: &str, file: &str, file_id: i32) -> Vec<u8> {
+    open(request_id, directory, file, "", false, file_id)
+}
+
+/// OPEN_FILE of HDU `hdu` of a FITS file (CARTA's strings: "0", "1", …).
+pub fn open_hdu(request_id: u32, directory: &str, file: &str, hdu: &str, file_id: i32) -> Vec<u8> {
+    open(request_id, directory, file, hdu, false, file_id)
+}
+
+/// OPEN_FILE of an image expression (casacore's LEL, `lel_expr` set) over images in
+/// `directory`, e.g. `2 * cube.image`.
+pub fn open_expression(
+    request_id: u32,
+    directory: &str,
+    expression: &str,
+    file_id: i32,
+) -> Vec<u8> {
+    open(request_id, directory, expression, "", true, file_id)
+}
+
+fn open(
+    request_id: u32,
+    directory: &str,
+    file: &str,
+    hdu: &str,
+    lel_expr: bool,
+    file_id: i32,
+) -> Vec<u8> {
     let mut body = Vec::new();
     put_string(&mut body, 1, directory);
     put_string(&mut body, 2, file);
-    put_string(&mut body, 3, "");
+    put_string(&mut body, 3, hdu);
     put_sfixed32(&mut body, 4, file_id);
+    if lel_expr {
+        put_varint(&mut body, 6 << 3);
+        put_varint(&mut body, 1);
+    }
     frame(OPEN_FILE, request_id, &body)
 }
 

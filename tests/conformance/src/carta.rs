@@ -10,7 +10,10 @@ use anyhow::{bail, ensure, Context, Result};
 use serde_json::json;
 
 use client::browser::Browser;
-use client::carta::{close_file, open_file, parse_open_file_ack, write_casa_image, OpenFileAck};
+use client::carta::{
+    close_file, open_expression, open_file, open_hdu, parse_open_file_ack, write_casa_image,
+    OpenFileAck,
+};
 
 use crate::{check_stream, image_request, Target, RADIO, SMALL};
 
@@ -23,7 +26,16 @@ fn open(
     file: &str,
     file_id: i32,
 ) -> Result<OpenFileAck> {
-    client.send_binary(open_file(request_id, "", file, file_id))?;
+    acknowledged(client, request_id, open_file(request_id, "", file, file_id))
+}
+
+/// Sends an OPEN_FILE and reads its ack.
+fn acknowledged(
+    client: &mut crate::Client,
+    request_id: u32,
+    open_file: Vec<u8>,
+) -> Result<OpenFileAck> {
+    client.send_binary(open_file)?;
     let ack = parse_open_file_ack(&client.receive_raw_binary()?)?;
     ensure!(
         ack.request_id == request_id,
@@ -34,8 +46,10 @@ fn open(
 }
 
 /// OPEN_FILE of a CASA image and of a FITS file (read by casacore, in the host), served by
-/// `file_id`: the same bricks and still as the file the plugin reads itself; bad opens refused
-/// in OPEN_FILE_ACK; CLOSE_FILE ends the id (mid-stream too); a reused id serves the new image.
+/// `file_id`: the same bricks and still as the file the plugin reads itself; an image
+/// expression (LEL) served from the host's memory; bad opens (damaged, missing, outside the top
+/// level, an expression that could reach outside, an HDU the file lacks) refused in
+/// OPEN_FILE_ACK; CLOSE_FILE ends the id (mid-stream too); a reused id serves the new image.
 pub fn check_open_file(host: &Target, data: &Path) -> Result<()> {
     write_casa_image(data, RADIO, RADIO_CASA)?;
     let cube = cube::Cube::open(data.join(RADIO))?;
@@ -119,6 +133,65 @@ pub fn check_open_file(host: &Target, data: &Path) -> Result<()> {
     )?;
     let refused = client.expect_error("unknown_file")?;
     ensure!(refused["request_id"] == 24, "{refused}");
+
+    // An image expression (casacore's LEL, as CARTA opens one): twice the CASA image, in the
+    // host's memory only; its statistics are twice the file's, exactly (a power of two).
+    let expression = format!("2 * {RADIO_CASA}");
+    let ack = acknowledged(&mut client, 30, open_expression(30, "", &expression, 5))?;
+    ensure!(ack.success && ack.file_id == 5, "OPEN_FILE of {expression:?}: {ack:?}");
+    client.send(&json!({"type": "FileSelect", "file_id": 5, "request_id": 31}))?;
+    let doubled = client.expect("BigFileDimensions")?.json;
+    let truth = cube.statistics()?;
+    for (field, value) in [("max", truth.max), ("min", truth.min)] {
+        // (within serde_json's parsing, an ulp)
+        let read = doubled["statistics"][field].as_f64().unwrap_or(f64::NAN);
+        ensure!(
+            (read - 2.0 * value).abs() <= 1e-12 * value.abs(),
+            "{expression}: {field} {} (the file's is {value})",
+            doubled["statistics"][field]
+        );
+    }
+    ensure!(doubled["file"] == expression.as_str(), "named {}", doubled["file"]);
+    // Expressions that could read outside the top-level folder, or that name nothing
+    // readable, are refused in the ack; so is an HDU the file does not have.
+    for (expression, why) in [
+        (format!("'{}' * 2", "../".repeat(40) + "etc/passwd"), "quoted"),
+        ("~root/x.image + 1".to_string(), "refused"),
+        ("missing.image + 1".to_string(), "missing.image"),
+    ] {
+        let ack = acknowledged(&mut client, 32, open_expression(32, "", &expression, 6))?;
+        ensure!(!ack.success, "OPEN_FILE of {expression:?} succeeded");
+        ensure!(ack.message.contains(why), "{expression}: {ack:?} (should say {why:?})");
+    }
+    // A plain name that is a symbolic link to an image outside: refused once resolved.
+    let outside = data.parent().context("the data folder has a parent")?.join("outside.image");
+    let linked = data.join("linked.image");
+    let _ = std::fs::remove_dir_all(&outside);
+    let _ = std::fs::remove_file(&linked);
+    let copied = std::process::Command::new("cp")
+        .arg("-r")
+        .arg(data.join(RADIO_CASA))
+        .arg(&outside)
+        .status()?;
+    ensure!(copied.success(), "cp -r {RADIO_CASA} {}", outside.display());
+    std::os::unix::fs::symlink(&outside, &linked)?;
+    let ack = acknowledged(&mut client, 32, open_expression(32, "", "linked.image + 1", 6));
+    let _ = std::fs::remove_file(&linked);
+    let _ = std::fs::remove_dir_all(&outside);
+    let ack = ack?;
+    ensure!(
+        !ack.success && ack.message.contains("outside the top-level folder"),
+        "an expression over a link to an image outside: {ack:?}"
+    );
+    let ack = acknowledged(&mut client, 33, open_hdu(33, "", RADIO, "3", 6))?;
+    ensure!(!ack.success && ack.message.contains(RADIO), "HDU 3 of {RADIO}: {ack:?}");
+    let ack = acknowledged(&mut client, 34, open_hdu(34, "", RADIO_CASA, "1", 6))?;
+    ensure!(
+        !ack.success && ack.message.contains("only a FITS file has HDUs"),
+        "HDU 1 of a CASA image: {ack:?}"
+    );
+    let ack = acknowledged(&mut client, 35, open_hdu(35, "", RADIO, "0", 6))?;
+    ensure!(ack.success, "HDU 0 of {RADIO}: {ack:?}");
 
     // The id reused for another image (a FITS file, read by casacore too).
     let ack = open(&mut client, 25, SMALL, 3)?;
