@@ -94,12 +94,26 @@ impl HostCube {
         if self.released.load(Ordering::Acquire) {
             return Err(invalid(path, "the host closed this image"));
         }
+        if HOST_READS_STOPPED.load(Ordering::Acquire) {
+            return Err(invalid(path, "the process is exiting"));
+        }
         let values = out.as_slice_mut().expect("a new array is contiguous");
         self.image.read(region, values).map_err(|reason| {
             invalid(path, format!("the host's read of {region} failed: {reason}"))
         })?;
         Ok(out)
     }
+}
+
+/// Set by [`stop_host_reads`].
+static HOST_READS_STOPPED: AtomicBool = AtomicBool::new(false);
+
+/// From now on no read of any host image starts, in any thread: for a process about to exit,
+/// whose exit handlers (casacore's, inside CARTA) must not run under a read. Reads already in
+/// the host's code finish. The background passes over big images are no workers, so nothing
+/// else stops them. Async-signal-safe (one atomic store); for good.
+pub fn stop_host_reads() {
+    HOST_READS_STOPPED.store(true, Ordering::Release);
 }
 
 /// Ends a host image's reads: what the host holds when it closes the image, so that nothing the

@@ -57,7 +57,7 @@ pub use geometry::{Region, Shape3, MAX_AXIS_LENGTH, MAX_VOXELS};
 pub use header::{
     AxesDescription, Axis, Beam, Celestial, ChannelBeams, Header, HeaderValue, Spectral,
 };
-pub use host::{HostImage, HostImageInfo, MemoryImage, Release};
+pub use host::{stop_host_reads, HostImage, HostImageInfo, MemoryImage, Release};
 pub use level::{downsample, Level, LevelLadder, SumCount};
 pub use probe::{set_probe_wait, PROBE_WAIT};
 pub use quick::{Estimate, APPROXIMATE_READ_BYTES};

@@ -21,10 +21,11 @@ static BUSY: AtomicUsize = AtomicUsize::new(0);
 
 /// Readies the process for an `exit()` that does not destroy the services first — CARTA's,
 /// which calls `exit(0)` from its SIGINT handler while the plugin lives on in its session
-/// manager. From this call on no worker starts a job, sessions send nothing and jobs under way
-/// stop at their next step; it then waits up to `wait` for those jobs to end, so that the
-/// exit handlers of Mesa, LLVM and libhdf5 do not run under a worker inside them. True when no
-/// job was left. There is no way back: the process is expected to exit.
+/// manager. From this call on no worker starts a job, sessions send nothing, no read of a host's
+/// image starts (a big image's background pass included) and jobs under way stop at their next
+/// step; it then waits up to `wait` for those jobs to end, so that the exit handlers of Mesa,
+/// LLVM, libhdf5 and the host's casacore do not run under a worker inside them. True when no job
+/// was left. There is no way back: the process is expected to exit.
 ///
 /// Async-signal-safe: it stores a flag and polls a counter with `clock_gettime` and
 /// `nanosleep`; it takes no lock and allocates nothing. The workers block the termination
@@ -34,6 +35,9 @@ pub fn prepare_for_exit(wait: Duration) -> bool {
     // A still being drawn on the CPU would hold the exit up for as long as it takes (seconds
     // for a large one): its next tile ends it.
     render::cpu::stop_all();
+    // Nor may a host's image be read from here on (a big image's background pass is no worker):
+    // inside CARTA, casacore's exit handlers would run under it.
+    cube::stop_host_reads();
     let deadline = Instant::now() + wait;
     while BUSY.load(Ordering::SeqCst) > 0 {
         if Instant::now() >= deadline {

@@ -1,8 +1,8 @@
-//! `prepare_for_exit` as CARTA's exit path uses it: from a signal handler, with a brick stream
-//! and a frame under way. A test binary of its own, because the call is for good: no worker of
+//! `prepare_for_exit` as CARTA's exit path uses it: from a signal handler, with a brick stream,
+//! a frame and a host image's reads under way. A test binary of its own, because the call is for good: no worker of
 //! this process runs a job afterwards.
 
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::{AtomicU8, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -11,6 +11,22 @@ use protocol::{Config, Service};
 mod common;
 
 use common::{parts, Recorder};
+
+/// A host image that counts its reads.
+struct CountingImage {
+    image: cube::MemoryImage,
+    reads: AtomicUsize,
+}
+
+impl cube::HostImage for CountingImage {
+    fn info(&self) -> cube::HostImageInfo {
+        self.image.info()
+    }
+    fn read(&self, region: &cube::Region, out: &mut [f32]) -> Result<(), String> {
+        self.reads.fetch_add(1, Ordering::SeqCst);
+        self.image.read(region, out)
+    }
+}
 
 fn has(recorder: &Recorder, kind: &str) -> bool {
     recorder.messages.lock().unwrap().iter().any(|message| parts(message).0["type"] == kind)
@@ -71,8 +87,27 @@ fn from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent() {
         std::thread::sleep(Duration::from_millis(2));
     }
     assert!(!has(&sink, "VolumeDone"), "the stream ended before the signal; make the cube larger");
+    // And a host's image read over and over, as a big image's background pass reads it (no
+    // worker: nothing but the exit call stops it).
+    let image = Arc::new(CountingImage {
+        image: {
+            let spec = cube::synthetic::CubeSpec::radio(cube::Shape3::new(64, 48, 40), 2);
+            cube::MemoryImage::new("host image", spec.to_array(), &spec.header_cards())
+        },
+        reads: AtomicUsize::new(0),
+    });
+    let (host_cube, _release) = cube::Cube::from_host(image.clone()).unwrap();
+    let (pass_ended, pass_end) = std::sync::mpsc::channel();
+    std::thread::spawn(move || loop {
+        let plane = cube::Region { start: [0, 0, 7], end: [64, 48, 8] };
+        if let Err(error) = host_cube.read_region(cube::Level::FULL, &plane) {
+            let _ = pass_ended.send(error.to_string());
+            return;
+        }
+    });
     // The frame under way too.
     std::thread::sleep(Duration::from_millis(300));
+    assert!(image.reads.load(Ordering::SeqCst) > 0, "the host's image was never read");
     let signalled = Instant::now();
 
     // SAFETY: installing a handler for a signal this test owns, then raising it on this thread.
@@ -90,6 +125,15 @@ fn from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent() {
         "the exit waited {waited:?}: the frame was not stopped"
     );
     assert!(!has(&sink, "Image"), "the frame was finished and sent");
+    let stopped = pass_end.recv_timeout(Duration::from_secs(5)).expect("the host's reads went on");
+    assert!(stopped.contains("exiting"), "the host's reads ended with {stopped:?}");
+    let reads = image.reads.load(Ordering::SeqCst);
+    std::thread::sleep(Duration::from_millis(100));
+    assert_eq!(
+        image.reads.load(Ordering::SeqCst),
+        reads,
+        "the host's image was read after the exit call"
+    );
     host.join().unwrap();
     let sent = sink.count();
     assert!(!has(&sink, "VolumeDone"), "the stream stopped instead of finishing");
