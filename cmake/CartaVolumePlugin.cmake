@@ -7,7 +7,8 @@
 # builds, else dev), CARTA_VOLUME_CARGO_TARGET_DIR (default $CARGO_TARGET_DIR or target/ in the
 # source tree), CARTA_VOLUME_CARGO_PACKAGES (more packages to build in the same cargo call),
 # CARTA_VOLUME_VENDOR_DIR (build offline from the crates `scripts/vendor DIR` wrote there, as
-# distribution builders without network must).
+# distribution builders without network must), CARTA_VOLUME_CARGO_SELECTION (the package selection
+# in place of those, for the test suite).
 
 include_guard(GLOBAL)
 
@@ -65,6 +66,13 @@ set(cargo_packages -p carta-volume-bridge)
 foreach(package IN LISTS CARTA_VOLUME_CARGO_PACKAGES)
   list(APPEND cargo_packages -p ${package})
 endforeach()
+# What the cargo build selects instead of those packages (a list, e.g. "--workspace;--all-targets":
+# the test suite's choice, so that cargo resolves features as `cargo test --workspace` did and
+# reuses what it built, instead of recompiling wgpu, HDF5 and forty more crates).
+set(CARTA_VOLUME_CARGO_SELECTION "" CACHE STRING "cargo's package selection in place of the plugin's packages")
+if(CARTA_VOLUME_CARGO_SELECTION)
+  set(cargo_packages ${CARTA_VOLUME_CARGO_SELECTION})
+endif()
 
 # The bridge's header and cxx's rust/cxx.h, written from bridge/src/lib.rs alone by a small tool
 # (cxx-gen, the generator inside cxx-build) before the plugin's cargo build: a host's sources
