@@ -54,9 +54,11 @@ using Seam = carta_volume::VolumeSeam<WSType>;
 std::string auth_token;
 std::string top_level_folder;
 
-// What every path inside the top-level folder starts with (CARTA's default top level is "/").
-std::string TopLevelPrefix() {
-    return top_level_folder == "/" ? "/" : top_level_folder + "/";
+// Whether a resolved path is the top-level folder or inside it (CARTA's default top level is
+// "/": then every path is).
+bool InTopLevel(const std::string& real) {
+    std::string prefix = top_level_folder == "/" ? "/" : top_level_folder + "/";
+    return real == top_level_folder || real.compare(0, prefix.size(), prefix) == 0;
 }
 
 // CARTA's ExitBackend, plus the plugin's line: no plugin work may be under way while exit()
@@ -97,10 +99,14 @@ std::string InsideTopLevel(const std::string& relative, std::string& real) {
         return relative + ": no such file";
     }
     real = resolved;
-    if (real != top_level_folder && real.compare(0, TopLevelPrefix().size(), TopLevelPrefix()) != 0) {
-        return relative + ": outside the top-level folder";
-    }
-    return {};
+    return InTopLevel(real) ? std::string() : relative + ": outside the top-level folder";
+}
+
+// The rule for every image an expression reads: it exists, and inside the top-level folder once
+// links are followed.
+bool ReadableInTopLevel(const std::string& path) {
+    char resolved[PATH_MAX];
+    return realpath(path.c_str(), resolved) && InTopLevel(resolved);
 }
 
 // OPEN_FILE: the image at DIRECTORY/FILE under the top-level folder (HDU `hdu` of a FITS file),
@@ -118,7 +124,7 @@ std::string OpenFile(Seam* seam, WSType* ws, const carta_wire::OpenFile& request
         return refused;
     }
     try {
-        image = request.lel_expr ? example::CasacoreImage::OpenExpression(request.file, real, TopLevelPrefix())
+        image = request.lel_expr ? example::CasacoreImage::OpenExpression(request.file, real, ReadableInTopLevel)
                                  : example::CasacoreImage::OpenFile(real, relative, request.hdu);
     } catch (const std::exception& error) {
         return (request.lel_expr ? request.file : relative) + ": " + error.what();

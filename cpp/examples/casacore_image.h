@@ -9,9 +9,8 @@
 
 #include <cctype>
 #include <charconv>
-#include <climits>
 #include <cstdio>
-#include <cstdlib>
+#include <functional>
 #include <limits>
 #include <memory>
 #include <mutex>
@@ -72,13 +71,13 @@ public:
     }
 
     // An image expression (casacore's LEL, OPEN_FILE's lel_expr) over images in `directory`,
-    // e.g. "2 * cube.image" or "a.image - b.image", named by its text. Every image it reads must
-    // lie inside `inside` (the top-level folder, ending in '/'): names are taken plain, relative
-    // to `directory` (a plain LEL name holds no '/'), and quoted or escaped names, which could
-    // name any path, are refused before casacore opens anything; symbolic links are followed and
-    // checked after.
+    // e.g. "2 * cube.image" or "a.image - b.image", named by its text. `allowed(path)` is the
+    // host's rule for every image it reads (CARTA's: inside the top-level folder): names are
+    // taken plain, relative to `directory` (a plain LEL name holds no '/'), and quoted or escaped
+    // names, which could name any path, are refused before casacore opens anything; the names
+    // casacore read are checked after.
     static std::shared_ptr<CasacoreImage> OpenExpression(const std::string& expression, const std::string& directory,
-                                                         const std::string& inside) {
+                                                         const std::function<bool(const std::string&)>& allowed) {
         if (expression.find_first_of("'\"\\$~") != std::string::npos) {
             throw std::runtime_error("this host reads expressions over images of the folder by their plain names; "
                                      "quoted, escaped, ~ or $ names are refused");
@@ -86,9 +85,7 @@ public:
         casacore::LatticeExprNode node = casacore::ImageExprParse::command(expression, directory);
         for (const casacore::String& used : casacore::ImageExprParse::getImageNames()) {
             const std::string name(used);
-            std::string path = !name.empty() && name[0] == '/' ? name : directory + "/" + name;
-            char resolved[PATH_MAX];
-            if (!realpath(path.c_str(), resolved) || std::string(resolved).compare(0, inside.size(), inside) != 0) {
+            if (!allowed(!name.empty() && name[0] == '/' ? name : directory + "/" + name)) {
                 throw std::runtime_error("it reads an image outside the top-level folder");
             }
         }
