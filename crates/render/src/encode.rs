@@ -53,7 +53,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame> {
     let image = image::load_from_memory(bytes)
         .map_err(|error| RenderError::Encode(error.to_string()))?
         .to_rgba8();
-    Ok(Frame { width: image.width(), height: image.height(), rgba: image.into_raw() })
+    Ok(Frame::new(image.width(), image.height(), image.into_raw()))
 }
 
 /// A difference image: each channel's absolute difference, amplified 8×, for a failing
@@ -68,7 +68,7 @@ pub fn difference(a: &Frame, b: &Frame) -> Frame {
             [d(0), d(1), d(2), 255]
         })
         .collect();
-    Frame { width: a.width, height: a.height, rgba }
+    Frame::new(a.width, a.height, rgba)
 }
 
 #[cfg(test)]
@@ -82,7 +82,7 @@ mod tests {
                 [(x * 255 / width) as u8, (y * 255 / height) as u8, ((x + y) % 256) as u8, 255]
             })
             .collect();
-        Frame { width, height, rgba }
+        Frame::new(width, height, rgba)
     }
 
     #[test]

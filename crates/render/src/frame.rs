@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 /// An RGBA frame, 8 bits per channel, rows top to bottom.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
     /// Width in pixels.
     pub width: u32,
@@ -13,6 +13,23 @@ pub struct Frame {
     pub height: u32,
     /// `width × height × 4` bytes.
     pub rgba: Vec<u8>,
+    /// When the scene asked for it, per pixel (rows top to bottom) the depth of the emission
+    /// the pixel shows, in world units along the view direction from the eye
+    /// ([`Camera::depth_of`]): in composite frames where the accumulated opacity first reaches
+    /// one half; in MIP frames, when the maximum's opacity is at least one half, the nearest
+    /// sample holding it (on a plateau of equal values rounding may pick another point of it;
+    /// past the transfer function's last point, where every value is drawn alike, the first
+    /// sample there); `+∞` where there is no such point (a client's geometry there is in front).
+    ///
+    /// [`Camera::depth_of`]: crate::Camera::depth_of
+    pub depth: Option<Vec<f32>>,
+}
+
+impl Frame {
+    /// A frame of `rgba` pixels without a depth image.
+    pub fn new(width: u32, height: u32, rgba: Vec<u8>) -> Frame {
+        Frame { width, height, rgba, depth: None }
+    }
 }
 
 /// Where a frame's time went.

@@ -117,6 +117,12 @@ pub struct ImageRequest {
     /// the frame asked for, unless a newer request arrives first. The renderer ignores it.
     #[serde(default)]
     pub progressive: bool,
+    /// A depth image with the frame (default false): per pixel the distance along the view
+    /// direction where the ray's accumulated opacity first passes one half (see [`Frame::depth`]).
+    ///
+    /// [`Frame::depth`]: crate::Frame::depth
+    #[serde(default)]
+    pub depth: bool,
 }
 
 fn default_quality() -> u8 {
@@ -190,6 +196,12 @@ impl Camera {
         }
     }
 
+    /// How far `point` is from the eye along the view direction: the depth a frame's depth
+    /// image holds, and what a client's own projection of the point gives.
+    pub fn depth_of(&self, point: DVec3) -> f64 {
+        (point - self.position).dot(self.forward)
+    }
+
     /// World size of one pixel at distance `depth` along the view direction.
     pub fn pixel_size_at(&self, depth: f64, height: u32) -> f64 {
         if self.parallel {
@@ -229,6 +241,8 @@ pub struct Scene {
     pub step: f64,
     /// Jitter seed.
     pub jitter_seed: u32,
+    /// A depth image is wanted with the frame.
+    pub depth: bool,
 }
 
 fn finite3(field: &str, value: [f64; 3]) -> Result<DVec3> {
@@ -373,6 +387,7 @@ impl ImageRequest {
             lod_factor: self.lod_factor,
             step: self.step,
             jitter_seed: self.jitter_seed,
+            depth: self.depth,
         })
     }
 }

@@ -243,3 +243,17 @@ fn a_small_frame_does_not_wait_for_a_large_one() {
         "alone {alone:?}, beside a large frame {beside:?}"
     );
 }
+
+#[test]
+fn cpu_depth_images_match_the_reference() {
+    let cpu = cpu();
+    common::depths_match_the_reference("cpu", |scene, volume| {
+        let frame = cpu.render(scene, volume, None, &Cancel::new()).unwrap().0;
+        // Asking for depth changes no pixel (MIP draws without its hint then).
+        let plain = Scene { depth: false, ..scene.clone() };
+        let without = cpu.render(&plain, volume, None, &Cancel::new()).unwrap().0;
+        assert_eq!(frame.rgba, without.rgba, "the depth image changed the frame");
+        assert!(without.depth.is_none());
+        frame
+    });
+}

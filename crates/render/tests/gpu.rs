@@ -152,3 +152,15 @@ fn reused_frame_buffers_never_show_the_last_frame() {
         assert!(reused == fresh, "{extra}: the frame differs from one drawn afresh");
     }
 }
+
+#[test]
+fn gpu_depth_images_match_the_reference() {
+    let Some(gpu) = gpu() else { return };
+    common::depths_match_the_reference("gpu", |scene, volume| {
+        let frame = gpu.render(scene, volume, None).unwrap().0;
+        let plain = Scene { depth: false, ..scene.clone() };
+        let without = gpu.render(&plain, volume, None).unwrap().0;
+        assert_eq!(frame.rgba, without.rgba, "the depth image changed the frame");
+        frame
+    });
+}

@@ -241,3 +241,69 @@ fn degenerate_requests_are_refused_with_the_field_named() {
     )
     .is_err());
 }
+
+/// A wall of emission (10 for z ≤ 12, nothing past z = 13) seen face on from z = 80: in
+/// composite, opacity 0.4 per unit at 10 reaches one half within 1.36 units of the wall's
+/// face, so every pixel's depth lies between the ramp's start (67) and 68 + 1.36; in MIP (the
+/// function's last point at 9, 0.8 opaque) the wall's plateau is drawn alike from 9 on, and
+/// the depth is the first sample there, 67.9 within a step; a maximum less than half opaque is
+/// no depth at all. The
+/// depth is along the view direction, so a parallel view gives every pixel the same one.
+#[test]
+fn the_depth_image_finds_a_wall_where_it_is() {
+    let values = Array3::from_shape_fn((21, 29, 33), |(z, _, _)| if z <= 12 { 10.0 } else { 0.0 });
+    for (projection, camera) in [
+        (
+            "parallel",
+            serde_json::json!({"position": [16, 14, 80], "focal_point": [16, 14, 10],
+            "view_up": [0, 1, 0], "parallel": true, "parallel_scale": 8}),
+        ),
+        (
+            "perspective",
+            serde_json::json!({"position": [16, 14, 80], "focal_point": [16, 14, 10],
+            "view_up": [0, 1, 0], "view_angle": 10}),
+        ),
+    ] {
+        for (mode, last, top) in [("composite", 10, 0.4), ("mip", 9, 0.8)] {
+            let transfer =
+                serde_json::json!({"colors": [[0, 1, 1, 1]], "opacity": [[0.5, 0], [last, top]]});
+            let scene = scene(serde_json::json!({"camera": camera, "mode": mode, "depth": true,
+                "transfer_function": transfer}));
+            let step = 0.05;
+            let frame = render(&scene, &full(&values), step);
+            let depth = frame.depth.as_ref().expect("a depth image was asked for");
+            assert_eq!(depth.len(), 48 * 40);
+            let (low, high) = match mode {
+                "composite" => (67.0, 68.0 + 0.6f64.ln().recip() * 0.5f64.ln() + step),
+                _ => (67.9 - 1e-4, 67.9 + step + 1e-4),
+            };
+            for (pixel, &d) in depth.iter().enumerate() {
+                assert!(
+                    (low..=high).contains(&(d as f64)),
+                    "{projection} {mode}: pixel {pixel}'s depth {d} is not in {low}–{high}"
+                );
+            }
+            // Asking for depth changes no pixel.
+            let plain = render(
+                &request(serde_json::json!({"camera": camera, "mode": mode,
+                "transfer_function": transfer}))
+                .to_scene(CUBE)
+                .unwrap(),
+                &full(&values),
+                step,
+            );
+            assert_eq!(plain.rgba, frame.rgba, "{projection} {mode}");
+            assert!(plain.depth.is_none());
+        }
+    }
+    // Opacity that never reaches one half: nothing is shown at any depth (composite: a wall
+    // one voxel thin, 0.01 per unit; MIP: a maximum 0.4 opaque).
+    let thin = Array3::from_shape_fn((21, 29, 33), |(z, _, _)| if z == 12 { 10.0 } else { 0.0 });
+    for (mode, top) in [("composite", 0.01), ("mip", 0.4)] {
+        let faint = scene(serde_json::json!({"depth": true, "mode": mode,
+            "transfer_function": {"colors": [[0, 1, 1, 1]], "opacity": [[0.5, 0], [10, top]]}}));
+        let frame = render(&faint, &full(&thin), 0.05);
+        assert!(frame.rgba.chunks(4).any(|p| p[0] > 0), "{mode}: the wall shows");
+        assert!(frame.depth.unwrap().iter().all(|d| d.is_infinite() && *d > 0.0), "{mode}");
+    }
+}

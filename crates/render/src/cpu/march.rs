@@ -87,8 +87,15 @@ impl<'a> RayCaster<'a> {
         }
     }
 
-    /// The pixels `columns` of `row`, appended to `out` as the frame's RGBA bytes.
-    pub(super) fn row(&self, row: u32, columns: std::ops::Range<u32>, out: &mut Vec<u8>) {
+    /// The pixels `columns` of `row`, appended to `out` as the frame's RGBA bytes, and their
+    /// depths to `depth` when the scene asks for them.
+    pub(super) fn row(
+        &self,
+        row: u32,
+        columns: std::ops::Range<u32>,
+        out: &mut Vec<u8>,
+        depth: &mut Vec<f32>,
+    ) {
         // The rays of a batch are set up first, then marched: set-up (a square root and seven
         // divisions in f64, each waiting on the one before) overlaps across independent pixels
         // instead of stalling between two marches — a fifth of a frame of a small cube.
@@ -101,8 +108,12 @@ impl<'a> RayCaster<'a> {
             for (offset, ray) in rays[..count].iter_mut().enumerate() {
                 *ray = self.ray(first + offset as u32, row);
             }
-            for ray in &rays[..count] {
-                out.extend_from_slice(&self.shade(ray.as_ref(), &mut hint));
+            for (offset, ray) in rays[..count].iter().enumerate() {
+                let (pixel, at) = self.shade(ray.as_ref(), &mut hint);
+                out.extend_from_slice(&pixel);
+                if self.scene.depth {
+                    depth.push(self.depth_of(first + offset as u32, row, at));
+                }
             }
             first += count as u32;
         }
@@ -130,19 +141,45 @@ impl<'a> RayCaster<'a> {
         })
     }
 
-    /// The colour of a pixel from its ray, packed as RGBA bytes.
+    /// The depth of pixel `(column, row)` whose ray shows emission at ray parameter `at` (none
+    /// when infinite): the world ray is set up again, a cost paid only for depth images.
+    fn depth_of(&self, column: u32, row: u32, at: f32) -> f32 {
+        if at.is_infinite() {
+            return f32::INFINITY;
+        }
+        let scene = self.scene;
+        let (origin, direction) = scene.camera.ray_with(
+            column as f64,
+            row as f64,
+            scene.width,
+            scene.height,
+            self.half_tan,
+        );
+        scene.camera.depth_of(origin + at as f64 * direction) as f32
+    }
+
+    /// The colour of a pixel from its ray, packed as RGBA bytes, and the ray parameter of what
+    /// the depth image holds for it (+∞: nothing).
     #[inline(always)]
-    fn shade(&self, ray: Option<&Ray>, hint: &mut Option<f32>) -> [u8; 4] {
-        let color = match ray {
-            None => self.background,
+    fn shade(&self, ray: Option<&Ray>, hint: &mut Option<f32>) -> ([u8; 4], f32) {
+        let (color, at) = match ray {
+            None => (self.background, f32::INFINITY),
             Some(ray) => match (&self.skipping, self.scene.mode) {
                 (Skipping::Composite { distance, cells }, RenderMode::Composite) => {
                     self.composite(ray, distance, cells)
                 }
                 (Skipping::Mip { cells, transparent_up_to }, RenderMode::Mip) => {
-                    let (color, found_at) = self.mip(ray, cells, *transparent_up_to, *hint);
+                    // A hint finds some sample of a maximum first, not the nearest: a depth
+                    // image is drawn without.
+                    let start_from = if self.scene.depth { None } else { *hint };
+                    let (color, found_at, opacity) =
+                        self.mip(ray, cells, *transparent_up_to, start_from);
                     *hint = found_at;
-                    color
+                    let at = match found_at {
+                        Some(t) if opacity >= 0.5 => t,
+                        _ => f32::INFINITY,
+                    };
+                    (color, at)
                 }
                 _ => unreachable!("the skipping data is built for the scene's mode"),
             },
@@ -150,10 +187,11 @@ impl<'a> RayCaster<'a> {
         // floor(x + 0.5), as the shader's pack4x8unorm: `round` is a libm call here (no SSE4.1
         // at the default target), 2 % of a small cube's frame.
         let byte = |c: f32| (c.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
-        [byte(color[0]), byte(color[1]), byte(color[2]), 255]
+        ([byte(color[0]), byte(color[1]), byte(color[2]), 255], at)
     }
 
-    fn composite(&self, ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3] {
+    /// The pixel's colour and the ray parameter where its opacity first reached one half.
+    fn composite(&self, ray: &Ray, distance: &[u32], cells: &CellBits) -> ([f32; 3], f32) {
         #[cfg(target_arch = "x86_64")]
         match self.simd {
             // SAFETY: `simd` names only what the CPU reports.
@@ -168,9 +206,9 @@ impl<'a> RayCaster<'a> {
     // The whole march compiled for AVX2, so that the vector group tests inline into it, and
     // again with AVX-512VL.
     compiled_with!("avx2", composite_avx2,
-        composite_with(ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3]);
+        composite_with(ray: &Ray, distance: &[u32], cells: &CellBits) -> ([f32; 3], f32));
     compiled_with!("avx2,avx512f,avx512vl", composite_avx512,
-        composite_with(ray: &Ray, distance: &[u32], cells: &CellBits) -> [f32; 3]);
+        composite_with(ray: &Ray, distance: &[u32], cells: &CellBits) -> ([f32; 3], f32));
 
     #[inline(always)]
     fn composite_with<const SIMD: bool>(
@@ -178,10 +216,11 @@ impl<'a> RayCaster<'a> {
         ray: &Ray,
         distance: &[u32],
         cells: &CellBits,
-    ) -> [f32; 3] {
+    ) -> ([f32; 3], f32) {
         let v = self.volume;
         let mut color = [0f32; 3];
         let mut alpha = 0f32;
+        let mut half_at = f32::INFINITY;
         let mut t = ray.start;
         let mut test = self.test_group::<SIMD>(ray, t, distance, cells);
         'march: while t <= ray.leave {
@@ -205,6 +244,7 @@ impl<'a> RayCaster<'a> {
             // visible) and their colours, then the compositing, in order.
             let values = self.group_values::<SIMD>(ray, t, visible);
             let mut mapped = [[0f32; 4]; GROUP];
+            let mut sample_of = [0u8; GROUP];
             let mut count = 0;
             let mut remaining = visible;
             while remaining != 0 {
@@ -215,15 +255,19 @@ impl<'a> RayCaster<'a> {
                 if value > self.ramp_low {
                     // The table's opacity is already corrected for the step.
                     mapped[count] = self.transfer(value);
+                    sample_of[count] = index as u8;
                     count += 1;
                 }
             }
-            for &[r, g, b, a] in &mapped[..count] {
+            for (&[r, g, b, a], &index) in mapped[..count].iter().zip(&sample_of) {
                 let weight = (1.0 - alpha) * a;
                 color[0] += weight * r;
                 color[1] += weight * g;
                 color[2] += weight * b;
                 alpha += weight;
+                if alpha >= 0.5 && half_at.is_infinite() {
+                    half_at = t + index as f32 * ray.step;
+                }
                 // What is left behind 99.5 % opacity cannot change a byte by more than about
                 // one level (as in the shader).
                 if alpha >= 0.995 {
@@ -233,11 +277,14 @@ impl<'a> RayCaster<'a> {
             t = next;
         }
         let bg = self.background;
-        [
-            color[0] + (1.0 - alpha) * bg[0],
-            color[1] + (1.0 - alpha) * bg[1],
-            color[2] + (1.0 - alpha) * bg[2],
-        ]
+        (
+            [
+                color[0] + (1.0 - alpha) * bg[0],
+                color[1] + (1.0 - alpha) * bg[1],
+                color[2] + (1.0 - alpha) * bg[2],
+            ],
+            half_at,
+        )
     }
 
     /// The group of samples from `t` on: a jump where its first sample's block is in an empty
@@ -274,7 +321,7 @@ impl<'a> RayCaster<'a> {
         cells: &CellKeys,
         transparent_up_to: f32,
         hint: Option<f32>,
-    ) -> ([f32; 3], Option<f32>) {
+    ) -> ([f32; 3], Option<f32>, f32) {
         #[cfg(target_arch = "x86_64")]
         match self.simd {
             // SAFETY: `simd` names only what the CPU reports.
@@ -287,11 +334,11 @@ impl<'a> RayCaster<'a> {
     }
 
     compiled_with!("avx2", mip_avx2, mip_with(ray: &Ray, cells: &CellKeys,
-        transparent_up_to: f32, hint: Option<f32>) -> ([f32; 3], Option<f32>));
+        transparent_up_to: f32, hint: Option<f32>) -> ([f32; 3], Option<f32>, f32));
     compiled_with!("avx2,avx512f,avx512vl", mip_avx512, mip_with(ray: &Ray, cells: &CellKeys,
-        transparent_up_to: f32, hint: Option<f32>) -> ([f32; 3], Option<f32>));
+        transparent_up_to: f32, hint: Option<f32>) -> ([f32; 3], Option<f32>, f32));
 
-    /// The pixel's colour and the ray parameter of its maximum. `hint`, where the ray of the
+    /// The pixel's colour, the ray parameter of its maximum and that maximum's opacity. `hint`, where the ray of the
     /// pixel before found its maximum, is where this one starts looking: the sample of this ray
     /// nearest to it is almost as large, and every sample at most the maximum so far is passed
     /// over by its cell's key, so a good first maximum spares most interpolations. The
@@ -304,7 +351,7 @@ impl<'a> RayCaster<'a> {
         cells: &CellKeys,
         transparent_up_to: f32,
         hint: Option<f32>,
-    ) -> ([f32; 3], Option<f32>) {
+    ) -> ([f32; 3], Option<f32>, f32) {
         let mut maximum = f32::NEG_INFINITY;
         let mut found_at = None;
         // A sample at most `needed` cannot change the pixel: it does not raise the maximum, or
@@ -355,13 +402,14 @@ impl<'a> RayCaster<'a> {
             t = group_start(group);
         }
         if found_at.is_none() {
-            return (self.background, None);
+            return (self.background, None, 0.0);
         }
         let [r, g, b, a] = self.transfer(maximum);
         let bg = self.background;
         (
             [a * r + (1.0 - a) * bg[0], a * g + (1.0 - a) * bg[1], a * b + (1.0 - a) * bg[2]],
             found_at,
+            a,
         )
     }
 

@@ -34,7 +34,7 @@ use crate::volume::LevelVolume;
 use cells::{CellBits, CellKeys};
 use march::{RayCaster, Skipping};
 pub use schedule::{stop_all, Cancel};
-use schedule::{Scheduler, Stopped};
+use schedule::{Piece, Scheduler, Stopped};
 
 /// Edge of a tile in pixels: the piece of a frame between two looks at its cancel flag and the
 /// unit in which frames take turns. 32² tiles cost nothing measurable against 256² ones (see
@@ -250,11 +250,13 @@ impl CpuRenderer {
             let (x0, y0) =
                 ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
             let (x1, y1) = ((x0 + tile_edge).min(scene.width), (y0 + tile_edge).min(scene.height));
-            let mut bytes = Vec::with_capacity(((x1 - x0) * (y1 - y0) * 4) as usize);
+            let pixels = ((x1 - x0) * (y1 - y0)) as usize;
+            let mut rgba = Vec::with_capacity(pixels * 4);
+            let mut depth = Vec::with_capacity(if scene.depth { pixels } else { 0 });
             for row in y0..y1 {
-                caster.row(row, x0..x1, &mut bytes);
+                caster.row(row, x0..x1, &mut rgba, &mut depth);
             }
-            bytes
+            Piece { rgba, depth }
         });
         let pieces = self.scheduler.run(tiles, work, cancel).map_err(|stopped| match stopped {
             Stopped::Cancelled => RenderError::Cancelled,
@@ -262,16 +264,24 @@ impl CpuRenderer {
         })?;
         let width = scene.width as usize;
         let mut rgba = vec![0u8; width * scene.height as usize * 4];
+        let mut depth =
+            vec![f32::INFINITY; if scene.depth { width * scene.height as usize } else { 0 }];
         for (tile, piece) in pieces.iter().enumerate() {
             let (x0, y0) =
                 ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
-            let tile_width = ((x0 + tile_edge).min(scene.width) - x0) as usize * 4;
-            for (line, row) in piece.chunks_exact(tile_width).zip(y0 as usize..) {
-                rgba[(row * width + x0 as usize) * 4..][..tile_width].copy_from_slice(line);
+            let tile_width = ((x0 + tile_edge).min(scene.width) - x0) as usize;
+            for (line, row) in piece.rgba.chunks_exact(tile_width * 4).zip(y0 as usize..) {
+                rgba[(row * width + x0 as usize) * 4..][..tile_width * 4].copy_from_slice(line);
+            }
+            if scene.depth {
+                for (line, row) in piece.depth.chunks_exact(tile_width).zip(y0 as usize..) {
+                    depth[row * width + x0 as usize..][..tile_width].copy_from_slice(line);
+                }
             }
         }
         timings.render = started.elapsed();
-        Ok((Frame { width: scene.width, height: scene.height, rgba }, timings))
+        let depth = scene.depth.then_some(depth);
+        Ok((Frame { width: scene.width, height: scene.height, rgba, depth }, timings))
     }
 
     /// Drawing threads.

@@ -57,7 +57,13 @@ pub(super) enum Stopped {
     Panicked(String),
 }
 
-type Work = dyn Fn(usize) -> Vec<u8> + Send + Sync;
+/// A drawn tile: its RGBA bytes, and its depths when the frame has a depth image.
+pub(super) struct Piece {
+    pub(super) rgba: Vec<u8>,
+    pub(super) depth: Vec<f32>,
+}
+
+type Work = dyn Fn(usize) -> Piece + Send + Sync;
 
 struct Job {
     tiles: usize,
@@ -74,7 +80,7 @@ struct Progress {
     taken: usize,
     /// Tiles drawn (or abandoned).
     done: usize,
-    results: Vec<Option<Vec<u8>>>,
+    results: Vec<Option<Piece>>,
     panic: Option<String>,
 }
 
@@ -124,7 +130,7 @@ impl Scheduler {
             job.spent.fetch_add(started.elapsed().as_nanos() as u64, Ordering::Relaxed);
             let mut progress = job.progress.lock();
             match drawn {
-                Ok(bytes) => progress.results[tile] = Some(bytes),
+                Ok(piece) => progress.results[tile] = Some(piece),
                 Err(payload) => {
                     let text = payload
                         .downcast_ref::<&str>()
@@ -176,7 +182,7 @@ impl Scheduler {
         tiles: usize,
         work: Box<Work>,
         cancel: &Cancel,
-    ) -> Result<Vec<Vec<u8>>, Stopped> {
+    ) -> Result<Vec<Piece>, Stopped> {
         let job = Arc::new(Job {
             tiles,
             spent: AtomicU64::new(0),
@@ -185,7 +191,7 @@ impl Scheduler {
             progress: Mutex::new(Progress {
                 taken: 0,
                 done: 0,
-                results: vec![None; tiles],
+                results: (0..tiles).map(|_| None).collect(),
                 panic: None,
             }),
             finished: Condvar::new(),

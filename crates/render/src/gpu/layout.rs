@@ -26,8 +26,8 @@ pub(super) struct Uniforms {
     background: [f32; 4],
     /// x: tan(view_angle / 2) or parallel_scale, y: aspect, z: world step, w: unit distance.
     projection: [f32; 4],
-    /// x: value of the first LUT entry, y: of the last, z: unused (the mode is a pipeline
-    /// constant), w: 1 for parallel projection.
+    /// x: value of the first LUT entry, y: of the last, z: 1 when the frame has a depth image
+    /// (the mode is a pipeline constant), w: 1 for parallel projection.
     lut_range: [f32; 4],
     /// width, height, jitter seed, LUT entries.
     size: [u32; 4],
@@ -71,7 +71,12 @@ impl Uniforms {
                 world_step(scene, volume) as f32,
                 scene.transfer.unit_distance as f32,
             ],
-            lut_range: [lut_low as f32, lut_high as f32, 0.0, f32::from(u8::from(camera.parallel))],
+            lut_range: [
+                lut_low as f32,
+                lut_high as f32,
+                f32::from(u8::from(scene.depth)),
+                f32::from(u8::from(camera.parallel)),
+            ],
             size: [scene.width, scene.height, scene.jitter_seed, LUT_ENTRIES as u32],
             dims: [nx as u32, ny as u32, nz as u32, 0],
             grid: [0; 4],

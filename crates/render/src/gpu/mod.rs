@@ -434,7 +434,9 @@ impl GpuRenderer {
             contents: bytemuck::cast_slice(&lookup_table(scene, world_step(scene, volume))),
             usage: wgpu::BufferUsages::STORAGE,
         });
-        let pixel_bytes = scene.width as u64 * scene.height as u64 * 4;
+        // The depth image, when asked for, follows the pixels in the same buffer.
+        let pixel_bytes =
+            scene.width as u64 * scene.height as u64 * 4 * if scene.depth { 2 } else { 1 };
         let (pixels, readback) = match &reusable.pixels {
             // Every pixel is written by the dispatch, so nothing of the last frame shows.
             Some((bytes, pixels, readback)) if *bytes == pixel_bytes => {
@@ -518,7 +520,7 @@ impl GpuRenderer {
                 source: Box::new(error),
             },
         )?;
-        let rgba = slice
+        let mut rgba = slice
             .get_mapped_range()
             .map_err(|error| RenderError::GpuCall {
                 what: "reading the frame failed".into(),
@@ -526,9 +528,16 @@ impl GpuRenderer {
             })?
             .to_vec();
         readback.unmap();
+        let depth = scene.depth.then(|| {
+            let words = rgba.split_off(scene.width as usize * scene.height as usize * 4);
+            words
+                .chunks_exact(4)
+                .map(|word| f32::from_le_bytes([word[0], word[1], word[2], word[3]]))
+                .collect()
+        });
         let readback_time = started.elapsed();
         Ok((
-            Frame { width: scene.width, height: scene.height, rgba },
+            Frame { width: scene.width, height: scene.height, rgba, depth },
             Timings { upload, render, readback: readback_time },
         ))
     }

@@ -25,7 +25,8 @@ struct Params {
     background: vec4<f32>,
     // x: tan(view_angle / 2) or parallel_scale, y: aspect, z: world step, w: unit distance.
     projection: vec4<f32>,
-    // x: value of the first LUT entry, y: of the last, z: unused, w: 1 for parallel projection.
+    // x: value of the first LUT entry, y: of the last, z: 1 when the frame has a depth image,
+    // w: 1 for parallel projection.
     lut_range: vec4<f32>,
     // width, height, jitter seed, LUT entries.
     size: vec4<u32>,
@@ -49,6 +50,7 @@ override MIP: bool = false;
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var volume: texture_3d<f32>;
 @group(0) @binding(2) var<storage, read> lut: array<vec4<f32>>;
+// The frame's RGBA words, then (when the frame has a depth image) its depths' f32 bits.
 @group(0) @binding(3) var<storage, read_write> pixels: array<u32>;
 // One word per block. For composite frames: its Chebyshev distance in blocks to the nearest
 // block where some sample can have a non-zero opacity (0: this block may be visible), see
@@ -217,6 +219,9 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
         }
     }
     var color = params.background.rgb;
+    // The ray parameter of what the depth image holds (see `Frame::depth`); negative: nothing
+    // (samples start at t ≥ 0; an infinite constant would be a shader-creation error).
+    var shown_at = -1.0;
     if (hit && enter <= leave) {
         let step = params.projection.z;
         var t = enter + jitter(id.x, id.y, params.size.z) * step;
@@ -255,6 +260,9 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
                     let a = mapped.a;
                     accumulated += (1.0 - alpha) * a * mapped.rgb;
                     alpha += (1.0 - alpha) * a;
+                    if (alpha >= 0.5 && shown_at < 0.0) {
+                        shown_at = t;
+                    }
                 }
                 t += step;
             }
@@ -262,6 +270,9 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
         } else {
             var maximum = -3.0e38;
             var found = false;
+            var found_at = -1.0;
+            // Past the function's last point every value is drawn alike (see `Frame::depth`).
+            var saturated_at = -1.0;
             let transparent_up_to = bitcast<f32>(params.grid.w);
             loop {
                 var block = block_of(index_origin, index_direction, t);
@@ -285,14 +296,30 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
                 if (s.y > 0.5 && (!found || s.x > maximum)) {
                     maximum = s.x;
                     found = true;
+                    found_at = t;
+                }
+                if (s.y > 0.5 && s.x >= params.lut_range.y && saturated_at < 0.0) {
+                    saturated_at = t;
                 }
                 t += step;
             }
             if (found) {
                 let mapped = transfer(maximum);
                 color = mapped.a * mapped.rgb + (1.0 - mapped.a) * params.background.rgb;
+                if (mapped.a >= 0.5) {
+                    shown_at = select(found_at, min(found_at, saturated_at), saturated_at >= 0.0);
+                }
             }
         }
     }
     pixels[id.y * width + id.x] = pack4x8unorm(vec4<f32>(clamp(color, vec3<f32>(0.0), vec3<f32>(1.0)), 1.0));
+    if (params.lut_range.z > 0.5) {
+        // +inf where nothing is shown.
+        var depth_bits = 0x7f800000u;
+        if (shown_at >= 0.0) {
+            depth_bits = bitcast<u32>(dot(origin - params.eye.xyz, params.forward.xyz)
+                + shown_at * dot(direction, params.forward.xyz));
+        }
+        pixels[width * height + id.y * width + id.x] = depth_bits;
+    }
 }

@@ -161,3 +161,56 @@ pub fn frames_match_the_reference_within_40_db(
         }
     }
 }
+
+/// The depth images `draw` gives (labelled `renderer` in failures) against the CPU reference's
+/// at a fine step, on every synthetic volume and camera, composite and MIP (MIP on the volumes
+/// without plateaus, where "the nearest sample of the maximum" is defined up to rounding only):
+/// on at least 98 % of the pixels both say whether something is shown, and where both do, they
+/// agree within two of the renderer's steps (its samples and the reference's fall up to a step
+/// apart, each jittered within its own step).
+pub fn depths_match_the_reference(
+    renderer: &str,
+    draw: impl Fn(&Scene, &render::LevelVolume) -> render::Frame,
+) {
+    for (name, values) in volumes() {
+        let volume =
+            render::LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+        for (camera_name, camera) in cameras() {
+            for mode in ["composite", "mip"] {
+                if mode == "mip" && name == "thin disk" {
+                    continue;
+                }
+                // Opaque enough to be reached inside the sources (a MIP maximum is half opaque
+                // from 3.25 on), transparent in the noise.
+                let extra = serde_json::json!({"mode": mode, "depth": true, "transfer_function": {
+                    "colors": [[0, 0, 0, 0.5], [10, 1, 1, 0.8]], "opacity": [[1.5, 0], [5, 1]]}});
+                let scene = scene(camera.clone(), extra);
+                let what = format!("{renderer} depth, {name}, {camera_name}, {mode}");
+                let expected = render::reference::render(&scene, &volume, 0.05);
+                let frame = draw(&scene, &volume);
+                let (got, want) = (frame.depth.expect(&what), expected.depth.expect(&what));
+                assert_eq!(got.len(), want.len(), "{what}: one depth per pixel");
+                let shown = want.iter().filter(|d| d.is_finite()).count();
+                assert!(shown >= 50, "{what}: the reference shows too little ({shown} pixels)");
+                let disagree =
+                    got.iter().zip(&want).filter(|(g, w)| g.is_finite() != w.is_finite()).count();
+                let tolerance = 2.0 * 0.5;
+                let far = got
+                    .iter()
+                    .zip(&want)
+                    .filter(|(g, w)| g.is_finite() && w.is_finite() && (*g - *w).abs() > tolerance)
+                    .count();
+                assert!(
+                    (disagree + far) * 50 <= want.len(),
+                    "{what}: {disagree} pixels disagree on whether something is shown, {far} \
+                     are more than {tolerance} apart, of {}",
+                    want.len()
+                );
+                assert!(
+                    got.iter().all(|d| !d.is_nan() && *d > 0.0),
+                    "{what}: a NaN or non-positive depth"
+                );
+            }
+        }
+    }
+}
