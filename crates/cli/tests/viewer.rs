@@ -268,6 +268,185 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
 }
 
 /// `cvol demo` into a fresh folder, with a copy of the cube in a subfolder.
+/// Markers behind the emission are dimmed, over the still (its depth image) and over the proxy
+/// (the proxy level's own march of the same pixel's ray) alike, and in a saved figure. Sources
+/// are put on the rays of pixels where the still shows emission: halfway between the box's
+/// face and the depth where the still's opacity reaches one half (in front), and halfway
+/// between that depth and the box's back face (behind).
+fn check_hidden_markers(browser: &mut Browser, folder: &Path) {
+    // Closer to the galaxy and more opaque (full opacity from 6σ): a still with its depth (asked
+    // for since a catalogue is loaded) that shows emission on enough pixels.
+    let shown = number(browser, "window.cvolViewer.stillsShown");
+    set_control(browser, "top", "6", "input");
+    browser
+        .evaluate("(() => { const o = window.cvolViewer.orbit; o.pan = [0, 0]; o.distance *= 0.4; window.cvolViewer.changed(); return 0; })()")
+        .unwrap();
+    let view = next_still(browser, shown);
+    browser
+        .wait_for("window.cvolViewer.stillDepthAt(0, 0) !== null", Duration::from_secs(30))
+        .unwrap();
+    assert_eq!(view["depth"], true, "with markers the still asks for its depth: {view}");
+    let vector = |v: &Value| -> [f64; 3] { [0, 1, 2].map(|k| v[k].as_f64().unwrap()) };
+    let camera = &view["camera"];
+    let (eye, focal, view_up) =
+        (vector(&camera["position"]), vector(&camera["focal_point"]), vector(&camera["view_up"]));
+    let spacing = vector(&view["spacing"]);
+    let crop: Vec<f64> =
+        view["crop"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let unit = |a: [f64; 3]| a.map(|v| v / dot(a, a).sqrt());
+    let forward = unit([0, 1, 2].map(|k| focal[k] - eye[k]));
+    let along = dot(view_up, forward);
+    let up = unit([0, 1, 2].map(|k| view_up[k] - along * forward[k]));
+    let right = [
+        forward[1] * up[2] - forward[2] * up[1],
+        forward[2] * up[0] - forward[0] * up[2],
+        forward[0] * up[1] - forward[1] * up[0],
+    ];
+    let (width, height) = (view["width"].as_f64().unwrap(), view["height"].as_f64().unwrap());
+    let half_tan = (camera["view_angle"].as_f64().unwrap_or(30.0).to_radians() / 2.0).tan();
+    let (low, high) = (
+        [0, 1, 2].map(|k| crop[2 * k] * spacing[k]),
+        [0, 1, 2].map(|k| (crop[2 * k + 1] - 1.0) * spacing[k]),
+    );
+    let mut voxels = Vec::new();
+    let mut expected_hidden = Vec::new();
+    // Pixels 24 apart whose neighbours 3 px away show emission too (inside the emission, not
+    // at its rim, where a coarser proxy level may not reach one half).
+    let inside = browser
+        .evaluate(&format!(
+            "(() => {{ const at = window.cvolViewer.stillDepthAt, out = [];
+               const shown = (c, r) => {{ const d = at(c, r); return d !== null && isFinite(d); }};
+               for (let r = 12; r < {height} - 12; r += 24) for (let c = 12; c < {width} - 12; c += 24)
+                 if ([[0, 0], [3, 0], [-3, 0], [0, 3], [0, -3]].every(([dc, dr]) => shown(c + dc, r + dr)))
+                   out.push([c, r, at(c, r)]);
+               return out; }})()"
+        ))
+        .unwrap();
+    for pixel in inside.as_array().unwrap().iter().take(12) {
+        let (column, row, shown_at) =
+            (pixel[0].as_f64().unwrap(), pixel[1].as_f64().unwrap(), pixel[2].as_f64().unwrap());
+        let (ndc_x, ndc_y) = (2.0 * (column + 0.5) / width - 1.0, 1.0 - 2.0 * (row + 0.5) / height);
+        let direction =
+            unit([0, 1, 2].map(|k| {
+                forward[k] + half_tan * (ndc_y * up[k] + ndc_x * width / height * right[k])
+            }));
+        let (mut enter, mut leave) = (0f64, f64::INFINITY);
+        for k in 0..3 {
+            let (a, b) = ((low[k] - eye[k]) / direction[k], (high[k] - eye[k]) / direction[k]);
+            enter = enter.max(a.min(b));
+            leave = leave.min(a.max(b));
+        }
+        let cos = dot(direction, forward);
+        let depth_of = |t: f64| t * cos;
+        let behind = voxels.len() % 2 == 1;
+        let depth = if behind {
+            (shown_at + depth_of(leave)) / 2.0
+        } else {
+            (depth_of(enter) + shown_at) / 2.0
+        };
+        let point = [0, 1, 2].map(|k| (eye[k] + depth / cos * direction[k]) / spacing[k]);
+        voxels.push(point);
+        expected_hidden.push(behind);
+    }
+    let hidden_count = expected_hidden.iter().filter(|h| **h).count();
+    assert!(
+        hidden_count >= 2 && voxels.len() - hidden_count >= 2,
+        "the still shows emission at too few of the chosen pixels: {voxels:?}"
+    );
+    let world = browser
+        .evaluate(&format!("window.cvolViewer.coordinates({})", serde_json::json!(voxels)))
+        .unwrap();
+    let mut csv = String::from("name,ra,dec,freq [Hz]\n");
+    for (i, point) in world["world"].as_array().unwrap().iter().enumerate() {
+        let p: Vec<f64> = point.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        csv += &format!("depth {i},{:.12},{:.12},{:.6}\n", p[0], p[1], p[2]);
+    }
+    std::fs::write(folder.join("depths.csv"), csv).unwrap();
+    let shown = number(browser, "window.cvolViewer.stillsShown");
+    set_control(browser, "catalogue", "depths.csv", "input");
+    browser.evaluate("document.getElementById('load-catalogue').click(); 0").unwrap();
+    next_still(browser, shown);
+    browser
+        .wait_for(
+            &format!(
+                "window.cvolViewer.markersOver === 'still' && window.cvolViewer.markers.length === {}",
+                voxels.len()
+            ),
+            Duration::from_secs(30),
+        )
+        .unwrap();
+    let hidden_flags = |markers: &Value| -> Vec<bool> {
+        markers.as_array().unwrap().iter().map(|m| m["hidden"].as_bool().unwrap()).collect()
+    };
+    let over_still = browser.evaluate("window.cvolViewer.markers").unwrap();
+    assert_eq!(hidden_flags(&over_still), expected_hidden, "over the still: {over_still}");
+    // Dimmed on the page: the ring's pixels (its rightmost point, where its dash starts) in the
+    // marker's colour, opaque for a source in front, faint for one behind.
+    // One readback of the whole overlay (several would each stall the canvas).
+    let alphas = browser
+        .evaluate(
+            "(() => { const canvas = document.getElementById('axes'), ratio = window.devicePixelRatio || 1;
+               const d = canvas.getContext('2d').getImageData(0, 0, canvas.width, canvas.height).data;
+               return window.cvolViewer.markers.map((m) => {
+                 const [x, y] = [Math.round(m.x + 6 * ratio), Math.round(m.y)]; let most = 0;
+                 for (let dy = -2; dy <= 2; dy++) for (let dx = -2; dx <= 2; dx++) {
+                   const i = 4 * ((y + dy) * canvas.width + x + dx);
+                   const close = Math.abs(d[i] - 0x5c) + Math.abs(d[i + 1] - 0xe1) + Math.abs(d[i + 2] - 0xe6) < 60;
+                   if (close) most = Math.max(most, d[i + 3]);
+                 }
+                 return most; }); })()",
+        )
+        .unwrap();
+    for (marker, alpha) in over_still.as_array().unwrap().iter().zip(alphas.as_array().unwrap()) {
+        let alpha = alpha.as_f64().unwrap();
+        if marker["hidden"] == true {
+            assert!((20.0..=140.0).contains(&alpha), "a hidden marker is dimmed: {alpha} {marker}");
+        } else {
+            assert!(alpha >= 200.0, "a marker in front is drawn fully: {alpha} {marker}");
+        }
+    }
+    browser.screenshot(&artifact("hidden-markers.png")).unwrap();
+    // Over the proxy (the view changed, the still hidden): the same sources hidden.
+    let over_proxy = browser
+        .evaluate("(() => { window.cvolViewer.changed(); return [window.cvolViewer.markersOver, window.cvolViewer.markers]; })()")
+        .unwrap();
+    assert_eq!(over_proxy[0], "proxy");
+    assert_eq!(hidden_flags(&over_proxy[1]), expected_hidden, "over the proxy: {}", over_proxy[1]);
+    // A saved figure: markers too, hidden by the figure's own depth image.
+    browser
+        .evaluate(
+            "window.cvolViewer.figure = null; document.getElementById('save-image').click(); 0",
+        )
+        .unwrap();
+    browser.wait_for("window.cvolViewer.figure !== null", Duration::from_secs(60)).unwrap();
+    let figure = browser.evaluate("window.cvolViewer.figure").unwrap();
+    assert_eq!(figure["request"]["depth"], true);
+    assert_eq!(hidden_flags(&figure["markers"]), expected_hidden, "in the figure: {figure}");
+    let png = base64::engine::general_purpose::STANDARD
+        .decode(figure["dataUrl"].as_str().unwrap().trim_start_matches("data:image/png;base64,"))
+        .unwrap();
+    let saved =
+        image::load_from_memory_with_format(&png, image::ImageFormat::Png).unwrap().to_rgb8();
+    let scale = figure["request"]["height"].as_f64().unwrap() / height;
+    for marker in figure["markers"].as_array().unwrap().iter().filter(|m| m["hidden"] == false) {
+        let (x, y) = (marker["x"].as_f64().unwrap() + 6.0 * scale, marker["y"].as_f64().unwrap());
+        let mut nearest = u32::MAX;
+        for dy in -2i64..=2 {
+            for dx in -2i64..=2 {
+                let p = saved.get_pixel((x as i64 + dx) as u32, (y as i64 + dy) as u32).0;
+                let distance = (i64::from(p[0]) - 0x5c).unsigned_abs()
+                    + (i64::from(p[1]) - 0xe1).unsigned_abs()
+                    + (i64::from(p[2]) - 0xe6).unsigned_abs();
+                nearest = nearest.min(distance as u32);
+            }
+        }
+        assert!(nearest < 40, "a marker in front is in the figure at ({x}, {y}): {nearest}");
+    }
+    std::fs::write(artifact("figure-markers.png"), &png).unwrap();
+    assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
+}
+
 fn demo_folder() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
     assert!(Command::new(env!("CARGO_BIN_EXE_cvol"))
@@ -746,6 +925,8 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     assert!((x - width / 2.0).abs() < 1.0 && (y - height / 2.0).abs() < 1.0, "centred: ({x}, {y})");
     browser.screenshot(&artifact("catalogue.png")).unwrap();
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
+
+    check_hidden_markers(&mut browser, dir.path());
 
     // Frequency instead of velocity: the spectral ticks change unit, the sky's stay.
     set_control(&mut browser, "spectral", "frequency", "change");

@@ -671,6 +671,20 @@ pub struct ImageHeader {
     /// For a progressive request: `"preview"`, then `"final"` (absent otherwise).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stage: Option<&'static str>,
+    /// When the request asked for depth: how the depth image travels (absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub depth: Option<DepthLayout>,
+}
+
+/// How an Image reply carries its depth image: `width × height` little-endian float32, rows
+/// top to bottom, after the `image_bytes` of the encoded frame in a binary frame, as
+/// `depth_data` (base64) in a text frame.
+#[derive(Clone, Debug, Serialize)]
+pub struct DepthLayout {
+    /// `"float32_le"`.
+    pub encoding: &'static str,
+    /// Length of the encoded frame, where the depths start in a binary frame's payload.
+    pub image_bytes: usize,
 }
 
 /// The `Error` reply.

@@ -149,6 +149,82 @@ fn cubes_with_more_channels_than_a_texture_holds_render() {
     }
 }
 
+/// An Image asking for depth carries, after its PNG, the renderer's depth image: a float32 per
+/// pixel, the same in the binary and the text form, equal to what the renderer gives for that
+/// view and level; a request without it carries none.
+#[test]
+fn an_image_may_carry_its_depth_image() {
+    let shape = cube::Shape3::new(40, 30, 20);
+    // The CPU ray caster, whatever the machine has, so that its depths can be compared bit for bit.
+    let mut harness = Harness::with_renderer(shape, render::RendererChoice::Cpu);
+    harness.reply(json!({"type": "FileSelect", "file": "cube.fits"}));
+    let request = json!({
+        "type": "Image", "request_id": 7, "width": 48, "height": 40, "format": "png",
+        "depth": true, "binary": true,
+        "camera": {"position": [19.5, 14.5, 70], "focal_point": [19.5, 14.5, 9.5],
+                   "view_up": [0, 1, 0], "view_angle": 30},
+        "transfer_function": {"colors": [[0, 1, 1, 1]], "opacity": [[1, 0], [4, 1]]}
+    });
+    let frames = harness.reply(request.clone());
+    let (header, payload) = frames.last().unwrap();
+    assert_eq!(header["type"], "Image", "{header}");
+    assert_eq!(header["depth"]["encoding"], "float32_le", "{header}");
+    let image_bytes = header["depth"]["image_bytes"].as_u64().unwrap() as usize;
+    let png = render::encode::decode(&payload[..image_bytes]).expect("the frame is a PNG");
+    assert_eq!((png.width, png.height), (48, 40));
+    let depth: Vec<f32> = payload[image_bytes..]
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    assert_eq!(depth.len(), 48 * 40, "one depth per pixel after the image");
+    let shown = depth.iter().filter(|d| d.is_finite()).count();
+    assert!(shown > 100 && shown < depth.len(), "the sources show, the corners do not: {shown}");
+
+    // What the renderer gives for that view at the level the reply names.
+    let cube = cube::Cube::open(&harness.path).unwrap();
+    let level = cube::Level::new(
+        header["level"]["xy"].as_u64().unwrap() as u32,
+        header["level"]["z"].as_u64().unwrap() as u32,
+    )
+    .unwrap();
+    let region = level.region_from_full(&cube::Region::from_crop([0, 40, 0, 30, 0, 20]));
+    let values = cube.read_region(level, &region).unwrap();
+    let mut render_request = request.clone();
+    render_request.as_object_mut().unwrap().remove("binary");
+    let scene = render::ImageRequest::from_json(&render_request.to_string())
+        .unwrap()
+        .to_scene([40, 30, 20])
+        .unwrap();
+    let volume = render::LevelVolume {
+        values: values.view(),
+        factors: level.factors().map(|f| f as u32),
+        origin: region.start,
+    };
+    let expected = render::CpuRenderer::new(1 << 26, 1)
+        .render(&scene, &volume, None, &render::Cancel::new())
+        .unwrap()
+        .0;
+    let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&depth), bits(expected.depth.as_ref().unwrap()));
+
+    // The text form carries the same depths in base64; without `depth`, none.
+    let mut text = request.clone();
+    text["binary"] = json!(false);
+    let frames = harness.reply(text);
+    let reply = &frames.last().unwrap().0;
+    use base64::Engine;
+    let decoded = base64::engine::general_purpose::STANDARD
+        .decode(reply["depth_data"].as_str().expect("depth_data"))
+        .unwrap();
+    assert_eq!(decoded, payload[image_bytes..]);
+    let mut plain = request;
+    plain.as_object_mut().unwrap().remove("depth");
+    let frames = harness.reply(plain);
+    let (header, payload) = frames.last().unwrap();
+    assert!(header.get("depth").is_none(), "{header}");
+    assert!(render::encode::decode(payload).is_ok(), "the payload is the PNG alone");
+}
+
 #[test]
 fn coordinates_convert_both_ways_and_refuse_what_they_cannot() {
     let mut harness = Harness::new(cube::Shape3::new(40, 30, 20));

@@ -77,11 +77,13 @@ const state = {
   /** @type {any} */ lastRequest: null,
   /** What the colour bar shows: `{unit, ticks: [{value, sigma, y}], top, bottom, barWidth}`. */
   /** @type {any} */ colourBar: null,
-  /** The last figure saved: `{width, height, bytes, request, dataUrl}`. */
+  /** The last figure saved: `{width, height, bytes, request, markers, dataUrl}`. */
   /** @type {any} */ figure: null,
-  /** The catalogue loaded: `{sources, rejected}`; its markers drawn, `{line, x, y, voxel}`. */
+  /** The catalogue loaded: `{sources, rejected}`; its markers drawn, `{line, x, y, voxel,
+   * hidden, depth, shownAt}`, over the still or the proxy (`markersOver`). */
   /** @type {any} */ catalogue: null,
   /** @type {any[]} */ markers: [],
+  /** @type {"still" | "proxy"} */ markersOver: "proxy",
   /** @type {number | null} */ hovered: null,
   /** @type {[number, number, number] | null} */ cubeDimensions: null,
   /** Timings (ms): selection (and the page's navigation) to the first proxy frame drawn; each proxy frame (to a pixel read
@@ -284,13 +286,13 @@ const stills = new HybridStills({
   idleMs: IDLE_MS,
   view: () => {
     const view = currentView();
-    if (view) {
-      stillVersion = stills.version;
-      state.imageRequests++;
-      state.lastRequest = view;
-      writeViewToAddress();
-    }
-    return view;
+    if (!view) return view;
+    stillVersion = stills.version;
+    state.imageRequests++;
+    writeViewToAddress();
+    // With markers to place, the still brings its depth image.
+    state.lastRequest = sources.length > 0 ? { ...view, depth: true } : view;
+    return state.lastRequest;
   },
   show: ({ image, final, requestedAt, serverMs, current }) => {
     state.bytesReceived += image.data.length;
@@ -300,6 +302,8 @@ const stills = new HybridStills({
       URL.revokeObjectURL(url);
       if (!current()) return;
       still.classList.add("shown");
+      stillDepth = image.depth ? { depth: image.depth, width: image.width, height: image.height } : null;
+      if (sources.length > 0) drawAxes();
       if (!final) return;
       state.stillsShown++;
       const onScreen = performance.now() - requestedAt;
@@ -310,7 +314,10 @@ const stills = new HybridStills({
     };
     still.src = url;
   },
-  hide: () => still.classList.remove("shown"),
+  hide: () => {
+    still.classList.remove("shown");
+    stillDepth = null;
+  },
   // The user stopped: a finer level of the crop too, when it now fits the budget.
   settled: () => loader.refine().catch(showError),
   failed: showError,
@@ -320,6 +327,8 @@ Object.defineProperty(state, "stillsDropped", { get: () => stills.counts.dropped
 
 /** Any input: the proxy at once, the still hidden, a new still asked for after the pause. */
 function changed() {
+  // The still is leaving: markers are drawn over the proxy from now on.
+  stillDepth = null;
   scheduleDraw();
   drawHistogram();
   drawColourBar();
@@ -493,17 +502,31 @@ let sources = [];
 let sourceColumns = [];
 
 /**
- * Marks each source inside the crop with a ring at its projected position, in the frame's
- * pixels; `state.markers` keeps where (for hover, click and tests).
- * @param {CanvasRenderingContext2D} context @param {any} view
+ * The depth image of the still on screen (`depth` of its Image reply, at its own size), or
+ * null while the proxy shows: what decides which markers are behind the emission.
+ * @type {{depth: Float32Array, width: number, height: number} | null}
  */
-function drawMarkers(context, view) {
+let stillDepth = null;
+
+/** Over the proxy, markers tested against its emission per draw at most (each is one ray). */
+const PROXY_DEPTH_TESTS = 200;
+
+/**
+ * Rings each source inside the crop at its projected position, in the frame's pixels; a source
+ * behind the emission the picture shows (at its pixel, the depth where the opacity reaches one
+ * half is nearer than the source) dimmed and dashed. Returns where each went and whether hidden.
+ * @param {CanvasRenderingContext2D} context @param {any} view
+ * @param {((column: number, row: number) => number) | null} depthOf the depth of the view's pixel
+ *   (its integer column and row), or null: none tested
+ * @param {number} scale line widths and radii in CSS pixels times this
+ */
+function paintMarkers(context, view, depthOf, scale) {
   const project = projector(view);
   const spacing = view.spacing ?? [1, 1, 1];
   const crop = view.crop;
-  const scale = window.devicePixelRatio || 1;
   /** @type {any[]} */
   const markers = [];
+  context.save();
   context.strokeStyle = "#5ce1e6";
   context.lineWidth = 1.5 * scale;
   for (const source of sources) {
@@ -511,13 +534,49 @@ function drawMarkers(context, view) {
     if (!inside) continue;
     const at = project(source.voxel.map((v, k) => v * spacing[k]));
     if (at.depth <= 0) continue;
+    const [column, row] = [Math.floor(at.x), Math.floor(at.y)];
+    const onFrame = column >= 0 && row >= 0 && column < view.width && row < view.height;
+    const shownAt = depthOf && onFrame ? depthOf(column, row) : Infinity;
+    const hidden = shownAt < at.depth;
+    context.globalAlpha = hidden ? 0.4 : 1;
+    context.setLineDash(hidden ? [3 * scale, 3 * scale] : []);
     context.beginPath();
     context.arc(at.x, at.y, 6 * scale, 0, 2 * Math.PI);
     context.stroke();
-    markers.push({ line: source.line, x: at.x, y: at.y, voxel: source.voxel });
+    markers.push({ line: source.line, x: at.x, y: at.y, voxel: source.voxel, hidden, depth: at.depth, shownAt });
   }
-  state.markers = markers;
+  context.restore();
+  return markers;
 }
+
+/**
+ * The markers over the view on screen: tested against the still's depth image while a still
+ * shows, else against the proxy level's own march of the same pixel's ray (`depthAt`), so
+ * proxy and still hide the same sources. `state.markers` keeps them (hover, click, tests).
+ * @param {CanvasRenderingContext2D} context @param {any} view
+ */
+function drawMarkers(context, view) {
+  /** @type {((column: number, row: number) => number) | null} */
+  let depthOf = null;
+  /** @type {"still" | "proxy"} */
+  let over = "proxy";
+  if (stillDepth) {
+    const { depth, width, height } = stillDepth;
+    // A preview is half the size: its pixel under the view's.
+    depthOf = (column, row) => depth[Math.floor((row * height) / view.height) * width + Math.floor((column * width) / view.width)];
+    over = "still";
+  } else if (cube && renderer.level) {
+    let tests = 0;
+    const dimensions = cube.dimensions;
+    depthOf = (column, row) => (tests++ < PROXY_DEPTH_TESTS ? renderer.depthAt(view, dimensions, column, row) : Infinity);
+  }
+  state.markers = paintMarkers(context, view, depthOf, window.devicePixelRatio || 1);
+  state.markersOver = over;
+}
+// For tests: the depth of a pixel of the view in the still on screen (null when none shows).
+Object.assign(state, {
+  stillDepthAt: (/** @type {number} */ column, /** @type {number} */ row) => (stillDepth ? stillDepth.depth[row * stillDepth.width + column] : null),
+});
 
 /** The marker within 8 CSS pixels of a pointer at (`x`, `y`) over the stage, if any. */
 function markerAt(/** @type {number} */ x, /** @type {number} */ y) {
@@ -811,9 +870,18 @@ async function saveFigure(width, height) {
   const view = currentView();
   if (!view || !cube) return;
   const scale = height / Math.max(1, view.height);
-  const request = { ...view, width, height, format: "png" };
+  const request = { ...view, width, height, format: "png", depth: sources.length > 0 };
   say(`drawing a ${width}×${height} figure…`);
-  const image = await client.requestImage(request);
+  // The server draws the newest Image request: a still of the view asked for meanwhile (the
+  // pause after the click) supersedes the figure, which is then asked for again.
+  const droppedBefore = stills.counts.dropped;
+  let image = null;
+  for (let tries = 1; !image; tries++) {
+    image = await client.requestImage(request).catch((error) => {
+      if (error instanceof Superseded && tries < 5) return null;
+      throw error;
+    });
+  }
   const bitmap = await createImageBitmap(new Blob([image.data], { type: "image/png" }));
   const barWidth = Math.round(120 * scale);
   const figure = document.createElement("canvas");
@@ -830,6 +898,14 @@ async function saveFigure(width, height) {
     axes.draw(/** @type {CanvasRenderingContext2D} */ (overlay.getContext("2d")), request, choice, scale);
     context.drawImage(overlay, 0, 0);
   }
+  /** @type {any[]} */
+  let markers = [];
+  if (sources.length > 0) {
+    // The catalogue too, hidden sources dimmed by the figure's own depth image.
+    const depth = image.depth;
+    const depthOf = depth ? (/** @type {number} */ column, /** @type {number} */ row) => depth[row * width + column] : null;
+    markers = paintMarkers(context, request, depthOf, scale);
+  }
   const bar = document.createElement("canvas");
   [bar.width, bar.height] = [barWidth, height];
   paintColourBar(bar, request.transfer_function, scale);
@@ -842,7 +918,9 @@ async function saveFigure(width, height) {
   link.download = `${cube.file.split("/").pop()?.replace(/\.[^.]*$/, "") ?? "cube"}-view.png`;
   link.click();
   setTimeout(() => URL.revokeObjectURL(url), 60_000);
-  state.figure = { width: figure.width, height: figure.height, bytes: blob.size, request, dataUrl: figure.toDataURL("image/png") };
+  // A still the figure superseded in turn is asked for again (the view on screen is unchanged).
+  if (stills.counts.dropped > droppedBefore && !still.classList.contains("shown")) askForStill();
+  state.figure = { width: figure.width, height: figure.height, bytes: blob.size, request, markers, dataUrl: figure.toDataURL("image/png") };
   say(`saved ${link.download}: ${figure.width}×${figure.height} px`);
 }
 

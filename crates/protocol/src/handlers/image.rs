@@ -143,12 +143,22 @@ pub(crate) fn render_reply(
             encode_ms,
         },
         stage,
+        depth: frame
+            .depth
+            .as_ref()
+            .map(|_| messages::DepthLayout { encoding: "float32_le", image_bytes: encoded.len() }),
     };
+    let depth: Vec<u8> = frame.depth.iter().flatten().flat_map(|d| d.to_le_bytes()).collect();
     Ok(if framing == Framing::Binary {
-        Outbound { bytes: messages::binary_frame(&header, &encoded), binary: true, compress: false }
+        let mut payload = encoded;
+        payload.extend_from_slice(&depth);
+        Outbound { bytes: messages::binary_frame(&header, &payload), binary: true, compress: false }
     } else {
         let mut json = serde_json::to_value(&header).expect("headers serialise");
         json["data"] = base64::engine::general_purpose::STANDARD.encode(&encoded).into();
+        if frame.depth.is_some() {
+            json["depth_data"] = base64::engine::general_purpose::STANDARD.encode(&depth).into();
+        }
         Outbound {
             bytes: serde_json::to_vec(&json).expect("serialise"),
             binary: false,

@@ -101,6 +101,10 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  * @property {LevelId} level
  * @property {Record<string, number>} timings
  * @property {Uint8Array} data the JPEG or PNG file
+ * @property {Float32Array} [depth] when the request asked for `depth`: per pixel, rows top to
+ *   bottom, the distance along the view direction from the eye where the accumulated opacity
+ *   first reaches one half (MIP: where the half-opaque maximum is), `Infinity` where nothing
+ *   is; compare with `projector(view)(p).depth` of a point to draw it in front or behind
  */
 /**
  * @typedef {import("./decoder.js").DecodedBrick & {decodeMs?: number}} DecoderResult
@@ -125,6 +129,32 @@ export class CvolError extends Error {
     this.requestType = requestType;
     this.requestId = requestId;
   }
+}
+
+/** The bytes of a text frame's base64 field. */
+const fromBase64 = (/** @type {string} */ text) => Uint8Array.from(atob(text), (c) => c.charCodeAt(0));
+
+/**
+ * An Image reply's encoded frame and, when it has one, its depth image: in a binary frame the
+ * depths follow the `depth.image_bytes` of the frame, in a text frame they are `depth_data`.
+ * @param {Record<string, any>} header
+ * @param {Uint8Array | null | undefined} payload null or absent for a text frame
+ * @returns {{data: Uint8Array, depth?: Float32Array}}
+ */
+export function imageParts(header, payload) {
+  const layout = header.depth;
+  if (!layout) return { data: payload ?? fromBase64(header.data) };
+  if (layout.encoding !== "float32_le") throw new Error(`Image ${header.request_id}: depth encoding ${layout.encoding} is not float32_le`);
+  const pixels = header.width * header.height;
+  const data = payload ? payload.subarray(0, layout.image_bytes) : fromBase64(header.data);
+  const bytes = payload ? payload.subarray(layout.image_bytes) : fromBase64(header.depth_data);
+  if (bytes.length !== pixels * 4) throw new Error(`Image ${header.request_id}: ${bytes.length} bytes of depth for ${pixels} pixels`);
+  // Through a DataView: the depths' offset in the frame need not be a multiple of 4 (as a
+  // Float32Array view needs), and the order is little-endian whatever the platform's.
+  const view = new DataView(bytes.buffer, bytes.byteOffset, bytes.byteLength);
+  const depth = new Float32Array(pixels);
+  for (let i = 0; i < pixels; i++) depth[i] = view.getFloat32(4 * i, true);
+  return { data, depth };
 }
 
 /** A request the client gave up on: a newer Image answered instead, a cancelled stream, a close. */
@@ -622,8 +652,7 @@ export class CvolClient extends EventTarget {
           }
           if (header.type !== "Image") return;
           this.supersedeImagesBefore(id);
-          const data = frame.payload ?? Uint8Array.from(atob(header.data), (c) => c.charCodeAt(0));
-          const image = /** @type {ImageReply} */ ({ ...header, data });
+          const image = /** @type {ImageReply} */ ({ ...header, ...imageParts(header, frame.payload) });
           if (header.stage === "preview") {
             options.onPreview?.(image);
           } else {

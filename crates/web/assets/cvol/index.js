@@ -5,7 +5,7 @@
  * `docs/client.md` is the guide.
  * @module
  */
-export { CvolClient, CvolError, Superseded, VolumeStream } from "./client.js";
+export { CvolClient, CvolError, Superseded, VolumeStream, imageParts } from "./client.js";
 export { BrickDecoder, PayloadError, compileDecoder, payloadFromJson, DECODER_URL } from "./decoder.js";
 export { DecoderPool, browserWorker } from "./pool.js";
 export { HybridStills } from "./hybrid.js";

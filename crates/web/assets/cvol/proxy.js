@@ -179,6 +179,136 @@ const normalise = (a) => {
   return a.map((v) => v / length);
 };
 
+/**
+ * Where the ray of pixel (`column`, `row`) of `view` (an Image request) shows emission in
+ * `level`: the distance along the view direction from the eye where the accumulated opacity
+ * first reaches one half (MIP: where the maximum is, when it is at least half opaque), or
+ * Infinity — what the server's depth image holds for that pixel (`depth` in the Image
+ * request), marched here in the same way as the shader above marches the proxy, on the CPU
+ * for the few pixels a client asks about (its markers).
+ * @param {ProxyLevel} level
+ * @param {Record<string, any>} view
+ * @param {[number, number, number]} cube full-resolution dimensions (for the default crop)
+ * @param {number} column @param {number} row integer pixel of the view's frame
+ * @returns {number}
+ */
+export function depthAt(level, view, cube, column, row) {
+  const spacing = view.spacing ?? [1, 1, 1];
+  const crop = view.crop ?? [0, cube[0], 0, cube[1], 0, cube[2]];
+  const factors = [level.xy, level.xy, level.z];
+  const camera = view.camera;
+  const forward = normalise(camera.focal_point.map((/** @type {number} */ v, /** @type {number} */ i) => v - camera.position[i]));
+  const along = dot(camera.view_up, forward);
+  const up = normalise(camera.view_up.map((/** @type {number} */ v, /** @type {number} */ i) => v - along * forward[i]));
+  const right = cross(forward, up);
+  const { width, height } = view;
+  const ndcX = (2 * (column + 0.5)) / width - 1;
+  const ndcY = 1 - (2 * (row + 0.5)) / height;
+  const aspect = width / height;
+  const across = [0, 1, 2].map((k) => ndcY * up[k] + ndcX * aspect * right[k]);
+  /** @type {number[]} */ let origin;
+  /** @type {number[]} */ let direction;
+  if (camera.parallel) {
+    origin = camera.position.map((/** @type {number} */ v, /** @type {number} */ k) => v + (camera.parallel_scale ?? 1) * across[k]);
+    direction = forward;
+  } else {
+    const halfTan = Math.tan(((camera.view_angle ?? 30) * Math.PI) / 360);
+    origin = camera.position;
+    direction = normalise(forward.map((v, k) => v + halfTan * across[k]));
+  }
+  const low = [crop[0] * spacing[0], crop[2] * spacing[1], crop[4] * spacing[2]];
+  const high = [(crop[1] - 1) * spacing[0], (crop[3] - 1) * spacing[1], (crop[5] - 1) * spacing[2]];
+  let enter = 0;
+  let leave = Infinity;
+  for (let k = 0; k < 3; k++) {
+    if (Math.abs(direction[k]) < 1e-300) {
+      if (origin[k] < low[k] || origin[k] > high[k]) return Infinity;
+      continue;
+    }
+    const a = (low[k] - origin[k]) / direction[k];
+    const b = (high[k] - origin[k]) / direction[k];
+    enter = Math.max(enter, Math.min(a, b));
+    leave = Math.min(leave, Math.max(a, b));
+  }
+  if (enter > leave) return Infinity;
+  const extent = level.levelDimensions ?? level.dimensions;
+  const start = level.origin ?? [0, 0, 0];
+  const [tx, ty, tz] = level.dimensions;
+  const texel = (/** @type {number} */ x, /** @type {number} */ y, /** @type {number} */ z) => {
+    const [cx, cy, cz] = [Math.min(Math.max(x - start[0], 0), tx - 1), Math.min(Math.max(y - start[1], 0), ty - 1), Math.min(Math.max(z - start[2], 0), tz - 1)];
+    return level.values[cx + tx * (cy + ty * cz)];
+  };
+  const sample = (/** @type {number[]} */ p) => {
+    const position = [0, 1, 2].map((k) => Math.min(Math.max((p[k] / spacing[k] - (factors[k] - 1) * 0.5) / factors[k], 0), extent[k] - 1));
+    const l = position.map(Math.floor);
+    const h = l.map((v, k) => Math.min(v + 1, extent[k] - 1));
+    const w = position.map((v, k) => v - l[k]);
+    const pick = (/** @type {number} */ k, /** @type {boolean} */ upper) => (upper ? h[k] : l[k]);
+    if (Number.isNaN(texel(pick(0, w[0] >= 0.5), pick(1, w[1] >= 0.5), pick(2, w[2] >= 0.5)))) return NaN;
+    let sum = 0;
+    let total = 0;
+    for (let corner = 0; corner < 8; corner++) {
+      const bits = [corner & 1, (corner >> 1) & 1, (corner >> 2) & 1];
+      const weight = bits.reduce((product, bit, k) => product * (bit ? w[k] : 1 - w[k]), 1);
+      const v = texel(pick(0, bits[0] === 1), pick(1, bits[1] === 1), pick(2, bits[2] === 1));
+      if (weight > 0 && !Number.isNaN(v)) {
+        sum += weight * v;
+        total += weight;
+      }
+    }
+    return total > 0 ? sum / total : NaN;
+  };
+  const side = Math.min(factors[0] * spacing[0], factors[1] * spacing[1], factors[2] * spacing[2]);
+  const step = (view.step ?? 0.5) * side;
+  const seed = view.jitter_seed ?? 0;
+  const hash = (/** @type {number} */ x) => {
+    const state = (Math.imul(x >>> 0, 747796405) + 2891336453) >>> 0;
+    const word = Math.imul(((state >>> ((state >>> 28) + 4)) ^ state) >>> 0, 277803737) >>> 0;
+    return ((word >>> 22) ^ word) >>> 0;
+  };
+  let t = enter + ((hash(hash(column ^ hash(row)) ^ seed) >>> 8) / 16777216) * step;
+  const transfer = view.transfer_function;
+  const opacityAt = (/** @type {number} */ v) => pointsAt(transfer.opacity, v);
+  const depthOf = (/** @type {number} */ at) => dot([0, 1, 2].map((k) => origin[k] + at * direction[k] - camera.position[k]), forward);
+  if (view.mode === "mip") {
+    const last = Math.max(transfer.colors[transfer.colors.length - 1][0], transfer.opacity[transfer.opacity.length - 1][0]);
+    let maximum = -Infinity;
+    let foundAt = -1;
+    let saturatedAt = -1;
+    for (; t <= leave; t += step) {
+      const v = sample([0, 1, 2].map((k) => origin[k] + t * direction[k]));
+      if (Number.isNaN(v)) continue;
+      if (foundAt < 0 || v > maximum) [maximum, foundAt] = [v, t];
+      if (v >= last && saturatedAt < 0) saturatedAt = t;
+    }
+    if (foundAt < 0 || opacityAt(maximum) < 0.5) return Infinity;
+    return depthOf(saturatedAt >= 0 ? Math.min(foundAt, saturatedAt) : foundAt);
+  }
+  const exponent = step / (transfer.unit_distance ?? 1);
+  let alpha = 0;
+  for (; t <= leave; t += step) {
+    const v = sample([0, 1, 2].map((k) => origin[k] + t * direction[k]));
+    if (Number.isNaN(v)) continue;
+    alpha += (1 - alpha) * (1 - Math.pow(1 - opacityAt(v), exponent));
+    if (alpha >= 0.5) return depthOf(t);
+  }
+  return Infinity;
+}
+
+/** A piecewise-linear function of `[value, …, y]` points at `v`, clamped (the last component). */
+function pointsAt(/** @type {number[][]} */ points, /** @type {number} */ v) {
+  const y = (/** @type {number[]} */ p) => p[p.length - 1];
+  if (v <= points[0][0]) return y(points[0]);
+  for (let i = 1; i < points.length; i++) {
+    if (v < points[i][0]) {
+      const span = points[i][0] - points[i - 1][0];
+      const f = span > 0 ? (v - points[i - 1][0]) / span : 1;
+      return y(points[i - 1]) + f * (y(points[i]) - y(points[i - 1]));
+    }
+  }
+  return y(points[points.length - 1]);
+}
+
 /** Copies a decoded brick into its level. */
 export function placeBrick(/** @type {ProxyLevel} */ level, /** @type {import("./client.js").VolumeBrick} */ brick) {
   const [X, Y] = level.dimensions;
@@ -327,6 +457,15 @@ export class ProxyRenderer {
     gl.uniform2fv(u("opacities"), new Float32Array(opacities.flat().concat(Array(2 * (MAX_POINTS - opacities.length)).fill(0))));
     gl.uniform1f(u("unitDistance"), transfer.unit_distance ?? 1);
     gl.drawArrays(gl.TRIANGLES, 0, 3);
+  }
+
+  /**
+   * The depth of pixel (`column`, `row`) of `view` in the level shown ({@link depthAt}).
+   * @param {Record<string, any>} view @param {[number, number, number]} cube
+   * @param {number} column @param {number} row
+   */
+  depthAt(view, cube, column, row) {
+    return this.level ? depthAt(this.level, view, cube, column, row) : Infinity;
   }
 
   /** The frame drawn, RGBA rows top to bottom (as the server's). */

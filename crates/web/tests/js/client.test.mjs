@@ -5,7 +5,7 @@ import { test } from "node:test";
 import assert from "node:assert/strict";
 import { module } from "./fixtures.mjs";
 
-const { CvolClient, Superseded, isPluginFrame } = await module("cvol/index.js");
+const { CvolClient, Superseded, isPluginFrame, imageParts } = await module("cvol/index.js");
 
 /** A frontend's socket: what the client sent, and whether it is open. */
 function sharedSocket() {
@@ -97,4 +97,28 @@ test("the socket closing ends the requests in flight; a detached client claims n
   socket.open = false;
   const third = await CvolClient.attach(socket, { decoder: noDecoder });
   await assert.rejects(third.listFiles(), Superseded, "a closed frontend socket fails requests at once");
+});
+
+test("an Image reply's depth image is read from both framings, and a wrong one refused", () => {
+  const depths = [1.5, Infinity, 42.25, 7];
+  const bytes = new Uint8Array(16);
+  const view = new DataView(bytes.buffer);
+  depths.forEach((d, i) => view.setFloat32(4 * i, d, true));
+  const file = Uint8Array.from([0x89, 0x50, 0x4e, 0x47, 1, 2, 3]); // 7 bytes: an odd offset
+  const header = { type: "Image", request_id: 5, width: 2, height: 2, depth: { encoding: "float32_le", image_bytes: 7 } };
+  const binary = new Uint8Array(7 + 16);
+  binary.set(file);
+  binary.set(bytes, 7);
+  const fromBinary = imageParts(header, binary);
+  assert.deepEqual([...fromBinary.data], [...file]);
+  assert.deepEqual([...(fromBinary.depth ?? [])], depths);
+  const base64 = (/** @type {Uint8Array} */ b) => btoa(String.fromCharCode(...b));
+  const fromText = imageParts({ ...header, data: base64(file), depth_data: base64(bytes) }, null);
+  assert.deepEqual([...(fromText.depth ?? [])], depths);
+  assert.deepEqual([...fromText.data], [...file]);
+  // Without `depth`, the whole payload is the image.
+  assert.equal(imageParts({ ...header, depth: undefined }, binary).depth, undefined);
+  assert.equal(imageParts({ ...header, depth: undefined }, binary).data.length, 23);
+  assert.throws(() => imageParts(header, binary.subarray(0, 22)), /15 bytes of depth for 4 pixels/);
+  assert.throws(() => imageParts({ ...header, depth: { encoding: "float16", image_bytes: 7 } }, binary), /float16/);
 });
