@@ -937,6 +937,22 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
         labels.as_array().unwrap().iter().map(|l| l.as_str().unwrap().parse().unwrap()).collect();
     assert!(frequencies.iter().all(|f| (1.39..1.43).contains(f)), "GHz near HI's line: {labels}");
     set_control(&mut browser, "spectral", "radio", "change");
+    // A rest frequency of zero: velocity cannot be shown; the page says why, the axis reads in
+    // frequency (not GHz labelled km/s), and the view goes on.
+    let rest = browser.evaluate("document.getElementById('rest-frequency').value").unwrap();
+    set_control(&mut browser, "rest-frequency", "0", "input");
+    let said = browser.evaluate("document.getElementById('message').textContent").unwrap();
+    assert!(said.as_str().unwrap().contains("a velocity needs a positive rest frequency"), "{said}");
+    assert_eq!(browser.evaluate("window.cvolViewer.axes.spectral").unwrap(), "frequency");
+    let labels = browser
+        .evaluate("window.cvolViewer.axes.ticks.filter((t) => t.axis === 'z').map((t) => Number(t.label))")
+        .unwrap();
+    assert!(
+        labels.as_array().unwrap().iter().all(|f| (1.39..1.43).contains(&f.as_f64().unwrap())),
+        "GHz: {labels}"
+    );
+    set_control(&mut browser, "rest-frequency", rest.as_str().unwrap(), "input");
+    assert_eq!(browser.evaluate("window.cvolViewer.axes.spectral").unwrap(), "radio");
 
     // The view in the address: a link opened in a fresh page asks for the same still.
     let shown = number(&mut browser, "window.cvolViewer.stillsShown");

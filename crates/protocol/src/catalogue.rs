@@ -16,9 +16,11 @@ pub(crate) struct Table {
     pub(crate) format: &'static str,
     pub(crate) columns: Vec<Column>,
     pub(crate) rows: Vec<(usize, Vec<String>)>,
+    /// The text had rows past the [`MAX_ROWS`] kept.
+    pub(crate) more_rows: bool,
 }
 
-/// The most rows one catalogue may have.
+/// The most rows read from one catalogue: the first ones are kept, and the reply says so.
 pub(crate) const MAX_ROWS: usize = 100_000;
 
 /// Reads `text` as SoFiA-2's text catalogue when it says so on its first line ("# SoFiA"), else as
@@ -26,9 +28,11 @@ pub(crate) const MAX_ROWS: usize = 100_000;
 /// name in brackets or parentheses: `freq [GHz]`, `v_rad (km/s)`.
 pub(crate) fn parse(text: &str) -> Result<Table, String> {
     let first = text.lines().map(str::trim).find(|line| !line.is_empty()).unwrap_or("");
-    let table = if first.starts_with("# SoFiA") { sofia(text)? } else { csv_table(text)? };
+    let mut table = if first.starts_with("# SoFiA") { sofia(text)? } else { csv_table(text)? };
+    // Each reader stops one row past the most kept, to know there were more.
     if table.rows.len() > MAX_ROWS {
-        return Err(format!("{} rows; at most {MAX_ROWS} are read", table.rows.len()));
+        table.rows.truncate(MAX_ROWS);
+        table.more_rows = true;
     }
     Ok(table)
 }
@@ -61,6 +65,8 @@ fn csv_table(text: &str) -> Result<Table, String> {
     };
     let columns: Vec<Column> = header.iter().map(column).collect();
     let mut rows = Vec::new();
+    // Newlines counted so far, up to byte `counted_to` (records come in file order).
+    let (mut counted_to, mut newlines) = (0usize, 0usize);
     for record in records {
         let record = record.map_err(|error| format!("{error}"))?;
         // The line from the record's byte offset, past the blank and comment lines the reader
@@ -74,14 +80,16 @@ fn csv_table(text: &str) -> Result<Table, String> {
             }
             start += end;
         }
-        let line =
-            1 + text.as_bytes()[..start.min(text.len())].iter().filter(|&&b| b == b'\n').count();
+        let start = start.min(text.len()).max(counted_to);
+        newlines += text.as_bytes()[counted_to..start].iter().filter(|&&b| b == b'\n').count();
+        counted_to = start;
+        let line = 1 + newlines;
         rows.push((line, record.iter().map(str::to_string).collect()));
         if rows.len() > MAX_ROWS {
             break;
         }
     }
-    Ok(Table { format: "csv", columns, rows })
+    Ok(Table { format: "csv", columns, rows, more_rows: false })
 }
 
 /// Splits a SoFiA row: blank-separated fields, a double-quoted field (a source's name) whole.
@@ -160,7 +168,7 @@ fn sofia(text: &str) -> Result<Table, String> {
         }
     }
     let columns = columns.ok_or("no column names and units (the '# name …' header lines)")?;
-    Ok(Table { format: "sofia", columns, rows })
+    Ok(Table { format: "sofia", columns, rows, more_rows: false })
 }
 
 /// An angle in degrees from a catalogue's field: a number in `unit` (`deg`, the default, or

@@ -550,6 +550,9 @@ pub struct CatalogueReply {
     pub sources: Vec<CatalogueSource>,
     /// The rows not placed.
     pub rejected: Vec<CatalogueRejection>,
+    /// When only the first part of the file was read (too many rows or bytes): what was kept
+    /// and why; null when the whole file was.
+    pub truncated: Option<String>,
 }
 
 /// A column of a catalogue.

@@ -172,6 +172,11 @@ fn catalogue_rows_land_where_astropy_puts_them_and_bad_rows_are_reported() {
             "file_id 9",
         ),
         (json!({"type": "Catalogue"}), "bad_field", "catalogue"),
+        (
+            json!({"type": "Catalogue", "catalogue": "sources.csv", "rest_frequency": 0}),
+            "bad_field",
+            "rest_frequency 0 is not a positive frequency",
+        ),
     ] {
         let frames = harness.reply(request.clone());
         let (last, _) = frames.last().unwrap();
@@ -187,4 +192,31 @@ fn catalogue_rows_land_where_astropy_puts_them_and_bad_rows_are_reported() {
         reply["rejected"][0]["reason"].as_str().unwrap().contains("unknown frequency unit"),
         "{reply}"
     );
+
+    // Huge catalogues: the first rows are placed (or rejected), the rest not read, and said.
+    let mut many = String::from("name,ra,dec,freq [GHz]\n");
+    for i in 0..100_003 {
+        many += &format!("s{i},0.0,0.0,1.0\n");
+    }
+    std::fs::write(harness.dir.path().join("many.csv"), many).unwrap();
+    let frames = harness.reply(json!({"type": "Catalogue", "catalogue": "many.csv"}));
+    let reply = &frames[0].0;
+    let read = reply["sources"].as_array().unwrap().len() + reply["rejected"].as_array().unwrap().len();
+    assert_eq!(read, 100_000, "{}", reply["truncated"]);
+    assert_eq!(reply["rejected"].as_array().unwrap().last().unwrap()["line"], 100_001);
+    assert!(reply["truncated"].as_str().unwrap().contains("first 100000 rows"), "{}", reply["truncated"]);
+    let name = "n".repeat(400);
+    let row = format!("{name},0.0,0.0,1.0\n");
+    let rows = (17 << 20) / row.len();
+    let big = format!("name,ra,dec,freq [GHz]\n{}", row.repeat(rows));
+    std::fs::write(harness.dir.path().join("big.csv"), big).unwrap();
+    let frames = harness.reply(json!({"type": "Catalogue", "catalogue": "big.csv"}));
+    let reply = &frames[0].0;
+    let read = reply["sources"].as_array().unwrap().len() + reply["rejected"].as_array().unwrap().len();
+    assert!(read > 30_000 && read < rows, "{read} of {rows}");
+    let said = reply["truncated"].as_str().unwrap();
+    assert!(said.contains("first 16 MiB") && said.contains(&format!("({read} rows)")), "{said}");
+    // The sources list, whole-file refusals aside, is unchanged by the bound (sources.csv).
+    let frames = harness.reply(json!({"type": "Catalogue", "catalogue": "sources.csv"}));
+    assert!(frames[0].0["truncated"].is_null());
 }

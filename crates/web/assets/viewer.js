@@ -487,7 +487,12 @@ function drawAxes() {
     const crop = view.crop;
     if (!worldAxes.crop || worldAxes.crop.some((v, i) => v !== crop[i])) {
       const axes = worldAxes;
-      axes.setCrop(crop).then(() => { if (axes === worldAxes) drawAxes(); }, showError);
+      axes.setCrop(crop).then(() => {
+        if (axes !== worldAxes) return;
+        // Said once per crop converted: why the box counts voxels instead of world coordinates.
+        if (axes.pixelAxes) say(`axes in pixels: ${axes.pixelAxes}`);
+        drawAxes();
+      }, showError);
     }
     worldAxes.draw(context, view, choice);
   }
@@ -628,7 +633,8 @@ async function loadCatalogue(/** @type {string} */ name) {
   }));
   const rejected = reply.rejected.map((/** @type {{line: number, reason: string}} */ r) => `line ${r.line}: ${r.reason}`);
   const rows = (/** @type {number} */ n) => (n === 1 ? "1 row" : `${n} rows`);
-  say(`${name}: ${sources.length} placed` + (rejected.length ? `; ${rows(rejected.length)} not: ${rejected.slice(0, 5).join("; ")}${rejected.length > 5 ? "; …" : ""}` : ""));
+  say(`${name}: ${sources.length} placed` + (rejected.length ? `; ${rows(rejected.length)} not: ${rejected.slice(0, 5).join("; ")}${rejected.length > 5 ? "; …" : ""}` : "") +
+    (reply.truncated ? `; ${reply.truncated}` : ""));
   changed();
 }
 
@@ -1024,7 +1030,14 @@ canvas.addEventListener("wheel", (event) => {
 }, { passive: false });
 element("mode").addEventListener("change", changed);
 for (const id of ["spectral", "show-axes"]) element(id).addEventListener("change", changed);
-element("rest-frequency").addEventListener("input", changed);
+element("rest-frequency").addEventListener("input", () => {
+  // Velocities need a rest frequency: without a positive one the axis reads in frequency (or
+  // wavelength), and the page says why instead of labelling GHz as km/s.
+  const rest = number("rest-frequency");
+  const velocity = ["radio", "optical"].includes(input("spectral").value);
+  if (velocity && !(rest > 0)) say(`rest frequency ${input("rest-frequency").value || "(empty)"}: a velocity needs a positive rest frequency in GHz; the spectral axis shows frequency until one is given`);
+  changed();
+});
 element("load-catalogue").addEventListener("click", () => loadCatalogue(input("catalogue").value.trim()).catch(showError));
 // Hover over a marker: its row; a click on one (a press and release without a drag) centres it.
 canvas.addEventListener("pointermove", (event) => {

@@ -68,29 +68,48 @@ pub(crate) fn catalogue(
     request: &messages::CatalogueRequest,
 ) -> Result<messages::CatalogueReply> {
     let file = &request.catalogue;
+    if let Some(rest) = request.rest_frequency.filter(|r| !(r.is_finite() && *r > 0.0)) {
+        return Err(ProtocolError::new(
+            ErrorCode::BadField,
+            format!("rest_frequency {rest} is not a positive frequency in Hz"),
+        ));
+    }
     let bad = |why: String| ProtocolError::new(ErrorCode::BadFile, format!("{file}: {why}"));
     let path = service.root.resolve(file)?;
-    let size = std::fs::metadata(&path).map(|m| (m.is_file(), m.len()));
-    match size {
-        Ok((true, bytes)) if bytes <= MAX_CATALOGUE_BYTES => {}
-        Ok((true, bytes)) => {
-            return Err(ProtocolError::new(
-                ErrorCode::LimitExceeded,
-                format!(
-                    "{file}: {bytes} bytes; catalogues of at most {MAX_CATALOGUE_BYTES} are read"
-                ),
-            ))
-        }
+    let size = match std::fs::metadata(&path) {
+        Ok(metadata) if metadata.is_file() => metadata.len(),
         _ => {
             return Err(ProtocolError::new(
                 ErrorCode::UnknownFile,
                 format!("{file:?} is not a file"),
             ))
         }
+    };
+    // A huge file is read up to the bound, to its last whole line: the first rows are placed
+    // and the reply says the rest were not read.
+    let mut bytes = Vec::new();
+    std::fs::File::open(&path)
+        .and_then(|f| {
+            std::io::Read::read_to_end(&mut std::io::Read::take(f, MAX_CATALOGUE_BYTES), &mut bytes)
+        })
+        .map_err(|e| bad(e.to_string()))?;
+    let cut_bytes = size > MAX_CATALOGUE_BYTES;
+    if cut_bytes {
+        bytes.truncate(bytes.iter().rposition(|&b| b == b'\n').map_or(0, |n| n + 1));
     }
-    let bytes = std::fs::read(&path).map_err(|e| bad(e.to_string()))?;
     let text = String::from_utf8(bytes).map_err(|_| bad("not UTF-8 text".into()))?;
     let table = catalogue::parse(&text).map_err(bad)?;
+    let truncated = if table.more_rows {
+        Some(format!("only the first {} rows are read (the file has more)", catalogue::MAX_ROWS))
+    } else if cut_bytes {
+        Some(format!(
+            "only the first {} MiB ({} rows) of {size} bytes are read",
+            MAX_CATALOGUE_BYTES >> 20,
+            table.rows.len()
+        ))
+    } else {
+        None
+    };
 
     let axes = cube.axes();
     let celestial =
@@ -223,5 +242,6 @@ pub(crate) fn catalogue(
         ],
         sources,
         rejected,
+        truncated,
     })
 }

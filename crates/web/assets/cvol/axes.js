@@ -199,8 +199,14 @@ export class WorldAxes {
     /** @type {number[] | null} */
     this.crop = null;
     /** What the last `draw` put where, for tests: ticks with their voxels and pixels. */
-    /** @type {{ticks: any[], edges: any[], orientation: any}} */
+    /** @type {{ticks: any[], edges: any[], orientation: any, spectral?: string}} */
     this.drawn = { ticks: [], edges: [], orientation: null };
+    /**
+     * Why some axes are in pixels (null when every axis has world coordinates): the server's
+     * reason when the cube has none, or which voxel axes have no world axis.
+     * @type {string | null}
+     */
+    this.pixelAxes = null;
   }
 
   /** Another drawing of the same axes (a figure's), sharing the edges already converted. */
@@ -208,6 +214,7 @@ export class WorldAxes {
     const copy = new WorldAxes(this.client, { fileId: this.fileId });
     copy.crop = this.crop;
     copy.converted = this.converted;
+    copy.pixelAxes = this.pixelAxes;
     return copy;
   }
 
@@ -218,7 +225,19 @@ export class WorldAxes {
     const pixels = edges.flatMap((edge) =>
       Array.from({ length: SAMPLES }, (_, i) => edge.from.map((v, k) => v + ((edge.to[k] - v) * i) / (SAMPLES - 1))),
     );
-    const reply = await this.client.coordinates({ pixels, fileId: this.fileId });
+    /** @type {any} */
+    let reply;
+    try {
+      reply = await this.client.coordinates({ pixels, fileId: this.fileId });
+      const missing = [0, 1, 2].filter((k) => !reply.axes.some((/** @type {any} */ a) => a.voxel === "xyz"[k]));
+      this.pixelAxes = missing.length ? `${missing.map((k) => "xyz"[k]).join(" and ")} ${missing.length > 1 ? "have" : "has"} no world axis in the header` : null;
+    } catch (error) {
+      // Only the server's refusal (a CvolError: no world coordinates, or none it could read)
+      // means a box in voxels; a connection that went away is not a cube without coordinates.
+      if (!(error instanceof Error && error.name === "CvolError")) throw error;
+      this.pixelAxes = error.message;
+      reply = { axes: [0, 1, 2].map((k) => ({ name: "xyz"[k], unit: "pixel", voxel: "xyz"[k] })), world: pixels };
+    }
     this.crop = crop.slice();
     this.converted = { edges, reply };
   }
@@ -281,9 +300,10 @@ export class WorldAxes {
     const axesNames = reply.axes.map((/** @type {any} */ a) => a.name);
     const labelAxis = [0, 1, 2].map((voxelAxis) => reply.axes.findIndex((/** @type {any} */ a) => a.voxel === "xyz"[voxelAxis]));
     context.font = `${Math.round(11 * mark)}px system-ui, sans-serif`;
+    /** The spectral choice the z axis is labelled in (`choice.spectral` when it can be). */
+    let spectralShown = choice.spectral;
     for (let axis = 0; axis < 3; axis++) {
       const worldAxis = labelAxis[axis];
-      if (worldAxis < 0) continue;
       const candidates = placed.filter((/** @type {any} */ e) => e.axis === axis);
       const enough = 60 * mark;
       const front = candidates.filter((/** @type {any} */ e) => !e.behind && e.visible >= enough);
@@ -292,17 +312,24 @@ export class WorldAxes {
         ? front.reduce((/** @type {any} */ best, /** @type {any} */ e) => (out(e) > out(best) ? e : best))
         : candidates.reduce((/** @type {any} */ best, /** @type {any} */ e) => (e.visible > best.visible ? e : best));
       if (edge.visible <= 0) continue;
-      const samples = reply.world.slice(edge.index * SAMPLES, (edge.index + 1) * SAMPLES);
+      // A voxel axis without a world axis is labelled in voxels (0-based, as the protocol).
+      const inPixels = worldAxis < 0 || reply.axes[worldAxis].unit === "pixel";
+      const samples = inPixels
+        ? Array.from({ length: SAMPLES }, (_, i) => edge.from.map((/** @type {number} */ v, /** @type {number} */ k) => v + ((edge.to[k] - v) * i) / (SAMPLES - 1)))
+        : reply.world.slice(edge.index * SAMPLES, (edge.index + 1) * SAMPLES);
       if (samples.some((/** @type {any} */ s) => s === null)) continue;
-      const name = axesNames[worldAxis];
-      const celestial = reply.axes[worldAxis].unit === "deg";
-      let values = samples.map((/** @type {number[]} */ s) => s[worldAxis]);
+      const name = inPixels ? "xyz"[axis] : axesNames[worldAxis];
+      const celestial = !inPixels && reply.axes[worldAxis].unit === "deg";
+      let values = samples.map((/** @type {number[]} */ s) => s[inPixels ? axis : worldAxis]);
       /** @type {(v: number, step: number) => string} */
       let format;
       /** @type {"ra" | "dec" | "linear"} */
       let kind = "linear";
       let unit = "";
-      if (celestial) {
+      if (inPixels) {
+        format = (v, step) => fixed(v, step);
+        unit = "pixel";
+      } else if (celestial) {
         // Unwrapped along the edge, so that a box across RA 0° counts on.
         for (let i = 1; i < values.length; i++) values[i] += 360 * Math.round((values[i - 1] - values[i]) / 360);
         if (/^RA/.test(name)) [kind, format] = ["ra", formatRa];
@@ -310,7 +337,9 @@ export class WorldAxes {
         else [format, unit] = [(v, step) => `${fixed(v, step)}°`, ""];
       } else if (axis === 2) {
         const choices = spectralChoices(name, choice.restFrequency);
-        const picked = choices[choice.spectral] ?? Object.values(choices)[0];
+        // A choice this axis cannot show (velocity without a rest frequency): its first one.
+        spectralShown = choice.spectral in choices ? choice.spectral : Object.keys(choices)[0];
+        const picked = choices[spectralShown];
         values = values.map(picked.convert);
         unit = picked.unit;
         format = (v, step) => fixed(v, step);
@@ -344,15 +373,16 @@ export class WorldAxes {
         const lx = at.x + gap * nx - (nx < -0.3 ? width : nx > 0.3 ? 0 : width / 2);
         const ly = at.y + gap * ny + (ny > 0.3 ? 9 * mark : ny < -0.3 ? 0 : 4);
         context.fillText(label, lx, ly);
-        this.drawn.ticks.push({ axis: "xyz"[axis], worldAxis, value: tick, label, voxel, x: at.x, y: at.y, canvas: [canvas.width, canvas.height] });
+        this.drawn.ticks.push({ axis: "xyz"[axis], worldAxis: inPixels ? -1 : worldAxis, value: tick, label, voxel, x: at.x, y: at.y, canvas: [canvas.width, canvas.height] });
       }
       // The axis's name at the far end of its edge.
-      const title = axis === 2 ? `${SPECTRAL_NAMES[/** @type {keyof typeof SPECTRAL_NAMES} */ (choice.spectral)] ?? name}${unit ? ` (${unit})` : ""}` : `${name.replace(/-.*$/, "")}${unit ? ` (${unit})` : ""}`;
+      const title = axis === 2 && !inPixels ? `${SPECTRAL_NAMES[/** @type {keyof typeof SPECTRAL_NAMES} */ (spectralShown)] ?? name}${unit ? ` (${unit})` : ""}` : `${name.replace(/-.*$/, "")}${unit ? ` (${unit})` : ""}`;
       context.fillStyle = "#9fb4d8";
       const far = edge.shownEnd;
       context.fillText(title, far.x + 10 * normal[0] * outward, far.y + 10 * normal[1] * outward + 16 * mark * (normal[1] * outward > 0 ? 1 : -0.2));
     }
-    this.drawOrientation(context, reply, placed, onCanvas, mark, choice, spacing);
+    this.drawn.spectral = spectralShown;
+    this.drawOrientation(context, reply, placed, onCanvas, mark, { ...choice, spectral: spectralShown }, spacing);
   }
 
   /**

@@ -6,7 +6,7 @@ import assert from "node:assert/strict";
 import { readFileSync } from "node:fs";
 import { module } from "./fixtures.mjs";
 
-const { projector, ticksBetween, formatRa, formatDec, spectralChoices } = await module("cvol/index.js");
+const { projector, ticksBetween, formatRa, formatDec, spectralChoices, WorldAxes, CvolError } = await module("cvol/index.js");
 const C = 299792458;
 
 test("a point projects where the renderers' rays come from", () => {
@@ -81,4 +81,61 @@ test("the spectral conversions equal astropy's equivalencies", () => {
     close(spectralChoices("VRAD", astropy.rest).frequency.convert(v), astropy.radio_to_ghz[i], `frequency of radio ${v} m/s`);
     close(spectralChoices("VOPT", astropy.rest).frequency.convert(v), astropy.optical_to_ghz[i], `frequency of optical ${v} m/s`);
   });
+});
+
+/** A 2-D context that keeps the text drawn: enough of the canvas API for `WorldAxes.draw`. */
+function recordingContext(width, height) {
+  const texts = [];
+  const ignore = () => {};
+  return {
+    texts,
+    canvas: { width, height },
+    clearRect: ignore, beginPath: ignore, moveTo: ignore, lineTo: ignore, stroke: ignore,
+    fillText: (text) => texts.push(text),
+    measureText: (text) => ({ width: 6 * text.length }),
+  };
+}
+
+const boxView = {
+  width: 640, height: 480, spacing: [1, 1, 1], crop: [0, 40, 0, 30, 0, 20],
+  camera: { position: [100, 80, 70], focal_point: [19.5, 14.5, 9.5], view_up: [0, 0, 1], view_angle: 30 },
+};
+
+test("a cube without world coordinates gets a box in pixels, and says why", async () => {
+  const reason = "cube.fits: the header has no world coordinates";
+  const client = { coordinates: async () => { throw new CvolError("bad_file", reason, "Coordinates", 1); } };
+  const axes = new WorldAxes(client);
+  await axes.setCrop(boxView.crop);
+  assert.equal(axes.pixelAxes, reason);
+  const context = recordingContext(640, 480);
+  axes.draw(context, boxView, { spectral: "radio", restFrequency: 1.4204e9 });
+  const byAxis = (k) => axes.drawn.ticks.filter((t) => t.axis === k);
+  for (const k of ["x", "y", "z"]) {
+    assert.ok(byAxis(k).length >= 2, `${k}: ${JSON.stringify(axes.drawn.ticks)}`);
+    // Each tick's value is the voxel coordinate it is drawn at.
+    for (const tick of byAxis(k)) assert.ok(Math.abs(tick.value - tick.voxel["xyz".indexOf(k)]) < 1e-9, JSON.stringify(tick));
+    assert.ok(context.texts.includes(`${k} (pixel)`), context.texts.join(" | "));
+  }
+  assert.equal(axes.drawn.orientation, null, "no north or east without a celestial WCS");
+  // A connection lost is not a cube without coordinates: that error is the caller's.
+  const lost = new WorldAxes({ coordinates: async () => { throw new TypeError("the socket closed"); } });
+  await assert.rejects(lost.setCrop(boxView.crop), /socket closed/);
+});
+
+test("a voxel axis the header has no world axis for is labelled in pixels", async () => {
+  // RA and Dec on x and y; the third axis not a WCS axis of the cube.
+  const client = {
+    coordinates: async ({ pixels }) => ({
+      axes: [{ name: "RA---SIN", unit: "deg", voxel: "x" }, { name: "DEC--SIN", unit: "deg", voxel: "y" }],
+      world: pixels.map(([x, y]) => [180 - x * 1e-3, -30 + y * 1e-3]),
+    }),
+  };
+  const axes = new WorldAxes(client);
+  await axes.setCrop(boxView.crop);
+  assert.equal(axes.pixelAxes, "z has no world axis in the header");
+  const context = recordingContext(640, 480);
+  axes.draw(context, boxView, { spectral: "native", restFrequency: 0 });
+  assert.ok(axes.drawn.ticks.some((t) => t.axis === "z" && t.worldAxis === -1), JSON.stringify(axes.drawn.ticks));
+  assert.ok(axes.drawn.ticks.some((t) => t.axis === "x" && /h/.test(t.label)), "RA still in hours");
+  assert.ok(context.texts.includes("z (pixel)"), context.texts.join(" | "));
 });
