@@ -64,19 +64,26 @@ impl Dataset {
     }
 }
 
-/// A scene of the benchmark: the transfer function's threshold in noise σ above the median, and
-/// the mode.
+/// A scene of the benchmark: the transfer function's threshold in noise σ above the median, the
+/// mode, and whether the frame brings its depth image (what a viewer with markers asks for).
 #[derive(Clone, Copy, PartialEq)]
 struct SceneKind {
     name: &'static str,
     threshold_sigmas: f64,
     mip: bool,
+    depth: bool,
 }
 
-const THRESHOLD: SceneKind = SceneKind { name: "threshold 5σ", threshold_sigmas: 5.0, mip: false };
-const NOISY: SceneKind = SceneKind { name: "threshold 3σ", threshold_sigmas: 3.0, mip: false };
-const NOISIER: SceneKind = SceneKind { name: "threshold 2σ", threshold_sigmas: 2.0, mip: false };
-const MIP: SceneKind = SceneKind { name: "MIP", threshold_sigmas: 3.0, mip: true };
+const fn scene_kind(name: &'static str, threshold_sigmas: f64, mip: bool) -> SceneKind {
+    SceneKind { name, threshold_sigmas, mip, depth: false }
+}
+
+const THRESHOLD: SceneKind = scene_kind("threshold 5σ", 5.0, false);
+const NOISY: SceneKind = scene_kind("threshold 3σ", 3.0, false);
+const NOISIER: SceneKind = scene_kind("threshold 2σ", 2.0, false);
+const MIP: SceneKind = scene_kind("MIP", 3.0, true);
+const NOISY_DEPTH: SceneKind = SceneKind { name: "threshold 3σ + depth", depth: true, ..NOISY };
+const MIP_DEPTH: SceneKind = SceneKind { name: "MIP + depth", depth: true, ..MIP };
 
 /// The Image request of a scene: a three-quarter view of the whole cube, transparent below the
 /// threshold, an opacity ramp to 0.8 at the cube's maximum.
@@ -98,7 +105,8 @@ fn request_json(data: &Dataset, kind: SceneKind, size: (u32, u32), step: f64) ->
             "unit_distance": 1.0
         },
         "background": [0.0, 0.0, 0.0],
-        "step": step
+        "step": step,
+        "depth": kind.depth
     })
 }
 
@@ -129,7 +137,8 @@ fn milliseconds(duration: std::time::Duration) -> f64 {
 /// The CPU reference frames, one per scene and size: full resolution, a quarter-voxel step.
 struct References {
     step: f64,
-    frames: HashMap<(&'static str, (u32, u32)), Frame>,
+    /// By the scene's pixels (a depth image changes none) and size.
+    frames: HashMap<((u64, bool), (u32, u32)), Frame>,
     /// `--quick`: no reference is drawn and PSNR is not measured.
     skip: bool,
 }
@@ -150,7 +159,8 @@ impl References {
     }
 
     fn get(&mut self, data: &Dataset, kind: SceneKind, size: (u32, u32)) -> Result<&Frame> {
-        if !self.frames.contains_key(&(kind.name, size)) {
+        let key = ((kind.threshold_sigmas.to_bits(), kind.mip), size);
+        if !self.frames.contains_key(&key) {
             let scene = scene_of(data, kind, size, self.step)?;
             let volume =
                 LevelVolume { values: data.full.view(), factors: [1, 1, 1], origin: [0; 3] };
@@ -165,9 +175,9 @@ impl References {
                 self.step,
                 started.elapsed().as_secs_f64()
             );
-            self.frames.insert((kind.name, size), frame);
+            self.frames.insert(key, frame);
         }
-        Ok(&self.frames[&(kind.name, size)])
+        Ok(&self.frames[&key])
     }
 }
 
@@ -448,7 +458,8 @@ pub fn run(options: Options) -> Result<()> {
                 )?;
                 add(row);
             }
-            for kind in [NOISY, NOISIER, MIP].into_iter().filter(|&kind| wanted(kind)) {
+            let kinds = [NOISY, NOISIER, MIP, NOISY_DEPTH, MIP_DEPTH];
+            for kind in kinds.into_iter().filter(|&kind| wanted(kind)) {
                 for &step in scene_steps {
                     let row = measure(
                         renderer,
