@@ -809,11 +809,9 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
         .unwrap();
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
 
-    // World axes over the view, in the still's camera, zoomed out to show the whole box.
+    // World axes over the view, in the still's camera.
     set_control(&mut browser, "mode", "composite", "change");
-    browser
-        .evaluate("window.cvolViewer.orbit.distance *= 2.5; window.cvolViewer.changed(); 0")
-        .unwrap();
+    browser.evaluate("window.cvolViewer.changed(); 0").unwrap();
     let view = browser.evaluate("window.cvolViewer.currentView()").unwrap();
     browser.wait_for("window.cvolViewer.axes.ticks.length >= 6", Duration::from_secs(30)).unwrap();
     check_world_axes(&mut browser, &view);
@@ -942,7 +940,10 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     let rest = browser.evaluate("document.getElementById('rest-frequency').value").unwrap();
     set_control(&mut browser, "rest-frequency", "0", "input");
     let said = browser.evaluate("document.getElementById('message').textContent").unwrap();
-    assert!(said.as_str().unwrap().contains("a velocity needs a positive rest frequency"), "{said}");
+    assert!(
+        said.as_str().unwrap().contains("a velocity needs a positive rest frequency"),
+        "{said}"
+    );
     assert_eq!(browser.evaluate("window.cvolViewer.axes.spectral").unwrap(), "frequency");
     let labels = browser
         .evaluate("window.cvolViewer.axes.ticks.filter((t) => t.axis === 'z').map((t) => Number(t.label))")
@@ -1065,6 +1066,58 @@ fn the_viewer_shows_a_real_cube() {
         })
         .count();
     assert!(lit * 50 > (sw * sh) as usize, "only {lit} pixels lit on the stage");
+    assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
+    drop(browser);
+    host.stop().unwrap();
+}
+
+/// A cube whose header has no world coordinates: the box is drawn in voxels (ticks on every
+/// axis, valued at the voxel they are drawn at) and the page says why, with no error.
+#[test]
+fn the_viewer_draws_pixel_axes_for_a_cube_without_world_coordinates() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = cube::synthetic::CubeSpec::radio(cube::Shape3::new(48, 40, 32), 7);
+    let header = cube::fits_writer::FitsSpec {
+        cards: vec![("BUNIT".into(), cube::HeaderValue::String("Jy/beam".into()))],
+        ..cube::fits_writer::FitsSpec::float32(Vec::new())
+    };
+    spec.write_fits(&dir.path().join("nowcs.fits"), header).unwrap();
+    let host = HostProcess::start(&serve_command(), dir.path()).unwrap();
+    let http = host.url.replace("ws://", "http://");
+    let mut browser = Browser::launch().unwrap();
+    open_viewer(&mut browser, &format!("{http}/viewer.html?file=nowcs.fits"));
+    browser.wait_for("window.cvolViewer.stillsShown >= 1", Duration::from_secs(60)).unwrap();
+    browser
+        .wait_for(
+            "window.cvolViewer.messages.some((m) => m.includes('axes in pixels'))",
+            Duration::from_secs(30),
+        )
+        .unwrap();
+    let messages = browser.evaluate("window.cvolViewer.messages").unwrap();
+    assert!(messages.to_string().contains("no world coordinates"), "{messages}");
+    let ticks = browser.evaluate("window.cvolViewer.axes.ticks").unwrap();
+    for axis in ["x", "y", "z"] {
+        let on_axis: Vec<&Value> =
+            ticks.as_array().unwrap().iter().filter(|t| t["axis"] == axis).collect();
+        assert!(on_axis.len() >= 2, "{axis}: {ticks}");
+        let k = "xyz".find(axis).unwrap();
+        for tick in on_axis {
+            assert_eq!(tick["worldAxis"], -1, "{tick}");
+            let value = tick["value"].as_f64().unwrap();
+            assert!((value - tick["voxel"][k].as_f64().unwrap()).abs() < 1e-6, "{tick}");
+        }
+    }
+    // The default view shows the whole box: every edge's ends inside the frame.
+    let edges = browser.evaluate("window.cvolViewer.axes.edges").unwrap();
+    let view = browser.evaluate("window.cvolViewer.currentView()").unwrap();
+    let (width, height) = (view["width"].as_f64().unwrap(), view["height"].as_f64().unwrap());
+    for edge in edges.as_array().unwrap() {
+        for end in [&edge["from"], &edge["to"]] {
+            let (x, y) = (end["x"].as_f64().unwrap(), end["y"].as_f64().unwrap());
+            assert!((0.0..=width).contains(&x) && (0.0..=height).contains(&y), "{edge}");
+        }
+    }
+    browser.screenshot(&artifact("pixel-axes.png")).unwrap();
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     drop(browser);
     host.stop().unwrap();

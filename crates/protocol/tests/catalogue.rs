@@ -201,10 +201,15 @@ fn catalogue_rows_land_where_astropy_puts_them_and_bad_rows_are_reported() {
     std::fs::write(harness.dir.path().join("many.csv"), many).unwrap();
     let frames = harness.reply(json!({"type": "Catalogue", "catalogue": "many.csv"}));
     let reply = &frames[0].0;
-    let read = reply["sources"].as_array().unwrap().len() + reply["rejected"].as_array().unwrap().len();
+    let read =
+        reply["sources"].as_array().unwrap().len() + reply["rejected"].as_array().unwrap().len();
     assert_eq!(read, 100_000, "{}", reply["truncated"]);
     assert_eq!(reply["rejected"].as_array().unwrap().last().unwrap()["line"], 100_001);
-    assert!(reply["truncated"].as_str().unwrap().contains("first 100000 rows"), "{}", reply["truncated"]);
+    assert!(
+        reply["truncated"].as_str().unwrap().contains("first 100000 rows"),
+        "{}",
+        reply["truncated"]
+    );
     let name = "n".repeat(400);
     let row = format!("{name},0.0,0.0,1.0\n");
     let rows = (17 << 20) / row.len();
@@ -212,7 +217,8 @@ fn catalogue_rows_land_where_astropy_puts_them_and_bad_rows_are_reported() {
     std::fs::write(harness.dir.path().join("big.csv"), big).unwrap();
     let frames = harness.reply(json!({"type": "Catalogue", "catalogue": "big.csv"}));
     let reply = &frames[0].0;
-    let read = reply["sources"].as_array().unwrap().len() + reply["rejected"].as_array().unwrap().len();
+    let read =
+        reply["sources"].as_array().unwrap().len() + reply["rejected"].as_array().unwrap().len();
     assert!(read > 30_000 && read < rows, "{read} of {rows}");
     let said = reply["truncated"].as_str().unwrap();
     assert!(said.contains("first 16 MiB") && said.contains(&format!("({read} rows)")), "{said}");

@@ -676,7 +676,20 @@ function readViewFromAddress() {
 function resetView() {
   if (!cube) return;
   const [x, y, z] = cube.dimensions;
-  Object.assign(orbit, { azimuth: -0.6, elevation: 0.45, distance: 1.5 * Math.max(x, y, z), pan: [0, 0] });
+  Object.assign(orbit, { azimuth: -0.6, elevation: 0.45, distance: 0, pan: [0, 0] });
+  // The whole box in the frame with a margin, so that the axes of the default view are on
+  // screen: the least distance at which every corner projects inside 85 % of the 30° view.
+  const { back, right, up } = cameraBasis();
+  const half = [x / 2, y / 2, (z * 2 ** number("stretch")) / 2];
+  const tan = 0.85 * Math.tan(Math.PI / 12);
+  const aspect = canvas.clientWidth / Math.max(1, canvas.clientHeight) || 4 / 3;
+  let distance = 0;
+  for (let corner = 0; corner < 8; corner++) {
+    const c = half.map((h, k) => ((corner >> k) & 1 ? h : -h));
+    const along = (/** @type {number[]} */ axis) => c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2];
+    distance = Math.max(distance, along(back) + Math.abs(along(up)) / tan, along(back) + Math.abs(along(right)) / (tan * aspect));
+  }
+  orbit.distance = distance;
   ["x", "y", "z"].forEach((axis, i) => {
     input(`${axis}0`).max = input(`${axis}1`).max = String(cube?.dimensions[i]);
     input(`${axis}0`).value = "0";
