@@ -10,18 +10,25 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 /// One set of bricks with the noise σ errors are expressed in.
-struct Dataset {
-    name: String,
-    bricks: Vec<(Vec<f32>, BrickShape)>,
+pub(crate) struct Dataset {
+    pub(crate) name: String,
+    pub(crate) bricks: Vec<(Vec<f32>, BrickShape)>,
     sigma: f64,
 }
 
 impl Dataset {
-    fn voxels(&self) -> usize {
+    /// A data set of `bricks`, its σ measured from them.
+    #[cfg(test)]
+    pub(crate) fn new(name: String, bricks: Vec<(Vec<f32>, BrickShape)>) -> Dataset {
+        let sigma = noise_sigma(bricks.iter().flat_map(|(values, _)| values.iter().copied()));
+        Dataset { name, bricks, sigma }
+    }
+
+    pub(crate) fn voxels(&self) -> usize {
         self.bricks.iter().map(|(_, shape)| shape.voxel_count()).sum()
     }
 
-    fn megabytes(&self) -> f64 {
+    pub(crate) fn megabytes(&self) -> f64 {
         self.voxels() as f64 * 4.0 / 1e6
     }
 }
@@ -40,7 +47,7 @@ pub(crate) fn noise_sigma(values: impl Iterator<Item = f32>) -> f64 {
     (1.4826 * mad as f64).max(f64::MIN_POSITIVE)
 }
 
-fn synthetic_datasets(count: usize) -> Vec<Dataset> {
+pub(crate) fn synthetic_datasets(count: usize) -> Vec<Dataset> {
     let shape = BrickShape::new(64, 64, 64);
     let cube_shape = cube::Shape3::new(64, 64, 64);
     let make = |name: &str, brick: &dyn Fn(u64) -> Vec<f32>| {
@@ -77,7 +84,7 @@ fn synthetic_datasets(count: usize) -> Vec<Dataset> {
     ]
 }
 
-fn file_dataset(path: &Path, limit: usize) -> Result<Dataset> {
+pub(crate) fn file_dataset(path: &Path, limit: usize) -> Result<Dataset> {
     let cube = cube::Cube::open(path)?;
     let grid = cube.grid(cube::Level::FULL)?;
     let mut bricks = Vec::new();

@@ -1,7 +1,8 @@
 //! carta-volume's benchmarks, what `cvol bench …` runs: each prints its figures — medians of
 //! repeated runs, next to a baseline measured in the same run — and writes CSV and charts
 //! (`docs/benchmarks.md` records them with the commands that made them). One module per
-//! benchmark: `codec_rates` (the brick codec), `convert` (FITS → HDF5), `decoding` (the
+//! benchmark: `codec_rates` (the brick codec), `codec_families` (ZFP against other error-bounded
+//! codecs), `convert` (FITS → HDF5), `decoding` (the
 //! browser client's decoder), `ray_casters` (the ray casters against VTK), `hosts` (a host over
 //! loopback), `memory` (a host in a memory cgroup), `opening` (big FITS cubes), `sharing`
 //! (stills of several sessions), `viewer` (the hybrid viewer in Chromium). What they share is
@@ -12,6 +13,7 @@
 //! own executable); this crate links no host.
 
 mod chart;
+mod codec_families;
 mod codec_rates;
 mod convert;
 mod decoding;
@@ -46,6 +48,26 @@ pub enum BenchCommand {
         /// Synthetic 64³ bricks per kind.
         #[arg(long, default_value_t = 8)]
         bricks: usize,
+    },
+    /// Error-bounded codec families at the same absolute bound τ = a·σ, brick by brick: ZFP's
+    /// fixed accuracy (as given, and tuned to the bound) against SZ3, quantisation + zstd and a
+    /// Lorenzo predictor + quantisation + zstd, on synthetic kinds and the cubes given (every
+    /// brick); bits per voxel, worst and RMS error, speed; writes CSV and a chart.
+    CodecFamilies {
+        /// FITS or HDF5 cubes whose full-resolution bricks to add (all of them).
+        files: Vec<PathBuf>,
+        /// Where the CSV and chart go.
+        #[arg(long, default_value = "docs/bench")]
+        out_dir: PathBuf,
+        /// Runs of each timing; medians are reported.
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+        /// Synthetic 64³ bricks per kind.
+        #[arg(long, default_value_t = 8)]
+        bricks: usize,
+        /// The bounds, in units of the data's robust noise σ.
+        #[arg(long, value_delimiter = ',', default_value = "1,0.25")]
+        sigmas: Vec<f64>,
     },
     /// The GPU ray caster: frame time (upload, render, readback, JPEG) against PSNR to the CPU
     /// reference over steps, levels and frame sizes, for a synthetic radio cube and any cubes
@@ -156,6 +178,9 @@ pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Codec { files, out_dir, repeat, bricks } => {
             crate::codec_rates::run(&files, &out_dir, repeat, bricks)
+        }
+        BenchCommand::CodecFamilies { files, out_dir, repeat, bricks, sigmas } => {
+            crate::codec_families::run(&files, &out_dir, repeat, bricks, &sigmas)
         }
         BenchCommand::Render {
             files,

@@ -134,11 +134,15 @@ fn milliseconds(duration: std::time::Duration) -> f64 {
     duration.as_secs_f64() * 1e3
 }
 
+/// What a reference frame is kept by: the scene's threshold (its bits) and mode — a depth image
+/// changes no pixel — and the frame's size.
+type ReferenceKey = ((u64, bool), (u32, u32));
+
 /// The CPU reference frames, one per scene and size: full resolution, a quarter-voxel step.
 struct References {
     step: f64,
     /// By the scene's pixels (a depth image changes none) and size.
-    frames: HashMap<((u64, bool), (u32, u32)), Frame>,
+    frames: HashMap<ReferenceKey, Frame>,
     /// `--quick`: no reference is drawn and PSNR is not measured.
     skip: bool,
 }
