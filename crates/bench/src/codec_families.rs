@@ -9,12 +9,14 @@
 //! over finite voxels (in τ), encode and decode MB/s on one thread; CSV and a chart.
 //!
 //! This is the measurement the issue asks for before a second codec is chosen; it decodes only
-//! what it encoded (no outside bytes reach SZ3's decoder here).
+//! what it encoded (no outside bytes reach SZ3's decoder here). SZ3 is measured in builds with
+//! the `sz3` feature (its C++ build is too slow for every test run); without it the other
+//! families are.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{Context, Result};
 use codec::{BrickShape, Decoder, Encoder, Mode, NonFiniteMask};
 use plotters::prelude::*;
 
@@ -29,7 +31,8 @@ enum Family {
     /// ZFP's fixed accuracy with the largest tolerance whose worst error is still ≤ τ on this
     /// data (found by bisection): ZFP at its best for the bound.
     ZfpTuned,
-    /// SZ3, absolute error bound τ.
+    /// SZ3, absolute error bound τ (with the `sz3` feature).
+    #[cfg(feature = "sz3")]
     Sz3,
     /// Round to multiples of 2τ, zstd level 3 over the integers.
     QuantiseZstd,
@@ -39,13 +42,20 @@ enum Family {
 }
 
 impl Family {
-    const ALL: [Family; 5] =
-        [Family::Zfp, Family::ZfpTuned, Family::Sz3, Family::QuantiseZstd, Family::LorenzoZstd];
+    /// The families this build measures.
+    fn all() -> Vec<Family> {
+        let mut all = vec![Family::Zfp, Family::ZfpTuned];
+        #[cfg(feature = "sz3")]
+        all.push(Family::Sz3);
+        all.extend([Family::QuantiseZstd, Family::LorenzoZstd]);
+        all
+    }
 
     fn name(self) -> &'static str {
         match self {
             Family::Zfp => "ZFP accuracy τ",
             Family::ZfpTuned => "ZFP accuracy, tuned to τ",
+            #[cfg(feature = "sz3")]
             Family::Sz3 => "SZ3 absolute τ",
             Family::QuantiseZstd => "quantise 2τ + zstd",
             Family::LorenzoZstd => "Lorenzo + quantise 2τ + zstd",
@@ -162,20 +172,22 @@ fn lorenzo_decode(stream: &[u8], shape: BrickShape, tau: f64) -> Result<Vec<f32>
     Ok(reconstructed.into_iter().map(|v| v as f32).collect())
 }
 
+#[cfg(feature = "sz3")]
 fn sz3_encode(filled: &[f32], shape: BrickShape, tau: f64) -> Result<Vec<u8>> {
     // Slowest axis first: the brick is x fastest.
     let data = sz3::DimensionedData::build(&filled)
         .dim(shape.nz)
         .and_then(|b| b.dim(shape.ny))
         .and_then(|b| b.remainder_dim())
-        .map_err(|e| anyhow!("SZ3 dimensions: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("SZ3 dimensions: {e:?}"))?;
     let config = sz3::Config::new(sz3::ErrorBound::Absolute(tau));
-    sz3::compress_with_config(&data, &config).map_err(|e| anyhow!("SZ3 compression: {e:?}"))
+    sz3::compress_with_config(&data, &config).map_err(|e| anyhow::anyhow!("SZ3 compression: {e:?}"))
 }
 
+#[cfg(feature = "sz3")]
 fn sz3_decode(stream: &[u8]) -> Result<Vec<f32>> {
-    let (_, data) =
-        sz3::decompress::<f32, _>(stream).map_err(|e| anyhow!("SZ3 decompression: {e:?}"))?;
+    let (_, data) = sz3::decompress::<f32, _>(stream)
+        .map_err(|e| anyhow::anyhow!("SZ3 decompression: {e:?}"))?;
     Ok(data.data().to_vec())
 }
 
@@ -206,6 +218,7 @@ fn run_family(
                     .map(|(v, s)| encoder.encode(v, *s, mode))
                     .collect::<Result<_, _>>()?
             }
+            #[cfg(feature = "sz3")]
             Family::Sz3 => inputs
                 .iter()
                 .zip(&dataset.bricks)
@@ -230,6 +243,7 @@ fn run_family(
                     .map(|p| decoder.decode(p).map(|d| d.values))
                     .collect::<Result<_, _>>()?
             }
+            #[cfg(feature = "sz3")]
             Family::Sz3 => streams.iter().map(|s| sz3_decode(s)).collect::<Result<_>>()?,
             Family::QuantiseZstd => streams
                 .iter()
@@ -334,7 +348,7 @@ pub fn run(
             let tau = a * sigma;
             let tuned = tuned_tolerance(dataset, tau)?;
             let mut zfp_bytes = f64::NAN;
-            for family in Family::ALL {
+            for family in Family::all() {
                 let encoded = run_family(dataset, &inputs, family, tau, tuned, repeat)?;
                 let (worst, rms) = errors(dataset, &encoded.decoded);
                 if family == Family::Zfp {
@@ -429,7 +443,7 @@ fn chart(path: &Path, rows: &[Row]) -> Result<()> {
         .draw()
         .drawn()?;
     chart.draw_series(LineSeries::new([(1.0, 0.0), (1.0, top)], BLACK.mix(0.4))).drawn()?;
-    for (family, colour) in Family::ALL.into_iter().zip(PALETTE) {
+    for (family, colour) in Family::all().into_iter().zip(PALETTE) {
         let points: Vec<(f64, f64)> = rows
             .iter()
             .filter(|r| r.family == family)
@@ -464,7 +478,7 @@ mod tests {
         for tau in [1.0, 0.25] {
             let tuned = tuned_tolerance(&dataset, tau).unwrap();
             assert!(tuned >= tau, "{tuned}");
-            for family in Family::ALL {
+            for family in Family::all() {
                 let encoded = run_family(&dataset, &inputs, family, tau, tuned, 1).unwrap();
                 let (worst, rms) = errors(&dataset, &encoded.decoded);
                 assert!(
