@@ -286,25 +286,11 @@ fn check_hidden_markers(browser: &mut Browser, folder: &Path) {
         .wait_for("window.cvolViewer.stillDepthAt(0, 0) !== null", Duration::from_secs(30))
         .unwrap();
     assert_eq!(view["depth"], true, "with markers the still asks for its depth: {view}");
-    let vector = |v: &Value| -> [f64; 3] { [0, 1, 2].map(|k| v[k].as_f64().unwrap()) };
-    let camera = &view["camera"];
-    let (eye, focal, view_up) =
-        (vector(&camera["position"]), vector(&camera["focal_point"]), vector(&camera["view_up"]));
-    let spacing = vector(&view["spacing"]);
+    let camera = ViewCamera::of(&view);
+    let (eye, spacing, forward) = (camera.eye, camera.spacing, camera.forward);
+    let (width, height) = (camera.width, camera.height);
     let crop: Vec<f64> =
         view["crop"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-    let unit = |a: [f64; 3]| a.map(|v| v / dot(a, a).sqrt());
-    let forward = unit([0, 1, 2].map(|k| focal[k] - eye[k]));
-    let along = dot(view_up, forward);
-    let up = unit([0, 1, 2].map(|k| view_up[k] - along * forward[k]));
-    let right = [
-        forward[1] * up[2] - forward[2] * up[1],
-        forward[2] * up[0] - forward[0] * up[2],
-        forward[0] * up[1] - forward[1] * up[0],
-    ];
-    let (width, height) = (view["width"].as_f64().unwrap(), view["height"].as_f64().unwrap());
-    let half_tan = (camera["view_angle"].as_f64().unwrap_or(30.0).to_radians() / 2.0).tan();
     let (low, high) = (
         [0, 1, 2].map(|k| crop[2 * k] * spacing[k]),
         [0, 1, 2].map(|k| (crop[2 * k + 1] - 1.0) * spacing[k]),
@@ -326,11 +312,7 @@ fn check_hidden_markers(browser: &mut Browser, folder: &Path) {
     for pixel in inside.as_array().unwrap().iter().take(12) {
         let (column, row, shown_at) =
             (pixel[0].as_f64().unwrap(), pixel[1].as_f64().unwrap(), pixel[2].as_f64().unwrap());
-        let (ndc_x, ndc_y) = (2.0 * (column + 0.5) / width - 1.0, 1.0 - 2.0 * (row + 0.5) / height);
-        let direction =
-            unit([0, 1, 2].map(|k| {
-                forward[k] + half_tan * (ndc_y * up[k] + ndc_x * width / height * right[k])
-            }));
+        let direction = camera.ray(column, row);
         let (mut enter, mut leave) = (0f64, f64::INFINITY);
         for k in 0..3 {
             let (a, b) = ((low[k] - eye[k]) / direction[k], (high[k] - eye[k]) / direction[k]);
@@ -503,33 +485,76 @@ fn check_colour_bar(browser: &mut Browser, request: &Value, sigma: f64, map: &st
     }
 }
 
+/// A view's perspective camera as the renderers make it (VTK's orthonormal frame), computed
+/// here independently of the page: what the tests project voxels and cast pixels' rays with.
+struct ViewCamera {
+    eye: [f64; 3],
+    forward: [f64; 3],
+    up: [f64; 3],
+    right: [f64; 3],
+    half_tan: f64,
+    width: f64,
+    height: f64,
+    spacing: [f64; 3],
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn unit(a: [f64; 3]) -> [f64; 3] {
+    let n = dot(a, a).sqrt();
+    a.map(|v| v / n)
+}
+
+impl ViewCamera {
+    fn of(view: &Value) -> ViewCamera {
+        let camera = &view["camera"];
+        let vector = |v: &Value| -> [f64; 3] { [0, 1, 2].map(|k| v[k].as_f64().unwrap()) };
+        let (eye, focal, view_up) = (
+            vector(&camera["position"]),
+            vector(&camera["focal_point"]),
+            vector(&camera["view_up"]),
+        );
+        let forward = unit([0, 1, 2].map(|k| focal[k] - eye[k]));
+        let along = dot(view_up, forward);
+        let up = unit([0, 1, 2].map(|k| view_up[k] - along * forward[k]));
+        let right = [
+            forward[1] * up[2] - forward[2] * up[1],
+            forward[2] * up[0] - forward[0] * up[2],
+            forward[0] * up[1] - forward[1] * up[0],
+        ];
+        ViewCamera {
+            eye,
+            forward,
+            up,
+            right,
+            half_tan: (camera["view_angle"].as_f64().unwrap_or(30.0).to_radians() / 2.0).tan(),
+            width: view["width"].as_f64().unwrap(),
+            height: view["height"].as_f64().unwrap(),
+            spacing: vector(&view["spacing"]),
+        }
+    }
+
+    /// The unit direction of the ray through pixel (`column`, `row`)'s centre.
+    fn ray(&self, column: f64, row: f64) -> [f64; 3] {
+        let (ndc_x, ndc_y) =
+            (2.0 * (column + 0.5) / self.width - 1.0, 1.0 - 2.0 * (row + 0.5) / self.height);
+        let aspect = self.width / self.height;
+        unit([0, 1, 2].map(|k| {
+            self.forward[k] + self.half_tan * (ndc_y * self.up[k] + ndc_x * aspect * self.right[k])
+        }))
+    }
+}
+
 /// Where voxel `voxel` is in the frame of `view` (an Image request), in its pixels: the
 /// projection the renderers' rays invert, computed here independently of the page.
 fn project(view: &Value, voxel: [f64; 3]) -> (f64, f64) {
-    let camera = &view["camera"];
-    let vector = |v: &Value| -> [f64; 3] { [0, 1, 2].map(|k| v[k].as_f64().unwrap()) };
-    let (eye, focal, view_up) =
-        (vector(&camera["position"]), vector(&camera["focal_point"]), vector(&camera["view_up"]));
-    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-    let unit = |a: [f64; 3]| {
-        let n = dot(a, a).sqrt();
-        a.map(|v| v / n)
-    };
-    let forward = unit([0, 1, 2].map(|k| focal[k] - eye[k]));
-    let along = dot(view_up, forward);
-    let up = unit([0, 1, 2].map(|k| view_up[k] - along * forward[k]));
-    let right = [
-        forward[1] * up[2] - forward[2] * up[1],
-        forward[2] * up[0] - forward[0] * up[2],
-        forward[0] * up[1] - forward[1] * up[0],
-    ];
-    let (width, height) = (view["width"].as_f64().unwrap(), view["height"].as_f64().unwrap());
-    let half_tan = (camera["view_angle"].as_f64().unwrap_or(30.0).to_radians() / 2.0).tan();
-    let spacing = vector(&view["spacing"]);
-    let d = [0, 1, 2].map(|k| voxel[k] * spacing[k] - eye[k]);
-    let depth = dot(d, forward);
-    let x = (dot(d, right) / (depth * half_tan * width / height) + 1.0) / 2.0 * width;
-    let y = (1.0 - dot(d, up) / (depth * half_tan)) / 2.0 * height;
+    let c = ViewCamera::of(view);
+    let d = [0, 1, 2].map(|k| voxel[k] * c.spacing[k] - c.eye[k]);
+    let depth = dot(d, c.forward);
+    let x = (dot(d, c.right) / (depth * c.half_tan * c.width / c.height) + 1.0) / 2.0 * c.width;
+    let y = (1.0 - dot(d, c.up) / (depth * c.half_tan)) / 2.0 * c.height;
     (x, y)
 }
 

@@ -119,17 +119,18 @@ impl<'a> RayCaster<'a> {
         }
     }
 
+    /// The world ray of pixel `(column, row)`: origin and unit direction.
+    #[inline(always)]
+    fn world_ray(&self, column: u32, row: u32) -> (DVec3, DVec3) {
+        let scene = self.scene;
+        scene.camera.ray_with(column as f64, row as f64, scene.width, scene.height, self.half_tan)
+    }
+
     /// The ray of pixel `(column, row)` in index space, `None` where it misses the volume.
     #[inline(always)]
     fn ray(&self, column: u32, row: u32) -> Option<Ray> {
         let scene = self.scene;
-        let (origin, direction) = scene.camera.ray_with(
-            column as f64,
-            row as f64,
-            scene.width,
-            scene.height,
-            self.half_tan,
-        );
+        let (origin, direction) = self.world_ray(column, row);
         let (enter, leave) = intersect(origin, direction, self.low, self.high)?;
         let start = enter + jitter(column, row, scene.jitter_seed) * self.step;
         Some(Ray {
@@ -147,15 +148,8 @@ impl<'a> RayCaster<'a> {
         if at.is_infinite() {
             return f32::INFINITY;
         }
-        let scene = self.scene;
-        let (origin, direction) = scene.camera.ray_with(
-            column as f64,
-            row as f64,
-            scene.width,
-            scene.height,
-            self.half_tan,
-        );
-        scene.camera.depth_of(origin + at as f64 * direction) as f32
+        let (origin, direction) = self.world_ray(column, row);
+        self.scene.camera.depth_of(origin + at as f64 * direction) as f32
     }
 
     /// The colour of a pixel from its ray, packed as RGBA bytes, and the ray parameter of what

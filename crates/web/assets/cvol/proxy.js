@@ -197,10 +197,7 @@ export function depthAt(level, view, cube, column, row) {
   const crop = view.crop ?? [0, cube[0], 0, cube[1], 0, cube[2]];
   const factors = [level.xy, level.xy, level.z];
   const camera = view.camera;
-  const forward = normalise(camera.focal_point.map((/** @type {number} */ v, /** @type {number} */ i) => v - camera.position[i]));
-  const along = dot(camera.view_up, forward);
-  const up = normalise(camera.view_up.map((/** @type {number} */ v, /** @type {number} */ i) => v - along * forward[i]));
-  const right = cross(forward, up);
+  const { forward, up, right } = cameraFrame(camera);
   const { width, height } = view;
   const ndcX = (2 * (column + 0.5)) / width - 1;
   const ndcY = 1 - (2 * (row + 0.5)) / height;
@@ -307,6 +304,18 @@ function pointsAt(/** @type {number[][]} */ points, /** @type {number} */ v) {
     }
   }
   return y(points[points.length - 1]);
+}
+
+/**
+ * The camera's orthonormal frame as the renderers make it (VTK's: view up made orthogonal to
+ * the view direction).
+ * @param {{position: number[], focal_point: number[], view_up: number[]}} camera
+ */
+function cameraFrame(camera) {
+  const forward = normalise(camera.focal_point.map((v, i) => v - camera.position[i]));
+  const along = dot(camera.view_up, forward);
+  const up = normalise(camera.view_up.map((v, i) => v - along * forward[i]));
+  return { forward, up, right: cross(forward, up) };
 }
 
 /** Copies a decoded brick into its level. */
@@ -420,10 +429,7 @@ export class ProxyRenderer {
     const crop = view.crop ?? [0, cube[0], 0, cube[1], 0, cube[2]];
     const factors = [level.xy, level.xy, level.z];
     const camera = view.camera;
-    const forward = normalise(camera.focal_point.map((/** @type {number} */ v, /** @type {number} */ i) => v - camera.position[i]));
-    const along = dot(camera.view_up, forward);
-    const up = normalise(camera.view_up.map((/** @type {number} */ v, /** @type {number} */ i) => v - along * forward[i]));
-    const right = cross(forward, up);
+    const { forward, up, right } = cameraFrame(camera);
     const transfer = view.transfer_function;
     const colors = transfer.colors.slice(0, MAX_POINTS);
     const opacities = transfer.opacity.slice(0, MAX_POINTS);
