@@ -51,9 +51,22 @@ for path in sys.argv[1:]:
 print(json.dumps(out))
 "#;
 
+/// Held while a test writes an HDF5 file and while one starts Python: libhdf5 opens files
+/// without `O_CLOEXEC`, so a child spawned while another test's converter holds its output
+/// open keeps that descriptor — and its exclusive `flock` — for as long as Python runs, and
+/// reopening the converted file fails with "unable to lock file, errno = 11" (seen once in a
+/// full suite run, 2026-12-21).
+static SPAWNING_OR_WRITING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn spawning_or_writing() -> std::sync::MutexGuard<'static, ()> {
+    SPAWNING_OR_WRITING.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 fn astropy(paths: &[PathBuf]) -> BTreeMap<String, Value> {
+    let spawning = spawning_or_writing();
     let output =
         Command::new("python3").arg("-c").arg(ASTROPY).args(paths).output().expect("python3");
+    drop(spawning);
     assert!(
         output.status.success(),
         "astropy (scripts/install-deps installs it): {}",
@@ -311,7 +324,9 @@ fn per_channel_beams_survive_conversion_to_hdf5() {
     let dir = tempfile::tempdir().unwrap();
     let source = data.join("small_perplanebeam.fits");
     let target = dir.path().join("beams.hdf5");
+    let writing = spawning_or_writing();
     cube::convert::convert(&source, &target, &cube::convert::ConvertOptions::default()).unwrap();
+    drop(writing);
     let reference = astropy(std::slice::from_ref(&source));
     check("converted", &Cube::open(&target).unwrap(), &reference[&source.display().to_string()]);
 }
@@ -467,6 +482,7 @@ fn astropy_convert(cubes: &[(String, Cube)]) -> BTreeMap<String, Value> {
             (path.as_str(), serde_json::json!({"pixels": pixels, "units": units}))
         })
         .collect();
+    let spawning = spawning_or_writing();
     let mut child = Command::new("python3")
         .arg("-c")
         .arg(ASTROPY_CONVERT)
@@ -475,6 +491,8 @@ fn astropy_convert(cubes: &[(String, Cube)]) -> BTreeMap<String, Value> {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("python3");
+    // The descriptors it could inherit are fixed at the spawn.
+    drop(spawning);
     serde_json::to_writer(child.stdin.take().unwrap(), &input).unwrap();
     let output = child.wait_with_output().unwrap();
     assert!(output.status.success(), "astropy: {}", String::from_utf8_lossy(&output.stderr));
