@@ -193,6 +193,31 @@ fn catalogue_rows_land_where_astropy_puts_them_and_bad_rows_are_reported() {
         "{reply}"
     );
 
+    // A frame column: ICRS and FK5 placed alike; galactic in this equatorial cube, B1950, an
+    // unknown frame and an empty field each rejected with their line and why.
+    std::fs::write(
+        harness.dir.path().join("frames.csv"),
+        "name,ra,dec,freq [GHz],frame\na,180,-30,1.4202,ICRS\nb,180,-30,1.4202,fk5\n\
+         c,180,-30,1.4202,galactic\nd,180,-30,1.4202,B1950\ne,180,-30,1.4202,supergalactic\n\
+         f,180,-30,1.4202,\n",
+    )
+    .unwrap();
+    let frames = harness.reply(json!({"type": "Catalogue", "catalogue": "frames.csv"}));
+    let reply = &frames[0].0;
+    let lines = |key: &str| -> Vec<u64> {
+        reply[key].as_array().unwrap().iter().map(|r| r["line"].as_u64().unwrap()).collect()
+    };
+    assert_eq!(lines("sources"), [2, 3], "{reply}");
+    assert_eq!(lines("rejected"), [4, 5, 6, 7], "{reply}");
+    for (row, says) in reply["rejected"].as_array().unwrap().iter().zip([
+        "a galactic position in an equatorial cube",
+        "B1950 positions are not precessed",
+        "unknown frame \"supergalactic\"",
+        "no frame field",
+    ]) {
+        assert!(row["reason"].as_str().unwrap().contains(says), "{row}");
+    }
+
     // Huge catalogues: the first rows are placed (or rejected), the rest not read, and said.
     let mut many = String::from("name,ra,dec,freq [GHz]\n");
     for i in 0..100_003 {

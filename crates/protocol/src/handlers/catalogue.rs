@@ -22,6 +22,28 @@ const GALACTIC_LATITUDE: &[&str] = &["glat", "b", "gal_lat"];
 const FREQUENCY: &[&str] = &["freq", "frequency", "nu"];
 const RADIO: &[&str] = &["v_rad", "vrad", "velocity_radio"];
 const OPTICAL: &[&str] = &["v_opt", "vopt", "velocity_optical", "cz"];
+/// A column naming each row's celestial frame (most catalogues have none: their positions are
+/// then taken in the cube's own frame).
+const FRAME: &[&str] = &["frame", "radesys", "coosys", "system"];
+
+/// Whether a row's stated `frame` can be placed in a cube whose celestial axes are galactic
+/// (`galactic`) or equatorial: positions are not converted between frames (ICRS and FK5 J2000
+/// differ by tens of milliarcseconds, far below a cube's voxel, and are taken alike).
+fn frame_fits(frame: &str, galactic: bool) -> std::result::Result<(), String> {
+    match (frame.trim().to_lowercase().as_str(), galactic) {
+        ("icrs" | "fk5" | "j2000" | "equatorial", false) | ("galactic" | "gal", true) => Ok(()),
+        ("icrs" | "fk5" | "j2000" | "equatorial", true) => Err(format!(
+            "frame {frame:?}: an equatorial position in a galactic cube (not converted)"
+        )),
+        ("galactic" | "gal", false) => Err(format!(
+            "frame {frame:?}: a galactic position in an equatorial cube (not converted)"
+        )),
+        ("fk4" | "b1950", _) => {
+            Err(format!("frame {frame:?}: B1950 positions are not precessed; give J2000 or ICRS"))
+        }
+        _ => Err(format!("unknown frame {frame:?} (icrs, fk5, galactic)")),
+    }
+}
 
 /// A catalogue's spectral coordinate, in SI.
 #[derive(Clone, Copy, Debug)]
@@ -145,6 +167,7 @@ pub(crate) fn catalogue(
         return Err(bad(format!("{name}'s x and y are not its celestial axes")));
     }
 
+    let frame_column = find(&table, FRAME);
     let mut rejected = Vec::new();
     let mut placed_rows = Vec::new();
     let mut world = Vec::new();
@@ -156,6 +179,9 @@ pub(crate) fn catalogue(
                 .ok_or_else(|| format!("no {} field", table.columns[column].name))
         };
         let point = (|| -> std::result::Result<Vec<f64>, String> {
+            if let Some(column) = frame_column {
+                frame_fits(field(column)?, galactic)?;
+            }
             let sexagesimal_hours = !galactic;
             let longitude = catalogue::angle(
                 field(lng_column)?,
