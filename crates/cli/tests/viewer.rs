@@ -336,14 +336,7 @@ fn check_hidden_markers(browser: &mut Browser, folder: &Path) {
         hidden_count >= 2 && voxels.len() - hidden_count >= 2,
         "the still shows emission at too few of the chosen pixels: {voxels:?}"
     );
-    let world = browser
-        .evaluate(&format!("window.cvolViewer.coordinates({})", serde_json::json!(voxels)))
-        .unwrap();
-    let mut csv = String::from("name,ra,dec,freq [Hz]\n");
-    for (i, point) in world["world"].as_array().unwrap().iter().enumerate() {
-        let p: Vec<f64> = point.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-        csv += &format!("depth {i},{:.12},{:.12},{:.6}\n", p[0], p[1], p[2]);
-    }
+    let csv = catalogue_at(browser, &voxels, "depth");
     std::fs::write(folder.join("depths.csv"), csv).unwrap();
     let shown = number(browser, "window.cvolViewer.stillsShown");
     set_control(browser, "catalogue", "depths.csv", "input");
@@ -427,6 +420,20 @@ fn check_hidden_markers(browser: &mut Browser, folder: &Path) {
     }
     std::fs::write(artifact("figure-markers.png"), &png).unwrap();
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
+}
+
+/// A CSV catalogue of one source at each of `voxels` (named `{prefix} {i}`), its positions the
+/// server's world coordinates of those voxels (wcslib through the page's Coordinates request).
+fn catalogue_at(browser: &mut Browser, voxels: &[[f64; 3]], prefix: &str) -> String {
+    let world = browser
+        .evaluate(&format!("window.cvolViewer.coordinates({})", serde_json::json!(voxels)))
+        .unwrap();
+    let mut csv = String::from("name,ra,dec,freq [Hz]\n");
+    for (i, point) in world["world"].as_array().unwrap().iter().enumerate() {
+        let p: Vec<f64> = point.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        csv += &format!("{prefix} {i},{:.12},{:.12},{:.6}\n", p[0], p[1], p[2]);
+    }
+    csv
 }
 
 fn demo_folder() -> tempfile::TempDir {
@@ -898,14 +905,7 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     // voxels (wcslib; checked against astropy in the protocol's tests) and a row outside:
     // markers at the projections of those voxels, hover shows the row, the list centres one.
     let targets = [[60.0, 50.0, 30.0], [125.0, 110.0, 60.0], [200.0, 170.0, 100.0]];
-    let world = browser
-        .evaluate(&format!("window.cvolViewer.coordinates({})", serde_json::json!(targets)))
-        .unwrap();
-    let mut csv = String::from("name,ra,dec,freq [Hz]\n");
-    for (i, point) in world["world"].as_array().unwrap().iter().enumerate() {
-        let p: Vec<f64> = point.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-        csv += &format!("source {i},{:.12},{:.12},{:.6}\n", p[0], p[1], p[2]);
-    }
+    let mut csv = catalogue_at(&mut browser, &targets, "source");
     csv += "far away,10.0,10.0,1.4e9\n";
     std::fs::write(dir.path().join("sources.csv"), csv).unwrap();
     set_control(&mut browser, "catalogue", "sources.csv", "input");
