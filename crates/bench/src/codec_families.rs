@@ -31,9 +31,9 @@ enum Family {
     /// ZFP's fixed accuracy with the largest tolerance whose worst error is still ≤ τ on this
     /// data (found by bisection): ZFP at its best for the bound.
     ZfpTuned,
-    /// SZ3, absolute error bound τ (with the `sz3` feature).
+    /// SZ3, absolute error bound τ (with the `sz3` feature), with one of its predictors.
     #[cfg(feature = "sz3")]
-    Sz3,
+    Sz3(Sz3Predictor),
     /// Round to multiples of 2τ, zstd level 3 over the integers.
     QuantiseZstd,
     /// A 3-D Lorenzo prediction from already reconstructed neighbours, its residual rounded to
@@ -46,7 +46,15 @@ impl Family {
     fn all() -> Vec<Family> {
         let mut all = vec![Family::Zfp, Family::ZfpTuned];
         #[cfg(feature = "sz3")]
-        all.push(Family::Sz3);
+        all.extend(
+            [
+                Sz3Predictor::Default,
+                Sz3Predictor::Interpolation,
+                Sz3Predictor::LorenzoRegression,
+                Sz3Predictor::None,
+            ]
+            .map(Family::Sz3),
+        );
         all.extend([Family::QuantiseZstd, Family::LorenzoZstd]);
         all
     }
@@ -56,7 +64,13 @@ impl Family {
             Family::Zfp => "ZFP accuracy τ",
             Family::ZfpTuned => "ZFP accuracy, tuned to τ",
             #[cfg(feature = "sz3")]
-            Family::Sz3 => "SZ3 absolute τ",
+            Family::Sz3(Sz3Predictor::Default) => "SZ3 absolute τ",
+            #[cfg(feature = "sz3")]
+            Family::Sz3(Sz3Predictor::Interpolation) => "SZ3 interpolation only",
+            #[cfg(feature = "sz3")]
+            Family::Sz3(Sz3Predictor::LorenzoRegression) => "SZ3 Lorenzo/regression only",
+            #[cfg(feature = "sz3")]
+            Family::Sz3(Sz3Predictor::None) => "SZ3 no prediction",
             Family::QuantiseZstd => "quantise 2τ + zstd",
             Family::LorenzoZstd => "Lorenzo + quantise 2τ + zstd",
         }
@@ -172,15 +186,37 @@ fn lorenzo_decode(stream: &[u8], shape: BrickShape, tau: f64) -> Result<Vec<f32>
     Ok(reconstructed.into_iter().map(|v| v as f32).collect())
 }
 
+/// SZ3's predictors: its default picks interpolation or Lorenzo/regression per stream by
+/// sampling; the others fix one (what a decoder of our own would have to read).
 #[cfg(feature = "sz3")]
-fn sz3_encode(filled: &[f32], shape: BrickShape, tau: f64) -> Result<Vec<u8>> {
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Sz3Predictor {
+    Default,
+    Interpolation,
+    LorenzoRegression,
+    None,
+}
+
+#[cfg(feature = "sz3")]
+fn sz3_encode(
+    filled: &[f32],
+    shape: BrickShape,
+    tau: f64,
+    predictor: Sz3Predictor,
+) -> Result<Vec<u8>> {
     // Slowest axis first: the brick is x fastest.
     let data = sz3::DimensionedData::build(&filled)
         .dim(shape.nz)
         .and_then(|b| b.dim(shape.ny))
         .and_then(|b| b.remainder_dim())
         .map_err(|e| anyhow::anyhow!("SZ3 dimensions: {e:?}"))?;
-    let config = sz3::Config::new(sz3::ErrorBound::Absolute(tau));
+    let algorithm = match predictor {
+        Sz3Predictor::Default => sz3::CompressionAlgorithm::interpolation_lorenzo(),
+        Sz3Predictor::Interpolation => sz3::CompressionAlgorithm::interpolation(),
+        Sz3Predictor::LorenzoRegression => sz3::CompressionAlgorithm::lorenzo_regression(),
+        Sz3Predictor::None => sz3::CompressionAlgorithm::no_prediction(),
+    };
+    let config = sz3::Config::new(sz3::ErrorBound::Absolute(tau)).compression_algorithm(algorithm);
     sz3::compress_with_config(&data, &config).map_err(|e| anyhow::anyhow!("SZ3 compression: {e:?}"))
 }
 
@@ -219,10 +255,10 @@ fn run_family(
                     .collect::<Result<_, _>>()?
             }
             #[cfg(feature = "sz3")]
-            Family::Sz3 => inputs
+            Family::Sz3(predictor) => inputs
                 .iter()
                 .zip(&dataset.bricks)
-                .map(|(f, (_, s))| sz3_encode(f, *s, tau))
+                .map(|(f, (_, s))| sz3_encode(f, *s, tau, predictor))
                 .collect::<Result<_>>()?,
             Family::QuantiseZstd => {
                 inputs.iter().map(|f| quantise(f, tau)).collect::<Result<_>>()?
@@ -244,7 +280,7 @@ fn run_family(
                     .collect::<Result<_, _>>()?
             }
             #[cfg(feature = "sz3")]
-            Family::Sz3 => streams.iter().map(|s| sz3_decode(s)).collect::<Result<_>>()?,
+            Family::Sz3(_) => streams.iter().map(|s| sz3_decode(s)).collect::<Result<_>>()?,
             Family::QuantiseZstd => streams
                 .iter()
                 .zip(&dataset.bricks)

@@ -33,6 +33,9 @@ pub enum CodecError {
     /// ZFP itself failed (for example a stream that ends before its last block).
     #[error("ZFP {0}")]
     Zfp(String),
+    /// SZ3's compressor failed.
+    #[error("{0}")]
+    Sz3(String),
 }
 
 /// The crate's result type.

@@ -10,8 +10,13 @@
 //! their lengths or would make ZFP read past the stream. Both keep their ZFP stream and scratch
 //! buffers between calls; [`encode_bricks`] spreads many bricks over a thread pool.
 //!
-//! The modes are ZFP's: fixed precision (the default, as CARTA uses), fixed accuracy, fixed rate
-//! and reversible (lossless). [`Mode::error_bound`] states what each guarantees.
+//! Two codec families ([`Kind`]): ZFP, with its modes — fixed precision (the default, as CARTA
+//! uses), fixed accuracy, fixed rate and reversible (lossless); [`Mode::error_bound`] states what
+//! each guarantees — and SZ3 (interpolation predictor, absolute bound: every finite voxel within
+//! the accuracy τ), a third to a tenth of ZFP's bytes at the same bound on noise-dominated cubes.
+//! SZ3 compresses with the library itself (built for float32 3-D only) and decodes with a
+//! decoder of its stream written here to refuse what it cannot read: C shared with the
+//! browser's WebAssembly build (`sz3/`).
 //!
 //! The codec knows bricks only as arrays with a shape: it must not know files, levels, sockets
 //! or how payloads travel.
@@ -35,7 +40,11 @@ mod error;
 mod fill;
 mod mask;
 pub mod payload;
+mod sz3;
 mod zfp;
+
+// Only the C of `sz3/` calls zstd; this keeps zstd-sys's library in the link.
+extern crate zstd_sys as _;
 
 use rayon::prelude::*;
 use serde::Serialize;
@@ -86,6 +95,98 @@ impl BrickShape {
 impl std::fmt::Display for BrickShape {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{}×{}×{}", self.nx, self.ny, self.nz)
+    }
+}
+
+/// A codec family: how a payload's stream is compressed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Kind {
+    /// ZFP (every [`Mode`]): CARTA's frontend decodes it already; the default.
+    #[default]
+    Zfp,
+    /// SZ3, interpolation predictor, absolute error bound ([`Mode::Accuracy`] only): a third to
+    /// a tenth of ZFP's bytes at the same bound on noise-dominated cubes
+    /// (`docs/benchmarks.md`). Its stream is SZ3's own (SZ3 3.3's decoders read it); ours, the
+    /// one every client runs, checks every length before it reads.
+    Sz3,
+}
+
+impl Kind {
+    /// Every kind this codec encodes and decodes.
+    pub const ALL: [Kind; 2] = [Kind::Zfp, Kind::Sz3];
+
+    /// The kind's name on the wire.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Zfp => "zfp",
+            Kind::Sz3 => "sz3",
+        }
+    }
+
+    /// A kind from its wire name.
+    pub fn from_name(name: &str) -> Result<Self> {
+        Kind::ALL.into_iter().find(|k| k.name() == name).ok_or_else(|| {
+            CodecError::InvalidParameters(format!("unknown codec kind {name:?} (zfp or sz3)"))
+        })
+    }
+
+    /// The modes the kind has, by wire name.
+    pub fn mode_names(self) -> &'static [&'static str] {
+        match self {
+            Kind::Zfp => &["precision", "accuracy", "rate", "reversible"],
+            Kind::Sz3 => &["accuracy"],
+        }
+    }
+
+    pub(crate) fn wire_code(self) -> u8 {
+        match self {
+            Kind::Zfp => 1,
+            Kind::Sz3 => 2,
+        }
+    }
+
+    pub(crate) fn from_wire(code: u8) -> Result<Self> {
+        match code {
+            1 => Ok(Kind::Zfp),
+            2 => Ok(Kind::Sz3),
+            other => Err(CodecError::Malformed(format!(
+                "codec kind {other} is not one this decoder reads (1 ZFP, 2 SZ3)"
+            ))),
+        }
+    }
+}
+
+/// A kind and its mode: everything an encoder needs to know.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Codec {
+    /// The family.
+    pub kind: Kind,
+    /// Its mode and parameter.
+    #[serde(flatten)]
+    pub mode: Mode,
+}
+
+impl From<Mode> for Codec {
+    /// A ZFP mode.
+    fn from(mode: Mode) -> Self {
+        Codec { kind: Kind::Zfp, mode }
+    }
+}
+
+impl Codec {
+    /// Checks the mode is one the kind has, with a parameter it accepts.
+    pub fn validate(self) -> Result<Self> {
+        let mode = self.mode.validate()?;
+        if !self.kind.mode_names().contains(&mode.name()) {
+            return Err(CodecError::InvalidParameters(format!(
+                "codec {} has no {} mode (it has {})",
+                self.kind.name(),
+                mode.name(),
+                self.kind.mode_names().join(", ")
+            )));
+        }
+        Ok(Codec { kind: self.kind, mode })
     }
 }
 
@@ -248,22 +349,27 @@ impl Encoder {
         Self { zfp: zfp::Zfp::new(), filled: Vec::new() }
     }
 
-    /// The binary payload of one brick.
-    pub fn encode(&mut self, values: &[f32], shape: BrickShape, mode: Mode) -> Result<Vec<u8>> {
+    /// The binary payload of one brick (a [`Mode`] alone is ZFP's).
+    pub fn encode(
+        &mut self,
+        values: &[f32],
+        shape: BrickShape,
+        codec: impl Into<Codec>,
+    ) -> Result<Vec<u8>> {
         let mut out = Vec::new();
-        self.encode_into(values, shape, mode, &mut out)?;
+        self.encode_into(values, shape, codec, &mut out)?;
         Ok(out)
     }
 
-    /// Appends the binary payload of one brick to `out` (ZFP writes straight into it).
+    /// Appends the binary payload of one brick to `out` (the codec writes straight into it).
     pub fn encode_into(
         &mut self,
         values: &[f32],
         shape: BrickShape,
-        mode: Mode,
+        codec: impl Into<Codec>,
         out: &mut Vec<u8>,
     ) -> Result<()> {
-        let mode = mode.validate()?;
+        let Codec { kind, mode } = codec.into().validate()?;
         if values.len() != shape.voxel_count() || shape.voxel_count() == 0 {
             return Err(CodecError::WrongLength {
                 shape: shape.to_string(),
@@ -278,10 +384,20 @@ impl Encoder {
             fill::fill_non_finite(values, shape, &dirty_blocks, &mut self.filled);
             &self.filled[..]
         };
-        let maximum = self.zfp.configure(mode, shape);
         let start = out.len();
+        if kind == Kind::Sz3 {
+            let Mode::Accuracy(bound) = mode else {
+                unreachable!("validated: SZ3 is accuracy only")
+            };
+            payload::write_header(out, kind, shape, mode, &mask, 0);
+            let written = sz3::encode(input, shape, bound, out)?;
+            out.extend_from_slice(&mask.infinity_signs);
+            out[start + 40..start + 44].copy_from_slice(&(written as u32).to_le_bytes());
+            return Ok(());
+        }
+        let maximum = self.zfp.configure(mode, shape);
         out.reserve(HEADER_BYTES + mask.size_bytes() + maximum);
-        payload::write_header(out, shape, mode, &mask, 0);
+        payload::write_header(out, kind, shape, mode, &mask, 0);
         let stream_start = out.len();
         // ZFP writes straight into the spare capacity (no zero fill of up to a MiB per brick).
         let spare = &mut out.spare_capacity_mut()[..maximum];
@@ -300,9 +416,9 @@ impl Encoder {
         &mut self,
         values: &[f32],
         shape: BrickShape,
-        mode: Mode,
+        codec: impl Into<Codec>,
     ) -> Result<Payload> {
-        Payload::parse(&self.encode(values, shape, mode)?)
+        Payload::parse(&self.encode(values, shape, codec)?)
     }
 }
 
@@ -311,6 +427,8 @@ impl Encoder {
 pub struct DecodedBrick {
     /// Its extent.
     pub shape: BrickShape,
+    /// The codec family it was compressed with.
+    pub kind: Kind,
     /// The mode it was compressed with.
     pub mode: Mode,
     /// Its values, x fastest, NaN and ±Inf where they were.
@@ -343,7 +461,7 @@ impl Decoder {
         let (header, stream) = payload::parse_borrowed(bytes)?;
         let mut values = vec![0f32; header.shape.voxel_count()];
         self.decode_parts(&header, stream, &mut values)?;
-        Ok(DecodedBrick { shape: header.shape, mode: header.mode, values })
+        Ok(DecodedBrick { shape: header.shape, kind: header.kind, mode: header.mode, values })
     }
 
     /// Decodes a binary payload into `values`, which must hold its voxel count; returns the
@@ -358,12 +476,13 @@ impl Decoder {
     pub fn decode_payload(&mut self, payload: &Payload) -> Result<DecodedBrick> {
         let mut values = vec![0f32; payload.shape.voxel_count()];
         self.decode_into(payload, &mut values)?;
-        Ok(DecodedBrick { shape: payload.shape, mode: payload.mode, values })
+        Ok(DecodedBrick { shape: payload.shape, kind: payload.kind, mode: payload.mode, values })
     }
 
     /// Decodes a parsed payload into `values`, which must hold its voxel count.
     pub fn decode_into(&mut self, payload: &Payload, values: &mut [f32]) -> Result<()> {
         let header = payload::Header {
+            kind: payload.kind,
             shape: payload.shape,
             mode: payload.mode,
             mask: payload.mask.clone(),
@@ -384,6 +503,11 @@ impl Decoder {
                 expected: shape.voxel_count(),
                 got: values.len(),
             });
+        }
+        if header.kind == Kind::Sz3 {
+            sz3::decode(stream, shape, values)?;
+            header.mask.apply(values);
+            return Ok(());
         }
         let maximum = self.zfp.configure(header.mode, shape);
         if stream.len() > maximum {
@@ -432,11 +556,15 @@ thread_local! {
 }
 
 /// Encodes many bricks on the rayon pool (one reusable [`Encoder`] per worker thread), in order.
-pub fn encode_bricks(bricks: &[(&[f32], BrickShape)], mode: Mode) -> Result<Vec<Vec<u8>>> {
+pub fn encode_bricks(
+    bricks: &[(&[f32], BrickShape)],
+    codec: impl Into<Codec>,
+) -> Result<Vec<Vec<u8>>> {
+    let codec = codec.into();
     bricks
         .par_iter()
         .map(|(values, shape)| {
-            ENCODER.with(|encoder| encoder.borrow_mut().encode(values, *shape, mode))
+            ENCODER.with(|encoder| encoder.borrow_mut().encode(values, *shape, codec))
         })
         .collect()
 }

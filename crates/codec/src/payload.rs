@@ -7,7 +7,7 @@
 //! |---|---|---|
 //! | 0 | 4 | magic `CVBK` |
 //! | 4 | 1 | version, 1 |
-//! | 5 | 1 | codec, 1 = ZFP |
+//! | 5 | 1 | codec kind, 1 = ZFP, 2 = SZ3 |
 //! | 6 | 1 | mode: 1 precision, 2 accuracy, 3 rate, 4 reversible |
 //! | 7 | 1 | reserved, 0 |
 //! | 8 | 8 | parameter, f64 (bits of precision, tolerance, bits per value, or 0) |
@@ -18,7 +18,7 @@
 //! | 40 | 4 | ZFP stream bytes `b` |
 //! | 44 | 4·n | NaN runs, int32 |
 //! | 44 + 4n | 4·m | infinity runs, int32 |
-//! | 44 + 4(n+m) | b | ZFP stream (no ZFP header) |
+//! | 44 + 4(n+m) | b | ZFP stream (no ZFP header), or SZ3's stream (whole, its own header) |
 //! | 44 + 4(n+m) + b | s | infinity sign bits |
 //!
 //! The payload is exactly `44 + 4(n + m) + b + s` bytes; anything else is rejected.
@@ -28,18 +28,19 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{CodecError, Result};
 use crate::mask::NonFiniteMask;
-use crate::{BrickShape, Mode};
+use crate::{BrickShape, Codec, Kind, Mode};
 
 /// Bytes of the fixed header.
 pub const HEADER_BYTES: usize = 44;
 const MAGIC: &[u8; 4] = b"CVBK";
 /// The payload version this crate writes and reads.
 pub const VERSION: u8 = 1;
-const CODEC_ZFP: u8 = 1;
 
 /// A payload's content, owned.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Payload {
+    /// The codec family of its stream.
+    pub kind: Kind,
     /// The brick's extent.
     pub shape: BrickShape,
     /// How it was compressed.
@@ -61,7 +62,7 @@ fn read_i32_list(bytes: &[u8]) -> Vec<i32> {
 impl Payload {
     /// Writes the binary form, appending to `out`.
     pub fn write_binary(&self, out: &mut Vec<u8>) {
-        write_header(out, self.shape, self.mode, &self.mask, self.stream.len());
+        write_header(out, self.kind, self.shape, self.mode, &self.mask, self.stream.len());
         out.extend_from_slice(&self.stream);
         out.extend_from_slice(&self.mask.infinity_signs);
     }
@@ -77,6 +78,7 @@ impl Payload {
     pub fn parse(bytes: &[u8]) -> Result<Payload> {
         let (header, stream) = parse_borrowed(bytes)?;
         Ok(Payload {
+            kind: header.kind,
             shape: header.shape,
             mode: header.mode,
             mask: header.mask,
@@ -92,7 +94,7 @@ impl Payload {
         };
         JsonPayload {
             version: VERSION,
-            codec: "zfp".into(),
+            codec: self.kind.name().into(),
             mode: self.mode.name().into(),
             parameter: self.mode.parameter(),
             dimensions: [self.shape.nx as u32, self.shape.ny as u32, self.shape.nz as u32],
@@ -111,10 +113,14 @@ impl Payload {
                 json.version
             )));
         }
-        if json.codec != "zfp" {
-            return Err(CodecError::Malformed(format!("codec {:?} is not \"zfp\"", json.codec)));
-        }
+        let kind = Kind::from_name(&json.codec).map_err(|_| {
+            CodecError::Malformed(format!(
+                "codec {:?} is not one this decoder reads (\"zfp\", \"sz3\")",
+                json.codec
+            ))
+        })?;
         let mode = Mode::from_name(&json.mode, json.parameter)?;
+        Codec { kind, mode }.validate().map_err(|e| CodecError::MalformedMode(Box::new(e)))?;
         let [nx, ny, nz] = json.dimensions;
         let shape = BrickShape::checked(nx, ny, nz)?;
         let engine = base64::engine::general_purpose::STANDARD;
@@ -139,12 +145,13 @@ impl Payload {
             infinity_signs: bytes("infinity_signs", &json.infinity_signs)?,
         };
         mask.validate(shape.voxel_count())?;
-        Ok(Payload { shape, mode, mask, stream: bytes("data", &json.data)? })
+        Ok(Payload { kind, shape, mode, mask, stream: bytes("data", &json.data)? })
     }
 }
 
 /// A payload's header and mask, with the stream left in place.
 pub(crate) struct Header {
+    pub(crate) kind: Kind,
     pub(crate) shape: BrickShape,
     pub(crate) mode: Mode,
     pub(crate) mask: NonFiniteMask,
@@ -167,11 +174,10 @@ pub(crate) fn parse_borrowed(bytes: &[u8]) -> Result<(Header, &[u8])> {
             bytes[4]
         )));
     }
-    if bytes[5] != CODEC_ZFP {
-        return Err(CodecError::Malformed(format!("codec {} is not ZFP (1)", bytes[5])));
-    }
+    let kind = Kind::from_wire(bytes[5])?;
     let parameter = f64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes"));
     let mode = Mode::from_wire(bytes[6], parameter)?;
+    Codec { kind, mode }.validate().map_err(|e| CodecError::MalformedMode(Box::new(e)))?;
     let shape = BrickShape::checked(read_u32(bytes, 16), read_u32(bytes, 20), read_u32(bytes, 24))?;
     let nan_count = read_u32(bytes, 28) as u64;
     let infinity_count = read_u32(bytes, 32) as u64;
@@ -198,19 +204,20 @@ pub(crate) fn parse_borrowed(bytes: &[u8]) -> Result<(Header, &[u8])> {
     let infinity_signs = take(sign_bytes).to_vec();
     let mask = NonFiniteMask { nan_runs, infinity_runs, infinity_signs };
     mask.validate(shape.voxel_count())?;
-    Ok((Header { shape, mode, mask }, stream))
+    Ok((Header { kind, shape, mode, mask }, stream))
 }
 
 /// Writes the 44-byte header and the two run lists; the caller appends the stream and signs.
 pub(crate) fn write_header(
     out: &mut Vec<u8>,
+    kind: Kind,
     shape: BrickShape,
     mode: Mode,
     mask: &NonFiniteMask,
     stream_bytes: usize,
 ) {
     out.extend_from_slice(MAGIC);
-    out.extend_from_slice(&[VERSION, CODEC_ZFP, mode.wire_code(), 0]);
+    out.extend_from_slice(&[VERSION, kind.wire_code(), mode.wire_code(), 0]);
     out.extend_from_slice(&mode.parameter().to_le_bytes());
     for extent in [shape.nx, shape.ny, shape.nz] {
         out.extend_from_slice(&(extent as u32).to_le_bytes());
@@ -230,7 +237,7 @@ pub(crate) fn write_header(
 pub struct JsonPayload {
     /// Payload version, 1.
     pub version: u8,
-    /// `"zfp"`.
+    /// The codec kind, `"zfp"` or `"sz3"`.
     pub codec: String,
     /// `"precision"`, `"accuracy"`, `"rate"` or `"reversible"`.
     pub mode: String,
@@ -244,6 +251,6 @@ pub struct JsonPayload {
     pub infinity_runs: String,
     /// Infinity sign bits, base64.
     pub infinity_signs: String,
-    /// The ZFP stream, base64.
+    /// The stream (ZFP's or SZ3's), base64.
     pub data: String,
 }

@@ -140,3 +140,104 @@ fn malformed_json_is_refused() {
     let parsed = Payload::from_json(&good).unwrap();
     Decoder::new().decode_payload(&parsed).unwrap();
 }
+
+fn sz3_sample() -> Vec<u8> {
+    let shape = BrickShape::new(37, 21, 9);
+    let mut values = radio(shape, 4);
+    values[3] = f32::NAN;
+    values[40] = f32::NEG_INFINITY;
+    sz3_payload(&values, shape)
+}
+
+fn sz3_payload(values: &[f32], shape: BrickShape) -> Vec<u8> {
+    let codec = codec::Codec { kind: codec::Kind::Sz3, mode: Mode::Accuracy(0.5) };
+    Encoder::new().encode(values, shape, codec).unwrap()
+}
+
+/// Where the stream starts and how long it is, from the header.
+fn stream_span(payload: &[u8]) -> (usize, usize) {
+    let word = |at: usize| u32::from_le_bytes(payload[at..at + 4].try_into().unwrap()) as usize;
+    (44 + 4 * (word(28) + word(32)), word(40))
+}
+
+/// The SZ3 stream cut short at every length, the header told the truth about the cut: each is
+/// refused by our SZ3 decoder with what it found missing.
+#[test]
+fn every_truncated_sz3_stream_is_refused_with_a_reason() {
+    let payload = sz3_sample();
+    let (start, length) = stream_span(&payload);
+    for cut in 0..length {
+        let mut bytes = payload[..start + cut].to_vec();
+        bytes.extend_from_slice(&payload[start + length..]);
+        patch_u32(&mut bytes, 40, cut as u32);
+        match Decoder::new().decode(&bytes) {
+            Err(CodecError::Malformed(message)) => {
+                assert!(message.contains("SZ3") || message.contains("SZ"), "cut {cut}: {message}")
+            }
+            other => panic!("cut {cut} of {length}: expected a refusal, got {other:?}"),
+        }
+    }
+}
+
+/// A payload of a kind the decoder does not know, a ZFP stream labelled SZ3, an SZ3 payload
+/// with a mode SZ3 lacks, and one whose header claims more voxels than its stream holds.
+#[test]
+fn mislabelled_sz3_payloads_are_refused() {
+    let payload = sz3_sample();
+    let mut unknown = payload.clone();
+    unknown[5] = 3;
+    match Decoder::new().decode(&unknown) {
+        Err(CodecError::Malformed(message)) => {
+            assert!(message.contains("codec kind 3") && message.contains("SZ3"), "{message}")
+        }
+        other => panic!("kind 3: {other:?}"),
+    }
+    let mut zfp_as_sz3 = sample(Mode::Accuracy(0.5));
+    zfp_as_sz3[5] = 2;
+    match Decoder::new().decode(&zfp_as_sz3) {
+        Err(CodecError::Malformed(message)) => assert!(message.contains("SZ3"), "{message}"),
+        other => panic!("ZFP labelled SZ3: {other:?}"),
+    }
+    let mut precision = payload.clone();
+    precision[6] = 1;
+    precision[8..16].copy_from_slice(&12f64.to_le_bytes());
+    expect_malformed(&precision, "SZ3 with a precision mode");
+    // Without blanks, so that the (empty) mask fits any size and the stream is what refuses.
+    let mut larger = sz3_payload(&radio(BrickShape::new(37, 21, 9), 5), BrickShape::new(37, 21, 9));
+    patch_u32(&mut larger, 16, 38);
+    match Decoder::new().decode(&larger) {
+        Err(CodecError::Malformed(message)) => {
+            assert!(message.contains("x of 37") && message.contains("38"), "{message}")
+        }
+        other => panic!("a brick larger than the stream: {other:?}"),
+    }
+}
+
+/// Bit flips anywhere in an SZ3 payload: refused or decoded to the header's shape, never a
+/// panic (ASan runs the same C under `crates/web`'s sanitizer test and the fuzz harness).
+#[test]
+fn random_corruption_of_sz3_payloads_never_panics() {
+    let mut random = Random::new(91);
+    let payload = sz3_sample();
+    let (start, length) = stream_span(&payload);
+    let mut refused = 0;
+    for round in 0..3000 {
+        let mut bytes = payload.clone();
+        for _ in 0..1 + random.next_u64() % 4 {
+            // Half the flips inside SZ3's own stream, where the header cannot catch them.
+            let index = if round % 2 == 0 {
+                start + (random.next_u64() as usize) % length
+            } else {
+                (random.next_u64() as usize) % bytes.len()
+            };
+            bytes[index] ^= 1 << (random.next_u64() % 8);
+        }
+        match Decoder::new().decode(&bytes) {
+            Ok(brick) => assert_eq!(brick.values.len(), brick.shape.voxel_count()),
+            Err(_) => refused += 1,
+        }
+    }
+    // A flipped bit in the codes or an unpredictable value decodes (nothing can tell); flips in
+    // lengths, the tree and the headers are refused.
+    assert!(refused > 300, "only {refused} of 3000 corrupted payloads refused");
+}
