@@ -19,7 +19,12 @@ pub struct LevelRequest {
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct CodecRequest {
-    /// `precision`, `accuracy`, `accuracy_sigma`, `rate` or `reversible`.
+    /// The codec family, `zfp` (the default) or `sz3` (`BigFileDimensions.codecs` lists what the
+    /// server encodes).
+    #[serde(default)]
+    pub kind: Option<String>,
+    /// `precision`, `accuracy`, `accuracy_sigma`, `rate` or `reversible` (ZFP); `accuracy` or
+    /// `accuracy_sigma` (SZ3).
     pub mode: String,
     /// The mode's parameter (bits, tolerance, tolerance in noise σ, bits per voxel; ignored
     /// for reversible).
@@ -592,6 +597,32 @@ pub struct BigFileDimensions {
     pub axes: cube::AxesDescription,
     /// What the reader noticed (e.g. a Stokes axis reduced to its first plane).
     pub notes: Vec<String>,
+    /// The codec kinds this server encodes bricks with, and their modes.
+    pub codecs: Vec<CodecDescription>,
+}
+
+/// A codec kind the server encodes, as `BigFileDimensions.codecs` lists it.
+#[derive(Clone, Debug, Serialize)]
+pub struct CodecDescription {
+    /// `zfp` or `sz3`.
+    pub kind: &'static str,
+    /// The modes a Volume request may ask of it (`accuracy_sigma` included).
+    pub modes: Vec<&'static str>,
+}
+
+/// Every kind the codec has, with the request-level `accuracy_sigma` beside `accuracy`.
+pub fn codec_descriptions() -> Vec<CodecDescription> {
+    codec::Kind::ALL
+        .into_iter()
+        .map(|kind| CodecDescription {
+            kind: kind.name(),
+            modes: kind
+                .mode_names()
+                .iter()
+                .flat_map(|&m| if m == "accuracy" { vec![m, "accuracy_sigma"] } else { vec![m] })
+                .collect(),
+        })
+        .collect()
 }
 
 /// The header of a `Volume` reply (one brick); the payload follows as `payload` (JSON) or as
@@ -632,8 +663,8 @@ pub struct VolumeDone {
     pub bricks: usize,
     /// Their payload bytes in total.
     pub payload_bytes: usize,
-    /// The codec mode and the parameter used (after converting `accuracy_sigma`).
-    pub codec: codec::Mode,
+    /// The codec kind, mode and parameter used (after converting `accuracy_sigma`).
+    pub codec: codec::Codec,
     /// True when the bricks were approximate (see `LevelDescription.approximate`).
     pub approximate: bool,
 }

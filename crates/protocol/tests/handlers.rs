@@ -80,8 +80,14 @@ fn accuracy_sigma_bounds_every_error_by_that_many_noise_sigmas() {
     let sigma = frames[0].0["statistics"]["noise_sigma"].as_f64().expect("a noise estimate");
     assert!((0.9..1.1).contains(&sigma), "the synthetic noise is σ = 1; estimated {sigma}");
     let cube = cube::Cube::open(&harness.path).unwrap();
-    for tolerance in [0.1, 0.5, 2.0] {
-        let frames = harness.reply(json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "binary": true, "codec": {"mode": "accuracy_sigma", "value": tolerance}}));
+    for (kind, tolerance) in [("zfp", 0.1), ("zfp", 0.5), ("zfp", 2.0), ("sz3", 0.25), ("sz3", 1.0)]
+    {
+        let frames = harness.reply(json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "binary": true, "codec": {"kind": kind, "mode": "accuracy_sigma", "value": tolerance}}));
+        let done = &frames.last().unwrap().0;
+        assert_eq!(done["type"], "VolumeDone");
+        assert_eq!(done["codec"]["kind"], kind);
+        assert_eq!(done["codec"]["mode"], "accuracy");
+        assert!((done["codec"]["value"].as_f64().unwrap() - tolerance * sigma).abs() < 1e-9);
         let mut decoder = codec::Decoder::new();
         let mut worst = 0f64;
         for (header, payload) in frames.iter().filter(|(h, _)| h["type"] == "Volume") {
@@ -89,6 +95,7 @@ fn accuracy_sigma_bounds_every_error_by_that_many_noise_sigmas() {
             let region = cube.grid(cube::Level::FULL).unwrap().region_of(id).unwrap();
             let original = cube.read_region(cube::Level::FULL, &region).unwrap();
             let decoded = decoder.decode(payload).unwrap();
+            assert_eq!(decoded.kind.name(), kind);
             for (&got, &want) in decoded.values.iter().zip(original.iter()) {
                 assert_eq!(got.is_nan(), want.is_nan(), "NaN positions are exact");
                 if want.is_finite() {
@@ -98,15 +105,42 @@ fn accuracy_sigma_bounds_every_error_by_that_many_noise_sigmas() {
         }
         assert!(
             worst <= tolerance * sigma,
-            "{tolerance} σ: an error of {worst} > {}",
+            "{kind} {tolerance} σ: an error of {worst} > {}",
             tolerance * sigma
         );
-        assert!(worst > 0.0, "{tolerance} σ: lossless; the test would not see a loose bound");
+        assert!(
+            worst > 0.0,
+            "{kind} {tolerance} σ: lossless; the test would not see a loose bound"
+        );
     }
     for value in [0.0, -1.0] {
         let request = json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "accuracy_sigma", "value": value}});
         assert_eq!(harness.error_code(request), "bad_field");
     }
+}
+
+/// The kinds a host encodes are listed; a kind or mode it lacks is an Error naming what it has,
+/// and the connection goes on.
+#[test]
+fn codec_kinds_are_listed_and_unknown_ones_refused_with_what_there_is() {
+    let mut harness = Harness::new(cube::Shape3::new(40, 30, 20));
+    let frames = harness.reply(json!({"type": "FileSelect", "file": "cube.fits"}));
+    let codecs = &frames[0].0["codecs"];
+    assert_eq!(codecs[0]["kind"], "zfp");
+    assert_eq!(codecs[1]["kind"], "sz3");
+    assert_eq!(codecs[1]["modes"], json!(["accuracy", "accuracy_sigma"]));
+    let unknown = harness.reply(json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"kind": "lz4", "mode": "accuracy", "value": 1.0}}));
+    let message = unknown[0].0["message"].as_str().unwrap();
+    assert_eq!(unknown[0].0["code"], "bad_field");
+    assert!(message.contains("\"lz4\"") && message.contains("zfp, sz3"), "{message}");
+    let no_mode = harness.reply(json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"kind": "sz3", "mode": "precision", "value": 12}}));
+    let message = no_mode[0].0["message"].as_str().unwrap();
+    assert!(
+        message.contains("sz3 has no precision mode") && message.contains("accuracy"),
+        "{message}"
+    );
+    let fine = harness.reply(json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "binary": true, "codec": {"kind": "sz3", "mode": "accuracy", "value": 0.5}}));
+    assert_eq!(fine.last().unwrap().0["type"], "VolumeDone");
 }
 
 /// Cubes with more channels than a 3-D texture holds (2048 on llvmpipe, as in WebGL2): MUSE

@@ -100,6 +100,7 @@ fn describe(
         statistics,
         axes: cube.axes().clone(),
         notes: cube.notes().to_vec(),
+        codecs: messages::codec_descriptions(),
     };
     let selected = Arc::new(Selected { name: reply.file.clone(), cube, noise_sigma, pass });
     (selected, reply)

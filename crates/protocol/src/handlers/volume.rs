@@ -22,7 +22,7 @@ pub(crate) struct VolumeStream {
     level: Level,
     bricks: Vec<BrickId>,
     next: usize,
-    mode: codec::Mode,
+    codec: codec::Codec,
     binary: bool,
     pub(crate) ready: VecDeque<Outbound>,
     payload_bytes: usize,
@@ -31,8 +31,23 @@ pub(crate) struct VolumeStream {
     approximate: bool,
 }
 
-fn codec_mode(request: &VolumeRequest, selected: &Selected) -> Result<codec::Mode> {
-    let Some(codec) = &request.codec else { return Ok(codec::Mode::default()) };
+fn codec_choice(request: &VolumeRequest, selected: &Selected) -> Result<codec::Codec> {
+    let Some(codec) = &request.codec else { return Ok(codec::Mode::default().into()) };
+    let kind = match codec.kind.as_deref() {
+        None => codec::Kind::Zfp,
+        Some(name) => codec::Kind::from_name(name).map_err(|_| {
+            let kinds: Vec<&str> = codec::Kind::ALL.iter().map(|k| k.name()).collect();
+            ProtocolError::new(
+                ErrorCode::BadField,
+                format!("codec: unknown kind {name:?}; this server encodes {}", kinds.join(", ")),
+            )
+        })?,
+    };
+    let mode = codec_mode(codec, selected)?;
+    Ok(codec::Codec { kind, mode }.validate()?)
+}
+
+fn codec_mode(codec: &messages::CodecRequest, selected: &Selected) -> Result<codec::Mode> {
     if codec.mode == "accuracy_sigma" {
         let sigma = selected.noise_sigma.ok_or_else(|| {
             ProtocolError::new(
@@ -148,7 +163,7 @@ pub(crate) fn plan_volume(
             ),
         ));
     }
-    let mode = codec_mode(request, &selected)?;
+    let codec = codec_choice(request, &selected)?;
     let approximate =
         crate::estimates::is_approximate(&selected.cube, selected.pass.as_deref(), level);
     Ok(VolumeStream {
@@ -159,7 +174,7 @@ pub(crate) fn plan_volume(
         level,
         bricks,
         next: 0,
-        mode,
+        codec,
         binary: request.binary,
         ready: VecDeque::new(),
         payload_bytes: 0,
@@ -194,7 +209,7 @@ impl VolumeStream {
             level: self.level_request(),
             bricks: self.bricks.len(),
             payload_bytes: self.payload_bytes,
-            codec: self.mode,
+            codec: self.codec,
             approximate: self.approximate,
         }
     }
@@ -205,7 +220,7 @@ impl VolumeStream {
         let end = (self.next + batch).min(self.bricks.len());
         let ids = &self.bricks[self.next..end];
         let cube = &self.selected.cube;
-        let (level, mode, approximate) = (self.level, self.mode, self.approximate);
+        let (level, codec, approximate) = (self.level, self.codec, self.approximate);
         let encoded: Vec<Result<(cube::SharedBrick, Vec<u8>)>> = ids
             .par_iter()
             .map(|&id| {
@@ -220,7 +235,7 @@ impl VolumeStream {
                     encoder.borrow_mut().encode(
                         values,
                         codec::BrickShape::new(shape.x, shape.y, shape.z),
-                        mode,
+                        codec,
                     )
                 })?;
                 Ok((brick, payload))
