@@ -1,6 +1,9 @@
-//! Compiles the brick decoder to WebAssembly: `wasm/decode.c` and libzfp from the very source
+//! Compiles the brick decoder to WebAssembly: `wasm/decode.c`, libzfp from the very source
 //! the server's codec encodes with (the zfp-sys package's bundled copy, found through `cargo
-//! metadata` as uwebsockets-sys finds uWebSockets), with clang, wasi-libc and lld from Debian.
+//! metadata` as uwebsockets-sys finds uWebSockets), the codec's SZ3 decoder
+//! (`crates/codec/sz3/cvol_sz3_decode.c`, the file the server links) and zstd's decompressor
+//! from the zstd-sys package's copy (the zstd the server links), with clang, wasi-libc and lld
+//! from Debian.
 //! Nothing is downloaded and no binary is committed. libzfp is compiled as zfp-sys's CMake
 //! build compiles it (64-bit stream words, rounding never, no OpenMP), so the decoder's output
 //! equals the Rust decoder's bit for bit (the tests check it).
@@ -18,6 +21,23 @@ fn zfp_source() -> PathBuf {
     }
     // One copy, the codec's: two versions would leave it open which one the server encodes with.
     build_support::package_dir(PACKAGE).join("zfp")
+}
+
+/// zstd's decompressor: its common and decompress sources (no assembly in WebAssembly).
+fn zstd_decompress_sources() -> Vec<PathBuf> {
+    let lib = build_support::package_dir("zstd-sys").join("zstd/lib");
+    let mut sources = Vec::new();
+    for dir in ["common", "decompress"] {
+        let dir = lib.join(dir);
+        sources.extend(
+            std::fs::read_dir(&dir)
+                .unwrap_or_else(|error| panic!("{}: {error}", dir.display()))
+                .map(|entry| entry.expect("a directory entry").path())
+                .filter(|path| path.extension().is_some_and(|e| e == "c")),
+        );
+    }
+    sources.sort();
+    sources
 }
 
 fn compiler() -> String {
@@ -43,12 +63,21 @@ fn main() {
         .collect();
     sources.sort();
     assert!(!sources.is_empty(), "no libzfp sources under {}", zfp.display());
+    let sz3_dir = manifest_dir.join("../codec/sz3");
+    let zstd = zstd_decompress_sources();
+    let zstd_lib = zstd[0].parent().and_then(|p| p.parent()).expect("zstd/lib").to_path_buf();
     let out = PathBuf::from(std::env::var("OUT_DIR").unwrap()).join("cvol-decode.wasm");
     let mut command = Command::new(compiler());
     command
         .args(["--target=wasm32-wasi", "-O3", "-std=c99", "-DNDEBUG", "-Wall"])
         .arg(format!("-I{}", zfp.join("include").display()))
+        .arg(format!("-I{}", sz3_dir.display()))
+        .arg(format!("-I{}", zstd_lib.display()))
+        // The SZ3 decoder's floats as SZ3's: no fused multiply-adds (none in wasm32 anyway).
+        .args(["-ffp-contract=off", "-DZSTD_LEGACY_SUPPORT=0", "-DZSTD_NO_TRACE"])
         .args(&sources)
+        .args(&zstd)
+        .arg(sz3_dir.join("cvol_sz3_decode.c"))
         .arg(&wrapper)
         // A library, not a program: no _start; the exports are the decoder's whole interface.
         .args(["-nostartfiles", "-Wl,--no-entry", "-Wl,--strip-debug"])
@@ -64,6 +93,9 @@ fn main() {
     );
     // For the tests that build the same decoder natively under AddressSanitizer.
     println!("cargo:rustc-env=CVOL_ZFP_SOURCE={}", zfp.display());
+    println!("cargo:rustc-env=CVOL_ZSTD_LIB={}", zstd_lib.display());
+    println!("cargo:rustc-env=CVOL_SZ3_DECODER_DIR={}", sz3_dir.display());
+    println!("cargo:rerun-if-changed={}", sz3_dir.display());
     println!("cargo:rerun-if-changed={}", wrapper.display());
     println!("cargo:rerun-if-changed={}", zfp.join("src").display());
     println!("cargo:rerun-if-env-changed=CVOL_WASM_CC");

@@ -25,6 +25,12 @@ pub const DECODER_WASM: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/cvol-d
 /// The libzfp source the decoder was compiled from (the zfp-sys package's copy).
 pub const ZFP_SOURCE: &str = env!("CVOL_ZFP_SOURCE");
 
+/// zstd's `lib` folder the decoder's zstd was compiled from (the zstd-sys package's copy).
+pub const ZSTD_LIB: &str = env!("CVOL_ZSTD_LIB");
+
+/// The folder of the codec's SZ3 decoder (`cvol_sz3_decode.c`) the decoder was compiled with.
+pub const SZ3_DECODER_DIR: &str = env!("CVOL_SZ3_DECODER_DIR");
+
 /// The decoder's C source, for builds of the same decoder outside WebAssembly (the tests build
 /// it natively under AddressSanitizer).
 pub const DECODER_C_SOURCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/wasm/decode.c");

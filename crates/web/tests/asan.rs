@@ -1,5 +1,5 @@
 //! The decoder the browser runs, built natively with AddressSanitizer and UBSan from the same C
-//! (wasm/decode.c and libzfp's source), over every valid, malformed and mutated payload: no
+//! (wasm/decode.c, libzfp's source, the codec's SZ3 decoder and zstd's decompressor), over every valid, malformed and mutated payload: no
 //! out-of-bounds read or write, no undefined behaviour, and the Rust decoder's verdict on each.
 
 mod common;
@@ -17,6 +17,18 @@ fn the_decoder_reads_nothing_out_of_bounds_on_any_payload() {
         .filter(|p| p.extension().is_some_and(|e| e == "c"))
         .collect();
     sources.sort();
+    // The SZ3 decoder and the zstd decompressor, as the WebAssembly build compiles them.
+    let zstd = Path::new(web::ZSTD_LIB);
+    for dir in ["common", "decompress"] {
+        let mut more: Vec<_> = std::fs::read_dir(zstd.join(dir))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "c"))
+            .collect();
+        more.sort();
+        sources.extend(more);
+    }
+    sources.push(Path::new(web::SZ3_DECODER_DIR).join("cvol_sz3_decode.c"));
     let harness = dir.path().join("harness");
     // GCC: Debian's build-essential brings its sanitizer runtimes (clang's are a separate package).
     let output = Command::new("gcc")
@@ -31,6 +43,9 @@ fn the_decoder_reads_nothing_out_of_bounds_on_any_payload() {
         // code, as in the server's copy); WebAssembly defines that wrap, so it is not checked.
         .arg("-fno-sanitize=signed-integer-overflow")
         .arg(format!("-I{}", zfp.join("include").display()))
+        .arg(format!("-I{}", zstd.display()))
+        .arg(format!("-I{}", web::SZ3_DECODER_DIR))
+        .args(["-DZSTD_LEGACY_SUPPORT=0", "-DZSTD_NO_TRACE", "-DZSTD_DISABLE_ASM"])
         .args(&sources)
         .arg(web::DECODER_C_SOURCE)
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/asan_main.c"))

@@ -1,8 +1,10 @@
 /* The brick payload decoder the browser runs: the same checks as the Rust decoder
- * (crates/codec/src/payload.rs, mask.rs, lib.rs), in the same order, then libzfp's own
- * zfp_decompress on a zero-padded copy of the stream, so a corrupt stream can never make ZFP
- * read past it. Compiled to WebAssembly with clang and wasi-libc by build.rs; it imports
- * nothing. Errors leave a sentence in cvol_error_message(). */
+ * (crates/codec/src/payload.rs, mask.rs, lib.rs), in the same order, then for ZFP payloads
+ * libzfp's own zfp_decompress on a zero-padded copy of the stream, so a corrupt stream can
+ * never make ZFP read past it, and for SZ3 payloads the codec's own SZ3 decoder
+ * (crates/codec/sz3/cvol_sz3_decode.c, the file the server links). Compiled to WebAssembly
+ * with clang and wasi-libc by build.rs; it imports nothing. Errors leave a sentence in
+ * cvol_error_message(). */
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -10,6 +12,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "cvol_sz3.h"
 #include "zfp.h"
 
 #define HEADER_BYTES 44u
@@ -47,6 +50,7 @@ static int32_t read_i32(const uint8_t* bytes) { return (int32_t)read_u32(bytes);
 
 typedef struct {
   uint32_t nx, ny, nz;
+  uint8_t kind; /* 1 ZFP, 2 SZ3 */
   uint8_t mode;
   double parameter;
   const uint8_t* nan_runs;
@@ -144,11 +148,17 @@ static int parse(const uint8_t* bytes, uint32_t length, header_t* h) {
     return fail(CVOL_MALFORMED, "magic %02x %02x %02x %02x is not CVBK", bytes[0], bytes[1],
                 bytes[2], bytes[3]);
   if (bytes[4] != 1) return fail(CVOL_MALFORMED, "version %u (this reader knows 1)", bytes[4]);
-  if (bytes[5] != 1) return fail(CVOL_MALFORMED, "codec %u is not ZFP (1)", bytes[5]);
+  if (bytes[5] != 1 && bytes[5] != 2)
+    return fail(CVOL_MALFORMED, "codec kind %u is not one this decoder reads (1 ZFP, 2 SZ3)",
+                bytes[5]);
+  h->kind = bytes[5];
   h->mode = bytes[6];
   memcpy(&h->parameter, bytes + 8, 8); /* wasm32 is little-endian, as the wire is */
   int status = check_mode(h->mode, h->parameter);
   if (status != CVOL_OK) return status;
+  if (h->kind == 2 && h->mode != 2)
+    return fail(CVOL_MALFORMED, "codec sz3 has no %s mode (it has accuracy)",
+                (const char*[]){"", "precision", "accuracy", "rate", "reversible"}[h->mode]);
   h->nx = read_u32(bytes + 16);
   h->ny = read_u32(bytes + 20);
   h->nz = read_u32(bytes + 24);
@@ -223,6 +233,14 @@ int32_t cvol_decode(const uint8_t* bytes, uint32_t length, float* values, uint32
   if (voxels != capacity)
     return fail(CVOL_WRONG_LENGTH, "a %ux%ux%u brick needs %llu values, not %u", h.nx, h.ny,
                 h.nz, (unsigned long long)voxels, capacity);
+  if (h.kind == 2) {
+    char message[CVOL_SZ3_MESSAGE_BYTES];
+    if (cvol_sz3_decode(h.stream, h.stream_bytes, h.nx, h.ny, h.nz, values, message) != 0)
+      return fail(CVOL_MALFORMED, "%s", message);
+    apply_runs(h.nan_runs, h.nan_count, values, &h, 0);
+    apply_runs(h.infinity_runs, h.infinity_count, values, &h, 1);
+    return (int32_t)voxels;
+  }
   if (!zfp) {
     zfp = zfp_stream_open(NULL);
     field = zfp_field_alloc();

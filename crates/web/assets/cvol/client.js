@@ -57,6 +57,8 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  * @property {Statistics} statistics
  * @property {Record<string, any>} axes
  * @property {string[]} notes
+ * @property {{kind: "zfp" | "sz3", modes: string[]}[]} [codecs] the codec kinds the host encodes
+ *   (absent from hosts before protocol version 4: ZFP only)
  */
 /**
  * @typedef {object} VolumeRequest
@@ -65,7 +67,8 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  * @property {number} [budget_voxels]
  * @property {number} [budget_bytes]
  * @property {number[]} [bricks]
- * @property {{mode: string, value?: number}} [codec]
+ * @property {{kind?: "zfp" | "sz3", mode: string, value?: number}} [codec] `kind` among those
+ *   `CubeDescription.codecs` lists (default zfp)
  * @property {boolean} [binary] bricks in binary frames (default true here)
  * @property {number} [file_id] the image the host registered under this id (selected with
  *   `selectFileId`), not the session's selected file
@@ -89,7 +92,7 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  * @property {LevelId} level
  * @property {number} bricks
  * @property {number} payload_bytes
- * @property {{mode: string, value: number}} codec
+ * @property {{kind: "zfp" | "sz3", mode: string, value: number}} codec
  * @property {boolean} approximate
  */
 /**

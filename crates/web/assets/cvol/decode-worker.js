@@ -42,7 +42,7 @@ function decode(job) {
     const brick = /** @type {BrickDecoder} */ (decoder).decode(payload);
     const decodeMs = performance.now() - started;
     port.postMessage(
-      { id: job.id, ok: true, shape: brick.shape, values: brick.values, mode: brick.mode, parameter: brick.parameter, decodeMs },
+      { id: job.id, ok: true, shape: brick.shape, values: brick.values, kind: brick.kind, mode: brick.mode, parameter: brick.parameter, decodeMs },
       [brick.values.buffer],
     );
   } catch (error) {

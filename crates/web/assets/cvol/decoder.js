@@ -7,13 +7,15 @@
  */
 
 /** @typedef {"precision" | "accuracy" | "rate" | "reversible"} CodecMode */
+/** @typedef {"zfp" | "sz3"} CodecKind */
 
 /**
  * One decoded brick: float32 voxels, x fastest (`x + nx·(y + ny·z)`), NaN and ±Inf restored.
  * @typedef {object} DecodedBrick
  * @property {[number, number, number]} shape `[nx, ny, nz]`
  * @property {Float32Array} values
- * @property {CodecMode} mode the mode the brick was compressed with
+ * @property {CodecKind} kind the codec family the brick was compressed with
+ * @property {CodecMode} mode its mode
  * @property {number} parameter its parameter (bits, tolerance, bits per voxel, or 0)
  */
 
@@ -28,6 +30,11 @@ export class PayloadError extends Error {
 
 /** @type {CodecMode[]} */
 const MODES = ["precision", "accuracy", "rate", "reversible"];
+/**
+ * The payload's codec kinds by wire code − 1: ZFP, and SZ3 (accuracy only).
+ * @type {CodecKind[]}
+ */
+const CODEC_KINDS = ["zfp", "sz3"];
 const HEADER_BYTES = 44;
 
 // libc's printf machinery references three WASI calls that the decoder never makes (it formats
@@ -132,6 +139,7 @@ export class BrickDecoder {
     return {
       shape: [header.getUint32(16, true), header.getUint32(20, true), header.getUint32(24, true)],
       values,
+      kind: CODEC_KINDS[payload[5] - 1],
       mode: MODES[payload[6] - 1],
       parameter: header.getFloat64(8, true),
     };
@@ -142,7 +150,7 @@ export class BrickDecoder {
  * A brick payload's JSON form (inside a text frame's `payload`).
  * @typedef {object} JsonPayload
  * @property {number} version
- * @property {string} codec
+ * @property {string} codec `"zfp"` or `"sz3"`
  * @property {string} mode
  * @property {number} parameter
  * @property {number[]} dimensions
@@ -178,7 +186,10 @@ function base64Bytes(field, text) {
 export function payloadFromJson(json) {
   if (typeof json !== "object" || json === null) throw new PayloadError("payload is not an object");
   if (json.version !== 1) throw new PayloadError(`version ${json.version} (this reader knows 1)`);
-  if (json.codec !== "zfp") throw new PayloadError(`codec ${JSON.stringify(json.codec)} is not "zfp"`);
+  const kind = CODEC_KINDS.indexOf(/** @type {CodecKind} */ (json.codec));
+  if (kind < 0) {
+    throw new PayloadError(`codec ${JSON.stringify(json.codec)} is not one this decoder reads ("zfp", "sz3")`);
+  }
   const mode = MODES.indexOf(/** @type {CodecMode} */ (json.mode));
   if (mode < 0) {
     throw new PayloadError(`unknown mode ${JSON.stringify(json.mode)} (precision, accuracy, rate or reversible)`);
@@ -200,7 +211,7 @@ export function payloadFromJson(json) {
   const total = HEADER_BYTES + nanRuns.length + infinityRuns.length + stream.length + signs.length;
   const out = new Uint8Array(total);
   const view = new DataView(out.buffer);
-  out.set([0x43, 0x56, 0x42, 0x4b, 1, 1, mode + 1, 0]);
+  out.set([0x43, 0x56, 0x42, 0x4b, 1, kind + 1, mode + 1, 0]);
   view.setFloat64(8, json.parameter, true);
   dimensions.forEach((extent, axis) => view.setUint32(16 + 4 * axis, extent, true));
   view.setUint32(28, nanRuns.length / 4, true);

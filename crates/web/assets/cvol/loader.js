@@ -69,6 +69,8 @@ import { placeBrick } from "./proxy.js";
  * @property {number} [finerLevelSeconds] the budget's horizon (default 2 s)
  * @property {number} [maxFinerVoxels] the most voxels one finer level may have (default 2²⁴)
  * @property {number[]} [accuracySigmas] the codec's tolerances tried, finest first (σ)
+ * @property {"zfp" | "sz3"} [codecKind] the codec asked for: "zfp" always, or (the default) SZ3
+ *   where the host lists it in `codecs`
  */
 
 const voxels = (/** @type {number[]} */ d) => d[0] * d[1] * d[2];
@@ -318,7 +320,13 @@ export class LevelLoader {
     /** @type {import("./client.js").VolumeBrick[]} */
     const bricks = [];
     let bytes = 0;
-    const codec = (cube.statistics.noise_sigma ?? 0) > 0 ? { mode: "accuracy_sigma", value: accuracySigma } : undefined;
+    // SZ3 where the host offers it: a third to a tenth of ZFP's bytes at the same bound on
+    // noise-dominated cubes (docs/benchmarks.md); the budget learns its bytes per voxel from
+    // what arrives, so it needs no figure of its own.
+    const sz3 = cube.codecs?.some((c) => c.kind === "sz3" && c.modes.includes("accuracy_sigma"));
+    const codec = (cube.statistics.noise_sigma ?? 0) > 0
+      ? { ...(sz3 && this.options.codecKind !== "zfp" ? { kind: /** @type {const} */ ("sz3") } : {}), mode: "accuracy_sigma", value: accuracySigma }
+      : undefined;
     const request = {
       level: { xy: level.xy, z: level.z },
       ...(crop ? { crop } : {}),

@@ -145,7 +145,7 @@ export class DecoderPool {
     if (!job) return;
     slot.busy.delete(reply.id);
     if (reply.ok) {
-      job.resolve({ shape: reply.shape, values: reply.values, mode: reply.mode, parameter: reply.parameter, decodeMs: reply.decodeMs });
+      job.resolve({ shape: reply.shape, values: reply.values, kind: reply.kind, mode: reply.mode, parameter: reply.parameter, decodeMs: reply.decodeMs });
     } else {
       job.reject(new PayloadError(reply.message));
     }

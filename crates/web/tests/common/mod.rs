@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use codec::{BrickShape, Decoder, Encoder, Mode};
+use codec::{BrickShape, Codec, Decoder, Encoder, Kind, Mode};
 
 /// One payload and the Rust decoder's verdict.
 pub struct Case {
@@ -157,7 +157,28 @@ pub fn valid_cases() -> Vec<Case> {
             }
         }
     }
+    // SZ3: every shape and mask at a noise-like bound, and a tight one (where SZ3 may fall back
+    // to its lossless layout).
+    for (s, shape) in shapes.iter().enumerate() {
+        for (b, blanking) in blanks.iter().enumerate() {
+            for tolerance in [0.5, 1e-4] {
+                let seed = (500 + s * 10 + b) as u64;
+                let mut values = radio_brick(*shape, seed);
+                blank(&mut values, *shape, blanking, seed);
+                let codec = Codec { kind: Kind::Sz3, mode: Mode::Accuracy(tolerance) };
+                let payload = encoder.encode(&values, *shape, codec).expect("encodes");
+                let name = format!("{}x{}x{}-sz3-{tolerance}-{b}", shape.nx, shape.ny, shape.nz);
+                let case = verdict(&mut decoder, name, payload);
+                assert!(case.decoded.is_some(), "{}: {:?}", case.name, case.error);
+                cases.push(case);
+            }
+        }
+    }
     cases
+}
+
+fn sz3(tolerance: f64) -> Codec {
+    Codec { kind: Kind::Sz3, mode: Mode::Accuracy(tolerance) }
 }
 
 fn set_u32(payload: &mut [u8], offset: usize, value: u32) {
@@ -323,6 +344,44 @@ pub fn malformed_cases() -> Vec<Case> {
         set_u32(&mut p, 40, 0);
         p
     });
+    // SZ3: the kinds and modes it lacks, and its own stream cut, lying and corrupted where the
+    // payload header cannot see it (our SZ3 decoder must).
+    let sz3_good = encoder.encode(&radio_brick(shape, 9), shape, sz3(0.5)).unwrap();
+    let sz3_edit = |change: &dyn Fn(&mut Vec<u8>)| {
+        let mut payload = sz3_good.clone();
+        change(&mut payload);
+        payload
+    };
+    let sz3_stream = u32::from_le_bytes(sz3_good[40..44].try_into().unwrap()) as usize;
+    add("kind-3", edit(&|p| p[5] = 3));
+    add(
+        "sz3-precision",
+        sz3_edit(&|p| {
+            p[6] = 1;
+            set_f64(p, 8, 12.0);
+        }),
+    );
+    add("zfp-labelled-sz3", edit(&|p| p[5] = 2));
+    for cut in [1, 8, 16, sz3_stream / 2, sz3_stream - 20, sz3_stream - 1] {
+        add(&format!("sz3-cut-{cut}"), {
+            let mut p = sz3_good[..44 + sz3_stream - cut].to_vec();
+            set_u32(&mut p, 40, (sz3_stream - cut) as u32);
+            p
+        });
+    }
+    add("sz3-magic", sz3_edit(&|p| p[44] ^= 0xff));
+    add("sz3-data-version", sz3_edit(&|p| p[46] ^= 1));
+    add("sz3-data-length", sz3_edit(&|p| p[52] ^= 0x10));
+    add("sz3-larger-brick", sz3_edit(&|p| set_u32(p, 16, 17)));
+    add("sz3-raw-length", sz3_edit(&|p| p[61] = 0x7f));
+    add(
+        "sz3-config-size",
+        sz3_edit(&|p| {
+            // The config follows the data, whose length is the stream's third field.
+            let data = u64::from_le_bytes(p[52..60].try_into().unwrap()) as usize;
+            p[44 + 16 + data] ^= 2;
+        }),
+    );
     cases
 }
 
@@ -339,11 +398,16 @@ pub fn mutated_cases(count: usize) -> Vec<Case> {
         (BrickShape::new(12, 4, 4), Mode::Reversible, Blanks::Mixed),
     ]
     .iter()
+    .map(|(shape, mode, blanks)| (*shape, Codec::from(*mode), blanks))
+    .chain([
+        (BrickShape::new(16, 16, 8), sz3(0.5), &Blanks::Mixed),
+        (BrickShape::new(33, 9, 5), sz3(0.1), &Blanks::None),
+    ])
     .enumerate()
-    .map(|(i, (shape, mode, blanks))| {
-        let mut values = radio_brick(*shape, 40 + i as u64);
-        blank(&mut values, *shape, blanks, 40 + i as u64);
-        encoder.encode(&values, *shape, *mode).unwrap()
+    .map(|(i, (shape, codec, blanks))| {
+        let mut values = radio_brick(shape, 40 + i as u64);
+        blank(&mut values, shape, blanks, 40 + i as u64);
+        encoder.encode(&values, shape, codec).unwrap()
     })
     .collect();
     (0..count)

@@ -62,6 +62,11 @@ test("refusals say why, as the Rust decoder does", () => {
   assert.match(messages["bad-nan-and-infinite"], /both NaN and infinite/);
   assert.match(messages["bad-stream-too-long"], /longer than ZFP can produce/);
   assert.match(messages["bad-stream-truncated"], /truncated/);
+  assert.match(messages["bad-kind-3"], /codec kind 3 is not one this decoder reads/);
+  assert.match(messages["bad-sz3-precision"], /sz3 has no precision mode/);
+  assert.match(messages["bad-sz3-cut-1"], /SZ3/);
+  assert.match(messages["bad-sz3-magic"], /not an SZ3 stream/);
+  assert.match(messages["bad-sz3-larger-brick"], /x of 16, the brick has 17/);
 });
 
 test("malformed JSON forms are refused", () => {
