@@ -34,6 +34,9 @@ enum Family {
     /// SZ3, absolute error bound τ (with the `sz3` feature), with one of its predictors.
     #[cfg(feature = "sz3")]
     Sz3(Sz3Predictor),
+    /// The codec's SZ3 kind as it travels: whole payloads (header, mask, SZ3's stream) from
+    /// `codec::Encoder`, decoded by our SZ3 decoder. Every build has it.
+    Sz3Payload,
     /// Round to multiples of 2τ, zstd level 3 over the integers.
     QuantiseZstd,
     /// A 3-D Lorenzo prediction from already reconstructed neighbours, its residual rounded to
@@ -44,7 +47,7 @@ enum Family {
 impl Family {
     /// The families this build measures.
     fn all() -> Vec<Family> {
-        let mut all = vec![Family::Zfp, Family::ZfpTuned];
+        let mut all = vec![Family::Zfp, Family::ZfpTuned, Family::Sz3Payload];
         #[cfg(feature = "sz3")]
         all.extend(
             [
@@ -71,6 +74,7 @@ impl Family {
             Family::Sz3(Sz3Predictor::LorenzoRegression) => "SZ3 Lorenzo/regression only",
             #[cfg(feature = "sz3")]
             Family::Sz3(Sz3Predictor::None) => "SZ3 no prediction",
+            Family::Sz3Payload => "SZ3 kind (payload, our decoder)",
             Family::QuantiseZstd => "quantise 2τ + zstd",
             Family::LorenzoZstd => "Lorenzo + quantise 2τ + zstd",
         }
@@ -260,6 +264,15 @@ fn run_family(
                 .zip(&dataset.bricks)
                 .map(|(f, (_, s))| sz3_encode(f, *s, tau, predictor))
                 .collect::<Result<_>>()?,
+            Family::Sz3Payload => {
+                let mut encoder = Encoder::new();
+                let codec = codec::Codec { kind: codec::Kind::Sz3, mode: Mode::Accuracy(tau) };
+                dataset
+                    .bricks
+                    .iter()
+                    .map(|(v, s)| encoder.encode(v, *s, codec))
+                    .collect::<Result<_, _>>()?
+            }
             Family::QuantiseZstd => {
                 inputs.iter().map(|f| quantise(f, tau)).collect::<Result<_>>()?
             }
@@ -272,7 +285,7 @@ fn run_family(
         encode_times.push(started.elapsed().as_secs_f64());
         let started = Instant::now();
         let decoded: Vec<Vec<f32>> = match family {
-            Family::Zfp | Family::ZfpTuned => {
+            Family::Zfp | Family::ZfpTuned | Family::Sz3Payload => {
                 let mut decoder = Decoder::new();
                 streams
                     .iter()
@@ -294,8 +307,10 @@ fn run_family(
         };
         decode_times.push(started.elapsed().as_secs_f64());
         let bytes = match family {
-            // A ZFP payload already holds its header and mask.
-            Family::Zfp | Family::ZfpTuned => streams.iter().map(Vec::len).sum(),
+            // A payload already holds its header and mask.
+            Family::Zfp | Family::ZfpTuned | Family::Sz3Payload => {
+                streams.iter().map(Vec::len).sum()
+            }
             _ => {
                 streams.iter().zip(&dataset.bricks).map(|(s, (v, _))| wire_bytes(v, s.len())).sum()
             }

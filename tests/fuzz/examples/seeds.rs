@@ -63,6 +63,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         )?;
     }
 
+    // SZ3 streams of small bricks (the first three bytes their extents − 1): interpolation,
+    // with and without anchors, and the lossless layout.
+    let sz3 = folder("sz3")?;
+    for (index, (nx, ny, nz, tolerance)) in
+        [(7, 5, 3, 0.1), (33, 4, 2, 0.5), (9, 9, 9, 1e-6), (1, 1, 1, 0.5)].into_iter().enumerate()
+    {
+        let shape = codec::BrickShape::checked(nx, ny, nz)?;
+        let values: Vec<f32> =
+            (0..shape.voxel_count()).map(|i| (i as f32 * 0.37).sin() * 3.0).collect();
+        let codec = codec::Codec { kind: codec::Kind::Sz3, mode: codec::Mode::Accuracy(tolerance) };
+        let payload = codec::Payload::parse(&encoder.encode(&values, shape, codec)?)?;
+        let mut input = vec![(nx - 1) as u8, (ny - 1) as u8, (nz - 1) as u8];
+        input.extend_from_slice(&payload.stream);
+        std::fs::write(sz3.join(format!("seed-{index}.bin")), input)?;
+    }
+
     let fits = folder("fits")?;
     let small = Shape3::new(9, 7, 5);
     CubeSpec::radio(small, 1).write_fits(&fits.join("float32.fits"), FitsSpec::float32(vec![]))?;

@@ -107,6 +107,25 @@ pub fn brick(data: &[u8]) {
     }
 }
 
+/// An SZ3 stream inside a brick payload, with the payload's checks out of the way so that the
+/// search spends itself in SZ3's own format: the first three bytes are the brick's extents
+/// (each 1 to 64), the rest is the stream our SZ3 decoder reads.
+pub fn sz3(data: &[u8]) {
+    let [nx, ny, nz, stream @ ..] = data else { return };
+    let extent = |b: u8| (b % 64) as usize + 1;
+    let shape = codec::BrickShape::new(extent(*nx), extent(*ny), extent(*nz));
+    let payload = codec::Payload {
+        kind: codec::Kind::Sz3,
+        shape,
+        mode: codec::Mode::Accuracy(1.0),
+        mask: codec::NonFiniteMask::of(&vec![0.0; shape.voxel_count()]).0,
+        stream: stream.to_vec(),
+    };
+    if let Ok(brick) = codec::Decoder::new().decode_payload(&payload) {
+        assert_eq!(brick.values.len(), shape.voxel_count());
+    }
+}
+
 /// Most voxels a harness reads in full (statistics, every brick): the inputs AFL makes are at
 /// most 1 MiB, but an HDF5 file may declare a large dataset of unwritten chunks.
 const MAX_VOXELS_READ: usize = 1 << 22;

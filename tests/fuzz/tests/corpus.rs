@@ -8,10 +8,11 @@ use std::path::{Path, PathBuf};
 /// A harness by name.
 type Harness = (&'static str, fn(&[u8]));
 
-const HARNESSES: [Harness; 5] = [
+const HARNESSES: [Harness; 6] = [
     ("request", fuzz_targets::request),
     ("catalogue", fuzz_targets::catalogue),
     ("brick", fuzz_targets::brick),
+    ("sz3", fuzz_targets::sz3),
     ("fits", fuzz_targets::fits),
     ("idia", fuzz_targets::idia),
 ];
@@ -101,8 +102,18 @@ impl Mutator {
 fn a_mutation_smoke_of_each_harness_runs_clean() {
     // Executions per harness: enough to walk past the seeds' first error paths in seconds;
     // the coverage-guided campaigns of docs/fuzzing.md are the real search.
-    let budget = [("request", 20_000), ("brick", 20_000), ("fits", 2_000), ("idia", 1_000)];
-    for ((harness, target), (_, executions)) in HARNESSES.into_iter().zip(budget) {
+    let budget = [
+        ("request", 20_000),
+        ("catalogue", 20_000),
+        ("brick", 20_000),
+        ("sz3", 20_000),
+        ("fits", 2_000),
+        ("idia", 1_000),
+    ];
+    for (harness, target) in HARNESSES {
+        // By name: a list zipped by position once paired the catalogue with the brick's budget
+        // and left the last harness out.
+        let (_, executions) = *budget.iter().find(|(name, _)| *name == harness).expect("a budget");
         // The corpus only: a reproducer's mutations would mostly repeat its slow path (the
         // HDF5 loop takes the probe's whole wait each time).
         let seeds: Vec<Vec<u8>> = files_in(harness, &["corpus"])
