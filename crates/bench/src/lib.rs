@@ -21,9 +21,11 @@ mod host_images;
 mod hosts;
 mod memory;
 mod opening;
+mod proxy_quality;
 mod ray_casters;
 mod sharing;
 mod table;
+mod throttle;
 mod viewer;
 
 use std::path::PathBuf;
@@ -48,6 +50,15 @@ pub enum BenchCommand {
         /// Synthetic 64³ bricks per kind.
         #[arg(long, default_value_t = 8)]
         bricks: usize,
+    },
+    /// The proxy as the user sees it: SSIM of frames drawn from cubes through ZFP and SZ3 at
+    /// many bounds against the exact cube's, by payload bits per voxel.
+    ProxyQuality {
+        /// FITS or HDF5 cubes (a synthetic radio cube is always measured).
+        files: Vec<PathBuf>,
+        /// Where the CSV and chart go.
+        #[arg(long, default_value = "docs/bench")]
+        out_dir: PathBuf,
     },
     /// Error-bounded codec families at the same absolute bound τ = a·σ, brick by brick: ZFP's
     /// fixed accuracy (as given, and tuned to the bound) against SZ3, quantisation + zstd and a
@@ -178,6 +189,9 @@ pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Codec { files, out_dir, repeat, bricks } => {
             crate::codec_rates::run(&files, &out_dir, repeat, bricks)
+        }
+        BenchCommand::ProxyQuality { files, out_dir } => {
+            crate::proxy_quality::run(&files, &out_dir)
         }
         BenchCommand::CodecFamilies { files, out_dir, repeat, bricks, sigmas } => {
             crate::codec_families::run(&files, &out_dir, repeat, bricks, &sigmas)

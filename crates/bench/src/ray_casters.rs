@@ -24,18 +24,18 @@ const LEVELS: [(u32, u32); 3] = [(1, 1), (2, 2), (4, 4)];
 /// The request's default step (half a voxel of the level drawn).
 const DEFAULT_STEP: f64 = 0.5;
 
-struct Dataset {
-    name: String,
+pub(crate) struct Dataset {
+    pub(crate) name: String,
     id: u64,
-    full: Array3<f32>,
+    pub(crate) full: Array3<f32>,
     levels: HashMap<(u32, u32), Array3<f32>>,
     median: f64,
-    sigma: f64,
+    pub(crate) sigma: f64,
     max: f64,
 }
 
 impl Dataset {
-    fn new(name: String, id: u64, full: Array3<f32>) -> Dataset {
+    pub(crate) fn new(name: String, id: u64, full: Array3<f32>) -> Dataset {
         let sigma = noise_sigma(full.iter().copied());
         let mut finite: Vec<f32> = full.iter().copied().filter(|v| v.is_finite()).collect();
         let middle = finite.len() / 2;
@@ -48,7 +48,7 @@ impl Dataset {
         Dataset { name, id, full, levels: HashMap::new(), median, sigma, max }
     }
 
-    fn dims(&self) -> [usize; 3] {
+    pub(crate) fn dims(&self) -> [usize; 3] {
         let (nz, ny, nx) = self.full.dim();
         [nx, ny, nz]
     }
@@ -67,8 +67,8 @@ impl Dataset {
 /// A scene of the benchmark: the transfer function's threshold in noise σ above the median, the
 /// mode, and whether the frame brings its depth image (what a viewer with markers asks for).
 #[derive(Clone, Copy, PartialEq)]
-struct SceneKind {
-    name: &'static str,
+pub(crate) struct SceneKind {
+    pub(crate) name: &'static str,
     threshold_sigmas: f64,
     mip: bool,
     depth: bool,
@@ -79,9 +79,9 @@ const fn scene_kind(name: &'static str, threshold_sigmas: f64, mip: bool) -> Sce
 }
 
 const THRESHOLD: SceneKind = scene_kind("threshold 5σ", 5.0, false);
-const NOISY: SceneKind = scene_kind("threshold 3σ", 3.0, false);
+pub(crate) const NOISY: SceneKind = scene_kind("threshold 3σ", 3.0, false);
 const NOISIER: SceneKind = scene_kind("threshold 2σ", 2.0, false);
-const MIP: SceneKind = scene_kind("MIP", 3.0, true);
+pub(crate) const MIP: SceneKind = scene_kind("MIP", 3.0, true);
 const NOISY_DEPTH: SceneKind = SceneKind { name: "threshold 3σ + depth", depth: true, ..NOISY };
 const MIP_DEPTH: SceneKind = SceneKind { name: "MIP + depth", depth: true, ..MIP };
 
@@ -185,7 +185,12 @@ impl References {
     }
 }
 
-fn scene_of(data: &Dataset, kind: SceneKind, size: (u32, u32), step: f64) -> Result<Scene> {
+pub(crate) fn scene_of(
+    data: &Dataset,
+    kind: SceneKind,
+    size: (u32, u32),
+    step: f64,
+) -> Result<Scene> {
     let [nx, ny, nz] = data.dims();
     Ok(request(data, kind, size, step)?.to_scene([nx as u64, ny as u64, nz as u64])?)
 }

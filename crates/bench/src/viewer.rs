@@ -2,7 +2,10 @@
 //! loopback, as a user drives it — the page loaded, the cube opened, then drags (orbit) each
 //! followed by a pause for the still. Per session: navigation to the first proxy frame, proxy
 //! frame times while dragging, each still's request to its being on screen beside the server's
-//! time for it, and the bytes moved per minute of the session. A fresh browser per session, so
+//! time for it, and the bytes moved per minute of the session; and selection to the finest
+//! proxy level the page streams, with each codec kind (`--codecs`, the page's `?codec=`) on a
+//! link the bench can throttle (`--throttle-mbit`: a loopback proxy paces what the host sends).
+//! A fresh browser per session, so
 //! nothing is compiled or cached from the one before. Here Chromium draws with SwiftShader (the
 //! CPU); a real GPU changes the frame times, not the policy.
 
@@ -32,12 +35,22 @@ pub struct Options {
     /// Drags per session, each followed by a pause for the still.
     #[arg(long, default_value_t = 6)]
     pub drags: usize,
+    /// The proxy's codec kinds, each a set of sessions in the same run (`?codec=` of the page).
+    #[arg(long, value_delimiter = ',', default_value = "zfp,sz3")]
+    pub codecs: Vec<String>,
+    /// Pace what the host sends to this many megabits per second (a loopback proxy shared by
+    /// the session's connections), as a remote user's link would.
+    #[arg(long)]
+    pub throttle_mbit: Option<f64>,
 }
 
 /// One session's figures (ms, bytes).
 struct Session {
     first_proxy_from_load: f64,
     first_proxy_from_selection: f64,
+    finest_proxy_from_selection: f64,
+    /// Payload bytes of the streams up to the finest level.
+    proxy_bytes: f64,
     drag_frames: Vec<f64>,
     request_to_still: Vec<f64>,
     still_server: Vec<f64>,
@@ -52,13 +65,13 @@ fn floats(value: &Value) -> Vec<f64> {
     value.as_array().map(|a| a.iter().filter_map(Value::as_f64).collect()).unwrap_or_default()
 }
 
-fn session(http: &str, file: &str, drags: usize) -> Result<Session> {
+fn session(http: &str, file: &str, codec: &str, drags: usize) -> Result<Session> {
     let mut browser = Browser::launch()?;
     let started = Instant::now();
-    browser.navigate(&format!("{http}/viewer.html?file={file}"))?;
+    browser.navigate(&format!("{http}/viewer.html?file={file}&codec={codec}"))?;
     browser.wait_for(
-        "window.cvolViewer && (window.cvolViewer.errors.length > 0 || (window.cvolViewer.ready && window.cvolViewer.stillsShown >= 1))",
-        Duration::from_secs(120),
+        "window.cvolViewer && (window.cvolViewer.errors.length > 0 || (window.cvolViewer.ready && window.cvolViewer.stillsShown >= 1 && window.cvolViewer.timings.finestProxy !== null))",
+        Duration::from_secs(300),
     )?;
     let errors = browser.evaluate("window.cvolViewer.errors")?;
     if errors.as_array().is_some_and(|e| !e.is_empty()) {
@@ -67,6 +80,16 @@ fn session(http: &str, file: &str, drags: usize) -> Result<Session> {
     let timings = browser.evaluate("window.cvolViewer.timings")?;
     let first_proxy_from_load = float(&timings["firstProxyFromLoad"], "firstProxyFromLoad")?;
     let first_proxy_from_selection = float(&timings["firstProxy"], "firstProxy")?;
+    let finest_proxy_from_selection = float(&timings["finestProxy"], "finestProxy")?;
+    // The page asks for SZ3 only where the host lists it: check it got what the run is about.
+    let kinds = browser.evaluate("window.cvolViewer.streams.map((s) => s.kind)")?;
+    if kinds.as_array().is_some_and(|k| k.iter().any(|k| k != codec)) {
+        return Err(anyhow!("asked for {codec}, the streams were {kinds}"));
+    }
+    let proxy_bytes = float(
+        &browser.evaluate("window.cvolViewer.streams.reduce((sum, s) => sum + s.bytes, 0)")?,
+        "the streams' bytes",
+    )?;
     let centre = browser.evaluate(
         "(() => { const r = document.getElementById('proxy').getBoundingClientRect(); return [r.x + r.width / 2, r.y + r.height / 2]; })()",
     )?;
@@ -106,6 +129,8 @@ fn session(http: &str, file: &str, drags: usize) -> Result<Session> {
     Ok(Session {
         first_proxy_from_load,
         first_proxy_from_selection,
+        finest_proxy_from_selection,
+        proxy_bytes,
         drag_frames,
         // The first still after load is the page's; the drags' are what a user waits for.
         request_to_still: floats(&timings["requestToStill"]).into_iter().skip(1).collect(),
@@ -118,6 +143,9 @@ fn session(http: &str, file: &str, drags: usize) -> Result<Session> {
 struct Row {
     #[serde(rename = "cube")]
     name: String,
+    codec: String,
+    #[serde(rename = "link_mbit")]
+    link: String,
     #[serde(rename = "first_proxy_from_load_ms", serialize_with = "crate::table::fixed::<0, _>")]
     first_proxy_from_load: f64,
     #[serde(
@@ -125,6 +153,13 @@ struct Row {
         serialize_with = "crate::table::fixed::<0, _>"
     )]
     first_proxy_from_selection: f64,
+    #[serde(
+        rename = "finest_proxy_from_selection_ms",
+        serialize_with = "crate::table::fixed::<0, _>"
+    )]
+    finest_proxy_from_selection: f64,
+    #[serde(rename = "proxy_mib", serialize_with = "crate::table::fixed::<2, _>")]
+    proxy_mib: f64,
     #[serde(rename = "drag_frame_median_ms", serialize_with = "crate::table::fixed::<0, _>")]
     drag_frame: f64,
     #[serde(rename = "drag_frame_p90_ms", serialize_with = "crate::table::fixed::<0, _>")]
@@ -153,12 +188,25 @@ pub fn run(options: Options) -> Result<()> {
     }
     let exe = std::env::current_exe()?.to_string_lossy().into_owned();
     let mut rows = Vec::new();
-    for (name, folder, file) in &cubes {
+    let link = options.throttle_mbit.map_or("loopback".to_string(), |m| format!("{m}"));
+    for ((name, folder, file), codec) in
+        cubes.iter().flat_map(|c| options.codecs.iter().map(move |k| (c, k)))
+    {
         let host = HostProcess::start(&[exe.clone(), "serve".into()], folder)?;
-        let http = host.url.replace("ws://", "http://");
+        let mut http = host.url.replace("ws://", "http://");
+        let throttle = match options.throttle_mbit {
+            Some(megabits) => {
+                let target = http.trim_start_matches("http://").trim_end_matches('/').to_string();
+                let throttle = crate::throttle::Throttle::start(&target, megabits)?;
+                http = format!("http://{}", throttle.address);
+                Some(throttle)
+            }
+            None => None,
+        };
         let sessions: Vec<Session> = (0..options.sessions)
-            .map(|_| session(&http, file, options.drags))
+            .map(|_| session(&http, file, codec, options.drags))
             .collect::<Result<_>>()?;
+        drop(throttle);
         host.stop()?;
         let all = |f: &dyn Fn(&Session) -> Vec<f64>| -> Vec<f64> {
             sessions.iter().flat_map(f).collect()
@@ -173,6 +221,10 @@ pub fn run(options: Options) -> Result<()> {
             .collect();
         let row = Row {
             name: name.clone(),
+            codec: codec.clone(),
+            link: link.clone(),
+            finest_proxy_from_selection: median(&mut all(&|s| vec![s.finest_proxy_from_selection])),
+            proxy_mib: median(&mut all(&|s| vec![s.proxy_bytes])) / 1048576.0,
             first_proxy_from_load: median(&mut all(&|s| vec![s.first_proxy_from_load])),
             first_proxy_from_selection: median(&mut all(&|s| vec![s.first_proxy_from_selection])),
             drag_frame: median(&mut frames),
@@ -183,7 +235,12 @@ pub fn run(options: Options) -> Result<()> {
             mib_per_minute: median(&mut all(&|s| vec![s.bytes_per_minute])) / 1048576.0,
         };
         println!(
-            "{name}: first proxy frame {:.0} ms after navigation ({:.0} ms after selection); \
+            "{name} ({codec}, link {link} Mbit/s): finest proxy level {:.0} ms after selection \
+             ({:.2} MiB of proxy); ",
+            row.finest_proxy_from_selection, row.proxy_mib
+        );
+        println!(
+            "  first proxy frame {:.0} ms after navigation ({:.0} ms after selection); \
              frames while dragging median {:.0} ms, p90 {:.0} ms ({} frames); still on screen \
              {:.0} ms after its request, server {:.0} ms, so +{:.0} ms (median over {} stills); \
              {:.1} MiB per session minute",
@@ -212,8 +269,9 @@ fn chart(path: &Path, rows: &[Row]) -> Result<()> {
         "the viewer in headless Chromium (SwiftShader), medians, ms",
         "ms",
         rows,
-        |r| r.name.clone(),
+        |r| format!("{} ({}, {})", r.name, r.codec, r.link),
         &[
+            ("selection to finest proxy level", |r| r.finest_proxy_from_selection),
             ("navigation to first proxy frame", |r| r.first_proxy_from_load),
             ("proxy frame while dragging", |r| r.drag_frame),
             ("still: server time", |r| r.still_server),

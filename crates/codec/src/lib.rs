@@ -389,7 +389,7 @@ impl Encoder {
             let Mode::Accuracy(bound) = mode else {
                 unreachable!("validated: SZ3 is accuracy only")
             };
-            payload::write_header(out, kind, shape, mode, &mask, 0);
+            payload::write_header_compressed_runs(out, shape, mode, &mask, 0);
             let written = sz3::encode(input, shape, bound, out)?;
             out.extend_from_slice(&mask.infinity_signs);
             out[start + 40..start + 44].copy_from_slice(&(written as u32).to_le_bytes());

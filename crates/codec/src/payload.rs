@@ -9,7 +9,7 @@
 //! | 4 | 1 | version, 1 |
 //! | 5 | 1 | codec kind, 1 = ZFP, 2 = SZ3 |
 //! | 6 | 1 | mode: 1 precision, 2 accuracy, 3 rate, 4 reversible |
-//! | 7 | 1 | reserved, 0 |
+//! | 7 | 1 | flags: 0, or (SZ3 only) 1 = the run lists are one zstd frame |
 //! | 8 | 8 | parameter, f64 (bits of precision, tolerance, bits per value, or 0) |
 //! | 16 | 12 | nx, ny, nz, u32 each (x fastest) |
 //! | 28 | 4 | NaN run count `n` (int32 entries) |
@@ -21,7 +21,10 @@
 //! | 44 + 4(n+m) | b | ZFP stream (no ZFP header), or SZ3's stream (whole, its own header) |
 //! | 44 + 4(n+m) + b | s | infinity sign bits |
 //!
-//! The payload is exactly `44 + 4(n + m) + b + s` bytes; anything else is rejected.
+//! The payload is exactly `44 + 4(n+m) + b + s` bytes; anything else is rejected. With flag 1
+//! the `4(n+m)` bytes of runs travel as one zstd frame of `k` bytes (`k` is what the payload's
+//! length leaves for it), which must inflate to exactly those bytes: a masked cube's runs are a
+//! large share of an SZ3 brick (0.9 of 1.9 bits per voxel on NGC4047) and compress severalfold.
 
 use base64::Engine;
 use serde::{Deserialize, Serialize};
@@ -35,6 +38,8 @@ pub const HEADER_BYTES: usize = 44;
 const MAGIC: &[u8; 4] = b"CVBK";
 /// The payload version this crate writes and reads.
 pub const VERSION: u8 = 1;
+/// Byte 7: the run lists are one zstd frame (SZ3 payloads only).
+const FLAG_RUNS_ZSTD: u8 = 1;
 
 /// A payload's content, owned.
 #[derive(Clone, Debug, PartialEq)]
@@ -62,7 +67,11 @@ fn read_i32_list(bytes: &[u8]) -> Vec<i32> {
 impl Payload {
     /// Writes the binary form, appending to `out`.
     pub fn write_binary(&self, out: &mut Vec<u8>) {
-        write_header(out, self.kind, self.shape, self.mode, &self.mask, self.stream.len());
+        if self.kind == Kind::Sz3 {
+            write_header_compressed_runs(out, self.shape, self.mode, &self.mask, self.stream.len());
+        } else {
+            write_header(out, self.kind, self.shape, self.mode, &self.mask, self.stream.len());
+        }
         out.extend_from_slice(&self.stream);
         out.extend_from_slice(&self.mask.infinity_signs);
     }
@@ -175,6 +184,12 @@ pub(crate) fn parse_borrowed(bytes: &[u8]) -> Result<(Header, &[u8])> {
         )));
     }
     let kind = Kind::from_wire(bytes[5])?;
+    let flags = bytes[7];
+    if flags & !FLAG_RUNS_ZSTD != 0 || (flags != 0 && kind != Kind::Sz3) {
+        return Err(CodecError::Malformed(format!(
+            "flags {flags} (0, or 1 for an SZ3 payload's compressed runs)"
+        )));
+    }
     let parameter = f64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes"));
     let mode = Mode::from_wire(bytes[6], parameter)?;
     Codec { kind, mode }.validate().map_err(|e| CodecError::MalformedMode(Box::new(e)))?;
@@ -184,8 +199,20 @@ pub(crate) fn parse_borrowed(bytes: &[u8]) -> Result<(Header, &[u8])> {
     let sign_bytes = read_u32(bytes, 36) as u64;
     let stream_bytes = read_u32(bytes, 40) as u64;
     // Computed in u64 so that lengths chosen to overflow cannot wrap around.
-    let expected =
-        HEADER_BYTES as u64 + 4 * (nan_count + infinity_count) + stream_bytes + sign_bytes;
+    let run_bytes = 4 * (nan_count + infinity_count);
+    let fixed = HEADER_BYTES as u64 + stream_bytes + sign_bytes;
+    let packed_runs = if flags & FLAG_RUNS_ZSTD != 0 {
+        // Whatever the payload leaves between the header and the stream.
+        (bytes.len() as u64).checked_sub(fixed).filter(|&k| k > 0).ok_or_else(|| {
+            CodecError::Malformed(format!(
+                "the header's lengths add up to {fixed} bytes before the runs, the payload has {}",
+                bytes.len()
+            ))
+        })?
+    } else {
+        run_bytes
+    };
+    let expected = fixed + packed_runs;
     if expected != bytes.len() as u64 {
         return Err(CodecError::Malformed(format!(
             "the header's lengths add up to {expected} bytes, the payload has {}",
@@ -198,13 +225,84 @@ pub(crate) fn parse_borrowed(bytes: &[u8]) -> Result<(Header, &[u8])> {
         offset += length as usize;
         slice
     };
-    let nan_runs = read_i32_list(take(4 * nan_count));
-    let infinity_runs = read_i32_list(take(4 * infinity_count));
+    let packed = take(packed_runs);
+    let inflated;
+    let runs = if flags & FLAG_RUNS_ZSTD != 0 {
+        inflated = inflate_runs(packed, run_bytes, shape.voxel_count())?;
+        &inflated[..]
+    } else {
+        packed
+    };
+    let (nan_bytes, infinity_bytes) = runs.split_at(4 * nan_count as usize);
+    let nan_runs = read_i32_list(nan_bytes);
+    let infinity_runs = read_i32_list(infinity_bytes);
     let stream = take(stream_bytes);
     let infinity_signs = take(sign_bytes).to_vec();
     let mask = NonFiniteMask { nan_runs, infinity_runs, infinity_signs };
     mask.validate(shape.voxel_count())?;
     Ok((Header { kind, shape, mode, mask }, stream))
+}
+
+/// The run lists from their zstd frame: exactly `run_bytes`, which two run lists over the brick
+/// cannot exceed (each at most one run per voxel and one more), checked before allocating.
+fn inflate_runs(packed: &[u8], run_bytes: u64, voxels: usize) -> Result<Vec<u8>> {
+    let most = 8 * (voxels as u64 + 1);
+    if run_bytes > most {
+        return Err(CodecError::Malformed(format!(
+            "{} runs for a brick of {voxels} voxels",
+            run_bytes / 4
+        )));
+    }
+    match zstd::zstd_safe::get_frame_content_size(packed) {
+        Ok(Some(size)) if size == run_bytes => {}
+        Ok(size) => {
+            return Err(CodecError::Malformed(format!(
+                "the compressed runs inflate to {size:?} bytes, the header says {run_bytes}"
+            )))
+        }
+        Err(_) => {
+            return Err(CodecError::Malformed("the compressed runs are not a zstd frame".into()))
+        }
+    }
+    let inflated = zstd::bulk::decompress(packed, run_bytes as usize)
+        .map_err(|e| CodecError::Malformed(format!("the compressed runs: {e}")))?;
+    if inflated.len() as u64 != run_bytes {
+        return Err(CodecError::Malformed(format!(
+            "the compressed runs inflate to {} bytes, the header says {run_bytes}",
+            inflated.len()
+        )));
+    }
+    Ok(inflated)
+}
+
+/// An SZ3 payload's header and its run lists, compressed with zstd where that is smaller (flag
+/// 1), else as [`write_header`] writes them; the caller appends the stream and signs.
+pub(crate) fn write_header_compressed_runs(
+    out: &mut Vec<u8>,
+    shape: BrickShape,
+    mode: Mode,
+    mask: &NonFiniteMask,
+    stream_bytes: usize,
+) {
+    let raw: Vec<u8> =
+        mask.nan_runs.iter().chain(&mask.infinity_runs).flat_map(|r| r.to_le_bytes()).collect();
+    let packed = if raw.is_empty() { None } else { zstd::bulk::compress(&raw, 19).ok() };
+    match packed {
+        Some(packed) if packed.len() < raw.len() => {
+            let start = out.len();
+            write_header(out, Kind::Sz3, shape, mode, &NonFiniteMask::default(), stream_bytes);
+            // The run counts are the lists', the flag says how they travel.
+            out[start + 7] = FLAG_RUNS_ZSTD;
+            out[start + 28..start + 32]
+                .copy_from_slice(&(mask.nan_runs.len() as u32).to_le_bytes());
+            out[start + 32..start + 36]
+                .copy_from_slice(&(mask.infinity_runs.len() as u32).to_le_bytes());
+            out[start + 36..start + 40]
+                .copy_from_slice(&(mask.infinity_signs.len() as u32).to_le_bytes());
+            out.extend_from_slice(&packed);
+        }
+        _ => write_header(out, Kind::Sz3, shape, mode, mask, stream_bytes),
+    }
 }
 
 /// Writes the 44-byte header and the two run lists; the caller appends the stream and signs.

@@ -154,10 +154,11 @@ fn sz3_payload(values: &[f32], shape: BrickShape) -> Vec<u8> {
     Encoder::new().encode(values, shape, codec).unwrap()
 }
 
-/// Where the stream starts and how long it is, from the header.
+/// Where the stream starts and how long it is, from the header: it ends where the sign bits
+/// start (the runs before it may be one zstd frame).
 fn stream_span(payload: &[u8]) -> (usize, usize) {
     let word = |at: usize| u32::from_le_bytes(payload[at..at + 4].try_into().unwrap()) as usize;
-    (44 + 4 * (word(28) + word(32)), word(40))
+    (payload.len() - word(36) - word(40), word(40))
 }
 
 /// The SZ3 stream cut short at every length, the header told the truth about the cut: each is
@@ -240,4 +241,45 @@ fn random_corruption_of_sz3_payloads_never_panics() {
     // A flipped bit in the codes or an unpredictable value decodes (nothing can tell); flips in
     // lengths, the tree and the headers are refused.
     assert!(refused > 300, "only {refused} of 3000 corrupted payloads refused");
+}
+
+/// A masked SZ3 brick's runs travel as one zstd frame (flag 1); a frame that lies or is broken,
+/// and the flag on a ZFP payload, are refused.
+#[test]
+fn compressed_runs_are_checked() {
+    let shape = BrickShape::new(64, 64, 16);
+    let mut values = radio(shape, 6);
+    for (i, v) in values.iter_mut().enumerate() {
+        if (i / 64 + i / 4096) % 3 == 0 && i % 64 < 40 {
+            *v = f32::NAN;
+        }
+    }
+    let payload = sz3_payload(&values, shape);
+    assert_eq!(payload[7], 1, "many runs: compressed");
+    let runs = u32::from_le_bytes(payload[28..32].try_into().unwrap()) as usize;
+    let (start, length) = stream_span(&payload);
+    assert!(start - 44 < 4 * runs / 3, "{} bytes of runs packed into {}", 4 * runs, start - 44);
+    let decoded = Decoder::new().decode(&payload).unwrap();
+    for (want, got) in values.iter().zip(&decoded.values) {
+        assert_eq!(want.is_nan(), got.is_nan());
+    }
+    let expect = |bytes: &[u8], needle: &str| match Decoder::new().decode(bytes) {
+        Err(CodecError::Malformed(message)) => assert!(message.contains(needle), "{message}"),
+        other => panic!("{needle}: {other:?}"),
+    };
+    let mut fewer = payload.clone();
+    patch_u32(&mut fewer, 28, runs as u32 - 2);
+    expect(&fewer, "inflate to");
+    let mut broken = payload.clone();
+    broken[44] ^= 0xff; // the frame's magic
+    expect(&broken, "not a zstd frame");
+    let mut cut = payload[..start - 1].to_vec();
+    cut.extend_from_slice(&payload[start..start + length]);
+    expect(&cut, "compressed runs");
+    let mut zfp = sample(Mode::Accuracy(0.5));
+    zfp[7] = 1;
+    expect(&zfp, "flags 1");
+    let mut unknown_flag = payload.clone();
+    unknown_flag[7] = 2;
+    expect(&unknown_flag, "flags 2");
 }

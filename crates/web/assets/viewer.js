@@ -90,7 +90,9 @@ const state = {
    * back, since `finish` returns early on some drivers); each final still's request to its
    * being on screen, beside the server's time for that request (render, readback and encode of
    * its preview and its final still). */
-  timings: { firstProxy: /** @type {number | null} */ (null), firstProxyFromLoad: /** @type {number | null} */ (null), frames: /** @type {number[]} */ ([]),
+  timings: { firstProxy: /** @type {number | null} */ (null), firstProxyFromLoad: /** @type {number | null} */ (null),
+    /** selection to the loader's last level shown (its state "ready") */
+    finestProxy: /** @type {number | null} */ (null), frames: /** @type {number[]} */ ([]),
     requestToStill: /** @type {number[]} */ ([]), stillServer: /** @type {number[]} */ ([]) },
   noiseSigma: 1,
 };
@@ -364,6 +366,8 @@ const loader = new LevelLoader({
   maxFinerVoxels: MAX_FINER_VOXELS,
   finerLevelSeconds: FINER_LEVEL_SECONDS,
   accuracySigmas: ACCURACY_SIGMAS,
+  // `?codec=zfp` keeps the proxy on ZFP; otherwise SZ3 where the host offers it.
+  codecKind: params.get("codec") === "zfp" ? "zfp" : "sz3",
   say,
   note: (text) => { message.textContent = text; },
   onBrick: (bytes, index, count) => {
@@ -374,6 +378,9 @@ const loader = new LevelLoader({
   onStream: (record) => state.streams.push(record),
   onState: (loading) => {
     state.loading = loading;
+    if (loading === "ready" && state.timings.finestProxy === null && selectedAt > 0) {
+      state.timings.finestProxy = performance.now() - selectedAt;
+    }
     if (loading === "awaiting-exact") state.estimated = true;
   },
   onLevel: (proxy, shown) => {
@@ -415,6 +422,7 @@ async function open(file, options = {}) {
   const signal = loader.begin();
   selectedAt = performance.now();
   state.timings.firstProxy = null;
+  state.timings.finestProxy = null;
   state.ready = false;
   state.estimated = false;
   progress.value = 0;

@@ -14,6 +14,7 @@
 
 #include "cvol_sz3.h"
 #include "zfp.h"
+#include "zstd.h"
 
 #define HEADER_BYTES 44u
 #define MAX_VOXELS (256u * 256u * 256u)
@@ -30,6 +31,9 @@ static zfp_stream* zfp;
 static zfp_field* field;
 static uint8_t* padded;
 static size_t padded_capacity;
+/* An SZ3 payload's run lists, inflated from their zstd frame (flag 1). */
+static uint8_t* runs;
+static size_t runs_capacity;
 
 const char* cvol_error_message(void) { return error_message; }
 
@@ -152,6 +156,9 @@ static int parse(const uint8_t* bytes, uint32_t length, header_t* h) {
     return fail(CVOL_MALFORMED, "codec kind %u is not one this decoder reads (1 ZFP, 2 SZ3)",
                 bytes[5]);
   h->kind = bytes[5];
+  uint8_t flags = bytes[7];
+  if ((flags & ~1u) != 0 || (flags != 0 && h->kind != 2))
+    return fail(CVOL_MALFORMED, "flags %u (0, or 1 for an SZ3 payload's compressed runs)", flags);
   h->mode = bytes[6];
   memcpy(&h->parameter, bytes + 8, 8); /* wasm32 is little-endian, as the wire is */
   int status = check_mode(h->mode, h->parameter);
@@ -173,16 +180,52 @@ static int parse(const uint8_t* bytes, uint32_t length, header_t* h) {
   h->infinity_count = read_u32(bytes + 32);
   h->sign_bytes = read_u32(bytes + 36);
   h->stream_bytes = read_u32(bytes + 40);
-  uint64_t expected = HEADER_BYTES + 4 * ((uint64_t)h->nan_count + h->infinity_count) +
-                      h->stream_bytes + h->sign_bytes;
+  uint64_t run_bytes = 4 * ((uint64_t)h->nan_count + h->infinity_count);
+  uint64_t fixed = HEADER_BYTES + (uint64_t)h->stream_bytes + h->sign_bytes;
+  uint64_t packed = run_bytes;
+  if (flags) {
+    /* Whatever the payload leaves between the header and the stream. */
+    if ((uint64_t)length <= fixed)
+      return fail(CVOL_MALFORMED,
+                  "the header's lengths add up to %llu bytes before the runs, the payload has %u",
+                  (unsigned long long)fixed, length);
+    packed = length - fixed;
+  }
+  uint64_t expected = fixed + packed;
   if (expected != length)
     return fail(CVOL_MALFORMED, "the header's lengths add up to %llu bytes, the payload has %u",
                 (unsigned long long)expected, length);
-  h->nan_runs = bytes + HEADER_BYTES;
-  h->infinity_runs = h->nan_runs + 4 * (size_t)h->nan_count;
-  h->stream = h->infinity_runs + 4 * (size_t)h->infinity_count;
-  h->signs = h->stream + h->stream_bytes;
   uint64_t voxels = xy * h->nz;
+  const uint8_t* run_lists = bytes + HEADER_BYTES;
+  if (flags) {
+    if (run_bytes > 8 * (voxels + 1))
+      return fail(CVOL_MALFORMED, "%llu runs for a brick of %llu voxels",
+                  (unsigned long long)(run_bytes / 4), (unsigned long long)voxels);
+    unsigned long long size = ZSTD_getFrameContentSize(run_lists, (size_t)packed);
+    if (size == ZSTD_CONTENTSIZE_ERROR)
+      return fail(CVOL_MALFORMED, "the compressed runs are not a zstd frame");
+    if (size != run_bytes)
+      return fail(CVOL_MALFORMED, "the compressed runs inflate to %llu bytes, the header says %llu",
+                  size, (unsigned long long)run_bytes);
+    if (runs_capacity < run_bytes) {
+      free(runs);
+      runs = malloc((size_t)run_bytes);
+      runs_capacity = runs ? (size_t)run_bytes : 0;
+      if (!runs) return fail(CVOL_OUT_OF_MEMORY, "no memory for %llu bytes of runs",
+                             (unsigned long long)run_bytes);
+    }
+    size_t got = ZSTD_decompress(runs, (size_t)run_bytes, run_lists, (size_t)packed);
+    if (ZSTD_isError(got))
+      return fail(CVOL_MALFORMED, "the compressed runs: %s", ZSTD_getErrorName(got));
+    if (got != run_bytes)
+      return fail(CVOL_MALFORMED, "the compressed runs inflate to %zu bytes, the header says %llu",
+                  got, (unsigned long long)run_bytes);
+    run_lists = runs;
+  }
+  h->nan_runs = run_lists;
+  h->infinity_runs = h->nan_runs + 4 * (size_t)h->nan_count;
+  h->stream = bytes + HEADER_BYTES + (size_t)packed;
+  h->signs = h->stream + h->stream_bytes;
   int64_t nans = check_runs(h->nan_runs, h->nan_count, voxels, "NaN");
   if (nans < 0) return (int)nans;
   int64_t infinities = check_runs(h->infinity_runs, h->infinity_count, voxels, "infinity");

@@ -18,9 +18,10 @@ import pysz
 def decode(payload: bytes) -> np.ndarray:
     magic, version, codec, mode, _ = struct.unpack_from("<4sBBBB", payload, 0)
     assert magic == b"CVBK" and version == 1 and codec == 2 and mode == 2, (magic, version, codec, mode)
-    nx, ny, nz, nan_runs, inf_runs, _sign_bytes, stream_bytes = struct.unpack_from("<7I", payload, 16)
-    offset = 44 + 4 * (nan_runs + inf_runs)
-    stream = np.frombuffer(payload[offset : offset + stream_bytes], dtype=np.uint8).copy()
+    nx, ny, nz, _nan_runs, _inf_runs, sign_bytes, stream_bytes = struct.unpack_from("<7I", payload, 16)
+    # The stream ends where the sign bits start (the runs before it may be zstd-compressed).
+    end = len(payload) - sign_bytes
+    stream = np.frombuffer(payload[end - stream_bytes : end], dtype=np.uint8).copy()
     values, config = pysz.sz.decompress(stream, np.float32, (nz, ny, nx))
     return values, str(config.cmprAlgo)
 

@@ -41,6 +41,7 @@ import { placeBrick } from "./proxy.js";
  * @typedef {object} StreamRecord
  * @property {string} level `XY×XY×Z`
  * @property {Crop | null} crop
+ * @property {"zfp" | "sz3"} kind the codec kind asked for
  * @property {number | null} accuracySigma the codec's tolerance in σ (null: lossless default)
  * @property {number} bytes payload bytes
  * @property {number} seconds
@@ -358,7 +359,7 @@ export class LevelLoader {
     });
     const approximate = bricks.some((b) => b.approximate);
     if (whole) this.approximateShown = approximate;
-    this.options.onStream?.({ level: `${level.xy}×${level.xy}×${level.z}`, crop, accuracySigma: codec ? accuracySigma : null, bytes, seconds, approximate });
+    this.options.onStream?.({ level: `${level.xy}×${level.xy}×${level.z}`, crop, kind: codec?.kind ?? "zfp", accuracySigma: codec ? accuracySigma : null, bytes, seconds, approximate });
     this.show(proxy, { level, whole, approximate, fallback: false });
   }
 }

@@ -174,11 +174,29 @@ pub fn valid_cases() -> Vec<Case> {
             }
         }
     }
+    // A masked cube's brick: many runs, which travel zstd-compressed (flag 1).
+    let striped = striped_sz3_payload(&mut encoder);
+    assert_eq!(striped[7], 1);
+    let case = verdict(&mut decoder, "striped-sz3-compressed-runs".into(), striped);
+    assert!(case.decoded.is_some(), "{:?}", case.error);
+    cases.push(case);
     cases
 }
 
 fn sz3(tolerance: f64) -> Codec {
     Codec { kind: Kind::Sz3, mode: Mode::Accuracy(tolerance) }
+}
+
+/// An SZ3 payload of a brick blanked in stripes, as a masked cube's are.
+fn striped_sz3_payload(encoder: &mut Encoder) -> Vec<u8> {
+    let shape = BrickShape::new(64, 32, 8);
+    let mut values = radio_brick(shape, 77);
+    for (i, v) in values.iter_mut().enumerate() {
+        if (i / 64) % 3 == 0 && i % 64 < 40 {
+            *v = f32::NAN;
+        }
+    }
+    encoder.encode(&values, shape, sz3(0.5)).unwrap()
 }
 
 fn set_u32(payload: &mut [u8], offset: usize, value: u32) {
@@ -369,6 +387,22 @@ pub fn malformed_cases() -> Vec<Case> {
             p
         });
     }
+    let striped = striped_sz3_payload(&mut encoder);
+    let striped_edit = |change: &dyn Fn(&mut Vec<u8>)| {
+        let mut payload = striped.clone();
+        change(&mut payload);
+        payload
+    };
+    add("runs-frame-broken", striped_edit(&|p| p[44] ^= 0xff));
+    add(
+        "runs-count-lies",
+        striped_edit(&|p| {
+            let runs = u32::from_le_bytes(p[28..32].try_into().unwrap());
+            set_u32(p, 28, runs - 2);
+        }),
+    );
+    add("zfp-flag", edit(&|p| p[7] = 1));
+    add("flag-2", sz3_edit(&|p| p[7] = 2));
     add("sz3-magic", sz3_edit(&|p| p[44] ^= 0xff));
     add("sz3-data-version", sz3_edit(&|p| p[46] ^= 1));
     add("sz3-data-length", sz3_edit(&|p| p[52] ^= 0x10));

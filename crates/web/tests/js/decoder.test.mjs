@@ -66,6 +66,9 @@ test("refusals say why, as the Rust decoder does", () => {
   assert.match(messages["bad-sz3-precision"], /sz3 has no precision mode/);
   assert.match(messages["bad-sz3-cut-1"], /SZ3/);
   assert.match(messages["bad-sz3-magic"], /not an SZ3 stream/);
+  assert.match(messages["bad-runs-frame-broken"], /not a zstd frame/);
+  assert.match(messages["bad-runs-count-lies"], /inflate to/);
+  assert.match(messages["bad-zfp-flag"], /flags 1/);
   assert.match(messages["bad-sz3-larger-brick"], /x of 16, the brick has 17/);
 });
 
