@@ -2,8 +2,9 @@
 //! decoder in Node and in headless Chromium, on the main thread and in a pool of 1 and 2
 //! workers — against native libzfp (the Rust decoder, one thread) on the same payloads, in the
 //! same run. The payloads are what `cvol serve` sends for full-resolution bricks of the demo
-//! cube and of the cubes given (real ones: `../shared/data`), precision 12. And the first page's
-//! load time to the demo cube's coarsest level on screen.
+//! cube and of the cubes given (real ones: `../shared/data`): ZFP precision 12 (the default) and
+//! SZ3 at 1 σ (`--codecs`), each decoded the same three ways. And the first page's load time to
+//! the demo cube's coarsest level on screen.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -33,6 +34,20 @@ pub struct Options {
     /// Full-resolution bricks per cube (spread over the cube, its edge bricks included).
     #[arg(long, default_value_t = 48)]
     pub bricks: usize,
+    /// The codecs whose payloads are decoded: `zfp` (precision 12), `sz3` (accuracy 1 σ).
+    #[arg(long, value_delimiter = ',', default_value = "zfp,sz3")]
+    pub codecs: Vec<String>,
+}
+
+/// The Volume request's codec for a `--codecs` name, and the bench page's parameters for it.
+fn codec_of(name: &str) -> Result<(Value, &'static str)> {
+    match name {
+        "zfp" => Ok((json!({"mode": "precision", "value": 12}), "precision=12")),
+        "sz3" => {
+            Ok((json!({"kind": "sz3", "mode": "accuracy_sigma", "value": 1}), "codec=sz3&sigma=1"))
+        }
+        other => bail!("codec {other:?}: zfp or sz3"),
+    }
 }
 
 /// One cube's figures, MB/s of decoded float32.
@@ -74,7 +89,7 @@ struct ClientCsv<'a> {
 const NODE_SCRIPT: &str = include_str!("node_decode.mjs");
 
 /// The payloads the host sends for `ids` of the finest level.
-fn fetch(url: &str, file: &str, count: usize) -> Result<(Vec<u64>, Vec<Vec<u8>>)> {
+fn fetch(url: &str, file: &str, count: usize, codec: &Value) -> Result<(Vec<u64>, Vec<Vec<u8>>)> {
     let mut client = Client::connect(url)?;
     client.expect("FileList")?;
     client.send(&json!({"type": "FileSelect", "file": file}))?;
@@ -85,7 +100,7 @@ fn fetch(url: &str, file: &str, count: usize) -> Result<(Vec<u64>, Vec<Vec<u8>>)
     // Evenly spread ids, the last brick (a corner: edge-sized on every axis) included.
     let ids: Vec<u64> = (0..wanted).map(|i| (i * (total - 1)) / (wanted - 1).max(1)).collect();
     client.send(
-        &json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "bricks": ids, "binary": true}),
+        &json!({"type": "Volume", "level": {"xy": 1, "z": 1}, "bricks": ids, "binary": true, "codec": codec}),
     )?;
     let mut payloads = Vec::new();
     loop {
@@ -164,6 +179,7 @@ fn node_rates(payloads: &[Vec<u8>], repeat: usize) -> Result<Value> {
 fn chromium_rates(
     url: &str,
     file: &str,
+    codec: &str,
     ids: &[u64],
     passes: usize,
     repeat: usize,
@@ -172,7 +188,7 @@ fn chromium_rates(
     let http = url.replace("ws://", "http://");
     let ids: Vec<String> = ids.iter().map(u64::to_string).collect();
     browser.navigate(&format!(
-        "{http}/bench.html?file={file}&xy=1&z=1&rounds={repeat}&passes={passes}&bricks={}",
+        "{http}/bench.html?file={file}&{codec}&xy=1&z=1&rounds={repeat}&passes={passes}&bricks={}",
         ids.join(",")
     ))?;
     browser.wait_for("window.benchReport && window.benchReport.done", Duration::from_secs(600))?;
@@ -221,13 +237,18 @@ pub fn run(options: Options) -> Result<()> {
     }
     let exe = std::env::current_exe()?.to_string_lossy().into_owned();
     let mut rows = Vec::new();
-    for (name, folder, file) in &cubes {
+    for ((cube_name, folder, file), codec) in
+        cubes.iter().flat_map(|c| options.codecs.iter().map(move |k| (c, k)))
+    {
+        let name = &format!("{cube_name} ({codec})");
+        let (request_codec, page_codec) = codec_of(codec)?;
         let host = HostProcess::start(&[exe.clone(), "serve".into()], folder)?;
-        let (ids, payloads) = fetch(&host.url, file, options.bricks)?;
+        let (ids, payloads) = fetch(&host.url, file, options.bricks, &request_codec)?;
         let voxels = voxels_of(&payloads);
         let native = native_rate(&payloads, voxels, options.repeat)?;
         let node = node_rates(&payloads, options.repeat)?;
-        let chromium = chromium_rates(&host.url, file, &ids, passes(&payloads), options.repeat)?;
+        let chromium =
+            chromium_rates(&host.url, file, page_codec, &ids, passes(&payloads), options.repeat)?;
         if rows.is_empty() {
             let mut loads = page_load(&host.url, file, options.repeat)?;
             println!(
@@ -291,12 +312,12 @@ pub fn run(options: Options) -> Result<()> {
 fn chart(path: &Path, rows: &[Row]) -> Result<()> {
     crate::chart::grouped_bars(
         path,
-        "brick decoding, precision 12 (MB/s of float32 decoded, median)",
+        "brick decoding, ZFP precision 12 and SZ3 at 1σ (MB/s of float32 decoded, median)",
         "MB/s",
         rows,
         |r| r.name.clone(),
         &[
-            ("native libzfp, 1 thread", |r| r.native),
+            ("native (libzfp, our SZ3 decoder), 1 thread", |r| r.native),
             ("WebAssembly, Node", |r| r.node),
             ("WebAssembly, Chromium", |r| r.chromium),
             ("Chromium, 1 worker", |r| r.chromium_pool[0]),

@@ -155,8 +155,22 @@ pub fn run(files: &[PathBuf], out_dir: &Path) -> Result<()> {
         for row in &cube_rows {
             let same_scene: Vec<&Row> = cube_rows.iter().filter(|r| r.scene == row.scene).collect();
             let at = if row.kind == Kind::Sz3 {
-                zfp_ssim_at(&same_scene, row.bits_per_voxel)
-                    .map_or("below ZFP's curve".into(), |s| format!("{s:.4}"))
+                zfp_ssim_at(&same_scene, row.bits_per_voxel).map_or_else(
+                    || {
+                        // Fewer bytes than ZFP's loosest bound gives: ZFP's smallest beside it.
+                        let smallest = same_scene
+                            .iter()
+                            .filter(|r| r.kind == Kind::Zfp)
+                            .min_by(|a, b| a.bits_per_voxel.total_cmp(&b.bits_per_voxel));
+                        smallest.map_or(String::new(), |z| {
+                            format!(
+                                "below ZFP's smallest ({:.2} b/voxel at {}σ: {:.4})",
+                                z.bits_per_voxel, z.a, z.ssim
+                            )
+                        })
+                    },
+                    |s| format!("{s:.4}"),
+                )
             } else {
                 String::new()
             };

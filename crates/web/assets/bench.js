@@ -32,7 +32,10 @@ try {
   const client = await CvolClient.connect(`${scheme}://${location.host}/${token}`, { decoder: capture, pingIntervalMs: 0 });
   await client.selectFile(params.get("file") ?? "");
   const level = { xy: Number(params.get("xy")), z: Number(params.get("z")) };
-  const codec = params.has("precision") ? { mode: "precision", value: Number(params.get("precision")) } : undefined;
+  // `?codec=sz3&sigma=a`: SZ3 at a·σ; `?precision=p`: ZFP precision p; else the host's default.
+  const codec = params.get("codec") === "sz3"
+    ? { kind: /** @type {const} */ ("sz3"), mode: "accuracy_sigma", value: Number(params.get("sigma") ?? 1) }
+    : params.has("precision") ? { mode: "precision", value: Number(params.get("precision")) } : undefined;
   const bricks = params.has("bricks") ? (params.get("bricks") ?? "").split(",").map(Number) : undefined;
   for await (const _brick of client.streamVolume({ level, codec, bricks })) { /* collected by capture */ }
   client.close();
