@@ -51,6 +51,8 @@ struct Session {
     finest_proxy_from_selection: f64,
     /// Payload bytes of the streams up to the finest level.
     proxy_bytes: f64,
+    /// The finest level shown (`xy×xy×z`).
+    finest_level: String,
     drag_frames: Vec<f64>,
     request_to_still: Vec<f64>,
     still_server: Vec<f64>,
@@ -59,6 +61,10 @@ struct Session {
 
 fn float(value: &Value, what: &str) -> Result<f64> {
     value.as_f64().ok_or_else(|| anyhow!("{what}: not a number ({value})"))
+}
+
+fn finite(values: Vec<f64>) -> Vec<f64> {
+    values.into_iter().filter(|v| v.is_finite()).collect()
 }
 
 fn floats(value: &Value) -> Vec<f64> {
@@ -78,14 +84,18 @@ fn session(http: &str, file: &str, codec: &str, drags: usize) -> Result<Session>
         return Err(anyhow!("the viewer reported errors: {errors}"));
     }
     let timings = browser.evaluate("window.cvolViewer.timings")?;
-    let first_proxy_from_load = float(&timings["firstProxyFromLoad"], "firstProxyFromLoad")?;
-    let first_proxy_from_selection = float(&timings["firstProxy"], "firstProxy")?;
+    // No proxy frame at all when the still is on screen before the first level (nothing is
+    // drawn beneath a still): NaN, left out of the medians.
+    let first_proxy_from_load = timings["firstProxyFromLoad"].as_f64().unwrap_or(f64::NAN);
+    let first_proxy_from_selection = timings["firstProxy"].as_f64().unwrap_or(f64::NAN);
     let finest_proxy_from_selection = float(&timings["finestProxy"], "finestProxy")?;
     // The page asks for SZ3 only where the host lists it: check it got what the run is about.
     let kinds = browser.evaluate("window.cvolViewer.streams.map((s) => s.kind)")?;
     if kinds.as_array().is_some_and(|k| k.iter().any(|k| k != codec)) {
         return Err(anyhow!("asked for {codec}, the streams were {kinds}"));
     }
+    let finest_level =
+        browser.evaluate("window.cvolViewer.level")?.as_str().unwrap_or_default().to_string();
     let proxy_bytes = float(
         &browser.evaluate("window.cvolViewer.streams.reduce((sum, s) => sum + s.bytes, 0)")?,
         "the streams' bytes",
@@ -131,6 +141,7 @@ fn session(http: &str, file: &str, codec: &str, drags: usize) -> Result<Session>
         first_proxy_from_selection,
         finest_proxy_from_selection,
         proxy_bytes,
+        finest_level,
         drag_frames,
         // The first still after load is the page's; the drags' are what a user waits for.
         request_to_still: floats(&timings["requestToStill"]).into_iter().skip(1).collect(),
@@ -160,6 +171,7 @@ struct Row {
     finest_proxy_from_selection: f64,
     #[serde(rename = "proxy_mib", serialize_with = "crate::table::fixed::<2, _>")]
     proxy_mib: f64,
+    finest_level: String,
     #[serde(rename = "drag_frame_median_ms", serialize_with = "crate::table::fixed::<0, _>")]
     drag_frame: f64,
     #[serde(rename = "drag_frame_p90_ms", serialize_with = "crate::table::fixed::<0, _>")]
@@ -225,8 +237,11 @@ pub fn run(options: Options) -> Result<()> {
             link: link.clone(),
             finest_proxy_from_selection: median(&mut all(&|s| vec![s.finest_proxy_from_selection])),
             proxy_mib: median(&mut all(&|s| vec![s.proxy_bytes])) / 1048576.0,
-            first_proxy_from_load: median(&mut all(&|s| vec![s.first_proxy_from_load])),
-            first_proxy_from_selection: median(&mut all(&|s| vec![s.first_proxy_from_selection])),
+            finest_level: sessions.last().map(|s| s.finest_level.clone()).unwrap_or_default(),
+            first_proxy_from_load: median(&mut finite(all(&|s| vec![s.first_proxy_from_load]))),
+            first_proxy_from_selection: median(&mut finite(all(&|s| {
+                vec![s.first_proxy_from_selection]
+            }))),
             drag_frame: median(&mut frames),
             drag_frame_p90: p90,
             request_to_still: median(&mut all(&|s| s.request_to_still.clone())),
@@ -235,9 +250,9 @@ pub fn run(options: Options) -> Result<()> {
             mib_per_minute: median(&mut all(&|s| vec![s.bytes_per_minute])) / 1048576.0,
         };
         println!(
-            "{name} ({codec}, link {link} Mbit/s): finest proxy level {:.0} ms after selection \
+            "{name} ({codec}, link {link} Mbit/s): finest proxy level {} {:.0} ms after selection \
              ({:.2} MiB of proxy); ",
-            row.finest_proxy_from_selection, row.proxy_mib
+            row.finest_level, row.finest_proxy_from_selection, row.proxy_mib
         );
         println!(
             "  first proxy frame {:.0} ms after navigation ({:.0} ms after selection); \

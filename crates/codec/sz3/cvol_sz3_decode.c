@@ -84,7 +84,7 @@ static int take_be_i32(reader *r, status *s, int32_t *v, const char *field) {
 static uint8_t *inflate(const uint8_t *data, size_t length, size_t limit, size_t *raw_length,
                         status *s) {
     reader r = {data, length, "zstd wrapper"};
-    uint64_t claimed;
+    uint64_t claimed = 0;
     if (take_u64(&r, s, &claimed, "its raw length")) return NULL;
     if (claimed > limit) {
         fail(s, "SZ3 zstd wrapper claims %llu raw bytes, more than a brick of this size can "
@@ -153,8 +153,8 @@ static uint32_t link_at(const uint8_t *bytes, size_t width, uint32_t i) {
 /* Reads SZ3's padded tree (HuffmanEncoder::load and unpad_tree) and checks it is one: links
  * inside the table, no node reached twice, every inner node with both children. */
 static int read_tree(reader *r, status *s, size_t max_nodes, tree *t) {
-    int32_t offset, node_count, half_states;
-    uint8_t endianness;
+    int32_t offset = 0, node_count = 0, half_states = 0;
+    uint8_t endianness = 0;
     memset(t, 0, sizeof *t);
     if (take_i32(r, s, &offset, "the Huffman offset") ||
         take_be_i32(r, s, &node_count, "the Huffman node count") ||
@@ -227,7 +227,7 @@ static int read_tree(reader *r, status *s, size_t max_nodes, tree *t) {
 
 /* HuffmanEncoder::decode: `count` symbols from the codes, most significant bit first. */
 static int decode_symbols(reader *r, status *s, const tree *t, int64_t *out, size_t count) {
-    uint64_t code_bytes;
+    uint64_t code_bytes = 0;
     if (take_u64(r, s, &code_bytes, "the code length")) return -1;
     if (code_bytes > r->left)
         return fail(s, "SZ3 Huffman codes claim %llu bytes, %zu left",
@@ -421,11 +421,12 @@ static int ceil_log2(size_t v) {
 static int decode_interp(const uint8_t *raw, size_t raw_length, const size_t dims[3], float *out,
                          status *s) {
     reader r = {raw, raw_length, "interpolation data"};
-    uint64_t stored_dims[3], anchor_stride, unpred_count, symbol_count;
-    uint32_t block_size;
-    int32_t interpolator, direction, radius;
-    double alpha, beta, eb;
-    uint8_t uid;
+    /* Zeroed: the compiler cannot see that every read follows a successful take. */
+    uint64_t stored_dims[3] = {0}, anchor_stride = 0, unpred_count = 0, symbol_count = 0;
+    uint32_t block_size = 0;
+    int32_t interpolator = 0, direction = 0, radius = 0;
+    double alpha = 0, beta = 0, eb = 0;
+    uint8_t uid = 0;
     size_t num = dims[0] * dims[1] * dims[2];
     if (take(&r, s, stored_dims, sizeof stored_dims, "its dimensions") ||
         take_u32(&r, s, &block_size, "its block size") ||
@@ -566,8 +567,8 @@ int cvol_sz3_decode(const uint8_t *stream, size_t length, size_t nx, size_t ny, 
         return fail(s, "brick %zu×%zu×%zu is empty or larger than 256³ voxels", nx, ny, nz);
     size_t num = nx * ny * nz;
     reader r = {stream, length, "stream"};
-    uint32_t magic, version;
-    uint64_t data_bytes;
+    uint32_t magic = 0, version = 0;
+    uint64_t data_bytes = 0;
     if (take_u32(&r, s, &magic, "its magic number") ||
         take_u32(&r, s, &version, "its data version") ||
         take_u64(&r, s, &data_bytes, "its data length"))
@@ -581,10 +582,11 @@ int cvol_sz3_decode(const uint8_t *stream, size_t length, size_t nx, size_t ny, 
                     (unsigned long long)data_bytes, r.left);
     const uint8_t *data = r.at;
     reader conf = {r.at + data_bytes, r.left - (size_t)data_bytes, "config"};
-    uint8_t conf_size, n_dims, width, algorithm, bound_mode, flags, data_type, pred_dim;
-    uint64_t voxels;
-    int32_t bins, block;
-    double bound;
+    uint8_t conf_size = 0, n_dims = 0, width = 0, algorithm = 0, bound_mode = 0, flags = 0;
+    uint8_t data_type = 0, pred_dim = 0;
+    uint64_t voxels = 0;
+    int32_t bins = 0, block = 0;
+    double bound = 0;
     if (take_u8(&conf, s, &conf_size, "its size")) return -1;
     if ((size_t)conf_size != conf.left + 1)
         return fail(s, "SZ3 config is %zu bytes, it says %u", conf.left + 1, conf_size);
