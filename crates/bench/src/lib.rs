@@ -2,11 +2,12 @@
 //! repeated runs, next to a baseline measured in the same run — and writes CSV and charts
 //! (`docs/benchmarks.md` records them with the commands that made them). One module per
 //! benchmark: `codec_rates` (the brick codec), `codec_families` (ZFP against other error-bounded
-//! codecs), `convert` (FITS → HDF5), `decoding` (the
-//! browser client's decoder), `ray_casters` (the ray casters against VTK), `hosts` (a host over
-//! loopback), `memory` (a host in a memory cgroup), `opening` (big FITS cubes), `sharing`
-//! (stills of several sessions), `viewer` (the hybrid viewer in Chromium). What they share is
-//! here once: the median and shapes (this file), CSV rows (`table.rs`), charts (`chart.rs`);
+//! codecs), `proxy_quality` (what a codec's error looks like in a frame), `convert` (FITS →
+//! HDF5), `decoding` (the browser client's decoder), `ray_casters` (the ray casters against
+//! VTK), `hosts` (a host over loopback), `memory` (a host in a memory cgroup), `opening` (big
+//! FITS cubes), `sharing` (stills of several sessions), `viewer` (the hybrid viewer in
+//! Chromium, on a link `throttle.rs` can slow). What they share is here once: the median and
+//! shapes (this file), CSV rows (`table.rs`), charts (`chart.rs`);
 //! the requests they send are the client crate's, shared with the conformance suite.
 //!
 //! The benchmarks drive hosts as separate processes (`cvol serve` by default: this process's

@@ -1,7 +1,7 @@
 //! The browser side of carta-volume, embedded for `cvol serve`: the client library (ES modules
 //! under `assets/cvol/`, JavaScript with JSDoc types that `tsc --checkJs` checks), the brick
-//! decoder compiled to WebAssembly from libzfp's own source (`build.rs`, `wasm/decode.c`), and
-//! the hybrid viewer served at `/` (`viewer.html`, `viewer.js`, `cvol/proxy.js`,
+//! decoder compiled to WebAssembly from libzfp's, zstd's and the codec's SZ3 decoder's own
+//! sources (`build.rs`, `wasm/decode.c`), and the hybrid viewer served at `/` (`viewer.html`, `viewer.js`, `cvol/proxy.js`,
 //! `cvol/hybrid.js`, `cvol/loader.js`, `cvol/axes.js` — world axes over the view), the streaming page (`stream.html`, `app.js`) that shows a cube arriving
 //! brick by brick, and the 3-D view as a CARTA frontend embeds it on CARTA's one socket
 //! (`carta.html`, `carta.js`).
