@@ -259,8 +259,7 @@ static int decode_symbols(reader *r, status *s, const tree *t, int64_t *out, siz
 typedef struct {
     float *data;
     size_t num;
-    size_t dims[3];    /* slowest first, as SZ3 keeps them */
-    size_t offsets[3]; /* element strides of the three axes */
+    size_t offsets[3]; /* element strides of the three axes, slowest first */
     const int64_t *quant;
     size_t quant_count, quant_next;
     const float *unpred;
@@ -491,7 +490,7 @@ static int decode_interp(const uint8_t *raw, size_t raw_length, const size_t dim
         goto done;
     }
 
-    interp c = {out, num, {dims[0], dims[1], dims[2]}, {dims[1] * dims[2], dims[2], 1},
+    interp c = {out, num, {dims[1] * dims[2], dims[2], 1},
                 quant, num, 0, unpred, (size_t)unpred_count, 0, eb, radius, s};
     int levels = 0, use_anchor = 0;
     for (int i = 0; i < 3; i++) {

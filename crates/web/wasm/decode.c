@@ -67,6 +67,9 @@ typedef struct {
   uint32_t sign_bytes;
 } header_t;
 
+/* By wire code; check_mode has made sure a header's code indexes it. */
+static const char* const mode_names[] = {"", "precision", "accuracy", "rate", "reversible"};
+
 static int check_mode(uint8_t mode, double parameter) {
   switch (mode) {
     case 1:
@@ -164,8 +167,7 @@ static int parse(const uint8_t* bytes, uint32_t length, header_t* h) {
   int status = check_mode(h->mode, h->parameter);
   if (status != CVOL_OK) return status;
   if (h->kind == 2 && h->mode != 2)
-    return fail(CVOL_MALFORMED, "codec sz3 has no %s mode (it has accuracy)",
-                (const char*[]){"", "precision", "accuracy", "rate", "reversible"}[h->mode]);
+    return fail(CVOL_MALFORMED, "codec sz3 has no %s mode (it has accuracy)", mode_names[h->mode]);
   h->nx = read_u32(bytes + 16);
   h->ny = read_u32(bytes + 20);
   h->nz = read_u32(bytes + 24);
@@ -298,11 +300,10 @@ int32_t cvol_decode(const uint8_t* bytes, uint32_t length, float* values, uint32
   }
   zfp_field_set_size_3d(field, h.nx, h.ny, h.nz);
   size_t maximum = zfp_stream_maximum_size(zfp, field);
-  static const char* names[] = {"", "precision", "accuracy", "rate", "reversible"};
   if (h.stream_bytes > maximum)
     return fail(CVOL_MALFORMED,
                 "a %s stream of %u bytes is longer than ZFP can produce for %ux%ux%u (%zu)",
-                names[h.mode], h.stream_bytes, h.nx, h.ny, h.nz, maximum);
+                mode_names[h.mode], h.stream_bytes, h.nx, h.ny, h.nz, maximum);
   /* Zero padding to the maximum size (whole 64-bit words, plus one) bounds what ZFP reads. */
   size_t padded_length = (maximum + 7) / 8 * 8 + 8;
   if (padded_capacity < padded_length) {
