@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // carta-shaped-host: a test host that behaves like CARTA's backend wherever the plugin can tell,
 // with the seam of carta_volume/volume_seam.h added the way docs/integrating-with-carta.md says:
 // - binary frames are the host's own: one shorter than CARTA's 8-byte event header is dropped
@@ -21,6 +22,7 @@
 //   carta-shaped-host DIR [--host 127.0.0.1] [--port 3002] [--token TOKEN] [--threads 0]
 //                         [--exit-timeout S] [--initial-timeout S] [--idle-timeout S]
 
+#include <App.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -33,8 +35,6 @@
 #include <string>
 #include <unordered_set>
 #include <vector>
-
-#include <App.h>
 
 #include "carta_volume/volume_seam.h"
 #include "carta_wire.h"
@@ -179,8 +179,8 @@ void CloseIdleSockets(us_timer_t* /*timer*/) {
         }
     }
     for (WSType* ws : idle) {
-        std::fprintf(stderr, "carta-shaped-host: session %u has been idle for %lld seconds. Disconnecting\n",
-                     ws->getUserData()->session_id, static_cast<long long>(idle_timeout.count()));
+        std::fprintf(stderr, "carta-shaped-host: session %u has been idle for %lld seconds. Disconnecting\n", ws->getUserData()->session_id,
+            static_cast<long long>(idle_timeout.count()));
         ws->end(1000, "idle");
     }
 }
@@ -214,9 +214,9 @@ int main(int argc, char** argv) {
             root = argument;
         } else {
             std::fprintf(stderr,
-                         "usage: %s DIR [--host H] [--port N] [--token TOKEN] [--threads N] [--exit-timeout S] "
-                         "[--initial-timeout S] [--idle-timeout S]\n",
-                         argv[0]);
+                "usage: %s DIR [--host H] [--port N] [--token TOKEN] [--threads N] [--exit-timeout S] "
+                "[--initial-timeout S] [--idle-timeout S]\n",
+                argv[0]);
             return 2;
         }
     }
@@ -257,7 +257,8 @@ int main(int argc, char** argv) {
         auto key = request->getHeader("sec-websocket-key");
         auto protocol = request->getHeader("sec-websocket-protocol");
         auto extensions = request->getHeader("sec-websocket-extensions");
-        response->template upgrade<PerSocketData>({++session_number, "127.0.0.1", std::chrono::steady_clock::now()}, key, protocol, extensions, context);
+        response->template upgrade<PerSocketData>(
+            {++session_number, "127.0.0.1", std::chrono::steady_clock::now()}, key, protocol, extensions, context);
     };
     behavior.open = [seam](WSType* ws) {
         ++open_sessions;

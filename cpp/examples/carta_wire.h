@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // The few CARTA ICD messages the CARTA-shaped host speaks, in CARTA's binary form: an 8-byte
 // little-endian header {u16 event type, u16 ICD version, u32 request id} and a protobuf body
 // with carta-protobuf's field numbers. CARTA generates these from its .proto files; a test host

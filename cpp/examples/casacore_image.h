@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // An image opened through casacore, as CARTA's loaders open CASA images, MIRIAD and FITS,
 // handed to the plugin as a carta_volume::HostImage. CARTA's own Frame would be wrapped the same
 // way (its loader already holds the casacore image and a mutex for it); this is the reading half
@@ -6,17 +7,6 @@
 
 #ifndef CARTA_VOLUME_EXAMPLES_CASACORE_IMAGE_H_
 #define CARTA_VOLUME_EXAMPLES_CASACORE_IMAGE_H_
-
-#include <cctype>
-#include <charconv>
-#include <cstdio>
-#include <functional>
-#include <limits>
-#include <memory>
-#include <mutex>
-#include <stdexcept>
-#include <string>
-#include <vector>
 
 #include <casacore/casa/Arrays/Array.h>
 #include <casacore/casa/Arrays/IPosition.h>
@@ -30,6 +20,17 @@
 #include <casacore/images/Images/ImageOpener.h>
 #include <casacore/lattices/LEL/LatticeExpr.h>
 #include <casacore/lattices/LEL/LatticeExprNode.h>
+
+#include <cctype>
+#include <charconv>
+#include <cstdio>
+#include <functional>
+#include <limits>
+#include <memory>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+#include <vector>
 
 #include "carta_volume/plugin.h"
 
@@ -76,11 +77,12 @@ public:
     // taken plain, relative to `directory` (a plain LEL name holds no '/'), and quoted or escaped
     // names, which could name any path, are refused before casacore opens anything; the names
     // casacore read are checked after.
-    static std::shared_ptr<CasacoreImage> OpenExpression(const std::string& expression, const std::string& directory,
-                                                         const std::function<bool(const std::string&)>& allowed) {
+    static std::shared_ptr<CasacoreImage> OpenExpression(
+        const std::string& expression, const std::string& directory, const std::function<bool(const std::string&)>& allowed) {
         if (expression.find_first_of("'\"\\$~") != std::string::npos) {
-            throw std::runtime_error("this host reads expressions over images of the folder by their plain names; "
-                                     "quoted, escaped, ~ or $ names are refused");
+            throw std::runtime_error(
+                "this host reads expressions over images of the folder by their plain names; "
+                "quoted, escaped, ~ or $ names are refused");
         }
         casacore::LatticeExprNode node = casacore::ImageExprParse::command(expression, directory);
         for (const casacore::String& used : casacore::ImageExprParse::getImageNames()) {
@@ -96,8 +98,7 @@ public:
             throw std::runtime_error("not a real-valued expression (casacore data type " + std::to_string(node.dataType()) + ")");
         }
         return std::make_shared<CasacoreImage>(
-            std::make_unique<casacore::ImageExpr<casacore::Float>>(casacore::LatticeExpr<casacore::Float>(node), expression),
-            expression);
+            std::make_unique<casacore::ImageExpr<casacore::Float>>(casacore::LatticeExpr<casacore::Float>(node), expression), expression);
     }
 
     CasacoreImage(std::unique_ptr<casacore::ImageInterface<casacore::Float>> image, const std::string& name)

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // carta-volume-host: the reference C++ host. A uWebSockets server whose settings mirror CARTA's
 // backend; every frame goes to the carta-volume plugin and every reply comes back through
 // uWS::Loop::defer. It holds no application logic.
@@ -6,8 +7,10 @@
 //
 // Prints "serving DIR on ws://HOST:PORT" once listening; stops cleanly on SIGINT or SIGTERM.
 
+#include <App.h>
 #include <pthread.h>
 #include <signal.h>
+
 #include <charconv>
 #include <chrono>
 #include <climits>
@@ -20,8 +23,6 @@
 #include <string>
 #include <thread>
 #include <unordered_set>
-
-#include <App.h>
 
 #include "carta_volume/plugin.h"
 

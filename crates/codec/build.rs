@@ -52,17 +52,24 @@ fn main() {
         .flag_if_supported("-std=c11")
         .flag_if_supported("-ffp-contract=off")
         .warnings(true)
+        .warnings_into_errors(true)
         .compile("cvol_sz3_decode");
     cc::Build::new()
         .cpp(true)
         .std("c++17")
         .file(manifest.join("sz3/cvol_sz3_encode.cpp"))
         .include(manifest.join("sz3"))
-        .include(&generated)
-        .include(sz3.join("include"))
-        .include(&zstd_include)
+        // SZ3's and zstd's headers as system headers: their warnings are theirs; ours are
+        // errors.
+        .flag("-isystem")
+        .flag(generated.to_str().expect("a UTF-8 OUT_DIR"))
+        .flag("-isystem")
+        .flag(sz3.join("include").to_str().expect("a UTF-8 cargo home"))
+        .flag("-isystem")
+        .flag(zstd_include.to_str().expect("a UTF-8 cargo home"))
         .flag_if_supported("-ffp-contract=off")
-        .warnings(false)
+        .warnings(true)
+        .warnings_into_errors(true)
         .compile("cvol_sz3_encode");
     println!("cargo:rerun-if-changed={}", manifest.join("sz3").display());
 }

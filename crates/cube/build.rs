@@ -13,7 +13,7 @@ fn pkg_config(arguments: &[&str]) -> Option<Vec<String>> {
 fn main() {
     let include_flags = pkg_config(&["--cflags-only-I"]).unwrap_or_default();
     let mut build = cc::Build::new();
-    build.file("src/wcs_shim.c").std("c99");
+    build.file("src/wcs_shim.c").std("c99").warnings(true).warnings_into_errors(true);
     for flag in &include_flags {
         if let Some(dir) = flag.strip_prefix("-I") {
             // The shim includes <wcslib/wcs.h>: the folder above wcslib's own.

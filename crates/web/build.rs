@@ -67,6 +67,23 @@ fn main() {
     let zstd = zstd_decompress_sources();
     let zstd_lib = zstd[0].parent().and_then(|p| p.parent()).expect("zstd/lib").to_path_buf();
     let out = PathBuf::from(std::env::var("OUT_DIR").unwrap()).join("cvol-decode.wasm");
+    // Our C (the wrapper and the codec's SZ3 decoder) with every warning an error; libzfp's
+    // and zstd's sources are compiled as they come.
+    let ours = Command::new(compiler())
+        .args(["--target=wasm32-wasi", "-fsyntax-only", "-std=c99", "-Wall", "-Wextra", "-Werror"])
+        .arg(format!("-isystem{}", zfp.join("include").display()))
+        .arg(format!("-isystem{}", zstd_lib.display()))
+        .arg(format!("-I{}", sz3_dir.display()))
+        .args(["-DZSTD_LEGACY_SUPPORT=0", "-DZSTD_NO_TRACE"])
+        .arg(sz3_dir.join("cvol_sz3_decode.c"))
+        .arg(&wrapper)
+        .output()
+        .expect("running clang on the WebAssembly decoder's own C");
+    assert!(
+        ours.status.success(),
+        "the WebAssembly decoder's own C has warnings (errors here):\n{}",
+        String::from_utf8_lossy(&ours.stderr)
+    );
     let mut command = Command::new(compiler());
     command
         .args(["--target=wasm32-wasi", "-O3", "-std=c99", "-DNDEBUG", "-Wall"])

@@ -1,6 +1,9 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // The bridge's boundary as a C++ host meets it: errors arrive as exceptions, replies arrive on
 // the plugin's threads, bad input is answered and changes nothing else, and a session closed
 // while work is in flight stops calling its sink and lets it go.
+
+#include <gtest/gtest.h>
 
 #include <atomic>
 #include <chrono>
@@ -8,8 +11,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "carta_volume/plugin.h"
 #include "recording_sink.h"
@@ -132,7 +133,8 @@ TEST(Bridge, ClosingWithWorkInFlightStopsTheSinkAndReleasesIt) {
     session->OnMessage(Bytes(R"({"type": "Volume", "level": {"xy": 1, "z": 1}, "codec": {"mode": "reversible"}, "binary": true})"), false);
     session->OnMessage(Bytes(R"({"type": "Image", "request_id": 5, "width": 800, "height": 600,
         "camera": {"position": [420, -260, 300], "focal_point": [64.5, 48, 34.5], "view_up": [0, 0, 1], "view_angle": 30},
-        "transfer_function": {"colors": [[2, 0.1, 0.2, 0.8], [30, 1, 1, 1]], "opacity": [[2.5, 0], [30, 0.8]]}})"), false);
+        "transfer_function": {"colors": [[2, 0.1, 0.2, 0.8], [30, 1, 1, 1]], "opacity": [[2.5, 0], [30, 0.8]]}})"),
+        false);
     sink->ReportTo(nullptr);
     session->Close();
     EXPECT_TRUE(session->IsClosed());

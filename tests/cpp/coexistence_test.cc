@@ -1,19 +1,20 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // A host that links the system libzfp and libhdf5 itself, as CARTA's backend does, and the
 // plugin. The plugin carries its own ZFP with every internal symbol local, so the host's ZFP
 // calls reach the system library; it uses the system libhdf5 (a thread-safe build) for its HDF5,
 // so both share one copy, and both can read HDF5 at the same time.
 
 #include <dlfcn.h>
+#include <gtest/gtest.h>
+#include <hdf5.h>
+#include <zfp.h>
+
 #include <atomic>
 #include <cmath>
 #include <memory>
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <gtest/gtest.h>
-#include <hdf5.h>
-#include <zfp.h>
 
 #include "carta_volume/plugin.h"
 #include "recording_sink.h"

@@ -1,6 +1,9 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // A C++ host hands the plugin an image it opened (as CARTA's OPEN_FILE would) and the plugin
 // serves it by file id: described, streamed and drawn from the host's reads; a read that throws
 // is an Error naming the id and the host's reason; after ReleaseImage nothing reads it.
+
+#include <gtest/gtest.h>
 
 #include <atomic>
 #include <cmath>
@@ -8,8 +11,6 @@
 #include <stdexcept>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "carta_volume/plugin.h"
 #include "recording_sink.h"
@@ -94,14 +95,14 @@ TEST(HostImage, ServedByItsFileId) {
     EXPECT_NE(dimensions.find("\"nan_count\":600"), std::string::npos) << "one blank column of 30×20";
     EXPECT_NE(dimensions.find("Jy/beam"), std::string::npos) << dimensions;
 
-    recorded.session->OnMessage(
-        Bytes(R"({"type": "Volume", "file_id": 4, "level": {"xy": 1, "z": 1}, "request_id": 2})"), false);
+    recorded.session->OnMessage(Bytes(R"({"type": "Volume", "file_id": 4, "level": {"xy": 1, "z": 1}, "request_id": 2})"), false);
     auto done = recorded.sink->WaitFor("\"type\":\"VolumeDone\"").bytes;
     EXPECT_NE(done.find("\"request_id\":2"), std::string::npos) << done;
     recorded.session->OnMessage(Bytes(R"({"type": "Image", "file_id": 4, "request_id": 3, "width": 64,
         "height": 48, "format": "png", "camera": {"position": [19.5, -120, 9.5], "focal_point": [19.5, 14.5, 9.5],
         "view_up": [0, 0, 1], "view_angle": 30}, "transfer_function": {"colors": [[0, 1, 1, 1]],
-        "opacity": [[0, 0], [5, 1]]}})"), false);
+        "opacity": [[0, 0], [5, 1]]}})"),
+        false);
     auto still = recorded.sink->WaitFor("\"type\":\"Image\"").bytes;
     EXPECT_NE(still.find("\"request_id\":3"), std::string::npos) << still.substr(0, 200);
     EXPECT_GT(image->reads.load(), 0);

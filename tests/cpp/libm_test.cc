@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // A host that calls libm itself and links the plugin: its sqrt, fmod, round, cbrt and fma must
 // bind to the system libm, never to the copies Rust's compiler-builtins carries inside the
 // plugin archive (which must be hidden). Each function's address is taken through a volatile
@@ -5,12 +6,11 @@
 // object defines it.
 
 #include <dlfcn.h>
+#include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstring>
 #include <string>
-
-#include <gtest/gtest.h>
 
 #include "carta_volume/plugin.h"
 
@@ -31,7 +31,7 @@ void ExpectFromLibm(const char* name, Function function) {
     EXPECT_NE(object.find("libm.so"), std::string::npos) << name << " resolves to " << object;
 }
 
-}  // namespace
+} // namespace
 
 TEST(LibmTest, MathCallsOfTheHostBindToTheSystemLibm) {
     // Uses the plugin, so that the linker takes its archive in.

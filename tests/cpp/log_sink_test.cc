@@ -1,6 +1,9 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // A host that routes the plugin's log into its own logger (as CARTA would into spdlog): every
 // event arrives through LogSink::Log with its level, target and text, without colour codes, and
 // a logger that throws does not stop the plugin.
+
+#include <gtest/gtest.h>
 
 #include <chrono>
 #include <memory>
@@ -8,8 +11,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "carta_volume/plugin.h"
 #include "carta_volume/sink.h"
@@ -45,8 +46,7 @@ public:
 
     bool Has(uint8_t level, const std::string& target_prefix, const std::string& text) const {
         for (const auto& entry : Entries()) {
-            if (entry.level == level && entry.target.rfind(target_prefix, 0) == 0 &&
-                entry.message.find(text) != std::string::npos) {
+            if (entry.level == level && entry.target.rfind(target_prefix, 0) == 0 && entry.message.find(text) != std::string::npos) {
                 return true;
             }
         }

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // What the C++ tests share: the test data folder, a sink that records what the plugin sends,
 // and a session bound to such a sink.
 
@@ -106,8 +107,7 @@ private:
 
 // A session with its recording sink, which stops reporting to it before it is destroyed.
 struct Recorded {
-    explicit Recorded(const carta_volume::Plugin& plugin)
-        : sink(std::make_shared<RecordingSink>()), session(plugin.OpenSession(sink)) {
+    explicit Recorded(const carta_volume::Plugin& plugin) : sink(std::make_shared<RecordingSink>()), session(plugin.OpenSession(sink)) {
         sink->ReportTo(&*session);
     }
     ~Recorded() {
@@ -120,7 +120,6 @@ struct Recorded {
 inline rust::Slice<const uint8_t> Bytes(const std::string& text) {
     return rust::Slice<const uint8_t>(reinterpret_cast<const uint8_t*>(text.data()), text.size());
 }
-
 
 } // namespace carta_volume_test
 

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // An image the host opened, handed to the plugin: CARTA's Frame with its loader (casacore for
 // CASA images, MIRIAD and FITS; HDF5; the images it made, such as moment maps), registered in a
 // session under CARTA's file_id with Session::RegisterImage and released with ReleaseImage on
@@ -35,9 +36,10 @@ public:
 
     // Fills `out` with the voxels of `region`, z slowest and x fastest, NaN for blanks; `out`
     // holds exactly the box's voxels and every one must be written. Called from the plugin's
-    // worker threads, several at once, until ReleaseImage returns: the host makes it
-    // thread-safe (CARTA: the loader's image mutex). Throw to fail: the plugin answers the
-    // request with an Error carrying what() and the file id.
+    // worker threads, several at once: none starts after ReleaseImage returns, but one that had
+    // started finishes after it, so the image stays valid while the plugin holds its shared_ptr.
+    // The host makes it thread-safe (CARTA: the loader's image mutex). Throw to fail: the plugin
+    // answers the request with an Error carrying what() and the file id.
     virtual void Read(const ImageRegion& region, rust::Slice<float> out) const = 0;
 };
 

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // The interface through which the carta-volume plugin's replies leave: a host implements it once
 // per connection and hands it to Plugin::OpenSession.
 

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // The seam a CARTA-like SessionManager adds to serve carta-volume beside its own protocol: the
 // calls below are what changes in SessionManager's OnConnect, OnMessage, OnDrain and
 // OnDisconnect, and in Session's OnOpenFile and OnCloseFile. CARTA's messages are binary
@@ -16,6 +17,8 @@
 #ifndef CARTA_VOLUME_VOLUME_SEAM_H_
 #define CARTA_VOLUME_VOLUME_SEAM_H_
 
+#include <App.h>
+
 #include <cstdint>
 #include <cstdio>
 #include <exception>
@@ -24,8 +27,6 @@
 #include <string>
 #include <string_view>
 #include <unordered_map>
-
-#include <App.h>
 
 #include "carta_volume/plugin.h"
 

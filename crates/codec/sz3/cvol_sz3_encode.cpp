@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // SZ3's compressor for carta-volume's one configuration: float32, three dimensions, absolute
 // error bound, the interpolation predictor. Compiled from the SZ3 headers the sz3-sys package
 // bundles, instantiating only this (the sz3 crate's build instantiates every type, dimension
@@ -32,14 +33,14 @@ SZ3::Config brick_config(size_t nx, size_t ny, size_t nz, double bound) {
     return conf;
 }
 
-}  // namespace
+} // namespace
 
 extern "C" size_t cvol_sz3_encode_bound(size_t nx, size_t ny, size_t nz) {
     return SZ3::SZ_compress_size_bound<float>(brick_config(nx, ny, nz, 1.0));
 }
 
-extern "C" size_t cvol_sz3_encode(const float *values, size_t nx, size_t ny, size_t nz,
-                                  double bound, uint8_t *out, size_t capacity, char *message) {
+extern "C" size_t cvol_sz3_encode(
+    const float* values, size_t nx, size_t ny, size_t nz, double bound, uint8_t* out, size_t capacity, char* message) {
     message[0] = 0;
     try {
         SZ3::Config conf = brick_config(nx, ny, nz, bound);
@@ -47,10 +48,10 @@ extern "C" size_t cvol_sz3_encode(const float *values, size_t nx, size_t ny, siz
             std::snprintf(message, CVOL_SZ3_MESSAGE_BYTES, "SZ3 output buffer too small");
             return 0;
         }
-        SZ3::uchar *at = out;
+        SZ3::uchar* at = out;
         SZ3::write(conf.sz3MagicNumber, at);
         SZ3::write(conf.sz3DataVer, at);
-        SZ3::uchar *length_at = at;
+        SZ3::uchar* length_at = at;
         at += 8;
         size_t data_capacity = capacity - 16 - conf.size_est() * 2;
         uint64_t data_bytes = SZ3::SZ_compress_dispatcher<float, 3>(conf, values, at, data_capacity);
@@ -58,7 +59,7 @@ extern "C" size_t cvol_sz3_encode(const float *values, size_t nx, size_t ny, siz
         at += data_bytes;
         size_t conf_bytes = conf.save(at);
         return 16 + data_bytes + conf_bytes;
-    } catch (const std::exception &error) {
+    } catch (const std::exception& error) {
         std::snprintf(message, CVOL_SZ3_MESSAGE_BYTES, "SZ3 compression failed: %s", error.what());
     } catch (...) {
         std::snprintf(message, CVOL_SZ3_MESSAGE_BYTES, "SZ3 compression failed");

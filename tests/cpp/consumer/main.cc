@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
 // Serves DIR through the installed plugin long enough to get the root's FileList.
 
 #include <chrono>
