@@ -11,12 +11,12 @@ use serde::Serialize;
 
 use crate::bricks::{Brick, BrickGrid, BrickId, SharedBrick};
 use crate::cache::{BrickCache, BrickKey};
+use crate::datasource::Datasource;
 use crate::error::{CubeError, Result};
 use crate::fits::FitsCube;
 use crate::geometry::{Region, Shape3};
 use crate::header::{AxesDescription, Header};
 use crate::host::{HostCube, HostImage, Release};
-use crate::idia::IdiaCube;
 use crate::level::{Level, LevelLadder, SumCount};
 use crate::stats::{Histogram, Statistics, StatsAccumulator};
 
@@ -52,12 +52,6 @@ impl Format {
     }
 }
 
-enum Source {
-    Fits(FitsCube),
-    Idia(IdiaCube),
-    Host(HostCube),
-}
-
 /// A level as a client sees it: its factors, its shape and its bricks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 pub struct LevelInfo {
@@ -78,7 +72,7 @@ pub struct Cube {
     id: u64,
     path: PathBuf,
     format: Format,
-    source: Source,
+    source: Box<dyn Datasource>,
     shape: Shape3,
     ladder: LevelLadder,
     statistics: OnceLock<Statistics>,
@@ -170,21 +164,10 @@ impl Cube {
     pub fn open(path: impl AsRef<Path>) -> Result<Cube> {
         let path = path.as_ref();
         let format = detect_format(path)?;
-        let source = match format {
-            Format::Fits | Format::FitsGzip => Source::Fits(FitsCube::open(path)?),
-            Format::Host => unreachable!("detect_format names files, never a host's image"),
-            Format::Hdf5 => {
-                crate::probe::survives(path, || {
-                    if let Ok(idia) = IdiaCube::open_for_probe(path) {
-                        idia.probe_reads();
-                    }
-                })?;
-                Source::Idia(IdiaCube::open(path)?)
-            }
-        };
+        let source = crate::datasource::open_file(path, format)?;
         let statistics = OnceLock::new();
-        if let Source::Idia(IdiaCube { statistics: Some(stored), .. }) = &source {
-            let _ = statistics.set(stored.clone());
+        if let Some(stored) = source.stored_statistics() {
+            let _ = statistics.set(stored);
         }
         Ok(Cube::with_source(path.to_path_buf(), format, source, statistics))
     }
@@ -195,20 +178,16 @@ impl Cube {
     pub fn from_host(image: Arc<dyn HostImage>) -> Result<(Cube, Release)> {
         let (host, release) = HostCube::new(image)?;
         let path = PathBuf::from(&host.name);
-        Ok((Cube::with_source(path, Format::Host, Source::Host(host), OnceLock::new()), release))
+        Ok((Cube::with_source(path, Format::Host, Box::new(host), OnceLock::new()), release))
     }
 
     fn with_source(
         path: PathBuf,
         format: Format,
-        source: Source,
+        source: Box<dyn Datasource>,
         statistics: OnceLock<Statistics>,
     ) -> Cube {
-        let shape = match &source {
-            Source::Fits(fits) => fits.shape,
-            Source::Idia(idia) => idia.shape,
-            Source::Host(host) => host.shape,
-        };
+        let shape = source.shape();
         Cube {
             id: NEXT_CUBE_ID.fetch_add(1, Ordering::Relaxed),
             path,
@@ -249,30 +228,18 @@ impl Cube {
 
     /// The header cards.
     pub fn header(&self) -> &Header {
-        match &self.source {
-            Source::Fits(fits) => &fits.header,
-            Source::Idia(idia) => &idia.header,
-            Source::Host(host) => &host.header,
-        }
+        self.source.header()
     }
 
     /// The axis description.
     pub fn axes(&self) -> &AxesDescription {
-        match &self.source {
-            Source::Fits(fits) => &fits.axes,
-            Source::Idia(idia) => &idia.axes,
-            Source::Host(host) => &host.axes,
-        }
+        self.source.axes()
     }
 
     /// The axis of the file (0-based, FITS order) along which the voxel grid's z runs; `None`
     /// for a 2-D image. x and y are always its first two axes.
     pub fn z_axis(&self) -> Option<usize> {
-        match &self.source {
-            Source::Fits(fits) => fits.spectral_axis,
-            Source::Idia(_) => Some(2),
-            Source::Host(host) => (host.axes.axes.len() > 2).then_some(2),
-        }
+        self.source.z_axis()
     }
 
     /// Whether the header names its axes (a CTYPEi): without, the FITS standard's default WCS
@@ -377,27 +344,17 @@ impl Cube {
 
     /// Things a user should be told about how this file is served.
     pub fn notes(&self) -> &[String] {
-        match &self.source {
-            Source::Fits(fits) => &fits.notes,
-            Source::Idia(idia) => &idia.notes,
-            Source::Host(host) => &host.notes,
-        }
+        self.source.notes()
     }
 
     /// The FITS source, when the cube is one (the converter needs its BITPIX and header).
     pub fn fits(&self) -> Option<&FitsCube> {
-        match &self.source {
-            Source::Fits(fits) => Some(fits),
-            Source::Idia(_) | Source::Host(_) => None,
-        }
+        self.source.as_fits()
     }
 
     /// True when the file stores `level` (the full cube always is).
     pub fn stores(&self, level: Level) -> bool {
-        match &self.source {
-            Source::Fits(_) | Source::Host(_) => level == Level::FULL,
-            Source::Idia(idia) => idia.stores(level),
-        }
+        self.source.stores(level)
     }
 
     /// Every level with its shape and brick counts, finest first.
@@ -472,11 +429,10 @@ impl Cube {
                 return Ok(values.slice(s![z0..z1, y0..y1, x0..x1]).to_owned());
             }
         }
-        match &self.source {
-            Source::Fits(fits) if level == Level::FULL => fits.read_region(region),
-            Source::Idia(idia) if idia.stores(level) => idia.read_region(level, region),
-            Source::Host(host) if level == Level::FULL => host.read_region(region),
-            _ => self.compute_region(level, region),
+        if self.source.stores(level) {
+            self.source.read_stored(level, region)
+        } else {
+            self.compute_region(level, region)
         }
     }
 
@@ -518,11 +474,7 @@ impl Cube {
     }
 
     fn read_full(&self, region: &Region) -> Result<Array3<f32>> {
-        match &self.source {
-            Source::Fits(fits) => fits.read_region(region),
-            Source::Idia(idia) => idia.read_region(Level::FULL, region),
-            Source::Host(host) => host.read_region(region),
-        }
+        self.source.read_stored(Level::FULL, region)
     }
 
     fn compute_region(&self, level: Level, region: &Region) -> Result<Array3<f32>> {

@@ -5,17 +5,21 @@
 //! float data is ignored), gzip-compressed files and image extensions. Every read asks for
 //! float32; integer BLANK pixels become NaN, and float data passes NaN and ±Inf through as is.
 //!
-//! cfitsio may be built without thread safety, and its handles are not safe to share, so every
-//! call here runs under one process-wide lock. Reads are box reads (`fits_read_subset`), so a
-//! brick costs only its own voxels.
+//! A cfitsio handle is not safe to share, so each open file's calls run under its own lock.
+//! cfitsio built reentrant (`fits_is_reentrant`; Debian's is) guards its shared tables itself,
+//! so two files are read at once; a build that is not gets every call under one process-wide
+//! lock as well (`docs/concurrency.md` has the measurement). Reads are box reads
+//! (`fits_read_subset`), so a brick costs only its own voxels.
 //!
 //! A gzip-compressed file is decompressed into memory by cfitsio when opened: serve or convert
 //! such files only when their uncompressed size fits in memory.
 
-use parking_lot::Mutex;
+use parking_lot::{Mutex, MutexGuard};
 use std::ffi::{CStr, CString};
 use std::os::raw::{c_char, c_int, c_long, c_void};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::OnceLock;
 
 use fitsio_sys as ffi;
 use ndarray::Array3;
@@ -24,7 +28,28 @@ use crate::error::{invalid, CubeError, Result};
 use crate::geometry::{Region, Shape3};
 use crate::header::{AxesDescription, Header, HeaderValue};
 
+/// Every cfitsio call of the process, where cfitsio is not reentrant; taken before a handle's
+/// lock, never inside one.
 static CFITSIO: Mutex<()> = Mutex::new(());
+
+/// For the benchmark that measures what the process-wide lock costs: every call under it even
+/// where cfitsio is reentrant.
+static ALWAYS_SERIALISE: AtomicBool = AtomicBool::new(false);
+
+/// The process-wide lock, when this cfitsio needs it (or a benchmark asked for it).
+fn library_lock() -> Option<MutexGuard<'static, ()>> {
+    static REENTRANT: OnceLock<bool> = OnceLock::new();
+    // SAFETY: a query of how the library was built; no arguments, no state.
+    let reentrant = *REENTRANT.get_or_init(|| unsafe { ffi::fits_is_reentrant() } != 0);
+    (!reentrant || ALWAYS_SERIALISE.load(Ordering::Relaxed)).then(|| CFITSIO.lock())
+}
+
+/// Serialises every cfitsio call of the process as a non-reentrant build must (`true`), or
+/// only where the build needs it (`false`, the default): for `cvol-bench fits-lock`.
+#[doc(hidden)]
+pub fn serialise_all_fits_calls(always: bool) {
+    ALWAYS_SERIALISE.store(always, Ordering::Relaxed);
+}
 
 const IMAGE_HDU: c_int = 0;
 const TFLOAT: c_int = 42;
@@ -33,7 +58,8 @@ const MAX_AXES: usize = 9;
 
 struct Handle(*mut ffi::fitsfile);
 
-// SAFETY: the pointer is only dereferenced by cfitsio while `CFITSIO` is held.
+// SAFETY: the pointer is only dereferenced by cfitsio while its `FitsCube::handle` lock is held
+// (and `CFITSIO` as well where cfitsio is not reentrant), so one thread at a time uses it.
 unsafe impl Send for Handle {}
 
 /// An open FITS cube: the first HDU holding an image of rank 2 or more.
@@ -90,7 +116,7 @@ fn check(path: &Path, status: c_int) -> Result<()> {
 impl FitsCube {
     /// Opens `path` and finds its image.
     pub fn open(path: &Path) -> Result<FitsCube> {
-        let _lock = CFITSIO.lock();
+        let _library = library_lock();
         let name = CString::new(path.as_os_str().as_encoded_bytes())
             .map_err(|_| invalid(path, "file name contains a NUL byte"))?;
         let mut raw: *mut ffi::fitsfile = std::ptr::null_mut();
@@ -451,7 +477,7 @@ impl FitsCube {
         let mut any_null: c_int = 0;
         let mut status: c_int = 0;
         let buffer = out.as_slice_mut().expect("a new array is contiguous");
-        let _lock = CFITSIO.lock();
+        let _library = library_lock();
         let handle = self.handle.lock();
         // SAFETY: `buffer` holds exactly the box's voxel count of f32; cfitsio writes that many.
         unsafe {
@@ -475,7 +501,7 @@ impl FitsCube {
 
 impl Drop for FitsCube {
     fn drop(&mut self) {
-        let _lock = CFITSIO.lock();
+        let _library = library_lock();
         let handle = self.handle.get_mut();
         let mut status = 0;
         // SAFETY: opened in `open`, closed exactly once here.
@@ -489,4 +515,29 @@ pub(crate) fn is_gzip(path: &Path) -> bool {
     let mut magic = [0u8; 2];
     std::fs::File::open(path).and_then(|mut file| file.read_exact(&mut magic)).is_ok()
         && magic == [0x1f, 0x8b]
+}
+
+impl crate::datasource::Datasource for FitsCube {
+    fn shape(&self) -> Shape3 {
+        self.shape
+    }
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn axes(&self) -> &AxesDescription {
+        &self.axes
+    }
+    fn z_axis(&self) -> Option<usize> {
+        self.spectral_axis
+    }
+    fn notes(&self) -> &[String] {
+        &self.notes
+    }
+    fn read_stored(&self, level: crate::level::Level, region: &Region) -> Result<Array3<f32>> {
+        debug_assert_eq!(level, crate::level::Level::FULL, "a FITS file stores the full cube only");
+        self.read_region(region)
+    }
+    fn as_fits(&self) -> Option<&FitsCube> {
+        Some(self)
+    }
 }

@@ -166,3 +166,26 @@ impl HostImage for MemoryImage {
         Ok(())
     }
 }
+
+impl crate::datasource::Datasource for HostCube {
+    fn shape(&self) -> Shape3 {
+        self.shape
+    }
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn axes(&self) -> &AxesDescription {
+        &self.axes
+    }
+    /// A host hands the plugin x, y and the spectral axis as z, in that order.
+    fn z_axis(&self) -> Option<usize> {
+        (self.axes.axes.len() > 2).then_some(2)
+    }
+    fn notes(&self) -> &[String] {
+        &self.notes
+    }
+    fn read_stored(&self, level: crate::level::Level, region: &Region) -> Result<Array3<f32>> {
+        debug_assert_eq!(level, crate::level::Level::FULL, "a host's image is the full cube only");
+        self.read_region(region)
+    }
+}

@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 use hdf5::types::{FloatSize, IntSize, TypeDescriptor, VarLenAscii, VarLenUnicode};
 use ndarray::{s, Array3, Axis, Ix2, Ix3};
 
+use crate::datasource::Datasource;
 use crate::error::{invalid, Hdf5Context, Result};
 use crate::geometry::{Region, Shape3};
 use crate::header::{AxesDescription, Header, HeaderValue};
@@ -374,6 +375,47 @@ fn read_fixed_string(attribute: &hdf5::Attribute) -> Option<String> {
     }
     let end = buffer.iter().position(|&b| b == 0).unwrap_or(buffer.len());
     Some(String::from_utf8_lossy(&buffer[..end]).trim_end().to_string())
+}
+
+impl IdiaCube {
+    /// Opens the file after a child process has read it first: libhdf5 can loop or abort on a
+    /// damaged file, which must not take the server with it (`probe.rs`).
+    pub(crate) fn open_checked(path: &Path) -> Result<IdiaCube> {
+        crate::probe::survives(path, || {
+            if let Ok(idia) = IdiaCube::open_for_probe(path) {
+                idia.probe_reads();
+            }
+        })?;
+        IdiaCube::open(path)
+    }
+}
+
+impl Datasource for IdiaCube {
+    fn shape(&self) -> Shape3 {
+        self.shape
+    }
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn axes(&self) -> &AxesDescription {
+        &self.axes
+    }
+    /// The schema stores the cube `(z, y, x)` with z the third FITS axis.
+    fn z_axis(&self) -> Option<usize> {
+        Some(2)
+    }
+    fn notes(&self) -> &[String] {
+        &self.notes
+    }
+    fn stores(&self, level: Level) -> bool {
+        IdiaCube::stores(self, level)
+    }
+    fn read_stored(&self, level: Level, region: &Region) -> Result<Array3<f32>> {
+        self.read_region(level, region)
+    }
+    fn stored_statistics(&self) -> Option<Statistics> {
+        self.statistics.clone()
+    }
 }
 
 impl std::fmt::Debug for IdiaCube {

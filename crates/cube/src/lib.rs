@@ -11,6 +11,9 @@
 //! the exact ones from one background pass, kept in a [`DerivedCache`] folder. [`convert`] writes a FITS cube as an IDIA HDF5 file that
 //! CARTA opens, plus the whole pyramid, in a single bounded-memory stream.
 //!
+//! Each format is a `Datasource` in its own file (`fits.rs`, `idia.rs`, `host.rs`), registered
+//! in `datasource.rs`; `Cube` knows only that trait.
+//!
 //! The crate must not know about sockets, codecs, rendering or any host: it hands out plain
 //! `ndarray` arrays indexed `[z][y][x]` (x fastest) with NaN for blanks.
 //!
@@ -31,6 +34,7 @@ mod bricks;
 mod cache;
 pub mod convert;
 mod cube;
+mod datasource;
 mod derived;
 mod error;
 mod fits;
@@ -52,7 +56,7 @@ pub use convert::{convert, ConvertOptions, ConvertReport};
 pub use cube::{detect_format, Cube, Format, LevelInfo, STREAMING_SLAB_BYTES};
 pub use derived::{Derived, DerivedCache, Identity};
 pub use error::{CubeError, Result};
-pub use fits::FitsCube;
+pub use fits::{serialise_all_fits_calls, FitsCube};
 pub use geometry::{Region, Shape3, MAX_AXIS_LENGTH, MAX_VOXELS};
 pub use header::{
     AxesDescription, Axis, Beam, Celestial, ChannelBeams, Header, HeaderValue, Spectral,
