@@ -1,4 +1,4 @@
-//! `cvol bench codec-families`: ZFP's fixed-accuracy mode (what the proxy uses today) against
+//! `cvol-bench codec-families`: ZFP's fixed-accuracy mode (what the proxy uses today) against
 //! other error-bounded codec families at the same absolute bound τ = a·σ (σ the robust noise),
 //! brick by brick (64³, as the proxy travels), on synthetic kinds and real cubes: SZ3 (the
 //! library, through the `sz3` crate), uniform quantisation to 2τ steps + zstd, and a 3-D
@@ -10,7 +10,7 @@
 //!
 //! This is the measurement the issue asks for before a second codec is chosen; it decodes only
 //! what it encoded (no outside bytes reach SZ3's decoder here). SZ3 is measured in builds with
-//! the `sz3` feature (its C++ build is too slow for every test run); without it the other
+//! the `sz3-crate` feature (its C++ build is too slow for every test run); without it the other
 //! families are.
 
 use std::path::{Path, PathBuf};
@@ -31,8 +31,8 @@ enum Family {
     /// ZFP's fixed accuracy with the largest tolerance whose worst error is still ≤ τ on this
     /// data (found by bisection): ZFP at its best for the bound.
     ZfpTuned,
-    /// SZ3, absolute error bound τ (with the `sz3` feature), with one of its predictors.
-    #[cfg(feature = "sz3")]
+    /// SZ3, absolute error bound τ (with the `sz3-crate` feature), with one of its predictors.
+    #[cfg(feature = "sz3-crate")]
     Sz3(Sz3Predictor),
     /// The codec's SZ3 kind as it travels: whole payloads (header, mask, SZ3's stream) from
     /// `codec::Encoder`, decoded by our SZ3 decoder. Every build has it.
@@ -48,7 +48,7 @@ impl Family {
     /// The families this build measures.
     fn all() -> Vec<Family> {
         let mut all = vec![Family::Zfp, Family::ZfpTuned, Family::Sz3Payload];
-        #[cfg(feature = "sz3")]
+        #[cfg(feature = "sz3-crate")]
         all.extend(
             [
                 Sz3Predictor::Default,
@@ -66,13 +66,13 @@ impl Family {
         match self {
             Family::Zfp => "ZFP accuracy τ",
             Family::ZfpTuned => "ZFP accuracy, tuned to τ",
-            #[cfg(feature = "sz3")]
+            #[cfg(feature = "sz3-crate")]
             Family::Sz3(Sz3Predictor::Default) => "SZ3 absolute τ",
-            #[cfg(feature = "sz3")]
+            #[cfg(feature = "sz3-crate")]
             Family::Sz3(Sz3Predictor::Interpolation) => "SZ3 interpolation only",
-            #[cfg(feature = "sz3")]
+            #[cfg(feature = "sz3-crate")]
             Family::Sz3(Sz3Predictor::LorenzoRegression) => "SZ3 Lorenzo/regression only",
-            #[cfg(feature = "sz3")]
+            #[cfg(feature = "sz3-crate")]
             Family::Sz3(Sz3Predictor::None) => "SZ3 no prediction",
             Family::Sz3Payload => "SZ3 kind (payload, our decoder)",
             Family::QuantiseZstd => "quantise 2τ + zstd",
@@ -192,7 +192,7 @@ fn lorenzo_decode(stream: &[u8], shape: BrickShape, tau: f64) -> Result<Vec<f32>
 
 /// SZ3's predictors: its default picks interpolation or Lorenzo/regression per stream by
 /// sampling; the others fix one (what a decoder of our own would have to read).
-#[cfg(feature = "sz3")]
+#[cfg(feature = "sz3-crate")]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Sz3Predictor {
     Default,
@@ -201,7 +201,7 @@ enum Sz3Predictor {
     None,
 }
 
-#[cfg(feature = "sz3")]
+#[cfg(feature = "sz3-crate")]
 fn sz3_encode(
     filled: &[f32],
     shape: BrickShape,
@@ -224,7 +224,7 @@ fn sz3_encode(
     sz3::compress_with_config(&data, &config).map_err(|e| anyhow::anyhow!("SZ3 compression: {e:?}"))
 }
 
-#[cfg(feature = "sz3")]
+#[cfg(feature = "sz3-crate")]
 fn sz3_decode(stream: &[u8]) -> Result<Vec<f32>> {
     let (_, data) = sz3::decompress::<f32, _>(stream)
         .map_err(|e| anyhow::anyhow!("SZ3 decompression: {e:?}"))?;
@@ -258,7 +258,7 @@ fn run_family(
                     .map(|(v, s)| encoder.encode(v, *s, mode))
                     .collect::<Result<_, _>>()?
             }
-            #[cfg(feature = "sz3")]
+            #[cfg(feature = "sz3-crate")]
             Family::Sz3(predictor) => inputs
                 .iter()
                 .zip(&dataset.bricks)
@@ -292,7 +292,7 @@ fn run_family(
                     .map(|p| decoder.decode(p).map(|d| d.values))
                     .collect::<Result<_, _>>()?
             }
-            #[cfg(feature = "sz3")]
+            #[cfg(feature = "sz3-crate")]
             Family::Sz3(_) => streams.iter().map(|s| sz3_decode(s)).collect::<Result<_>>()?,
             Family::QuantiseZstd => streams
                 .iter()
@@ -443,33 +443,39 @@ pub fn run(
 }
 
 fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
-    let mut writer = csv::Writer::from_path(path)?;
-    writer.write_record([
-        "dataset",
-        "a",
-        "codec",
-        "bits_per_voxel",
-        "bytes_of_zfp",
-        "worst_over_tau",
-        "rms_over_tau",
-        "encode_mb_s",
-        "decode_mb_s",
-    ])?;
-    for r in rows {
-        writer.write_record([
-            r.dataset.clone(),
-            r.a.to_string(),
-            r.family.name().to_string(),
-            format!("{:.4}", r.bits_per_voxel),
-            format!("{:.4}", r.of_zfp),
-            format!("{:.4}", r.worst_tau),
-            format!("{:.4}", r.rms_tau),
-            format!("{:.1}", r.encode_mbs),
-            format!("{:.1}", r.decode_mbs),
-        ])?;
+    /// One CSV row: the figures with the digits the file has always had.
+    #[derive(serde::Serialize)]
+    struct FamilyCsv<'a> {
+        dataset: &'a str,
+        a: f64,
+        codec: &'a str,
+        #[serde(serialize_with = "crate::table::fixed::<4, _>")]
+        bits_per_voxel: f64,
+        #[serde(serialize_with = "crate::table::fixed::<4, _>")]
+        bytes_of_zfp: f64,
+        #[serde(serialize_with = "crate::table::fixed::<4, _>")]
+        worst_over_tau: f64,
+        #[serde(serialize_with = "crate::table::fixed::<4, _>")]
+        rms_over_tau: f64,
+        #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+        encode_mb_s: f64,
+        #[serde(serialize_with = "crate::table::fixed::<1, _>")]
+        decode_mb_s: f64,
     }
-    writer.flush()?;
-    Ok(())
+    crate::table::write(
+        path,
+        rows.iter().map(|r| FamilyCsv {
+            dataset: &r.dataset,
+            a: r.a,
+            codec: r.family.name(),
+            bits_per_voxel: r.bits_per_voxel,
+            bytes_of_zfp: r.of_zfp,
+            worst_over_tau: r.worst_tau,
+            rms_over_tau: r.rms_tau,
+            encode_mb_s: r.encode_mbs,
+            decode_mb_s: r.decode_mbs,
+        }),
+    )
 }
 
 /// Bits per voxel against the worst error (in τ): one mark per data set and bound, a colour

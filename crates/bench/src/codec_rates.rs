@@ -1,4 +1,4 @@
-//! `cvol bench codec`: bits per voxel, error and speed of every codec mode on synthetic and real
+//! `cvol-bench codec`: bits per voxel, error and speed of every codec mode on synthetic and real
 //! bricks, against libzfp called directly on the same bricks in the same run.
 
 use std::path::{Path, PathBuf};

@@ -1,4 +1,4 @@
-//! `cvol bench convert`: FITS → HDF5 conversion throughput and peak memory of `cvol convert`
+//! `cvol-bench convert`: FITS → HDF5 conversion throughput and peak memory of `cvol convert`
 //! (a child process, measured with `wait4`), against a plain copy of the same file — the I/O
 //! floor — in the same run.
 
@@ -68,7 +68,7 @@ fn copy_file(from: &Path, to: &Path) -> Result<()> {
     Ok(())
 }
 
-/// `cvol bench convert`.
+/// `cvol-bench convert`.
 pub(crate) fn run(
     shape: &str,
     repeat: usize,
@@ -89,7 +89,7 @@ pub(crate) fn run(
     }
     let shape = cube::Cube::open(&input)?.shape();
     let input_bytes = std::fs::metadata(&input)?.len() as f64;
-    let exe = std::env::current_exe()?;
+    let exe = crate::cvol()?;
 
     let mut convert_seconds = Vec::new();
     let mut convert_rss = Vec::new();

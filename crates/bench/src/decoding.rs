@@ -1,4 +1,4 @@
-//! `cvol bench client`: brick decoding where the browser client runs it — the WebAssembly
+//! `cvol-bench client`: brick decoding where the browser client runs it — the WebAssembly
 //! decoder in Node and in headless Chromium, on the main thread and in a pool of 1 and 2
 //! workers — against native libzfp (the Rust decoder, one thread) on the same payloads, in the
 //! same run. The payloads are what `cvol serve` sends for full-resolution bricks of the demo
@@ -17,7 +17,7 @@ use serde_json::{json, Value};
 
 use crate::median;
 
-/// What `cvol bench client` measures, and where it writes.
+/// What `cvol-bench client` measures, and where it writes.
 #[derive(clap::Args)]
 pub struct Options {
     /// FITS or HDF5 cubes whose full-resolution bricks to add.
@@ -235,7 +235,7 @@ pub fn run(options: Options) -> Result<()> {
         let name = canonical.file_name().unwrap_or_default().to_string_lossy().into_owned();
         cubes.push((name.clone(), folder, name));
     }
-    let exe = std::env::current_exe()?.to_string_lossy().into_owned();
+    let exe = crate::cvol()?.to_string_lossy().into_owned();
     let mut rows = Vec::new();
     for ((cube_name, folder, file), codec) in
         cubes.iter().flat_map(|c| options.codecs.iter().map(move |k| (c, k)))

@@ -1,4 +1,4 @@
-//! `cvol bench host-images`: an image read through the host (CARTA's OPEN_FILE, casacore in the
+//! `cvol-bench host-images`: an image read through the host (CARTA's OPEN_FILE, casacore in the
 //! CARTA-shaped host, registered with the plugin by file id) against the same cube read by the
 //! plugin's own reader (FileSelect by path), in one host process per repetition. Per cube and
 //! source: FileSelect (with OPEN_FILE for the host's), the coarsest level streamed, the full

@@ -1,4 +1,4 @@
-//! `cvol bench serve`: what a client sees of a host over loopback. Volume latency from the
+//! `cvol-bench serve`: what a client sees of a host over loopback. Volume latency from the
 //! request to the last brick received and decoded, the Image reply's overhead beyond the frame's
 //! own time, the round trip of a small message, and a soak of concurrent sessions with the
 //! host's resident memory sampled throughout.
@@ -18,12 +18,12 @@ use serde_json::{json, Value};
 
 use crate::median;
 
-/// What `cvol bench serve` measures, and where it writes.
+/// What `cvol-bench serve` measures, and where it writes.
 #[derive(clap::Args)]
 pub struct Options {
     /// Host command to measure (program and leading arguments; the folder and `--port 0`
     /// are appended, and it must print its ws:// URL). Repeat to compare hosts in one run;
-    /// the default is this program's `serve`.
+    /// the default is `cvol serve`.
     #[arg(long = "host-command")]
     pub hosts: Vec<String>,
     /// Where the benchmark cube is made once and kept.
@@ -532,7 +532,7 @@ pub fn run(options: Options) -> Result<()> {
     let file = prepare_cube(&options.work_dir, shape)?;
     let dir = std::fs::canonicalize(&options.work_dir)?;
     let hosts: Vec<Vec<String>> = if options.hosts.is_empty() {
-        vec![vec![std::env::current_exe()?.display().to_string(), "serve".into()]]
+        vec![vec![crate::cvol()?.display().to_string(), "serve".into()]]
     } else {
         options.hosts.iter().map(|c| c.split_whitespace().map(String::from).collect()).collect()
     };

@@ -1,23 +1,24 @@
-//! carta-volume's benchmarks, what `cvol bench …` runs: each prints its figures — medians of
+//! carta-volume's benchmarks, what `cvol-bench …` runs: each prints its figures — medians of
 //! repeated runs, next to a baseline measured in the same run — and writes CSV and charts
 //! (`docs/benchmarks.md` records them with the commands that made them). One module per
 //! benchmark: `codec_rates` (the brick codec), `codec_families` (ZFP against other error-bounded
-//! codecs), `proxy_quality` (what a codec's error looks like in a frame), `convert` (FITS →
-//! HDF5), `decoding` (the browser client's decoder), `ray_casters` (the ray casters against
-//! VTK), `hosts` (a host over loopback), `memory` (a host in a memory cgroup), `opening` (big
-//! FITS cubes), `sharing` (stills of several sessions), `viewer` (the hybrid viewer in
-//! Chromium, on a link `throttle.rs` can slow). What they share is here once: the median and
+//! codecs), `fits_lock` (the cfitsio lock), `proxy_quality` (what a codec's error looks like in
+//! a frame), `convert` (FITS → HDF5), `decoding` (the browser client's decoder),
+//! `ray_casters` (the ray casters against VTK), `hosts` (a host over loopback), `memory` (a host
+//! in a memory cgroup), `opening` (big FITS cubes), `sharing` (stills of several sessions),
+//! `viewer` (the hybrid viewer in Chromium, on a link `throttle.rs` can slow). What they share is here once: the median and
 //! shapes (this file), CSV rows (`table.rs`), charts (`chart.rs`);
 //! the requests they send are the client crate's, shared with the conformance suite.
 //!
-//! The benchmarks drive hosts as separate processes (`cvol serve` by default: this process's
-//! own executable); this crate links no host.
+//! The benchmarks drive hosts as separate processes (`cvol serve` by default: the `cvol` built
+//! beside `cvol-bench`, see [`cvol`]); this crate links no host.
 
 mod chart;
 mod codec_families;
 mod codec_rates;
 mod convert;
 mod decoding;
+mod fits_lock;
 mod host_images;
 mod hosts;
 mod memory;
@@ -34,7 +35,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 
-/// The benchmarks, as `cvol bench` names them.
+/// The benchmarks, as `cvol-bench` names them.
 #[derive(Subcommand)]
 pub enum BenchCommand {
     /// The brick codec: bits per voxel, error and speed of every mode on synthetic bricks and
@@ -146,7 +147,7 @@ pub enum BenchCommand {
     /// cube of `--shape`, every level streamed, stills at several levels; the host's peak
     /// memory, the cgroup's OOM kills and whether every request was answered. Needs root.
     Memory {
-        /// Host command (as for `serve`); default this program's `serve`.
+        /// Host command (as for `serve`); default `cvol serve`.
         #[arg(long = "host-command")]
         host: Option<String>,
         /// Where the cube is written once and kept.
@@ -162,6 +163,20 @@ pub enum BenchCommand {
         /// level (the test suite's size).
         #[arg(long)]
         quick: bool,
+    },
+    /// The process-wide cfitsio lock: two FITS files read brick by brick at once with every
+    /// cfitsio call under one lock and with each file's own lock, against one file alone;
+    /// medians and ratios; writes CSV.
+    FitsLock {
+        /// Shape of each synthetic radio cube, `XxYxZ`.
+        #[arg(long, default_value = "384x384x256")]
+        shape: String,
+        /// Rounds of each mode (interleaved); medians are reported.
+        #[arg(long, default_value_t = 7)]
+        repeat: usize,
+        /// Where the CSV goes.
+        #[arg(long, default_value = "docs/bench")]
+        out_dir: PathBuf,
     },
     /// FITS → HDF5 conversion: input MB/s and peak RSS of `cvol convert`, against a plain copy
     /// of the same file (read + write, the I/O floor).
@@ -227,16 +242,37 @@ pub fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Memory { host, work_dir, shape, limit_mib, quick } => {
             memory::run(host, &work_dir, &shape, limit_mib, !quick)
         }
+        BenchCommand::FitsLock { shape, repeat, out_dir } => {
+            fits_lock::run(&shape, repeat, &out_dir)
+        }
         BenchCommand::Convert { shape, repeat, work_dir, csv, input } => {
             convert::run(&shape, repeat, work_dir, csv, input)
         }
     }
 }
 
-/// Writes the demo cube into `dir` with this executable's `demo` (what `cvol demo --out DIR`
+/// The `cvol` the benchmarks drive and start as their host: `$CVOL` when set, else the one
+/// built beside this program (`cargo build --release -p carta-volume-cli -p carta-volume-bench`
+/// puts both in `target/release`).
+pub(crate) fn cvol() -> Result<PathBuf> {
+    if let Some(path) = std::env::var_os("CVOL") {
+        return Ok(PathBuf::from(path));
+    }
+    let here = std::env::current_exe().context("this program's path")?;
+    let beside = here.with_file_name("cvol");
+    if !beside.is_file() {
+        bail!(
+            "no cvol beside {} (cargo build --release -p carta-volume-cli), nor CVOL set",
+            here.display()
+        );
+    }
+    Ok(beside)
+}
+
+/// Writes the demo cube into `dir` with `cvol demo` (what `cvol demo --out DIR`
 /// writes), so that a benchmark serves the cube users see first.
 pub(crate) fn write_demo(dir: &std::path::Path) -> Result<()> {
-    let status = std::process::Command::new(std::env::current_exe()?)
+    let status = std::process::Command::new(crate::cvol()?)
         .arg("demo")
         .arg("--out")
         .arg(dir)

@@ -1,4 +1,4 @@
-//! `cvol bench memory`: a host serving a cube larger than the memory it may use, started
+//! `cvol-bench memory`: a host serving a cube larger than the memory it may use, started
 //! inside a memory cgroup (the v1 controller on this machine; v2 where the hierarchy is
 //! unified) with a hard limit below the cube's size, asked to stream levels and draw stills at
 //! several levels. Passes when every request is answered, the kernel killed nothing for memory,
@@ -154,7 +154,7 @@ fn drive(url: &str, cube_name: &str, every_level: bool) -> Result<Driven> {
     Ok((requests, bricks, stills))
 }
 
-/// `cvol bench memory`.
+/// `cvol-bench memory`.
 pub(crate) fn run(
     host: Option<String>,
     work_dir: &Path,
@@ -176,7 +176,7 @@ pub(crate) fn run(
     let size = std::fs::metadata(&path)?.len();
     let command: Vec<String> = match host {
         Some(command) => command.split_whitespace().map(String::from).collect(),
-        None => vec![std::env::current_exe()?.to_string_lossy().into_owned(), "serve".into()],
+        None => vec![crate::cvol()?.to_string_lossy().into_owned(), "serve".into()],
     };
     println!(
         "serving {name} ({:.2} GiB) under a {limit_mib} MiB cgroup limit: {}, stills …",

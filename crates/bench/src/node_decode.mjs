@@ -1,4 +1,4 @@
-// `cvol bench client`, the Node part: the WebAssembly decoder on the main thread, then the
+// `cvol-bench client`, the Node part: the WebAssembly decoder on the main thread, then the
 // worker pool (worker_threads) with 1 and 2 workers, on the payloads the bench fetched.
 // Prints one JSON object. Environment: CVOL_WEB_ASSETS, CVOL_BENCH_PAYLOADS, CVOL_BENCH_ROUNDS.
 import { readFileSync, readdirSync } from "node:fs";

@@ -1,4 +1,4 @@
-//! `cvol bench open`: opening big FITS cubes through `cvol serve`, against their size. Per cube,
+//! `cvol-bench open`: opening big FITS cubes through `cvol serve`, against their size. Per cube,
 //! with the page cache dropped for the file first (root writes `/proc/sys/vm/drop_caches`;
 //! otherwise `posix_fadvise(DONTNEED)` asks the kernel to forget the file's clean pages): a
 //! fresh host and an empty cache folder, then FileSelect (estimated statistics), the coarsest
@@ -106,7 +106,7 @@ fn coarsest(client: &mut Client, description: &serde_json::Value) -> Result<(f64
 }
 
 pub fn run(options: Options) -> Result<()> {
-    let exe = std::env::current_exe()?.to_string_lossy().into_owned();
+    let exe = crate::cvol()?.to_string_lossy().into_owned();
     std::fs::create_dir_all(&options.work_dir)?;
     let work = options.work_dir.canonicalize()?;
     let mut rows = Vec::new();

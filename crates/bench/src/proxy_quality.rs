@@ -1,4 +1,4 @@
-//! `cvol bench proxy-quality`: what the user sees of a codec's error. Each cube is sent as the
+//! `cvol-bench proxy-quality`: what the user sees of a codec's error. Each cube is sent as the
 //! proxy travels — 64³ bricks, ZFP's fixed accuracy or the SZ3 kind, at bounds τ = a·σ — decoded
 //! by the codec's own decoders, put back together and drawn by the CPU ray caster in the scenes
 //! users make (a noise-threshold transfer function at 3σ, MIP), 512²; each frame's SSIM (and
@@ -194,29 +194,32 @@ pub fn run(files: &[PathBuf], out_dir: &Path) -> Result<()> {
 }
 
 fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
-    let mut writer = csv::Writer::from_path(path)?;
-    writer.write_record([
-        "cube",
-        "scene",
-        "codec",
-        "a_sigma",
-        "bits_per_voxel",
-        "ssim",
-        "psnr_db",
-    ])?;
-    for r in rows {
-        writer.write_record([
-            r.cube.clone(),
-            r.scene.into(),
-            r.kind.name().into(),
-            r.a.to_string(),
-            format!("{:.4}", r.bits_per_voxel),
-            format!("{:.5}", r.ssim),
-            format!("{:.2}", r.psnr_db),
-        ])?;
+    /// One CSV row: the figures with the digits the file has always had.
+    #[derive(serde::Serialize)]
+    struct QualityCsv<'a> {
+        cube: &'a str,
+        scene: &'a str,
+        codec: &'a str,
+        a_sigma: f64,
+        #[serde(serialize_with = "crate::table::fixed::<4, _>")]
+        bits_per_voxel: f64,
+        #[serde(serialize_with = "crate::table::fixed::<5, _>")]
+        ssim: f64,
+        #[serde(serialize_with = "crate::table::fixed::<2, _>")]
+        psnr_db: f64,
     }
-    writer.flush()?;
-    Ok(())
+    crate::table::write(
+        path,
+        rows.iter().map(|r| QualityCsv {
+            cube: &r.cube,
+            scene: r.scene,
+            codec: r.kind.name(),
+            a_sigma: r.a,
+            bits_per_voxel: r.bits_per_voxel,
+            ssim: r.ssim,
+            psnr_db: r.psnr_db,
+        }),
+    )
 }
 
 /// SSIM against bits per voxel, one panel per cube, a line per codec and scene.

@@ -1,4 +1,4 @@
-//! `cvol bench render`: frame time against accuracy for the GPU ray caster, knob by knob (step,
+//! `cvol-bench render`: frame time against accuracy for the GPU ray caster, knob by knob (step,
 //! level of detail, frame size), each frame judged by PSNR against the CPU reference at a fine
 //! step; VTK's GPU ray-cast mapper renders the same scenes in the same run as the baseline.
 

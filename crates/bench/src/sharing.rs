@@ -1,4 +1,4 @@
-//! `cvol bench sharing`: whether a small still waits for other sessions' large ones. One host
+//! `cvol-bench sharing`: whether a small still waits for other sessions' large ones. One host
 //! (`cvol serve` by default) serves a synthetic cube; while 0, 1 and 4 other sessions each
 //! keep a large still being drawn, one session asks for small stills and times each reply; then
 //! the same session's large frame is replaced by a small request, which times the cancellation;
@@ -15,11 +15,11 @@ use serde_json::{json, Value};
 
 use crate::median;
 
-/// What `cvol bench sharing` measures, and where it writes.
+/// What `cvol-bench sharing` measures, and where it writes.
 #[derive(clap::Args)]
 pub struct Options {
     /// Host command (program and leading arguments; the folder and `--port 0` are appended);
-    /// default this program's `serve`.
+    /// default `cvol serve`.
     #[arg(long = "host-command")]
     pub host: Option<String>,
     /// Where the benchmark cube is made once and kept.
@@ -104,7 +104,7 @@ pub fn run(options: Options) -> Result<()> {
     let dir = std::fs::canonicalize(&options.work_dir)?;
     let command: Vec<String> = match &options.host {
         Some(command) => command.split_whitespace().map(String::from).collect(),
-        None => vec![std::env::current_exe()?.display().to_string(), "serve".into()],
+        None => vec![crate::cvol()?.display().to_string(), "serve".into()],
     };
     let host = HostProcess::start(&command, &dir)?;
     let (mut probe, description) = session(&host.url, &file)?;

@@ -1,4 +1,4 @@
-//! `cvol bench viewer`: the hybrid viewer in headless Chromium against `cvol serve` on
+//! `cvol-bench viewer`: the hybrid viewer in headless Chromium against `cvol serve` on
 //! loopback, as a user drives it — the page loaded, the cube opened, then drags (orbit) each
 //! followed by a pause for the still. Per session: navigation to the first proxy frame, proxy
 //! frame times while dragging, each still's request to its being on screen beside the server's
@@ -198,7 +198,7 @@ pub fn run(options: Options) -> Result<()> {
         let name = canonical.file_name().unwrap_or_default().to_string_lossy().into_owned();
         cubes.push((name.clone(), folder, name));
     }
-    let exe = std::env::current_exe()?.to_string_lossy().into_owned();
+    let exe = crate::cvol()?.to_string_lossy().into_owned();
     let mut rows = Vec::new();
     let link = options.throttle_mbit.map_or("loopback".to_string(), |m| format!("{m}"));
     for ((name, folder, file), codec) in

@@ -1,4 +1,4 @@
-"""Renders one scene with VTK's GPU ray-cast mapper, offscreen, for `cvol bench render`.
+"""Renders one scene with VTK's GPU ray-cast mapper, offscreen, for `cvol-bench render`.
 
 Usage: vtk_render.py SCENE.json VOLUME.f32 OUT.png
 SCENE.json holds the volume's dimensions and spacing, the camera, the transfer function, the

@@ -1,6 +1,6 @@
-//! `cvol`: the carta-volume command line — convert, info, demo, render, serve (the standalone
-//! host, `crates/server`) and bench (the benchmarks, `crates/bench`, which drive hosts through
-//! the reference client `crates/client`). It links no test code.
+//! `cvol`: the carta-volume command line — convert, info, demo, render and serve (the standalone
+//! host, `crates/server`): what users run. It links no test code and no benchmark; those are
+//! `cvol-bench` (`crates/bench`), which drives this program as its host.
 
 mod info;
 mod render_command;
@@ -119,11 +119,6 @@ enum Command {
         #[arg(long, default_value_t = protocol::Config::new("").estimate_above_bytes >> 20)]
         estimate_above_mib: u64,
     },
-    /// Benchmarks that print figures and write CSV.
-    Bench {
-        #[command(subcommand)]
-        what: bench::BenchCommand,
-    },
 }
 
 fn main() -> std::process::ExitCode {
@@ -213,7 +208,6 @@ fn run(cli: Cli) -> Result<()> {
                 access,
             )
         }
-        Command::Bench { what } => bench::run(what),
     }
 }
 

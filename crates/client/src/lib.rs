@@ -5,7 +5,7 @@
 //! of malformed requests with the Error code each must get ([`malformed_request`]), and the
 //! requests the conformance suite and the benchmarks both send ([`requests`]), and CARTA's own
 //! OPEN_FILE/CLOSE_FILE messages for hosts that open images as CARTA does ([`carta`]). The
-//! conformance suite, `cvol bench` and other tools share it; [`browser`] drives a headless
+//! conformance suite, `cvol-bench` and other tools share it; [`browser`] drives a headless
 //! Chromium for the browser client's tests.
 //!
 //! It knows the protocol's framing and request shapes, not how a host is built: no

@@ -1,5 +1,5 @@
 //! libzfp with nothing around it — finite values only, no mask, no payload header — through
-//! the crate's one libzfp wrapper (`zfp.rs`): the baseline `cvol bench codec` holds the codec
+//! the crate's one libzfp wrapper (`zfp.rs`): the baseline `cvol-bench codec` holds the codec
 //! to. Not part of the codec's interface.
 
 use crate::error::{CodecError, Result};

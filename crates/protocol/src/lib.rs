@@ -26,6 +26,8 @@
 
 mod catalogue;
 mod config;
+#[cfg(feature = "deadlock-detection")]
+mod deadlock;
 mod error;
 mod estimates;
 #[cfg(test)]

@@ -98,6 +98,8 @@ impl Service {
             .thread_name(|index| format!("cvol-rayon-{index}"))
             .start_handler(|_| crate::workers::block_stop_signals())
             .build_global();
+        #[cfg(feature = "deadlock-detection")]
+        crate::deadlock::watch();
         let pool = Workers::new(threads)
             .map_err(|error| ProtocolError::new(ErrorCode::Internal, error.to_string()))?;
         tracing::info!(root = %root.path().display(), threads, "service ready");

@@ -17,6 +17,10 @@ pub enum RenderError {
         /// wgpu's error.
         source: Box<dyn std::error::Error + Send + Sync>,
     },
+    /// The GPU device was lost (a driver reset, a removed or hung GPU, or destroyed): this
+    /// renderer draws nothing more, and [`crate::Renderer`] draws on the CPU from then on.
+    #[error("GPU: the device was lost ({0})")]
+    DeviceLost(String),
     /// A volume texture that a cached render relied on was evicted before the frame started
     /// (another frame needed the room); [`crate::GpuRenderer::render_cached`] turns this into
     /// "not cached", so callers see it only from lower-level calls.

@@ -1,11 +1,17 @@
 //! Which ray caster draws a process's frames: the wgpu one on a hardware GPU, the native CPU one
 //! everywhere else (where wgpu would run on Mesa's software rasterisers, several times slower
 //! on the scenes astronomers make; see docs/benchmarks.md). Built without the `gpu` feature,
-//! the CPU one always, and asking for the GPU is an error that says so.
+//! the CPU one always, and asking for the GPU is an error that says so. A GPU device lost
+//! before or during a frame is survived: that frame and every later one are drawn by the CPU
+//! ray caster, said once in the log.
 
 use std::sync::Arc;
+#[cfg(feature = "gpu")]
+use std::sync::Once;
 
 use crate::cpu::{Cancel, CpuRenderer};
+#[cfg(feature = "gpu")]
+use crate::error::RenderError;
 use crate::error::Result;
 use crate::frame::{Frame, Timings, VolumeKey};
 #[cfg(feature = "gpu")]
@@ -48,7 +54,43 @@ pub enum Renderer {
     Cpu(Arc<CpuRenderer>),
 }
 
+/// What draws a frame: the wgpu ray caster, or the CPU one (also in place of a lost GPU).
+enum Drawing {
+    #[cfg(feature = "gpu")]
+    Gpu(Arc<GpuRenderer>),
+    Cpu(Arc<CpuRenderer>),
+}
+
+/// The log says once per process that stills moved to the CPU.
+#[cfg(feature = "gpu")]
+static FALLBACK_SAID: Once = Once::new();
+
+#[cfg(feature = "gpu")]
+fn fall_back_to_cpu(gpu: &GpuRenderer, why: &str) -> Arc<CpuRenderer> {
+    let cpu = CpuRenderer::shared();
+    FALLBACK_SAID.call_once(|| {
+        tracing::error!(
+            "the GPU ({}) was lost ({why}): stills are drawn by the CPU ray caster from now on",
+            gpu.adapter
+        );
+        cpu.set_budget(gpu.texture_budget());
+    });
+    cpu
+}
+
 impl Renderer {
+    /// What draws now: the GPU until its device is lost, then the CPU ray caster.
+    fn drawing(&self) -> Drawing {
+        match self {
+            #[cfg(feature = "gpu")]
+            Renderer::Gpu(gpu) => match gpu.lost() {
+                None => Drawing::Gpu(Arc::clone(gpu)),
+                Some(why) => Drawing::Cpu(fall_back_to_cpu(gpu, &why)),
+            },
+            Renderer::Cpu(cpu) => Drawing::Cpu(Arc::clone(cpu)),
+        }
+    }
+
     /// The process's renderer of `choice`, keeping at most `budget` bytes of volumes.
     pub fn shared(choice: RendererChoice, budget: u64) -> Result<Renderer> {
         let renderer = match choice {
@@ -73,10 +115,15 @@ impl Renderer {
 
     /// What draws, for logs and replies.
     pub fn name(&self) -> String {
-        match self {
+        let cpu = |cpu: &CpuRenderer| format!("CPU ray caster ({} threads)", cpu.threads());
+        match (self, self.drawing()) {
             #[cfg(feature = "gpu")]
-            Renderer::Gpu(gpu) => format!("wgpu ({})", gpu.adapter),
-            Renderer::Cpu(cpu) => format!("CPU ray caster ({} threads)", cpu.threads()),
+            (_, Drawing::Gpu(gpu)) => format!("wgpu ({})", gpu.adapter),
+            #[cfg(feature = "gpu")]
+            (Renderer::Gpu(gpu), Drawing::Cpu(fallback)) => {
+                format!("{} in place of the lost GPU {}", cpu(&fallback), gpu.adapter)
+            }
+            (_, Drawing::Cpu(drawing)) => cpu(&drawing),
         }
     }
 
@@ -88,17 +135,17 @@ impl Renderer {
         }
     }
 
-    /// True for the wgpu ray caster.
+    /// True while the wgpu ray caster draws (false once its device was lost).
     pub fn is_gpu(&self) -> bool {
-        !matches!(self, Renderer::Cpu(_))
+        !matches!(self.drawing(), Drawing::Cpu(_))
     }
 
     /// True when a volume of `dims` voxels can be drawn (texture limits, budget).
     pub fn can_hold(&self, dims: [usize; 3]) -> bool {
-        match self {
+        match self.drawing() {
             #[cfg(feature = "gpu")]
-            Renderer::Gpu(gpu) => gpu.can_hold(dims),
-            Renderer::Cpu(cpu) => cpu.can_hold(dims),
+            Drawing::Gpu(gpu) => gpu.can_hold(dims),
+            Drawing::Cpu(cpu) => cpu.can_hold(dims),
         }
     }
 
@@ -110,13 +157,20 @@ impl Renderer {
         key: VolumeKey,
         cancel: &Cancel,
     ) -> Result<Option<(Frame, Timings)>> {
-        match self {
+        match self.drawing() {
             #[cfg(feature = "gpu")]
-            Renderer::Gpu(gpu) => {
+            Drawing::Gpu(gpu) => {
                 let factors = [key.xy, key.xy, key.z];
-                gpu.render_cached(scene, key, factors, key.start)
+                match gpu.render_cached(scene, key, factors, key.start) {
+                    // Lost during the frame: the CPU ray caster has no texture of it, so the
+                    // caller reads the volume and draws it there.
+                    Err(RenderError::DeviceLost(why)) => {
+                        fall_back_to_cpu(&gpu, &why).render_cached(scene, key, cancel)
+                    }
+                    drawn => drawn,
+                }
             }
-            Renderer::Cpu(cpu) => cpu.render_cached(scene, key, cancel),
+            Drawing::Cpu(cpu) => cpu.render_cached(scene, key, cancel),
         }
     }
 
@@ -128,10 +182,16 @@ impl Renderer {
         key: Option<VolumeKey>,
         cancel: &Cancel,
     ) -> Result<(Frame, Timings)> {
-        match self {
+        match self.drawing() {
             #[cfg(feature = "gpu")]
-            Renderer::Gpu(gpu) => gpu.render(scene, volume, key),
-            Renderer::Cpu(cpu) => cpu.render(scene, volume, key, cancel),
+            Drawing::Gpu(gpu) => match gpu.render(scene, volume, key) {
+                // Lost before or during the frame: this frame too is drawn, on the CPU.
+                Err(RenderError::DeviceLost(why)) => {
+                    fall_back_to_cpu(&gpu, &why).render(scene, volume, key, cancel)
+                }
+                drawn => drawn,
+            },
+            Drawing::Cpu(cpu) => cpu.render(scene, volume, key, cancel),
         }
     }
 }

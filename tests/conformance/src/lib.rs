@@ -4,7 +4,7 @@
 //! [`prepare`] writes the fixture folder (synthetic cubes with noise, sources, NaN spaxels,
 //! sizes that are not multiples of 4 or 64, a subfolder, a damaged file); the host under test
 //! serves that folder; [`run`] drives it by URL and reports each check. It talks to hosts
-//! through the reference client (`crates/client`), which `cvol bench` shares; nothing outside
+//! through the reference client (`crates/client`), which `cvol-bench` shares; nothing outside
 //! the tests links this crate.
 
 pub mod carta;

@@ -1,7 +1,7 @@
 //! Frames never wait behind frames: a small still in one session while another session's large
 //! one is being drawn, a large frame stopped by its session's next request or by its close, and
 //! the per-frame cost budget. Timings here are bounds with a wide margin (a few times a frame's
-//! own time), not measurements; `cvol bench serve` measures.
+//! own time), not measurements; `cvol-bench serve` measures.
 
 use std::time::{Duration, Instant};
 

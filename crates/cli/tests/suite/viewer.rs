@@ -259,7 +259,7 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
     assert!((sigma.as_f64().unwrap() - noise.as_f64().unwrap()).abs() < 1e-9, "{sigma} vs {noise}");
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     // Figures of this run, for the record (SwiftShader here: correctness, not frame rates;
-    // `cvol bench viewer` measures them).
+    // `cvol-bench viewer` measures them).
     let timings = browser.evaluate("window.cvolViewer.timings").unwrap();
     assert!(timings["firstProxy"].as_f64().is_some(), "{timings}");
     println!("viewer timings (ms): {timings}");

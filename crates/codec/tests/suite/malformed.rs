@@ -1,7 +1,7 @@
 //! Payloads that are truncated, mislabelled or lie about their lengths are refused with an
 //! error; none makes the decoder panic or read out of bounds.
 
-mod common;
+use crate::common;
 
 use codec::{BrickShape, CodecError, Decoder, Encoder, JsonPayload, Mode, Payload};
 use common::{radio, Random};

@@ -1,7 +1,7 @@
 //! Round trips through every mode and brick kind, the error contract of each mode, the two
 //! payload forms, determinism and parallel encoding.
 
-mod common;
+use crate::common;
 
 use codec::{encode_bricks, BrickShape, Decoder, Encoder, JsonPayload, Mode, Payload};
 use common::{block_max_abs, radio, random, smooth};

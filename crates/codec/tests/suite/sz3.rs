@@ -4,7 +4,7 @@
 //! to the same bits as our decoder. `scripts/test` installs pysz and sets `CVOL_REQUIRE_PYSZ=1`,
 //! so in the suite a missing pysz is a failure; elsewhere the test says it was not run.
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 

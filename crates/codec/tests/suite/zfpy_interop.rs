@@ -2,7 +2,7 @@
 //! the same values. `scripts/test` installs zfpy and sets `CVOL_REQUIRE_ZFPY=1`, so in the
 //! test suite a missing zfpy is a failure; elsewhere the test says it was not run.
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 

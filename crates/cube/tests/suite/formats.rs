@@ -1,6 +1,6 @@
 //! Reading FITS in every supported flavour and IDIA HDF5, and refusing damaged files.
 
-mod common;
+use crate::common;
 
 use std::io::Write;
 

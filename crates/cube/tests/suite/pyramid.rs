@@ -1,7 +1,7 @@
 //! Conversion, the level pyramid, bricks and the cache, checked against independent
 //! computations.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeSet;
 use std::sync::Arc;

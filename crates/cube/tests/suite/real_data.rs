@@ -1,7 +1,7 @@
 //! The real cubes in `../shared/data`, when this checkout has that folder beside it. Without
 //! it each test says so and checks nothing else: the synthetic tests carry the suite.
 
-mod common;
+use crate::common;
 
 use common::{assert_same, shared_data};
 use cube::{ConvertOptions, Cube, Level};

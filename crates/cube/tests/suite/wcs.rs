@@ -6,7 +6,7 @@
 //! relative; the celestial pixel scales, rotation, spectral kind and rest frequency match, and
 //! per-channel beams match astropy's reading of the BEAMS table.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

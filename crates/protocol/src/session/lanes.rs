@@ -1,5 +1,5 @@
-//! A session's two lanes. The serial lane runs FileList, FileSelect, FileStatus and Volume in
-//! order (a Volume sees the FileSelect before it); the frame lane runs Image, where a new request
+//! A session's two lanes. The serial lane runs FileList, FileSelect, FileStatus, Coordinates,
+//! Catalogue and Volume in order (a Volume sees the FileSelect before it); the frame lane runs Image, where a new request
 //! replaces a queued one and cancels the one being drawn: a burst of camera moves renders only
 //! the newest, and a frame in progress stops within one tile of the renderer when the user
 //! moves on, so the latest always arrives and never waits behind a stale one.

@@ -3,7 +3,7 @@
 //! and optical velocity in m/s from astropy's Doppler equivalencies) come back at those voxels,
 //! in CSV and SoFiA-2's text format; bad rows are reported with their line numbers.
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 

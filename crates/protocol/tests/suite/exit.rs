@@ -1,6 +1,6 @@
 //! `prepare_for_exit` as CARTA's exit path uses it: from a signal handler, with a brick stream,
-//! a frame and a host image's reads under way. A test binary of its own, because the call is for good: no worker of
-//! this process runs a job afterwards.
+//! a frame and a host image's reads under way. In a process of its own
+//! (`own_process`), because the call is for good: no worker of that process runs a job afterwards.
 
 use std::sync::atomic::{AtomicU8, AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use protocol::{Config, Service};
 
-mod common;
+use crate::common;
 
 use common::{parts, Recorder};
 
@@ -43,6 +43,13 @@ extern "C" fn exit_backend(_signal: libc::c_int) {
 
 #[test]
 fn from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent() {
+    crate::own_process::in_own_process(
+        "exit::from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent",
+        from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent_alone,
+    );
+}
+
+fn from_a_signal_handler_work_under_way_ends_and_nothing_more_is_sent_alone() {
     let dir = tempfile::tempdir().unwrap();
     cube::synthetic::CubeSpec::radio(cube::Shape3::new(300, 260, 120), 4)
         .write_fits(&dir.path().join("cube.fits"), cube::fits_writer::FitsSpec::float32(vec![]))

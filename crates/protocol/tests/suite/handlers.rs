@@ -4,7 +4,7 @@
 
 use serde_json::{json, Value};
 
-mod common;
+use crate::common;
 
 use common::Harness;
 

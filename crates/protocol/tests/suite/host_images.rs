@@ -3,7 +3,7 @@
 //! from its file; ids never opened, closed, reused or out of range, and a failing host, are
 //! refused with an Error naming the id, and the session goes on.
 
-mod common;
+use crate::common;
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;

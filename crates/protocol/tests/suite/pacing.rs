@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use protocol::{Config, Service, Session};
 
-mod common;
+use crate::common;
 
 use common::Recorder;
 

@@ -11,7 +11,7 @@ use cube::{Cube, Level};
 use protocol::{Config, Service};
 use serde_json::{json, Value};
 
-mod common;
+use crate::common;
 
 use common::Harness;
 

@@ -6,7 +6,7 @@ use std::collections::HashMap;
 
 use serde_json::json;
 
-mod common;
+use crate::common;
 
 use common::Harness;
 
@@ -24,6 +24,13 @@ fn threads() -> HashMap<String, String> {
 
 #[test]
 fn every_thread_the_service_starts_is_named() {
+    crate::own_process::in_own_process(
+        "threads::every_thread_the_service_starts_is_named",
+        every_thread_the_service_starts_is_named_alone,
+    );
+}
+
+fn every_thread_the_service_starts_is_named_alone() {
     let before = threads();
     // The CPU ray caster, as on a node without a GPU (wgpu's drivers start threads of their own).
     let mut harness =

@@ -13,11 +13,17 @@
 //! [`crate::lut::LUT_ENTRIES`] values between its first and last point, interpolated linearly in
 //! the shader. What it shares with the other ray casters (the lookup table, ray geometry, the
 //! skip blocks, frames and keys) lives outside `gpu/`, which nothing else uses.
+//!
+//! Faults: every frame's calls run inside error scopes (validation, out of memory, internal),
+//! so a refused call is that frame's error instead of wgpu's default handler's panic; the
+//! device-lost callback marks the renderer lost, after which it touches the device no more and
+//! every frame is [`RenderError::DeviceLost`] (`Renderer` then draws on the CPU).
 
 mod adapter;
 mod cache;
 mod layout;
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, OnceLock};
 
 use parking_lot::Mutex;
@@ -54,6 +60,10 @@ pub struct GpuRenderer {
     /// One frame at a time: the device is shared, frames are short, and queueing them keeps
     /// peak GPU memory at one frame's buffers. The lock holds what the next frame may reuse.
     frame_lock: Mutex<FrameBuffers>,
+    /// Why the device was lost, once it was (set by wgpu's device-lost callback).
+    lost: Arc<Mutex<Option<String>>>,
+    /// For tests: destroy the device between the frame's dispatch and its readback.
+    lose_mid_frame: AtomicBool,
 }
 
 /// Buffers of the last frame that the next one can reuse: on software renderers creating
@@ -125,6 +135,18 @@ impl GpuRenderer {
             what: format!("device request failed on {}", info.name),
             source: Box::new(error),
         })?;
+        let lost = Arc::new(Mutex::new(None));
+        device.set_device_lost_callback({
+            let lost = Arc::clone(&lost);
+            move |reason, message| {
+                *lost.lock() = Some(format!("{reason:?}: {message}"));
+            }
+        });
+        // Errors outside a frame's scopes (a resource dropped after a loss, say) are logged:
+        // wgpu's default handler panics, which would take the host with it.
+        device.on_uncaptured_error(Arc::new(|error: wgpu::Error| {
+            tracing::warn!("GPU error outside a frame: {error}");
+        }));
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("raycast.wgsl"),
             source: wgpu::ShaderSource::Wgsl(include_str!("raycast.wgsl").into()),
@@ -224,7 +246,38 @@ impl GpuRenderer {
             adapter: format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type),
             cache: Mutex::new(TextureCache::new(texture_budget)),
             frame_lock: Mutex::new(FrameBuffers::default()),
+            lost,
+            lose_mid_frame: AtomicBool::new(false),
         })
+    }
+
+    /// Why the device was lost, or `None` while it works.
+    pub fn lost(&self) -> Option<String> {
+        self.lost.lock().clone()
+    }
+
+    /// Loses the device now, as a driver reset would (`wgpu::Device::destroy`): for tests of
+    /// what survives it.
+    #[doc(hidden)]
+    pub fn lose_device(&self) {
+        self.device.destroy();
+        self.mark_lost("destroyed on purpose");
+    }
+
+    /// Loses the device in the middle of the next frame, after its dispatch: for tests.
+    #[doc(hidden)]
+    pub fn lose_device_mid_frame(&self) {
+        self.lose_mid_frame.store(true, Ordering::SeqCst);
+    }
+
+    /// wgpu calls the device-lost callback when it notices; a loss we caused is known at once.
+    fn mark_lost(&self, why: &str) {
+        self.lost.lock().get_or_insert_with(|| why.to_string());
+    }
+
+    /// The texture budget (what a CPU ray caster in its place may keep too).
+    pub fn texture_budget(&self) -> u64 {
+        self.cache.lock().budget()
     }
 
     /// Volume texture bytes held now.
@@ -383,6 +436,8 @@ impl GpuRenderer {
         self.render_inner(scene, volume, key, skip_empty, false)
     }
 
+    /// One frame inside error scopes: any call the device refuses makes it this frame's
+    /// error, and a device lost before or during it makes it [`RenderError::DeviceLost`].
     fn render_inner(
         &self,
         scene: &Scene,
@@ -392,6 +447,47 @@ impl GpuRenderer {
         must_be_cached: bool,
     ) -> Result<(Frame, Timings)> {
         let mut reusable = self.frame_lock.lock();
+        if let Some(why) = self.lost() {
+            return Err(RenderError::DeviceLost(why));
+        }
+        let scopes = [
+            wgpu::ErrorFilter::Validation,
+            wgpu::ErrorFilter::OutOfMemory,
+            wgpu::ErrorFilter::Internal,
+        ]
+        .map(|filter| self.device.push_error_scope(filter));
+        let drawn = self.draw(&mut reusable, scene, volume, key, skip_empty, must_be_cached);
+        // Popped innermost first, as scopes must be.
+        let mut refused = None;
+        for scope in scopes.into_iter().rev() {
+            if let Some(error) = pollster::block_on(scope.pop()) {
+                refused.get_or_insert(error);
+            }
+        }
+        if let Some(why) = self.lost() {
+            // What the frame's buffers held may belong to the lost device: none is reused.
+            *reusable = FrameBuffers::default();
+            return Err(RenderError::DeviceLost(why));
+        }
+        match (drawn, refused) {
+            (Err(error), _) => Err(error),
+            (Ok(_), Some(error)) => Err(RenderError::GpuCall {
+                what: "the device refused the frame".into(),
+                source: Box::new(error),
+            }),
+            (Ok(frame), None) => Ok(frame),
+        }
+    }
+
+    fn draw(
+        &self,
+        reusable: &mut FrameBuffers,
+        scene: &Scene,
+        volume: &LevelVolume,
+        key: Option<VolumeKey>,
+        skip_empty: bool,
+        must_be_cached: bool,
+    ) -> Result<(Frame, Timings)> {
         let (texture, mask, ranges, upload) = self.volume_texture(volume, key, must_be_cached)?;
         let started = Instant::now();
         let mut params = Uniforms::new(scene, volume);
@@ -499,6 +595,9 @@ impl GpuRenderer {
             pass.dispatch_workgroups(scene.width.div_ceil(8), scene.height.div_ceil(8), 1);
         }
         let submitted = self.queue.submit([encoder.finish()]);
+        if self.lose_mid_frame.swap(false, Ordering::SeqCst) {
+            self.lose_device();
+        }
         self.wait(submitted)?;
         let render = started.elapsed();
 
@@ -514,12 +613,14 @@ impl GpuRenderer {
             let _ = sender.send(result);
         });
         self.wait(submitted)?;
-        receiver.recv().map_err(|_| RenderError::Gpu("the readback was dropped".into()))?.map_err(
-            |error| RenderError::GpuCall {
+        // A lost device calls back with an error; the bound is for a driver that never does.
+        receiver
+            .recv_timeout(Duration::from_secs(120))
+            .map_err(|_| RenderError::Gpu("the readback never completed".into()))?
+            .map_err(|error| RenderError::GpuCall {
                 what: "mapping the frame failed".into(),
                 source: Box::new(error),
-            },
-        )?;
+            })?;
         let mut rgba = slice
             .get_mapped_range()
             .map_err(|error| RenderError::GpuCall {

@@ -2,7 +2,7 @@
 //! plus what only it does: exact skipping by cells, the AVX2 and scalar group tests giving the
 //! same frame, volumes past any texture limit, cancellation and frames sharing its threads.
 
-mod common;
+use crate::common;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};

@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-mod common;
+use crate::common;
 
 use common::{cameras, scene, volumes};
 
@@ -163,4 +163,68 @@ fn gpu_depth_images_match_the_reference() {
         assert_eq!(frame.rgba, without.rgba, "the depth image changed the frame");
         frame
     });
+}
+
+/// A renderer of its own (the shared one serves the other tests of this process).
+fn own_gpu() -> Option<Arc<GpuRenderer>> {
+    gpu()?;
+    Some(Arc::new(GpuRenderer::new(1 << 30).expect("a second device on the same adapter")))
+}
+
+/// The frame the CPU ray caster draws of `scene`: what a renderer that lost its GPU must give.
+fn cpu_frame(scene: &Scene, volume: &LevelVolume) -> render::Frame {
+    let cpu = render::Renderer::shared(render::RendererChoice::Cpu, 1 << 30).unwrap();
+    cpu.render(scene, volume, None, &render::Cancel::default()).unwrap().0
+}
+
+#[test]
+fn a_device_lost_between_frames_is_survived_on_the_cpu() {
+    let Some(gpu) = own_gpu() else { return };
+    let (_, values) = volumes().remove(0);
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    let scene = scene(cameras()[0].1.clone(), serde_json::json!({}));
+    let key = render::VolumeKey { data: 4_242, xy: 1, z: 1, start: [0; 3], extent: [51, 45, 37] };
+    let renderer = render::Renderer::Gpu(Arc::clone(&gpu));
+    let cancel = render::Cancel::default();
+    assert!(renderer.is_gpu());
+    renderer.render(&scene, &volume, Some(key), &cancel).unwrap();
+
+    gpu.lose_device();
+    // The GPU renderer itself refuses, naming the loss, without touching the device again.
+    let refused = gpu.render(&scene, &volume, Some(key)).unwrap_err();
+    assert!(matches!(refused, render::RenderError::DeviceLost(_)), "{refused}");
+    // Through the process's renderer: drawn by the CPU ray caster, frame after frame.
+    assert!(!renderer.is_gpu(), "{}", renderer.name());
+    assert!(renderer.name().contains("lost"), "{}", renderer.name());
+    let expected = cpu_frame(&scene, &volume);
+    for _ in 0..2 {
+        let (frame, _) = renderer.render(&scene, &volume, Some(key), &cancel).unwrap();
+        assert_eq!(frame, expected);
+    }
+    // The GPU's texture is gone with its device: the cached path asks for the voxels (or
+    // finds the CPU's copy of them), and never draws zeros.
+    match renderer.render_cached(&scene, key, &cancel).unwrap() {
+        None => {}
+        Some((frame, _)) => assert_eq!(frame, expected),
+    }
+    assert!(renderer.can_hold([51, 45, 37]));
+}
+
+#[test]
+fn a_device_lost_during_a_frame_is_that_frame_drawn_on_the_cpu() {
+    let (_, values) = volumes().remove(1);
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    let scene = scene(cameras()[1].1.clone(), serde_json::json!({"mode": "mip"}));
+    // The GPU renderer alone: the frame is refused, naming the loss.
+    let Some(gpu) = own_gpu() else { return };
+    gpu.lose_device_mid_frame();
+    let refused = gpu.render(&scene, &volume, None).unwrap_err();
+    assert!(matches!(refused, render::RenderError::DeviceLost(_)), "{refused}");
+    // Through the process's renderer: the interrupted frame itself arrives, from the CPU.
+    let Some(gpu) = own_gpu() else { return };
+    let renderer = render::Renderer::Gpu(Arc::clone(&gpu));
+    gpu.lose_device_mid_frame();
+    let (frame, _) = renderer.render(&scene, &volume, None, &render::Cancel::default()).unwrap();
+    assert_eq!(frame, cpu_frame(&scene, &volume), "the interrupted frame, drawn on the CPU");
+    assert!(!renderer.is_gpu());
 }

@@ -1,5 +1,5 @@
-//! Frames must not cost memory that stays: a server renders for weeks. Its own test binary, so
-//! that no other test allocates in the process while it measures.
+//! Frames must not cost memory that stays: a server renders for weeks. In a process of its own
+//! (`own_process`), so that no other test allocates in it while it measures.
 //!
 //! This caught Mesa 22.3's lavapipe losing about 0.4 MiB in every dispatch of the ray caster,
 //! which is why software rendering goes through llvmpipe's GL driver (see `pick_adapter`).
@@ -19,6 +19,13 @@ fn resident_mib() -> f64 {
 
 #[test]
 fn repeated_frames_keep_memory_flat() {
+    crate::own_process::in_own_process(
+        "memory::repeated_frames_keep_memory_flat",
+        repeated_frames_keep_memory_flat_alone,
+    );
+}
+
+fn repeated_frames_keep_memory_flat_alone() {
     let renderer = match GpuRenderer::shared() {
         Ok(renderer) => renderer,
         Err(error) => {

@@ -22,6 +22,13 @@ fn graphics_libraries_loaded() -> Vec<String> {
 
 #[test]
 fn auto_without_a_gpu_device_loads_no_graphics_driver() {
+    crate::own_process::in_own_process(
+        "probe::auto_without_a_gpu_device_loads_no_graphics_driver",
+        auto_without_a_gpu_device_loads_no_graphics_driver_alone,
+    );
+}
+
+fn auto_without_a_gpu_device_loads_no_graphics_driver_alone() {
     assert!(graphics_libraries_loaded().is_empty(), "loaded before the probe");
     let renderer = Renderer::shared(RendererChoice::Auto, 1 << 30).unwrap();
     if render::gpu::has_gpu_device_node() {

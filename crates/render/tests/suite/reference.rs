@@ -1,7 +1,7 @@
 //! The CPU reference renderer and the request it renders: geometry, transfer function,
 //! opacity correction, NaN, crop, level choice, and refusals of degenerate requests.
 
-mod common;
+use crate::common;
 
 use ndarray::Array3;
 use render::geometry::world_step;

@@ -2,7 +2,7 @@
 //! (wasm/decode.c, libzfp's source, the codec's SZ3 decoder and zstd's decompressor), over every valid, malformed and mutated payload: no
 //! out-of-bounds read or write, no undefined behaviour, and the Rust decoder's verdict on each.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

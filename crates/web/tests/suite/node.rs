@@ -2,7 +2,7 @@
 //! Node's test runner: bit-identical decoding of payloads the Rust encoder writes now, every
 //! refusal, frame parsing, the worker pool. Plus the type check of the whole library.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

@@ -1,0 +1,16 @@
+//! The protocol's tests, one binary: the handlers in process, host images, pacing, quick opening,
+//! catalogues, and the two that need a process of their own (exit, threads).
+
+mod catalogue;
+mod common;
+#[cfg(feature = "deadlock-detection")]
+mod deadlock;
+mod docs;
+mod exit;
+mod handlers;
+mod host_images;
+#[path = "../../../../tests/support/own_process.rs"]
+mod own_process;
+mod pacing;
+mod quick_open;
+mod threads;
