@@ -6,18 +6,11 @@
 include_guard(GLOBAL)
 
 if(NOT UWEBSOCKETS_SOURCE_DIR)
-  # Only this machine's packages: a plain fetch would download every platform's.
-  get_filename_component(cargo_dir "${CARGO_EXECUTABLE}" DIRECTORY)
-  find_program(RUSTC_EXECUTABLE rustc HINTS "${cargo_dir}")
-  if(NOT RUSTC_EXECUTABLE)
-    message(FATAL_ERROR "rustc not found beside ${CARGO_EXECUTABLE}")
-  endif()
-  execute_process(COMMAND ${RUSTC_EXECUTABLE} -vV OUTPUT_VARIABLE rustc_version)
-  string(REGEX MATCH "host: ([^\n]+)" _ "${rustc_version}")
-  set(host_target "${CMAKE_MATCH_1}")
+  # Every platform's packages: the sources the build compiles itself (uWebSockets here, libzfp
+  # and SZ3 in the codec) are dependencies for no platform, which a fetch for this machine's
+  # target alone would leave out.
   execute_process(
     COMMAND ${CARGO_EXECUTABLE} fetch --locked ${CARTA_VOLUME_CARGO_OFFLINE} ${CARTA_VOLUME_CARGO_SOURCES}
-            --target ${host_target}
             --manifest-path ${CARTA_VOLUME_SOURCE_DIR}/Cargo.toml
     RESULT_VARIABLE fetch_result)
   if(NOT fetch_result EQUAL 0)
@@ -25,7 +18,7 @@ if(NOT UWEBSOCKETS_SOURCE_DIR)
   endif()
   execute_process(
     COMMAND ${CARGO_EXECUTABLE} metadata --format-version 1 --offline --locked ${CARTA_VOLUME_CARGO_SOURCES}
-            --filter-platform ${host_target} --manifest-path ${CARTA_VOLUME_SOURCE_DIR}/crates/uwebsockets-sys/Cargo.toml
+            --manifest-path ${CARTA_VOLUME_SOURCE_DIR}/crates/uwebsockets-sys/Cargo.toml
     OUTPUT_VARIABLE metadata
     RESULT_VARIABLE metadata_result)
   if(NOT metadata_result EQUAL 0)

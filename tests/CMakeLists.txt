@@ -152,3 +152,11 @@ add_test(NAME install_and_find_package
           -DSOURCE=${CMAKE_CURRENT_SOURCE_DIR}/cpp/consumer -DDATA=${test_data}
           -P ${CMAKE_CURRENT_SOURCE_DIR}/cpp/InstallAndConsume.cmake)
 set_tests_properties(install_and_find_package PROPERTIES FIXTURES_REQUIRED test_data TIMEOUT 600)
+
+# CTest starts the tests of highest COST first (a clean build has no timings of earlier runs):
+# the longest ones, so that none of them starts last and runs alone (`ctest --parallel`).
+set_tests_properties(conformance_carta_shaped_host.carta-page PROPERTIES COST 30)
+set_tests_properties(conformance_carta_shaped_host.idle-timeout PROPERTIES COST 12)
+set_tests_properties(install_and_find_package PROPERTIES COST 10)
+set_tests_properties(conformance_cpp_host.slow-reader conformance_rust_host.slow-reader
+  conformance_carta_shaped_host.slow-reader PROPERTIES COST 8)

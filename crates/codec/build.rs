@@ -2,7 +2,9 @@
 //! every client runs on outside bytes (the browser compiles the same file to WebAssembly), and
 //! `sz3/cvol_sz3_encode.cpp`, SZ3's own compressor instantiated for float32 3-D bricks only,
 //! from the headers of the sz3-sys package (a source-only dependency: see Cargo.toml). Both
-//! link the zstd that zstd-sys builds.
+//! link the zstd that zstd-sys builds. And libzfp, from the zfp-sys package's bundled source
+//! (also source-only), configured as zfp's CMake build is by default: no OpenMP, 64-bit stream
+//! words, no rounding mode or tight error; `src/zfp.rs` declares the calls the codec makes.
 
 use std::path::{Path, PathBuf};
 
@@ -72,4 +74,26 @@ fn main() {
         .warnings_into_errors(true)
         .compile("cvol_sz3_encode");
     println!("cargo:rerun-if-changed={}", manifest.join("sz3").display());
+    compile_libzfp();
+}
+
+fn compile_libzfp() {
+    let zfp = build_support::source_only_package_dir("zfp-sys").join("zfp");
+    let mut sources: Vec<PathBuf> = std::fs::read_dir(zfp.join("src"))
+        .unwrap_or_else(|error| panic!("{}: {error}", zfp.join("src").display()))
+        .map(|entry| entry.expect("a directory entry").path())
+        .filter(|path| path.extension().is_some_and(|e| e == "c"))
+        .collect();
+    sources.sort();
+    assert!(sources.iter().any(|s| s.ends_with("zfp.c")), "no libzfp under {}", zfp.display());
+    cc::Build::new()
+        .files(&sources)
+        .include(zfp.join("include"))
+        .flag_if_supported("-std=c99")
+        .flag_if_supported("-ffp-contract=off")
+        // As its CMake Release build: brick encoding is the server's hot loop, in tests too.
+        .opt_level(3)
+        .define("NDEBUG", None)
+        .warnings(false)
+        .compile("zfp");
 }

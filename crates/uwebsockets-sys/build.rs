@@ -12,7 +12,7 @@ fn source_dir() -> PathBuf {
     if let Some(dir) = std::env::var_os("UWEBSOCKETS_SOURCE_DIR") {
         return PathBuf::from(dir);
     }
-    build_support::package_dir(PACKAGE).join("uWebSockets")
+    build_support::source_only_package_dir(PACKAGE).join("uWebSockets")
 }
 
 fn main() {

@@ -20,7 +20,7 @@ fn zfp_source() -> PathBuf {
         return PathBuf::from(dir);
     }
     // One copy, the codec's: two versions would leave it open which one the server encodes with.
-    build_support::package_dir(PACKAGE).join("zfp")
+    build_support::source_only_package_dir(PACKAGE).join("zfp")
 }
 
 /// zstd's decompressor: its common and decompress sources (no assembly in WebAssembly).

@@ -1,9 +1,8 @@
 //! What carta-volume's build scripts share: the folder cargo keeps a dependency's source in,
 //! from `cargo metadata` (so a registry, a vendored copy or a git checkout all work), for the
 //! build scripts that compile C or C++ a crate bundles — uWebSockets from
-//! `libuwebsockets-sys` (`crates/uwebsockets-sys`), libzfp from `zfp-sys` (`crates/web`, for
-//! WebAssembly), SZ3's headers from `sz3-sys` and zstd from `zstd-sys` (`crates/codec`, and
-//! `crates/web` for WebAssembly).
+//! `libuwebsockets-sys` (`crates/uwebsockets-sys`), libzfp from `zfp-sys`, SZ3's headers from
+//! `sz3-sys` and zstd from `zstd-sys` (`crates/codec`, and `crates/web` for WebAssembly).
 //!
 //! It must not know what the scripts build: it finds folders and nothing else.
 

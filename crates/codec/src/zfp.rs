@@ -4,10 +4,59 @@
 
 use std::os::raw::c_void;
 
-use zfp_sys as ffi;
-
 use crate::error::{CodecError, Result};
 use crate::{BrickShape, Mode};
+
+/// The calls of libzfp 1.0 (`zfp.h`, `zfp/bitstream.h`) the codec makes, declared as the headers
+/// do; `build.rs` compiles the library itself. The stream, field and bit stream are opaque.
+#[allow(non_camel_case_types)]
+mod ffi {
+    use std::os::raw::{c_double, c_int, c_uint, c_void};
+
+    #[repr(C)]
+    pub struct zfp_stream {
+        _opaque: [u8; 0],
+    }
+    #[repr(C)]
+    pub struct zfp_field {
+        _opaque: [u8; 0],
+    }
+    #[repr(C)]
+    pub struct bitstream {
+        _opaque: [u8; 0],
+    }
+    /// `zfp_type`, a C enum.
+    pub type zfp_type = c_int;
+    pub const ZFP_TYPE_FLOAT: zfp_type = 3;
+
+    extern "C" {
+        pub fn zfp_stream_open(stream: *mut bitstream) -> *mut zfp_stream;
+        pub fn zfp_stream_close(stream: *mut zfp_stream);
+        pub fn zfp_field_alloc() -> *mut zfp_field;
+        pub fn zfp_field_free(field: *mut zfp_field);
+        pub fn zfp_field_set_type(field: *mut zfp_field, kind: zfp_type) -> zfp_type;
+        pub fn zfp_field_set_pointer(field: *mut zfp_field, pointer: *mut c_void);
+        pub fn zfp_field_set_size_3d(field: *mut zfp_field, nx: usize, ny: usize, nz: usize);
+        pub fn zfp_stream_set_precision(stream: *mut zfp_stream, precision: c_uint) -> c_uint;
+        pub fn zfp_stream_set_accuracy(stream: *mut zfp_stream, tolerance: c_double) -> c_double;
+        pub fn zfp_stream_set_rate(
+            stream: *mut zfp_stream,
+            rate: c_double,
+            kind: zfp_type,
+            dims: c_uint,
+            align: c_int,
+        ) -> c_double;
+        pub fn zfp_stream_set_reversible(stream: *mut zfp_stream);
+        pub fn zfp_stream_maximum_size(stream: *const zfp_stream, field: *const zfp_field)
+            -> usize;
+        pub fn zfp_stream_set_bit_stream(stream: *mut zfp_stream, bits: *mut bitstream);
+        pub fn zfp_stream_rewind(stream: *mut zfp_stream);
+        pub fn zfp_compress(stream: *mut zfp_stream, field: *const zfp_field) -> usize;
+        pub fn zfp_decompress(stream: *mut zfp_stream, field: *mut zfp_field) -> usize;
+        pub fn stream_open(buffer: *mut c_void, bytes: usize) -> *mut bitstream;
+        pub fn stream_close(bits: *mut bitstream);
+    }
+}
 
 /// A ZFP stream and field, opened once and reused for every brick.
 pub(crate) struct Zfp {
@@ -25,7 +74,7 @@ impl Zfp {
             unsafe { (ffi::zfp_stream_open(std::ptr::null_mut()), ffi::zfp_field_alloc()) };
         assert!(!stream.is_null() && !field.is_null(), "libzfp could not allocate a stream");
         // SAFETY: the field was just allocated and is not null (asserted).
-        unsafe { ffi::zfp_field_set_type(field, ffi::zfp_type_zfp_type_float) };
+        unsafe { ffi::zfp_field_set_type(field, ffi::ZFP_TYPE_FLOAT) };
         Self { stream, field }
     }
 
@@ -41,7 +90,7 @@ impl Zfp {
                     ffi::zfp_stream_set_accuracy(self.stream, tolerance);
                 }
                 Mode::Rate(bits) => {
-                    ffi::zfp_stream_set_rate(self.stream, bits, ffi::zfp_type_zfp_type_float, 3, 0);
+                    ffi::zfp_stream_set_rate(self.stream, bits, ffi::ZFP_TYPE_FLOAT, 3, 0);
                 }
                 Mode::Reversible => ffi::zfp_stream_set_reversible(self.stream),
             }
