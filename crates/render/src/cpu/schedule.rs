@@ -170,6 +170,13 @@ impl Scheduler {
             };
             let job = Arc::clone(&queue[index]);
             let mut progress = job.progress.lock();
+            // The frame's caller gives up its untaken tiles under this lock alone when it is
+            // cancelled (`run`), so the check in `retain` above may be stale by now: taking a
+            // tile past the last would index past the results (seen under CTest's parallel
+            // load). The next pass drops the frame.
+            if progress.taken == job.tiles {
+                continue;
+            }
             let tile = progress.taken;
             progress.taken += 1;
             return (Arc::clone(&job), tile);

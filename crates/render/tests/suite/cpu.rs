@@ -210,6 +210,44 @@ fn a_cancelled_frame_stops_at_once() {
     assert!(late < Duration::from_millis(100), "the frame ended {late:?} after its cancel");
 }
 
+/// Frames cancelled at every moment of their drawing, two callers at once on one renderer: each
+/// frame ends drawn or cancelled, and the renderer's threads draw the next frame exactly. (A
+/// cancel landing between the scheduler's check of a frame and its taking a tile once let a
+/// thread take a tile past the last and die; seen under CTest's parallel load.)
+#[test]
+fn frames_cancelled_at_any_moment_leave_the_renderer_drawing() {
+    let cpu = std::sync::Arc::new(CpuRenderer::new(1 << 28, 2));
+    let (_, values) = volumes().remove(2);
+    let (scene, volume) = big_scene(&values, 256, 0.5);
+    let expected = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap().0;
+    std::thread::scope(|scope| {
+        for caller in 0..2u64 {
+            let (cpu, scene, volume) = (std::sync::Arc::clone(&cpu), &scene, &volume);
+            scope.spawn(move || {
+                for round in 0..150u64 {
+                    let cancel = Cancel::new();
+                    let stopper = {
+                        let cancel = cancel.clone();
+                        // 0 to 3 ms, differently for each round and caller.
+                        let delay = Duration::from_micros((round * 7919 + caller * 104_729) % 3000);
+                        std::thread::spawn(move || {
+                            std::thread::sleep(delay);
+                            cancel.cancel();
+                        })
+                    };
+                    match cpu.render(scene, volume, None, &cancel) {
+                        Ok(_) | Err(RenderError::Cancelled) => {}
+                        Err(other) => panic!("round {round}: {other}"),
+                    }
+                    stopper.join().unwrap();
+                }
+            });
+        }
+    });
+    let after = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap().0;
+    assert!(after == expected, "the frame after the cancelled ones differs");
+}
+
 /// Frames share the threads tile by tile: a small frame drawn while a large one is under way
 /// takes a few times its own time, not the large one's.
 #[test]
