@@ -19,6 +19,14 @@ if(CMAKE_SOURCE_DIR STREQUAL PROJECT_SOURCE_DIR)
 endif()
 option(CARTA_VOLUME_BUILD_HOST "Build the reference C++ host (carta-volume-host)" ${carta_volume_top_level})
 option(CARTA_VOLUME_BUILD_TESTS "Build the C++ tests and register them with CTest" ${carta_volume_top_level})
+# Our C++ with every warning an error where this is the project being built (its CI); inside a
+# host's build another compiler or flags may warn where ours do not, and that must not stop it.
+option(CARTA_VOLUME_WERROR "Treat warnings in carta-volume's own C++ as errors" ${carta_volume_top_level})
+if(CARTA_VOLUME_WERROR)
+  set(CARTA_VOLUME_WARNINGS -Wall -Wextra -Werror)
+else()
+  set(CARTA_VOLUME_WARNINGS -Wall -Wextra)
+endif()
 # Inside a host's build (CARTA's add_subdirectory) the plugin is a static archive linked into
 # the host: the host's `make install` installs none of it unless asked.
 option(CARTA_VOLUME_INSTALL "Install the plugin's archive, headers and CMake package" ${carta_volume_top_level})

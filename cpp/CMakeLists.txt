@@ -2,7 +2,7 @@
 # waits for the plugin's archive (docs/integrating-with-carta.md shows CARTA the same two lines).
 add_library(carta_volume_host_objects OBJECT host/main.cc)
 target_link_libraries(carta_volume_host_objects PRIVATE carta_volume::headers uwebsockets::uwebsockets)
-target_compile_options(carta_volume_host_objects PRIVATE -Wall -Wextra -Werror)
+target_compile_options(carta_volume_host_objects PRIVATE ${CARTA_VOLUME_WARNINGS})
 add_executable(carta-volume-host)
 target_link_libraries(carta-volume-host PRIVATE carta_volume_host_objects carta_volume::plugin uwebsockets::uwebsockets)
 
@@ -13,7 +13,7 @@ if(CARTA_VOLUME_BUILD_TESTS)
   include(${CARTA_VOLUME_SOURCE_DIR}/cmake/Casacore.cmake)
   add_library(carta_shaped_host_objects OBJECT examples/carta_shaped_host.cc)
   target_link_libraries(carta_shaped_host_objects PRIVATE carta_volume::headers uwebsockets::uwebsockets carta_volume_casacore)
-  target_compile_options(carta_shaped_host_objects PRIVATE -Wall -Wextra -Werror)
+  target_compile_options(carta_shaped_host_objects PRIVATE ${CARTA_VOLUME_WARNINGS})
   add_executable(carta-shaped-host)
   target_link_libraries(carta-shaped-host PRIVATE carta_shaped_host_objects carta_volume::plugin uwebsockets::uwebsockets
                         carta_volume_casacore)

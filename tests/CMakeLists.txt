@@ -19,7 +19,7 @@ set_tests_properties(prepare_test_data PROPERTIES FIXTURES_SETUP test_data)
 
 add_executable(bridge_test cpp/bridge_test.cc)
 target_link_libraries(bridge_test PRIVATE carta_volume::plugin GTest::gtest GTest::gtest_main)
-target_compile_options(bridge_test PRIVATE -Wall -Wextra -Werror)
+target_compile_options(bridge_test PRIVATE ${CARTA_VOLUME_WARNINGS})
 add_test(NAME bridge_test COMMAND bridge_test)
 set_tests_properties(bridge_test PROPERTIES
   FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
@@ -27,7 +27,7 @@ set_tests_properties(bridge_test PROPERTIES
 # An image a C++ host opened, served by its file id from the host's reads.
 add_executable(host_image_test cpp/host_image_test.cc)
 target_link_libraries(host_image_test PRIVATE carta_volume::plugin GTest::gtest GTest::gtest_main)
-target_compile_options(host_image_test PRIVATE -Wall -Wextra -Werror)
+target_compile_options(host_image_test PRIVATE ${CARTA_VOLUME_WARNINGS})
 add_test(NAME host_image_test COMMAND host_image_test)
 set_tests_properties(host_image_test PROPERTIES
   FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
@@ -37,7 +37,7 @@ add_executable(coexistence_test cpp/coexistence_test.cc)
 target_include_directories(coexistence_test PRIVATE ${CARTA_VOLUME_SYSTEM_ZFP_INCLUDE} ${HDF5_C_INCLUDE_DIRS})
 target_link_libraries(coexistence_test PRIVATE
   ${CARTA_VOLUME_SYSTEM_ZFP} ${HDF5_C_LIBRARIES} carta_volume::plugin GTest::gtest GTest::gtest_main ${CMAKE_DL_LIBS})
-target_compile_options(coexistence_test PRIVATE -Wall -Wextra -Werror)
+target_compile_options(coexistence_test PRIVATE ${CARTA_VOLUME_WARNINGS})
 add_test(NAME coexistence_test COMMAND coexistence_test)
 set_tests_properties(coexistence_test PROPERTIES
   FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
@@ -45,7 +45,7 @@ set_tests_properties(coexistence_test PROPERTIES
 # A host's logger gets the plugin's log (its own process: logging is set up once per process).
 add_executable(log_sink_test cpp/log_sink_test.cc)
 target_link_libraries(log_sink_test PRIVATE carta_volume::plugin GTest::gtest GTest::gtest_main)
-target_compile_options(log_sink_test PRIVATE -Wall -Wextra -Werror)
+target_compile_options(log_sink_test PRIVATE ${CARTA_VOLUME_WARNINGS})
 add_test(NAME log_sink_test COMMAND log_sink_test)
 set_tests_properties(log_sink_test PROPERTIES
   FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
@@ -54,7 +54,7 @@ set_tests_properties(log_sink_test PROPERTIES
 add_executable(libm_test cpp/libm_test.cc)
 set_target_properties(libm_test PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_link_libraries(libm_test PRIVATE carta_volume::plugin GTest::gtest GTest::gtest_main m ${CMAKE_DL_LIBS})
-target_compile_options(libm_test PRIVATE -Wall -Wextra -Werror -fno-builtin)
+target_compile_options(libm_test PRIVATE ${CARTA_VOLUME_WARNINGS} -fno-builtin)
 add_test(NAME libm_calls_stay_with_libm COMMAND libm_test)
 
 # The archive exports the plugin's API and nothing of ZFP, HDF5 or Rust's internals.

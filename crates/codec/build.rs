@@ -70,6 +70,9 @@ fn main() {
         .flag("-isystem")
         .flag(zstd_include.to_str().expect("a UTF-8 cargo home"))
         .flag_if_supported("-ffp-contract=off")
+        // At -O3 (release) GCC 12 warns that SZ3's HuffmanEncoder may use members
+        // uninitialised, inside code inlined from SZ3's headers into ours: theirs, not ours.
+        .flag_if_supported("-Wno-maybe-uninitialized")
         .warnings(true)
         .warnings_into_errors(true)
         .compile("cvol_sz3_encode");
