@@ -81,6 +81,29 @@ impl<K: Hash + Eq, V> ByteLru<K, V> {
         Some(value)
     }
 
+    /// The sizes held under the keys `picked` picks, summed.
+    pub fn held_where(&self, mut picked: impl FnMut(&K) -> bool) -> u64 {
+        self.entries.iter().filter(|(key, _)| picked(key)).map(|(_, (_, size))| size).sum()
+    }
+
+    /// Removes every entry whose key `gone` picks (a scan: for releasing what one owner's data
+    /// left, not for the hot path); returns the entries and the sizes removed.
+    pub fn remove_where(&mut self, mut gone: impl FnMut(&K) -> bool) -> (usize, u64)
+    where
+        K: Clone,
+    {
+        let keys: Vec<K> =
+            self.entries.iter().map(|(key, _)| key).filter(|key| gone(key)).cloned().collect();
+        let mut size = 0;
+        for key in &keys {
+            if let Some((_, bytes)) = self.entries.pop(key) {
+                size += bytes;
+            }
+        }
+        self.held -= size;
+        (keys.len(), size)
+    }
+
     /// Puts `value` of `size` under `key` (replacing what was there), then evicts by the rule.
     pub fn insert(&mut self, key: K, value: V, size: u64) -> Inserted {
         if size > self.budget {
@@ -150,6 +173,21 @@ mod tests {
         assert_eq!((cache.held(), cache.len(), cache.peek(&"a")), (3, 1, Some(&2)));
         assert_eq!(cache.remove(&"a"), Some(2));
         assert_eq!((cache.held(), cache.is_empty()), (0, true));
+    }
+
+    #[test]
+    fn removing_by_key_takes_only_the_picked_entries_and_their_sizes() {
+        let mut cache = ByteLru::new(100);
+        for (key, size) in [((1, 'a'), 5), ((2, 'a'), 7), ((1, 'b'), 11), ((3, 'c'), 13)] {
+            cache.insert(key, (), size);
+        }
+        assert_eq!(cache.held_where(|&(owner, _)| owner == 1), 16);
+        assert_eq!(cache.remove_where(|&(owner, _)| owner == 1), (2, 16));
+        assert_eq!(cache.held_where(|&(owner, _)| owner == 1), 0);
+        assert_eq!((cache.held(), cache.len()), (20, 2));
+        assert_eq!((cache.peek(&(2, 'a')), cache.peek(&(1, 'a'))), (Some(&()), None));
+        assert_eq!(cache.remove_where(|_| false), (0, 0));
+        assert_eq!(cache.held(), 20);
     }
 
     #[test]

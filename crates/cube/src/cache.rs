@@ -90,6 +90,17 @@ impl BrickCache {
         }
     }
 
+    /// Drops every brick of the cube with id `cube` (a host closed its image: nothing can ask
+    /// for them again); returns the voxel bytes that went.
+    pub fn forget_cube(&self, cube: u64) -> usize {
+        self.bricks.lock().remove_where(|key| key.cube == cube).1 as usize
+    }
+
+    /// Voxel bytes held of the cube with id `cube`.
+    pub fn held_bytes_of(&self, cube: u64) -> usize {
+        self.bricks.lock().held_where(|key| key.cube == cube) as usize
+    }
+
     /// The brick for `key` if the cache holds it (a hit), else `None` (not counted as a miss:
     /// nothing is loaded).
     pub fn get(&self, key: &BrickKey) -> Option<SharedBrick> {

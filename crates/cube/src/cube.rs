@@ -206,6 +206,12 @@ impl Cube {
         self.id
     }
 
+    /// True once the host closed the image this cube reads ([`crate::Release::release`]); a file's
+    /// cube is never released.
+    pub fn is_released(&self) -> bool {
+        self.source.is_released()
+    }
+
     /// The file it was opened from.
     pub fn path(&self) -> &Path {
         &self.path
@@ -520,7 +526,29 @@ impl Cube {
     /// One brick through `cache`.
     pub fn brick(&self, level: Level, id: BrickId, cache: &BrickCache) -> Result<SharedBrick> {
         let key = BrickKey { cube: self.id, level, brick: id };
-        cache.get_or_load(key, || self.read_brick(level, id).map(Arc::new))
+        let brick = cache.get_or_load(key, || self.read_brick(level, id).map(Arc::new));
+        self.forget_bricks_if_released(cache);
+        brick
+    }
+
+    /// Drops every brick `cache` holds of this cube, approximate ones included (the host
+    /// closed its image: nothing can ask for them again); returns the voxel bytes that went.
+    pub fn forget_bricks(&self, cache: &BrickCache) -> usize {
+        cache.forget_cube(self.id) + cache.forget_cube(self.approximate_id)
+    }
+
+    /// Voxel bytes `cache` holds of this cube, approximate bricks included.
+    pub fn cached_bytes(&self, cache: &BrickCache) -> usize {
+        cache.held_bytes_of(self.id) + cache.held_bytes_of(self.approximate_id)
+    }
+
+    /// A load that started before the image was released inserts its brick after the release
+    /// forgot the cube's: forgotten here in turn. (Released first, then forgotten, so one of
+    /// the two always sees the other.)
+    fn forget_bricks_if_released(&self, cache: &BrickCache) {
+        if self.is_released() {
+            self.forget_bricks(cache);
+        }
     }
 
     /// One brick of `level` approximated from one plane per output plane
@@ -532,11 +560,13 @@ impl Cube {
         cache: &BrickCache,
     ) -> Result<SharedBrick> {
         let key = BrickKey { cube: self.approximate_id, level, brick: id };
-        cache.get_or_load(key, || {
+        let brick = cache.get_or_load(key, || {
             let region = self.brick_region(level, id)?;
             let values = self.approximate_region(level, &region)?;
             Ok(Arc::new(Brick { level, id, region, values }))
-        })
+        });
+        self.forget_bricks_if_released(cache);
+        brick
     }
 
     /// The statistics when they are known without reading the whole file now: stored in it,

@@ -41,6 +41,10 @@ pub(crate) trait Datasource: Send + Sync {
     fn stored_statistics(&self) -> Option<Statistics> {
         None
     }
+    /// True once the source's owner closed it (a host's image): every read fails from now on.
+    fn is_released(&self) -> bool {
+        false
+    }
     /// The FITS reader, when the source is one (the converter needs its BITPIX and header).
     fn as_fits(&self) -> Option<&FitsCube> {
         None

@@ -184,6 +184,10 @@ impl crate::datasource::Datasource for HostCube {
     fn notes(&self) -> &[String] {
         &self.notes
     }
+    fn is_released(&self) -> bool {
+        self.released.load(Ordering::Acquire)
+    }
+
     fn read_stored(&self, level: crate::level::Level, region: &Region) -> Result<Array3<f32>> {
         debug_assert_eq!(level, crate::level::Level::FULL, "a host's image is the full cube only");
         self.read_region(region)

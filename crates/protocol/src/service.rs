@@ -170,6 +170,25 @@ impl Service {
             .map_err(|error| ProtocolError::new(ErrorCode::RenderFailed, error))
     }
 
+    /// Drops the renderer's volumes of the cube with id `cube` (none when no still was ever
+    /// asked for); returns the bytes that went.
+    pub(crate) fn forget_rendered(&self, cube: u64) -> u64 {
+        match self.renderer.get() {
+            Some(Ok(renderer)) => renderer.forget(cube),
+            _ => 0,
+        }
+    }
+
+    /// Bytes kept of the cube with id `cube`: its bricks in the brick cache and the renderer's
+    /// prepared volumes or textures (what a host's CLOSE_FILE must free).
+    pub fn cached_bytes_of(&self, cube: &Cube) -> u64 {
+        let rendered = match self.renderer.get() {
+            Some(Ok(renderer)) => renderer.cached_bytes_of(cube.id()),
+            _ => 0,
+        };
+        cube.cached_bytes(&self.bricks) as u64 + rendered
+    }
+
     pub(crate) fn open_cube(&self, path: &std::path::Path) -> Result<Arc<Cube>> {
         let identity = FileIdentity::of(path);
         {

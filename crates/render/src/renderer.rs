@@ -135,6 +135,39 @@ impl Renderer {
         }
     }
 
+    /// Drops every volume kept of the data `data` (the caller's id, as in [`VolumeKey`]): its
+    /// owner closed it and nothing can draw it again. Both ray casters are asked, since the CPU
+    /// one draws in place of a lost GPU and for levels past its texture limit. Returns the
+    /// bytes that went.
+    pub fn forget(&self, data: u64) -> u64 {
+        let shared_cpu = CpuRenderer::shared_if_made();
+        let mut bytes = match self {
+            #[cfg(feature = "gpu")]
+            Renderer::Gpu(gpu) => gpu.forget(data),
+            Renderer::Cpu(cpu) if shared_cpu.as_ref().is_some_and(|s| Arc::ptr_eq(s, cpu)) => 0,
+            Renderer::Cpu(cpu) => cpu.forget(data),
+        };
+        if let Some(cpu) = shared_cpu {
+            bytes += cpu.forget(data);
+        }
+        bytes
+    }
+
+    /// Bytes kept of the data `data`, in both ray casters (see [`Renderer::forget`]).
+    pub fn cached_bytes_of(&self, data: u64) -> u64 {
+        let shared_cpu = CpuRenderer::shared_if_made();
+        let mut bytes = match self {
+            #[cfg(feature = "gpu")]
+            Renderer::Gpu(gpu) => gpu.cached_bytes_of(data),
+            Renderer::Cpu(cpu) if shared_cpu.as_ref().is_some_and(|s| Arc::ptr_eq(s, cpu)) => 0,
+            Renderer::Cpu(cpu) => cpu.cached_bytes_of(data),
+        };
+        if let Some(cpu) = shared_cpu {
+            bytes += cpu.cached_bytes_of(data);
+        }
+        bytes
+    }
+
     /// True while the wgpu ray caster draws (false once its device was lost).
     pub fn is_gpu(&self) -> bool {
         !matches!(self.drawing(), Drawing::Cpu(_))

@@ -119,7 +119,12 @@ pub(crate) fn render_reply(
             let values = cube.read_region_cached(level, &region, service.brick_cache())?;
             read_ms = milliseconds(started.elapsed());
             let volume = LevelVolume { values: values.view(), factors, origin: region.start };
-            renderer.render(&scene, &volume, Some(key), cancel)?
+            let drawn = renderer.render(&scene, &volume, Some(key), cancel);
+            // Released while it was drawn: the volume it just kept is of no use to anyone.
+            if cube.is_released() {
+                renderer.forget(cube.id());
+            }
+            drawn?
         }
     };
     let started = Instant::now();

@@ -18,7 +18,7 @@ use crate::messages::{is_file_id, MAX_FILE_ID};
 #[derive(Default)]
 pub(super) struct Images(Mutex<HashMap<i64, Registered>>);
 
-struct Registered {
+pub(super) struct Registered {
     cube: Arc<Cube>,
     release: Release,
     /// Its FileSelect's outcome, once one succeeded.
@@ -27,10 +27,8 @@ struct Registered {
 
 impl Images {
     /// Ends every registered image's reads (the session closed).
-    pub(super) fn close(&self) {
-        for (_, registered) in self.0.lock().drain() {
-            registered.release.release();
-        }
+    pub(super) fn drain(&self) -> Vec<Registered> {
+        self.0.lock().drain().map(|(_, registered)| registered).collect()
     }
 }
 
@@ -66,6 +64,14 @@ impl Session {
         if let Some(replaced) = replaced {
             self.forget(replaced);
         }
+        // Closed meanwhile (the host registers from its worker threads while the loop closes
+        // the connection): the close may have drained the images before this one went in.
+        if self.is_closed() {
+            if let Some(registered) = self.images.0.lock().remove(&file_id) {
+                self.forget(registered);
+            }
+            return Err(ProtocolError::new(ErrorCode::Internal, "the session is closed"));
+        }
         Ok(())
     }
 
@@ -84,14 +90,36 @@ impl Session {
         }
     }
 
+    /// Ends every registered image's reads and drops what was kept of them (the session
+    /// closed).
+    pub(super) fn release_images(&self) {
+        for registered in self.images.drain() {
+            self.forget(registered);
+        }
+    }
+
+    /// Ends the image's reads, then drops the bricks, levels and prepared volumes only it could
+    /// use (the brick cache's and the renderer's; its levels go with the last `Arc` of its
+    /// cube). Released before it is forgotten: a read under way that keeps its result after
+    /// this forgets it itself (`Cube::brick`, the Image handler).
     fn forget(&self, registered: Registered) {
         registered.release.release();
+        let cube = &registered.cube;
+        let bricks = cube.forget_bricks(&self.service.bricks);
+        let volumes = self.service.forget_rendered(cube.id());
+        tracing::debug!(session = self.id, image = %cube.path().display(), bricks, volumes, "released image's caches dropped");
         self.service.estimates.forget(&registered.cube);
         // When it was the session's selection too, requests without an id lose it as well.
         let mut state = self.lanes_selection();
         if state.as_ref().is_some_and(|s| Arc::ptr_eq(&s.cube, &registered.cube)) {
             *state = None;
         }
+    }
+
+    /// The cube registered under `file_id` now, if any (for a host's diagnostics and the
+    /// tests that count what is kept of it: [`crate::Service::cached_bytes_of`]).
+    pub fn registered_cube(&self, file_id: i64) -> Option<Arc<Cube>> {
+        self.images.0.lock().get(&file_id).map(|registered| Arc::clone(&registered.cube))
     }
 
     /// The cube registered under `file_id`, for its FileSelect.

@@ -141,7 +141,7 @@ impl Session {
         }
         self.lanes.close();
         self.pacing.close();
-        self.images.close();
+        self.release_images();
         tracing::debug!(session = self.id, "session closed");
     }
 

@@ -192,6 +192,80 @@ fn a_failing_host_read_is_an_error_naming_the_id() {
     assert_eq!(reply["type"], "BigFileDimensions", "{reply}");
 }
 
+/// What the service keeps of each image, in bytes (bricks and the renderer's volumes).
+fn kept(harness: &Harness, cubes: &[&Arc<cube::Cube>]) -> Vec<u64> {
+    cubes.iter().map(|cube| harness.service.cached_bytes_of(cube)).collect()
+}
+
+#[test]
+fn a_released_image_leaves_nothing_in_the_caches_and_the_others_stay() {
+    let mut harness = Harness::with_renderer(SHAPE, render::RendererChoice::Cpu);
+    for file_id in [3, 4] {
+        harness.session.register_image(file_id, Arc::new(same_as_file())).unwrap();
+    }
+    let cubes: Vec<Arc<cube::Cube>> =
+        [3, 4].map(|id| harness.session.registered_cube(id).unwrap()).into();
+    let (a, b) = (&cubes[0], &cubes[1]);
+    for file_id in [3, 4] {
+        let mut volume = volume_request(Some(file_id));
+        volume["level"] = json!({"xy": 1, "z": 1});
+        harness.reply(json!({"type": "FileSelect", "file_id": file_id}));
+        assert!(!bricks(&harness.reply(volume)).is_empty());
+        let (still, _) = harness.reply(image_request(9, Some(file_id))).pop().unwrap();
+        assert_eq!(still["type"], "Image", "{still}");
+    }
+    let before = kept(&harness, &[a, b]);
+    let brick_bytes = |cube: &cube::Cube| cube.cached_bytes(harness.service.brick_cache()) as u64;
+    assert!(before.iter().all(|&bytes| bytes > 0), "nothing kept to drop: {before:?}");
+    assert!(before[0] > brick_bytes(a), "no rendered volume kept of the image: {before:?}");
+
+    // CLOSE_FILE of 3: every byte of it goes, none of 4's.
+    assert!(harness.session.release_image(3));
+    assert_eq!(kept(&harness, &[a, b]), vec![0, before[1]]);
+    assert_eq!(harness.service.brick_cache().held_bytes() as u64, brick_bytes(b));
+    // Released twice: nothing more happens.
+    assert!(!harness.session.release_image(3));
+    assert_eq!(kept(&harness, &[a, b]), vec![0, before[1]]);
+    // 4 is still served from what was kept: the still reads nothing again.
+    let (still, _) = harness.reply(image_request(10, Some(4))).pop().unwrap();
+    assert_eq!(
+        (still["type"].as_str(), still["timings"]["read_ms"].as_f64()),
+        (Some("Image"), Some(0.0))
+    );
+
+    // The session's close drops the rest.
+    harness.session.close();
+    assert_eq!(kept(&harness, &[a, b]), vec![0, 0]);
+    assert_eq!(harness.service.brick_cache().held_bytes(), 0);
+}
+
+#[test]
+fn an_image_released_while_its_still_is_drawn_keeps_nothing() {
+    let mut harness = Harness::with_renderer(SHAPE, render::RendererChoice::Cpu);
+    let image = controlled();
+    harness.session.register_image(6, image.clone()).unwrap();
+    let cube = harness.session.registered_cube(6).unwrap();
+    harness.reply(json!({"type": "FileSelect", "file_id": 6}));
+    // Slow reads: the release lands while the still's volume is read.
+    image.slow.store(true, Ordering::SeqCst);
+    let still = image_request(11, Some(6));
+    let reads = image.reads.load(Ordering::SeqCst);
+    harness.session.on_message(still.to_string().as_bytes(), false);
+    let started = Instant::now();
+    while image.reads.load(Ordering::SeqCst) == reads {
+        assert!(started.elapsed() < Duration::from_secs(30), "the still never read");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(harness.session.release_image(6));
+    let started = Instant::now();
+    while harness.sink.messages.lock().unwrap().iter().all(|m| parts(m).0["request_id"] != 11) {
+        assert!(started.elapsed() < Duration::from_secs(30), "the still never ended");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    harness.service.shutdown(Duration::from_secs(10));
+    assert_eq!(harness.service.cached_bytes_of(&cube), 0);
+}
+
 #[test]
 fn an_image_closed_while_its_stream_runs_is_not_read_afterwards() {
     let mut harness = Harness::new(SHAPE);

@@ -153,6 +153,21 @@ impl CpuRenderer {
         self.cache().set_budget(bytes);
     }
 
+    /// Drops every prepared volume of the data `data` (its owner closed it); returns the bytes.
+    pub fn forget(&self, data: u64) -> u64 {
+        self.cache().remove_where(|key| key.data == data).1
+    }
+
+    /// Bytes of prepared volumes held of the data `data`.
+    pub fn cached_bytes_of(&self, data: u64) -> u64 {
+        self.cache().held_where(|key| key.data == data)
+    }
+
+    /// The process's CPU renderer, when something made it.
+    pub(crate) fn shared_if_made() -> Option<Arc<CpuRenderer>> {
+        SHARED.get().cloned()
+    }
+
     /// Bytes a volume of `dims` voxels holds once prepared: per voxel its value (4), the
     /// composite half-cell bits (8 bits per cell: 1) and a MIP cell key (2), and per 4³ block
     /// its range and distance (12).

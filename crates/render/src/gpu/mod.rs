@@ -280,6 +280,16 @@ impl GpuRenderer {
         self.cache.lock().budget()
     }
 
+    /// Drops every texture of the data `data` (its owner closed it); returns the bytes.
+    pub fn forget(&self, data: u64) -> u64 {
+        self.cache.lock().remove_where(|key| key.data == data).1
+    }
+
+    /// Volume texture bytes held of the data `data`.
+    pub fn cached_bytes_of(&self, data: u64) -> u64 {
+        self.cache.lock().held_where(|key| key.data == data)
+    }
+
     /// Volume texture bytes held now.
     pub fn cached_bytes(&self) -> u64 {
         self.cache.lock().held()
