@@ -50,6 +50,24 @@ add_test(NAME log_sink_test COMMAND log_sink_test)
 set_tests_properties(log_sink_test PROPERTIES
   FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
 
+# The shipped spdlog sink, as CARTA installs it (spdlog is the test's, never the plugin's).
+find_package(spdlog CONFIG REQUIRED)
+add_executable(spdlog_sink_test cpp/spdlog_sink_test.cc)
+target_link_libraries(spdlog_sink_test PRIVATE carta_volume::plugin spdlog::spdlog GTest::gtest GTest::gtest_main)
+target_compile_options(spdlog_sink_test PRIVATE ${CARTA_VOLUME_WARNINGS})
+add_test(NAME spdlog_sink_test COMMAND spdlog_sink_test)
+set_tests_properties(spdlog_sink_test PROPERTIES
+  FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
+
+# The seam CARTA adds, on a loop the test runs by hand: nothing sent after a close, the loop's
+# end or the seam's destruction; images registered from worker threads while the socket closes.
+add_executable(volume_seam_test cpp/volume_seam_test.cc)
+target_link_libraries(volume_seam_test PRIVATE carta_volume::plugin uwebsockets::uwebsockets GTest::gtest GTest::gtest_main)
+target_compile_options(volume_seam_test PRIVATE ${CARTA_VOLUME_WARNINGS})
+add_test(NAME volume_seam_test COMMAND volume_seam_test)
+set_tests_properties(volume_seam_test PROPERTIES
+  FIXTURES_REQUIRED test_data ENVIRONMENT "CARTA_VOLUME_TEST_DATA=${test_data}" TIMEOUT 300)
+
 # A host's own libm calls stay with libm (the archive's compiler-builtins copies are hidden).
 add_executable(libm_test cpp/libm_test.cc)
 set_target_properties(libm_test PROPERTIES POSITION_INDEPENDENT_CODE ON)

@@ -3,14 +3,21 @@
 // with the seam of carta_volume/volume_seam.h added the way docs/integrating-with-carta.md says:
 // - binary frames are the host's own: one shorter than CARTA's 8-byte event header is dropped
 //   silently, REGISTER_VIEWER is acknowledged; the plugin never sees any of them;
-// - OPEN_FILE opens the image through casacore (a CASA image, MIRIAD, FITS), as CARTA's loaders
-//   do, answers OPEN_FILE_ACK and registers the image with the plugin under the client's
-//   file_id; CLOSE_FILE releases it (-1: all of the session's);
-// - text "PING" is answered "PONG" by the host, as CARTA does;
+// - OPEN_FILE opens the image through casacore (a CASA image, MIRIAD, FITS) or, for an IDIA
+//   HDF5 file, through libhdf5, as CARTA's loaders do, answers OPEN_FILE_ACK, then sends the
+//   image's REGION_HISTOGRAM_DATA unasked, as CARTA does; the image is registered with the
+//   plugin under the client's file_id through the host session's SessionImages, the shipped
+//   carta_volume::CasacoreImage over casacore's image. CLOSE_FILE releases it (-1: all);
+// - an image expression (lel_expr) is what CARTA's generated images are, an image only in the
+//   host's memory: it is opened and registered on a worker thread, as CARTA's moment maps are,
+//   and its OPEN_FILE_ACK deferred to the loop;
+// - text "PING" is answered "PONG" by the host, as CARTA does; the seam's Claim sits in the text
+//   branch, where CARTA's text frames go;
 // - the WebSocket upgrade is refused without the auth token (`token` in the URL query or the
 //   `carta-auth-token` header), as CARTA's ValidateAuthToken does;
-// - with --idle-timeout S, a connection with no message from its client for S seconds is
-//   closed, as CARTA's --idle_timeout does; every message counts, the plugin's included;
+// - with --idle-timeout S, a connection is closed when a PING arrives S seconds or more after its
+//   client's last message, as CARTA's --idle_timeout does (CARTA checks on PING only: a silent
+//   client stays); binary messages and the plugin's count as messages;
 // - the plugin runs with DefaultPluginConfig: nothing is sent until the client asks;
 // - SIGINT (and SIGTERM) run a handler that calls exit(0), as CARTA's ExitBackend does, with
 //   the one line the plugin asks for before it;
@@ -32,13 +39,18 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <memory>
+#include <mutex>
 #include <string>
-#include <unordered_set>
-#include <vector>
+#include <thread>
+#include <unordered_map>
 
+#include "carta_volume/casacore_image.h"
+#include "carta_volume/session_images.h"
 #include "carta_volume/volume_seam.h"
 #include "carta_wire.h"
 #include "casacore_image.h"
+#include "hdf5_image.h"
 
 namespace {
 
@@ -46,13 +58,34 @@ namespace {
 struct PerSocketData {
     uint32_t session_id;
     std::string address;
-    std::chrono::steady_clock::time_point last_message;
 };
 using WSType = uWS::WebSocket<false, true, PerSocketData>;
 using Seam = carta_volume::VolumeSeam<WSType>;
 
+// CARTA's Session, as far as the seam reaches it: the two lines the guide adds (a
+// SessionImages member and its setter) and the idle timestamp.
+struct Session {
+    explicit Session(WSType* ws) : socket(ws) {}
+
+    WSType* socket;
+    std::chrono::steady_clock::time_point last_message = std::chrono::steady_clock::now();
+    carta_volume::SessionImages volume_images;
+
+    void SetVolumeImages(carta_volume::SessionImages images) {
+        volume_images = std::move(images);
+    }
+    void UpdateLastMessageTimestamp() {
+        last_message = std::chrono::steady_clock::now();
+    }
+};
+
+// The loop thread's: CARTA's SessionManager::_sessions.
+std::unordered_map<uint32_t, std::unique_ptr<Session>> sessions;
+uWS::Loop* loop = nullptr;
+
 std::string auth_token;
 std::string top_level_folder;
+std::chrono::seconds idle_timeout{0};
 
 // Whether a resolved path is the top-level folder or inside it (CARTA's default top level is
 // "/": then every path is).
@@ -109,79 +142,116 @@ bool ReadableInTopLevel(const std::string& path) {
     return realpath(path.c_str(), resolved) && InTopLevel(resolved);
 }
 
+bool IsHdf5(const std::string& path) {
+    static const char kSignature[8] = {'\x89', 'H', 'D', 'F', '\r', '\n', '\x1a', '\n'};
+    char head[8] = {};
+    FILE* file = std::fopen(path.c_str(), "rb");
+    if (!file) {
+        return false;
+    }
+    size_t read = std::fread(head, 1, sizeof(head), file);
+    std::fclose(file);
+    return read == sizeof(head) && std::memcmp(head, kSignature, sizeof(head)) == 0;
+}
+
+void SendAck(WSType* ws, uint32_t request_id, int32_t file_id, const std::string& error) {
+    ws->send(carta_wire::Frame(carta_wire::kOpenFileAck, request_id, carta_wire::OpenFileAck(error.empty(), file_id, error)),
+        uWS::OpCode::BINARY);
+    if (error.empty()) {
+        ws->send(carta_wire::Frame(carta_wire::kRegionHistogramData, 0, carta_wire::RegionHistogramData(file_id)), uWS::OpCode::BINARY);
+    }
+}
+
+// CARTA's second OnOpenFile overload, for the images it makes, run on a worker thread as its
+// moment generator runs: the image is registered from there and the ack deferred to the loop,
+// where the socket may have closed meanwhile.
+void OpenExpressionOnWorker(
+    uint32_t session_id, carta_volume::SessionImages images, carta_wire::OpenFile request, uint32_t request_id, std::string directory) {
+    std::thread([session_id, images, request, request_id, directory]() {
+        // casacore's expression parser keeps the names it read in static state.
+        static std::mutex parsing;
+        std::string error;
+        try {
+            std::lock_guard<std::mutex> lock(parsing);
+            auto image = example::OpenExpression(request.file, directory, ReadableInTopLevel);
+            error = images.Open(request.file_id, image);
+        } catch (const std::exception& failure) {
+            error = failure.what();
+        }
+        if (!error.empty()) {
+            error = request.file + ": " + error;
+        }
+        loop->defer([session_id, request_id, file_id = request.file_id, error]() {
+            auto session = sessions.find(session_id);
+            if (session != sessions.end()) {
+                SendAck(session->second->socket, request_id, file_id, error);
+            }
+        });
+    }).detach();
+}
+
 // OPEN_FILE: the image at DIRECTORY/FILE under the top-level folder (HDU `hdu` of a FITS file),
-// or with lel_expr the image expression FILE over images in DIRECTORY, opened with casacore and
-// registered under the client's file_id; why not, in OPEN_FILE_ACK's message, as CARTA does.
-std::string OpenFile(Seam* seam, WSType* ws, const carta_wire::OpenFile& request) {
-    std::shared_ptr<example::CasacoreImage> image;
+// opened with casacore (an IDIA HDF5 file with libhdf5) and registered under the client's
+// file_id; why not, in OPEN_FILE_ACK's message, as CARTA does. An expression goes to a worker.
+void OnOpenFile(Session& session, uint32_t session_id, const carta_wire::OpenFile& request, uint32_t request_id) {
     std::string relative = request.directory.empty() ? request.file : request.directory + "/" + request.file;
-    if (request.file.empty()) {
-        return relative + ": no such file";
-    }
     std::string real;
-    std::string refused = InsideTopLevel(request.lel_expr ? (request.directory.empty() ? "." : request.directory) : relative, real);
-    if (!refused.empty()) {
-        return refused;
+    std::string error = request.file.empty()
+                            ? relative + ": no such file"
+                            : InsideTopLevel(request.lel_expr ? (request.directory.empty() ? "." : request.directory) : relative, real);
+    if (error.empty() && request.lel_expr) {
+        OpenExpressionOnWorker(session_id, session.volume_images, request, request_id, real);
+        return;
     }
-    try {
-        image = request.lel_expr ? example::CasacoreImage::OpenExpression(request.file, real, ReadableInTopLevel)
-                                 : example::CasacoreImage::OpenFile(real, relative, request.hdu);
-    } catch (const std::exception& error) {
-        return (request.lel_expr ? request.file : relative) + ": " + error.what();
+    if (error.empty()) {
+        try {
+            std::shared_ptr<carta_volume::HostImage> image;
+            if (IsHdf5(real)) {
+                image = std::make_shared<example::Hdf5Image>(real, relative);
+            } else {
+                image = example::OpenFile(real, relative, request.hdu);
+            }
+            error = session.volume_images.Open(request.file_id, image);
+        } catch (const std::exception& failure) {
+            error = failure.what();
+        }
+        if (!error.empty()) {
+            error = relative + ": " + error;
+        }
     }
-    refused = seam->OnOpenFile(ws, request.file_id, image);
-    return refused.empty() ? refused : relative + ": " + refused;
+    SendAck(session.socket, request_id, request.file_id, error);
 }
 
 // The host's own binary protocol, as far as a test can tell it apart from the plugin's.
-void OnBinaryMessage(Seam* seam, WSType* ws, std::string_view message) {
+void OnBinaryMessage(Session& session, uint32_t session_id, std::string_view message) {
     carta_wire::EventHeader head;
     if (!carta_wire::ReadHeader(message, head)) {
         return; // CARTA drops it without a word
     }
+    session.UpdateLastMessageTimestamp();
     std::string_view body = message.substr(sizeof(head));
-    auto reply = [&](uint16_t type, const std::string& reply_body) {
-        ws->send(carta_wire::Frame(type, head.request_id, reply_body), uWS::OpCode::BINARY);
-    };
     switch (head.type) {
         case carta_wire::kRegisterViewer:
-            reply(carta_wire::kRegisterViewerAck, {});
+            session.socket->send(carta_wire::Frame(carta_wire::kRegisterViewerAck, head.request_id, {}), uWS::OpCode::BINARY);
             break;
         case carta_wire::kOpenFile: {
             carta_wire::OpenFile request;
-            std::string error = carta_wire::Decode(body, request) ? OpenFile(seam, ws, request) : "OPEN_FILE: a malformed message";
-            reply(carta_wire::kOpenFileAck, carta_wire::OpenFileAck(error.empty(), request.file_id, error));
+            if (carta_wire::Decode(body, request)) {
+                OnOpenFile(session, session_id, request, head.request_id);
+            } else {
+                SendAck(session.socket, head.request_id, request.file_id, "OPEN_FILE: a malformed message");
+            }
             break;
         }
         case carta_wire::kCloseFile: {
             int32_t file_id;
             if (carta_wire::DecodeCloseFile(body, file_id)) {
-                seam->OnCloseFile(ws, file_id);
+                session.volume_images.Close(file_id);
             }
             break;
         }
         default:
             break;
-    }
-}
-
-// CARTA's idle check: a connection whose client sent nothing for --idle-timeout seconds is
-// closed. The loop's one-second timer runs it.
-std::unordered_set<WSType*> open_sockets;
-std::chrono::seconds idle_timeout{0};
-
-void CloseIdleSockets(us_timer_t* /*timer*/) {
-    auto now = std::chrono::steady_clock::now();
-    std::vector<WSType*> idle;
-    for (WSType* ws : open_sockets) {
-        if (now - ws->getUserData()->last_message >= idle_timeout) {
-            idle.push_back(ws);
-        }
-    }
-    for (WSType* ws : idle) {
-        std::fprintf(stderr, "carta-shaped-host: session %u has been idle for %lld seconds. Disconnecting\n", ws->getUserData()->session_id,
-            static_cast<long long>(idle_timeout.count()));
-        ws->end(1000, "idle");
     }
 }
 
@@ -192,7 +262,6 @@ int main(int argc, char** argv) {
     int port = 3002;
     size_t threads = 0;
     unsigned int initial_timeout_s = 0;
-    unsigned long idle_timeout_s = 0;
     for (int i = 1; i < argc; ++i) {
         std::string argument = argv[i];
         bool has_value = i + 1 < argc;
@@ -209,7 +278,7 @@ int main(int argc, char** argv) {
         } else if (argument == "--initial-timeout" && has_value) {
             initial_timeout_s = static_cast<unsigned int>(std::strtoul(argv[++i], nullptr, 10));
         } else if (argument == "--idle-timeout" && has_value) {
-            idle_timeout_s = std::strtoul(argv[++i], nullptr, 10);
+            idle_timeout = std::chrono::seconds(std::strtoul(argv[++i], nullptr, 10));
         } else if (!argument.empty() && argument[0] != '-' && root.empty()) {
             root = argument;
         } else {
@@ -237,10 +306,13 @@ int main(int argc, char** argv) {
     sigemptyset(&no_sessions_handler.sa_mask);
     sigaction(SIGALRM, &no_sessions_handler, nullptr);
 
+    loop = uWS::Loop::get();
     auto config = carta_volume::DefaultPluginConfig(resolved);
     config.worker_threads = threads;
-    // Lives as long as the process, as CARTA's SessionManager does.
-    auto* seam = new Seam(uWS::Loop::get(), config);
+    // Lives as long as the process, as CARTA's SessionManager does (CARTA exits from its signal
+    // handlers without destroying it).
+    auto* seam =
+        new Seam(loop, config, [](const std::string& message) { std::fprintf(stderr, "carta-shaped-host: %s\n", message.c_str()); });
     uint32_t session_number = 0;
 
     uWS::App app;
@@ -257,25 +329,41 @@ int main(int argc, char** argv) {
         auto key = request->getHeader("sec-websocket-key");
         auto protocol = request->getHeader("sec-websocket-protocol");
         auto extensions = request->getHeader("sec-websocket-extensions");
-        response->template upgrade<PerSocketData>(
-            {++session_number, "127.0.0.1", std::chrono::steady_clock::now()}, key, protocol, extensions, context);
+        response->template upgrade<PerSocketData>({++session_number, "127.0.0.1"}, key, protocol, extensions, context);
     };
     behavior.open = [seam](WSType* ws) {
         ++open_sessions;
-        open_sockets.insert(ws);
+        uint32_t session_id = ws->getUserData()->session_id;
+        auto& session = sessions[session_id] = std::make_unique<Session>(ws);
         seam->OnConnect(ws);
+        session->SetVolumeImages(seam->Images(session_id));
     };
+    // CARTA's SessionManager::OnMessage: binary frames in its switch, text frames in the other
+    // branch, where the seam's Claim goes.
     behavior.message = [seam](WSType* ws, std::string_view message, uWS::OpCode op_code) {
-        // CARTA's UpdateLastMessageTimestamp, before the seam: the plugin's messages are the
-        // client's activity too.
-        ws->getUserData()->last_message = std::chrono::steady_clock::now();
-        if (seam->Claim(ws, message, op_code)) {
+        uint32_t session_id = ws->getUserData()->session_id;
+        auto found = sessions.find(session_id);
+        if (found == sessions.end()) {
             return;
         }
+        Session& session = *found->second;
         if (op_code == uWS::OpCode::BINARY) {
-            OnBinaryMessage(seam, ws, message);
-        } else if (message == "PING") {
-            ws->send("PONG", uWS::OpCode::TEXT);
+            OnBinaryMessage(session, session_id, message);
+        } else if (op_code == uWS::OpCode::TEXT) {
+            if (seam->Claim(ws, message, op_code)) {
+                session.UpdateLastMessageTimestamp();
+                return;
+            }
+            if (message == "PING") {
+                auto idle = std::chrono::steady_clock::now() - session.last_message;
+                if (idle_timeout.count() > 0 && idle >= idle_timeout) {
+                    std::fprintf(stderr, "carta-shaped-host: client %u has been idle for %lld seconds. Disconnecting\n", session_id,
+                        static_cast<long long>(std::chrono::duration_cast<std::chrono::seconds>(idle).count()));
+                    ws->close();
+                } else {
+                    ws->send("PONG", uWS::OpCode::TEXT);
+                }
+            }
         }
     };
     behavior.drain = [seam](WSType* ws) { seam->OnDrain(ws); };
@@ -283,7 +371,7 @@ int main(int argc, char** argv) {
         // Close first, before anything that could return early (CARTA returns early on close
         // code 4003, before its own cleanup).
         seam->OnDisconnect(ws);
-        open_sockets.erase(ws);
+        sessions.erase(ws->getUserData()->session_id);
         if (--open_sessions == 0 && exit_timeout_s > 0) {
             alarm(exit_timeout_s);
         }
@@ -305,11 +393,6 @@ int main(int argc, char** argv) {
     std::fflush(stdout);
     if (initial_timeout_s > 0) {
         alarm(initial_timeout_s);
-    }
-    if (idle_timeout_s > 0) {
-        idle_timeout = std::chrono::seconds(idle_timeout_s);
-        us_timer_t* timer = us_create_timer(reinterpret_cast<us_loop_t*>(uWS::Loop::get()), 0, 0);
-        us_timer_set(timer, CloseIdleSockets, 1000, 1000);
     }
     app.run();
     return 0;

@@ -20,6 +20,7 @@ constexpr uint16_t kOpenFile = 4;
 constexpr uint16_t kCloseFile = 13;
 constexpr uint16_t kRegisterViewerAck = 18;
 constexpr uint16_t kOpenFileAck = 21;
+constexpr uint16_t kRegionHistogramData = 23;
 constexpr uint16_t kIcdVersion = 28;
 
 struct EventHeader {
@@ -166,6 +167,26 @@ inline std::string OpenFileAck(bool success, int32_t file_id, const std::string&
         detail::PutVarint(body, message.size());
         body += message;
     }
+    return body;
+}
+
+// stream/region_histogram.proto: RegionHistogramData {file_id 1, region_id 2, channel 3,
+// stokes 4 (sfixed32), histograms 5, progress 6 (float), …}: what CARTA sends unasked after
+// every OPEN_FILE_ACK that succeeded (the image's histogram, region -1), so that a client on
+// the same socket meets frames that are neither its replies nor the plugin's.
+inline std::string RegionHistogramData(int32_t file_id) {
+    std::string body;
+    auto fixed32 = [&](char key, const void* value) {
+        body.push_back(key);
+        body.append(static_cast<const char*>(value), 4);
+    };
+    const int32_t image_region = -1, first = 0;
+    const float done = 1.0f;
+    fixed32(0x0d, &file_id);
+    fixed32(0x15, &image_region);
+    fixed32(0x1d, &first);
+    fixed32(0x25, &first);
+    fixed32(0x35, &done);
     return body;
 }
 

@@ -1,7 +1,8 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 // carta-volume-host: the reference C++ host. A uWebSockets server whose settings mirror CARTA's
-// backend; every frame goes to the carta-volume plugin and every reply comes back through
-// uWS::Loop::defer. It holds no application logic.
+// backend, built on the same seam CARTA adds (carta_volume/volume_seam.h): every frame goes to
+// the carta-volume plugin and every reply comes back through the seam's deferral onto the loop.
+// It holds no application logic.
 //
 //   carta-volume-host DIR [--host 127.0.0.1] [--port 9000] [--threads 0]
 //
@@ -24,7 +25,7 @@
 #include <thread>
 #include <unordered_set>
 
-#include "carta_volume/plugin.h"
+#include "carta_volume/volume_seam.h"
 
 namespace {
 
@@ -84,7 +85,8 @@ bool ParseOptions(int argc, char** argv, Options& options) {
     return !options.root.empty();
 }
 
-// The event loop as worker threads see it: after the loop has ended nothing may defer onto it.
+// The event loop as the signal thread sees it: after the loop has ended nothing may defer onto
+// it. (The plugin's replies go through the seam, which has its own.)
 class LoopGate {
 public:
     explicit LoopGate(uWS::Loop* loop) : _loop(loop) {}
@@ -108,44 +110,11 @@ private:
     uWS::Loop* _loop;
 };
 
-struct Connection;
 struct PerSocketData {
-    std::shared_ptr<Connection> connection;
+    uint32_t session_id = 0;
 };
 using WebSocket = uWS::WebSocket<false, true, PerSocketData>;
-
-// One connection. Only the loop thread touches it.
-struct Connection {
-    WebSocket* socket = nullptr; // null once the socket has closed
-    std::optional<rust::Box<carta_volume::Session>> session;
-};
-
-// The plugin's replies for one connection: copied, deferred onto the loop, written there.
-class LoopSink : public carta_volume::Sink {
-public:
-    LoopSink(std::shared_ptr<LoopGate> gate, std::weak_ptr<Connection> connection)
-        : _gate(std::move(gate)), _connection(std::move(connection)) {}
-
-    void Send(rust::Slice<const uint8_t> bytes, bool binary, bool compress) const override {
-        std::string message(reinterpret_cast<const char*>(bytes.data()), bytes.size());
-        _gate->Defer([connection = _connection, message = std::move(message), binary, compress]() {
-            auto live = connection.lock();
-            if (!live || !live->socket || !live->session) {
-                return; // the connection closed meanwhile
-            }
-            live->socket->send(message, binary ? uWS::OpCode::BINARY : uWS::OpCode::TEXT, compress);
-            try {
-                (*live->session)->OnSent(message.size(), live->socket->getBufferedAmount());
-            } catch (const std::exception& error) {
-                std::fprintf(stderr, "carta-volume-host: %s\n", error.what());
-            }
-        });
-    }
-
-private:
-    std::shared_ptr<LoopGate> _gate;
-    std::weak_ptr<Connection> _connection;
-};
+using Seam = carta_volume::VolumeSeam<WebSocket>;
 
 // SIGINT and SIGTERM go to one thread of ours, which asks the loop to stop.
 sigset_t BlockStopSignals() {
@@ -187,7 +156,7 @@ int main(int argc, char** argv) {
         Report(error);
     }
 
-    std::optional<rust::Box<carta_volume::Plugin>> plugin;
+    std::optional<Seam> seam;
     try {
         auto config = carta_volume::DefaultPluginConfig(resolved);
         config.worker_threads = options.threads;
@@ -197,7 +166,8 @@ int main(int argc, char** argv) {
         }
         // A dev server, like cvol serve: clients get the root's listing on connect.
         config.list_on_connect = true;
-        plugin.emplace(carta_volume::NewPlugin(config));
+        seam.emplace(
+            uWS::Loop::get(), config, [](const std::string& message) { std::fprintf(stderr, "carta-volume-host: %s\n", message.c_str()); });
     } catch (const std::exception& error) {
         Report(error);
         return 1;
@@ -207,6 +177,7 @@ int main(int argc, char** argv) {
     std::unordered_set<WebSocket*> open_sockets;
     us_listen_socket_t* listen_socket = nullptr;
     bool stopping = false;
+    uint32_t next_session_id = 0;
 
     uWS::App app;
     uWS::App::WebSocketBehavior<PerSocketData> behavior;
@@ -224,49 +195,15 @@ int main(int argc, char** argv) {
             ws->end(1001, "the server is shutting down");
             return;
         }
-        auto connection = std::make_shared<Connection>();
-        connection->socket = ws;
-        ws->getUserData()->connection = connection;
+        ws->getUserData()->session_id = ++next_session_id;
         open_sockets.insert(ws);
-        try {
-            connection->session.emplace((*plugin)->OpenSession(std::make_shared<LoopSink>(gate, connection)));
-        } catch (const std::exception& error) {
-            Report(error);
-            ws->end(1011, "the plugin could not open a session");
-        }
+        seam->OnConnect(ws);
     };
-    behavior.message = [](WebSocket* ws, std::string_view message, uWS::OpCode op_code) {
-        auto& connection = ws->getUserData()->connection;
-        if (!connection || !connection->session) {
-            return;
-        }
-        try {
-            auto data = rust::Slice<const uint8_t>(reinterpret_cast<const uint8_t*>(message.data()), message.size());
-            (*connection->session)->OnMessage(data, op_code == uWS::OpCode::BINARY);
-        } catch (const std::exception& error) {
-            Report(error);
-        }
-    };
-    behavior.drain = [](WebSocket* ws) {
-        auto& connection = ws->getUserData()->connection;
-        if (!connection || !connection->session) {
-            return;
-        }
-        try {
-            (*connection->session)->OnDrain(ws->getBufferedAmount());
-        } catch (const std::exception& error) {
-            Report(error);
-        }
-    };
+    behavior.message = [&](WebSocket* ws, std::string_view message, uWS::OpCode op_code) { seam->Forward(ws, message, op_code); };
+    behavior.drain = [&](WebSocket* ws) { seam->OnDrain(ws); };
     behavior.close = [&](WebSocket* ws, int /*code*/, std::string_view /*message*/) {
         open_sockets.erase(ws);
-        auto connection = std::move(ws->getUserData()->connection);
-        if (connection) {
-            connection->socket = nullptr;
-            if (connection->session) {
-                (*connection->session)->Close();
-            }
-        }
+        seam->OnDisconnect(ws);
     };
     app.ws<PerSocketData>("/*", std::move(behavior));
     app.listen(options.host, options.port, [&](us_listen_socket_t* socket) { listen_socket = socket; });
@@ -301,8 +238,10 @@ int main(int argc, char** argv) {
     }).detach();
 
     app.run();
-    // No worker may defer onto the loop from here on; the plugin stops its sessions' work.
+    // No one may defer onto the loop from here on; the seam closes its sessions and the plugin
+    // stops their work.
+    seam->OnLoopEnd();
     gate->Shut();
-    plugin.reset();
+    seam.reset();
     return 0;
 }

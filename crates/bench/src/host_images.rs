@@ -130,7 +130,7 @@ fn measure(
         _ => {
             let file = if source == 1 { fits } else { casa };
             client.send_binary(carta::open_file(2, "", file, id))?;
-            let ack = carta::parse_open_file_ack(&client.receive_raw_binary()?)?;
+            let ack = carta::receive_open_file_ack(client)?;
             if !ack.success {
                 bail!("OPEN_FILE of {file}: {}", ack.message);
             }
@@ -218,6 +218,7 @@ pub fn run(options: Options) -> Result<()> {
         for repetition in 0..options.repeat {
             let host = HostProcess::start(&command, &folder)?;
             let mut client = Client::connect(&host.url)?;
+            client.pass_over_host_frames();
             for turn in 0..SOURCES.len() {
                 let source = (turn + repetition) % SOURCES.len();
                 let measured = measure(&mut client, source, &fits, &casa, source as i32 + 10)

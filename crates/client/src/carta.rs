@@ -10,7 +10,8 @@ use crate::{io, ClientError, Result};
 
 const OPEN_FILE: u16 = 4;
 const CLOSE_FILE: u16 = 13;
-const OPEN_FILE_ACK: u16 = 21;
+/// CARTA's OPEN_FILE_ACK event type.
+pub const OPEN_FILE_ACK: u16 = 21;
 const ICD_VERSION: u16 = 28;
 
 fn frame(event: u16, request_id: u32, body: &[u8]) -> Vec<u8> {
@@ -131,6 +132,24 @@ fn take<'a>(bytes: &mut &'a [u8], size: usize, what: &str) -> Result<&'a [u8]> {
     Ok(taken)
 }
 
+/// The event type of a frame of CARTA's (its header's first two bytes), if it has a header.
+pub fn event_type(frame: &[u8]) -> Option<u16> {
+    (frame.len() >= 8 && !frame.starts_with(b"CVOL"))
+        .then(|| u16::from_le_bytes([frame[0], frame[1]]))
+}
+
+/// The next OPEN_FILE_ACK on `client`'s socket, passing over CARTA's other binary messages
+/// (the histogram it sends after each ack that succeeded may still be on its way from the
+/// previous open).
+pub fn receive_open_file_ack(client: &mut crate::Client) -> Result<OpenFileAck> {
+    loop {
+        let frame = client.receive_raw_binary()?;
+        if event_type(&frame) == Some(OPEN_FILE_ACK) {
+            return parse_open_file_ack(&frame);
+        }
+    }
+}
+
 /// Reads an OPEN_FILE_ACK (event 21): success 1, file_id 2 (sfixed32), message 3; the other
 /// fields (file info, feature flags, beams) skipped by their wire type.
 pub fn parse_open_file_ack(frame: &[u8]) -> Result<OpenFileAck> {
@@ -172,6 +191,31 @@ pub fn parse_open_file_ack(frame: &[u8]) -> Result<OpenFileAck> {
         }
     }
     Ok(ack)
+}
+
+/// Writes `name`, a MIRIAD image of `fits`'s voxels and WCS (a 3-D frequency cube), into
+/// `folder` with the MIRIAD I/O library casacore ships (`write_miriad.py`, Debian's
+/// python3-casacore and libcasa-mirlib), unless it is there already.
+pub fn write_miriad_image(folder: &Path, fits: &str, name: &str) -> Result<()> {
+    if folder.join(name).join("image").exists() {
+        return Ok(());
+    }
+    let failed = |why: String| ClientError::Host(format!("writing the MIRIAD image {name}: {why}"));
+    let partial = folder.join(format!("{name}.{}.partial", std::process::id()));
+    let _ = std::fs::remove_dir_all(&partial);
+    let output = std::process::Command::new("/usr/bin/python3")
+        .args(["-c", include_str!("write_miriad.py")])
+        .arg(folder.join(fits))
+        .arg(&partial)
+        .output()
+        .map_err(io("running /usr/bin/python3 (casacore's mirlib writes the MIRIAD image)"))?;
+    if !output.status.success() {
+        let _ = std::fs::remove_dir_all(&partial);
+        return Err(failed(String::from_utf8_lossy(&output.stderr).trim().to_string()));
+    }
+    std::fs::rename(&partial, folder.join(name))
+        .map_err(io(format!("renaming {}", partial.display())))?;
+    Ok(())
 }
 
 /// Writes `name`, a CASA image of `fits`'s voxels, into `folder` with python-casacore (Debian's

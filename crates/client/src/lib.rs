@@ -84,6 +84,10 @@ type Socket = WebSocket<MaybeTlsStream<TcpStream>>;
 /// A client connection with a receive timeout.
 pub struct Client {
     socket: Socket,
+    /// Whether binary frames that are not the plugin's are passed over (see
+    /// [`Client::pass_over_host_frames`]), and how many were.
+    pass_over_host_frames: bool,
+    host_frames_passed: usize,
 }
 
 /// A received frame: JSON (text, or the header of a binary frame) and the binary payload.
@@ -109,7 +113,20 @@ impl Client {
         if let MaybeTlsStream::Plain(stream) = socket.get_ref() {
             stream.set_read_timeout(Some(wait)).map_err(io("setting the receive timeout"))?;
         }
-        Ok(Client { socket })
+        Ok(Client { socket, pass_over_host_frames: false, host_frames_passed: 0 })
+    }
+
+    /// From now on, binary frames that do not start with the plugin's `CVOL` are the host's own
+    /// (CARTA's ICD messages, such as the REGION_HISTOGRAM_DATA it sends unasked after every
+    /// OPEN_FILE_ACK): [`Client::receive`] passes over them, counting them, as a plugin-aware
+    /// frontend does, instead of failing on them.
+    pub fn pass_over_host_frames(&mut self) {
+        self.pass_over_host_frames = true;
+    }
+
+    /// How many of the host's own frames [`Client::receive`] passed over.
+    pub fn host_frames_passed(&self) -> usize {
+        self.host_frames_passed
     }
 
     /// Sends a JSON request.
@@ -138,6 +155,12 @@ impl Client {
                         ))
                     })?;
                     return Ok(Frame { json, payload: Vec::new(), binary: false });
+                }
+                Message::Binary(bytes)
+                    if self.pass_over_host_frames && !bytes.starts_with(b"CVOL") =>
+                {
+                    self.host_frames_passed += 1;
+                    continue;
                 }
                 Message::Binary(bytes) => {
                     let (json, payload) =

@@ -6,19 +6,21 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, ensure, Context, Result};
+use anyhow::{ensure, Context, Result};
 use serde_json::json;
 
 use client::browser::Browser;
 use client::carta::{
-    close_file, open_expression, open_file, open_hdu, parse_open_file_ack, write_casa_image,
-    OpenFileAck,
+    close_file, open_expression, open_file, open_hdu, receive_open_file_ack, write_casa_image,
+    write_miriad_image, OpenFileAck,
 };
 
-use crate::{check_stream, image_request, Target, RADIO, SMALL};
+use crate::{check_stream, image_request, Target, RADIO, SMALL, STOKES_VRAD};
 
 /// The CASA image the open-file check writes beside [`RADIO`] (the same voxels).
 pub const RADIO_CASA: &str = "radio.image";
+/// The MIRIAD image the open-file check writes beside [`RADIO`] (the same voxels and WCS).
+pub const RADIO_MIRIAD: &str = "radio.mir";
 
 fn open(
     client: &mut crate::Client,
@@ -29,6 +31,65 @@ fn open(
     acknowledged(client, request_id, open_file(request_id, "", file, file_id))
 }
 
+/// The Coordinates of `pixels` through the image registered under `file_id` equal those of the
+/// file the plugin reads itself: the same axes (names, so the same spectral kind) and world
+/// values.
+fn same_world(
+    client: &mut crate::Client,
+    file_id: i32,
+    file: &str,
+    pixels: serde_json::Value,
+) -> Result<()> {
+    client.send(
+        &json!({"type": "Coordinates", "file_id": file_id, "request_id": 16, "pixels": pixels}),
+    )?;
+    let through_host = client.expect("Coordinates")?.json;
+    client
+        .send(&json!({"type": "Coordinates", "file": file, "request_id": 17, "pixels": pixels}))?;
+    let by_path = client.expect("Coordinates")?.json;
+    // The axes along the voxel grid (x, y, z): a file's Stokes axis, which the plugin reads
+    // beside them, is no axis of a host's image, which serves one plane of it.
+    let gridded = |reply: &serde_json::Value| -> Vec<usize> {
+        reply["axes"].as_array().map_or(Vec::new(), |axes| {
+            (0..axes.len()).filter(|&i| !axes[i]["voxel"].is_null()).collect()
+        })
+    };
+    let (ours, theirs) = (gridded(&through_host), gridded(&by_path));
+    let names = |reply: &serde_json::Value, axes: &[usize]| -> Vec<serde_json::Value> {
+        axes.iter().map(|&i| reply["axes"][i]["name"].clone()).collect()
+    };
+    ensure!(
+        theirs.len() == 3 && names(&through_host, &ours) == names(&by_path, &theirs),
+        "axes {} vs {}",
+        through_host["axes"],
+        by_path["axes"]
+    );
+    let points = pixels.as_array().map_or(0, Vec::len);
+    let converted = |reply: &serde_json::Value| {
+        reply["world"].as_array().map(|w| w.iter().filter(|p| p.is_array()).count())
+    };
+    ensure!(
+        converted(&through_host) == Some(points) && converted(&by_path) == Some(points),
+        "every point converts: {through_host} / {by_path}"
+    );
+    for point in 0..points {
+        let value = |reply: &serde_json::Value, axis: usize| {
+            reply["world"][point][axis].as_f64().unwrap_or(f64::NAN)
+        };
+        let same = ours.iter().zip(&theirs).all(|(&a, &b)| {
+            let (a, b) = (value(&through_host, a), value(&by_path, b));
+            (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0)
+        });
+        ensure!(
+            same,
+            "point {point}: through the host {}, the file {}",
+            through_host["world"][point],
+            by_path["world"][point]
+        );
+    }
+    Ok(())
+}
+
 /// Sends an OPEN_FILE and reads its ack.
 fn acknowledged(
     client: &mut crate::Client,
@@ -36,7 +97,7 @@ fn acknowledged(
     open_file: Vec<u8>,
 ) -> Result<OpenFileAck> {
     client.send_binary(open_file)?;
-    let ack = parse_open_file_ack(&client.receive_raw_binary()?)?;
+    let ack = receive_open_file_ack(client)?;
     ensure!(
         ack.request_id == request_id,
         "OPEN_FILE_ACK for request {} (sent {request_id})",
@@ -52,6 +113,7 @@ fn acknowledged(
 /// OPEN_FILE_ACK; CLOSE_FILE ends the id (mid-stream too); a reused id serves the new image.
 pub fn check_open_file(host: &Target, data: &Path) -> Result<()> {
     write_casa_image(data, RADIO, RADIO_CASA)?;
+    write_miriad_image(data, RADIO, RADIO_MIRIAD)?;
     let cube = cube::Cube::open(data.join(RADIO))?;
     let mut client = host.connect()?;
     client.expect("FileList")?;
@@ -97,47 +159,38 @@ pub fn check_open_file(host: &Target, data: &Path) -> Result<()> {
     );
 
     // World coordinates through the WCS casacore wrote for the host: the FITS file's, by path.
-    let pixels = json!([[0, 0, 0], [20.5, 13.25, 4], [39, 29, 9]]);
-    client
-        .send(&json!({"type": "Coordinates", "file_id": 3, "request_id": 16, "pixels": pixels}))?;
-    let through_host = client.expect("Coordinates")?.json;
-    client
-        .send(&json!({"type": "Coordinates", "file": RADIO, "request_id": 17, "pixels": pixels}))?;
-    let by_path = client.expect("Coordinates")?.json;
-    let names = |reply: &serde_json::Value| {
-        reply["axes"]
-            .as_array()
-            .map(|axes| axes.iter().map(|a| a["name"].clone()).collect::<Vec<_>>())
-    };
-    ensure!(
-        names(&through_host) == names(&by_path) && names(&by_path).is_some_and(|n| n.len() >= 3),
-        "axes {} vs {}",
-        through_host["axes"],
-        by_path["axes"]
-    );
-    let converted = |reply: &serde_json::Value| {
-        reply["world"].as_array().map(|w| w.iter().filter(|p| p.is_array()).count())
-    };
-    ensure!(
-        converted(&through_host) == Some(3) && converted(&by_path) == Some(3),
-        "every point converts: {through_host} / {by_path}"
-    );
-    for (point, (ours, theirs)) in through_host["world"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .zip(by_path["world"].as_array().into_iter().flatten())
-        .enumerate()
-    {
-        let (ours, theirs) = (ours.as_array(), theirs.as_array());
-        let same = ours.zip(theirs).is_some_and(|(a, b)| {
-            a.len() == b.len()
-                && a.iter().zip(b).all(|(a, b)| {
-                    let (a, b) = (a.as_f64().unwrap_or(f64::NAN), b.as_f64().unwrap_or(f64::NAN));
-                    (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0)
-                })
-        });
-        ensure!(same, "point {point}: through the host {ours:?}, the FITS file {theirs:?}");
+    same_world(&mut client, 3, RADIO, json!([[0, 0, 0], [20.5, 13.25, 4], [39, 29, 9]]))?;
+
+    // The other formats CARTA opens, by file id, against the same cubes read by the plugin from
+    // their files: a 4-D cube with two Stokes planes and a radio-velocity axis (plane I, the
+    // axis still VRAD in m/s), an IDIA HDF5 file (read by the host's libhdf5), and a MIRIAD
+    // image of the FITS file (casacore's MIRIADImage, which the plugin cannot read itself).
+    // Every voxel of the coarsest level, and the world coordinates.
+    for (file, same_as, file_id) in [
+        (STOKES_VRAD, STOKES_VRAD, 40),
+        (crate::GALAXY, crate::GALAXY, 41),
+        (RADIO_MIRIAD, RADIO, 42),
+    ] {
+        let by_path = cube::Cube::open(data.join(same_as))?;
+        let ack = open(&mut client, 40, file, file_id)?;
+        ensure!(ack.success, "OPEN_FILE of {file}: {ack:?}");
+        client.send(&json!({"type": "FileSelect", "file_id": file_id, "request_id": 41}))?;
+        let reply = client.expect("BigFileDimensions")?.json;
+        ensure!(
+            reply["dimensions"] == json!(by_path.shape().to_array()),
+            "{file} by file id: dimensions {}",
+            reply["dimensions"]
+        );
+        let coarsest = by_path.ladder().coarsest();
+        client.send(&json!({"type": "Volume", "file_id": file_id, "request_id": 42, "level": reply["coarsest"], "codec": {"mode": "reversible"}}))?;
+        let all: Vec<u32> = (0..by_path.grid(coarsest)?.brick_count() as u32).collect();
+        check_stream(&mut client, &by_path, coarsest, &all, 0.0, false)
+            .with_context(|| format!("{file} by file id"))?;
+        let shape = by_path.shape();
+        let far = [shape.x as f64 - 1.0, shape.y as f64 - 1.0, shape.z as f64 - 1.0];
+        same_world(&mut client, file_id, same_as, json!([[0, 0, 0], [3.5, 7.25, 2], far]))
+            .with_context(|| format!("{file} by file id"))?;
+        client.send_binary(close_file(file_id))?;
     }
 
     // Refused in OPEN_FILE_ACK, with the file and the reason, the session going on.
@@ -252,41 +305,64 @@ pub fn check_open_file(host: &Target, data: &Path) -> Result<()> {
     Ok(())
 }
 
-/// CARTA's `--idle_timeout` of `seconds`: a client that only uses the 3-D view (plugin
-/// requests, no CARTA message) for twice the timeout stays connected; one that sends nothing
-/// is disconnected by the host soon after the timeout.
+/// CARTA's `--idle_timeout` of `seconds`, as CARTA checks it: when a PING arrives (its only
+/// idle check), the connection is closed if the client's last other message is that old. A
+/// client that only uses the 3-D view (plugin requests and PINGs, no CARTA message) for twice
+/// the timeout stays connected: the plugin's requests count as messages. One that only sends
+/// PINGs is closed at its first PING past the timeout. One that sends nothing at all stays (CARTA
+/// never looks at it).
 pub fn check_idle_timeout(host: &Target, seconds: u64) -> Result<()> {
+    let timeout = Duration::from_secs(seconds);
     let mut active = host.connect()?;
     active.expect("FileList")?;
-    let started = Instant::now();
-    let mut request_id = 100;
-    while started.elapsed() < Duration::from_secs(2 * seconds + 1) {
-        std::thread::sleep(Duration::from_millis(500));
-        request_id += 1;
-        active.send(&json!({"type": "FileList", "request_id": request_id})).with_context(|| {
-            format!("a 3-D-only client was dropped after {:.1} s", started.elapsed().as_secs_f64())
-        })?;
-        let reply = active.expect("FileList").with_context(|| {
-            format!("a 3-D-only client was dropped after {:.1} s", started.elapsed().as_secs_f64())
-        })?;
-        ensure!(reply.json["request_id"] == request_id, "{:.200}", reply.json);
-    }
+    let mut pinging = host.connect()?;
+    pinging.expect("FileList")?;
+    let pinging_since = Instant::now();
     let mut silent = host.connect()?;
     silent.expect("FileList")?;
-    let quiet_since = Instant::now();
-    match silent.receive() {
-        Ok(frame) => bail!("a silent client got {:.200} instead of being disconnected", frame.json),
-        Err(_) => {
-            let after = quiet_since.elapsed();
-            ensure!(
-                after >= Duration::from_secs(seconds.saturating_sub(1))
-                    && after <= Duration::from_secs(seconds + 5),
-                "a silent client was disconnected after {:.1} s (timeout {seconds} s)",
-                after.as_secs_f64()
-            );
+    let dropped = |client: &str, started: Instant| {
+        format!("{client} was dropped after {:.1} s", started.elapsed().as_secs_f64())
+    };
+    let pong = |client: &mut crate::Client| -> Result<bool> {
+        client.send_text("PING")?;
+        Ok(client.receive_text()? == "PONG")
+    };
+
+    let started = Instant::now();
+    let mut request_id = 100;
+    let mut pinging_closed_after = None;
+    while started.elapsed() < 2 * timeout + Duration::from_secs(1) {
+        std::thread::sleep(Duration::from_millis(500));
+        request_id += 1;
+        active
+            .send(&json!({"type": "FileList", "request_id": request_id}))
+            .with_context(|| dropped("a 3-D-only client", started))?;
+        let reply =
+            active.expect("FileList").with_context(|| dropped("a 3-D-only client", started))?;
+        ensure!(reply.json["request_id"] == request_id, "{:.200}", reply.json);
+        ensure!(
+            pong(&mut active).with_context(|| dropped("a 3-D-only client", started))?,
+            "PING not answered PONG"
+        );
+        if pinging_closed_after.is_none() && !pong(&mut pinging).unwrap_or(false) {
+            pinging_closed_after = Some(pinging_since.elapsed());
         }
     }
+    let after = pinging_closed_after.with_context(|| {
+        format!("a client sending only PINGs was never dropped (timeout {seconds} s)")
+    })?;
+    ensure!(
+        after >= timeout && after <= timeout + Duration::from_secs(2),
+        "a client sending only PINGs was dropped after {:.1} s (timeout {seconds} s)",
+        after.as_secs_f64()
+    );
+    // Silent all along, past twice the timeout: still served.
+    silent.send(&json!({"type": "FileList", "request_id": 7}))?;
+    let reply =
+        silent.expect("FileList").with_context(|| dropped("a silent client", pinging_since))?;
+    ensure!(reply.json["request_id"] == 7, "{:.200}", reply.json);
     active.close();
+    silent.close();
     Ok(())
 }
 
@@ -336,6 +412,7 @@ impl PageServer {
 /// shown, no console error, and no frame reaches the wrong decoder.
 pub fn check_carta_page(host: &Target, data: &Path) -> Result<()> {
     write_casa_image(data, RADIO, RADIO_CASA)?;
+    write_miriad_image(data, RADIO, RADIO_MIRIAD)?;
     let server = PageServer::start()?;
     let mut browser = Browser::launch()?;
     let backend: String = host

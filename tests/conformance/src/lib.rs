@@ -31,6 +31,9 @@ pub const GALAXY: &str = "sub/galaxy.hdf5";
 pub const SMALL: &str = "small.fits";
 /// A truncated FITS file.
 pub const DAMAGED: &str = "damaged.fits";
+/// A 4-D cube whose spectral axis is radio velocity (VRAD, m/s) with two Stokes planes, I then
+/// Q: a host serves plane I by file id and keeps the axis as the file has it.
+pub const STOKES_VRAD: &str = "stokes-vrad.fits";
 
 /// Writes the fixture folder.
 pub fn prepare(dir: &Path) -> Result<()> {
@@ -47,10 +50,47 @@ pub fn prepare(dir: &Path) -> Result<()> {
         .write_fits(&galaxy_fits, FitsSpec::float32(vec![]))?;
     cube::convert(&galaxy_fits, &dir.join(GALAXY), &cube::ConvertOptions::default())?;
     std::fs::remove_file(&galaxy_fits)?;
+    write_stokes_vrad(&dir.join(STOKES_VRAD))?;
     let whole = std::fs::read(dir.join(SMALL))?;
     std::fs::write(dir.join(DAMAGED), &whole[..whole.len() / 2])?;
     std::fs::write(dir.join("notes.txt"), "not a cube\n")?;
     faults::prepare(dir)?;
+    Ok(())
+}
+
+/// [`STOKES_VRAD`]: Stokes Q is −½ of I, so a host that served Q would show.
+fn write_stokes_vrad(path: &Path) -> Result<()> {
+    use cube::fits_writer::{FitsSpec, FitsWriter};
+    use cube::HeaderValue;
+    let spec = cube::synthetic::CubeSpec::radio(cube::Shape3::new(48, 40, 12), 13);
+    let mut cards: Vec<(String, HeaderValue)> =
+        spec.header_cards().into_iter().filter(|(key, _)| !key.ends_with('3')).collect();
+    for (key, value) in [
+        ("CTYPE3", HeaderValue::String("VRAD".into())),
+        ("CRVAL3", HeaderValue::Float(1.5e5)),
+        ("CDELT3", HeaderValue::Float(5.0e3)),
+        ("CRPIX3", HeaderValue::Float(1.0)),
+        ("CUNIT3", HeaderValue::String("m/s".into())),
+        ("CTYPE4", HeaderValue::String("STOKES".into())),
+        ("CRVAL4", HeaderValue::Float(1.0)),
+        ("CDELT4", HeaderValue::Float(1.0)),
+        ("CRPIX4", HeaderValue::Float(1.0)),
+    ] {
+        cards.push((key.into(), value));
+    }
+    let mut fits = FitsSpec::float32(vec![48, 40, 12, 2]);
+    fits.cards = cards;
+    let mut writer = FitsWriter::create(path, fits)?;
+    for stokes_q in [false, true] {
+        for channel in 0..12 {
+            let mut plane = spec.channel(channel);
+            if stokes_q {
+                plane.iter_mut().for_each(|value| *value *= -0.5);
+            }
+            writer.write_values(&plane)?;
+        }
+    }
+    writer.finish()?;
     Ok(())
 }
 
@@ -79,8 +119,9 @@ pub struct HostTraits {
     /// The host opens images with CARTA's OPEN_FILE and CLOSE_FILE (binary, protobuf) and
     /// registers them with the plugin under the client's `file_id`: adds the open-file check.
     pub opens_files: bool,
-    /// The host drops a connection whose client sent nothing for this many seconds (CARTA's
-    /// `--idle_timeout`): adds the idle-timeout check, that the plugin's requests count.
+    /// The host closes a connection when a PING arrives this many seconds after its client's
+    /// last other message (CARTA's `--idle_timeout`, checked on PING only): adds the
+    /// idle-timeout check, that the plugin's requests count as messages.
     pub idle_timeout: Option<u64>,
 }
 
@@ -115,6 +156,9 @@ impl Target {
     /// As [`Target::connect`], with replies that may take up to `wait`.
     pub fn connect_waiting(&self, wait: Duration) -> Result<Client> {
         let mut client = Client::connect_waiting(&self.session_url(), wait)?;
+        if self.traits.owns_binary_frames {
+            client.pass_over_host_frames();
+        }
         if self.traits.silent_on_connect {
             client.send(&json!({"type": "FileList"}))?;
         }
@@ -456,7 +500,10 @@ fn check_file_list(host: &Target, data: &Path) -> Result<()> {
         .iter()
         .filter_map(|e| e["name"].as_str())
         .collect();
-    ensure!(names == ["faults", "sub", DAMAGED, RADIO, SMALL], "root entries {names:?}");
+    ensure!(
+        names == ["faults", "sub", DAMAGED, RADIO, SMALL, STOKES_VRAD],
+        "root entries {names:?}"
+    );
     let radio = first["entries"].as_array().unwrap().iter().find(|e| e["name"] == RADIO).unwrap();
     ensure!(radio["format"] == "fits" && radio["kind"] == "file", "{radio}");
     ensure!(

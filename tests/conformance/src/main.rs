@@ -17,8 +17,8 @@
 //!   open for SECONDS (CARTA's exit timeout); the suite ends it so instead of with SIGTERM;
 //! - `--opens-files`: the host opens images with CARTA's OPEN_FILE/CLOSE_FILE and registers
 //!   them with the plugin by file id (adds the open-file check);
-//! - `--idle-timeout SECONDS`: the host drops a connection whose client sent nothing for
-//!   SECONDS, as CARTA's `--idle_timeout` does (adds the idle-timeout check).
+//! - `--idle-timeout SECONDS`: the host closes a connection when a PING arrives SECONDS after its
+//!   client's last other message, as CARTA's `--idle_timeout` does (adds the idle-timeout check).
 //!
 //! Exit status 0 when every check passed.
 

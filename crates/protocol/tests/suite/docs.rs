@@ -1,6 +1,7 @@
 //! The documents that name the requests stay true to the code: the README's map, this crate's
 //! opening paragraph, the session's lanes and `docs/protocol.md` (its table of requests and its
-//! version line against its changelog) all list exactly the variants of `messages::Request`.
+//! version line against its changelog) all list exactly the variants of `messages::Request`;
+//! the CARTA guide names only what the plugin ships.
 
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -122,4 +123,38 @@ fn the_protocol_document_lists_every_request_and_its_version_is_the_changelogs()
         .max()
         .expect("numbered changelog entries");
     assert_eq!(version, newest, "the version line against the changelog's newest entry");
+}
+
+/// The CARTA guide is followed literally by a maintainer: every `carta_volume::` name it uses
+/// (a type, a function, or one of the CMake targets `plugin` and `headers`) is one the plugin
+/// ships, in `cpp/include/carta_volume/` or the bridge (`bridge/src/lib.rs`, by its C++ name).
+#[test]
+fn the_carta_guide_names_only_what_the_plugin_ships() {
+    let guide = read("../../docs/integrating-with-carta.md");
+    let include = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../cpp/include/carta_volume");
+    let mut shipped = read("../../bridge/src/lib.rs");
+    for entry in std::fs::read_dir(&include).unwrap() {
+        shipped += &std::fs::read_to_string(entry.unwrap().path()).unwrap();
+    }
+    let shipped_names = names_in(&shipped);
+    let mut missing = BTreeSet::new();
+    for (at, _) in guide.match_indices("carta_volume::") {
+        let name: String = guide[at + "carta_volume::".len()..]
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect();
+        let cmake_target = name == "plugin" || name == "headers";
+        if !name.is_empty() && !cmake_target && !shipped_names.contains(&name) {
+            missing.insert(name);
+        }
+    }
+    assert!(missing.is_empty(), "the guide names what the plugin does not ship: {missing:?}");
+    // And the headers it tells CARTA to include exist.
+    for (at, _) in guide.match_indices("\"carta_volume/") {
+        let header: String = guide[at + 1..].chars().take_while(|c| *c != '"').collect();
+        assert!(
+            include.parent().unwrap().join(&header).exists(),
+            "the guide includes {header}, which is not in cpp/include"
+        );
+    }
 }
