@@ -6,6 +6,7 @@
 //! a frame), `convert` (FITS → HDF5), `decoding` (the browser client's decoder),
 //! `ray_casters` (the ray casters against VTK), `hosts` (a host over loopback), `memory` (a host
 //! in a memory cgroup), `opening` (big FITS cubes), `sharing` (stills of several sessions),
+//! `slices` (Slice and Spectrum through FITS, IDIA HDF5 and a host's image),
 //! `viewer` (the hybrid viewer in Chromium, on a link `throttle.rs` can slow). What they share is here once: the median and
 //! shapes (this file), CSV rows (`table.rs`), charts (`chart.rs`);
 //! the requests they send are the client crate's, shared with the conformance suite.
@@ -26,6 +27,7 @@ mod opening;
 mod proxy_quality;
 mod ray_casters;
 mod sharing;
+mod slices;
 mod table;
 mod throttle;
 mod viewer;
@@ -178,6 +180,27 @@ pub enum BenchCommand {
         #[arg(long, default_value = "docs/bench")]
         out_dir: PathBuf,
     },
+    /// Slice and Spectrum: slices (XY, XZ, YZ, an oblique cut; 512² and 1024²) through FITS,
+    /// IDIA HDF5 and a host's image, cold and warm, against a plain read of the bricks they
+    /// need; spectra (a column, a 50 × 50 box) through a big cube as FITS and IDIA HDF5 with
+    /// and without SwizzledData; medians; writes CSV.
+    Slices {
+        /// Shape of the slices' radio cube, `XxYxZ`.
+        #[arg(long, default_value = "512x512x256")]
+        shape: String,
+        /// Shape of the spectra's big cube (the default is 2 GiB of float32).
+        #[arg(long, default_value = "1024x1024x512")]
+        big_shape: String,
+        /// Runs of each case; medians are reported.
+        #[arg(long, default_value_t = 5)]
+        repeat: usize,
+        /// Where the cubes are written (kept for the next run); default a temporary folder.
+        #[arg(long)]
+        work_dir: Option<PathBuf>,
+        /// Where the CSV goes.
+        #[arg(long, default_value = "docs/bench")]
+        out_dir: PathBuf,
+    },
     /// FITS → HDF5 conversion: input MB/s and peak RSS of `cvol convert`, against a plain copy
     /// of the same file (read + write, the I/O floor).
     Convert {
@@ -244,6 +267,9 @@ pub fn run(command: BenchCommand) -> Result<()> {
         }
         BenchCommand::FitsLock { shape, repeat, out_dir } => {
             fits_lock::run(&shape, repeat, &out_dir)
+        }
+        BenchCommand::Slices { shape, big_shape, repeat, work_dir, out_dir } => {
+            slices::run(&shape, &big_shape, repeat, work_dir, &out_dir)
         }
         BenchCommand::Convert { shape, repeat, work_dir, csv, input } => {
             convert::run(&shape, repeat, work_dir, csv, input)

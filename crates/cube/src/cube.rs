@@ -206,6 +206,15 @@ impl Cube {
         self.id
     }
 
+    /// A full-resolution box from the source's z-fastest copy (IDIA's `SwizzledData`), when it
+    /// has one; `None` otherwise.
+    pub(crate) fn read_spectral(&self, region: &Region) -> Option<Result<Array3<f32>>> {
+        if region.is_empty() || !region.fits_in(self.shape) {
+            return None;
+        }
+        self.source.read_spectral(region)
+    }
+
     /// True once the host closed the image this cube reads ([`crate::Release::release`]); a file's
     /// cube is never released.
     pub fn is_released(&self) -> bool {

@@ -41,6 +41,11 @@ pub(crate) trait Datasource: Send + Sync {
     fn stored_statistics(&self) -> Option<Statistics> {
         None
     }
+    /// A full-resolution box, `[z][y][x]`, from a copy of the cube stored z fastest (IDIA's
+    /// `SwizzledData`), when the source has one: spectra read from it cheaply.
+    fn read_spectral(&self, _region: &Region) -> Option<Result<Array3<f32>>> {
+        None
+    }
     /// True once the source's owner closed it (a host's image): every read fails from now on.
     fn is_released(&self) -> bool {
         false

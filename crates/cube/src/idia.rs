@@ -41,6 +41,9 @@ pub struct IdiaCube {
     pub axes: AxesDescription,
     /// Levels the file stores (besides the full cube).
     stored_levels: HashMap<Level, hdf5::Dataset>,
+    /// The cube transposed, z fastest (`SwizzledData/ZYX`, `ZYXW` for 4-D), when the file has
+    /// it and its dimensions are the cube's: a spaxel's spectrum is one contiguous read.
+    swizzled: Option<hdf5::Dataset>,
     /// Whole-cube statistics, when the file has them.
     pub statistics: Option<Statistics>,
     /// Things a user should know about how the file is served.
@@ -129,6 +132,7 @@ impl IdiaCube {
         }
         .with_channel_beams(beams);
         let stored_levels = find_stored_levels(&root, shape);
+        let swizzled = find_swizzled(&root, shape);
         let statistics = read_statistics(&root);
         Ok(IdiaCube {
             path: path.to_path_buf(),
@@ -138,6 +142,7 @@ impl IdiaCube {
             shape,
             axes,
             stored_levels,
+            swizzled,
             statistics,
             notes,
         })
@@ -191,6 +196,40 @@ impl IdiaCube {
             }
         };
         read.in_file(&self.path)
+    }
+}
+
+/// `SwizzledData/ZYX` (or `ZYXW`) when it holds floats of dimensions `(x, y, z)` (after a
+/// Stokes axis of 4-D files), the cube's.
+fn find_swizzled(root: &hdf5::Group, shape: Shape3) -> Option<hdf5::Dataset> {
+    let dataset = ["SwizzledData/ZYX", "SwizzledData/ZYXW"]
+        .into_iter()
+        .find_map(|name| root.dataset(name).ok())?;
+    let dims = dataset.shape();
+    let spatial = &dims[dims.len().saturating_sub(3)..];
+    let matches = dims.len() >= 3
+        && dims.len() <= 4
+        && spatial == [shape.x, shape.y, shape.z]
+        && holds_plain_numbers(&dataset);
+    matches.then_some(dataset)
+}
+
+impl IdiaCube {
+    /// A box of the full cube read from `SwizzledData`, `[z][y][x]`; `None` when the file has no
+    /// usable copy.
+    pub fn read_swizzled(&self, region: &Region) -> Option<Result<Array3<f32>>> {
+        let dataset = self.swizzled.as_ref()?;
+        let [x0, y0, z0] = region.start;
+        let [x1, y1, z1] = region.end;
+        let read = if dataset.ndim() == 4 {
+            dataset.read_slice::<f32, _, Ix3>(s![0, x0..x1, y0..y1, z0..z1])
+        } else {
+            dataset.read_slice::<f32, _, Ix3>(s![x0..x1, y0..y1, z0..z1])
+        };
+        Some(
+            read.map(|xyz| xyz.permuted_axes([2, 1, 0]).as_standard_layout().into_owned())
+                .in_file(&self.path),
+        )
     }
 }
 
@@ -415,6 +454,9 @@ impl Datasource for IdiaCube {
     }
     fn stored_statistics(&self) -> Option<Statistics> {
         self.statistics.clone()
+    }
+    fn read_spectral(&self, region: &Region) -> Option<Result<Array3<f32>>> {
+        self.read_swizzled(region)
     }
 }
 

@@ -25,6 +25,10 @@ pub enum Planned {
     Converted(usize),
     /// Bricks a Volume streams.
     Bricks(usize),
+    /// The finite values of a Slice (sampled when it has at most 256² pixels).
+    Sliced(usize),
+    /// The channels of a Spectrum (read when its box is small).
+    Spectrum(usize),
     /// An Image's pixels and the voxels of its level's crop.
     Frame {
         /// width × height.
@@ -58,6 +62,20 @@ pub fn plan(text: &str, root: &ServedRoot, cube: &Arc<Cube>) -> Result<Planned> 
                 reply.world.map_or(0, |w| w.len()) + reply.pixels.map_or(0, |p| p.len())
                     - reply.failures.len(),
             ))
+        }
+        Request::Slice(request) => {
+            let plane = crate::handlers::plane_of(&request)?;
+            if plane.width * plane.height > 256 * 256 {
+                return Ok(Planned::Sliced(0));
+            }
+            let bricks = cube::BrickCache::new(1 << 26);
+            let header = crate::handlers::slice(&bricks, "fuzz".into(), cube, &request)?;
+            Ok(Planned::Sliced(header.bytes.len()))
+        }
+        Request::Spectrum(request) => {
+            let bricks = cube::BrickCache::new(1 << 26);
+            let reply = crate::handlers::spectrum(&bricks, "fuzz".into(), cube, &request)?;
+            Ok(Planned::Spectrum(reply.values.len()))
         }
         Request::Volume(volume) => {
             let noise_sigma =

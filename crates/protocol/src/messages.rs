@@ -161,6 +161,100 @@ pub struct CatalogueRequest {
     pub rest_frequency: Option<f64>,
 }
 
+/// `Slice`: a plane through the full-resolution cube, sampled on a `width × height` grid:
+/// pixel `(i, j)` (row `j` from the top) at voxel position `origin + i·u + j·v`. The cube is
+/// `file` (opened, not selected), the host's image `file_id`, or the session's selection.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SliceRequest {
+    #[serde(rename = "type")]
+    _type: String,
+    /// Echoed in the reply.
+    #[serde(default)]
+    pub request_id: Option<u64>,
+    /// A file of the served root.
+    #[serde(default)]
+    pub file: Option<String>,
+    /// The host's image (FileSelect with it first).
+    #[serde(default, deserialize_with = "file_id")]
+    pub file_id: Option<i64>,
+    /// The position of pixel (0, 0), `[x, y, z]`.
+    pub origin: [f64; 3],
+    /// The step from one column to the next.
+    pub u: [f64; 3],
+    /// The step from one row to the next.
+    pub v: [f64; 3],
+    /// Pixels per row.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// The values after the JSON header in one binary frame (default), or base64 in `data`.
+    #[serde(default = "default_true")]
+    pub binary: bool,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+/// The most pixels one Slice samples (4096²).
+pub const MAX_SLICE_PIXELS: u64 = 4096 * 4096;
+
+/// Points along each of a slice's edges whose world coordinates the reply gives.
+pub const SLICE_EDGE_POINTS: usize = 17;
+
+/// A `Spectrum` request's region: exactly one of a box, an ellipse and a polygon.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RegionRequest {
+    /// `[x0, x1, y0, y1]`, half-open as a crop.
+    #[serde(default, rename = "box")]
+    pub bounds: Option<[i64; 4]>,
+    /// `[cx, cy, a, b, angle_deg]`: semi-axis `a` along `angle_deg` (from +x towards +y).
+    #[serde(default)]
+    pub ellipse: Option<[f64; 5]>,
+    /// Vertices `[[x, y], …]`, at least three; inside by the even–odd rule.
+    #[serde(default)]
+    pub polygon: Option<Vec<[f64; 2]>>,
+}
+
+/// `Spectrum`: the values along the spectral axis at one spaxel (`x`, `y`, integral), or a
+/// statistic over a region's spaxels, optionally over `channels` `[z0, z1]` (half-open). The
+/// cube is named as for [`SliceRequest`].
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SpectrumRequest {
+    #[serde(rename = "type")]
+    _type: String,
+    /// Echoed in the reply.
+    #[serde(default)]
+    pub request_id: Option<u64>,
+    /// A file of the served root.
+    #[serde(default)]
+    pub file: Option<String>,
+    /// The host's image (FileSelect with it first).
+    #[serde(default, deserialize_with = "file_id")]
+    pub file_id: Option<i64>,
+    /// The spaxel's x (with `y`; instead of `region`).
+    #[serde(default)]
+    pub x: Option<f64>,
+    /// The spaxel's y.
+    #[serde(default)]
+    pub y: Option<f64>,
+    /// The region (instead of `x`, `y`).
+    #[serde(default)]
+    pub region: Option<RegionRequest>,
+    /// `mean` (default), `sum` or `max` over each channel's finite voxels inside.
+    #[serde(default)]
+    pub statistic: Option<String>,
+    /// `[z0, z1]`, half-open; default every channel.
+    #[serde(default)]
+    pub channels: Option<[i64; 2]>,
+}
+
+/// The most vertices a Spectrum's polygon may have.
+pub const MAX_POLYGON_VERTICES: usize = 10_000;
+
 /// The most points one Coordinates request converts.
 pub const MAX_COORDINATE_POINTS: usize = 100_000;
 
@@ -206,6 +300,10 @@ pub enum Request {
     Coordinates(CoordinatesRequest),
     /// Place a source catalogue in the cube.
     Catalogue(CatalogueRequest),
+    /// Sample a plane through the cube.
+    Slice(SliceRequest),
+    /// The spectrum of a spaxel or a region.
+    Spectrum(SpectrumRequest),
     /// Render a frame.
     Image {
         /// The view, as the renderer takes it.
@@ -237,6 +335,8 @@ impl Request {
             Request::FileStatus(_) => "FileStatus",
             Request::Coordinates(_) => "Coordinates",
             Request::Catalogue(_) => "Catalogue",
+            Request::Slice(_) => "Slice",
+            Request::Spectrum(_) => "Spectrum",
             Request::Volume(_) => "Volume",
             Request::Image { .. } => "Image",
         }
@@ -250,6 +350,8 @@ impl Request {
             Request::FileStatus(r) => r.request_id,
             Request::Coordinates(r) => r.request_id,
             Request::Catalogue(r) => r.request_id,
+            Request::Slice(r) => r.request_id,
+            Request::Spectrum(r) => r.request_id,
             Request::Volume(r) => r.request_id,
             Request::Image { view, .. } => view.request_id,
         }
@@ -315,6 +417,12 @@ pub fn parse(text: &str) -> std::result::Result<Request, ParseFailure> {
         Some("Catalogue") => {
             serde_json::from_value(value.clone()).map(Request::Catalogue).map_err(field_error)
         }
+        Some("Slice") => {
+            serde_json::from_value(value.clone()).map(Request::Slice).map_err(field_error)
+        }
+        Some("Spectrum") => {
+            serde_json::from_value(value.clone()).map(Request::Spectrum).map_err(field_error)
+        }
         Some("Volume") => {
             serde_json::from_value(value.clone()).map(Request::Volume).map_err(field_error)
         }
@@ -347,7 +455,7 @@ pub fn parse(text: &str) -> std::result::Result<Request, ParseFailure> {
             ErrorCode::UnknownType,
             format!(
                 "unknown request type {other:?} (FileList, FileSelect, FileStatus, Coordinates, \
-                 Catalogue, Volume or Image)"
+                 Catalogue, Slice, Spectrum, Volume or Image)"
             ),
         )),
         None => Err(fail(ErrorCode::UnknownType, "the request has no string \"type\"".into())),
@@ -509,6 +617,94 @@ pub struct CoordinatesReply {
     pub pixels: Option<Vec<Option<[f64; 3]>>>,
     /// The points that did not convert.
     pub failures: Vec<CoordinateFailure>,
+}
+
+/// World coordinates along a slice, for labelling its axes: `Coordinates`' conversion of
+/// chosen pixels of the plane.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct SliceWorld {
+    /// The cube's WCS axes in the header's order (as `Coordinates` names them).
+    pub axes: Vec<CoordinateAxis>,
+    /// The four corner pixels: `(0, 0)`, `(width − 1, 0)`, `(0, height − 1)`,
+    /// `(width − 1, height − 1)`; `null` where a point does not convert.
+    pub corners: Vec<Option<Vec<f64>>>,
+    /// Pixel columns `i` along the top row…
+    pub along_u_pixels: Vec<f64>,
+    /// …and their world coordinates.
+    pub along_u: Vec<Option<Vec<f64>>>,
+    /// Rows `j` along the left column…
+    pub along_v_pixels: Vec<f64>,
+    /// …and their world coordinates.
+    pub along_v: Vec<Option<Vec<f64>>>,
+}
+
+/// The `Slice` reply's header: `width · height` float32 values (little-endian, row-major from
+/// the top row, NaN for blanks and outside the cube) follow it in the binary frame, or are in
+/// `data` as base64.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct SliceHeader {
+    #[serde(rename = "type")]
+    pub(crate) message_type: &'static str,
+    /// The request's id.
+    pub request_id: Option<u64>,
+    /// The cube (relative to the root; for a host's image, the name the host gave it).
+    pub file: String,
+    /// The host's id of the image, when the request named one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub file_id: Option<i64>,
+    /// Pixels per row.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// The plane as asked.
+    pub origin: [f64; 3],
+    /// The step between columns.
+    pub u: [f64; 3],
+    /// The step between rows.
+    pub v: [f64; 3],
+    /// `float32_le`.
+    pub encoding: &'static str,
+    /// How many values are finite.
+    pub finite: usize,
+    /// True when the plane misses the cube, or crosses only blanks: every value is NaN.
+    pub all_nan: bool,
+    /// Full-resolution bricks the plane needed.
+    pub bricks: usize,
+    /// For labels; `null` when the header has no world coordinates.
+    pub world: Option<SliceWorld>,
+}
+
+/// The `Spectrum` reply.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct SpectrumReply {
+    #[serde(rename = "type")]
+    pub(crate) message_type: &'static str,
+    /// The request's id.
+    pub request_id: Option<u64>,
+    /// The cube (relative to the root; for a host's image, the name the host gave it).
+    pub file: String,
+    /// The host's id of the image, when the request named one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub file_id: Option<i64>,
+    /// `[z0, z1]`, half-open: the channels of `values`.
+    pub channels: [usize; 2],
+    /// `value` (one spaxel), `mean`, `sum` or `max`.
+    pub statistic: &'static str,
+    /// Spaxels inside the region.
+    pub spaxels: usize,
+    /// One per channel; `null` where no voxel inside is finite.
+    pub values: Vec<Option<f64>>,
+    /// The brightness unit (BUNIT), empty when the header has none.
+    pub unit: String,
+    /// The spectral axis (`Coordinates`' name and unit), when the header has world coordinates.
+    pub spectral_axis: Option<CoordinateAxis>,
+    /// Each channel's spectral world value (at the region's centre), in that unit.
+    pub world: Vec<Option<f64>>,
+    /// Where the voxels came from: `swizzled` (IDIA's z-fastest copy) or `cube`.
+    pub read_from: &'static str,
+    /// What the client should know (a self-intersecting polygon's even–odd rule).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
 }
 
 /// A catalogue row placed in the cube.

@@ -31,6 +31,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         r#"{"type":"Coordinates","request_id":5,"pixels":[[0,0,0],[31.5,20.25,7],[-1e300,1e300,0]]}"#,
         r#"{"type":"Coordinates","file":"cube.fits","world":[[83.8,-5.4,1.4204e9],[400,95,-1],[83.8,-5.4]]}"#,
         r#"{"type":"Catalogue","catalogue":"sub/../cube.fits","rest_frequency":1.42e9}"#,
+        r#"{"type":"Slice","origin":[0,10,0],"u":[1,0,0],"v":[0,0,1],"width":70,"height":21}"#,
+        r#"{"type":"Slice","origin":[3.5,-2.25,1e-3],"u":[0.8,0.3,0.1],"v":[-0.2,0.5,0.6],"width":64,"height":48,"binary":false}"#,
+        r#"{"type":"Slice","origin":[0,0,0],"u":[1,0,0],"v":[2,0,0],"width":4096,"height":4097}"#,
+        r#"{"type":"Spectrum","x":10,"y":12,"channels":[2,9]}"#,
+        r#"{"type":"Spectrum","region":{"ellipse":[30,20,8.5,4,37]},"statistic":"max"}"#,
+        r#"{"type":"Spectrum","region":{"polygon":[[5,5],[30,30],[30,5],[5,30]]},"statistic":"sum"}"#,
+        r#"{"type":"Spectrum","region":{"box":[-5,500,3,3]},"file_id":2}"#,
     ];
     for (index, text) in texts.iter().enumerate() {
         std::fs::write(requests.join(format!("seed-{index:02}.json")), text)?;

@@ -17,15 +17,48 @@ pub(crate) fn named_cube(
     service: &Service,
     request: &messages::CoordinatesRequest,
 ) -> Result<Option<(String, Arc<Cube>)>> {
-    let Some(file) = &request.file else { return Ok(None) };
-    if request.file_id.is_some() {
+    cube_named("Coordinates", service, request.file.as_deref(), request.file_id)
+}
+
+/// The cube a request of `kind` names by `file` (opened, not selected), refusing `file` beside
+/// `file_id`; `None` when it names no file.
+pub(crate) fn cube_named(
+    kind: &str,
+    service: &Service,
+    file: Option<&str>,
+    file_id: Option<i64>,
+) -> Result<Option<(String, Arc<Cube>)>> {
+    let Some(file) = file else { return Ok(None) };
+    if file_id.is_some() {
         return Err(ProtocolError::new(
             ErrorCode::BadField,
-            "Coordinates: \"file\" and \"file_id\" name two images; give one",
+            format!("{kind}: \"file\" and \"file_id\" name two images; give one"),
         ));
     }
     let (path, cube) = super::select::open_named(service, file)?;
     Ok(Some((service.root.relative_name(&path), cube)))
+}
+
+/// The cube's WCS axes as `Coordinates` names them: wcslib's CTYPE and unit, and the voxel
+/// coordinate that runs along each.
+pub(crate) fn axes_of(cube: &Cube, converted: &cube::wcs::Converted) -> Vec<CoordinateAxis> {
+    let z_axis = cube.z_axis();
+    converted
+        .ctype
+        .iter()
+        .zip(&converted.cunit)
+        .enumerate()
+        .map(|(axis, (name, unit))| CoordinateAxis {
+            name: name.clone(),
+            unit: unit.clone(),
+            voxel: match axis {
+                0 => Some("x"),
+                1 => Some("y"),
+                _ if Some(axis) == z_axis => Some("z"),
+                _ => None,
+            },
+        })
+        .collect()
 }
 
 pub(crate) fn coordinates(
@@ -83,23 +116,7 @@ pub(crate) fn coordinates(
             .collect();
         (converted, None, Some(pixels))
     };
-    let z_axis = cube.z_axis();
-    let axes = converted
-        .ctype
-        .iter()
-        .zip(&converted.cunit)
-        .enumerate()
-        .map(|(axis, (name, unit))| CoordinateAxis {
-            name: name.clone(),
-            unit: unit.clone(),
-            voxel: match axis {
-                0 => Some("x"),
-                1 => Some("y"),
-                _ if Some(axis) == z_axis => Some("z"),
-                _ => None,
-            },
-        })
-        .collect();
+    let axes = axes_of(cube, &converted);
     Ok(messages::CoordinatesReply {
         message_type: "Coordinates",
         request_id: request.request_id,

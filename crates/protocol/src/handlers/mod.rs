@@ -4,6 +4,7 @@
 //!
 //! `list.rs` (FileList), `select.rs` (FileSelect → BigFileDimensions, and [`Selected`]),
 //! `status.rs` (FileStatus), `coordinates.rs` (Coordinates: voxel ↔ world), `catalogue.rs` (Catalogue: a source list placed), `volume.rs` (Volume: the plan and the brick stream it encodes),
+//! `slice.rs` (Slice: a plane through the cube; Spectrum: a spaxel's or a region's spectrum),
 //! `image.rs` (Image: the still).
 
 mod catalogue;
@@ -11,13 +12,15 @@ mod coordinates;
 pub(crate) mod image;
 mod list;
 mod select;
+mod slice;
 mod status;
 pub(crate) mod volume;
 
 pub(crate) use catalogue::catalogue;
-pub(crate) use coordinates::{coordinates, named_cube};
+pub(crate) use coordinates::{coordinates, cube_named, named_cube};
 pub(crate) use image::render_reply;
 pub(crate) use list::file_list;
 pub(crate) use select::{file_select, file_select_host, require_selected, Selected};
+pub(crate) use slice::{plane_of, slice, spectrum};
 pub(crate) use status::file_status;
 pub(crate) use volume::{plan_volume, VolumeStream};

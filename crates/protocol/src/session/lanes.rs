@@ -1,5 +1,6 @@
 //! A session's two lanes. The serial lane runs FileList, FileSelect, FileStatus, Coordinates,
-//! Catalogue and Volume in order (a Volume sees the FileSelect before it); the frame lane runs Image, where a new request
+//! Catalogue, Slice, Spectrum and Volume in order (a Volume sees the FileSelect before it); the
+//! frame lane runs Image, where a new request
 //! replaces a queued one and cancels the one being drawn: a burst of camera moves renders only
 //! the newest, and a frame in progress stops within one tile of the renderer when the user
 //! moves on, so the latest always arrives and never waits behind a stale one.
@@ -14,6 +15,7 @@ use super::Session;
 use crate::error::{ErrorCode, ProtocolError, Result};
 use crate::handlers::{self, Selected};
 use crate::messages::{Framing, Request};
+use crate::outbound::Outbound;
 
 /// The two lanes' state; the lock order is the session's (`serial` before `frame`).
 #[derive(Default)]
@@ -197,6 +199,28 @@ impl Session {
                         handlers::coordinates(name, &cube, &request)
                     });
                 }
+                Request::Slice(request) => {
+                    self.answer_with(kind, id, request.file_id, |selected| {
+                        let (name, cube) = self.named_or_selected(
+                            kind,
+                            request.file.as_deref(),
+                            request.file_id,
+                            selected,
+                        )?;
+                        handlers::slice(self.service.brick_cache(), name, &cube, &request)
+                    });
+                }
+                Request::Spectrum(request) => {
+                    self.answer(kind, id, request.file_id, |selected| {
+                        let (name, cube) = self.named_or_selected(
+                            kind,
+                            request.file.as_deref(),
+                            request.file_id,
+                            selected,
+                        )?;
+                        handlers::spectrum(self.service.brick_cache(), name, &cube, &request)
+                    });
+                }
                 Request::Catalogue(request) => {
                     self.answer(kind, id, request.file_id, |selected| {
                         let selected = selected()?;
@@ -246,11 +270,42 @@ impl Session {
         file_id: Option<i64>,
         work: impl FnOnce(&dyn Fn() -> Result<Arc<Selected>>) -> Result<T>,
     ) {
+        self.answer_with(kind, id, file_id, |selected| {
+            work(selected).map(|reply| Outbound::json(&reply))
+        });
+    }
+
+    /// As [`Session::answer`], for a reply `work` frames itself (binary, say).
+    fn answer_with(
+        self: &Arc<Self>,
+        kind: &'static str,
+        id: Option<u64>,
+        file_id: Option<i64>,
+        work: impl FnOnce(&dyn Fn() -> Result<Arc<Selected>>) -> Result<Outbound>,
+    ) {
         let current = self.lanes.serial.lock().selected.clone();
         let selected = || self.selection(file_id, current.clone());
         match self.handle(kind, || work(&selected).map_err(|error| error.naming(file_id))) {
-            Ok(reply) => self.send_json(&reply),
+            Ok(reply) => self.send_now(reply),
             Err(error) => self.send_error(Some(kind.into()), id, error),
+        }
+    }
+
+    /// The cube a request names by `file` (opened, not selected), else the image its `file_id`
+    /// names or the session's selection, with the name its reply gives it.
+    fn named_or_selected(
+        &self,
+        kind: &str,
+        file: Option<&str>,
+        file_id: Option<i64>,
+        selected: &dyn Fn() -> Result<Arc<Selected>>,
+    ) -> Result<(String, Arc<cube::Cube>)> {
+        match handlers::cube_named(kind, &self.service, file, file_id)? {
+            Some(named) => Ok(named),
+            None => {
+                let selected = selected()?;
+                Ok((selected.name.clone(), Arc::clone(&selected.cube)))
+            }
         }
     }
 

@@ -1,5 +1,5 @@
 //! The protocol's tests, one binary: the handlers in process, host images, pacing, quick opening,
-//! catalogues, and the two that need a process of their own (exit, threads).
+//! catalogues, slices and spectra, and the two that need a process of their own (exit, threads).
 
 mod catalogue;
 mod common;
@@ -13,4 +13,5 @@ mod host_images;
 mod own_process;
 mod pacing;
 mod quick_open;
+mod slices;
 mod threads;
