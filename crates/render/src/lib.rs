@@ -16,7 +16,8 @@
 //! tiles that sessions' frames share by drawing time and that a cancelled frame stops between;
 //! and with the `gpu` feature (on by default) the wgpu ray caster (`gpu`: `adapter.rs` picks
 //! the device, `cache.rs` keeps volume textures, `layout.rs` packs the uniforms `raycast.wgsl`
-//! reads). [`Renderer`] is the one a process uses.
+//! reads). A crop one plane thick (a 2-D image, one channel) is drawn as a plane by one rule for
+//! all of them ([`plane`]). [`Renderer`] is the one a process uses.
 //!
 //! The renderer knows levels and bricks as arrays; it must not know files or sockets.
 #![deny(missing_docs)]
@@ -30,6 +31,7 @@ pub mod geometry;
 pub mod gpu;
 mod lod;
 mod lut;
+pub mod plane;
 pub mod reference;
 mod renderer;
 pub mod request;

@@ -4,7 +4,7 @@
 //! asks for one, is the sample's where the opacity first reaches one half (composite) or the
 //! nearest sample holding the maximum — or, past the transfer function's last point, where
 //! every value is drawn alike, the first sample there — when the maximum is at least half
-//! opaque (MIP).
+//! opaque (MIP). A crop one plane thick is that plane, crossed once (`plane.rs`'s rule).
 //!
 //! Its ray geometry (the crop's world box, where a ray enters and leaves it, the first
 //! sample's offset) is written here on its own, by another method than `geometry.rs`'s that
@@ -54,6 +54,20 @@ fn shade(
     let Some((enter, leave)) = clip_to_box(origin, direction, low, high) else {
         return (scene.background, f64::INFINITY);
     };
+    // A crop one plane thick is drawn as that plane (`plane.rs`): the value where the ray
+    // crosses it, at the transfer function's colour and opacity, over the background.
+    if scene.crop[5] - scene.crop[4] == 1
+        && (scene.crop[1] - scene.crop[0] > 1 || scene.crop[3] - scene.crop[2] > 1)
+    {
+        let at = origin + enter * direction;
+        let value = volume.sample(volume.local_index(at, scene.spacing));
+        if value.is_nan() {
+            return (scene.background, f64::INFINITY);
+        }
+        let a = scene.transfer.opacity(value);
+        let depth = if a >= 0.5 { scene.camera.depth_of(at) } else { f64::INFINITY };
+        return (a * scene.transfer.color(value) + (1.0 - a) * scene.background, depth);
+    }
     let depth_at = |t: f64| scene.camera.depth_of(origin + t * direction);
     let transfer = &scene.transfer;
     let mut t = enter + first_sample_offset(column, row, scene.jitter_seed) * step;

@@ -168,6 +168,16 @@ impl Renderer {
         bytes
     }
 
+    /// The CPU ray caster, when the wgpu one would draw `scene` but it is a plane
+    /// ([`crate::plane`]): one sample a pixel, drawn by one rule wherever it is drawn.
+    fn plane_on_cpu(&self, scene: &Scene) -> Option<Arc<CpuRenderer>> {
+        match self {
+            #[cfg(feature = "gpu")]
+            Renderer::Gpu(_) if crate::plane::is_plane(scene) => Some(CpuRenderer::shared()),
+            _ => None,
+        }
+    }
+
     /// True while the wgpu ray caster draws (false once its device was lost).
     pub fn is_gpu(&self) -> bool {
         !matches!(self.drawing(), Drawing::Cpu(_))
@@ -190,6 +200,9 @@ impl Renderer {
         key: VolumeKey,
         cancel: &Cancel,
     ) -> Result<Option<(Frame, Timings)>> {
+        if let Some(cpu) = self.plane_on_cpu(scene) {
+            return cpu.render_cached(scene, key, cancel);
+        }
         match self.drawing() {
             #[cfg(feature = "gpu")]
             Drawing::Gpu(gpu) => {
@@ -215,6 +228,9 @@ impl Renderer {
         key: Option<VolumeKey>,
         cancel: &Cancel,
     ) -> Result<(Frame, Timings)> {
+        if let Some(cpu) = self.plane_on_cpu(scene) {
+            return cpu.render(scene, volume, key, cancel);
+        }
         match self.drawing() {
             #[cfg(feature = "gpu")]
             Drawing::Gpu(gpu) => match gpu.render(scene, volume, key) {

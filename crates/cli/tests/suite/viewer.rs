@@ -106,13 +106,15 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
     // Proxy against still, same level, view and size.
     // The finest level first, so that the coarsest is the proxy left for the drags below
     // (SwiftShader draws a full-resolution proxy at seconds per frame).
-    // Last: the spectral axis stretched 2× and cropped to channels 30–90 (a box edge through
-    // the disk).
+    // Then the spectral axis stretched 2× and cropped to channels 30–90 (a box edge through
+    // the disk); last, one channel alone, which both draw as a plane (render/src/plane.rs).
     let cases = [
         ("composite", true, "1, null"),
         ("composite", false, "1, null"),
         ("mip", false, "1, null"),
         ("composite", false, "2, [0, 250, 0, 230, 30, 90]"),
+        ("composite", false, "1, [0, 250, 0, 230, 60, 61]"),
+        ("mip", false, "1, [0, 250, 0, 230, 60, 61]"),
     ];
     for (index, (mode, finest, geometry)) in cases.into_iter().enumerate() {
         let text = browser.evaluate(&format!("{COMPARE}({mode:?}, {finest}, {geometry})")).unwrap();
@@ -127,13 +129,17 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
         let name = format!("{}×{}×{}", level["xy"], level["xy"], level["z"]);
         assert_eq!(name, out["proxyLevel"].as_str().unwrap(), "the still is of the proxy's level");
         let score = ssim(&proxy, still.as_raw(), width, height);
-        // A scene with something in it: an empty frame would agree trivially.
+        // A scene with something in it: an empty frame would agree trivially. (One channel of
+        // the rotating disk above 1.5σ is a thin band: 1/200 of the frame, where a plane drawn
+        // as the background alone lights none.)
         let lit = still
             .as_raw()
             .chunks_exact(4)
             .filter(|p| p[0] as u32 + p[1] as u32 + p[2] as u32 > 30)
             .count();
-        assert!(lit * 20 > width * height, "{mode}: only {lit} pixels lit");
+        let plane = geometry.ends_with("60, 61]");
+        let least = if plane { width * height / 200 } else { width * height / 20 };
+        assert!(lit > least, "{mode} {geometry}: only {lit} pixels lit");
         println!(
             "{mode}: level {name}, SSIM {score:.4}, proxy frame {:.0} ms",
             out["proxyMs"].as_f64().unwrap()

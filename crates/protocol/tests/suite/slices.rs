@@ -257,3 +257,59 @@ fn bad_slices_and_spectra_are_refused_naming_the_field_and_the_session_goes_on()
     let (reply, _) = harness.reply(xz_plane(4)).pop().unwrap();
     assert_eq!(reply["type"], "Slice");
 }
+
+/// A one-plane image (a 47 × 37 moment map a host made) is drawn as a plane, from above and
+/// obliquely: its still differs from the still of the same image blanked (which shows the
+/// background alone, as every still of such an image did), and Slice serves its plane exactly.
+#[test]
+fn a_one_plane_image_is_drawn_as_a_plane_and_sliced() {
+    let mut harness = Harness::with_renderer(SHAPE, render::RendererChoice::Cpu);
+    let moment = ndarray::Array3::from_shape_fn((1, 37, 47), |(_, y, x)| {
+        let r2 = (x as f32 - 20.0).powi(2) + (y as f32 - 15.0).powi(2);
+        if r2 > 300.0 {
+            f32::NAN
+        } else {
+            12.0 * (-r2 / 80.0).exp()
+        }
+    });
+    let blank = moment.mapv(|_| f32::NAN);
+    let header = cube::synthetic::CubeSpec::radio(cube::Shape3::new(47, 37, 1), 3).header_cards();
+    harness
+        .session
+        .register_image(1, Arc::new(MemoryImage::new("moment", moment.clone(), &header)))
+        .unwrap();
+    harness.session.register_image(2, Arc::new(MemoryImage::new("blank", blank, &header))).unwrap();
+    for file_id in [1, 2] {
+        let (reply, _) =
+            harness.reply(json!({"type": "FileSelect", "file_id": file_id})).pop().unwrap();
+        assert_eq!(reply["dimensions"], json!([47, 37, 1]), "{reply}");
+    }
+    let still = |harness: &mut Harness, file_id: i64, camera: Value| {
+        let request = json!({"type": "Image", "file_id": file_id, "width": 96, "height": 80, "format": "png",
+                             "binary": true, "camera": camera,
+                             "transfer_function": {"colors": [[0, 0, 0, 1], [12, 1, 0.8, 0.2]], "opacity": [[0, 0.2], [6, 0.9]]}});
+        let (header, png) = harness.reply(request).pop().unwrap();
+        assert_eq!(header["type"], "Image", "{header}");
+        png
+    };
+    for camera in [
+        json!({"position": [23, 18, 90], "focal_point": [23, 18, 0], "view_up": [0, 1, 0]}),
+        json!({"position": [80, -30, 50], "focal_point": [23, 18, 0], "view_up": [0, 0, 1]}),
+    ] {
+        assert_ne!(
+            still(&mut harness, 1, camera.clone()),
+            still(&mut harness, 2, camera),
+            "the plane is not drawn"
+        );
+    }
+    let (header, values) = harness
+        .reply(json!({"type": "Slice", "file_id": 1, "origin": [0, 0, 0], "u": [1, 0, 0], "v": [0, 1, 0],
+                      "width": 47, "height": 37}))
+        .pop()
+        .unwrap();
+    assert_eq!(header["type"], "Slice", "{header}");
+    let got = floats(&values);
+    for (got, want) in got.iter().zip(moment.iter()) {
+        assert!(got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()));
+    }
+}

@@ -238,6 +238,11 @@ impl CpuRenderer {
             factors: prepared.factors,
             origin: prepared.origin,
         };
+        if crate::plane::is_plane(scene) {
+            let frame = crate::plane::draw(scene, &volume);
+            timings.render = started.elapsed();
+            return Ok((frame, timings));
+        }
         let step = world_step(scene, &volume);
         let lut = Arc::new(lookup_table(scene, step));
         // What skipping reads, made (or found) before the tiles start.

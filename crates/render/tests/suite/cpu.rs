@@ -295,3 +295,59 @@ fn cpu_depth_images_match_the_reference() {
         frame
     });
 }
+
+/// A crop one plane thick (one channel of a cube, or a 2-D image such as a moment map) is drawn
+/// as that plane, from above and obliquely, in both modes: the CPU ray caster gives the CPU
+/// reference's frame and depth, the plane shows (not the background alone), and blanks stay the
+/// background.
+#[test]
+fn a_one_plane_crop_is_drawn_as_a_plane() {
+    let cpu = cpu();
+    let (_, source) = volumes().remove(2);
+    let (_, blanked) = volumes().remove(3);
+    let moment = Array3::from_shape_fn((1, 37, 47), |(_, y, x)| {
+        let r2 = (x as f32 - 20.0).powi(2) + (y as f32 - 15.0).powi(2);
+        if r2 > 300.0 {
+            f32::NAN
+        } else {
+            12.0 * (-r2 / 80.0).exp()
+        }
+    });
+    let transfer = serde_json::json!({"colors": [[0, 0, 0, 0.5], [4, 0.2, 0.6, 1], [10, 1, 1, 0.8]],
+                                      "opacity": [[0, 0.1], [6, 0.9]]});
+    let from_above = serde_json::json!({"position": [23, 18, 120], "focal_point": [23, 18, 0], "view_up": [0, 1, 0], "view_angle": 30});
+    let oblique = serde_json::json!({"position": [90, -40, 60], "focal_point": [23, 18, 0], "view_up": [0, 0, 1], "view_angle": 35});
+    let cases: Vec<(&str, &Array3<f32>, [u64; 6])> = vec![
+        ("one channel of a cube", &source, [0, 51, 0, 45, 20, 21]),
+        ("one channel, NaN spaxels", &blanked, [0, 51, 0, 45, 20, 21]),
+        ("a 47×37 moment map", &moment, [0, 47, 0, 37, 0, 1]),
+    ];
+    for (name, values, crop) in cases {
+        let dims = values.dim();
+        for (camera_name, camera) in [("from above", &from_above), ("oblique", &oblique)] {
+            for mode in ["composite", "mip"] {
+                let request: ImageRequest = serde_json::from_value(serde_json::json!({
+                    "width": 96, "height": 80, "mode": mode, "camera": camera, "transfer_function": transfer,
+                    "crop": crop, "depth": true, "background": [0.05, 0.05, 0.1]
+                }))
+                .unwrap();
+                let scene =
+                    request.to_scene([dims.2 as u64, dims.1 as u64, dims.0 as u64]).unwrap();
+                assert!(render::plane::is_plane(&scene));
+                let z = crop[4] as usize;
+                let slab = values.slice(ndarray::s![z..z + 1, .., ..]);
+                let volume = LevelVolume { values: slab, factors: [1, 1, 1], origin: [0, 0, z] };
+                let got = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap().0;
+                let want = reference(&scene, &volume, 0.1);
+                let what = format!("{name}, {camera_name}, {mode}");
+                assert!(psnr(&got, &want) >= 50.0, "{what}: {:.1} dB", psnr(&got, &want));
+                assert_eq!(got.depth, want.depth, "{what}: depth");
+                let background = [13u8, 13, 26];
+                let lit = got.rgba.chunks(4).filter(|p| p[..3] != background).count();
+                assert!(lit * 20 > got.rgba.len() / 4, "{what}: only {lit} pixels show the plane");
+                let near = got.depth.as_ref().unwrap().iter().filter(|d| d.is_finite()).count();
+                assert!(near > 0, "{what}: no pixel with a depth");
+            }
+        }
+    }
+}

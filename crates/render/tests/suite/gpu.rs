@@ -228,3 +228,27 @@ fn a_device_lost_during_a_frame_is_that_frame_drawn_on_the_cpu() {
     assert_eq!(frame, cpu_frame(&scene, &volume), "the interrupted frame, drawn on the CPU");
     assert!(!renderer.is_gpu());
 }
+
+/// A plane (a crop one channel thick) through the process's renderer on the GPU is drawn by the
+/// plane rule, the CPU ray caster's frame byte for byte: wgpu would march no sample through a
+/// box without depth.
+#[test]
+fn a_plane_on_the_gpu_renderer_is_the_cpu_rule() {
+    if gpu().is_none() {
+        return;
+    }
+    let renderer = render::Renderer::shared(render::RendererChoice::Gpu, 1 << 28).unwrap();
+    let (_, values) = volumes().remove(2);
+    let slab = values.slice(ndarray::s![20..21, .., ..]);
+    let volume = LevelVolume { values: slab, factors: [1, 1, 1], origin: [0, 0, 20] };
+    let scene = scene(
+        serde_json::json!({"position": [80, -30, 70], "focal_point": [25, 22, 20], "view_up": [0, 0, 1], "view_angle": 35}),
+        serde_json::json!({"crop": [0, 51, 0, 45, 20, 21], "depth": true}),
+    );
+    let cancel = render::Cancel::new();
+    let (drawn, _) = renderer.render(&scene, &volume, None, &cancel).unwrap();
+    let (cpu, _) = render::CpuRenderer::shared().render(&scene, &volume, None, &cancel).unwrap();
+    assert_eq!(drawn.rgba, cpu.rgba);
+    assert_eq!(drawn.depth, cpu.depth);
+    assert!(drawn.rgba.chunks(4).any(|p| p[..3] != [13, 13, 26]), "the plane is not drawn");
+}

@@ -37,6 +37,7 @@ uniform vec2 size;             // frame width, height
 uniform float worldStep;
 uniform uint seed;
 uniform bool mip;
+uniform bool planar;           // a crop one plane thick: drawn as that plane (render/src/plane.rs)
 uniform vec3 background;
 uniform int colorCount, opacityCount;
 uniform vec4 colors[${MAX_POINTS}];   // value, r, g, b
@@ -122,6 +123,13 @@ void main() {
   float enter = max(max(max(near.x, near.y), near.z), 0.0);
   float leave = min(min(far.x, far.y), far.z);
   if (enter > leave) { outColor = vec4(background, 1.0); return; }
+  if (planar) {
+    float v;
+    if (!sampleAt(origin + enter * direction, v)) { outColor = vec4(background, 1.0); return; }
+    float alpha = opacityOf(v);
+    outColor = vec4(alpha * colorOf(v) + (1.0 - alpha) * background, 1.0);
+    return;
+  }
   uint h = pcg(pcg(uint(column) ^ pcg(uint(row))) ^ seed);
   float t = enter + float(h >> 8u) / 16777216.0 * worldStep;
   if (mip) {
@@ -267,6 +275,10 @@ export function depthAt(level, view, cube, column, row) {
   const transfer = view.transfer_function;
   const opacityAt = (/** @type {number} */ v) => pointsAt(transfer.opacity, v);
   const depthOf = (/** @type {number} */ at) => dot([0, 1, 2].map((k) => origin[k] + at * direction[k] - camera.position[k]), forward);
+  if (isPlane(crop)) {
+    const v = sample([0, 1, 2].map((k) => origin[k] + enter * direction[k]));
+    return !Number.isNaN(v) && opacityAt(v) >= 0.5 ? depthOf(enter) : Infinity;
+  }
   if (view.mode === "mip") {
     const last = Math.max(transfer.colors[transfer.colors.length - 1][0], transfer.opacity[transfer.opacity.length - 1][0]);
     let maximum = -Infinity;
@@ -290,6 +302,16 @@ export function depthAt(level, view, cube, column, row) {
     if (alpha >= 0.5) return depthOf(t);
   }
   return Infinity;
+}
+
+/**
+ * Whether a crop is one plane thick along z (a 2-D image, one channel): the proxy draws it as
+ * that plane, by the server's rule (`render/src/plane.rs`), instead of marching a box with no
+ * depth.
+ * @param {number[]} crop
+ */
+export function isPlane(crop) {
+  return crop[5] - crop[4] === 1 && (crop[1] - crop[0] > 1 || crop[3] - crop[2] > 1);
 }
 
 /** A piecewise-linear function of `[value, …, y]` points at `v`, clamped (the last component). */
@@ -455,6 +477,7 @@ export class ProxyRenderer {
     gl.uniform1f(u("worldStep"), (view.step ?? 0.5) * side);
     gl.uniform1ui(u("seed"), view.jitter_seed ?? 0);
     gl.uniform1i(u("mip"), view.mode === "mip" ? 1 : 0);
+    gl.uniform1i(u("planar"), isPlane(crop) ? 1 : 0);
     const background = view.background ?? [0, 0, 0];
     gl.uniform3f(u("background"), background[0], background[1], background[2]);
     gl.uniform1i(u("colorCount"), colors.length);
