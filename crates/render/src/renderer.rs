@@ -171,11 +171,8 @@ impl Renderer {
     /// The CPU ray caster, when the wgpu one would draw `scene` but it is a plane
     /// ([`crate::plane`]): one sample a pixel, drawn by one rule wherever it is drawn.
     fn plane_on_cpu(&self, scene: &Scene) -> Option<Arc<CpuRenderer>> {
-        match self {
-            #[cfg(feature = "gpu")]
-            Renderer::Gpu(_) if crate::plane::is_plane(scene) => Some(CpuRenderer::shared()),
-            _ => None,
-        }
+        let on_gpu = !matches!(self, Renderer::Cpu(_));
+        (on_gpu && crate::plane::is_plane(scene)).then(CpuRenderer::shared)
     }
 
     /// True while the wgpu ray caster draws (false once its device was lost).
