@@ -287,6 +287,14 @@ impl Browser {
         .map(|_| ())
     }
 
+    /// A key pressed and released (a DOM key name such as `ArrowUp`) on the focused element.
+    pub fn key(&mut self, key: &str) -> Result<()> {
+        for kind in ["keyDown", "keyUp"] {
+            self.call("Input.dispatchKeyEvent", json!({"type": kind, "key": key, "code": key}))?;
+        }
+        Ok(())
+    }
+
     /// The mouse moved to page coordinates with no button held: a hover.
     pub fn hover(&mut self, x: f64, y: f64) -> Result<()> {
         self.call(

@@ -10,6 +10,7 @@ import { ProxyRenderer } from "./cvol/proxy.js";
 import { HybridStills } from "./cvol/hybrid.js";
 import { LevelLoader } from "./cvol/loader.js";
 import { WorldAxes, SPECTRAL_NAMES, spectralChoices, projector } from "./cvol/axes.js";
+import { SlicePanel } from "./cvol/slices.js";
 
 const IDLE_MS = 200;
 /** While the user moves, the proxy's pixel grid is coarsened until a frame takes about this. */
@@ -444,6 +445,8 @@ async function open(file, options = {}) {
   describeUnits();
   drawHistogram();
   drawColourBar();
+  slicePanel.setCube(cube.dimensions, { file });
+  showSlice("XY", Math.floor((cube.dimensions[2] - 1) / 2));
   const coarsest = cube.levels[cube.levels.length - 1];
   if (!renderer.fits(coarsest.dimensions)) {
     say(`even the coarsest level (${coarsest.dimensions.join("×")}) exceeds this device's 3-D texture limit (${renderer.maxTextureSize}); nothing to draw locally, stills only`);
@@ -458,6 +461,42 @@ async function open(file, options = {}) {
   state.ready = true;
   loader.refine().catch(showError);
 }
+
+/** The slice panel (cvol/slices.js): a plane through the cube, its spectra. */
+const slicePanel = new SlicePanel(
+  { slice: /** @type {HTMLCanvasElement} */ (element("slice")), spectrum: /** @type {HTMLCanvasElement} */ (element("spectrum")), readout: element("slice-readout") },
+  { client: { slice: (/** @type {any} */ plane) => client.slice(plane), spectrum: (/** @type {any} */ asked) => client.spectrum(asked),
+              coordinates: (/** @type {any} */ points) => client.coordinates(points) },
+    transfer: () => currentView()?.transfer_function ?? { colors: [[0, 0, 0, 0], [1, 1, 1, 1]] },
+    onError: (error) => showError(error), onShown: () => drawAxes() },
+);
+Object.assign(state, { slicePanel });
+const slicePosition = /** @type {HTMLInputElement} */ (element("slice-position"));
+
+/** Shows the slice panel's plane of `orientation` (its position kept within the cube). */
+function showSlice(/** @type {"XY" | "XZ" | "YZ"} */ orientation, /** @type {number} */ position) {
+  if (!cube) return;
+  const axis = { XY: 2, XZ: 1, YZ: 0 }[orientation];
+  slicePosition.max = String(cube.dimensions[axis] - 1);
+  slicePosition.value = String(position);
+  element("slice-position-value").textContent = `${"xyz"[axis]} = ${Math.round(position)}`;
+  slicePanel.show(orientation, position);
+}
+for (const orientation of /** @type {const} */ (["XY", "XZ", "YZ"])) {
+  element(`slice-${orientation.toLowerCase()}`).addEventListener("click", () => {
+    if (!cube) return;
+    const axis = { XY: 2, XZ: 1, YZ: 0 }[orientation];
+    showSlice(orientation, Math.floor((cube.dimensions[axis] - 1) / 2));
+  });
+}
+slicePosition.addEventListener("input", () => showSlice(slicePanel.state.orientation, Number(slicePosition.value)));
+element("slice").tabIndex = 0;
+element("slice").addEventListener("keydown", (/** @type {KeyboardEvent} */ event) => {
+  const step = { ArrowUp: 1, ArrowRight: 1, ArrowDown: -1, ArrowLeft: -1 }[event.key];
+  if (step === undefined) return;
+  event.preventDefault();
+  showSlice(slicePanel.state.orientation, slicePanel.state.position + step);
+});
 
 /** The world axes over the view (cvol/axes.js), in the frame's pixels. */
 let worldAxes = new WorldAxes({ coordinates: (points) => client.coordinates(points) });
@@ -504,6 +543,7 @@ function drawAxes() {
     }
     worldAxes.draw(context, view, choice);
   }
+  slicePanel.outline(context, view, projector(view));
   drawMarkers(context, view);
 }
 
@@ -839,6 +879,8 @@ function drawColourBar() {
   const view = currentView();
   if (!view) return;
   state.colourBar = paintColourBar(colourBarCanvas, view.transfer_function, 1);
+  // The slice shares the view's colour map and limits.
+  slicePanel.draw();
 }
 
 /**
@@ -1074,7 +1116,22 @@ canvas.addEventListener("pointerdown", (event) => { pressedAt = { x: event.offse
 canvas.addEventListener("pointerup", (event) => {
   if (!pressedAt || Math.hypot(event.offsetX - pressedAt.x, event.offsetY - pressedAt.y) > 3) return;
   const marker = markerAt(event.offsetX, event.offsetY);
-  if (marker) centreOn(marker.voxel);
+  if (marker) {
+    centreOn(marker.voxel);
+    return;
+  }
+  // A click on the emission: its spaxel's spectrum, at the depth the still's depth image (or,
+  // where no still is current, the proxy's own march) gives the pixel, or where the ray is
+  // brightest when nothing there is half opaque.
+  const view = currentView();
+  if (!view || !state.cubeDimensions) return;
+  const [column, row] = [Math.floor((event.offsetX / canvas.clientWidth) * view.width), Math.floor((event.offsetY / canvas.clientHeight) * view.height)];
+  let depth = stillDepth
+    ? stillDepth.depth[Math.floor((row * stillDepth.height) / view.height) * stillDepth.width + Math.floor((column * stillDepth.width) / view.width)]
+    : renderer.depthAt(view, state.cubeDimensions, column, row);
+  // Faint emission that never turns half opaque along the ray: its brightest point instead.
+  if (!Number.isFinite(depth)) depth = renderer.depthAt({ ...view, mode: "mip" }, state.cubeDimensions, column, row);
+  slicePanel.pick(view, column, row, depth).catch(showError);
 });
 element("save-image").addEventListener("click", () => saveFigure(number("figure-width"), number("figure-height")).catch(showError));
 element("colours").addEventListener("change", changed);

@@ -2,7 +2,8 @@
 //! under `assets/cvol/`, JavaScript with JSDoc types that `tsc --checkJs` checks), the brick
 //! decoder compiled to WebAssembly from libzfp's, zstd's and the codec's SZ3 decoder's own
 //! sources (`build.rs`, `wasm/decode.c`), and the hybrid viewer served at `/` (`viewer.html`, `viewer.js`, `cvol/proxy.js`,
-//! `cvol/hybrid.js`, `cvol/loader.js`, `cvol/axes.js` — world axes over the view), the streaming page (`stream.html`, `app.js`) that shows a cube arriving
+//! `cvol/hybrid.js`, `cvol/loader.js`, `cvol/axes.js` — world axes over the view, `cvol/slices.js` —
+//! the slice panel and spectra), the streaming page (`stream.html`, `app.js`) that shows a cube arriving
 //! brick by brick, and the 3-D view as a CARTA frontend embeds it on CARTA's one socket
 //! (`carta.html`, `carta.js`).
 //!
@@ -62,6 +63,7 @@ const FILES: &[(&str, &[u8])] = assets![
     "cvol/hybrid.js",
     "cvol/loader.js",
     "cvol/axes.js",
+    "cvol/slices.js",
     "package.json",
 ];
 

@@ -1216,3 +1216,212 @@ fn the_viewer_shows_a_big_cubes_estimates_then_its_exact_numbers() {
     drop(browser);
     host.stop().unwrap();
 }
+
+/// The slice panel beside the 3-D view: the plane asked for (the server's Slice, its values the
+/// panel's, each pixel in the view's colour map), its axis labels from the reply's world
+/// coordinates, the slider and the arrow keys stepping it, and a click on it plotting the
+/// clicked spaxel's spectrum, the server's Spectrum for that spaxel.
+#[test]
+fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
+    let dir = demo_folder();
+    let host = HostProcess::start(&serve_command(), dir.path()).unwrap();
+    let http = host.url.replace("ws://", "http://");
+    let mut browser = Browser::launch().unwrap();
+    open_viewer(&mut browser, &format!("{http}/viewer.html?file=demo-galaxy.hdf5"));
+    browser
+        .wait_for("window.cvolViewer.slicePanel.state.drawn >= 1", Duration::from_secs(60))
+        .unwrap();
+    browser.evaluate("document.getElementById('slice-xz').click(); 0").unwrap();
+    browser
+        .wait_for("window.cvolViewer.slicePanel.state.orientation === 'XZ' && window.cvolViewer.slicePanel.state.drawn >= 2", Duration::from_secs(60))
+        .unwrap();
+    // One step with the arrow key, to y = 115.
+    browser.evaluate("document.getElementById('slice').focus(); 0").unwrap();
+    browser.key("ArrowUp").unwrap();
+    browser.wait_for("window.cvolViewer.slicePanel.state.position === 115 && window.cvolViewer.slicePanel.state.drawn >= 3", Duration::from_secs(60)).unwrap();
+    let checked = browser
+        .evaluate(
+            r#"(async () => {
+  const v = window.cvolViewer, p = v.slicePanel;
+  const cvol = await import("/cvol/index.js");
+  const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
+  const plane = cvol.planeOf(p.state.orientation, p.state.position, v.cubeDimensions);
+  const reply = await client.slice({ ...plane, file: "demo-galaxy.hdf5" });
+  client.close();
+  const same = reply.values.length === p.state.values.length && reply.values.every((x, i) => Object.is(x, p.state.values[i]));
+  const g = document.getElementById("slice").getContext("2d");
+  const colors = v.currentView().transfer_function.colors;
+  const { width, height } = reply.header;
+  let checked = 0, wrong = 0, finite = 0;
+  for (let i = 0; i < reply.values.length; i += 37) {
+    const value = reply.values[i];
+    const pixel = g.getImageData(i % width, height - 1 - Math.floor(i / width), 1, 1).data;
+    const want = Number.isFinite(value) ? cvol.colourOf(colors, value).map((c) => Math.round(Math.min(1, Math.max(0, c)) * 255)) : [16, 19, 26];
+    checked++;
+    if (Number.isFinite(value)) finite++;
+    if ([0, 1, 2].some((k) => Math.abs(pixel[k] - want[k]) > 1)) wrong++;
+  }
+  return JSON.stringify({ same, checked, wrong, finite, ticks: p.state.ticks, width, height, axes: reply.header.world.axes.map((a) => a.name) });
+})()"#,
+        )
+        .unwrap();
+    let out: Value = serde_json::from_str(checked.as_str().unwrap()).unwrap();
+    assert_eq!(out["same"], true, "the panel's values are not the Slice reply's: {out}");
+    assert_eq!(out["wrong"], 0, "pixels not in the view's colours: {out}");
+    assert!(out["finite"].as_u64().unwrap() > 10, "{out}");
+    assert_eq!(
+        (out["width"].as_u64(), out["height"].as_u64()),
+        (Some(250), Some(120)),
+        "an XZ plane of the 250×230×120 cube"
+    );
+    let ticks: Vec<String> =
+        out["ticks"].as_array().unwrap().iter().map(|t| t.as_str().unwrap().to_string()).collect();
+    let axes: Vec<String> =
+        out["axes"].as_array().unwrap().iter().map(|a| a.as_str().unwrap().to_string()).collect();
+    assert_eq!(ticks.len(), 2, "{ticks:?}");
+    assert!(
+        ticks[0].starts_with(&axes[0]) && ticks[1].starts_with(&axes[2]),
+        "labels {ticks:?} for axes {axes:?}"
+    );
+
+    // A click on the slice: the spectrum of the spaxel under the pointer.
+    let rect = browser
+        .evaluate("(() => { const r = document.getElementById('slice').getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })()")
+        .unwrap();
+    let [x, y, w, h] = [0, 1, 2, 3].map(|i| rect[i].as_f64().unwrap());
+    let (fx, fy) = (0.48, 0.5);
+    browser.mouse("mousePressed", x + fx * w, y + fy * h).unwrap();
+    browser.mouse("mouseReleased", x + fx * w, y + fy * h).unwrap();
+    browser
+        .wait_for("window.cvolViewer.slicePanel.state.spectrum !== null", Duration::from_secs(60))
+        .unwrap();
+    let spectrum = browser
+        .evaluate(
+            r#"(async () => {
+  const p = window.cvolViewer.slicePanel;
+  const cvol = await import("/cvol/index.js");
+  const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
+  const { x, y } = p.state.spectrum;
+  const reply = await client.spectrum({ x, y, file: "demo-galaxy.hdf5" });
+  client.close();
+  return JSON.stringify({ x, y, same: JSON.stringify(reply.values) === JSON.stringify(p.state.spectrum.values), channels: reply.values.length });
+})()"#,
+        )
+        .unwrap();
+    let out: Value = serde_json::from_str(spectrum.as_str().unwrap()).unwrap();
+    let expected_x = (fx * 250.0).floor() as u64;
+    assert_eq!((out["x"].as_u64(), out["y"].as_u64()), (Some(expected_x), Some(115)), "{out}");
+    assert_eq!((out["same"].as_bool(), out["channels"].as_u64()), (Some(true), Some(120)), "{out}");
+
+    // Hovering: the value and the world coordinates under the pointer, Coordinates' for it.
+    browser.hover(x + 0.25 * w, y + 0.3 * h).unwrap();
+    browser
+        .wait_for(
+            "window.cvolViewer.slicePanel.state.hoveredWorld !== null",
+            Duration::from_secs(30),
+        )
+        .unwrap();
+    let hovered = browser
+        .evaluate(
+            r#"(async () => {
+  const p = window.cvolViewer.slicePanel;
+  const reply = await window.cvolViewer.coordinates([p.state.hovered.voxel]);
+  return JSON.stringify({ same: JSON.stringify(reply.world[0]) === JSON.stringify(p.state.hoveredWorld), text: document.getElementById("slice-readout").textContent });
+})()"#,
+        )
+        .unwrap();
+    let hovered: Value = serde_json::from_str(hovered.as_str().unwrap()).unwrap();
+    assert_eq!(hovered["same"], true, "{hovered}");
+
+    // A box dragged on the XZ slice: the mean spectrum of its spaxels over its channels.
+    browser.mouse("mousePressed", x + 0.2 * w, y + 0.3 * h).unwrap();
+    browser.mouse("mouseMoved", x + 0.5 * w, y + 0.6 * h).unwrap();
+    browser.mouse("mouseReleased", x + 0.5 * w, y + 0.6 * h).unwrap();
+    browser
+        .wait_for("window.cvolViewer.slicePanel.state.box !== null", Duration::from_secs(30))
+        .unwrap();
+    let boxed = browser
+        .evaluate(
+            r#"(async () => {
+  const p = window.cvolViewer.slicePanel;
+  const [x0, x1, y0, y1, z0, z1] = p.state.box;
+  const cvol = await import("/cvol/index.js");
+  const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
+  const reply = await client.spectrum({ region: { box: [x0, x1, y0, y1] }, channels: [z0, z1], statistic: "mean", file: "demo-galaxy.hdf5" });
+  client.close();
+  await new Promise((r) => setTimeout(r, 200));
+  return JSON.stringify({ box: p.state.box, same: JSON.stringify(reply.values) === JSON.stringify(p.state.spectrum.values) });
+})()"#,
+        )
+        .unwrap();
+    let boxed: Value = serde_json::from_str(boxed.as_str().unwrap()).unwrap();
+    let b: Vec<u64> =
+        boxed["box"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    assert_eq!((b[2], b[3]), (115, 116), "an XZ box is one row of spaxels: {boxed}");
+    assert!(b[1] > b[0] + 10 && b[5] > b[4] + 10, "{boxed}");
+    assert_eq!(boxed["same"], true, "{boxed}");
+
+    // The plane outlined over the 3-D view, where the view's projection puts its corners; a
+    // click on the emission picks the point the still shows there and plots its spaxel's
+    // spectrum.
+    browser.wait_for("window.cvolViewer.stillsShown >= 1", Duration::from_secs(60)).unwrap();
+    let outline = browser
+        .evaluate(
+            r#"(async () => {
+  const v = window.cvolViewer, p = v.slicePanel, h = p.state.header;
+  const cvol = await import("/cvol/index.js");
+  v.redraw();
+  const view = v.currentView(), project = cvol.projector(view), s = view.spacing ?? [1, 1, 1];
+  const at = (i, j) => project([0, 1, 2].map((k) => (h.origin[k] + i * h.u[k] + j * h.v[k]) * s[k]));
+  const want = [at(0, 0), at(h.width - 1, 0), at(h.width - 1, h.height - 1), at(0, h.height - 1)];
+  return JSON.stringify({ drawn: p.state.outline, want, view: { w: view.width, h: view.height, s: view.spacing }, off: Math.max(...want.map((q, k) => Math.hypot(q.x - p.state.outline[k].x, q.y - p.state.outline[k].y))) });
+})()"#,
+        )
+        .unwrap();
+    let outline: Value = serde_json::from_str(outline.as_str().unwrap()).unwrap();
+    assert_eq!(outline["drawn"].as_array().map(Vec::len), Some(4), "{outline}");
+    assert!(outline["off"].as_f64().unwrap() < 0.01, "{outline}");
+    // (Focusing the slice scrolled the page: the stage back into view first.)
+    let stage = browser
+        .evaluate("(() => { const p = document.getElementById('proxy'); p.scrollIntoView(); const r = p.getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })()")
+        .unwrap();
+    let [sx, sy, sw, sh] = [0, 1, 2, 3].map(|i| stage[i].as_f64().unwrap());
+    let before =
+        browser.evaluate("JSON.stringify(window.cvolViewer.slicePanel.state.spectrum)").unwrap();
+    browser.mouse("mousePressed", sx + 0.5 * sw, sy + 0.5 * sh).unwrap();
+    browser.mouse("mouseReleased", sx + 0.5 * sw, sy + 0.5 * sh).unwrap();
+    browser
+        .wait_for(
+            &format!("window.cvolViewer.slicePanel.state.picked !== null && JSON.stringify(window.cvolViewer.slicePanel.state.spectrum) !== {before}"),
+            Duration::from_secs(30),
+        )
+        .unwrap();
+    let picked = browser
+        .evaluate(
+            r#"(async () => {
+  const v = window.cvolViewer, p = v.slicePanel;
+  const cvol = await import("/cvol/index.js");
+  const view = v.currentView(), s = view.spacing ?? [1, 1, 1];
+  const at = cvol.projector(view)(p.state.picked.map((c, k) => c * s[k]));
+  return JSON.stringify({ x: at.x, y: at.y, width: view.width, height: view.height, picked: p.state.picked, spectrum: [p.state.spectrum.x, p.state.spectrum.y] });
+})()"#,
+        )
+        .unwrap();
+    let picked: Value = serde_json::from_str(picked.as_str().unwrap()).unwrap();
+    let (px, py) = (picked["x"].as_f64().unwrap(), picked["y"].as_f64().unwrap());
+    let (vw, vh) = (picked["width"].as_f64().unwrap(), picked["height"].as_f64().unwrap());
+    // The picked point projects back onto the pixel clicked (the stage's centre).
+    assert!(
+        (px - (vw / 2.0).floor() - 0.5).abs() <= 1.0
+            && (py - (vh / 2.0).floor() - 0.5).abs() <= 1.0,
+        "{picked}"
+    );
+    let voxel: Vec<f64> =
+        picked["picked"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let spaxel: Vec<f64> =
+        picked["spectrum"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!(spaxel, vec![voxel[0].round(), voxel[1].round()], "{picked}");
+    assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
+    drop(browser);
+    host.stop().unwrap();
+}

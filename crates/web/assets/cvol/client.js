@@ -559,6 +559,64 @@ export class CvolClient extends EventTarget {
   }
 
   /**
+   * A plane through the full-resolution cube (docs/protocol.md, "Slice"): pixel `(i, j)`, row
+   * `j` from the top, samples voxel position `origin + i·u + j·v` (trilinear, the renderer's
+   * rule for blanks; the data's own values where positions are integral). Resolves with the
+   * reply's header (`width`, `height`, `finite`, `all_nan`, `bricks`, `world`: the corners' and
+   * edges' world coordinates for labels) and `values`, row-major from the top row, NaN for
+   * blanks and outside the cube.
+   * @param {{origin: number[], u: number[], v: number[], width: number, height: number, fileId?: number, file?: string}} plane
+   * @returns {Promise<{header: Record<string, any>, values: Float32Array}>}
+   */
+  slice({ origin, u, v, width, height, fileId, file }) {
+    /** @type {Record<string, unknown>} */
+    const request = { type: "Slice", origin, u, v, width, height, binary: true };
+    if (fileId !== undefined) request.file_id = fileId;
+    if (file !== undefined) request.file = file;
+    return new Promise((resolve, reject) => {
+      /** @type {number} */
+      let id = 0;
+      id = this.send(request, {
+        type: "Slice",
+        reply: (frame) => {
+          this.pending.delete(id);
+          if (frame.header.type === "Slice" && frame.payload) {
+            const bytes = frame.payload;
+            // Copied out: the frame's bytes need not sit at a float's alignment.
+            const values = new Float32Array(bytes.buffer.slice(bytes.byteOffset, bytes.byteOffset + bytes.byteLength));
+            resolve({ header: frame.header, values });
+          } else if (frame.header.type === "Error") reject(errorOf(frame.header));
+          else reject(new FrameError(`a ${frame.header.type} reply to Slice`));
+        },
+        fail: reject,
+      });
+    });
+  }
+
+  /**
+   * The spectrum of a spaxel (`x`, `y`: integers, the voxel column exactly) or of a region
+   * (`{box: [x0, x1, y0, y1]}`, `{ellipse: [cx, cy, a, b, angle_deg]}` or
+   * `{polygon: [[x, y], …]}`), `statistic` `"mean"` (default), `"sum"` or `"max"` over each
+   * channel's finite voxels inside, over `channels` `[z0, z1]` (half-open; default all). The
+   * reply: `values` (one per channel, `null` where none is finite), `world` (each channel's
+   * spectral world value, in `spectral_axis.unit`), `unit` (BUNIT), `spaxels`, `note`.
+   * @param {{x?: number, y?: number, region?: Record<string, unknown>, statistic?: string, channels?: number[], fileId?: number, file?: string}} asked
+   * @returns {Promise<any>}
+   */
+  async spectrum({ x, y, region, statistic, channels, fileId, file }) {
+    /** @type {Record<string, unknown>} */
+    const request = { type: "Spectrum" };
+    if (x !== undefined) request.x = x;
+    if (y !== undefined) request.y = y;
+    if (region !== undefined) request.region = region;
+    if (statistic !== undefined) request.statistic = statistic;
+    if (channels !== undefined) request.channels = channels;
+    if (fileId !== undefined) request.file_id = fileId;
+    if (file !== undefined) request.file = file;
+    return /** @type {any} */ (await this.call(request, "Spectrum"));
+  }
+
+  /**
    * Places a source catalogue of the served root (CSV with named columns, or SoFiA-2's text
    * catalogue) in the cube through its WCS: `sources` (`{line, voxel, fields}`), `rejected`
    * (`{line, reason}`), `columns`, `position_columns`.

@@ -11,5 +11,6 @@ export { DecoderPool, browserWorker } from "./pool.js";
 export { HybridStills } from "./hybrid.js";
 export { LevelLoader } from "./loader.js";
 export { ProxyRenderer, placeBrick } from "./proxy.js";
+export { SlicePanel, planeOf, colourOf } from "./slices.js";
 export { WorldAxes, projector, spectralChoices, ticksBetween, formatRa, formatDec } from "./axes.js";
 export { isPluginFrame, parseBinaryFrame, parseTextFrame, FrameError } from "./frames.js";

@@ -122,3 +122,45 @@ test("an Image reply's depth image is read from both framings, and a wrong one r
   assert.throws(() => imageParts(header, binary.subarray(0, 22)), /15 bytes of depth for 4 pixels/);
   assert.throws(() => imageParts({ ...header, depth: { encoding: "float16", image_bytes: 7 } }, binary), /float16/);
 });
+
+/** A CVOL binary frame: the header, then `payload`'s bytes. */
+function cvolFrameWith(header, payload) {
+  const json = new TextEncoder().encode(JSON.stringify(header));
+  const bytes = new Uint8Array(8 + json.length + payload.length);
+  bytes.set([0x43, 0x56, 0x4f, 0x4c]);
+  new DataView(bytes.buffer).setUint32(4, json.length, true);
+  bytes.set(json, 8);
+  bytes.set(payload, 8 + json.length);
+  return bytes.buffer;
+}
+
+test("a slice resolves with its header and float32 values, a spectrum with its reply", async () => {
+  const socket = sharedSocket();
+  const client = await CvolClient.attach(socket, { decoder: noDecoder });
+  const plane = client.slice({ origin: [0, 3, 0], u: [1, 0, 0], v: [0, 0, 1], width: 3, height: 2, fileId: 4 });
+  const request = JSON.parse(socket.sent[0]);
+  assert.deepEqual(
+    { type: request.type, origin: request.origin, u: request.u, v: request.v, width: request.width, height: request.height, file_id: request.file_id, binary: request.binary },
+    { type: "Slice", origin: [0, 3, 0], u: [1, 0, 0], v: [0, 0, 1], width: 3, height: 2, file_id: 4, binary: true },
+  );
+  // Six values; a header of odd length puts them off a float's alignment.
+  const values = new Float32Array([1.5, NaN, -2, 0, 1e30, 7]);
+  const header = { type: "Slice", request_id: request.request_id, width: 3, height: 2, finite: 5, pad: "x" };
+  assert.equal(client.offer(cvolFrameWith(header, new Uint8Array(values.buffer))), true);
+  const got = await plane;
+  assert.equal(got.header.finite, 5);
+  assert.deepEqual(Array.from(got.values), Array.from(values));
+
+  const spectrum = client.spectrum({ region: { box: [0, 4, 0, 4] }, statistic: "sum", channels: [2, 5] });
+  const asked = JSON.parse(socket.sent[1]);
+  assert.deepEqual({ type: asked.type, region: asked.region, statistic: asked.statistic, channels: asked.channels },
+                   { type: "Spectrum", region: { box: [0, 4, 0, 4] }, statistic: "sum", channels: [2, 5] });
+  client.offer(JSON.stringify({ type: "Spectrum", request_id: asked.request_id, values: [1, null, 3], world: [1, 2, 3] }));
+  assert.deepEqual((await spectrum).values, [1, null, 3]);
+
+  // Refused: the promise rejects with the server's code.
+  const refused = client.spectrum({ x: 1.5, y: 2 });
+  const bad = JSON.parse(socket.sent[2]);
+  client.offer(JSON.stringify({ type: "Error", request_id: bad.request_id, code: "bad_field", message: "Spectrum: x 1.5 …" }));
+  await assert.rejects(refused, (error) => error.code === "bad_field");
+});
