@@ -474,28 +474,44 @@ Object.assign(state, { slicePanel });
 const slicePosition = /** @type {HTMLInputElement} */ (element("slice-position"));
 
 /** Shows the slice panel's plane of `orientation` (its position kept within the cube). */
-function showSlice(/** @type {"XY" | "XZ" | "YZ"} */ orientation, /** @type {number} */ position) {
+function showSlice(/** @type {import("./cvol/slices.js").Orientation} */ orientation, /** @type {number} */ position, angle = slicePanel.state.angle) {
   if (!cube) return;
-  const axis = { XY: 2, XZ: 1, YZ: 0 }[orientation];
-  slicePosition.max = String(cube.dimensions[axis] - 1);
+  const [nx, ny] = cube.dimensions;
+  const reach = Math.floor(Math.hypot(nx, ny) / 2);
+  const axis = { XY: 2, XZ: 1, YZ: 0, PV: -1 }[orientation];
+  slicePosition.min = String(axis < 0 ? -reach : 0);
+  slicePosition.max = String(axis < 0 ? reach : cube.dimensions[axis] - 1);
   slicePosition.value = String(position);
-  element("slice-position-value").textContent = `${"xyz"[axis]} = ${Math.round(position)}`;
-  slicePanel.show(orientation, position);
+  input("slice-angle").value = String(Math.round(angle));
+  element("slice-position-value").textContent = axis < 0 ? `offset ${Math.round(position)}, at ${Math.round(angle)}°` : `${"xyz"[axis]} = ${Math.round(position)}`;
+  slicePanel.show(orientation, position, angle);
 }
-for (const orientation of /** @type {const} */ (["XY", "XZ", "YZ"])) {
+for (const orientation of /** @type {const} */ (["XY", "XZ", "YZ", "PV"])) {
   element(`slice-${orientation.toLowerCase()}`).addEventListener("click", () => {
     if (!cube) return;
-    const axis = { XY: 2, XZ: 1, YZ: 0 }[orientation];
-    showSlice(orientation, Math.floor((cube.dimensions[axis] - 1) / 2));
+    const axis = { XY: 2, XZ: 1, YZ: 0, PV: -1 }[orientation];
+    showSlice(orientation, axis < 0 ? 0 : Math.floor((cube.dimensions[axis] - 1) / 2));
   });
 }
 slicePosition.addEventListener("input", () => showSlice(slicePanel.state.orientation, Number(slicePosition.value)));
+element("slice-angle").addEventListener("input", () => showSlice("PV", slicePanel.state.orientation === "PV" ? slicePanel.state.position : 0, Number(input("slice-angle").value)));
 element("slice").tabIndex = 0;
 element("slice").addEventListener("keydown", (/** @type {KeyboardEvent} */ event) => {
   const step = { ArrowUp: 1, ArrowRight: 1, ArrowDown: -1, ArrowLeft: -1 }[event.key];
   if (step === undefined) return;
   event.preventDefault();
   showSlice(slicePanel.state.orientation, slicePanel.state.position + step);
+});
+// Free rotation: shift-drag across the slice turns a position–velocity cut about the image's
+// centre, a degree a pixel.
+/** @type {number | null} */
+let turningFrom = null;
+element("slice").addEventListener("pointerdown", (event) => { turningFrom = event.shiftKey ? event.clientX : null; });
+element("slice").addEventListener("pointermove", (event) => {
+  if (turningFrom === null || !event.buttons) return;
+  const turned = event.clientX - turningFrom;
+  turningFrom = event.clientX;
+  showSlice("PV", slicePanel.state.orientation === "PV" ? slicePanel.state.position : 0, slicePanel.state.angle + turned);
 });
 
 /** The world axes over the view (cvol/axes.js), in the frame's pixels. */

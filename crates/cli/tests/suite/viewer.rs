@@ -1284,6 +1284,10 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
         "labels {ticks:?} for axes {axes:?}"
     );
 
+    // Sky axes in sexagesimal, the spectral axis in GHz (the demo cube's is frequency).
+    assert!(ticks[0].contains(':') || ticks[0].contains('h'), "RA not sexagesimal: {ticks:?}");
+    assert!(ticks[1].ends_with("GHz"), "the spectral axis: {ticks:?}");
+
     // A click on the slice: the spectrum of the spaxel under the pointer.
     let rect = browser
         .evaluate("(() => { const r = document.getElementById('slice').getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })()")
@@ -1312,6 +1316,33 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     let expected_x = (fx * 250.0).floor() as u64;
     assert_eq!((out["x"].as_u64(), out["y"].as_u64()), (Some(expected_x), Some(115)), "{out}");
     assert_eq!((out["same"].as_bool(), out["channels"].as_u64()), (Some(true), Some(120)), "{out}");
+
+    // A position–velocity cut at 30° on the sky, its angle typed: the server's plane for it.
+    browser.evaluate("document.getElementById('slice-pv').click(); const a = document.getElementById('slice-angle'); a.value = '30'; a.dispatchEvent(new Event('input')); 0").unwrap();
+    browser
+        .wait_for("window.cvolViewer.slicePanel.state.orientation === 'PV' && window.cvolViewer.slicePanel.state.angle === 30 && window.cvolViewer.slicePanel.state.header.u[1] > 0.49", Duration::from_secs(60))
+        .unwrap();
+    let pv = browser
+        .evaluate(
+            r#"(async () => {
+  const v = window.cvolViewer, p = v.slicePanel;
+  const cvol = await import("/cvol/index.js");
+  const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
+  const plane = cvol.planeOf("PV", 0, v.cubeDimensions, 30);
+  const reply = await client.slice({ ...plane, file: "demo-galaxy.hdf5" });
+  client.close();
+  return JSON.stringify({ same: reply.values.every((x, i) => Object.is(x, p.state.values[i])), u: plane.u, finite: reply.header.finite, height: reply.header.height });
+})()"#,
+        )
+        .unwrap();
+    let pv: Value = serde_json::from_str(pv.as_str().unwrap()).unwrap();
+    assert_eq!((pv["same"].as_bool(), pv["height"].as_u64()), (Some(true), Some(120)), "{pv}");
+    assert!(pv["finite"].as_u64().unwrap() > 1000, "{pv}");
+    // Back to the XZ plane at y = 115 for what follows.
+    browser.evaluate("document.getElementById('slice-xz').click(); 0").unwrap();
+    browser.wait_for("window.cvolViewer.slicePanel.state.orientation === 'XZ' && window.cvolViewer.slicePanel.state.header.v[2] === 1 && window.cvolViewer.slicePanel.state.header.u[0] === 1", Duration::from_secs(60)).unwrap();
+    browser.evaluate("const s = document.getElementById('slice-position'); s.value = '115'; s.dispatchEvent(new Event('input')); 0").unwrap();
+    browser.wait_for("window.cvolViewer.slicePanel.state.position === 115 && window.cvolViewer.slicePanel.state.header.origin[1] === 115", Duration::from_secs(60)).unwrap();
 
     // Hovering: the value and the world coordinates under the pointer, Coordinates' for it.
     browser.hover(x + 0.25 * w, y + 0.3 * h).unwrap();

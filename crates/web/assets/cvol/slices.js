@@ -12,15 +12,20 @@
  * @module
  */
 
-/** @typedef {"XY" | "XZ" | "YZ"} Orientation */
+import { formatDec, formatRa } from "./axes.js";
+
+/** @typedef {"XY" | "XZ" | "YZ" | "PV"} Orientation PV: a position–velocity cut at `angle` */
 
 /**
  * @typedef {object} SliceState
  * @property {Orientation} orientation
- * @property {number} position the stepped axis's voxel (z for XY, y for XZ, x for YZ)
+ * @property {number} position the stepped axis's voxel (z for XY, y for XZ, x for YZ; for PV
+ *   the cut's offset from the cube's centre across it, in voxels)
+ * @property {number} angle a PV cut's direction on the sky, degrees from +x towards +y
  * @property {Record<string, any> | null} header the last Slice reply's header
  * @property {Float32Array | null} values its values, row-major from the top row
- * @property {{x: number, y: number, values: (number | null)[], world: (number | null)[], unit: string, axis: any, first: number} | null} spectrum
+ * @property {{x: number, y: number, values: (number | null)[], world: (number | null)[], unit: string, axis: any, first: number, mark: number | null} | null} spectrum
+ *   `mark`: the channel marked (the XY slice's, or the picked point's)
  * @property {{value: number, voxel: number[]} | null} hovered
  * @property {number} drawn slices drawn so far
  * @property {string[]} ticks the axis labels drawn, for tests
@@ -75,13 +80,35 @@ export function colourOf(points, value) {
  * The plane of `orientation` at `position` through a cube of `dimensions`, a pixel a voxel.
  * @param {Orientation} orientation @param {number} position @param {number[]} dimensions
  */
-export function planeOf(orientation, position, dimensions) {
+export function planeOf(orientation, position, dimensions, angle = 0) {
   const [nx, ny, nz] = dimensions;
   switch (orientation) {
     case "XY": return { origin: [0, 0, position], u: [1, 0, 0], v: [0, 1, 0], width: nx, height: ny };
     case "XZ": return { origin: [0, position, 0], u: [1, 0, 0], v: [0, 0, 1], width: nx, height: nz };
-    default: return { origin: [position, 0, 0], u: [0, 1, 0], v: [0, 0, 1], width: ny, height: nz };
+    case "YZ": return { origin: [position, 0, 0], u: [0, 1, 0], v: [0, 0, 1], width: ny, height: nz };
+    default: {
+      // A cut through the sky along `angle`, a voxel a pixel, across the whole image: every
+      // channel below it (the spectral axis down the plane), offset `position` across it.
+      const [c, s] = [Math.cos((angle * Math.PI) / 180), Math.sin((angle * Math.PI) / 180)];
+      const [cx, cy] = [(nx - 1) / 2 + position * -s, (ny - 1) / 2 + position * c];
+      const width = Math.max(2, Math.ceil(Math.hypot(nx, ny)));
+      const half = (width - 1) / 2;
+      return { origin: [cx - half * c, cy - half * s, 0], u: [c, s, 0], v: [0, 0, 1], width, height: nz };
+    }
   }
+}
+
+/**
+ * A world value as a label on its axis: RA and Dec sexagesimal, a velocity in km/s, a
+ * frequency in GHz, anything else with its unit.
+ * @param {{name: string, unit: string}} axis @param {number} value @param {number} step the axis's spacing, for the precision
+ */
+export function worldLabel(axis, value, step) {
+  if (/^RA/.test(axis.name)) return formatRa(value, step);
+  if (/^DEC/.test(axis.name)) return formatDec(value, step);
+  if (/^(VRAD|VOPT|VELO|FELO)/.test(axis.name) && axis.unit === "m/s") return `${(value / 1e3).toPrecision(5)} km/s`;
+  if (/^FREQ/.test(axis.name) && axis.unit === "Hz") return `${(value / 1e9).toPrecision(7)} GHz`;
+  return `${label(value)} ${axis.unit}`;
 }
 
 /** A world value for a label: three significant digits, exponent form when far from 1. */
@@ -100,7 +127,7 @@ export class SlicePanel {
     /** @private @type {{file?: string, fileId?: number}} */ this.source = {};
     /** @private */ this.generation = 0;
     /** @type {SliceState} */
-    this.state = { orientation: "XY", position: 0, header: null, values: null, spectrum: null, hovered: null, drawn: 0, ticks: [], outline: [], picked: null, box: null, hoveredWorld: null };
+    this.state = { orientation: "XY", position: 0, angle: 0, header: null, values: null, spectrum: null, hovered: null, drawn: 0, ticks: [], outline: [], picked: null, box: null, hoveredWorld: null };
     /** @private @type {{offsetX: number, offsetY: number} | null} */ this.pressed = null;
     /** @private */ this.hovers = 0;
     /** @private */ this.listeners = [
@@ -128,15 +155,19 @@ export class SlicePanel {
    * shown; a reply that arrives after a newer request is dropped.
    * @param {Orientation} orientation @param {number} position
    */
-  async show(orientation, position) {
+  async show(orientation, position, angle = this.state.angle) {
     if (!this.dimensions) return;
-    const axis = { XY: 2, XZ: 1, YZ: 0 }[orientation];
-    const clamped = Math.max(0, Math.min(this.dimensions[axis] - 1, Math.round(position)));
+    const [nx, ny] = this.dimensions;
+    const clamped = orientation === "PV"
+      ? Math.max(-Math.hypot(nx, ny) / 2, Math.min(Math.hypot(nx, ny) / 2, Math.round(position)))
+      : Math.max(0, Math.min(this.dimensions[{ XY: 2, XZ: 1, YZ: 0 }[orientation]] - 1, Math.round(position)));
     this.state.orientation = orientation;
     this.state.position = clamped;
+    this.state.angle = ((angle % 360) + 360) % 360;
     const generation = ++this.generation;
     try {
-      const { header, values } = await this.options.client.slice({ ...planeOf(orientation, clamped, this.dimensions), ...this.source });
+      const plane = planeOf(orientation, clamped, this.dimensions, this.state.angle);
+      const { header, values } = await this.options.client.slice({ ...plane, ...this.source });
       if (generation !== this.generation) return;
       this.state.header = header;
       this.state.values = values;
@@ -182,9 +213,11 @@ export class SlicePanel {
       const first = points[0], last = points[points.length - 1];
       if (!first || !last) return null;
       let best = 0;
-      for (let k = 1; k < first.length; k++) if (Math.abs(last[k] - first[k]) > Math.abs(last[best] - first[best])) best = k;
+      const spread = (/** @type {number} */ k) => Math.abs(last[k] - first[k]) * (/^RA/.test(world.axes[k].name) ? Math.cos((first[k + 1] ?? 0) * Math.PI / 180) : 1);
+      for (let k = 1; k < first.length; k++) if (spread(k) > spread(best)) best = k;
       const axis = world.axes[best];
-      return `${axis.name} ${label(first[best])} … ${label(last[best])} ${axis.unit}`;
+      const step = Math.abs(last[best] - first[best]) / Math.max(1, points.length - 1);
+      return `${axis.name} ${worldLabel(axis, first[best], step)} … ${worldLabel(axis, last[best], step)}`;
     };
     const labels = [varying(world.along_u), varying(world.along_v)].filter((text) => text !== null);
     this.elements.readout.title = labels.join("; ");
@@ -236,6 +269,11 @@ export class SlicePanel {
    * @private @param {{offsetX: number, offsetY: number}} event
    */
   released(event) {
+    // A shift-drag turns a PV cut (the page's), it draws no box.
+    if (/** @type {any} */ (event).shiftKey) {
+      this.pressed = null;
+      return;
+    }
     const from = this.pressed && this.voxelAt(this.pressed);
     const to = this.voxelAt(event);
     this.pressed = null;
@@ -264,7 +302,7 @@ export class SlicePanel {
     if (this.state.orientation !== "XY") asked.channels = [z0, z1];
     const reply = await this.options.client.spectrum(asked);
     const first = reply.channels?.[0] ?? 0;
-    this.state.spectrum = { x: (x0 + x1 - 1) / 2, y: (y0 + y1 - 1) / 2, values: reply.values, world: reply.world, unit: reply.unit, axis: reply.spectral_axis, first };
+    this.state.spectrum = { x: (x0 + x1 - 1) / 2, y: (y0 + y1 - 1) / 2, values: reply.values, world: reply.world, unit: reply.unit, axis: reply.spectral_axis, first, mark: this.state.orientation === "XY" ? this.state.position : null };
     this.plot();
     return reply;
   }
@@ -283,7 +321,10 @@ export class SlicePanel {
     const voxel = [0, 1, 2].map((k) => (origin[k] + t * direction[k]) / spacing[k]);
     this.state.picked = voxel;
     const [x, y] = [0, 1].map((k) => Math.max(0, Math.min(/** @type {number[]} */ (this.dimensions)[k] - 1, Math.round(voxel[k]))));
-    return this.spectrumAt(x, y);
+    const reply = await this.spectrumAt(x, y);
+    if (this.state.spectrum) this.state.spectrum.mark = Math.round(voxel[2]);
+    this.plot();
+    return reply;
   }
 
   /**
@@ -319,7 +360,7 @@ export class SlicePanel {
    */
   async spectrumAt(x, y) {
     const reply = await this.options.client.spectrum({ x, y, ...this.source });
-    this.state.spectrum = { x, y, values: reply.values, world: reply.world, unit: reply.unit, axis: reply.spectral_axis, first: 0 };
+    this.state.spectrum = { x, y, values: reply.values, world: reply.world, unit: reply.unit, axis: reply.spectral_axis, first: 0, mark: this.state.orientation === "XY" ? this.state.position : null };
     this.plot();
     return reply;
   }
@@ -348,8 +389,8 @@ export class SlicePanel {
       drawing = true;
     });
     context.stroke();
-    const marked = this.state.position - spectrum.first;
-    if (this.state.orientation === "XY" && marked >= 0 && marked < n) {
+    const marked = spectrum.mark === null ? -1 : spectrum.mark - spectrum.first;
+    if (marked >= 0 && marked < n) {
       context.strokeStyle = "#8fb6ff";
       context.beginPath();
       context.moveTo(xOf(marked), 10);
@@ -359,8 +400,10 @@ export class SlicePanel {
     context.fillStyle = "#c9d1e0";
     context.font = "11px sans-serif";
     const [first, last] = [spectrum.world[0], spectrum.world[n - 1]];
-    const axis = spectrum.axis ? `${spectrum.axis.name} (${spectrum.axis.unit})` : "channel";
-    context.fillText(`${axis}: ${first === null ? 0 : label(first)} … ${last === null ? n - 1 : label(last)}`, 40, height - 5);
+    const axis = spectrum.axis;
+    const step = first !== null && last !== null ? Math.abs(last - first) / Math.max(1, n - 1) : 1;
+    const at = (/** @type {number | null} */ w, /** @type {number} */ z) => (axis && w !== null ? worldLabel(axis, w, step) : `channel ${z}`);
+    context.fillText(`${axis ? axis.name : "channel"}: ${at(first, spectrum.first)} … ${at(last, spectrum.first + n - 1)}`, 40, height - 5);
     context.fillText(`${label(high)} ${spectrum.unit}`, 2, 12);
     context.fillText(`${label(low)}`, 2, height - 22);
   }
