@@ -152,8 +152,43 @@ pub(crate) fn run(
         ("host image", None, Box::new(|| Ok(Cube::from_host(image.clone())?.0))),
     ];
     println!("slices through {}×{}×{} float32, medians of {repeat}:", shape.x, shape.y, shape.z);
-    for side in [512, 1024] {
-        for (case, plane) in planes(shape, side) {
+    // The planes the viewer's slice panel asks for: a pixel a voxel, through voxel centres (XZ
+    // and YZ then come from an IDIA file's SwizzledData), then planes spanning the cube at 512²
+    // and 1024².
+    let [nx, ny, nz] = shape.to_array();
+    let native = vec![
+        (
+            "XZ, a pixel a voxel",
+            Plane {
+                origin: [0.0, (ny / 2) as f64, 0.0],
+                u: [1.0, 0.0, 0.0],
+                v: [0.0, 0.0, 1.0],
+                width: nx,
+                height: nz,
+            },
+        ),
+        (
+            "YZ, a pixel a voxel",
+            Plane {
+                origin: [(nx / 2) as f64, 0.0, 0.0],
+                u: [0.0, 1.0, 0.0],
+                v: [0.0, 0.0, 1.0],
+                width: ny,
+                height: nz,
+            },
+        ),
+    ];
+    let cases: Vec<(String, usize, Plane)> = native
+        .into_iter()
+        .map(|(case, plane)| (case.to_string(), plane.width * plane.height, plane))
+        .chain([512, 1024].into_iter().flat_map(|side| {
+            planes(shape, side)
+                .into_iter()
+                .map(move |(case, plane)| (format!("{case} {side}²"), side * side, plane))
+        }))
+        .collect();
+    {
+        for (case, pixels, plane) in cases {
             for (format, path, open) in &forms {
                 let (mut cold, mut warm, mut plain) = (Vec::new(), Vec::new(), Vec::new());
                 let mut bricks = 0;
@@ -191,16 +226,16 @@ pub(crate) fn run(
                 }
                 let row = Row {
                     request: "Slice",
-                    case: format!("{case} {side}²"),
+                    case: case.clone(),
                     format,
-                    pixels_or_channels: side * side,
+                    pixels_or_channels: pixels,
                     bricks,
                     cold_ms: crate::median(&mut cold),
                     warm_ms: crate::median(&mut warm),
                     plain_read_ms: crate::median(&mut plain),
                 };
                 println!(
-                    "  {:<22} {:<10} {:>4} bricks  cold {:>8.1} ms  warm {:>7.1} ms  plain read {:>8.1} ms",
+                    "  {:<24} {:<10} {:>4} bricks  cold {:>8.1} ms  warm {:>7.1} ms  plain read {:>8.1} ms",
                     row.case, row.format, row.bricks, row.cold_ms, row.warm_ms, row.plain_read_ms
                 );
                 rows.push(row);

@@ -52,6 +52,9 @@ pub struct SampledPlane {
     pub finite: usize,
     /// How many bricks the plane needed.
     pub bricks: usize,
+    /// Where the voxels came from: `"bricks"` (through the brick cache) or `"swizzled"` (an
+    /// axis-aligned plane containing the spectral axis, read from IDIA's z-fastest copy).
+    pub read_from: &'static str,
 }
 
 /// Where a position falls for trilinear sampling along one axis of `n` voxels: the two voxels
@@ -134,6 +137,9 @@ impl Cube {
     /// others' weights renormalised. Reads only the bricks the plane's samples touch, through
     /// `cache`.
     pub fn sample_plane(&self, plane: &Plane, cache: &BrickCache) -> Result<SampledPlane> {
+        if let Some(sampled) = self.spectral_plane(plane) {
+            return sampled;
+        }
         let shape = self.shape().to_array();
         let grid = BrickGrid::new(self.shape());
         let corners = |i: usize, j: usize| -> Option<[(usize, usize, f64, usize); 3]> {
@@ -184,7 +190,57 @@ impl Cube {
             }
         });
         let finite = values.iter().filter(|v| v.is_finite()).count();
-        Ok(SampledPlane { values, finite, bricks: count })
+        Ok(SampledPlane { values, finite, bricks: count, read_from: "bricks" })
+    }
+
+    /// An XZ or YZ plane through voxel centres (unit steps along x or y and z from an integral
+    /// origin) of a source with a z-fastest copy (IDIA's `SwizzledData`): its voxels are the
+    /// plane's values, read from that copy in a few contiguous runs instead of a layer of
+    /// bricks each. `None` for any other plane or source.
+    fn spectral_plane(&self, plane: &Plane) -> Option<Result<SampledPlane>> {
+        let along_x = plane.u == [1.0, 0.0, 0.0];
+        if plane.v != [0.0, 0.0, 1.0] || !(along_x || plane.u == [0.0, 1.0, 0.0]) {
+            return None;
+        }
+        if plane.origin.iter().any(|c| c.fract() != 0.0 || c.abs() > 1e9) {
+            return None;
+        }
+        let shape = self.shape().to_array().map(|n| n as i64);
+        let origin = plane.origin.map(|c| c as i64);
+        let (across, fixed) = if along_x { (0, 1) } else { (1, 0) };
+        let within = |start: i64, count: usize, n: i64| -> (i64, i64) {
+            (start.max(0).min(n), (start + count as i64).max(0).min(n))
+        };
+        let (a0, a1) = within(origin[across], plane.width, shape[across]);
+        let (z0, z1) = within(origin[2], plane.height, shape[2]);
+        let mut values = vec![f32::NAN; plane.width * plane.height];
+        let inside = (0..shape[fixed]).contains(&origin[fixed]) && a1 > a0 && z1 > z0;
+        if inside {
+            let mut region = Region { start: [0; 3], end: [0; 3] };
+            region.start[across] = a0 as usize;
+            region.end[across] = a1 as usize;
+            region.start[fixed] = origin[fixed] as usize;
+            region.end[fixed] = origin[fixed] as usize + 1;
+            region.start[2] = z0 as usize;
+            region.end[2] = z1 as usize;
+            let read = match self.read_spectral(&region)? {
+                Ok(read) => read,
+                Err(error) => return Some(Err(error)),
+            };
+            for z in z0..z1 {
+                let j = (z - origin[2]) as usize;
+                for a in a0..a1 {
+                    let i = (a - origin[across]) as usize;
+                    let (zi, ai) = ((z - z0) as usize, (a - a0) as usize);
+                    values[j * plane.width + i] =
+                        if along_x { read[(zi, 0, ai)] } else { read[(zi, ai, 0)] };
+                }
+            }
+        } else if self.read_spectral(&Region { start: [0; 3], end: [1, 1, 1] }).is_none() {
+            return None;
+        }
+        let finite = values.iter().filter(|v| v.is_finite()).count();
+        Some(Ok(SampledPlane { values, finite, bricks: 0, read_from: "swizzled" }))
     }
 }
 

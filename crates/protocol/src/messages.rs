@@ -670,6 +670,9 @@ pub struct SliceHeader {
     pub all_nan: bool,
     /// Full-resolution bricks the plane needed.
     pub bricks: usize,
+    /// `bricks` (through the brick cache) or `swizzled` (IDIA's z-fastest copy, for an XZ or
+    /// YZ plane through voxel centres).
+    pub read_from: &'static str,
     /// For labels; `null` when the header has no world coordinates.
     pub world: Option<SliceWorld>,
 }

@@ -468,7 +468,14 @@ const slicePanel = new SlicePanel(
   { client: { slice: (/** @type {any} */ plane) => client.slice(plane), spectrum: (/** @type {any} */ asked) => client.spectrum(asked),
               coordinates: (/** @type {any} */ points) => client.coordinates(points) },
     transfer: () => currentView()?.transfer_function ?? { colors: [[0, 0, 0, 0], [1, 1, 1, 1]] },
-    onError: (error) => showError(error), onShown: () => drawAxes() },
+    onError: (error) => showError(error), onShown: () => drawAxes(),
+    spectral: () => {
+      const spectral = cube?.axes?.spectral;
+      if (!spectral) return null;
+      const name = cube?.axes?.axes?.[spectral.axis ?? 2]?.ctype ?? "";
+      const choice = /** @type {Record<string, {unit: string, convert: (world: number) => number}>} */ (spectralChoices(name, 1e9 * (number("rest-frequency") || 0)))[input("spectral").value];
+      return choice?.unit ? choice : null;
+    } },
 );
 Object.assign(state, { slicePanel });
 const slicePosition = /** @type {HTMLInputElement} */ (element("slice-position"));

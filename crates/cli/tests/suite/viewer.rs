@@ -1249,7 +1249,7 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
   const reply = await client.slice({ ...plane, file: "demo-galaxy.hdf5" });
   client.close();
   const same = reply.values.length === p.state.values.length && reply.values.every((x, i) => Object.is(x, p.state.values[i]));
-  const g = document.getElementById("slice").getContext("2d");
+  const g = p.imageCanvas.getContext("2d");
   const colors = v.currentView().transfer_function.colors;
   const { width, height } = reply.header;
   let checked = 0, wrong = 0, finite = 0;
@@ -1261,7 +1261,17 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     if (Number.isFinite(value)) finite++;
     if ([0, 1, 2].some((k) => Math.abs(pixel[k] - want[k]) > 1)) wrong++;
   }
-  return JSON.stringify({ same, checked, wrong, finite, ticks: p.state.ticks, width, height, axes: reply.header.world.axes.map((a) => a.name) });
+  // Every tick drawn sits at a pixel of an edge the reply converted, labelled with its value.
+  const world = reply.header.world;
+  const misplaced = p.state.axisTicks.filter((t) => {
+    const where = t.edge === "u" ? world.along_u_pixels : world.along_v_pixels;
+    const points = t.edge === "u" ? world.along_u : world.along_v;
+    const k = where.indexOf(t.pixel);
+    return k < 0 || points[k][t.axis] !== t.value;
+  });
+  const edges = [...new Set(p.state.axisTicks.map((t) => t.edge))].sort();
+  return JSON.stringify({ same, checked, wrong, finite, ticks: p.state.ticks, width, height, axes: world.axes.map((a) => a.name),
+                          misplaced: misplaced.length, edges, texts: p.state.axisTicks.map((t) => t.text) });
 })()"#,
         )
         .unwrap();
@@ -1274,6 +1284,8 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
         (Some(250), Some(120)),
         "an XZ plane of the 250×230×120 cube"
     );
+    assert_eq!(out["misplaced"], 0, "ticks off the reply's world coordinates: {out}");
+    assert_eq!(out["edges"], serde_json::json!(["u", "v"]), "{out}");
     let ticks: Vec<String> =
         out["ticks"].as_array().unwrap().iter().map(|t| t.as_str().unwrap().to_string()).collect();
     let axes: Vec<String> =
@@ -1284,9 +1296,10 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
         "labels {ticks:?} for axes {axes:?}"
     );
 
-    // Sky axes in sexagesimal, the spectral axis in GHz (the demo cube's is frequency).
+    // Sky axes in sexagesimal, the spectral axis as the view's axes show it.
     assert!(ticks[0].contains(':') || ticks[0].contains('h'), "RA not sexagesimal: {ticks:?}");
-    assert!(ticks[1].ends_with("GHz"), "the spectral axis: {ticks:?}");
+    // (in the spectral axis the view's axes show: radio velocity, the page's default here)
+    assert!(ticks[1].ends_with("km/s"), "the spectral axis: {ticks:?}");
 
     // A click on the slice: the spectrum of the spaxel under the pointer.
     let rect = browser
@@ -1313,7 +1326,9 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
         )
         .unwrap();
     let out: Value = serde_json::from_str(spectrum.as_str().unwrap()).unwrap();
-    let expected_x = (fx * 250.0).floor() as u64;
+    // The slice fills the canvas's plot area: 84 px of margin on the left of a 400 px canvas,
+    // 308 px for the plane's 250 columns.
+    let expected_x = ((fx * 400.0 - 84.0) / 308.0 * 250.0).floor() as u64;
     assert_eq!((out["x"].as_u64(), out["y"].as_u64()), (Some(expected_x), Some(115)), "{out}");
     assert_eq!((out["same"].as_bool(), out["channels"].as_u64()), (Some(true), Some(120)), "{out}");
 
@@ -1365,7 +1380,7 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     assert_eq!(hovered["same"], true, "{hovered}");
 
     // A box dragged on the XZ slice: the mean spectrum of its spaxels over its channels.
-    browser.mouse("mousePressed", x + 0.2 * w, y + 0.3 * h).unwrap();
+    browser.mouse("mousePressed", x + 0.3 * w, y + 0.3 * h).unwrap();
     browser.mouse("mouseMoved", x + 0.5 * w, y + 0.6 * h).unwrap();
     browser.mouse("mouseReleased", x + 0.5 * w, y + 0.6 * h).unwrap();
     browser
@@ -1452,6 +1467,8 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     let spaxel: Vec<f64> =
         picked["spectrum"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
     assert_eq!(spaxel, vec![voxel[0].round(), voxel[1].round()], "{picked}");
+    browser.evaluate("document.getElementById('slice').scrollIntoView(); 0").unwrap();
+    browser.screenshot(&artifact("slice-panel.png")).unwrap();
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     drop(browser);
     host.stop().unwrap();

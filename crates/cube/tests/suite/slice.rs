@@ -117,6 +117,13 @@ fn axis_aligned_planes_through_voxel_centres_are_the_data_bit_for_bit() {
         ];
         for (plane, name) in planes {
             let sampled = cube.sample_plane(&plane, &cache).unwrap();
+            // IDIA's z-fastest copy serves the planes that contain the spectral axis.
+            let swizzled = *form == "IDIA HDF5" && name != "XY";
+            assert_eq!(
+                sampled.read_from,
+                if swizzled { "swizzled" } else { "bricks" },
+                "{form} {name}"
+            );
             for j in 0..plane.height {
                 for i in 0..plane.width {
                     let [x, y, z] = plane.position(i, j).map(|c| c as usize);
@@ -355,4 +362,131 @@ fn spectra_of_a_column_and_of_regions_match_an_independent_count() {
         assert_eq!(part.values, whole.values[10..20].to_vec());
     }
     assert!(cube::self_intersecting(&bow_tie) && !cube::self_intersecting(&polygon));
+}
+
+/// numpy's statistics of a region's finite voxels whose spaxel centres are inside (the box,
+/// the ellipse and the even–odd polygon written with numpy), per channel, for a FITS file.
+const NUMPY_SPECTRA: &str = r#"
+import json, sys
+import numpy as np
+from astropy.io import fits
+data = fits.getdata(sys.argv[1]).astype(np.float64)
+while data.ndim > 3:
+    data = data[0]
+nz, ny, nx = data.shape
+Y, X = np.mgrid[0:ny, 0:nx].astype(np.float64)
+out = []
+for region in json.loads(sys.argv[2]):
+    if "box" in region:
+        x0, x1, y0, y1 = region["box"]
+        inside = (X >= x0) & (X < x1) & (Y >= y0) & (Y < y1)
+    elif "ellipse" in region:
+        cx, cy, a, b, angle = region["ellipse"]
+        c, s = np.cos(np.radians(angle)), np.sin(np.radians(angle))
+        dx, dy = X - cx, Y - cy
+        inside = ((dx * c + dy * s) / a) ** 2 + ((dy * c - dx * s) / b) ** 2 <= 1
+    else:
+        p = np.asarray(region["polygon"], dtype=np.float64)
+        inside = np.zeros_like(X, dtype=bool)
+        for (xa, ya), (xb, yb) in zip(p, np.roll(p, 1, axis=0)):
+            crosses = (ya > Y) != (yb > Y)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                at = (xb - xa) * (Y - ya) / (yb - ya) + xa
+            inside ^= crosses & (X < at)
+    rows = {"mean": [], "sum": [], "max": []}
+    for z in range(nz):
+        values = data[z][inside]
+        values = values[np.isfinite(values)]
+        for name, f in (("mean", np.mean), ("sum", np.sum), ("max", np.max)):
+            rows[name].append(float(f(values)) if values.size else None)
+    out.append(rows)
+print(json.dumps(out))
+"#;
+
+/// On a real cube with blanks (NGC 4047's CO, a 4-D Stokes file): an oblique plane against the
+/// independent trilinear, and the regions' spectra against numpy's.
+#[test]
+fn a_real_cube_slices_and_its_regions_spectra_match_numpy() {
+    let Some(data) = common::shared_data() else {
+        eprintln!("no shared/data beside this checkout: the real cube is not sliced");
+        return;
+    };
+    let path = data.join("NGC4047.co.smo7msk.fits");
+    let cube = Cube::open(&path).unwrap();
+    let shape = cube.shape();
+    let full = cube
+        .read_region(Level::FULL, &cube::Region { start: [0; 3], end: shape.to_array() })
+        .unwrap();
+    assert!(full.iter().any(|v| v.is_nan()), "the real cube has blanks");
+    let cache = BrickCache::new(1 << 28);
+    let plane = Plane {
+        origin: [3.5, 7.25, 0.5],
+        u: [0.7, 0.6, 0.05],
+        v: [-0.1, 0.15, 0.9],
+        width: shape.x,
+        height: shape.z,
+    };
+    let sampled = cube.sample_plane(&plane, &cache).unwrap();
+    for j in 0..plane.height {
+        for i in 0..plane.width {
+            let (got, want) =
+                (sampled.values[j * plane.width + i], expected_sample(&full, plane.position(i, j)));
+            assert!(same_or_both_nan(got, want), "({i}, {j}): {got} vs {want}");
+        }
+    }
+    assert!(sampled.finite > 0);
+
+    let (cx, cy) = (shape.x as f64 / 2.0, shape.y as f64 / 2.0);
+    let regions = serde_json::json!([
+        {"box": [10, shape.x - 12, 5, shape.y - 9]},
+        {"ellipse": [cx, cy, cx * 0.6, cy * 0.35, 25.0]},
+        {"polygon": [[2.0, 3.5], [cx * 1.7, 6.0], [cx * 1.2, cy * 1.8], [4.0, cy]]},
+    ]);
+    let output = std::process::Command::new("python3")
+        .arg("-c")
+        .arg(NUMPY_SPECTRA)
+        .arg(&path)
+        .arg(regions.to_string())
+        .output()
+        .expect("python3");
+    assert!(
+        output.status.success(),
+        "numpy and astropy (scripts/install-deps installs them): {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let numpy: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let as_region = |value: &serde_json::Value| -> SkyRegion {
+        if let Some(b) = value["box"].as_array() {
+            let b: Vec<usize> = b.iter().map(|v| v.as_u64().unwrap() as usize).collect();
+            SkyRegion::Box { bounds: [b[0], b[1], b[2], b[3]] }
+        } else if let Some(e) = value["ellipse"].as_array() {
+            let e: Vec<f64> = e.iter().map(|v| v.as_f64().unwrap()).collect();
+            SkyRegion::Ellipse { parameters: [e[0], e[1], e[2], e[3], e[4]] }
+        } else {
+            let vertices = value["polygon"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()])
+                .collect();
+            SkyRegion::Polygon { vertices }
+        }
+    };
+    for (index, region) in regions.as_array().unwrap().iter().enumerate() {
+        for (name, statistic) in
+            [("mean", Statistic::Mean), ("sum", Statistic::Sum), ("max", Statistic::Max)]
+        {
+            let got = cube.spectrum(&as_region(region), statistic, 0..shape.z, &cache).unwrap();
+            let want = numpy[index][name].as_array().unwrap();
+            assert_eq!(got.values.len(), want.len());
+            for (z, (got, want)) in got.values.iter().zip(want).enumerate() {
+                let close = match (got, want.as_f64()) {
+                    (Some(a), Some(b)) => (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1e-6),
+                    (None, None) => true,
+                    _ => false,
+                };
+                assert!(close, "{region} {name} channel {z}: ours {got:?}, numpy {want}");
+            }
+        }
+    }
 }

@@ -133,6 +133,7 @@ pub(crate) fn slice(
         finite: sampled.finite,
         all_nan: sampled.finite == 0,
         bricks: sampled.bricks,
+        read_from: sampled.read_from,
         world: slice_world(cube, &plane)?,
     };
     let payload: Vec<u8> = sampled.values.iter().flat_map(|v| v.to_le_bytes()).collect();

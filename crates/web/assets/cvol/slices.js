@@ -28,7 +28,10 @@ import { formatDec, formatRa } from "./axes.js";
  *   `mark`: the channel marked (the XY slice's, or the picked point's)
  * @property {{value: number, voxel: number[]} | null} hovered
  * @property {number} drawn slices drawn so far
- * @property {string[]} ticks the axis labels drawn, for tests
+ * @property {string[]} ticks the axes' ranges, in words
+ * @property {{edge: "u" | "v", axis: number, pixel: number, value: number, text: string, at: number}[]} axisTicks
+ *   the ticks drawn: along the bottom (`u`) or left (`v`), at a slice pixel, the WCS axis
+ *   labelled and its world value there (the reply's), its label and where on the canvas
  * @property {{x: number, y: number}[]} outline the plane's corners where the 3-D view drew them
  * @property {number[] | null} picked the voxel a click in the 3-D view picked
  * @property {number[] | null} box the last box drawn on the slice: `[x0, x1, y0, y1, z0, z1]`
@@ -101,9 +104,12 @@ export function planeOf(orientation, position, dimensions, angle = 0) {
 /**
  * A world value as a label on its axis: RA and Dec sexagesimal, a velocity in km/s, a
  * frequency in GHz, anything else with its unit.
- * @param {{name: string, unit: string}} axis @param {number} value @param {number} step the axis's spacing, for the precision
+ * @param {{name: string, unit: string, voxel?: string | null}} axis @param {number} value @param {number} step the axis's spacing, for the precision
+ * @param {{unit: string, convert: (world: number) => number} | null} [spectral] the page's
+ *   choice for the spectral axis (`spectralChoices` in axes.js: velocity, frequency …)
  */
-export function worldLabel(axis, value, step) {
+export function worldLabel(axis, value, step, spectral = null) {
+  if (spectral && axis.voxel === "z") return `${spectral.convert(value).toPrecision(5)} ${spectral.unit}`;
   if (/^RA/.test(axis.name)) return formatRa(value, step);
   if (/^DEC/.test(axis.name)) return formatDec(value, step);
   if (/^(VRAD|VOPT|VELO|FELO)/.test(axis.name) && axis.unit === "m/s") return `${(value / 1e3).toPrecision(5)} km/s`;
@@ -117,8 +123,9 @@ const label = (/** @type {number} */ v) => (v !== 0 && (Math.abs(v) < 1e-2 || Ma
 export class SlicePanel {
   /**
    * @param {{slice: HTMLCanvasElement, spectrum: HTMLCanvasElement, readout: HTMLElement}} elements
-   * @param {{client: {slice: Function, spectrum: Function, coordinates?: Function}, transfer: () => {colors: number[][]}, onError?: (error: unknown) => void, onShown?: () => void}} options
-   *   `onShown` runs once a new plane is shown: the page redraws the 3-D view's outline of it
+   * @param {{client: {slice: Function, spectrum: Function, coordinates?: Function}, transfer: () => {colors: number[][]}, onError?: (error: unknown) => void, onShown?: () => void, spectral?: () => ({unit: string, convert: (world: number) => number} | null)}} options
+   *   `onShown` runs once a new plane is shown: the page redraws the 3-D view's outline of it;
+   *   `spectral` is how the page shows the spectral axis (the axes' choice), for labels
    */
   constructor(elements, options) {
     /** @private */ this.elements = elements;
@@ -127,8 +134,10 @@ export class SlicePanel {
     /** @private @type {{file?: string, fileId?: number}} */ this.source = {};
     /** @private */ this.generation = 0;
     /** @type {SliceState} */
-    this.state = { orientation: "XY", position: 0, angle: 0, header: null, values: null, spectrum: null, hovered: null, drawn: 0, ticks: [], outline: [], picked: null, box: null, hoveredWorld: null };
+    this.state = { axisTicks: [], orientation: "XY", position: 0, angle: 0, header: null, values: null, spectrum: null, hovered: null, drawn: 0, ticks: [], outline: [], picked: null, box: null, hoveredWorld: null };
     /** @private @type {{offsetX: number, offsetY: number} | null} */ this.pressed = null;
+    /** The slice a pixel a value, before it is scaled onto the panel (for tests). */
+    this.imageCanvas = document.createElement("canvas");
     /** @private */ this.hovers = 0;
     /** @private */ this.listeners = [
       /** @type {[string, (event: any) => void]} */ (["pointermove", (event) => this.hover(event)]),
@@ -182,11 +191,12 @@ export class SlicePanel {
   draw() {
     const { header, values } = this.state;
     if (!header || !values) return;
-    const canvas = this.elements.slice;
-    canvas.width = header.width;
-    canvas.height = header.height;
-    const context = /** @type {CanvasRenderingContext2D} */ (canvas.getContext("2d"));
-    const image = context.createImageData(header.width, header.height);
+    // The plane a pixel a value, then scaled into the plot area beside its axes.
+    const image = this.imageCanvas;
+    image.width = header.width;
+    image.height = header.height;
+    const raw = /** @type {CanvasRenderingContext2D} */ (image.getContext("2d"));
+    const pixels = raw.createImageData(header.width, header.height);
     const colors = this.options.transfer().colors;
     for (let i = 0; i < values.length; i++) {
       const v = values[i];
@@ -194,11 +204,89 @@ export class SlicePanel {
       const row = header.height - 1 - Math.floor(i / header.width);
       const at = 4 * (row * header.width + (i % header.width));
       const [r, g, b] = Number.isFinite(v) ? colourOf(colors, v).map((c) => Math.round(Math.min(1, Math.max(0, c)) * 255)) : [16, 19, 26];
-      image.data.set([r, g, b, 255], at);
+      pixels.data.set([r, g, b, 255], at);
     }
-    context.putImageData(image, 0, 0);
+    raw.putImageData(pixels, 0, 0);
+    const canvas = this.elements.slice;
+    const context = /** @type {CanvasRenderingContext2D} */ (canvas.getContext("2d"));
+    const area = this.area();
+    context.fillStyle = "#10131a";
+    context.fillRect(0, 0, canvas.width, canvas.height);
+    context.imageSmoothingEnabled = false;
+    context.drawImage(image, area.x, area.y, area.width, area.height);
     this.state.ticks = this.axisLabels();
+    this.drawTicks(context, area);
     this.state.drawn++;
+  }
+
+  /** Where the slice is drawn on its canvas, the rest its axes' margins. */
+  area() {
+    const canvas = this.elements.slice;
+    return { x: 84, y: 8, width: canvas.width - 92, height: canvas.height - 38 };
+  }
+
+  /** @private The page's choice for the spectral axis, if it gave one. */
+  spectral() {
+    return this.options.spectral?.() ?? null;
+  }
+
+  /**
+   * Ticks along the slice's bottom (its top row's world coordinates, the reply's `along_u`) and
+   * left (`along_v`), five each, labelled in the axis that varies along each.
+   * @private @param {CanvasRenderingContext2D} context @param {{x: number, y: number, width: number, height: number}} area
+   */
+  drawTicks(context, area) {
+    const header = this.state.header;
+    const world = header?.world;
+    /** @type {{edge: "u" | "v", axis: number, pixel: number, value: number, text: string, at: number}[]} */
+    const ticks = [];
+    if (world) {
+      for (const edge of /** @type {const} */ (["u", "v"])) {
+        const points = edge === "u" ? world.along_u : world.along_v;
+        const where = edge === "u" ? world.along_u_pixels : world.along_v_pixels;
+        const first = points[0], last = points[points.length - 1];
+        if (!first || !last) continue;
+        let axis = 0;
+        for (let k = 1; k < first.length; k++) if (Math.abs(last[k] - first[k]) > Math.abs(last[axis] - first[axis])) axis = k;
+        if (edge === "u" && /^DEC/.test(world.axes[axis].name) && /^RA/.test(world.axes[axis - 1]?.name ?? "")) {
+          // Across the sky both change; RA's arc is the longer unless the cut runs north.
+          const ra = Math.abs(last[axis - 1] - first[axis - 1]) * Math.cos((first[axis] * Math.PI) / 180);
+          if (ra > Math.abs(last[axis] - first[axis])) axis -= 1;
+        }
+        const step = Math.abs(last[axis] - first[axis]) / Math.max(1, where[where.length - 1] - where[0]);
+        const count = Math.min(5, points.length);
+        for (let n = 0; n < count; n++) {
+          const index = Math.round((n * (points.length - 1)) / Math.max(1, count - 1));
+          const point = points[index];
+          if (!point) continue;
+          const pixel = where[index];
+          const size = edge === "u" ? header.width : header.height;
+          const at = edge === "u" ? area.x + ((pixel + 0.5) / size) * area.width : area.y + area.height - ((pixel + 0.5) / size) * area.height;
+          ticks.push({ edge, axis, pixel, value: point[axis], text: worldLabel(world.axes[axis], point[axis], step * 4, this.spectral()), at });
+        }
+      }
+    }
+    context.strokeStyle = "#c9d1e0";
+    context.fillStyle = "#c9d1e0";
+    context.font = "10px sans-serif";
+    for (const tick of ticks) {
+      context.beginPath();
+      if (tick.edge === "u") {
+        context.moveTo(tick.at, area.y + area.height);
+        context.lineTo(tick.at, area.y + area.height + 4);
+        context.stroke();
+        context.textAlign = "center";
+        context.fillText(tick.text, tick.at, area.y + area.height + 15);
+      } else {
+        context.moveTo(area.x - 4, tick.at);
+        context.lineTo(area.x, tick.at);
+        context.stroke();
+        context.textAlign = "right";
+        context.fillText(tick.text, area.x - 6, tick.at + 3);
+      }
+    }
+    context.textAlign = "start";
+    this.state.axisTicks = ticks;
   }
 
   /**
@@ -217,7 +305,7 @@ export class SlicePanel {
       for (let k = 1; k < first.length; k++) if (spread(k) > spread(best)) best = k;
       const axis = world.axes[best];
       const step = Math.abs(last[best] - first[best]) / Math.max(1, points.length - 1);
-      return `${axis.name} ${worldLabel(axis, first[best], step)} … ${worldLabel(axis, last[best], step)}`;
+      return `${axis.name} ${worldLabel(axis, first[best], step, this.spectral())} … ${worldLabel(axis, last[best], step, this.spectral())}`;
     };
     const labels = [varying(world.along_u), varying(world.along_v)].filter((text) => text !== null);
     this.elements.readout.title = labels.join("; ");
@@ -232,9 +320,12 @@ export class SlicePanel {
     const header = this.state.header;
     if (!header) return null;
     const canvas = this.elements.slice;
-    const rect = { width: canvas.clientWidth || header.width, height: canvas.clientHeight || header.height };
-    const i = Math.floor((event.offsetX / rect.width) * header.width);
-    const j = header.height - 1 - Math.floor((event.offsetY / rect.height) * header.height);
+    // Pointer positions in CSS pixels, the plot area in the canvas's.
+    const scale = canvas.width / (canvas.clientWidth || canvas.width);
+    const area = this.area();
+    const [x, y] = [event.offsetX * scale, event.offsetY * scale];
+    const i = Math.floor(((x - area.x) / area.width) * header.width);
+    const j = Math.floor(((area.y + area.height - y) / area.height) * header.height);
     if (i < 0 || j < 0 || i >= header.width || j >= header.height) return null;
     const voxel = [0, 1, 2].map((k) => header.origin[k] + i * header.u[k] + j * header.v[k]);
     return { i, j, voxel };
@@ -257,7 +348,7 @@ export class SlicePanel {
       const world = reply.world?.[0] ?? null;
       this.state.hoveredWorld = world;
       if (world) {
-        const names = reply.axes.map((/** @type {any} */ axis, /** @type {number} */ k) => `${axis.name} ${label(world[k])} ${axis.unit}`);
+        const names = reply.axes.map((/** @type {any} */ axis, /** @type {number} */ k) => `${axis.name} ${worldLabel(axis, world[k], 1e-4, this.spectral())}`);
         this.elements.readout.textContent = `${text} · ${names.join(", ")}`;
       }
     }, () => {});
@@ -402,7 +493,7 @@ export class SlicePanel {
     const [first, last] = [spectrum.world[0], spectrum.world[n - 1]];
     const axis = spectrum.axis;
     const step = first !== null && last !== null ? Math.abs(last - first) / Math.max(1, n - 1) : 1;
-    const at = (/** @type {number | null} */ w, /** @type {number} */ z) => (axis && w !== null ? worldLabel(axis, w, step) : `channel ${z}`);
+    const at = (/** @type {number | null} */ w, /** @type {number} */ z) => (axis && w !== null ? worldLabel(axis, w, step, this.spectral()) : `channel ${z}`);
     context.fillText(`${axis ? axis.name : "channel"}: ${at(first, spectrum.first)} … ${at(last, spectrum.first + n - 1)}`, 40, height - 5);
     context.fillText(`${label(high)} ${spectrum.unit}`, 2, 12);
     context.fillText(`${label(low)}`, 2, height - 22);
