@@ -279,10 +279,17 @@ impl Browser {
     /// A mouse event at page coordinates (`mousePressed`, `mouseMoved`, `mouseReleased`), as a
     /// user's would arrive (pointer events included).
     pub fn mouse(&mut self, kind: &str, x: f64, y: f64) -> Result<()> {
+        self.mouse_with(kind, x, y, 0)
+    }
+
+    /// As [`Browser::mouse`], with modifier keys held (CDP's bits: 1 Alt, 2 Ctrl, 4 Meta,
+    /// 8 Shift).
+    pub fn mouse_with(&mut self, kind: &str, x: f64, y: f64, modifiers: u32) -> Result<()> {
         let buttons = if kind == "mouseReleased" { 0 } else { 1 };
         self.call(
             "Input.dispatchMouseEvent",
-            json!({"type": kind, "x": x, "y": y, "button": "left", "buttons": buttons, "clickCount": 1}),
+            json!({"type": kind, "x": x, "y": y, "button": "left", "buttons": buttons, "clickCount": 1,
+                   "modifiers": modifiers}),
         )
         .map(|_| ())
     }

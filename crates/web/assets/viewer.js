@@ -1083,6 +1083,12 @@ canvas.addEventListener("pointermove", (event) => {
   if (!last) return;
   const [dx, dy] = [event.clientX - last.x, event.clientY - last.y];
   pointers.set(event.pointerId, { x: event.clientX, y: event.clientY });
+  if (pointers.size === 1 && event.altKey) {
+    // Alt-drag turns the slice's position–velocity cut about the image's centre, a degree a
+    // pixel, its outline turning in the view: the view itself stays.
+    showSlice("PV", slicePanel.state.orientation === "PV" ? slicePanel.state.position : 0, slicePanel.state.angle + dx);
+    return;
+  }
   if (pointers.size === 1 && (event.shiftKey || event.buttons === 4)) {
     pan(dx, dy);
   } else if (pointers.size === 1) {

@@ -1467,6 +1467,27 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     let spaxel: Vec<f64> =
         picked["spectrum"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
     assert_eq!(spaxel, vec![voxel[0].round(), voxel[1].round()], "{picked}");
+    // Alt-dragging in the 3-D view turns the plane: a position–velocity cut, 30° more for 30 px,
+    // the camera where it was.
+    let camera =
+        browser.evaluate("JSON.stringify(window.cvolViewer.currentView().camera)").unwrap();
+    let angle =
+        browser.evaluate("window.cvolViewer.slicePanel.state.angle").unwrap().as_f64().unwrap();
+    let (cx, cy) = (sx + 0.5 * sw, sy + 0.5 * sh);
+    browser.mouse_with("mousePressed", cx, cy, 1).unwrap();
+    for step in 1..=3 {
+        browser.mouse_with("mouseMoved", cx + 10.0 * step as f64, cy, 1).unwrap();
+    }
+    browser.mouse_with("mouseReleased", cx + 30.0, cy, 1).unwrap();
+    let turned = (angle + 30.0) % 360.0;
+    browser
+        .wait_for(
+            &format!("window.cvolViewer.slicePanel.state.orientation === 'PV' && window.cvolViewer.slicePanel.state.angle === {turned} && window.cvolViewer.slicePanel.state.header.u[0] < 0.99"),
+            Duration::from_secs(60),
+        )
+        .unwrap();
+    let after = browser.evaluate("JSON.stringify(window.cvolViewer.currentView().camera)").unwrap();
+    assert_eq!(camera, after, "an alt-drag turned the view, not only the plane");
     browser.evaluate("document.getElementById('slice').scrollIntoView(); 0").unwrap();
     browser.screenshot(&artifact("slice-panel.png")).unwrap();
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
