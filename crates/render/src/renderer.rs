@@ -85,7 +85,10 @@ impl Renderer {
             #[cfg(feature = "gpu")]
             Renderer::Gpu(gpu) => match gpu.lost() {
                 None => Drawing::Gpu(Arc::clone(gpu)),
-                Some(why) => Drawing::Cpu(fall_back_to_cpu(gpu, &why)),
+                Some(why) => {
+                    gpu.drop_lost_textures();
+                    Drawing::Cpu(fall_back_to_cpu(gpu, &why))
+                }
             },
             Renderer::Cpu(cpu) => Drawing::Cpu(Arc::clone(cpu)),
         }

@@ -64,6 +64,8 @@ pub struct GpuRenderer {
     lost: Arc<Mutex<Option<String>>>,
     /// For tests: destroy the device between the frame's dispatch and its readback.
     lose_mid_frame: AtomicBool,
+    /// Whether the textures of a lost device were let go (once: see `drop_lost_textures`).
+    lost_textures_dropped: AtomicBool,
 }
 
 /// Buffers of the last frame that the next one can reuse: on software renderers creating
@@ -248,12 +250,24 @@ impl GpuRenderer {
             frame_lock: Mutex::new(FrameBuffers::default()),
             lost,
             lose_mid_frame: AtomicBool::new(false),
+            lost_textures_dropped: AtomicBool::new(false),
         })
     }
 
     /// Why the device was lost, or `None` while it works.
     pub fn lost(&self) -> Option<String> {
         self.lost.lock().clone()
+    }
+
+    /// Once the device is lost, its volume textures can never be drawn again: let them go, and
+    /// the memory wgpu keeps for them, the first time a caller sees the loss. Not from wgpu's
+    /// device-lost callback, which runs inside wgpu: from the renderer's callers (the
+    /// workers), with no other lock held.
+    pub(crate) fn drop_lost_textures(&self) {
+        if self.lost().is_some() && !self.lost_textures_dropped.swap(true, Ordering::AcqRel) {
+            let (textures, bytes) = self.cache.lock().remove_where(|_| true);
+            tracing::debug!(textures, bytes, "the lost GPU's volume textures dropped");
+        }
     }
 
     /// Loses the device now, as a driver reset would (`wgpu::Device::destroy`): for tests of

@@ -208,6 +208,8 @@ fn a_device_lost_between_frames_is_survived_on_the_cpu() {
         Some((frame, _)) => assert_eq!(frame, expected),
     }
     assert!(renderer.can_hold([51, 45, 37]));
+    // What the lost device held is let go: it can never be drawn again.
+    assert_eq!(gpu.cached_bytes(), 0, "the lost GPU still holds its textures");
 }
 
 #[test]
