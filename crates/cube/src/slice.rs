@@ -94,11 +94,16 @@ impl Cube {
     /// The full-resolution bricks `plane`'s samples touch (their trilinear corners), in id
     /// order: what [`Cube::sample_plane`] reads.
     pub fn plane_bricks(&self, plane: &Plane) -> Vec<BrickId> {
+        self.rows_bricks(plane, 0..plane.height)
+    }
+
+    /// The bricks the samples of rows `rows` of `plane` touch, in id order.
+    fn rows_bricks(&self, plane: &Plane, rows: std::ops::Range<usize>) -> Vec<BrickId> {
         let shape = self.shape().to_array();
         let probe = Bricks { grid: BrickGrid::new(self.shape()), bricks: Vec::new() };
         let needed: Vec<AtomicBool> =
             (0..probe.grid.brick_count()).map(|_| AtomicBool::new(false)).collect();
-        (0..plane.height).into_par_iter().for_each(|j| {
+        rows.into_par_iter().for_each(|j| {
             let mut last = usize::MAX;
             for i in 0..plane.width {
                 let p = plane.position(i, j);
@@ -140,55 +145,84 @@ impl Cube {
         if let Some(sampled) = self.spectral_plane(plane) {
             return sampled;
         }
+        self.sample_plane_holding(plane, cache, SLICE_BAND_BRICKS)
+    }
+
+    /// As [`Cube::sample_plane`] through the bricks (never `SwizzledData`), holding at most
+    /// `most_bricks` bricks at once (a band of a single row may hold more: all it needs). For
+    /// tests of the banding.
+    #[doc(hidden)]
+    pub fn sample_plane_holding(
+        &self,
+        plane: &Plane,
+        cache: &BrickCache,
+        most_bricks: usize,
+    ) -> Result<SampledPlane> {
         let shape = self.shape().to_array();
         let grid = BrickGrid::new(self.shape());
         let corners = |i: usize, j: usize| -> Option<[(usize, usize, f64, usize); 3]> {
             let p = plane.position(i, j);
             Some([along(p[0], shape[0])?, along(p[1], shape[1])?, along(p[2], shape[2])?])
         };
-        let needed = self.plane_bricks(plane);
-        let mut slots: Vec<Option<BrickId>> = vec![None; grid.brick_count()];
-        for &id in &needed {
-            slots[id.0 as usize] = Some(id);
-        }
-        let read: Vec<Result<Option<SharedBrick>>> = slots
-            .into_par_iter()
-            .map(|id| id.map(|id| self.brick(Level::FULL, id, cache)).transpose())
-            .collect();
-        let bricks = Bricks { grid, bricks: read.into_iter().collect::<Result<Vec<_>>>()? };
-        let count = bricks.bricks.iter().filter(|b| b.is_some()).count();
-
+        // Band by band of rows, each band's bricks read (through the cache) and let go before
+        // the next: a huge oblique plane through a huge cube holds at most
+        // SLICE_BAND_BRICKS bricks at once, not every brick it crosses.
         let mut values = vec![f32::NAN; plane.width * plane.height];
-        values.par_chunks_mut(plane.width.max(1)).enumerate().for_each(|(j, row)| {
-            for (i, out) in row.iter_mut().enumerate() {
-                let Some([x, y, z]) = corners(i, j) else { continue };
-                if bricks.voxel(x.3, y.3, z.3).is_nan() {
-                    continue;
-                }
-                let (mut sum, mut total) = (0f64, 0f64);
-                for corner in 0..8usize {
-                    let pick = |(low, high, weight, _): (usize, usize, f64, usize), bit: usize| {
-                        if corner >> bit & 1 == 1 {
-                            (high, weight)
-                        } else {
-                            (low, 1.0 - weight)
-                        }
-                    };
-                    let ((xi, wx), (yi, wy), (zi, wz)) = (pick(x, 0), pick(y, 1), pick(z, 2));
-                    let w = wx * wy * wz;
-                    if w > 0.0 {
-                        let v = bricks.voxel(xi, yi, zi);
-                        if !v.is_nan() {
-                            sum += w * v as f64;
-                            total += w;
+        let mut touched = vec![false; grid.brick_count()];
+        let mut start = 0;
+        while start < plane.height {
+            let mut rows = SLICE_BAND_ROWS.min(plane.height - start);
+            let mut needed = self.rows_bricks(plane, start..start + rows);
+            while needed.len() > most_bricks && rows > 1 {
+                rows /= 2;
+                needed = self.rows_bricks(plane, start..start + rows);
+            }
+            let mut slots: Vec<Option<BrickId>> = vec![None; grid.brick_count()];
+            for &id in &needed {
+                slots[id.0 as usize] = Some(id);
+                touched[id.0 as usize] = true;
+            }
+            let read: Vec<Result<Option<SharedBrick>>> = slots
+                .into_par_iter()
+                .map(|id| id.map(|id| self.brick(Level::FULL, id, cache)).transpose())
+                .collect();
+            let bricks = Bricks { grid, bricks: read.into_iter().collect::<Result<Vec<_>>>()? };
+            let band = &mut values[start * plane.width..(start + rows) * plane.width];
+            band.par_chunks_mut(plane.width.max(1)).enumerate().for_each(|(row, line)| {
+                let j = start + row;
+                for (i, out) in line.iter_mut().enumerate() {
+                    let Some([x, y, z]) = corners(i, j) else { continue };
+                    if bricks.voxel(x.3, y.3, z.3).is_nan() {
+                        continue;
+                    }
+                    let (mut sum, mut total) = (0f64, 0f64);
+                    for corner in 0..8usize {
+                        let pick = |(low, high, weight, _): (usize, usize, f64, usize),
+                                    bit: usize| {
+                            if corner >> bit & 1 == 1 {
+                                (high, weight)
+                            } else {
+                                (low, 1.0 - weight)
+                            }
+                        };
+                        let ((xi, wx), (yi, wy), (zi, wz)) = (pick(x, 0), pick(y, 1), pick(z, 2));
+                        let w = wx * wy * wz;
+                        if w > 0.0 {
+                            let v = bricks.voxel(xi, yi, zi);
+                            if !v.is_nan() {
+                                sum += w * v as f64;
+                                total += w;
+                            }
                         }
                     }
+                    if total > 0.0 {
+                        *out = (sum / total) as f32;
+                    }
                 }
-                if total > 0.0 {
-                    *out = (sum / total) as f32;
-                }
-            }
-        });
+            });
+            start += rows;
+        }
+        let count = touched.iter().filter(|&&t| t).count();
         let finite = values.iter().filter(|v| v.is_finite()).count();
         Ok(SampledPlane { values, finite, bricks: count, read_from: "bricks" })
     }
@@ -397,6 +431,12 @@ pub struct Spectrum {
     /// Where the voxels came from: `"swizzled"` (IDIA's z-fastest copy) or `"cube"`.
     pub read_from: &'static str,
 }
+
+/// Rows of a slice sampled at a time (fewer where their bricks would pass the next limit).
+const SLICE_BAND_ROWS: usize = 64;
+
+/// The most bricks a slice holds at once (a brick is 1 MiB of float32 at most): 256 MiB.
+const SLICE_BAND_BRICKS: usize = 256;
 
 /// Voxels read per slab of channels: bounds a big region's memory.
 const SPECTRUM_SLAB_VOXELS: usize = 1 << 24;

@@ -212,6 +212,33 @@ fn oblique_planes_match_an_independent_trilinear_and_every_form_agrees() {
     assert!((0..30).all(|i| column(i).any(f32::is_finite)));
 }
 
+/// A plane sampled band by band, holding at most two bricks at once (the bands shrink to a row
+/// where they must), gives the same values as holding them all.
+#[test]
+fn a_plane_sampled_in_narrow_bands_is_the_same_plane() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, forms) = three_forms(dir.path());
+    let cache = BrickCache::new(1 << 28);
+    let plane = Plane {
+        origin: [2.25, 120.5, 3.75],
+        u: [0.9, -0.3, 0.2],
+        v: [0.1, 0.35, 0.8],
+        width: 150,
+        height: 90,
+    };
+    let cube = &forms[0].1;
+    let whole = cube.sample_plane_holding(&plane, &cache, usize::MAX).unwrap();
+    let banded = cube.sample_plane_holding(&plane, &cache, 2).unwrap();
+    assert!(whole.bricks > 2, "a plane of {} bricks cannot test the bands", whole.bricks);
+    assert_eq!(banded.bricks, whole.bricks);
+    let same = whole
+        .values
+        .iter()
+        .zip(&banded.values)
+        .all(|(a, b)| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()));
+    assert!(same, "banded sampling changed values");
+}
+
 #[test]
 fn a_plane_reads_only_the_bricks_it_crosses() {
     let dir = tempfile::tempdir().unwrap();
