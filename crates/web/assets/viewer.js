@@ -10,7 +10,7 @@ import { ProxyRenderer } from "./cvol/proxy.js";
 import { HybridStills } from "./cvol/hybrid.js";
 import { LevelLoader } from "./cvol/loader.js";
 import { WorldAxes, SPECTRAL_NAMES, spectralChoices, projector } from "./cvol/axes.js";
-import { SlicePanel } from "./cvol/slices.js";
+import { SlicePanel, colourOf, valueLabel } from "./cvol/slices.js";
 
 const IDLE_MS = 200;
 /** While the user moves, the proxy's pixel grid is coarsened until a frame takes about this. */
@@ -870,27 +870,6 @@ function drawHistogram() {
   }
 }
 
-/**
- * The colour at `value` of a transfer function's colour points (`[value, r, g, b]`, ascending),
- * linear between them and constant beyond the ends, as the renderers sample it.
- * @param {number[][]} points
- * @param {number} value
- */
-function colourAt(points, value) {
-  if (value <= points[0][0]) return points[0].slice(1);
-  for (let i = 1; i < points.length; i++) {
-    const [v0, ...c0] = points[i - 1];
-    const [v1, ...c1] = points[i];
-    if (value <= v1) {
-      const t = v1 > v0 ? (value - v0) / (v1 - v0) : 1;
-      return c0.map((c, k) => c + t * (c1[k] - c));
-    }
-  }
-  return points[points.length - 1].slice(1);
-}
-
-/** A data value for a label: three significant digits, exponent form when far from 1. */
-const valueLabel = (/** @type {number} */ v) => (v !== 0 && (Math.abs(v) < 1e-2 || Math.abs(v) >= 1e4) ? v.toExponential(2) : v.toPrecision(3));
 
 /**
  * The colour bar beside the view: the transfer function's colours from its first point (bottom)
@@ -926,7 +905,7 @@ function paintColourBar(canvas, transfer, scale) {
   context.fillRect(0, 0, width, height);
   for (let y = Math.round(top); y <= bottom; y++) {
     const value = low + ((bottom - y) / (bottom - top)) * (high - low);
-    const [r, g, b] = colourAt(colors, value).map((c) => Math.round(Math.min(1, Math.max(0, c)) * 255));
+    const [r, g, b] = colourOf(colors, value).map((c) => Math.round(Math.min(1, Math.max(0, c)) * 255));
     context.fillStyle = `rgb(${r}, ${g}, ${b})`;
     context.fillRect(0, y, barWidth, 1);
   }

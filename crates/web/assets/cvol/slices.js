@@ -117,8 +117,9 @@ export function worldLabel(axis, value, step, spectral = null) {
   return `${label(value)} ${axis.unit}`;
 }
 
-/** A world value for a label: three significant digits, exponent form when far from 1. */
-const label = (/** @type {number} */ v) => (v !== 0 && (Math.abs(v) < 1e-2 || Math.abs(v) >= 1e4) ? v.toExponential(2) : v.toPrecision(3));
+/** A value for a label: three significant digits, exponent form when far from 1. */
+export const valueLabel = (/** @type {number} */ v) => (v !== 0 && (Math.abs(v) < 1e-2 || Math.abs(v) >= 1e4) ? v.toExponential(2) : v.toPrecision(3));
+const label = valueLabel;
 
 export class SlicePanel {
   /**
