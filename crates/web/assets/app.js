@@ -4,7 +4,7 @@
 // spectral axis, so a person can see that the data arrived right. `?file=NAME` selects a cube
 // at load; `?verify` also reports a checksum per decoded brick (window.cvolReport, which the
 // browser test compares with the Rust decoder's).
-import { CvolClient, DecoderPool, Superseded } from "./cvol/index.js";
+import { CvolClient, DecoderPool, Superseded, hostAddress } from "./cvol/index.js";
 
 /** Voxels the finer level may hold (float32: 4 bytes each). */
 const FINER_LEVEL_VOXELS = 1 << 23;
@@ -50,9 +50,8 @@ function median(values) {
   return sorted[Math.floor(sorted.length / 2)];
 }
 
-const tokenQuery = params.has("token") ? `?token=${encodeURIComponent(params.get("token") ?? "")}` : "";
 const pool = await DecoderPool.create();
-const client = await CvolClient.connect(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/${tokenQuery}`, {
+const client = await CvolClient.connect(hostAddress(location), {
   decoder: pool,
 }).catch((error) => {
   connection.textContent = String(error.message);

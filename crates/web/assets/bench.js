@@ -2,7 +2,7 @@
 // Decode throughput in this browser on one level of a served cube: the WebAssembly decoder on
 // the main thread (the figure to set against native libzfp), then the worker pool with 1 and 2
 // workers (its scaling). Results in window.benchReport; `cvol bench client` reads them.
-import { BrickDecoder, CvolClient, DecoderPool } from "./cvol/index.js";
+import { BrickDecoder, CvolClient, DecoderPool, hostAddress } from "./cvol/index.js";
 
 const params = new URLSearchParams(location.search);
 const rounds = Number(params.get("rounds") ?? 5);
@@ -27,9 +27,7 @@ try {
       return single.decode(payload);
     },
   };
-  const scheme = location.protocol === "https:" ? "wss" : "ws";
-  const token = params.has("token") ? `?token=${encodeURIComponent(params.get("token") ?? "")}` : "";
-  const client = await CvolClient.connect(`${scheme}://${location.host}/${token}`, { decoder: capture, pingIntervalMs: 0 });
+  const client = await CvolClient.connect(hostAddress(location), { decoder: capture, pingIntervalMs: 0 });
   await client.selectFile(params.get("file") ?? "");
   const level = { xy: Number(params.get("xy")), z: Number(params.get("z")) };
   // `?codec=sz3&sigma=a`: SZ3 at a·σ; `?precision=p`: ZFP precision p; else the host's default.

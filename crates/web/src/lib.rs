@@ -64,6 +64,12 @@ const FILES: &[(&str, &[u8])] = assets![
     "cvol/loader.js",
     "cvol/axes.js",
     "cvol/slices.js",
+    "cvol/view.js",
+    "cvol/camera.js",
+    "cvol/transfer.js",
+    "cvol/markers.js",
+    "cvol/store.js",
+    "cvol/carta-icd.js",
     "package.json",
 ];
 

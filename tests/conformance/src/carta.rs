@@ -437,11 +437,16 @@ pub fn check_carta_page(host: &Target, data: &Path) -> Result<()> {
     )?;
     let facts = |browser: &mut Browser| -> Result<serde_json::Value> {
         Ok(browser.evaluate(
-            "(({cartaEvents, pluginFramesInCartaDecoder, cartaFramesClaimed, openFileAck, proxyFrames, stillsShown, errors, stills, levels}) => \
+            "(({cartaEvents, pluginFramesInCartaDecoder, cartaFramesClaimed, openFileAck, proxyFrames, stillsShown, errors, view, levels}) => \
              ({cartaEvents, pluginFramesInCartaDecoder, cartaFramesClaimed, openFileAck, proxyFrames, stillsShown, errors, levels, \
-               asked: stills ? stills.counts.asked : null}))(window.cartaPage)",
+               asked: view ? view.state.imageRequests : null, camera: view ? view.camera : null}))(window.cartaPage)",
         )?)
     };
+    // The view's first still after the pause that follows its first level.
+    browser.wait_for(
+        "window.cartaPage.stillsShown >= 1 || window.cartaPage.errors.length > 0",
+        wait,
+    )?;
     let before = facts(&mut browser)?;
     ensure!(before["errors"] == json!([]), "the page failed: {before}");
     let events = before["cartaEvents"].as_array().context("cartaEvents")?;
@@ -455,7 +460,10 @@ pub fn check_carta_page(host: &Target, data: &Path) -> Result<()> {
         before["levels"].as_array().is_some_and(|levels| !levels.is_empty()),
         "the level loader showed no level: {before}"
     );
-    ensure!(before["asked"] == 0, "a still asked for before any input: {before}");
+    ensure!(
+        before["asked"] == 1 && before["stillsShown"] == 1,
+        "one still of the opened view, before any input: {before}"
+    );
     // A drag across the canvas, then the pause.
     let (x, y) = (320.0, 240.0);
     browser.mouse("mousePressed", x, y)?;
@@ -465,14 +473,15 @@ pub fn check_carta_page(host: &Target, data: &Path) -> Result<()> {
     }
     browser.mouse("mouseReleased", x + 80.0, y + 30.0)?;
     browser.wait_for(
-        "window.cartaPage.stillsShown >= 1 || window.cartaPage.errors.length > 0",
+        "window.cartaPage.stillsShown >= 2 || window.cartaPage.errors.length > 0",
         wait,
     )?;
     std::thread::sleep(Duration::from_millis(600));
     let after = facts(&mut browser)?;
     ensure!(after["errors"] == json!([]), "the page failed: {after}");
-    ensure!(after["asked"] == 1, "a drag should send one Image request: {after}");
-    ensure!(after["stillsShown"] == 1, "the still is not shown: {after}");
+    ensure!(after["asked"] == 2, "a drag should send one Image request: {after}");
+    ensure!(after["stillsShown"] == 2, "the still is not shown: {after}");
+    ensure!(after["camera"] != before["camera"], "the drag did not turn the camera: {after}");
     ensure!(
         after["proxyFrames"].as_u64() > before["proxyFrames"].as_u64(),
         "the drag drew no proxy frame: {after}"

@@ -57,7 +57,7 @@ fn save_rgba(path: &Path, rgba: &[u8], width: u32, height: u32) {
 }
 
 const COMPARE: &str = r#"(async (mode, finest, stretch, crop) => {
-  const v = window.cvolViewer;
+  const v = window.cvolView;
   const cvol = await import("/cvol/index.js");
   const { placeBrick } = await import("/cvol/proxy.js");
   const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
@@ -66,7 +66,7 @@ const COMPARE: &str = r#"(async (mode, finest, stretch, crop) => {
   const values = new Float32Array(level.dimensions[0] * level.dimensions[1] * level.dimensions[2]);
   const proxy = { xy: level.xy, z: level.z, dimensions: level.dimensions, values };
   for await (const brick of client.streamVolume({ level: { xy: level.xy, z: level.z } })) placeBrick(proxy, brick);
-  v.renderer.setLevel(proxy);
+  v.proxy.setLevel(proxy);
   // The server at that level: the finest when any voxel spans less than a pixel, else the coarsest.
   // The galaxy filling the frame from above its plane, a ramp from 1.5σ: noise, the disk, the
   // NaN blanks around it, all in view.
@@ -79,11 +79,11 @@ const COMPARE: &str = r#"(async (mode, finest, stretch, crop) => {
                               opacity: [[1.5 * sigma, 0], [0.3 * top, 0.6], [top, 0.9]], unit_distance: 5 };
   const view = { width: 256, height: 192, mode, camera, transfer_function, step: 0.5, jitter_seed: 0,
                  lod_factor: finest ? 1e-9 : 1e9, spacing: [1, 1, stretch], crop };
-  const canvas = document.getElementById("proxy");
+  const canvas = document.querySelector(".cvol-proxy");
   canvas.width = view.width; canvas.height = view.height;
   const started = performance.now();
-  v.renderer.render(view, cube.dimensions);
-  const pixels = v.renderer.pixels();
+  v.proxy.render(view, cube.dimensions);
+  const pixels = v.proxy.pixels();
   const proxyMs = performance.now() - started;
   const image = await client.requestImage({ ...view, format: "png" });
   client.close();
@@ -100,7 +100,7 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
     let mut browser = Browser::launch().unwrap();
     open_viewer(&mut browser, &format!("{http}/viewer.html?file=demo-galaxy.hdf5"));
     // The first still after load (the view settles 200 ms after the last level arrives).
-    browser.wait_for("window.cvolViewer.stillsShown >= 1", Duration::from_secs(60)).unwrap();
+    browser.wait_for("window.cvolView.state.stillsShown >= 1", Duration::from_secs(60)).unwrap();
     browser.screenshot(&artifact("viewer.png")).unwrap();
 
     // Proxy against still, same level, view and size.
@@ -168,18 +168,18 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
         }
         assert!(score >= 0.95, "{mode}: SSIM {score:.4} < 0.95 (frames in target/tmp/viewer/)");
     }
-    browser.evaluate("document.getElementById('proxy').style.width = ''").unwrap();
-    browser.evaluate("window.cvolViewer.redraw()").unwrap();
+    browser.evaluate("document.querySelector('.cvol-proxy').style.width = ''").unwrap();
+    browser.evaluate("window.cvolView.redraw()").unwrap();
 
     // A drag, then stillness: exactly one Image request, for the view the drag ended on.
     browser
         .wait_for("new Promise((r) => setTimeout(() => r(true), 400))", Duration::from_secs(5))
         .unwrap();
     let before = browser
-        .evaluate("[window.cvolViewer.imageRequests, window.cvolViewer.stillsShown]")
+        .evaluate("[window.cvolView.state.imageRequests, window.cvolView.state.stillsShown]")
         .unwrap();
     let centre = browser
-        .evaluate("(() => { const r = document.getElementById('proxy').getBoundingClientRect(); return [r.x + r.width / 2, r.y + r.height / 2]; })()")
+        .evaluate("(() => { const r = document.querySelector('.cvol-proxy').getBoundingClientRect(); return [r.x + r.width / 2, r.y + r.height / 2]; })()")
         .unwrap();
     let (x, y) = (centre[0].as_f64().unwrap() - 40.0, centre[1].as_f64().unwrap() - 15.0);
     browser.mouse("mousePressed", x, y).unwrap();
@@ -188,32 +188,32 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
     }
     browser.mouse("mouseReleased", x + 80.0, y + 30.0).unwrap();
     let view_at_release =
-        browser.evaluate("JSON.stringify(window.cvolViewer.view.camera)").unwrap();
+        browser.evaluate("JSON.stringify(window.cvolView.camera)").unwrap();
     browser
         .wait_for(
-            &format!("window.cvolViewer.stillsShown > {}", before[1]),
+            &format!("window.cvolView.state.stillsShown > {}", before[1]),
             Duration::from_secs(60),
         )
         .unwrap();
     let after = browser
-        .evaluate("[window.cvolViewer.imageRequests, window.cvolViewer.stillsShown]")
+        .evaluate("[window.cvolView.state.imageRequests, window.cvolView.state.stillsShown]")
         .unwrap();
     assert_eq!(
         after[0].as_u64().unwrap(),
         before[0].as_u64().unwrap() + 1,
         "one Image request per pause"
     );
-    let asked = browser.evaluate("JSON.stringify(window.cvolViewer.lastRequest.camera)").unwrap();
+    let asked = browser.evaluate("JSON.stringify(window.cvolView.state.lastRequest.camera)").unwrap();
     assert_eq!(asked, view_at_release, "the still asked for is the view the drag ended on");
 
     // Moving again before the still arrives: that still is never shown. (The request and the
     // next input in one task, so that no reply can come between them, whatever the timing.)
-    let shown = browser.evaluate("window.cvolViewer.stillsShown").unwrap().as_u64().unwrap();
-    browser.evaluate("window.cvolViewer.askForStill(); window.cvolViewer.changed(); 0").unwrap();
-    browser.wait_for("window.cvolViewer.stillsDropped >= 1", Duration::from_secs(60)).unwrap();
+    let shown = browser.evaluate("window.cvolView.state.stillsShown").unwrap().as_u64().unwrap();
+    browser.evaluate("window.cvolView.requestStill(); window.cvolView.refresh(); 0").unwrap();
+    browser.wait_for("window.cvolView.state.stillsDropped >= 1", Duration::from_secs(60)).unwrap();
     // The input's own still then follows, and is shown.
     browser
-        .wait_for(&format!("window.cvolViewer.stillsShown > {shown}"), Duration::from_secs(60))
+        .wait_for(&format!("window.cvolView.state.stillsShown > {shown}"), Duration::from_secs(60))
         .unwrap();
 
     // Two fingers moving apart zoom in, and lifting them sends one Image request.
@@ -223,50 +223,50 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
             serde_json::json!({"enabled": true, "maxTouchPoints": 2}),
         )
         .unwrap();
-    let distance = browser.evaluate("window.cvolViewer.orbit.distance").unwrap().as_f64().unwrap();
-    let requests = browser.evaluate("window.cvolViewer.imageRequests").unwrap().as_u64().unwrap();
+    let distance = browser.evaluate("window.cvolView.state.orbit.distance").unwrap().as_f64().unwrap();
+    let requests = browser.evaluate("window.cvolView.state.imageRequests").unwrap().as_u64().unwrap();
     browser.touch("touchStart", &[(x - 30.0, y), (x + 30.0, y)]).unwrap();
     for step in 1..=5 {
         let d = 30.0 + 10.0 * step as f64;
         browser.touch("touchMove", &[(x - d, y), (x + d, y)]).unwrap();
     }
     browser.touch("touchEnd", &[]).unwrap();
-    let zoomed = browser.evaluate("window.cvolViewer.orbit.distance").unwrap().as_f64().unwrap();
+    let zoomed = browser.evaluate("window.cvolView.state.orbit.distance").unwrap().as_f64().unwrap();
     assert!(
         (zoomed - distance * 60.0 / 160.0).abs() < 1e-6 * distance,
         "pinch: {distance} → {zoomed}"
     );
     browser
-        .wait_for(&format!("window.cvolViewer.imageRequests > {requests}"), Duration::from_secs(10))
+        .wait_for(&format!("window.cvolView.state.imageRequests > {requests}"), Duration::from_secs(10))
         .unwrap();
     browser
         .wait_for("new Promise((r) => setTimeout(() => r(true), 500))", Duration::from_secs(5))
         .unwrap();
-    let after = browser.evaluate("window.cvolViewer.imageRequests").unwrap().as_u64().unwrap();
+    let after = browser.evaluate("window.cvolView.state.imageRequests").unwrap().as_u64().unwrap();
     assert_eq!(after, requests + 1, "one Image request per gesture");
 
     // The transfer function's threshold changes the local frame and the next still.
     // Both frames on the same pixel grid (the viewer's own follows its frame times).
-    let frame = "(() => { window.cvolViewer.redraw(16); const p = window.cvolViewer.renderer.pixels(); let h = 0; for (let i = 0; i < p.length; i++) h = (h * 31 + p[i]) >>> 0; return h; })()";
-    let shown = browser.evaluate("window.cvolViewer.stillsShown").unwrap().as_u64().unwrap();
+    let frame = "(() => { window.cvolView.redraw(16); const p = window.cvolView.proxy.pixels(); let h = 0; for (let i = 0; i < p.length; i++) h = (h * 31 + p[i]) >>> 0; return h; })()";
+    let shown = browser.evaluate("window.cvolView.state.stillsShown").unwrap().as_u64().unwrap();
     let before = browser.evaluate(frame).unwrap();
     browser
         .evaluate("(() => { const t = document.getElementById('threshold'); t.value = '6'; t.dispatchEvent(new Event('input')); return 0; })()")
         .unwrap();
     browser
-        .wait_for(&format!("window.cvolViewer.stillsShown > {shown}"), Duration::from_secs(60))
+        .wait_for(&format!("window.cvolView.state.stillsShown > {shown}"), Duration::from_secs(60))
         .unwrap();
     let after = browser.evaluate(frame).unwrap();
     assert_ne!(before, after, "the proxy frame changed with the threshold");
     let sigma = browser
-        .evaluate("window.cvolViewer.lastRequest.transfer_function.opacity[0][0] / 6")
+        .evaluate("window.cvolView.state.lastRequest.transfer_function.opacity[0][0] / 6")
         .unwrap();
-    let noise = browser.evaluate("window.cvolViewer.noiseSigma").unwrap();
+    let noise = browser.evaluate("window.cvolView.state.noiseSigma").unwrap();
     assert!((sigma.as_f64().unwrap() - noise.as_f64().unwrap()).abs() < 1e-9, "{sigma} vs {noise}");
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     // Figures of this run, for the record (SwiftShader here: correctness, not frame rates;
     // `cvol-bench viewer` measures them).
-    let timings = browser.evaluate("window.cvolViewer.timings").unwrap();
+    let timings = browser.evaluate("window.cvolView.state.timings").unwrap();
     assert!(timings["firstProxy"].as_f64().is_some(), "{timings}");
     println!("viewer timings (ms): {timings}");
     drop(browser);
@@ -282,14 +282,14 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
 fn check_hidden_markers(browser: &mut Browser, folder: &Path) {
     // Closer to the galaxy and more opaque (full opacity from 6σ): a still with its depth (asked
     // for since a catalogue is loaded) that shows emission on enough pixels.
-    let shown = number(browser, "window.cvolViewer.stillsShown");
+    let shown = number(browser, "window.cvolView.state.stillsShown");
     set_control(browser, "top", "6", "input");
     browser
-        .evaluate("(() => { const o = window.cvolViewer.orbit; o.pan = [0, 0]; o.distance *= 0.4; window.cvolViewer.changed(); return 0; })()")
+        .evaluate("(() => { const v = window.cvolView; v.setOrbit({ pan: [0, 0], distance: v.state.orbit.distance * 0.4 }); return 0; })()")
         .unwrap();
     let view = next_still(browser, shown);
     browser
-        .wait_for("window.cvolViewer.stillDepthAt(0, 0) !== null", Duration::from_secs(30))
+        .wait_for("window.cvolView.stillDepthAt(0, 0) !== null", Duration::from_secs(30))
         .unwrap();
     assert_eq!(view["depth"], true, "with markers the still asks for its depth: {view}");
     let camera = ViewCamera::of(&view);
@@ -307,7 +307,7 @@ fn check_hidden_markers(browser: &mut Browser, folder: &Path) {
     // at its rim, where a coarser proxy level may not reach one half).
     let inside = browser
         .evaluate(&format!(
-            "(() => {{ const at = window.cvolViewer.stillDepthAt, out = [];
+            "(() => {{ const at = (c, r) => window.cvolView.stillDepthAt(c, r), out = [];
                const shown = (c, r) => {{ const d = at(c, r); return d !== null && isFinite(d); }};
                for (let r = 12; r < {height} - 12; r += 24) for (let c = 12; c < {width} - 12; c += 24)
                  if ([[0, 0], [3, 0], [-3, 0], [0, 3], [0, -3]].every(([dc, dr]) => shown(c + dc, r + dr)))
@@ -344,14 +344,14 @@ fn check_hidden_markers(browser: &mut Browser, folder: &Path) {
     );
     let csv = catalogue_at(browser, &voxels, "depth");
     std::fs::write(folder.join("depths.csv"), csv).unwrap();
-    let shown = number(browser, "window.cvolViewer.stillsShown");
+    let shown = number(browser, "window.cvolView.state.stillsShown");
     set_control(browser, "catalogue", "depths.csv", "input");
     browser.evaluate("document.getElementById('load-catalogue').click(); 0").unwrap();
     next_still(browser, shown);
     browser
         .wait_for(
             &format!(
-                "window.cvolViewer.markersOver === 'still' && window.cvolViewer.markers.length === {}",
+                "window.cvolView.state.markersOver === 'still' && window.cvolView.state.markers.length === {}",
                 voxels.len()
             ),
             Duration::from_secs(30),
@@ -360,16 +360,16 @@ fn check_hidden_markers(browser: &mut Browser, folder: &Path) {
     let hidden_flags = |markers: &Value| -> Vec<bool> {
         markers.as_array().unwrap().iter().map(|m| m["hidden"].as_bool().unwrap()).collect()
     };
-    let over_still = browser.evaluate("window.cvolViewer.markers").unwrap();
+    let over_still = browser.evaluate("window.cvolView.state.markers").unwrap();
     assert_eq!(hidden_flags(&over_still), expected_hidden, "over the still: {over_still}");
     // Dimmed on the page: the ring's pixels (its rightmost point, where its dash starts) in the
     // marker's colour, opaque for a source in front, faint for one behind.
     // One readback of the whole overlay (several would each stall the canvas).
     let alphas = browser
         .evaluate(
-            "(() => { const canvas = document.getElementById('axes'), ratio = window.devicePixelRatio || 1;
+            "(() => { const canvas = document.querySelector('.cvol-axes'), ratio = window.devicePixelRatio || 1;
                const d = canvas.getContext('2d').getImageData(0, 0, canvas.width, canvas.height).data;
-               return window.cvolViewer.markers.map((m) => {
+               return window.cvolView.state.markers.map((m) => {
                  const [x, y] = [Math.round(m.x + 6 * ratio), Math.round(m.y)]; let most = 0;
                  for (let dy = -2; dy <= 2; dy++) for (let dx = -2; dx <= 2; dx++) {
                    const i = 4 * ((y + dy) * canvas.width + x + dx);
@@ -390,18 +390,12 @@ fn check_hidden_markers(browser: &mut Browser, folder: &Path) {
     browser.screenshot(&artifact("hidden-markers.png")).unwrap();
     // Over the proxy (the view changed, the still hidden): the same sources hidden.
     let over_proxy = browser
-        .evaluate("(() => { window.cvolViewer.changed(); return [window.cvolViewer.markersOver, window.cvolViewer.markers]; })()")
+        .evaluate("(() => { window.cvolView.refresh(); return [window.cvolView.state.markersOver, window.cvolView.state.markers]; })()")
         .unwrap();
     assert_eq!(over_proxy[0], "proxy");
     assert_eq!(hidden_flags(&over_proxy[1]), expected_hidden, "over the proxy: {}", over_proxy[1]);
     // A saved figure: markers too, hidden by the figure's own depth image.
-    browser
-        .evaluate(
-            "window.cvolViewer.figure = null; document.getElementById('save-image').click(); 0",
-        )
-        .unwrap();
-    browser.wait_for("window.cvolViewer.figure !== null", Duration::from_secs(60)).unwrap();
-    let figure = browser.evaluate("window.cvolViewer.figure").unwrap();
+    let figure = save_figure(browser, 1600, 1200);
     assert_eq!(figure["request"]["depth"], true);
     assert_eq!(hidden_flags(&figure["markers"]), expected_hidden, "in the figure: {figure}");
     let png = base64::engine::general_purpose::STANDARD
@@ -432,7 +426,7 @@ fn check_hidden_markers(browser: &mut Browser, folder: &Path) {
 /// server's world coordinates of those voxels (wcslib through the page's Coordinates request).
 fn catalogue_at(browser: &mut Browser, voxels: &[[f64; 3]], prefix: &str) -> String {
     let world = browser
-        .evaluate(&format!("window.cvolViewer.coordinates({})", serde_json::json!(voxels)))
+        .evaluate(&format!("window.cvolView.client.coordinates({{ pixels: {} }})", serde_json::json!(voxels)))
         .unwrap();
     let mut csv = String::from("name,ra,dec,freq [Hz]\n");
     for (i, point) in world["world"].as_array().unwrap().iter().enumerate() {
@@ -473,7 +467,7 @@ fn wait_ms(browser: &mut Browser, ms: u64) {
 /// point with its value (and in σ), the bar's bottom and top rows in the colours of the first and
 /// last points (`map`'s ends), and the cube's unit.
 fn check_colour_bar(browser: &mut Browser, request: &Value, sigma: f64, map: &str) {
-    let bar = browser.evaluate("window.cvolViewer.colourBar").unwrap();
+    let bar = browser.evaluate("window.cvolView.state.colourBar").unwrap();
     let colors = request["transfer_function"]["colors"].as_array().unwrap();
     let ticks = bar["ticks"].as_array().unwrap();
     assert_eq!(ticks.len(), colors.len(), "{bar}");
@@ -486,7 +480,7 @@ fn check_colour_bar(browser: &mut Browser, request: &Value, sigma: f64, map: &st
     // Rows just inside the ends, in the middle of the bar's width.
     let rows = browser
         .evaluate(
-            "(() => { const c = document.getElementById('colour-bar'); const g = c.getContext('2d');              const b = window.cvolViewer.colourBar; const x = Math.floor(b.barWidth / 2);              return [Array.from(g.getImageData(x, b.bottom, 1, 1).data), Array.from(g.getImageData(x, b.top, 1, 1).data)]; })()",
+            "(() => { const c = document.querySelector('.cvol-colour-bar'); const g = c.getContext('2d');              const b = window.cvolView.state.colourBar; const x = Math.floor(b.barWidth / 2);              return [Array.from(g.getImageData(x, b.bottom, 1, 1).data), Array.from(g.getImageData(x, b.top, 1, 1).data)]; })()",
         )
         .unwrap();
     for (row, point) in rows.as_array().unwrap().iter().zip([&colors[0], colors.last().unwrap()]) {
@@ -577,14 +571,14 @@ fn project(view: &Value, voxel: [f64; 3]) -> (f64, f64) {
 /// place is that voxel projected with the view's camera (computed here), within a pixel; RA
 /// labels in hours, Dec in degrees; north and east arrows drawn.
 fn check_world_axes(browser: &mut Browser, view: &Value) {
-    let axes = browser.evaluate("window.cvolViewer.axes").unwrap();
+    let axes = browser.evaluate("window.cvolView.state.axes").unwrap();
     let ticks = axes["ticks"].as_array().unwrap().clone();
     for axis in ["x", "y", "z"] {
         assert!(ticks.iter().filter(|t| t["axis"] == axis).count() >= 2, "{axis}: {axes}");
     }
     let voxels: Vec<Value> = ticks.iter().map(|t| t["voxel"].clone()).collect();
     let reply = browser
-        .evaluate(&format!("window.cvolViewer.coordinates({})", Value::Array(voxels)))
+        .evaluate(&format!("window.cvolView.client.coordinates({{ pixels: {} }})", Value::Array(voxels)))
         .unwrap();
     for (index, tick) in ticks.iter().enumerate() {
         let world = reply["world"][index].as_array().unwrap_or_else(|| panic!("{tick}: {reply}"));
@@ -650,22 +644,39 @@ fn set_control(browser: &mut Browser, id: &str, value: &str, event: &str) {
 fn next_still(browser: &mut Browser, shown_before: f64) -> Value {
     browser
         .wait_for(
-            &format!("window.cvolViewer.stillsShown > {shown_before}"),
+            &format!("window.cvolView.state.stillsShown > {shown_before}"),
             Duration::from_secs(60),
         )
         .unwrap();
-    browser.evaluate("window.cvolViewer.lastRequest").unwrap()
+    browser.evaluate("window.cvolView.state.lastRequest").unwrap()
+}
+
+/// `VolumeView.saveFigure` at `width` × `height`: the view's record of it, with the PNG as a
+/// data URL.
+fn save_figure(browser: &mut Browser, width: u32, height: u32) -> Value {
+    let saved = browser
+        .evaluate(&format!(
+            r#"(async () => {{
+  const blob = await window.cvolView.saveFigure({{ width: {width}, height: {height} }});
+  const dataUrl = await new Promise((resolve) => {{ const reader = new FileReader(); reader.onload = () => resolve(reader.result); reader.readAsDataURL(blob); }});
+  return JSON.stringify({{ ...window.cvolView.state.figure, type: blob.type, dataUrl }});
+}})()"#
+        ))
+        .unwrap();
+    let figure: Value = serde_json::from_str(saved.as_str().unwrap()).unwrap();
+    assert_eq!(figure["type"], "image/png");
+    figure
 }
 
 fn open_viewer(browser: &mut Browser, url: &str) {
     browser.navigate(url).unwrap();
     browser
         .wait_for(
-            "window.cvolViewer && (window.cvolViewer.ready || window.cvolViewer.errors.length > 0)",
+            "window.cvolPage && (window.cvolPage.ready || window.cvolPage.errors.length > 0 || (window.cvolView && window.cvolView.state.errors.length > 0))",
             Duration::from_secs(120),
         )
         .unwrap();
-    let errors = browser.evaluate("window.cvolViewer.errors").unwrap();
+    let errors = browser.evaluate("[...window.cvolView.state.errors, ...window.cvolPage.errors]").unwrap();
     assert_eq!(errors, serde_json::json!([]), "{errors}");
 }
 
@@ -696,16 +707,16 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     click(&mut browser, "copy.hdf5");
     browser
         .wait_for(
-            "window.cvolViewer.ready && window.cvolViewer.stillsShown >= 1",
+            "window.cvolView.state.ready && window.cvolView.state.stillsShown >= 1",
             Duration::from_secs(120),
         )
         .unwrap();
-    let file = browser.evaluate("window.cvolViewer.lastRequest && document.querySelector('#entries button.selected').dataset.file").unwrap();
+    let file = browser.evaluate("window.cvolView.state.lastRequest && document.querySelector('#entries button.selected').dataset.file").unwrap();
     assert_eq!(file, "sub/copy.hdf5");
-    let sigma = number(&mut browser, "window.cvolViewer.noiseSigma");
+    let sigma = number(&mut browser, "window.cvolView.state.noiseSigma");
 
     // A preset sets both ends of the ramp, in σ; the still asked for next carries them.
-    let shown = number(&mut browser, "window.cvolViewer.stillsShown");
+    let shown = number(&mut browser, "window.cvolView.state.stillsShown");
     set_control(&mut browser, "preset", "2,20", "change");
     let request = next_still(&mut browser, shown);
     let opacity = &request["transfer_function"]["opacity"];
@@ -714,25 +725,25 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     check_colour_bar(&mut browser, &request, sigma, "fire");
     // Another colour map: the bar follows at once (no still needed).
     set_control(&mut browser, "colours", "ice", "change");
-    let view = browser.evaluate("window.cvolViewer.currentView()").unwrap();
+    let view = browser.evaluate("window.cvolView.request()").unwrap();
     check_colour_bar(&mut browser, &view, sigma, "ice");
 
     // Dragging the histogram's left marker moves the threshold: the local frame and the still.
-    let frame = "(() => { window.cvolViewer.redraw(16); const p = window.cvolViewer.renderer.pixels(); let h = 0; for (let i = 0; i < p.length; i++) h = (h * 31 + p[i]) >>> 0; return h; })()";
+    let frame = "(() => { window.cvolView.redraw(16); const p = window.cvolView.proxy.pixels(); let h = 0; for (let i = 0; i < p.length; i++) h = (h * 31 + p[i]) >>> 0; return h; })()";
     let before = browser.evaluate(frame).unwrap();
     let marker = browser
-        .evaluate("(() => { const c = document.getElementById('histogram'); const r = c.getBoundingClientRect(); return [r.x, r.y + r.height / 2, r.width]; })()")
+        .evaluate("(() => { const c = document.querySelector('.cvol-histogram'); const r = c.getBoundingClientRect(); return [r.x, r.y + r.height / 2, r.width]; })()")
         .unwrap();
     let (x0, y0) = (marker[0].as_f64().unwrap(), marker[1].as_f64().unwrap());
     // Where 2σ is on the histogram, then a press there and a drag to the right.
-    let threshold_x = number(&mut browser, "window.cvolViewer.histogramX(2)");
-    let shown = number(&mut browser, "window.cvolViewer.stillsShown");
+    let threshold_x = number(&mut browser, "window.cvolView.histogramX(2)");
+    let shown = number(&mut browser, "window.cvolView.state.stillsShown");
     browser.mouse("mousePressed", x0 + threshold_x, y0).unwrap();
     for step in 1..=5 {
         browser.mouse("mouseMoved", x0 + threshold_x + 12.0 * step as f64, y0).unwrap();
     }
     browser.mouse("mouseReleased", x0 + threshold_x + 60.0, y0).unwrap();
-    let threshold = number(&mut browser, "Number(document.getElementById('threshold').value)");
+    let threshold = number(&mut browser, "window.cvolView.state.ramp.threshold");
     assert!(threshold > 2.0, "the marker moved the threshold: {threshold}σ");
     // A still asked for before the press may still arrive first (its view was current when it
     // was asked for): the one after it carries the ramp the drag set.
@@ -742,7 +753,7 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
         if (low - threshold * sigma).abs() < 1e-9 * sigma {
             break;
         }
-        let shown = number(&mut browser, "window.cvolViewer.stillsShown");
+        let shown = number(&mut browser, "window.cvolView.state.stillsShown");
         request = next_still(&mut browser, shown);
     }
     let low = request["transfer_function"]["opacity"][0][0].as_f64().unwrap();
@@ -752,11 +763,11 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
 
     // Shift-drag pans: the focal point moves with the screen, the orbit stays.
     let centre = browser
-        .evaluate("(() => { const r = document.getElementById('proxy').getBoundingClientRect(); return [r.x + r.width / 2, r.y + r.height / 2]; })()")
+        .evaluate("(() => { const r = document.querySelector('.cvol-proxy').getBoundingClientRect(); return [r.x + r.width / 2, r.y + r.height / 2]; })()")
         .unwrap();
     let (x, y) = (centre[0].as_f64().unwrap(), centre[1].as_f64().unwrap());
-    let azimuth = number(&mut browser, "window.cvolViewer.orbit.azimuth");
-    let requests = number(&mut browser, "window.cvolViewer.imageRequests");
+    let azimuth = number(&mut browser, "window.cvolView.state.orbit.azimuth");
+    let requests = number(&mut browser, "window.cvolView.state.imageRequests");
     let shift = |browser: &mut Browser, kind: &str, x: f64, y: f64| {
         let buttons = if kind == "mouseReleased" { 0 } else { 1 };
         browser
@@ -772,15 +783,15 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
         shift(&mut browser, "mouseMoved", x + 10.0 * step as f64, y);
     }
     shift(&mut browser, "mouseReleased", x + 40.0, y);
-    let pan = browser.evaluate("window.cvolViewer.orbit.pan").unwrap();
+    let pan = browser.evaluate("window.cvolView.state.orbit.pan").unwrap();
     assert!(pan[0].as_f64().unwrap() < 0.0, "dragged right, the focal point moved left: {pan}");
-    assert_eq!(number(&mut browser, "window.cvolViewer.orbit.azimuth"), azimuth);
+    assert_eq!(number(&mut browser, "window.cvolView.state.orbit.azimuth"), azimuth);
     wait_ms(&mut browser, 600);
-    assert_eq!(number(&mut browser, "window.cvolViewer.imageRequests"), requests + 1.0);
+    assert_eq!(number(&mut browser, "window.cvolView.state.imageRequests"), requests + 1.0);
 
     // A small crop box: after the pause the viewer streams a finer level of just the crop, and
     // that partial texture draws what the server draws at that level.
-    let streams = number(&mut browser, "window.cvolViewer.streams.length");
+    let streams = number(&mut browser, "window.cvolView.state.streams.length");
     for (id, value) in
         [("x0", "90"), ("x1", "170"), ("y0", "80"), ("y1", "150"), ("z0", "40"), ("z1", "80")]
     {
@@ -788,22 +799,22 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     }
     browser
         .wait_for(
-            &format!("window.cvolViewer.streams.length > {streams} && window.cvolViewer.streams.at(-1).crop !== null"),
+            &format!("window.cvolView.state.streams.length > {streams} && window.cvolView.state.streams.at(-1).crop !== null"),
             Duration::from_secs(60),
         )
         .unwrap();
-    let stream = browser.evaluate("window.cvolViewer.streams.at(-1)").unwrap();
+    let stream = browser.evaluate("window.cvolView.state.streams.at(-1)").unwrap();
     assert_eq!(stream["level"], "1×1×1", "the finest level fits for this crop: {stream}");
     let compare = browser
         .evaluate(
             r#"(async () => {
-  const v = window.cvolViewer;
-  const level = v.renderer.level;
-  const view = { ...v.currentView(), width: 256, height: 192, step: 0.5, jitter_seed: 0, lod_factor: 1e-9 };
-  const canvas = document.getElementById("proxy");
+  const v = window.cvolView;
+  const level = v.proxy.level;
+  const view = { ...v.request(), width: 256, height: 192, step: 0.5, jitter_seed: 0, lod_factor: 1e-9 };
+  const canvas = document.querySelector(".cvol-proxy");
   canvas.width = view.width; canvas.height = view.height;
-  v.renderer.render(view, v.cubeDimensions);
-  const pixels = v.renderer.pixels();
+  v.proxy.render(view, v.state.cubeDimensions);
+  const pixels = v.proxy.pixels();
   const cvol = await import("/cvol/index.js");
   const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
   await client.selectFile("sub/copy.hdf5");
@@ -830,14 +841,14 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     // Back to the whole cube: the whole level is drawn again.
     browser.evaluate("document.getElementById('reset-crop').click(); 0").unwrap();
     browser
-        .wait_for("window.cvolViewer.renderer.level.origin === undefined", Duration::from_secs(30))
+        .wait_for("window.cvolView.proxy.level.origin === undefined", Duration::from_secs(30))
         .unwrap();
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     browser.screenshot(&artifact("controls.png")).unwrap();
 
     // Frames too slow even at the largest cost factor: moving frames draw the coarsest level.
     browser
-        .evaluate("window.cvolViewer.motionFallback = true; window.cvolViewer.changed(); 0")
+        .evaluate("window.cvolView.fallBackWhileMoving(); 0")
         .unwrap();
     browser
         .wait_for(
@@ -849,17 +860,13 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
 
     // World axes over the view, in the still's camera.
     set_control(&mut browser, "mode", "composite", "change");
-    browser.evaluate("window.cvolViewer.changed(); 0").unwrap();
-    let view = browser.evaluate("window.cvolViewer.currentView()").unwrap();
-    browser.wait_for("window.cvolViewer.axes.ticks.length >= 6", Duration::from_secs(30)).unwrap();
+    browser.evaluate("window.cvolView.refresh(); 0").unwrap();
+    let view = browser.evaluate("window.cvolView.request()").unwrap();
+    browser.wait_for("window.cvolView.state.axes.ticks.length >= 6", Duration::from_secs(30)).unwrap();
     check_world_axes(&mut browser, &view);
     browser.screenshot(&artifact("axes.png")).unwrap();
     // "Save image": the still at the size asked for, with the axes and the colour bar, as PNG.
-    set_control(&mut browser, "figure-width", "800", "input");
-    set_control(&mut browser, "figure-height", "600", "input");
-    browser.evaluate("document.getElementById('save-image').click(); 0").unwrap();
-    browser.wait_for("window.cvolViewer.figure !== null", Duration::from_secs(60)).unwrap();
-    let figure = browser.evaluate("window.cvolViewer.figure").unwrap();
+    let figure = save_figure(&mut browser, 800, 600);
     assert_eq!(
         (figure["request"]["width"].as_u64(), figure["request"]["height"].as_u64()),
         (Some(800), Some(600))
@@ -887,7 +894,7 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
         most
     };
     // The box's edges in front, where the page drew them over the view (640 × 480 → 800 × 600).
-    let edges = browser.evaluate("window.cvolViewer.axes.edges.filter((e) => !e.behind)").unwrap();
+    let edges = browser.evaluate("window.cvolView.state.axes.edges.filter((e) => !e.behind)").unwrap();
     let mut seen = 0;
     for edge in edges.as_array().unwrap() {
         let (x, y) = (
@@ -918,14 +925,14 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     browser.evaluate("document.getElementById('load-catalogue').click(); 0").unwrap();
     browser
         .wait_for(
-            "window.cvolViewer.catalogue !== null && window.cvolViewer.markers.length === 3",
+            "window.cvolView.state.catalogue !== null && window.cvolView.state.markers.length === 3",
             Duration::from_secs(30),
         )
         .unwrap();
-    let catalogue = browser.evaluate("window.cvolViewer.catalogue").unwrap();
+    let catalogue = browser.evaluate("window.cvolView.state.catalogue").unwrap();
     assert_eq!(catalogue["rejected"][0]["line"], 5, "{catalogue}");
-    let view = browser.evaluate("window.cvolViewer.currentView()").unwrap();
-    let markers = browser.evaluate("window.cvolViewer.markers").unwrap();
+    let view = browser.evaluate("window.cvolView.request()").unwrap();
+    let markers = browser.evaluate("window.cvolView.state.markers").unwrap();
     for (marker, target) in markers.as_array().unwrap().iter().zip(&targets) {
         let (x, y) = project(&view, *target);
         let (mx, my) = (marker["x"].as_f64().unwrap(), marker["y"].as_f64().unwrap());
@@ -933,7 +940,7 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     }
     // Hover over the second: its row; click its list entry: it moves to the frame's centre.
     let rect = browser
-        .evaluate("(() => { const r = document.getElementById('proxy').getBoundingClientRect(); return [r.x, r.y, window.devicePixelRatio || 1]; })()")
+        .evaluate("(() => { const r = document.querySelector('.cvol-proxy').getBoundingClientRect(); return [r.x, r.y, window.devicePixelRatio || 1]; })()")
         .unwrap();
     let (left, top, ratio) =
         (rect[0].as_f64().unwrap(), rect[1].as_f64().unwrap(), rect[2].as_f64().unwrap());
@@ -944,11 +951,11 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
             top + second["y"].as_f64().unwrap() / ratio,
         )
         .unwrap();
-    browser.wait_for("window.cvolViewer.hovered === 3", Duration::from_secs(10)).unwrap();
+    browser.wait_for("window.cvolView.state.hovered === 3", Duration::from_secs(10)).unwrap();
     let info = browser.evaluate("document.getElementById('marker-info').textContent").unwrap();
     assert!(info.as_str().unwrap().contains("name = source 1"), "{info}");
     browser.evaluate("document.querySelectorAll('#sources button')[1].click(); 0").unwrap();
-    let view = browser.evaluate("window.cvolViewer.currentView()").unwrap();
+    let view = browser.evaluate("window.cvolView.request()").unwrap();
     let (x, y) = project(&view, targets[1]);
     let (width, height) = (view["width"].as_f64().unwrap(), view["height"].as_f64().unwrap());
     assert!((x - width / 2.0).abs() < 1.0 && (y - height / 2.0).abs() < 1.0, "centred: ({x}, {y})");
@@ -960,7 +967,7 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     // Frequency instead of velocity: the spectral ticks change unit, the sky's stay.
     set_control(&mut browser, "spectral", "frequency", "change");
     let labels = browser
-        .evaluate("window.cvolViewer.axes.ticks.filter((t) => t.axis === 'z').map((t) => t.label)")
+        .evaluate("window.cvolView.state.axes.ticks.filter((t) => t.axis === 'z').map((t) => t.label)")
         .unwrap();
     let frequencies: Vec<f64> =
         labels.as_array().unwrap().iter().map(|l| l.as_str().unwrap().parse().unwrap()).collect();
@@ -975,26 +982,26 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
         said.as_str().unwrap().contains("a velocity needs a positive rest frequency"),
         "{said}"
     );
-    assert_eq!(browser.evaluate("window.cvolViewer.axes.spectral").unwrap(), "frequency");
+    assert_eq!(browser.evaluate("window.cvolView.state.axes.spectral").unwrap(), "frequency");
     let labels = browser
-        .evaluate("window.cvolViewer.axes.ticks.filter((t) => t.axis === 'z').map((t) => Number(t.label))")
+        .evaluate("window.cvolView.state.axes.ticks.filter((t) => t.axis === 'z').map((t) => Number(t.label))")
         .unwrap();
     assert!(
         labels.as_array().unwrap().iter().all(|f| (1.39..1.43).contains(&f.as_f64().unwrap())),
         "GHz: {labels}"
     );
     set_control(&mut browser, "rest-frequency", rest.as_str().unwrap(), "input");
-    assert_eq!(browser.evaluate("window.cvolViewer.axes.spectral").unwrap(), "radio");
+    assert_eq!(browser.evaluate("window.cvolView.state.axes.spectral").unwrap(), "radio");
 
     // The view in the address: a link opened in a fresh page asks for the same still.
-    let shown = number(&mut browser, "window.cvolViewer.stillsShown");
+    let shown = number(&mut browser, "window.cvolView.state.stillsShown");
     set_control(&mut browser, "x0", "17", "input");
     set_control(&mut browser, "mode", "mip", "change");
     set_control(&mut browser, "stretch", "0.75", "input");
     let asked = next_still(&mut browser, shown);
     let link = browser.evaluate("location.href").unwrap();
     let link = link.as_str().unwrap().to_string();
-    assert!(link.contains("file=sub%2Fcopy.hdf5") && link.contains("#orbit="), "{link}");
+    assert!(link.contains("file=sub%2Fcopy.hdf5") && link.contains("#view="), "{link}");
     open_viewer(&mut browser, &link);
     let reopened = next_still(&mut browser, 0.0);
     for field in ["camera", "transfer_function", "crop", "mode", "spacing", "width", "height"] {
@@ -1005,7 +1012,7 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
 
     // A device whose 3-D textures are smaller than the finer levels: a coarser level, said so.
     open_viewer(&mut browser, &format!("{http}/viewer.html?file=demo-galaxy.hdf5&maxTexture=100"));
-    let messages = browser.evaluate("window.cvolViewer.messages").unwrap();
+    let messages = browser.evaluate("window.cvolView.state.messages").unwrap();
     assert!(
         messages
             .as_array()
@@ -1014,7 +1021,7 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
             .any(|m| m.as_str().unwrap().contains("exceeds this device's 3-D texture limit (100)")),
         "{messages}"
     );
-    let shown = browser.evaluate("window.cvolViewer.renderer.level.dimensions").unwrap();
+    let shown = browser.evaluate("window.cvolView.proxy.level.dimensions").unwrap();
     assert!(shown.as_array().unwrap().iter().all(|d| d.as_u64().unwrap() <= 100), "{shown}");
     assert!(
         browser
@@ -1037,27 +1044,27 @@ fn the_viewer_reconnects_when_the_host_restarts() {
     let http = host.url.replace("ws://", "http://");
     let mut browser = Browser::launch().unwrap();
     open_viewer(&mut browser, &format!("{http}/viewer.html?file=demo-galaxy.hdf5"));
-    browser.wait_for("window.cvolViewer.stillsShown >= 1", Duration::from_secs(60)).unwrap();
+    browser.wait_for("window.cvolView.state.stillsShown >= 1", Duration::from_secs(60)).unwrap();
     set_control(&mut browser, "threshold", "4", "input");
     host.stop().unwrap();
-    browser.wait_for("!window.cvolViewer.connected", Duration::from_secs(10)).unwrap();
+    browser.wait_for("!window.cvolView.state.connected", Duration::from_secs(10)).unwrap();
     let said = browser.evaluate("document.getElementById('connection').textContent").unwrap();
     assert!(said.as_str().unwrap().contains("reconnecting"), "{said}");
     let host = HostProcess::start_on_port(&serve_command(), dir.path(), port).unwrap();
     browser
         .wait_for(
-            "window.cvolViewer.reconnects >= 1 && window.cvolViewer.ready",
+            "window.cvolView.state.reconnects >= 1 && window.cvolView.state.ready",
             Duration::from_secs(60),
         )
         .unwrap();
     // The cube reopened with the view kept: the next still still has the 4σ threshold.
-    let shown = number(&mut browser, "window.cvolViewer.stillsShown");
-    browser.evaluate("window.cvolViewer.changed(); 0").unwrap();
+    let shown = number(&mut browser, "window.cvolView.state.stillsShown");
+    browser.evaluate("window.cvolView.refresh(); 0").unwrap();
     let request = next_still(&mut browser, shown);
-    let sigma = number(&mut browser, "window.cvolViewer.noiseSigma");
+    let sigma = number(&mut browser, "window.cvolView.state.noiseSigma");
     let low = request["transfer_function"]["opacity"][0][0].as_f64().unwrap();
     assert!((low - 4.0 * sigma).abs() < 1e-9 * sigma, "{low}");
-    let errors = browser.evaluate("window.cvolViewer.errors").unwrap();
+    let errors = browser.evaluate("[...window.cvolView.state.errors, ...window.cvolPage.errors]").unwrap();
     assert_eq!(errors, serde_json::json!([]), "{errors}");
     drop(browser);
     host.stop().unwrap();
@@ -1080,7 +1087,7 @@ fn the_viewer_shows_a_real_cube() {
     let http = host.url.replace("ws://", "http://");
     let mut browser = Browser::launch().unwrap();
     open_viewer(&mut browser, &format!("{http}/viewer.html?file=l1448_13co.fits"));
-    browser.wait_for("window.cvolViewer.stillsShown >= 1", Duration::from_secs(60)).unwrap();
+    browser.wait_for("window.cvolView.state.stillsShown >= 1", Duration::from_secs(60)).unwrap();
     let png = browser.screenshot(&artifact("l1448.png")).unwrap();
     let shot = image::load_from_memory(&png).unwrap().to_rgba8();
     // The stage's pixels: something drawn there, not a blank canvas.
@@ -1117,16 +1124,16 @@ fn the_viewer_draws_pixel_axes_for_a_cube_without_world_coordinates() {
     let http = host.url.replace("ws://", "http://");
     let mut browser = Browser::launch().unwrap();
     open_viewer(&mut browser, &format!("{http}/viewer.html?file=nowcs.fits"));
-    browser.wait_for("window.cvolViewer.stillsShown >= 1", Duration::from_secs(60)).unwrap();
+    browser.wait_for("window.cvolView.state.stillsShown >= 1", Duration::from_secs(60)).unwrap();
     browser
         .wait_for(
-            "window.cvolViewer.messages.some((m) => m.includes('axes in pixels'))",
+            "window.cvolView.state.messages.some((m) => m.includes('axes in pixels'))",
             Duration::from_secs(30),
         )
         .unwrap();
-    let messages = browser.evaluate("window.cvolViewer.messages").unwrap();
+    let messages = browser.evaluate("window.cvolView.state.messages").unwrap();
     assert!(messages.to_string().contains("no world coordinates"), "{messages}");
-    let ticks = browser.evaluate("window.cvolViewer.axes.ticks").unwrap();
+    let ticks = browser.evaluate("window.cvolView.state.axes.ticks").unwrap();
     for axis in ["x", "y", "z"] {
         let on_axis: Vec<&Value> =
             ticks.as_array().unwrap().iter().filter(|t| t["axis"] == axis).collect();
@@ -1139,8 +1146,8 @@ fn the_viewer_draws_pixel_axes_for_a_cube_without_world_coordinates() {
         }
     }
     // The default view shows the whole box: every edge's ends inside the frame.
-    let edges = browser.evaluate("window.cvolViewer.axes.edges").unwrap();
-    let view = browser.evaluate("window.cvolViewer.currentView()").unwrap();
+    let edges = browser.evaluate("window.cvolView.state.axes.edges").unwrap();
+    let view = browser.evaluate("window.cvolView.request()").unwrap();
     let (width, height) = (view["width"].as_f64().unwrap(), view["height"].as_f64().unwrap());
     for edge in edges.as_array().unwrap() {
         for end in [&edge["from"], &edge["to"]] {
@@ -1167,18 +1174,18 @@ fn the_viewer_shows_a_big_cubes_estimates_then_its_exact_numbers() {
     open_viewer(&mut browser, &format!("{http}/viewer.html?file=demo-galaxy.fits"));
     browser
         .wait_for(
-            "window.cvolViewer.messages.includes('exact statistics') && window.cvolViewer.stillsShown >= 1",
+            "window.cvolView.state.messages.includes('exact statistics') && window.cvolView.state.stillsShown >= 1",
             Duration::from_secs(120),
         )
         .unwrap();
     // The exact level replaces the approximate one after the message says so: wait for it.
     let shown_exact = browser.wait_for(
-        "window.cvolViewer.level !== null && !window.cvolViewer.level.includes('approximate')",
+        "window.cvolView.state.level !== null && !window.cvolView.state.level.includes('approximate')",
         Duration::from_secs(60),
     );
-    let streams = browser.evaluate("window.cvolViewer.streams").unwrap();
+    let streams = browser.evaluate("window.cvolView.state.streams").unwrap();
     assert!(shown_exact.is_ok(), "still approximate: {streams}");
-    let messages = browser.evaluate("window.cvolViewer.messages").unwrap();
+    let messages = browser.evaluate("window.cvolView.state.messages").unwrap();
     assert!(
         messages
             .as_array()
@@ -1187,7 +1194,7 @@ fn the_viewer_shows_a_big_cubes_estimates_then_its_exact_numbers() {
             .any(|m| m.as_str().unwrap().starts_with("statistics estimated from")),
         "{messages}"
     );
-    assert_eq!(browser.evaluate("window.cvolViewer.estimated").unwrap(), Value::Bool(false));
+    assert_eq!(browser.evaluate("window.cvolView.state.estimated").unwrap(), Value::Bool(false));
     // An approximate coarsest level shown first is streamed again, exact, once the host says
     // so, before any finer level (those wait for the exact pass).
     eprintln!("levels streamed: {streams}");
@@ -1210,7 +1217,7 @@ fn the_viewer_shows_a_big_cubes_estimates_then_its_exact_numbers() {
 })()"#,
         )
         .unwrap();
-    let used = browser.evaluate("window.cvolViewer.noiseSigma").unwrap();
+    let used = browser.evaluate("window.cvolView.state.noiseSigma").unwrap();
     assert_eq!(used, exact, "the viewer's σ after the exact pass");
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     drop(browser);
@@ -1229,28 +1236,28 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     let mut browser = Browser::launch().unwrap();
     open_viewer(&mut browser, &format!("{http}/viewer.html?file=demo-galaxy.hdf5"));
     browser
-        .wait_for("window.cvolViewer.slicePanel.state.drawn >= 1", Duration::from_secs(60))
+        .wait_for("window.cvolView.slices.state.drawn >= 1", Duration::from_secs(60))
         .unwrap();
     browser.evaluate("document.getElementById('slice-xz').click(); 0").unwrap();
     browser
-        .wait_for("window.cvolViewer.slicePanel.state.orientation === 'XZ' && window.cvolViewer.slicePanel.state.drawn >= 2", Duration::from_secs(60))
+        .wait_for("window.cvolView.slices.state.orientation === 'XZ' && window.cvolView.slices.state.drawn >= 2", Duration::from_secs(60))
         .unwrap();
     // One step with the arrow key, to y = 115.
     browser.evaluate("document.getElementById('slice').focus(); 0").unwrap();
     browser.key("ArrowUp").unwrap();
-    browser.wait_for("window.cvolViewer.slicePanel.state.position === 115 && window.cvolViewer.slicePanel.state.drawn >= 3", Duration::from_secs(60)).unwrap();
+    browser.wait_for("window.cvolView.slices.state.position === 115 && window.cvolView.slices.state.drawn >= 3", Duration::from_secs(60)).unwrap();
     let checked = browser
         .evaluate(
             r#"(async () => {
-  const v = window.cvolViewer, p = v.slicePanel;
+  const v = window.cvolView, p = v.slices;
   const cvol = await import("/cvol/index.js");
   const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
-  const plane = cvol.planeOf(p.state.orientation, p.state.position, v.cubeDimensions);
+  const plane = cvol.planeOf(p.state.orientation, p.state.position, v.state.cubeDimensions);
   const reply = await client.slice({ ...plane, file: "demo-galaxy.hdf5" });
   client.close();
   const same = reply.values.length === p.state.values.length && reply.values.every((x, i) => Object.is(x, p.state.values[i]));
   const g = p.imageCanvas.getContext("2d");
-  const colors = v.currentView().transfer_function.colors;
+  const colors = v.request().transfer_function.colors;
   const { width, height } = reply.header;
   let checked = 0, wrong = 0, finite = 0;
   for (let i = 0; i < reply.values.length; i += 37) {
@@ -1310,12 +1317,12 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     browser.mouse("mousePressed", x + fx * w, y + fy * h).unwrap();
     browser.mouse("mouseReleased", x + fx * w, y + fy * h).unwrap();
     browser
-        .wait_for("window.cvolViewer.slicePanel.state.spectrum !== null", Duration::from_secs(60))
+        .wait_for("window.cvolView.slices.state.spectrum !== null", Duration::from_secs(60))
         .unwrap();
     let spectrum = browser
         .evaluate(
             r#"(async () => {
-  const p = window.cvolViewer.slicePanel;
+  const p = window.cvolView.slices;
   const cvol = await import("/cvol/index.js");
   const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
   const { x, y } = p.state.spectrum;
@@ -1335,15 +1342,15 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     // A position–velocity cut at 30° on the sky, its angle typed: the server's plane for it.
     browser.evaluate("document.getElementById('slice-pv').click(); const a = document.getElementById('slice-angle'); a.value = '30'; a.dispatchEvent(new Event('input')); 0").unwrap();
     browser
-        .wait_for("window.cvolViewer.slicePanel.state.orientation === 'PV' && window.cvolViewer.slicePanel.state.angle === 30 && window.cvolViewer.slicePanel.state.header.u[1] > 0.49", Duration::from_secs(60))
+        .wait_for("window.cvolView.slices.state.orientation === 'PV' && window.cvolView.slices.state.angle === 30 && window.cvolView.slices.state.header.u[1] > 0.49", Duration::from_secs(60))
         .unwrap();
     let pv = browser
         .evaluate(
             r#"(async () => {
-  const v = window.cvolViewer, p = v.slicePanel;
+  const v = window.cvolView, p = v.slices;
   const cvol = await import("/cvol/index.js");
   const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
-  const plane = cvol.planeOf("PV", 0, v.cubeDimensions, 30);
+  const plane = cvol.planeOf("PV", 0, v.state.cubeDimensions, 30);
   const reply = await client.slice({ ...plane, file: "demo-galaxy.hdf5" });
   client.close();
   return JSON.stringify({ same: reply.values.every((x, i) => Object.is(x, p.state.values[i])), u: plane.u, finite: reply.header.finite, height: reply.header.height });
@@ -1355,23 +1362,23 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     assert!(pv["finite"].as_u64().unwrap() > 1000, "{pv}");
     // Back to the XZ plane at y = 115 for what follows.
     browser.evaluate("document.getElementById('slice-xz').click(); 0").unwrap();
-    browser.wait_for("window.cvolViewer.slicePanel.state.orientation === 'XZ' && window.cvolViewer.slicePanel.state.header.v[2] === 1 && window.cvolViewer.slicePanel.state.header.u[0] === 1", Duration::from_secs(60)).unwrap();
+    browser.wait_for("window.cvolView.slices.state.orientation === 'XZ' && window.cvolView.slices.state.header.v[2] === 1 && window.cvolView.slices.state.header.u[0] === 1", Duration::from_secs(60)).unwrap();
     browser.evaluate("const s = document.getElementById('slice-position'); s.value = '115'; s.dispatchEvent(new Event('input')); 0").unwrap();
-    browser.wait_for("window.cvolViewer.slicePanel.state.position === 115 && window.cvolViewer.slicePanel.state.header.origin[1] === 115", Duration::from_secs(60)).unwrap();
+    browser.wait_for("window.cvolView.slices.state.position === 115 && window.cvolView.slices.state.header.origin[1] === 115", Duration::from_secs(60)).unwrap();
 
     // Hovering: the value and the world coordinates under the pointer, Coordinates' for it.
     browser.hover(x + 0.25 * w, y + 0.3 * h).unwrap();
     browser
         .wait_for(
-            "window.cvolViewer.slicePanel.state.hoveredWorld !== null",
+            "window.cvolView.slices.state.hoveredWorld !== null",
             Duration::from_secs(30),
         )
         .unwrap();
     let hovered = browser
         .evaluate(
             r#"(async () => {
-  const p = window.cvolViewer.slicePanel;
-  const reply = await window.cvolViewer.coordinates([p.state.hovered.voxel]);
+  const p = window.cvolView.slices;
+  const reply = await window.cvolView.client.coordinates({ pixels: [p.state.hovered.voxel] });
   return JSON.stringify({ same: JSON.stringify(reply.world[0]) === JSON.stringify(p.state.hoveredWorld), text: document.getElementById("slice-readout").textContent });
 })()"#,
         )
@@ -1384,12 +1391,12 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     browser.mouse("mouseMoved", x + 0.5 * w, y + 0.6 * h).unwrap();
     browser.mouse("mouseReleased", x + 0.5 * w, y + 0.6 * h).unwrap();
     browser
-        .wait_for("window.cvolViewer.slicePanel.state.box !== null", Duration::from_secs(30))
+        .wait_for("window.cvolView.slices.state.box !== null", Duration::from_secs(30))
         .unwrap();
     let boxed = browser
         .evaluate(
             r#"(async () => {
-  const p = window.cvolViewer.slicePanel;
+  const p = window.cvolView.slices;
   const [x0, x1, y0, y1, z0, z1] = p.state.box;
   const cvol = await import("/cvol/index.js");
   const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
@@ -1410,14 +1417,14 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     // The plane outlined over the 3-D view, where the view's projection puts its corners; a
     // click on the emission picks the point the still shows there and plots its spaxel's
     // spectrum.
-    browser.wait_for("window.cvolViewer.stillsShown >= 1", Duration::from_secs(60)).unwrap();
+    browser.wait_for("window.cvolView.state.stillsShown >= 1", Duration::from_secs(60)).unwrap();
     let outline = browser
         .evaluate(
             r#"(async () => {
-  const v = window.cvolViewer, p = v.slicePanel, h = p.state.header;
+  const v = window.cvolView, p = v.slices, h = p.state.header;
   const cvol = await import("/cvol/index.js");
   v.redraw();
-  const view = v.currentView(), project = cvol.projector(view), s = view.spacing ?? [1, 1, 1];
+  const view = v.request(), project = cvol.projector(view), s = view.spacing ?? [1, 1, 1];
   const at = (i, j) => project([0, 1, 2].map((k) => (h.origin[k] + i * h.u[k] + j * h.v[k]) * s[k]));
   const want = [at(0, 0), at(h.width - 1, 0), at(h.width - 1, h.height - 1), at(0, h.height - 1)];
   return JSON.stringify({ drawn: p.state.outline, want, view: { w: view.width, h: view.height, s: view.spacing }, off: Math.max(...want.map((q, k) => Math.hypot(q.x - p.state.outline[k].x, q.y - p.state.outline[k].y))) });
@@ -1429,25 +1436,25 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     assert!(outline["off"].as_f64().unwrap() < 0.01, "{outline}");
     // (Focusing the slice scrolled the page: the stage back into view first.)
     let stage = browser
-        .evaluate("(() => { const p = document.getElementById('proxy'); p.scrollIntoView(); const r = p.getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })()")
+        .evaluate("(() => { const p = document.querySelector('.cvol-proxy'); p.scrollIntoView(); const r = p.getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })()")
         .unwrap();
     let [sx, sy, sw, sh] = [0, 1, 2, 3].map(|i| stage[i].as_f64().unwrap());
     let before =
-        browser.evaluate("JSON.stringify(window.cvolViewer.slicePanel.state.spectrum)").unwrap();
+        browser.evaluate("JSON.stringify(window.cvolView.slices.state.spectrum)").unwrap();
     browser.mouse("mousePressed", sx + 0.5 * sw, sy + 0.5 * sh).unwrap();
     browser.mouse("mouseReleased", sx + 0.5 * sw, sy + 0.5 * sh).unwrap();
     browser
         .wait_for(
-            &format!("window.cvolViewer.slicePanel.state.picked !== null && JSON.stringify(window.cvolViewer.slicePanel.state.spectrum) !== {before}"),
+            &format!("window.cvolView.slices.state.picked !== null && JSON.stringify(window.cvolView.slices.state.spectrum) !== {before}"),
             Duration::from_secs(30),
         )
         .unwrap();
     let picked = browser
         .evaluate(
             r#"(async () => {
-  const v = window.cvolViewer, p = v.slicePanel;
+  const v = window.cvolView, p = v.slices;
   const cvol = await import("/cvol/index.js");
-  const view = v.currentView(), s = view.spacing ?? [1, 1, 1];
+  const view = v.request(), s = view.spacing ?? [1, 1, 1];
   const at = cvol.projector(view)(p.state.picked.map((c, k) => c * s[k]));
   return JSON.stringify({ x: at.x, y: at.y, width: view.width, height: view.height, picked: p.state.picked, spectrum: [p.state.spectrum.x, p.state.spectrum.y] });
 })()"#,
@@ -1470,9 +1477,9 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     // Alt-dragging in the 3-D view turns the plane: a position–velocity cut, 30° more for 30 px,
     // the camera where it was.
     let camera =
-        browser.evaluate("JSON.stringify(window.cvolViewer.currentView().camera)").unwrap();
+        browser.evaluate("JSON.stringify(window.cvolView.request().camera)").unwrap();
     let angle =
-        browser.evaluate("window.cvolViewer.slicePanel.state.angle").unwrap().as_f64().unwrap();
+        browser.evaluate("window.cvolView.slices.state.angle").unwrap().as_f64().unwrap();
     let (cx, cy) = (sx + 0.5 * sw, sy + 0.5 * sh);
     browser.mouse_with("mousePressed", cx, cy, 1).unwrap();
     for step in 1..=3 {
@@ -1482,11 +1489,11 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     let turned = (angle + 30.0) % 360.0;
     browser
         .wait_for(
-            &format!("window.cvolViewer.slicePanel.state.orientation === 'PV' && window.cvolViewer.slicePanel.state.angle === {turned} && window.cvolViewer.slicePanel.state.header.u[0] < 0.99"),
+            &format!("window.cvolView.slices.state.orientation === 'PV' && window.cvolView.slices.state.angle === {turned} && window.cvolView.slices.state.header.u[0] < 0.99"),
             Duration::from_secs(60),
         )
         .unwrap();
-    let after = browser.evaluate("JSON.stringify(window.cvolViewer.currentView().camera)").unwrap();
+    let after = browser.evaluate("JSON.stringify(window.cvolView.request().camera)").unwrap();
     assert_eq!(camera, after, "an alt-drag turned the view, not only the plane");
     browser.evaluate("document.getElementById('slice').scrollIntoView(); 0").unwrap();
     browser.screenshot(&artifact("slice-panel.png")).unwrap();

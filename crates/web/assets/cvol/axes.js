@@ -173,10 +173,29 @@ export function spectralChoices(name, rest) {
     choices.wavelength = { unit: "µm", convert: (w) => (C / f(w)) * 1e6 };
   } else if (kind === "AWAV") {
     choices.wavelength = { unit: "Å (air)", convert: (w) => w * 1e10 };
+  } else if (kind === "VRAD") {
+    choices.radio = { unit: "km/s", convert: (w) => w / 1e3 };
+  } else if (kind === "VOPT" || kind === "FELO") {
+    choices.optical = { unit: "km/s", convert: (w) => w / 1e3 };
+  } else if (kind === "VELO") {
+    // Relativistic (apparent radial) velocity, in m/s as wcslib gives it.
+    choices.native = { unit: "km/s", convert: (w) => w / 1e3 };
   } else {
     choices.native = { unit: "", convert: (w) => w };
   }
   return choices;
+}
+
+/**
+ * The choice a spectral axis is first shown in: its own velocity where it is one (VRAD radio,
+ * VOPT optical), radio velocity for a frequency axis with a rest frequency, else the first.
+ * @param {string} name the axis's CTYPE @param {number} rest Hz (0: unknown)
+ */
+export function defaultSpectral(name, rest) {
+  const kind = name.slice(0, 4).replace(/-+$/, "");
+  const choices = Object.keys(spectralChoices(name, rest));
+  const own = kind === "VRAD" ? "radio" : kind === "VOPT" || kind === "FELO" ? "optical" : "radio";
+  return choices.includes(own) ? own : choices[0];
 }
 
 /** A spectral choice's label for people. */
@@ -199,8 +218,8 @@ export class WorldAxes {
     /** @type {number[] | null} */
     this.crop = null;
     /** What the last `draw` put where, for tests: ticks with their voxels and pixels. */
-    /** @type {{ticks: any[], edges: any[], orientation: any, spectral?: string}} */
-    this.drawn = { ticks: [], edges: [], orientation: null };
+    /** @type {{ticks: any[], edges: any[], orientation: any, spectral?: string, labels?: {text: string, kind: string, box: number[]}[]}} */
+    this.drawn = { ticks: [], edges: [], orientation: null, labels: [] };
     /**
      * Why some axes are in pixels (null when every axis has world coordinates): the server's
      * reason when the cube has none, or which voxel axes have no world axis.
@@ -254,9 +273,27 @@ export class WorldAxes {
   draw(context, view, choice, lettering = 1) {
     const canvas = context.canvas;
     context.clearRect(0, 0, canvas.width, canvas.height);
-    this.drawn = { ticks: [], edges: [], orientation: null };
+    this.drawn = { ticks: [], edges: [], orientation: null, labels: [] };
     if (!this.converted || !view) return;
     const { edges, reply } = this.converted;
+    const labels = /** @type {NonNullable<typeof this.drawn.labels>} */ (this.drawn.labels);
+    /**
+     * Writes `text` at (x, y) unless its box would overlap a label already written (labels
+     * never overlap: a tick's label that would is left out, its tick stays).
+     * @returns {number[] | null} the box written, [left, top, right, bottom]
+     */
+    const write = (/** @type {string} */ text, /** @type {number} */ x, /** @type {number} */ y, /** @type {string} */ kind) => {
+      const metrics = context.measureText(text);
+      const size = Number(/(\d+(?:\.\d+)?)px/.exec(context.font)?.[1] ?? 11);
+      const ascent = metrics.actualBoundingBoxAscent || 0.75 * size;
+      const descent = metrics.actualBoundingBoxDescent || 0.25 * size;
+      const pad = 2 * mark;
+      const box = [x - pad, y - ascent - pad, x + metrics.width + pad, y + descent + pad];
+      if (labels.some(({ box: b }) => box[0] < b[2] && b[0] < box[2] && box[1] < b[3] && b[1] < box[3])) return null;
+      context.fillText(text, x, y);
+      labels.push({ text, kind, box });
+      return box;
+    };
     const sx = canvas.width / view.width;
     const sy = canvas.height / view.height;
     const mark = Math.max(sx, 1) * lettering;
@@ -300,6 +337,10 @@ export class WorldAxes {
     const axesNames = reply.axes.map((/** @type {any} */ a) => a.name);
     const labelAxis = [0, 1, 2].map((voxelAxis) => reply.axes.findIndex((/** @type {any} */ a) => a.voxel === "xyz"[voxelAxis]));
     context.font = `${Math.round(11 * mark)}px system-ui, sans-serif`;
+    /** @type {{tick: any, x: number, y: number}[]} */
+    const tickLabels = [];
+    /** @type {{title: string, x: number, y: number, away: number[]}[]} */
+    const titles = [];
     /** The spectral choice the z axis is labelled in (`choice.spectral` when it can be). */
     let spectralShown = choice.spectral;
     for (let axis = 0; axis < 3; axis++) {
@@ -372,17 +413,33 @@ export class WorldAxes {
         const gap = 8 * mark;
         const lx = at.x + gap * nx - (nx < -0.3 ? width : nx > 0.3 ? 0 : width / 2);
         const ly = at.y + gap * ny + (ny > 0.3 ? 9 * mark : ny < -0.3 ? 0 : 4);
-        context.fillText(label, lx, ly);
-        this.drawn.ticks.push({ axis: "xyz"[axis], worldAxis: inPixels ? -1 : worldAxis, value: tick, label, voxel, x: at.x, y: at.y, canvas: [canvas.width, canvas.height] });
+        const drawnTick = { axis: "xyz"[axis], worldAxis: inPixels ? -1 : worldAxis, value: tick, label, labelled: false, box: /** @type {number[] | null} */ (null), voxel, x: at.x, y: at.y, canvas: [canvas.width, canvas.height] };
+        this.drawn.ticks.push(drawnTick);
+        tickLabels.push({ tick: drawnTick, x: lx, y: ly });
       }
       // The axis's name at the far end of its edge.
-      const title = axis === 2 && !inPixels ? `${SPECTRAL_NAMES[/** @type {keyof typeof SPECTRAL_NAMES} */ (spectralShown)] ?? name}${unit ? ` (${unit})` : ""}` : `${name.replace(/-.*$/, "")}${unit ? ` (${unit})` : ""}`;
-      context.fillStyle = "#9fb4d8";
+      const spectralName = spectralShown === "native" ? null : SPECTRAL_NAMES[/** @type {keyof typeof SPECTRAL_NAMES} */ (spectralShown)];
+      const title = `${(axis === 2 && !inPixels && spectralName) || name.replace(/-.*$/, "")}${unit ? ` (${unit})` : ""}`;
       const far = edge.shownEnd;
-      context.fillText(title, far.x + 10 * normal[0] * outward, far.y + 10 * normal[1] * outward + 16 * mark * (normal[1] * outward > 0 ? 1 : -0.2));
+      const [tx, ty] = [far.x + 10 * normal[0] * outward, far.y + 10 * normal[1] * outward + 16 * mark * (normal[1] * outward > 0 ? 1 : -0.2)];
+      titles.push({ title, x: tx, y: ty, away: [14 * mark * normal[0] * outward, 14 * mark * (normal[1] * outward >= 0 ? 1 : -1)] });
+    }
+    // The axes' names first (beside each edge's end, or further out where another name is),
+    // then the ticks' labels where they overlap nothing written.
+    context.fillStyle = "#9fb4d8";
+    for (const { title, x, y, away } of titles) {
+      const width = context.measureText(title).width;
+      // Beside the edge's end, then a line further out each time, then the same ending there.
+      const spots = [0, 1, 2, 3].flatMap((n) => [[x + n * away[0], y + n * away[1]], [x + n * away[0] - width, y + n * away[1]]]);
+      spots.some(([sx, sy]) => write(title, sx, sy, "title") !== null);
+    }
+    context.fillStyle = "#e4e8f0";
+    for (const { tick, x, y } of tickLabels) {
+      tick.box = write(tick.label, x, y, "tick");
+      tick.labelled = tick.box !== null;
     }
     this.drawn.spectral = spectralShown;
-    this.drawOrientation(context, reply, placed, onCanvas, mark, { ...choice, spectral: spectralShown }, spacing);
+    this.drawOrientation(context, reply, placed, onCanvas, mark, { ...choice, spectral: spectralShown }, spacing, write);
   }
 
   /**
@@ -392,8 +449,9 @@ export class WorldAxes {
    * @param {CanvasRenderingContext2D} context @param {any} reply @param {any[]} placed
    * @param {(voxel: number[]) => {x: number, y: number}} onCanvas @param {number} scale
    * @param {{spectral: string, restFrequency: number}} choice @param {number[]} spacing
+   * @param {(text: string, x: number, y: number, kind: string) => number[] | null} write a label, unless it overlaps one
    */
-  drawOrientation(context, reply, placed, onCanvas, scale, choice, spacing) {
+  drawOrientation(context, reply, placed, onCanvas, scale, choice, spacing, write) {
     const lng = reply.axes.findIndex((/** @type {any} */ a) => /^(RA|GLON|ELON)/.test(a.name));
     const lat = reply.axes.findIndex((/** @type {any} */ a) => /^(DEC|GLAT|ELAT)/.test(a.name));
     const first = (/** @type {number} */ axis) => placed.find((e) => e.axis === axis);
@@ -460,7 +518,7 @@ export class WorldAxes {
       context.moveTo(base.x, base.y);
       context.lineTo(end.x, end.y);
       context.stroke();
-      context.fillText(label, end.x + 3, end.y - 3);
+      write(label, end.x + 3, end.y - 3, "orientation");
       drawnArrows[label] = { from: [base.x, base.y], to: [end.x, end.y], voxel: direction };
     }
     this.drawn.orientation = drawnArrows;

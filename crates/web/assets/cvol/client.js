@@ -309,6 +309,16 @@ function errorOf(header) {
  * `error` (an Error reply to no request, e.g. an unreadable frame; `detail` is a CvolError),
  * `close` (`detail`: {code, reason}).
  */
+/**
+ * The address of the host that served `page` (ws or wss, as the page's scheme), with the
+ * page's `?token=` passed on: what a page `cvol serve` serves connects to.
+ * @param {{protocol: string, host: string, search: string}} page a Location
+ */
+export function hostAddress(page) {
+  const token = new URLSearchParams(page.search).get("token");
+  return `${page.protocol === "https:" ? "wss" : "ws"}://${page.host}/${token !== null ? `?token=${encodeURIComponent(token)}` : ""}`;
+}
+
 export class CvolClient extends EventTarget {
   /**
    * Opens a connection of its own (the dev server, `cvol serve`).
@@ -387,6 +397,21 @@ export class CvolClient extends EventTarget {
     /** @type {number | null} */ this.lastPong = null;
     /** @private */
     this.pinger = pingIntervalMs > 0 ? setInterval(() => this.ping(), pingIntervalMs) : undefined;
+  }
+
+  /** What decodes this client's bricks now. */
+  get decoderInUse() {
+    return this.decoder;
+  }
+
+  /**
+   * Decodes bricks with `decoder` from now on (a widget's DecoderPool); returns the one before.
+   * @param {Decoder} decoder @returns {Decoder}
+   */
+  setDecoder(decoder) {
+    const before = this.decoder;
+    this.decoder = decoder;
+    return before;
   }
 
   /**

@@ -34,6 +34,7 @@ import { Superseded } from "./client.js";
  * @property {() => void} hide takes it off (the proxy shows)
  * @property {() => void} [settled] called with each pause, after the still is asked for (a
  *   widget refines its proxy then)
+ * @property {() => void} [dropped] a still was dropped (of a view left behind, or superseded)
  * @property {(error: unknown) => void} [failed] a still that failed other than by being superseded
  * @property {number} [idleMs] the pause (default 200 ms)
  * @property {Record<string, any>} [imageOptions] merged into each request (default JPEG,
@@ -113,14 +114,16 @@ export class HybridStills {
       });
       if (!current()) {
         this.counts.dropped++; // the user moved on: never show a still of a view left behind
+        this.options.dropped?.();
         return;
       }
       this.counts.shown++;
       shown(image, true);
     } catch (error) {
       // Superseded: the server drew a newer request instead; never shown either way.
-      if (error instanceof Superseded) this.counts.dropped++;
-      else throw error;
+      if (!(error instanceof Superseded)) throw error;
+      this.counts.dropped++;
+      this.options.dropped?.();
     }
   }
 }

@@ -1,16 +1,24 @@
 // @ts-check
 /**
- * The carta-volume browser client: `CvolClient` speaks the protocol (`docs/protocol.md`),
- * `DecoderPool` decodes bricks in Web Workers, `BrickDecoder` decodes on the calling thread.
- * `docs/client.md` is the guide.
+ * The carta-volume browser client: `VolumeView` is the 3-D view as one component (the proxy,
+ * the server's stills, axes, markers, transfer function, slices, figures); `CvolClient`
+ * speaks the protocol (`docs/protocol.md`), `DecoderPool` decodes bricks in Web Workers,
+ * `BrickDecoder` on the calling thread; the controllers the view is made of are exported for
+ * widgets that compose their own. `docs/client.md` is the guide.
  * @module
  */
-export { CvolClient, CvolError, Superseded, VolumeStream, imageParts } from "./client.js";
+export { VolumeView, Disposed, defaultStretch } from "./view.js";
+export { CvolClient, CvolError, Superseded, VolumeStream, imageParts, hostAddress } from "./client.js";
 export { BrickDecoder, PayloadError, compileDecoder, payloadFromJson, DECODER_URL } from "./decoder.js";
 export { DecoderPool, browserWorker } from "./pool.js";
 export { HybridStills } from "./hybrid.js";
 export { LevelLoader } from "./loader.js";
 export { ProxyRenderer, placeBrick } from "./proxy.js";
+export { OrbitCamera, orbitGestures, defaultOrbit } from "./camera.js";
+export { COLOUR_MAPS, HistogramEditor, paintColourBar, rampTransferFunction, rampOf, transferFunctionProblem } from "./transfer.js";
+export { CatalogueMarkers, markerNear } from "./markers.js";
+export { Emitter, Store } from "./store.js";
 export { SlicePanel, planeOf, colourOf } from "./slices.js";
-export { WorldAxes, projector, spectralChoices, ticksBetween, formatRa, formatDec } from "./axes.js";
+export { WorldAxes, projector, spectralChoices, defaultSpectral, SPECTRAL_NAMES, ticksBetween, formatRa, formatDec } from "./axes.js";
 export { isPluginFrame, parseBinaryFrame, parseTextFrame, FrameError } from "./frames.js";
+export { cartaMessage, openFileMessage, registerViewerMessage, readOpenFileAck, CARTA_EVENTS } from "./carta-icd.js";

@@ -104,6 +104,11 @@ export class LevelLoader {
     this.options.onState?.(state);
   }
 
+  /** The file id sent with every request from now on (undefined: the session's selected file). */
+  setFileId(/** @type {number | undefined} */ fileId) {
+    this.options = { ...this.options, fileId };
+  }
+
   /**
    * Gives up what was loading (another cube is being selected): its streams are cancelled.
    * @returns {AbortSignal} aborted when the next `begin` comes

@@ -509,4 +509,15 @@ export class ProxyRenderer {
     }
     return flipped;
   }
+
+  /** Lets the GPU's textures and program go (the view is disposed). */
+  dispose() {
+    const gl = this.gl;
+    gl.deleteTexture(this.texture);
+    if (this.motion?.texture) gl.deleteTexture(this.motion.texture);
+    gl.deleteProgram(this.program);
+    this.level = null;
+    this.motion = null;
+    gl.getExtension("WEBGL_lose_context")?.loseContext();
+  }
 }

@@ -63,7 +63,8 @@ test("the spectral axis reads in frequency, radio and optical velocity and wavel
   assert.ok(Math.abs(fromOptical.optical.convert(v) - v / 1e3) < 1e-9);
   // Without a rest frequency a velocity axis has nothing to convert through; wavelengths in air
   // stay as they are.
-  assert.deepEqual(Object.keys(spectralChoices("VRAD", 0)), ["native"]);
+  // A velocity axis without one still reads in km/s, as the velocity it is.
+  assert.deepEqual(Object.keys(spectralChoices("VRAD", 0)), ["radio"]);
   assert.deepEqual(Object.keys(spectralChoices("AWAV", 0)), ["wavelength"]);
   assert.ok(Math.abs(spectralChoices("AWAV", 0).wavelength.convert(4.75e-7) - 4750) < 1e-9);
 });

@@ -67,6 +67,7 @@ fn node_tests_of_the_decoder_frames_pool_and_client_pass() {
         "pool.test.mjs",
         "client.test.mjs",
         "axes.test.mjs",
+        "widget.test.mjs",
     ]
     .iter()
     .map(|name| tests.join(name))
