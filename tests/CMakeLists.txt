@@ -120,12 +120,17 @@ add_test(NAME conformance_carta_shaped_host.open-file
 add_test(NAME conformance_carta_shaped_host.carta-page
   COMMAND ${conformance} ${carta_shaped_traits} --opens-files --only carta-page
           host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token)
+# The widget in CARTA's stack: the client packed by npm, a React 17 / MobX 6 / webpack 5 app
+# (tests/carta-app, its packages from the npm registry at its lock file's versions) on the host.
+add_test(NAME conformance_carta_shaped_host.carta-widget
+  COMMAND ${conformance} ${carta_shaped_traits} --opens-files --only carta-widget
+          host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token)
 # CARTA's --idle_timeout: a client that only sends the plugin's requests is active.
 add_test(NAME conformance_carta_shaped_host.idle-timeout
   COMMAND ${conformance} ${carta_shaped_traits} --idle-timeout 3 --only idle-timeout
           host $<TARGET_FILE:carta-shaped-host> --threads 2 --token conformance-token --idle-timeout 3)
 set_tests_properties(conformance_carta_shaped_host.open-file conformance_carta_shaped_host.carta-page
-  conformance_carta_shaped_host.idle-timeout
+  conformance_carta_shaped_host.carta-widget conformance_carta_shaped_host.idle-timeout
   PROPERTIES TIMEOUT 300)
 # Big FITS cubes opened quickly: both hosts started so that every FITS file counts as big, and
 # with no cache folder (each run starts cold).
@@ -173,6 +178,7 @@ set_tests_properties(install_and_find_package PROPERTIES FIXTURES_REQUIRED test_
 
 # CTest starts the tests of highest COST first (a clean build has no timings of earlier runs):
 # the longest ones, so that none of them starts last and runs alone (`ctest --parallel`).
+set_tests_properties(conformance_carta_shaped_host.carta-widget PROPERTIES COST 40)
 set_tests_properties(conformance_carta_shaped_host.carta-page PROPERTIES COST 30)
 set_tests_properties(conformance_carta_shaped_host.idle-timeout PROPERTIES COST 12)
 set_tests_properties(install_and_find_package PROPERTIES COST 10)

@@ -38,6 +38,10 @@ pub struct Options {
     /// The proxy's codec kinds, each a set of sessions in the same run (`?codec=` of the page).
     #[arg(long, value_delimiter = ',', default_value = "zfp,sz3")]
     pub codecs: Vec<String>,
+    /// `cvol` binaries to serve the page, each a set of sessions in the same run (a before and
+    /// an after compared on one machine at one time); default the one built beside this bench.
+    #[arg(long = "cvol")]
+    pub binaries: Vec<PathBuf>,
     /// Pace what the host sends to this many megabits per second (a loopback proxy shared by
     /// the session's connections), as a remote user's link would.
     #[arg(long)]
@@ -71,43 +75,47 @@ fn floats(value: &Value) -> Vec<f64> {
     value.as_array().map(|a| a.iter().filter_map(Value::as_f64).collect()).unwrap_or_default()
 }
 
+/// The viewer's state: `VolumeView`'s since it became a component, the page's global before
+/// (so that one run can compare the binaries of either side).
+const STATE: &str = "(window.cvolView ? window.cvolView.state : window.cvolViewer)";
+
 fn session(http: &str, file: &str, codec: &str, drags: usize) -> Result<Session> {
     let mut browser = Browser::launch()?;
     let started = Instant::now();
     browser.navigate(&format!("{http}/viewer.html?file={file}&codec={codec}"))?;
     browser.wait_for(
-        "window.cvolViewer && (window.cvolViewer.errors.length > 0 || (window.cvolViewer.ready && window.cvolViewer.stillsShown >= 1 && window.cvolViewer.timings.finestProxy !== null))",
+        &format!("(() => {{ const v = {STATE}; return !!v && (v.errors.length > 0 || (v.ready && v.stillsShown >= 1 && v.timings.finestProxy !== null)); }})()"),
         Duration::from_secs(300),
     )?;
-    let errors = browser.evaluate("window.cvolViewer.errors")?;
+    let errors = browser.evaluate(&format!("{STATE}.errors"))?;
     if errors.as_array().is_some_and(|e| !e.is_empty()) {
         return Err(anyhow!("the viewer reported errors: {errors}"));
     }
-    let timings = browser.evaluate("window.cvolViewer.timings")?;
+    let timings = browser.evaluate(&format!("{STATE}.timings"))?;
     // No proxy frame at all when the still is on screen before the first level (nothing is
     // drawn beneath a still): NaN, left out of the medians.
     let first_proxy_from_load = timings["firstProxyFromLoad"].as_f64().unwrap_or(f64::NAN);
     let first_proxy_from_selection = timings["firstProxy"].as_f64().unwrap_or(f64::NAN);
     let finest_proxy_from_selection = float(&timings["finestProxy"], "finestProxy")?;
     // The page asks for SZ3 only where the host lists it: check it got what the run is about.
-    let kinds = browser.evaluate("window.cvolViewer.streams.map((s) => s.kind)")?;
+    let kinds = browser.evaluate(&format!("{STATE}.streams.map((s) => s.kind)"))?;
     if kinds.as_array().is_some_and(|k| k.iter().any(|k| k != codec)) {
         return Err(anyhow!("asked for {codec}, the streams were {kinds}"));
     }
     let finest_level =
-        browser.evaluate("window.cvolViewer.level")?.as_str().unwrap_or_default().to_string();
+        browser.evaluate(&format!("{STATE}.level"))?.as_str().unwrap_or_default().to_string();
     let proxy_bytes = float(
-        &browser.evaluate("window.cvolViewer.streams.reduce((sum, s) => sum + s.bytes, 0)")?,
+        &browser.evaluate(&format!("{STATE}.streams.reduce((sum, s) => sum + s.bytes, 0)"))?,
         "the streams' bytes",
     )?;
     let centre = browser.evaluate(
-        "(() => { const r = document.getElementById('proxy').getBoundingClientRect(); return [r.x + r.width / 2, r.y + r.height / 2]; })()",
+        "(() => { const r = (document.querySelector('.cvol-proxy') ?? document.getElementById('proxy')).getBoundingClientRect(); return [r.x + r.width / 2, r.y + r.height / 2]; })()",
     )?;
     let (x, y) = (float(&centre[0], "x")?, float(&centre[1], "y")?);
     let mut drag_frames = Vec::new();
     for drag in 0..drags {
-        let frames_before = browser.evaluate("window.cvolViewer.timings.frames.length")?;
-        let shown = browser.evaluate("window.cvolViewer.stillsShown")?;
+        let frames_before = browser.evaluate(&format!("{STATE}.timings.frames.length"))?;
+        let shown = browser.evaluate(&format!("{STATE}.stillsShown"))?;
         let direction = if drag % 2 == 0 { 1.0 } else { -1.0 };
         browser.mouse("mousePressed", x, y)?;
         // A second of dragging: a move every 16 ms, as a pointer at 60 Hz.
@@ -124,17 +132,14 @@ fn session(http: &str, file: &str, codec: &str, drags: usize) -> Result<Session>
         }
         browser.mouse("mouseReleased", x + direction * 2.0 * step as f64, y + step as f64 * 0.5)?;
         let frames = browser.evaluate(&format!(
-            "window.cvolViewer.timings.frames.slice({})",
+            "{STATE}.timings.frames.slice({})",
             frames_before.as_u64().unwrap_or(0)
         ))?;
         drag_frames.extend(floats(&frames));
-        browser.wait_for(
-            &format!("window.cvolViewer.stillsShown > {shown}"),
-            Duration::from_secs(60),
-        )?;
+        browser.wait_for(&format!("{STATE}.stillsShown > {shown}"), Duration::from_secs(60))?;
     }
-    let timings = browser.evaluate("window.cvolViewer.timings")?;
-    let bytes = float(&browser.evaluate("window.cvolViewer.bytesReceived")?, "bytesReceived")?;
+    let timings = browser.evaluate(&format!("{STATE}.timings"))?;
+    let bytes = float(&browser.evaluate(&format!("{STATE}.bytesReceived"))?, "bytesReceived")?;
     let minutes = started.elapsed().as_secs_f64() / 60.0;
     Ok(Session {
         first_proxy_from_load,
@@ -154,6 +159,7 @@ fn session(http: &str, file: &str, codec: &str, drags: usize) -> Result<Session>
 struct Row {
     #[serde(rename = "cube")]
     name: String,
+    host: String,
     codec: String,
     #[serde(rename = "link_mbit")]
     link: String,
@@ -198,12 +204,17 @@ pub fn run(options: Options) -> Result<()> {
         let name = canonical.file_name().unwrap_or_default().to_string_lossy().into_owned();
         cubes.push((name.clone(), folder, name));
     }
-    let exe = crate::cvol()?.to_string_lossy().into_owned();
+    let binaries =
+        if options.binaries.is_empty() { vec![crate::cvol()?] } else { options.binaries.clone() };
     let mut rows = Vec::new();
     let link = options.throttle_mbit.map_or("loopback".to_string(), |m| format!("{m}"));
-    for ((name, folder, file), codec) in
-        cubes.iter().flat_map(|c| options.codecs.iter().map(move |k| (c, k)))
-    {
+    let binaries = &binaries;
+    let runs = cubes.iter().flat_map(|c| {
+        options.codecs.iter().flat_map(move |k| binaries.iter().map(move |b| (c, k, b)))
+    });
+    for ((name, folder, file), codec, binary) in runs {
+        let exe = binary.to_string_lossy().into_owned();
+        let host_name = binary.file_name().unwrap_or_default().to_string_lossy().into_owned();
         let host = HostProcess::start(&[exe.clone(), "serve".into()], folder)?;
         let mut http = host.url.replace("ws://", "http://");
         let throttle = match options.throttle_mbit {
@@ -233,6 +244,7 @@ pub fn run(options: Options) -> Result<()> {
             .collect();
         let row = Row {
             name: name.clone(),
+            host: host_name.clone(),
             codec: codec.clone(),
             link: link.clone(),
             finest_proxy_from_selection: median(&mut all(&|s| vec![s.finest_proxy_from_selection])),
@@ -250,7 +262,7 @@ pub fn run(options: Options) -> Result<()> {
             mib_per_minute: median(&mut all(&|s| vec![s.bytes_per_minute])) / 1048576.0,
         };
         println!(
-            "{name} ({codec}, link {link} Mbit/s): finest proxy level {} {:.0} ms after selection \
+            "{name} ({codec}, {host_name}, link {link} Mbit/s): finest proxy level {} {:.0} ms after selection \
              ({:.2} MiB of proxy); ",
             row.finest_level, row.finest_proxy_from_selection, row.proxy_mib
         );
@@ -284,7 +296,7 @@ fn chart(path: &Path, rows: &[Row]) -> Result<()> {
         "the viewer in headless Chromium (SwiftShader), medians, ms",
         "ms",
         rows,
-        |r| format!("{} ({}, {})", r.name, r.codec, r.link),
+        |r| format!("{} ({}, {}, {})", r.name, r.codec, r.host, r.link),
         &[
             ("selection to finest proxy level", |r| r.finest_proxy_from_selection),
             ("navigation to first proxy frame", |r| r.first_proxy_from_load),

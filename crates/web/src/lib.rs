@@ -1,11 +1,12 @@
 //! The browser side of carta-volume, embedded for `cvol serve`: the client library (ES modules
-//! under `assets/cvol/`, JavaScript with JSDoc types that `tsc --checkJs` checks), the brick
-//! decoder compiled to WebAssembly from libzfp's, zstd's and the codec's SZ3 decoder's own
-//! sources (`build.rs`, `wasm/decode.c`), and the hybrid viewer served at `/` (`viewer.html`, `viewer.js`, `cvol/proxy.js`,
-//! `cvol/hybrid.js`, `cvol/loader.js`, `cvol/axes.js` — world axes over the view, `cvol/slices.js` —
-//! the slice panel and spectra), the streaming page (`stream.html`, `app.js`) that shows a cube arriving
-//! brick by brick, and the 3-D view as a CARTA frontend embeds it on CARTA's one socket
-//! (`carta.html`, `carta.js`).
+//! under `assets/cvol/`, JavaScript with JSDoc types that `tsc --checkJs` checks) — `VolumeView`,
+//! the 3-D view as one component (`cvol/view.js`), made of controllers (`camera.js`, `loader.js`,
+//! `hybrid.js`, `transfer.js`, `axes.js`, `markers.js`, `slices.js`, `store.js`) over the protocol's
+//! client (`client.js`) — the brick decoder compiled to WebAssembly from libzfp's, zstd's and the
+//! codec's SZ3 decoder's own sources (`build.rs`, `wasm/decode.c`), and the pages over it: the
+//! hybrid viewer served at `/` (`viewer.html`, `viewer.js`), the streaming page (`stream.html`,
+//! `app.js`) and the 3-D view as a CARTA frontend embeds it on CARTA's one socket (`carta.html`,
+//! `carta.js`).
 //!
 //! This crate only holds files and their types: it knows nothing of sockets, HTTP or the
 //! handlers. `cvol serve` answers GET requests from [`asset`]; the plugin inside CARTA does not
@@ -113,6 +114,25 @@ pub fn write_to(dir: &std::path::Path) -> std::io::Result<()> {
     }
     Ok(())
 }
+
+/// Writes the client library as an npm package folder under `dir`: `package.json`, the ES
+/// modules and the WebAssembly decoder under `cvol/` (the worker and the module found beside
+/// `cvol/index.js` through `import.meta.url`, as bundlers resolve them), and a README. Its
+/// `types/` (declarations `tsc --declaration` generates from the JSDoc) are the packer's to add.
+pub fn write_package(dir: &std::path::Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir.join("cvol"))?;
+    for path in paths().filter(|p| p.starts_with("cvol/") || *p == "package.json") {
+        std::fs::write(dir.join(path), asset(path).expect("listed").bytes)?;
+    }
+    std::fs::write(dir.join("README.md"), PACKAGE_README)
+}
+
+const PACKAGE_README: &str = "# @carta-volume/client\n\n\
+carta-volume's browser side: `VolumeView`, the 3-D view of a spectral-line cube as one \
+component (a proxy drawn locally while the user moves, the server's still once they pause), \
+and `CvolClient`, the protocol's client, with ZFP and SZ3 brick decoding in WebAssembly. \
+The guide is carta-volume's `docs/client.md`; embedding it in CARTA's frontend, \
+`docs/integrating-with-carta-frontend.md`.\n";
 
 #[cfg(test)]
 mod tests {

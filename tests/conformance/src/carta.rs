@@ -366,19 +366,25 @@ pub fn check_idle_timeout(host: &Target, seconds: u64) -> Result<()> {
     Ok(())
 }
 
-/// The web assets over HTTP on a loopback port (what `cvol serve` answers GET with), for the
-/// CARTA-shaped page: the CARTA-shaped host serves no pages, as CARTA's backend does not.
-struct PageServer {
-    port: u16,
+/// Files over HTTP on a loopback port, found by `lookup` (the URL's path, query stripped →
+/// MIME type and bytes): the web assets for the CARTA-shaped page (what `cvol serve` answers GET
+/// with; the CARTA-shaped host serves no pages, as CARTA's backend does not), a built app for
+/// the widget check.
+pub(crate) struct PageServer {
+    pub(crate) port: u16,
 }
 
 impl PageServer {
-    fn start() -> Result<PageServer> {
+    pub(crate) fn start(
+        lookup: impl Fn(&str) -> Option<(String, Vec<u8>)> + Send + Sync + 'static,
+    ) -> Result<PageServer> {
         use std::io::{BufRead, BufReader, Write};
         let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
         let port = listener.local_addr()?.port();
+        let lookup = std::sync::Arc::new(lookup);
         std::thread::spawn(move || {
             for stream in listener.incoming().flatten() {
+                let lookup = lookup.clone();
                 std::thread::spawn(move || {
                     let mut reader = BufReader::new(&stream);
                     let mut line = String::new();
@@ -388,14 +394,13 @@ impl PageServer {
                     let path = line.split_whitespace().nth(1).unwrap_or("/");
                     let path = path.split('?').next().unwrap_or(path);
                     let mut writer = &stream;
-                    let _ = match web::asset(path) {
-                        Some(asset) => write!(
+                    let _ = match lookup(path) {
+                        Some((mime, bytes)) => write!(
                             writer,
-                            "HTTP/1.1 200 OK\r\nContent-Type: {}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
-                            asset.mime,
-                            asset.bytes.len()
+                            "HTTP/1.1 200 OK\r\nContent-Type: {mime}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+                            bytes.len()
                         )
-                        .and_then(|()| writer.write_all(asset.bytes)),
+                        .and_then(|()| writer.write_all(&bytes)),
                         None => write!(writer, "HTTP/1.1 404 Not Found\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"),
                     };
                 });
@@ -403,6 +408,24 @@ impl PageServer {
         });
         Ok(PageServer { port })
     }
+
+    /// The web assets `cvol serve` embeds.
+    fn assets() -> Result<PageServer> {
+        PageServer::start(|path| web::asset(path).map(|a| (a.mime.to_string(), a.bytes.to_vec())))
+    }
+}
+
+/// The session URL of `host` as a query parameter's value.
+pub(crate) fn backend_parameter(host: &Target) -> String {
+    host.session_url()
+        .bytes()
+        .map(|b| match b {
+            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' | b'~' => {
+                (b as char).to_string()
+            }
+            _ => format!("%{b:02X}"),
+        })
+        .collect()
 }
 
 /// A CARTA-shaped frontend page in Chromium (`crates/web/assets/carta.html`): on one socket to
@@ -413,18 +436,9 @@ impl PageServer {
 pub fn check_carta_page(host: &Target, data: &Path) -> Result<()> {
     write_casa_image(data, RADIO, RADIO_CASA)?;
     write_miriad_image(data, RADIO, RADIO_MIRIAD)?;
-    let server = PageServer::start()?;
+    let server = PageServer::assets()?;
     let mut browser = Browser::launch()?;
-    let backend: String = host
-        .session_url()
-        .bytes()
-        .map(|b| match b {
-            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' | b'~' => {
-                (b as char).to_string()
-            }
-            _ => format!("%{b:02X}"),
-        })
-        .collect();
+    let backend = backend_parameter(host);
     let url = format!(
         "http://127.0.0.1:{}/carta.html?backend={backend}&file={RADIO_CASA}&fileId=7",
         server.port

@@ -13,6 +13,7 @@ pub mod faults;
 mod host;
 mod quick;
 mod stills;
+pub mod widget;
 
 pub use client::{resident_bytes, Client, Frame, HostProcess};
 pub use host::check_host;
@@ -355,6 +356,11 @@ pub fn checks(traits: &HostTraits) -> Vec<Check> {
             name:
                 "a CARTA-shaped page in Chromium: one socket, OPEN_FILE, proxy, a drag, the still",
             run: |c| carta::check_carta_page(c.host, c.data),
+        });
+        checks.push(Check {
+            slug: "carta-widget",
+            name: "VolumeView packed by npm in a React 17 / MobX 6 / webpack 5 app: OPEN_FILE, proxy, a drag, the still, the store following",
+            run: |c| widget::check_carta_widget(c.host, c.data),
         });
     }
     if traits.idle_timeout.is_some() {

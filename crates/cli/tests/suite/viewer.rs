@@ -187,8 +187,7 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
         browser.mouse("mouseMoved", x + 8.0 * step as f64, y + 3.0 * step as f64).unwrap();
     }
     browser.mouse("mouseReleased", x + 80.0, y + 30.0).unwrap();
-    let view_at_release =
-        browser.evaluate("JSON.stringify(window.cvolView.camera)").unwrap();
+    let view_at_release = browser.evaluate("JSON.stringify(window.cvolView.camera)").unwrap();
     browser
         .wait_for(
             &format!("window.cvolView.state.stillsShown > {}", before[1]),
@@ -203,7 +202,8 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
         before[0].as_u64().unwrap() + 1,
         "one Image request per pause"
     );
-    let asked = browser.evaluate("JSON.stringify(window.cvolView.state.lastRequest.camera)").unwrap();
+    let asked =
+        browser.evaluate("JSON.stringify(window.cvolView.state.lastRequest.camera)").unwrap();
     assert_eq!(asked, view_at_release, "the still asked for is the view the drag ended on");
 
     // Moving again before the still arrives: that still is never shown. (The request and the
@@ -223,21 +223,27 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
             serde_json::json!({"enabled": true, "maxTouchPoints": 2}),
         )
         .unwrap();
-    let distance = browser.evaluate("window.cvolView.state.orbit.distance").unwrap().as_f64().unwrap();
-    let requests = browser.evaluate("window.cvolView.state.imageRequests").unwrap().as_u64().unwrap();
+    let distance =
+        browser.evaluate("window.cvolView.state.orbit.distance").unwrap().as_f64().unwrap();
+    let requests =
+        browser.evaluate("window.cvolView.state.imageRequests").unwrap().as_u64().unwrap();
     browser.touch("touchStart", &[(x - 30.0, y), (x + 30.0, y)]).unwrap();
     for step in 1..=5 {
         let d = 30.0 + 10.0 * step as f64;
         browser.touch("touchMove", &[(x - d, y), (x + d, y)]).unwrap();
     }
     browser.touch("touchEnd", &[]).unwrap();
-    let zoomed = browser.evaluate("window.cvolView.state.orbit.distance").unwrap().as_f64().unwrap();
+    let zoomed =
+        browser.evaluate("window.cvolView.state.orbit.distance").unwrap().as_f64().unwrap();
     assert!(
         (zoomed - distance * 60.0 / 160.0).abs() < 1e-6 * distance,
         "pinch: {distance} → {zoomed}"
     );
     browser
-        .wait_for(&format!("window.cvolView.state.imageRequests > {requests}"), Duration::from_secs(10))
+        .wait_for(
+            &format!("window.cvolView.state.imageRequests > {requests}"),
+            Duration::from_secs(10),
+        )
         .unwrap();
     browser
         .wait_for("new Promise((r) => setTimeout(() => r(true), 500))", Duration::from_secs(5))
@@ -426,7 +432,10 @@ fn check_hidden_markers(browser: &mut Browser, folder: &Path) {
 /// server's world coordinates of those voxels (wcslib through the page's Coordinates request).
 fn catalogue_at(browser: &mut Browser, voxels: &[[f64; 3]], prefix: &str) -> String {
     let world = browser
-        .evaluate(&format!("window.cvolView.client.coordinates({{ pixels: {} }})", serde_json::json!(voxels)))
+        .evaluate(&format!(
+            "window.cvolView.client.coordinates({{ pixels: {} }})",
+            serde_json::json!(voxels)
+        ))
         .unwrap();
     let mut csv = String::from("name,ra,dec,freq [Hz]\n");
     for (i, point) in world["world"].as_array().unwrap().iter().enumerate() {
@@ -578,7 +587,10 @@ fn check_world_axes(browser: &mut Browser, view: &Value) {
     }
     let voxels: Vec<Value> = ticks.iter().map(|t| t["voxel"].clone()).collect();
     let reply = browser
-        .evaluate(&format!("window.cvolView.client.coordinates({{ pixels: {} }})", Value::Array(voxels)))
+        .evaluate(&format!(
+            "window.cvolView.client.coordinates({{ pixels: {} }})",
+            Value::Array(voxels)
+        ))
         .unwrap();
     for (index, tick) in ticks.iter().enumerate() {
         let world = reply["world"][index].as_array().unwrap_or_else(|| panic!("{tick}: {reply}"));
@@ -676,7 +688,8 @@ fn open_viewer(browser: &mut Browser, url: &str) {
             Duration::from_secs(120),
         )
         .unwrap();
-    let errors = browser.evaluate("[...window.cvolView.state.errors, ...window.cvolPage.errors]").unwrap();
+    let errors =
+        browser.evaluate("[...window.cvolView.state.errors, ...window.cvolPage.errors]").unwrap();
     assert_eq!(errors, serde_json::json!([]), "{errors}");
 }
 
@@ -847,9 +860,7 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     browser.screenshot(&artifact("controls.png")).unwrap();
 
     // Frames too slow even at the largest cost factor: moving frames draw the coarsest level.
-    browser
-        .evaluate("window.cvolView.fallBackWhileMoving(); 0")
-        .unwrap();
+    browser.evaluate("window.cvolView.fallBackWhileMoving(); 0").unwrap();
     browser
         .wait_for(
             "document.getElementById('status').textContent.includes('while moving')",
@@ -862,7 +873,9 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     set_control(&mut browser, "mode", "composite", "change");
     browser.evaluate("window.cvolView.refresh(); 0").unwrap();
     let view = browser.evaluate("window.cvolView.request()").unwrap();
-    browser.wait_for("window.cvolView.state.axes.ticks.length >= 6", Duration::from_secs(30)).unwrap();
+    browser
+        .wait_for("window.cvolView.state.axes.ticks.length >= 6", Duration::from_secs(30))
+        .unwrap();
     check_world_axes(&mut browser, &view);
     browser.screenshot(&artifact("axes.png")).unwrap();
     // "Save image": the still at the size asked for, with the axes and the colour bar, as PNG.
@@ -894,7 +907,8 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
         most
     };
     // The box's edges in front, where the page drew them over the view (640 × 480 → 800 × 600).
-    let edges = browser.evaluate("window.cvolView.state.axes.edges.filter((e) => !e.behind)").unwrap();
+    let edges =
+        browser.evaluate("window.cvolView.state.axes.edges.filter((e) => !e.behind)").unwrap();
     let mut seen = 0;
     for edge in edges.as_array().unwrap() {
         let (x, y) = (
@@ -967,7 +981,9 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
     // Frequency instead of velocity: the spectral ticks change unit, the sky's stay.
     set_control(&mut browser, "spectral", "frequency", "change");
     let labels = browser
-        .evaluate("window.cvolView.state.axes.ticks.filter((t) => t.axis === 'z').map((t) => t.label)")
+        .evaluate(
+            "window.cvolView.state.axes.ticks.filter((t) => t.axis === 'z').map((t) => t.label)",
+        )
         .unwrap();
     let frequencies: Vec<f64> =
         labels.as_array().unwrap().iter().map(|l| l.as_str().unwrap().parse().unwrap()).collect();
@@ -1064,7 +1080,8 @@ fn the_viewer_reconnects_when_the_host_restarts() {
     let sigma = number(&mut browser, "window.cvolView.state.noiseSigma");
     let low = request["transfer_function"]["opacity"][0][0].as_f64().unwrap();
     assert!((low - 4.0 * sigma).abs() < 1e-9 * sigma, "{low}");
-    let errors = browser.evaluate("[...window.cvolView.state.errors, ...window.cvolPage.errors]").unwrap();
+    let errors =
+        browser.evaluate("[...window.cvolView.state.errors, ...window.cvolPage.errors]").unwrap();
     assert_eq!(errors, serde_json::json!([]), "{errors}");
     drop(browser);
     host.stop().unwrap();
@@ -1235,9 +1252,7 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     let http = host.url.replace("ws://", "http://");
     let mut browser = Browser::launch().unwrap();
     open_viewer(&mut browser, &format!("{http}/viewer.html?file=demo-galaxy.hdf5"));
-    browser
-        .wait_for("window.cvolView.slices.state.drawn >= 1", Duration::from_secs(60))
-        .unwrap();
+    browser.wait_for("window.cvolView.slices.state.drawn >= 1", Duration::from_secs(60)).unwrap();
     browser.evaluate("document.getElementById('slice-xz').click(); 0").unwrap();
     browser
         .wait_for("window.cvolView.slices.state.orientation === 'XZ' && window.cvolView.slices.state.drawn >= 2", Duration::from_secs(60))
@@ -1369,10 +1384,7 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     // Hovering: the value and the world coordinates under the pointer, Coordinates' for it.
     browser.hover(x + 0.25 * w, y + 0.3 * h).unwrap();
     browser
-        .wait_for(
-            "window.cvolView.slices.state.hoveredWorld !== null",
-            Duration::from_secs(30),
-        )
+        .wait_for("window.cvolView.slices.state.hoveredWorld !== null", Duration::from_secs(30))
         .unwrap();
     let hovered = browser
         .evaluate(
@@ -1390,9 +1402,7 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     browser.mouse("mousePressed", x + 0.3 * w, y + 0.3 * h).unwrap();
     browser.mouse("mouseMoved", x + 0.5 * w, y + 0.6 * h).unwrap();
     browser.mouse("mouseReleased", x + 0.5 * w, y + 0.6 * h).unwrap();
-    browser
-        .wait_for("window.cvolView.slices.state.box !== null", Duration::from_secs(30))
-        .unwrap();
+    browser.wait_for("window.cvolView.slices.state.box !== null", Duration::from_secs(30)).unwrap();
     let boxed = browser
         .evaluate(
             r#"(async () => {
@@ -1439,8 +1449,7 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
         .evaluate("(() => { const p = document.querySelector('.cvol-proxy'); p.scrollIntoView(); const r = p.getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })()")
         .unwrap();
     let [sx, sy, sw, sh] = [0, 1, 2, 3].map(|i| stage[i].as_f64().unwrap());
-    let before =
-        browser.evaluate("JSON.stringify(window.cvolView.slices.state.spectrum)").unwrap();
+    let before = browser.evaluate("JSON.stringify(window.cvolView.slices.state.spectrum)").unwrap();
     browser.mouse("mousePressed", sx + 0.5 * sw, sy + 0.5 * sh).unwrap();
     browser.mouse("mouseReleased", sx + 0.5 * sw, sy + 0.5 * sh).unwrap();
     browser
@@ -1476,10 +1485,8 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     assert_eq!(spaxel, vec![voxel[0].round(), voxel[1].round()], "{picked}");
     // Alt-dragging in the 3-D view turns the plane: a position–velocity cut, 30° more for 30 px,
     // the camera where it was.
-    let camera =
-        browser.evaluate("JSON.stringify(window.cvolView.request().camera)").unwrap();
-    let angle =
-        browser.evaluate("window.cvolView.slices.state.angle").unwrap().as_f64().unwrap();
+    let camera = browser.evaluate("JSON.stringify(window.cvolView.request().camera)").unwrap();
+    let angle = browser.evaluate("window.cvolView.slices.state.angle").unwrap().as_f64().unwrap();
     let (cx, cy) = (sx + 0.5 * sw, sy + 0.5 * sh);
     browser.mouse_with("mousePressed", cx, cy, 1).unwrap();
     for step in 1..=3 {
@@ -1497,6 +1504,143 @@ fn the_slice_panel_shows_the_plane_and_a_clicked_spaxels_spectrum() {
     assert_eq!(camera, after, "an alt-drag turned the view, not only the plane");
     browser.evaluate("document.getElementById('slice').scrollIntoView(); 0").unwrap();
     browser.screenshot(&artifact("slice-panel.png")).unwrap();
+    assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
+    drop(browser);
+    host.stop().unwrap();
+}
+
+/// `VolumeView` from outside, as a frontend embeds it: its bad input (an unknown file id, a
+/// container of no size, no WebGL2, the socket closing mid-stream, `dispose()` during a stream
+/// and during a figure) each a rejected promise or an `"error"` event, nothing thrown into the
+/// page; and after `dispose()` no request sent, no listener called, its methods refused.
+#[test]
+fn the_volume_view_refuses_bad_input_and_ends_everything_at_dispose() {
+    let dir = demo_folder();
+    let host = HostProcess::start(&serve_command(), dir.path()).unwrap();
+    let http = host.url.replace("ws://", "http://");
+    let mut browser = Browser::launch().unwrap();
+    browser.navigate(&format!("{http}/stream.html")).unwrap();
+    browser.wait_for("document.readyState === 'complete'", Duration::from_secs(30)).unwrap();
+    let facts = browser
+        .evaluate(
+            r#"(async () => {
+  const cvol = await import("/cvol/index.js");
+  const facts = {};
+  const box = (width, height) => { const d = document.createElement("div"); d.style.cssText = `width: ${width}px; height: ${height}px`; document.body.append(d); return d; };
+  const connect = async () => {
+    const client = await cvol.CvolClient.connect(`ws://${location.host}/`, { pingIntervalMs: 0 });
+    const send = client.transport.send;
+    client.sent = [];
+    client.transport.send = (text) => { client.sent.push(JSON.parse(text).type); send(text); };
+    return client;
+  };
+  const settle = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
+  const outcome = (promise) => promise.then(() => "resolved", (error) => `${error.name}: ${error.message}`);
+
+  // An unknown file id: the promise rejects with the server's reason; the view goes on.
+  let client = await connect();
+  let view = new cvol.VolumeView(box(320, 240), { client });
+  const errors = [];
+  view.on("error", (error) => errors.push(error.message));
+  facts.unknownFileId = await outcome(view.open({ fileId: 991 }));
+  facts.badSource = await outcome(view.open({}));
+  facts.badCrop = await outcome((async () => view.setCrop([0, 1]))());
+  facts.opened = await outcome(view.open({ file: "demo-galaxy.hdf5" }));
+  await settle(1500);
+  facts.stillsShown = view.state.stillsShown;
+
+  // dispose() during a stream and a figure: both end; then nothing is sent and nothing heard.
+  const heard = [];
+  for (const name of ["state", "proxy", "still", "error", "message"]) view.on(name, () => heard.push(name));
+  view.setOrbit({ azimuth: 1 });
+  const figure = outcome(view.saveFigure({ width: 640, height: 480 }));
+  const reopening = outcome(view.open({ file: "demo-galaxy.hdf5" }));
+  await settle(30);
+  view.dispose();
+  const heardAtDispose = heard.length;
+  const sentAtDispose = client.sent.length;
+  facts.figureAtDispose = await figure;
+  facts.openAtDispose = await reopening;
+  await settle(1500);
+  facts.sentAfterDispose = client.sent.slice(sentAtDispose).filter((type) => type !== "CancelVolume" && type !== "Cancel");
+  facts.heardAfterDispose = heard.length - heardAtDispose;
+  facts.methodAfterDispose = await outcome((async () => view.setMode("mip"))());
+  facts.elementsLeft = document.querySelectorAll(".cvol-proxy").length;
+  facts.errorsBeforeDispose = errors;
+
+  // A container of no size: said once as an error, no still asked for.
+  const zero = new cvol.VolumeView(box(0, 0), { client });
+  const zeroErrors = [];
+  zero.on("error", (error) => zeroErrors.push(error.message));
+  facts.zeroOpened = await outcome(zero.open({ file: "demo-galaxy.hdf5" }));
+  await settle(800);
+  facts.zeroErrors = zeroErrors;
+  facts.zeroImageRequests = zero.state.imageRequests;
+  zero.dispose();
+
+  // No WebGL2: an error event, and the server's stills alone.
+  const getContext = HTMLCanvasElement.prototype.getContext;
+  HTMLCanvasElement.prototype.getContext = function (kind, ...rest) { return kind === "webgl2" ? null : getContext.call(this, kind, ...rest); };
+  const still = new cvol.VolumeView(box(320, 240), { client });
+  HTMLCanvasElement.prototype.getContext = getContext;
+  const stillErrors = [];
+  still.on("error", (error) => stillErrors.push(error.message));
+  await settle(0);
+  facts.noWebgl = { opened: await outcome(still.open({ file: "demo-galaxy.hdf5" })), errors: stillErrors };
+  await settle(1500);
+  facts.noWebgl.stillsShown = still.state.stillsShown;
+  facts.noWebgl.proxy = still.proxy;
+  still.dispose();
+
+  // The socket closes mid-stream: an error event or a rejected open, nothing thrown.
+  client = await connect();
+  const cut = new cvol.VolumeView(box(320, 240), { client });
+  const cutErrors = [];
+  cut.on("error", (error) => cutErrors.push(error.message));
+  const cutOpen = outcome(cut.open({ file: "demo-galaxy.hdf5" }));
+  await settle(40);
+  client.transport.close(4000, "the test cut the socket");
+  await settle(300);
+  facts.cut = { open: await cutOpen, errors: cutErrors, connected: cut.state.connected };
+  cut.dispose();
+  return JSON.stringify(facts);
+})()"#,
+        )
+        .unwrap();
+    let facts: Value = serde_json::from_str(facts.as_str().unwrap()).unwrap();
+    println!("{facts:#}");
+    let text = |key: &str| facts[key].as_str().unwrap_or_default().to_string();
+    assert!(text("unknownFileId").starts_with("CvolError"), "{facts}");
+    assert!(text("badSource").contains("give one of file or fileId"), "{facts}");
+    assert!(text("badCrop").contains("six finite numbers"), "{facts}");
+    assert_eq!(facts["opened"], "resolved", "{facts}");
+    assert!(facts["stillsShown"].as_u64() >= Some(1), "{facts}");
+    assert!(text("figureAtDispose").starts_with("Disposed"), "{facts}");
+    assert!(
+        ["resolved".to_string()].contains(&text("openAtDispose"))
+            || text("openAtDispose").starts_with("Disposed"),
+        "{facts}"
+    );
+    assert_eq!(facts["sentAfterDispose"], serde_json::json!([]), "{facts}");
+    assert_eq!(facts["heardAfterDispose"], 0, "{facts}");
+    assert!(text("methodAfterDispose").starts_with("Disposed"), "{facts}");
+    assert_eq!(facts["elementsLeft"], 0, "the disposed view's canvases left: {facts}");
+    assert_eq!(facts["zeroOpened"], "resolved", "{facts}");
+    assert_eq!(facts["zeroImageRequests"], 0, "{facts}");
+    let zero = facts["zeroErrors"].as_array().unwrap();
+    assert!(zero.len() == 1 && zero[0].as_str().unwrap().contains("0×0"), "{facts}");
+    assert_eq!(facts["noWebgl"]["opened"], "resolved", "{facts}");
+    assert!(facts["noWebgl"]["stillsShown"].as_u64() >= Some(1), "{facts}");
+    assert!(
+        facts["noWebgl"]["errors"][0].as_str().unwrap_or_default().contains("stills only"),
+        "{facts}"
+    );
+    let cut = &facts["cut"];
+    assert!(
+        cut["open"] != "resolved" || !cut["errors"].as_array().unwrap().is_empty(),
+        "a socket closed mid-stream said nothing: {facts}"
+    );
+    assert_eq!(cut["connected"], false, "{facts}");
     assert!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     drop(browser);
     host.stop().unwrap();

@@ -11,26 +11,29 @@ import { BrickDecoder } from "./decoder.js";
  * @typedef {{postMessage(message: any, transfer?: Transferable[]): void}} Port
  */
 
-/** @type {Port} */
-let port;
-/** @type {(handler: (data: any) => void) => void} */
-let listen;
-if (typeof (/** @type {any} */ (globalThis).WorkerGlobalScope) !== "undefined") {
+/**
+ * Where messages come from and go: the browser worker's own scope, or Node's parentPort.
+ * @returns {Promise<{port: Port, listen: (handler: (data: any) => void) => void}>}
+ */
+async function channel() {
   const scope = /** @type {any} */ (globalThis);
-  port = scope;
-  listen = (handler) => scope.addEventListener("message", (/** @type {MessageEvent} */ event) => handler(event.data));
-} else {
-  // Node's worker_threads: the same messages through parentPort.
-  // Not a literal, so that type checkers for the browser do not look for Node's types.
+  if (typeof scope.WorkerGlobalScope !== "undefined") {
+    return { port: scope, listen: (handler) => scope.addEventListener("message", (/** @type {MessageEvent} */ event) => handler(event.data)) };
+  }
+  // Node's worker_threads: the same messages through parentPort. Not a literal, so that type
+  // checkers for the browser do not look for Node's types; ignored by bundlers.
   const nodeModule = "node:worker_threads";
-  const { parentPort } = await import(nodeModule);
+  const { parentPort } = await import(/* webpackIgnore: true */ nodeModule);
   if (!parentPort) throw new Error("decode-worker.js runs as a worker");
-  port = parentPort;
-  listen = (handler) => parentPort.on("message", handler);
+  return { port: parentPort, listen: (handler) => parentPort.on("message", handler) };
 }
+const { port, listen } = await channel();
 
-/** @type {BrickDecoder | null} */
-let decoder = null;
+/**
+ * The worker's decoder, once the module arrived.
+ * @type {{decoder: BrickDecoder | null}}
+ */
+const worker = { decoder: null };
 /** @type {any[]} */
 const early = [];
 
@@ -39,7 +42,7 @@ function decode(job) {
   const payload = new Uint8Array(job.buffer, job.offset, job.length);
   const started = performance.now();
   try {
-    const brick = /** @type {BrickDecoder} */ (decoder).decode(payload);
+    const brick = /** @type {BrickDecoder} */ (worker.decoder).decode(payload);
     const decodeMs = performance.now() - started;
     port.postMessage(
       { id: job.id, ok: true, shape: brick.shape, values: brick.values, kind: brick.kind, mode: brick.mode, parameter: brick.parameter, decodeMs },
@@ -52,10 +55,10 @@ function decode(job) {
 
 listen(async (data) => {
   if (data.type === "init") {
-    decoder = await BrickDecoder.create(data.module);
+    worker.decoder = await BrickDecoder.create(data.module);
     port.postMessage({ type: "ready" });
     early.splice(0).forEach(decode);
-  } else if (decoder) {
+  } else if (worker.decoder) {
     decode(data);
   } else {
     early.push(data);

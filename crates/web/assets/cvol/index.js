@@ -7,6 +7,13 @@
  * widgets that compose their own. `docs/client.md` is the guide.
  * @module
  */
+/** @typedef {import("./view.js").ViewState} ViewState */
+/** @typedef {import("./view.js").ViewSettings} ViewSettings */
+/** @typedef {import("./view.js").VolumeViewOptions} VolumeViewOptions */
+/** @typedef {import("./view.js").StillEvent} StillEvent */
+/** @typedef {import("./camera.js").ImageCamera} ImageCamera */
+/** @typedef {import("./camera.js").Orbit} Orbit */
+/** @typedef {import("./transfer.js").TransferFunction} TransferFunction */
 export { VolumeView, Disposed, defaultStretch } from "./view.js";
 export { CvolClient, CvolError, Superseded, VolumeStream, imageParts, hostAddress } from "./client.js";
 export { BrickDecoder, PayloadError, compileDecoder, payloadFromJson, DECODER_URL } from "./decoder.js";
