@@ -50,6 +50,12 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Write the browser client (`VolumeView`, `CvolClient`, the WebAssembly decoder) as an npm
+    /// package folder, for a frontend to pack and install (docs/integrating-with-carta-frontend.md).
+    ClientPackage {
+        /// The folder to write (`package.json`, `cvol/`, README).
+        out: PathBuf,
+    },
     /// Write the demo cube (a synthetic rotating disk galaxy with noise and NaN blanking) as
     /// FITS, convert it, and describe the result.
     Demo {
@@ -158,6 +164,8 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Info { file, json } => info::print(&file, json),
+        Command::ClientPackage { out } => web::write_package(&out)
+            .with_context(|| format!("writing the client package to {}", out.display())),
         Command::Demo { out } => demo(&out),
         Command::Render { file, request, out, size } => {
             let (width, height) = size

@@ -1,4 +1,4 @@
-//! The `cvol` binary end to end: convert, info and their refusals.
+//! The `cvol` binary end to end: convert, info, client-package and their refusals.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -135,4 +135,27 @@ fn render_writes_the_requested_frame() {
     ]);
     assert!(!refused.status.success());
     assert!(String::from_utf8_lossy(&refused.stderr).contains("at least 1 pixel"));
+}
+
+#[test]
+fn client_package_writes_the_npm_package_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("client");
+    let written = cvol(&["client-package".as_ref(), out.as_os_str()]);
+    assert!(written.status.success(), "{}", String::from_utf8_lossy(&written.stderr));
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("package.json")).unwrap()).unwrap();
+    assert_eq!(manifest["name"], "@carta-volume/client");
+    assert_eq!(manifest["exports"]["."]["default"], "./cvol/index.js");
+    for file in ["cvol/index.js", "cvol/view.js", "cvol/decode-worker.js", "README.md"] {
+        assert!(out.join(file).is_file(), "{file} missing");
+    }
+    assert_eq!(&std::fs::read(out.join("cvol/cvol-decode.wasm")).unwrap()[..4], b"\0asm");
+    assert!(!out.join("viewer.html").exists(), "the pages are not the package's");
+    // A folder that cannot be written: refused with its name.
+    let blocked = dir.path().join("file");
+    std::fs::write(&blocked, b"").unwrap();
+    let refused = cvol(&["client-package".as_ref(), blocked.join("x").as_os_str()]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("file/x"), "{refused:?}");
 }

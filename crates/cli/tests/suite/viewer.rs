@@ -1548,6 +1548,10 @@ fn the_volume_view_refuses_bad_input_and_ends_everything_at_dispose() {
   facts.opened = await outcome(view.open({ file: "demo-galaxy.hdf5" }));
   await settle(1500);
   facts.stillsShown = view.state.stillsShown;
+  // Closed (CARTA closed its frame): nothing open, and the next open shows again.
+  view.close();
+  facts.closed = { file: view.state.file, ready: view.state.ready, level: view.state.level };
+  facts.reopened = await outcome(view.open({ file: "demo-galaxy.hdf5" }));
 
   // dispose() during a stream and a figure: both end; then nothing is sent and nothing heard.
   const heard = [];
@@ -1615,6 +1619,8 @@ fn the_volume_view_refuses_bad_input_and_ends_everything_at_dispose() {
     assert!(text("badCrop").contains("six finite numbers"), "{facts}");
     assert_eq!(facts["opened"], "resolved", "{facts}");
     assert!(facts["stillsShown"].as_u64() >= Some(1), "{facts}");
+    assert_eq!(facts["closed"], serde_json::json!({"file": null, "ready": false, "level": null}));
+    assert_eq!(facts["reopened"], "resolved", "{facts}");
     assert!(text("figureAtDispose").starts_with("Disposed"), "{facts}");
     assert!(
         ["resolved".to_string()].contains(&text("openAtDispose"))

@@ -480,6 +480,27 @@ export class VolumeView {
     this.loader.refine().catch((error) => this.fail(error));
   }
 
+  /**
+   * Closes the cube shown (inside CARTA: its frame closed): its streams cancelled, no still
+   * asked for, the picture cleared. The view stays, for the next `open`.
+   */
+  close() {
+    this.alive("close");
+    this.loader.begin();
+    this.stills.stop();
+    this.cube = null;
+    if (this.renderer) {
+      this.renderer.level = null;
+      this.renderer.setMotionLevel(null);
+    }
+    const { canvas, still, axes } = this.elements;
+    // Resizing a canvas clears it.
+    [canvas.width, canvas.height, axes.width, axes.height] = [1, 1, 1, 1];
+    still.style.opacity = "0";
+    this.stillDepth = null;
+    this.update({ file: null, fileId: null, cubeDimensions: null, ready: false, level: null, loading: "idle", status: "", markers: [], slice: null });
+  }
+
   /** @private A decoder pool for the client, unless the page gave one (or the client has one it chose). */
   async ensureDecoder() {
     if (this.options.decoder) {
