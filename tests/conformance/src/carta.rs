@@ -415,6 +415,17 @@ impl PageServer {
     }
 }
 
+/// A drag of 80 × 30 pixels from (`x`, `y`) in ten moves, as a hand orbits the view.
+pub(crate) fn drag_across(browser: &mut Browser, x: f64, y: f64) -> Result<()> {
+    browser.mouse("mousePressed", x, y)?;
+    for step in 1..=10 {
+        browser.mouse("mouseMoved", x + 8.0 * step as f64, y + 3.0 * step as f64)?;
+        std::thread::sleep(Duration::from_millis(30));
+    }
+    browser.mouse("mouseReleased", x + 80.0, y + 30.0)?;
+    Ok(())
+}
+
 /// The session URL of `host` as a query parameter's value.
 pub(crate) fn backend_parameter(host: &Target) -> String {
     host.session_url()
@@ -479,13 +490,7 @@ pub fn check_carta_page(host: &Target, data: &Path) -> Result<()> {
         "one still of the opened view, before any input: {before}"
     );
     // A drag across the canvas, then the pause.
-    let (x, y) = (320.0, 240.0);
-    browser.mouse("mousePressed", x, y)?;
-    for step in 1..=10 {
-        browser.mouse("mouseMoved", x + 8.0 * step as f64, y + 3.0 * step as f64)?;
-        std::thread::sleep(Duration::from_millis(30));
-    }
-    browser.mouse("mouseReleased", x + 80.0, y + 30.0)?;
+    drag_across(&mut browser, 320.0, 240.0)?;
     browser.wait_for(
         "window.cartaPage.stillsShown >= 2 || window.cartaPage.errors.length > 0",
         wait,

@@ -15,7 +15,7 @@ use anyhow::{bail, ensure, Context, Result};
 use client::browser::Browser;
 use client::carta::write_casa_image;
 
-use crate::carta::{backend_parameter, PageServer, RADIO_CASA};
+use crate::carta::{backend_parameter, drag_across, PageServer, RADIO_CASA};
 use crate::{Target, RADIO};
 
 fn run(command: &mut Command, what: &str) -> Result<String> {
@@ -166,12 +166,7 @@ pub fn check_carta_widget(host: &Target, data: &Path) -> Result<()> {
         "(() => { const r = document.querySelector('.cvol-proxy').getBoundingClientRect(); return [r.x + r.width / 2, r.y + r.height / 2]; })()",
     )?;
     let (x, y) = (centre[0].as_f64().context("x")?, centre[1].as_f64().context("y")?);
-    browser.mouse("mousePressed", x, y)?;
-    for step in 1..=10 {
-        browser.mouse("mouseMoved", x + 8.0 * step as f64, y + 3.0 * step as f64)?;
-        std::thread::sleep(Duration::from_millis(30));
-    }
-    browser.mouse("mouseReleased", x + 80.0, y + 30.0)?;
+    drag_across(&mut browser, x, y)?;
     browser.wait_for(
         "window.cartaApp.store.stillsShown >= 2 || window.cartaApp.store.errors.length > 0",
         wait,

@@ -189,6 +189,21 @@ function physical(/** @type {number} */ v, /** @type {string | undefined} */ uni
   return `${a.toPrecision(3)} ${unit ?? ""}`;
 }
 
+/**
+ * A canvas filling `parent`, its pixels the parent's size (or `fallback` while it has none).
+ * @param {HTMLElement} parent @param {string} className @param {[number, number]} fallback
+ * @param {string} css @param {string} title
+ */
+function panelCanvas(parent, className, fallback, css, title) {
+  const canvas = document.createElement("canvas");
+  canvas.className = className;
+  [canvas.width, canvas.height] = [parent.clientWidth || fallback[0], parent.clientHeight || fallback[1]];
+  canvas.style.cssText = `width: 100%; height: 100%; ${css}`;
+  canvas.title = title;
+  parent.append(canvas);
+  return canvas;
+}
+
 const sameCrop = (/** @type {number[] | null} */ a, /** @type {number[] | null} */ b) => !!a && !!b && a.every((v, i) => v === b[i]);
 
 export class VolumeView {
@@ -235,13 +250,8 @@ export class VolumeView {
     container.append(stage);
     /** @private */ this.elements = { stage, canvas, still, axes, colourBar: /** @type {HTMLCanvasElement | null} */ (null) };
     if (options.colourBar) {
-      const bar = document.createElement("canvas");
-      bar.className = "cvol-colour-bar";
-      [bar.width, bar.height] = [options.colourBar.clientWidth || 120, options.colourBar.clientHeight || 480];
-      bar.style.cssText = "width: 100%; height: 100%;";
-      bar.title = "the transfer function: colour and opacity (white curve) against the data value, in the cube's unit and in σ";
-      options.colourBar.append(bar);
-      this.elements.colourBar = bar;
+      this.elements.colourBar = panelCanvas(options.colourBar, "cvol-colour-bar", [120, 480], "",
+        "the transfer function: colour and opacity (white curve) against the data value, in the cube's unit and in σ");
     }
 
     /** @private @type {ProxyRenderer | null} */ this.renderer = null;
@@ -256,12 +266,8 @@ export class VolumeView {
     /** @private */ this.worldAxes = new WorldAxes({ coordinates: (points) => this.client.coordinates(points) });
     /** @private @type {HistogramEditor | null} */ this.histogram = null;
     if (options.histogram) {
-      const histogram = document.createElement("canvas");
-      histogram.className = "cvol-histogram";
-      [histogram.width, histogram.height] = [options.histogram.clientWidth || 640, options.histogram.clientHeight || 90];
-      histogram.style.cssText = "display: block; width: 100%; height: 100%; cursor: ew-resize;";
-      histogram.title = "the cube's histogram (log counts); drag the markers: opacity ramps from the left one to the right one";
-      options.histogram.append(histogram);
+      const histogram = panelCanvas(options.histogram, "cvol-histogram", [640, 90], "display: block; cursor: ew-resize;",
+        "the cube's histogram (log counts); drag the markers: opacity ramps from the left one to the right one");
       this.histogram = new HistogramEditor(histogram, {
         onRamp: (ramp) => this.setRamp(ramp),
         onDrag: (dragging) => {
