@@ -4,7 +4,8 @@
 //! MobX 6, TypeScript strict, webpack 5; its other packages from the registry at the versions its
 //! lock file pins), bundled, and driven in Chromium against the host: one socket, CARTA's
 //! OPEN_FILE, the widget's `VolumeView` showing the proxy and, after a drag, the still, the
-//! widget's MobX store following the view's camera.
+//! widget's MobX store following the view's camera; and the same package loaded as plain ES
+//! modules, without a bundler.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -128,13 +129,18 @@ pub fn check_carta_widget(host: &Target, data: &Path) -> Result<()> {
     let work = tempfile::tempdir()?;
     let tarball = pack_client(work.path())?;
     let dist = build_app(work.path(), &tarball)?;
-    let root = dist.clone();
+    // The bundle at the root; the unpacked package under /package/, for a plain module script.
+    let (root, package) = (dist.clone(), work.path().join("package"));
     let server = PageServer::start(move |path| {
         let name = path.trim_start_matches('/');
-        if name.is_empty() || name.contains("..") || name.contains('/') {
+        if name.contains("..") {
             return None;
         }
-        let file = root.join(name);
+        let file = match name.strip_prefix("package/") {
+            Some(inside) => package.join(inside),
+            None if !name.is_empty() && !name.contains('/') => root.join(name),
+            None => return None,
+        };
         std::fs::read(&file).ok().map(|bytes| (mime_of(&file).to_string(), bytes))
     })?;
     let mut browser = Browser::launch()?;
@@ -193,6 +199,19 @@ pub fn check_carta_widget(host: &Target, data: &Path) -> Result<()> {
     ensure!(
         after["pluginFramesInCartaDecoder"] == 0,
         "plugin frames reached CARTA's decoder: {after}"
+    );
+    // The package without a bundler: its modules imported as they are, the worker and the
+    // WebAssembly found beside them (a pool started decodes nothing until asked; starting it
+    // compiles the module and starts the worker).
+    let plain = browser.evaluate(
+        "(async () => { const m = await import('/package/cvol/index.js'); const pool = await m.DecoderPool.create({ size: 1 }); \
+           const size = pool.size; pool.close(); return [typeof m.VolumeView, size, String(m.DECODER_URL)]; })()",
+    )?;
+    ensure!(
+        plain[0] == "function"
+            && plain[1] == 1
+            && plain[2].as_str().is_some_and(|u| u.ends_with("/package/cvol/cvol-decode.wasm")),
+        "the package as plain modules: {plain}"
     );
     ensure!(browser.errors.is_empty(), "console errors: {:?}", browser.errors);
     Ok(())
