@@ -139,6 +139,27 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_library_keeps_no_module_level_mutable_state() {
+        // Every piece of state belongs to an instance (a view, a pool, a worker's one object):
+        // two views on a page, or a view disposed and made again, share nothing.
+        for path in paths().filter(|p| p.starts_with("cvol/") && p.ends_with(".js")) {
+            let text = std::str::from_utf8(asset(path).unwrap().bytes).unwrap();
+            for (number, line) in text.lines().enumerate() {
+                let top_level_binding = line.starts_with("let ") || line.starts_with("var ");
+                let top_level_collection = line.starts_with("const ")
+                    && [" = [];", " = {};", " = new Map", " = new Set"]
+                        .iter()
+                        .any(|c| line.contains(c));
+                assert!(
+                    !top_level_binding && !top_level_collection,
+                    "{path}:{}: module-level mutable state: {line}",
+                    number + 1
+                );
+            }
+        }
+    }
+
+    #[test]
     fn the_page_and_the_decoder_are_served_with_their_types() {
         assert_eq!(asset("/").unwrap().mime, "text/html; charset=utf-8");
         let wasm = asset("/cvol/cvol-decode.wasm").unwrap();

@@ -199,7 +199,7 @@ export function defaultSpectral(name, rest) {
 }
 
 /** A spectral choice's label for people. */
-export const SPECTRAL_NAMES = { frequency: "frequency", radio: "radio velocity", optical: "optical velocity", wavelength: "wavelength", native: "as the file has it" };
+export const SPECTRAL_NAMES = Object.freeze({ frequency: "frequency", radio: "radio velocity", optical: "optical velocity", wavelength: "wavelength", native: "as the file has it" });
 
 /**
  * The axes of one cube over one client's views. `setCrop` converts the box's edges (one

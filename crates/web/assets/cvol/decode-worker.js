@@ -30,12 +30,10 @@ async function channel() {
 const { port, listen } = await channel();
 
 /**
- * The worker's decoder, once the module arrived.
- * @type {{decoder: BrickDecoder | null}}
+ * The worker's decoder, once the module arrived, and the jobs that came before it.
+ * @type {{decoder: BrickDecoder | null, early: any[]}}
  */
-const worker = { decoder: null };
-/** @type {any[]} */
-const early = [];
+const worker = { decoder: null, early: [] };
 
 /** @param {any} job */
 function decode(job) {
@@ -57,10 +55,10 @@ listen(async (data) => {
   if (data.type === "init") {
     worker.decoder = await BrickDecoder.create(data.module);
     port.postMessage({ type: "ready" });
-    early.splice(0).forEach(decode);
+    worker.early.splice(0).forEach(decode);
   } else if (worker.decoder) {
     decode(data);
   } else {
-    early.push(data);
+    worker.early.push(data);
   }
 });
