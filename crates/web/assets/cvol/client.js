@@ -399,6 +399,11 @@ export class CvolClient extends EventTarget {
     this.pinger = pingIntervalMs > 0 ? setInterval(() => this.ping(), pingIntervalMs) : undefined;
   }
 
+  /** Whether requests can go out now (not closed, its socket open). */
+  get connected() {
+    return !this.ended && this.transport.isOpen();
+  }
+
   /** What decodes this client's bricks now. */
   get decoderInUse() {
     return this.decoder;

@@ -1274,6 +1274,11 @@ export class VolumeView {
             next.close();
             return;
           }
+          // A client on a socket not open yet (a frontend reconnecting on its own): later.
+          if (!next.connected) {
+            attempt(Math.min(4000, wait * 2));
+            return;
+          }
           this.clientNow = next;
           this.watchClient(next);
           this.update({ connected: true, reconnects: this.state.reconnects + 1 });
