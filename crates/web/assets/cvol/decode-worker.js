@@ -12,53 +12,50 @@ import { BrickDecoder } from "./decoder.js";
  */
 
 /**
- * Where messages come from and go: the browser worker's own scope, or Node's parentPort.
- * @returns {Promise<{port: Port, listen: (handler: (data: any) => void) => void}>}
+ * Answers the pool on `port`: the compiled decoder once, then payloads.
+ * @param {Port} port @param {(handler: (data: any) => void) => void} listen
  */
-async function channel() {
-  const scope = /** @type {any} */ (globalThis);
-  if (typeof scope.WorkerGlobalScope !== "undefined") {
-    return { port: scope, listen: (handler) => scope.addEventListener("message", (/** @type {MessageEvent} */ event) => handler(event.data)) };
-  }
+function serve(port, listen) {
+  /** The worker's decoder, once the module arrived, and the jobs that came before it. */
+  const worker = { decoder: /** @type {BrickDecoder | null} */ (null), early: /** @type {any[]} */ ([]) };
+  const decode = (/** @type {any} */ job) => {
+    const payload = new Uint8Array(job.buffer, job.offset, job.length);
+    const started = performance.now();
+    try {
+      const brick = /** @type {BrickDecoder} */ (worker.decoder).decode(payload);
+      const decodeMs = performance.now() - started;
+      port.postMessage(
+        { id: job.id, ok: true, shape: brick.shape, values: brick.values, kind: brick.kind, mode: brick.mode, parameter: brick.parameter, decodeMs },
+        [brick.values.buffer],
+      );
+    } catch (error) {
+      port.postMessage({ id: job.id, ok: false, message: /** @type {Error} */ (error).message });
+    }
+  };
+  listen(async (data) => {
+    if (data.type === "init") {
+      worker.decoder = await BrickDecoder.create(data.module);
+      port.postMessage({ type: "ready" });
+      worker.early.splice(0).forEach(decode);
+    } else if (worker.decoder) {
+      decode(data);
+    } else {
+      worker.early.push(data);
+    }
+  });
+}
+
+// No top-level await: bundlers without that experiment (webpack before 5.83, as CARTA's
+// react-scripts 5 build has) take the module as it is.
+const scope = /** @type {any} */ (globalThis);
+if (typeof scope.WorkerGlobalScope !== "undefined") {
+  serve(scope, (handler) => scope.addEventListener("message", (/** @type {MessageEvent} */ event) => handler(event.data)));
+} else {
   // Node's worker_threads: the same messages through parentPort. Not a literal, so that type
   // checkers for the browser do not look for Node's types; ignored by bundlers.
   const nodeModule = "node:worker_threads";
-  const { parentPort } = await import(/* webpackIgnore: true */ nodeModule);
-  if (!parentPort) throw new Error("decode-worker.js runs as a worker");
-  return { port: parentPort, listen: (handler) => parentPort.on("message", handler) };
+  import(/* webpackIgnore: true */ nodeModule).then(({ parentPort }) => {
+    if (!parentPort) throw new Error("decode-worker.js runs as a worker");
+    serve(parentPort, (handler) => parentPort.on("message", handler));
+  });
 }
-const { port, listen } = await channel();
-
-/**
- * The worker's decoder, once the module arrived, and the jobs that came before it.
- * @type {{decoder: BrickDecoder | null, early: any[]}}
- */
-const worker = { decoder: null, early: [] };
-
-/** @param {any} job */
-function decode(job) {
-  const payload = new Uint8Array(job.buffer, job.offset, job.length);
-  const started = performance.now();
-  try {
-    const brick = /** @type {BrickDecoder} */ (worker.decoder).decode(payload);
-    const decodeMs = performance.now() - started;
-    port.postMessage(
-      { id: job.id, ok: true, shape: brick.shape, values: brick.values, kind: brick.kind, mode: brick.mode, parameter: brick.parameter, decodeMs },
-      [brick.values.buffer],
-    );
-  } catch (error) {
-    port.postMessage({ id: job.id, ok: false, message: /** @type {Error} */ (error).message });
-  }
-}
-
-listen(async (data) => {
-  if (data.type === "init") {
-    worker.decoder = await BrickDecoder.create(data.module);
-    port.postMessage({ type: "ready" });
-    worker.early.splice(0).forEach(decode);
-  } else if (worker.decoder) {
-    decode(data);
-  } else {
-    worker.early.push(data);
-  }
-});
