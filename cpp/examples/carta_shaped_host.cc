@@ -154,8 +154,35 @@ bool IsHdf5(const std::string& path) {
     return read == sizeof(head) && std::memcmp(head, kSignature, sizeof(head)) == 0;
 }
 
-void SendAck(WSType* ws, uint32_t request_id, int32_t file_id, const std::string& error) {
-    ws->send(carta_wire::Frame(carta_wire::kOpenFileAck, request_id, carta_wire::OpenFileAck(error.empty(), file_id, error)),
+bool IsFits(const std::string& path) {
+    char head[6] = {};
+    FILE* file = std::fopen(path.c_str(), "rb");
+    if (!file) {
+        return false;
+    }
+    size_t read = std::fread(head, 1, sizeof(head), file);
+    std::fclose(file);
+    return read == sizeof(head) && std::memcmp(head, "SIMPLE", sizeof(head)) == 0;
+}
+
+// What CARTA's OPEN_FILE_ACK says of `image`: its name, kind, shape and header.
+carta_wire::FileDescription Describe(const carta_volume::HostImage& image, int32_t type) {
+    carta_wire::FileDescription file;
+    file.name = std::string(image.Name());
+    file.type = type;
+    carta_volume::ImageShape shape = image.Shape();
+    file.width = static_cast<int32_t>(shape.x);
+    file.height = static_cast<int32_t>(shape.y);
+    file.depth = static_cast<int32_t>(shape.z);
+    for (const auto& entry : image.Header()) {
+        file.header.emplace_back(std::string(entry.key), std::string(entry.value));
+    }
+    return file;
+}
+
+void SendAck(
+    WSType* ws, uint32_t request_id, int32_t file_id, const std::string& error, const carta_wire::FileDescription* file = nullptr) {
+    ws->send(carta_wire::Frame(carta_wire::kOpenFileAck, request_id, carta_wire::OpenFileAck(error.empty(), file_id, error, file)),
         uWS::OpCode::BINARY);
     if (error.empty()) {
         ws->send(carta_wire::Frame(carta_wire::kRegionHistogramData, 0, carta_wire::RegionHistogramData(file_id)), uWS::OpCode::BINARY);
@@ -171,20 +198,22 @@ void OpenExpressionOnWorker(
         // casacore's expression parser keeps the names it read in static state.
         static std::mutex parsing;
         std::string error;
+        carta_wire::FileDescription file;
         try {
             std::lock_guard<std::mutex> lock(parsing);
             auto image = example::OpenExpression(request.file, directory, ReadableInTopLevel);
             error = images.Open(request.file_id, image);
+            file = Describe(*image, 0);
         } catch (const std::exception& failure) {
             error = failure.what();
         }
         if (!error.empty()) {
             error = request.file + ": " + error;
         }
-        loop->defer([session_id, request_id, file_id = request.file_id, error]() {
+        loop->defer([session_id, request_id, file_id = request.file_id, error, file]() {
             auto session = sessions.find(session_id);
             if (session != sessions.end()) {
-                SendAck(session->second->socket, request_id, file_id, error);
+                SendAck(session->second->socket, request_id, file_id, error, &file);
             }
         });
     }).detach();
@@ -203,15 +232,18 @@ void OnOpenFile(Session& session, uint32_t session_id, const carta_wire::OpenFil
         OpenExpressionOnWorker(session_id, session.volume_images, request, request_id, real);
         return;
     }
+    carta_wire::FileDescription file;
     if (error.empty()) {
         try {
             std::shared_ptr<carta_volume::HostImage> image;
-            if (IsHdf5(real)) {
+            bool hdf5 = IsHdf5(real);
+            if (hdf5) {
                 image = std::make_shared<example::Hdf5Image>(real, relative);
             } else {
                 image = example::OpenFile(real, relative, request.hdu);
             }
             error = session.volume_images.Open(request.file_id, image);
+            file = Describe(*image, hdf5 ? 4 : (IsFits(real) ? 3 : 0));
         } catch (const std::exception& failure) {
             error = failure.what();
         }
@@ -219,7 +251,7 @@ void OnOpenFile(Session& session, uint32_t session_id, const carta_wire::OpenFil
             error = relative + ": " + error;
         }
     }
-    SendAck(session.socket, request_id, request.file_id, error);
+    SendAck(session.socket, request_id, request.file_id, error, &file);
 }
 
 // The host's own binary protocol, as far as a test can tell it apart from the plugin's.

@@ -8,9 +8,12 @@
 #define CARTA_VOLUME_EXAMPLES_CARTA_WIRE_H_
 
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
 #include <string>
 #include <string_view>
+#include <utility>
+#include <vector>
 
 namespace carta_wire {
 
@@ -152,20 +155,89 @@ inline bool DecodeCloseFile(std::string_view body, int32_t& file_id) {
     });
 }
 
-// OpenFileAck {success 1 (bool), file_id 2 (sfixed32), message 3 (string), …}: the fields a
-// client needs to know whether the file opened, and why not.
-inline std::string OpenFileAck(bool success, int32_t file_id, const std::string& message) {
+// What OPEN_FILE_ACK says of an image opened: shared/defs.proto's FileInfo {name 1, type 2
+// (FileType: CASA 0, FITS 3, HDF5 4)} and FileInfoExtended {dimensions 1, width 2, height 3,
+// depth 4, stokes 5 (sfixed32), header_entries 7 (HeaderEntry {name 1, value 2, entry_type 3
+// (STRING 0, FLOAT 1, INT 2), numeric_value 4 (double)})}: what CARTA's frontend makes its
+// frame from (its size, and its WCS from the header).
+struct FileDescription {
+    std::string name;
+    int32_t type = 3;
+    int32_t width = 1, height = 1, depth = 1, stokes = 1;
+    std::vector<std::pair<std::string, std::string>> header;
+};
+
+namespace detail {
+
+inline void PutLengthDelimited(std::string& out, uint32_t field, const std::string& bytes) {
+    out.push_back(static_cast<char>((field << 3) | 2));
+    PutVarint(out, bytes.size());
+    out += bytes;
+}
+
+inline void PutFixed32(std::string& out, uint32_t field, int32_t value) {
+    out.push_back(static_cast<char>((field << 3) | 5));
+    char bytes[4];
+    std::memcpy(bytes, &value, 4);
+    out.append(bytes, 4);
+}
+
+// One header card as CARTA's backend lists it: a string's quotes dropped, numbers also as
+// numbers.
+inline std::string HeaderEntry(const std::string& name, std::string value) {
+    std::string entry;
+    PutLengthDelimited(entry, 1, name);
+    bool quoted = value.size() >= 2 && value.front() == '\'' && value.back() == '\'';
+    if (quoted) {
+        value = value.substr(1, value.size() - 2);
+        while (!value.empty() && value.back() == ' ') {
+            value.pop_back();
+        }
+    }
+    PutLengthDelimited(entry, 2, value);
+    char* end = nullptr;
+    double number = quoted || value.empty() ? 0.0 : std::strtod(value.c_str(), &end);
+    if (!quoted && end && *end == '\0') {
+        bool integer = value.find_first_of(".eEdD") == std::string::npos;
+        entry.push_back(0x18);
+        entry.push_back(integer ? 2 : 1);
+        entry.push_back(0x21);
+        char bytes[8];
+        std::memcpy(bytes, &number, 8);
+        entry.append(bytes, 8);
+    }
+    return entry;
+}
+
+} // namespace detail
+
+// OpenFileAck {success 1 (bool), file_id 2 (sfixed32), message 3 (string), file_info 4,
+// file_info_extended 5}: whether the file opened (and why not) and, when it did and `file` is
+// given, what CARTA's frontend needs to show it.
+inline std::string OpenFileAck(bool success, int32_t file_id, const std::string& message, const FileDescription* file = nullptr) {
     std::string body;
     body.push_back(0x08);
     body.push_back(success ? 1 : 0);
-    body.push_back(0x15);
-    char id[4];
-    std::memcpy(id, &file_id, 4);
-    body.append(id, 4);
+    detail::PutFixed32(body, 2, file_id);
     if (!message.empty()) {
-        body.push_back(0x1a);
-        detail::PutVarint(body, message.size());
-        body += message;
+        detail::PutLengthDelimited(body, 3, message);
+    }
+    if (success && file) {
+        std::string info;
+        detail::PutLengthDelimited(info, 1, file->name);
+        info.push_back(0x10);
+        info.push_back(static_cast<char>(file->type));
+        detail::PutLengthDelimited(body, 4, info);
+        std::string extended;
+        detail::PutFixed32(extended, 1, file->stokes > 1 ? 4 : (file->depth > 1 ? 3 : 2));
+        detail::PutFixed32(extended, 2, file->width);
+        detail::PutFixed32(extended, 3, file->height);
+        detail::PutFixed32(extended, 4, file->depth);
+        detail::PutFixed32(extended, 5, file->stokes);
+        for (const auto& [name, value] : file->header) {
+            detail::PutLengthDelimited(extended, 7, detail::HeaderEntry(name, value));
+        }
+        detail::PutLengthDelimited(body, 5, extended);
     }
     return body;
 }

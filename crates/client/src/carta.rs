@@ -103,6 +103,71 @@ pub struct OpenFileAck {
     pub file_id: i32,
     /// Why not, when it did not.
     pub message: String,
+    /// FileInfoExtended's width, height, depth and number of Stokes (field 5), when sent.
+    pub shape: Option<[i32; 4]>,
+    /// FileInfoExtended's header entries (name, value), as CARTA's frontend reads the WCS.
+    pub header: Vec<(String, String)>,
+}
+
+/// FileInfoExtended {width 2, height 3, depth 4, stokes 5 (sfixed32), header_entries 7
+/// (HeaderEntry {name 1, value 2, …})}: the shape and the header entries.
+fn parse_file_info_extended(mut bytes: &[u8], ack: &mut OpenFileAck) -> Result<()> {
+    let mut shape = [0i32; 4];
+    while !bytes.is_empty() {
+        let key = varint(&mut bytes)?;
+        let (field, wire) = (key >> 3, key & 7);
+        match wire {
+            0 => {
+                varint(&mut bytes)?;
+            }
+            1 => {
+                take(&mut bytes, 8, "fixed64 field")?;
+            }
+            5 => {
+                let value = take(&mut bytes, 4, "fixed32 field")?;
+                if (2..=5).contains(&field) {
+                    shape[field as usize - 2] =
+                        i32::from_le_bytes([value[0], value[1], value[2], value[3]]);
+                }
+            }
+            2 => {
+                let length = varint(&mut bytes)? as usize;
+                let mut entry = take(&mut bytes, length, "header entry")?;
+                if field == 7 {
+                    let (mut name, mut value) = (String::new(), String::new());
+                    while !entry.is_empty() {
+                        let key = varint(&mut entry)?;
+                        match key & 7 {
+                            0 => {
+                                varint(&mut entry)?;
+                            }
+                            1 => {
+                                take(&mut entry, 8, "numeric value")?;
+                            }
+                            2 => {
+                                let length = varint(&mut entry)? as usize;
+                                let text =
+                                    String::from_utf8_lossy(take(&mut entry, length, "text")?)
+                                        .into_owned();
+                                match key >> 3 {
+                                    1 => name = text,
+                                    2 => value = text,
+                                    _ => {}
+                                }
+                            }
+                            wire => {
+                                return Err(malformed(format!("header entry wire type {wire}")))
+                            }
+                        }
+                    }
+                    ack.header.push((name, value));
+                }
+            }
+            _ => return Err(malformed(format!("file_info_extended wire type {wire}"))),
+        }
+    }
+    ack.shape = Some(shape);
+    Ok(())
 }
 
 fn malformed(what: impl std::fmt::Display) -> ClientError {
@@ -150,8 +215,9 @@ pub fn receive_open_file_ack(client: &mut crate::Client) -> Result<OpenFileAck> 
     }
 }
 
-/// Reads an OPEN_FILE_ACK (event 21): success 1, file_id 2 (sfixed32), message 3; the other
-/// fields (file info, feature flags, beams) skipped by their wire type.
+/// Reads an OPEN_FILE_ACK (event 21): success 1, file_id 2 (sfixed32), message 3, the shape and
+/// header of file_info_extended 5; the other fields (file info, feature flags, beams) skipped
+/// by their wire type.
 pub fn parse_open_file_ack(frame: &[u8]) -> Result<OpenFileAck> {
     let mut bytes = frame;
     let header = take(&mut bytes, 8, "header")?;
@@ -160,7 +226,14 @@ pub fn parse_open_file_ack(frame: &[u8]) -> Result<OpenFileAck> {
         return Err(malformed(format!("event type {event}, not {OPEN_FILE_ACK}")));
     }
     let request_id = u32::from_le_bytes([header[4], header[5], header[6], header[7]]);
-    let mut ack = OpenFileAck { request_id, success: false, file_id: 0, message: String::new() };
+    let mut ack = OpenFileAck {
+        request_id,
+        success: false,
+        file_id: 0,
+        message: String::new(),
+        shape: None,
+        header: Vec::new(),
+    };
     while !bytes.is_empty() {
         let key = varint(&mut bytes)?;
         let (field, wire) = (key >> 3, key & 7);
@@ -185,6 +258,8 @@ pub fn parse_open_file_ack(frame: &[u8]) -> Result<OpenFileAck> {
                 let value = take(&mut bytes, length, "length-delimited field")?;
                 if field == 3 {
                     ack.message = String::from_utf8_lossy(value).into_owned();
+                } else if field == 5 {
+                    parse_file_info_extended(value, &mut ack)?;
                 }
             }
             _ => return Err(malformed(format!("wire type {wire}"))),

@@ -120,6 +120,24 @@ pub fn check_open_file(host: &Target, data: &Path) -> Result<()> {
 
     let ack = open(&mut client, 11, RADIO_CASA, 3)?;
     ensure!(ack.success && ack.file_id == 3, "OPEN_FILE of the CASA image: {ack:?}");
+    // What CARTA's frontend makes its frame from: the shape, and a header with the WCS.
+    let Some([width, height, depth, _]) = ack.shape else {
+        anyhow::bail!(
+            "OPEN_FILE_ACK has no file_info_extended (CARTA's frontend cannot show the image)"
+        );
+    };
+    let [x, y, z] = cube.shape().to_array();
+    ensure!(
+        [width, height, depth] == [x as i32, y as i32, z as i32],
+        "OPEN_FILE_ACK's shape {:?} is not the cube's {:?}",
+        ack.shape,
+        cube.shape()
+    );
+    ensure!(
+        ack.header.iter().any(|(name, value)| name == "CTYPE1" && value.starts_with("RA")),
+        "OPEN_FILE_ACK's header has no CTYPE1 RA: {:?}",
+        ack.header
+    );
     client.send(&json!({"type": "FileSelect", "file_id": 3, "request_id": 12}))?;
     let reply = client.expect("BigFileDimensions")?.json;
     ensure!(reply["file_id"] == 3 && reply["request_id"] == 12, "{reply:.300}");
