@@ -42,6 +42,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <unordered_map>
 
@@ -142,27 +143,24 @@ bool ReadableInTopLevel(const std::string& path) {
     return realpath(path.c_str(), resolved) && InTopLevel(resolved);
 }
 
-bool IsHdf5(const std::string& path) {
-    static const char kSignature[8] = {'\x89', 'H', 'D', 'F', '\r', '\n', '\x1a', '\n'};
-    char head[8] = {};
+// Whether the file at `path` begins with `signature`.
+bool BeginsWith(const std::string& path, std::string_view signature) {
+    std::string head(signature.size(), '\0');
     FILE* file = std::fopen(path.c_str(), "rb");
     if (!file) {
         return false;
     }
-    size_t read = std::fread(head, 1, sizeof(head), file);
+    size_t read = std::fread(head.data(), 1, head.size(), file);
     std::fclose(file);
-    return read == sizeof(head) && std::memcmp(head, kSignature, sizeof(head)) == 0;
+    return read == head.size() && head == signature;
+}
+
+bool IsHdf5(const std::string& path) {
+    return BeginsWith(path, std::string_view("\x89HDF\r\n\x1a\n", 8));
 }
 
 bool IsFits(const std::string& path) {
-    char head[6] = {};
-    FILE* file = std::fopen(path.c_str(), "rb");
-    if (!file) {
-        return false;
-    }
-    size_t read = std::fread(head, 1, sizeof(head), file);
-    std::fclose(file);
-    return read == sizeof(head) && std::memcmp(head, "SIMPLE", sizeof(head)) == 0;
+    return BeginsWith(path, "SIMPLE");
 }
 
 // What CARTA's OPEN_FILE_ACK says of `image`: its name, kind, shape and header.
