@@ -155,28 +155,10 @@ pub(crate) fn run(
     // The planes the viewer's slice panel asks for: a pixel a voxel, through voxel centres (XZ
     // and YZ then come from an IDIA file's SwizzledData), then planes spanning the cube at 512²
     // and 1024².
-    let [nx, ny, nz] = shape.to_array();
+    let dimensions = shape.to_array();
     let native = vec![
-        (
-            "XZ, a pixel a voxel",
-            Plane {
-                origin: [0.0, (ny / 2) as f64, 0.0],
-                u: [1.0, 0.0, 0.0],
-                v: [0.0, 0.0, 1.0],
-                width: nx,
-                height: nz,
-            },
-        ),
-        (
-            "YZ, a pixel a voxel",
-            Plane {
-                origin: [(nx / 2) as f64, 0.0, 0.0],
-                u: [0.0, 1.0, 0.0],
-                v: [0.0, 0.0, 1.0],
-                width: ny,
-                height: nz,
-            },
-        ),
+        ("XZ, a pixel a voxel", Plane::through_voxels(1, dimensions[1] / 2, dimensions)),
+        ("YZ, a pixel a voxel", Plane::through_voxels(0, dimensions[0] / 2, dimensions)),
     ];
     let cases: Vec<(String, usize, Plane)> = native
         .into_iter()

@@ -36,6 +36,31 @@ pub struct Plane {
 }
 
 impl Plane {
+    /// The plane of a cube of `dimensions` through the voxel centres at index `position` along
+    /// `normal` (0: a YZ plane, 1: XZ, 2: XY, a channel), a pixel a voxel: columns along the
+    /// lower of the other two axes, rows along the higher (the slice panel's XY, XZ and YZ).
+    pub fn through_voxels(normal: usize, position: usize, dimensions: [usize; 3]) -> Plane {
+        let [column, row] = match normal {
+            0 => [1, 2],
+            1 => [0, 2],
+            _ => [0, 1],
+        };
+        let unit = |axis: usize| {
+            let mut step = [0.0; 3];
+            step[axis] = 1.0;
+            step
+        };
+        let mut origin = [0.0; 3];
+        origin[normal.min(2)] = position as f64;
+        Plane {
+            origin,
+            u: unit(column),
+            v: unit(row),
+            width: dimensions[column],
+            height: dimensions[row],
+        }
+    }
+
     /// The position pixel `(i, j)` samples.
     pub fn position(&self, i: usize, j: usize) -> [f64; 3] {
         let (i, j) = (i as f64, j as f64);

@@ -84,36 +84,9 @@ fn axis_aligned_planes_through_voxel_centres_are_the_data_bit_for_bit() {
     for (form, cube) in &forms {
         // XY: channel 17; XZ: RA–velocity at y = 70; YZ: velocity–Dec at x = 129 (the edge).
         let planes = [
-            (
-                Plane {
-                    origin: [0.0, 0.0, 17.0],
-                    u: [1.0, 0.0, 0.0],
-                    v: [0.0, 1.0, 0.0],
-                    width: nx,
-                    height: ny,
-                },
-                "XY",
-            ),
-            (
-                Plane {
-                    origin: [0.0, 70.0, 0.0],
-                    u: [1.0, 0.0, 0.0],
-                    v: [0.0, 0.0, 1.0],
-                    width: nx,
-                    height: nz,
-                },
-                "XZ",
-            ),
-            (
-                Plane {
-                    origin: [129.0, 0.0, 0.0],
-                    u: [0.0, 1.0, 0.0],
-                    v: [0.0, 0.0, 1.0],
-                    width: ny,
-                    height: nz,
-                },
-                "YZ",
-            ),
+            (Plane::through_voxels(2, 17, [nx, ny, nz]), "XY"),
+            (Plane::through_voxels(1, 70, [nx, ny, nz]), "XZ"),
+            (Plane::through_voxels(0, 129, [nx, ny, nz]), "YZ"),
         ];
         for (plane, name) in planes {
             let sampled = cube.sample_plane(&plane, &cache).unwrap();
@@ -247,13 +220,7 @@ fn a_plane_reads_only_the_bricks_it_crosses() {
     let cache = BrickCache::new(1 << 28);
     let cube = &forms[0].1;
     // An XY plane at channel 10: the bricks of the first brick layer, no others (3 × 3 here).
-    let plane = Plane {
-        origin: [0.0, 0.0, 10.0],
-        u: [1.0, 0.0, 0.0],
-        v: [0.0, 1.0, 0.0],
-        width: nx,
-        height: ny,
-    };
+    let plane = Plane::through_voxels(2, 10, [nx, ny, nz]);
     let sampled = cube.sample_plane(&plane, &cache).unwrap();
     let grid = cube.grid(Level::FULL).unwrap();
     assert_eq!(sampled.bricks, grid.counts[0] * grid.counts[1]);

@@ -18,10 +18,10 @@ import { DecoderPool } from "./pool.js";
 import { ProxyRenderer } from "./proxy.js";
 import { HybridStills } from "./hybrid.js";
 import { LevelLoader } from "./loader.js";
-import { WorldAxes, SPECTRAL_NAMES, spectralChoices, defaultSpectral, projector } from "./axes.js";
+import { WorldAxes, spectralChoices, defaultSpectral, projector } from "./axes.js";
 import { SlicePanel } from "./slices.js";
 import { OrbitCamera, orbitGestures } from "./camera.js";
-import { HistogramEditor, paintColourBar, rampTransferFunction, rampOf, transferFunctionProblem, COLOUR_MAPS } from "./transfer.js";
+import { HistogramEditor, paintColourBar, rampTransferFunction, rampOf, transferFunctionProblem } from "./transfer.js";
 import { CatalogueMarkers, markerNear } from "./markers.js";
 import { Emitter, Store } from "./store.js";
 
@@ -900,6 +900,17 @@ export class VolumeView {
     still.src = url;
   }
 
+  /**
+   * @private The depth image's value under the view's pixel (`column`, `row`): a preview is
+   * half the view's size, its pixel the one under the view's.
+   * @param {{depth: Float32Array, width: number, height: number}} still @param {Record<string, any>} view
+   * @param {number} column @param {number} row
+   */
+  stillDepthUnder(still, view, column, row) {
+    const { depth, width, height } = still;
+    return depth[Math.floor((row * height) / view.height) * width + Math.floor((column * width) / view.width)];
+  }
+
   /** The depth (world units) of a pixel of the still on screen, or null when none shows. */
   stillDepthAt(/** @type {number} */ column, /** @type {number} */ row) {
     const d = this.stillDepth;
@@ -962,10 +973,9 @@ export class VolumeView {
     /** @type {"still" | "proxy"} */
     let over = "proxy";
     const renderer = this.renderer;
-    if (this.stillDepth) {
-      const { depth, width, height } = this.stillDepth;
-      // A preview is half the size: its pixel under the view's.
-      depthOf = (column, row) => depth[Math.floor((row * height) / view.height) * width + Math.floor((column * width) / view.width)];
+    const still = this.stillDepth;
+    if (still) {
+      depthOf = (column, row) => this.stillDepthUnder(still, view, column, row);
       over = "still";
     } else if (this.cube && renderer?.level) {
       let tests = 0;
@@ -1013,10 +1023,8 @@ export class VolumeView {
     if (!view || !dimensions || !this.slicePanel) return;
     const stage = this.elements.stage;
     const [column, row] = [Math.floor((x / stage.clientWidth) * view.width), Math.floor((y / stage.clientHeight) * view.height)];
-    const d = this.stillDepth;
-    let depth = d
-      ? d.depth[Math.floor((row * d.height) / view.height) * d.width + Math.floor((column * d.width) / view.width)]
-      : this.renderer?.depthAt(view, dimensions, column, row) ?? Infinity;
+    const still = this.stillDepth;
+    let depth = still ? this.stillDepthUnder(still, view, column, row) : this.renderer?.depthAt(view, dimensions, column, row) ?? Infinity;
     if (!Number.isFinite(depth) && this.renderer) depth = this.renderer.depthAt({ ...view, mode: "mip" }, dimensions, column, row);
     this.slicePanel.pick(view, column, row, depth).catch((error) => this.fail(error));
   }

@@ -3,7 +3,7 @@
 // (binary with an 8-byte ICD header, PONG), and ends its requests when told the socket closed.
 import { test } from "node:test";
 import assert from "node:assert/strict";
-import { module } from "./fixtures.mjs";
+import { module, cvolFrame } from "./fixtures.mjs";
 
 const { CvolClient, Superseded, isPluginFrame, imageParts } = await module("cvol/index.js");
 
@@ -21,15 +21,6 @@ function cartaFrame(eventType, requestId, body = [8, 1]) {
   view.setUint16(2, 28, true);
   view.setUint32(4, requestId, true);
   bytes.set(body, 8);
-  return bytes.buffer;
-}
-
-function cvolFrame(header) {
-  const json = new TextEncoder().encode(JSON.stringify(header));
-  const bytes = new Uint8Array(8 + json.length);
-  bytes.set([0x43, 0x56, 0x4f, 0x4c]);
-  new DataView(bytes.buffer).setUint32(4, json.length, true);
-  bytes.set(json, 8);
   return bytes.buffer;
 }
 
@@ -123,17 +114,6 @@ test("an Image reply's depth image is read from both framings, and a wrong one r
   assert.throws(() => imageParts({ ...header, depth: { encoding: "float16", image_bytes: 7 } }, binary), /float16/);
 });
 
-/** A CVOL binary frame: the header, then `payload`'s bytes. */
-function cvolFrameWith(header, payload) {
-  const json = new TextEncoder().encode(JSON.stringify(header));
-  const bytes = new Uint8Array(8 + json.length + payload.length);
-  bytes.set([0x43, 0x56, 0x4f, 0x4c]);
-  new DataView(bytes.buffer).setUint32(4, json.length, true);
-  bytes.set(json, 8);
-  bytes.set(payload, 8 + json.length);
-  return bytes.buffer;
-}
-
 test("a slice resolves with its header and float32 values, a spectrum with its reply", async () => {
   const socket = sharedSocket();
   const client = await CvolClient.attach(socket, { decoder: noDecoder });
@@ -146,7 +126,7 @@ test("a slice resolves with its header and float32 values, a spectrum with its r
   // Six values; a header of odd length puts them off a float's alignment.
   const values = new Float32Array([1.5, NaN, -2, 0, 1e30, 7]);
   const header = { type: "Slice", request_id: request.request_id, width: 3, height: 2, finite: 5, pad: "x" };
-  assert.equal(client.offer(cvolFrameWith(header, new Uint8Array(values.buffer))), true);
+  assert.equal(client.offer(cvolFrame(header, new Uint8Array(values.buffer))), true);
   const got = await plane;
   assert.equal(got.header.finite, 5);
   assert.deepEqual(Array.from(got.values), Array.from(values));

@@ -17,3 +17,15 @@ export const expected = (name) => readFileSync(join(casesDir, `${name}.f32`));
 export const jsonPayload = (name) => JSON.parse(readFileSync(join(casesDir, `${name}.json`), "utf8"));
 /** The bytes of decoded voxels, to compare bit for bit (NaN payloads included). */
 export const bytesOf = (values) => Buffer.from(values.buffer, values.byteOffset, values.byteLength);
+
+/** A CVOL binary frame as the server writes it: magic, the header's length, the JSON header,
+ * then `payload`'s bytes. */
+export function cvolFrame(header, payload = []) {
+  const json = new TextEncoder().encode(JSON.stringify(header));
+  const bytes = new Uint8Array(8 + json.length + payload.length);
+  bytes.set([0x43, 0x56, 0x4f, 0x4c]);
+  new DataView(bytes.buffer).setUint32(4, json.length, true);
+  bytes.set(json, 8);
+  bytes.set(payload, 8 + json.length);
+  return bytes.buffer;
+}

@@ -1,18 +1,9 @@
 import { test } from "node:test";
 import assert from "node:assert/strict";
-import { module } from "./fixtures.mjs";
+import { module, cvolFrame as frame } from "./fixtures.mjs";
 
 const { parseBinaryFrame, parseTextFrame, FrameError } = await module("cvol/frames.js");
 
-function frame(header, payload) {
-  const json = new TextEncoder().encode(JSON.stringify(header));
-  const bytes = new Uint8Array(8 + json.length + payload.length);
-  bytes.set([0x43, 0x56, 0x4f, 0x4c]);
-  new DataView(bytes.buffer).setUint32(4, json.length, true);
-  bytes.set(json, 8);
-  bytes.set(payload, 8 + json.length);
-  return bytes.buffer;
-}
 
 test("a binary frame splits into its header and a view of its payload", () => {
   const buffer = frame({ type: "Volume", request_id: 3, brick: 7 }, [1, 2, 3, 4, 5]);
