@@ -18,6 +18,9 @@
 //! decoder of its stream written here to refuse what it cannot read: C shared with the
 //! browser's WebAssembly build (`sz3/`).
 //!
+//! Mask labels (a source finder's integers per voxel) travel beside a brick losslessly:
+//! [`encode_labels`], one width byte and a zstd frame.
+//!
 //! The codec knows bricks only as arrays with a shape: it must not know files, levels, sockets
 //! or how payloads travel.
 //!
@@ -38,6 +41,7 @@
 pub mod baseline;
 mod error;
 mod fill;
+mod labels;
 mod mask;
 pub mod payload;
 mod sz3;
@@ -50,6 +54,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 pub use error::{CodecError, Result};
+pub use labels::{decode_labels, encode_labels};
 pub use mask::NonFiniteMask;
 pub use payload::{JsonPayload, Payload, HEADER_BYTES};
 

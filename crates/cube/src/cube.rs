@@ -215,6 +215,19 @@ impl Cube {
         self.source.read_spectral(region)
     }
 
+    /// A full-resolution box as float64 (what mask labels are read as, `mask.rs`).
+    pub(crate) fn read_label_values(&self, region: &Region) -> Result<Array3<f64>> {
+        if !region.fits_in(self.shape) {
+            return Err(CubeError::RegionOutside {
+                path: self.path.clone(),
+                region: *region,
+                level: Level::FULL,
+                shape: self.shape,
+            });
+        }
+        self.source.read_labels(region)
+    }
+
     /// True once the host closed the image this cube reads ([`crate::Release::release`]); a file's
     /// cube is never released.
     pub fn is_released(&self) -> bool {

@@ -37,6 +37,12 @@ pub(crate) trait Datasource: Send + Sync {
     }
     /// A box of a level it stores, in that level's voxels, `[z][y][x]`, NaN for blanks.
     fn read_stored(&self, level: Level, region: &Region) -> Result<Array3<f32>>;
+    /// A full-resolution box as float64, `[z][y][x]`, NaN for blanks: what mask labels are
+    /// read as, so that a source stored with more than float32's 24 bits of integer (a FITS
+    /// BITPIX 32 mask) keeps them. By default the float32 read, widened.
+    fn read_labels(&self, region: &Region) -> Result<Array3<f64>> {
+        Ok(self.read_stored(Level::FULL, region)?.mapv(f64::from))
+    }
     /// Statistics the source carries, exact (IDIA's stored ones), when it has them.
     fn stored_statistics(&self) -> Option<Statistics> {
         None

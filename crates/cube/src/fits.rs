@@ -53,6 +53,7 @@ pub fn serialise_all_fits_calls(always: bool) {
 
 const IMAGE_HDU: c_int = 0;
 const TFLOAT: c_int = 42;
+const TDOUBLE: c_int = 82;
 const READONLY: c_int = 0;
 const MAX_AXES: usize = 9;
 
@@ -439,18 +440,71 @@ impl FitsCube {
 
     /// Reads a box of full-resolution voxels as float32 `[z][y][x]`, NaN for blanks.
     pub fn read_region(&self, region: &Region) -> Result<Array3<f32>> {
-        if !region.fits_in(self.shape) {
-            return Err(CubeError::RegionOutside {
+        self.check_inside(region)?;
+        let mut out = Array3::<f32>::zeros(region.shape().array_dim());
+        let buffer = out.as_slice_mut().expect("a new array is contiguous");
+        // With a null value cfitsio treats every IEEE special (±Inf too) in float data as
+        // undefined; float data needs no substitution since its blanks are NaN already, so only
+        // integer data (where BLANK marks blanks) gets NaN as the null value.
+        let mut null_value = f32::NAN;
+        // SAFETY: `buffer` holds the box's voxel count of f32, TFLOAT's type.
+        unsafe {
+            self.read_box(
+                region,
+                TFLOAT,
+                buffer.as_mut_ptr().cast(),
+                &mut null_value as *mut f32 as *mut c_void,
+            )
+        }?;
+        Ok(out)
+    }
+
+    /// As [`FitsCube::read_region`] in float64, which holds every 32-bit integer exactly: a
+    /// source finder's mask labels (BITPIX 32) read without float32's rounding above 2²⁴.
+    pub fn read_region_f64(&self, region: &Region) -> Result<Array3<f64>> {
+        self.check_inside(region)?;
+        let mut out = Array3::<f64>::zeros(region.shape().array_dim());
+        let buffer = out.as_slice_mut().expect("a new array is contiguous");
+        let mut null_value = f64::NAN;
+        // SAFETY: `buffer` holds the box's voxel count of f64, TDOUBLE's type.
+        unsafe {
+            self.read_box(
+                region,
+                TDOUBLE,
+                buffer.as_mut_ptr().cast(),
+                &mut null_value as *mut f64 as *mut c_void,
+            )
+        }?;
+        Ok(out)
+    }
+
+    fn check_inside(&self, region: &Region) -> Result<()> {
+        if region.fits_in(self.shape) {
+            Ok(())
+        } else {
+            Err(CubeError::RegionOutside {
                 path: self.path.clone(),
                 region: *region,
                 level: crate::Level::FULL,
                 shape: self.shape,
-            });
+            })
         }
-        let extent = region.shape();
-        let mut out = Array3::<f32>::zeros(extent.array_dim());
+    }
+
+    /// Reads `region` (inside the cube) into `buffer` as cfitsio's `datatype`, integer blanks as `*null_value`.
+    ///
+    /// # Safety
+    /// `buffer` must hold the region's voxel count of `datatype`'s values, and `null_value`
+    /// point to one of them.
+    unsafe fn read_box(
+        &self,
+        region: &Region,
+        datatype: c_int,
+        buffer: *mut c_void,
+        null_value: *mut c_void,
+    ) -> Result<()> {
         if region.is_empty() {
-            return Ok(out);
+            return Ok(());
         }
         // cfitsio boxes are 1-based and inclusive, over every axis of the file.
         let rank = self.naxes.len();
@@ -465,37 +519,27 @@ impl FitsCube {
             first[axis] = region.start[2] as c_long + 1;
             last[axis] = region.end[2] as c_long;
         }
-        // With a null value cfitsio treats every IEEE special (±Inf too) in float data as
-        // undefined; float data needs no substitution since its blanks are NaN already, so only
-        // integer data (where BLANK marks blanks) gets NaN as the null value.
-        let mut null_value = f32::NAN;
-        let null_pointer: *mut c_void = if self.bitpix > 0 {
-            &mut null_value as *mut f32 as *mut c_void
-        } else {
-            std::ptr::null_mut()
-        };
+        let null_pointer = if self.bitpix > 0 { null_value } else { std::ptr::null_mut() };
         let mut any_null: c_int = 0;
         let mut status: c_int = 0;
-        let buffer = out.as_slice_mut().expect("a new array is contiguous");
         let _library = library_lock();
         let handle = self.handle.lock();
-        // SAFETY: `buffer` holds exactly the box's voxel count of f32; cfitsio writes that many.
+        // SAFETY: the caller sized `buffer` for the box; cfitsio writes that many values.
         unsafe {
             ffi::ffmahd(handle.0, self.hdu_number, std::ptr::null_mut(), &mut status);
             ffi::ffgsv(
                 handle.0,
-                TFLOAT,
+                datatype,
                 first.as_mut_ptr(),
                 last.as_mut_ptr(),
                 step.as_mut_ptr(),
                 null_pointer,
-                buffer.as_mut_ptr() as *mut c_void,
+                buffer,
                 &mut any_null,
                 &mut status,
             )
         };
-        check(&self.path, status)?;
-        Ok(out)
+        check(&self.path, status)
     }
 }
 
@@ -536,6 +580,9 @@ impl crate::datasource::Datasource for FitsCube {
     fn read_stored(&self, level: crate::level::Level, region: &Region) -> Result<Array3<f32>> {
         debug_assert_eq!(level, crate::level::Level::FULL, "a FITS file stores the full cube only");
         self.read_region(region)
+    }
+    fn read_labels(&self, region: &Region) -> Result<Array3<f64>> {
+        self.read_region_f64(region)
     }
     fn as_fits(&self) -> Option<&FitsCube> {
         Some(self)

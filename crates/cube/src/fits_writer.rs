@@ -190,6 +190,26 @@ impl FitsWriter {
         self.out.write_all(&bytes)
     }
 
+    /// Appends raw integers (x fastest) for an integer BITPIX: a source finder's labels, which
+    /// float32 would round above 2²⁴.
+    pub fn write_integers(&mut self, values: &[i64]) -> io::Result<()> {
+        let width = match self.spec.bitpix {
+            8 | 16 | 32 | 64 => self.spec.bitpix as usize / 8,
+            other => {
+                return Err(io::Error::new(
+                    io::ErrorKind::InvalidInput,
+                    format!("raw integers need an integer BITPIX, not {other}"),
+                ))
+            }
+        };
+        let mut bytes = Vec::with_capacity(values.len() * width);
+        for &value in values {
+            bytes.extend_from_slice(&value.to_be_bytes()[8 - width..]);
+        }
+        self.written += bytes.len();
+        self.out.write_all(&bytes)
+    }
+
     /// Pads the data to a whole FITS block and closes the file.
     pub fn finish(mut self) -> io::Result<()> {
         let expected = self.spec.data_bytes();

@@ -199,6 +199,27 @@ impl IdiaCube {
     }
 }
 
+impl IdiaCube {
+    /// A full-resolution box in float64, `[z][y][x]`: a float64 `/0/DATA`'s mask labels read
+    /// without float32's rounding above 2²⁴.
+    pub(crate) fn read_full_f64(&self, region: &Region) -> Result<Array3<f64>> {
+        let [x0, y0, z0] = region.start;
+        let [x1, y1, z1] = region.end;
+        if region.is_empty() {
+            return Ok(Array3::zeros(region.shape().array_dim()));
+        }
+        let read = match self.rank {
+            2 => self
+                .data
+                .read_slice::<f64, _, Ix2>(s![y0..y1, x0..x1])
+                .map(|plane| plane.insert_axis(Axis(0))),
+            3 => self.data.read_slice::<f64, _, Ix3>(s![z0..z1, y0..y1, x0..x1]),
+            _ => self.data.read_slice::<f64, _, Ix3>(s![0, z0..z1, y0..y1, x0..x1]),
+        };
+        read.in_file(&self.path)
+    }
+}
+
 /// `SwizzledData/ZYX` (or `ZYXW`) when it holds floats of dimensions `(x, y, z)` (after a
 /// Stokes axis of 4-D files), the cube's.
 fn find_swizzled(root: &hdf5::Group, shape: Shape3) -> Option<hdf5::Dataset> {
@@ -454,6 +475,9 @@ impl Datasource for IdiaCube {
     }
     fn stored_statistics(&self) -> Option<Statistics> {
         self.statistics.clone()
+    }
+    fn read_labels(&self, region: &Region) -> Result<Array3<f64>> {
+        self.read_full_f64(region)
     }
     fn read_spectral(&self, region: &Region) -> Option<Result<Array3<f32>>> {
         self.read_swizzled(region)

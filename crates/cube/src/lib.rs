@@ -44,6 +44,7 @@ mod header;
 mod host;
 pub mod idia;
 mod level;
+mod mask;
 mod probe;
 mod quick;
 mod slice;
@@ -64,6 +65,9 @@ pub use header::{
 };
 pub use host::{stop_host_reads, HostImage, HostImageInfo, MemoryImage, Release};
 pub use level::{downsample, Level, LevelLadder, SumCount};
+pub use mask::{
+    mask_grid_mismatch, measure_sources, MeasuredSource, MeasuredSources, MAX_LABEL, MAX_SOURCES,
+};
 pub use probe::{set_probe_wait, PROBE_WAIT};
 pub use quick::{Estimate, APPROXIMATE_READ_BYTES};
 pub use slice::{self_intersecting, Plane, SampledPlane, SkyRegion, Spectrum, Statistic};

@@ -249,6 +249,59 @@ impl CubeSpec {
     }
 }
 
+impl CubeSpec {
+    /// A source finder's mask of the compact sources, `[z][y][x]`: a voxel carries `labels[i]`
+    /// where source `i`'s noise-free brightness is at least `level` (the brightest source's
+    /// label where several are), 0 elsewhere — what SoFiA-2 would write for a threshold at
+    /// `level`, without its misses.
+    pub fn source_labels(&self, labels: &[i64], level: f64) -> Array3<i64> {
+        let Shape3 { x: nx, y: ny, z: nz } = self.shape;
+        Array3::from_shape_fn((nz, ny, nx), |(z, y, x)| {
+            let mut best = (level, 0);
+            for (source, &label) in self.sources.iter().zip(labels) {
+                let d = [
+                    x as f64 - source.centre[0],
+                    y as f64 - source.centre[1],
+                    z as f64 - source.centre[2],
+                ];
+                let value = source.peak
+                    * (-(d[0] * d[0] + d[1] * d[1]) / (2.0 * source.sigma_xy.powi(2))
+                        - d[2] * d[2] / (2.0 * source.sigma_z.powi(2)))
+                    .exp();
+                if value >= best.0 {
+                    best = (value, label);
+                }
+            }
+            best.1
+        })
+    }
+
+    /// Writes `labels` (`[z][y][x]`) as a FITS mask of integer BITPIX `bitpix` (8, 16, 32 or
+    /// 64), or float BITPIX -32/-64, with this cube's header cards (SoFiA-2 copies the input's
+    /// WCS into its mask).
+    pub fn write_mask_fits(
+        &self,
+        path: &Path,
+        labels: &Array3<i64>,
+        bitpix: i32,
+    ) -> std::io::Result<()> {
+        let (nz, ny, nx) = labels.dim();
+        let mut spec = FitsSpec::float32(vec![nx, ny, nz]);
+        spec.bitpix = bitpix;
+        spec.cards = self.header_cards();
+        spec.cards.retain(|(key, _)| !["BUNIT", "BMAJ", "BMIN", "BPA"].contains(&key.as_str()));
+        let mut writer = FitsWriter::create(path, spec)?;
+        let standard = labels.as_standard_layout();
+        let values = standard.as_slice().expect("standard layout");
+        if bitpix > 0 {
+            writer.write_integers(values)?;
+        } else {
+            writer.write_values(&values.iter().map(|&v| v as f32).collect::<Vec<_>>())?;
+        }
+        writer.finish()
+    }
+}
+
 /// A standard normal deviate that depends only on `(seed, index)`.
 fn gaussian(seed: u64, index: u64) -> f64 {
     let a = splitmix64(seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15));

@@ -45,11 +45,27 @@ pub fn plan(text: &str, root: &ServedRoot, cube: &Arc<Cube>) -> Result<Planned> 
     match request {
         Request::FileList(list) => Ok(Planned::Listed(root.list(&list.directory, 100)?.1.len())),
         Request::FileSelect(select) => {
+            if let Some(mask) = &select.mask {
+                let path = root.resolve(mask)?;
+                assert!(path.starts_with(root.path()), "{path:?} is outside the served root");
+            }
             let path = root.resolve(select.file.as_deref().unwrap_or_default())?;
             assert!(path.starts_with(root.path()), "{path:?} is outside the served root");
             Ok(Planned::Selected(path))
         }
         Request::FileStatus(_) => Ok(Planned::Status),
+        // The fuzzed selection has no mask: the handler must refuse, saying how to give one.
+        Request::Sources(request) => {
+            let selected = Selected {
+                name: "fuzz".into(),
+                cube: Arc::clone(cube),
+                noise_sigma: None,
+                pass: None,
+                mask: None,
+            };
+            crate::handlers::sources(&selected, &request, &|| false)?;
+            unreachable!("Sources without a mask answered")
+        }
         Request::Catalogue(catalogue) => {
             let path = root.resolve(&catalogue.catalogue)?;
             assert!(path.starts_with(root.path()), "{path:?} is outside the served root");
@@ -85,6 +101,7 @@ pub fn plan(text: &str, root: &ServedRoot, cube: &Arc<Cube>) -> Result<Planned> 
                 cube: Arc::clone(cube),
                 noise_sigma,
                 pass: None,
+                mask: None,
             });
             let stream = crate::handlers::plan_volume(&volume, selected, 4096)?;
             Ok(Planned::Bricks(stream.brick_count()))

@@ -1,8 +1,8 @@
-//! The wire messages and the shared handlers of carta-volume — nine requests: FileList,
-//! FileSelect (answered by BigFileDimensions), FileStatus (a big cube's exact pass),
-//! Coordinates (voxel ↔ world), Catalogue (a source list placed in the cube), Slice (a plane
-//! through the cube), Spectrum (a spaxel's or a region's), Volume and Image — written once for
-//! every host.
+//! The wire messages and the shared handlers of carta-volume — ten requests: FileList,
+//! FileSelect (answered by BigFileDimensions; a source finder's mask beside the cube), FileStatus
+//! (a big cube's exact pass), Coordinates (voxel ↔ world), Catalogue (a source list placed in the
+//! cube), Slice (a plane through the cube), Spectrum (a spaxel's or a region's), Sources (the
+//! mask's sources measured), Volume and Image — written once for every host.
 //!
 //! A host creates one [`Service`] (served root, worker pool, read-only caches, the GPU
 //! renderer) and one [`Session`] per connection ([`Session::open`]), gives each inbound frame to

@@ -61,6 +61,27 @@ pub struct FileSelectRequest {
     /// An image the host opened and registered under this id (CARTA's `file_id`).
     #[serde(default, deserialize_with = "file_id")]
     pub file_id: Option<i64>,
+    /// A source finder's mask on the cube's grid (integer labels, 0 for no source), relative to
+    /// the served root; or give `mask_file_id`.
+    #[serde(default)]
+    pub mask: Option<String>,
+    /// A mask the host opened and registered under this id.
+    #[serde(default, deserialize_with = "file_id")]
+    pub mask_file_id: Option<i64>,
+}
+
+/// `Sources`: every source the selection's mask labels, measured from the full resolution.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SourcesRequest {
+    #[serde(rename = "type")]
+    _type: String,
+    /// Echoed in the reply.
+    #[serde(default)]
+    pub request_id: Option<u64>,
+    /// The host's image whose mask is meant (FileSelect with it first); default: the selection.
+    #[serde(default, deserialize_with = "file_id")]
+    pub file_id: Option<i64>,
 }
 
 /// `Volume`: the bricks of one level over a crop box.
@@ -93,6 +114,9 @@ pub struct VolumeRequest {
     /// Bricks in binary frames instead of JSON with base64.
     #[serde(default)]
     pub binary: bool,
+    /// Each brick also carries the selection's mask labels over it (losslessly).
+    #[serde(default)]
+    pub labels: bool,
     /// The host's image to stream (FileSelect with it first); default: the selected cube.
     #[serde(default, deserialize_with = "file_id")]
     pub file_id: Option<i64>,
@@ -304,6 +328,8 @@ pub enum Request {
     Slice(SliceRequest),
     /// The spectrum of a spaxel or a region.
     Spectrum(SpectrumRequest),
+    /// Measure the sources of the selection's mask.
+    Sources(SourcesRequest),
     /// Render a frame.
     Image {
         /// The view, as the renderer takes it.
@@ -337,6 +363,7 @@ impl Request {
             Request::Catalogue(_) => "Catalogue",
             Request::Slice(_) => "Slice",
             Request::Spectrum(_) => "Spectrum",
+            Request::Sources(_) => "Sources",
             Request::Volume(_) => "Volume",
             Request::Image { .. } => "Image",
         }
@@ -352,6 +379,7 @@ impl Request {
             Request::Catalogue(r) => r.request_id,
             Request::Slice(r) => r.request_id,
             Request::Spectrum(r) => r.request_id,
+            Request::Sources(r) => r.request_id,
             Request::Volume(r) => r.request_id,
             Request::Image { view, .. } => view.request_id,
         }
@@ -423,6 +451,9 @@ pub fn parse(text: &str) -> std::result::Result<Request, ParseFailure> {
         Some("Spectrum") => {
             serde_json::from_value(value.clone()).map(Request::Spectrum).map_err(field_error)
         }
+        Some("Sources") => {
+            serde_json::from_value(value.clone()).map(Request::Sources).map_err(field_error)
+        }
         Some("Volume") => {
             serde_json::from_value(value.clone()).map(Request::Volume).map_err(field_error)
         }
@@ -455,7 +486,7 @@ pub fn parse(text: &str) -> std::result::Result<Request, ParseFailure> {
             ErrorCode::UnknownType,
             format!(
                 "unknown request type {other:?} (FileList, FileSelect, FileStatus, Coordinates, \
-                 Catalogue, Slice, Spectrum, Volume or Image)"
+                 Catalogue, Slice, Spectrum, Sources, Volume or Image)"
             ),
         )),
         None => Err(fail(ErrorCode::UnknownType, "the request has no string \"type\"".into())),
@@ -798,6 +829,9 @@ pub struct BigFileDimensions {
     pub notes: Vec<String>,
     /// The codec kinds this server encodes bricks with, and their modes.
     pub codecs: Vec<CodecDescription>,
+    /// The source finder's mask selected with the cube, when one was.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mask: Option<MaskDescription>,
 }
 
 /// A codec kind the server encodes, as `BigFileDimensions.codecs` lists it.
@@ -847,6 +881,81 @@ pub struct BrickHeader {
     /// Present (true) when the brick is approximated from one plane per slab.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub approximate: bool,
+    /// With `labels` asked for: the mask's labels over the brick, the last `bytes` bytes of a
+    /// binary frame (after the brick's payload), base64 in `data` in JSON.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub labels: Option<LabelsHeader>,
+}
+
+/// Where a brick's labels travel (`docs/protocol.md`, "Masks and sources").
+#[derive(Clone, Debug, Serialize)]
+pub struct LabelsHeader {
+    /// The labels payload's length.
+    pub bytes: usize,
+    /// JSON framing: the payload, base64.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub data: Option<String>,
+}
+
+/// The mask a FileSelect chose, as its reply describes it.
+#[derive(Clone, Debug, Serialize)]
+pub struct MaskDescription {
+    /// The mask (relative to the root; for a host's image, the name the host gave it).
+    pub file: String,
+    /// The host's id of the mask, when it is a host's image.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub file_id: Option<i64>,
+    /// Its format.
+    pub format: &'static str,
+}
+
+/// One source of a `Sources` reply, measured over the full resolution.
+#[derive(Clone, Debug, Serialize)]
+pub struct SourceRow {
+    /// Its label in the mask.
+    pub id: u32,
+    /// Voxels carrying the label.
+    pub voxels: u64,
+    /// Of those, the voxels with a finite data value.
+    pub finite: u64,
+    /// The sum of those finite values (BUNIT × voxels).
+    pub sum: f64,
+    /// The largest finite value; null when none is finite.
+    pub peak: Option<f64>,
+    /// The value-weighted mean 0-based voxel position `[x, y, z]` over its voxels with positive
+    /// finite values (SoFiA-2's x, y, z); null when there are none.
+    pub centroid: Option<[f64; 3]>,
+    /// The centroid's world coordinates, every WCS axis (as `Coordinates` gives them; `axes`
+    /// names them); null without a WCS or a centroid.
+    pub world: Option<Vec<f64>>,
+    /// Half-open bounding box `[x0, x1, y0, y1, z0, z1]`, full-resolution voxels.
+    pub bbox: [usize; 6],
+    /// Channels holding at least one of its voxels.
+    pub channels: u32,
+}
+
+/// The `Sources` reply.
+#[derive(Clone, Debug, Serialize)]
+pub struct SourcesReply {
+    #[serde(rename = "type")]
+    pub(crate) message_type: &'static str,
+    /// The request's id.
+    pub request_id: Option<u64>,
+    /// The data cube.
+    pub file: String,
+    /// The host's id of the image, when the request named one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub file_id: Option<i64>,
+    /// The mask.
+    pub mask: String,
+    /// The WCS axes `world` is given in.
+    pub axes: Vec<CoordinateAxis>,
+    /// Every source, by label.
+    pub sources: Vec<SourceRow>,
+    /// Voxels with a label.
+    pub labelled_voxels: u64,
+    /// What a user should know (an empty mask).
+    pub notes: Vec<String>,
 }
 
 /// The closing message of a Volume request.

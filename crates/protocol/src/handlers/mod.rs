@@ -5,6 +5,7 @@
 //! `list.rs` (FileList), `select.rs` (FileSelect → BigFileDimensions, and [`Selected`]),
 //! `status.rs` (FileStatus), `coordinates.rs` (Coordinates: voxel ↔ world), `catalogue.rs` (Catalogue: a source list placed), `volume.rs` (Volume: the plan and the brick stream it encodes),
 //! `slice.rs` (Slice: a plane through the cube; Spectrum: a spaxel's or a region's spectrum),
+//! `sources.rs` (Sources: the selection's mask measured per source),
 //! `image.rs` (Image: the still).
 
 mod catalogue;
@@ -13,6 +14,7 @@ pub(crate) mod image;
 mod list;
 mod select;
 mod slice;
+mod sources;
 mod status;
 pub(crate) mod volume;
 
@@ -20,7 +22,10 @@ pub(crate) use catalogue::catalogue;
 pub(crate) use coordinates::{coordinates, cube_named, named_cube};
 pub(crate) use image::render_reply;
 pub(crate) use list::file_list;
-pub(crate) use select::{file_select, file_select_host, require_selected, Selected};
+pub(crate) use select::{
+    file_select, file_select_host, open_named, require_selected, NamedMask, Selected,
+};
 pub(crate) use slice::{plane_of, slice, spectrum};
+pub(crate) use sources::sources;
 pub(crate) use status::file_status;
 pub(crate) use volume::{plan_volume, VolumeStream};

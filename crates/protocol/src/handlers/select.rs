@@ -1,9 +1,10 @@
 //! The FileSelect handler: a cube of the served root opened (or found open), or an image a host
 //! registered, described — shape, levels, statistics with a robust noise σ (estimated for a big
 //! FITS file or host image, see `estimates.rs`), axes — in the BigFileDimensions reply; and
-//! [`Selected`], what the later requests of the session work on.
+//! [`Selected`], what the later requests of the session work on, with the source finder's mask
+//! the FileSelect named beside the cube ([`Mask`]: checked to lie on the cube's grid).
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use cube::Cube;
 
@@ -20,6 +21,50 @@ pub(crate) struct Selected {
     pub(crate) noise_sigma: Option<f64>,
     /// The background pass computing the exact statistics and coarsest level, while one runs.
     pub(crate) pass: Option<Arc<ExactPass>>,
+    /// The mask selected with it.
+    pub(crate) mask: Option<Mask>,
+}
+
+/// A mask a FileSelect named, opened, before it is checked against the cube.
+pub(crate) struct NamedMask {
+    /// Relative to the root, or the host's name for it.
+    pub(crate) name: String,
+    /// The host's id, for a host's image.
+    pub(crate) file_id: Option<i64>,
+    pub(crate) cube: Arc<Cube>,
+}
+
+/// A source finder's mask on the selected cube's grid.
+pub(crate) struct Mask {
+    pub(crate) name: String,
+    pub(crate) file_id: Option<i64>,
+    pub(crate) cube: Arc<Cube>,
+    /// Its sources once measured: the full-resolution pass is made once per selection.
+    pub(crate) measured: OnceLock<Arc<cube::MeasuredSources>>,
+}
+
+impl Mask {
+    /// The mask a FileSelect named, for `data`: refused when it lies on another grid.
+    pub(crate) fn new(named: NamedMask, data: &Cube) -> Result<Mask> {
+        let NamedMask { name, file_id, cube } = named;
+        if let Some(why) = cube::mask_grid_mismatch(data, &cube) {
+            return Err(ProtocolError::new(
+                ErrorCode::BadField,
+                format!("FileSelect: mask {name}: {why}"),
+            ));
+        }
+        Ok(Mask { name, file_id, cube, measured: OnceLock::new() })
+    }
+}
+
+/// The mask `selected` carries, or the Error that says how to select one.
+pub(crate) fn require_mask<'a>(selected: &'a Selected, kind: &str) -> Result<&'a Mask> {
+    selected.mask.as_ref().ok_or_else(|| {
+        ProtocolError::new(
+            ErrorCode::BadField,
+            format!("{kind}: {} was selected without a mask: FileSelect with \"mask\" (or \"mask_file_id\")", selected.name),
+        )
+    })
 }
 
 /// The selection a request needs, or the Error that says to select first.
@@ -32,6 +77,7 @@ pub(crate) fn require_selected(selected: Option<Arc<Selected>>) -> Result<Arc<Se
 pub(crate) fn file_select(
     service: &Service,
     request: &messages::FileSelectRequest,
+    mask: Option<NamedMask>,
 ) -> Result<(Arc<Selected>, messages::BigFileDimensions)> {
     let Some(file) = &request.file else {
         return Err(ProtocolError::new(
@@ -40,8 +86,9 @@ pub(crate) fn file_select(
         ));
     };
     let (path, cube) = open_named(service, file)?;
+    let mask = mask.map(|named| Mask::new(named, &cube)).transpose()?;
     let (stats, pass) = service.estimates.statistics_for(&cube, &path)?;
-    Ok(describe(service.root.relative_name(&path), None, cube, stats, pass, request))
+    Ok(describe(service.root.relative_name(&path), None, cube, stats, pass, mask, request))
 }
 
 /// The cube a request names by `file` (relative to the root), opened or found open, with its
@@ -63,6 +110,7 @@ pub(crate) fn file_select_host(
     file_id: i64,
     cube: Arc<Cube>,
     request: &messages::FileSelectRequest,
+    mask: Option<NamedMask>,
 ) -> Result<(Arc<Selected>, messages::BigFileDimensions)> {
     if request.file.is_some() {
         return Err(ProtocolError::new(
@@ -70,9 +118,10 @@ pub(crate) fn file_select_host(
             "FileSelect: \"file\" and \"file_id\" name two images; give one",
         ));
     }
+    let mask = mask.map(|named| Mask::new(named, &cube)).transpose()?;
     let (stats, pass) = service.estimates.statistics_for_host(&cube)?;
     let name = cube.path().display().to_string();
-    Ok(describe(name, Some(file_id), cube, stats, pass, request))
+    Ok(describe(name, Some(file_id), cube, stats, pass, mask, request))
 }
 
 fn describe(
@@ -81,6 +130,7 @@ fn describe(
     cube: Arc<Cube>,
     stats: cube::Statistics,
     pass: Option<Arc<ExactPass>>,
+    mask: Option<Mask>,
     request: &messages::FileSelectRequest,
 ) -> (Arc<Selected>, messages::BigFileDimensions) {
     let statistics = estimates::describe(&stats, pass.as_ref().map(|p| &p.estimate));
@@ -101,7 +151,12 @@ fn describe(
         axes: cube.axes().clone(),
         notes: cube.notes().to_vec(),
         codecs: messages::codec_descriptions(),
+        mask: mask.as_ref().map(|mask| messages::MaskDescription {
+            file: mask.name.clone(),
+            file_id: mask.file_id,
+            format: mask.cube.format().name(),
+        }),
     };
-    let selected = Arc::new(Selected { name: reply.file.clone(), cube, noise_sigma, pass });
+    let selected = Arc::new(Selected { name: reply.file.clone(), cube, noise_sigma, pass, mask });
     (selected, reply)
 }

@@ -29,6 +29,8 @@ pub(crate) struct VolumeStream {
     /// Bricks approximated from one plane per slab (a big cube's coarsest level while its
     /// exact pass runs).
     approximate: bool,
+    /// Each brick carries the mask's labels over it.
+    labels: bool,
 }
 
 fn codec_choice(request: &VolumeRequest, selected: &Selected) -> Result<codec::Codec> {
@@ -164,6 +166,9 @@ pub(crate) fn plan_volume(
         ));
     }
     let codec = codec_choice(request, &selected)?;
+    if request.labels {
+        super::select::require_mask(&selected, "Volume: labels")?;
+    }
     let approximate =
         crate::estimates::is_approximate(&selected.cube, selected.pass.as_deref(), level);
     Ok(VolumeStream {
@@ -178,8 +183,12 @@ pub(crate) fn plan_volume(
         binary: request.binary,
         ready: VecDeque::new(),
         payload_bytes: 0,
+        labels: request.labels,
     })
 }
+
+/// A brick read, its payload, and its labels' payload when asked for.
+type EncodedBrick = (cube::SharedBrick, Vec<u8>, Option<Vec<u8>>);
 
 thread_local! {
     static ENCODER: std::cell::RefCell<codec::Encoder> = std::cell::RefCell::new(codec::Encoder::new());
@@ -221,7 +230,8 @@ impl VolumeStream {
         let ids = &self.bricks[self.next..end];
         let cube = &self.selected.cube;
         let (level, codec, approximate) = (self.level, self.codec, self.approximate);
-        let encoded: Vec<Result<(cube::SharedBrick, Vec<u8>)>> = ids
+        let mask = self.selected.mask.as_ref().filter(|_| self.labels);
+        let encoded: Vec<Result<EncodedBrick>> = ids
             .par_iter()
             .map(|&id| {
                 let brick = if approximate {
@@ -238,13 +248,20 @@ impl VolumeStream {
                         codec,
                     )
                 })?;
-                Ok((brick, payload))
+                let labels = match mask {
+                    Some(mask) => {
+                        let labels = mask.cube.read_level_labels(level, &brick.region)?;
+                        Some(codec::encode_labels(labels.as_slice().expect("a new array")))
+                    }
+                    None => None,
+                };
+                Ok((brick, payload, labels))
             })
             .collect();
         let count = self.bricks.len();
         for (offset, result) in encoded.into_iter().enumerate() {
-            let (brick, payload) = result?;
-            self.payload_bytes += payload.len();
+            let (brick, payload, labels) = result?;
+            self.payload_bytes += payload.len() + labels.as_ref().map_or(0, Vec::len);
             let header = messages::BrickHeader {
                 message_type: "Volume",
                 request_id: self.request_id,
@@ -255,13 +272,22 @@ impl VolumeStream {
                 index: self.next + offset + 1,
                 count,
                 approximate,
+                labels: labels.as_ref().map(|labels| messages::LabelsHeader {
+                    bytes: labels.len(),
+                    data: (!self.binary).then(|| {
+                        use base64::Engine;
+                        base64::engine::general_purpose::STANDARD.encode(labels)
+                    }),
+                }),
             };
             let message = if self.binary {
-                Outbound {
-                    bytes: messages::binary_frame(&header, &payload),
-                    binary: true,
-                    compress: false,
-                }
+                let bytes = match &labels {
+                    Some(labels) => {
+                        messages::binary_frame(&header, &[&payload[..], labels].concat())
+                    }
+                    None => messages::binary_frame(&header, &payload),
+                };
+                Outbound { bytes, binary: true, compress: false }
             } else {
                 let mut json = serde_json::to_value(&header).expect("headers serialise");
                 let parsed = codec::Payload::parse(&payload)?;

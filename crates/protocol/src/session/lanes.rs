@@ -1,5 +1,5 @@
 //! A session's two lanes. The serial lane runs FileList, FileSelect, FileStatus, Coordinates,
-//! Catalogue, Slice, Spectrum and Volume in order (a Volume sees the FileSelect before it); the
+//! Catalogue, Slice, Spectrum, Sources and Volume in order (a Volume sees the FileSelect before it); the
 //! frame lane runs Image, where a new request
 //! replaces a queued one and cancels the one being drawn: a burst of camera moves renders only
 //! the newest, and a frame in progress stops within one tile of the renderer when the user
@@ -14,7 +14,7 @@ use super::pacing::Pumped;
 use super::Session;
 use crate::error::{ErrorCode, ProtocolError, Result};
 use crate::handlers::{self, Selected};
-use crate::messages::{Framing, Request};
+use crate::messages::{self, Framing, Request};
 use crate::outbound::Outbound;
 
 /// The two lanes' state; the lock order is the session's (`serial` before `frame`).
@@ -148,13 +148,22 @@ impl Session {
                     }
                 }
                 Request::FileSelect(select) => {
-                    let chosen = self.handle(kind, || match select.file_id {
-                        Some(file_id) => {
-                            let cube = self.host_cube(file_id)?;
-                            handlers::file_select_host(&self.service, file_id, cube, &select)
+                    let chosen = self.handle(kind, || {
+                        let mask = self.mask_named(&select)?;
+                        match select.file_id {
+                            Some(file_id) => {
+                                let cube = self.host_cube(file_id)?;
+                                handlers::file_select_host(
+                                    &self.service,
+                                    file_id,
+                                    cube,
+                                    &select,
+                                    mask,
+                                )
                                 .map_err(|error| error.for_file_id(file_id))
+                            }
+                            None => handlers::file_select(&self.service, &select, mask),
                         }
-                        None => handlers::file_select(&self.service, &select),
                     });
                     match chosen {
                         Ok((selected, reply)) => {
@@ -232,6 +241,11 @@ impl Session {
                         )
                     });
                 }
+                Request::Sources(request) => {
+                    self.answer(kind, id, request.file_id, |selected| {
+                        handlers::sources(&*selected()?, &request, &|| self.is_closed())
+                    });
+                }
                 Request::Volume(volume) => {
                     let selected = self.lanes.serial.lock().selected.clone();
                     let stream = self.handle(kind, || {
@@ -288,6 +302,33 @@ impl Session {
         match self.handle(kind, || work(&selected).map_err(|error| error.naming(file_id))) {
             Ok(reply) => self.send_now(reply),
             Err(error) => self.send_error(Some(kind.into()), id, error),
+        }
+    }
+
+    /// The mask a FileSelect names beside its cube: a file of the root (`mask`) or a host's
+    /// image (`mask_file_id`), with its name and id.
+    fn mask_named(
+        &self,
+        select: &messages::FileSelectRequest,
+    ) -> Result<Option<handlers::NamedMask>> {
+        match (&select.mask, select.mask_file_id) {
+            (None, None) => Ok(None),
+            (Some(_), Some(_)) => Err(ProtocolError::new(
+                ErrorCode::BadField,
+                "FileSelect: \"mask\" and \"mask_file_id\" name two masks; give one",
+            )),
+            (Some(file), None) => {
+                let (path, cube) = handlers::open_named(&self.service, file)?;
+                let name = self.service.root.relative_name(&path);
+                Ok(Some(handlers::NamedMask { name, file_id: None, cube }))
+            }
+            (None, Some(file_id)) => {
+                let cube = self.host_cube(file_id).map_err(|error| {
+                    ProtocolError::new(error.code, format!("mask_file_id: {}", error.message))
+                })?;
+                let name = cube.path().display().to_string();
+                Ok(Some(handlers::NamedMask { name, file_id: Some(file_id), cube }))
+            }
         }
     }
 

@@ -14,4 +14,5 @@ mod own_process;
 mod pacing;
 mod quick_open;
 mod slices;
+mod sources;
 mod threads;
