@@ -12,8 +12,14 @@ use std::path::PathBuf;
 use std::process::Command;
 
 const PACKAGE: &str = "zfp-sys";
-const EXPORTS: &[&str] =
-    &["cvol_decode", "cvol_payload_voxels", "cvol_error_message", "malloc", "free"];
+const EXPORTS: &[&str] = &[
+    "cvol_decode",
+    "cvol_decode_labels",
+    "cvol_payload_voxels",
+    "cvol_error_message",
+    "malloc",
+    "free",
+];
 
 fn zfp_source() -> PathBuf {
     if let Some(dir) = std::env::var_os("CVOL_ZFP_SOURCE_DIR") {

@@ -17,7 +17,8 @@
 //! and with the `gpu` feature (on by default) the wgpu ray caster (`gpu`: `adapter.rs` picks
 //! the device, `cache.rs` keeps volume textures, `layout.rs` packs the uniforms `raycast.wgsl`
 //! reads). A crop one plane thick (a 2-D image, one channel) is drawn as a plane by one rule for
-//! all of them ([`plane`]). [`Renderer`] is the one a process uses.
+//! all of them ([`plane`]). A source finder's mask shows in every one by the same rule
+//! ([`labels`]: a colour per source, the rest dimmed). [`Renderer`] is the one a process uses.
 //!
 //! The renderer knows levels and bricks as arrays; it must not know files or sockets.
 #![deny(missing_docs)]
@@ -29,6 +30,7 @@ mod frame;
 pub mod geometry;
 #[cfg(feature = "gpu")]
 pub mod gpu;
+pub mod labels;
 mod lod;
 mod lut;
 pub mod plane;
@@ -44,6 +46,7 @@ pub use error::{RenderError, Result};
 pub use frame::{psnr, Frame, Timings, VolumeKey};
 #[cfg(feature = "gpu")]
 pub use gpu::GpuRenderer;
+pub use labels::{LabelVolume, MaskRequest, MaskStyle, MaskView};
 pub use lod::choose_level;
 pub use renderer::{Renderer, RendererChoice};
 pub use request::{Camera, ImageFormat, ImageRequest, RenderMode, Scene};

@@ -14,6 +14,7 @@ use rayon::prelude::*;
 
 use crate::frame::Frame;
 use crate::geometry::{intersect, world_bounds};
+use crate::labels::MaskShading;
 use crate::request::Scene;
 use crate::volume::LevelVolume;
 
@@ -23,8 +24,9 @@ pub fn is_plane(scene: &Scene) -> bool {
     z1 - z0 == 1 && (x1 - x0 > 1 || y1 - y0 > 1)
 }
 
-/// Draws the plane of `scene` from `volume` (see the module documentation).
-pub fn draw(scene: &Scene, volume: &LevelVolume) -> Frame {
+/// Draws the plane of `scene` from `volume` (see the module documentation), through the mask's
+/// shading when it shows sources.
+pub(crate) fn draw(scene: &Scene, volume: &LevelVolume, mask: Option<&MaskShading>) -> Frame {
     let (low, high) = world_bounds(scene);
     let (width, height) = (scene.width as usize, scene.height as usize);
     let mut rgba = vec![0u8; width * height * 4];
@@ -37,10 +39,19 @@ pub fn draw(scene: &Scene, volume: &LevelVolume) -> Frame {
                 let mut color = scene.background;
                 if let Some((enter, _)) = intersect(origin, direction, low, high) {
                     let at = origin + enter * direction;
-                    let value = volume.sample(volume.local_index(at, scene.spacing));
+                    let u = volume.local_index(at, scene.spacing);
+                    let value = volume.sample(u);
                     if !value.is_nan() {
-                        let a = scene.transfer.opacity(value);
-                        color = a * scene.transfer.color(value) + (1.0 - a) * scene.background;
+                        let mut a = scene.transfer.opacity(value);
+                        let mut sample = scene.transfer.color(value);
+                        if let Some(mask) = mask {
+                            let c = sample.as_vec3();
+                            let [r, g, b, shaded] =
+                                mask.shade([c.x, c.y, c.z, a as f32], u.as_vec3().to_array());
+                            sample = glam::DVec3::new(r as f64, g as f64, b as f64);
+                            a = shaded as f64;
+                        }
+                        color = a * sample + (1.0 - a) * scene.background;
                         if a >= 0.5 {
                             depth_line[column] = scene.camera.depth_of(at) as f32;
                         }

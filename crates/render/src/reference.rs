@@ -14,11 +14,16 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::frame::Frame;
+use crate::labels::MaskShading;
 use crate::request::{RenderMode, Scene};
 use crate::volume::LevelVolume;
 
-/// Renders `scene` from `volume` with samples `step` world units apart.
+/// Renders `scene` from `volume` with samples `step` world units apart. A scene that asks for a
+/// mask must carry its labels over the volume's box ([`Scene::labels`]).
 pub fn render(scene: &Scene, volume: &LevelVolume, step: f64) -> Frame {
+    let (nz, ny, nx) = volume.values.dim();
+    let mask = MaskShading::of(scene, [nx, ny, nz]).expect("the caller attaches the labels");
+    let mask = mask.as_ref();
     let (low, high) = crop_box(scene);
     let (width, height) = (scene.width, scene.height);
     let mut rgba = vec![0u8; width as usize * height as usize * 4];
@@ -28,7 +33,7 @@ pub fn render(scene: &Scene, volume: &LevelVolume, step: f64) -> Frame {
         .enumerate()
         .for_each(|(row, (line, depth_line))| {
             for column in 0..width {
-                let (color, at) = shade(scene, volume, step, low, high, column, row as u32);
+                let (color, at) = shade(scene, volume, mask, step, low, high, column, row as u32);
                 let pixel = &mut line[column as usize * 4..column as usize * 4 + 4];
                 for channel in 0..3 {
                     pixel[channel] = (color[channel].clamp(0.0, 1.0) * 255.0).round() as u8;
@@ -40,9 +45,32 @@ pub fn render(scene: &Scene, volume: &LevelVolume, step: f64) -> Frame {
     Frame { width, height, rgba, depth: scene.depth.then_some(depth) }
 }
 
+/// The transfer function at `value` for a sample at index `u`, through the mask when there is
+/// one: colour and opacity (step-corrected over `step` when given).
+fn mapped(
+    scene: &Scene,
+    mask: Option<&MaskShading>,
+    value: f64,
+    u: DVec3,
+    step: Option<f64>,
+) -> (DVec3, f64) {
+    let transfer = &scene.transfer;
+    let a = step.map_or_else(|| transfer.opacity(value), |step| transfer.opacity_over(value, step));
+    let color = transfer.color(value);
+    let Some(mask) = mask else { return (color, a) };
+    let entry = mask.entry(u.as_vec3().to_array());
+    match (entry[3] > 0.0, entry[0] >= 0.0) {
+        (true, true) => (DVec3::new(entry[0] as f64, entry[1] as f64, entry[2] as f64), a),
+        (true, false) => (color, a),
+        (false, _) => (color, a * mask.dim() as f64),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 fn shade(
     scene: &Scene,
     volume: &LevelVolume,
+    mask: Option<&MaskShading>,
     step: f64,
     low: DVec3,
     high: DVec3,
@@ -60,13 +88,14 @@ fn shade(
         && (scene.crop[1] - scene.crop[0] > 1 || scene.crop[3] - scene.crop[2] > 1)
     {
         let at = origin + enter * direction;
-        let value = volume.sample(volume.local_index(at, scene.spacing));
+        let u = volume.local_index(at, scene.spacing);
+        let value = volume.sample(u);
         if value.is_nan() {
             return (scene.background, f64::INFINITY);
         }
-        let a = scene.transfer.opacity(value);
+        let (color, a) = mapped(scene, mask, value, u, None);
         let depth = if a >= 0.5 { scene.camera.depth_of(at) } else { f64::INFINITY };
-        return (a * scene.transfer.color(value) + (1.0 - a) * scene.background, depth);
+        return (a * color + (1.0 - a) * scene.background, depth);
     }
     let depth_at = |t: f64| scene.camera.depth_of(origin + t * direction);
     let transfer = &scene.transfer;
@@ -77,11 +106,11 @@ fn shade(
             let mut alpha = 0f64;
             let mut half_at = f64::INFINITY;
             while t <= leave && alpha < 1.0 - 1e-9 {
-                let value =
-                    volume.sample(volume.local_index(origin + t * direction, scene.spacing));
+                let u = volume.local_index(origin + t * direction, scene.spacing);
+                let value = volume.sample(u);
                 if !value.is_nan() {
-                    let a = transfer.opacity_over(value, step);
-                    color += (1.0 - alpha) * a * transfer.color(value);
+                    let (sample_color, a) = mapped(scene, mask, value, u, Some(step));
+                    color += (1.0 - alpha) * a * sample_color;
                     alpha += (1.0 - alpha) * a;
                     if alpha >= 0.5 && half_at.is_infinite() {
                         half_at = depth_at(t);
@@ -98,12 +127,19 @@ fn shade(
             // first sample there.
             let (_, last_point) = transfer.value_range();
             let mut saturated_at = f64::INFINITY;
+            // With a mask, the maximum over the shown sources' samples only.
+            let mut source_at = DVec3::ZERO;
             while t <= leave {
-                let value =
-                    volume.sample(volume.local_index(origin + t * direction, scene.spacing));
+                let u = volume.local_index(origin + t * direction, scene.spacing);
+                if mask.is_some_and(|mask| mask.shown(u.as_vec3().to_array()).is_none()) {
+                    t += step;
+                    continue;
+                }
+                let value = volume.sample(u);
                 if value > maximum {
                     maximum = value;
                     found_at = t;
+                    source_at = u;
                 }
                 if value >= last_point && saturated_at.is_infinite() {
                     saturated_at = t;
@@ -113,10 +149,10 @@ fn shade(
             if maximum == f64::NEG_INFINITY {
                 return (scene.background, f64::INFINITY);
             }
-            let a = transfer.opacity(maximum);
+            let (color, a) = mapped(scene, mask, maximum, source_at, None);
             let shown_at = found_at.min(saturated_at);
             let depth = if a >= 0.5 { depth_at(shown_at) } else { f64::INFINITY };
-            (a * transfer.color(maximum) + (1.0 - a) * scene.background, depth)
+            (a * color + (1.0 - a) * scene.background, depth)
         }
     }
 }

@@ -172,10 +172,12 @@ impl Renderer {
     }
 
     /// The CPU ray caster, when the wgpu one would draw `scene` but it is a plane
-    /// ([`crate::plane`]): one sample a pixel, drawn by one rule wherever it is drawn.
-    fn plane_on_cpu(&self, scene: &Scene) -> Option<Arc<CpuRenderer>> {
+    /// ([`crate::plane`]: one sample a pixel, drawn by one rule wherever it is drawn) or shows a
+    /// mask's sources (the shader has no label texture yet).
+    fn cpu_instead(&self, scene: &Scene) -> Option<Arc<CpuRenderer>> {
         let on_gpu = !matches!(self, Renderer::Cpu(_));
-        (on_gpu && crate::plane::is_plane(scene)).then(CpuRenderer::shared)
+        (on_gpu && (crate::plane::is_plane(scene) || scene.mask.is_some()))
+            .then(CpuRenderer::shared)
     }
 
     /// True while the wgpu ray caster draws (false once its device was lost).
@@ -200,7 +202,7 @@ impl Renderer {
         key: VolumeKey,
         cancel: &Cancel,
     ) -> Result<Option<(Frame, Timings)>> {
-        if let Some(cpu) = self.plane_on_cpu(scene) {
+        if let Some(cpu) = self.cpu_instead(scene) {
             return cpu.render_cached(scene, key, cancel);
         }
         match self.drawing() {
@@ -228,7 +230,7 @@ impl Renderer {
         key: Option<VolumeKey>,
         cancel: &Cancel,
     ) -> Result<(Frame, Timings)> {
-        if let Some(cpu) = self.plane_on_cpu(scene) {
+        if let Some(cpu) = self.cpu_instead(scene) {
             return cpu.render(scene, volume, key, cancel);
         }
         match self.drawing() {

@@ -123,6 +123,9 @@ pub struct ImageRequest {
     /// [`Frame::depth`]: crate::Frame::depth
     #[serde(default)]
     pub depth: bool,
+    /// Sources of a mask shown (`labels.rs`); the labels come with the volume.
+    #[serde(default)]
+    pub mask: Option<crate::labels::MaskRequest>,
 }
 
 fn default_quality() -> u8 {
@@ -243,6 +246,11 @@ pub struct Scene {
     pub jitter_seed: u32,
     /// A depth image is wanted with the frame.
     pub depth: bool,
+    /// How a mask's sources are shown, when the request asks for them.
+    pub mask: Option<crate::labels::MaskView>,
+    /// The mask's labels over the volume's box, which the caller attaches after validation
+    /// (they come with the data, not the request); required when `mask` is given.
+    pub labels: Option<std::sync::Arc<crate::labels::LabelVolume>>,
 }
 
 fn finite3(field: &str, value: [f64; 3]) -> Result<DVec3> {
@@ -388,6 +396,8 @@ impl ImageRequest {
             step: self.step,
             jitter_seed: self.jitter_seed,
             depth: self.depth,
+            mask: self.mask.as_ref().map(|mask| mask.validate()).transpose()?,
+            labels: None,
         })
     }
 }

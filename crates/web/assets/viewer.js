@@ -1,6 +1,7 @@
 // @ts-check
 // The hybrid viewer page: controls and layout over `VolumeView` (cvol/view.js), which does the
-// rest. `?file=NAME` opens a cube at load, the view after `#view=` restores a link's view;
+// rest. `?file=NAME` opens a cube at load (`&mask=MASK` with a source finder's mask), the view
+// after `#view=` restores a link's view;
 // `?maxTexture=N` lowers the 3-D texture limit and `?maxVoxels=N` the voxels of one texture
 // (to see how a small device copes); `?codec=zfp` keeps the proxy on ZFP.
 import { CvolClient, VolumeView, hostAddress, SPECTRAL_NAMES } from "./cvol/index.js";
@@ -22,6 +23,7 @@ const view = new VolumeView(element("stage"), {
   colourBar: element("colour-bar"),
   histogram: element("histogram"),
   slices: { slice: /** @type {any} */ (element("slice")), spectrum: /** @type {any} */ (element("spectrum")), readout: element("slice-readout") },
+  sources: element("mask-sources"),
   maxTextureSize: limit("maxTexture"),
   maxFinerVoxels: Math.min(1 << 24, limit("maxVoxels") || Infinity),
   codecKind: params.get("codec") === "zfp" ? "zfp" : "sz3",
@@ -54,6 +56,9 @@ view.on("state", (state) => {
   element("stretch-value").textContent = state.units.stretch;
   show("stretch", String(state.stretch));
   show("mode", state.mode);
+  show("mask-style", state.maskView.style ?? "labels");
+  show("mask-dim", String(state.maskView.dim ?? 0.15));
+  element("source-info").textContent = state.selectedText || (state.mask ? `${state.mask}: ${state.sources ? `${state.sources.length} sources` : "measuring its sources…"}` : "");
   if (state.colours) show("colours", state.colours);
   element("show-axes").checked = state.showAxes;
   const select = /** @type {HTMLSelectElement} */ (/** @type {unknown} */ (element("spectral")));
@@ -168,10 +173,15 @@ async function showFolder(/** @type {string} */ directory) {
     return li;
   }));
 }
-function open(/** @type {string} */ file, /** @type {import("./cvol/view.js").ViewSettings} */ settings = {}) {
+function open(/** @type {string} */ file, /** @type {import("./cvol/view.js").ViewSettings} */ settings = {}, /** @type {string} */ mask = "") {
   for (const button of element("entries").querySelectorAll("button")) button.classList.toggle("selected", button.dataset.file === file);
-  return view.open({ file }, { settings }).catch(failed);
+  return view.open(mask ? { file, mask } : { file }, { settings }).catch(failed);
 }
+element("open-mask").addEventListener("click", () => {
+  if (view.state.file) open(view.state.file, view.settings, element("mask").value.trim());
+});
+element("mask-style").addEventListener("change", () => view.setMaskView({ style: element("mask-style").value === "inside" ? "inside" : "labels" }));
+element("mask-dim").addEventListener("input", () => view.setMaskView({ dim: number("mask-dim") }));
 // After a reconnect the folder is listed again (the view reopens its cube itself).
 let reconnects = 0;
 view.on("state", (state) => {
@@ -189,5 +199,6 @@ try {
 } catch {
   failed(`the link's view is not readable: ${location.hash}`);
 }
-if (wanted) await open(wanted, linked);
+if (params.has("mask")) element("mask").value = params.get("mask") ?? "";
+if (wanted) await open(wanted, linked, params.get("mask") ?? "");
 page.ready = true;

@@ -69,6 +69,7 @@ const FILES: &[(&str, &[u8])] = assets![
     "cvol/camera.js",
     "cvol/transfer.js",
     "cvol/markers.js",
+    "cvol/sources.js",
     "cvol/store.js",
     "cvol/carta-icd.js",
     "package.json",

@@ -344,3 +344,38 @@ int32_t cvol_decode(const uint8_t* bytes, uint32_t length, float* values, uint32
     apply_runs(h.infinity_runs, h.infinity_count, values, &h, 1);
     return (int32_t)voxels;
 }
+
+/* Decodes a brick's labels payload (docs/protocol.md, "Masks and sources": a width byte, then
+ * a zstd frame of `count` little-endian labels of that width) into `labels`. Returns `count`,
+ * or a negative error with cvol_error_message() saying why. The labels are inflated into
+ * `labels` itself, then widened in place from the end. */
+int32_t cvol_decode_labels(const uint8_t* bytes, uint32_t length, uint32_t* labels, uint32_t count) {
+    if (length < 1)
+        return fail(CVOL_MALFORMED, "labels: an empty payload");
+    if (count > MAX_VOXELS)
+        return fail(CVOL_MALFORMED, "labels: %u labels, more than a brick holds", count);
+    uint32_t width = bytes[0];
+    if (width == 0) {
+        if (length != 1)
+            return fail(CVOL_MALFORMED, "labels: %u bytes after a width of 0", length - 1);
+        memset(labels, 0, (size_t)count * 4);
+        return (int32_t)count;
+    }
+    if (width != 1 && width != 2 && width != 4)
+        return fail(CVOL_MALFORMED, "labels: a width of %u bytes (1, 2 or 4)", width);
+    size_t expected = (size_t)count * width;
+    unsigned long long size = ZSTD_getFrameContentSize(bytes + 1, length - 1);
+    if (size == ZSTD_CONTENTSIZE_ERROR || size == ZSTD_CONTENTSIZE_UNKNOWN || size != expected)
+        return fail(CVOL_MALFORMED, "labels: not a zstd frame of %zu bytes", expected);
+    uint8_t* raw = (uint8_t*)labels;
+    size_t got = ZSTD_decompress(raw, expected, bytes + 1, length - 1);
+    if (ZSTD_isError(got) || got != expected)
+        return fail(CVOL_MALFORMED, "labels: the zstd frame does not inflate to %zu bytes", expected);
+    for (uint32_t i = count; i-- > 0;) {
+        uint32_t value = 0;
+        for (uint32_t b = 0; b < width; b++)
+            value |= (uint32_t)raw[(size_t)i * width + b] << (8 * b);
+        labels[i] = value;
+    }
+    return (int32_t)count;
+}

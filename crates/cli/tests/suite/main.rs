@@ -5,5 +5,6 @@ mod access;
 mod browser;
 mod cli;
 mod conformance;
+mod masks;
 mod quick_open;
 mod viewer;

@@ -69,6 +69,7 @@ pub(crate) fn frame_cost(scene: &render::Scene, factors: [u32; 3]) -> u64 {
 pub(crate) fn render_reply(
     service: &Service,
     cube: &Cube,
+    mask: Option<&super::select::Mask>,
     request: &ImageRequest,
     framing: Framing,
     cancel: &Cancel,
@@ -77,7 +78,20 @@ pub(crate) fn render_reply(
     let renderer = &service.renderer()?;
     let max_frame_samples = service.limits.max_frame_samples;
     let shape = cube.shape();
-    let scene = request.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
+    let mut scene = request.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
+    let mask = match (&scene.mask, mask) {
+        (None, _) => None,
+        (Some(_), Some(mask)) => Some(mask),
+        (Some(_), None) => {
+            return Err(crate::error::ProtocolError::new(
+                crate::error::ErrorCode::BadField,
+                format!(
+                    "Image: mask: {} was selected without a mask: FileSelect with \"mask\" (or \"mask_file_id\")",
+                    cube.path().file_name().unwrap_or_default().to_string_lossy()
+                ),
+            ))
+        }
+    };
     let crop = Region::from_crop(scene.crop.map(|v| v as usize));
     // A level past a GPU's 3-D texture limit (2048 per axis on llvmpipe, as in WebGL2) is
     // drawn by the CPU ray caster, which has none: the picture shows the whole crop at the
@@ -103,6 +117,9 @@ pub(crate) fn render_reply(
                 scene.width, scene.height, scene.step
             ),
         ));
+    }
+    if let Some(mask) = mask {
+        scene.labels = Some(mask.labels_over(level, &region)?);
     }
     let key = render::VolumeKey {
         data: cube.id(),

@@ -6,7 +6,8 @@
 
 use std::sync::{Arc, OnceLock};
 
-use cube::Cube;
+use cube::{Cube, Level, Region};
+use parking_lot::Mutex;
 
 use crate::error::{ErrorCode, ProtocolError, Result};
 use crate::estimates::{self, ExactPass};
@@ -41,6 +42,9 @@ pub(crate) struct Mask {
     pub(crate) cube: Arc<Cube>,
     /// Its sources once measured: the full-resolution pass is made once per selection.
     pub(crate) measured: OnceLock<Arc<cube::MeasuredSources>>,
+    /// The labels of the box the last still drew: the next still of the same view (every
+    /// frame of a drag) reads nothing.
+    last_labels: Mutex<Option<(Level, Region, Arc<render::LabelVolume>)>>,
 }
 
 impl Mask {
@@ -53,7 +57,24 @@ impl Mask {
                 format!("FileSelect: mask {name}: {why}"),
             ));
         }
-        Ok(Mask { name, file_id, cube, measured: OnceLock::new() })
+        Ok(Mask { name, file_id, cube, measured: OnceLock::new(), last_labels: Mutex::new(None) })
+    }
+
+    /// Its labels over `region` of `level`, as a still draws them.
+    pub(crate) fn labels_over(
+        &self,
+        level: Level,
+        region: &Region,
+    ) -> Result<Arc<render::LabelVolume>> {
+        if let Some((l, r, labels)) = &*self.last_labels.lock() {
+            if *l == level && r == region {
+                return Ok(Arc::clone(labels));
+            }
+        }
+        let labels =
+            Arc::new(render::LabelVolume::new(self.cube.read_level_labels(level, region)?.view()));
+        *self.last_labels.lock() = Some((level, *region, Arc::clone(&labels)));
+        Ok(labels)
     }
 }
 

@@ -403,6 +403,7 @@ impl Session {
                     handlers::render_reply(
                         &self.service,
                         &selected.cube,
+                        selected.mask.as_ref(),
                         &request,
                         framing,
                         &cancel,

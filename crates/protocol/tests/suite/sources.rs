@@ -141,6 +141,24 @@ fn sources_and_labels_come_from_a_mask_of_the_root_or_of_the_host() {
         harness.reply(json!({"type": "Volume", "level": {"xy": 2, "z": 1}, "binary": true}));
     assert!(frames[0].0.get("labels").is_none(), "labels only when asked for");
 
+    // A still with the sources in their colours differs from the plain one, and each is
+    // repeatable; without a mask selected it is refused.
+    let image = |mask: Option<Value>| {
+        let mut request = json!({"type": "Image", "width": 64, "height": 48, "format": "png", "binary": true,
+            "camera": {"position": [48, 31, 150], "focal_point": [48, 31, 20], "view_up": [0, 1, 0]},
+            "transfer_function": {"colors": [[0, 1, 1, 1]], "opacity": [[2, 0], [10, 0.9]]}});
+        if let Some(mask) = mask {
+            request["mask"] = mask;
+        }
+        request
+    };
+    let plain = harness.reply(image(None));
+    let masked = harness.reply(image(Some(json!({"dim": 0.1}))));
+    assert_eq!(masked[0].0["type"], "Image", "{}", masked[0].0);
+    assert_ne!(plain[0].1, masked[0].1, "the mask changes the still");
+    assert_eq!(harness.reply(image(Some(json!({"dim": 0.1}))))[0].1, masked[0].1);
+    expect_error(&mut harness, image(Some(json!({"dim": 2}))), "bad_field", &["mask.dim"]);
+
     // The same mask as a host's image: the same sources.
     let labels = spec.source_labels(&LABELS, 2.0).mapv(|v| v as f32);
     let image = MemoryImage::new("mask (host)", labels, &spec.header_cards());

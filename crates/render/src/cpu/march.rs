@@ -8,6 +8,7 @@
 use glam::DVec3;
 
 use crate::geometry::{intersect, jitter, world_bounds};
+use crate::labels::MaskShading;
 use crate::request::{RenderMode, Scene};
 
 use super::cells::{floor_key, CellBits, CellKeys};
@@ -48,6 +49,8 @@ pub(super) struct RayCaster<'a> {
     /// it is transparent.
     ramp_low: f32,
     half_tan: f64,
+    /// A mask's sources shown (`labels.rs`): every visible sample looks its label up.
+    mask: Option<&'a MaskShading>,
 }
 
 impl<'a> RayCaster<'a> {
@@ -58,6 +61,7 @@ impl<'a> RayCaster<'a> {
         lut: &'a [[f32; 4]],
         step: f64,
         simd: Simd,
+        mask: Option<&'a MaskShading>,
     ) -> Self {
         let (lut_low, lut_high) = scene.transfer.value_range();
         let span = lut_high - lut_low;
@@ -84,7 +88,15 @@ impl<'a> RayCaster<'a> {
             simd,
             ramp_low: scene.transfer.visible_range().map_or(f32::INFINITY, |(low, _)| low as f32),
             half_tan: scene.camera.half_tan(),
+            mask,
         }
+    }
+
+    /// The clamped index-space position of the sample at ray parameter `t` (what a mask's
+    /// label is looked up at).
+    #[inline(always)]
+    fn position_at(&self, ray: &Ray, t: f32) -> [f32; 3] {
+        self.volume.locate(ray.at(t)).0
     }
 
     /// The pixels `columns` of `row`, appended to `out` as the frame's RGBA bytes, and their
@@ -249,6 +261,10 @@ impl<'a> RayCaster<'a> {
                 if value > self.ramp_low {
                     // The table's opacity is already corrected for the step.
                     mapped[count] = self.transfer(value);
+                    if let Some(mask) = self.mask {
+                        let position = self.position_at(ray, t + index as f32 * ray.step);
+                        mapped[count] = mask.shade(mapped[count], position);
+                    }
                     sample_of[count] = index as u8;
                     count += 1;
                 }
@@ -363,7 +379,7 @@ impl<'a> RayCaster<'a> {
                 if t <= ray.leave {
                     let (position, cell) = self.volume.locate(ray.at(t));
                     let value = self.volume.sample(position, &cell);
-                    if !value.is_nan() {
+                    if !value.is_nan() && self.in_shown_source(position) {
                         maximum = value;
                         found_at = Some(t);
                         needed_key = floor_key(maximum.max(transparent_up_to));
@@ -385,9 +401,13 @@ impl<'a> RayCaster<'a> {
                     let index = remaining.trailing_zeros() as usize;
                     remaining &= remaining - 1;
                     let value = values[index];
-                    if !value.is_nan() && (found_at.is_none() || value > maximum) {
+                    let at = t + index as f32 * ray.step;
+                    if !value.is_nan()
+                        && (found_at.is_none() || value > maximum)
+                        && (self.mask.is_none() || self.in_shown_source(self.position_at(ray, at)))
+                    {
                         maximum = value;
-                        found_at = Some(t + index as f32 * ray.step);
+                        found_at = Some(at);
                         needed_key = floor_key(maximum.max(transparent_up_to));
                     }
                 }
@@ -395,16 +415,28 @@ impl<'a> RayCaster<'a> {
             group += 1;
             t = group_start(group);
         }
-        if found_at.is_none() {
+        let Some(at) = found_at else {
             return (self.background, None, 0.0);
+        };
+        let mut rgba = self.transfer(maximum);
+        if let Some(mask) = self.mask {
+            // Opacity as the transfer function has it: a MIP sample is not step-corrected.
+            let [r, g, b, _] = mask.shade(rgba, self.position_at(ray, at));
+            rgba = [r, g, b, rgba[3]];
         }
-        let [r, g, b, a] = self.transfer(maximum);
+        let [r, g, b, a] = rgba;
         let bg = self.background;
         (
             [a * r + (1.0 - a) * bg[0], a * g + (1.0 - a) * bg[1], a * b + (1.0 - a) * bg[2]],
             found_at,
             a,
         )
+    }
+
+    /// True without a mask, else when `position` lies in a shown source (what MIP keeps).
+    #[inline(always)]
+    fn in_shown_source(&self, position: [f32; 3]) -> bool {
+        self.mask.is_none_or(|mask| mask.shown(position).is_some())
     }
 
     /// The samples of a group at the bits of `mask` (others unspecified), with the NaN rule:

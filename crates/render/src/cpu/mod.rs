@@ -238,8 +238,9 @@ impl CpuRenderer {
             factors: prepared.factors,
             origin: prepared.origin,
         };
+        let mask = crate::labels::MaskShading::of(scene, prepared.dims)?;
         if crate::plane::is_plane(scene) {
-            let frame = crate::plane::draw(scene, &volume);
+            let frame = crate::plane::draw(scene, &volume, mask.as_ref());
             timings.render = started.elapsed();
             return Ok((frame, timings));
         }
@@ -259,14 +260,14 @@ impl CpuRenderer {
         let simd = simd::simd_available();
         let (columns, rows) = (scene.width.div_ceil(tile_edge), scene.height.div_ceil(tile_edge));
         let tiles = (columns * rows) as usize;
-        let shared = (Arc::new(scene.clone()), Arc::clone(prepared), lut, composite);
+        let shared = (Arc::new(scene.clone()), Arc::clone(prepared), lut, composite, mask);
         let work = Box::new(move |tile: usize| {
-            let (scene, prepared, lut, composite) = &shared;
+            let (scene, prepared, lut, composite, mask) = &shared;
             let skipping = match composite {
                 Some(cells) => Skipping::Composite { distance: &cells.1, cells: &cells.0 },
                 None => Skipping::Mip { cells: prepared.mip_cells(), transparent_up_to },
             };
-            let caster = RayCaster::new(scene, prepared, skipping, lut, step, simd);
+            let caster = RayCaster::new(scene, prepared, skipping, lut, step, simd, mask.as_ref());
             let (x0, y0) =
                 ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
             let (x1, y1) = ((x0 + tile_edge).min(scene.width), (y0 + tile_edge).min(scene.height));

@@ -5,6 +5,7 @@ mod common;
 mod cpu;
 #[cfg(feature = "gpu")]
 mod gpu;
+mod masks;
 #[cfg(feature = "gpu")]
 mod memory;
 // Only the GPU tests need a process of their own.

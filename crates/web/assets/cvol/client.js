@@ -59,6 +59,8 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  * @property {string[]} notes
  * @property {{kind: "zfp" | "sz3", modes: string[]}[]} [codecs] the codec kinds the host encodes
  *   (absent from hosts before protocol version 4: ZFP only)
+ * @property {{file: string, file_id?: number, format: string}} [mask] the source finder's mask
+ *   selected with it
  */
 /**
  * @typedef {object} VolumeRequest
@@ -72,6 +74,7 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  * @property {boolean} [binary] bricks in binary frames (default true here)
  * @property {number} [file_id] the image the host registered under this id (selected with
  *   `selectFileId`), not the session's selected file
+ * @property {boolean} [labels] each brick also brings the selection's mask labels (`labels`)
  */
 /**
  * One decoded brick of a Volume stream.
@@ -86,6 +89,8 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  * @property {number} bytes payload bytes on the wire
  * @property {number} decodeMs
  * @property {boolean} approximate see Level.approximate
+ * @property {Uint32Array} [labels] the mask's labels over the brick, x fastest (a request with
+ *   `labels`)
  */
 /**
  * @typedef {object} VolumeDone
@@ -114,7 +119,7 @@ import { BrickDecoder, payloadFromJson } from "./decoder.js";
  */
 /**
  * @typedef {object} Decoder what decodes payloads: a DecoderPool, or one BrickDecoder
- * @property {(payload: Uint8Array, options?: {signal?: AbortSignal}) => Promise<DecoderResult> | DecoderResult} decode
+ * @property {(payload: Uint8Array, options?: {signal?: AbortSignal, labelsBytes?: number}) => Promise<DecoderResult> | DecoderResult} decode
  */
 
 /** An Error reply: `code` is the protocol's (`bad_field`, `unknown_file`, …). */
@@ -136,6 +141,23 @@ export class CvolError extends Error {
 
 /** The bytes of a text frame's base64 field. */
 const fromBase64 = (/** @type {string} */ text) => Uint8Array.from(atob(text), (c) => c.charCodeAt(0));
+
+/**
+ * A source finder's mask chosen with a cube: a file of the served root, or an image the host
+ * opened.
+ * @typedef {object} MaskChoice
+ * @property {string} [mask]
+ * @property {number} [maskFileId]
+ */
+
+/** @param {MaskChoice} choice @returns {Record<string, unknown>} */
+function maskFields(choice) {
+  /** @type {Record<string, unknown>} */
+  const fields = {};
+  if (choice.mask !== undefined) fields.mask = choice.mask;
+  if (choice.maskFileId !== undefined) fields.mask_file_id = choice.maskFileId;
+  return fields;
+}
 
 /**
  * An Image reply's encoded frame and, when it has one, its depth image: in a binary frame the
@@ -540,20 +562,34 @@ export class CvolClient extends EventTarget {
   /**
    * Selects a cube; Volume and Image requests then concern it.
    * @param {string} file relative to the root
+   * @param {MaskChoice} [options] a source finder's mask beside it
    * @returns {Promise<BigFileDimensions>}
    */
-  async selectFile(file) {
-    return /** @type {BigFileDimensions} */ (await this.call({ type: "FileSelect", file }, "BigFileDimensions"));
+  async selectFile(file, options = {}) {
+    return /** @type {BigFileDimensions} */ (await this.call({ type: "FileSelect", file, ...maskFields(options) }, "BigFileDimensions"));
   }
 
   /**
    * Selects an image the host opened and registered under `fileId` (inside CARTA: the
    * `file_id` of its OPEN_FILE); Volume and Image requests naming the same `file_id` concern it.
    * @param {number} fileId
+   * @param {MaskChoice} [options] a source finder's mask beside it
    * @returns {Promise<BigFileDimensions>}
    */
-  async selectFileId(fileId) {
-    return /** @type {BigFileDimensions} */ (await this.call({ type: "FileSelect", file_id: fileId }, "BigFileDimensions"));
+  async selectFileId(fileId, options = {}) {
+    return /** @type {BigFileDimensions} */ (await this.call({ type: "FileSelect", file_id: fileId, ...maskFields(options) }, "BigFileDimensions"));
+  }
+
+  /**
+   * The sources of the selection's mask, measured over the full resolution (`docs/protocol.md`,
+   * "Sources"): `sources` by label (`id`, `voxels`, `sum`, `peak`, `centroid`, `world`, `bbox`,
+   * `channels`), `axes`, `notes`.
+   * @param {number} [fileId] the host's image whose mask is meant, not the selection
+   * @returns {Promise<any>}
+   */
+  async sources(fileId) {
+    const request = fileId === undefined ? { type: "Sources" } : { type: "Sources", file_id: fileId };
+    return /** @type {any} */ (await this.call(request, "Sources"));
   }
 
   /**
@@ -701,10 +737,20 @@ export class CvolClient extends EventTarget {
    * @returns {Promise<VolumeBrick>}
    */
   async decodeBrick(header, payload, signal) {
-    const bytes = payload ?? payloadFromJson(header.payload);
+    let bytes = payload ?? payloadFromJson(header.payload);
+    // A brick's labels (a Volume request with `labels`) end a binary frame's payload, or come
+    // as base64 in JSON: the decoder takes them at the end either way.
+    const labelsBytes = header.labels?.bytes ?? 0;
+    if (labelsBytes > 0 && !payload) {
+      const labels = fromBase64(header.labels.data);
+      const joined = new Uint8Array(bytes.length + labels.length);
+      joined.set(bytes);
+      joined.set(labels, bytes.length);
+      bytes = joined;
+    }
     const length = bytes.length;
     const started = performance.now();
-    const brick = await this.decoder.decode(bytes, { signal });
+    const brick = await this.decoder.decode(bytes, labelsBytes > 0 ? { signal, labelsBytes } : { signal });
     return {
       level: header.level,
       brick: header.brick,
@@ -716,6 +762,7 @@ export class CvolClient extends EventTarget {
       bytes: length,
       decodeMs: brick.decodeMs ?? performance.now() - started,
       approximate: header.approximate === true,
+      labels: brick.labels,
     };
   }
 

@@ -22,11 +22,12 @@ function serve(port, listen) {
     const payload = new Uint8Array(job.buffer, job.offset, job.length);
     const started = performance.now();
     try {
-      const brick = /** @type {BrickDecoder} */ (worker.decoder).decode(payload);
+      const brick = /** @type {BrickDecoder} */ (worker.decoder).decode(payload, { labelsBytes: job.labelsBytes ?? 0 });
       const decodeMs = performance.now() - started;
+      const transfer = brick.labels ? [brick.values.buffer, brick.labels.buffer] : [brick.values.buffer];
       port.postMessage(
-        { id: job.id, ok: true, shape: brick.shape, values: brick.values, kind: brick.kind, mode: brick.mode, parameter: brick.parameter, decodeMs },
-        [brick.values.buffer],
+        { id: job.id, ok: true, shape: brick.shape, values: brick.values, labels: brick.labels, kind: brick.kind, mode: brick.mode, parameter: brick.parameter, decodeMs },
+        transfer,
       );
     } catch (error) {
       port.postMessage({ id: job.id, ok: false, message: /** @type {Error} */ (error).message });

@@ -17,6 +17,8 @@
  * @property {CodecKind} kind the codec family the brick was compressed with
  * @property {CodecMode} mode its mode
  * @property {number} parameter its parameter (bits, tolerance, bits per voxel, or 0)
+ * @property {Uint32Array} [labels] a source finder's mask labels over the same voxels, when
+ *   the brick carried them (a Volume request with `labels`)
  */
 
 /** A payload the decoder refuses; the message says which check failed. */
@@ -72,6 +74,7 @@ export async function compileDecoder(source = DECODER_URL) {
  * @property {(pointer: number) => void} free
  * @property {(payload: number, length: number) => number} cvol_payload_voxels
  * @property {(payload: number, length: number, values: number, capacity: number) => number} cvol_decode
+ * @property {(payload: number, length: number, labels: number, count: number) => number} cvol_decode_labels
  * @property {() => number} cvol_error_message
  */
 
@@ -120,11 +123,21 @@ export class BrickDecoder {
 
   /**
    * Decodes one payload (the binary form). Throws PayloadError for anything the protocol's
-   * "Limits and errors" list refuses.
+   * "Limits and errors" list refuses. With `labelsBytes`, the payload's last that many bytes
+   * are the brick's labels ("Masks and sources"), decoded into `labels`.
    * @param {Uint8Array} payload
+   * @param {{labelsBytes?: number, signal?: AbortSignal}} [options] (`signal` is the Decoder
+   *   interface's; one decode here is never interrupted)
    * @returns {DecodedBrick}
    */
-  decode(payload) {
+  decode(payload, options = {}) {
+    const labelsBytes = options.labelsBytes ?? 0;
+    if (labelsBytes > 0) {
+      if (labelsBytes >= payload.length) throw new PayloadError(`labels of ${labelsBytes} bytes in a payload of ${payload.length}`);
+      const brick = this.decode(payload.subarray(0, payload.length - labelsBytes));
+      const count = brick.shape[0] * brick.shape[1] * brick.shape[2];
+      return { ...brick, labels: this.decodeLabels(payload.subarray(payload.length - labelsBytes), count) };
+    }
     const input = this.reserve(this.input, payload.length);
     new Uint8Array(this.wasm.memory.buffer, input, payload.length).set(payload);
     const voxels = this.wasm.cvol_payload_voxels(input, payload.length);
@@ -143,6 +156,23 @@ export class BrickDecoder {
       mode: MODES[payload[6] - 1],
       parameter: header.getFloat64(8, true),
     };
+  }
+
+  /**
+   * A brick's labels payload decoded: `count` labels, x fastest.
+   * @param {Uint8Array} payload
+   * @param {number} count
+   * @returns {Uint32Array}
+   */
+  decodeLabels(payload, count) {
+    const input = this.reserve(this.input, payload.length);
+    new Uint8Array(this.wasm.memory.buffer, input, payload.length).set(payload);
+    const output = this.reserve(this.output, count * 4);
+    const status = this.wasm.cvol_decode_labels(input, payload.length, output, count);
+    if (status < 0) throw new PayloadError(this.errorMessage());
+    const labels = new Uint32Array(count);
+    labels.set(new Uint32Array(this.wasm.memory.buffer, output, count));
+    return labels;
   }
 }
 

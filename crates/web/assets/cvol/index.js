@@ -24,6 +24,7 @@ export { ProxyRenderer, placeBrick } from "./proxy.js";
 export { OrbitCamera, orbitGestures, defaultOrbit } from "./camera.js";
 export { COLOUR_MAPS, HistogramEditor, paintColourBar, rampTransferFunction, rampOf, transferFunctionProblem } from "./transfer.js";
 export { CatalogueMarkers, markerNear } from "./markers.js";
+export { SOURCE_PALETTE, labelColour, labelCss, rankLabels, entryTable, labelAt } from "./sources.js";
 export { Emitter, Store } from "./store.js";
 export { SlicePanel, planeOf, colourOf } from "./slices.js";
 export { WorldAxes, projector, spectralChoices, defaultSpectral, SPECTRAL_NAMES, ticksBetween, formatRa, formatDec } from "./axes.js";

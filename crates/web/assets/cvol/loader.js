@@ -57,6 +57,8 @@ import { placeBrick } from "./proxy.js";
  * @property {() => Crop} crop the crop box now, full-resolution voxels
  * @property {(proxy: ProxyLevel, shown: LevelShown) => void} onLevel show this level
  * @property {number} [fileId] the image's file id (inside CARTA), sent with every request
+ * @property {() => boolean} [labels] whether the selection has a mask: its labels then come
+ *   with every brick
  * @property {(text: string) => void} [say] a message for the user
  * @property {(text: string) => void} [note] a passing status (the exact pass's progress)
  * @property {(record: StreamRecord) => void} [onStream] a stream ended
@@ -338,6 +340,7 @@ export class LevelLoader {
       ...(crop ? { crop } : {}),
       ...(codec ? { codec } : {}),
       ...(this.options.fileId !== undefined ? { file_id: this.options.fileId } : {}),
+      ...(this.options.labels?.() ? { labels: true } : {}),
     };
     for await (const brick of this.options.client().streamVolume(request, { signal })) {
       bricks.push(brick);
@@ -356,6 +359,7 @@ export class LevelLoader {
     const proxy = whole
       ? { xy: level.xy, z: level.z, dimensions, values }
       : { xy: level.xy, z: level.z, dimensions, values, origin: /** @type {[number, number, number]} */ (low), levelDimensions: level.dimensions };
+    if (bricks.every((b) => b.labels)) proxy.labels = new Uint32Array(voxels(dimensions));
     for (const brick of bricks) placeBrick(proxy, brick);
     Object.assign(this.measured, {
       bytes: this.measured.bytes + bytes,

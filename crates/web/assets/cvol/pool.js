@@ -26,6 +26,7 @@ import { compileDecoder, PayloadError } from "./decoder.js";
  * @property {ArrayBuffer} buffer
  * @property {number} offset
  * @property {number} length
+ * @property {number} labelsBytes
  * @property {(brick: PooledBrick) => void} resolve
  * @property {(error: Error) => void} reject
  * @property {AbortSignal | undefined} signal
@@ -95,7 +96,8 @@ export class DecoderPool {
    * Decodes one payload. Its buffer is transferred to a worker: it is unusable here afterwards
    * (pass a copy to keep it). A job still queued when `signal` aborts is dropped (AbortError).
    * @param {Uint8Array} payload
-   * @param {{signal?: AbortSignal}} [options]
+   * @param {{signal?: AbortSignal, labelsBytes?: number}} [options] `labelsBytes`: the
+   *   payload ends with the brick's labels (see BrickDecoder.decode)
    * @returns {Promise<PooledBrick>}
    */
   decode(payload, options = {}) {
@@ -106,6 +108,7 @@ export class DecoderPool {
         buffer: /** @type {ArrayBuffer} */ (payload.buffer),
         offset: payload.byteOffset,
         length: payload.length,
+        labelsBytes: options.labelsBytes ?? 0,
         resolve,
         reject,
         signal: options.signal,
@@ -131,7 +134,7 @@ export class DecoderPool {
       if (best.busy.size >= this.inFlight) return;
       const job = /** @type {Job} */ (this.queue.shift());
       best.busy.set(job.id, job);
-      best.worker.postMessage({ id: job.id, buffer: job.buffer, offset: job.offset, length: job.length }, [job.buffer]);
+      best.worker.postMessage({ id: job.id, buffer: job.buffer, offset: job.offset, length: job.length, labelsBytes: job.labelsBytes }, [job.buffer]);
     }
   }
 
@@ -145,7 +148,7 @@ export class DecoderPool {
     if (!job) return;
     slot.busy.delete(reply.id);
     if (reply.ok) {
-      job.resolve({ shape: reply.shape, values: reply.values, kind: reply.kind, mode: reply.mode, parameter: reply.parameter, decodeMs: reply.decodeMs });
+      job.resolve({ shape: reply.shape, values: reply.values, labels: reply.labels, kind: reply.kind, mode: reply.mode, parameter: reply.parameter, decodeMs: reply.decodeMs });
     } else {
       job.reject(new PayloadError(reply.message));
     }

@@ -13,6 +13,8 @@
  * @module
  */
 
+import { entryTable, rankLabels } from "./sources.js";
+
 const MAX_POINTS = 16;
 
 const VERTEX = `#version 300 es
@@ -43,6 +45,10 @@ uniform int colorCount, opacityCount;
 uniform vec4 colors[${MAX_POINTS}];   // value, r, g, b
 uniform vec2 opacities[${MAX_POINTS}]; // value, a
 uniform float unitDistance;
+uniform bool masked;           // a source finder's mask shown (render/src/labels.rs)
+uniform highp usampler3D ranks; // per texel the rank of its label (0: no source)
+uniform sampler2D entries;     // per rank [r, g, b, shown] (r < 0: the transfer function's)
+uniform float dim;
 out vec4 outColor;
 
 uint pcg(uint x) {
@@ -75,6 +81,26 @@ float opacityOf(float v) {
     }
   }
   return opacities[opacityCount - 1].y;
+}
+
+// The mask's entry at world point p: the label of the nearest voxel (the blank rule's).
+vec4 entryAt(vec3 p) {
+  vec3 u = (p / spacing - (factors - 1.0) * 0.5) / factors;
+  vec3 position = clamp(u, vec3(0.0), vec3(extent - 1));
+  ivec3 l = ivec3(floor(position));
+  vec3 w = position - floor(position);
+  ivec3 h = min(l + 1, extent - 1);
+  ivec3 nearest = ivec3(w.x < 0.5 ? l.x : h.x, w.y < 0.5 ? l.y : h.y, w.z < 0.5 ? l.z : h.z);
+  uint rank = texelFetch(ranks, clamp(nearest - origin, ivec3(0), texels - 1), 0).r;
+  return texelFetch(entries, ivec2(int(rank % 1024u), int(rank / 1024u)), 0);
+}
+
+// A sample's colour and opacity (step-corrected by the caller) through the mask.
+vec4 masking(vec3 p, vec3 c, float a) {
+  if (!masked) return vec4(c, a);
+  vec4 e = entryAt(p);
+  if (e.w > 0.0) return vec4(e.x >= 0.0 ? e.rgb : c, a);
+  return vec4(c, a * dim);
 }
 
 // The sample at world point p, or NaN (returned as a flag) by the protocol's rule.
@@ -126,8 +152,8 @@ void main() {
   if (planar) {
     float v;
     if (!sampleAt(origin + enter * direction, v)) { outColor = vec4(background, 1.0); return; }
-    float alpha = opacityOf(v);
-    outColor = vec4(alpha * colorOf(v) + (1.0 - alpha) * background, 1.0);
+    vec4 s = masking(origin + enter * direction, colorOf(v), opacityOf(v));
+    outColor = vec4(s.a * s.rgb + (1.0 - s.a) * background, 1.0);
     return;
   }
   uint h = pcg(pcg(uint(column) ^ pcg(uint(row))) ^ seed);
@@ -135,15 +161,20 @@ void main() {
   if (mip) {
     float maximum = -3.4e38;
     bool any = false;
+    vec3 at = vec3(0.0);
     for (int i = 0; i < 16384; i++) {
       if (t > leave) break;
       float v;
-      if (sampleAt(origin + t * direction, v) && v > maximum) { maximum = v; any = true; }
+      vec3 p = origin + t * direction;
+      // With a mask, the maximum over the shown sources' samples only.
+      if ((!masked || entryAt(p).w > 0.0) && sampleAt(p, v) && v > maximum) { maximum = v; any = true; at = p; }
       t += worldStep;
     }
     if (!any) { outColor = vec4(background, 1.0); return; }
     float alpha = opacityOf(maximum);
-    outColor = vec4(alpha * colorOf(maximum) + (1.0 - alpha) * background, 1.0);
+    vec3 c = colorOf(maximum);
+    if (masked) { vec4 e = entryAt(at); if (e.x >= 0.0) c = e.rgb; }
+    outColor = vec4(alpha * c + (1.0 - alpha) * background, 1.0);
     return;
   }
   vec3 color = vec3(0.0);
@@ -153,9 +184,9 @@ void main() {
     if (t > leave || alpha >= 0.995) break;
     float v;
     if (sampleAt(origin + t * direction, v)) {
-      float a = 1.0 - pow(1.0 - opacityOf(v), exponent);
-      color += (1.0 - alpha) * a * colorOf(v);
-      alpha += (1.0 - alpha) * a;
+      vec4 s = masking(origin + t * direction, colorOf(v), 1.0 - pow(1.0 - opacityOf(v), exponent));
+      color += (1.0 - alpha) * s.a * s.rgb;
+      alpha += (1.0 - alpha) * s.a;
     }
     t += worldStep;
   }
@@ -172,6 +203,8 @@ void main() {
  * @property {[number, number, number]} [origin] the level voxel of `values[0]` when they
  *   are a part of the level (a crop's bricks), else (0, 0, 0)
  * @property {[number, number, number]} [levelDimensions] the whole level's, when a part
+ * @property {Uint32Array} [labels] the selection's mask labels over the same voxels, when it
+ *   has a mask
  */
 
 /**
@@ -350,9 +383,20 @@ export function placeBrick(/** @type {ProxyLevel} */ level, /** @type {import(".
     for (let y = 0; y < ny; y++) {
       const from = nx * (y + ny * z);
       level.values.set(brick.values.subarray(from, from + nx), ox + X * (oy + y + Y * (oz + z)));
+      if (level.labels && brick.labels) level.labels.set(brick.labels.subarray(from, from + nx), ox + X * (oy + y + Y * (oz + z)));
     }
   }
 }
+
+/**
+ * The textures of a level's mask: its labels by rank (R32UI) and, for the mask view last drawn,
+ * the rank table.
+ * @typedef {object} MaskTextures
+ * @property {WebGLTexture | null} ranks
+ * @property {number[]} labels sorted, the rank table's order
+ * @property {WebGLTexture | null} entries
+ * @property {string} drawn the mask view the table was made for (JSON)
+ */
 
 export class ProxyRenderer {
   /**
@@ -390,8 +434,64 @@ export class ProxyRenderer {
     /** @type {ProxyLevel | null} */
     this.level = null;
     /** A coarser level to draw while the user moves, when the level above is too slow. */
-    /** @type {{level: ProxyLevel, texture: WebGLTexture | null} | null} */
+    /** @type {{level: ProxyLevel, texture: WebGLTexture | null, mask: MaskTextures | null} | null} */
     this.motion = null;
+    /** The shown level's mask textures, when it has labels. @type {MaskTextures | null} */
+    this.mask = null;
+    // Sampler units of other types than the volume's need textures of their own kind bound,
+    // masked or not.
+    /** @private */ this.blank = {
+      ranks: this.integerTexture(new Uint32Array(1), [1, 1, 1]),
+      entries: this.tableTexture(null, { data: new Float32Array(4), width: 1, height: 1 }),
+    };
+  }
+
+  /**
+   * @private
+   * @param {Uint32Array} values @param {[number, number, number]} dimensions
+   * @param {WebGLTexture | null} [reuse]
+   */
+  integerTexture(values, dimensions, reuse) {
+    const gl = this.gl;
+    const texture = reuse ?? gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_3D, texture);
+    gl.texParameteri(gl.TEXTURE_3D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
+    gl.texParameteri(gl.TEXTURE_3D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
+    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
+    gl.texImage3D(gl.TEXTURE_3D, 0, gl.R32UI, dimensions[0], dimensions[1], dimensions[2], 0, gl.RED_INTEGER, gl.UNSIGNED_INT, values);
+    return texture;
+  }
+
+  /**
+   * @private
+   * @param {WebGLTexture | null} reuse
+   * @param {{data: Float32Array, width: number, height: number}} table
+   */
+  tableTexture(reuse, table) {
+    const gl = this.gl;
+    const texture = reuse ?? gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_2D, texture);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
+    gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA32F, table.width, table.height, 0, gl.RGBA, gl.FLOAT, table.data);
+    return texture;
+  }
+
+  /**
+   * The mask textures of `level` (made again in `reuse`'s textures), or null without labels.
+   * @private
+   * @param {ProxyLevel} level @param {MaskTextures | null} reuse
+   * @returns {MaskTextures | null}
+   */
+  maskTextures(level, reuse) {
+    if (!level.labels) return reuse;
+    const { labels, ranks } = rankLabels(level.labels);
+    return {
+      ranks: this.integerTexture(ranks, level.dimensions, reuse?.ranks),
+      labels,
+      entries: reuse?.entries ?? this.gl.createTexture(),
+      drawn: "",
+    };
   }
 
   /** Whether a level fits this device's 3-D texture limit. */
@@ -402,6 +502,7 @@ export class ProxyRenderer {
   /** Uploads a level (replacing the one shown). */
   setLevel(/** @type {ProxyLevel} */ level) {
     this.upload(this.texture, level);
+    this.mask = this.maskTextures(level, this.mask);
     this.level = level;
   }
 
@@ -413,7 +514,7 @@ export class ProxyRenderer {
     }
     const texture = this.motion?.texture ?? this.gl.createTexture();
     this.upload(texture, level);
-    this.motion = { level, texture };
+    this.motion = { level, texture, mask: this.maskTextures(level, this.motion?.mask ?? null) };
   }
 
   /**
@@ -439,7 +540,7 @@ export class ProxyRenderer {
    * @param {{motion?: boolean}} [options] draw the motion level (`setMotionLevel`) if there is one
    */
   render(view, cube, options = {}) {
-    const chosen = options.motion && this.motion ? this.motion : { level: this.level, texture: this.texture };
+    const chosen = options.motion && this.motion ? this.motion : { level: this.level, texture: this.texture, mask: this.mask };
     const level = chosen.level;
     if (!level) return;
     const gl = this.gl;
@@ -485,6 +586,23 @@ export class ProxyRenderer {
     gl.uniform4fv(u("colors"), new Float32Array(colors.flat().concat(Array(4 * (MAX_POINTS - colors.length)).fill(0))));
     gl.uniform2fv(u("opacities"), new Float32Array(opacities.flat().concat(Array(2 * (MAX_POINTS - opacities.length)).fill(0))));
     gl.uniform1f(u("unitDistance"), transfer.unit_distance ?? 1);
+    const mask = view.mask && level.labels ? chosen.mask : null;
+    if (mask) {
+      const drawn = JSON.stringify(view.mask);
+      if (mask.drawn !== drawn) {
+        this.tableTexture(mask.entries, entryTable(mask.labels, view.mask));
+        mask.drawn = drawn;
+      }
+    }
+    gl.uniform1i(u("masked"), mask ? 1 : 0);
+    gl.uniform1f(u("dim"), view.mask?.dim ?? 0.15);
+    gl.uniform1i(u("ranks"), 1);
+    gl.activeTexture(gl.TEXTURE1);
+    gl.bindTexture(gl.TEXTURE_3D, mask ? mask.ranks : this.blank.ranks);
+    gl.uniform1i(u("entries"), 2);
+    gl.activeTexture(gl.TEXTURE2);
+    gl.bindTexture(gl.TEXTURE_2D, mask ? mask.entries : this.blank.entries);
+    gl.activeTexture(gl.TEXTURE0);
     gl.drawArrays(gl.TRIANGLES, 0, 3);
   }
 
@@ -515,6 +633,10 @@ export class ProxyRenderer {
     const gl = this.gl;
     gl.deleteTexture(this.texture);
     if (this.motion?.texture) gl.deleteTexture(this.motion.texture);
+    for (const mask of [this.mask, this.motion?.mask, this.blank]) {
+      if (mask) for (const texture of [mask.ranks, mask.entries]) gl.deleteTexture(texture);
+    }
+    this.mask = null;
     gl.deleteProgram(this.program);
     this.level = null;
     this.motion = null;

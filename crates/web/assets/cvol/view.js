@@ -19,10 +19,12 @@ import { ProxyRenderer } from "./proxy.js";
 import { HybridStills } from "./hybrid.js";
 import { LevelLoader } from "./loader.js";
 import { WorldAxes, spectralChoices, defaultSpectral, projector } from "./axes.js";
-import { SlicePanel } from "./slices.js";
+import { SlicePanel, rayThrough } from "./slices.js";
 import { OrbitCamera, orbitGestures } from "./camera.js";
 import { HistogramEditor, paintColourBar, rampTransferFunction, rampOf, transferFunctionProblem } from "./transfer.js";
 import { CatalogueMarkers, markerNear } from "./markers.js";
+import { labelAt, labelCss } from "./sources.js";
+import { boxEdges } from "./axes.js";
 import { Emitter, Store } from "./store.js";
 
 /** @typedef {import("./camera.js").Crop} Crop */
@@ -95,9 +97,28 @@ import { Emitter, Store } from "./store.js";
  * @property {WorldAxes["drawn"]} axes what the world axes drew where
  * @property {string | null} pixelAxes why the axes are in pixels, if they are
  * @property {{orientation: Orientation, position: number, angle: number, min: number, max: number} | null} slice
+ * @property {string | null} mask the source finder's mask opened with the cube
+ * @property {SourceRow[] | null} sources the mask's sources (its Sources reply), once measured
+ * @property {import("./sources.js").MaskView} maskView how they are shown
+ * @property {number | null} selectedSource the label picked (in the view or the list)
+ * @property {string} selectedText its row, and the catalogue's row of the same id
+ * @property {{x: number, y: number}[][]} sourceBox its bounding box's edges where they were drawn
  * @property {string[]} messages messages for the user (server errors, limits), newest last
  * @property {string[]} errors errors (not supersessions), newest last
  * @property {Timings} timings
+ */
+
+/**
+ * A source of the mask, as the Sources reply has it (`docs/protocol.md`).
+ * @typedef {object} SourceRow
+ * @property {number} id
+ * @property {number} voxels
+ * @property {number} sum
+ * @property {number | null} peak
+ * @property {number[] | null} centroid
+ * @property {number[] | null} world
+ * @property {number[]} bbox
+ * @property {number} channels
  */
 
 /**
@@ -139,6 +160,8 @@ import { Emitter, Store } from "./store.js";
  * @property {HTMLElement} [colourBar] where the colour bar goes
  * @property {HTMLElement} [histogram] where the histogram editor goes
  * @property {{slice: HTMLCanvasElement, spectrum: HTMLCanvasElement, readout: HTMLElement}} [slices] the slice panel's elements
+ * @property {HTMLElement} [sources] where the mask's source list goes (a table: a toggle, the
+ *   colour and the row of each source; a click on a row selects it)
  * @property {number} [maxTextureSize] a lower 3-D texture limit than the device's
  * @property {number} [maxFinerVoxels] the most voxels of one proxy texture (default 2²⁴)
  * @property {number} [finerLevelSeconds] a finer level streams when it arrives in about this (2)
@@ -302,6 +325,7 @@ export class VolumeView {
       client: () => this.client,
       renderer: this.renderer ?? { fits: () => false, maxTextureSize: 0 },
       crop: () => this.store.state.crop,
+      labels: () => !!this.cube?.mask,
       maxFinerVoxels: options.maxFinerVoxels,
       finerLevelSeconds: options.finerLevelSeconds,
       accuracySigmas: options.accuracySigmas,
@@ -365,6 +389,7 @@ export class VolumeView {
       motionFallback: false, motionCost: 4, lastRequest: null, colourBar: null, figure: null, catalogue: null, markers: [],
       markersOver: "proxy", hovered: null, hoveredText: "", axes: { ticks: [], edges: [], orientation: null }, pixelAxes: null,
       slice: null, messages: [], errors: [],
+      mask: null, sources: null, maskView: { style: "labels", hidden: [], dim: 0.15 }, selectedSource: null, selectedText: "", sourceBox: [],
       timings: { firstProxy: null, firstProxyFromLoad: null, finestProxy: null, frames: [], requestToStill: [], stillServer: [] },
     };
   }
@@ -428,14 +453,16 @@ export class VolumeView {
 
   /**
    * Opens a cube: by its path under the served root (`{file}`) or by the file id CARTA opened
-   * it under (`{fileId}`). Resolves once its first levels are shown (or it is stills only).
-   * `settings` (from `view.settings`) restores a view; `keepView` keeps the one on screen.
-   * @param {{file?: string, fileId?: number}} source
+   * it under (`{fileId}`), with a source finder's mask beside it (`mask`, a file of the root, or
+   * `maskFileId`). Resolves once its first levels are shown (or it is stills only); a mask's
+   * sources are measured after (`state.sources`). `settings` (from `view.settings`) restores a
+   * view; `keepView` keeps the one on screen.
+   * @param {{file?: string, fileId?: number, mask?: string, maskFileId?: number}} source
    * @param {{settings?: ViewSettings, keepView?: boolean}} [options]
    */
   async open(source, options = {}) {
     this.alive("open");
-    const { file, fileId } = source ?? {};
+    const { file, fileId, mask, maskFileId } = source ?? {};
     if ((file === undefined) === (fileId === undefined)) throw new TypeError(`open(${JSON.stringify(source)}): give one of file or fileId`);
     if (fileId !== undefined && !Number.isInteger(fileId)) throw new TypeError(`open: fileId ${JSON.stringify(fileId)} is not an integer`);
     await this.ensureDecoder();
@@ -443,7 +470,8 @@ export class VolumeView {
     this.stills.stop();
     this.selectedAt = performance.now();
     this.update({ ready: false, estimated: false, timings: { ...this.state.timings, firstProxy: null, finestProxy: null } });
-    const selected = file !== undefined ? await this.client.selectFile(file) : await this.client.selectFileId(/** @type {number} */ (fileId));
+    const maskChoice = { ...(mask !== undefined ? { mask } : {}), ...(maskFileId !== undefined ? { maskFileId } : {}) };
+    const selected = file !== undefined ? await this.client.selectFile(file, maskChoice) : await this.client.selectFileId(/** @type {number} */ (fileId), maskChoice);
     this.alive("open");
     if (signal.aborted) return;
     this.cube = selected;
@@ -458,6 +486,7 @@ export class VolumeView {
     this.update({
       file: selected.file ?? file ?? null, fileId: fileId ?? null, cubeDimensions: dimensions,
       noiseSigma: selected.statistics.noise_sigma ?? 1, motionFallback: false, pixelAxes: null,
+      mask: selected.mask?.file ?? null, sources: null, selectedSource: null, selectedText: "", sourceBox: [],
       peakSigma: (selected.statistics.max ?? 10 * (selected.statistics.noise_sigma || 1)) / (selected.statistics.noise_sigma || 1),
     });
     if (!options.keepView) this.resetView();
@@ -483,7 +512,20 @@ export class VolumeView {
     this.alive("open");
     if (signal.aborted) return;
     this.update({ ready: true });
+    // After the first levels: the measure reads the whole cube, and the serial lane would
+    // hold the proxy's bricks behind it.
+    if (selected.mask) this.loadSources(signal).catch((error) => this.fail(error));
     this.loader.refine().catch((error) => this.fail(error));
+  }
+
+  /** @private The mask's sources, measured by the server, listed. @param {AbortSignal} signal */
+  async loadSources(signal) {
+    const reply = await this.client.sources(this.state.fileId ?? undefined);
+    if (signal.aborted || this.disposed) return;
+    this.update({ sources: reply.sources });
+    for (const note of reply.notes ?? []) this.say(note);
+    if (reply.sources.length > 12) this.say(`${reply.sources.length} sources: their colours repeat every 12 labels`);
+    this.paintSourceList();
   }
 
   /**
@@ -504,7 +546,9 @@ export class VolumeView {
     [canvas.width, canvas.height, axes.width, axes.height] = [1, 1, 1, 1];
     still.style.opacity = "0";
     this.stillDepth = null;
-    this.update({ file: null, fileId: null, cubeDimensions: null, ready: false, level: null, loading: "idle", status: "", markers: [], slice: null });
+    this.update({ file: null, fileId: null, cubeDimensions: null, ready: false, level: null, loading: "idle", status: "", markers: [], slice: null,
+      mask: null, sources: null, selectedSource: null, selectedText: "", sourceBox: [] });
+    this.paintSourceList();
   }
 
   /** @private A decoder pool for the client, unless the page gave one (or the client has one it chose). */
@@ -747,6 +791,7 @@ export class VolumeView {
     return {
       width, height, mode: s.mode, camera: this.camera, spacing: this.spacing(), crop: s.crop,
       transfer_function: s.transferFunction, ...(s.fileId !== null ? { file_id: s.fileId } : {}),
+      ...(s.mask ? { mask: s.maskView } : {}),
     };
   }
 
@@ -958,6 +1003,7 @@ export class VolumeView {
       this.worldAxes.draw(context, view, { spectral: s.spectral.kind, restFrequency: s.spectral.restFrequency });
     }
     this.slicePanel?.outline(context, view, projector(view));
+    this.drawSourceBox(context, view);
     this.drawMarkers(context, view);
     this.update({ axes: this.worldAxes.drawn });
   }
@@ -1008,6 +1054,7 @@ export class VolumeView {
         this.centreOn(marker.voxel);
         return;
       }
+      if (this.pickSource(event.offsetX, event.offsetY)) return;
       this.pickSpectrum(event.offsetX, event.offsetY);
     }, { signal });
   }
@@ -1018,15 +1065,152 @@ export class VolumeView {
    * the ray is brightest when nothing there is half opaque.
    */
   pickSpectrum(/** @type {number} */ x, /** @type {number} */ y) {
+    if (!this.slicePanel) return;
+    const point = this.pointUnder(x, y);
+    if (!point) return;
+    this.slicePanel.pick(point.view, point.column, point.row, point.depth).catch((error) => this.fail(error));
+  }
+
+  /**
+   * @private The point the view shows at CSS pixel (`x`, `y`): at the depth the still's depth
+   * image (or, where no still is current, the proxy's own march) gives, else where the ray is
+   * brightest; full-resolution voxels, or null where the ray shows nothing.
+   */
+  pointUnder(/** @type {number} */ x, /** @type {number} */ y) {
     const view = this.request();
     const dimensions = this.state.cubeDimensions;
-    if (!view || !dimensions || !this.slicePanel) return;
+    if (!view || !dimensions) return null;
     const stage = this.elements.stage;
     const [column, row] = [Math.floor((x / stage.clientWidth) * view.width), Math.floor((y / stage.clientHeight) * view.height)];
     const still = this.stillDepth;
     let depth = still ? this.stillDepthUnder(still, view, column, row) : this.renderer?.depthAt(view, dimensions, column, row) ?? Infinity;
     if (!Number.isFinite(depth) && this.renderer) depth = this.renderer.depthAt({ ...view, mode: "mip" }, dimensions, column, row);
-    this.slicePanel.pick(view, column, row, depth).catch((error) => this.fail(error));
+    if (!Number.isFinite(depth)) return null;
+    const { origin, direction, forward } = rayThrough(view, column, row);
+    const t = depth / direction.reduce((sum, v, k) => sum + v * forward[k], 0);
+    const spacing = view.spacing ?? [1, 1, 1];
+    return { view, column, row, depth, voxel: [0, 1, 2].map((k) => (origin[k] + t * direction[k]) / spacing[k]) };
+  }
+
+  /** @private A click on a source of the mask selects it; false where there is none. */
+  pickSource(/** @type {number} */ x, /** @type {number} */ y) {
+    const level = this.renderer?.level;
+    if (!this.state.mask || !level?.labels) return false;
+    const point = this.pointUnder(x, y);
+    const label = point ? labelAt(level, point.voxel) : 0;
+    if (!label || this.state.maskView.hidden?.includes(label)) return false;
+    this.selectSource(label);
+    return true;
+  }
+
+  /**
+   * Selects the mask's source `label`: the view centres on it, its bounding box is drawn, its
+   * row (and the loaded catalogue's row of the same id, a SoFiA-2 catalogue's `id`) is
+   * `state.selectedText`, its row in the list is marked.
+   * @param {number} label
+   */
+  selectSource(label) {
+    this.alive("selectSource");
+    const row = this.state.sources?.find((s) => s.id === label);
+    if (!row) throw new RangeError(`selectSource(${label}): the mask has no source of that label${this.state.sources ? "" : " (its sources are not measured yet)"}`);
+    const idColumn = this.markers.columns.findIndex((name) => name.trim().toLowerCase() === "id");
+    const catalogue = idColumn >= 0 ? this.markers.sources.find((source) => Number(source.fields[idColumn]) === label) : undefined;
+    const world = row.world ? ` at ${row.world.map((w) => w.toPrecision(8)).join(", ")}` : "";
+    const text = `source ${label}: ${row.voxels} voxels, ${row.channels} channels, sum ${row.sum.toPrecision(5)}, ` +
+      `peak ${row.peak === null ? "—" : row.peak.toPrecision(5)}${world}, box [${row.bbox.join(", ")}]` +
+      (catalogue ? `; catalogue ${this.markers.describe(catalogue)}` : "");
+    this.update({ selectedSource: label, selectedText: text });
+    const [x0, x1, y0, y1, z0, z1] = row.bbox;
+    this.centreOn(row.centroid ?? [(x0 + x1 - 1) / 2, (y0 + y1 - 1) / 2, (z0 + z1 - 1) / 2]);
+    this.paintSourceList();
+  }
+
+  /**
+   * Shows or hides the mask's source `label` (in the proxy and the stills).
+   * @param {number} label @param {boolean} shown
+   */
+  showSource(label, shown) {
+    this.alive("showSource");
+    const hidden = new Set(this.state.maskView.hidden ?? []);
+    if (shown) hidden.delete(label);
+    else hidden.add(label);
+    this.setMaskView({ hidden: [...hidden].sort((a, b) => a - b) });
+  }
+
+  /**
+   * How the mask's sources are shown: `style` ("labels": a colour per source; "inside": the
+   * transfer function's), `hidden` labels, `dim` (the opacity left to everything else, 0–1).
+   * @param {import("./sources.js").MaskView} view
+   */
+  setMaskView(view) {
+    this.alive("setMaskView");
+    const next = { ...this.state.maskView, ...view };
+    if (next.style !== "labels" && next.style !== "inside") throw new RangeError(`setMaskView: style ${JSON.stringify(next.style)} is not "labels" or "inside"`);
+    if (!(typeof next.dim === "number" && next.dim >= 0 && next.dim <= 1)) throw new RangeError(`setMaskView: dim ${next.dim} is not between 0 and 1`);
+    if (!Array.isArray(next.hidden) || !next.hidden.every((l) => Number.isInteger(l) && l > 0)) throw new RangeError("setMaskView: hidden must list positive integer labels");
+    this.update({ maskView: next });
+    this.paintSourceList();
+    this.changed();
+  }
+
+  /** @private The selected source's bounding box over the view. */
+  drawSourceBox(/** @type {CanvasRenderingContext2D} */ context, /** @type {any} */ view) {
+    const label = this.state.selectedSource;
+    const row = label !== null ? this.state.sources?.find((s) => s.id === label) : null;
+    if (!row) {
+      if (this.state.sourceBox.length) this.update({ sourceBox: [] });
+      return;
+    }
+    const project = projector(view);
+    const spacing = view.spacing ?? [1, 1, 1];
+    // The box around its voxels' centres, as the crop's box is drawn.
+    const edges = boxEdges(row.bbox).map(({ from, to }) => [from, to].map((p) => project(p.map((v, k) => v * spacing[k]))));
+    context.save();
+    context.strokeStyle = labelCss(label ?? 0);
+    context.lineWidth = 1.5 * (this.options.devicePixelRatio ?? (globalThis.devicePixelRatio || 1));
+    context.beginPath();
+    for (const [a, b] of edges) {
+      if (a.depth <= 0 || b.depth <= 0) continue;
+      context.moveTo(a.x, a.y);
+      context.lineTo(b.x, b.y);
+    }
+    context.stroke();
+    context.restore();
+    this.update({ sourceBox: edges.map((edge) => edge.map(({ x, y }) => ({ x, y }))) });
+  }
+
+  /** @private The source list, where the page gave it room. */
+  paintSourceList() {
+    const element = this.options.sources;
+    if (!element) return;
+    const sources = this.state.sources ?? [];
+    const hidden = new Set(this.state.maskView.hidden ?? []);
+    const table = document.createElement("table");
+    table.className = "cvol-sources";
+    const head = table.createTHead().insertRow();
+    for (const title of ["", "id", "voxels", "peak", "world", "channels"]) head.insertCell().textContent = title;
+    const body = table.createTBody();
+    for (const source of sources) {
+      const row = body.insertRow();
+      row.dataset.label = String(source.id);
+      if (source.id === this.state.selectedSource) row.className = "cvol-source-selected";
+      const toggle = document.createElement("input");
+      toggle.type = "checkbox";
+      toggle.checked = !hidden.has(source.id);
+      toggle.title = "shown in the view";
+      toggle.addEventListener("click", (event) => event.stopPropagation());
+      toggle.addEventListener("change", () => this.showSource(source.id, toggle.checked));
+      const swatch = row.insertCell();
+      swatch.append(toggle);
+      swatch.style.borderLeft = `6px solid ${labelCss(source.id)}`;
+      row.insertCell().textContent = String(source.id);
+      row.insertCell().textContent = String(source.voxels);
+      row.insertCell().textContent = source.peak === null ? "—" : source.peak.toPrecision(4);
+      row.insertCell().textContent = source.world ? source.world.slice(0, 3).map((w) => w.toPrecision(7)).join(", ") : "—";
+      row.insertCell().textContent = String(source.channels);
+      row.addEventListener("click", () => this.selectSource(source.id));
+    }
+    element.replaceChildren(table);
   }
 
   /**

@@ -110,7 +110,8 @@ fn the_library_type_checks_and_yields_declarations() {
     let declarations = std::fs::read_to_string(out.path().join("client.d.ts")).unwrap();
     assert!(declarations.contains("export class CvolClient"), "{declarations}");
     assert!(
-        declarations.contains("selectFile(file: string): Promise<BigFileDimensions>"),
+        declarations
+            .contains("selectFile(file: string, options?: MaskChoice | undefined): Promise<BigFileDimensions>"),
         "{declarations}"
     );
 }
