@@ -18,7 +18,8 @@
 //! the device, `cache.rs` keeps volume textures, `layout.rs` packs the uniforms `raycast.wgsl`
 //! reads). A crop one plane thick (a 2-D image, one channel) is drawn as a plane by one rule for
 //! all of them ([`plane`]). A source finder's mask shows in every one by the same rule
-//! ([`labels`]: a colour per source, the rest dimmed). [`Renderer`] is the one a process uses.
+//! ([`labels`]: a colour per source, the rest dimmed), and isosurfaces by one rule too
+//! ([`iso`]: bisected crossings, gradient-lit). [`Renderer`] is the one a process uses.
 //!
 //! The renderer knows levels and bricks as arrays; it must not know files or sockets.
 #![deny(missing_docs)]
@@ -30,6 +31,7 @@ mod frame;
 pub mod geometry;
 #[cfg(feature = "gpu")]
 pub mod gpu;
+pub mod iso;
 pub mod labels;
 mod lod;
 mod lut;

@@ -17,7 +17,7 @@ pub(crate) fn lookup_table(scene: &Scene, step: f64) -> Vec<[f32; 4]> {
             let value = low + (high - low) * i as f64 / (LUT_ENTRIES - 1) as f64;
             let c = scene.transfer.color(value);
             let opacity = match scene.mode {
-                RenderMode::Composite => scene.transfer.opacity_over(value, step),
+                RenderMode::Composite | RenderMode::Iso => scene.transfer.opacity_over(value, step),
                 RenderMode::Mip => scene.transfer.opacity(value),
             };
             [c.x as f32, c.y as f32, c.z as f32, opacity as f32]

@@ -14,6 +14,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::frame::Frame;
+use crate::iso::{self, bisect, gradient, BISECTION_VOXELS};
 use crate::labels::MaskShading;
 use crate::request::{RenderMode, Scene};
 use crate::volume::LevelVolume;
@@ -115,6 +116,62 @@ fn shade(
                     if alpha >= 0.5 && half_at.is_infinite() {
                         half_at = depth_at(t);
                     }
+                }
+                t += step;
+            }
+            (color + (1.0 - alpha) * scene.background, half_at)
+        }
+        RenderMode::Iso => {
+            let levels = scene.iso.as_deref().unwrap_or_default();
+            let field =
+                |t: f64| volume.sample(volume.local_index(origin + t * direction, scene.spacing));
+            let voxel = DVec3::new(
+                volume.factors[0] as f64,
+                volume.factors[1] as f64,
+                volume.factors[2] as f64,
+            ) * scene.spacing;
+            let stop = BISECTION_VOXELS * voxel.min_element();
+            let half =
+                [DVec3::X * 0.5 * voxel.x, DVec3::Y * 0.5 * voxel.y, DVec3::Z * 0.5 * voxel.z];
+            let at_point = |p: DVec3| volume.sample(volume.local_index(p, scene.spacing));
+            let mut color = DVec3::ZERO;
+            let mut alpha = 0f64;
+            let mut half_at = f64::INFINITY;
+            let mut previous: Option<(f64, f64)> = None;
+            let mut crossings: Vec<(f64, usize)> = Vec::with_capacity(levels.len());
+            while t <= leave && alpha < 1.0 - 1e-9 {
+                let value = field(t);
+                if value.is_nan() {
+                    previous = None;
+                } else {
+                    if let Some((before, value_before)) = previous {
+                        crossings.clear();
+                        for (index, level) in levels.iter().enumerate() {
+                            if (value_before >= level.value) != (value >= level.value) {
+                                if let Some(at) =
+                                    bisect(level.value, before, value_before, t, stop, field)
+                                {
+                                    crossings.push((at, index));
+                                }
+                            }
+                        }
+                        crossings.sort_by(|a, b| a.0.total_cmp(&b.0));
+                        for &(at, index) in &crossings {
+                            let level = &levels[index];
+                            let point = origin + at * direction;
+                            let lit = iso::shade(
+                                level.colour,
+                                gradient(point, half, at_point),
+                                direction,
+                            );
+                            color += (1.0 - alpha) * level.opacity * lit;
+                            alpha += (1.0 - alpha) * level.opacity;
+                            if alpha >= 0.5 && half_at.is_infinite() {
+                                half_at = depth_at(at);
+                            }
+                        }
+                    }
+                    previous = Some((t, value));
                 }
                 t += step;
             }

@@ -53,6 +53,8 @@ pub enum RenderMode {
     Composite,
     /// The largest value along each ray, mapped through the transfer function.
     Mip,
+    /// Isosurfaces at the request's `iso` levels (`iso.rs`).
+    Iso,
 }
 
 /// Encoded frame format.
@@ -86,9 +88,12 @@ pub struct ImageRequest {
     /// JPEG quality 1–100 (default 90).
     #[serde(default = "default_quality")]
     pub quality: u8,
-    /// `"composite"` (default) or `"mip"`.
+    /// `"composite"` (default), `"mip"` or `"iso"` (with `iso`).
     #[serde(default)]
     pub mode: RenderMode,
+    /// The isosurfaces of `"mode": "iso"`.
+    #[serde(default)]
+    pub iso: Option<crate::iso::IsoRequest>,
     /// The camera.
     pub camera: CameraRequest,
     /// World units per full-resolution voxel along x, y, z (default `[1, 1, 1]`).
@@ -226,8 +231,10 @@ pub struct Scene {
     pub format: ImageFormat,
     /// JPEG quality.
     pub quality: u8,
-    /// Composite or MIP.
+    /// Composite, MIP or isosurfaces.
     pub mode: RenderMode,
+    /// The isosurfaces, in iso mode (and only then).
+    pub iso: Option<Vec<crate::iso::IsoLevel>>,
     /// The camera.
     pub camera: Camera,
     /// World units per full-resolution voxel.
@@ -372,12 +379,19 @@ impl ImageRequest {
         if !(self.step.is_finite() && self.step >= 0.01 && self.step <= 4.0) {
             return bad(format!("step {} is not between 0.01 and 4 voxels", self.step));
         }
+        let iso = match (self.mode, &self.iso) {
+            (RenderMode::Iso, Some(iso)) => Some(iso.validate()?),
+            (RenderMode::Iso, None) => return bad("mode \"iso\" needs iso.levels".into()),
+            (_, Some(_)) => return bad("iso is for \"mode\": \"iso\"".into()),
+            (_, None) => None,
+        };
         Ok(Scene {
             width: self.width,
             height: self.height,
             format: self.format,
             quality: self.quality,
             mode: self.mode,
+            iso,
             camera: Camera {
                 position,
                 forward,

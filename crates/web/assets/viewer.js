@@ -56,6 +56,7 @@ view.on("state", (state) => {
   element("stretch-value").textContent = state.units.stretch;
   show("stretch", String(state.stretch));
   show("mode", state.mode);
+  show("iso-levels", state.isoLevels.map((level) => level[0]).join(", "));
   show("mask-style", state.maskView.style ?? "labels");
   show("mask-dim", String(state.maskView.dim ?? 0.15));
   element("source-info").textContent = state.selectedText || (state.mask ? `${state.mask}: ${state.sources ? `${state.sources.length} sources` : "measuring its sources…"}` : "");
@@ -179,6 +180,18 @@ function open(/** @type {string} */ file, /** @type {import("./cvol/view.js").Vi
 }
 element("open-mask").addEventListener("click", () => {
   if (view.state.file) open(view.state.file, view.settings, element("mask").value.trim());
+});
+// Isosurface levels in σ: translucent blues and greens, the last opaque gold.
+const ISO_COLOURS = [[0.35, 0.6, 1], [0.45, 0.85, 0.55], [0.9, 0.45, 0.8]];
+const ISO_LAST = [1, 0.75, 0.3];
+element("iso-levels").addEventListener("change", () => {
+  const sigmas = element("iso-levels").value.split(/[\s,]+/).filter(Boolean).map(Number);
+  const levels = sigmas.map((sigma, i) => (i === sigmas.length - 1 ? [sigma, ...ISO_LAST, 1] : [sigma, ...ISO_COLOURS[i % ISO_COLOURS.length], 0.35]));
+  try {
+    view.setIsoLevels(levels);
+  } catch (error) {
+    failed(error);
+  }
 });
 element("mask-style").addEventListener("change", () => view.setMaskView({ style: element("mask-style").value === "inside" ? "inside" : "labels" }));
 element("mask-dim").addEventListener("input", () => view.setMaskView({ dim: number("mask-dim") }));

@@ -1,7 +1,7 @@
 //! The hybrid viewer (`viewer.html`) in headless Chromium against `cvol serve` with the demo
 //! cube: the proxy is drawn without a console error; the local proxy frame and the server's
-//! still of the same level, view and size agree (SSIM ≥ 0.95, composite and MIP, the demo's
-//! NaN blanks in view); a drag followed by stillness sends exactly one Image request, for the
+//! still of the same level, view and size agree (SSIM ≥ 0.95, composite, MIP and isosurfaces,
+//! the demo's NaN blanks in view); a drag followed by stillness sends exactly one Image request, for the
 //! view the drag ended on, and its still is shown; a still for a view already left is never
 //! shown. Frames are kept in `target/tmp/viewer/` (both frames and their difference on failure).
 
@@ -79,6 +79,9 @@ const COMPARE: &str = r#"(async (mode, finest, stretch, crop) => {
                               opacity: [[1.5 * sigma, 0], [0.3 * top, 0.6], [top, 0.9]], unit_distance: 5 };
   const view = { width: 256, height: 192, mode, camera, transfer_function, step: 0.5, jitter_seed: 0,
                  lod_factor: finest ? 1e-9 : 1e9, spacing: [1, 1, stretch], crop };
+  // Isosurfaces: a translucent one at 1σ (the coarse level averages the noise away), an
+  // opaque one inside the disk.
+  if (mode === "iso") view.iso = { levels: [[1 * sigma, 0.35, 0.6, 1, 0.35], [0.1 * top, 1, 0.75, 0.3, 1]] };
   const canvas = document.querySelector(".cvol-proxy");
   canvas.width = view.width; canvas.height = view.height;
   const started = performance.now();
@@ -115,6 +118,7 @@ fn the_viewer_draws_the_proxy_and_hands_over_to_stills() {
         ("composite", false, "2, [0, 250, 0, 230, 30, 90]"),
         ("composite", false, "1, [0, 250, 0, 230, 60, 61]"),
         ("mip", false, "1, [0, 250, 0, 230, 60, 61]"),
+        ("iso", false, "1, null"),
     ];
     for (index, (mode, finest, geometry)) in cases.into_iter().enumerate() {
         let text = browser.evaluate(&format!("{COMPARE}({mode:?}, {finest}, {geometry})")).unwrap();

@@ -79,6 +79,20 @@ pub(crate) fn render_reply(
     let max_frame_samples = service.limits.max_frame_samples;
     let shape = cube.shape();
     let mut scene = request.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
+    if let (Some(levels), Some(statistics)) = (&scene.iso, cube.statistics_if_known()) {
+        // A level outside the data draws nothing: said, not drawn as an empty frame.
+        for (index, level) in levels.iter().enumerate() {
+            if !(statistics.min..=statistics.max).contains(&level.value) {
+                return Err(crate::error::ProtocolError::new(
+                    crate::error::ErrorCode::BadField,
+                    format!(
+                        "Image: iso.levels[{index}]: {} is outside the data's range {} to {}: no surface there",
+                        level.value, statistics.min, statistics.max
+                    ),
+                ));
+            }
+        }
+    }
     let mask = match (&scene.mask, mask) {
         (None, _) => None,
         (Some(_), Some(mask)) => Some(mask),

@@ -9,6 +9,7 @@ mod docs;
 mod exit;
 mod handlers;
 mod host_images;
+mod iso;
 #[path = "../../../../tests/support/own_process.rs"]
 mod own_process;
 mod pacing;

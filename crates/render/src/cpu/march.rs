@@ -8,6 +8,7 @@
 use glam::DVec3;
 
 use crate::geometry::{intersect, jitter, world_bounds};
+use crate::iso::{shade, IsoLevel, BISECTION_VOXELS};
 use crate::labels::MaskShading;
 use crate::request::{RenderMode, Scene};
 
@@ -25,6 +26,9 @@ pub(super) enum Skipping<'a> {
     /// Per cell the 16-bit bound of its largest corner; the largest value the transfer
     /// function draws fully transparent.
     Mip { cells: &'a CellKeys, transparent_up_to: f32 },
+    /// Per block the Chebyshev distance to the nearest block whose values reach from the
+    /// lowest level to the highest (where a crossing can be).
+    Iso { distance: &'a [u32], levels: &'a [IsoLevel] },
 }
 
 /// A frame's rays over one prepared volume.
@@ -187,6 +191,9 @@ impl<'a> RayCaster<'a> {
                     };
                     (color, at)
                 }
+                (Skipping::Iso { distance, levels }, RenderMode::Iso) => {
+                    self.iso(ray, distance, levels)
+                }
                 _ => unreachable!("the skipping data is built for the scene's mode"),
             },
         };
@@ -295,6 +302,111 @@ impl<'a> RayCaster<'a> {
             ],
             half_at,
         )
+    }
+
+    /// The pixel's colour from the isosurfaces its ray crosses (`iso.rs`'s rule, as the
+    /// reference), and the ray parameter where the opacity first reached one half. Samples are
+    /// taken one by one (a crossing is between two of them), passing over whole empty regions:
+    /// there every value lies on one side of every level, so the last sample jumped over is the
+    /// one the first after the jump is compared with.
+    fn iso(&self, ray: &Ray, distance: &[u32], levels: &[IsoLevel]) -> ([f32; 3], f32) {
+        let v = self.volume;
+        let sample_at = |t: f32| {
+            let (position, cell) = v.locate(ray.at(t));
+            v.sample(position, &cell)
+        };
+        let at_k = |k: u32| ray.start + k as f32 * ray.step;
+        // Bisection and shading in f64 over the f32 samples; t is world distance here too.
+        let stop = BISECTION_VOXELS * self.voxel_side();
+        let field = |t: f64| f64::from(sample_at(t as f32));
+        let world_direction =
+            (DVec3::from_array(ray.direction.map(f64::from)) / self.scale).normalize();
+        let mut color = DVec3::ZERO;
+        let mut alpha = 0f64;
+        let mut half_at = f32::INFINITY;
+        let mut previous: Option<(f32, f32)> = None;
+        let mut crossings: Vec<(f64, usize)> = Vec::with_capacity(levels.len());
+        let mut k = 0u32;
+        loop {
+            let t = at_k(k);
+            if t > ray.leave || alpha >= 0.995 {
+                break;
+            }
+            let (position, cell) = v.locate(ray.at(t));
+            let reach = distance[v.block_index(cell.voxel)];
+            if reach >= MIN_JUMP {
+                let landed = v.skip_past(cell.voxel, reach, t, ray);
+                let jumped = (((landed - t) / ray.step).round() as u32).max(1);
+                let before = at_k(k + jumped - 1);
+                let value = sample_at(before);
+                previous = (!value.is_nan()).then_some((before, value));
+                k += jumped;
+                continue;
+            }
+            let value = v.sample(position, &cell);
+            if value.is_nan() {
+                previous = None;
+            } else {
+                if let Some((before, value_before)) = previous {
+                    crossings.clear();
+                    for (index, level) in levels.iter().enumerate() {
+                        let level_value = level.value;
+                        if (f64::from(value_before) >= level_value)
+                            != (f64::from(value) >= level_value)
+                        {
+                            let found = crate::iso::bisect(
+                                level_value,
+                                f64::from(before),
+                                f64::from(value_before),
+                                f64::from(t),
+                                stop,
+                                field,
+                            );
+                            if let Some(at) = found {
+                                crossings.push((at, index));
+                            }
+                        }
+                    }
+                    crossings.sort_by(|a, b| a.0.total_cmp(&b.0));
+                    for &(at, index) in &crossings {
+                        let level = &levels[index];
+                        let lit =
+                            shade(level.colour, self.gradient(ray.at(at as f32)), world_direction);
+                        color += (1.0 - alpha) * level.opacity * lit;
+                        alpha += (1.0 - alpha) * level.opacity;
+                        if alpha >= 0.5 && half_at.is_infinite() {
+                            half_at = at as f32;
+                        }
+                    }
+                }
+                previous = Some((t, value));
+            }
+            k += 1;
+        }
+        let bg = self.background.map(f64::from);
+        let out = color + (1.0 - alpha) * DVec3::from_array(bg);
+        ([out.x as f32, out.y as f32, out.z as f32], half_at)
+    }
+
+    /// The smallest side of the volume's voxels in world units.
+    fn voxel_side(&self) -> f64 {
+        (1.0 / self.scale).min_element()
+    }
+
+    /// The field's gradient per world unit at index-space `point`: central differences half a
+    /// voxel either way (`iso::gradient`'s rule).
+    fn gradient(&self, point: [f32; 3]) -> DVec3 {
+        let v = self.volume;
+        let field = |p: DVec3| {
+            let (position, cell) = v.locate(p.as_vec3().to_array());
+            f64::from(v.sample(position, &cell))
+        };
+        let index = crate::iso::gradient(
+            DVec3::from_array(point.map(f64::from)),
+            [DVec3::X * 0.5, DVec3::Y * 0.5, DVec3::Z * 0.5],
+            field,
+        );
+        index * self.scale
     }
 
     /// The group of samples from `t` on: a jump where its first sample's block is in an empty

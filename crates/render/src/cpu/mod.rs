@@ -249,6 +249,7 @@ impl CpuRenderer {
         // What skipping reads, made (or found) before the tiles start.
         let composite = match scene.mode {
             RenderMode::Composite => Some(prepared.composite_cells(scene.transfer.visible_range())),
+            RenderMode::Iso => Some(prepared.composite_cells(crate::iso::reaching(scene))),
             RenderMode::Mip => {
                 prepared.mip_cells();
                 None
@@ -263,9 +264,13 @@ impl CpuRenderer {
         let shared = (Arc::new(scene.clone()), Arc::clone(prepared), lut, composite, mask);
         let work = Box::new(move |tile: usize| {
             let (scene, prepared, lut, composite, mask) = &shared;
-            let skipping = match composite {
-                Some(cells) => Skipping::Composite { distance: &cells.1, cells: &cells.0 },
-                None => Skipping::Mip { cells: prepared.mip_cells(), transparent_up_to },
+            let skipping = match (composite, scene.mode) {
+                (Some(cells), RenderMode::Iso) => Skipping::Iso {
+                    distance: &cells.1,
+                    levels: scene.iso.as_deref().unwrap_or_default(),
+                },
+                (Some(cells), _) => Skipping::Composite { distance: &cells.1, cells: &cells.0 },
+                (None, _) => Skipping::Mip { cells: prepared.mip_cells(), transparent_up_to },
             };
             let caster = RayCaster::new(scene, prepared, skipping, lut, step, simd, mask.as_ref());
             let (x0, y0) =

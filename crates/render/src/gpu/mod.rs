@@ -512,6 +512,11 @@ impl GpuRenderer {
         skip_empty: bool,
         must_be_cached: bool,
     ) -> Result<(Frame, Timings)> {
+        if scene.mode == RenderMode::Iso || scene.mask.is_some() {
+            return Err(RenderError::Request(
+                "the wgpu ray caster draws no isosurfaces or masks: the Renderer hands them to the CPU ray caster".into(),
+            ));
+        }
         let (texture, mask, ranges, upload) = self.volume_texture(volume, key, must_be_cached)?;
         let started = Instant::now();
         let mut params = Uniforms::new(scene, volume);
@@ -525,7 +530,7 @@ impl GpuRenderer {
         let threshold_bits = match (scene.mode, visible) {
             (RenderMode::Composite, Some((low, high))) => [low.to_bits(), high.to_bits()],
             (RenderMode::Composite, None) => [u64::MAX; 2],
-            (RenderMode::Mip, _) => [u64::from(transparent_up_to.to_bits()), 0],
+            (RenderMode::Mip | RenderMode::Iso, _) => [u64::from(transparent_up_to.to_bits()), 0],
         };
         let blocks_key = key.map(|key| (key, scene.mode, threshold_bits));
         let blocks = match &reusable.blocks {
@@ -533,7 +538,9 @@ impl GpuRenderer {
             _ => {
                 let words: Vec<u32> = match scene.mode {
                     RenderMode::Composite => ranges.empty_distance(visible),
-                    RenderMode::Mip => ranges.max.iter().map(|m| m.to_bits()).collect(),
+                    RenderMode::Mip | RenderMode::Iso => {
+                        ranges.max.iter().map(|m| m.to_bits()).collect()
+                    }
                 };
                 let buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some("blocks"),
@@ -613,7 +620,7 @@ impl GpuRenderer {
             });
             pass.set_pipeline(match scene.mode {
                 RenderMode::Composite => &self.composite,
-                RenderMode::Mip => &self.mip,
+                RenderMode::Mip | RenderMode::Iso => &self.mip,
             });
             pass.set_bind_group(0, &bind_group, &[]);
             pass.dispatch_workgroups(scene.width.div_ceil(8), scene.height.div_ceil(8), 1);

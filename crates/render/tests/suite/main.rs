@@ -5,6 +5,7 @@ mod common;
 mod cpu;
 #[cfg(feature = "gpu")]
 mod gpu;
+mod iso;
 mod masks;
 #[cfg(feature = "gpu")]
 mod memory;

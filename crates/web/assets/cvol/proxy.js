@@ -45,6 +45,10 @@ uniform int colorCount, opacityCount;
 uniform vec4 colors[${MAX_POINTS}];   // value, r, g, b
 uniform vec2 opacities[${MAX_POINTS}]; // value, a
 uniform float unitDistance;
+uniform bool iso;              // isosurfaces (render/src/iso.rs) instead of compositing
+uniform int isoCount;
+uniform vec2 isoLevels[8];     // value, opacity
+uniform vec3 isoColours[8];
 uniform bool masked;           // a source finder's mask shown (render/src/labels.rs)
 uniform highp usampler3D ranks; // per texel the rank of its label (0: no source)
 uniform sampler2D entries;     // per rank [r, g, b, shown] (r < 0: the transfer function's)
@@ -129,6 +133,32 @@ bool sampleAt(vec3 p, out float value) {
   return true;
 }
 
+// The field's gradient at p by central differences half a voxel either way (one-sided where a
+// side is blank), per world unit: the normal of an isosurface.
+vec3 gradientAt(vec3 p) {
+  vec3 half_ = 0.5 * factors * spacing;
+  float centre;
+  bool haveCentre = sampleAt(p, centre);
+  vec3 g = vec3(0.0);
+  for (int axis = 0; axis < 3; axis++) {
+    vec3 offset = vec3(0.0);
+    offset[axis] = half_[axis];
+    float plus, minus;
+    bool hasPlus = sampleAt(p + offset, plus), hasMinus = sampleAt(p - offset, minus);
+    if (hasPlus && hasMinus) g[axis] = (plus - minus) / (2.0 * half_[axis]);
+    else if (hasPlus && haveCentre) g[axis] = (plus - centre) / half_[axis];
+    else if (hasMinus && haveCentre) g[axis] = (centre - minus) / half_[axis];
+  }
+  return g;
+}
+
+// Blinn–Phong with a headlight (iso.rs's weights).
+vec3 lit(vec3 colour, vec3 g, vec3 direction) {
+  float len = length(g);
+  float facing = len > 0.0 ? abs(dot(g / len, -direction)) : 1.0;
+  return colour * (0.25 + 0.75 * facing) + vec3(0.25 * pow(facing, 32.0));
+}
+
 void main() {
   float column = gl_FragCoord.x - 0.5;
   float row = size.y - gl_FragCoord.y - 0.5;   // row 0 at the top, as the server's frames
@@ -158,6 +188,61 @@ void main() {
   }
   uint h = pcg(pcg(uint(column) ^ pcg(uint(row))) ^ seed);
   float t = enter + float(h >> 8u) / 16777216.0 * worldStep;
+  if (iso) {
+    vec3 color = vec3(0.0);
+    float alpha = 0.0;
+    bool havePrevious = false;
+    float tBefore = 0.0, before = 0.0;
+    vec3 voxel = factors * spacing;
+    float stopT = 1e-3 * min(min(voxel.x, voxel.y), voxel.z);
+    for (int i = 0; i < 16384; i++) {
+      if (t > leave || alpha >= 0.995) break;
+      float v;
+      if (!sampleAt(origin + t * direction, v)) {
+        havePrevious = false;
+      } else {
+        if (havePrevious) {
+          float at[8];
+          int which[8];
+          int n = 0;
+          for (int l = 0; l < 8; l++) {
+            if (l >= isoCount) break;
+            float level = isoLevels[l].x;
+            if ((before >= level) == (v >= level)) continue;
+            float a = tBefore, b = t;
+            bool insideA = before >= level, blank = false;
+            for (int k = 0; k < 40; k++) {
+              if (b - a <= stopT) break;
+              float m = 0.5 * (a + b), fm;
+              if (!sampleAt(origin + m * direction, fm)) { blank = true; break; }
+              if ((fm >= level) == insideA) a = m; else b = m;
+            }
+            if (blank) continue;
+            // In the order the ray meets them.
+            float crossing = 0.5 * (a + b);
+            int j = n;
+            while (j > 0 && at[j - 1] > crossing) { at[j] = at[j - 1]; which[j] = which[j - 1]; j--; }
+            at[j] = crossing;
+            which[j] = l;
+            n++;
+          }
+          for (int c = 0; c < 8; c++) {
+            if (c >= n) break;
+            vec3 p = origin + at[c] * direction;
+            float a = isoLevels[which[c]].y;
+            color += (1.0 - alpha) * a * lit(isoColours[which[c]], gradientAt(p), direction);
+            alpha += (1.0 - alpha) * a;
+          }
+        }
+        havePrevious = true;
+        tBefore = t;
+        before = v;
+      }
+      t += worldStep;
+    }
+    outColor = vec4(color + (1.0 - alpha) * background, 1.0);
+    return;
+  }
   if (mip) {
     float maximum = -3.4e38;
     bool any = false;
@@ -311,6 +396,47 @@ export function depthAt(level, view, cube, column, row) {
   if (isPlane(crop)) {
     const v = sample([0, 1, 2].map((k) => origin[k] + enter * direction[k]));
     return !Number.isNaN(v) && opacityAt(v) >= 0.5 ? depthOf(enter) : Infinity;
+  }
+  if (view.mode === "iso") {
+    // The first crossing that brings the opacity to one half (render/src/iso.rs), found as
+    // the shader finds it.
+    const levels = (view.iso?.levels ?? []).slice(0, 8);
+    const stop = 1e-3 * side;
+    let alpha = 0;
+    /** @type {[number, number] | null} */
+    let previous = null;
+    for (; t <= leave; t += step) {
+      const v = sample([0, 1, 2].map((k) => origin[k] + t * direction[k]));
+      if (Number.isNaN(v)) {
+        previous = null;
+        continue;
+      }
+      if (previous) {
+        const [before, valueBefore] = previous;
+        /** @type {[number, number][]} */
+        const crossings = [];
+        for (const level of levels) {
+          if ((valueBefore >= level[0]) === (v >= level[0])) continue;
+          let [a, b] = [before, t];
+          let blank = false;
+          while (b - a > stop) {
+            const m = 0.5 * (a + b);
+            const fm = sample([0, 1, 2].map((k) => origin[k] + m * direction[k]));
+            if (Number.isNaN(fm)) { blank = true; break; }
+            if ((fm >= level[0]) === (valueBefore >= level[0])) a = m;
+            else b = m;
+          }
+          if (!blank) crossings.push([0.5 * (a + b), level[4]]);
+        }
+        crossings.sort((p, q) => p[0] - q[0]);
+        for (const [at, opacity] of crossings) {
+          alpha += (1 - alpha) * opacity;
+          if (alpha >= 0.5) return depthOf(at);
+        }
+      }
+      previous = [t, v];
+    }
+    return Infinity;
   }
   if (view.mode === "mip") {
     const last = Math.max(transfer.colors[transfer.colors.length - 1][0], transfer.opacity[transfer.opacity.length - 1][0]);
@@ -578,6 +704,12 @@ export class ProxyRenderer {
     gl.uniform1f(u("worldStep"), (view.step ?? 0.5) * side);
     gl.uniform1ui(u("seed"), view.jitter_seed ?? 0);
     gl.uniform1i(u("mip"), view.mode === "mip" ? 1 : 0);
+    const levels = view.mode === "iso" ? (view.iso?.levels ?? []).slice(0, 8) : [];
+    gl.uniform1i(u("iso"), view.mode === "iso" ? 1 : 0);
+    gl.uniform1i(u("isoCount"), levels.length);
+    const pad = (/** @type {number[]} */ values, /** @type {number} */ width) => new Float32Array([...values, ...Array(width * 8 - values.length).fill(0)]);
+    gl.uniform2fv(u("isoLevels"), pad(levels.flatMap((/** @type {number[]} */ l) => [l[0], l[4]]), 2));
+    gl.uniform3fv(u("isoColours"), pad(levels.flatMap((/** @type {number[]} */ l) => [l[1], l[2], l[3]]), 3));
     gl.uniform1i(u("planar"), isPlane(crop) ? 1 : 0);
     const background = view.background ?? [0, 0, 0];
     gl.uniform3f(u("background"), background[0], background[1], background[2]);

@@ -37,7 +37,7 @@ import { Emitter, Store } from "./store.js";
 /** @typedef {import("./loader.js").LoaderState} LoaderState */
 /** @typedef {import("./markers.js").Marker} Marker */
 /** @typedef {import("./slices.js").Orientation} Orientation */
-/** @typedef {"composite" | "mip"} Mode */
+/** @typedef {"composite" | "mip" | "iso"} Mode */
 
 /**
  * @typedef {object} Timings milliseconds
@@ -67,6 +67,8 @@ import { Emitter, Store } from "./store.js";
  * @property {Crop} crop half-open voxel ranges
  * @property {number} stretch the spectral axis drawn 2^stretch voxels deep per channel
  * @property {Mode} mode
+ * @property {number[][]} isoLevels the isosurfaces of mode "iso": `[σ, r, g, b, a]` each, the
+ *   level in units of the noise σ
  * @property {TransferFunction | null} transferFunction
  * @property {{threshold: number, top: number}} ramp the transfer function's ends, in σ
  * @property {string | null} colours the colour map the ramp is drawn in (null: a transfer
@@ -126,6 +128,7 @@ import { Emitter, Store } from "./store.js";
  * @property {Orbit} [orbit]
  * @property {Crop} [crop]
  * @property {Mode} [mode]
+ * @property {number[][]} [isoLevels]
  * @property {string} [colours]
  * @property {{threshold: number, top: number}} [ramp]
  * @property {number} [stretch]
@@ -253,6 +256,7 @@ export class VolumeView {
     /** @private @type {DecoderPool | null} */ this.pool = null;
     /** @private @type {import("./client.js").Decoder | null} */ this.decoderBefore = null;
     /** @private */ this.zeroSizeSaid = false;
+    /** @private */ this.isoSaid = false;
     /** @private @type {Set<ReturnType<typeof setTimeout>>} */ this.timers = new Set();
     const signal = this.abort.signal;
 
@@ -383,7 +387,7 @@ export class VolumeView {
     return {
       connected: true, reconnects: 0, file: null, fileId: null, cubeDimensions: null, ready: false, loading: "idle",
       level: null, estimated: false, noiseSigma: 1, peakSigma: null, orbit: new OrbitCamera().value, crop: [0, 1, 0, 1, 0, 1], stretch: 0,
-      mode: "composite", transferFunction: null, ramp: { threshold: 2, top: 10 }, colours: "fire",
+      mode: "composite", isoLevels: [[3, 0.35, 0.6, 1, 0.3], [8, 1, 0.75, 0.3, 1]], transferFunction: null, ramp: { threshold: 2, top: 10 }, colours: "fire",
       spectral: { kind: "native", restFrequency: 0 }, spectralChoices: [], showAxes: true, units: { stretch: "", transfer: "" },
       status: "", progress: [0, 1], imageRequests: 0, stillsShown: 0, stillsDropped: 0, bytesReceived: 0, streams: [], cost: 16,
       motionFallback: false, motionCost: 4, lastRequest: null, colourBar: null, figure: null, catalogue: null, markers: [],
@@ -689,8 +693,25 @@ export class VolumeView {
   /** @param {Mode} mode */
   setMode(mode) {
     this.alive("setMode");
-    if (mode !== "composite" && mode !== "mip") throw new RangeError(`setMode(${JSON.stringify(mode)}): "composite" or "mip"`);
+    if (mode !== "composite" && mode !== "mip" && mode !== "iso") throw new RangeError(`setMode(${JSON.stringify(mode)}): "composite", "mip" or "iso"`);
     this.update({ mode });
+    this.changed();
+  }
+
+  /**
+   * The isosurfaces mode "iso" draws: up to 8 levels `[σ, r, g, b, a]`, the level in units of
+   * the noise σ (as the ramp), colour and opacity 0–1.
+   * @param {number[][]} levels
+   */
+  setIsoLevels(levels) {
+    this.alive("setIsoLevels");
+    if (!Array.isArray(levels) || levels.length < 1 || levels.length > 8) throw new RangeError("setIsoLevels: give 1 to 8 levels");
+    levels.forEach((level, i) => {
+      if (!Array.isArray(level) || level.length !== 5 || !level.every(Number.isFinite) || level.slice(1).some((c) => c < 0 || c > 1)) {
+        throw new RangeError(`setIsoLevels: level ${i} is not [σ, r, g, b, a] with colour and opacity 0–1: ${JSON.stringify(level)}`);
+      }
+    });
+    this.update({ isoLevels: levels.map((level) => [...level]) });
     this.changed();
   }
 
@@ -736,7 +757,7 @@ export class VolumeView {
   /** What a link keeps of this view (see `apply`). @returns {ViewSettings} */
   get settings() {
     const s = this.state;
-    return { orbit: s.orbit, crop: s.crop, mode: s.mode, colours: s.colours ?? "fire", ramp: s.ramp, stretch: s.stretch, spectral: s.spectral, showAxes: s.showAxes };
+    return { orbit: s.orbit, crop: s.crop, mode: s.mode, isoLevels: s.isoLevels, colours: s.colours ?? "fire", ramp: s.ramp, stretch: s.stretch, spectral: s.spectral, showAxes: s.showAxes };
   }
 
   /**
@@ -755,7 +776,8 @@ export class VolumeView {
         refused.push(`${name} (${error instanceof Error ? error.message : error})`);
       }
     };
-    const { orbit, crop, mode, colours, ramp, stretch, spectral, showAxes } = settings ?? {};
+    const { orbit, crop, mode, isoLevels, colours, ramp, stretch, spectral, showAxes } = settings ?? {};
+    if (isoLevels !== undefined) attempt("isoLevels", () => this.setIsoLevels(isoLevels));
     if (stretch !== undefined) attempt("stretch", () => this.setStretch(stretch));
     if (crop !== undefined) attempt("crop", () => this.setCrop(crop));
     if (orbit !== undefined) attempt("orbit", () => this.setOrbit(orbit));
@@ -792,7 +814,27 @@ export class VolumeView {
       width, height, mode: s.mode, camera: this.camera, spacing: this.spacing(), crop: s.crop,
       transfer_function: s.transferFunction, ...(s.fileId !== null ? { file_id: s.fileId } : {}),
       ...(s.mask ? { mask: s.maskView } : {}),
+      ...(s.mode === "iso" ? { iso: { levels: this.isoInData() } } : {}),
     };
+  }
+
+  /**
+   * @private The iso levels in data units, those the cube's values reach (a level outside them
+   * would be refused: said once instead).
+   */
+  isoInData() {
+    const s = this.state;
+    const statistics = this.cube?.statistics;
+    const inside = s.isoLevels
+      .map(([sigma, ...rest]) => [sigma * s.noiseSigma, ...rest])
+      .filter(([value]) => !statistics || statistics.min === null || statistics.max === null || (value >= statistics.min && value <= statistics.max));
+    if (inside.length < s.isoLevels.length && !this.isoSaid) {
+      this.isoSaid = true;
+      this.later(() => this.say(`iso: ${s.isoLevels.length - inside.length} level(s) beyond the cube's values (${s.peakSigma?.toFixed(1)}σ at most) are not drawn`));
+    }
+    if (inside.length === s.isoLevels.length) this.isoSaid = false;
+    // The highest level the cube reaches at least, so that the request is never empty.
+    return inside.length > 0 ? inside : [[Math.min(s.isoLevels[0][0] * s.noiseSigma, statistics?.max ?? 0), ...s.isoLevels[0].slice(1)]];
   }
 
   /** @private The still's request: with markers to place, it brings its depth image. */
