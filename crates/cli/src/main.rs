@@ -8,7 +8,7 @@ mod render_command;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
@@ -77,6 +77,31 @@ enum Command {
         /// Frame size without `--request`, `WIDTHxHEIGHT`.
         #[arg(long, default_value = "800x600")]
         size: String,
+    },
+    /// A movie of a cube: the Image request's view turned about its up axis (`--orbit`) or
+    /// along key cameras (`--path`), every frame drawn as a still, as H.264 in MP4.
+    Movie {
+        /// A FITS or HDF5 cube.
+        file: PathBuf,
+        /// The first frame's view: an Image request (JSON), its size even on both sides.
+        #[arg(long)]
+        request: PathBuf,
+        /// Degrees the camera turns over the movie, about the view-up axis through the focal point.
+        #[arg(long, conflicts_with = "path")]
+        orbit: Option<f64>,
+        /// A JSON list of key cameras (at least two, as the Image request's `camera`), passed
+        /// through at even pace.
+        #[arg(long)]
+        path: Option<PathBuf>,
+        /// Frames (1 to 3600).
+        #[arg(long)]
+        frames: u32,
+        /// Frames per second of the file.
+        #[arg(long, default_value_t = 30)]
+        fps: u32,
+        /// The movie, `.mp4`.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Serve a folder of cubes over WebSocket (the standalone host); with no folder, a demo
     /// cube (a rotating disk galaxy with noise and NaN blanking) generated at start-up.
@@ -174,6 +199,9 @@ fn run(cli: Cli) -> Result<()> {
                 .with_context(|| format!("--size {size:?} is not WIDTHxHEIGHT"))?;
             render_command::run(&file, request.as_deref(), &out, (width, height))
         }
+        Command::Movie { file, request, orbit, path, frames, fps, out } => {
+            movie(&file, &request, orbit, path.as_deref(), frames, fps, &out)
+        }
         Command::Serve {
             dir,
             host,
@@ -238,6 +266,70 @@ fn keep_for_serving(
 }
 
 /// `$XDG_CACHE_HOME/carta-volume`, else `~/.cache/carta-volume` (the XDG default).
+/// `cvol movie`: the Movie request the options make, written by the protocol's movie handler.
+fn movie(
+    file: &Path,
+    request: &Path,
+    orbit: Option<f64>,
+    path: Option<&Path>,
+    frames: u32,
+    fps: u32,
+    out: &Path,
+) -> Result<()> {
+    if out.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref()
+        != Some("mp4")
+    {
+        bail!("{}: the movie's file must end in .mp4", out.display());
+    }
+    let read = |path: &Path| -> Result<serde_json::Value> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))
+    };
+    let mut movie = serde_json::json!({"type": "Movie", "request": read(request)?, "frames": frames, "fps": fps});
+    if let Some(degrees) = orbit {
+        movie["orbit"] = degrees.into();
+    }
+    if let Some(path) = path {
+        movie["path"] = read(path)?;
+    }
+    let protocol::Request::Movie(movie) = protocol::messages::parse(&movie.to_string())
+        .map_err(|failure| anyhow::anyhow!("{}", failure.error.message))?
+    else {
+        unreachable!("a Movie request parses as one");
+    };
+    let folder = file.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let mut config = protocol::Config::new(folder);
+    config.derived_cache_dir = default_cache_dir();
+    let service = protocol::Service::new(config)?;
+    let started = std::time::Instant::now();
+    let terminal = std::io::stderr().is_terminal();
+    let mut progress = |frame: u32, frames: u32| {
+        if terminal {
+            eprint!("\rframe {frame} of {frames}");
+        }
+    };
+    let header = protocol::movie_file(&service, file, &movie, out, &mut progress)
+        .map_err(|error| anyhow::anyhow!("{}", error.message))?;
+    if terminal {
+        eprintln!();
+    }
+    println!(
+        "{}: {} frames of {}×{} at {} per second, {:.1} MB ({:.2} Mbit/s of video); {:.0} ms per frame drawn, {:.0} ms encoded; {:.1} s",
+        out.display(),
+        header.frames,
+        header.width,
+        header.height,
+        header.fps,
+        header.bytes as f64 / 1e6,
+        header.bytes as f64 * 8.0 / 1e6 / (header.frames as f64 / header.fps as f64),
+        header.frame_ms,
+        header.encode_ms,
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 fn default_cache_dir() -> Option<PathBuf> {
     let base = std::env::var_os("XDG_CACHE_HOME")
         .filter(|dir| !dir.is_empty())

@@ -30,6 +30,8 @@ pub enum ErrorCode {
     LimitExceeded,
     /// The frame could not be rendered (no GPU adapter, device error).
     RenderFailed,
+    /// A Movie was stopped by a newer Image or Movie request.
+    Cancelled,
     /// Anything else: a read or encode failure on the server.
     Internal,
 }

@@ -54,6 +54,19 @@ pub fn plan(text: &str, root: &ServedRoot, cube: &Arc<Cube>) -> Result<Planned> 
             Ok(Planned::Selected(path))
         }
         Request::FileStatus(_) => Ok(Planned::Status),
+        // A movie's cameras and limits are checked as the handler checks them; its frames are
+        // an Image's.
+        Request::Movie(movie) => {
+            let cameras = crate::handlers::movie::cameras(&movie)?;
+            let shape = cube.shape();
+            movie.request.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
+            Ok(Planned::Frame {
+                pixels: movie.request.width as u64
+                    * movie.request.height as u64
+                    * cameras.len() as u64,
+                voxels: 0,
+            })
+        }
         // The fuzzed selection has no mask: the handler must refuse, saying how to give one.
         Request::Sources(request) => {
             let selected = Selected {

@@ -1,8 +1,9 @@
-//! The wire messages and the shared handlers of carta-volume — ten requests: FileList,
+//! The wire messages and the shared handlers of carta-volume — eleven requests: FileList,
 //! FileSelect (answered by BigFileDimensions; a source finder's mask beside the cube), FileStatus
 //! (a big cube's exact pass), Coordinates (voxel ↔ world), Catalogue (a source list placed in the
 //! cube), Slice (a plane through the cube), Spectrum (a spaxel's or a region's), Sources (the
-//! mask's sources measured), Volume and Image — written once for every host.
+//! mask's sources measured), Volume, Image and Movie (stills along an orbit or a path, as MP4)
+//! — written once for every host.
 //!
 //! A host creates one [`Service`] (served root, worker pool, read-only caches, the GPU
 //! renderer) and one [`Session`] per connection ([`Session::open`]), gives each inbound frame to
@@ -49,6 +50,7 @@ pub use config::{Config, Limits, MAX_WORKER_THREADS};
 pub use error::{ErrorCode, ProtocolError, Result};
 pub use files::ServedRoot;
 pub use guard::panic_message;
+pub use handlers::movie::{movie_file, MAX_MOVIE_PIXELS};
 pub use messages::{split_binary_frame, Framing, Request};
 pub use outbound::{Outbound, Sink};
 pub use service::{Service, SHUTDOWN_WAIT};

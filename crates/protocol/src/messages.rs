@@ -84,6 +84,40 @@ pub struct SourcesRequest {
     pub file_id: Option<i64>,
 }
 
+/// `Movie`: frames of a camera turning about the view's up axis, or along a path of cameras,
+/// drawn by the still renderer and sent as one MP4 file.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MovieRequest {
+    #[serde(rename = "type")]
+    _type: String,
+    /// Echoed in every reply.
+    #[serde(default)]
+    pub request_id: Option<u64>,
+    /// The first frame's view, as an Image request (its size, quality, transfer function,
+    /// crop, mode, mask…).
+    pub request: render::ImageRequest,
+    /// Degrees the camera turns about the view-up axis through the focal point over the movie;
+    /// or give `path`.
+    #[serde(default)]
+    pub orbit: Option<f64>,
+    /// Key cameras (at least two), interpolated; or give `orbit`.
+    #[serde(default)]
+    pub path: Option<Vec<render::request::CameraRequest>>,
+    /// Frames, 1 to 3600.
+    pub frames: u32,
+    /// Frames per second of the file (default 30).
+    #[serde(default = "default_fps")]
+    pub fps: u32,
+    /// The host's image to draw (FileSelect with it first); default: the selection.
+    #[serde(default, deserialize_with = "file_id")]
+    pub file_id: Option<i64>,
+}
+
+fn default_fps() -> u32 {
+    30
+}
+
 /// `Volume`: the bricks of one level over a crop box.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -330,6 +364,8 @@ pub enum Request {
     Spectrum(SpectrumRequest),
     /// Measure the sources of the selection's mask.
     Sources(SourcesRequest),
+    /// Make a movie.
+    Movie(Box<MovieRequest>),
     /// Render a frame.
     Image {
         /// The view, as the renderer takes it.
@@ -364,6 +400,7 @@ impl Request {
             Request::Slice(_) => "Slice",
             Request::Spectrum(_) => "Spectrum",
             Request::Sources(_) => "Sources",
+            Request::Movie(_) => "Movie",
             Request::Volume(_) => "Volume",
             Request::Image { .. } => "Image",
         }
@@ -380,6 +417,7 @@ impl Request {
             Request::Slice(r) => r.request_id,
             Request::Spectrum(r) => r.request_id,
             Request::Sources(r) => r.request_id,
+            Request::Movie(r) => r.request_id,
             Request::Volume(r) => r.request_id,
             Request::Image { view, .. } => view.request_id,
         }
@@ -451,6 +489,9 @@ pub fn parse(text: &str) -> std::result::Result<Request, ParseFailure> {
         Some("Spectrum") => {
             serde_json::from_value(value.clone()).map(Request::Spectrum).map_err(field_error)
         }
+        Some("Movie") => serde_json::from_value(value.clone())
+            .map(|movie| Request::Movie(Box::new(movie)))
+            .map_err(field_error),
         Some("Sources") => {
             serde_json::from_value(value.clone()).map(Request::Sources).map_err(field_error)
         }
@@ -486,7 +527,7 @@ pub fn parse(text: &str) -> std::result::Result<Request, ParseFailure> {
             ErrorCode::UnknownType,
             format!(
                 "unknown request type {other:?} (FileList, FileSelect, FileStatus, Coordinates, \
-                 Catalogue, Slice, Spectrum, Sources, Volume or Image)"
+                 Catalogue, Slice, Spectrum, Sources, Volume, Image or Movie)"
             ),
         )),
         None => Err(fail(ErrorCode::UnknownType, "the request has no string \"type\"".into())),
@@ -1016,6 +1057,46 @@ pub struct ImageHeader {
     /// When the request asked for depth: how the depth image travels (absent otherwise).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub depth: Option<DepthLayout>,
+}
+
+/// A `Movie` request's progress: one per frame drawn.
+#[derive(Clone, Debug, Serialize)]
+pub struct MovieProgress {
+    #[serde(rename = "type")]
+    pub(crate) message_type: &'static str,
+    /// The request's id.
+    pub request_id: Option<u64>,
+    /// Frames drawn so far.
+    pub frame: u32,
+    /// Frames in all.
+    pub frames: u32,
+}
+
+/// The header of the `Movie` reply; the MP4 file follows in the binary frame.
+#[derive(Clone, Debug, Serialize)]
+pub struct MovieHeader {
+    #[serde(rename = "type")]
+    pub(crate) message_type: &'static str,
+    /// The request's id.
+    pub request_id: Option<u64>,
+    /// Frames.
+    pub frames: u32,
+    /// Frame width and height.
+    pub width: u32,
+    /// Frame height.
+    pub height: u32,
+    /// Frames per second.
+    pub fps: u32,
+    /// `"mp4"`.
+    pub container: &'static str,
+    /// `"h264"`.
+    pub codec: &'static str,
+    /// The file's length.
+    pub bytes: usize,
+    /// Server time per frame: drawing (ms, median) and encoding (ms, median).
+    pub frame_ms: f64,
+    /// Encoding, ms per frame (median).
+    pub encode_ms: f64,
 }
 
 /// How an Image reply carries its depth image: `width × height` little-endian float32, rows

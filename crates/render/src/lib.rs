@@ -21,6 +21,8 @@
 //! ([`labels`]: a colour per source, the rest dimmed), and isosurfaces by one rule too
 //! ([`iso`]: bisected crossings, gradient-lit). [`Renderer`] is the one a process uses.
 //!
+//! `movie.rs` encodes frames as an MP4 movie (H.264 by OpenH264, built from source).
+//!
 //! The renderer knows levels and bricks as arrays; it must not know files or sockets.
 #![deny(missing_docs)]
 
@@ -35,6 +37,7 @@ pub mod iso;
 pub mod labels;
 mod lod;
 mod lut;
+pub mod movie;
 pub mod plane;
 pub mod reference;
 mod renderer;

@@ -9,7 +9,7 @@ import { CvolClient, VolumeView, hostAddress, SPECTRAL_NAMES } from "./cvol/inde
 const params = new URLSearchParams(location.search);
 const element = (/** @type {string} */ id) => /** @type {HTMLInputElement} */ (document.getElementById(id));
 /** Errors the page met outside the view (the tests read them beside the view's). */
-const page = { errors: /** @type {string[]} */ ([]), view: /** @type {VolumeView | null} */ (null), ready: false };
+const page = { errors: /** @type {string[]} */ ([]), view: /** @type {VolumeView | null} */ (null), ready: false, movie: /** @type {Blob | null} */ (null) };
 Object.assign(window, { cvolPage: page });
 window.addEventListener("error", (event) => page.errors.push(String(event.message)));
 window.addEventListener("unhandledrejection", (event) => page.errors.push(String(event.reason)));
@@ -59,6 +59,7 @@ view.on("state", (state) => {
   show("iso-levels", state.isoLevels.map((level) => level[0]).join(", "));
   show("mask-style", state.maskView.style ?? "labels");
   show("mask-dim", String(state.maskView.dim ?? 0.15));
+  element("record").textContent = state.recording ? `recording ${state.recording.frame}/${state.recording.frames}` : "record";
   element("source-info").textContent = state.selectedText || (state.mask ? `${state.mask}: ${state.sources ? `${state.sources.length} sources` : "measuring its sources…"}` : "");
   if (state.colours) show("colours", state.colours);
   element("show-axes").checked = state.showAxes;
@@ -192,6 +193,16 @@ element("iso-levels").addEventListener("change", () => {
   } catch (error) {
     failed(error);
   }
+});
+// The movie: the view turning once, downloaded as <cube>-orbit.mp4.
+element("record").addEventListener("click", () => {
+  view.recordMovie({ frames: number("movie-frames") }).then((blob) => {
+    const link = document.createElement("a");
+    link.href = URL.createObjectURL(blob);
+    link.download = `${(view.state.file ?? "cube").split("/").pop()?.replace(/\.[^.]*$/, "")}-orbit.mp4`;
+    link.click();
+    page.movie = blob;
+  }, failed);
 });
 element("mask-style").addEventListener("change", () => view.setMaskView({ style: element("mask-style").value === "inside" ? "inside" : "labels" }));
 element("mask-dim").addEventListener("input", () => view.setMaskView({ dim: number("mask-dim") }));

@@ -1,4 +1,4 @@
-//! The `cvol` binary end to end: convert, info, client-package and their refusals.
+//! The `cvol` binary end to end: convert, info, client-package, movie and their refusals.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -158,4 +158,91 @@ fn client_package_writes_the_npm_package_folder() {
     let refused = cvol(&["client-package".as_ref(), blocked.join("x").as_os_str()]);
     assert!(!refused.status.success());
     assert!(String::from_utf8_lossy(&refused.stderr).contains("file/x"), "{refused:?}");
+}
+
+#[test]
+fn movie_writes_an_orbit_or_a_path_and_leaves_nothing_when_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let fits = write_cube(dir.path());
+    let view = serde_json::json!({"width": 96, "height": 64,
+        "camera": {"position": [160, -40, 60], "focal_point": [34.5, 22, 6], "view_up": [0, 0, 1]},
+        "transfer_function": {"colors": [[1, 0.3, 0.5, 1], [8, 1, 1, 1]], "opacity": [[1, 0], [8, 0.9]]}});
+    let request = dir.path().join("view.json");
+    std::fs::write(&request, view.to_string()).unwrap();
+    let out = dir.path().join("orbit.mp4");
+    let args = |extra: &[&str], out: &Path| -> Vec<std::ffi::OsString> {
+        let mut args: Vec<std::ffi::OsString> =
+            vec!["movie".into(), fits.clone().into(), "--request".into(), request.clone().into()];
+        args.extend(extra.iter().map(|a| a.into()));
+        args.extend(["--out".into(), out.into()]);
+        args
+    };
+    let made = Command::new(env!("CARGO_BIN_EXE_cvol"))
+        .args(args(&["--orbit", "180", "--frames", "8", "--fps", "16"], &out))
+        .output()
+        .unwrap();
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    assert!(
+        String::from_utf8_lossy(&made.stdout).contains("8 frames of 96×64"),
+        "{}",
+        String::from_utf8_lossy(&made.stdout)
+    );
+    let probed = Command::new("ffprobe")
+        .args([
+            "-v",
+            "error",
+            "-count_frames",
+            "-show_entries",
+            "stream=codec_name,nb_read_frames",
+            "-of",
+            "csv=p=0",
+        ])
+        .arg(&out)
+        .output()
+        .expect("ffprobe");
+    assert_eq!(String::from_utf8_lossy(&probed.stdout).trim(), "h264,8");
+    use std::os::unix::fs::PermissionsExt;
+    assert_eq!(std::fs::metadata(&out).unwrap().permissions().mode() & 0o777, 0o644);
+
+    let cameras = dir.path().join("path.json");
+    let camera = |x: f64| serde_json::json!({"position": [x, -40, 60], "focal_point": [34.5, 22, 6], "view_up": [0, 0, 1]});
+    std::fs::write(&cameras, serde_json::json!([camera(160.0), camera(-90.0)]).to_string())
+        .unwrap();
+    let path_movie = dir.path().join("path.mp4");
+    let cameras_arg = cameras.to_str().unwrap().to_string();
+    let made = Command::new(env!("CARGO_BIN_EXE_cvol"))
+        .args(args(&["--path", &cameras_arg, "--frames", "4"], &path_movie))
+        .output()
+        .unwrap();
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+
+    // Refused: one camera, odd sides; nothing is left in the folder but what was there.
+    std::fs::write(&cameras, serde_json::json!([camera(160.0)]).to_string()).unwrap();
+    let before: Vec<_> =
+        std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    let refused = Command::new(env!("CARGO_BIN_EXE_cvol"))
+        .args(args(&["--path", &cameras_arg, "--frames", "4"], &dir.path().join("bad.mp4")))
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("at least two"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    let mut odd = view.clone();
+    odd["width"] = 95.into();
+    std::fs::write(&request, odd.to_string()).unwrap();
+    let refused = Command::new(env!("CARGO_BIN_EXE_cvol"))
+        .args(args(&["--orbit", "90", "--frames", "4"], &dir.path().join("odd.mp4")))
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("even sides"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    let after: Vec<_> =
+        std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(before, after, "a refused movie leaves no file");
 }

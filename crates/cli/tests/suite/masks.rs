@@ -1,8 +1,8 @@
 //! A source finder's mask in the viewer (headless Chromium, `cvol serve`): the cube opened
 //! with `?mask=`, its sources listed from the server's Sources reply, each drawn in its colour
 //! at its projected centre in the proxy and in the still, a hidden source gone, a click on a
-//! source selecting the source the test projects there, and a bad mask said without breaking
-//! the view.
+//! source selecting the source the test projects there, a bad mask said without breaking
+//! the view, and the record button's movie a file that ffprobe plays.
 
 use std::time::Duration;
 
@@ -216,5 +216,34 @@ fn the_viewer_shows_a_masks_sources_and_picks_the_one_clicked() {
     assert!(message.as_str().unwrap().contains("small.fits"), "{message}");
     let errors = browser.evaluate("window.cvolPage.errors").unwrap();
     assert_eq!(errors, serde_json::json!([]), "{errors}");
+
+    // The record button: a movie of the view turning, as a file ffprobe plays.
+    browser.evaluate("document.getElementById('movie-frames').value = '10'; document.getElementById('record').click(); 0").unwrap();
+    browser.wait_for("window.cvolPage.movie !== null", Duration::from_secs(120)).unwrap();
+    let data = browser
+        .evaluate(
+            r#"(async () => { const bytes = new Uint8Array(await window.cvolPage.movie.arrayBuffer()); let s = "";
+  for (let i = 0; i < bytes.length; i += 32768) s += String.fromCharCode(...bytes.subarray(i, i + 32768)); return btoa(s); })()"#,
+        )
+        .unwrap();
+    use base64::Engine;
+    let movie = base64::engine::general_purpose::STANDARD.decode(data.as_str().unwrap()).unwrap();
+    let path = dir.path().join("recorded.mp4");
+    std::fs::write(&path, movie).unwrap();
+    let probed = std::process::Command::new("ffprobe")
+        .args([
+            "-v",
+            "error",
+            "-count_frames",
+            "-show_entries",
+            "stream=codec_name,nb_read_frames",
+            "-of",
+            "csv=p=0",
+        ])
+        .arg(&path)
+        .output()
+        .expect("ffprobe");
+    assert_eq!(String::from_utf8_lossy(&probed.stdout).trim(), "h264,10", "{probed:?}");
+    assert_eq!(browser.evaluate("window.cvolView.state.recording").unwrap(), Value::Null);
     drop(host);
 }

@@ -64,17 +64,26 @@ pub(crate) fn frame_cost(scene: &render::Scene, factors: [u32; 3]) -> u64 {
     (scene.width as f64 * scene.height as f64 * along).min(u64::MAX as f64) as u64
 }
 
-/// Renders `request` from `cube` and builds the reply; `cancel` stops the frame in progress
-/// (then the result is `RenderError::Cancelled`, never sent).
-pub(crate) fn render_reply(
+/// A frame drawn: the frame, its scene, the level drawn, the read's milliseconds and the
+/// renderer's timings.
+pub(crate) struct Drawn {
+    pub(crate) frame: render::Frame,
+    pub(crate) scene: render::Scene,
+    pub(crate) level: Level,
+    pub(crate) read_ms: f64,
+    pub(crate) timings: render::Timings,
+}
+
+/// Draws `request` from `cube` (with the selection's `mask` when it shows one) at the level the
+/// view needs, as a still is drawn; `cancel` stops the frame in progress (then the result is
+/// `RenderError::Cancelled`). What Image and Movie share.
+pub(crate) fn draw(
     service: &Service,
     cube: &Cube,
     mask: Option<&super::select::Mask>,
     request: &ImageRequest,
-    framing: Framing,
     cancel: &Cancel,
-    stage: Option<&'static str>,
-) -> Result<Outbound> {
+) -> Result<Drawn> {
     let renderer = &service.renderer()?;
     let max_frame_samples = service.limits.max_frame_samples;
     let shape = cube.shape();
@@ -158,6 +167,23 @@ pub(crate) fn render_reply(
             drawn?
         }
     };
+    Ok(Drawn { frame, scene, level, read_ms, timings })
+}
+
+/// Renders `request` from `cube` and builds the reply; `cancel` stops the frame in progress
+/// (then the result is `RenderError::Cancelled`, never sent).
+pub(crate) fn render_reply(
+    service: &Service,
+    cube: &Cube,
+    mask: Option<&super::select::Mask>,
+    request: &ImageRequest,
+    framing: Framing,
+    cancel: &Cancel,
+    stage: Option<&'static str>,
+) -> Result<Outbound> {
+    let Drawn { frame, scene, level, read_ms, timings } =
+        draw(service, cube, mask, request, cancel)?;
+    let (xy, z) = (level.xy, level.z);
     let started = Instant::now();
     let encoded = render::encode::encode(&frame, scene.format, scene.quality)?;
     let encode_ms = milliseconds(started.elapsed());

@@ -6,12 +6,13 @@
 //! `status.rs` (FileStatus), `coordinates.rs` (Coordinates: voxel ↔ world), `catalogue.rs` (Catalogue: a source list placed), `volume.rs` (Volume: the plan and the brick stream it encodes),
 //! `slice.rs` (Slice: a plane through the cube; Spectrum: a spaxel's or a region's spectrum),
 //! `sources.rs` (Sources: the selection's mask measured per source),
-//! `image.rs` (Image: the still).
+//! `image.rs` (Image: the still), `movie.rs` (Movie: stills along an orbit or a path, as MP4).
 
 mod catalogue;
 mod coordinates;
 pub(crate) mod image;
 mod list;
+pub(crate) mod movie;
 mod select;
 mod slice;
 mod sources;

@@ -1,9 +1,9 @@
 //! A session's two lanes. The serial lane runs FileList, FileSelect, FileStatus, Coordinates,
 //! Catalogue, Slice, Spectrum, Sources and Volume in order (a Volume sees the FileSelect before it); the
-//! frame lane runs Image, where a new request
-//! replaces a queued one and cancels the one being drawn: a burst of camera moves renders only
-//! the newest, and a frame in progress stops within one tile of the renderer when the user
-//! moves on, so the latest always arrives and never waits behind a stale one.
+//! frame lane runs Image and Movie, where a new request replaces a queued one and cancels the
+//! one being drawn: a burst of camera moves renders only the newest, and a frame in progress
+//! stops within one tile of the renderer when the user moves on, so the latest always arrives
+//! and never waits behind a stale one (a movie stopped so is answered `cancelled`).
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -54,7 +54,11 @@ impl LaneState {
         for request in self.queue.drain(..) {
             match request {
                 Request::Image { view, framing, file_id } if !past_select => {
-                    frames.push((view, framing, file_id))
+                    frames.push((FrameWork::Image(view), framing, file_id))
+                }
+                Request::Movie(movie) if !past_select => {
+                    let file_id = movie.file_id;
+                    frames.push((FrameWork::Movie(movie), Framing::Binary, file_id))
                 }
                 other => {
                     past_select |= matches!(other, Request::FileSelect(_));
@@ -67,12 +71,28 @@ impl LaneState {
     }
 }
 
-type QueuedFrame = (Box<render::ImageRequest>, Framing, Option<i64>);
+/// What the frame lane draws: a still, or a movie of stills. The newest replaces the one
+/// waiting and stops the one drawing.
+pub(super) enum FrameWork {
+    Image(Box<render::ImageRequest>),
+    Movie(Box<messages::MovieRequest>),
+}
+
+impl FrameWork {
+    fn request_id(&self) -> Option<u64> {
+        match self {
+            FrameWork::Image(view) => view.request_id,
+            FrameWork::Movie(movie) => movie.request_id,
+        }
+    }
+}
+
+type QueuedFrame = (FrameWork, Framing, Option<i64>);
 
 #[derive(Default)]
 struct ImageSlot {
     /// The next frame, with the cube it draws (or why there is none).
-    pending: Option<(Box<render::ImageRequest>, Framing, Result<Arc<Selected>>)>,
+    pending: Option<(FrameWork, Framing, Result<Arc<Selected>>)>,
     running: bool,
     /// Stops the frame being drawn: a newer request or the session's close sets it.
     drawing: Option<render::Cancel>,
@@ -80,20 +100,34 @@ struct ImageSlot {
 
 impl Session {
     pub(super) fn enqueue(self: &Arc<Self>, request: Request) {
-        if let Request::Image { view, framing, file_id } = request {
+        if matches!(request, Request::Image { .. } | Request::Movie(_)) {
             let mut state = self.lanes.serial.lock();
             if state.selects_pending > 0 {
                 // Behind the FileSelect it follows.
-                state.queue.push_back(Request::Image { view, framing, file_id });
+                state.queue.push_back(request);
                 drop(state);
                 return self.kick_lane();
             }
+            let (work, framing, file_id) = match request {
+                Request::Image { view, framing, file_id } => {
+                    (FrameWork::Image(view), framing, file_id)
+                }
+                Request::Movie(movie) => {
+                    let file_id = movie.file_id;
+                    (FrameWork::Movie(movie), Framing::Binary, file_id)
+                }
+                _ => unreachable!("matched above"),
+            };
             let selection = self.selection(file_id, state.selected.clone());
             drop(state);
-            return self.queue_image(view, framing, selection, file_id);
+            return self.queue_image(work, framing, selection, file_id);
         }
         let mut state = self.lanes.serial.lock();
-        let queued = state.queue.iter().filter(|r| !matches!(r, Request::Image { .. })).count()
+        let queued = state
+            .queue
+            .iter()
+            .filter(|r| !matches!(r, Request::Image { .. } | Request::Movie(_)))
+            .count()
             + usize::from(state.running);
         if queued >= self.service.limits.max_requests_in_flight {
             drop(state);
@@ -269,7 +303,13 @@ impl Session {
                     // when it ends (above), so none is normally left here.
                     let selected = self.lanes.serial.lock().selected.clone();
                     let selection = self.selection(file_id, selected);
-                    self.queue_image(view, framing, selection, file_id);
+                    self.queue_image(FrameWork::Image(view), framing, selection, file_id);
+                }
+                Request::Movie(movie) => {
+                    let selected = self.lanes.serial.lock().selected.clone();
+                    let file_id = movie.file_id;
+                    let selection = self.selection(file_id, selected);
+                    self.queue_image(FrameWork::Movie(movie), Framing::Binary, selection, file_id);
                 }
             }
         }
@@ -352,7 +392,7 @@ impl Session {
 
     pub(super) fn queue_image(
         self: &Arc<Self>,
-        image: Box<render::ImageRequest>,
+        image: FrameWork,
         framing: Framing,
         selection: Result<Arc<Selected>>,
         file_id: Option<i64>,
@@ -360,7 +400,7 @@ impl Session {
         let selection = selection.map_err(|error| error.naming(file_id));
         let mut slot = self.lanes.frame.lock();
         if let Some((superseded, ..)) = slot.pending.replace((image, framing, selection)) {
-            tracing::debug!(session = self.id, id = ?superseded.request_id, "image request superseded");
+            tracing::debug!(session = self.id, id = ?superseded.request_id(), "image request superseded");
         }
         if let Some(drawing) = &slot.drawing {
             drawing.cancel();
@@ -377,7 +417,7 @@ impl Session {
     pub(super) fn run_images(self: &Arc<Self>) {
         loop {
             let cancel = render::Cancel::new();
-            let (request, framing, selected) = {
+            let (work, framing, selected) = {
                 let mut slot = self.lanes.frame.lock();
                 match slot.pending.take() {
                     Some(next) if !self.is_closed() => {
@@ -389,6 +429,14 @@ impl Session {
                         slot.drawing = None;
                         return;
                     }
+                }
+            };
+            let request = match work {
+                FrameWork::Image(request) => request,
+                FrameWork::Movie(movie) => {
+                    self.make_movie(&movie, selected, &cancel);
+                    self.lanes.frame.lock().drawing = None;
+                    continue;
                 }
             };
             // A progressive request is drawn twice: its preview, then itself.
@@ -434,6 +482,57 @@ impl Session {
 }
 
 impl Session {
+    /// Draws and sends a movie (`handlers::movie`): a progress message per frame, then the
+    /// file; stopped by a newer Image or Movie request, which it answers with `cancelled`.
+    fn make_movie(
+        self: &Arc<Self>,
+        movie: &messages::MovieRequest,
+        selected: Result<Arc<Selected>>,
+        cancel: &render::Cancel,
+    ) {
+        let result = self.handle("Movie", || {
+            let selected = selected?;
+            let mut progress = |frame: u32, frames: u32| {
+                self.send_json(&messages::MovieProgress {
+                    message_type: "MovieProgress",
+                    request_id: movie.request_id,
+                    frame,
+                    frames,
+                });
+            };
+            handlers::movie::movie_bytes(
+                &self.service,
+                &selected.cube,
+                selected.mask.as_ref(),
+                movie,
+                cancel,
+                &mut progress,
+            )
+        });
+        if self.is_closed() {
+            return;
+        }
+        match result {
+            Ok((header, bytes)) => self.send_now(Outbound {
+                bytes: messages::binary_frame(&header, &bytes),
+                binary: true,
+                compress: false,
+            }),
+            Err(error) => {
+                // A frame stopped mid-way is the renderer's Cancelled: the movie's, to the client.
+                let error = if cancel.is_cancelled() {
+                    ProtocolError::new(
+                        ErrorCode::Cancelled,
+                        "Movie: stopped by a newer Image or Movie request",
+                    )
+                } else {
+                    error
+                };
+                self.send_error(Some("Movie".into()), movie.request_id, error)
+            }
+        }
+    }
+
     /// The serial lane's selection, for the registry of host images to clear.
     pub(super) fn lanes_selection(
         &self,

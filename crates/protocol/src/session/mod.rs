@@ -1,7 +1,7 @@
 //! A session: one connection's state, and what a host calls on it. [`Session::on_message`]
 //! runs on the host's event-loop thread and only parses and queues: FileList, FileSelect,
-//! FileStatus, Coordinates, Catalogue, Slice, Spectrum, Sources and Volume go to the serial lane, Image
-//! to the frame lane (`lanes.rs`); replies leave through the host's [`Sink`], paced by what the
+//! FileStatus, Coordinates, Catalogue, Slice, Spectrum, Sources and Volume go to the serial lane,
+//! Image and Movie to the frame lane (`lanes.rs`); replies leave through the host's [`Sink`], paced by what the
 //! host reports written (`pacing.rs`).
 //! What each request does is a handler's (`crate::handlers`); a session decides when each runs
 //! and where its reply goes.

@@ -34,10 +34,13 @@ fn request_variants() -> BTreeSet<String> {
 }
 
 fn number_word(n: usize) -> &'static str {
-    ["zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten"]
-        .get(n)
-        .copied()
-        .expect("a word for the number of requests (extend the list)")
+    [
+        "zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten",
+        "eleven",
+    ]
+    .get(n)
+    .copied()
+    .expect("a word for the number of requests (extend the list)")
 }
 
 /// The capitalised words of `text` that are requests or look like one (CamelCase).

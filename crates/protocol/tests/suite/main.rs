@@ -10,6 +10,7 @@ mod exit;
 mod handlers;
 mod host_images;
 mod iso;
+mod movie;
 #[path = "../../../../tests/support/own_process.rs"]
 mod own_process;
 mod pacing;

@@ -9,6 +9,7 @@ mod iso;
 mod masks;
 #[cfg(feature = "gpu")]
 mod memory;
+mod movie;
 // Only the GPU tests need a process of their own.
 #[cfg(feature = "gpu")]
 #[path = "../../../../tests/support/own_process.rs"]

@@ -767,6 +767,37 @@ export class CvolClient extends EventTarget {
   }
 
   /**
+   * Asks for a movie (`docs/protocol.md`, "Movie"): the view of `movie.request` turned by
+   * `movie.orbit` degrees about its up axis, or along `movie.path` (key cameras), `frames`
+   * frames at `fps`, drawn as stills and encoded by the server as H.264 in MP4. Resolves with
+   * the reply's header and the file; `onProgress(frame, frames)` hears of each frame. A newer
+   * Image or Movie request stops it: it rejects with a CvolError of code `cancelled`.
+   * @param {{request: Record<string, any>, orbit?: number, path?: Record<string, any>[], frames: number, fps?: number, file_id?: number}} movie
+   * @param {{onProgress?: (frame: number, frames: number) => void}} [options]
+   * @returns {Promise<{header: Record<string, any>, data: Uint8Array}>}
+   */
+  requestMovie(movie, options = {}) {
+    return new Promise((resolve, reject) => {
+      /** @type {number} */
+      let id = 0;
+      id = this.send({ ...movie, type: "Movie" }, {
+        type: "Movie",
+        reply: (frame) => {
+          const header = frame.header;
+          if (header.type === "MovieProgress") {
+            options.onProgress?.(header.frame, header.frames);
+            return;
+          }
+          this.pending.delete(id);
+          if (header.type === "Movie" && frame.payload) resolve({ header, data: frame.payload.slice() });
+          else reject(header.type === "Error" ? errorOf(header) : new FrameError(`a ${header.type} reply to Movie`));
+        },
+        fail: reject,
+      });
+    });
+  }
+
+  /**
    * Asks for a still. Resolves with the final frame; a progressive request's preview goes to
    * `onPreview` first. When a newer Image request is answered first (the server renders the
    * newest), this one rejects with Superseded.

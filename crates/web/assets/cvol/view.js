@@ -99,6 +99,7 @@ import { Emitter, Store } from "./store.js";
  * @property {WorldAxes["drawn"]} axes what the world axes drew where
  * @property {string | null} pixelAxes why the axes are in pixels, if they are
  * @property {{orientation: Orientation, position: number, angle: number, min: number, max: number} | null} slice
+ * @property {{frame: number, frames: number} | null} recording a movie being made, its frames drawn
  * @property {string | null} mask the source finder's mask opened with the cube
  * @property {SourceRow[] | null} sources the mask's sources (its Sources reply), once measured
  * @property {import("./sources.js").MaskView} maskView how they are shown
@@ -393,7 +394,7 @@ export class VolumeView {
       motionFallback: false, motionCost: 4, lastRequest: null, colourBar: null, figure: null, catalogue: null, markers: [],
       markersOver: "proxy", hovered: null, hoveredText: "", axes: { ticks: [], edges: [], orientation: null }, pixelAxes: null,
       slice: null, messages: [], errors: [],
-      mask: null, sources: null, maskView: { style: "labels", hidden: [], dim: 0.15 }, selectedSource: null, selectedText: "", sourceBox: [],
+      recording: null, mask: null, sources: null, maskView: { style: "labels", hidden: [], dim: 0.15 }, selectedSource: null, selectedText: "", sourceBox: [],
       timings: { firstProxy: null, firstProxyFromLoad: null, finestProxy: null, frames: [], requestToStill: [], stillServer: [] },
     };
   }
@@ -1253,6 +1254,36 @@ export class VolumeView {
       row.addEventListener("click", () => this.selectSource(source.id));
     }
     element.replaceChildren(table);
+  }
+
+  /**
+   * Records a movie of the view on screen: the camera turned `orbit` degrees (default 360)
+   * about the view's up axis over `frames` frames (default 120) at `fps` (30), each drawn by
+   * the server as the still is, at `width` × `height` (default the view's, made even). Resolves
+   * with an MP4 Blob; `state.recording` follows its progress. Any change of the view stops it
+   * (the still it asks for supersedes the movie).
+   * @param {{orbit?: number, frames?: number, fps?: number, width?: number, height?: number}} [options]
+   * @returns {Promise<Blob>}
+   */
+  async recordMovie(options = {}) {
+    this.alive("recordMovie");
+    const view = this.request();
+    if (!view) throw new Error("recordMovie: no cube is shown");
+    const even = (/** @type {number} */ n) => Math.max(2, 2 * Math.round(n / 2));
+    const frames = options.frames ?? 120;
+    if (!Number.isInteger(frames) || frames < 1 || frames > 3600) throw new RangeError(`recordMovie: frames ${frames} is not 1 to 3600`);
+    const request = { ...view, width: even(options.width ?? view.width), height: even(options.height ?? view.height), depth: false };
+    this.update({ recording: { frame: 0, frames } });
+    try {
+      const { data } = await this.client.requestMovie(
+        { request, orbit: options.orbit ?? 360, frames, fps: options.fps ?? 30, ...(this.state.fileId !== null ? { file_id: this.state.fileId } : {}) },
+        { onProgress: (frame) => this.update({ recording: { frame, frames } }) },
+      );
+      this.alive("recordMovie");
+      return new Blob([data], { type: "video/mp4" });
+    } finally {
+      if (!this.disposed) this.update({ recording: null });
+    }
   }
 
   /**

@@ -97,7 +97,21 @@ impl Harness {
 
     /// Sends `request` and collects frames up to its final reply (header JSON, payload).
     pub fn reply(&mut self, request: Value) -> Vec<(Value, Vec<u8>)> {
+        self.reply_until(request, |header| header["type"] != "Volume")
+    }
+
+    /// Sends `request` and collects frames up to the first that `last` says ends it.
+    pub fn reply_until(
+        &mut self,
+        request: Value,
+        last: impl Fn(&Value) -> bool,
+    ) -> Vec<(Value, Vec<u8>)> {
         self.session.on_message(request.to_string().as_bytes(), false);
+        self.collect_until(last)
+    }
+
+    /// Collects the frames sent from now on up to the first that `last` says ends them.
+    pub fn collect_until(&mut self, last: impl Fn(&Value) -> bool) -> Vec<(Value, Vec<u8>)> {
         let started = Instant::now();
         let mut frames = Vec::new();
         loop {
@@ -107,13 +121,13 @@ impl Harness {
                 self.session.on_sent(message.bytes.len(), 0);
                 let (header, payload) = parts(&message);
                 let payload = payload.to_vec();
-                let last = header["type"] != "Volume";
+                let done = last(&header);
                 frames.push((header, payload));
-                if last {
+                if done {
                     return frames;
                 }
             }
-            assert!(started.elapsed() < Duration::from_secs(60), "no final reply to {request}");
+            assert!(started.elapsed() < Duration::from_secs(120), "no final reply");
             std::thread::sleep(Duration::from_millis(1));
         }
     }
