@@ -4,7 +4,7 @@
 //! benchmark: `codec_rates` (the brick codec), `codec_families` (ZFP against other error-bounded
 //! codecs), `fits_lock` (the cfitsio lock), `proxy_quality` (what a codec's error looks like in
 //! a frame), `convert` (FITS → HDF5), `decoding` (the browser client's decoder),
-//! `ray_casters` (the ray casters against VTK), `hosts` (a host over loopback), `memory` (a host
+//! `ray_casters` (the ray casters against VTK), `movies` (a movie's frames and H.264 encoders), `hosts` (a host over loopback), `memory` (a host
 //! in a memory cgroup), `opening` (big FITS cubes), `sharing` (stills of several sessions),
 //! `slices` (Slice and Spectrum through FITS, IDIA HDF5 and a host's image),
 //! `viewer` (the hybrid viewer in Chromium, on a link `throttle.rs` can slow). What they share is here once: the median and
@@ -23,6 +23,7 @@ mod fits_lock;
 mod host_images;
 mod hosts;
 mod memory;
+mod movies;
 mod opening;
 mod proxy_quality;
 mod ray_casters;
@@ -201,6 +202,21 @@ pub enum BenchCommand {
         #[arg(long, default_value = "docs/bench")]
         out_dir: PathBuf,
     },
+    /// Movies: the frames of an orbit drawn as stills, encoded by the linked OpenH264 and by
+    /// libx264 through ffmpeg: ms per frame against the draw, Mbit/s, SSIM of every frame.
+    Movie {
+        /// A cube (default: the demo galaxy, 250×230×120).
+        file: Option<PathBuf>,
+        /// Frames of the orbit.
+        #[arg(long, default_value_t = 60)]
+        frames: u32,
+        /// Frame size, `WIDTHxHEIGHT` (even sides).
+        #[arg(long, default_value = "1024x768")]
+        size: String,
+        /// Where the CSV goes.
+        #[arg(long, default_value = "docs/bench")]
+        out_dir: PathBuf,
+    },
     /// FITS → HDF5 conversion: input MB/s and peak RSS of `cvol convert`, against a plain copy
     /// of the same file (read + write, the I/O floor).
     Convert {
@@ -256,6 +272,18 @@ pub fn run(command: BenchCommand) -> Result<()> {
             quick,
             scenes,
         }),
+        BenchCommand::Movie { file, frames, size, out_dir } => {
+            let (width, height) = size
+                .split_once('x')
+                .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)))
+                .with_context(|| format!("--size {size:?} is not WIDTHxHEIGHT"))?;
+            crate::movies::run(crate::movies::Options {
+                file,
+                frames,
+                size: (width, height),
+                out_dir,
+            })
+        }
         BenchCommand::Serve(options) => crate::hosts::run(options),
         BenchCommand::Sharing(options) => crate::sharing::run(options),
         BenchCommand::HostImages(options) => crate::host_images::run(options),

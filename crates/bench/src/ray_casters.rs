@@ -72,10 +72,13 @@ pub(crate) struct SceneKind {
     threshold_sigmas: f64,
     mip: bool,
     depth: bool,
+    /// Isosurfaces: a translucent one at the threshold, an opaque one at 30 % of the way to
+    /// the maximum (the transfer function is not drawn).
+    iso: bool,
 }
 
 const fn scene_kind(name: &'static str, threshold_sigmas: f64, mip: bool) -> SceneKind {
-    SceneKind { name, threshold_sigmas, mip, depth: false }
+    SceneKind { name, threshold_sigmas, mip, depth: false, iso: false }
 }
 
 const THRESHOLD: SceneKind = scene_kind("threshold 5σ", 5.0, false);
@@ -84,6 +87,7 @@ const NOISIER: SceneKind = scene_kind("threshold 2σ", 2.0, false);
 pub(crate) const MIP: SceneKind = scene_kind("MIP", 3.0, true);
 const NOISY_DEPTH: SceneKind = SceneKind { name: "threshold 3σ + depth", depth: true, ..NOISY };
 const MIP_DEPTH: SceneKind = SceneKind { name: "MIP + depth", depth: true, ..MIP };
+const ISO: SceneKind = SceneKind { name: "isosurfaces 3σ", iso: true, ..NOISY };
 
 /// The Image request of a scene: a three-quarter view of the whole cube, transparent below the
 /// threshold, an opacity ramp to 0.8 at the cube's maximum.
@@ -95,9 +99,19 @@ fn request_json(data: &Dataset, kind: SceneKind, size: (u32, u32), step: f64) ->
     let position: Vec<f64> = (0..3).map(|i| centre[i] + 1.4 * diagonal * direction[i]).collect();
     let low = data.median + kind.threshold_sigmas * data.sigma;
     let high = data.max.max(low + data.sigma);
+    let mode = if kind.iso {
+        "iso"
+    } else if kind.mip {
+        "mip"
+    } else {
+        "composite"
+    };
+    let iso = kind.iso.then(|| {
+        serde_json::json!({"levels": [[low, 0.35, 0.6, 1.0, 0.3], [low + 0.3 * (high - low), 1.0, 0.75, 0.3, 1.0]]})
+    });
     serde_json::json!({
         "type": "Image", "width": size.0, "height": size.1, "format": "jpeg", "quality": 90,
-        "mode": if kind.mip { "mip" } else { "composite" },
+        "mode": mode, "iso": iso,
         "camera": {"position": position, "focal_point": centre, "view_up": [0, 0, 1], "view_angle": 30},
         "transfer_function": {
             "colors": [[low, 0.1, 0.2, 0.8], [(low + high) / 2.0, 0.4, 0.8, 1.0], [high, 1.0, 1.0, 1.0]],
@@ -135,8 +149,8 @@ fn milliseconds(duration: std::time::Duration) -> f64 {
 }
 
 /// What a reference frame is kept by: the scene's threshold (its bits) and mode — a depth image
-/// changes no pixel — and the frame's size.
-type ReferenceKey = ((u64, bool), (u32, u32));
+/// changes no pixel —, whether it is isosurfaces, and the frame's size.
+type ReferenceKey = ((u64, bool, bool), (u32, u32));
 
 /// The CPU reference frames, one per scene and size: full resolution, a quarter-voxel step.
 struct References {
@@ -163,7 +177,7 @@ impl References {
     }
 
     fn get(&mut self, data: &Dataset, kind: SceneKind, size: (u32, u32)) -> Result<&Frame> {
-        let key = ((kind.threshold_sigmas.to_bits(), kind.mip), size);
+        let key = ((kind.threshold_sigmas.to_bits(), kind.mip, kind.iso), size);
         if !self.frames.contains_key(&key) {
             let scene = scene_of(data, kind, size, self.step)?;
             let volume =
@@ -467,7 +481,7 @@ pub fn run(options: Options) -> Result<()> {
                 )?;
                 add(row);
             }
-            let kinds = [NOISY, NOISIER, MIP, NOISY_DEPTH, MIP_DEPTH];
+            let kinds = [NOISY, NOISIER, MIP, NOISY_DEPTH, MIP_DEPTH, ISO];
             for kind in kinds.into_iter().filter(|&kind| wanted(kind)) {
                 for &step in scene_steps {
                     let row = measure(
