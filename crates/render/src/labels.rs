@@ -212,6 +212,18 @@ impl MaskShading {
         Ok(Some(MaskShading { labels, table, dim: view.dim }))
     }
 
+    /// The labels it looks up (what the wgpu ray caster uploads).
+    #[cfg(feature = "gpu")]
+    pub(crate) fn labels(&self) -> &LabelVolume {
+        &self.labels
+    }
+
+    /// The view's table, by rank (see [`LabelVolume::table`]).
+    #[cfg(feature = "gpu")]
+    pub(crate) fn table(&self) -> &[[f32; 4]] {
+        &self.table
+    }
+
     /// The table entry at `position` (see [`LabelVolume::table`]).
     #[inline(always)]
     pub(crate) fn entry(&self, position: [f32; 3]) -> [f32; 4] {

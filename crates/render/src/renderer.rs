@@ -172,12 +172,10 @@ impl Renderer {
     }
 
     /// The CPU ray caster, when the wgpu one would draw `scene` but it is a plane
-    /// ([`crate::plane`]: one sample a pixel, drawn by one rule wherever it is drawn), shows a
-    /// mask's sources or isosurfaces (the shader has neither yet).
+    /// ([`crate::plane`]: one sample a pixel, drawn by one rule wherever it is drawn).
     fn cpu_instead(&self, scene: &Scene) -> Option<Arc<CpuRenderer>> {
         let on_gpu = !matches!(self, Renderer::Cpu(_));
-        let cpu_only = scene.mask.is_some() || scene.mode == crate::RenderMode::Iso;
-        (on_gpu && (crate::plane::is_plane(scene) || cpu_only)).then(CpuRenderer::shared)
+        (on_gpu && crate::plane::is_plane(scene)).then(CpuRenderer::shared)
     }
 
     /// True while the wgpu ray caster draws (false once its device was lost).

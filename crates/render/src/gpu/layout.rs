@@ -7,7 +7,7 @@ use crate::volume::LevelVolume;
 
 use crate::lut::LUT_ENTRIES;
 
-/// `Params` of raycast.wgsl: 15 rows of 16 bytes.
+/// `Params` of raycast.wgsl: 16 rows of 16 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 pub(super) struct Uniforms {
@@ -36,9 +36,11 @@ pub(super) struct Uniforms {
     /// Block grid extent x, y, z; w: for MIP, the bits of the largest value the transfer
     /// function shows as fully transparent (+inf when it shows none).
     grid: [u32; 4],
+    /// x: 1 when a mask's sources are shown (labels.rs), y: the opacity factor outside them.
+    mask: [f32; 4],
 }
 
-const _: () = assert!(std::mem::size_of::<Uniforms>() == 15 * 16);
+const _: () = assert!(std::mem::size_of::<Uniforms>() == 16 * 16);
 
 impl Uniforms {
     /// The scene's camera, box and transfer-function range for `volume`; skipping off.
@@ -77,9 +79,21 @@ impl Uniforms {
                 f32::from(u8::from(scene.depth)),
                 f32::from(u8::from(camera.parallel)),
             ],
-            size: [scene.width, scene.height, scene.jitter_seed, LUT_ENTRIES as u32],
+            size: [
+                scene.width,
+                scene.height,
+                scene.jitter_seed,
+                // Isosurfaces read their levels where the table would be.
+                scene.iso.as_ref().map_or(LUT_ENTRIES, Vec::len) as u32,
+            ],
             dims: [nx as u32, ny as u32, nz as u32, 0],
             grid: [0; 4],
+            mask: [
+                f32::from(u8::from(scene.mask.is_some())),
+                scene.mask.as_ref().map_or(1.0, |mask| mask.dim),
+                0.0,
+                0.0,
+            ],
         }
     }
 

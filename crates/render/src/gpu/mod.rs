@@ -50,6 +50,7 @@ pub struct GpuRenderer {
     queue: wgpu::Queue,
     composite: wgpu::ComputePipeline,
     mip: wgpu::ComputePipeline,
+    iso: wgpu::ComputePipeline,
     layout: wgpu::BindGroupLayout,
     sampler: wgpu::Sampler,
     /// True when volumes are sampled with hardware filtering (see raycast.wgsl).
@@ -74,6 +75,8 @@ pub struct GpuRenderer {
 struct FrameBuffers {
     /// The pixel storage and readback buffers, for frames of this many bytes.
     pixels: Option<(u64, wgpu::Buffer, wgpu::Buffer)>,
+    /// The texture of a mask's ranks, by the labels' id.
+    ranks: Option<(u64, wgpu::Texture)>,
     /// The per-block skip words of a cached volume, for this mode and transfer function.
     blocks: Option<(BlocksKey, wgpu::Buffer)>,
 }
@@ -202,6 +205,15 @@ impl GpuRenderer {
                         wgpu::SamplerBindingType::NonFiltering
                     }),
                 ),
+                entry(
+                    7,
+                    wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Uint,
+                        view_dimension: wgpu::TextureViewDimension::D3,
+                        multisampled: false,
+                    },
+                ),
+                entry(8, storage(true)),
             ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -209,9 +221,14 @@ impl GpuRenderer {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let pipeline = |mip: bool| {
+        let pipeline = |mode: RenderMode| {
+            let (mip, iso) = (mode == RenderMode::Mip, mode == RenderMode::Iso);
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(if mip { "raycast MIP" } else { "raycast composite" }),
+                label: Some(match mode {
+                    RenderMode::Composite => "raycast composite",
+                    RenderMode::Mip => "raycast MIP",
+                    RenderMode::Iso => "raycast iso",
+                }),
                 layout: Some(&pipeline_layout),
                 module: &shader,
                 entry_point: Some("main"),
@@ -219,6 +236,7 @@ impl GpuRenderer {
                     constants: &[
                         ("FILTERED", f64::from(u8::from(filtered))),
                         ("MIP", f64::from(u8::from(mip))),
+                        ("ISO", f64::from(u8::from(iso))),
                         ("SKIP_BLOCK", SKIP_BLOCK as f64),
                     ],
                     ..Default::default()
@@ -226,7 +244,8 @@ impl GpuRenderer {
                 cache: None,
             })
         };
-        let (composite, mip) = (pipeline(false), pipeline(true));
+        let (composite, mip, iso) =
+            (pipeline(RenderMode::Composite), pipeline(RenderMode::Mip), pipeline(RenderMode::Iso));
         let filter = if filtered { wgpu::FilterMode::Linear } else { wgpu::FilterMode::Nearest };
         let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
             label: Some("trilinear"),
@@ -242,6 +261,7 @@ impl GpuRenderer {
             queue,
             composite,
             mip,
+            iso,
             layout,
             sampler,
             filtered,
@@ -512,11 +532,10 @@ impl GpuRenderer {
         skip_empty: bool,
         must_be_cached: bool,
     ) -> Result<(Frame, Timings)> {
-        if scene.mode == RenderMode::Iso || scene.mask.is_some() {
-            return Err(RenderError::Request(
-                "the wgpu ray caster draws no isosurfaces or masks: the Renderer hands them to the CPU ray caster".into(),
-            ));
-        }
+        let mask_shading = crate::labels::MaskShading::of(scene, {
+            let (nz, ny, nx) = volume.values.dim();
+            [nx, ny, nz]
+        })?;
         let (texture, mask, ranges, upload) = self.volume_texture(volume, key, must_be_cached)?;
         let started = Instant::now();
         let mut params = Uniforms::new(scene, volume);
@@ -527,10 +546,15 @@ impl GpuRenderer {
         params.block_grid(ranges.grid, transparent_up_to);
         // What skipping needs per block (see `blocks` in raycast.wgsl), kept for the next frame
         // of the same cached volume and transfer function.
+        let iso_reaching = crate::iso::reaching(scene);
         let threshold_bits = match (scene.mode, visible) {
             (RenderMode::Composite, Some((low, high))) => [low.to_bits(), high.to_bits()],
             (RenderMode::Composite, None) => [u64::MAX; 2],
-            (RenderMode::Mip | RenderMode::Iso, _) => [u64::from(transparent_up_to.to_bits()), 0],
+            (RenderMode::Mip, _) => [u64::from(transparent_up_to.to_bits()), 0],
+            // The levels' span; the key's mode tells it from a composite range.
+            (RenderMode::Iso, _) => {
+                iso_reaching.map_or([u64::MAX; 2], |(l, h)| [l.to_bits(), h.to_bits()])
+            }
         };
         let blocks_key = key.map(|key| (key, scene.mode, threshold_bits));
         let blocks = match &reusable.blocks {
@@ -538,9 +562,8 @@ impl GpuRenderer {
             _ => {
                 let words: Vec<u32> = match scene.mode {
                     RenderMode::Composite => ranges.empty_distance(visible),
-                    RenderMode::Mip | RenderMode::Iso => {
-                        ranges.max.iter().map(|m| m.to_bits()).collect()
-                    }
+                    RenderMode::Iso => ranges.empty_distance(iso_reaching),
+                    RenderMode::Mip => ranges.max.iter().map(|m| m.to_bits()).collect(),
                 };
                 let buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some("blocks"),
@@ -558,7 +581,17 @@ impl GpuRenderer {
         });
         let lut = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("transfer function"),
-            contents: bytemuck::cast_slice(&lookup_table(scene, world_step(scene, volume))),
+            contents: bytemuck::cast_slice(&match &scene.iso {
+                // Per level [value, opacity, 0, 0] and [r, g, b, 0] (see `ISO` in raycast.wgsl).
+                Some(levels) => levels
+                    .iter()
+                    .flat_map(|l| {
+                        let c = l.colour.as_vec3();
+                        [[l.value as f32, l.opacity as f32, 0.0, 0.0], [c.x, c.y, c.z, 0.0]]
+                    })
+                    .collect::<Vec<[f32; 4]>>(),
+                None => lookup_table(scene, world_step(scene, volume)),
+            }),
             usage: wgpu::BufferUsages::STORAGE,
         });
         // The depth image, when asked for, follows the pixels in the same buffer.
@@ -588,6 +621,41 @@ impl GpuRenderer {
         };
         let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
         let mask_view = mask.create_view(&wgpu::TextureViewDescriptor::default());
+        // A mask's ranks, kept for the next frame of the same labels, and this view's table.
+        let (ranks, entries) = match &mask_shading {
+            Some(shading) => {
+                let labels = shading.labels();
+                let ranks = match &reusable.ranks {
+                    Some((id, texture)) if *id == labels.id => texture.clone(),
+                    _ => {
+                        let [nx, ny, nz] = labels.dims;
+                        let extent = wgpu::Extent3d {
+                            width: nx as u32,
+                            height: ny as u32,
+                            depth_or_array_layers: nz as u32,
+                        };
+                        let texture = self.create_texture(
+                            extent,
+                            wgpu::TextureFormat::R32Uint,
+                            bytemuck::cast_slice(&labels.ranks),
+                        );
+                        reusable.ranks = Some((labels.id, texture.clone()));
+                        texture
+                    }
+                };
+                (ranks, shading.table().to_vec())
+            }
+            None => {
+                let unit = wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 };
+                (self.create_texture(unit, wgpu::TextureFormat::R32Uint, &[0; 4]), vec![[0.0; 4]])
+            }
+        };
+        let ranks_view = ranks.create_view(&wgpu::TextureViewDescriptor::default());
+        let entries = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("mask entries"),
+            contents: bytemuck::cast_slice(&entries),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
         let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("raycast"),
             layout: &self.layout,
@@ -608,6 +676,11 @@ impl GpuRenderer {
                     binding: 6,
                     resource: wgpu::BindingResource::Sampler(&self.sampler),
                 },
+                wgpu::BindGroupEntry {
+                    binding: 7,
+                    resource: wgpu::BindingResource::TextureView(&ranks_view),
+                },
+                wgpu::BindGroupEntry { binding: 8, resource: entries.as_entire_binding() },
             ],
         });
         let mut encoder = self
@@ -620,7 +693,8 @@ impl GpuRenderer {
             });
             pass.set_pipeline(match scene.mode {
                 RenderMode::Composite => &self.composite,
-                RenderMode::Mip | RenderMode::Iso => &self.mip,
+                RenderMode::Mip => &self.mip,
+                RenderMode::Iso => &self.iso,
             });
             pass.set_bind_group(0, &bind_group, &[]);
             pass.dispatch_workgroups(scene.width.div_ceil(8), scene.height.div_ceil(8), 1);

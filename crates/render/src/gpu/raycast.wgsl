@@ -35,6 +35,8 @@ struct Params {
     // Block grid extent x, y, z (blocks of SKIP_BLOCK voxels); w: for MIP, the bits of the
     // largest value the transfer function shows as fully transparent (+inf when it shows none).
     grid: vec4<u32>,
+    // x: 1 when a mask's sources are shown (labels.rs), y: the opacity factor outside them.
+    mask: vec4<f32>,
 };
 
 // Edge of an empty-space-skipping block in texels, set from `gpu::SKIP_BLOCK`.
@@ -46,6 +48,9 @@ override SKIP_BLOCK: f32 = 4.0;
 override FILTERED: bool = false;
 // Set by gpu/mod.rs for maximum-intensity frames; composite (front to back) otherwise.
 override MIP: bool = false;
+// Set by gpu/mod.rs for isosurfaces (iso.rs): `lut` then holds per level [value, opacity, _, _]
+// and [r, g, b, _], `size.w` levels, and `blocks` the distance to a block a level crosses.
+override ISO: bool = false;
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var volume: texture_3d<f32>;
@@ -59,6 +64,18 @@ override MIP: bool = false;
 @group(0) @binding(4) var<storage, read> blocks: array<u32>;
 @group(0) @binding(5) var mask: texture_3d<f32>;
 @group(0) @binding(6) var trilinear: sampler;
+// A mask's labels by rank over the same texels (1×1×1 when none), and per rank what a sample
+// there becomes: [r, g, b, shown] (r < 0: the transfer function's colour), see labels.rs.
+@group(0) @binding(7) var ranks: texture_3d<u32>;
+@group(0) @binding(8) var<storage, read> entries: array<vec4<f32>>;
+
+// The mask's entry at a world point: the label of the nearest texel (the blank rule's).
+fn entry_at(world: vec3<f32>) -> vec4<f32> {
+    let last = vec3<f32>(params.dims.xyz) - vec3<f32>(1.0);
+    let position = clamp(local_index(world), vec3<f32>(0.0), last);
+    let nearest = min(vec3<i32>(floor(position + vec3<f32>(0.5))), vec3<i32>(params.dims.xyz) - vec3<i32>(1));
+    return entries[textureLoad(ranks, nearest, 0).r];
+}
 
 // NaN by its bits: `v != v` may be folded away by shader compilers.
 fn is_nan(v: f32) -> bool {
@@ -182,6 +199,38 @@ fn skip_past(block: vec3<u32>, reach: u32, t: f32, step: f32, index_origin: vec3
     return t + max(1.0, ceil((exit - t) / step)) * step;
 }
 
+// The field's gradient at world point p, per world unit, by central differences half a voxel
+// (`voxel`: the level's voxel in world units) either way, one-sided beside a blank (iso.rs).
+fn gradient_at(p: vec3<f32>, voxel: vec3<f32>) -> vec3<f32> {
+    let centre = sample_at(p);
+    var g = vec3<f32>(0.0);
+    for (var axis = 0u; axis < 3u; axis++) {
+        var offset = vec3<f32>(0.0);
+        offset[axis] = 0.5 * voxel[axis];
+        let span = 0.5 * voxel[axis];
+        let plus = sample_at(p + offset);
+        let minus = sample_at(p - offset);
+        if (plus.y > 0.5 && minus.y > 0.5) {
+            g[axis] = (plus.x - minus.x) / (2.0 * span);
+        } else if (plus.y > 0.5 && centre.y > 0.5) {
+            g[axis] = (plus.x - centre.x) / span;
+        } else if (minus.y > 0.5 && centre.y > 0.5) {
+            g[axis] = (centre.x - minus.x) / span;
+        }
+    }
+    return g;
+}
+
+// A surface of `colour` lit from the eye (Blinn–Phong with a headlight, iso.rs's weights).
+fn lit(colour: vec3<f32>, g: vec3<f32>, direction: vec3<f32>) -> vec3<f32> {
+    let len = length(g);
+    var facing = 1.0;
+    if (len > 0.0) {
+        facing = abs(dot(g / len, -direction));
+    }
+    return colour * (0.25 + 0.75 * facing) + vec3<f32>(0.25 * pow(facing, 32.0));
+}
+
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     let width = params.size.x;
@@ -230,7 +279,110 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
         let index_origin = local_index(origin);
         let index_direction = direction / (params.spacing.xyz * params.factors.xyz);
         let skipping = params.dims.w == 1u;
-        if (!MIP) {
+        if (ISO) {
+            var accumulated = vec3<f32>(0.0);
+            var alpha = 0.0;
+            var have_before = false;
+            var t_before = 0.0;
+            var before = 0.0;
+            let levels = params.size.w;
+            let voxel = params.spacing.xyz * params.factors.xyz;
+            let stop = 1e-3 * min(min(voxel.x, voxel.y), voxel.z);
+            loop {
+                var block = block_of(index_origin, index_direction, t);
+                if (skipping) {
+                    var jumped = false;
+                    loop {
+                        // Every block closer than `distance` lies on one side of every level.
+                        let distance = blocks[block_index(block)];
+                        if (distance == 0u || t > leave) {
+                            break;
+                        }
+                        t = skip_past(block, distance, t, step, index_origin, index_direction);
+                        block = block_of(index_origin, index_direction, t);
+                        jumped = true;
+                    }
+                    if (jumped) {
+                        // The last sample jumped over is what the next is compared with.
+                        let s = sample_at(origin + (t - step) * direction);
+                        have_before = s.y > 0.5;
+                        t_before = t - step;
+                        before = s.x;
+                    }
+                }
+                if (t > leave || alpha >= 0.995) {
+                    break;
+                }
+                let s = sample_at(origin + t * direction);
+                if (s.y < 0.5) {
+                    have_before = false;
+                } else {
+                    if (have_before) {
+                        var at = array<f32, 8>();
+                        var which = array<u32, 8>();
+                        var n = 0u;
+                        for (var l = 0u; l < levels; l++) {
+                            let level = lut[2u * l].x;
+                            if ((before >= level) == (s.x >= level)) {
+                                continue;
+                            }
+                            var a = t_before;
+                            var b = t;
+                            let inside_a = before >= level;
+                            var blank = false;
+                            for (var k = 0u; k < 40u; k++) {
+                                if (b - a <= stop) {
+                                    break;
+                                }
+                                let m = 0.5 * (a + b);
+                                let fm = sample_at(origin + m * direction);
+                                if (fm.y < 0.5) {
+                                    blank = true;
+                                    break;
+                                }
+                                if ((fm.x >= level) == inside_a) {
+                                    a = m;
+                                } else {
+                                    b = m;
+                                }
+                            }
+                            if (blank) {
+                                continue;
+                            }
+                            // In the order the ray meets them.
+                            let crossing = 0.5 * (a + b);
+                            var j = n;
+                            loop {
+                                if (j == 0u || at[j - 1u] <= crossing) {
+                                    break;
+                                }
+                                at[j] = at[j - 1u];
+                                which[j] = which[j - 1u];
+                                j--;
+                            }
+                            at[j] = crossing;
+                            which[j] = l;
+                            n++;
+                        }
+                        for (var c = 0u; c < n; c++) {
+                            let p = origin + at[c] * direction;
+                            let a = lut[2u * which[c]].y;
+                            let lit_colour = lit(lut[2u * which[c] + 1u].rgb, gradient_at(p, voxel), direction);
+                            accumulated += (1.0 - alpha) * a * lit_colour;
+                            alpha += (1.0 - alpha) * a;
+                            if (alpha >= 0.5 && shown_at < 0.0) {
+                                shown_at = at[c];
+                            }
+                        }
+                    }
+                    have_before = true;
+                    t_before = t;
+                    before = s.x;
+                }
+                t += step;
+            }
+            color = accumulated + (1.0 - alpha) * params.background.rgb;
+        } else if (!MIP) {
             var accumulated = vec3<f32>(0.0);
             var alpha = 0.0;
             loop {
@@ -257,8 +409,17 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
                 if (s.y > 0.5) {
                     // The LUT's opacity is already corrected for the step.
                     let mapped = transfer(s.x);
-                    let a = mapped.a;
-                    accumulated += (1.0 - alpha) * a * mapped.rgb;
+                    var a = mapped.a;
+                    var rgb = mapped.rgb;
+                    if (params.mask.x > 0.5) {
+                        let e = entry_at(origin + t * direction);
+                        if (e.w > 0.5) {
+                            rgb = select(rgb, e.rgb, e.x >= 0.0);
+                        } else {
+                            a *= params.mask.y;
+                        }
+                    }
+                    accumulated += (1.0 - alpha) * a * rgb;
                     alpha += (1.0 - alpha) * a;
                     if (alpha >= 0.5 && shown_at < 0.0) {
                         shown_at = t;
@@ -293,19 +454,26 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
                     break;
                 }
                 let s = sample_at(origin + t * direction);
-                if (s.y > 0.5 && (!found || s.x > maximum)) {
+                // With a mask, the maximum over the shown sources' samples only.
+                let counted = params.mask.x < 0.5 || entry_at(origin + t * direction).w > 0.5;
+                if (s.y > 0.5 && counted && (!found || s.x > maximum)) {
                     maximum = s.x;
                     found = true;
                     found_at = t;
                 }
-                if (s.y > 0.5 && s.x >= params.lut_range.y && saturated_at < 0.0) {
+                if (s.y > 0.5 && counted && s.x >= params.lut_range.y && saturated_at < 0.0) {
                     saturated_at = t;
                 }
                 t += step;
             }
             if (found) {
                 let mapped = transfer(maximum);
-                color = mapped.a * mapped.rgb + (1.0 - mapped.a) * params.background.rgb;
+                var rgb = mapped.rgb;
+                if (params.mask.x > 0.5) {
+                    let e = entry_at(origin + found_at * direction);
+                    rgb = select(rgb, e.rgb, e.x >= 0.0);
+                }
+                color = mapped.a * rgb + (1.0 - mapped.a) * params.background.rgb;
                 if (mapped.a >= 0.5) {
                     shown_at = select(found_at, min(found_at, saturated_at), saturated_at >= 0.0);
                 }

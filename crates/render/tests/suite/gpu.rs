@@ -254,3 +254,56 @@ fn a_plane_on_the_gpu_renderer_is_the_cpu_rule() {
     assert_eq!(drawn.depth, cpu.depth);
     assert!(drawn.rgba.chunks(4).any(|p| p[..3] != [13, 13, 26]), "the plane is not drawn");
 }
+
+/// Isosurfaces on the wgpu ray caster: the depths are the trilinear field's exact crossing as
+/// the CPU ray caster's are (`iso.rs`), and nested translucent surfaces look as the CPU draws
+/// them.
+#[test]
+fn gpu_isosurfaces_are_the_exact_crossing_and_the_cpus_picture() {
+    let Some(gpu) = gpu() else { return };
+    crate::iso::depths_are_the_exact_crossing("gpu", |scene, volume| {
+        gpu.render(scene, volume, None).unwrap().0
+    });
+    let values = crate::iso::sphere_field();
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    let cpu = render::CpuRenderer::shared();
+    for (name, camera) in crate::iso::cameras() {
+        let scene = crate::iso::scene(
+            &camera,
+            serde_json::json!([
+                [5.0, 1.0, 0.3, 0.2, 0.9],
+                [9.0, 0.2, 0.6, 1.0, 0.35],
+                [14.0, 0.9, 0.9, 0.9, 0.2]
+            ]),
+        );
+        let (expected, _) = cpu.render(&scene, &volume, None, &render::Cancel::new()).unwrap();
+        let (frame, _) = gpu.render(&scene, &volume, None).unwrap();
+        let quality = psnr(&frame, &expected);
+        if quality < 40.0 {
+            common::save_failure(&format!("gpu iso nested {name}"), &frame, &expected);
+        }
+        assert!(quality >= 40.0, "gpu iso nested, {name}: {quality:.1} dB against the CPU");
+    }
+}
+
+/// A mask's sources on the wgpu ray caster, every way they are shown, against the reference.
+#[test]
+fn gpu_masked_frames_match_the_reference_within_40_db() {
+    let Some(gpu) = gpu() else { return };
+    let (values, labels) = crate::masks::cube();
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    let labels = Arc::new(render::LabelVolume::new(labels.view()));
+    for (camera_name, camera) in cameras() {
+        for (style, extra) in crate::masks::styles() {
+            let scene = crate::masks::masked_scene(camera.clone(), extra, &labels);
+            let expected = reference(&scene, &volume, 0.05);
+            let (frame, _) = gpu.render(&scene, &volume, None).unwrap();
+            let quality = psnr(&frame, &expected);
+            let what = format!("gpu mask {style}, {camera_name}");
+            if quality < 40.0 {
+                common::save_failure(&what, &frame, &expected);
+            }
+            assert!(quality >= 40.0, "{what}: {quality:.1} dB");
+        }
+    }
+}

@@ -18,7 +18,7 @@ use render::{psnr, Cancel, CpuRenderer, ImageRequest, LevelVolume, RenderError, 
 const DIMS: (usize, usize, usize) = (37, 45, 51);
 const CENTRE: [f64; 3] = [25.3, 22.1, 18.7];
 
-fn sphere_field() -> Array3<f32> {
+pub(crate) fn sphere_field() -> Array3<f32> {
     Array3::from_shape_fn(DIMS, |(z, y, x)| {
         let d = [x as f64 - CENTRE[0], y as f64 - CENTRE[1], z as f64 - CENTRE[2]];
         (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() as f32
@@ -29,7 +29,7 @@ fn plane_field() -> Array3<f32> {
     Array3::from_shape_fn(DIMS, |(z, y, x)| (x as f64 + 0.3 * y as f64 - 0.2 * z as f64) as f32)
 }
 
-fn cameras() -> Vec<(&'static str, serde_json::Value)> {
+pub(crate) fn cameras() -> Vec<(&'static str, serde_json::Value)> {
     vec![
         (
             "perspective",
@@ -42,7 +42,7 @@ fn cameras() -> Vec<(&'static str, serde_json::Value)> {
     ]
 }
 
-fn scene(camera: &serde_json::Value, levels: serde_json::Value) -> Scene {
+pub(crate) fn scene(camera: &serde_json::Value, levels: serde_json::Value) -> Scene {
     let request: ImageRequest = serde_json::from_value(serde_json::json!({
         "width": 96, "height": 80, "mode": "iso", "camera": camera, "depth": true,
         "iso": {"levels": levels}, "background": [0.05, 0.05, 0.1],
@@ -174,9 +174,13 @@ fn check_depths(what: &str, got: &[f32], exact: &[f64], tolerance: f64) {
     assert!(disagree * 100 <= got.len(), "{what}: {disagree} pixels disagree on whether it shows");
 }
 
-#[test]
-fn the_depth_image_is_the_exact_crossing_on_analytic_fields() {
-    let cpu = CpuRenderer::shared();
+/// The depths `draw` gives (labelled `renderer`) on the sphere and the plane, in every camera,
+/// against the trilinear field's exact crossing and the analytic surface (see the module's
+/// opening).
+pub(crate) fn depths_are_the_exact_crossing(
+    renderer: &str,
+    draw: impl Fn(&Scene, &LevelVolume) -> render::Frame,
+) {
     let sphere_values = sphere_field();
     let plane_values = plane_field();
     for (name, camera) in cameras() {
@@ -212,18 +216,22 @@ fn the_depth_image_is_the_exact_crossing_on_analytic_fields() {
                 .zip(&analytic)
                 .map(|(d, a)| if a.is_nan() { f64::NAN } else { d })
                 .collect();
-            let expected = reference(&scene, &volume, 0.25);
-            let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
-            for (renderer, depths) in [
-                ("reference", expected.depth.as_ref().unwrap()),
-                ("cpu", frame.depth.as_ref().unwrap()),
-            ] {
-                check_depths(&format!("{renderer} {field}, {name}"), depths, &exact, tolerance);
-                let what = format!("{renderer} {field} against the analytic surface, {name}");
-                check_depths(&what, depths, &analytic, 0.15);
-            }
+            let frame = draw(&scene, &volume);
+            let depths = frame.depth.as_ref().unwrap();
+            check_depths(&format!("{renderer} {field}, {name}"), depths, &exact, tolerance);
+            let what = format!("{renderer} {field} against the analytic surface, {name}");
+            check_depths(&what, depths, &analytic, 0.15);
         }
     }
+}
+
+#[test]
+fn the_depth_image_is_the_exact_crossing_on_analytic_fields() {
+    let cpu = CpuRenderer::shared();
+    depths_are_the_exact_crossing("reference", |scene, volume| reference(scene, volume, 0.25));
+    depths_are_the_exact_crossing("cpu", |scene, volume| {
+        cpu.render(scene, volume, None, &Cancel::new()).unwrap().0
+    });
 }
 
 #[test]

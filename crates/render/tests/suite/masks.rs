@@ -18,7 +18,7 @@ const SOURCES: [([f32; 3], f32, u32); 2] =
     [([30.0, 15.0, 20.0], 5.5, 5), ([14.0, 30.0, 12.0], 4.5, 1000)];
 
 /// Noise with two sources, and a mask labelling a sphere around each.
-fn cube() -> (Array3<f32>, Array3<u32>) {
+pub(crate) fn cube() -> (Array3<f32>, Array3<u32>) {
     let distance2 = |(z, y, x): (usize, usize, usize), centre: [f32; 3]| {
         (x as f32 - centre[0]).powi(2)
             + (y as f32 - centre[1]).powi(2)
@@ -38,7 +38,7 @@ fn cube() -> (Array3<f32>, Array3<u32>) {
     (values, labels)
 }
 
-fn masked_scene(
+pub(crate) fn masked_scene(
     camera: serde_json::Value,
     extra: serde_json::Value,
     labels: &Arc<LabelVolume>,
@@ -48,6 +48,18 @@ fn masked_scene(
     scene
 }
 
+/// The ways a mask is shown that the ray casters are judged on.
+pub(crate) fn styles() -> Vec<(&'static str, serde_json::Value)> {
+    vec![
+        ("labels", serde_json::json!({"mask": {"style": "labels"}})),
+        ("inside, nothing else", serde_json::json!({"mask": {"style": "inside", "dim": 0}})),
+        ("one hidden", serde_json::json!({"mask": {"hidden": [1000], "dim": 0.3}})),
+        ("mip", serde_json::json!({"mode": "mip", "mask": {"style": "labels"}})),
+        ("mip, one hidden", serde_json::json!({"mode": "mip", "mask": {"hidden": [5]}})),
+        ("cropped", serde_json::json!({"mask": {}, "crop": [10, 40, 5, 45, 0, 30]})),
+    ]
+}
+
 #[test]
 fn masked_frames_match_the_reference_within_40_db() {
     let cpu = CpuRenderer::shared();
@@ -55,14 +67,7 @@ fn masked_frames_match_the_reference_within_40_db() {
     let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
     let labels = Arc::new(LabelVolume::new(labels.view()));
     for (camera_name, camera) in cameras() {
-        for (style, extra) in [
-            ("labels", serde_json::json!({"mask": {"style": "labels"}})),
-            ("inside, nothing else", serde_json::json!({"mask": {"style": "inside", "dim": 0}})),
-            ("one hidden", serde_json::json!({"mask": {"hidden": [1000], "dim": 0.3}})),
-            ("mip", serde_json::json!({"mode": "mip", "mask": {"style": "labels"}})),
-            ("mip, one hidden", serde_json::json!({"mode": "mip", "mask": {"hidden": [5]}})),
-            ("cropped", serde_json::json!({"mask": {}, "crop": [10, 40, 5, 45, 0, 30]})),
-        ] {
+        for (style, extra) in styles() {
             let scene = masked_scene(camera.clone(), extra, &labels);
             let expected = reference(&scene, &volume, 0.05);
             let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
