@@ -99,6 +99,9 @@ enum Command {
         /// Frames per second of the file.
         #[arg(long, default_value_t = 30)]
         fps: u32,
+        /// A source finder's mask beside the cube, for a request with `mask`.
+        #[arg(long)]
+        mask: Option<PathBuf>,
         /// The movie, `.mp4`.
         #[arg(long)]
         out: PathBuf,
@@ -199,8 +202,9 @@ fn run(cli: Cli) -> Result<()> {
                 .with_context(|| format!("--size {size:?} is not WIDTHxHEIGHT"))?;
             render_command::run(&file, request.as_deref(), &out, (width, height))
         }
-        Command::Movie { file, request, orbit, path, frames, fps, out } => {
-            movie(&file, &request, orbit, path.as_deref(), frames, fps, &out)
+        Command::Movie { file, request, orbit, path, frames, fps, mask, out } => {
+            let camera_path = path.as_deref();
+            movie(&file, &request, (orbit, camera_path), frames, fps, mask.as_deref(), &out)
         }
         Command::Serve {
             dir,
@@ -270,10 +274,10 @@ fn keep_for_serving(
 fn movie(
     file: &Path,
     request: &Path,
-    orbit: Option<f64>,
-    path: Option<&Path>,
+    (orbit, path): (Option<f64>, Option<&Path>),
     frames: u32,
     fps: u32,
+    mask: Option<&Path>,
     out: &Path,
 ) -> Result<()> {
     if out.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref()
@@ -309,7 +313,7 @@ fn movie(
             eprint!("\rframe {frame} of {frames}");
         }
     };
-    let header = protocol::movie_file(&service, file, &movie, out, &mut progress)
+    let header = protocol::movie_file(&service, file, mask, &movie, out, &mut progress)
         .map_err(|error| anyhow::anyhow!("{}", error.message))?;
     if terminal {
         eprintln!();

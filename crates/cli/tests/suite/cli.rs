@@ -216,6 +216,40 @@ fn movie_writes_an_orbit_or_a_path_and_leaves_nothing_when_refused() {
         .unwrap();
     assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
 
+    // With a mask beside the cube, for a request that shows its sources; refused without.
+    let spec = CubeSpec::disk_galaxy(Shape3::new(70, 45, 13), 9);
+    let labels =
+        ndarray::Array3::from_shape_fn((13, 45, 70), |(_, _, x)| if x < 35 { 1 } else { 2 });
+    let mask = dir.path().join("galaxy_mask.fits");
+    spec.write_mask_fits(&mask, &labels, 16).unwrap();
+    let mut masked = view.clone();
+    masked["mask"] = serde_json::json!({"dim": 0, "hidden": [2]});
+    let masked_request = dir.path().join("masked.json");
+    std::fs::write(&masked_request, masked.to_string()).unwrap();
+    let masked_args = |extra: &[&str], out: &Path| -> Vec<std::ffi::OsString> {
+        let mut args = args(extra, out);
+        args[3] = masked_request.clone().into();
+        args
+    };
+    let mask_arg = mask.to_str().unwrap().to_string();
+    let made = Command::new(env!("CARGO_BIN_EXE_cvol"))
+        .args(masked_args(
+            &["--orbit", "90", "--frames", "3", "--mask", &mask_arg],
+            &dir.path().join("masked.mp4"),
+        ))
+        .output()
+        .unwrap();
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    let refused = Command::new(env!("CARGO_BIN_EXE_cvol"))
+        .args(masked_args(&["--orbit", "90", "--frames", "3"], &dir.path().join("unmasked.mp4")))
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("without a mask"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+
     // Refused: one camera, odd sides; nothing is left in the folder but what was there.
     std::fs::write(&cameras, serde_json::json!([camera(160.0)]).to_string()).unwrap();
     let before: Vec<_> =

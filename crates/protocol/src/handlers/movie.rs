@@ -184,12 +184,14 @@ pub(crate) fn movie_bytes(
     Ok((header, bytes))
 }
 
-/// `cvol movie`: the movie `movie` asks for of the cube at `cube` (the service's root holds
-/// it), written to `out` through a temporary file beside it that is renamed at the end (so
-/// nothing is left of a movie that fails); `progress` hears of each frame.
+/// `cvol movie`: the movie `movie` asks for of the cube at `cube` (with the source finder's
+/// `mask` beside it, for a request that shows one), written to `out` through a temporary file
+/// beside it that is renamed at the end (so nothing is left of a movie that fails); `progress`
+/// hears of each frame.
 pub fn movie_file(
     service: &Service,
     cube: &std::path::Path,
+    mask: Option<&std::path::Path>,
     movie: &MovieRequest,
     out: &std::path::Path,
     progress: &mut dyn FnMut(u32, u32),
@@ -198,6 +200,17 @@ pub fn movie_file(
         ProtocolError::new(ErrorCode::Internal, format!("{}: {error}", out.display()))
     };
     let cube = service.open_cube(cube)?;
+    let mask = match mask {
+        Some(path) => {
+            let named = crate::handlers::NamedMask {
+                name: path.display().to_string(),
+                file_id: None,
+                cube: service.open_cube(path)?,
+            };
+            Some(Mask::new(named, &cube)?)
+        }
+        None => None,
+    };
     let folder =
         out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
     let file = tempfile::Builder::new()
@@ -206,7 +219,7 @@ pub fn movie_file(
         .tempfile_in(folder)
         .map_err(io)?;
     let (mut header, file) =
-        write_movie(service, &cube, None, movie, &Cancel::new(), file, progress)?;
+        write_movie(service, &cube, mask.as_ref(), movie, &Cancel::new(), file, progress)?;
     header.bytes = file.as_file().metadata().map_err(io)?.len() as usize;
     // A temporary file is its owner's alone; the movie is an ordinary file.
     use std::os::unix::fs::PermissionsExt;

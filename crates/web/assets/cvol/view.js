@@ -841,7 +841,8 @@ export class VolumeView {
   /** @private The still's request: with markers to place, it brings its depth image. */
   askedView() {
     const view = this.request();
-    if (!view) return null;
+    // A still asked for would stop the movie being made (the frame lane draws the newest).
+    if (!view || this.state.recording) return null;
     this.stillVersion = this.stills.version;
     const request = this.markers.sources.length > 0 ? { ...view, depth: true } : view;
     this.update({ imageRequests: this.state.imageRequests + 1, lastRequest: request });
@@ -1260,8 +1261,9 @@ export class VolumeView {
    * Records a movie of the view on screen: the camera turned `orbit` degrees (default 360)
    * about the view's up axis over `frames` frames (default 120) at `fps` (30), each drawn by
    * the server as the still is, at `width` × `height` (default the view's, made even). Resolves
-   * with an MP4 Blob; `state.recording` follows its progress. Any change of the view stops it
-   * (the still it asks for supersedes the movie).
+   * with an MP4 Blob; `state.recording` follows its progress. Meanwhile the view asks for no
+   * still (one would stop the movie: the server draws the newest frame request); the still of
+   * the view on screen follows the movie.
    * @param {{orbit?: number, frames?: number, fps?: number, width?: number, height?: number}} [options]
    * @returns {Promise<Blob>}
    */
@@ -1282,7 +1284,10 @@ export class VolumeView {
       this.alive("recordMovie");
       return new Blob([data], { type: "video/mp4" });
     } finally {
-      if (!this.disposed) this.update({ recording: null });
+      if (!this.disposed) {
+        this.update({ recording: null });
+        this.changed();
+      }
     }
   }
 
