@@ -295,6 +295,55 @@ fn key(value: f32) -> u32 {
 /// The largest non-NaN corner of each cell as a 16-bit upper bound of its [`key`] (0 for a cell
 /// of NaN corners only): a sample in a cell whose bound is at most [`floor_key`]`(m)` is at most
 /// `m`. Half the memory of a float per cell, at a relative precision of 2⁻⁷.
+/// What [`iso_bands`] gives a cell that a level crosses or a blank corner touches.
+pub(super) const STRADDLES: u8 = u8::MAX;
+
+/// Per cell (indexed as its first corner; the last layer's cells are its voxels, clamped as
+/// samples are) the number of the sorted `levels` at most all its corners' values when that
+/// number is the same for all eight, else [`STRADDLES`].
+pub(super) fn iso_bands(values: &[f32], dims: [usize; 3], levels: &[f64]) -> Vec<u8> {
+    let [nx, ny, nz] = dims;
+    let band = |v: f32| -> u8 {
+        if v.is_nan() {
+            STRADDLES
+        } else {
+            levels.iter().take_while(|&&level| f64::from(v) >= level).count() as u8
+        }
+    };
+    let mut bands = vec![0u8; values.len()];
+    bands.par_chunks_mut(nx * ny).enumerate().for_each(|(z, plane)| {
+        for y in 0..ny {
+            for x in 0..nx {
+                let mut first = None;
+                let mut same = true;
+                'corners: for dz in 0..2 {
+                    for dy in 0..2 {
+                        for dx in 0..2 {
+                            let (cx, cy, cz) =
+                                ((x + dx).min(nx - 1), (y + dy).min(ny - 1), (z + dz).min(nz - 1));
+                            let b = band(values[(cz * ny + cy) * nx + cx]);
+                            match first {
+                                None => first = Some(b),
+                                Some(f) if f != b || b == STRADDLES => {
+                                    same = false;
+                                    break 'corners;
+                                }
+                                _ => {}
+                            }
+                            if b == STRADDLES {
+                                same = false;
+                                break 'corners;
+                            }
+                        }
+                    }
+                }
+                plane[y * nx + x] = if same { first.unwrap_or(STRADDLES) } else { STRADDLES };
+            }
+        }
+    });
+    bands
+}
+
 pub(super) fn cell_maxima(values: &[f32], dims: [usize; 3]) -> CellKeys {
     let keys: Vec<u32> = values.par_iter().map(|&v| key(v)).collect();
     let bounds: Vec<u16> = combine_corners(&keys, dims, u32::max)

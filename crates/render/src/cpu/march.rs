@@ -12,7 +12,7 @@ use crate::iso::{shade, IsoLevel, BISECTION_VOXELS};
 use crate::labels::MaskShading;
 use crate::request::{RenderMode, Scene};
 
-use super::cells::{floor_key, CellBits, CellKeys};
+use super::cells::{floor_key, CellBits, CellKeys, STRADDLES};
 use super::setup::{half_cell, Ray};
 #[cfg(target_arch = "x86_64")]
 use super::simd::avx2;
@@ -28,7 +28,8 @@ pub(super) enum Skipping<'a> {
     Mip { cells: &'a CellKeys, transparent_up_to: f32 },
     /// Per block the Chebyshev distance to the nearest block whose values reach from the
     /// lowest level to the highest (where a crossing can be).
-    Iso { distance: &'a [u32], levels: &'a [IsoLevel] },
+    /// And per cell its band among the levels (`cells::iso_bands`).
+    Iso { distance: &'a [u32], levels: &'a [IsoLevel], bands: &'a [u8] },
 }
 
 /// A frame's rays over one prepared volume.
@@ -191,8 +192,8 @@ impl<'a> RayCaster<'a> {
                     };
                     (color, at)
                 }
-                (Skipping::Iso { distance, levels }, RenderMode::Iso) => {
-                    self.iso(ray, distance, levels)
+                (Skipping::Iso { distance, levels, bands }, RenderMode::Iso) => {
+                    self.iso(ray, distance, levels, bands)
                 }
                 _ => unreachable!("the skipping data is built for the scene's mode"),
             },
@@ -308,13 +309,24 @@ impl<'a> RayCaster<'a> {
     /// reference), and the ray parameter where the opacity first reached one half. Samples are
     /// taken one by one (a crossing is between two of them), passing over whole empty regions:
     /// there every value lies on one side of every level, so the last sample jumped over is the
-    /// one the first after the jump is compared with.
-    fn iso(&self, ray: &Ray, distance: &[u32], levels: &[IsoLevel]) -> ([f32; 3], f32) {
+    /// one the first after the jump is compared with. A sample in a cell of one band (`bands`:
+    /// all its corners between the same two levels) lies in that band, so while the band stays
+    /// the same no level is crossed and nothing is interpolated; the value of the sample before
+    /// a change of band is taken then.
+    fn iso(
+        &self,
+        ray: &Ray,
+        distance: &[u32],
+        levels: &[IsoLevel],
+        bands: &[u8],
+    ) -> ([f32; 3], f32) {
         let v = self.volume;
         let sample_at = |t: f32| {
             let (position, cell) = v.locate(ray.at(t));
             v.sample(position, &cell)
         };
+        let band_of =
+            |value: f32| levels.iter().filter(|l| f64::from(value) >= l.value).count() as u8;
         let at_k = |k: u32| ray.start + k as f32 * ray.step;
         // Bisection and shading in f64 over the f32 samples; t is world distance here too.
         let stop = BISECTION_VOXELS * self.voxel_side();
@@ -324,7 +336,8 @@ impl<'a> RayCaster<'a> {
         let mut color = DVec3::ZERO;
         let mut alpha = 0f64;
         let mut half_at = f32::INFINITY;
-        let mut previous: Option<(f32, f32)> = None;
+        // The sample before: its ray parameter, band and (once taken) value.
+        let mut previous: Option<(f32, u8, Option<f32>)> = None;
         let mut crossings: Vec<(f64, usize)> = Vec::with_capacity(levels.len());
         let mut k = 0u32;
         loop {
@@ -339,48 +352,56 @@ impl<'a> RayCaster<'a> {
                 let jumped = (((landed - t) / ray.step).round() as u32).max(1);
                 let before = at_k(k + jumped - 1);
                 let value = sample_at(before);
-                previous = (!value.is_nan()).then_some((before, value));
+                previous = (!value.is_nan()).then(|| (before, band_of(value), Some(value)));
                 k += jumped;
+                continue;
+            }
+            let band = bands[cell.index];
+            if band != STRADDLES && previous.is_some_and(|(_, b, _)| b == band) {
+                previous = Some((t, band, None));
+                k += 1;
                 continue;
             }
             let value = v.sample(position, &cell);
             if value.is_nan() {
                 previous = None;
-            } else {
-                if let Some((before, value_before)) = previous {
-                    crossings.clear();
-                    for (index, level) in levels.iter().enumerate() {
-                        let level_value = level.value;
-                        if (f64::from(value_before) >= level_value)
-                            != (f64::from(value) >= level_value)
-                        {
-                            let found = crate::iso::bisect(
-                                level_value,
-                                f64::from(before),
-                                f64::from(value_before),
-                                f64::from(t),
-                                stop,
-                                field,
-                            );
-                            if let Some(at) = found {
-                                crossings.push((at, index));
-                            }
-                        }
-                    }
-                    crossings.sort_by(|a, b| a.0.total_cmp(&b.0));
-                    for &(at, index) in &crossings {
-                        let level = &levels[index];
-                        let lit =
-                            shade(level.colour, self.gradient(ray.at(at as f32)), world_direction);
-                        color += (1.0 - alpha) * level.opacity * lit;
-                        alpha += (1.0 - alpha) * level.opacity;
-                        if alpha >= 0.5 && half_at.is_infinite() {
-                            half_at = at as f32;
+                k += 1;
+                continue;
+            }
+            let band = band_of(value);
+            if let Some((before, band_before, value_before)) = previous.filter(|p| p.1 != band) {
+                debug_assert_ne!(band_before, band);
+                let value_before = f64::from(value_before.unwrap_or_else(|| sample_at(before)));
+                crossings.clear();
+                for (index, level) in levels.iter().enumerate() {
+                    let level_value = level.value;
+                    if (value_before >= level_value) != (f64::from(value) >= level_value) {
+                        let found = crate::iso::bisect(
+                            level_value,
+                            f64::from(before),
+                            value_before,
+                            f64::from(t),
+                            stop,
+                            field,
+                        );
+                        if let Some(at) = found {
+                            crossings.push((at, index));
                         }
                     }
                 }
-                previous = Some((t, value));
+                crossings.sort_by(|a, b| a.0.total_cmp(&b.0));
+                for &(at, index) in &crossings {
+                    let level = &levels[index];
+                    let lit =
+                        shade(level.colour, self.gradient(ray.at(at as f32)), world_direction);
+                    color += (1.0 - alpha) * level.opacity * lit;
+                    alpha += (1.0 - alpha) * level.opacity;
+                    if alpha >= 0.5 && half_at.is_infinite() {
+                        half_at = at as f32;
+                    }
+                }
             }
+            previous = Some((t, band, Some(value)));
             k += 1;
         }
         let bg = self.background.map(f64::from);

@@ -66,6 +66,8 @@ pub(crate) struct Prepared {
     composite: Mutex<Option<(CompositeKey, CompositeCells)>>,
     /// For MIP frames: the cells' maxima (made on the first MIP frame).
     mip: OnceLock<CellKeys>,
+    /// For isosurface frames: each cell's band among the last levels asked (by their bits).
+    iso: Mutex<Option<(Vec<u64>, Arc<Vec<u8>>)>>,
 }
 
 type CompositeKey = Option<(u64, u64)>;
@@ -86,7 +88,25 @@ impl Prepared {
             origin: volume.origin,
             composite: Mutex::new(None),
             mip: OnceLock::new(),
+            iso: Mutex::new(None),
         }
+    }
+
+    /// Per cell (indexed as its first corner) the band its eight corners all lie in among
+    /// `levels` — how many levels are at most their values — or [`cells::STRADDLES`] where
+    /// they do not (a level crosses the cell, or a corner is blank): two samples in cells of
+    /// one band are on the same side of every level, so no crossing lies between them.
+    fn iso_bands(&self, levels: &[f64]) -> Arc<Vec<u8>> {
+        let key: Vec<u64> = levels.iter().map(|l| l.to_bits()).collect();
+        let mut kept = self.iso.lock();
+        if let Some((kept_key, bands)) = kept.as_ref() {
+            if *kept_key == key {
+                return Arc::clone(bands);
+            }
+        }
+        let bands = Arc::new(cells::iso_bands(&self.values, self.dims, levels));
+        *kept = Some((key, Arc::clone(&bands)));
+        bands
     }
 
     /// Bytes held: values, block ranges and the cells of both modes (counted before they are
@@ -173,7 +193,8 @@ impl CpuRenderer {
     /// its range and distance (12).
     pub fn bytes_for(dims: [usize; 3]) -> Option<u64> {
         let voxels = dims.iter().try_fold(1u64, |n, &d| n.checked_mul(d as u64))?;
-        voxels.checked_mul(7)?.checked_add(voxels / 64 * 12 + 4096)
+        // Values 4, composite bits and cell keys 2, MIP keys 2, iso bands 1 (per voxel).
+        voxels.checked_mul(9)?.checked_add(voxels / 64 * 12 + 4096)
     }
 
     /// True when a volume of `dims` voxels fits the budget: there is no texture limit.
@@ -261,13 +282,20 @@ impl CpuRenderer {
         let simd = simd::simd_available();
         let (columns, rows) = (scene.width.div_ceil(tile_edge), scene.height.div_ceil(tile_edge));
         let tiles = (columns * rows) as usize;
-        let shared = (Arc::new(scene.clone()), Arc::clone(prepared), lut, composite, mask);
+        let iso_bands = scene.iso.as_ref().map(|levels| {
+            let mut values: Vec<f64> = levels.iter().map(|l| l.value).collect();
+            values.sort_by(f64::total_cmp);
+            prepared.iso_bands(&values)
+        });
+        let shared =
+            (Arc::new(scene.clone()), Arc::clone(prepared), lut, composite, mask, iso_bands);
         let work = Box::new(move |tile: usize| {
-            let (scene, prepared, lut, composite, mask) = &shared;
+            let (scene, prepared, lut, composite, mask, iso_bands) = &shared;
             let skipping = match (composite, scene.mode) {
                 (Some(cells), RenderMode::Iso) => Skipping::Iso {
                     distance: &cells.1,
                     levels: scene.iso.as_deref().unwrap_or_default(),
+                    bands: iso_bands.as_deref().expect("made for iso frames"),
                 },
                 (Some(cells), _) => Skipping::Composite { distance: &cells.1, cells: &cells.0 },
                 (None, _) => Skipping::Mip { cells: prepared.mip_cells(), transparent_up_to },

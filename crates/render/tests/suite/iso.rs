@@ -260,6 +260,22 @@ fn the_cpu_ray_caster_draws_the_references_nested_translucent_surfaces() {
         let lit = frame.rgba.chunks(4).filter(|p| p[..3] != background).count();
         assert!(lit * 10 > frame.rgba.len() / 4, "{name}: the surfaces show on {lit} pixels");
     }
+    // A foam of noise surfaces round a source: nearly every interval crossed somewhere, the
+    // cells of one band passed over, NaN spaxels breaking the ray; the reference's picture.
+    for (name, values) in crate::common::volumes().into_iter().skip(2) {
+        let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+        let scene = scene(
+            &cameras()[0].1,
+            serde_json::json!([[0.6, 0.3, 0.6, 1.0, 0.25], [4.0, 1.0, 0.8, 0.3, 1.0]]),
+        );
+        let expected = reference(&scene, &volume, 0.5);
+        let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
+        let quality = psnr(&frame, &expected);
+        if quality < 40.0 {
+            save_failure(&format!("iso {name}"), &frame, &expected);
+        }
+        assert!(quality >= 40.0, "iso, {name}: {quality:.1} dB");
+    }
     // Above the field's maximum nothing is drawn.
     let scene = scene(&cameras()[0].1, serde_json::json!([[1000.0, 1.0, 1.0, 1.0, 1.0]]));
     let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
