@@ -67,10 +67,12 @@ pub(crate) struct Prepared {
     /// For MIP frames: the cells' maxima (made on the first MIP frame).
     mip: OnceLock<CellKeys>,
     /// For isosurface frames: each cell's band among the last levels asked (by their bits).
-    iso: Mutex<Option<(Vec<u64>, Arc<Vec<u8>>)>>,
+    iso: Mutex<Option<(IsoKey, Arc<Vec<u8>>)>>,
 }
 
 type CompositeKey = Option<(u64, u64)>;
+/// The sorted levels' bits.
+type IsoKey = Vec<u64>;
 /// The half-cell bits and the block distance field of one visible range.
 type CompositeCells = Arc<(CellBits, Vec<u32>)>;
 
