@@ -12,7 +12,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use render::movie::MovieWriter;
-use render::{Cancel, Frame, ImageRequest, LevelVolume, Renderer, RendererChoice};
+use render::{ssim, Cancel, Frame, ImageRequest, LevelVolume, Renderer, RendererChoice};
 
 /// One encoder's row of `movie.csv`.
 #[derive(serde::Serialize)]
@@ -32,33 +32,6 @@ struct Row {
     ssim_min: f64,
     #[serde(serialize_with = "crate::table::fixed::<4, _>")]
     ssim_mean: f64,
-}
-
-/// Mean SSIM of the luminance over 8×8 windows (stride 4) of two frames of `channels` each.
-fn ssim(a: &[u8], ca: usize, b: &[u8], cb: usize, width: usize, height: usize) -> f64 {
-    let luma = |p: &[u8], c: usize, i: usize| {
-        0.299 * p[c * i] as f64 + 0.587 * p[c * i + 1] as f64 + 0.114 * p[c * i + 2] as f64
-    };
-    let (c1, c2) = ((0.01f64 * 255.0).powi(2), (0.03f64 * 255.0).powi(2));
-    let (mut total, mut windows) = (0.0, 0usize);
-    for y0 in (0..height.saturating_sub(7)).step_by(4) {
-        for x0 in (0..width.saturating_sub(7)).step_by(4) {
-            let (mut sa, mut sb, mut saa, mut sbb, mut sab) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for y in y0..y0 + 8 {
-                for x in x0..x0 + 8 {
-                    let (va, vb) = (luma(a, ca, y * width + x), luma(b, cb, y * width + x));
-                    (sa, sb, saa, sbb, sab) =
-                        (sa + va, sb + vb, saa + va * va, sbb + vb * vb, sab + va * vb);
-                }
-            }
-            let (ma, mb) = (sa / 64.0, sb / 64.0);
-            let (va, vb, cov) = (saa / 64.0 - ma * ma, sbb / 64.0 - mb * mb, sab / 64.0 - ma * mb);
-            total += ((2.0 * ma * mb + c1) * (2.0 * cov + c2))
-                / ((ma * ma + mb * mb + c1) * (va + vb + c2));
-            windows += 1;
-        }
-    }
-    total / windows.max(1) as f64
 }
 
 /// Every frame of a video file as RGB, decoded by ffmpeg.

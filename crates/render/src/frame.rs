@@ -80,3 +80,44 @@ pub fn psnr(a: &Frame, b: &Frame) -> f64 {
         10.0 * (255.0 * 255.0 / mse).log10()
     }
 }
+
+/// Mean SSIM of the luminance (BT.601 weights) of two images of `width × height` pixels over
+/// 8×8 windows at a stride of 4: `a` of `a_channels` bytes a pixel, `b` of `b_channels` (RGB or
+/// RGBA) — what the tests and benchmarks compare a decoded movie frame or a proxy with a still
+/// by.
+pub fn ssim(
+    a: &[u8],
+    a_channels: usize,
+    b: &[u8],
+    b_channels: usize,
+    width: usize,
+    height: usize,
+) -> f64 {
+    let luma = |p: &[u8], c: usize, i: usize| {
+        0.299 * p[c * i] as f64 + 0.587 * p[c * i + 1] as f64 + 0.114 * p[c * i + 2] as f64
+    };
+    let (c1, c2) = ((0.01f64 * 255.0).powi(2), (0.03f64 * 255.0).powi(2));
+    let (mut total, mut windows) = (0.0, 0usize);
+    for y0 in (0..height.saturating_sub(7)).step_by(4) {
+        for x0 in (0..width.saturating_sub(7)).step_by(4) {
+            let (mut sa, mut sb, mut saa, mut sbb, mut sab) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for y in y0..y0 + 8 {
+                for x in x0..x0 + 8 {
+                    let (va, vb) =
+                        (luma(a, a_channels, y * width + x), luma(b, b_channels, y * width + x));
+                    sa += va;
+                    sb += vb;
+                    saa += va * va;
+                    sbb += vb * vb;
+                    sab += va * vb;
+                }
+            }
+            let (ma, mb) = (sa / 64.0, sb / 64.0);
+            let (va, vb, cov) = (saa / 64.0 - ma * ma, sbb / 64.0 - mb * mb, sab / 64.0 - ma * mb);
+            total += ((2.0 * ma * mb + c1) * (2.0 * cov + c2))
+                / ((ma * ma + mb * mb + c1) * (va + vb + c2));
+            windows += 1;
+        }
+    }
+    total / windows.max(1) as f64
+}

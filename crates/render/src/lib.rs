@@ -48,7 +48,7 @@ pub mod volume;
 
 pub use cpu::{Cancel, CpuRenderer};
 pub use error::{RenderError, Result};
-pub use frame::{psnr, Frame, Timings, VolumeKey};
+pub use frame::{psnr, ssim, Frame, Timings, VolumeKey};
 #[cfg(feature = "gpu")]
 pub use gpu::GpuRenderer;
 pub use labels::{LabelVolume, MaskRequest, MaskStyle, MaskView};

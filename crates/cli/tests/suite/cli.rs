@@ -280,3 +280,14 @@ fn movie_writes_an_orbit_or_a_path_and_leaves_nothing_when_refused() {
         std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
     assert_eq!(before, after, "a refused movie leaves no file");
 }
+
+/// What ffprobe (Debian's ffmpeg) says a video file holds: `codec,frames`.
+pub(crate) fn codec_and_frames(path: &Path) -> String {
+    let probed = Command::new("ffprobe")
+        .args(["-v", "error", "-count_frames", "-show_entries", "stream=codec_name,nb_read_frames"])
+        .args(["-of", "csv=p=0"])
+        .arg(path)
+        .output()
+        .expect("ffprobe (scripts/install-deps installs Debian's ffmpeg)");
+    String::from_utf8_lossy(&probed.stdout).trim().to_string()
+}

@@ -230,20 +230,7 @@ fn the_viewer_shows_a_masks_sources_and_picks_the_one_clicked() {
     let movie = base64::engine::general_purpose::STANDARD.decode(data.as_str().unwrap()).unwrap();
     let path = dir.path().join("recorded.mp4");
     std::fs::write(&path, movie).unwrap();
-    let probed = std::process::Command::new("ffprobe")
-        .args([
-            "-v",
-            "error",
-            "-count_frames",
-            "-show_entries",
-            "stream=codec_name,nb_read_frames",
-            "-of",
-            "csv=p=0",
-        ])
-        .arg(&path)
-        .output()
-        .expect("ffprobe");
-    assert_eq!(String::from_utf8_lossy(&probed.stdout).trim(), "h264,10", "{probed:?}");
+    assert_eq!(crate::cli::codec_and_frames(&path), "h264,10");
     assert_eq!(browser.evaluate("window.cvolView.state.recording").unwrap(), Value::Null);
     drop(host);
 }

@@ -20,36 +20,9 @@ fn artifact(name: &str) -> PathBuf {
     dir.join(name)
 }
 
-/// Mean SSIM over 8×8 windows (stride 4) of the luminance of two RGBA frames.
+/// Mean SSIM of the luminance of two RGBA frames (render's, as every comparison here).
 fn ssim(a: &[u8], b: &[u8], width: usize, height: usize) -> f64 {
-    let luma = |p: &[u8], i: usize| {
-        0.299 * p[4 * i] as f64 + 0.587 * p[4 * i + 1] as f64 + 0.114 * p[4 * i + 2] as f64
-    };
-    let (c1, c2) = ((0.01f64 * 255.0).powi(2), (0.03f64 * 255.0).powi(2));
-    let mut total = 0.0;
-    let mut windows = 0usize;
-    for y0 in (0..height.saturating_sub(7)).step_by(4) {
-        for x0 in (0..width.saturating_sub(7)).step_by(4) {
-            let (mut sa, mut sb, mut saa, mut sbb, mut sab) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for y in y0..y0 + 8 {
-                for x in x0..x0 + 8 {
-                    let (va, vb) = (luma(a, y * width + x), luma(b, y * width + x));
-                    sa += va;
-                    sb += vb;
-                    saa += va * va;
-                    sbb += vb * vb;
-                    sab += va * vb;
-                }
-            }
-            let n = 64.0;
-            let (ma, mb) = (sa / n, sb / n);
-            let (va, vb, cov) = (saa / n - ma * ma, sbb / n - mb * mb, sab / n - ma * mb);
-            total += ((2.0 * ma * mb + c1) * (2.0 * cov + c2))
-                / ((ma * ma + mb * mb + c1) * (va + vb + c2));
-            windows += 1;
-        }
-    }
-    total / windows as f64
+    render::ssim(a, 4, b, 4, width, height)
 }
 
 fn save_rgba(path: &Path, rgba: &[u8], width: u32, height: u32) {

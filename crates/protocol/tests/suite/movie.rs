@@ -32,32 +32,6 @@ fn probe(path: &std::path::Path) -> Value {
     serde_json::from_slice(&output.stdout).unwrap()
 }
 
-fn luma_ssim(a: &[u8], b: &[u8], width: usize, height: usize) -> f64 {
-    let luma = |p: &[u8], i: usize| {
-        0.299 * p[3 * i] as f64 + 0.587 * p[3 * i + 1] as f64 + 0.114 * p[3 * i + 2] as f64
-    };
-    let (c1, c2) = ((0.01f64 * 255.0).powi(2), (0.03f64 * 255.0).powi(2));
-    let (mut total, mut windows) = (0.0, 0);
-    for y0 in (0..height - 7).step_by(4) {
-        for x0 in (0..width - 7).step_by(4) {
-            let (mut sa, mut sb, mut saa, mut sbb, mut sab) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for y in y0..y0 + 8 {
-                for x in x0..x0 + 8 {
-                    let (va, vb) = (luma(a, y * width + x), luma(b, y * width + x));
-                    (sa, sb, saa, sbb, sab) =
-                        (sa + va, sb + vb, saa + va * va, sbb + vb * vb, sab + va * vb);
-                }
-            }
-            let (ma, mb) = (sa / 64.0, sb / 64.0);
-            let (va, vb, cov) = (saa / 64.0 - ma * ma, sbb / 64.0 - mb * mb, sab / 64.0 - ma * mb);
-            total += ((2.0 * ma * mb + c1) * (2.0 * cov + c2))
-                / ((ma * ma + mb * mb + c1) * (va + vb + c2));
-            windows += 1;
-        }
-    }
-    total / windows as f64
-}
-
 #[test]
 fn a_movie_is_an_mp4_of_its_frames_and_its_first_frame_is_the_still() {
     let mut harness = Harness::new(cube::Shape3::new(97, 70, 41));
@@ -96,7 +70,7 @@ fn a_movie_is_an_mp4_of_its_frames_and_its_first_frame_is_the_still() {
         .output()
         .unwrap();
     assert!(output.status.success());
-    let score = luma_ssim(still.as_raw(), &output.stdout, 160, 120);
+    let score = render::ssim(still.as_raw(), 3, &output.stdout, 3, 160, 120);
     assert!(score >= 0.95, "the movie's first frame against the still: SSIM {score:.3}");
 
     // A path of key cameras, end to end.

@@ -5,7 +5,7 @@
 use std::process::Command;
 
 use render::movie::MovieWriter;
-use render::{Frame, RenderError};
+use render::{ssim, Frame, RenderError};
 
 fn frame(width: u32, height: u32, shift: u32) -> Frame {
     let mut rgba = Vec::with_capacity((width * height * 4) as usize);
@@ -21,7 +21,7 @@ fn frame(width: u32, height: u32, shift: u32) -> Frame {
 }
 
 /// ffprobe's view of a video file: codec, width, height, frames, duration.
-pub fn probe(path: &std::path::Path) -> serde_json::Value {
+fn probe(path: &std::path::Path) -> serde_json::Value {
     let output = Command::new("ffprobe")
         .args(["-v", "error", "-count_frames", "-select_streams", "v:0", "-show_entries"])
         .args(["stream=codec_name,width,height,nb_read_frames,avg_frame_rate:format=duration,format_name"])
@@ -34,7 +34,7 @@ pub fn probe(path: &std::path::Path) -> serde_json::Value {
 }
 
 /// The first frame of a video file as RGB, decoded by ffmpeg.
-pub fn first_frame(path: &std::path::Path) -> Vec<u8> {
+fn first_frame(path: &std::path::Path) -> Vec<u8> {
     let output = Command::new("ffmpeg")
         .args(["-v", "error", "-i"])
         .arg(path)
@@ -43,44 +43,6 @@ pub fn first_frame(path: &std::path::Path) -> Vec<u8> {
         .expect("ffmpeg");
     assert!(output.status.success(), "ffmpeg: {}", String::from_utf8_lossy(&output.stderr));
     output.stdout
-}
-
-/// Mean SSIM of the luminance of two RGB(A) images over 8×8 windows.
-pub fn ssim(
-    a: &[u8],
-    a_channels: usize,
-    b: &[u8],
-    b_channels: usize,
-    width: usize,
-    height: usize,
-) -> f64 {
-    let luma = |p: &[u8], c: usize, i: usize| {
-        0.299 * p[c * i] as f64 + 0.587 * p[c * i + 1] as f64 + 0.114 * p[c * i + 2] as f64
-    };
-    let (c1, c2) = ((0.01f64 * 255.0).powi(2), (0.03f64 * 255.0).powi(2));
-    let (mut total, mut windows) = (0.0, 0);
-    for y0 in (0..height.saturating_sub(7)).step_by(4) {
-        for x0 in (0..width.saturating_sub(7)).step_by(4) {
-            let (mut sa, mut sb, mut saa, mut sbb, mut sab) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for y in y0..y0 + 8 {
-                for x in x0..x0 + 8 {
-                    let (va, vb) =
-                        (luma(a, a_channels, y * width + x), luma(b, b_channels, y * width + x));
-                    sa += va;
-                    sb += vb;
-                    saa += va * va;
-                    sbb += vb * vb;
-                    sab += va * vb;
-                }
-            }
-            let (ma, mb) = (sa / 64.0, sb / 64.0);
-            let (va, vb, cov) = (saa / 64.0 - ma * ma, sbb / 64.0 - mb * mb, sab / 64.0 - ma * mb);
-            total += ((2.0 * ma * mb + c1) * (2.0 * cov + c2))
-                / ((ma * ma + mb * mb + c1) * (va + vb + c2));
-            windows += 1;
-        }
-    }
-    total / windows as f64
 }
 
 #[test]
