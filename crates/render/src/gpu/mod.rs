@@ -6,12 +6,14 @@
 //! The volume is an `R32Float` 3-D texture. Where the device can filter it (lavapipe can), it
 //! holds the values with NaN zeroed beside an `R8` NaN mask, and a sample is three fetches (the
 //! nearest mask texel, the filtered mask and the filtered value); elsewhere (GL) the eight
-//! corners are loaded one by one. Composite and MIP frames have a pipeline each. Per 4³ block
-//! the shader gets what lets it skip: for composite frames the Chebyshev distance
-//! to the nearest block the transfer function can show, for MIP the block's maximum. The
-//! transfer function travels as a lookup table of colour and (step-corrected) opacity sampled at
-//! [`crate::lut::LUT_ENTRIES`] values between its first and last point, interpolated linearly in
-//! the shader. What it shares with the other ray casters (the lookup table, ray geometry, the
+//! corners are loaded one by one. Composite, MIP and isosurface frames have a pipeline each. Per
+//! 4³ block the shader gets what lets it skip: for composite frames the Chebyshev distance
+//! to the nearest block the transfer function can show (for isosurfaces, a level crosses), for
+//! MIP the block's maximum. The transfer function travels as a lookup table of colour and
+//! (step-corrected) opacity sampled at [`crate::lut::LUT_ENTRIES`] values between its first and
+//! last point, interpolated linearly in the shader (isosurfaces: their levels in its place). A
+//! mask's labels are an `R32Uint` texture of their ranks, kept for the next frame of the same
+//! labels, beside the view's table of what each rank shows (`labels.rs`). What it shares with the other ray casters (the lookup table, ray geometry, the
 //! skip blocks, frames and keys) lives outside `gpu/`, which nothing else uses.
 //!
 //! Faults: every frame's calls run inside error scopes (validation, out of memory, internal),
