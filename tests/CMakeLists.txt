@@ -87,7 +87,7 @@ add_test(NAME plugin_exports_only_its_api
 # the host (with work under way for stop-while-busy).
 set(conformance_checks
   file-list file-select coarsest-volume cropped-volume budget-and-ids image burst fair-frames
-  closed-frame progressive frame-budget bad-input
+  closed-frame progressive frame-budget bad-input sources-and-movie
   concurrent disconnect deflate vanishing-clients slow-reader changing-file short-soak
   stop-while-busy)
 set(carta_shaped_traits --silent-on-connect --host-owns-binary --token conformance-token)

@@ -2,7 +2,8 @@
 //! do, checked over a real WebSocket against the cube, codec and renderer crates as oracles.
 //!
 //! [`prepare`] writes the fixture folder (synthetic cubes with noise, sources, NaN spaxels,
-//! sizes that are not multiples of 4 or 64, a subfolder, a damaged file); the host under test
+//! sizes that are not multiples of 4 or 64, a subfolder, a damaged file, a source finder's
+//! mask); the host under test
 //! serves that folder; [`run`] drives it by URL and reports each check. It talks to hosts
 //! through the reference client (`crates/client`), which `cvol-bench` shares; nothing outside
 //! the tests links this crate.
@@ -12,6 +13,7 @@ mod deflate;
 pub mod faults;
 mod host;
 mod quick;
+pub mod sources;
 mod stills;
 pub mod widget;
 
@@ -56,6 +58,7 @@ pub fn prepare(dir: &Path) -> Result<()> {
     std::fs::write(dir.join(DAMAGED), &whole[..whole.len() / 2])?;
     std::fs::write(dir.join("notes.txt"), "not a cube\n")?;
     faults::prepare(dir)?;
+    sources::prepare(dir)?;
     Ok(())
 }
 
@@ -432,6 +435,11 @@ pub fn checks(traits: &HostTraits) -> Vec<Check> {
             run: |c| check_bad_input(c.host, c.data),
         },
         Check {
+            slug: "sources-and-movie",
+            name: "a mask beside the cube: Sources, a brick's labels, a Movie's progress and MP4 file",
+            run: |c| sources::check_sources_and_movie(c.host, c.data),
+        },
+        Check {
             slug: "concurrent",
             name: "20 concurrent sessions stay independent",
             run: |c| check_concurrent(c.host, c.data),
@@ -507,7 +515,7 @@ fn check_file_list(host: &Target, data: &Path) -> Result<()> {
         .filter_map(|e| e["name"].as_str())
         .collect();
     ensure!(
-        names == ["faults", "sub", DAMAGED, RADIO, SMALL, STOKES_VRAD],
+        names == ["faults", "sub", DAMAGED, RADIO, sources::RADIO_MASK, SMALL, STOKES_VRAD],
         "root entries {names:?}"
     );
     let radio = first["entries"].as_array().unwrap().iter().find(|e| e["name"] == RADIO).unwrap();

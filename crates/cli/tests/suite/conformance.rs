@@ -46,6 +46,7 @@ checks! {
     progressive => "progressive",
     frame_budget => "frame-budget",
     bad_input => "bad-input",
+    sources_and_movie => "sources-and-movie",
     concurrent => "concurrent",
     disconnect => "disconnect",
     deflate => "deflate",
