@@ -1,9 +1,9 @@
 //! A session's two lanes. The serial lane runs FileList, FileSelect, FileStatus, Coordinates,
-//! Catalogue, Slice, Spectrum, Sources and Volume in order (a Volume sees the FileSelect before it); the
-//! frame lane runs Image and Movie, where a new request replaces a queued one and cancels the
-//! one being drawn: a burst of camera moves renders only the newest, and a frame in progress
-//! stops within one tile of the renderer when the user moves on, so the latest always arrives
-//! and never waits behind a stale one (a movie stopped so is answered `cancelled`).
+//! Catalogue, Slice, Spectrum, Sources and Volume in order (a Volume sees the FileSelect before
+//! it); the frame lane runs Image and Movie, where a new request replaces a queued one and
+//! cancels the one being drawn: a burst of camera moves renders only the newest, and a frame in
+//! progress stops within one tile of the renderer when the user moves on, so the latest always
+//! arrives and never waits behind a stale one (a movie stopped so is answered `cancelled`).
 
 use std::collections::VecDeque;
 use std::sync::Arc;
