@@ -440,39 +440,30 @@ impl FitsCube {
 
     /// Reads a box of full-resolution voxels as float32 `[z][y][x]`, NaN for blanks.
     pub fn read_region(&self, region: &Region) -> Result<Array3<f32>> {
-        self.check_inside(region)?;
-        let mut out = Array3::<f32>::zeros(region.shape().array_dim());
-        let buffer = out.as_slice_mut().expect("a new array is contiguous");
-        // With a null value cfitsio treats every IEEE special (±Inf too) in float data as
-        // undefined; float data needs no substitution since its blanks are NaN already, so only
-        // integer data (where BLANK marks blanks) gets NaN as the null value.
-        let mut null_value = f32::NAN;
-        // SAFETY: `buffer` holds the box's voxel count of f32, TFLOAT's type.
-        unsafe {
-            self.read_box(
-                region,
-                TFLOAT,
-                buffer.as_mut_ptr().cast(),
-                &mut null_value as *mut f32 as *mut c_void,
-            )
-        }?;
-        Ok(out)
+        self.read_as(region)
     }
 
     /// As [`FitsCube::read_region`] in float64, which holds every 32-bit integer exactly: a
     /// source finder's mask labels (BITPIX 32) read without float32's rounding above 2²⁴.
     pub fn read_region_f64(&self, region: &Region) -> Result<Array3<f64>> {
+        self.read_as(region)
+    }
+
+    fn read_as<T: FloatSample>(&self, region: &Region) -> Result<Array3<T>> {
         self.check_inside(region)?;
-        let mut out = Array3::<f64>::zeros(region.shape().array_dim());
+        let mut out = Array3::<T>::from_elem(region.shape().array_dim(), T::ZERO);
         let buffer = out.as_slice_mut().expect("a new array is contiguous");
-        let mut null_value = f64::NAN;
-        // SAFETY: `buffer` holds the box's voxel count of f64, TDOUBLE's type.
+        // With a null value cfitsio treats every IEEE special (±Inf too) in float data as
+        // undefined; float data needs no substitution since its blanks are NaN already, so only
+        // integer data (where BLANK marks blanks) gets NaN as the null value.
+        let mut null_value = T::NAN;
+        // SAFETY: `buffer` holds the box's voxel count of T, whose cfitsio type is T::TYPE.
         unsafe {
             self.read_box(
                 region,
-                TDOUBLE,
+                T::TYPE,
                 buffer.as_mut_ptr().cast(),
-                &mut null_value as *mut f64 as *mut c_void,
+                &mut null_value as *mut T as *mut c_void,
             )
         }?;
         Ok(out)
@@ -541,6 +532,25 @@ impl FitsCube {
         };
         check(&self.path, status)
     }
+}
+
+/// The float types a box is read as, with cfitsio's code for each.
+trait FloatSample: Copy {
+    const TYPE: c_int;
+    const NAN: Self;
+    const ZERO: Self;
+}
+
+impl FloatSample for f32 {
+    const TYPE: c_int = TFLOAT;
+    const NAN: Self = f32::NAN;
+    const ZERO: Self = 0.0;
+}
+
+impl FloatSample for f64 {
+    const TYPE: c_int = TDOUBLE;
+    const NAN: Self = f64::NAN;
+    const ZERO: Self = 0.0;
 }
 
 impl Drop for FitsCube {

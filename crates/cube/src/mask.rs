@@ -74,11 +74,10 @@ impl Cube {
         let out_shape = region.shape();
         let mut out = Array3::<u32>::zeros(out_shape.array_dim());
         let mut counts: Vec<(u32, u32)> = Vec::new();
+        let extent = full.shape().to_array();
+        let span = |a: usize, i: usize| (i * factors[a])..((i + 1) * factors[a]).min(extent[a]);
         for ((z, y, x), cell) in out.indexed_iter_mut() {
             counts.clear();
-            let span = |a: usize, i: usize| {
-                (i * factors[a])..((i + 1) * factors[a]).min(full.shape().to_array()[a])
-            };
             for fz in span(2, z) {
                 for fy in span(1, y) {
                     for fx in span(0, x) {

@@ -106,13 +106,8 @@ pub(crate) fn draw(
         (None, _) => None,
         (Some(_), Some(mask)) => Some(mask),
         (Some(_), None) => {
-            return Err(crate::error::ProtocolError::new(
-                crate::error::ErrorCode::BadField,
-                format!(
-                    "Image: mask: {} was selected without a mask: FileSelect with \"mask\" (or \"mask_file_id\")",
-                    cube.path().file_name().unwrap_or_default().to_string_lossy()
-                ),
-            ))
+            let name = cube.path().file_name().unwrap_or_default().to_string_lossy();
+            return Err(super::select::no_mask("Image: mask", &name));
         }
     };
     let crop = Region::from_crop(scene.crop.map(|v| v as usize));

@@ -80,12 +80,15 @@ impl Mask {
 
 /// The mask `selected` carries, or the Error that says how to select one.
 pub(crate) fn require_mask<'a>(selected: &'a Selected, kind: &str) -> Result<&'a Mask> {
-    selected.mask.as_ref().ok_or_else(|| {
-        ProtocolError::new(
-            ErrorCode::BadField,
-            format!("{kind}: {} was selected without a mask: FileSelect with \"mask\" (or \"mask_file_id\")", selected.name),
-        )
-    })
+    selected.mask.as_ref().ok_or_else(|| no_mask(kind, &selected.name))
+}
+
+/// The Error of a request of `kind` that needs a mask the cube `name` was selected without.
+pub(crate) fn no_mask(kind: &str, name: &str) -> ProtocolError {
+    ProtocolError::new(
+        ErrorCode::BadField,
+        format!("{kind}: {name} was selected without a mask: FileSelect with \"mask\" (or \"mask_file_id\")"),
+    )
 }
 
 /// The selection a request needs, or the Error that says to select first.

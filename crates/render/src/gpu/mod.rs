@@ -79,6 +79,8 @@ struct FrameBuffers {
     pixels: Option<(u64, wgpu::Buffer, wgpu::Buffer)>,
     /// The texture of a mask's ranks, by the labels' id.
     ranks: Option<(u64, wgpu::Texture)>,
+    /// What frames without a mask bind in its place.
+    no_mask: Option<(wgpu::Texture, wgpu::Buffer)>,
     /// The per-block skip words of a cached volume, for this mode and transfer function.
     blocks: Option<(BlocksKey, wgpu::Buffer)>,
 }
@@ -409,6 +411,15 @@ impl GpuRenderer {
         Ok((texture, mask, ranges, upload))
     }
 
+    /// A read-only storage buffer of `words`.
+    fn storage(&self, label: &str, words: &[[f32; 4]]) -> wgpu::Buffer {
+        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::cast_slice(words),
+            usage: wgpu::BufferUsages::STORAGE,
+        })
+    }
+
     fn create_texture(
         &self,
         size: wgpu::Extent3d,
@@ -623,7 +634,8 @@ impl GpuRenderer {
         };
         let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
         let mask_view = mask.create_view(&wgpu::TextureViewDescriptor::default());
-        // A mask's ranks, kept for the next frame of the same labels, and this view's table.
+        // A mask's ranks, kept for the next frame of the same labels, and this view's table;
+        // without a mask, a 1×1×1 stand-in of each, made once.
         let (ranks, entries) = match &mask_shading {
             Some(shading) => {
                 let labels = shading.labels();
@@ -645,19 +657,18 @@ impl GpuRenderer {
                         texture
                     }
                 };
-                (ranks, shading.table().to_vec())
+                (ranks, self.storage("mask entries", shading.table()))
             }
-            None => {
-                let unit = wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 };
-                (self.create_texture(unit, wgpu::TextureFormat::R32Uint, &[0; 4]), vec![[0.0; 4]])
-            }
+            None => reusable
+                .no_mask
+                .get_or_insert_with(|| {
+                    let unit = wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 };
+                    let ranks = self.create_texture(unit, wgpu::TextureFormat::R32Uint, &[0; 4]);
+                    (ranks, self.storage("no mask", &[[0.0f32; 4]]))
+                })
+                .clone(),
         };
         let ranks_view = ranks.create_view(&wgpu::TextureViewDescriptor::default());
-        let entries = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("mask entries"),
-            contents: bytemuck::cast_slice(&entries),
-            usage: wgpu::BufferUsages::STORAGE,
-        });
         let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("raycast"),
             layout: &self.layout,
