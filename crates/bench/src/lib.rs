@@ -118,6 +118,9 @@ pub enum BenchCommand {
         /// Only these scenes (names as printed, e.g. `MIP,threshold 2σ`; default all).
         #[arg(long, value_delimiter = ',')]
         scenes: Vec<String>,
+        /// Frame size of the scenes (not of the size sweep), `WIDTHxHEIGHT`.
+        #[arg(long, default_value = "1024x1024")]
+        frame: String,
     },
     /// A host over loopback, as a client sees it: Volume latency to the last brick decoded
     /// (host caches cold and warm), Image reply against the frame's own time, small-message
@@ -261,6 +264,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
             renderers,
             quick,
             scenes,
+            frame,
         } => crate::ray_casters::run(crate::ray_casters::Options {
             files,
             out_dir,
@@ -271,12 +275,10 @@ pub fn run(command: BenchCommand) -> Result<()> {
             renderers,
             quick,
             scenes,
+            frame: crate::parse_size(&frame)?,
         }),
         BenchCommand::Movie { file, frames, size, out_dir } => {
-            let (width, height) = size
-                .split_once('x')
-                .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)))
-                .with_context(|| format!("--size {size:?} is not WIDTHxHEIGHT"))?;
+            let (width, height) = parse_size(&size)?;
             crate::movies::run(crate::movies::Options {
                 file,
                 frames,
@@ -337,6 +339,14 @@ pub(crate) fn write_demo(dir: &std::path::Path) -> Result<()> {
         bail!("`cvol demo --out {}` failed ({status})", dir.display());
     }
     Ok(())
+}
+
+/// A frame size, `WIDTHxHEIGHT`.
+pub(crate) fn parse_size(text: &str) -> Result<(u32, u32)> {
+    text.split_once('x')
+        .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)))
+        .filter(|&(w, h): &(u32, u32)| w > 0 && h > 0)
+        .with_context(|| format!("size {text:?} is not WIDTHxHEIGHT"))
 }
 
 pub(crate) fn parse_shape(text: &str) -> Result<cube::Shape3> {

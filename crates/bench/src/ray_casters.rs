@@ -372,6 +372,8 @@ pub struct Options {
     pub quick: bool,
     /// Only the scenes of these names (all when empty).
     pub scenes: Vec<String>,
+    /// Frame size of the scenes and of VTK's frames beside them.
+    pub frame: (u32, u32),
 }
 
 pub fn run(options: Options) -> Result<()> {
@@ -429,7 +431,7 @@ pub fn run(options: Options) -> Result<()> {
         let stem: String =
             data.name.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
         let frame_path = options.out_dir.join(format!("render-{stem}.jpg"));
-        let big = (1024, 1024);
+        let big = options.frame;
         for (index, renderer) in renderers.iter().enumerate() {
             let first_renderer = index == 0;
             let (steps, scene_steps): (&[f64], &[f64]) =

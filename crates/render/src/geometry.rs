@@ -48,7 +48,19 @@ fn hash(x: u32) -> u32 {
 
 /// A repeatable offset in [0, 1) for a pixel's first sample.
 pub fn jitter(column: u32, row: u32, seed: u32) -> f64 {
-    let h = hash(hash(column ^ hash(row)) ^ seed);
+    jitter_with(column, hash_of_row(row), seed)
+}
+
+/// The part of [`jitter`] a row's pixels share.
+#[inline]
+pub fn hash_of_row(row: u32) -> u32 {
+    hash(row)
+}
+
+/// [`jitter`] of `column` in the row whose [`hash_of_row`] is `row_hash`.
+#[inline]
+pub fn jitter_with(column: u32, row_hash: u32, seed: u32) -> f64 {
+    let h = hash(hash(column ^ row_hash) ^ seed);
     (h >> 8) as f64 / 16_777_216.0
 }
 

@@ -7,7 +7,9 @@
 
 use glam::DVec3;
 
-use crate::geometry::{intersect, jitter, world_bounds};
+use crate::geometry::{hash_of_row, jitter_with, world_bounds};
+#[cfg(test)]
+use crate::geometry::{intersect, jitter};
 use crate::iso::{shade, IsoLevel, BISECTION_VOXELS};
 use crate::labels::MaskShading;
 use crate::request::{RenderMode, Scene};
@@ -122,9 +124,7 @@ impl<'a> RayCaster<'a> {
         let mut first = columns.start;
         while first < columns.end {
             let count = ((columns.end - first) as usize).min(RAY_BATCH);
-            for (offset, ray) in rays[..count].iter_mut().enumerate() {
-                *ray = self.ray(first + offset as u32, row);
-            }
+            self.rays(first, row, &mut rays);
             for (offset, ray) in rays[..count].iter().enumerate() {
                 let (pixel, at) = self.shade(ray.as_ref(), &mut hint);
                 out.extend_from_slice(&pixel);
@@ -143,8 +143,109 @@ impl<'a> RayCaster<'a> {
         scene.camera.ray_with(column as f64, row as f64, scene.width, scene.height, self.half_tan)
     }
 
-    /// The ray of pixel `(column, row)` in index space, `None` where it misses the volume.
+    /// The rays of the [`RAY_BATCH`] pixels of `row` from `first` on (some past the frame's
+    /// edge, unused): [`RayCaster::ray`]'s arithmetic, lane by lane in arrays, so that the
+    /// compiler makes vectors of it (a square root and eight divisions per ray, each waiting
+    /// on the one before, were a fifth of a small cube's frame). The same operations in the
+    /// same order as `ray` and `Camera::ray_with`: the same rays, bit for bit.
+    fn rays(&self, first: u32, row: u32, out: &mut [Option<Ray>; RAY_BATCH]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.simd != Simd::Scalar {
+            // SAFETY: `simd` names only what the CPU reports, and it has AVX2.
+            return unsafe { self.rays_avx2(first, row, out) };
+        }
+        self.rays_with::<false>(first, row, out)
+    }
+
+    compiled_with!("avx2", rays_avx2,
+        rays_with(first: u32, row: u32, out: &mut [Option<Ray>; RAY_BATCH]) -> ());
+
     #[inline(always)]
+    fn rays_with<const SIMD: bool>(
+        &self,
+        first: u32,
+        row: u32,
+        out: &mut [Option<Ray>; RAY_BATCH],
+    ) {
+        let scene = self.scene;
+        let camera = &scene.camera;
+        let (width, height) = (scene.width as f64, scene.height as f64);
+        let aspect = width / height;
+        let ndc_y = 1.0 - 2.0 * (row as f64 + 0.5) / height;
+        let up = ndc_y * camera.up;
+        let (low, high) = (self.low.to_array(), self.high.to_array());
+        let row_hash = hash_of_row(row);
+        // Per lane, axis-major: each loop below is one vector instruction per operation.
+        let mut o = [[0f64; RAY_BATCH]; 3];
+        let mut d = [[0f64; RAY_BATCH]; 3];
+        let mut ndc_x = [0f64; RAY_BATCH];
+        for (lane, ndc) in ndc_x.iter_mut().enumerate() {
+            // Columns are below 2³¹: as i32 they convert to f64 in one instruction.
+            let column = (first as i32).wrapping_add(lane as i32) as f64;
+            *ndc = 2.0 * (column + 0.5) / width - 1.0;
+        }
+        let (position, forward, right) =
+            (camera.position.to_array(), camera.forward.to_array(), camera.right.to_array());
+        let up = up.to_array();
+        for axis in 0..3 {
+            for lane in 0..RAY_BATCH {
+                let across = up[axis] + ndc_x[lane] * aspect * right[axis];
+                if camera.parallel {
+                    o[axis][lane] = position[axis] + camera.parallel_scale * across;
+                    d[axis][lane] = forward[axis];
+                } else {
+                    o[axis][lane] = position[axis];
+                    d[axis][lane] = forward[axis] + self.half_tan * across;
+                }
+            }
+        }
+        if !camera.parallel {
+            // `DVec3::normalize`: times the reciprocal of the length.
+            let [dx, dy, dz] = &mut d;
+            for ((x, y), z) in dx.iter_mut().zip(dy.iter_mut()).zip(dz.iter_mut()) {
+                let scale = 1.0 / (*x * *x + *y * *y + *z * *z).sqrt();
+                (*x, *y, *z) = (*x * scale, *y * scale, *z * scale);
+            }
+        }
+        // `geometry::intersect` without branches.
+        let mut enter = [0f64; RAY_BATCH];
+        let mut leave = [f64::INFINITY; RAY_BATCH];
+        let mut hit = [true; RAY_BATCH];
+        for axis in 0..3 {
+            for lane in 0..RAY_BATCH {
+                let (origin, direction) = (o[axis][lane], d[axis][lane]);
+                let a = (low[axis] - origin) / direction;
+                let b = (high[axis] - origin) / direction;
+                let flat = direction.abs() < 1e-300;
+                let outside = origin < low[axis] || origin > high[axis];
+                hit[lane] &= !(flat && outside);
+                let (a, b) = if a > b { (b, a) } else { (a, b) };
+                enter[lane] = if flat { enter[lane] } else { enter[lane].max(a) };
+                leave[lane] = if flat { leave[lane] } else { leave[lane].min(b) };
+            }
+        }
+        for (lane, ray) in out.iter_mut().enumerate() {
+            *ray = None;
+            if !(hit[lane] && enter[lane] <= leave[lane]) {
+                continue;
+            }
+            let column = first.wrapping_add(lane as u32);
+            let start = enter[lane] + jitter_with(column, row_hash, scene.jitter_seed) * self.step;
+            let o = DVec3::new(o[0][lane], o[1][lane], o[2][lane]);
+            let d = DVec3::new(d[0][lane], d[1][lane], d[2][lane]);
+            *ray = Some(Ray {
+                origin: (o * self.scale + self.offset).as_vec3().to_array(),
+                direction: (d * self.scale).as_vec3().to_array(),
+                start: start as f32,
+                leave: leave[lane] as f32,
+                step: self.step as f32,
+            });
+        }
+    }
+
+    /// The ray of pixel `(column, row)` in index space, `None` where it misses the volume, one
+    /// at a time as the reference sets it up: what [`RayCaster::rays`] is tested against.
+    #[cfg(test)]
     fn ray(&self, column: u32, row: u32) -> Option<Ray> {
         let scene = self.scene;
         let (origin, direction) = self.world_ray(column, row);
@@ -689,3 +790,68 @@ pub(super) enum Group<'a> {
 
 /// Rays set up together before they are marched (see `RayCaster::row`).
 const RAY_BATCH: usize = 16;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::request::ImageRequest;
+    use crate::volume::LevelVolume;
+
+    /// The batched set-up gives every pixel's ray bit for bit as the one-at-a-time set-up of
+    /// the reference's rules (`Camera::ray_with`, `geometry::intersect`, `jitter`): perspective
+    /// and parallel, oblique and along an axis (where a direction's component is zero and
+    /// a ray outside the box's slab misses it), with and without vectors.
+    #[test]
+    fn batched_rays_are_the_rays_one_at_a_time() {
+        let values = ndarray::Array3::from_shape_fn((9, 7, 5), |(z, y, x)| (x + y * z) as f32);
+        let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+        let prepared = Prepared::new(&volume);
+        let cameras = [
+            serde_json::json!({"position": [14, -11, 12], "focal_point": [2, 3, 4], "view_up": [0, 0, 1]}),
+            serde_json::json!({"position": [2, 3, 40], "focal_point": [2, 3, 4], "view_up": [0, 1, 0]}),
+            serde_json::json!({"position": [2, 3, 40], "focal_point": [2, 3, 4], "view_up": [0, 1, 0],
+                "parallel": true, "parallel_scale": 4}),
+            serde_json::json!({"position": [-9, 2.5, 3], "focal_point": [4, 2.5, 3], "view_up": [0, 0, 1],
+                "parallel": true, "parallel_scale": 3, "view_angle": 50}),
+        ];
+        for camera in cameras {
+            let request: ImageRequest = serde_json::from_value(serde_json::json!({
+                "width": 37, "height": 23, "mode": "mip", "camera": camera, "jitter_seed": 5,
+                "transfer_function": {"colors": [[0, 0, 0, 1], [9, 1, 1, 1]], "opacity": [[0, 0], [9, 1]]}
+            }))
+            .unwrap();
+            let scene = request.to_scene([5, 7, 9]).unwrap();
+            let lut = vec![[0f32; 4]; 4];
+            let step = crate::geometry::world_step(&scene, &volume);
+            let mut simds = vec![Simd::Scalar];
+            if super::super::simd::simd_available() != Simd::Scalar {
+                simds.push(Simd::Avx2);
+            }
+            for simd in simds {
+                let skipping = Skipping::Mip { cells: prepared.mip_cells(), transparent_up_to: 0.0 };
+                let caster = RayCaster::new(&scene, &prepared, skipping, &lut, step, simd, None);
+                let mut hits = 0;
+                for row in 0..scene.height {
+                    for first in (0..scene.width).step_by(RAY_BATCH) {
+                        let mut rays = [None; RAY_BATCH];
+                        caster.rays(first, row, &mut rays);
+                        for (lane, ray) in rays.iter().enumerate() {
+                            let column = first + lane as u32;
+                            if column >= scene.width {
+                                break;
+                            }
+                            let expected = caster.ray(column, row);
+                            hits += usize::from(expected.is_some());
+                            assert_eq!(
+                                ray.map(|r| r.bits()),
+                                expected.map(|r| r.bits()),
+                                "pixel ({column}, {row}) with {simd:?}"
+                            );
+                        }
+                    }
+                }
+                assert!(hits > 20, "{hits} rays hit the box");
+            }
+        }
+    }
+}

@@ -23,6 +23,13 @@ pub(super) struct Ray {
 }
 
 impl Ray {
+    /// Every field's bits, to compare rays exactly.
+    #[cfg(test)]
+    pub(super) fn bits(&self) -> Vec<u32> {
+        let fields = [self.start, self.leave, self.step];
+        self.origin.iter().chain(&self.direction).chain(&fields).map(|v| v.to_bits()).collect()
+    }
+
     #[inline]
     pub(super) fn at(&self, t: f32) -> [f32; 3] {
         [
