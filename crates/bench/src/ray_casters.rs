@@ -88,6 +88,8 @@ pub(crate) const MIP: SceneKind = scene_kind("MIP", 3.0, true);
 const NOISY_DEPTH: SceneKind = SceneKind { name: "threshold 3σ + depth", depth: true, ..NOISY };
 const MIP_DEPTH: SceneKind = SceneKind { name: "MIP + depth", depth: true, ..MIP };
 const ISO: SceneKind = SceneKind { name: "isosurfaces 3σ", iso: true, ..NOISY };
+/// Not a scene but a measurement of two (`measure_progressive`): named to be asked for alone.
+const PROGRESSIVE: SceneKind = scene_kind("progressive", 3.0, false);
 
 /// The Image request of a scene: a three-quarter view of the whole cube, transparent below the
 /// threshold, an opacity ramp to 0.8 at the cube's maximum.
@@ -271,6 +273,57 @@ fn measure(
         jpeg_ms: crate::median(&mut jpegs),
         psnr_db,
     })
+}
+
+/// A progressive request's cost: the whole frame, the preview (its pixels of even column and
+/// row) and the rest that finishes it, against the pair drawn before the two shared rays (the
+/// whole frame plus a preview of its own on the half-size grid), medians of `repeat` after a
+/// warm-up, all at full resolution. Printed, and returned as (whole, preview, rest, own
+/// preview) milliseconds.
+fn measure_progressive(
+    renderer: &Renderer,
+    data: &mut Dataset,
+    kind: SceneKind,
+    size: (u32, u32),
+    repeat: usize,
+) -> Result<[f64; 4]> {
+    let scene = scene_of(data, kind, size, 1.0)?;
+    let id = data.id;
+    let values = data.level((1, 1));
+    let (nz, ny, nx) = values.dim();
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0; 3] };
+    let key =
+        Some(render::VolumeKey { data: id, xy: 1, z: 1, start: [0; 3], extent: [nx, ny, nz] });
+    let time = |scene: &Scene| -> Result<(f64, Frame)> {
+        let (frame, timings) = renderer.render(scene, &volume, key, &Cancel::new())?;
+        Ok((milliseconds(timings.render), frame))
+    };
+    let preview_scene = Scene { pixels: render::Pixels::Preview, ..scene.clone() };
+    let own_preview = scene.with_size(size.0.div_ceil(2), size.1.div_ceil(2));
+    let preview = time(&preview_scene)?.1;
+    let rest_scene =
+        Scene { pixels: render::Pixels::Rest(std::sync::Arc::new(preview)), ..scene.clone() };
+    time(&scene)?;
+    let mut samples = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
+    for _ in 0..repeat {
+        for (index, scene) in
+            [&scene, &preview_scene, &rest_scene, &own_preview].into_iter().enumerate()
+        {
+            samples[index].push(time(scene)?.0);
+        }
+    }
+    let [whole, preview, rest, own] = samples.map(|mut s| crate::median(&mut s));
+    println!(
+        "  {:<14} progressive {}×{}: whole {whole:.1} ms · preview {preview:.1} + rest {rest:.1} = {:.1} ms ({:.2}× the whole) · before: whole + own preview {own:.1} = {:.1} ms  [{}]",
+        kind.name,
+        size.0,
+        size.1,
+        preview + rest,
+        (preview + rest) / whole,
+        whole + own,
+        renderer.name()
+    );
+    Ok([whole, preview, rest, own])
 }
 
 /// VTK's GPU ray-cast mapper on the same scene (full resolution, its default one-voxel sample
@@ -500,6 +553,11 @@ pub fn run(options: Options) -> Result<()> {
                     )?;
                     add(row);
                 }
+            }
+        }
+        if wanted(PROGRESSIVE) {
+            for kind in [NOISY, MIP] {
+                measure_progressive(&renderers[0], data, kind, big, r)?;
             }
         }
         if options.vtk && !vtk_missing && !options.quick {

@@ -121,3 +121,23 @@ pub fn ssim(
     }
     total / windows.max(1) as f64
 }
+
+/// The pixels of even column and row of `frame` (and their depths): what a progressive
+/// request's preview holds ([`crate::Pixels::Preview`]).
+pub fn even_pixels(frame: &Frame) -> Frame {
+    let (width, height) = (frame.width.div_ceil(2), frame.height.div_ceil(2));
+    let source = |x: u32, y: u32| (2 * y * frame.width + 2 * x) as usize;
+    let mut rgba = Vec::with_capacity(width as usize * height as usize * 4);
+    for y in 0..height {
+        for x in 0..width {
+            rgba.extend_from_slice(&frame.rgba[source(x, y) * 4..][..4]);
+        }
+    }
+    let depth = frame.depth.as_ref().map(|depth| {
+        (0..height)
+            .flat_map(|y| (0..width).map(move |x| (x, y)))
+            .map(|(x, y)| depth[source(x, y)])
+            .collect()
+    });
+    Frame { width, height, rgba, depth }
+}

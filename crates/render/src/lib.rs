@@ -48,13 +48,13 @@ pub mod volume;
 
 pub use cpu::{Cancel, CpuRenderer};
 pub use error::{RenderError, Result};
-pub use frame::{psnr, ssim, Frame, Timings, VolumeKey};
+pub use frame::{even_pixels, psnr, ssim, Frame, Timings, VolumeKey};
 #[cfg(feature = "gpu")]
 pub use gpu::GpuRenderer;
 pub use labels::{LabelVolume, MaskRequest, MaskStyle, MaskView};
 pub use lod::choose_level;
 pub use renderer::{Renderer, RendererChoice};
-pub use request::{Camera, ImageFormat, ImageRequest, RenderMode, Scene};
+pub use request::{Camera, ImageFormat, ImageRequest, Pixels, RenderMode, Scene};
 pub use skip::{BlockRanges, FAR, SKIP_BLOCK};
 pub use transfer::{TransferFunction, TransferRequest};
 pub use volume::LevelVolume;

@@ -22,6 +22,16 @@ use crate::volume::LevelVolume;
 /// Renders `scene` from `volume` with samples `step` world units apart. A scene that asks for a
 /// mask must carry its labels over the volume's box ([`Scene::labels`]).
 pub fn render(scene: &Scene, volume: &LevelVolume, step: f64) -> Frame {
+    if scene.pixels != crate::request::Pixels::All {
+        // The frame's own pixels, as the CPU ray caster shares them: the even ones of the
+        // whole frame for a preview, the whole frame for the rest.
+        let whole =
+            render(&Scene { pixels: crate::request::Pixels::All, ..scene.clone() }, volume, step);
+        return match scene.pixels {
+            crate::request::Pixels::Preview => crate::frame::even_pixels(&whole),
+            _ => whole,
+        };
+    }
     let (nz, ny, nx) = volume.values.dim();
     let mask = MaskShading::of(scene, [nx, ny, nz]).expect("the caller attaches the labels");
     let mask = mask.as_ref();

@@ -207,7 +207,7 @@ impl Renderer {
             #[cfg(feature = "gpu")]
             Drawing::Gpu(gpu) => {
                 let factors = [key.xy, key.xy, key.z];
-                match gpu.render_cached(scene, key, factors, key.start) {
+                match gpu.render_cached(&scene.unshared(), key, factors, key.start) {
                     // Lost during the frame: the CPU ray caster has no texture of it, so the
                     // caller reads the volume and draws it there.
                     Err(RenderError::DeviceLost(why)) => {
@@ -233,7 +233,7 @@ impl Renderer {
         }
         match self.drawing() {
             #[cfg(feature = "gpu")]
-            Drawing::Gpu(gpu) => match gpu.render(scene, volume, key) {
+            Drawing::Gpu(gpu) => match gpu.render(&scene.unshared(), volume, key) {
                 // Lost before or during the frame: this frame too is drawn, on the CPU.
                 Err(RenderError::DeviceLost(why)) => {
                     fall_back_to_cpu(&gpu, &why).render(scene, volume, key, cancel)

@@ -117,9 +117,10 @@ pub struct ImageRequest {
     /// Seed of the per-pixel jitter of ray starts (default 0), so frames are repeatable.
     #[serde(default)]
     pub jitter_seed: u32,
-    /// Two replies instead of one (default false): first a preview of the same view on a pixel
-    /// grid half as fine each way (a quarter of the rays, and the level that grid needs), then
-    /// the frame asked for, unless a newer request arrives first. The renderer ignores it.
+    /// Two replies instead of one (default false): first a preview, the frame's pixels of even
+    /// column and row (a quarter of its rays, at its level; [`Pixels::Preview`]), then the frame
+    /// asked for, which does not trace those again, unless a newer request arrives first. The
+    /// caller draws the two stages through [`Scene::pixels`].
     #[serde(default)]
     pub progressive: bool,
     /// A depth image with the frame (default false): per pixel the distance along the view
@@ -258,6 +259,56 @@ pub struct Scene {
     /// The mask's labels over the volume's box, which the caller attaches after validation
     /// (they come with the data, not the request); required when `mask` is given.
     pub labels: Option<std::sync::Arc<crate::labels::LabelVolume>>,
+    /// Which of the frame's pixels are drawn (a progressive request's two stages share them).
+    pub pixels: Pixels,
+}
+
+/// The pixels of a `width × height` frame a scene draws. A progressive request's preview is
+/// a quarter of its frame's own rays, which the frame then does not trace again.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum Pixels {
+    /// Every pixel (the default).
+    #[default]
+    All,
+    /// The pixels of even column and row: a frame of `⌈width/2⌉ × ⌈height/2⌉`, its pixel
+    /// `(i, j)` the whole frame's pixel `(2i, 2j)`.
+    Preview,
+    /// Every pixel, those of even column and row taken from this frame, the scene's `Preview`
+    /// (the CPU ray caster; the others draw every pixel).
+    Rest(std::sync::Arc<crate::frame::Frame>),
+}
+
+impl Pixels {
+    /// The size of the frame drawn for a scene of `width × height`.
+    pub fn frame_size(&self, width: u32, height: u32) -> (u32, u32) {
+        match self {
+            Pixels::Preview => (width.div_ceil(2), height.div_ceil(2)),
+            Pixels::All | Pixels::Rest(_) => (width, height),
+        }
+    }
+}
+
+impl Scene {
+    /// The same view on a frame of `width × height`.
+    pub fn with_size(&self, width: u32, height: u32) -> Scene {
+        Scene { width, height, pixels: Pixels::All, ..self.clone() }
+    }
+
+    /// The scene a ray caster that does not share rays draws instead: a preview as a frame of
+    /// its own on the half-size grid (its pixel centres, not the frame's even pixels), the
+    /// rest as the whole frame.
+    pub fn unshared(&self) -> std::borrow::Cow<'_, Scene> {
+        match self.pixels {
+            Pixels::All => std::borrow::Cow::Borrowed(self),
+            Pixels::Preview => {
+                let (width, height) = self.pixels.frame_size(self.width, self.height);
+                std::borrow::Cow::Owned(self.with_size(width, height))
+            }
+            Pixels::Rest(_) => {
+                std::borrow::Cow::Owned(Scene { pixels: Pixels::All, ..self.clone() })
+            }
+        }
+    }
 }
 
 fn finite3(field: &str, value: [f64; 3]) -> Result<DVec3> {
@@ -269,17 +320,6 @@ fn finite3(field: &str, value: [f64; 3]) -> Result<DVec3> {
 }
 
 impl ImageRequest {
-    /// The preview of a progressive request: the same view on a grid half as fine each way
-    /// (sides rounded up).
-    pub fn preview(&self) -> ImageRequest {
-        ImageRequest {
-            width: self.width.div_ceil(2),
-            height: self.height.div_ceil(2),
-            progressive: false,
-            ..self.clone()
-        }
-    }
-
     /// Parses a JSON request.
     pub fn from_json(text: &str) -> Result<ImageRequest> {
         serde_json::from_str(text)
@@ -412,6 +452,7 @@ impl ImageRequest {
             depth: self.depth,
             mask: self.mask.as_ref().map(|mask| mask.validate()).transpose()?,
             labels: None,
+            pixels: Pixels::All,
         })
     }
 }

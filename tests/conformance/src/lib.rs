@@ -292,7 +292,7 @@ pub(crate) fn image_request(width: u32, height: u32, format: &str, id: u64) -> V
 }
 
 /// What the renderer crate draws for `request` on `cube` (the oracle of the Image checks).
-fn local_render(cube: &cube::Cube, request: &Value) -> Result<render::Frame> {
+pub(crate) fn local_render(cube: &cube::Cube, request: &Value) -> Result<render::Frame> {
     let request: render::ImageRequest = serde_json::from_value(request.clone())?;
     let shape = cube.shape();
     let scene = request.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
@@ -422,7 +422,7 @@ pub fn checks(traits: &HostTraits) -> Vec<Check> {
         Check {
             slug: "progressive",
             name: "a progressive Image: preview, then the frame, unless superseded",
-            run: |c| stills::check_progressive(c.host),
+            run: |c| stills::check_progressive(c.host, c.data),
         },
         Check {
             slug: "frame-budget",

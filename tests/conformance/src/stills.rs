@@ -3,6 +3,7 @@
 //! the per-frame cost budget. Timings here are bounds with a wide margin (a few times a frame's
 //! own time), not measurements; `cvol-bench serve` measures.
 
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{ensure, Context, Result};
@@ -129,11 +130,15 @@ pub(crate) fn check_cost_budget(host: &Target) -> Result<()> {
     Ok(())
 }
 
-/// A progressive request gets a preview on a grid half as fine, then the frame asked for, both
-/// with its id; a newer request after the preview replaces the final frame, which never comes.
-pub(crate) fn check_progressive(host: &Target) -> Result<()> {
+/// A progressive request gets a preview of a quarter of its pixels, then the frame asked for,
+/// both with its id: the frame is the one a plain request gets (as the renderer crate draws
+/// it), and on the CPU ray caster the preview is exactly its pixels of even column and row (the
+/// frame's own rays, which it does not trace twice). A newer request after the preview replaces
+/// the final frame, which never comes.
+pub(crate) fn check_progressive(host: &Target, data: &Path) -> Result<()> {
     let mut client = session(host)?;
-    let mut request = image_request(320, 240, "png", 600);
+    let cube = cube::Cube::open(data.join(RADIO))?;
+    let mut request = image_request(321, 241, "png", 600);
     request["progressive"] = json!(true);
     client.send(&request)?;
     let preview = client.expect("Image")?.json;
@@ -141,12 +146,29 @@ pub(crate) fn check_progressive(host: &Target) -> Result<()> {
         preview["request_id"] == 600 && preview["stage"] == "preview",
         "the first reply is not the preview: {preview:.300}"
     );
-    ensure!(preview["width"] == 160 && preview["height"] == 120, "preview size: {preview:.300}");
+    ensure!(preview["width"] == 161 && preview["height"] == 121, "preview size: {preview:.300}");
     let full = client.expect("Image")?.json;
     ensure!(
-        full["request_id"] == 600 && full["stage"] == "final" && full["width"] == 320,
+        full["request_id"] == 600 && full["stage"] == "final" && full["width"] == 321,
         "the second reply is not the final frame: {full:.300}"
     );
+    let decoded = |reply: &Value| -> Result<render::Frame> {
+        use base64::Engine;
+        let text = reply["data"].as_str().context("data")?;
+        Ok(render::encode::decode(&base64::engine::general_purpose::STANDARD.decode(text)?)?)
+    };
+    let (preview, full) = (decoded(&preview)?, decoded(&full)?);
+    request.as_object_mut().context("request")?.remove("progressive");
+    let plain = crate::local_render(&cube, &request)?;
+    let psnr = render::psnr(&full, &plain);
+    ensure!(psnr >= 60.0, "the final frame against a plain one: {psnr:.1} dB");
+    let renderer = render::Renderer::shared(render::RendererChoice::Auto, 1 << 30)?;
+    if !renderer.is_gpu() {
+        ensure!(
+            preview == render::even_pixels(&full),
+            "the preview is not the final frame's pixels of even column and row"
+        );
+    }
     // A plain request has no stage.
     client.send(&small(601))?;
     let plain = client.expect("Image")?.json;

@@ -83,11 +83,15 @@ pub(crate) fn draw(
     mask: Option<&super::select::Mask>,
     request: &ImageRequest,
     cancel: &Cancel,
+    pixels: render::Pixels,
 ) -> Result<Drawn> {
     let renderer = &service.renderer()?;
     let max_frame_samples = service.limits.max_frame_samples;
     let shape = cube.shape();
     let mut scene = request.to_scene([shape.x as u64, shape.y as u64, shape.z as u64])?;
+    // A preview is drawn at its frame's level, from its frame's rays, so that the frame does
+    // not trace them again.
+    scene.pixels = pixels;
     if let (Some(levels), Some(statistics)) = (&scene.iso, cube.statistics_if_known()) {
         // A level outside the data draws nothing: said, not drawn as an empty frame.
         for (index, level) in levels.iter().enumerate() {
@@ -165,8 +169,17 @@ pub(crate) fn draw(
     Ok(Drawn { frame, scene, level, read_ms, timings })
 }
 
-/// Renders `request` from `cube` and builds the reply; `cancel` stops the frame in progress
-/// (then the result is `RenderError::Cancelled`, never sent).
+/// Which part of a request a reply draws: all of it, or one of a progressive request's stages
+/// (the final one finishing the preview's frame).
+pub(crate) enum Stage {
+    Only,
+    Preview,
+    Final(Option<std::sync::Arc<render::Frame>>),
+}
+
+/// Renders `request` (the part `stage` says) from `cube` and builds the reply, with the frame
+/// drawn; `cancel` stops the frame in progress (then the result is `RenderError::Cancelled`,
+/// never sent).
 pub(crate) fn render_reply(
     service: &Service,
     cube: &Cube,
@@ -174,10 +187,17 @@ pub(crate) fn render_reply(
     request: &ImageRequest,
     framing: Framing,
     cancel: &Cancel,
-    stage: Option<&'static str>,
-) -> Result<Outbound> {
+    stage: Stage,
+) -> Result<(Outbound, render::Frame)> {
+    let (pixels, stage) = match stage {
+        Stage::Only => (render::Pixels::All, None),
+        Stage::Preview => (render::Pixels::Preview, Some("preview")),
+        Stage::Final(preview) => {
+            (preview.map_or(render::Pixels::All, render::Pixels::Rest), Some("final"))
+        }
+    };
     let Drawn { frame, scene, level, read_ms, timings } =
-        draw(service, cube, mask, request, cancel)?;
+        draw(service, cube, mask, request, cancel, pixels)?;
     let (xy, z) = (level.xy, level.z);
     let started = Instant::now();
     let encoded = render::encode::encode(&frame, scene.format, scene.quality)?;
@@ -206,7 +226,7 @@ pub(crate) fn render_reply(
             .map(|_| messages::DepthLayout { encoding: "float32_le", image_bytes: encoded.len() }),
     };
     let depth: Vec<u8> = frame.depth.iter().flatten().flat_map(|d| d.to_le_bytes()).collect();
-    Ok(if framing == Framing::Binary {
+    let outbound = if framing == Framing::Binary {
         let mut payload = encoded;
         payload.extend_from_slice(&depth);
         Outbound { bytes: messages::binary_frame(&header, &payload), binary: true, compress: false }
@@ -221,5 +241,6 @@ pub(crate) fn render_reply(
             binary: false,
             compress: false,
         }
-    })
+    };
+    Ok((outbound, frame))
 }

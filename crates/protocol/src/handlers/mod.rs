@@ -21,7 +21,7 @@ pub(crate) mod volume;
 
 pub(crate) use catalogue::catalogue;
 pub(crate) use coordinates::{coordinates, cube_named, named_cube};
-pub(crate) use image::render_reply;
+pub(crate) use image::{render_reply, Stage};
 pub(crate) use list::file_list;
 pub(crate) use select::{
     file_select, file_select_host, open_named, require_selected, NamedMask, Selected,

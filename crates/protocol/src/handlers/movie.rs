@@ -135,7 +135,7 @@ pub(crate) fn write_movie<W: Write + Seek>(
         let request =
             ImageRequest { camera, progressive: false, depth: false, ..movie.request.clone() };
         let started = Instant::now();
-        let drawn = draw(service, cube, mask, &request, cancel)?;
+        let drawn = draw(service, cube, mask, &request, cancel, render::Pixels::All)?;
         draw_ms.push(started.elapsed().as_secs_f64() * 1e3);
         let started = Instant::now();
         writer.push(&drawn.frame)?;

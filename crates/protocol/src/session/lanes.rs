@@ -439,13 +439,17 @@ impl Session {
                     continue;
                 }
             };
-            // A progressive request is drawn twice: its preview, then itself.
-            let stages = if request.progressive {
-                vec![(Box::new(request.preview()), Some("preview")), (request, Some("final"))]
-            } else {
-                vec![(request, None)]
-            };
-            for (request, stage) in stages {
+            // A progressive request is drawn twice: its preview (a quarter of its rays), then
+            // the rest of it.
+            let stages = if request.progressive { 2 } else { 1 };
+            let mut preview: Option<std::sync::Arc<render::Frame>> = None;
+            for stage in 0..stages {
+                let stage = match (request.progressive, stage) {
+                    (false, _) => handlers::Stage::Only,
+                    (true, 0) => handlers::Stage::Preview,
+                    (true, _) => handlers::Stage::Final(preview.take()),
+                };
+                let is_preview = matches!(stage, handlers::Stage::Preview);
                 let result = self.handle("Image", || {
                     let selected = selected.clone()?;
                     handlers::render_reply(
@@ -469,7 +473,12 @@ impl Session {
                     break;
                 }
                 match result {
-                    Ok(message) => self.send_now(message),
+                    Ok((message, frame)) => {
+                        if is_preview {
+                            preview = Some(std::sync::Arc::new(frame));
+                        }
+                        self.send_now(message)
+                    }
                     Err(error) => {
                         self.send_error(Some("Image".into()), request.request_id, error);
                         break;

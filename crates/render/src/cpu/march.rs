@@ -12,7 +12,7 @@ use crate::geometry::{hash_of_row, jitter_with, world_bounds};
 use crate::geometry::{intersect, jitter};
 use crate::iso::{shade, IsoLevel, BISECTION_VOXELS};
 use crate::labels::MaskShading;
-use crate::request::{RenderMode, Scene};
+use crate::request::{Pixels, RenderMode, Scene};
 
 use super::cells::{floor_key, CellBits, CellKeys, STRADDLES};
 use super::setup::{half_cell, Ray};
@@ -106,8 +106,8 @@ impl<'a> RayCaster<'a> {
         self.volume.locate(ray.at(t)).0
     }
 
-    /// The pixels `columns` of `row`, appended to `out` as the frame's RGBA bytes, and their
-    /// depths to `depth` when the scene asks for them.
+    /// The pixels `columns` of `row` of the frame drawn (a preview's: half the scene's), appended
+    /// to `out` as RGBA bytes, and their depths to `depth` when the scene asks for them.
     pub(super) fn row(
         &self,
         row: u32,
@@ -115,6 +115,15 @@ impl<'a> RayCaster<'a> {
         out: &mut Vec<u8>,
         depth: &mut Vec<f32>,
     ) {
+        // A preview's pixel (i, j) is the scene's (2i, 2j); a frame finishing a preview takes
+        // those from it.
+        let (stride, preview) = match &self.scene.pixels {
+            Pixels::All => (1, None),
+            Pixels::Preview => (2, None),
+            Pixels::Rest(preview) => (1, (row % 2 == 0).then_some(preview.as_ref())),
+        };
+        let row_in_scene = row * stride;
+        let columns = columns.start * stride..columns.end * stride;
         // The rays of a batch are set up first, then marched: set-up (a square root and seven
         // divisions in f64, each waiting on the one before) overlaps across independent pixels
         // instead of stalling between two marches — a fifth of a frame of a small cube.
@@ -123,16 +132,25 @@ impl<'a> RayCaster<'a> {
         let mut hint = None;
         let mut first = columns.start;
         while first < columns.end {
-            let count = ((columns.end - first) as usize).min(RAY_BATCH);
-            self.rays(first, row, &mut rays);
+            let count = ((columns.end - first) as usize).div_ceil(stride as usize).min(RAY_BATCH);
+            self.rays(first, stride, row_in_scene, &mut rays);
             for (offset, ray) in rays[..count].iter().enumerate() {
+                let column = first + offset as u32 * stride;
+                if let Some(preview) = preview.filter(|_| column % 2 == 0) {
+                    let index = ((row / 2) * preview.width + column / 2) as usize;
+                    out.extend_from_slice(&preview.rgba[index * 4..][..4]);
+                    if self.scene.depth {
+                        depth.push(preview.depth.as_ref().map_or(f32::INFINITY, |d| d[index]));
+                    }
+                    continue;
+                }
                 let (pixel, at) = self.shade(ray.as_ref(), &mut hint);
                 out.extend_from_slice(&pixel);
                 if self.scene.depth {
-                    depth.push(self.depth_of(first + offset as u32, row, at));
+                    depth.push(self.depth_of(column, row_in_scene, at));
                 }
             }
-            first += count as u32;
+            first += count as u32 * stride;
         }
     }
 
@@ -143,27 +161,28 @@ impl<'a> RayCaster<'a> {
         scene.camera.ray_with(column as f64, row as f64, scene.width, scene.height, self.half_tan)
     }
 
-    /// The rays of the [`RAY_BATCH`] pixels of `row` from `first` on (some past the frame's
-    /// edge, unused): [`RayCaster::ray`]'s arithmetic, lane by lane in arrays, so that the
+    /// The rays of the [`RAY_BATCH`] pixels of `row` from `first` on, `stride` columns apart
+    /// (some past the frame's edge, unused): [`RayCaster::ray`]'s arithmetic, lane by lane in arrays, so that the
     /// compiler makes vectors of it (a square root and eight divisions per ray, each waiting
     /// on the one before, were a fifth of a small cube's frame). The same operations in the
     /// same order as `ray` and `Camera::ray_with`: the same rays, bit for bit.
-    fn rays(&self, first: u32, row: u32, out: &mut [Option<Ray>; RAY_BATCH]) {
+    fn rays(&self, first: u32, stride: u32, row: u32, out: &mut [Option<Ray>; RAY_BATCH]) {
         #[cfg(target_arch = "x86_64")]
         if self.simd != Simd::Scalar {
             // SAFETY: `simd` names only what the CPU reports, and it has AVX2.
-            return unsafe { self.rays_avx2(first, row, out) };
+            return unsafe { self.rays_avx2(first, stride, row, out) };
         }
-        self.rays_with::<false>(first, row, out)
+        self.rays_with::<false>(first, stride, row, out)
     }
 
     compiled_with!("avx2", rays_avx2,
-        rays_with(first: u32, row: u32, out: &mut [Option<Ray>; RAY_BATCH]) -> ());
+        rays_with(first: u32, stride: u32, row: u32, out: &mut [Option<Ray>; RAY_BATCH]) -> ());
 
     #[inline(always)]
     fn rays_with<const SIMD: bool>(
         &self,
         first: u32,
+        stride: u32,
         row: u32,
         out: &mut [Option<Ray>; RAY_BATCH],
     ) {
@@ -181,7 +200,7 @@ impl<'a> RayCaster<'a> {
         let mut ndc_x = [0f64; RAY_BATCH];
         for (lane, ndc) in ndc_x.iter_mut().enumerate() {
             // Columns are below 2³¹: as i32 they convert to f64 in one instruction.
-            let column = (first as i32).wrapping_add(lane as i32) as f64;
+            let column = (first as i32).wrapping_add(lane as i32 * stride as i32) as f64;
             *ndc = 2.0 * (column + 0.5) / width - 1.0;
         }
         let (position, forward, right) =
@@ -229,7 +248,7 @@ impl<'a> RayCaster<'a> {
             if !(hit[lane] && enter[lane] <= leave[lane]) {
                 continue;
             }
-            let column = first.wrapping_add(lane as u32);
+            let column = first.wrapping_add(lane as u32 * stride);
             let start = enter[lane] + jitter_with(column, row_hash, scene.jitter_seed) * self.step;
             let o = DVec3::new(o[0][lane], o[1][lane], o[2][lane]);
             let d = DVec3::new(d[0][lane], d[1][lane], d[2][lane]);
@@ -828,13 +847,14 @@ mod tests {
                 simds.push(Simd::Avx2);
             }
             for simd in simds {
-                let skipping = Skipping::Mip { cells: prepared.mip_cells(), transparent_up_to: 0.0 };
+                let skipping =
+                    Skipping::Mip { cells: prepared.mip_cells(), transparent_up_to: 0.0 };
                 let caster = RayCaster::new(&scene, &prepared, skipping, &lut, step, simd, None);
                 let mut hits = 0;
                 for row in 0..scene.height {
                     for first in (0..scene.width).step_by(RAY_BATCH) {
                         let mut rays = [None; RAY_BATCH];
-                        caster.rays(first, row, &mut rays);
+                        caster.rays(first, 1, row, &mut rays);
                         for (lane, ray) in rays.iter().enumerate() {
                             let column = first + lane as u32;
                             if column >= scene.width {

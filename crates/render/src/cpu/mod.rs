@@ -27,7 +27,7 @@ use crate::error::{RenderError, Result};
 use crate::frame::{Frame, Timings, VolumeKey};
 use crate::geometry::world_step;
 use crate::lut::lookup_table;
-use crate::request::{RenderMode, Scene};
+use crate::request::{Pixels, RenderMode, Scene};
 use crate::skip::BlockRanges;
 use crate::volume::LevelVolume;
 
@@ -263,7 +263,7 @@ impl CpuRenderer {
         };
         let mask = crate::labels::MaskShading::of(scene, prepared.dims)?;
         if crate::plane::is_plane(scene) {
-            let frame = crate::plane::draw(scene, &volume, mask.as_ref());
+            let frame = crate::plane::draw(&scene.unshared(), &volume, mask.as_ref());
             timings.render = started.elapsed();
             return Ok((frame, timings));
         }
@@ -280,9 +280,27 @@ impl CpuRenderer {
         };
         let transparent_up_to =
             scene.transfer.visible_range().map_or(f32::INFINITY, |(low, _)| low as f32);
+        let (width, height) = scene.pixels.frame_size(scene.width, scene.height);
+        if let Pixels::Rest(preview) = &scene.pixels {
+            let wanted = Pixels::Preview.frame_size(scene.width, scene.height);
+            if (preview.width, preview.height) != wanted || (scene.depth && preview.depth.is_none())
+            {
+                return Err(RenderError::Request(format!(
+                    "the preview to finish is {}×{}{}: a {}×{} frame's is {}×{}{}",
+                    preview.width,
+                    preview.height,
+                    if preview.depth.is_some() { " with depth" } else { "" },
+                    scene.width,
+                    scene.height,
+                    wanted.0,
+                    wanted.1,
+                    if scene.depth { " with depth" } else { "" },
+                )));
+            }
+        }
         let tile_edge = tile_edge();
         let simd = simd::simd_available();
-        let (columns, rows) = (scene.width.div_ceil(tile_edge), scene.height.div_ceil(tile_edge));
+        let (columns, rows) = (width.div_ceil(tile_edge), height.div_ceil(tile_edge));
         let tiles = (columns * rows) as usize;
         let iso_bands = scene.iso.as_ref().map(|levels| {
             let mut values: Vec<f64> = levels.iter().map(|l| l.value).collect();
@@ -305,7 +323,7 @@ impl CpuRenderer {
             let caster = RayCaster::new(scene, prepared, skipping, lut, step, simd, mask.as_ref());
             let (x0, y0) =
                 ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
-            let (x1, y1) = ((x0 + tile_edge).min(scene.width), (y0 + tile_edge).min(scene.height));
+            let (x1, y1) = ((x0 + tile_edge).min(width), (y0 + tile_edge).min(height));
             let pixels = ((x1 - x0) * (y1 - y0)) as usize;
             let mut rgba = Vec::with_capacity(pixels * 4);
             let mut depth = Vec::with_capacity(if scene.depth { pixels } else { 0 });
@@ -318,14 +336,14 @@ impl CpuRenderer {
             Stopped::Cancelled => RenderError::Cancelled,
             Stopped::Panicked(text) => RenderError::Cpu(format!("a tile panicked: {text}")),
         })?;
-        let width = scene.width as usize;
-        let mut rgba = vec![0u8; width * scene.height as usize * 4];
-        let mut depth =
-            vec![f32::INFINITY; if scene.depth { width * scene.height as usize } else { 0 }];
+        let (frame_width, frame_height) = (width, height);
+        let width = width as usize;
+        let mut rgba = vec![0u8; width * height as usize * 4];
+        let mut depth = vec![f32::INFINITY; if scene.depth { width * height as usize } else { 0 }];
         for (tile, piece) in pieces.iter().enumerate() {
             let (x0, y0) =
                 ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
-            let tile_width = ((x0 + tile_edge).min(scene.width) - x0) as usize;
+            let tile_width = ((x0 + tile_edge).min(frame_width) - x0) as usize;
             for (line, row) in piece.rgba.chunks_exact(tile_width * 4).zip(y0 as usize..) {
                 rgba[(row * width + x0 as usize) * 4..][..tile_width * 4].copy_from_slice(line);
             }
@@ -337,7 +355,7 @@ impl CpuRenderer {
         }
         timings.render = started.elapsed();
         let depth = scene.depth.then_some(depth);
-        Ok((Frame { width: scene.width, height: scene.height, rgba, depth }, timings))
+        Ok((Frame { width: frame_width, height: frame_height, rgba, depth }, timings))
     }
 
     /// Drawing threads.

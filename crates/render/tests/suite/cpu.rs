@@ -10,7 +10,10 @@ use std::time::{Duration, Instant};
 use common::{cameras, save_failure, volumes};
 use ndarray::Array3;
 use render::reference::render as reference;
-use render::{psnr, Cancel, CpuRenderer, ImageRequest, LevelVolume, RenderError, Scene};
+use render::{
+    even_pixels, psnr, Cancel, CpuRenderer, Frame, ImageRequest, LevelVolume, Pixels, RenderError,
+    Scene,
+};
 
 fn cpu() -> Arc<CpuRenderer> {
     CpuRenderer::shared()
@@ -99,6 +102,57 @@ fn with_threshold(mode: &str, threshold: f64, width: u32, height: u32) -> Scene 
     }))
     .unwrap();
     request.to_scene([51, 45, 37]).unwrap()
+}
+
+/// A progressive request's two stages share rays: the preview is the frame's own pixels of even
+/// column and row, and the frame finishing it traces only the others (a doctored preview's
+/// pixels come through unchanged), so preview and rest make the frame drawn whole, byte for
+/// byte — composite with its depth image, MIP with the hints rays pass along, odd sizes. A
+/// preview of another size, or without the depth the frame needs, is refused.
+#[test]
+fn a_preview_and_the_rest_of_its_frame_are_the_whole_frame() {
+    let cpu = CpuRenderer::new(1 << 28, 2);
+    let (_, values) = volumes().remove(3);
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    let render = |scene: &Scene| cpu.render(scene, &volume, None, &Cancel::new());
+    for mode in ["composite", "mip"] {
+        let scene = Scene { depth: true, ..with_threshold(mode, 0.5, 101, 77) };
+        let whole = render(&scene).unwrap().0;
+        let preview = render(&Scene { pixels: Pixels::Preview, ..scene.clone() }).unwrap().0;
+        assert_eq!((preview.width, preview.height), (51, 39));
+        assert!(preview == even_pixels(&whole), "{mode}: the preview is not the frame's pixels");
+        let rest = Scene { pixels: Pixels::Rest(Arc::new(preview.clone())), ..scene.clone() };
+        assert!(render(&rest).unwrap().0 == whole, "{mode}: preview and rest are not the frame");
+        // The reference draws a preview from the same rays.
+        let step = render::geometry::world_step(&scene, &volume);
+        let expected =
+            reference(&Scene { pixels: Pixels::Preview, ..scene.clone() }, &volume, step);
+        assert!(psnr(&preview, &expected) >= 40.0, "{mode}: {:.1} dB", psnr(&preview, &expected));
+        // What the rest takes from the preview is not traced again.
+        let marked = Frame {
+            rgba: [255, 0, 255, 255].repeat(51 * 39),
+            depth: Some(vec![-1.0; 51 * 39]),
+            ..preview.clone()
+        };
+        let finished =
+            render(&Scene { pixels: Pixels::Rest(Arc::new(marked)), ..scene.clone() }).unwrap().0;
+        for (index, (pixel, depth)) in
+            finished.rgba.chunks(4).zip(finished.depth.as_ref().unwrap()).enumerate()
+        {
+            let (x, y) = (index % 101, index / 101);
+            let copied = x % 2 == 0 && y % 2 == 0;
+            assert_eq!(pixel == [255, 0, 255, 255] && *depth == -1.0, copied, "{mode} ({x}, {y})");
+        }
+        // A preview of another frame, or one without depth, is refused.
+        for wrong in
+            [Frame { width: 50, ..preview.clone() }, Frame { depth: None, ..preview.clone() }]
+        {
+            let error = render(&Scene { pixels: Pixels::Rest(Arc::new(wrong)), ..scene.clone() })
+                .unwrap_err()
+                .to_string();
+            assert!(error.contains("the preview to finish is"), "{error}");
+        }
+    }
 }
 
 /// NaN blanks, ±Inf and values at the ramp's ends, where the fast interpolation hands over to
