@@ -252,13 +252,7 @@ impl<'a> RayCaster<'a> {
             let start = enter[lane] + jitter_with(column, row_hash, scene.jitter_seed) * self.step;
             let o = DVec3::new(o[0][lane], o[1][lane], o[2][lane]);
             let d = DVec3::new(d[0][lane], d[1][lane], d[2][lane]);
-            *ray = Some(Ray {
-                origin: (o * self.scale + self.offset).as_vec3().to_array(),
-                direction: (d * self.scale).as_vec3().to_array(),
-                start: start as f32,
-                leave: leave[lane] as f32,
-                step: self.step as f32,
-            });
+            *ray = Some(self.indexed(o, d, start, leave[lane]));
         }
     }
 
@@ -270,13 +264,24 @@ impl<'a> RayCaster<'a> {
         let (origin, direction) = self.world_ray(column, row);
         let (enter, leave) = intersect(origin, direction, self.low, self.high)?;
         let start = enter + jitter(column, row, scene.jitter_seed) * self.step;
-        Some(Ray {
+        Some(self.indexed(origin, direction, start, leave))
+    }
+
+    /// The world ray from `origin` along the unit `direction`, sampled from `start` to `leave`,
+    /// in index space.
+    #[inline(always)]
+    fn indexed(&self, origin: DVec3, direction: DVec3, start: f64, leave: f64) -> Ray {
+        let direction = (direction * self.scale).as_vec3().to_array();
+        let step = self.step as f32;
+        Ray {
             origin: (origin * self.scale + self.offset).as_vec3().to_array(),
-            direction: (direction * self.scale).as_vec3().to_array(),
+            direction,
+            inverse: direction.map(|d| 1.0 / d),
+            inverse_step: 1.0 / step,
             start: start as f32,
             leave: leave as f32,
-            step: self.step as f32,
-        })
+            step,
+        }
     }
 
     /// The depth of pixel `(column, row)` whose ray shows emission at ray parameter `at` (none

@@ -17,6 +17,10 @@ pub(super) fn half_cell(position: [f32; 3]) -> [usize; 3] {
 pub(super) struct Ray {
     pub(super) origin: [f32; 3],
     pub(super) direction: [f32; 3],
+    /// `1 / direction` per axis, and `1 / step`: what a jump multiplies by instead of four
+    /// divisions in a row.
+    pub(super) inverse: [f32; 3],
+    pub(super) inverse_step: f32,
     pub(super) start: f32,
     pub(super) leave: f32,
     pub(super) step: f32,
@@ -26,8 +30,9 @@ impl Ray {
     /// Every field's bits, to compare rays exactly.
     #[cfg(test)]
     pub(super) fn bits(&self) -> Vec<u32> {
-        let fields = [self.start, self.leave, self.step];
-        self.origin.iter().chain(&self.direction).chain(&fields).map(|v| v.to_bits()).collect()
+        let fields = [self.start, self.leave, self.step, self.inverse_step];
+        let vectors = self.origin.iter().chain(&self.direction).chain(&self.inverse);
+        vectors.chain(&fields).map(|v| v.to_bits()).collect()
     }
 
     #[inline]
@@ -80,16 +85,17 @@ impl Prepared {
         let block = SKIP_BLOCK as f32;
         let extent = reach as f32 * block;
         let mut exit = f32::MAX;
-        for ((&d, &origin), &voxel) in ray.direction.iter().zip(&ray.origin).zip(&voxel) {
-            let start = (voxel / SKIP_BLOCK) as f32 * block;
+        for axis in 0..3 {
+            let (d, origin) = (ray.direction[axis], ray.origin[axis]);
+            let start = (voxel[axis] / SKIP_BLOCK) as f32 * block;
             if d > 1e-30 {
-                exit = exit.min((start + extent - origin) / d);
+                exit = exit.min((start + extent - origin) * ray.inverse[axis]);
             } else if d < -1e-30 {
-                exit = exit.min((start + block - extent - origin) / d);
+                exit = exit.min((start + block - extent - origin) * ray.inverse[axis]);
             }
         }
         // `ceil` without SSE4.1 is a libm call, which the jump would spend most of its time in.
-        let steps = (exit - t) / ray.step;
+        let steps = (exit - t) * ray.inverse_step;
         let whole = steps as i32 as f32;
         let ceiling = if whole < steps { whole + 1.0 } else { whole };
         t + ceiling.max(1.0) * ray.step
