@@ -85,13 +85,13 @@ impl Prepared {
         let block = SKIP_BLOCK as f32;
         let extent = reach as f32 * block;
         let mut exit = f32::MAX;
-        for axis in 0..3 {
-            let (d, origin) = (ray.direction[axis], ray.origin[axis]);
-            let start = (voxel[axis] / SKIP_BLOCK) as f32 * block;
+        let axes = ray.direction.iter().zip(&ray.inverse).zip(&ray.origin).zip(&voxel);
+        for (((&d, &inverse), &origin), &voxel) in axes {
+            let start = (voxel / SKIP_BLOCK) as f32 * block;
             if d > 1e-30 {
-                exit = exit.min((start + extent - origin) * ray.inverse[axis]);
+                exit = exit.min((start + extent - origin) * inverse);
             } else if d < -1e-30 {
-                exit = exit.min((start + block - extent - origin) * ray.inverse[axis]);
+                exit = exit.min((start + block - extent - origin) * inverse);
             }
         }
         // `ceil` without SSE4.1 is a libm call, which the jump would spend most of its time in.
