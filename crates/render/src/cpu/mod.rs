@@ -9,7 +9,9 @@
 //!
 //! The semantics are the shader's (and so the reference's): the same rays, jitter, NaN rule,
 //! step-corrected lookup table and early termination. Volumes are kept between frames within a
-//! byte budget (the workspace's one cache rule, `crates/cache`); there is no texture limit.
+//! byte budget (the workspace's one cache rule, `crates/cache`); there is no texture limit. A
+//! progressive request's preview is a quarter of its frame's own rays ([`Pixels::Preview`]),
+//! which the frame then takes instead of tracing them again ([`Pixels::Rest`]).
 
 mod cells;
 mod march;
