@@ -430,20 +430,9 @@ pub struct Options {
 }
 
 pub fn run(options: Options) -> Result<()> {
-    let renderers: Vec<Renderer> = options
-        .renderers
-        .iter()
-        .map(|&choice| Renderer::shared(choice, 1 << 30))
-        .collect::<Result<_, _>>()?;
     std::fs::create_dir_all(&options.out_dir)?;
     let work = tempfile::tempdir()?;
     let shape = crate::parse_shape(&options.shape)?;
-    println!(
-        "renderers: {} · {} timed frames per point after one warm-up, medians · reference: CPU, f64, step {} voxel",
-        renderers.iter().map(Renderer::name).collect::<Vec<_>>().join(", "),
-        options.repeat,
-        options.reference_step
-    );
     let mut datasets = vec![Dataset::new(
         format!("radio {}×{}×{}", shape.x, shape.y, shape.z),
         1,
@@ -459,6 +448,28 @@ pub fn run(options: Options) -> Result<()> {
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         datasets.push(Dataset::new(name, 2 + index as u64, values));
     }
+    // Frames are measured warm: the renderers keep every data set's full resolution (the
+    // host's default budget, 1 GiB, would have a 512³ cube prepared again for every frame, or
+    // drawn at a coarser level by `cvol serve`).
+    let budget = datasets
+        .iter()
+        .filter_map(|data| render::CpuRenderer::bytes_for(data.dims()))
+        .max()
+        .unwrap_or(0)
+        .saturating_mul(2)
+        .max(1 << 30);
+    let renderers: Vec<Renderer> = options
+        .renderers
+        .iter()
+        .map(|&choice| Renderer::shared(choice, budget))
+        .collect::<Result<_, _>>()?;
+    println!(
+        "renderers: {} · {} timed frames per point after one warm-up, medians · reference: CPU, f64, step {} voxel · budget {} MiB",
+        renderers.iter().map(Renderer::name).collect::<Vec<_>>().join(", "),
+        options.repeat,
+        options.reference_step,
+        budget >> 20
+    );
 
     let wanted = |kind: SceneKind| {
         options.scenes.is_empty() || options.scenes.iter().any(|s| s == kind.name)

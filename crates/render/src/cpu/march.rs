@@ -162,10 +162,11 @@ impl<'a> RayCaster<'a> {
     }
 
     /// The rays of the [`RAY_BATCH`] pixels of `row` from `first` on, `stride` columns apart
-    /// (some past the frame's edge, unused): [`RayCaster::ray`]'s arithmetic, lane by lane in arrays, so that the
-    /// compiler makes vectors of it (a square root and eight divisions per ray, each waiting
-    /// on the one before, were a fifth of a small cube's frame). The same operations in the
-    /// same order as `ray` and `Camera::ray_with`: the same rays, bit for bit.
+    /// (some past the frame's edge, unused), lane by lane in arrays so that the compiler makes
+    /// vectors of the arithmetic (a square root and eight divisions per ray, each waiting on
+    /// the one before, were a fifth of a small cube's frame). The same operations in the same
+    /// order as `Camera::ray_with`, `geometry::intersect` and `jitter`: the same rays, bit for
+    /// bit (tested against the one-at-a-time set-up, `ray`).
     fn rays(&self, first: u32, stride: u32, row: u32, out: &mut [Option<Ray>; RAY_BATCH]) {
         #[cfg(target_arch = "x86_64")]
         if self.simd != Simd::Scalar {
