@@ -275,18 +275,17 @@ fn measure(
     })
 }
 
-/// A progressive request's cost: the whole frame, the preview (its pixels of even column and
-/// row) and the rest that finishes it, against the pair drawn before the two shared rays (the
-/// whole frame plus a preview of its own on the half-size grid), medians of `repeat` after a
-/// warm-up, all at full resolution. Printed, and returned as (whole, preview, rest, own
-/// preview) milliseconds.
+/// Prints a progressive request's cost: the whole frame, the preview (its pixels of even column
+/// and row) and the rest that finishes it, against the pair drawn before previews shared the
+/// frame's rays (the whole frame plus a preview of its own on the half-size grid); medians of
+/// `repeat` after a warm-up, all at full resolution.
 fn measure_progressive(
     renderer: &Renderer,
     data: &mut Dataset,
     kind: SceneKind,
     size: (u32, u32),
     repeat: usize,
-) -> Result<[f64; 4]> {
+) -> Result<()> {
     let scene = scene_of(data, kind, size, 1.0)?;
     let id = data.id;
     let values = data.level((1, 1));
@@ -323,7 +322,7 @@ fn measure_progressive(
         whole + own,
         renderer.name()
     );
-    Ok([whole, preview, rest, own])
+    Ok(())
 }
 
 /// VTK's GPU ray-cast mapper on the same scene (full resolution, its default one-voxel sample
