@@ -298,7 +298,14 @@ export class VolumeStream {
       if (error) this.rejectDone(error);
       else this.resolveDone(/** @type {VolumeDone} */ (done));
     });
-    if (error) this.channel.push(Promise.reject(error));
+    if (error) {
+      // Rejected before anyone pulls it (the consumer may be busy when the socket closes):
+      // marked handled here, so that the page is not told of an unhandled rejection; the
+      // consumer's next pull still rejects with it.
+      const failed = Promise.reject(error);
+      failed.catch(() => {});
+      this.channel.push(failed);
+    }
     this.channel.push(Promise.resolve({ done: true, value: undefined }));
     this.channel.ended = true;
   }

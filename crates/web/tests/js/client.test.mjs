@@ -144,3 +144,23 @@ test("a slice resolves with its header and float32 values, a spectrum with its r
   client.offer(JSON.stringify({ type: "Error", request_id: bad.request_id, code: "bad_field", message: "Spectrum: x 1.5 …" }));
   await assert.rejects(refused, (error) => error.code === "bad_field");
 });
+
+test("a Volume stream the socket's close ends is told through its iterator, with no unhandled rejection", async () => {
+  const unhandled = [];
+  const record = (reason) => unhandled.push(String(reason));
+  process.on("unhandledRejection", record);
+  try {
+    const socket = sharedSocket();
+    const client = await CvolClient.attach(socket, { decoder: noDecoder });
+    const stream = client.streamVolume({ level: { xy: 1, z: 1 } });
+    // The consumer is busy elsewhere when the socket closes: nothing pulls the stream yet.
+    client.transportClosed(1001, "the server is shutting down");
+    await new Promise((resolve) => setTimeout(resolve, 20));
+    assert.deepEqual(unhandled, [], "a rejection no one had asked for yet was reported unhandled");
+    const iterator = stream[Symbol.asyncIterator]();
+    await assert.rejects(iterator.next(), Superseded, "the consumer's next pull hears of the close");
+    await assert.rejects(stream.done, Superseded);
+  } finally {
+    process.off("unhandledRejection", record);
+  }
+});
