@@ -7,7 +7,7 @@ use crate::common;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use common::{cameras, save_failure, volumes};
+use common::{cameras, volumes};
 use ndarray::Array3;
 use render::reference::render as reference;
 use render::{
@@ -46,12 +46,8 @@ fn thresholds_in_the_noise_match_the_reference() {
         let scene = with_threshold(mode, threshold, 160, 128);
         let expected = reference(&scene, &volume, 0.05);
         let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
-        let quality = psnr(&frame, &expected);
         let what = format!("cpu {mode} threshold {threshold}");
-        if quality < 40.0 {
-            save_failure(&what, &frame, &expected);
-        }
-        assert!(quality >= 40.0, "{what}: {quality:.1} dB");
+        common::assert_within_40_db(&what, &frame, &expected);
     }
 }
 
@@ -79,11 +75,7 @@ fn a_saturated_maximum_ends_the_ray_with_the_same_frame() {
         frames.push(cpu.render(&scene, &volume, None, &Cancel::new()).unwrap().0);
     }
     std::env::remove_var("CVOL_CPU_SIMD");
-    let quality = psnr(&frames[0], &expected);
-    if quality < 40.0 {
-        save_failure("cpu saturated mip", &frames[0], &expected);
-    }
-    assert!(quality >= 40.0, "{quality:.1} dB");
+    common::assert_within_40_db("cpu saturated mip", &frames[0], &expected);
     // The same samples as the reference's: no pixel more than a level or two from it (a ray
     // stopped before its maximum would be off by up to the map's whole range).
     let worst = frames[0].rgba.iter().zip(&expected.rgba).map(|(a, b)| a.abs_diff(*b)).max();
@@ -174,11 +166,7 @@ fn blanks_and_infinities_follow_the_reference_rule() {
         let scene = with_threshold(mode, 0.8, 120, 100);
         let expected = reference(&scene, &volume, render::geometry::world_step(&scene, &volume));
         let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
-        let quality = psnr(&frame, &expected);
-        if quality < 40.0 {
-            save_failure(&format!("cpu infinities {mode}"), &frame, &expected);
-        }
-        assert!(quality >= 40.0, "{mode}: {quality:.1} dB");
+        common::assert_within_40_db(&format!("cpu infinities {mode}"), &frame, &expected);
     }
 }
 

@@ -278,11 +278,7 @@ fn gpu_isosurfaces_are_the_exact_crossing_and_the_cpus_picture() {
         );
         let (expected, _) = cpu.render(&scene, &volume, None, &render::Cancel::new()).unwrap();
         let (frame, _) = gpu.render(&scene, &volume, None).unwrap();
-        let quality = psnr(&frame, &expected);
-        if quality < 40.0 {
-            common::save_failure(&format!("gpu iso nested {name}"), &frame, &expected);
-        }
-        assert!(quality >= 40.0, "gpu iso nested, {name}: {quality:.1} dB against the CPU");
+        common::assert_within_40_db(&format!("gpu iso nested {name}"), &frame, &expected);
     }
 }
 
@@ -298,12 +294,8 @@ fn gpu_masked_frames_match_the_reference_within_40_db() {
             let scene = crate::masks::masked_scene(camera.clone(), extra, &labels);
             let expected = reference(&scene, &volume, 0.05);
             let (frame, _) = gpu.render(&scene, &volume, None).unwrap();
-            let quality = psnr(&frame, &expected);
             let what = format!("gpu mask {style}, {camera_name}");
-            if quality < 40.0 {
-                common::save_failure(&what, &frame, &expected);
-            }
-            assert!(quality >= 40.0, "{what}: {quality:.1} dB");
+            common::assert_within_40_db(&what, &frame, &expected);
         }
     }
 }

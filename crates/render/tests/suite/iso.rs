@@ -8,12 +8,12 @@
 //! the two agree on translucent nested levels; a level above the maximum draws nothing; bad
 //! levels are refused naming the field.
 
-use crate::common::save_failure;
+use crate::common;
 
 use glam::DVec3;
 use ndarray::Array3;
 use render::reference::render as reference;
-use render::{psnr, Cancel, CpuRenderer, ImageRequest, LevelVolume, RenderError, Scene};
+use render::{Cancel, CpuRenderer, ImageRequest, LevelVolume, RenderError, Scene};
 
 const DIMS: (usize, usize, usize) = (37, 45, 51);
 const CENTRE: [f64; 3] = [25.3, 22.1, 18.7];
@@ -251,11 +251,7 @@ fn the_cpu_ray_caster_draws_the_references_nested_translucent_surfaces() {
         // At the scene's own step: crossings are found between the same samples.
         let expected = reference(&scene, &volume, 0.5);
         let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
-        let quality = psnr(&frame, &expected);
-        if quality < 40.0 {
-            save_failure(&format!("iso nested {name}"), &frame, &expected);
-        }
-        assert!(quality >= 40.0, "iso nested, {name}: {quality:.1} dB");
+        common::assert_within_40_db(&format!("iso nested {name}"), &frame, &expected);
         let background = [13u8, 13, 26];
         let lit = frame.rgba.chunks(4).filter(|p| p[..3] != background).count();
         assert!(lit * 10 > frame.rgba.len() / 4, "{name}: the surfaces show on {lit} pixels");
@@ -270,11 +266,7 @@ fn the_cpu_ray_caster_draws_the_references_nested_translucent_surfaces() {
         );
         let expected = reference(&scene, &volume, 0.5);
         let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
-        let quality = psnr(&frame, &expected);
-        if quality < 40.0 {
-            save_failure(&format!("iso {name}"), &frame, &expected);
-        }
-        assert!(quality >= 40.0, "iso, {name}: {quality:.1} dB");
+        common::assert_within_40_db(&format!("iso {name}"), &frame, &expected);
     }
     // Above the field's maximum nothing is drawn.
     let scene = scene(&cameras()[0].1, serde_json::json!([[1000.0, 1.0, 1.0, 1.0, 1.0]]));

@@ -7,11 +7,11 @@ use crate::common;
 
 use std::sync::Arc;
 
-use common::{cameras, noise, save_failure};
+use common::{cameras, noise};
 use ndarray::Array3;
 use render::labels::label_colour;
 use render::reference::render as reference;
-use render::{psnr, Cancel, CpuRenderer, LabelVolume, LevelVolume, RenderError, Scene};
+use render::{Cancel, CpuRenderer, LabelVolume, LevelVolume, RenderError, Scene};
 
 const DIMS: (usize, usize, usize) = (37, 45, 51);
 const SOURCES: [([f32; 3], f32, u32); 2] =
@@ -71,12 +71,8 @@ fn masked_frames_match_the_reference_within_40_db() {
             let scene = masked_scene(camera.clone(), extra, &labels);
             let expected = reference(&scene, &volume, 0.05);
             let (frame, _) = cpu.render(&scene, &volume, None, &Cancel::new()).unwrap();
-            let quality = psnr(&frame, &expected);
             let what = format!("cpu mask {style}, {camera_name}");
-            if quality < 40.0 {
-                save_failure(&what, &frame, &expected);
-            }
-            assert!(quality >= 40.0, "{what}: {quality:.1} dB (images in target/test-output)");
+            common::assert_within_40_db(&what, &frame, &expected);
         }
     }
 }

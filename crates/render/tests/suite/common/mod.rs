@@ -24,6 +24,16 @@ pub fn halve(values: &Array3<f32>) -> Array3<f32> {
     })
 }
 
+/// Asserts that `frame` is within 40 dB of `expected`, the images left in target/test-output
+/// when it is not.
+pub fn assert_within_40_db(what: &str, frame: &render::Frame, expected: &render::Frame) {
+    let quality = render::psnr(frame, expected);
+    if quality < 40.0 {
+        save_failure(what, frame, expected);
+    }
+    assert!(quality >= 40.0, "{what}: {quality:.1} dB (images in target/test-output)");
+}
+
 /// Writes the frame, the reference and their amplified difference where a failing comparison
 /// can be looked at.
 pub fn save_failure(what: &str, got: &render::Frame, expected: &render::Frame) {
@@ -139,15 +149,8 @@ pub fn frames_match_the_reference_within_40_db(
                     let scene = scene(camera.clone(), extra);
                     let expected = render::reference::render(&scene, &volume, 0.05);
                     let frame = draw(&scene, &volume);
-                    let quality = render::psnr(&frame, &expected);
                     let what = format!("{renderer} {name}, {camera_name}, {mode}, crop {crop:?}");
-                    if quality < 40.0 {
-                        save_failure(&what, &frame, &expected);
-                    }
-                    assert!(
-                        quality >= 40.0,
-                        "{what}: {quality:.1} dB (images in target/test-output)"
-                    );
+                    assert_within_40_db(&what, &frame, &expected);
                     // Two blank frames would match perfectly: each must show the source on
                     // at least 1 % of its pixels (pixels unlike the corner, the background).
                     let shown = |f: &render::Frame| {
