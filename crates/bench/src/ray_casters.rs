@@ -53,6 +53,26 @@ impl Dataset {
         [nx, ny, nz]
     }
 
+    /// The whole of `level` as a renderer draws it, and the key it is kept under.
+    fn volume(&mut self, level: (u32, u32)) -> (LevelVolume<'_>, render::VolumeKey) {
+        let data = self.id;
+        let values = self.level(level);
+        let (nz, ny, nx) = values.dim();
+        let volume = LevelVolume {
+            values: values.view(),
+            factors: [level.0, level.0, level.1],
+            origin: [0; 3],
+        };
+        let key = render::VolumeKey {
+            data,
+            xy: level.0,
+            z: level.1,
+            start: [0; 3],
+            extent: [nx, ny, nz],
+        };
+        (volume, key)
+    }
+
     fn level(&mut self, level: (u32, u32)) -> &Array3<f32> {
         if level == (1, 1) {
             return &self.full;
@@ -231,18 +251,8 @@ fn measure(
         let ladder = cube::LevelLadder::for_shape(cube::Shape3::new(nx, ny, nz));
         render::choose_level(&scene, &ladder.xy, &ladder.z)
     });
-    let id = data.id;
-    let values = data.level(level);
-    let (nz, ny, nx) = values.dim();
-    let volume =
-        LevelVolume { values: values.view(), factors: [level.0, level.0, level.1], origin: [0; 3] };
-    let key = Some(render::VolumeKey {
-        data: id,
-        xy: level.0,
-        z: level.1,
-        start: [0; 3],
-        extent: [nx, ny, nz],
-    });
+    let (volume, key) = data.volume(level);
+    let key = Some(key);
     let (frame, first) = renderer.render(&scene, &volume, key, &Cancel::new())?;
     let (mut renders, mut readbacks, mut jpegs) = (Vec::new(), Vec::new(), Vec::new());
     let mut jpeg = Vec::new();
@@ -287,12 +297,8 @@ fn measure_progressive(
     repeat: usize,
 ) -> Result<()> {
     let scene = scene_of(data, kind, size, 1.0)?;
-    let id = data.id;
-    let values = data.level((1, 1));
-    let (nz, ny, nx) = values.dim();
-    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0; 3] };
-    let key =
-        Some(render::VolumeKey { data: id, xy: 1, z: 1, start: [0; 3], extent: [nx, ny, nz] });
+    let (volume, key) = data.volume((1, 1));
+    let key = Some(key);
     let time = |scene: &Scene| -> Result<(f64, Frame)> {
         let (frame, timings) = renderer.render(scene, &volume, key, &Cancel::new())?;
         Ok((milliseconds(timings.render), frame))
