@@ -121,6 +121,11 @@ pub enum BenchCommand {
         /// Frame size of the scenes (not of the size sweep), `WIDTHxHEIGHT`.
         #[arg(long, default_value = "1024x1024")]
         frame: String,
+        /// `VARIABLE=VALUE`: every timed frame is drawn again with this environment variable
+        /// set (a renderer's knob, e.g. `CVOL_CPU_SPANS=off`) and both medians are printed, so
+        /// that a lever's gain is measured frame for frame in one process.
+        #[arg(long)]
+        alternate: Option<String>,
     },
     /// A host over loopback, as a client sees it: Volume latency to the last brick decoded
     /// (host caches cold and warm), Image reply against the frame's own time, small-message
@@ -265,6 +270,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
             quick,
             scenes,
             frame,
+            alternate,
         } => crate::ray_casters::run(crate::ray_casters::Options {
             files,
             out_dir,
@@ -276,6 +282,14 @@ pub fn run(command: BenchCommand) -> Result<()> {
             quick,
             scenes,
             frame: crate::parse_size(&frame)?,
+            alternate: alternate
+                .map(|pair| match pair.split_once('=') {
+                    Some((variable, value)) if !variable.is_empty() => {
+                        Ok((variable.to_owned(), value.to_owned()))
+                    }
+                    _ => anyhow::bail!("--alternate wants VARIABLE=VALUE, not {pair:?}"),
+                })
+                .transpose()?,
         }),
         BenchCommand::Movie { file, frames, size, out_dir } => {
             let (width, height) = parse_size(&size)?;

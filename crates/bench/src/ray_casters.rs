@@ -164,6 +164,8 @@ struct Row {
     readback_ms: f64,
     jpeg_ms: f64,
     psnr_db: f64,
+    /// With `--alternate`: the setting and the median render time with it.
+    alternate: Option<(String, f64)>,
 }
 
 fn milliseconds(duration: std::time::Duration) -> f64 {
@@ -244,6 +246,7 @@ fn measure(
     step: f64,
     repeat: usize,
     save: Option<&Path>,
+    alternate: Option<&(String, String)>,
 ) -> Result<Row> {
     let scene = scene_of(data, kind, size, step)?;
     let level = level.unwrap_or_else(|| {
@@ -256,7 +259,15 @@ fn measure(
     let (frame, first) = renderer.render(&scene, &volume, key, &Cancel::new())?;
     let (mut renders, mut readbacks, mut jpegs) = (Vec::new(), Vec::new(), Vec::new());
     let mut jpeg = Vec::new();
+    let mut alternated = Vec::new();
     for _ in 0..repeat {
+        if let Some((variable, value)) = alternate {
+            // Read by the renderer when a frame starts, on this thread.
+            std::env::set_var(variable, value);
+            let drawn = renderer.render(&scene, &volume, key, &Cancel::new());
+            std::env::remove_var(variable);
+            alternated.push(milliseconds(drawn?.1.render));
+        }
         let (frame, timings) = renderer.render(&scene, &volume, key, &Cancel::new())?;
         renders.push(milliseconds(timings.render));
         readbacks.push(milliseconds(timings.readback));
@@ -282,6 +293,9 @@ fn measure(
         readback_ms: crate::median(&mut readbacks),
         jpeg_ms: crate::median(&mut jpegs),
         psnr_db,
+        alternate: alternate.map(|(variable, value)| {
+            (format!("{variable}={value}"), crate::median(&mut alternated))
+        }),
     })
 }
 
@@ -405,6 +419,7 @@ fn measure_vtk(
         readback_ms: 0.0,
         jpeg_ms: 0.0,
         psnr_db,
+        alternate: None,
     }))
 }
 
@@ -414,6 +429,13 @@ fn print_row(row: &Row) {
         row.scene, row.knob, row.width, row.height, row.level.0, row.level.1, row.step,
         row.render_ms, row.readback_ms, row.jpeg_ms, row.upload_ms, row.psnr_db, row.renderer
     );
+    if let Some((setting, render_ms)) = &row.alternate {
+        println!(
+            "  {:<14} with {setting}: render {render_ms:.1} ms, {:.2}× the time without",
+            "",
+            render_ms / row.render_ms
+        );
+    }
 }
 
 pub struct Options {
@@ -432,6 +454,8 @@ pub struct Options {
     pub scenes: Vec<String>,
     /// Frame size of the scenes and of VTK's frames beside them.
     pub frame: (u32, u32),
+    /// An environment variable and its value that every timed frame is also drawn with.
+    pub alternate: Option<(String, String)>,
 }
 
 pub fn run(options: Options) -> Result<()> {
@@ -519,6 +543,7 @@ pub fn run(options: Options) -> Result<()> {
                     step,
                     r,
                     save,
+                    options.alternate.as_ref(),
                 )?;
                 add(row);
             }
@@ -534,6 +559,7 @@ pub fn run(options: Options) -> Result<()> {
                     DEFAULT_STEP,
                     r,
                     None,
+                    options.alternate.as_ref(),
                 )?;
                 add(row);
             }
@@ -549,6 +575,7 @@ pub fn run(options: Options) -> Result<()> {
                     DEFAULT_STEP,
                     r,
                     None,
+                    options.alternate.as_ref(),
                 )?;
                 add(row);
             }
@@ -566,6 +593,7 @@ pub fn run(options: Options) -> Result<()> {
                         step,
                         r,
                         None,
+                        options.alternate.as_ref(),
                     )?;
                     add(row);
                 }

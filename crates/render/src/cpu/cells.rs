@@ -344,13 +344,63 @@ pub(super) fn iso_bands(values: &[f32], dims: [usize; 3], levels: &[f64]) -> Vec
     bands
 }
 
-pub(super) fn cell_maxima(values: &[f32], dims: [usize; 3]) -> CellKeys {
+pub(super) fn cell_maxima(values: &[f32], dims: [usize; 3]) -> MipKeys {
     let keys: Vec<u32> = values.par_iter().map(|&v| key(v)).collect();
     let bounds: Vec<u16> = combine_corners(&keys, dims, u32::max)
         .into_par_iter()
         .map(|k| if k == 0 { 0 } else { ((k as u64 + 0xffff) >> 16).min(0xffff) as u16 })
         .collect();
-    CellKeys::pack(&bounds, dims)
+    let spans = span_maxima(&bounds, dims);
+    MipKeys { cells: CellKeys::pack(&bounds, dims), spans: CellKeys::pack(&spans, dims) }
+}
+
+/// Cells along each axis that a [`MipKeys::spans`] key covers from its cell on.
+pub(super) const SPAN: usize = 4;
+
+/// What a MIP ray passes over samples by: a bound per cell, and one per [`SPAN`]³ cells.
+///
+/// The span keys let one test pass over [`SPAN`] consecutive samples where a ray moves at most
+/// one cell per sample along every axis (a step of at most a voxel): their cells then lie in
+/// the `SPAN`³ cells from the first one's towards the ray's direction. In white noise a cell
+/// bound passes a ray's running maximum for about one sample in a hundred and a span key for
+/// one in ten (counted on the benchmark cube), so most groups of eight samples are passed
+/// over by two span keys instead of eight cell keys.
+pub(super) struct MipKeys {
+    pub(super) cells: CellKeys,
+    /// Per cell the largest bound of the cells `x..x+SPAN`, `y..y+SPAN`, `z..z+SPAN` (clamped).
+    pub(super) spans: CellKeys,
+}
+
+/// Per cell the largest of `bounds` over the [`SPAN`]³ cells from it on (clamped at the far
+/// faces), separable: one axis at a time.
+fn span_maxima(bounds: &[u16], dims: [usize; 3]) -> Vec<u16> {
+    let [nx, ny, nz] = dims;
+    let plane = nx * ny;
+    let mut along_xy = vec![0u16; bounds.len()];
+    along_xy.par_chunks_mut(plane).zip(bounds.par_chunks(plane)).for_each(|(out, source)| {
+        let mut along_x = vec![0u16; plane];
+        for y in 0..ny {
+            let row = &source[y * nx..][..nx];
+            for x in 0..nx {
+                along_x[y * nx + x] = row[x..(x + SPAN).min(nx)].iter().copied().max().unwrap_or(0);
+            }
+        }
+        for y in 0..ny {
+            for x in 0..nx {
+                out[y * nx + x] =
+                    (y..(y + SPAN).min(ny)).map(|j| along_x[j * nx + x]).max().unwrap_or(0);
+            }
+        }
+    });
+    let mut spans = vec![0u16; bounds.len()];
+    spans.par_chunks_mut(plane).enumerate().for_each(|(z, out)| {
+        for layer in z..(z + SPAN).min(nz) {
+            for (cell, &bound) in out.iter_mut().zip(&along_xy[layer * plane..][..plane]) {
+                *cell = (*cell).max(bound);
+            }
+        }
+    });
+    spans
 }
 
 /// The 16-bit lower bound of `value`'s [`key`], to compare with [`cell_maxima`].
@@ -389,12 +439,35 @@ mod tests {
                             largest = largest.max(values[index]);
                         }
                     }
-                    let bound = bounds.get([x, y, z]);
+                    let bound = bounds.cells.get([x, y, z]);
                     // The bound admits the corner and is no looser than one 16-bit step.
                     assert!(bound >= floor_key(largest), "cell {x} {y} {z}");
                     assert!(bound <= floor_key(largest) + 1, "cell {x} {y} {z}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_span_key_is_the_largest_bound_of_its_cells() {
+        let dims = [7, 5, 6];
+        let values: Vec<f32> = (0..210)
+            .map(|i| if i % 13 == 5 { f32::NAN } else { (i as f32 * 0.731).sin() * 4.0 })
+            .collect();
+        let keys = cell_maxima(&values, dims);
+        for (z, y, x) in
+            (0..6).flat_map(|z| (0..5).flat_map(move |y| (0..7).map(move |x| (z, y, x))))
+        {
+            let mut largest = 0;
+            for dz in 0..SPAN {
+                for dy in 0..SPAN {
+                    for dx in 0..SPAN {
+                        let cell = [(x + dx).min(6), (y + dy).min(4), (z + dz).min(5)];
+                        largest = largest.max(keys.cells.get(cell));
+                    }
+                }
+            }
+            assert_eq!(keys.spans.get([x, y, z]), largest, "cell {x} {y} {z}");
         }
     }
 

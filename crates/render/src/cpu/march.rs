@@ -14,7 +14,7 @@ use crate::iso::{shade, IsoLevel, BISECTION_VOXELS};
 use crate::labels::MaskShading;
 use crate::request::{Pixels, RenderMode, Scene};
 
-use super::cells::{floor_key, CellBits, CellKeys, STRADDLES};
+use super::cells::{floor_key, CellBits, CellKeys, MipKeys, SPAN, STRADDLES};
 use super::setup::{half_cell, Ray};
 #[cfg(target_arch = "x86_64")]
 use super::simd::avx2;
@@ -25,9 +25,9 @@ pub(super) enum Skipping<'a> {
     /// Per block the Chebyshev distance to the nearest block that can show; per half-cell 1
     /// when it can show.
     Composite { distance: &'a [u32], cells: &'a CellBits },
-    /// Per cell the 16-bit bound of its largest corner; the largest value the transfer
-    /// function draws fully transparent.
-    Mip { cells: &'a CellKeys, transparent_up_to: f32 },
+    /// Per cell the 16-bit bound of its largest corner, and per span of cells (read where
+    /// `spans`); the largest value the transfer function draws fully transparent.
+    Mip { cells: &'a MipKeys, spans: bool, transparent_up_to: f32 },
     /// Per block the Chebyshev distance to the nearest block whose values reach from the
     /// lowest level to the highest (where a crossing can be).
     /// And per cell its band among the levels (`cells::iso_bands`).
@@ -305,12 +305,12 @@ impl<'a> RayCaster<'a> {
                 (Skipping::Composite { distance, cells }, RenderMode::Composite) => {
                     self.composite(ray, distance, cells)
                 }
-                (Skipping::Mip { cells, transparent_up_to }, RenderMode::Mip) => {
+                (Skipping::Mip { cells, spans, transparent_up_to }, RenderMode::Mip) => {
                     // A hint finds some sample of a maximum first, not the nearest: a depth
                     // image is drawn without.
                     let start_from = if self.scene.depth { None } else { *hint };
                     let (color, found_at, opacity) =
-                        self.mip(ray, cells, *transparent_up_to, start_from);
+                        self.mip(ray, cells, *spans, *transparent_up_to, start_from);
                     *hint = found_at;
                     let at = match found_at {
                         Some(t) if opacity >= 0.5 => t,
@@ -587,25 +587,30 @@ impl<'a> RayCaster<'a> {
     fn mip(
         &self,
         ray: &Ray,
-        cells: &CellKeys,
+        cells: &MipKeys,
+        spans: bool,
         transparent_up_to: f32,
         hint: Option<f32>,
     ) -> ([f32; 3], Option<f32>, f32) {
         #[cfg(target_arch = "x86_64")]
         match self.simd {
-            // SAFETY: `simd` names only what the CPU reports.
-            Simd::Avx512 => return unsafe { self.mip_avx512(ray, cells, transparent_up_to, hint) },
-            // SAFETY: as above.
-            Simd::Avx2 => return unsafe { self.mip_avx2(ray, cells, transparent_up_to, hint) },
+            Simd::Avx512 => {
+                // SAFETY: `simd` names only what the CPU reports.
+                return unsafe { self.mip_avx512(ray, cells, spans, transparent_up_to, hint) };
+            }
+            Simd::Avx2 => {
+                // SAFETY: as above.
+                return unsafe { self.mip_avx2(ray, cells, spans, transparent_up_to, hint) };
+            }
             Simd::Scalar => {}
         }
-        self.mip_with::<false>(ray, cells, transparent_up_to, hint)
+        self.mip_with::<false>(ray, cells, spans, transparent_up_to, hint)
     }
 
-    compiled_with!("avx2", mip_avx2, mip_with(ray: &Ray, cells: &CellKeys,
+    compiled_with!("avx2", mip_avx2, mip_with(ray: &Ray, cells: &MipKeys, spans: bool,
         transparent_up_to: f32, hint: Option<f32>) -> ([f32; 3], Option<f32>, f32));
-    compiled_with!("avx2,avx512f,avx512vl", mip_avx512, mip_with(ray: &Ray, cells: &CellKeys,
-        transparent_up_to: f32, hint: Option<f32>) -> ([f32; 3], Option<f32>, f32));
+    compiled_with!("avx2,avx512f,avx512vl", mip_avx512, mip_with(ray: &Ray, cells: &MipKeys,
+        spans: bool, transparent_up_to: f32, hint: Option<f32>) -> ([f32; 3], Option<f32>, f32));
 
     /// The pixel's colour, the ray parameter of its maximum and that maximum's opacity. `hint`, where the ray of the
     /// pixel before found its maximum, is where this one starts looking: the sample of this ray
@@ -613,11 +618,17 @@ impl<'a> RayCaster<'a> {
     /// over by its cell's key, so a good first maximum spares most interpolations. The
     /// maximum of a set of samples does not depend on the order they are visited in, so the
     /// pixel is the same with any hint or none.
+    ///
+    /// Where the ray moves less than a cell per sample, the vector march first tests four
+    /// groups by eight span keys ([`MipKeys`]) and puts only the halves of groups whose span
+    /// key passes to the cell test: a span key is the largest cell bound of its span, so a
+    /// sample it passes over is one the cell test would pass over, and the pixel is the same.
     #[inline(always)]
     fn mip_with<const SIMD: bool>(
         &self,
         ray: &Ray,
-        cells: &CellKeys,
+        keys: &MipKeys,
+        spans: bool,
         transparent_up_to: f32,
         hint: Option<f32>,
     ) -> ([f32; 3], Option<f32>, f32) {
@@ -646,33 +657,54 @@ impl<'a> RayCaster<'a> {
                 }
             }
         }
+        let cells = &keys.cells;
+        let spans = spans && SIMD && cfg!(target_arch = "x86_64") && self.spans_hold(ray);
+        // Groups per span test: two spans of SPAN samples make a group.
+        let span_groups = if spans { 4 } else { 1 };
         let mut group = 0;
         let mut t = ray.start;
         // Past the table's last entry every value is drawn alike: nothing further along the
         // ray can change the pixel once the maximum is there.
-        while t <= ray.leave && !self.saturates(maximum) {
-            let candidates = self.group_mask::<SIMD>(ray, t, Group::Above(cells, needed_key));
-            if candidates != 0 {
-                // The candidates' samples (in one vector where two or more are), then in order.
-                let values = self.group_values::<SIMD>(ray, t, candidates);
-                let mut remaining = candidates;
-                while remaining != 0 {
-                    let index = remaining.trailing_zeros() as usize;
-                    remaining &= remaining - 1;
-                    let value = values[index];
-                    let at = t + index as f32 * ray.step;
-                    if !value.is_nan()
-                        && (found_at.is_none() || value > maximum)
-                        && (self.mask.is_none() || self.in_shown_source(self.position_at(ray, at)))
-                    {
-                        maximum = value;
-                        found_at = Some(at);
-                        needed_key = floor_key(maximum.max(transparent_up_to));
+        'march: while t <= ray.leave && !self.saturates(maximum) {
+            // Bits 2q and 2q + 1: the first and second half of group `group + q` can pass.
+            let mut halves =
+                if spans { self.span_mask::<SIMD>(ray, group, &keys.spans, needed_key) } else { 3 };
+            for _ in 0..span_groups {
+                let wanted = [0, 0x0f, 0xf0, 0xff][(halves & 3) as usize];
+                halves >>= 2;
+                if wanted == 0 {
+                    group += 1;
+                    t = group_start(group);
+                    continue;
+                }
+                if t > ray.leave || self.saturates(maximum) {
+                    break 'march;
+                }
+                let candidates =
+                    self.group_mask::<SIMD>(ray, t, Group::Above(cells, needed_key)) & wanted;
+                if candidates != 0 {
+                    // The candidates' samples (in one vector where two or more are), then in order.
+                    let values = self.group_values::<SIMD>(ray, t, candidates);
+                    let mut remaining = candidates;
+                    while remaining != 0 {
+                        let index = remaining.trailing_zeros() as usize;
+                        remaining &= remaining - 1;
+                        let value = values[index];
+                        let at = t + index as f32 * ray.step;
+                        if !value.is_nan()
+                            && (found_at.is_none() || value > maximum)
+                            && (self.mask.is_none()
+                                || self.in_shown_source(self.position_at(ray, at)))
+                        {
+                            maximum = value;
+                            found_at = Some(at);
+                            needed_key = floor_key(maximum.max(transparent_up_to));
+                        }
                     }
                 }
+                group += 1;
+                t = group_start(group);
             }
-            group += 1;
-            t = group_start(group);
         }
         let Some(at) = found_at else {
             return (self.background, None, 0.0);
@@ -690,6 +722,40 @@ impl<'a> RayCaster<'a> {
             found_at,
             a,
         )
+    }
+
+    /// True when every [`SPAN`] samples of `ray` lie in the `SPAN`³ cells from the first's
+    /// towards its direction: when it moves less than a cell per sample along each axis, by a
+    /// margin for the rounding of its positions (a few units in the last place of the largest
+    /// term they sum).
+    fn spans_hold(&self, ray: &Ray) -> bool {
+        let step = f64::from(ray.step);
+        (0..3).all(|axis| {
+            let along = f64::from(ray.direction[axis]).abs();
+            let largest = f64::from(ray.origin[axis]).abs()
+                + (f64::from(ray.leave).abs() + 8.0 * step) * along
+                + f64::from(self.volume.last[axis]);
+            let span = (SPAN - 1) as f64;
+            span * along * step + largest * 2f64.powi(-20) <= span
+        })
+    }
+
+    /// The span test of four groups from `group` on (see [`MipKeys`]), in AVX2.
+    #[inline(always)]
+    fn span_mask<const SIMD: bool>(
+        &self,
+        ray: &Ray,
+        group: u32,
+        spans: &CellKeys,
+        key: u16,
+    ) -> u32 {
+        #[cfg(target_arch = "x86_64")]
+        if SIMD {
+            // SAFETY: SIMD is true only under the AVX2 and AVX-512 marches.
+            return unsafe { avx2::span_mask(self.volume, ray, group, spans, key) };
+        }
+        let _ = (ray, group, spans, key);
+        u32::MAX
     }
 
     /// True without a mask, else when `position` lies in a shown source (what MIP keeps).
@@ -853,8 +919,11 @@ mod tests {
                 simds.push(Simd::Avx2);
             }
             for simd in simds {
-                let skipping =
-                    Skipping::Mip { cells: prepared.mip_cells(), transparent_up_to: 0.0 };
+                let skipping = Skipping::Mip {
+                    cells: prepared.mip_cells(),
+                    spans: true,
+                    transparent_up_to: 0.0,
+                };
                 let caster = RayCaster::new(&scene, &prepared, skipping, &lut, step, simd, None);
                 let mut hits = 0;
                 for row in 0..scene.height {
@@ -877,6 +946,109 @@ mod tests {
                     }
                 }
                 assert!(hits > 20, "{hits} rays hit the box");
+            }
+        }
+    }
+
+    /// A span key passes over only samples that the cell test passes over: for every ray of
+    /// oblique, axis-aligned and parallel views through white noise with blanks and an
+    /// infinity, at keys across the noise, every span the vector test rejects holds no sample
+    /// whose cell passes. Rays that move a cell or more per sample (step 2) are not span-tested.
+    #[test]
+    fn a_span_passes_over_only_what_its_cells_pass_over() {
+        if super::super::simd::simd_available() == Simd::Scalar {
+            return;
+        }
+        let (nx, ny, nz) = (23, 19, 17);
+        let values = ndarray::Array3::from_shape_fn((nz, ny, nx), |(z, y, x)| {
+            let i = ((z * ny + y) * nx + x) as u64;
+            let hash = i.wrapping_mul(0x9e37_79b9_7f4a_7c15).rotate_left(29) % 10_007;
+            match i % 97 {
+                5 => f32::NAN,
+                50 => f32::INFINITY,
+                _ => hash as f32 / 10_007.0 * 6.0 - 3.0,
+            }
+        });
+        let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+        let prepared = Prepared::new(&volume);
+        let keys = prepared.mip_cells();
+        // Each view with the steps it is drawn at and whether its rays are span-tested there: a
+        // ray along an axis at a step of one voxel moves a whole cell per sample. Views near an
+        // axis, down it and up it, at a step just under a voxel move almost a cell per sample:
+        // their spans reach furthest.
+        let oblique = [(1.0, true), (0.5, true), (2.0, false)];
+        let near_axis = [(0.98, true), (0.5, true), (2.0, false)];
+        let view = |position: [f64; 3]| serde_json::json!({"position": position, "focal_point": [11, 9, 8], "view_up": [0.3, 0.2, 1]});
+        let views = [
+            (view([60.0, -41.0, 52.0]), oblique),
+            (view([-30.0, 50.0, -20.0]), oblique),
+            (view([90.0, 12.0, 10.0]), near_axis),
+            (view([-70.0, 7.0, 6.5]), near_axis),
+            (view([9.0, 80.0, 10.0]), near_axis),
+            (view([13.0, -60.0, 6.0]), near_axis),
+            (view([10.0, 11.0, 75.0]), near_axis),
+            (view([12.0, 7.5, -66.0]), near_axis),
+            (
+                serde_json::json!({"position": [11, 9, 90], "focal_point": [11, 9, 8], "view_up": [0, 1, 0],
+                "parallel": true, "parallel_scale": 12}),
+                [(1.0, false), (0.5, true), (2.0, false)],
+            ),
+        ];
+        for (camera, steps) in views {
+            for (step, spanned) in steps {
+                let request: ImageRequest = serde_json::from_value(serde_json::json!({
+                    "width": 41, "height": 37, "mode": "mip", "camera": camera, "step": step,
+                    "transfer_function": {"colors": [[0, 0, 0, 1], [3, 1, 1, 1]], "opacity": [[0, 0], [3, 1]]}
+                }))
+                .unwrap();
+                let scene = request.to_scene([nx as u64, ny as u64, nz as u64]).unwrap();
+                let lut = vec![[0f32; 4]; 4];
+                let world = crate::geometry::world_step(&scene, &volume);
+                let skipping = Skipping::Mip { cells: keys, spans: true, transparent_up_to: 0.0 };
+                let caster =
+                    RayCaster::new(&scene, &prepared, skipping, &lut, world, Simd::Avx2, None);
+                let (mut spans, mut passed_over) = (0, 0);
+                for row in 0..scene.height {
+                    for column in 0..scene.width {
+                        let Some(ray) = caster.ray(column, row) else { continue };
+                        if !caster.spans_hold(&ray) {
+                            assert!(!spanned, "the ray of ({column}, {row}) at step {step}");
+                            continue;
+                        }
+                        assert!(spanned, "the ray of ({column}, {row}) at step {step} is spanned");
+                        let samples = ((ray.leave - ray.start) / ray.step) as u32 + 2;
+                        for level in [-2.0f32, 0.0, 1.5, 2.9] {
+                            let key = floor_key(level);
+                            for first in (0..samples.div_ceil(8)).step_by(4) {
+                                // SAFETY: the CPU has AVX2 (checked above).
+                                let lanes = unsafe {
+                                    avx2::span_mask(&prepared, &ray, first, &keys.spans, key)
+                                };
+                                for group in first..first + 4 {
+                                    let t = ray.start + (group * 8) as f32 * ray.step;
+                                    let bits = caster.group_mask::<false>(
+                                        &ray,
+                                        t,
+                                        Group::Above(&keys.cells, key),
+                                    );
+                                    let halves = lanes >> (2 * (group - first)) & 3;
+                                    let wanted = [0, 0x0f, 0xf0, 0xff][halves as usize];
+                                    assert_eq!(
+                                        bits & !wanted,
+                                        0,
+                                        "({column}, {row}) step {step} group {group} at {level}"
+                                    );
+                                    spans += 2;
+                                    passed_over += 2 - halves.count_ones();
+                                }
+                            }
+                        }
+                    }
+                }
+                if spanned {
+                    // The test has something to check: most spans are passed over at 2.9.
+                    assert!(passed_over * 4 > spans, "{passed_over} of {spans} spans passed over");
+                }
             }
         }
     }

@@ -54,7 +54,7 @@ pub(super) use compiled_with;
 pub(super) mod avx2 {
     use std::arch::x86_64::*;
 
-    use crate::cpu::cells::{CellBits, CellKeys};
+    use crate::cpu::cells::{CellBits, CellKeys, SPAN};
     use crate::cpu::march::{Test, GROUP, MIN_JUMP};
     use crate::cpu::setup::Ray;
     use crate::cpu::Prepared;
@@ -80,6 +80,62 @@ pub(super) mod avx2 {
             _mm256_cvttps_epi32(clamped_axis(ray.origin[1], ray.direction[1], volume.last[1], t_i)),
             _mm256_cvttps_epi32(clamped_axis(ray.origin[2], ray.direction[2], volume.last[2], t_i)),
         );
+        keys_above(cells, x, y, z, key) & on_ray & ((1 << GROUP) - 1)
+    }
+
+    /// Which of the eight spans of [`SPAN`] samples from group `group` on (lane `j`: the
+    /// samples from `4 · j` on, in the groups `group + j / 2`) have a span key above `key`, for
+    /// a ray that moves at most one cell per sample along every axis. A lane's first sample is
+    /// computed as the group test computes it, so its cell is the one that test finds; the
+    /// span's key is read from the cell `SPAN - 1` back along each axis the ray runs down.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(in crate::cpu) unsafe fn span_mask(
+        volume: &Prepared,
+        ray: &Ray,
+        group: u32,
+        spans: &CellKeys,
+        key: u16,
+    ) -> u32 {
+        let groups = _mm256_add_epi32(
+            _mm256_set1_epi32(group as i32),
+            _mm256_setr_epi32(0, 0, 1, 1, 2, 2, 3, 3),
+        );
+        // `ray.start + (group · GROUP) as f32 · ray.step`, then `+ lane · ray.step`.
+        let group_start = _mm256_add_ps(
+            _mm256_set1_ps(ray.start),
+            _mm256_mul_ps(
+                _mm256_cvtepi32_ps(_mm256_slli_epi32::<3>(groups)),
+                _mm256_set1_ps(ray.step),
+            ),
+        );
+        let lanes = _mm256_setr_ps(0.0, 4.0, 0.0, 4.0, 0.0, 4.0, 0.0, 4.0);
+        let t_i = _mm256_add_ps(group_start, _mm256_mul_ps(lanes, _mm256_set1_ps(ray.step)));
+        let on_ray =
+            _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(t_i, _mm256_set1_ps(ray.leave))) as u32;
+        // No closure here: it would not inherit the target feature (see `group_values`).
+        let (x, y, z) = (
+            span_cell(ray, volume.last[0], 0, t_i),
+            span_cell(ray, volume.last[1], 1, t_i),
+            span_cell(ray, volume.last[2], 2, t_i),
+        );
+        keys_above(spans, x, y, z, key) & on_ray
+    }
+
+    /// The cell along `axis` whose span key covers the span from the samples at `t_i` on.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn span_cell(ray: &Ray, last: f32, axis: usize, t_i: __m256) -> __m256i {
+        let voxel =
+            _mm256_cvttps_epi32(clamped_axis(ray.origin[axis], ray.direction[axis], last, t_i));
+        let back = if ray.direction[axis] < 0.0 { SPAN as i32 - 1 } else { 0 };
+        _mm256_max_epi32(_mm256_sub_epi32(voxel, _mm256_set1_epi32(back)), _mm256_setzero_si256())
+    }
+
+    /// The lanes whose cell `x`, `y`, `z` has a key in `cells` above `key`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn keys_above(cells: &CellKeys, x: __m256i, y: __m256i, z: __m256i, key: u16) -> u32 {
         let (keys, [gx, gy, _]) = cells.raw();
         let brick = brick_index(x, y, z, 2, gx, gy);
         let within = _mm256_or_si256(
@@ -95,7 +151,7 @@ pub(super) mod avx2 {
         let gathered = _mm256_i32gather_epi32::<2>(keys.as_ptr() as *const i32, index);
         let bound = _mm256_and_si256(gathered, _mm256_set1_epi32(0xffff));
         let above = _mm256_cmpgt_epi32(bound, _mm256_set1_epi32(i32::from(key)));
-        _mm256_movemask_ps(_mm256_castsi256_ps(above)) as u32 & on_ray & ((1 << GROUP) - 1)
+        _mm256_movemask_ps(_mm256_castsi256_ps(above)) as u32
     }
 
     /// [`crate::cpu::march::RayCaster::test_group`] in AVX2: the jump test from lane 0 of the vector
