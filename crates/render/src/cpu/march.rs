@@ -658,17 +658,25 @@ impl<'a> RayCaster<'a> {
             }
         }
         let cells = &keys.cells;
-        let spans = spans && SIMD && cfg!(target_arch = "x86_64") && self.spans_hold(ray);
-        // Groups per span test: two spans of SPAN samples make a group.
-        let span_groups = if spans { 4 } else { 1 };
+        let span =
+            if spans && SIMD && cfg!(target_arch = "x86_64") { self.span_samples(ray) } else { 0 };
+        // Groups per span test: eight spans of a group or of half a group, or no span test.
+        let span_groups = match span {
+            8 => 8,
+            4 => 4,
+            _ => 1,
+        };
         let mut group = 0;
         let mut t = ray.start;
         // Past the table's last entry every value is drawn alike: nothing further along the
         // ray can change the pixel once the maximum is there.
         'march: while t <= ray.leave && !self.saturates(maximum) {
             // Bits 2q and 2q + 1: the first and second half of group `group + q` can pass.
-            let mut halves =
-                if spans { self.span_mask::<SIMD>(ray, group, &keys.spans, needed_key) } else { 3 };
+            let mut halves = if span != 0 {
+                self.span_mask::<SIMD>(ray, group, span == 8, &keys.spans, needed_key)
+            } else {
+                3
+            };
             for _ in 0..span_groups {
                 let wanted = [0, 0x0f, 0xf0, 0xff][(halves & 3) as usize];
                 halves >>= 2;
@@ -724,37 +732,42 @@ impl<'a> RayCaster<'a> {
         )
     }
 
-    /// True when every [`SPAN`] samples of `ray` lie in the `SPAN`³ cells from the first's
-    /// towards its direction: when it moves less than a cell per sample along each axis, by a
-    /// margin for the rounding of its positions (a few units in the last place of the largest
-    /// term they sum).
-    fn spans_hold(&self, ray: &Ray) -> bool {
+    /// How many consecutive samples of `ray` a span key stands for: 8 or 4 where that many
+    /// lie in the [`SPAN`]³ cells from the first's towards its direction — where the ray moves
+    /// at most `(SPAN - 1) / (n - 1)` cells per sample along each axis, by a margin for the
+    /// rounding of its positions (a few units in the last place of the largest term they
+    /// sum) —, else 0. Four at a step of a voxel, eight at half a voxel unless near an axis.
+    fn span_samples(&self, ray: &Ray) -> u32 {
         let step = f64::from(ray.step);
-        (0..3).all(|axis| {
-            let along = f64::from(ray.direction[axis]).abs();
-            let largest = f64::from(ray.origin[axis]).abs()
-                + (f64::from(ray.leave).abs() + 8.0 * step) * along
-                + f64::from(self.volume.last[axis]);
-            let span = (SPAN - 1) as f64;
-            span * along * step + largest * 2f64.powi(-20) <= span
-        })
+        let reaches = |samples: u32| {
+            (0..3).all(|axis| {
+                let along = f64::from(ray.direction[axis]).abs();
+                let largest = f64::from(ray.origin[axis]).abs()
+                    + (f64::from(ray.leave).abs() + 8.0 * step) * along
+                    + f64::from(self.volume.last[axis]);
+                f64::from(samples - 1) * along * step + largest * 2f64.powi(-20)
+                    <= (SPAN - 1) as f64
+            })
+        };
+        [8, 4].into_iter().find(|&samples| reaches(samples)).unwrap_or(0)
     }
 
-    /// The span test of four groups from `group` on (see [`MipKeys`]), in AVX2.
+    /// The span test of the eight or four groups from `group` on (see [`MipKeys`]), in AVX2.
     #[inline(always)]
     fn span_mask<const SIMD: bool>(
         &self,
         ray: &Ray,
         group: u32,
+        whole_groups: bool,
         spans: &CellKeys,
         key: u16,
     ) -> u32 {
         #[cfg(target_arch = "x86_64")]
         if SIMD {
             // SAFETY: SIMD is true only under the AVX2 and AVX-512 marches.
-            return unsafe { avx2::span_mask(self.volume, ray, group, spans, key) };
+            return unsafe { avx2::span_mask(self.volume, ray, group, whole_groups, spans, key) };
         }
-        let _ = (ray, group, spans, key);
+        let _ = (ray, group, whole_groups, spans, key);
         u32::MAX
     }
 
@@ -994,6 +1007,7 @@ mod tests {
                 [(1.0, false), (0.5, true), (2.0, false)],
             ),
         ];
+        let mut lengths = [0; 2];
         for (camera, steps) in views {
             for (step, spanned) in steps {
                 let request: ImageRequest = serde_json::from_value(serde_json::json!({
@@ -1011,20 +1025,30 @@ mod tests {
                 for row in 0..scene.height {
                     for column in 0..scene.width {
                         let Some(ray) = caster.ray(column, row) else { continue };
-                        if !caster.spans_hold(&ray) {
+                        let span = caster.span_samples(&ray);
+                        if span == 0 {
                             assert!(!spanned, "the ray of ({column}, {row}) at step {step}");
                             continue;
                         }
                         assert!(spanned, "the ray of ({column}, {row}) at step {step} is spanned");
+                        lengths[(span / 4 - 1) as usize] += 1;
+                        let span_groups = if span == 8 { 8 } else { 4 };
                         let samples = ((ray.leave - ray.start) / ray.step) as u32 + 2;
                         for level in [-2.0f32, 0.0, 1.5, 2.9] {
                             let key = floor_key(level);
-                            for first in (0..samples.div_ceil(8)).step_by(4) {
+                            for first in (0..samples.div_ceil(8)).step_by(span_groups) {
                                 // SAFETY: the CPU has AVX2 (checked above).
                                 let lanes = unsafe {
-                                    avx2::span_mask(&prepared, &ray, first, &keys.spans, key)
+                                    avx2::span_mask(
+                                        &prepared,
+                                        &ray,
+                                        first,
+                                        span == 8,
+                                        &keys.spans,
+                                        key,
+                                    )
                                 };
-                                for group in first..first + 4 {
+                                for group in first..first + span_groups as u32 {
                                     let t = ray.start + (group * 8) as f32 * ray.step;
                                     let bits = caster.group_mask::<false>(
                                         &ray,
@@ -1051,5 +1075,7 @@ mod tests {
                 }
             }
         }
+        // Rays of both span lengths were tested.
+        assert!(lengths.iter().all(|&rays| rays > 100), "rays by span length 4, 8: {lengths:?}");
     }
 }

@@ -83,24 +83,33 @@ pub(super) mod avx2 {
         keys_above(cells, x, y, z, key) & on_ray & ((1 << GROUP) - 1)
     }
 
-    /// Which of the eight spans of [`SPAN`] samples from group `group` on (lane `j`: the
-    /// samples from `4 · j` on, in the groups `group + j / 2`) have a span key above `key`, for
-    /// a ray that moves at most one cell per sample along every axis. A lane's first sample is
-    /// computed as the group test computes it, so its cell is the one that test finds; the
-    /// span's key is read from the cell `SPAN - 1` back along each axis the ray runs down.
+    /// Which halves of the groups from `group` on hold a sample whose cell may be above `key`,
+    /// by eight span keys (bits `2q` and `2q + 1`: the first and second half of group
+    /// `group + q`): with `whole_groups`, lane `j` stands for group `group + j` (eight groups,
+    /// for a ray that moves at most 3/7 of a cell per sample along every axis), else for half a
+    /// group, samples `4 · (j % 2)` on of group `group + j / 2` (four groups, at most one cell
+    /// per sample). A lane's first sample is computed as the group test computes it, so its
+    /// cell is the one that test finds; the span's key is read from the cell `SPAN - 1` back
+    /// along each axis the ray runs down.
     #[inline]
     #[target_feature(enable = "avx2")]
     pub(in crate::cpu) unsafe fn span_mask(
         volume: &Prepared,
         ray: &Ray,
         group: u32,
+        whole_groups: bool,
         spans: &CellKeys,
         key: u16,
     ) -> u32 {
-        let groups = _mm256_add_epi32(
-            _mm256_set1_epi32(group as i32),
-            _mm256_setr_epi32(0, 0, 1, 1, 2, 2, 3, 3),
-        );
+        let (groups, offsets) = if whole_groups {
+            (_mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), _mm256_setzero_ps())
+        } else {
+            (
+                _mm256_setr_epi32(0, 0, 1, 1, 2, 2, 3, 3),
+                _mm256_setr_ps(0.0, 4.0, 0.0, 4.0, 0.0, 4.0, 0.0, 4.0),
+            )
+        };
+        let groups = _mm256_add_epi32(_mm256_set1_epi32(group as i32), groups);
         // `ray.start + (group · GROUP) as f32 · ray.step`, then `+ lane · ray.step`.
         let group_start = _mm256_add_ps(
             _mm256_set1_ps(ray.start),
@@ -109,8 +118,7 @@ pub(super) mod avx2 {
                 _mm256_set1_ps(ray.step),
             ),
         );
-        let lanes = _mm256_setr_ps(0.0, 4.0, 0.0, 4.0, 0.0, 4.0, 0.0, 4.0);
-        let t_i = _mm256_add_ps(group_start, _mm256_mul_ps(lanes, _mm256_set1_ps(ray.step)));
+        let t_i = _mm256_add_ps(group_start, _mm256_mul_ps(offsets, _mm256_set1_ps(ray.step)));
         let on_ray =
             _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(t_i, _mm256_set1_ps(ray.leave))) as u32;
         // No closure here: it would not inherit the target feature (see `group_values`).
@@ -119,7 +127,23 @@ pub(super) mod avx2 {
             span_cell(ray, volume.last[1], 1, t_i),
             span_cell(ray, volume.last[2], 2, t_i),
         );
-        keys_above(spans, x, y, z, key) & on_ray
+        let lanes = keys_above(spans, x, y, z, key) & on_ray;
+        if whole_groups {
+            // Each lane's bit for both halves of its group.
+            let spread = spread_to_even_bits(lanes);
+            spread | spread << 1
+        } else {
+            lanes
+        }
+    }
+
+    /// Bit `j` of `lanes` moved to bit `2j`.
+    #[inline]
+    fn spread_to_even_bits(lanes: u32) -> u32 {
+        let mut x = lanes & 0xff;
+        x = (x | x << 4) & 0x0f0f;
+        x = (x | x << 2) & 0x3333;
+        (x | x << 1) & 0x5555
     }
 
     /// The cell along `axis` whose span key covers the span from the samples at `t_i` on.
