@@ -76,18 +76,19 @@ impl CellBits {
     }
 }
 
-/// A 16-bit key per cell in bricks of 4³ (two cache lines), for the same reason as [`CellBits`].
-pub(super) struct CellKeys {
-    keys: Vec<u16>,
+/// A key per cell in bricks of 4³ (for 16-bit keys two cache lines), for the same reason as
+/// [`CellBits`].
+pub(super) struct CellKeys<T = u16> {
+    keys: Vec<T>,
     grid: [usize; 3],
 }
 
-impl CellKeys {
-    fn pack(linear: &[u16], dims: [usize; 3]) -> CellKeys {
+impl<T: Copy + Default + Send + Sync> CellKeys<T> {
+    fn pack(linear: &[T], dims: [usize; 3]) -> CellKeys<T> {
         let [nx, ny, nz] = dims;
         let grid = [nx.div_ceil(4), ny.div_ceil(4), nz.div_ceil(4)];
         // One key of padding: the vector lookup reads 32 bits at a key.
-        let mut keys = vec![0u16; grid[0] * grid[1] * grid[2] * 64 + 1];
+        let mut keys = vec![T::default(); grid[0] * grid[1] * grid[2] * 64 + 1];
         keys.par_chunks_mut(64).enumerate().for_each(|(brick, out)| {
             let (bx, by, bz) =
                 (brick % grid[0], brick / grid[0] % grid[1], brick / (grid[0] * grid[1]));
@@ -103,13 +104,13 @@ impl CellKeys {
     }
 
     /// The keys (with one of padding) and the brick grid, for the vector lookup in `march.rs`.
-    pub(super) fn raw(&self) -> (&[u16], [usize; 3]) {
+    pub(super) fn raw(&self) -> (&[T], [usize; 3]) {
         (&self.keys, self.grid)
     }
 
     /// The key of the cell whose first corner is `voxel` (`[x, y, z]`).
     #[inline(always)]
-    pub(super) fn get(&self, voxel: [usize; 3]) -> u16 {
+    pub(super) fn get(&self, voxel: [usize; 3]) -> T {
         let [x, y, z] = voxel;
         let brick = ((z >> 2) * self.grid[1] + (y >> 2)) * self.grid[0] + (x >> 2);
         self.keys[brick * 64 + ((z & 3) << 4 | (y & 3) << 2 | (x & 3))]
@@ -347,19 +348,86 @@ pub(super) fn iso_bands(values: &[f32], dims: [usize; 3], levels: &[f64]) -> Vec
 }
 
 pub(super) fn cell_maxima(values: &[f32], dims: [usize; 3]) -> MipKeys {
-    let keys: Vec<u32> = values.par_iter().map(|&v| key(v)).collect();
-    let bounds: Vec<u16> = combine_corners(&keys, dims, u32::max)
-        .into_par_iter()
-        .map(|k| if k == 0 { 0 } else { ((k as u64 + 0xffff) >> 16).min(0xffff) as u16 })
-        .collect();
+    let [nx, ny, nz] = dims;
+    let plane = nx * ny;
+    let mut entries = vec![0u32; values.len()];
+    entries.par_chunks_mut(plane).enumerate().for_each(|(z, out)| {
+        let z1 = (z + 1).min(nz - 1);
+        for y in 0..ny {
+            let y1 = (y + 1).min(ny - 1);
+            for x in 0..nx {
+                let x1 = (x + 1).min(nx - 1);
+                let at = |xx: usize, yy: usize, zz: usize| values[zz * plane + yy * nx + xx];
+                out[y * nx + x] = cell_entry([
+                    at(x, y, z),
+                    at(x1, y, z),
+                    at(x, y1, z),
+                    at(x1, y1, z),
+                    at(x, y, z1),
+                    at(x1, y, z1),
+                    at(x, y1, z1),
+                    at(x1, y1, z1),
+                ]);
+            }
+        }
+    });
+    let bounds: Vec<u16> = entries.par_iter().map(|&entry| entry as u16).collect();
     let spans = span_maxima(&bounds, dims);
-    MipKeys { cells: CellKeys::pack(&bounds, dims), spans: CellKeys::pack(&spans, dims) }
+    MipKeys { cells: CellKeys::pack(&entries, dims), spans: CellKeys::pack(&spans, dims) }
+}
+
+/// A cell's [`MipKeys::cells`] entry from its corners (bit `x | y << 1 | z << 2` for the upper
+/// corner along each axis).
+///
+/// Its largest corner `a` bounds every sample in the cell; a sample in any other octant is
+/// bounded more tightly. An octant's samples lie between its eight corners (the cell's
+/// interpolant at a corner, edge midpoints, face centres and the centre, see [`CellBits`]), and
+/// of the 27 such points of a cell only the corner `a` belongs to octant `a` alone; every other
+/// point is a corner other than `a`, or a midpoint of an edge (at most the larger of its two
+/// corners, or half of `a` and its largest neighbour), or an average of such midpoints. So
+/// outside octant `a` no sample exceeds the larger of the other corners and the midpoint of `a`
+/// and its largest neighbour: in white noise about half a peak, where a ray's maximum is
+/// nearly a whole one. Cells with a blank or infinite corner, whose samples follow the NaN
+/// rule instead, keep the one bound.
+fn cell_entry(corners: [f32; 8]) -> u32 {
+    let largest = corners.iter().map(|&v| key(v)).max().unwrap_or(0);
+    let bound = if largest == 0 { 0 } else { ((largest as u64 + 0xffff) >> 16).min(0xffff) as u32 };
+    if !corners.iter().all(|v| v.is_finite()) {
+        return bound | 0x1fff << 19;
+    }
+    let mut peak = 0;
+    for (corner, &value) in corners.iter().enumerate() {
+        if value > corners[peak] {
+            peak = corner;
+        }
+    }
+    let others =
+        (0..8).filter(|&c| c != peak).map(|c| f64::from(corners[c])).fold(f64::MIN, f64::max);
+    let neighbour =
+        [1, 2, 4].map(|axis| f64::from(corners[peak ^ axis])).into_iter().fold(f64::MIN, f64::max);
+    let elsewhere = others.max(0.5 * (f64::from(corners[peak]) + neighbour));
+    // One 13-bit step above the float's key: room for the rounding to f32, here and in the
+    // march's interpolation.
+    let coarse = ((key(elsewhere as f32) >> 19) + 1).min(0x1fff);
+    bound | (peak as u32) << 16 | coarse << 19
+}
+
+/// The bound of a cell's samples in `octant` (`x | y << 1 | z << 2`, as its corners) from its
+/// [`MipKeys::cells`] entry, as a 16-bit key.
+#[inline(always)]
+pub(super) fn octant_bound(entry: u32, octant: usize) -> u16 {
+    let bound = entry as u16;
+    if octant == (entry >> 16 & 7) as usize {
+        bound
+    } else {
+        bound.min(((entry >> 19) << 3) as u16)
+    }
 }
 
 /// Cells along each axis that a [`MipKeys::spans`] key covers from its cell on.
 pub(super) const SPAN: usize = 4;
 
-/// What a MIP ray passes over samples by: a bound per cell, and one per [`SPAN`]³ cells.
+/// What a MIP ray passes over samples by: bounds per cell, and one per [`SPAN`]³ cells.
 ///
 /// The span keys let one test pass over [`SPAN`] consecutive samples where a ray moves at most
 /// one cell per sample along every axis (a step of at most a voxel): their cells then lie in
@@ -368,8 +436,11 @@ pub(super) const SPAN: usize = 4;
 /// one in ten (counted on the benchmark cube), so most groups of eight samples are passed
 /// over by two span keys instead of eight cell keys.
 pub(super) struct MipKeys {
-    pub(super) cells: CellKeys,
-    /// Per cell the largest bound of the cells `x..x+SPAN`, `y..y+SPAN`, `z..z+SPAN` (clamped).
+    /// Per cell its bound (bits 0–15, a 16-bit key), its largest corner (bits 16–18) and a
+    /// 13-bit key (bits 19–31) bounding its samples in the other octants ([`octant_bound`]).
+    pub(super) cells: CellKeys<u32>,
+    /// Per cell the largest cell bound of the cells `x..x+SPAN`, `y..y+SPAN`, `z..z+SPAN`
+    /// (clamped).
     pub(super) spans: CellKeys,
 }
 
@@ -441,12 +512,69 @@ mod tests {
                             largest = largest.max(values[index]);
                         }
                     }
-                    let bound = bounds.cells.get([x, y, z]);
+                    let bound = bounds.cells.get([x, y, z]) as u16;
                     // The bound admits the corner and is no looser than one 16-bit step.
                     assert!(bound >= floor_key(largest), "cell {x} {y} {z}");
                     assert!(bound <= floor_key(largest) + 1, "cell {x} {y} {z}");
                 }
             }
+        }
+    }
+
+    /// Every sample of a cell, interpolated in f32 as the march does, is within its octant's
+    /// bound, and a cell with one noise peak bounds its other octants at about half the peak.
+    #[test]
+    fn an_octant_bound_holds_every_sample_of_its_octant() {
+        let lerp = |a: f32, b: f32, t: f32| a + t * (b - a);
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut random = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let weights = [0.0, 0.25, 0.4999, 0.5, 0.75, 1.0];
+        for cell in 0..2000 {
+            let mut corners = [0f32; 8];
+            for corner in &mut corners {
+                *corner = (random() - 0.5) * 4.0;
+            }
+            if cell % 3 == 0 {
+                corners[cell % 8] = 3.0 + random() * 4.0;
+            }
+            if cell % 7 == 1 {
+                corners[(cell + 3) % 8] = corners[cell % 8];
+            }
+            let entry = cell_entry(corners);
+            for &wx in &weights {
+                for &wy in &weights {
+                    for &wz in &weights {
+                        let c = |i: usize| corners[i];
+                        let value = lerp(
+                            lerp(lerp(c(0), c(1), wx), lerp(c(2), c(3), wx), wy),
+                            lerp(lerp(c(4), c(5), wx), lerp(c(6), c(7), wx), wy),
+                            wz,
+                        );
+                        // The octant as the march finds it: the doubled position's parity.
+                        let octant = usize::from(wx >= 0.5)
+                            | usize::from(wy >= 0.5) << 1
+                            | usize::from(wz >= 0.5) << 2;
+                        let bound = octant_bound(entry, octant);
+                        assert!(bound >= floor_key(value), "cell {corners:?} at {wx} {wy} {wz}");
+                    }
+                }
+            }
+            if cell % 3 == 0 && cell % 7 != 1 {
+                let peak = cell % 8;
+                let elsewhere = octant_bound(entry, peak ^ 7);
+                assert!(elsewhere < floor_key(corners[peak]), "cell {corners:?}");
+                assert_eq!(octant_bound(entry, peak), entry as u16);
+            }
+        }
+        // A blank or infinite corner: one bound for the whole cell.
+        for odd in [f32::NAN, f32::INFINITY] {
+            let entry = cell_entry([0.0, 1.0, odd, 0.5, 0.0, 0.0, 2.0, 0.0]);
+            assert!((0..8).all(|octant| octant_bound(entry, octant) == entry as u16));
         }
     }
 
@@ -465,7 +593,7 @@ mod tests {
                 for dy in 0..SPAN {
                     for dx in 0..SPAN {
                         let cell = [(x + dx).min(6), (y + dy).min(4), (z + dz).min(5)];
-                        largest = largest.max(keys.cells.get(cell));
+                        largest = largest.max(keys.cells.get(cell) as u16);
                     }
                 }
             }

@@ -14,7 +14,7 @@ use crate::iso::{shade, IsoLevel, BISECTION_VOXELS};
 use crate::labels::MaskShading;
 use crate::request::{Pixels, RenderMode, Scene};
 
-use super::cells::{floor_key, CellBits, CellKeys, MipKeys, SPAN, STRADDLES};
+use super::cells::{floor_key, octant_bound, CellBits, CellKeys, MipKeys, SPAN, STRADDLES};
 use super::setup::{half_cell, Ray};
 #[cfg(target_arch = "x86_64")]
 use super::simd::avx2;
@@ -25,13 +25,34 @@ pub(super) enum Skipping<'a> {
     /// Per block the Chebyshev distance to the nearest block that can show; per half-cell 1
     /// when it can show.
     Composite { distance: &'a [u32], cells: &'a CellBits },
-    /// Per cell the 16-bit bound of its largest corner, and per span of cells (read where
-    /// `spans`); the largest value the transfer function draws fully transparent.
-    Mip { cells: &'a MipKeys, spans: bool, transparent_up_to: f32 },
+    /// Per cell the 16-bit bound of its largest corner and of its other octants, and per span
+    /// of cells (read as `tests` says); the largest value the transfer function draws fully
+    /// transparent.
+    Mip { cells: &'a MipKeys, tests: MipTests, transparent_up_to: f32 },
     /// Per block the Chebyshev distance to the nearest block whose values reach from the
     /// lowest level to the highest (where a crossing can be).
     /// And per cell its band among the levels (`cells::iso_bands`).
     Iso { distance: &'a [u32], levels: &'a [IsoLevel], bands: &'a [u8] },
+}
+
+/// Which of its keys a MIP ray is tested by besides each cell's bound: the span keys and the
+/// octants' bounds (see `cells::MipKeys`). Both by default; `CVOL_CPU_SPANS=off` and
+/// `CVOL_CPU_OCTANTS=off` leave one out, to measure it and to test that the frame is the same.
+/// Asked once per frame.
+#[derive(Clone, Copy)]
+pub(super) struct MipTests {
+    pub(super) spans: bool,
+    pub(super) octants: bool,
+}
+
+impl MipTests {
+    #[cfg(test)]
+    pub(super) const ALL: MipTests = MipTests { spans: true, octants: true };
+
+    pub(super) fn asked() -> MipTests {
+        let on = |variable: &str| std::env::var(variable).map_or(true, |value| value != "off");
+        MipTests { spans: on("CVOL_CPU_SPANS"), octants: on("CVOL_CPU_OCTANTS") }
+    }
 }
 
 /// A frame's rays over one prepared volume.
@@ -305,12 +326,12 @@ impl<'a> RayCaster<'a> {
                 (Skipping::Composite { distance, cells }, RenderMode::Composite) => {
                     self.composite(ray, distance, cells)
                 }
-                (Skipping::Mip { cells, spans, transparent_up_to }, RenderMode::Mip) => {
+                (Skipping::Mip { cells, tests, transparent_up_to }, RenderMode::Mip) => {
                     // A hint finds some sample of a maximum first, not the nearest: a depth
                     // image is drawn without.
                     let start_from = if self.scene.depth { None } else { *hint };
                     let (color, found_at, opacity) =
-                        self.mip(ray, cells, *spans, *transparent_up_to, start_from);
+                        self.mip(ray, cells, *tests, *transparent_up_to, start_from);
                     *hint = found_at;
                     let at = match found_at {
                         Some(t) if opacity >= 0.5 => t,
@@ -588,7 +609,7 @@ impl<'a> RayCaster<'a> {
         &self,
         ray: &Ray,
         cells: &MipKeys,
-        spans: bool,
+        tests: MipTests,
         transparent_up_to: f32,
         hint: Option<f32>,
     ) -> ([f32; 3], Option<f32>, f32) {
@@ -596,21 +617,21 @@ impl<'a> RayCaster<'a> {
         match self.simd {
             Simd::Avx512 => {
                 // SAFETY: `simd` names only what the CPU reports.
-                return unsafe { self.mip_avx512(ray, cells, spans, transparent_up_to, hint) };
+                return unsafe { self.mip_avx512(ray, cells, tests, transparent_up_to, hint) };
             }
             Simd::Avx2 => {
                 // SAFETY: as above.
-                return unsafe { self.mip_avx2(ray, cells, spans, transparent_up_to, hint) };
+                return unsafe { self.mip_avx2(ray, cells, tests, transparent_up_to, hint) };
             }
             Simd::Scalar => {}
         }
-        self.mip_with::<false>(ray, cells, spans, transparent_up_to, hint)
+        self.mip_with::<false>(ray, cells, tests, transparent_up_to, hint)
     }
 
-    compiled_with!("avx2", mip_avx2, mip_with(ray: &Ray, cells: &MipKeys, spans: bool,
+    compiled_with!("avx2", mip_avx2, mip_with(ray: &Ray, cells: &MipKeys, tests: MipTests,
         transparent_up_to: f32, hint: Option<f32>) -> ([f32; 3], Option<f32>, f32));
     compiled_with!("avx2,avx512f,avx512vl", mip_avx512, mip_with(ray: &Ray, cells: &MipKeys,
-        spans: bool, transparent_up_to: f32, hint: Option<f32>) -> ([f32; 3], Option<f32>, f32));
+        tests: MipTests, transparent_up_to: f32, hint: Option<f32>) -> ([f32; 3], Option<f32>, f32));
 
     /// The pixel's colour, the ray parameter of its maximum and that maximum's opacity. `hint`, where the ray of the
     /// pixel before found its maximum, is where this one starts looking: the sample of this ray
@@ -628,7 +649,7 @@ impl<'a> RayCaster<'a> {
         &self,
         ray: &Ray,
         keys: &MipKeys,
-        spans: bool,
+        tests: MipTests,
         transparent_up_to: f32,
         hint: Option<f32>,
     ) -> ([f32; 3], Option<f32>, f32) {
@@ -658,8 +679,12 @@ impl<'a> RayCaster<'a> {
             }
         }
         let cells = &keys.cells;
-        let span =
-            if spans && SIMD && cfg!(target_arch = "x86_64") { self.span_samples(ray) } else { 0 };
+        let unrefined = if tests.octants { 0 } else { UNREFINED };
+        let span = if tests.spans && SIMD && cfg!(target_arch = "x86_64") {
+            self.span_samples(ray)
+        } else {
+            0
+        };
         // Groups per span test: eight spans of a group or of half a group, or no span test.
         let span_groups = match span {
             8 => 8,
@@ -689,7 +714,8 @@ impl<'a> RayCaster<'a> {
                     break 'march;
                 }
                 let candidates =
-                    self.group_mask::<SIMD>(ray, t, Group::Above(cells, needed_key)) & wanted;
+                    self.group_mask::<SIMD>(ray, t, Group::Above(cells, needed_key, unrefined))
+                        & wanted;
                 if candidates != 0 {
                     // The candidates' samples (in one vector where two or more are), then in order.
                     let values = self.group_values::<SIMD>(ray, t, candidates);
@@ -817,9 +843,9 @@ impl<'a> RayCaster<'a> {
     #[inline(always)]
     fn group_mask<const SIMD: bool>(&self, ray: &Ray, t: f32, group: Group) -> u32 {
         #[cfg(target_arch = "x86_64")]
-        if let (true, Group::Above(cells, key)) = (SIMD, &group) {
+        if let (true, Group::Above(cells, key, unrefined)) = (SIMD, &group) {
             // SAFETY: SIMD is true only under the AVX2 and AVX-512 marches.
-            return unsafe { avx2::above_mask(self.volume, ray, t, cells, *key) };
+            return unsafe { avx2::above_mask(self.volume, ray, t, cells, *key, *unrefined) };
         }
         let mut mask = 0;
         for index in 0..GROUP {
@@ -827,7 +853,11 @@ impl<'a> RayCaster<'a> {
             let (position, cell) = self.volume.locate(ray.at(t_i));
             let passes = match group {
                 Group::Visible(cells) => cells.get(half_cell(position)),
-                Group::Above(cells, key) => cells.get(cell.voxel) > key,
+                Group::Above(cells, key, unrefined) => {
+                    let [hx, hy, hz] = half_cell(position);
+                    let octant = (hx & 1) | (hy & 1) << 1 | (hz & 1) << 2;
+                    octant_bound(cells.get(cell.voxel) | unrefined, octant) > key
+                }
             };
             mask |= u32::from(t_i <= ray.leave && passes) << index;
         }
@@ -888,9 +918,14 @@ pub(super) enum Test {
 pub(super) enum Group<'a> {
     /// The half-cell can show.
     Visible(&'a CellBits),
-    /// The cell's bound is above this key (it can raise the maximum).
-    Above(&'a CellKeys, u16),
+    /// The bound of the sample's octant of its cell is above this key (it can raise the
+    /// maximum); the entries are or-ed with the last word ([`UNREFINED`] leaves every octant
+    /// the cell's bound, 0 changes nothing).
+    Above(&'a CellKeys<u32>, u16, u32),
 }
+
+/// What or-ed into a cell's entry makes every octant's bound the cell's (`cells::octant_bound`).
+pub(super) const UNREFINED: u32 = 0x1fff << 19;
 
 /// Rays set up together before they are marched (see `RayCaster::row`).
 const RAY_BATCH: usize = 16;
@@ -934,7 +969,7 @@ mod tests {
             for simd in simds {
                 let skipping = Skipping::Mip {
                     cells: prepared.mip_cells(),
-                    spans: true,
+                    tests: MipTests::ALL,
                     transparent_up_to: 0.0,
                 };
                 let caster = RayCaster::new(&scene, &prepared, skipping, &lut, step, simd, None);
@@ -1018,7 +1053,8 @@ mod tests {
                 let scene = request.to_scene([nx as u64, ny as u64, nz as u64]).unwrap();
                 let lut = vec![[0f32; 4]; 4];
                 let world = crate::geometry::world_step(&scene, &volume);
-                let skipping = Skipping::Mip { cells: keys, spans: true, transparent_up_to: 0.0 };
+                let skipping =
+                    Skipping::Mip { cells: keys, tests: MipTests::ALL, transparent_up_to: 0.0 };
                 let caster =
                     RayCaster::new(&scene, &prepared, skipping, &lut, world, Simd::Avx2, None);
                 let (mut spans, mut passed_over) = (0, 0);
@@ -1053,7 +1089,7 @@ mod tests {
                                     let bits = caster.group_mask::<false>(
                                         &ray,
                                         t,
-                                        Group::Above(&keys.cells, key),
+                                        Group::Above(&keys.cells, key, 0),
                                     );
                                     let halves = lanes >> (2 * (group - first)) & 3;
                                     let wanted = [0, 0x0f, 0xf0, 0xff][halves as usize];

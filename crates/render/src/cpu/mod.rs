@@ -34,7 +34,7 @@ use crate::skip::BlockRanges;
 use crate::volume::LevelVolume;
 
 use cells::{CellBits, MipKeys};
-use march::{RayCaster, Skipping};
+use march::{MipTests, RayCaster, Skipping};
 pub use schedule::{stop_all, Cancel};
 use schedule::{Piece, Scheduler, Stopped};
 
@@ -50,12 +50,6 @@ fn tile_edge() -> u32 {
         .and_then(|v| v.parse().ok())
         .filter(|&t| t > 0)
         .unwrap_or(TILE)
-}
-
-/// Whether MIP rays are span-tested (see `cells::MipKeys`): unless `CVOL_CPU_SPANS` says
-/// `off`, to measure them and to test that both give the same frame. Asked once per frame.
-fn mip_spans() -> bool {
-    std::env::var("CVOL_CPU_SPANS").map_or(true, |value| value != "off")
 }
 
 /// One level's voxels over a box, with what skipping reads.
@@ -199,12 +193,12 @@ impl CpuRenderer {
     }
 
     /// Bytes a volume of `dims` voxels holds once prepared: per voxel its value (4), the
-    /// composite half-cell bits (8 bits per cell: 1), a MIP cell key and span key (2 + 2) and
-    /// an iso band (1), and per 4³ block its range and distance (12).
+    /// composite half-cell bits (8 bits per cell: 1), a MIP cell entry and span key (4 + 2)
+    /// and an iso band (1), and per 4³ block its range and distance (12).
     pub fn bytes_for(dims: [usize; 3]) -> Option<u64> {
         let voxels = dims.iter().try_fold(1u64, |n, &d| n.checked_mul(d as u64))?;
-        // Values 4, composite bits and cell keys 2, MIP keys 4, iso bands 1 (per voxel).
-        voxels.checked_mul(11)?.checked_add(voxels / 64 * 12 + 4096)
+        // Values 4, composite bits and cell keys 2, MIP keys 6, iso bands 1 (per voxel).
+        voxels.checked_mul(13)?.checked_add(voxels / 64 * 12 + 4096)
     }
 
     /// True when a volume of `dims` voxels fits the budget: there is no texture limit.
@@ -308,7 +302,7 @@ impl CpuRenderer {
         }
         let tile_edge = tile_edge();
         let simd = simd::simd_available();
-        let spans = mip_spans();
+        let mip_tests = MipTests::asked();
         let (columns, rows) = (width.div_ceil(tile_edge), height.div_ceil(tile_edge));
         let tiles = (columns * rows) as usize;
         let iso_bands = scene.iso.as_ref().map(|levels| {
@@ -327,9 +321,11 @@ impl CpuRenderer {
                     bands: iso_bands.as_deref().expect("made for iso frames"),
                 },
                 (Some(cells), _) => Skipping::Composite { distance: &cells.1, cells: &cells.0 },
-                (None, _) => {
-                    Skipping::Mip { cells: prepared.mip_cells(), spans, transparent_up_to }
-                }
+                (None, _) => Skipping::Mip {
+                    cells: prepared.mip_cells(),
+                    tests: mip_tests,
+                    transparent_up_to,
+                },
             };
             let caster = RayCaster::new(scene, prepared, skipping, lut, step, simd, mask.as_ref());
             let (x0, y0) =

@@ -60,27 +60,41 @@ pub(super) mod avx2 {
     use crate::cpu::Prepared;
 
     /// [`crate::cpu::march::RayCaster::group_mask`] of `Group::Above` in AVX2: the same products and sums
-    /// in the same order (no fused multiply-add), the same clamp and truncation.
+    /// in the same order (no fused multiply-add), the same clamp and truncation, and the bound
+    /// of each sample's octant (`cells::octant_bound`).
     #[inline]
     #[target_feature(enable = "avx2")]
     pub(in crate::cpu) unsafe fn above_mask(
         volume: &Prepared,
         ray: &Ray,
         t: f32,
-        cells: &CellKeys,
+        cells: &CellKeys<u32>,
         key: u16,
+        unrefined: u32,
     ) -> u32 {
-        let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
-        let t_i = _mm256_add_ps(_mm256_set1_ps(t), _mm256_mul_ps(lanes, _mm256_set1_ps(ray.step)));
-        let on_ray =
-            _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(t_i, _mm256_set1_ps(ray.leave))) as u32;
-        // No closure here: it would not inherit the target feature (see `group_values`).
-        let (x, y, z) = (
-            _mm256_cvttps_epi32(clamped_axis(ray.origin[0], ray.direction[0], volume.last[0], t_i)),
-            _mm256_cvttps_epi32(clamped_axis(ray.origin[1], ray.direction[1], volume.last[1], t_i)),
-            _mm256_cvttps_epi32(clamped_axis(ray.origin[2], ray.direction[2], volume.last[2], t_i)),
+        let (on_ray, [hx, hy, hz]) = half_cells(volume, ray, t);
+        let (x, y, z) =
+            (_mm256_srli_epi32::<1>(hx), _mm256_srli_epi32::<1>(hy), _mm256_srli_epi32::<1>(hz));
+        let one = _mm256_set1_epi32(1);
+        let octant = _mm256_or_si256(
+            _mm256_or_si256(
+                _mm256_and_si256(hx, one),
+                _mm256_slli_epi32::<1>(_mm256_and_si256(hy, one)),
+            ),
+            _mm256_slli_epi32::<2>(_mm256_and_si256(hz, one)),
         );
-        keys_above(cells, x, y, z, key) & on_ray & ((1 << GROUP) - 1)
+        let (entries, [gx, gy, _]) = cells.raw();
+        // SAFETY: clamped voxels give entry indices inside `entries`.
+        let entry =
+            _mm256_i32gather_epi32::<4>(entries.as_ptr() as *const i32, key_index(x, y, z, gx, gy));
+        let entry = _mm256_or_si256(entry, _mm256_set1_epi32(unrefined as i32));
+        let bound = _mm256_and_si256(entry, _mm256_set1_epi32(0xffff));
+        let peak = _mm256_and_si256(_mm256_srli_epi32::<16>(entry), _mm256_set1_epi32(7));
+        let elsewhere = _mm256_slli_epi32::<3>(_mm256_srli_epi32::<19>(entry));
+        let in_peak = _mm256_cmpeq_epi32(octant, peak);
+        let bound = _mm256_blendv_epi8(_mm256_min_epu32(bound, elsewhere), bound, in_peak);
+        let above = _mm256_cmpgt_epi32(bound, _mm256_set1_epi32(i32::from(key)));
+        _mm256_movemask_ps(_mm256_castsi256_ps(above)) as u32 & on_ray & ((1 << GROUP) - 1)
     }
 
     /// Which halves of the groups from `group` on hold a sample whose cell may be above `key`,
@@ -156,11 +170,10 @@ pub(super) mod avx2 {
         _mm256_max_epi32(_mm256_sub_epi32(voxel, _mm256_set1_epi32(back)), _mm256_setzero_si256())
     }
 
-    /// The lanes whose cell `x`, `y`, `z` has a key in `cells` above `key`.
+    /// The index in a [`CellKeys`] of the cell `x`, `y`, `z` per lane.
     #[inline]
     #[target_feature(enable = "avx2")]
-    unsafe fn keys_above(cells: &CellKeys, x: __m256i, y: __m256i, z: __m256i, key: u16) -> u32 {
-        let (keys, [gx, gy, _]) = cells.raw();
+    unsafe fn key_index(x: __m256i, y: __m256i, z: __m256i, gx: usize, gy: usize) -> __m256i {
         let brick = brick_index(x, y, z, 2, gx, gy);
         let within = _mm256_or_si256(
             _mm256_or_si256(
@@ -169,10 +182,18 @@ pub(super) mod avx2 {
             ),
             _mm256_and_si256(x, _mm256_set1_epi32(3)),
         );
-        let index = _mm256_add_epi32(_mm256_slli_epi32::<6>(brick), within);
+        _mm256_add_epi32(_mm256_slli_epi32::<6>(brick), within)
+    }
+
+    /// The lanes whose cell `x`, `y`, `z` has a key in `cells` above `key`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn keys_above(cells: &CellKeys, x: __m256i, y: __m256i, z: __m256i, key: u16) -> u32 {
+        let (keys, [gx, gy, _]) = cells.raw();
         // SAFETY: clamped voxels give key indices inside `keys`, which has one element
         // of padding, so the 32 bits read at the last key stay inside it.
-        let gathered = _mm256_i32gather_epi32::<2>(keys.as_ptr() as *const i32, index);
+        let gathered =
+            _mm256_i32gather_epi32::<2>(keys.as_ptr() as *const i32, key_index(x, y, z, gx, gy));
         let bound = _mm256_and_si256(gathered, _mm256_set1_epi32(0xffff));
         let above = _mm256_cmpgt_epi32(bound, _mm256_set1_epi32(i32::from(key)));
         _mm256_movemask_ps(_mm256_castsi256_ps(above)) as u32

@@ -172,7 +172,8 @@ fn blanks_and_infinities_follow_the_reference_rule() {
 
 /// The vector group tests (AVX-512 where the CPU has it, AVX2) and the scalar one give the same
 /// bits, so the same frame, byte for byte (`CVOL_CPU_SIMD` is read when a frame starts), at a
-/// threshold in the noise and one above it.
+/// threshold in the noise and one above it; so do MIP's vector tests without span keys or
+/// without octant bounds.
 #[test]
 fn the_vector_and_scalar_group_tests_give_the_same_frame() {
     let (_, values) = volumes().remove(3);
@@ -188,7 +189,16 @@ fn the_vector_and_scalar_group_tests_give_the_same_frame() {
                 frames.push(cpu.render(&scene, &volume, None, &Cancel::new()).unwrap().0);
             }
             std::env::remove_var("CVOL_CPU_SIMD");
-            for (name, frame) in ["widest", "avx2"].iter().zip(&frames) {
+            if mode == "mip" {
+                // MIP's span keys and octant bounds pass over only samples the cell bounds do.
+                for variable in ["CVOL_CPU_SPANS", "CVOL_CPU_OCTANTS"] {
+                    std::env::set_var(variable, "off");
+                    frames.push(cpu.render(&scene, &volume, None, &Cancel::new()).unwrap().0);
+                    std::env::remove_var(variable);
+                }
+            }
+            let names = ["widest", "avx2", "scalar", "without spans", "without octants"];
+            for (name, frame) in names.iter().zip(&frames) {
                 let scalar = &frames[2];
                 let differing = frame.rgba.iter().zip(&scalar.rgba).filter(|(a, b)| a != b).count();
                 assert_eq!(
