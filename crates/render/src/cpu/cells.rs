@@ -5,9 +5,10 @@
 //! sample — also one renormalised over the non-NaN corners — lies between the smallest and
 //! largest non-NaN corner, so a cell whose corners cannot reach the opacity ramp holds no
 //! visible sample, and a cell whose largest corner is below a ray's maximum cannot raise it.
-//! Both tests are exact: skipping by them changes no pixel. A MIP ray that moves less than a
-//! cell per sample first tests four samples at a time by a span key ([`MipKeys`]): the largest
-//! cell bound of the 4³ cells those samples lie in.
+//! Both tests are exact: skipping by them changes no pixel. For MIP a cell's octants other
+//! than its largest corner's have a tighter bound of their own, and a ray that moves less than
+//! a cell per sample first tests four or eight samples at a time by a span key ([`MipKeys`]):
+//! the largest cell bound of the 4³ cells those samples lie in.
 //!
 //! Empty-space skipping by 4³ blocks (`gpu::skip`) finds nothing once the threshold is near the
 //! noise: every block then holds a noise peak above it. Cells still do: at a 3σ threshold 2.7 %
