@@ -762,20 +762,27 @@ impl<'a> RayCaster<'a> {
     /// lie in the [`SPAN`]³ cells from the first's towards its direction — where the ray moves
     /// at most `(SPAN - 1) / (n - 1)` cells per sample along each axis, by a margin for the
     /// rounding of its positions (a few units in the last place of the largest term they
-    /// sum) —, else 0. Four at a step of a voxel, eight at half a voxel unless near an axis.
+    /// sum, counted once per sample) —, else 0. Four at a step of a voxel, eight at half a
+    /// voxel unless near an axis. In f32 (once per ray): the margin is some hundred times the
+    /// rounding of this sum.
+    #[inline(always)]
     fn span_samples(&self, ray: &Ray) -> u32 {
-        let step = f64::from(ray.step);
-        let reaches = |samples: u32| {
-            (0..3).all(|axis| {
-                let along = f64::from(ray.direction[axis]).abs();
-                let largest = f64::from(ray.origin[axis]).abs()
-                    + (f64::from(ray.leave).abs() + 8.0 * step) * along
-                    + f64::from(self.volume.last[axis]);
-                f64::from(samples - 1) * along * step + largest * 2f64.powi(-20)
-                    <= (SPAN - 1) as f64
-            })
-        };
-        [8, 4].into_iter().find(|&samples| reaches(samples)).unwrap_or(0)
+        let mut moves = 0f32;
+        for axis in 0..3 {
+            let along = ray.direction[axis].abs();
+            let largest = ray.origin[axis].abs()
+                + (ray.leave.abs() + 8.0 * ray.step) * along
+                + self.volume.last[axis];
+            moves = moves.max(along * ray.step + largest * (1.0 / (1u32 << 20) as f32) + 1e-5);
+        }
+        let cells = (SPAN - 1) as f32;
+        if 7.0 * moves <= cells {
+            8
+        } else if 3.0 * moves <= cells {
+            4
+        } else {
+            0
+        }
     }
 
     /// The span test of the eight or four groups from `group` on (see [`MipKeys`]), in AVX2.
