@@ -1031,8 +1031,8 @@ mod tests {
         // ray along an axis at a step of one voxel moves a whole cell per sample. Views near an
         // axis, down it and up it, at a step just under a voxel move almost a cell per sample:
         // their spans reach furthest.
-        let oblique = [(1.0, true), (0.5, true), (2.0, false)];
-        let near_axis = [(0.98, true), (0.5, true), (2.0, false)];
+        let oblique = [(1.0, true), (0.5, true), (0.42, true), (2.0, false)];
+        let near_axis = [(0.98, true), (0.49, true), (0.42, true), (2.0, false)];
         let view = |position: [f64; 3]| serde_json::json!({"position": position, "focal_point": [11, 9, 8], "view_up": [0.3, 0.2, 1]});
         let views = [
             (view([60.0, -41.0, 52.0]), oblique),
@@ -1046,7 +1046,7 @@ mod tests {
             (
                 serde_json::json!({"position": [11, 9, 90], "focal_point": [11, 9, 8], "view_up": [0, 1, 0],
                 "parallel": true, "parallel_scale": 12}),
-                [(1.0, false), (0.5, true), (2.0, false)],
+                [(1.0, false), (0.5, true), (0.42, true), (2.0, false)],
             ),
         ];
         let mut lengths = [0; 2];
