@@ -640,10 +640,12 @@ impl<'a> RayCaster<'a> {
     /// maximum of a set of samples does not depend on the order they are visited in, so the
     /// pixel is the same with any hint or none.
     ///
-    /// Where the ray moves less than a cell per sample, the vector march first tests four
-    /// groups by eight span keys ([`MipKeys`]) and puts only the halves of groups whose span
-    /// key passes to the cell test: a span key is the largest cell bound of its span, so a
-    /// sample it passes over is one the cell test would pass over, and the pixel is the same.
+    /// Where the ray moves at most a cell per sample, the vector march first tests four
+    /// groups (eight, at most 3/7 of a cell per sample) by eight span keys ([`MipKeys`]) and
+    /// puts only the halves of groups whose span key passes to the cell test: a span key is
+    /// the largest cell bound of its span, so a sample it passes over is one the cell test
+    /// would pass over, and the pixel is the same. The cell test takes the bound of each
+    /// sample's octant (`cells::octant_bound`), for the same reason exact.
     #[inline(always)]
     fn mip_with<const SIMD: bool>(
         &self,
