@@ -166,44 +166,75 @@ pub(super) fn visible_cells(
     CellBits::pack_halves(&octants, dims)
 }
 
-/// The octant bits (see [`CellBits`]) of every cell `flags` marks, one z plane per task.
+/// The octant bits (see [`CellBits`]) of every cell `flags` marks.
 fn visible_octants(
     values: &[f32],
     dims: [usize; 3],
     flags: &[u8],
     (low, high): (f64, f64),
 ) -> Vec<u8> {
+    per_cell(values, dims, |cell, corners| {
+        if flags[cell] == 0 {
+            0
+        } else {
+            cell_octants(&corners.values(), low, high)
+        }
+    })
+}
+
+/// The eight corners of one cell, clamped at the far faces, read when asked for.
+#[derive(Clone, Copy)]
+struct Corners<'a> {
+    values: &'a [f32],
+    /// The index of the first corner, and the steps to the next along x, y, z (0 at a far
+    /// face).
+    first: usize,
+    steps: [usize; 3],
+}
+
+impl Corners<'_> {
+    /// The corner values, bit `x | y << 1 | z << 2` for the upper corner along each axis.
+    #[inline(always)]
+    fn values(&self) -> [f32; 8] {
+        let [dx, dy, dz] = self.steps;
+        std::array::from_fn(|corner| {
+            let offset = if corner & 1 == 1 { dx } else { 0 }
+                + if corner & 2 == 2 { dy } else { 0 }
+                + if corner & 4 == 4 { dz } else { 0 };
+            self.values[self.first + offset]
+        })
+    }
+}
+
+/// `cell(index, corners)` for every cell (x fastest, as many as voxels), one z plane per task.
+fn per_cell<T, F>(values: &[f32], dims: [usize; 3], cell: F) -> Vec<T>
+where
+    T: Copy + Default + Send,
+    F: Fn(usize, Corners<'_>) -> T + Sync,
+{
     let [nx, ny, nz] = dims;
     let plane = nx * ny;
-    let mut octants = vec![0u8; values.len()];
-    octants.par_chunks_mut(plane).enumerate().for_each(|(z, out)| {
-        let z1 = (z + 1).min(nz - 1);
+    let mut out = vec![T::default(); values.len()];
+    out.par_chunks_mut(plane).enumerate().for_each(|(z, layer)| {
+        let dz = if z + 1 < nz { plane } else { 0 };
         for y in 0..ny {
-            let y1 = (y + 1).min(ny - 1);
+            let dy = if y + 1 < ny { nx } else { 0 };
             for x in 0..nx {
-                if flags[z * plane + y * nx + x] == 0 {
-                    continue;
-                }
-                let x1 = (x + 1).min(nx - 1);
-                let corner = |xx: usize, yy: usize, zz: usize| values[zz * plane + yy * nx + xx];
-                let corners = [
-                    [[corner(x, y, z), corner(x1, y, z)], [corner(x, y1, z), corner(x1, y1, z)]],
-                    [
-                        [corner(x, y, z1), corner(x1, y, z1)],
-                        [corner(x, y1, z1), corner(x1, y1, z1)],
-                    ],
-                ];
-                out[y * nx + x] = cell_octants(&corners, low, high);
+                let dx = usize::from(x + 1 < nx);
+                let first = z * plane + y * nx + x;
+                let corners = Corners { values, first, steps: [dx, dy, dz] };
+                layer[y * nx + x] = cell(first, corners);
             }
         }
     });
-    octants
+    out
 }
 
-/// The octant bits of one cell from its corners `[z][y][x]`; all set where a corner is not
-/// finite (the bound then does not hold as simply, and the cell's own bit decides).
-fn cell_octants(corners: &[[[f32; 2]; 2]; 2], low: f64, high: f64) -> u8 {
-    if corners.iter().flatten().flatten().any(|v| !v.is_finite()) {
+/// The octant bits of one cell from its corners (bit `x | y << 1 | z << 2` for the upper
+/// corner along each axis); all set where a corner is not finite (the bound then does not hold
+/// as simply, and the cell's own bit decides).
+fn cell_octants(corners: &[f32; 8], low: f64, high: f64) -> u8 {
+    if corners.iter().any(|v| !v.is_finite()) {
         return 0xff;
     }
     // The interpolant at the 3³ half-voxel points of the cell, f64 (no rounding across the
@@ -211,9 +242,10 @@ fn cell_octants(corners: &[[[f32; 2]; 2]; 2], low: f64, high: f64) -> u8 {
     let mut points = [[[0f64; 3]; 3]; 3];
     let along = |a: f64, b: f64| [a, 0.5 * (a + b), b];
     let mut edges = [[[0f64; 3]; 2]; 2];
-    for (z, row) in corners.iter().enumerate() {
-        for (y, pair) in row.iter().enumerate() {
-            edges[z][y] = along(pair[0] as f64, pair[1] as f64);
+    for (z, row) in edges.iter_mut().enumerate() {
+        for (y, edge) in row.iter_mut().enumerate() {
+            let first = z << 2 | y << 1;
+            *edge = along(corners[first] as f64, corners[first | 1] as f64);
         }
     }
     for x in 0..3 {
@@ -349,29 +381,7 @@ pub(super) fn iso_bands(values: &[f32], dims: [usize; 3], levels: &[f64]) -> Vec
 }
 
 pub(super) fn cell_maxima(values: &[f32], dims: [usize; 3]) -> MipKeys {
-    let [nx, ny, nz] = dims;
-    let plane = nx * ny;
-    let mut entries = vec![0u32; values.len()];
-    entries.par_chunks_mut(plane).enumerate().for_each(|(z, out)| {
-        let z1 = (z + 1).min(nz - 1);
-        for y in 0..ny {
-            let y1 = (y + 1).min(ny - 1);
-            for x in 0..nx {
-                let x1 = (x + 1).min(nx - 1);
-                let at = |xx: usize, yy: usize, zz: usize| values[zz * plane + yy * nx + xx];
-                out[y * nx + x] = cell_entry([
-                    at(x, y, z),
-                    at(x1, y, z),
-                    at(x, y1, z),
-                    at(x1, y1, z),
-                    at(x, y, z1),
-                    at(x1, y, z1),
-                    at(x, y1, z1),
-                    at(x1, y1, z1),
-                ]);
-            }
-        }
-    });
+    let entries = per_cell(values, dims, |_, corners| cell_entry(corners.values()));
     let bounds: Vec<u16> = entries.par_iter().map(|&entry| entry as u16).collect();
     let spans = span_maxima(&bounds, dims);
     MipKeys { cells: CellKeys::pack(&entries, dims), spans: CellKeys::pack(&spans, dims) }
