@@ -262,10 +262,14 @@ fn measure(
     let mut alternated = Vec::new();
     for _ in 0..repeat {
         if let Some((variable, value)) = alternate {
-            // Read by the renderer when a frame starts, on this thread.
+            // Read by the renderer when a frame starts, on this thread; put back as it was.
+            let before = std::env::var_os(variable);
             std::env::set_var(variable, value);
             let drawn = renderer.render(&scene, &volume, key, &Cancel::new());
-            std::env::remove_var(variable);
+            match before {
+                Some(before) => std::env::set_var(variable, before),
+                None => std::env::remove_var(variable),
+            }
             alternated.push(milliseconds(drawn?.1.render));
         }
         let (frame, timings) = renderer.render(&scene, &volume, key, &Cancel::new())?;
