@@ -164,8 +164,9 @@ struct Row {
     readback_ms: f64,
     jpeg_ms: f64,
     psnr_db: f64,
-    /// With `--alternate`: the setting and the median render time with it.
-    alternate: Option<(String, f64)>,
+    /// With `--alternate`: the setting, the median render time with it and how its frame
+    /// differs from the default's.
+    alternate: Option<(String, f64, FrameDifference)>,
 }
 
 fn milliseconds(duration: std::time::Duration) -> f64 {
@@ -260,6 +261,7 @@ fn measure(
     let (mut renders, mut readbacks, mut jpegs) = (Vec::new(), Vec::new(), Vec::new());
     let mut jpeg = Vec::new();
     let mut alternated = Vec::new();
+    let mut alternate_frame = None;
     for _ in 0..repeat {
         if let Some((variable, value)) = alternate {
             // Read by the renderer when a frame starts, on this thread; put back as it was.
@@ -270,7 +272,9 @@ fn measure(
                 Some(before) => std::env::set_var(variable, before),
                 None => std::env::remove_var(variable),
             }
-            alternated.push(milliseconds(drawn?.1.render));
+            let (drawn, timings) = drawn?;
+            alternated.push(milliseconds(timings.render));
+            alternate_frame = Some(drawn);
         }
         let (frame, timings) = renderer.render(&scene, &volume, key, &Cancel::new())?;
         renders.push(milliseconds(timings.render));
@@ -297,10 +301,32 @@ fn measure(
         readback_ms: crate::median(&mut readbacks),
         jpeg_ms: crate::median(&mut jpegs),
         psnr_db,
-        alternate: alternate.map(|(variable, value)| {
-            (format!("{variable}={value}"), crate::median(&mut alternated))
+        alternate: alternate.zip(alternate_frame).map(|((variable, value), other)| {
+            let difference = FrameDifference::between(&frame, &other);
+            (format!("{variable}={value}"), crate::median(&mut alternated), difference)
         }),
     })
+}
+
+/// How a frame drawn with `--alternate`'s setting differs from the default's.
+struct FrameDifference {
+    /// Pixels whose RGB bytes differ.
+    pixels: usize,
+    /// The largest difference of one byte.
+    largest: u8,
+    psnr_db: f64,
+}
+
+impl FrameDifference {
+    fn between(a: &render::Frame, b: &render::Frame) -> FrameDifference {
+        let (mut pixels, mut largest) = (0, 0);
+        for (pa, pb) in a.rgba.chunks_exact(4).zip(b.rgba.chunks_exact(4)) {
+            let worst = (0..3).map(|c| pa[c].abs_diff(pb[c])).max().unwrap_or(0);
+            pixels += usize::from(worst > 0);
+            largest = largest.max(worst);
+        }
+        FrameDifference { pixels, largest, psnr_db: render::psnr(a, b) }
+    }
 }
 
 /// Prints a progressive request's cost: the whole frame, the preview (its pixels of even column
@@ -433,9 +459,17 @@ fn print_row(row: &Row) {
         row.scene, row.knob, row.width, row.height, row.level.0, row.level.1, row.step,
         row.render_ms, row.readback_ms, row.jpeg_ms, row.upload_ms, row.psnr_db, row.renderer
     );
-    if let Some((setting, render_ms)) = &row.alternate {
+    if let Some((setting, render_ms, difference)) = &row.alternate {
+        let frames = if difference.pixels == 0 {
+            "the same frame".to_string()
+        } else {
+            format!(
+                "{} pixels differ (by up to {}; {:.1} dB)",
+                difference.pixels, difference.largest, difference.psnr_db
+            )
+        };
         println!(
-            "  {:<14} with {setting}: render {render_ms:.1} ms, {:.2}× the time without",
+            "  {:<14} with {setting}: render {render_ms:.1} ms, {:.2}× the time without; {frames}",
             "",
             render_ms / row.render_ms
         );

@@ -30,6 +30,13 @@ impl Frame {
     pub fn new(width: u32, height: u32, rgba: Vec<u8>) -> Frame {
         Frame { width, height, rgba, depth: None }
     }
+
+    /// Pixel `(x, y)`'s RGBA bytes and its depth (+∞ without a depth image).
+    pub(crate) fn pixel(&self, x: u32, y: u32) -> ([u8; 4], f32) {
+        let index = (y * self.width + x) as usize;
+        let rgba = self.rgba[index * 4..][..4].try_into().expect("four bytes a pixel");
+        (rgba, self.depth.as_ref().map_or(f32::INFINITY, |depth| depth[index]))
+    }
 }
 
 /// Where a frame's time went.

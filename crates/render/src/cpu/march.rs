@@ -120,6 +120,11 @@ impl<'a> RayCaster<'a> {
         }
     }
 
+    /// The scene drawn.
+    pub(super) fn scene(&self) -> &Scene {
+        self.scene
+    }
+
     /// The clamped index-space position of the sample at ray parameter `t` (what a mask's
     /// label is looked up at).
     #[inline(always)]
@@ -135,6 +140,7 @@ impl<'a> RayCaster<'a> {
         columns: std::ops::Range<u32>,
         out: &mut Vec<u8>,
         depth: &mut Vec<f32>,
+        hint: &mut Option<f32>,
     ) {
         // A preview's pixel (i, j) is the scene's (2i, 2j); a frame finishing a preview takes
         // those from it.
@@ -144,34 +150,52 @@ impl<'a> RayCaster<'a> {
             Pixels::Rest(preview) => (1, (row % 2 == 0).then_some(preview.as_ref())),
         };
         let row_in_scene = row * stride;
-        let columns = columns.start * stride..columns.end * stride;
-        // The rays of a batch are set up first, then marched: set-up (a square root and seven
-        // divisions in f64, each waiting on the one before) overlaps across independent pixels
-        // instead of stalling between two marches — a fifth of a frame of a small cube.
-        let mut rays = [None; RAY_BATCH];
-        // Where the last MIP ray found its maximum (see `mip_with`).
-        let mut hint = None;
-        let mut first = columns.start;
-        while first < columns.end {
-            let count = ((columns.end - first) as usize).div_ceil(stride as usize).min(RAY_BATCH);
-            self.rays(first, stride, row_in_scene, &mut rays);
-            for (offset, ray) in rays[..count].iter().enumerate() {
-                let column = first + offset as u32 * stride;
-                if let Some(preview) = preview.filter(|_| column % 2 == 0) {
-                    let index = ((row / 2) * preview.width + column / 2) as usize;
-                    out.extend_from_slice(&preview.rgba[index * 4..][..4]);
-                    if self.scene.depth {
-                        depth.push(preview.depth.as_ref().map_or(f32::INFINITY, |d| d[index]));
-                    }
-                    continue;
-                }
-                let (pixel, at) = self.shade(ray.as_ref(), &mut hint);
-                out.extend_from_slice(&pixel);
-                if self.scene.depth {
-                    depth.push(self.depth_of(column, row_in_scene, at));
-                }
+        let mut pixels = vec![([0u8; 4], f32::INFINITY); columns.len()];
+        let mut traced = Vec::with_capacity(columns.len());
+        for (index, column) in columns.map(|c| c * stride).enumerate() {
+            match preview.filter(|_| column % 2 == 0) {
+                Some(preview) => pixels[index] = preview.pixel(column / 2, row / 2),
+                None => traced.push((index, column)),
             }
-            first += count as u32 * stride;
+        }
+        self.trace(row_in_scene, &traced, hint, |index, pixel| pixels[index] = pixel);
+        self.append(&pixels, out, depth);
+    }
+
+    /// `pixels` appended to a tile's RGBA bytes and (when the scene asks for them) depths.
+    pub(super) fn append(&self, pixels: &[Pixel], out: &mut Vec<u8>, depth: &mut Vec<f32>) {
+        out.extend(pixels.iter().flat_map(|(rgba, _)| *rgba));
+        if self.scene.depth {
+            depth.extend(pixels.iter().map(|(_, d)| *d));
+        }
+    }
+
+    /// Traces the pixels `(index, column)` of scene row `row` and hands each to `put` by its
+    /// index, with its depth (+∞ when the scene asks for none). The rays of a batch are set up
+    /// first, then marched: set-up (a square root and seven divisions in f64, each waiting on
+    /// the one before) overlaps across independent pixels instead of stalling between two
+    /// marches — a fifth of a frame of a small cube. `hint` is where the last MIP ray found
+    /// its maximum (see `mip_with`), passed from ray to ray.
+    pub(super) fn trace(
+        &self,
+        row: u32,
+        pixels: &[(usize, u32)],
+        hint: &mut Option<f32>,
+        mut put: impl FnMut(usize, Pixel),
+    ) {
+        let mut rays = [None; RAY_BATCH];
+        for batch in pixels.chunks(RAY_BATCH) {
+            let mut columns = [0u32; RAY_BATCH];
+            for (lane, (_, column)) in batch.iter().enumerate() {
+                columns[lane] = *column;
+            }
+            self.rays(&columns, row, &mut rays);
+            for (&(index, column), ray) in batch.iter().zip(&rays) {
+                let (pixel, at) = self.shade(ray.as_ref(), hint);
+                let depth =
+                    if self.scene.depth { self.depth_of(column, row, at) } else { f32::INFINITY };
+                put(index, (pixel, depth));
+            }
         }
     }
 
@@ -182,29 +206,28 @@ impl<'a> RayCaster<'a> {
         scene.camera.ray_with(column as f64, row as f64, scene.width, scene.height, self.half_tan)
     }
 
-    /// The rays of the [`RAY_BATCH`] pixels of `row` from `first` on, `stride` columns apart
-    /// (some past the frame's edge, unused), lane by lane in arrays so that the compiler makes
+    /// The rays of the [`RAY_BATCH`] pixels `columns` of `row` (the lanes past a batch's last
+    /// pixel unused), lane by lane in arrays so that the compiler makes
     /// vectors of the arithmetic (a square root and eight divisions per ray, each waiting on
     /// the one before, were a fifth of a small cube's frame). The same operations in the same
     /// order as `Camera::ray_with`, `geometry::intersect` and `jitter`: the same rays, bit for
     /// bit (tested against the one-at-a-time set-up, `ray`).
-    fn rays(&self, first: u32, stride: u32, row: u32, out: &mut [Option<Ray>; RAY_BATCH]) {
+    fn rays(&self, columns: &[u32; RAY_BATCH], row: u32, out: &mut [Option<Ray>; RAY_BATCH]) {
         #[cfg(target_arch = "x86_64")]
         if self.simd != Simd::Scalar {
             // SAFETY: `simd` names only what the CPU reports, and it has AVX2.
-            return unsafe { self.rays_avx2(first, stride, row, out) };
+            return unsafe { self.rays_avx2(columns, row, out) };
         }
-        self.rays_with::<false>(first, stride, row, out)
+        self.rays_with::<false>(columns, row, out)
     }
 
     compiled_with!("avx2", rays_avx2,
-        rays_with(first: u32, stride: u32, row: u32, out: &mut [Option<Ray>; RAY_BATCH]) -> ());
+        rays_with(columns: &[u32; RAY_BATCH], row: u32, out: &mut [Option<Ray>; RAY_BATCH]) -> ());
 
     #[inline(always)]
     fn rays_with<const SIMD: bool>(
         &self,
-        first: u32,
-        stride: u32,
+        columns: &[u32; RAY_BATCH],
         row: u32,
         out: &mut [Option<Ray>; RAY_BATCH],
     ) {
@@ -220,10 +243,9 @@ impl<'a> RayCaster<'a> {
         let mut o = [[0f64; RAY_BATCH]; 3];
         let mut d = [[0f64; RAY_BATCH]; 3];
         let mut ndc_x = [0f64; RAY_BATCH];
-        for (lane, ndc) in ndc_x.iter_mut().enumerate() {
+        for (ndc, &column) in ndc_x.iter_mut().zip(columns) {
             // Columns are below 2³¹: as i32 they convert to f64 in one instruction.
-            let column = (first as i32).wrapping_add(lane as i32 * stride as i32) as f64;
-            *ndc = 2.0 * (column + 0.5) / width - 1.0;
+            *ndc = 2.0 * (column as i32 as f64 + 0.5) / width - 1.0;
         }
         let (position, forward, right) =
             (camera.position.to_array(), camera.forward.to_array(), camera.right.to_array());
@@ -270,7 +292,7 @@ impl<'a> RayCaster<'a> {
             if !(hit[lane] && enter[lane] <= leave[lane]) {
                 continue;
             }
-            let column = first.wrapping_add(lane as u32 * stride);
+            let column = columns[lane];
             let start = enter[lane] + jitter_with(column, row_hash, scene.jitter_seed) * self.step;
             let o = DVec3::new(o[0][lane], o[1][lane], o[2][lane]);
             let d = DVec3::new(d[0][lane], d[1][lane], d[2][lane]);
@@ -936,8 +958,11 @@ pub(super) enum Group<'a> {
 /// What or-ed into a cell's entry makes every octant's bound the cell's (`cells::octant_bound`).
 pub(super) const UNREFINED: u32 = 0x1fff << 19;
 
-/// Rays set up together before they are marched (see `RayCaster::row`).
+/// Rays set up together before they are marched (see `RayCaster::trace`).
 const RAY_BATCH: usize = 16;
+
+/// A pixel drawn: its RGBA bytes and its depth (+∞ where the frame has no depth image).
+pub(super) type Pixel = ([u8; 4], f32);
 
 #[cfg(test)]
 mod tests {
@@ -986,7 +1011,11 @@ mod tests {
                 for row in 0..scene.height {
                     for first in (0..scene.width).step_by(RAY_BATCH) {
                         let mut rays = [None; RAY_BATCH];
-                        caster.rays(first, 1, row, &mut rays);
+                        caster.rays(
+                            &std::array::from_fn(|lane| first + lane as u32),
+                            row,
+                            &mut rays,
+                        );
                         for (lane, ray) in rays.iter().enumerate() {
                             let column = first + lane as u32;
                             if column >= scene.width {

@@ -14,6 +14,7 @@
 //! which the frame then takes instead of tracing them again ([`Pixels::Rest`]).
 
 mod cells;
+mod fill;
 mod march;
 mod schedule;
 mod setup;
@@ -303,6 +304,7 @@ impl CpuRenderer {
         let tile_edge = tile_edge();
         let simd = simd::simd_available();
         let mip_tests = MipTests::asked();
+        let fills = fill::applies(scene, prepared.factors, tile_edge);
         let (columns, rows) = (width.div_ceil(tile_edge), height.div_ceil(tile_edge));
         let tiles = (columns * rows) as usize;
         let iso_bands = scene.iso.as_ref().map(|levels| {
@@ -331,11 +333,15 @@ impl CpuRenderer {
             let (x0, y0) =
                 ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
             let (x1, y1) = ((x0 + tile_edge).min(width), (y0 + tile_edge).min(height));
+            if fills {
+                return fill::tile(&caster, x0..x1, y0..y1);
+            }
             let pixels = ((x1 - x0) * (y1 - y0)) as usize;
             let mut rgba = Vec::with_capacity(pixels * 4);
             let mut depth = Vec::with_capacity(if scene.depth { pixels } else { 0 });
+            let mut hint = None;
             for row in y0..y1 {
-                caster.row(row, x0..x1, &mut rgba, &mut depth);
+                caster.row(row, x0..x1, &mut rgba, &mut depth, &mut hint);
             }
             Piece { rgba, depth }
         });

@@ -210,6 +210,104 @@ fn the_vector_and_scalar_group_tests_give_the_same_frame() {
     }
 }
 
+/// A three-quarter view of a test volume from `distance` times its diagonal, as the bench's
+/// scenes are (`distance` 1.4: the volume fills a 256² frame at 3–4 pixels a voxel).
+fn magnified(mode: &str, threshold: f64, distance: f64, depth: bool) -> Scene {
+    let (centre, diagonal) =
+        ([25.0, 22.0, 18.0], (51f64 * 51.0 + 45.0 * 45.0 + 37.0 * 37.0).sqrt());
+    let position: Vec<f64> =
+        [0.55, -0.65, 0.52].iter().zip(centre).map(|(d, c)| c + distance * diagonal * d).collect();
+    let request: ImageRequest = serde_json::from_value(serde_json::json!({
+        "width": 256, "height": 256, "mode": mode, "step": 1.0, "depth": depth,
+        "camera": {"position": position, "focal_point": centre, "view_up": [0, 0, 1], "view_angle": 30},
+        "transfer_function": {"colors": [[threshold, 0.1, 0.2, 0.8], [10, 1, 1, 1]], "opacity": [[threshold, 0], [10, 0.6]]}
+    }))
+    .unwrap();
+    request.to_scene([51, 45, 37]).unwrap()
+}
+
+/// Where the view magnifies the volume two pixels to a voxel or more, a pixel amid equal grid
+/// points is filled from them instead of traced (`cpu/fill.rs`). On a thin disk and on noise
+/// with NaN spaxels, composite near the noise's top and MIP: the frame is as close to the
+/// reference as the frame traced whole (`CVOL_CPU_FILL=off`) and differs from it in few
+/// pixels; it does not depend on the tiling (tiles of odd edge trace every pixel); a preview
+/// and its rest are still the whole frame, depth included; what a preview's equal stretch
+/// encloses is taken from it without a ray; a view below two pixels a voxel traces every pixel.
+#[test]
+fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
+    // A renderer of its own, so that other tests' frames do not run while a variable is set.
+    let cpu = CpuRenderer::new(1 << 28, 2);
+    let render = |scene: &Scene, volume: &LevelVolume| {
+        cpu.render(scene, volume, None, &Cancel::new()).unwrap().0
+    };
+    let with = |variable: &str, value: &str, scene: &Scene, volume: &LevelVolume| {
+        std::env::set_var(variable, value);
+        let frame = render(scene, volume);
+        std::env::remove_var(variable);
+        frame
+    };
+    let differing = |a: &Frame, b: &Frame| {
+        a.rgba.chunks(4).zip(b.rgba.chunks(4)).filter(|(p, q)| p != q).count()
+    };
+    let volumes = volumes();
+    for (name, values) in [&volumes[1], &volumes[3]] {
+        let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+        for (mode, threshold) in [("composite", 0.5), ("composite", 0.8), ("mip", 0.5)] {
+            let what = format!("{name}, {mode} from {threshold}");
+            let scene = magnified(mode, threshold, 1.4, false);
+            let filled = render(&scene, &volume);
+            let traced = with("CVOL_CPU_FILL", "off", &scene, &volume);
+            let expected = reference(&scene, &volume, 0.25);
+            let (ours, theirs) = (psnr(&filled, &expected), psnr(&traced, &expected));
+            assert!(ours >= theirs - 0.5, "{what}: {ours:.1} dB filled, {theirs:.1} dB traced");
+            let changed = differing(&filled, &traced);
+            let apart = psnr(&filled, &traced);
+            assert!(
+                changed * 100 <= 256 * 256 && apart >= 65.0,
+                "{what}: {changed} pixels differ from the traced frame ({apart:.1} dB)"
+            );
+            for tile in ["10", "64"] {
+                let tiled = with("CVOL_CPU_TILE", tile, &scene, &volume);
+                assert!(tiled == filled, "{what}: tiles of {tile} fill other pixels");
+            }
+            let odd = with("CVOL_CPU_TILE", "7", &scene, &volume);
+            assert!(odd == traced, "{what}: tiles of 7 are not traced whole");
+            let deep = Scene { depth: true, ..scene.clone() };
+            let whole = render(&deep, &volume);
+            let preview = render(&Scene { pixels: Pixels::Preview, ..deep.clone() }, &volume);
+            let rest = Scene { pixels: Pixels::Rest(Arc::new(preview.clone())), ..deep.clone() };
+            assert!(render(&rest, &volume) == whole, "{what}: preview and rest are not the frame");
+            // The preview's top-left 40² grid points marked: what they enclose is filled with
+            // the mark (but the frame's first column and row, whose edge pixels lack a cell on
+            // one side), what lies past them is not.
+            let mut marked = preview.clone();
+            let depths = marked.depth.as_mut().unwrap();
+            for (index, pixel) in marked.rgba.chunks_mut(4).enumerate() {
+                if index % 128 < 40 && index / 128 < 40 {
+                    pixel.copy_from_slice(&[255, 0, 255, 255]);
+                    depths[index] = -1.0;
+                }
+            }
+            let rest = Scene { pixels: Pixels::Rest(Arc::new(marked)), ..deep.clone() };
+            let finished = render(&rest, &volume);
+            for (index, (pixel, depth)) in
+                finished.rgba.chunks(4).zip(finished.depth.as_ref().unwrap()).enumerate()
+            {
+                let (x, y) = (index % 256, index / 256);
+                let is_marked = pixel == [255, 0, 255, 255] && *depth == -1.0;
+                if (1..=77).contains(&x) && (1..=77).contains(&y) {
+                    assert!(is_marked, "{what}: ({x}, {y}) was traced, not filled");
+                } else if x > 79 || y > 79 || (x + y) % 2 == 1 {
+                    assert!(!is_marked, "{what}: ({x}, {y}) was filled past the marks");
+                }
+            }
+        }
+        let far = magnified("composite", 0.5, 4.0, false);
+        let traced = with("CVOL_CPU_FILL", "off", &far, &volume);
+        assert!(render(&far, &volume) == traced, "{name}: a distant view was filled");
+    }
+}
+
 /// A volume of 20 000 channels, ten times the 3-D texture limit of llvmpipe and of WebGL2:
 /// drawn, the whole crop, as the reference draws it.
 #[test]
