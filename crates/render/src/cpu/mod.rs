@@ -304,7 +304,7 @@ impl CpuRenderer {
         let tile_edge = tile_edge();
         let simd = simd::simd_available();
         let mip_tests = MipTests::asked();
-        let fills = fill::applies(scene, prepared.factors, tile_edge);
+        let fill = fill::plan(scene, prepared.factors, tile_edge);
         let (columns, rows) = (width.div_ceil(tile_edge), height.div_ceil(tile_edge));
         let tiles = (columns * rows) as usize;
         let iso_bands = scene.iso.as_ref().map(|levels| {
@@ -333,8 +333,8 @@ impl CpuRenderer {
             let (x0, y0) =
                 ((tile as u32 % columns) * tile_edge, (tile as u32 / columns) * tile_edge);
             let (x1, y1) = ((x0 + tile_edge).min(width), (y0 + tile_edge).min(height));
-            if fills {
-                return fill::tile(&caster, x0..x1, y0..y1);
+            if let Some(fill) = &fill {
+                return fill.tile(&caster, x0..x1, y0..y1);
             }
             let pixels = ((x1 - x0) * (y1 - y0)) as usize;
             let mut rgba = Vec::with_capacity(pixels * 4);

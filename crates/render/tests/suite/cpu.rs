@@ -211,15 +211,16 @@ fn the_vector_and_scalar_group_tests_give_the_same_frame() {
 }
 
 /// A three-quarter view of a test volume from `distance` times its diagonal, as the bench's
-/// scenes are (`distance` 1.4: the volume fills a 256² frame at 3–4 pixels a voxel).
-fn magnified(mode: &str, threshold: f64, distance: f64, depth: bool) -> Scene {
+/// scenes are (`distance` 1.4 and `angle` 30°: the volume fills a 256² frame at 3–4 pixels a
+/// voxel; 15° and 7° magnify it 2 and 4 times more).
+fn magnified(mode: &str, threshold: f64, distance: f64, angle: f64) -> Scene {
     let (centre, diagonal) =
         ([25.0, 22.0, 18.0], (51f64 * 51.0 + 45.0 * 45.0 + 37.0 * 37.0).sqrt());
     let position: Vec<f64> =
         [0.55, -0.65, 0.52].iter().zip(centre).map(|(d, c)| c + distance * diagonal * d).collect();
     let request: ImageRequest = serde_json::from_value(serde_json::json!({
-        "width": 256, "height": 256, "mode": mode, "step": 1.0, "depth": depth,
-        "camera": {"position": position, "focal_point": centre, "view_up": [0, 0, 1], "view_angle": 30},
+        "width": 256, "height": 256, "mode": mode, "step": 1.0,
+        "camera": {"position": position, "focal_point": centre, "view_up": [0, 0, 1], "view_angle": angle},
         "transfer_function": {"colors": [[threshold, 0.1, 0.2, 0.8], [10, 1, 1, 1]], "opacity": [[threshold, 0], [10, 0.6]]}
     }))
     .unwrap();
@@ -227,8 +228,9 @@ fn magnified(mode: &str, threshold: f64, distance: f64, depth: bool) -> Scene {
 }
 
 /// Where the view magnifies the volume two pixels to a voxel or more, a pixel amid equal grid
-/// points is filled from them instead of traced (`cpu/fill.rs`). On a thin disk and on noise
-/// with NaN spaxels, composite near the noise's top and MIP: the frame is as close to the
+/// points is filled from them instead of traced (`cpu/fill.rs`; from grids 2, 4 and 8 pixels
+/// apart at the three views' magnifications). On a thin disk and on noise with NaN spaxels,
+/// composite near the noise's top and MIP: the frame is as close to the
 /// reference as the frame traced whole (`CVOL_CPU_FILL=off`) and differs from it in few
 /// pixels; it does not depend on the tiling (tiles of odd edge trace every pixel); a preview
 /// and its rest are still the whole frame, depth included; what a preview's equal stretch
@@ -252,9 +254,12 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
     let volumes = volumes();
     for (name, values) in [&volumes[1], &volumes[3]] {
         let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
-        for (mode, threshold) in [("composite", 0.5), ("composite", 0.8), ("mip", 0.5)] {
-            let what = format!("{name}, {mode} from {threshold}");
-            let scene = magnified(mode, threshold, 1.4, false);
+        let views = [("composite", 0.5), ("composite", 0.8), ("mip", 0.5)]
+            .into_iter()
+            .flat_map(|(mode, threshold)| [30.0, 15.0, 7.0].map(|angle| (mode, threshold, angle)));
+        for (mode, threshold, angle) in views {
+            let what = format!("{name}, {mode} from {threshold} at {angle}°");
+            let scene = magnified(mode, threshold, 1.4, angle);
             let filled = render(&scene, &volume);
             let traced = with("CVOL_CPU_FILL", "off", &scene, &volume);
             let expected = reference(&scene, &volume, 0.25);
@@ -263,10 +268,10 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
             let changed = differing(&filled, &traced);
             let apart = psnr(&filled, &traced);
             assert!(
-                changed * 100 <= 256 * 256 && apart >= 65.0,
+                changed * 33 <= 256 * 256 && apart >= 60.0,
                 "{what}: {changed} pixels differ from the traced frame ({apart:.1} dB)"
             );
-            for tile in ["10", "64"] {
+            for tile in ["16", "64"] {
                 let tiled = with("CVOL_CPU_TILE", tile, &scene, &volume);
                 assert!(tiled == filled, "{what}: tiles of {tile} fill other pixels");
             }
@@ -302,7 +307,7 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
                 }
             }
         }
-        let far = magnified("composite", 0.5, 4.0, false);
+        let far = magnified("composite", 0.5, 4.0, 30.0);
         let traced = with("CVOL_CPU_FILL", "off", &far, &volume);
         assert!(render(&far, &volume) == traced, "{name}: a distant view was filled");
     }
