@@ -287,6 +287,10 @@ fn measure(
         std::fs::write(path, &jpeg).with_context(|| format!("writing {}", path.display()))?;
     }
     let psnr_db = references.psnr(&frame, data, kind, size)?;
+    let alternate_psnr_db = match &alternate_frame {
+        Some(other) => references.psnr(other, data, kind, size)?,
+        None => f64::NAN,
+    };
     Ok(Row {
         dataset: data.name.clone(),
         scene: kind.name,
@@ -302,7 +306,7 @@ fn measure(
         jpeg_ms: crate::median(&mut jpegs),
         psnr_db,
         alternate: alternate.zip(alternate_frame).map(|((variable, value), other)| {
-            let difference = FrameDifference::between(&frame, &other);
+            let difference = FrameDifference::between(&frame, &other, alternate_psnr_db);
             (format!("{variable}={value}"), crate::median(&mut alternated), difference)
         }),
     })
@@ -315,17 +319,19 @@ struct FrameDifference {
     /// The largest difference of one byte.
     largest: u8,
     psnr_db: f64,
+    /// The other frame's PSNR to the reference (NaN without one).
+    reference_psnr_db: f64,
 }
 
 impl FrameDifference {
-    fn between(a: &render::Frame, b: &render::Frame) -> FrameDifference {
+    fn between(a: &render::Frame, b: &render::Frame, reference_psnr_db: f64) -> FrameDifference {
         let (mut pixels, mut largest) = (0, 0);
         for (pa, pb) in a.rgba.chunks_exact(4).zip(b.rgba.chunks_exact(4)) {
             let worst = (0..3).map(|c| pa[c].abs_diff(pb[c])).max().unwrap_or(0);
             pixels += usize::from(worst > 0);
             largest = largest.max(worst);
         }
-        FrameDifference { pixels, largest, psnr_db: render::psnr(a, b) }
+        FrameDifference { pixels, largest, psnr_db: render::psnr(a, b), reference_psnr_db }
     }
 }
 
@@ -460,7 +466,7 @@ fn print_row(row: &Row) {
         row.render_ms, row.readback_ms, row.jpeg_ms, row.upload_ms, row.psnr_db, row.renderer
     );
     if let Some((setting, render_ms, difference)) = &row.alternate {
-        let frames = if difference.pixels == 0 {
+        let mut frames = if difference.pixels == 0 {
             "the same frame".to_string()
         } else {
             format!(
@@ -468,6 +474,9 @@ fn print_row(row: &Row) {
                 difference.pixels, difference.largest, difference.psnr_db
             )
         };
+        if !difference.reference_psnr_db.is_nan() {
+            frames += &format!(", PSNR {:.1} dB", difference.reference_psnr_db);
+        }
         println!(
             "  {:<14} with {setting}: render {render_ms:.1} ms, {:.2}× the time without; {frames}",
             "",

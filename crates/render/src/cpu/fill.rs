@@ -5,16 +5,18 @@
 //! takes their pixel instead of a ray: a cell's centre when the cell's four corners are equal,
 //! a point on a cell's edge when both cells it borders are. Each halving of the spacing needs
 //! twice the magnification (the coarsest grid is 2, 4 or 8 pixels at 2, 4 or 8 pixels a
-//! voxel). That is most of a real cube's frame (blank or masked sky, emission below the
+//! voxel). That is much of a real cube's frame (blank or masked sky, emission below the
 //! threshold, the map's saturated end) and where a ray costs most for what it shows: a ray
 //! through nothing visible still crosses the whole cube.
 //!
 //! Not exact: a feature that shows between equal grid points is lost. At `g` pixels a voxel a
 //! trilinear feature is at least `2g` pixels across wherever it is well above the transfer
 //! function's start, so what can hide is what barely shows (where the opacity ramp starts at
-//! zero); counted on the real cubes, about one pixel in 500 to 5000 differs from the traced
-//! frame, by a few levels (docs/benchmarks.md). Isosurfaces are always traced (a surface's
-//! sliver is opaque). `CVOL_CPU_FILL=off` traces every pixel, to measure this and to compare.
+//! zero); counted at 1024² on the bench's cubes, 350 to 3000 pixels of a million differ from
+//! the traced frame (15 000 at a 2σ threshold in white noise), by up to 4–20 levels of 255, and
+//! PSNR to the f64 reference is the traced frame's to within 0.4 dB (docs/benchmarks.md).
+//! Isosurfaces are always traced (a surface's sliver is opaque). `CVOL_CPU_FILL=off` traces
+//! every pixel, to measure this and to compare.
 //!
 //! The rule is the frame's, not the tile's: a tile reads the grid points one step past its
 //! edges too, and the frame's points are kept in one store that its tiles share, so each is
@@ -70,9 +72,8 @@ fn unpack(packed: u64) -> Pixel {
 }
 
 /// How `scene`'s frame is filled, or `None` when every pixel is traced: composite or MIP, tiles
-/// whose edge the coarsest grid divides, and a pixel (of the frame drawn: a preview's is two of
-/// the scene's) at most half the smallest side of a voxel of the level (`factors`) at the far
-/// side of the box.
+/// of even edge, and a pixel (of the frame drawn: a preview's is two of the scene's) at most
+/// half the smallest side of a voxel of the level (`factors`) at the far side of the box.
 pub(super) fn plan(scene: &Scene, factors: [u32; 3], tile_edge: u32) -> Option<Plan> {
     let asked = std::env::var("CVOL_CPU_FILL").map_or(true, |value| value != "off");
     if !asked || !matches!(scene.mode, RenderMode::Composite | RenderMode::Mip) {
@@ -87,16 +88,19 @@ pub(super) fn plan(scene: &Scene, factors: [u32; 3], tile_edge: u32) -> Option<P
         })
         .fold(f64::NEG_INFINITY, f64::max);
     let pixel = scene.camera.pixel_size_at(farthest, scene.height);
-    // The scene's levels: the preview is its frame's first grid, one level fewer.
-    let scene_levels =
-        (1..=MAX_LEVELS).take_while(|&k| f64::from(1u32 << k) * pixel <= voxel).last()?;
+    // The scene's levels, as many as the tiles' edge allows (a tile starts on the coarsest
+    // grid); the preview is its frame's first grid, one level fewer.
+    let scene_levels = (1..=MAX_LEVELS)
+        .take_while(|&k| f64::from(1u32 << k) * pixel <= voxel)
+        .last()?
+        .min(tile_edge.trailing_zeros());
     let (width, height) = scene.pixels.frame_size(scene.width, scene.height);
     let (levels, stride, points) = match &scene.pixels {
         Pixels::All => (scene_levels, 1, None),
         Pixels::Preview => (scene_levels - 1, 2, None),
         Pixels::Rest(preview) => (1, 1, Some(Points::Preview(Arc::clone(preview)))),
     };
-    if levels == 0 || tile_edge % (1 << levels) != 0 {
+    if levels == 0 {
         return None;
     }
     let points = points.unwrap_or_else(|| {

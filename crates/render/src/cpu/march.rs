@@ -1,5 +1,5 @@
-//! One ray per pixel, marched in f32 through a prepared volume: the semantics of the CPU
-//! reference (`reference.rs`) and of the shader (`gpu/raycast.wgsl`) — the same rays, jitter,
+//! One ray per traced pixel (`fill.rs` decides which), marched in f32 through a prepared
+//! volume: the semantics of the CPU reference (`reference.rs`) and of the shader (`gpu/raycast.wgsl`) — the same rays, jitter,
 //! NaN rule, step-corrected lookup table and early termination at 99.5 % opacity as the shader —
 //! with two exact ways to pass over samples: 4³ blocks (a jump over whole empty regions, as
 //! the shader does) and single cells (`cells.rs`). The rays and samples are set up in

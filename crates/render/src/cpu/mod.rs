@@ -4,8 +4,10 @@
 //! samples, and passes over those that cannot show one half-cell at a time (`cells.rs`), so a
 //! threshold near the noise — where 4³ blocks find nothing to skip — costs a bit test per
 //! invisible sample (eight in one gather) instead of a trilinear fetch. `setup.rs` sets rays and samples up,
-//! `march.rs` marches them, `simd.rs` holds the vector instructions, `schedule.rs` shares the
-//! threads between frames in tiles and stops cancelled ones.
+//! `march.rs` marches them, `simd.rs` holds the vector instructions, `fill.rs` fills a
+//! magnified view's uniform stretches from coarser grid points instead of tracing them (the one
+//! part that is not exact), `schedule.rs` shares the threads between frames in tiles and stops
+//! cancelled ones.
 //!
 //! The semantics are the shader's (and so the reference's): the same rays, jitter, NaN rule,
 //! step-corrected lookup table and early termination. Volumes are kept between frames within a

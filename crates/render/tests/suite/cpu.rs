@@ -278,10 +278,22 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
             let odd = with("CVOL_CPU_TILE", "7", &scene, &volume);
             assert!(odd == traced, "{what}: tiles of 7 are not traced whole");
             let deep = Scene { depth: true, ..scene.clone() };
-            let whole = render(&deep, &volume);
-            let preview = render(&Scene { pixels: Pixels::Preview, ..deep.clone() }, &volume);
-            let rest = Scene { pixels: Pixels::Rest(Arc::new(preview.clone())), ..deep.clone() };
-            assert!(render(&rest, &volume) == whole, "{what}: preview and rest are not the frame");
+            let progressive = |tile: &str| {
+                std::env::set_var("CVOL_CPU_TILE", tile);
+                let whole = render(&deep, &volume);
+                let preview = render(&Scene { pixels: Pixels::Preview, ..deep.clone() }, &volume);
+                let rest =
+                    Scene { pixels: Pixels::Rest(Arc::new(preview.clone())), ..deep.clone() };
+                let finished = render(&rest, &volume);
+                std::env::remove_var("CVOL_CPU_TILE");
+                (whole, preview, finished)
+            };
+            // Tiles of 10 allow one grid above the pixels whatever the magnification.
+            for tile in ["32", "10"] {
+                let (whole, _, finished) = progressive(tile);
+                assert!(finished == whole, "{what}: preview and rest are not the frame ({tile})");
+            }
+            let (_, preview, _) = progressive("32");
             // The preview's top-left 40² grid points marked: what they enclose is filled with
             // the mark (but the frame's first column and row, whose edge pixels lack a cell on
             // one side), what lies past them is not.
