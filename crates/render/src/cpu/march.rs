@@ -1,9 +1,10 @@
 //! One ray per traced pixel (`fill.rs` decides which), marched in f32 through a prepared
-//! volume: the semantics of the CPU reference (`reference.rs`) and of the shader (`gpu/raycast.wgsl`) — the same rays, jitter,
-//! NaN rule, step-corrected lookup table and early termination at 99.5 % opacity as the shader —
-//! with two exact ways to pass over samples: 4³ blocks (a jump over whole empty regions, as
-//! the shader does) and single cells (`cells.rs`). The rays and samples are set up in
-//! `setup.rs`; the vector instructions and their dispatch are in `simd.rs`.
+//! volume: the semantics of the CPU reference (`reference.rs`) and of the shader
+//! (`gpu/raycast.wgsl`) — the same rays, jitter, NaN rule, step-corrected lookup table and
+//! early termination at 99.5 % opacity as the shader — with two exact ways to pass over
+//! samples: 4³ blocks (a jump over whole empty regions, as the shader does) and single cells
+//! (`cells.rs`). The rays and samples are set up in `setup.rs`; the vector instructions and
+//! their dispatch are in `simd.rs`.
 
 use glam::DVec3;
 
@@ -207,9 +208,9 @@ impl<'a> RayCaster<'a> {
     }
 
     /// The rays of the [`RAY_BATCH`] pixels `columns` of `row` (the lanes past a batch's last
-    /// pixel unused), lane by lane in arrays so that the compiler makes
-    /// vectors of the arithmetic (a square root and eight divisions per ray, each waiting on
-    /// the one before, were a fifth of a small cube's frame). The same operations in the same
+    /// pixel unused), lane by lane in arrays so that the compiler makes vectors of the
+    /// arithmetic (a square root and eight divisions per ray, each waiting on the one before,
+    /// were a fifth of a small cube's frame). The same operations in the same
     /// order as `Camera::ray_with`, `geometry::intersect` and `jitter`: the same rays, bit for
     /// bit (tested against the one-at-a-time set-up, `ray`).
     fn rays(&self, columns: &[u32; RAY_BATCH], row: u32, out: &mut [Option<Ray>; RAY_BATCH]) {

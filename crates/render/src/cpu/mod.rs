@@ -3,17 +3,18 @@
 //! time under a mask, paying for every sample a lane takes; here each ray pays only for its own
 //! samples, and passes over those that cannot show one half-cell at a time (`cells.rs`), so a
 //! threshold near the noise — where 4³ blocks find nothing to skip — costs a bit test per
-//! invisible sample (eight in one gather) instead of a trilinear fetch. `setup.rs` sets rays and samples up,
-//! `march.rs` marches them, `simd.rs` holds the vector instructions, `fill.rs` fills a
-//! magnified view's uniform stretches from coarser grid points instead of tracing them (the one
-//! part that is not exact), `schedule.rs` shares the threads between frames in tiles and stops
-//! cancelled ones.
+//! invisible sample (eight in one gather) instead of a trilinear fetch. `setup.rs` sets rays and
+//! samples up, `march.rs` marches them, `simd.rs` holds the vector instructions, `fill.rs` fills
+//! a magnified view's uniform stretches from coarser grid points instead of tracing them (the
+//! one part that is not exact), `schedule.rs` shares the threads between frames in tiles and
+//! stops cancelled ones.
 //!
 //! The semantics are the shader's (and so the reference's): the same rays, jitter, NaN rule,
 //! step-corrected lookup table and early termination. Volumes are kept between frames within a
 //! byte budget (the workspace's one cache rule, `crates/cache`); there is no texture limit. A
-//! progressive request's preview is a quarter of its frame's own rays ([`Pixels::Preview`]),
-//! which the frame then takes instead of tracing them again ([`Pixels::Rest`]).
+//! progressive request's preview is its frame's own pixels of even column and row
+//! ([`Pixels::Preview`]), which the frame then takes instead of drawing them again
+//! ([`Pixels::Rest`]).
 
 mod cells;
 mod fill;
