@@ -288,12 +288,11 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
                 std::env::remove_var("CVOL_CPU_TILE");
                 (whole, preview, finished)
             };
+            let (whole, preview, finished) = progressive("32");
+            assert!(finished == whole, "{what}: preview and rest are not the frame");
             // Tiles of 10 allow one grid above the pixels whatever the magnification.
-            for tile in ["32", "10"] {
-                let (whole, _, finished) = progressive(tile);
-                assert!(finished == whole, "{what}: preview and rest are not the frame ({tile})");
-            }
-            let (_, preview, _) = progressive("32");
+            let (whole, _, finished) = progressive("10");
+            assert!(finished == whole, "{what}: preview and rest are not the frame (tiles of 10)");
             // The preview's top-left 40² grid points marked: what they enclose is filled with
             // the mark (but the frame's first column and row, whose edge pixels lack a cell on
             // one side), what lies past them is not.
