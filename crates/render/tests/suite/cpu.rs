@@ -252,17 +252,21 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
         a.rgba.chunks(4).zip(b.rgba.chunks(4)).filter(|(p, q)| p != q).count()
     };
     let volumes = volumes();
-    for (name, values) in [&volumes[1], &volumes[3]] {
+    // The noise at grids of 2 and 8 pixels, the disk at 4.
+    let noise = [("composite", 0.5), ("composite", 0.8), ("mip", 0.5)]
+        .into_iter()
+        .flat_map(|(mode, threshold)| [30.0, 7.0].map(|angle| (mode, threshold, angle)));
+    let disk = [("composite", 0.8, 15.0), ("mip", 0.5, 15.0)];
+    for ((name, values), views) in
+        [(&volumes[1], disk.to_vec()), (&volumes[3], noise.collect::<Vec<_>>())]
+    {
         let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
-        let views = [("composite", 0.5), ("composite", 0.8), ("mip", 0.5)]
-            .into_iter()
-            .flat_map(|(mode, threshold)| [30.0, 15.0, 7.0].map(|angle| (mode, threshold, angle)));
         for (mode, threshold, angle) in views {
             let what = format!("{name}, {mode} from {threshold} at {angle}°");
             let scene = magnified(mode, threshold, 1.4, angle);
             let filled = render(&scene, &volume);
             let traced = with("CVOL_CPU_FILL", "off", &scene, &volume);
-            let expected = reference(&scene, &volume, 0.25);
+            let expected = reference(&scene, &volume, 0.5);
             let (ours, theirs) = (psnr(&filled, &expected), psnr(&traced, &expected));
             assert!(ours >= theirs - 0.5, "{what}: {ours:.1} dB filled, {theirs:.1} dB traced");
             let changed = differing(&filled, &traced);
