@@ -149,20 +149,27 @@ impl Plan {
         same(self.known(x + h, y)) && same(self.known(x, y + h)) && same(self.known(x + h, y + h))
     }
 
-    /// The pixel point `(x, y)` of the grid of spacing `h / 2` takes from the grid of spacing
-    /// `h`, or `None` when it is traced.
+    /// The pixel that point `(x, y)` of the grid of spacing `h / 2` takes from the grid of
+    /// spacing `h`, or `None` when it is traced.
     fn filled(&self, x: u32, y: u32, h: u32) -> Option<Pixel> {
+        self.filled_by(x, y, h, |cx, cy| self.uniform(cx, cy, h))
+    }
+
+    /// [`Plan::filled`] with `uniform(x, y)` saying whether the cell from `(x, y)` is uniform.
+    fn filled_by(
+        &self,
+        x: u32,
+        y: u32,
+        h: u32,
+        uniform: impl Fn(i64, i64) -> bool,
+    ) -> Option<Pixel> {
         let g = i64::from(h / 2);
         let (x, y) = (i64::from(x), i64::from(y));
         // Every corner of a uniform cell is its pixel: take the one above and to the left.
         let (filled, corner) = match (x % i64::from(h) != 0, y % i64::from(h) != 0) {
-            (true, true) => (self.uniform(x - g, y - g, h), (x - g, y - g)),
-            (true, false) => {
-                (self.uniform(x - g, y - 2 * g, h) && self.uniform(x - g, y, h), (x - g, y))
-            }
-            (false, true) => {
-                (self.uniform(x - 2 * g, y - g, h) && self.uniform(x, y - g, h), (x, y - g))
-            }
+            (true, true) => (uniform(x - g, y - g), (x - g, y - g)),
+            (true, false) => (uniform(x - g, y - 2 * g) && uniform(x - g, y), (x - g, y)),
+            (false, true) => (uniform(x - 2 * g, y - g) && uniform(x, y - g), (x, y - g)),
             (false, false) => unreachable!("a point of the coarser grid"),
         };
         filled.then(|| self.known(corner.0 as u32, corner.1 as u32))
@@ -213,6 +220,21 @@ impl Plan {
             rgba: Vec::with_capacity(width * rows.len() * 4),
             depth: Vec::with_capacity(if caster.scene().depth { width * rows.len() } else { 0 }),
         };
+        // A cell of the finest grid decides up to five pixels: each is looked at once. The
+        // cells from one step before the tile to the last its pixels border.
+        let cells_from = |range: &Range<u32>| {
+            let first = i64::from(range.start) - 2;
+            (first, ((i64::from((range.end - 1) & !1) - first) / 2 + 1) as usize)
+        };
+        let ((left, across), (top, down)) = (cells_from(&columns), cells_from(&rows));
+        let uniform: Vec<bool> = (0..across * down)
+            .map(|cell| {
+                let (i, j) = ((cell % across) as i64, (cell / across) as i64);
+                self.uniform(left + 2 * i, top + 2 * j, 2)
+            })
+            .collect();
+        let uniform_at =
+            |x: i64, y: i64| uniform[((y - top) / 2) as usize * across + ((x - left) / 2) as usize];
         let mut pixels = vec![([0u8; 4], f32::INFINITY); width];
         let mut traced = Vec::with_capacity(width);
         let mut hint = None;
@@ -222,7 +244,7 @@ impl Plan {
                 let pixel = if x % 2 == 0 && y % 2 == 0 {
                     Some(self.known(x, y))
                 } else {
-                    self.filled(x, y, 2)
+                    self.filled_by(x, y, 2, uniform_at)
                 };
                 match pixel {
                     Some(pixel) => pixels[index] = pixel,
