@@ -132,6 +132,11 @@ pub struct ImageRequest {
     /// Sources of a mask shown (`labels.rs`); the labels come with the volume.
     #[serde(default)]
     pub mask: Option<crate::labels::MaskRequest>,
+    /// Every pixel traced (default false). Otherwise the CPU ray caster fills the pixels of a
+    /// magnified composite or MIP view that lie amid equal pixels 2–8 apart (`cpu/fill.rs`),
+    /// which can lose a feature that barely shows between them: a figure wants every ray.
+    #[serde(default)]
+    pub trace_all: bool,
 }
 
 fn default_quality() -> u8 {
@@ -254,6 +259,8 @@ pub struct Scene {
     pub jitter_seed: u32,
     /// A depth image is wanted with the frame.
     pub depth: bool,
+    /// Every pixel is traced: none filled from its neighbours (see [`ImageRequest::trace_all`]).
+    pub trace_all: bool,
     /// How a mask's sources are shown, when the request asks for them.
     pub mask: Option<crate::labels::MaskView>,
     /// The mask's labels over the volume's box, which the caller attaches after validation
@@ -450,6 +457,7 @@ impl ImageRequest {
             step: self.step,
             jitter_seed: self.jitter_seed,
             depth: self.depth,
+            trace_all: self.trace_all,
             mask: self.mask.as_ref().map(|mask| mask.validate()).transpose()?,
             labels: None,
             pixels: Pixels::All,

@@ -862,6 +862,7 @@ fn the_viewers_controls_reach_the_proxy_and_the_still() {
         (Some(800), Some(600))
     );
     assert_eq!(figure["request"]["format"], "png");
+    assert_eq!(figure["request"]["trace_all"], true, "a figure has every pixel traced");
     assert_eq!(figure["request"]["camera"], view["camera"], "the figure is the view on screen");
     let png = base64::engine::general_purpose::STANDARD
         .decode(figure["dataUrl"].as_str().unwrap().trim_start_matches("data:image/png;base64,"))

@@ -71,12 +71,12 @@ fn unpack(packed: u64) -> Pixel {
     ((packed as u32).to_le_bytes(), f32::from_bits((packed >> 32) as u32))
 }
 
-/// How `scene`'s frame is filled, or `None` when every pixel is traced: composite or MIP, tiles
-/// of even edge, and a pixel (of the frame drawn: a preview's is two of the scene's) at most
+/// How `scene`'s frame is filled, or `None` when every pixel is traced: composite or MIP not
+/// asked to trace every pixel (`Scene::trace_all`), tiles of even edge, and a pixel (of the frame drawn: a preview's is two of the scene's) at most
 /// half the smallest side of a voxel of the level (`factors`) at the far side of the box.
 pub(super) fn plan(scene: &Scene, factors: [u32; 3], tile_edge: u32) -> Option<Plan> {
     let asked = std::env::var("CVOL_CPU_FILL").map_or(true, |value| value != "off");
-    if !asked || !matches!(scene.mode, RenderMode::Composite | RenderMode::Mip) {
+    if !asked || scene.trace_all || !matches!(scene.mode, RenderMode::Composite | RenderMode::Mip) {
         return None;
     }
     let voxel = (scene.spacing * DVec3::from_array(factors.map(f64::from))).min_element();

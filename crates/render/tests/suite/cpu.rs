@@ -214,12 +214,21 @@ fn the_vector_and_scalar_group_tests_give_the_same_frame() {
 /// scenes are (`distance` 1.4 and `angle` 30°: the volume fills a 256² frame at 3–4 pixels a
 /// voxel; 15° and 7° magnify it 2 and 4 times more).
 fn magnified(mode: &str, threshold: f64, distance: f64, angle: f64) -> Scene {
+    magnified_with(mode, threshold, distance, angle, false)
+}
+
+/// [`magnified`], the request asking for every pixel to be traced.
+fn magnified_tracing_all(mode: &str, threshold: f64, distance: f64, angle: f64) -> Scene {
+    magnified_with(mode, threshold, distance, angle, true)
+}
+
+fn magnified_with(mode: &str, threshold: f64, distance: f64, angle: f64, trace_all: bool) -> Scene {
     let (centre, diagonal) =
         ([25.0, 22.0, 18.0], (51f64 * 51.0 + 45.0 * 45.0 + 37.0 * 37.0).sqrt());
     let position: Vec<f64> =
         [0.55, -0.65, 0.52].iter().zip(centre).map(|(d, c)| c + distance * diagonal * d).collect();
     let request: ImageRequest = serde_json::from_value(serde_json::json!({
-        "width": 256, "height": 256, "mode": mode, "step": 1.0,
+        "width": 256, "height": 256, "mode": mode, "step": 1.0, "trace_all": trace_all,
         "camera": {"position": position, "focal_point": centre, "view_up": [0, 0, 1], "view_angle": angle},
         "transfer_function": {"colors": [[threshold, 0.1, 0.2, 0.8], [10, 1, 1, 1]], "opacity": [[threshold, 0], [10, 0.6]]}
     }))
@@ -281,6 +290,12 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
             }
             let odd = with("CVOL_CPU_TILE", "7", &scene, &volume);
             assert!(odd == traced, "{what}: tiles of 7 are not traced whole");
+            // A request may ask for every ray (a figure does), whole or as preview and rest.
+            let exact = magnified_tracing_all(mode, threshold, 1.4, angle);
+            assert!(render(&exact, &volume) == traced, "{what}: trace_all filled pixels");
+            let preview = render(&Scene { pixels: Pixels::Preview, ..exact.clone() }, &volume);
+            let rest = Scene { pixels: Pixels::Rest(Arc::new(preview)), ..exact.clone() };
+            assert!(render(&rest, &volume) == traced, "{what}: trace_all's rest filled pixels");
             let deep = Scene { depth: true, ..scene.clone() };
             let progressive = |tile: &str| {
                 std::env::set_var("CVOL_CPU_TILE", tile);

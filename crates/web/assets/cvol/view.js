@@ -1421,7 +1421,8 @@ export class VolumeView {
     const cube = this.cube;
     if (!view || !cube) throw new Error("saveFigure: no cube is open");
     const scale = height / Math.max(1, view.height);
-    const request = /** @type {Record<string, any>} */ ({ ...view, width, height, format: "png", depth: this.markers.sources.length > 0 });
+    // Every ray traced: a figure is kept, so no pixel is filled from its neighbours.
+    const request = /** @type {Record<string, any>} */ ({ ...view, width, height, format: "png", depth: this.markers.sources.length > 0, trace_all: true });
     this.say(`drawing a ${width}×${height} figure…`);
     // The server draws the newest Image request: a still of the view asked for meanwhile (the
     // pause after the click) supersedes the figure, which is then asked for again.
