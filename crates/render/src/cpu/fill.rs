@@ -25,7 +25,7 @@
 //! by the same rule one level up; the frame finishing it ([`Pixels::Rest`]) reads that grid
 //! from it, so preview and rest are the frame drawn whole.
 
-use std::ops::Range;
+use std::ops::{Range, RangeInclusive};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
@@ -126,10 +126,6 @@ impl Plan {
         }
     }
 
-    fn known(&self, x: u32, y: u32) -> Pixel {
-        self.point(x, y).expect("a coarser grid's points are drawn first")
-    }
-
     fn set(&self, x: u32, y: u32, pixel: Pixel) {
         if let Points::Shared(points) = &self.points {
             // Two tiles drawing a point at once store the same pixel.
@@ -137,67 +133,57 @@ impl Plan {
         }
     }
 
-    /// True when the cell of edge `h` from `(x, y)` lies in the frame and its corners are equal.
-    fn uniform(&self, x: i64, y: i64, h: u32) -> bool {
-        let h = i64::from(h);
-        if x < 0 || y < 0 || x + h >= i64::from(self.width) || y + h >= i64::from(self.height) {
-            return false;
-        }
-        let (x, y, h) = (x as u32, y as u32, h as u32);
-        let first = self.known(x, y);
-        let same = |p: Pixel| p.0 == first.0 && p.1.to_bits() == first.1.to_bits();
-        same(self.known(x + h, y)) && same(self.known(x, y + h)) && same(self.known(x + h, y + h))
-    }
-
-    /// The pixel that point `(x, y)` of the grid of spacing `h / 2` takes from the grid of
-    /// spacing `h`, or `None` when it is traced.
-    fn filled(&self, x: u32, y: u32, h: u32) -> Option<Pixel> {
-        self.filled_by(x, y, h, |cx, cy| self.uniform(cx, cy, h))
-    }
-
-    /// [`Plan::filled`] with `uniform(x, y)` saying whether the cell from `(x, y)` is uniform.
-    fn filled_by(
-        &self,
+    /// Where point `(x, y)` of the grid of spacing `h / 2` takes its pixel from the grid of
+    /// spacing `h` — the upper left corner of the uniform cell it lies in, or of the two it
+    /// borders — by `uniform(x, y)`, whether the cell from `(x, y)` is uniform; `None` when it
+    /// is traced.
+    fn filled_from(
         x: u32,
         y: u32,
         h: u32,
         uniform: impl Fn(i64, i64) -> bool,
-    ) -> Option<Pixel> {
+    ) -> Option<(i64, i64)> {
+        debug_assert!(h.is_power_of_two());
+        let off_line = |v: u32| v & (h - 1) != 0;
+        let (across, down) = (off_line(x), off_line(y));
         let g = i64::from(h / 2);
         let (x, y) = (i64::from(x), i64::from(y));
         // Every corner of a uniform cell is its pixel: take the one above and to the left.
-        let (filled, corner) = match (x % i64::from(h) != 0, y % i64::from(h) != 0) {
+        let (filled, corner) = match (across, down) {
             (true, true) => (uniform(x - g, y - g), (x - g, y - g)),
             (true, false) => (uniform(x - g, y - 2 * g) && uniform(x - g, y), (x - g, y)),
             (false, true) => (uniform(x - 2 * g, y - g) && uniform(x, y - g), (x, y - g)),
             (false, false) => unreachable!("a point of the coarser grid"),
         };
-        filled.then(|| self.known(corner.0 as u32, corner.1 as u32))
+        filled.then_some(corner)
     }
 
     /// The grid's points of spacing `g` (at least 2) that a tile of `columns × rows` reads, where
     /// the frame has them: one grid step before the tile to one past its end (`g` = 2: to the
     /// first point past it, all the finer decisions need).
-    fn span(&self, range: &Range<u32>, g: u32, size: u32) -> impl Iterator<Item = u32> {
+    fn span(&self, range: &Range<u32>, g: u32, size: u32) -> RangeInclusive<u32> {
         let first = range.start.saturating_sub(g);
         let last = if g == 2 { range.end } else { range.end + g }.min(size - 1);
-        (first..=last).step_by(g as usize)
+        first..=last
     }
 
     /// Draws the grid points of spacing `g` around a tile: traced at the coarsest spacing,
     /// filled from the grid above or traced below it.
     fn draw_grid(&self, caster: &RayCaster, columns: &Range<u32>, rows: &Range<u32>, g: u32) {
         let coarsest = g == 1 << self.levels;
+        let (xs, ys) = (self.span(columns, g, self.width), self.span(rows, g, self.height));
+        let above = (!coarsest).then(|| Cells::around(self, &xs, &ys, 2 * g));
         let mut traced = Vec::new();
         let mut hint = None;
-        for y in self.span(rows, g, self.height) {
+        for y in ys.clone().step_by(g as usize) {
             traced.clear();
-            for x in self.span(columns, g, self.width) {
+            for x in xs.clone().step_by(g as usize) {
                 let coarser = x % (2 * g) == 0 && y % (2 * g) == 0;
                 if (coarser && !coarsest) || self.point(x, y).is_some() {
                     continue;
                 }
-                match (!coarsest).then(|| self.filled(x, y, 2 * g)).flatten() {
+                let filled = above.as_ref().and_then(|above| above.filled(x, y));
+                match filled {
                     Some(pixel) => self.set(x, y, pixel),
                     None => traced.push((x as usize, x * self.stride)),
                 }
@@ -220,40 +206,120 @@ impl Plan {
             rgba: Vec::with_capacity(width * rows.len() * 4),
             depth: Vec::with_capacity(if caster.scene().depth { width * rows.len() } else { 0 }),
         };
-        // A cell of the finest grid decides up to five pixels: each is looked at once. The
-        // cells from one step before the tile to the last its pixels border.
-        let cells_from = |range: &Range<u32>| {
-            let first = i64::from(range.start) - 2;
-            (first, ((i64::from((range.end - 1) & !1) - first) / 2 + 1) as usize)
-        };
-        let ((left, across), (top, down)) = (cells_from(&columns), cells_from(&rows));
-        let uniform: Vec<bool> = (0..across * down)
-            .map(|cell| {
-                let (i, j) = ((cell % across) as i64, (cell / across) as i64);
-                self.uniform(left + 2 * i, top + 2 * j, 2)
-            })
-            .collect();
-        let uniform_at =
-            |x: i64, y: i64| uniform[((y - top) / 2) as usize * across + ((x - left) / 2) as usize];
+        // A cell of the grid of spacing 2 decides up to five pixels: each is looked at once.
+        let above = Cells::around(
+            self,
+            &(columns.start..=columns.end - 1),
+            &(rows.start..=rows.end - 1),
+            2,
+        );
         let mut pixels = vec![([0u8; 4], f32::INFINITY); width];
         let mut traced = Vec::with_capacity(width);
         let mut hint = None;
+        let Cells { left, top, across, points, uniform, .. } = &above;
         for y in rows {
             traced.clear();
+            // The cells from a point of even column on this row or the row above: a pixel of
+            // even column is their corner or on their left edge, one of odd column on their top
+            // edge or at their centre (`Plan::filled_from` at spacing 2).
+            let row = ((i64::from(y) - top) >> 1) as usize * across;
+            let odd_row = y % 2 == 1;
             for (index, x) in columns.clone().enumerate() {
-                let pixel = if x % 2 == 0 && y % 2 == 0 {
-                    Some(self.known(x, y))
-                } else {
-                    self.filled_by(x, y, 2, uniform_at)
+                let cell = row + ((i64::from(x) - left) >> 1) as usize;
+                let filled = match (x % 2 == 1, odd_row) {
+                    (false, false) => true,
+                    (true, true) => uniform[cell],
+                    (true, false) => uniform[cell] && uniform[cell - across],
+                    (false, true) => uniform[cell] && uniform[cell - 1],
                 };
-                match pixel {
-                    Some(pixel) => pixels[index] = pixel,
-                    None => traced.push((index, x * self.stride)),
+                if filled {
+                    pixels[index] = unpack(points[cell]);
+                } else {
+                    traced.push((index, x * self.stride));
                 }
             }
             caster.trace(y * self.stride, &traced, &mut hint, |index, pixel| pixels[index] = pixel);
             caster.append(&pixels, &mut piece.rgba, &mut piece.depth);
         }
         piece
+    }
+}
+
+/// The points of the grid of spacing `h` around a tile, copied out of the frame's store once,
+/// and whether each of their cells is uniform (its corners in the frame and equal): what the
+/// tile's points of the grid below are decided by.
+struct Cells {
+    /// The first point's coordinates (multiples of `h`, perhaps before the frame's first).
+    left: i64,
+    top: i64,
+    /// The spacing, a power of two, as its logarithm.
+    shift: u32,
+    across: usize,
+    /// Packed points ([`UNKNOWN`] outside the frame), `across` to a row.
+    points: Vec<u64>,
+    /// Per cell (from the point at the same index): uniform.
+    uniform: Vec<bool>,
+}
+
+impl Cells {
+    /// The grid of spacing `h` under the points `xs × ys` of the grid below (their cells and
+    /// the cells they border).
+    fn around(plan: &Plan, xs: &RangeInclusive<u32>, ys: &RangeInclusive<u32>, h: u32) -> Cells {
+        let h64 = i64::from(h);
+        // From the cell the first point lies in (or, on this grid's line, the one before it
+        // that it borders) to the one the last point borders.
+        let first = |start: u32| (i64::from(start) - 1).div_euclid(h64) * h64;
+        let (left, top) = (first(*xs.start()), first(*ys.start()));
+        let count = |start: i64, end: u32| ((i64::from(end) - start).div_euclid(h64) + 2) as usize;
+        let (across, down) = (count(left, *xs.end()), count(top, *ys.end()));
+        let mut points = Vec::with_capacity(across * down);
+        for j in 0..down as i64 {
+            for i in 0..across as i64 {
+                let (x, y) = (left + i * h64, top + j * h64);
+                let inside =
+                    x >= 0 && y >= 0 && x < i64::from(plan.width) && y < i64::from(plan.height);
+                let point = if inside { plan.point(x as u32, y as u32) } else { None };
+                debug_assert!(
+                    !inside || point.is_some(),
+                    "a coarser grid's points are drawn first"
+                );
+                points.push(point.map_or(UNKNOWN, pack));
+            }
+        }
+        // A cell of the last column or row has no far corner here, and is never asked about.
+        let mut uniform = vec![false; across * down];
+        for j in 0..down - 1 {
+            let (row, below) =
+                (&points[j * across..][..across], &points[(j + 1) * across..][..across]);
+            let out = &mut uniform[j * across..][..across];
+            for i in 0..across - 1 {
+                let first = row[i];
+                out[i] = first != UNKNOWN
+                    && row[i + 1] == first
+                    && below[i] == first
+                    && below[i + 1] == first;
+            }
+        }
+        Cells { left, top, shift: h.trailing_zeros(), across, points, uniform }
+    }
+
+    #[inline]
+    fn index(&self, x: i64, y: i64) -> usize {
+        ((y - self.top) >> self.shift) as usize * self.across
+            + ((x - self.left) >> self.shift) as usize
+    }
+
+    /// Point `(x, y)` of this grid, in the frame.
+    #[inline]
+    fn pixel(&self, x: i64, y: i64) -> Pixel {
+        unpack(self.points[self.index(x, y)])
+    }
+
+    /// The pixel that point `(x, y)` of the grid below takes from this one, or `None` when it
+    /// is traced.
+    fn filled(&self, x: u32, y: u32) -> Option<Pixel> {
+        let uniform =
+            |x: i64, y: i64| x >= self.left && y >= self.top && self.uniform[self.index(x, y)];
+        Plan::filled_from(x, y, 1 << self.shift, uniform).map(|(x, y)| self.pixel(x, y))
     }
 }
