@@ -678,6 +678,7 @@ pub fn run(options: Options) -> Result<()> {
     }
 
     println!("\nVTK against this renderer, same scene and size, render time medians (ours: render + readback):");
+    let (mut met, mut short) = (Vec::new(), Vec::new());
     for vtk in rows.iter().filter(|r| r.knob == "vtk") {
         for ours in rows.iter().filter(|r| {
             r.knob != "vtk"
@@ -702,7 +703,23 @@ pub fn run(options: Options) -> Result<()> {
                 ours.psnr_db,
                 vtk.render_ms / (ours.render_ms + ours.readback_ms)
             );
+            let ratio = vtk.render_ms / (ours.render_ms + ours.readback_ms);
+            if let Some(goal) = goal_of(vtk.scene, (vtk.width, vtk.height), ours.step) {
+                let scene = format!("{} {} ({ratio:.1}× of {goal}×)", vtk.dataset, vtk.scene);
+                if ratio >= goal {
+                    met.push(scene)
+                } else {
+                    short.push(scene)
+                }
+            }
         }
+    }
+    if !met.is_empty() || !short.is_empty() {
+        println!(
+            "\nGoals (1024², one sample per voxel: composite 10× VTK, MIP 8×)\n  met: {}\n  not met: {}",
+            if met.is_empty() { "none".to_string() } else { met.join(", ") },
+            if short.is_empty() { "none".to_string() } else { short.join(", ") },
+        );
     }
     if options.quick {
         return Ok(());
@@ -713,6 +730,19 @@ pub fn run(options: Options) -> Result<()> {
     charts::time_against_psnr(&chart, &rows)?;
     println!("\nwrote {}, {}", csv.display(), chart.display());
     Ok(())
+}
+
+/// The speed-up over VTK asked of a scene (issue 42): at 1024², one sample per voxel, the
+/// noise thresholds 10×, MIP 8×; none for the other scenes and sizes.
+fn goal_of(scene: &str, size: (u32, u32), step: f64) -> Option<f64> {
+    if size != (1024, 1024) || step != 1.0 {
+        return None;
+    }
+    match scene {
+        s if s == NOISY.name || s == NOISIER.name => Some(10.0),
+        s if s == MIP.name => Some(8.0),
+        _ => None,
+    }
 }
 
 /// A row of `render.csv`.
