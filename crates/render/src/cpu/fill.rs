@@ -15,15 +15,16 @@
 //! zero); counted at 1024² on the bench's cubes, 350 to 3000 pixels of a million differ from
 //! the traced frame (15 000 at a 2σ threshold in white noise), by up to 4–20 levels of 255, and
 //! PSNR to the f64 reference is the traced frame's to within 0.4 dB (docs/benchmarks.md).
-//! Isosurfaces are always traced (a surface's sliver is opaque). `CVOL_CPU_FILL=off` traces
-//! every pixel, to measure this and to compare.
+//! Isosurfaces are always traced (a surface's sliver is opaque). A request's `trace_all` (a
+//! figure's) traces every pixel; so does `CVOL_CPU_FILL=off`, to measure this and to compare.
 //!
 //! The rule is the frame's, not the tile's: a tile reads the grid points one step past its
-//! edges too, and the frame's points are kept in one store that its tiles share, so each is
-//! traced once and frames do not depend on the tiling. A progressive request's preview (the
-//! frame's pixels of even column and row, [`Pixels::Preview`]) is the grid of spacing 2, drawn
-//! by the same rule one level up; the frame finishing it ([`Pixels::Rest`]) reads that grid
-//! from it, so preview and rest are the frame drawn whole.
+//! edges too (copied once into a table of its own, `Cells`, before it decides a pixel), and the
+//! frame's points are kept in one store that its tiles share, so each is traced once and
+//! frames do not depend on the tiling. A progressive request's preview (the frame's pixels of
+//! even column and row, [`Pixels::Preview`]) is the grid of spacing 2, drawn by the same rule
+//! one level up; the frame finishing it ([`Pixels::Rest`]) reads that grid from it, so preview
+//! and rest are the frame drawn whole.
 
 use std::ops::{Range, RangeInclusive};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -72,8 +73,9 @@ fn unpack(packed: u64) -> Pixel {
 }
 
 /// How `scene`'s frame is filled, or `None` when every pixel is traced: composite or MIP not
-/// asked to trace every pixel (`Scene::trace_all`), tiles of even edge, and a pixel (of the frame drawn: a preview's is two of the scene's) at most
-/// half the smallest side of a voxel of the level (`factors`) at the far side of the box.
+/// asked to trace every pixel (`Scene::trace_all`), tiles of even edge, and a pixel (of the
+/// frame drawn: a preview's is two of the scene's) at most half the smallest side of a voxel
+/// of the level (`factors`) at the far side of the box.
 pub(super) fn plan(scene: &Scene, factors: [u32; 3], tile_edge: u32) -> Option<Plan> {
     let asked = std::env::var("CVOL_CPU_FILL").map_or(true, |value| value != "off");
     if !asked || scene.trace_all || !matches!(scene.mode, RenderMode::Composite | RenderMode::Mip) {
