@@ -243,7 +243,8 @@ fn magnified_with(mode: &str, threshold: f64, distance: f64, angle: f64, trace_a
 /// reference as the frame traced whole (`CVOL_CPU_FILL=off`) and differs from it in few
 /// pixels; it does not depend on the tiling (tiles of odd edge trace every pixel); a preview
 /// and its rest are still the whole frame, depth included; what a preview's equal stretch
-/// encloses is taken from it without a ray; a view below two pixels a voxel traces every pixel.
+/// encloses is taken from it without a ray; a view below two pixels a voxel traces every pixel;
+/// a frame of odd sides is filled alike, whatever its tiles, and as preview and rest.
 #[test]
 fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
     // A renderer of its own, so that other tests' frames do not run while a variable is set.
@@ -340,6 +341,22 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
         let far = magnified("composite", 0.5, 4.0, 30.0);
         let traced = with("CVOL_CPU_FILL", "off", &far, &volume);
         assert!(render(&far, &volume) == traced, "{name}: a distant view was filled");
+        // A frame of odd sides: its last tiles and grid cells end inside the frame.
+        let odd = magnified("composite", 0.5, 1.4, 7.0).with_size(251, 197);
+        let filled = render(&odd, &volume);
+        let traced = with("CVOL_CPU_FILL", "off", &odd, &volume);
+        let changed = differing(&filled, &traced);
+        assert!(
+            changed > 0 && changed * 33 <= 251 * 197 && psnr(&filled, &traced) >= 60.0,
+            "{name}, 251×197: {changed} pixels differ from the traced frame"
+        );
+        for tile in ["16", "64"] {
+            let tiled = with("CVOL_CPU_TILE", tile, &odd, &volume);
+            assert!(tiled == filled, "{name}, 251×197: tiles of {tile} fill other pixels");
+        }
+        let preview = render(&Scene { pixels: Pixels::Preview, ..odd.clone() }, &volume);
+        let rest = Scene { pixels: Pixels::Rest(Arc::new(preview)), ..odd.clone() };
+        assert!(render(&rest, &volume) == filled, "{name}, 251×197: preview and rest differ");
     }
 }
 
