@@ -36,7 +36,7 @@ use crate::frame::Frame;
 use crate::geometry::world_bounds;
 use crate::request::{Pixels, RenderMode, Scene};
 
-use super::march::{Pixel, RayCaster};
+use super::march::{Pixel, RayCaster, Rows};
 use super::schedule::Piece;
 
 /// The coarsest grid is at most `2^MAX_LEVELS` pixels.
@@ -203,11 +203,6 @@ impl Plan {
                 self.draw_grid(caster, &columns, &rows, 1 << level);
             }
         }
-        let width = columns.len();
-        let mut piece = Piece {
-            rgba: Vec::with_capacity(width * rows.len() * 4),
-            depth: Vec::with_capacity(if caster.scene().depth { width * rows.len() } else { 0 }),
-        };
         // A cell of the grid of spacing 2 decides up to five pixels: each is looked at once.
         let above = Cells::around(
             self,
@@ -215,18 +210,15 @@ impl Plan {
             &(rows.start..=rows.end - 1),
             2,
         );
-        let mut pixels = vec![([0u8; 4], f32::INFINITY); width];
-        let mut traced = Vec::with_capacity(width);
-        let mut hint = None;
         let Cells { left, top, across, points, uniform, .. } = &above;
+        let mut drawn = Rows::new(caster, columns.len(), rows.len());
         for y in rows {
-            traced.clear();
             // The cells from a point of even column on this row or the row above: a pixel of
             // even column is their corner or on their left edge, one of odd column on their top
             // edge or at their centre (`Plan::filled_from` at spacing 2).
             let row = ((i64::from(y) - top) >> 1) as usize * across;
             let odd_row = y % 2 == 1;
-            for (index, x) in columns.clone().enumerate() {
+            drawn.row(caster, y, self.stride, columns.clone(), |_, x| {
                 let cell = row + ((i64::from(x) - left) >> 1) as usize;
                 let filled = match (x % 2 == 1, odd_row) {
                     (false, false) => true,
@@ -234,16 +226,10 @@ impl Plan {
                     (true, false) => uniform[cell] && uniform[cell - across],
                     (false, true) => uniform[cell] && uniform[cell - 1],
                 };
-                if filled {
-                    pixels[index] = unpack(points[cell]);
-                } else {
-                    traced.push((index, x * self.stride));
-                }
-            }
-            caster.trace(y * self.stride, &traced, &mut hint, |index, pixel| pixels[index] = pixel);
-            caster.append(&pixels, &mut piece.rgba, &mut piece.depth);
+                filled.then(|| unpack(points[cell]))
+            });
         }
-        piece
+        drawn.piece
     }
 }
 

@@ -6,6 +6,8 @@
 //! (`cells.rs`). The rays and samples are set up in `setup.rs`; the vector instructions and
 //! their dispatch are in `simd.rs`.
 
+use std::ops::Range;
+
 use glam::DVec3;
 
 use crate::geometry::{hash_of_row, jitter_with, world_bounds};
@@ -16,6 +18,7 @@ use crate::labels::MaskShading;
 use crate::request::{Pixels, RenderMode, Scene};
 
 use super::cells::{floor_key, octant_bound, CellBits, CellKeys, MipKeys, SPAN, STRADDLES};
+use super::schedule::Piece;
 use super::setup::{half_cell, Ray};
 #[cfg(target_arch = "x86_64")]
 use super::simd::avx2;
@@ -121,11 +124,6 @@ impl<'a> RayCaster<'a> {
         }
     }
 
-    /// The scene drawn.
-    pub(super) fn scene(&self) -> &Scene {
-        self.scene
-    }
-
     /// The clamped index-space position of the sample at ray parameter `t` (what a mask's
     /// label is looked up at).
     #[inline(always)]
@@ -133,42 +131,25 @@ impl<'a> RayCaster<'a> {
         self.volume.locate(ray.at(t)).0
     }
 
-    /// The pixels `columns` of `row` of the frame drawn (a preview's: half the scene's), appended
-    /// to `out` as RGBA bytes, and their depths to `depth` when the scene asks for them.
-    pub(super) fn row(
-        &self,
-        row: u32,
-        columns: std::ops::Range<u32>,
-        out: &mut Vec<u8>,
-        depth: &mut Vec<f32>,
-        hint: &mut Option<f32>,
-    ) {
+    /// The pixels `columns × rows` of the frame drawn (a preview's: half the scene's), every one
+    /// traced but those a frame finishing a preview takes from it: a tile of a frame that is not
+    /// filled (`fill.rs` draws the others, through the same [`Rows`]).
+    pub(super) fn tile(&self, columns: Range<u32>, rows: Range<u32>) -> Piece {
         // A preview's pixel (i, j) is the scene's (2i, 2j); a frame finishing a preview takes
         // those from it.
         let (stride, preview) = match &self.scene.pixels {
             Pixels::All => (1, None),
             Pixels::Preview => (2, None),
-            Pixels::Rest(preview) => (1, (row % 2 == 0).then_some(preview.as_ref())),
+            Pixels::Rest(preview) => (1, Some(preview.as_ref())),
         };
-        let row_in_scene = row * stride;
-        let mut pixels = vec![([0u8; 4], f32::INFINITY); columns.len()];
-        let mut traced = Vec::with_capacity(columns.len());
-        for (index, column) in columns.map(|c| c * stride).enumerate() {
-            match preview.filter(|_| column % 2 == 0) {
-                Some(preview) => pixels[index] = preview.pixel(column / 2, row / 2),
-                None => traced.push((index, column)),
-            }
+        let mut drawn = Rows::new(self, columns.len(), rows.len());
+        for row in rows {
+            let preview = preview.filter(|_| row % 2 == 0);
+            drawn.row(self, row, stride, columns.clone(), |_, column| {
+                preview.filter(|_| column % 2 == 0).map(|p| p.pixel(column / 2, row / 2))
+            });
         }
-        self.trace(row_in_scene, &traced, hint, |index, pixel| pixels[index] = pixel);
-        self.append(&pixels, out, depth);
-    }
-
-    /// `pixels` appended to a tile's RGBA bytes and (when the scene asks for them) depths.
-    pub(super) fn append(&self, pixels: &[Pixel], out: &mut Vec<u8>, depth: &mut Vec<f32>) {
-        out.extend(pixels.iter().flat_map(|(rgba, _)| *rgba));
-        if self.scene.depth {
-            depth.extend(pixels.iter().map(|(_, d)| *d));
-        }
+        drawn.piece
     }
 
     /// Traces the pixels `(index, column)` of scene row `row` and hands each to `put` by its
@@ -964,6 +945,56 @@ const RAY_BATCH: usize = 16;
 
 /// A pixel drawn: its RGBA bytes and its depth (+∞ where the frame has no depth image).
 pub(super) type Pixel = ([u8; 4], f32);
+
+/// A tile's pixels drawn a row at a time, some known and the others traced: the buffers a tile
+/// reuses from row to row, the hint passed from ray to ray, and the tile's bytes so far.
+pub(super) struct Rows {
+    pixels: Vec<Pixel>,
+    traced: Vec<(usize, u32)>,
+    hint: Option<f32>,
+    pub(super) piece: Piece,
+}
+
+impl Rows {
+    pub(super) fn new(caster: &RayCaster, width: usize, height: usize) -> Rows {
+        let depth = if caster.scene.depth { width * height } else { 0 };
+        Rows {
+            pixels: vec![([0u8; 4], f32::INFINITY); width],
+            traced: Vec::with_capacity(width),
+            hint: None,
+            piece: Piece {
+                rgba: Vec::with_capacity(width * height * 4),
+                depth: Vec::with_capacity(depth),
+            },
+        }
+    }
+
+    /// Frame row `row`'s pixels `columns`: each that `known(index, column)` gives is taken, the
+    /// others traced at the scene's column and row `stride` times theirs; appended to the piece.
+    #[inline(always)]
+    pub(super) fn row(
+        &mut self,
+        caster: &RayCaster,
+        row: u32,
+        stride: u32,
+        columns: Range<u32>,
+        mut known: impl FnMut(usize, u32) -> Option<Pixel>,
+    ) {
+        let Rows { pixels, traced, hint, piece } = self;
+        traced.clear();
+        for (index, column) in columns.enumerate() {
+            match known(index, column) {
+                Some(pixel) => pixels[index] = pixel,
+                None => traced.push((index, column * stride)),
+            }
+        }
+        caster.trace(row * stride, traced, hint, |index, pixel| pixels[index] = pixel);
+        piece.rgba.extend(pixels.iter().flat_map(|(rgba, _)| *rgba));
+        if caster.scene.depth {
+            piece.depth.extend(pixels.iter().map(|(_, d)| *d));
+        }
+    }
+}
 
 #[cfg(test)]
 mod tests {

@@ -40,7 +40,7 @@ use crate::volume::LevelVolume;
 use cells::{CellBits, MipKeys};
 use march::{MipTests, RayCaster, Skipping};
 pub use schedule::{stop_all, Cancel};
-use schedule::{Piece, Scheduler, Stopped};
+use schedule::{Scheduler, Stopped};
 
 /// Edge of a tile in pixels: the piece of a frame between two looks at its cancel flag and the
 /// unit in which frames take turns. 32² tiles cost nothing measurable against 256² ones (see
@@ -339,14 +339,7 @@ impl CpuRenderer {
             if let Some(fill) = &fill {
                 return fill.tile(&caster, x0..x1, y0..y1);
             }
-            let pixels = ((x1 - x0) * (y1 - y0)) as usize;
-            let mut rgba = Vec::with_capacity(pixels * 4);
-            let mut depth = Vec::with_capacity(if scene.depth { pixels } else { 0 });
-            let mut hint = None;
-            for row in y0..y1 {
-                caster.row(row, x0..x1, &mut rgba, &mut depth, &mut hint);
-            }
-            Piece { rgba, depth }
+            caster.tile(x0..x1, y0..y1)
         });
         let pieces = self.scheduler.run(tiles, work, cancel).map_err(|stopped| match stopped {
             Stopped::Cancelled => RenderError::Cancelled,
