@@ -689,6 +689,7 @@ pub fn run(options: Options) -> Result<()> {
                 && (r.step == DEFAULT_STEP || r.step == 1.0)
                 && (r.knob != "step" || r.step == 1.0)
         }) {
+            let ratio = vtk.render_ms / (ours.render_ms + ours.readback_ms);
             println!(
                 "  {:<14} {:<14} {:>4}×{:<4} step {:<4}: VTK {:>7.0} ms ({:.1} dB), {:<5} {:>6.0} ms ({:.1} dB): {:>5.1}× faster",
                 vtk.dataset,
@@ -701,9 +702,8 @@ pub fn run(options: Options) -> Result<()> {
                 ours.renderer.split(' ').next().unwrap_or(""),
                 ours.render_ms + ours.readback_ms,
                 ours.psnr_db,
-                vtk.render_ms / (ours.render_ms + ours.readback_ms)
+                ratio
             );
-            let ratio = vtk.render_ms / (ours.render_ms + ours.readback_ms);
             if let Some(goal) = goal_of(vtk.scene, (vtk.width, vtk.height), ours.step) {
                 let scene = format!("{} {} ({ratio:.1}× of {goal}×)", vtk.dataset, vtk.scene);
                 if ratio >= goal {

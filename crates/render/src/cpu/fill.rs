@@ -135,31 +135,6 @@ impl Plan {
         }
     }
 
-    /// Where point `(x, y)` of the grid of spacing `h / 2` takes its pixel from the grid of
-    /// spacing `h` — the upper left corner of the uniform cell it lies in, or of the two it
-    /// borders — by `uniform(x, y)`, whether the cell from `(x, y)` is uniform; `None` when it
-    /// is traced.
-    fn filled_from(
-        x: u32,
-        y: u32,
-        h: u32,
-        uniform: impl Fn(i64, i64) -> bool,
-    ) -> Option<(i64, i64)> {
-        debug_assert!(h.is_power_of_two());
-        let off_line = |v: u32| v & (h - 1) != 0;
-        let (across, down) = (off_line(x), off_line(y));
-        let g = i64::from(h / 2);
-        let (x, y) = (i64::from(x), i64::from(y));
-        // Every corner of a uniform cell is its pixel: take the one above and to the left.
-        let (filled, corner) = match (across, down) {
-            (true, true) => (uniform(x - g, y - g), (x - g, y - g)),
-            (true, false) => (uniform(x - g, y - 2 * g) && uniform(x - g, y), (x - g, y)),
-            (false, true) => (uniform(x - 2 * g, y - g) && uniform(x, y - g), (x, y - g)),
-            (false, false) => unreachable!("a point of the coarser grid"),
-        };
-        filled.then_some(corner)
-    }
-
     /// The grid's points of spacing `g` (at least 2) that a tile of `columns × rows` reads, where
     /// the frame has them: one grid step before the tile to one past its end (`g` = 2: to the
     /// first point past it, all the finer decisions need).
@@ -215,7 +190,8 @@ impl Plan {
         for y in rows {
             // The cells from a point of even column on this row or the row above: a pixel of
             // even column is their corner or on their left edge, one of odd column on their top
-            // edge or at their centre (`Plan::filled_from` at spacing 2).
+            // edge or at their centre (`Cells::filled`'s rule at spacing 2, written out for the
+            // tile's every pixel).
             let row = ((i64::from(y) - top) >> 1) as usize * across;
             let odd_row = y % 2 == 1;
             drawn.row(caster, y, self.stride, columns.clone(), |_, x| {
@@ -303,11 +279,24 @@ impl Cells {
         unpack(self.points[self.index(x, y)])
     }
 
-    /// The pixel that point `(x, y)` of the grid below takes from this one, or `None` when it
+    /// The pixel that point `(x, y)` of the grid below takes from this one — the upper left
+    /// corner of the uniform cell it lies in, or of the two cells it borders — or `None` when it
     /// is traced.
     fn filled(&self, x: u32, y: u32) -> Option<Pixel> {
+        let h = 1u32 << self.shift;
         let uniform =
             |x: i64, y: i64| x >= self.left && y >= self.top && self.uniform[self.index(x, y)];
-        Plan::filled_from(x, y, 1 << self.shift, uniform).map(|(x, y)| self.pixel(x, y))
+        let off_line = |v: u32| v & (h - 1) != 0;
+        let g = i64::from(h / 2);
+        let (across, down) = (off_line(x), off_line(y));
+        let (x, y) = (i64::from(x), i64::from(y));
+        // Every corner of a uniform cell is its pixel: take the one above and to the left.
+        let (filled, corner) = match (across, down) {
+            (true, true) => (uniform(x - g, y - g), (x - g, y - g)),
+            (true, false) => (uniform(x - g, y - 2 * g) && uniform(x - g, y), (x - g, y)),
+            (false, true) => (uniform(x - 2 * g, y - g) && uniform(x, y - g), (x, y - g)),
+            (false, false) => unreachable!("a point of the coarser grid"),
+        };
+        filled.then(|| self.pixel(corner.0, corner.1))
     }
 }
