@@ -18,6 +18,13 @@
 //! Isosurfaces are always traced (a surface's sliver is opaque). A request's `trace_all` (a
 //! figure's) traces every pixel; so does `CVOL_CPU_FILL=off`, to measure this and to compare.
 //!
+//! `CVOL_CPU_FILL_TOLERANCE=N` (levels of 255; 0, the default, is the rule above) calls a cell
+//! uniform when its corners are of one depth and within N of each other in every channel, and
+//! fills its points with their corners' mean: measured, it keeps smooth emission (L1448,
+//! NGC4047) at the traced frame's PSNR for 0.5–0.7× the time at N = 8, but costs compact
+//! sources and 2σ noise (WEIN069, the synthetic cube) 0.6–2.1 dB, more than the 0.5 dB a
+//! still may lose, so it is a knob to measure with, not the default (docs/benchmarks.md).
+//!
 //! The rule is the frame's, not the tile's: a tile reads the grid points one step past its
 //! edges too (copied once into a table of its own, `Cells`, before it decides a pixel), and the
 //! frame's points are kept in one store that its tiles share, so each is traced once and
@@ -50,6 +57,9 @@ pub(super) struct Plan {
     stride: u32,
     width: u32,
     height: u32,
+    /// How far (levels of 255, per colour channel) the corners of a cell may differ for the
+    /// points inside it to be interpolated from them instead of traced.
+    tolerance: u8,
     points: Points,
 }
 
@@ -109,7 +119,11 @@ pub(super) fn plan(scene: &Scene, factors: [u32; 3], tile_edge: u32) -> Option<P
         let count = width.div_ceil(2) as usize * height.div_ceil(2) as usize;
         Points::Shared((0..count).map(|_| AtomicU64::new(UNKNOWN)).collect())
     });
-    Some(Plan { levels, stride, width, height, points })
+    let tolerance = std::env::var("CVOL_CPU_FILL_TOLERANCE")
+        .ok()
+        .and_then(|value| value.parse().ok())
+        .unwrap_or(0);
+    Some(Plan { levels, stride, width, height, tolerance, points })
 }
 
 impl Plan {
@@ -196,13 +210,24 @@ impl Plan {
             let odd_row = y % 2 == 1;
             drawn.row(caster, y, self.stride, columns.clone(), |_, x| {
                 let cell = row + ((i64::from(x) - left) >> 1) as usize;
-                let filled = match (x % 2 == 1, odd_row) {
-                    (false, false) => true,
-                    (true, true) => uniform[cell],
-                    (true, false) => uniform[cell] && uniform[cell - across],
-                    (false, true) => uniform[cell] && uniform[cell - 1],
-                };
-                filled.then(|| unpack(points[cell]))
+                match (x % 2 == 1, odd_row) {
+                    (false, false) => Some(unpack(points[cell])),
+                    (true, true) => uniform[cell].then(|| {
+                        blend(
+                            &[
+                                points[cell],
+                                points[cell + 1],
+                                points[cell + across],
+                                points[cell + across + 1],
+                            ],
+                            self.tolerance,
+                        )
+                    }),
+                    (true, false) => (uniform[cell] && uniform[cell - across])
+                        .then(|| blend(&[points[cell], points[cell + 1]], self.tolerance)),
+                    (false, true) => (uniform[cell] && uniform[cell - 1])
+                        .then(|| blend(&[points[cell], points[cell + across]], self.tolerance)),
+                }
             });
         }
         drawn.piece
@@ -221,8 +246,10 @@ struct Cells {
     across: usize,
     /// Packed points ([`UNKNOWN`] outside the frame), `across` to a row.
     points: Vec<u64>,
-    /// Per cell (from the point at the same index): uniform.
+    /// Per cell (from the point at the same index): uniform — its corners equal, or within
+    /// `tolerance` of each other.
     uniform: Vec<bool>,
+    tolerance: u8,
 }
 
 impl Cells {
@@ -257,26 +284,17 @@ impl Cells {
                 (&points[j * across..][..across], &points[(j + 1) * across..][..across]);
             let out = &mut uniform[j * across..][..across];
             for i in 0..across - 1 {
-                let first = row[i];
-                out[i] = first != UNKNOWN
-                    && row[i + 1] == first
-                    && below[i] == first
-                    && below[i + 1] == first;
+                out[i] = close(&[row[i], row[i + 1], below[i], below[i + 1]], plan.tolerance);
             }
         }
-        Cells { left, top, shift: h.trailing_zeros(), across, points, uniform }
+        let tolerance = plan.tolerance;
+        Cells { left, top, shift: h.trailing_zeros(), across, points, uniform, tolerance }
     }
 
     #[inline]
     fn index(&self, x: i64, y: i64) -> usize {
         ((y - self.top) >> self.shift) as usize * self.across
             + ((x - self.left) >> self.shift) as usize
-    }
-
-    /// Point `(x, y)` of this grid, in the frame.
-    #[inline]
-    fn pixel(&self, x: i64, y: i64) -> Pixel {
-        unpack(self.points[self.index(x, y)])
     }
 
     /// The pixel that point `(x, y)` of the grid below takes from this one — the upper left
@@ -290,13 +308,56 @@ impl Cells {
         let g = i64::from(h / 2);
         let (across, down) = (off_line(x), off_line(y));
         let (x, y) = (i64::from(x), i64::from(y));
-        // Every corner of a uniform cell is its pixel: take the one above and to the left.
-        let (filled, corner) = match (across, down) {
-            (true, true) => (uniform(x - g, y - g), (x - g, y - g)),
-            (true, false) => (uniform(x - g, y - 2 * g) && uniform(x - g, y), (x - g, y)),
-            (false, true) => (uniform(x - 2 * g, y - g) && uniform(x, y - g), (x, y - g)),
+        let p = &self.points;
+        match (across, down) {
+            (true, true) => uniform(x - g, y - g).then(|| {
+                let i = self.index(x - g, y - g);
+                blend(&[p[i], p[i + 1], p[i + self.across], p[i + self.across + 1]], self.tolerance)
+            }),
+            (true, false) => (uniform(x - g, y - 2 * g) && uniform(x - g, y)).then(|| {
+                let i = self.index(x - g, y);
+                blend(&[p[i], p[i + 1]], self.tolerance)
+            }),
+            (false, true) => (uniform(x - 2 * g, y - g) && uniform(x, y - g)).then(|| {
+                let i = self.index(x, y - g);
+                blend(&[p[i], p[i + self.across]], self.tolerance)
+            }),
             (false, false) => unreachable!("a point of the coarser grid"),
-        };
-        filled.then(|| self.pixel(corner.0, corner.1))
+        }
     }
+}
+
+/// True when the packed `corners` are all known, of one depth, and within `tolerance` of each
+/// other in every channel (equal at 0).
+#[inline]
+fn close(corners: &[u64; 4], tolerance: u8) -> bool {
+    let first = corners[0];
+    if tolerance == 0 {
+        return first != UNKNOWN && corners.iter().all(|&c| c == first);
+    }
+    if first == UNKNOWN || corners.iter().any(|&c| c == UNKNOWN || c >> 32 != first >> 32) {
+        return false;
+    }
+    (0..3).all(|channel| {
+        let bytes = corners.map(|c| (c >> (8 * channel)) as u8);
+        let (low, high) = bytes.iter().fold((u8::MAX, 0), |(l, h), &b| (l.min(b), h.max(b)));
+        high - low <= tolerance
+    })
+}
+
+/// The mean of the packed `points` (two or four, of one depth), rounded per channel: the first
+/// where they are equal (no tolerance).
+#[inline]
+fn blend(points: &[u64], tolerance: u8) -> Pixel {
+    let (rgba, depth) = unpack(points[0]);
+    if tolerance == 0 {
+        return (rgba, depth);
+    }
+    let n = points.len() as u32;
+    let mut mean = rgba;
+    for (channel, out) in mean.iter_mut().enumerate() {
+        let sum: u32 = points.iter().map(|&p| u32::from((p >> (8 * channel)) as u8)).sum();
+        *out = ((sum + n / 2) / n) as u8;
+    }
+    (mean, depth)
 }

@@ -262,6 +262,8 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
         a.rgba.chunks(4).zip(b.rgba.chunks(4)).filter(|(p, q)| p != q).count()
     };
     let volumes = volumes();
+    // Views whose frame a tolerance changed.
+    let mut interpolated = 0;
     // The noise at grids of 2 and 8 pixels, the disk at 4.
     let noise = [("composite", 0.5), ("composite", 0.8), ("mip", 0.5)]
         .into_iter()
@@ -337,6 +339,29 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
                     assert!(!is_marked, "{what}: ({x}, {y}) was filled past the marks");
                 }
             }
+            // Nearly equal stretches interpolated (`CVOL_CPU_FILL_TOLERANCE`, measured in
+            // docs/benchmarks.md and off by default): still the frame's rule whatever the
+            // tiling and as preview and rest, and near the reference.
+            std::env::set_var("CVOL_CPU_FILL_TOLERANCE", "8");
+            let tolerant = render(&scene, &volume);
+            let tiled = with("CVOL_CPU_TILE", "16", &scene, &volume);
+            let preview = render(&Scene { pixels: Pixels::Preview, ..scene.clone() }, &volume);
+            let rest = render(
+                &Scene { pixels: Pixels::Rest(Arc::new(preview)), ..scene.clone() },
+                &volume,
+            );
+            std::env::remove_var("CVOL_CPU_FILL_TOLERANCE");
+            assert!(tiled == tolerant, "{what}: with a tolerance, tiles of 16 fill other pixels");
+            assert!(
+                rest == tolerant,
+                "{what}: with a tolerance, preview and rest are not the frame"
+            );
+            let loose = psnr(&tolerant, &expected);
+            assert!(
+                loose >= theirs - 3.0,
+                "{what}: {loose:.1} dB with a tolerance, {theirs:.1} dB traced"
+            );
+            interpolated += usize::from(tolerant != filled);
         }
         let far = magnified("composite", 0.5, 4.0, 30.0);
         let traced = with("CVOL_CPU_FILL", "off", &far, &volume);
@@ -358,6 +383,7 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
         let rest = Scene { pixels: Pixels::Rest(Arc::new(preview)), ..odd.clone() };
         assert!(render(&rest, &volume) == filled, "{name}, 251×197: preview and rest differ");
     }
+    assert!(interpolated > 0, "a tolerance of 8 levels changed no view");
 }
 
 /// A volume of 20 000 channels, ten times the 3-D texture limit of llvmpipe and of WebGL2:
