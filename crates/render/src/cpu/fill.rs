@@ -297,9 +297,10 @@ impl Cells {
             + ((x - self.left) >> self.shift) as usize
     }
 
-    /// The pixel that point `(x, y)` of the grid below takes from this one — the upper left
-    /// corner of the uniform cell it lies in, or of the two cells it borders — or `None` when it
-    /// is traced.
+    /// The pixel that point `(x, y)` of the grid below takes from this one — the mean of the
+    /// corners of the uniform cell it lies in, or of the ends of the edge it lies on between
+    /// two uniform cells (their common pixel under the exact rule) — or `None` when it is
+    /// traced.
     fn filled(&self, x: u32, y: u32) -> Option<Pixel> {
         let h = 1u32 << self.shift;
         let uniform =
