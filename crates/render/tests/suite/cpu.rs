@@ -358,7 +358,7 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
             );
             let loose = psnr(&tolerant, &expected);
             assert!(
-                loose >= theirs - 3.0,
+                loose >= theirs - 1.0,
                 "{what}: {loose:.1} dB with a tolerance, {theirs:.1} dB traced"
             );
             interpolated += usize::from(tolerant != filled);
