@@ -212,21 +212,13 @@ impl Plan {
                 let cell = row + ((i64::from(x) - left) >> 1) as usize;
                 match (x % 2 == 1, odd_row) {
                     (false, false) => Some(unpack(points[cell])),
-                    (true, true) => uniform[cell].then(|| {
-                        blend(
-                            &[
-                                points[cell],
-                                points[cell + 1],
-                                points[cell + across],
-                                points[cell + across + 1],
-                            ],
-                            self.tolerance,
-                        )
-                    }),
-                    (true, false) => (uniform[cell] && uniform[cell - across])
-                        .then(|| blend(&[points[cell], points[cell + 1]], self.tolerance)),
-                    (false, true) => (uniform[cell] && uniform[cell - 1])
-                        .then(|| blend(&[points[cell], points[cell + across]], self.tolerance)),
+                    (true, true) => uniform[cell].then(|| above.centre(cell)),
+                    (true, false) => {
+                        (uniform[cell] && uniform[cell - across]).then(|| above.along_x(cell))
+                    }
+                    (false, true) => {
+                        (uniform[cell] && uniform[cell - 1]).then(|| above.along_y(cell))
+                    }
                 }
             });
         }
@@ -235,8 +227,8 @@ impl Plan {
 }
 
 /// The points of the grid of spacing `h` around a tile, copied out of the frame's store once,
-/// and whether each of their cells is uniform (its corners in the frame and equal): what the
-/// tile's points of the grid below are decided by.
+/// and whether each of their cells is uniform (its corners in the frame and equal, or within
+/// the plan's tolerance): what the tile's points of the grid below are decided by.
 struct Cells {
     /// The first point's coordinates (multiples of `h`, perhaps before the frame's first).
     left: i64,
@@ -309,22 +301,33 @@ impl Cells {
         let g = i64::from(h / 2);
         let (across, down) = (off_line(x), off_line(y));
         let (x, y) = (i64::from(x), i64::from(y));
-        let p = &self.points;
         match (across, down) {
-            (true, true) => uniform(x - g, y - g).then(|| {
-                let i = self.index(x - g, y - g);
-                blend(&[p[i], p[i + 1], p[i + self.across], p[i + self.across + 1]], self.tolerance)
-            }),
-            (true, false) => (uniform(x - g, y - 2 * g) && uniform(x - g, y)).then(|| {
-                let i = self.index(x - g, y);
-                blend(&[p[i], p[i + 1]], self.tolerance)
-            }),
-            (false, true) => (uniform(x - 2 * g, y - g) && uniform(x, y - g)).then(|| {
-                let i = self.index(x, y - g);
-                blend(&[p[i], p[i + self.across]], self.tolerance)
-            }),
+            (true, true) => uniform(x - g, y - g).then(|| self.centre(self.index(x - g, y - g))),
+            (true, false) => (uniform(x - g, y - 2 * g) && uniform(x - g, y))
+                .then(|| self.along_x(self.index(x - g, y))),
+            (false, true) => (uniform(x - 2 * g, y - g) && uniform(x, y - g))
+                .then(|| self.along_y(self.index(x, y - g))),
             (false, false) => unreachable!("a point of the coarser grid"),
         }
+    }
+
+    /// The mean of the corners of the cell from point `i`: what its centre takes.
+    #[inline(always)]
+    fn centre(&self, i: usize) -> Pixel {
+        let (p, across) = (&self.points, self.across);
+        blend(&[p[i], p[i + 1], p[i + across], p[i + across + 1]], self.tolerance)
+    }
+
+    /// The mean of point `i` and the next along x: what the point between them takes.
+    #[inline(always)]
+    fn along_x(&self, i: usize) -> Pixel {
+        blend(&[self.points[i], self.points[i + 1]], self.tolerance)
+    }
+
+    /// The mean of point `i` and the next along y.
+    #[inline(always)]
+    fn along_y(&self, i: usize) -> Pixel {
+        blend(&[self.points[i], self.points[i + self.across]], self.tolerance)
     }
 }
 
