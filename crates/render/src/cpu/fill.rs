@@ -18,12 +18,18 @@
 //! Isosurfaces are always traced (a surface's sliver is opaque). A request's `trace_all` (a
 //! figure's) traces every pixel; so does `CVOL_CPU_FILL=off`, to measure this and to compare.
 //!
-//! `CVOL_CPU_FILL_TOLERANCE=N` (levels of 255; 0, the default, is the rule above) calls a cell
-//! uniform when its corners are of one depth and within N of each other in every channel, and
-//! fills its points with their corners' mean: measured, it keeps smooth emission (L1448,
-//! NGC4047) at the traced frame's PSNR for 0.5–0.7× the time at N = 8, but costs compact
-//! sources and 2σ noise (WEIN069, the synthetic cube) 0.6–2.1 dB, more than the 0.5 dB a
-//! still may lose, so it is a knob to measure with, not the default (docs/benchmarks.md).
+//! At one sample per voxel or fewer, where a voxel is four pixels across or more, the finest
+//! grid's cells (two pixels across, so at most half a voxel) need not have equal corners:
+//! corners of one depth within [`TOLERANCE`] levels of 255 of each other in every channel
+//! take their mean, rounded, for the points between them. Emission seen that closely is smooth
+//! at a cell's scale, and what the corners differ by there is mostly the jitter of one sample
+//! per voxel, which the mean halves; measured at 1024² on the real cubes and a 128³ noise
+//! cube, this keeps their PSNR to the f64 reference (0.2 dB less to 0.7 dB more) for
+//! 0.55–0.97× the time. Coarser cells, finest cells at two to four pixels a voxel and finer
+//! steps keep the exact rule: there a peak one voxel across fits between nearly equal corners,
+//! or the traced frame is more accurate than the mean's rounding, and interpolating cost
+//! compact sources and 2σ noise 0.6–3.3 dB (docs/benchmarks.md). `CVOL_CPU_FILL_TOLERANCE=N`
+//! sets the tolerance at any step (0: the exact rule everywhere), to measure it and to compare.
 //!
 //! The rule is the frame's, not the tile's: a tile reads the grid points one step past its
 //! edges too (copied once into a table of its own, `Cells`, before it decides a pixel), and the
@@ -49,6 +55,16 @@ use super::schedule::Piece;
 /// The coarsest grid is at most `2^MAX_LEVELS` pixels.
 const MAX_LEVELS: u32 = 3;
 
+/// How far (levels of 255, per colour channel) the corners of a cell of the finest grid may
+/// differ for the points between them to be interpolated at one sample per voxel, where
+/// [`TOLERANT_MAGNIFICATION`] allows it: at 8 the real cubes kept their PSNR and at 16
+/// WEIN069's 3σ frame lost 0.6 dB. A finer step takes none: at step 0.5 a tolerance of 4 cost
+/// WEIN069's 2σ frame 2.7 dB (65.5 → 62.8: its traced frame is within a seventh of a level).
+const TOLERANCE: u8 = 8;
+
+/// Pixels a voxel (at the far side of the box) from which the finest cells take the tolerance.
+const TOLERANT_MAGNIFICATION: f64 = 4.0;
+
 /// How a frame is filled: how many grids above its pixels, and where its grid points are.
 pub(super) struct Plan {
     /// Grids above the frame's pixels (the coarsest `2^levels` pixels apart).
@@ -57,8 +73,9 @@ pub(super) struct Plan {
     stride: u32,
     width: u32,
     height: u32,
-    /// How far (levels of 255, per colour channel) the corners of a cell may differ for the
-    /// points inside it to be interpolated from them instead of traced.
+    /// How far (levels of 255, per colour channel) the corners of a cell of the scene's finest
+    /// grid may differ for the points inside it to be interpolated from them instead of
+    /// traced (0: they must be equal).
     tolerance: u8,
     points: Points,
 }
@@ -119,10 +136,16 @@ pub(super) fn plan(scene: &Scene, factors: [u32; 3], tile_edge: u32) -> Option<P
         let count = width.div_ceil(2) as usize * height.div_ceil(2) as usize;
         Points::Shared((0..count).map(|_| AtomicU64::new(UNKNOWN)).collect())
     });
-    let tolerance = std::env::var("CVOL_CPU_FILL_TOLERANCE")
-        .ok()
-        .and_then(|value| value.parse().ok())
-        .unwrap_or(0);
+    // Below one sample per voxel the traced frame's error (its jitter's) is a fraction of a
+    // level, less than the mean's own rounding adds: the exact rule unless asked otherwise.
+    let asked_tolerance =
+        std::env::var("CVOL_CPU_FILL_TOLERANCE").ok().and_then(|value| value.parse().ok());
+    let tolerance = match asked_tolerance {
+        _ if TOLERANT_MAGNIFICATION * pixel > voxel => 0,
+        Some(asked) => asked,
+        None if scene.step >= 1.0 => TOLERANCE,
+        None => 0,
+    };
     Some(Plan { levels, stride, width, height, tolerance, points })
 }
 
@@ -269,6 +292,9 @@ impl Cells {
                 points.push(point.map_or(UNKNOWN, pack));
             }
         }
+        // Only the scene's finest cells, two of its pixels across, take the tolerance (a
+        // preview's grid is the scene's of spacing 4 and up: exact, as in the whole frame).
+        let tolerance = if h * plan.stride == 2 { plan.tolerance } else { 0 };
         // A cell of the last column or row has no far corner here, and is never asked about.
         let mut uniform = vec![false; across * down];
         for j in 0..down - 1 {
@@ -276,10 +302,9 @@ impl Cells {
                 (&points[j * across..][..across], &points[(j + 1) * across..][..across]);
             let out = &mut uniform[j * across..][..across];
             for i in 0..across - 1 {
-                out[i] = close(&[row[i], row[i + 1], below[i], below[i + 1]], plan.tolerance);
+                out[i] = close(&[row[i], row[i + 1], below[i], below[i + 1]], tolerance);
             }
         }
-        let tolerance = plan.tolerance;
         Cells { left, top, shift: h.trailing_zeros(), across, points, uniform, tolerance }
     }
 

@@ -244,7 +244,9 @@ fn magnified_with(mode: &str, threshold: f64, distance: f64, angle: f64, trace_a
 /// pixels; it does not depend on the tiling (tiles of odd edge trace every pixel); a preview
 /// and its rest are still the whole frame, depth included; what a preview's equal stretch
 /// encloses is taken from it without a ray; a view below two pixels a voxel traces every pixel;
-/// a frame of odd sides is filled alike, whatever its tiles, and as preview and rest.
+/// a frame of odd sides is filled alike, whatever its tiles, and as preview and rest. All that
+/// under the exact rule (equal corners) and under the default, whose finest cells take nearly
+/// equal corners' mean where a voxel is four pixels across or more (and only there).
 #[test]
 fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
     // A renderer of its own, so that other tests' frames do not run while a variable is set.
@@ -276,6 +278,8 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
         for (mode, threshold, angle) in views {
             let what = format!("{name}, {mode} from {threshold} at {angle}°");
             let scene = magnified(mode, threshold, 1.4, angle);
+            // First the exact rule (no tolerance): equal corners only.
+            std::env::set_var("CVOL_CPU_FILL_TOLERANCE", "0");
             let filled = render(&scene, &volume);
             let traced = with("CVOL_CPU_FILL", "off", &scene, &volume);
             let expected = reference(&scene, &volume, 0.5);
@@ -339,10 +343,10 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
                     assert!(!is_marked, "{what}: ({x}, {y}) was filled past the marks");
                 }
             }
-            // Nearly equal stretches interpolated (`CVOL_CPU_FILL_TOLERANCE`, measured in
-            // docs/benchmarks.md and off by default): still the frame's rule whatever the
-            // tiling and as preview and rest, and near the reference.
-            std::env::set_var("CVOL_CPU_FILL_TOLERANCE", "8");
+            // Then the default: nearly equal corners of the finest cells interpolated where a
+            // voxel is four pixels across or more (`cpu/fill.rs`), still the frame's rule
+            // whatever the tiling and as preview and rest, and as close to the reference.
+            std::env::remove_var("CVOL_CPU_FILL_TOLERANCE");
             let tolerant = render(&scene, &volume);
             let tiled = with("CVOL_CPU_TILE", "16", &scene, &volume);
             let preview = render(&Scene { pixels: Pixels::Preview, ..scene.clone() }, &volume);
@@ -350,15 +354,22 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
                 &Scene { pixels: Pixels::Rest(Arc::new(preview)), ..scene.clone() },
                 &volume,
             );
-            std::env::remove_var("CVOL_CPU_FILL_TOLERANCE");
             assert!(tiled == tolerant, "{what}: with a tolerance, tiles of 16 fill other pixels");
             assert!(
                 rest == tolerant,
                 "{what}: with a tolerance, preview and rest are not the frame"
             );
+            // The noise's views at 30° show two to four pixels a voxel: no tolerance there, nor
+            // at a finer step than one sample per voxel.
+            if angle == 30.0 {
+                assert!(tolerant == filled, "{what}: interpolated below four pixels a voxel");
+            }
+            let fine = Scene { step: 0.5, ..scene.clone() };
+            let exact_fine = with("CVOL_CPU_FILL_TOLERANCE", "0", &fine, &volume);
+            assert!(render(&fine, &volume) == exact_fine, "{what}: interpolated at step 0.5");
             let loose = psnr(&tolerant, &expected);
             assert!(
-                loose >= theirs - 1.0,
+                loose >= theirs - 0.5,
                 "{what}: {loose:.1} dB with a tolerance, {theirs:.1} dB traced"
             );
             interpolated += usize::from(tolerant != filled);
@@ -368,22 +379,31 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
         assert!(render(&far, &volume) == traced, "{name}: a distant view was filled");
         // A frame of odd sides: its last tiles and grid cells end inside the frame.
         let odd = magnified("composite", 0.5, 1.4, 7.0).with_size(251, 197);
-        let filled = render(&odd, &volume);
         let traced = with("CVOL_CPU_FILL", "off", &odd, &volume);
-        let changed = differing(&filled, &traced);
+        let exact = with("CVOL_CPU_FILL_TOLERANCE", "0", &odd, &volume);
+        let changed = differing(&exact, &traced);
         assert!(
-            changed > 0 && changed * 33 <= 251 * 197 && psnr(&filled, &traced) >= 60.0,
+            changed > 0 && changed * 33 <= 251 * 197 && psnr(&exact, &traced) >= 60.0,
             "{name}, 251×197: {changed} pixels differ from the traced frame"
         );
-        for tile in ["16", "64"] {
-            let tiled = with("CVOL_CPU_TILE", tile, &odd, &volume);
-            assert!(tiled == filled, "{name}, 251×197: tiles of {tile} fill other pixels");
+        // Under the exact rule and the default's tolerance alike.
+        for tolerance in [Some("0"), None] {
+            if let Some(tolerance) = tolerance {
+                std::env::set_var("CVOL_CPU_FILL_TOLERANCE", tolerance);
+            }
+            let filled = render(&odd, &volume);
+            for tile in ["16", "64"] {
+                let tiled = with("CVOL_CPU_TILE", tile, &odd, &volume);
+                assert!(tiled == filled, "{name}, 251×197: tiles of {tile} fill other pixels");
+            }
+            let preview = render(&Scene { pixels: Pixels::Preview, ..odd.clone() }, &volume);
+            let rest = Scene { pixels: Pixels::Rest(Arc::new(preview)), ..odd.clone() };
+            let finished = render(&rest, &volume);
+            std::env::remove_var("CVOL_CPU_FILL_TOLERANCE");
+            assert!(finished == filled, "{name}, 251×197: preview and rest differ");
         }
-        let preview = render(&Scene { pixels: Pixels::Preview, ..odd.clone() }, &volume);
-        let rest = Scene { pixels: Pixels::Rest(Arc::new(preview)), ..odd.clone() };
-        assert!(render(&rest, &volume) == filled, "{name}, 251×197: preview and rest differ");
     }
-    assert!(interpolated > 0, "a tolerance of 8 levels changed no view");
+    assert!(interpolated > 0, "the tolerance changed no view");
 }
 
 /// A volume of 20 000 channels, ten times the 3-D texture limit of llvmpipe and of WebGL2:
