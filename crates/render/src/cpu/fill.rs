@@ -21,7 +21,7 @@
 //! At one sample per voxel or fewer, where a voxel is four pixels across or more, the finest
 //! grid's cells (two pixels across, so at most half a voxel) need not have equal corners:
 //! corners of one depth within [`TOLERANCE`] levels of 255 of each other in every channel
-//! take their mean, rounded, for the points between them. Emission seen that closely is smooth
+//! ([`MIP_TOLERANCE`] in MIP) take their mean, rounded, for the points between them. Emission seen that closely is smooth
 //! at a cell's scale, and what the corners differ by there is mostly the jitter of one sample
 //! per voxel, which the mean halves; measured at 1024² on the real cubes and a 128³ noise
 //! cube, this keeps their PSNR to the f64 reference (0.2 dB less to 0.7 dB more) for
@@ -55,12 +55,18 @@ use super::schedule::Piece;
 /// The coarsest grid is at most `2^MAX_LEVELS` pixels.
 const MAX_LEVELS: u32 = 3;
 
-/// How far (levels of 255, per colour channel) the corners of a cell of the finest grid may
-/// differ for the points between them to be interpolated at one sample per voxel, where
-/// [`TOLERANT_MAGNIFICATION`] allows it: at 8 the real cubes kept their PSNR and at 16
-/// WEIN069's 3σ frame lost 0.6 dB. A finer step takes none: at step 0.5 a tolerance of 4 cost
-/// WEIN069's 2σ frame 2.7 dB (65.5 → 62.8: its traced frame is within a seventh of a level).
+/// How far (levels of 255, per colour channel) the corners of a composite frame's cell of the
+/// finest grid may differ for the points between them to be interpolated at one sample per
+/// voxel, where [`TOLERANT_MAGNIFICATION`] allows it: at 8 the real cubes kept their PSNR, at
+/// 12 WEIN069's 3σ frame lost 0.4 dB and at 16 0.6 dB. A finer step takes none: at step 0.5 a
+/// tolerance of 4 cost WEIN069's 2σ frame 2.7 dB (65.5 → 62.8: its traced frame is within a
+/// seventh of a level).
 const TOLERANCE: u8 = 8;
+
+/// The same for MIP, whose frame at one sample per voxel is further from the reference (each
+/// ray's maximum falls short of the peak between its samples by what its jitter leaves): at 16
+/// every cube measured gained 0.2–0.7 dB over the exact rule.
+const MIP_TOLERANCE: u8 = 16;
 
 /// Pixels a voxel (at the far side of the box) from which the finest cells take the tolerance.
 const TOLERANT_MAGNIFICATION: f64 = 4.0;
@@ -143,6 +149,7 @@ pub(super) fn plan(scene: &Scene, factors: [u32; 3], tile_edge: u32) -> Option<P
     let tolerance = match asked_tolerance {
         _ if TOLERANT_MAGNIFICATION * pixel > voxel => 0,
         Some(asked) => asked,
+        None if scene.step >= 1.0 && scene.mode == RenderMode::Mip => MIP_TOLERANCE,
         None if scene.step >= 1.0 => TOLERANCE,
         None => 0,
     };
