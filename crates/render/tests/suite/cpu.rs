@@ -246,7 +246,8 @@ fn magnified_with(mode: &str, threshold: f64, distance: f64, angle: f64, trace_a
 /// encloses is taken from it without a ray; a view below two pixels a voxel traces every pixel;
 /// a frame of odd sides is filled alike, whatever its tiles, and as preview and rest. All that
 /// under the exact rule (equal corners) and under the default, whose finest cells take nearly
-/// equal corners' mean where a voxel is four pixels across or more (and only there).
+/// equal corners' mean at one sample per voxel where a voxel is four pixels across or more
+/// (and only there).
 #[test]
 fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
     // A renderer of its own, so that other tests' frames do not run while a variable is set.
