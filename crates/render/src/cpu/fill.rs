@@ -21,15 +21,16 @@
 //! At one sample per voxel or fewer, where a voxel is four pixels across or more, the finest
 //! grid's cells (two pixels across, so at most half a voxel) need not have equal corners:
 //! corners of one depth within [`TOLERANCE`] levels of 255 of each other in every channel
-//! ([`MIP_TOLERANCE`] in MIP) take their mean, rounded, for the points between them. Emission seen that closely is smooth
-//! at a cell's scale, and what the corners differ by there is mostly the jitter of one sample
-//! per voxel, which the mean halves; measured at 1024² on the real cubes and a 128³ noise
-//! cube, this keeps their PSNR to the f64 reference (0.2 dB less to 0.7 dB more) for
-//! 0.43–0.92× the time. Coarser cells, finest cells at two to four pixels a voxel and finer
-//! steps keep the exact rule: there a peak one voxel across fits between nearly equal corners,
-//! or the traced frame is more accurate than the mean's rounding, and interpolating cost
-//! compact sources and 2σ noise 0.6–3.3 dB (docs/benchmarks.md). `CVOL_CPU_FILL_TOLERANCE=N`
-//! sets the tolerance at any step (0: the exact rule everywhere), to measure it and to compare.
+//! ([`MIP_TOLERANCE`] in MIP) take their mean, rounded, for the points between them. Emission
+//! seen that closely is smooth at a cell's scale, and what the corners differ by there is
+//! mostly the jitter of one sample per voxel, which the mean halves; measured at 1024² on the
+//! real cubes and a 128³ noise cube, this keeps their PSNR to the f64 reference (0.2 dB less to
+//! 0.7 dB more) for 0.43–0.92× the time. Coarser cells, finest cells at two to four pixels a
+//! voxel and finer steps keep the exact rule: there a peak one voxel across fits between nearly
+//! equal corners, or the traced frame is more accurate than the mean's rounding, and
+//! interpolating cost compact sources and 2σ noise 0.6–3.3 dB (docs/benchmarks.md).
+//! `CVOL_CPU_FILL_TOLERANCE=N` sets the tolerance at any step (0: the exact rule everywhere),
+//! to measure it and to compare.
 //!
 //! The rule is the frame's, not the tile's: a tile reads the grid points one step past its
 //! edges too (copied once into a table of its own, `Cells`, before it decides a pixel), and the
@@ -65,7 +66,8 @@ const TOLERANCE: u8 = 8;
 
 /// The same for MIP, whose frame at one sample per voxel is further from the reference (each
 /// ray's maximum falls short of the peak between its samples by what its jitter leaves): at 16
-/// every cube measured gained 0.2–0.7 dB over the exact rule.
+/// the real cubes and a 128³ noise cube gained 0.4–0.7 dB over the exact rule (0.2–0.4 over
+/// 8).
 const MIP_TOLERANCE: u8 = 16;
 
 /// Pixels a voxel (at the far side of the box) from which the finest cells take the tolerance.
