@@ -25,7 +25,7 @@
 //! seen that closely is smooth at a cell's scale, and what the corners differ by there is
 //! mostly the jitter of one sample per voxel, which the mean halves; measured at 1024² on the
 //! real cubes and a 128³ noise cube, this keeps their PSNR to the f64 reference (0.2 dB less to
-//! 0.7 dB more) for 0.43–0.92× the time. Coarser cells, finest cells at two to four pixels a
+//! 0.7 dB more) for 0.43–0.89× the time. Coarser cells, finest cells at two to four pixels a
 //! voxel and finer steps keep the exact rule: there a peak one voxel across fits between nearly
 //! equal corners, or the traced frame is more accurate than the mean's rounding, and
 //! interpolating cost compact sources and 2σ noise 0.6–3.3 dB (docs/benchmarks.md).
