@@ -407,6 +407,91 @@ fn magnified_views_fill_equal_stretches_and_keep_the_picture() {
     assert!(interpolated > 0, "the tolerance changed no view");
 }
 
+/// The fill keeps every point source the traced frame shows: single voxels 17 times the
+/// noise's σ, in noise that shows (composite and MIP from near its top) and in black sky (from
+/// above it), at 3.3 pixels a voxel (grids of 2, the exact rule), 6.7 (grids of 4 and the finest
+/// cells' tolerance) and 1.4 (traced whole). PSNR does not see a lost point source: halving the
+/// magnification each grid needs kept every bench cube's PSNR at one sample per voxel, but lost
+/// 2–44 % of such sources at 1024² (docs/benchmarks.md, "Tried and dropped"), and here a source
+/// in black sky at 1.4 pixels a voxel.
+#[test]
+fn the_fill_keeps_every_point_source() {
+    let cpu = CpuRenderer::new(1 << 28, 2);
+    let (nz, ny, nx) = (37, 45, 51);
+    let mut values =
+        Array3::from_shape_fn((nz, ny, nx), |(z, y, x)| common::noise(x, y, z, 3) * 0.9);
+    // Spread over the box, two voxels from its faces; a few may touch, as sources do.
+    let spikes = 40;
+    for i in 0..spikes {
+        let at = |axis: usize, n: usize| {
+            let unit = (common::noise(i, axis, 7, 2) + 1.0) / 2.0;
+            2 + ((n - 5) as f32 * unit) as usize
+        };
+        values[(at(2, nz), at(1, ny), at(0, nx))] = 9.0;
+    }
+    let volume = LevelVolume { values: values.view(), factors: [1, 1, 1], origin: [0, 0, 0] };
+    let render = |scene: &Scene| cpu.render(scene, &volume, None, &Cancel::new()).unwrap().0;
+    // Near the noise's top (0.9), the noise shows and breaks up the stretches; above it the
+    // sources stand alone in black sky, which the fill draws without a ray.
+    let views = [("composite", 0.8), ("composite", 1.5), ("mip", 0.5), ("mip", 1.5)];
+    for (mode, threshold) in views {
+        for (distance, angle) in [(1.4, 30.0), (1.4, 15.0), (4.0, 30.0)] {
+            let what = format!("{mode} from {threshold} at {distance} diagonals, {angle}°");
+            let scene = magnified(mode, threshold, distance, angle);
+            let filled = render(&scene);
+            std::env::set_var("CVOL_CPU_FILL", "off");
+            let traced = render(&scene);
+            std::env::remove_var("CVOL_CPU_FILL");
+            if distance < 2.0 && threshold < 0.9 {
+                assert!(filled != traced, "{what}: nothing was filled");
+            }
+            let sources = bright_spots(&traced, 24);
+            assert!(sources.len() * 2 >= spikes, "{what}: {} sources show", sources.len());
+            for spot in &sources {
+                let red = |frame: &Frame| spot.iter().map(|&i| frame.rgba[4 * i]).max().unwrap();
+                let (ours, theirs) = (red(&filled), red(&traced));
+                let (x, y) = (spot[0] % 256, spot[0] / 256);
+                assert!(
+                    ours + 24 >= theirs,
+                    "{what}: the source at ({x}, {y}) is {ours} red filled, {theirs} traced"
+                );
+            }
+        }
+    }
+}
+
+/// The pixels of each 8-connected spot of `frame` whose red is above `level`.
+fn bright_spots(frame: &Frame, level: u8) -> Vec<Vec<usize>> {
+    let (width, height) = (frame.width as usize, frame.height as usize);
+    let bright: Vec<bool> = frame.rgba.chunks(4).map(|p| p[0] > level).collect();
+    let mut seen = vec![false; bright.len()];
+    let mut spots = Vec::new();
+    for start in 0..bright.len() {
+        if !bright[start] || seen[start] {
+            continue;
+        }
+        let (mut spot, mut stack) = (Vec::new(), vec![start]);
+        seen[start] = true;
+        while let Some(i) = stack.pop() {
+            spot.push(i);
+            let (x, y) = ((i % width) as i64, (i / width) as i64);
+            for (dx, dy) in (-1..=1).flat_map(|dy| (-1..=1).map(move |dx| (dx, dy))) {
+                let (u, v) = (x + dx, y + dy);
+                if u < 0 || v < 0 || u >= width as i64 || v >= height as i64 {
+                    continue;
+                }
+                let j = v as usize * width + u as usize;
+                if bright[j] && !seen[j] {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            }
+        }
+        spots.push(spot);
+    }
+    spots
+}
+
 /// A volume of 20 000 channels, ten times the 3-D texture limit of llvmpipe and of WebGL2:
 /// drawn, the whole crop, as the reference draws it.
 #[test]
