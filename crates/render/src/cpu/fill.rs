@@ -15,6 +15,10 @@
 //! zero); counted at 1024² on the bench's cubes, 350 to 3000 pixels of a million differ from
 //! the traced frame (15 000 at a 2σ threshold in white noise), by up to 4–20 levels of 255, and
 //! PSNR to the f64 reference is the traced frame's to within 0.4 dB (docs/benchmarks.md).
+//! The magnification is the margin that keeps point sources: a single bright voxel spans twice
+//! the gap between the coarsest grid's points. At half of it (which would fill a 512³ cube at
+//! 1024² too) the bench's cubes kept their PSNR, but 2–44 % of single-voxel sources in sky or
+//! quiet noise fell between grid points and were lost (docs/benchmarks.md).
 //! Isosurfaces are always traced (a surface's sliver is opaque). A request's `trace_all` (a
 //! figure's) traces every pixel; so does `CVOL_CPU_FILL=off`, to measure this and to compare.
 //!
