@@ -3,8 +3,9 @@
 //! step; VTK's GPU ray-cast mapper renders the same scenes in the same run as the baseline.
 
 use std::collections::HashMap;
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -382,15 +383,19 @@ fn measure_progressive(
 }
 
 /// VTK's GPU ray-cast mapper on the same scene (full resolution, its default one-voxel sample
-/// distance); `None` when VTK cannot be imported.
+/// distance), each timed frame followed by one of each of `renderers` (the rows knobbed
+/// [`BESIDE_VTK`]): this machine drifts by up to 40 % within minutes, so a ratio to VTK is taken
+/// between frames drawn seconds apart. `None` when VTK cannot be imported.
+#[allow(clippy::too_many_arguments)]
 fn measure_vtk(
-    data: &Dataset,
+    renderers: &[Renderer],
+    data: &mut Dataset,
     references: &mut References,
     kind: SceneKind,
     size: (u32, u32),
     repeat: usize,
     work: &Path,
-) -> Result<Option<Row>> {
+) -> Result<Option<Vec<Row>>> {
     let request = request_json(data, kind, size, 1.0);
     let volume_path = work.join(format!("{}.f32", data.id));
     if !volume_path.exists() {
@@ -407,7 +412,7 @@ fn measure_vtk(
     let scene_json = serde_json::json!({
         "dimensions": data.dims(), "spacing": [1.0, 1.0, 1.0], "mode": if kind.mip { "mip" } else { "composite" },
         "sample_distance": 1.0, "width": size.0, "height": size.1, "background": [0.0, 0.0, 0.0],
-        "camera": request["camera"], "repeat": repeat,
+        "camera": request["camera"],
         "transfer_function": request["transfer_function"],
     });
     let scene_path = work.join("vtk-scene.json");
@@ -415,48 +420,108 @@ fn measure_vtk(
     let script = work.join("vtk_render.py");
     std::fs::write(&script, VTK_SCRIPT)?;
     let image = work.join("vtk.png");
-    let output = Command::new("python3")
+    // To a file, not a pipe: VTK's warnings, unread until it exits, could fill a pipe and stop it.
+    let errors = work.join("vtk-stderr.txt");
+    let mut child = Command::new("python3")
         .arg(&script)
         .arg(&scene_path)
         .arg(&volume_path)
         .arg(&image)
-        .output()
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&errors)?)
+        .spawn()
         .context("running python3 for VTK")?;
-    if !output.status.success() {
-        let stderr = String::from_utf8_lossy(&output.stderr);
+    let mut commands = child.stdin.take().context("VTK's stdin")?;
+    let mut replies = BufReader::new(child.stdout.take().context("VTK's stdout")?).lines();
+    // Each reply is a JSON line; anything else VTK prints is passed over.
+    let mut reply = || -> Result<Option<serde_json::Value>> {
+        for line in replies.by_ref() {
+            let line = line?;
+            if line.starts_with('{') {
+                return Ok(Some(serde_json::from_str(&line)?));
+            }
+        }
+        Ok(None)
+    };
+    let failed = |child: &mut std::process::Child| -> Result<Option<Vec<Row>>> {
+        child.wait()?;
+        let stderr = std::fs::read_to_string(&errors).unwrap_or_default();
         if stderr.contains("No module named 'vtk'") {
             return Ok(None);
         }
         bail!("VTK's render failed: {}", stderr.trim());
+    };
+    let Some(first) = reply()? else {
+        return failed(&mut child);
+    };
+    let scene = scene_of(data, kind, size, 1.0)?;
+    let mut vtk_renders = Vec::new();
+    let mut ours: Vec<(Vec<f64>, Vec<f64>, Option<render::Frame>)> =
+        renderers.iter().map(|_| (Vec::new(), Vec::new(), None)).collect();
+    {
+        let (volume, key) = data.volume((1, 1));
+        for renderer in renderers {
+            renderer.render(&scene, &volume, Some(key), &Cancel::new())?;
+        }
+        for _ in 0..repeat {
+            writeln!(commands, "render")?;
+            commands.flush()?;
+            let timed = reply()?.context("VTK stopped before its frame")?;
+            vtk_renders.push(timed["render_s"].as_f64().context("render_s")? * 1e3);
+            for (renderer, (renders, readbacks, last)) in renderers.iter().zip(&mut ours) {
+                let (frame, timings) =
+                    renderer.render(&scene, &volume, Some(key), &Cancel::new())?;
+                renders.push(milliseconds(timings.render));
+                readbacks.push(milliseconds(timings.readback));
+                *last = Some(frame);
+            }
+        }
     }
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    let line = stdout.lines().rev().find(|l| l.starts_with('{')).context("no JSON from VTK")?;
-    let report: serde_json::Value = serde_json::from_str(line)?;
-    let mut renders: Vec<f64> = report["render_s"]
-        .as_array()
-        .context("render_s")?
-        .iter()
-        .filter_map(|v| v.as_f64())
-        .map(|s| s * 1e3)
-        .collect();
+    writeln!(commands, "done")?;
+    commands.flush()?;
+    let done = reply()?.context("VTK stopped before writing its frame")?;
+    if !child.wait()?.success() {
+        return failed(&mut child);
+    }
     let frame = render::encode::decode(&std::fs::read(&image)?)?;
     let psnr_db = references.psnr(&frame, data, kind, size)?;
-    Ok(Some(Row {
+    let mut rows = vec![Row {
         dataset: data.name.clone(),
         scene: kind.name,
-        renderer: format!("VTK {} GPU ray cast", report["vtk"].as_str().unwrap_or("?")),
+        renderer: format!("VTK {} GPU ray cast", done["vtk"].as_str().unwrap_or("?")),
         knob: "vtk",
         width: size.0,
         height: size.1,
         level: (1, 1),
         step: 1.0,
-        upload_ms: report["first_s"].as_f64().unwrap_or(f64::NAN) * 1e3,
-        render_ms: crate::median(&mut renders),
+        upload_ms: first["first_s"].as_f64().unwrap_or(f64::NAN) * 1e3,
+        render_ms: crate::median(&mut vtk_renders),
         readback_ms: 0.0,
         jpeg_ms: 0.0,
         psnr_db,
         alternate: None,
-    }))
+    }];
+    for (renderer, (mut renders, mut readbacks, last)) in renderers.iter().zip(ours) {
+        let frame = last.context("no frame drawn beside VTK's")?;
+        rows.push(Row {
+            dataset: data.name.clone(),
+            scene: kind.name,
+            renderer: renderer.name(),
+            knob: BESIDE_VTK,
+            width: size.0,
+            height: size.1,
+            level: (1, 1),
+            step: 1.0,
+            upload_ms: 0.0,
+            render_ms: crate::median(&mut renders),
+            readback_ms: crate::median(&mut readbacks),
+            jpeg_ms: 0.0,
+            psnr_db: references.psnr(&frame, data, kind, size)?,
+            alternate: None,
+        });
+    }
+    Ok(Some(rows))
 }
 
 fn print_row(row: &Row) {
@@ -663,8 +728,8 @@ pub fn run(options: Options) -> Result<()> {
             .into_iter()
             .filter(|&(kind, _)| wanted(kind))
             {
-                match measure_vtk(data, &mut references, kind, size, r, work.path())? {
-                    Some(row) => add(row),
+                match measure_vtk(&renderers, data, &mut references, kind, size, r, work.path())? {
+                    Some(rows) => rows.into_iter().for_each(&mut add),
                     None => {
                         println!(
                             "  VTK is not installed (python3 -m pip install vtk): no baseline"
@@ -680,6 +745,7 @@ pub fn run(options: Options) -> Result<()> {
     println!("\nVTK against this renderer, same scene and size, render time medians (ours: render + readback):");
     let (mut met, mut short) = (Vec::new(), Vec::new());
     for vtk in rows.iter().filter(|r| r.knob == "vtk") {
+        let mut judged = Vec::new();
         for ours in rows.iter().filter(|r| {
             r.knob != "vtk"
                 && r.dataset == vtk.dataset
@@ -690,8 +756,9 @@ pub fn run(options: Options) -> Result<()> {
                 && (r.knob != "step" || r.step == 1.0)
         }) {
             let ratio = vtk.render_ms / (ours.render_ms + ours.readback_ms);
+            let when = if ours.knob == BESIDE_VTK { ", between VTK's" } else { "" };
             println!(
-                "  {:<14} {:<14} {:>4}×{:<4} step {:<4}: VTK {:>7.0} ms ({:.1} dB), {:<5} {:>6.0} ms ({:.1} dB): {:>5.1}× faster",
+                "  {:<14} {:<14} {:>4}×{:<4} step {:<4}: VTK {:>7.0} ms ({:.1} dB), {:<5} {:>6.0} ms ({:.1} dB{when}): {:>5.1}× faster",
                 vtk.dataset,
                 vtk.scene,
                 vtk.width,
@@ -705,12 +772,29 @@ pub fn run(options: Options) -> Result<()> {
                 ratio
             );
             if let Some(goal) = goal_of(vtk.scene, (vtk.width, vtk.height), ours.step) {
-                let scene = format!("{} {} ({ratio:.1}× of {goal}×)", vtk.dataset, vtk.scene);
-                if ratio >= goal {
-                    met.push(scene)
-                } else {
-                    short.push(scene)
-                }
+                judged.push((ours.renderer.as_str(), goal, ratio));
+            }
+        }
+        // A goal is met when both of a renderer's measurements meet it: its frames drawn back
+        // to back earlier in the run, and those drawn between VTK's (in session 30's runs mostly
+        // faster, by up to 1.5×, for a reason not found: docs/benchmarks.md).
+        let mut names: Vec<&str> = judged.iter().map(|&(name, ..)| name).collect();
+        names.sort_unstable();
+        names.dedup();
+        for name in names {
+            let ratios: Vec<(f64, f64)> = judged
+                .iter()
+                .filter(|&&(n, ..)| n == name)
+                .map(|&(_, goal, ratio)| (goal, ratio))
+                .collect();
+            let goal = ratios[0].0;
+            let worst = ratios.iter().map(|&(_, ratio)| ratio).fold(f64::INFINITY, f64::min);
+            let all: Vec<String> = ratios.iter().map(|(_, ratio)| format!("{ratio:.1}×")).collect();
+            let scene = format!("{} {} ({} of {goal}×)", vtk.dataset, vtk.scene, all.join(" and "));
+            if worst >= goal {
+                met.push(scene)
+            } else {
+                short.push(scene)
             }
         }
     }
@@ -731,6 +815,9 @@ pub fn run(options: Options) -> Result<()> {
     println!("\nwrote {}, {}", csv.display(), chart.display());
     Ok(())
 }
+
+/// The knob of our frames drawn between VTK's frames of the same scene.
+const BESIDE_VTK: &str = "beside VTK";
 
 /// The speed-up over VTK asked of a scene (issue 42): at 1024², one sample per voxel, the
 /// noise thresholds 10×, MIP 8×; none for the other scenes and sizes.

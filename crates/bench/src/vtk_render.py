@@ -2,9 +2,10 @@
 
 Usage: vtk_render.py SCENE.json VOLUME.f32 OUT.png
 SCENE.json holds the volume's dimensions and spacing, the camera, the transfer function, the
-mode, the frame size and the number of timed renders; VOLUME.f32 is the volume as raw
-little-endian float32, x fastest (NaN already replaced by a transparent value). Prints one JSON
-line: the first render (which uploads the volume) and each timed render, in seconds.
+mode and the frame size; VOLUME.f32 is the volume as raw little-endian float32, x fastest (NaN
+already replaced by a transparent value). Prints a JSON line with the first render's time
+(which uploads the volume), in seconds; then, for each "render" read from stdin, renders a frame
+and prints its time; after "done", writes the frame and prints every time and VTK's version.
 """
 
 import json
@@ -84,12 +85,21 @@ def main():
         window.WaitForCompletion()
         return time.perf_counter() - started
 
-    first = render()
-    timed = []
-    for _ in range(scene["repeat"]):
+    def timed_render():
         # A changed camera, as in an interactive session, so no cached frame can be reused.
         camera.Modified()
-        timed.append(render())
+        return render()
+
+    first = render()
+    print(json.dumps({"first_s": first}), flush=True)
+    # One frame per "render" line until "done": the caller draws its own frames between VTK's,
+    # so that both are timed in the same phase of a drifting machine.
+    timed = []
+    for command in sys.stdin:
+        if command.strip() != "render":
+            break
+        timed.append(timed_render())
+        print(json.dumps({"render_s": timed[-1]}), flush=True)
 
     grab = vtk.vtkWindowToImageFilter()
     grab.SetInput(window)
