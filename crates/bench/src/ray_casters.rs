@@ -1,6 +1,8 @@
 //! `cvol-bench render`: frame time against accuracy for the GPU ray caster, knob by knob (step,
 //! level of detail, frame size), each frame judged by PSNR against the CPU reference at a fine
-//! step; VTK's GPU ray-cast mapper renders the same scenes in the same run as the baseline.
+//! step; VTK's GPU ray-cast mapper renders the same scenes in the same run as the baseline, each
+//! of its timed frames followed by one of ours, so that a goal is also judged between frames
+//! seconds apart.
 
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Write};
@@ -776,8 +778,8 @@ pub fn run(options: Options) -> Result<()> {
             }
         }
         // A goal is met when both of a renderer's measurements meet it: its frames drawn back
-        // to back earlier in the run, and those drawn between VTK's (in session 30's runs mostly
-        // faster, by up to 1.5×, for a reason not found: docs/benchmarks.md).
+        // to back earlier in the run, and those drawn between VTK's (0.6 to 1.3 times the
+        // others' time in session 30's runs, in no steady direction: docs/benchmarks.md).
         let mut names: Vec<&str> = judged.iter().map(|&(name, ..)| name).collect();
         names.sort_unstable();
         names.dedup();
