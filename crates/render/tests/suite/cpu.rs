@@ -452,7 +452,7 @@ fn the_fill_keeps_every_point_source() {
                 let (ours, theirs) = (red(&filled), red(&traced));
                 let (x, y) = (spot[0] % 256, spot[0] / 256);
                 assert!(
-                    ours + 24 >= theirs,
+                    ours.saturating_add(24) >= theirs,
                     "{what}: the source at ({x}, {y}) is {ours} red filled, {theirs} traced"
                 );
             }
