@@ -747,7 +747,8 @@ pub fn run(options: Options) -> Result<()> {
     println!("\nVTK against this renderer, same scene and size, render time medians (ours: render + readback):");
     let (mut met, mut short) = (Vec::new(), Vec::new());
     for vtk in rows.iter().filter(|r| r.knob == "vtk") {
-        let mut judged = Vec::new();
+        // Per renderer, its ratios at one sample per voxel: back to back and between VTK's.
+        let mut judged: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
         for ours in rows.iter().filter(|r| {
             r.knob != "vtk"
                 && r.dataset == vtk.dataset
@@ -773,25 +774,17 @@ pub fn run(options: Options) -> Result<()> {
                 ours.psnr_db,
                 ratio
             );
-            if let Some(goal) = goal_of(vtk.scene, (vtk.width, vtk.height), ours.step) {
-                judged.push((ours.renderer.as_str(), goal, ratio));
+            if ours.step == 1.0 {
+                judged.entry(ours.renderer.as_str()).or_default().push(ratio);
             }
         }
         // A goal is met when both of a renderer's measurements meet it: its frames drawn back
         // to back earlier in the run, and those drawn between VTK's (0.6 to 1.3 times the
         // others' time in session 30's runs, in no steady direction: docs/benchmarks.md).
-        let mut names: Vec<&str> = judged.iter().map(|&(name, ..)| name).collect();
-        names.sort_unstable();
-        names.dedup();
-        for name in names {
-            let ratios: Vec<(f64, f64)> = judged
-                .iter()
-                .filter(|&&(n, ..)| n == name)
-                .map(|&(_, goal, ratio)| (goal, ratio))
-                .collect();
-            let goal = ratios[0].0;
-            let worst = ratios.iter().map(|&(_, ratio)| ratio).fold(f64::INFINITY, f64::min);
-            let all: Vec<String> = ratios.iter().map(|(_, ratio)| format!("{ratio:.1}×")).collect();
+        let Some(goal) = goal_of(vtk.scene, (vtk.width, vtk.height)) else { continue };
+        for ratios in judged.values() {
+            let worst = ratios.iter().copied().fold(f64::INFINITY, f64::min);
+            let all: Vec<String> = ratios.iter().map(|ratio| format!("{ratio:.1}×")).collect();
             let scene = format!("{} {} ({} of {goal}×)", vtk.dataset, vtk.scene, all.join(" and "));
             if worst >= goal {
                 met.push(scene)
@@ -821,10 +814,10 @@ pub fn run(options: Options) -> Result<()> {
 /// The knob of our frames drawn between VTK's frames of the same scene.
 const BESIDE_VTK: &str = "beside VTK";
 
-/// The speed-up over VTK asked of a scene (issue 42): at 1024², one sample per voxel, the
+/// The speed-up over VTK asked of a scene at one sample per voxel (issue 42): at 1024², the
 /// noise thresholds 10×, MIP 8×; none for the other scenes and sizes.
-fn goal_of(scene: &str, size: (u32, u32), step: f64) -> Option<f64> {
-    if size != (1024, 1024) || step != 1.0 {
+fn goal_of(scene: &str, size: (u32, u32)) -> Option<f64> {
+    if size != (1024, 1024) {
         return None;
     }
     match scene {
